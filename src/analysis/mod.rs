@@ -1,0 +1,4 @@
+//! Measurements of the paper, computed on copies of the world (replicas) or on recorded
+//! series, never on the live world.
+
+pub mod slips;

@@ -1,0 +1,14 @@
+//! The prepared default state that ships with the program (N = 1100, seed 12345, sheared and
+//! handed over to k_m = 1, V = 0.01), so that `run`, `bench` and the lab start at once.
+//! Regenerate it with `fault-lab prepare --out assets/default.flstate`.
+
+use crate::sim::state_io::{self, StateError};
+use crate::sim::World;
+
+/// The compressed state file, embedded in the binary.
+pub const DEFAULT_STATE: &[u8] = include_bytes!("../assets/default.flstate");
+
+/// The shipped default world.
+pub fn default_world() -> Result<World, StateError> {
+    state_io::from_bytes(DEFAULT_STATE)
+}

@@ -1,0 +1,407 @@
+//! Neighbour search: a cell list builds a Verlet list (half list, cutoff R_i + R_j + skin) in
+//! O(N); the list carries each pair's tangential history, keyed by the stable ids of the two
+//! spheres, across rebuilds.
+//!
+//! Pairs are (i, j) with i a grain and j > i any sphere (grain or plate): plate spheres never
+//! interact with plate spheres. The list is sorted by (i, j), independent of the thread
+//! count, so force sums over it are deterministic. The list also keeps, per sphere, the
+//! ordered incidence of its pairs, used by the parallel force gather.
+
+use super::particles::{Particles, PeriodicBox, Vec3};
+use rayon::prelude::*;
+
+/// A Verlet list with per-pair contact history.
+#[derive(Debug, Clone, Default)]
+pub struct NeighborList {
+    /// First sphere of each pair (a grain).
+    pub pair_i: Vec<u32>,
+    /// Second sphere of each pair (j > i).
+    pub pair_j: Vec<u32>,
+    /// Tangential displacement u_t of each pair [d]; zero while the pair does not touch.
+    pub shear: Vec<Vec3>,
+    /// Positions of all spheres at the last build [d] (wrapped).
+    ref_pos: Vec<Vec3>,
+    /// Skin [d] of the list.
+    pub skin: f64,
+    /// Number of builds so far (for statistics).
+    pub builds: u64,
+    /// Per sphere: start of its entries in `incidence` (length n + 1).
+    pub incidence_start: Vec<u32>,
+    /// Entries `pair << 1 | role`, role 0 = sphere is i, 1 = sphere is j; in pair order.
+    pub incidence: Vec<u32>,
+}
+
+/// Cell list over the bounded slab occupied by the spheres; periodic in x and y.
+struct Cells {
+    nx: usize,
+    ny: usize,
+    nz: usize,
+    sx: f64,
+    sy: f64,
+    sz: f64,
+    z0: f64,
+    start: Vec<u32>,
+    members: Vec<u32>,
+    cell_of: Vec<u32>,
+}
+
+impl Cells {
+    fn build(p: &Particles, bx: &PeriodicBox, cell_min: f64) -> Self {
+        let nx = ((bx.lx / cell_min).floor() as usize).max(1);
+        let ny = ((bx.ly / cell_min).floor() as usize).max(1);
+        let (mut zmin, mut zmax) = (f64::INFINITY, f64::NEG_INFINITY);
+        for q in &p.pos {
+            zmin = zmin.min(q.z);
+            zmax = zmax.max(q.z);
+        }
+        if !zmin.is_finite() {
+            zmin = 0.0;
+            zmax = 0.0;
+        }
+        let nz = (((zmax - zmin) / cell_min).floor() as usize).max(1);
+        let (sx, sy) = (bx.lx / nx as f64, bx.ly / ny as f64);
+        let sz = ((zmax - zmin) / nz as f64).max(cell_min);
+        let ncell = nx * ny * nz;
+        let mut cell_of = Vec::with_capacity(p.len());
+        let mut count = vec![0u32; ncell + 1];
+        for q in &p.pos {
+            let cx = ((q.x / sx) as usize).min(nx - 1);
+            let cy = ((q.y / sy) as usize).min(ny - 1);
+            let cz = (((q.z - zmin) / sz) as usize).min(nz - 1);
+            let c = (cz * ny + cy) * nx + cx;
+            cell_of.push(c as u32);
+            count[c + 1] += 1;
+        }
+        for c in 0..ncell {
+            count[c + 1] += count[c];
+        }
+        let start = count.clone();
+        let mut fill = count;
+        let mut members = vec![0u32; p.len()];
+        for (k, &c) in cell_of.iter().enumerate() {
+            members[fill[c as usize] as usize] = k as u32;
+            fill[c as usize] += 1;
+        }
+        Self {
+            nx,
+            ny,
+            nz,
+            sx,
+            sy,
+            sz,
+            z0: zmin,
+            start,
+            members,
+            cell_of,
+        }
+    }
+
+    /// The distinct cells around cell `c` (27 at most; fewer when a dimension has < 3 cells).
+    fn around(&self, c: usize, out: &mut Vec<usize>) {
+        out.clear();
+        let cx = c % self.nx;
+        let cy = (c / self.nx) % self.ny;
+        let cz = c / (self.nx * self.ny);
+        let xs = periodic_neighbours(cx, self.nx);
+        let ys = periodic_neighbours(cy, self.ny);
+        for dz in -1i64..=1 {
+            let z = cz as i64 + dz;
+            if z < 0 || z >= self.nz as i64 {
+                continue;
+            }
+            for &y in ys.iter().flatten() {
+                for &x in xs.iter().flatten() {
+                    out.push((z as usize * self.ny + y) * self.nx + x);
+                }
+            }
+        }
+        let _ = (self.sx, self.sy, self.sz, self.z0);
+    }
+}
+
+/// Indices c−1, c, c+1 (periodic), without repeats when n < 3.
+fn periodic_neighbours(c: usize, n: usize) -> [Option<usize>; 3] {
+    match n {
+        1 => [Some(0), None, None],
+        2 => [Some(0), Some(1), None],
+        _ => [Some((c + n - 1) % n), Some(c), Some((c + 1) % n)],
+    }
+}
+
+impl NeighborList {
+    /// A new, empty list with the given skin [d].
+    pub fn new(skin: f64) -> Self {
+        Self {
+            skin,
+            ..Default::default()
+        }
+    }
+
+    /// Number of pairs in the list.
+    pub fn len(&self) -> usize {
+        self.pair_i.len()
+    }
+
+    /// True if the list has no pairs.
+    pub fn is_empty(&self) -> bool {
+        self.pair_i.is_empty()
+    }
+
+    /// True when some sphere has moved more than skin/2 since the last build (or never built).
+    pub fn needs_rebuild(&self, p: &Particles, bx: &PeriodicBox) -> bool {
+        if self.ref_pos.len() != p.len() {
+            return true;
+        }
+        let lim = 0.25 * self.skin * self.skin;
+        p.pos
+            .iter()
+            .zip(&self.ref_pos)
+            .any(|(a, b)| bx.min_image_any(a - b).norm_squared() > lim)
+    }
+
+    /// Rebuild the pairs from scratch with a cell list, for the `n_grains` first spheres
+    /// against everything; carry the history of pairs that persist (matched by id pair).
+    pub fn rebuild(&mut self, p: &Particles, bx: &PeriodicBox, n_grains: usize) {
+        let rmax = p.radius.iter().cloned().fold(0.0, f64::max);
+        let cell_min = 2.0 * rmax + self.skin;
+        let cells = Cells::build(p, bx, cell_min);
+        let skin = self.skin;
+
+        // candidate partners of each grain, in parallel chunks, concatenated in grain order
+        const CHUNK: usize = 64;
+        let chunks: Vec<(Vec<u32>, Vec<u32>)> = (0..n_grains)
+            .into_par_iter()
+            .step_by(CHUNK)
+            .map(|start| {
+                let mut pi = Vec::new();
+                let mut pj = Vec::new();
+                let mut around = Vec::with_capacity(27);
+                let mut found: Vec<u32> = Vec::with_capacity(32);
+                for i in start..(start + CHUNK).min(n_grains) {
+                    found.clear();
+                    cells.around(cells.cell_of[i] as usize, &mut around);
+                    for &c in &around {
+                        let (a, b) = (cells.start[c] as usize, cells.start[c + 1] as usize);
+                        for &j in &cells.members[a..b] {
+                            let j = j as usize;
+                            if j <= i {
+                                continue;
+                            }
+                            let d = bx.min_image(p.pos[i] - p.pos[j]);
+                            let cut = p.radius[i] + p.radius[j] + skin;
+                            if d.norm_squared() < cut * cut {
+                                found.push(j as u32);
+                            }
+                        }
+                    }
+                    found.sort_unstable();
+                    for &j in &found {
+                        pi.push(i as u32);
+                        pj.push(j);
+                    }
+                }
+                (pi, pj)
+            })
+            .collect();
+        let total: usize = chunks.iter().map(|c| c.0.len()).sum();
+        let mut new_i = Vec::with_capacity(total);
+        let mut new_j = Vec::with_capacity(total);
+        for (a, b) in chunks {
+            new_i.extend_from_slice(&a);
+            new_j.extend_from_slice(&b);
+        }
+
+        // carry history across the rebuild, matched by (id_i, id_j)
+        let key = |i: u32, j: u32| -> u64 {
+            let (a, b) = (p.id[i as usize], p.id[j as usize]);
+            let (a, b) = if a < b { (a, b) } else { (b, a) };
+            ((a as u64) << 32) | b as u64
+        };
+        let mut old: Vec<(u64, Vec3)> = self
+            .pair_i
+            .iter()
+            .zip(&self.pair_j)
+            .zip(&self.shear)
+            .filter(|(_, s)| **s != Vec3::zeros())
+            .map(|((&i, &j), s)| (key(i, j), *s))
+            .collect();
+        if !old.windows(2).all(|w| w[0].0 < w[1].0) {
+            old.sort_unstable_by_key(|e| e.0);
+        }
+        let mut shear = Vec::with_capacity(total);
+        for (&i, &j) in new_i.iter().zip(&new_j) {
+            let k = key(i, j);
+            shear.push(match old.binary_search_by_key(&k, |e| e.0) {
+                Ok(pos) => old[pos].1,
+                Err(_) => Vec3::zeros(),
+            });
+        }
+        let carried = old.len();
+        let kept = shear.iter().filter(|s| **s != Vec3::zeros()).count();
+        debug_assert!(kept <= carried);
+
+        self.pair_i = new_i;
+        self.pair_j = new_j;
+        self.shear = shear;
+        self.ref_pos.clone_from(&p.pos);
+        self.builds += 1;
+        self.build_incidence(p.len());
+    }
+
+    fn build_incidence(&mut self, n: usize) {
+        let mut count = vec![0u32; n + 1];
+        for (&i, &j) in self.pair_i.iter().zip(&self.pair_j) {
+            count[i as usize + 1] += 1;
+            count[j as usize + 1] += 1;
+        }
+        for k in 0..n {
+            count[k + 1] += count[k];
+        }
+        let mut fill = count.clone();
+        let mut inc = vec![0u32; 2 * self.pair_i.len()];
+        for (pair, (&i, &j)) in self.pair_i.iter().zip(&self.pair_j).enumerate() {
+            inc[fill[i as usize] as usize] = (pair as u32) << 1;
+            fill[i as usize] += 1;
+            inc[fill[j as usize] as usize] = ((pair as u32) << 1) | 1;
+            fill[j as usize] += 1;
+        }
+        self.incidence_start = count;
+        self.incidence = inc;
+    }
+
+    /// The contact histories of touching pairs, as (id_a, id_b, u_t) with id_a < id_b, sorted.
+    pub fn histories(&self, p: &Particles) -> Vec<(u32, u32, Vec3)> {
+        let mut out: Vec<(u32, u32, Vec3)> = self
+            .pair_i
+            .iter()
+            .zip(&self.pair_j)
+            .zip(&self.shear)
+            .filter(|(_, s)| **s != Vec3::zeros())
+            .map(|((&i, &j), s)| {
+                let (a, b) = (p.id[i as usize], p.id[j as usize]);
+                if a < b {
+                    (a, b, *s)
+                } else {
+                    (b, a, *s)
+                }
+            })
+            .collect();
+        out.sort_unstable_by_key(|e| (e.0, e.1));
+        out
+    }
+
+    /// Install histories (from a saved state) into the current list; pairs not in the list
+    /// are dropped. Returns how many were installed.
+    pub fn install_histories(&mut self, p: &Particles, hist: &[(u32, u32, Vec3)]) -> usize {
+        let mut installed = 0;
+        for (k, (&i, &j)) in self.pair_i.iter().zip(&self.pair_j).enumerate() {
+            let (a, b) = (p.id[i as usize], p.id[j as usize]);
+            let (a, b) = if a < b { (a, b) } else { (b, a) };
+            if let Ok(pos) = hist.binary_search_by_key(&(a, b), |e| (e.0, e.1)) {
+                self.shear[k] = hist[pos].2;
+                installed += 1;
+            }
+        }
+        installed
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::particles::Body;
+    use crate::sim::rng::Rng;
+
+    fn random_particles(n: usize, bx: &PeriodicBox, zmax: f64, seed: u64) -> Particles {
+        let mut rng = Rng::new(seed);
+        let mut p = Particles::default();
+        for k in 0..n {
+            let pos = Vec3::new(
+                rng.range(0.0, bx.lx),
+                rng.range(0.0, bx.ly),
+                rng.range(0.0, zmax),
+            );
+            let r = rng.range(0.4, 0.6);
+            p.push(
+                k as u32,
+                Body::Grain,
+                r,
+                1.0,
+                1.0,
+                pos,
+                Vec3::zeros(),
+                Vec3::zeros(),
+            );
+        }
+        p
+    }
+
+    /// The cell-list pairs are exactly the brute-force O(N²) pairs with minimum image,
+    /// including pairs across the periodic edges (many sit within a cutoff of an edge).
+    #[test]
+    fn cell_list_finds_exactly_the_brute_force_pairs() {
+        let mut across_edge = 0;
+        for (seed, n_grains, n) in [(1u64, 400usize, 500usize), (2, 700, 700), (3, 50, 300)] {
+            let bx = PeriodicBox { lx: 20.0, ly: 5.0 };
+            let p = random_particles(n, &bx, 8.0, seed);
+            let mut nl = NeighborList::new(0.25);
+            nl.rebuild(&p, &bx, n_grains);
+            let mut brute = Vec::new();
+            for i in 0..n_grains {
+                for j in (i + 1)..n {
+                    let raw = p.pos[i] - p.pos[j];
+                    let d = bx.min_image_any(raw);
+                    let cut = p.radius[i] + p.radius[j] + 0.25;
+                    if d.norm_squared() < cut * cut {
+                        brute.push((i as u32, j as u32));
+                        if (d - raw).norm() > 1.0 {
+                            across_edge += 1;
+                        }
+                    }
+                }
+            }
+            let got: Vec<(u32, u32)> = nl.pair_i.iter().cloned().zip(nl.pair_j.clone()).collect();
+            assert_eq!(got, brute, "seed {seed}");
+        }
+        assert!(across_edge > 10, "test must exercise the periodic edges ({across_edge})");
+    }
+
+    /// A history survives a rebuild (also after the sphere wrapped around the box, which
+    /// changes nothing keyed by id) and the incidence lists every pair twice, in order.
+    #[test]
+    fn history_survives_rebuild_and_wrap() {
+        let bx = PeriodicBox { lx: 20.0, ly: 5.0 };
+        let mut p = random_particles(300, &bx, 6.0, 9);
+        let mut nl = NeighborList::new(0.25);
+        nl.rebuild(&p, &bx, 300);
+        for (k, s) in nl.shear.iter_mut().enumerate() {
+            *s = Vec3::new(k as f64 + 1.0, 0.5, 0.25);
+        }
+        let before = nl.histories(&p);
+        // move a sphere across the x edge and wrap it back into the box
+        let i = 5;
+        p.pos[i].x = 19.99;
+        let mut q = p.pos[i] + Vec3::new(0.02, 0.0, 0.0);
+        let img = bx.wrap(&mut q);
+        assert_eq!(img, [1, 0]);
+        p.pos[i] = q;
+        nl.rebuild(&p, &bx, 300);
+        let after = nl.histories(&p);
+        for h in &after {
+            assert!(before.contains(h), "history invented: {h:?}");
+        }
+        let untouched: Vec<_> = before.iter().filter(|h| h.0 != 5 && h.1 != 5).collect();
+        for h in untouched {
+            assert!(after.contains(h), "history lost: {h:?}");
+        }
+        assert_eq!(nl.incidence.len(), 2 * nl.len());
+        for s in 0..p.len() {
+            let (a, b) = (
+                nl.incidence_start[s] as usize,
+                nl.incidence_start[s + 1] as usize,
+            );
+            let e = &nl.incidence[a..b];
+            assert!(e.windows(2).all(|w| w[0] < w[1]));
+        }
+    }
+}

@@ -1,0 +1,705 @@
+//! The simulation state (`World`) and the algorithm that advances it: velocity Verlet for the
+//! grains (translation and rotation) and the top plate, the contact force pass over the Verlet
+//! list (serial, or parallel with rayon and bit-identical to serial), the back faces, the
+//! drive spring and the confining pressure.
+//!
+//! A `World` is `Clone + Send`: the server's worker owns one, analysis replicas are clones.
+//! Nothing here knows about servers, recordings or analysis.
+
+use super::contact::{contact_energy, contact_force, ContactLaw, PairKinematics};
+use super::neighbor::NeighborList;
+use super::particles::{Body, Particles, PeriodicBox, Vec3};
+use super::plates::{omega_af, BottomPlate, Drive, Perturbation, TopPlate};
+use super::rng::Rng;
+use crate::config::{Config, ConfigError};
+use rayon::prelude::*;
+
+/// Initial data of one grain.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GrainInit {
+    /// Position [d] (x, y are wrapped on construction).
+    pub pos: Vec3,
+    /// Velocity [d/time].
+    pub vel: Vec3,
+    /// Angular velocity [rad/time].
+    pub omega: Vec3,
+    /// Diameter [d].
+    pub diameter: f64,
+}
+
+/// Everything needed to build a world besides the configuration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Layout {
+    /// The grains.
+    pub grains: Vec<GrainInit>,
+    /// Bottom-plate sphere centres [d].
+    pub bottom: Vec<Vec3>,
+    /// Top-plate sphere centres [d] (x may be unwrapped).
+    pub top: Vec<Vec3>,
+    /// Top-plate velocity [d/time].
+    pub top_vel: Vec3,
+    /// Height of the bottom back face [d] (default: lowest bottom sphere − its radius).
+    pub bottom_face_z: Option<f64>,
+    /// Height of the top back face above the top plate's centre of mass [d]
+    /// (default: highest top sphere + its radius − centre of mass).
+    pub top_face_offset: Option<f64>,
+    /// Step counter at the start (time = step · dt).
+    pub step: u64,
+    /// Drive spring state (default: config's k_m and V, tether at the plate: zero force).
+    pub drive: Option<Drive>,
+}
+
+/// Loads measured in the last force pass [k_m d].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Loads {
+    /// Total contact force of the grains on the bottom plate's spheres.
+    pub bottom_contact: Vec3,
+    /// Normal force of the grains on the bottom back face (negative = pushed down).
+    pub bottom_face: f64,
+    /// Total contact force of the grains on the top plate's spheres.
+    pub top_contact: Vec3,
+    /// Normal force of the grains on the top back face (positive = pushed up).
+    pub top_face: f64,
+    /// Drive-spring force on the top plate along +x.
+    pub spring: f64,
+    /// Applied normal load p(t) Lx Ly (pushing the top plate down).
+    pub applied_load: f64,
+    /// Number of touching pairs.
+    pub contacts: usize,
+}
+
+/// Per-pair output of the parallel force pass.
+#[derive(Debug, Clone, Copy, Default)]
+struct PairOut {
+    force: Vec3,
+    n_cross_ft: Vec3,
+    touching: bool,
+}
+
+/// The simulation state: grains, plates, contacts, drive and configuration.
+#[derive(Debug, Clone)]
+pub struct World {
+    /// The configuration the world was built with (physics parameters).
+    pub config: Config,
+    /// The contact law (from the configuration).
+    pub law: ContactLaw,
+    /// Periodic box.
+    pub bx: PeriodicBox,
+    /// All spheres: grains, then bottom plate, then top plate.
+    pub particles: Particles,
+    /// Number of grains (the first spheres).
+    pub n_grains: usize,
+    /// Number of bottom-plate spheres (after the grains).
+    pub n_bottom: usize,
+    /// The top plate.
+    pub top: TopPlate,
+    /// The bottom plate.
+    pub bottom: BottomPlate,
+    /// The drive spring.
+    pub drive: Drive,
+    /// Nominal confining pressure p₀ [k_m/d].
+    pub pressure: f64,
+    /// Periodic pressure perturbation.
+    pub perturbation: Perturbation,
+    /// Viscous drag per unit mass on grains and top plate [1/time] (preparation only).
+    pub drag: f64,
+    /// Steps taken; time = step · dt.
+    pub step: u64,
+    /// Verlet list with contact histories.
+    pub neighbors: NeighborList,
+    /// Random number generator (preparation).
+    pub rng: Rng,
+    /// Loads of the last force pass.
+    pub loads: Loads,
+    pair_out: Vec<PairOut>,
+}
+
+impl World {
+    /// Build a world from a layout. Forces are computed for the initial positions.
+    pub fn new(config: Config, layout: Layout) -> Result<Self, ConfigError> {
+        config.validate()?;
+        let s = &config.system;
+        let bx = PeriodicBox { lx: s.lx, ly: s.ly };
+        let plate_r = 0.5 * s.plate_sphere_diameter;
+        let plate_m = s.plate_sphere_mass();
+        let top_mass = s.top_plate_mass();
+        let mut particles = Particles::default();
+        let mut id = 0u32;
+        for g in &layout.grains {
+            if !(g.pos.iter().all(|v| v.is_finite())
+                && g.vel.iter().all(|v| v.is_finite())
+                && g.omega.iter().all(|v| v.is_finite())
+                && g.diameter > 0.0)
+            {
+                return Err(ConfigError::new(
+                    "grains",
+                    format!("grain {id} has a non-finite position/velocity or a bad diameter"),
+                ));
+            }
+            let dm = g.diameter / s.grain_diameter;
+            let m = s.grain_mass * dm * dm * dm;
+            let mut p = g.pos;
+            let img = bx.wrap(&mut p);
+            particles.push(id, Body::Grain, 0.5 * g.diameter, m, 1.0 / m, p, g.vel, g.omega);
+            particles.image[id as usize] = img;
+            id += 1;
+        }
+        let n_grains = layout.grains.len();
+        for b in &layout.bottom {
+            let mut p = *b;
+            bx.wrap(&mut p);
+            particles.push(id, Body::Bottom, plate_r, plate_m, 0.0, p, Vec3::zeros(), Vec3::zeros());
+            id += 1;
+        }
+        let n_bottom = layout.bottom.len();
+        if layout.top.is_empty() || layout.bottom.is_empty() {
+            return Err(ConfigError::new("system.plate_spheres", "both plates need spheres"));
+        }
+        let com: Vec3 = layout.top.iter().sum::<Vec3>() / layout.top.len() as f64;
+        let offsets: Vec<Vec3> = layout.top.iter().map(|p| p - com).collect();
+        for o in &offsets {
+            let mut p = com + o;
+            bx.wrap(&mut p);
+            particles.push(id, Body::Top, plate_r, plate_m, 1.0 / top_mass, p, layout.top_vel, Vec3::zeros());
+            id += 1;
+        }
+        let bottom_min = layout.bottom.iter().map(|p| p.z).fold(f64::INFINITY, f64::min);
+        let bottom_mean = layout.bottom.iter().map(|p| p.z).sum::<f64>() / n_bottom as f64;
+        let top_max = offsets.iter().map(|p| p.z).fold(f64::NEG_INFINITY, f64::max);
+        let top = TopPlate {
+            pos: com,
+            vel: layout.top_vel,
+            force: Vec3::zeros(),
+            mass: top_mass,
+            offsets,
+            face_offset: layout.top_face_offset.unwrap_or(top_max + plate_r),
+            y_fixed: s.top_plate_y_fixed,
+        };
+        let dt = config.integration.dt;
+        let t0 = layout.step as f64 * dt;
+        let drive = layout.drive.unwrap_or(Drive {
+            spring_k: config.drive.spring_k,
+            velocity: config.drive.velocity,
+            anchor_x: com.x,
+            anchor_t: t0,
+        });
+        let pc = &config.perturbation;
+        let mut world = Self {
+            law: ContactLaw::from_config(&config),
+            bx,
+            particles,
+            n_grains,
+            n_bottom,
+            top,
+            bottom: BottomPlate {
+                mean_z: bottom_mean,
+                face_z: layout.bottom_face_z.unwrap_or(bottom_min - plate_r),
+            },
+            drive,
+            pressure: config.drive.pressure,
+            perturbation: Perturbation::off(pc.omega.unwrap_or(1.0), pc.ramp_time),
+            drag: 0.0,
+            step: layout.step,
+            neighbors: NeighborList::new(config.integration.skin),
+            rng: Rng::new(config.seed),
+            loads: Loads::default(),
+            pair_out: Vec::new(),
+            config,
+        };
+        if world.config.perturbation.enabled {
+            let omega = world.config.perturbation.omega.unwrap_or_else(|| world.omega_af());
+            let (form, amp) = (world.config.perturbation.form, world.config.perturbation.amplitude);
+            world
+                .perturbation
+                .set(form, amp, omega)
+                .map_err(|e| ConfigError::new("perturbation", e))?;
+        }
+        world.neighbors.rebuild(&world.particles, &world.bx, world.n_grains);
+        world.compute_forces();
+        Ok(world)
+    }
+
+    /// Reassemble a world from restored parts (see `state_io`); the caller rebuilds the
+    /// neighbour list and installs the histories. Forces are taken as restored.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn from_restored(
+        config: Config,
+        bx: PeriodicBox,
+        particles: Particles,
+        n_grains: usize,
+        n_bottom: usize,
+        top: TopPlate,
+        bottom: BottomPlate,
+        drive: Drive,
+        pressure: f64,
+        perturbation: Perturbation,
+        drag: f64,
+        step: u64,
+        rng: Rng,
+        loads: Loads,
+    ) -> Self {
+        Self {
+            law: ContactLaw::from_config(&config),
+            neighbors: NeighborList::new(config.integration.skin),
+            config,
+            bx,
+            particles,
+            n_grains,
+            n_bottom,
+            top,
+            bottom,
+            drive,
+            pressure,
+            perturbation,
+            drag,
+            step,
+            rng,
+            loads,
+            pair_out: Vec::new(),
+        }
+    }
+
+    /// Time step [time].
+    #[inline]
+    pub fn dt(&self) -> f64 {
+        self.law.dt
+    }
+
+    /// Simulation time t = step · dt [time].
+    #[inline]
+    pub fn time(&self) -> f64 {
+        self.step as f64 * self.law.dt
+    }
+
+    /// Index range of the grains.
+    pub fn grains(&self) -> std::ops::Range<usize> {
+        0..self.n_grains
+    }
+
+    /// Index range of the top-plate spheres.
+    pub fn top_spheres(&self) -> std::ops::Range<usize> {
+        self.n_grains + self.n_bottom..self.particles.len()
+    }
+
+    /// Index range of the bottom-plate spheres.
+    pub fn bottom_spheres(&self) -> std::ops::Range<usize> {
+        self.n_grains..self.n_grains + self.n_bottom
+    }
+
+    /// Confining pressure applied now, p(t) = p₀ · perturbation factor [k_m/d].
+    pub fn applied_pressure(&self) -> f64 {
+        self.pressure * self.perturbation.factor()
+    }
+
+    /// Fault width Lz: top-plate minus bottom-plate mean sphere height [d].
+    pub fn lz(&self) -> f64 {
+        self.top.pos.z - self.bottom.mean_z
+    }
+
+    /// ω_AF from the current Lz [rad/time].
+    pub fn omega_af(&self) -> f64 {
+        let s = &self.config.system;
+        omega_af(self.law.kn, s.grain_diameter, s.grain_mass, self.n_grains, s.lx, s.ly, self.lz())
+    }
+
+    /// Spring force on the top plate along +x [k_m d].
+    pub fn spring_force(&self) -> f64 {
+        self.drive.spring_force(self.time(), self.top.pos.x)
+    }
+
+    /// Effective friction μ_eff = F/(p₀ Lx Ly).
+    pub fn mu_eff(&self) -> f64 {
+        self.spring_force() / (self.pressure * self.bx.lx * self.bx.ly)
+    }
+
+    /// Translational kinetic energy of the grains [k_m d²].
+    pub fn grain_kinetic_energy(&self) -> f64 {
+        let p = &self.particles;
+        (0..self.n_grains)
+            .map(|i| 0.5 * p.mass[i] * p.vel[i].norm_squared())
+            .sum()
+    }
+
+    /// Rotational kinetic energy of the grains [k_m d²].
+    pub fn grain_rotational_energy(&self) -> f64 {
+        let p = &self.particles;
+        (0..self.n_grains)
+            .map(|i| 0.5 * p.inertia[i] * p.omega[i].norm_squared())
+            .sum()
+    }
+
+    /// Unwrapped position of grain i [d].
+    pub fn unwrapped(&self, i: usize) -> Vec3 {
+        let p = &self.particles;
+        Vec3::new(
+            p.pos[i].x + p.image[i][0] as f64 * self.bx.lx,
+            p.pos[i].y + p.image[i][1] as f64 * self.bx.ly,
+            p.pos[i].z,
+        )
+    }
+
+    /// Total mechanical energy for a conservative model (V = 0, no damping, no friction):
+    /// kinetic (grains, rotation, top plate) + contact springs + back faces + drive spring +
+    /// p₀ Lx Ly z_top [k_m d²]. Only meaningful without perturbation.
+    pub fn mechanical_energy(&self) -> f64 {
+        let p = &self.particles;
+        let mut e = self.grain_kinetic_energy() + self.grain_rotational_energy();
+        e += 0.5 * self.top.mass * self.top.vel.norm_squared();
+        for (k, (&i, &j)) in self.neighbors.pair_i.iter().zip(&self.neighbors.pair_j).enumerate() {
+            let (i, j) = (i as usize, j as usize);
+            let d = self.bx.min_image(p.pos[i] - p.pos[j]).norm();
+            let overlap = p.radius[i] + p.radius[j] - d;
+            if overlap > 0.0 {
+                e += contact_energy(&self.law, overlap, &self.neighbors.shear[k]);
+            }
+        }
+        let kf = self.config.contact.back_face_stiffness();
+        let (zb, zt) = (self.bottom.face_z, self.top.face_z());
+        for i in 0..self.n_grains {
+            let r = p.radius[i];
+            let ob = r - (p.pos[i].z - zb);
+            if ob > 0.0 {
+                e += 0.5 * kf * ob * ob;
+            }
+            let ot = r - (zt - p.pos[i].z);
+            if ot > 0.0 {
+                e += 0.5 * kf * ot * ot;
+            }
+        }
+        let stretch = self.drive.tether_x(self.time()) - self.top.pos.x;
+        e += 0.5 * self.drive.spring_k * stretch * stretch;
+        e += self.pressure * self.bx.lx * self.bx.ly * self.top.pos.z;
+        e
+    }
+
+    /// Advance n steps.
+    pub fn step_n(&mut self, n: u64) {
+        for _ in 0..n {
+            self.step();
+        }
+    }
+
+    /// One velocity-Verlet step.
+    pub fn step(&mut self) {
+        let dt = self.law.dt;
+        let h = 0.5 * dt;
+        let bx = self.bx;
+        {
+            let p = &mut self.particles;
+            for i in 0..self.n_grains {
+                let hm = h * p.inv_contact_mass[i];
+                p.vel[i] += p.force[i] * hm;
+                p.omega[i] += p.torque[i] * (h / p.inertia[i]);
+                p.pos[i] += p.vel[i] * dt;
+                let inc = bx.wrap(&mut p.pos[i]);
+                if inc != [0, 0] {
+                    p.image[i][0] += inc[0];
+                    p.image[i][1] += inc[1];
+                }
+            }
+        }
+        self.kick_top(h);
+        self.top.pos += self.top.vel * dt;
+        self.place_top_spheres();
+        self.step += 1;
+        self.perturbation.advance(dt);
+        if self.neighbors.needs_rebuild(&self.particles, &self.bx) {
+            self.neighbors.rebuild(&self.particles, &self.bx, self.n_grains);
+        }
+        self.compute_forces();
+        {
+            let p = &mut self.particles;
+            for i in 0..self.n_grains {
+                let hm = h * p.inv_contact_mass[i];
+                p.vel[i] += p.force[i] * hm;
+                p.omega[i] += p.torque[i] * (h / p.inertia[i]);
+            }
+        }
+        self.kick_top(h);
+    }
+
+    fn kick_top(&mut self, h: f64) {
+        let a = self.top.force / self.top.mass;
+        self.top.vel += a * h;
+        if self.top.y_fixed {
+            self.top.vel.y = 0.0;
+        }
+        let v = self.top.vel;
+        for k in self.top_spheres() {
+            self.particles.vel[k] = v;
+        }
+    }
+
+    /// Put the top plate's spheres at centre of mass + offset (wrapped).
+    fn place_top_spheres(&mut self) {
+        let start = self.n_grains + self.n_bottom;
+        for (k, o) in self.top.offsets.iter().enumerate() {
+            let mut q = self.top.pos + o;
+            self.bx.wrap(&mut q);
+            self.particles.pos[start + k] = q;
+        }
+    }
+
+    /// Recompute all forces and torques at the current positions; updates contact histories.
+    pub fn compute_forces(&mut self) {
+        let parallel = rayon::current_num_threads() > 1;
+        if parallel {
+            self.pair_forces_parallel();
+        } else {
+            self.pair_forces_serial();
+        }
+        self.external_forces();
+    }
+
+    #[inline(always)]
+    fn pair_kinematics(p: &Particles, bx: &PeriodicBox, i: usize, j: usize) -> Option<(PairKinematics, f64, f64)> {
+        let d = bx.min_image(p.pos[i] - p.pos[j]);
+        let rsq = d.norm_squared();
+        let (ri, rj) = (p.radius[i], p.radius[j]);
+        let radsum = ri + rj;
+        if rsq >= radsum * radsum {
+            return None;
+        }
+        let r = rsq.sqrt();
+        let n = d / r;
+        Some((
+            PairKinematics {
+                n,
+                overlap: radsum - r,
+                v_rel: p.vel[i] - p.vel[j],
+                spin_sum: p.omega[i] * ri + p.omega[j] * rj,
+                m_eff: 1.0 / (p.inv_contact_mass[i] + p.inv_contact_mass[j]),
+            },
+            ri,
+            rj,
+        ))
+    }
+
+    fn pair_forces_serial(&mut self) {
+        let p = &mut self.particles;
+        for f in p.force.iter_mut() {
+            *f = Vec3::zeros();
+        }
+        for t in p.torque.iter_mut() {
+            *t = Vec3::zeros();
+        }
+        let nl = &mut self.neighbors;
+        let mut contacts = 0;
+        for k in 0..nl.pair_i.len() {
+            let (i, j) = (nl.pair_i[k] as usize, nl.pair_j[k] as usize);
+            match Self::pair_kinematics(p, &self.bx, i, j) {
+                None => nl.shear[k] = Vec3::zeros(),
+                Some((kin, ri, rj)) => {
+                    let out = contact_force(&self.law, &kin, &mut nl.shear[k]);
+                    p.force[i] += out.force;
+                    p.force[j] -= out.force;
+                    p.torque[i] -= out.n_cross_ft * ri;
+                    p.torque[j] -= out.n_cross_ft * rj;
+                    contacts += 1;
+                }
+            }
+        }
+        self.loads.contacts = contacts;
+    }
+
+    /// Same arithmetic as the serial pass in the same order per sphere: pair results are
+    /// computed in parallel, then each sphere sums its pairs in pair order.
+    fn pair_forces_parallel(&mut self) {
+        let np = self.neighbors.len();
+        self.pair_out.resize(np, PairOut::default());
+        const CHUNK: usize = 1024;
+        {
+            let p = &self.particles;
+            let bx = &self.bx;
+            let law = &self.law;
+            let nl = &mut self.neighbors;
+            let (pi, pj) = (&nl.pair_i, &nl.pair_j);
+            self.pair_out
+                .par_chunks_mut(CHUNK)
+                .zip(nl.shear.par_chunks_mut(CHUNK))
+                .enumerate()
+                .for_each(|(c, (outs, shears))| {
+                    let base = c * CHUNK;
+                    for (k, (o, s)) in outs.iter_mut().zip(shears.iter_mut()).enumerate() {
+                        let (i, j) = (pi[base + k] as usize, pj[base + k] as usize);
+                        match Self::pair_kinematics(p, bx, i, j) {
+                            None => {
+                                *s = Vec3::zeros();
+                                o.touching = false;
+                            }
+                            Some((kin, _, _)) => {
+                                let r = contact_force(law, &kin, s);
+                                *o = PairOut {
+                                    force: r.force,
+                                    n_cross_ft: r.n_cross_ft,
+                                    touching: true,
+                                };
+                            }
+                        }
+                    }
+                });
+        }
+        let outs = &self.pair_out;
+        let nl = &self.neighbors;
+        let p = &mut self.particles;
+        let radius = &p.radius;
+        const SCHUNK: usize = 128;
+        p.force
+            .par_chunks_mut(SCHUNK)
+            .zip(p.torque.par_chunks_mut(SCHUNK))
+            .enumerate()
+            .for_each(|(c, (fs, ts))| {
+                for (k, (f, t)) in fs.iter_mut().zip(ts.iter_mut()).enumerate() {
+                    let s = c * SCHUNK + k;
+                    let mut fa = Vec3::zeros();
+                    let mut ta = Vec3::zeros();
+                    let r = radius[s];
+                    let (a, b) = (nl.incidence_start[s] as usize, nl.incidence_start[s + 1] as usize);
+                    for &e in &nl.incidence[a..b] {
+                        let o = &outs[(e >> 1) as usize];
+                        if !o.touching {
+                            continue;
+                        }
+                        if e & 1 == 0 {
+                            fa += o.force;
+                        } else {
+                            fa -= o.force;
+                        }
+                        ta -= o.n_cross_ft * r;
+                    }
+                    *f = fa;
+                    *t = ta;
+                }
+            });
+        self.loads.contacts = outs.iter().filter(|o| o.touching).count();
+    }
+
+    /// Back faces, drag, drive spring and load; totals on the top plate; load diagnostics.
+    fn external_forces(&mut self) {
+        let p = &mut self.particles;
+        let kf = self.config.contact.back_face_stiffness();
+        let (zb, zt) = (self.bottom.face_z, self.top.face_z());
+        let (mut fb, mut ft) = (0.0, 0.0);
+        for i in 0..self.n_grains {
+            let r = p.radius[i];
+            let ob = r - (p.pos[i].z - zb);
+            if ob > 0.0 {
+                p.force[i].z += kf * ob;
+                fb -= kf * ob;
+            }
+            let ot = r - (zt - p.pos[i].z);
+            if ot > 0.0 {
+                p.force[i].z -= kf * ot;
+                ft += kf * ot;
+            }
+        }
+        if self.drag > 0.0 {
+            for i in 0..self.n_grains {
+                let fd = p.vel[i] * (self.drag * p.mass[i]);
+                p.force[i] -= fd;
+            }
+        }
+        let mut bottom_contact = Vec3::zeros();
+        for k in self.n_grains..self.n_grains + self.n_bottom {
+            bottom_contact += p.force[k];
+        }
+        let mut top_contact = Vec3::zeros();
+        for k in self.n_grains + self.n_bottom..p.len() {
+            top_contact += p.force[k];
+        }
+        let t = self.time();
+        let spring = self.drive.spring_force(t, self.top.pos.x);
+        let load = self.pressure * self.perturbation.factor() * self.bx.lx * self.bx.ly;
+        let mut total = top_contact + Vec3::new(spring, 0.0, ft - load);
+        if self.drag > 0.0 {
+            total -= self.top.vel * (self.drag * self.top.mass);
+        }
+        if self.top.y_fixed {
+            total.y = 0.0;
+        }
+        self.top.force = total;
+        self.loads = Loads {
+            bottom_contact,
+            bottom_face: fb,
+            top_contact,
+            top_face: ft,
+            spring,
+            applied_load: load,
+            contacts: self.loads.contacts,
+        };
+    }
+
+    /// Change the physics parameters of a running world. The geometry (`system` except
+    /// `top_plate_y_fixed`) and `integration.dt` must stay as they are; the drive is handed
+    /// over with its force continuous; the perturbation follows `perturbation.*`.
+    pub fn apply_config(&mut self, cfg: Config) -> Result<(), ConfigError> {
+        cfg.validate()?;
+        let mut sys_new = cfg.system.clone();
+        sys_new.top_plate_y_fixed = self.config.system.top_plate_y_fixed;
+        if sys_new != self.config.system {
+            return Err(ConfigError::new(
+                "system",
+                "the geometry of an existing state cannot change (prepare a new state instead)",
+            ));
+        }
+        if cfg.integration.dt != self.config.integration.dt {
+            return Err(ConfigError::new(
+                "integration.dt",
+                format!(
+                    "cannot change on an existing state (it has dt = {})",
+                    self.config.integration.dt
+                ),
+            ));
+        }
+        self.law = ContactLaw::from_config(&cfg);
+        self.pressure = cfg.drive.pressure;
+        self.top.y_fixed = cfg.system.top_plate_y_fixed;
+        self.neighbors.skin = cfg.integration.skin;
+        self.perturbation.ramp_time = cfg.perturbation.ramp_time;
+        if cfg.perturbation.enabled {
+            let omega = cfg.perturbation.omega.unwrap_or_else(|| self.omega_af());
+            self.perturbation
+                .set(cfg.perturbation.form, cfg.perturbation.amplitude, omega)
+                .map_err(|e| ConfigError::new("perturbation", e))?;
+        }
+        let (k, v) = (cfg.drive.spring_k, cfg.drive.velocity);
+        self.config = cfg;
+        if k != self.drive.spring_k || v != self.drive.velocity {
+            self.hand_over_drive(k, v);
+        }
+        Ok(())
+    }
+
+    /// Stop or restart the drive at the current time, keeping the tether where it is.
+    pub fn set_drive_velocity(&mut self, velocity: f64) {
+        let t = self.time();
+        self.drive.set_velocity(t, velocity);
+    }
+
+    /// Change the spring and drive velocity, keeping the spring force continuous.
+    pub fn hand_over_drive(&mut self, spring_k: f64, velocity: f64) {
+        let t = self.time();
+        let x = self.top.pos.x;
+        self.drive.hand_over(t, x, spring_k, velocity);
+        self.compute_external_only();
+    }
+
+    /// Recompute the external part of the forces after a drive change, without touching
+    /// contact histories (the contact forces of the current positions are kept).
+    fn compute_external_only(&mut self) {
+        // The top plate total is contacts + face + spring + load; recompute it from the
+        // stored contact sum.
+        let t = self.time();
+        let spring = self.drive.spring_force(t, self.top.pos.x);
+        let load = self.loads.applied_load;
+        let mut total = self.loads.top_contact + Vec3::new(spring, 0.0, self.loads.top_face - load);
+        if self.drag > 0.0 {
+            total -= self.top.vel * (self.drag * self.top.mass);
+        }
+        if self.top.y_fixed {
+            total.y = 0.0;
+        }
+        self.top.force = total;
+        self.loads.spring = spring;
+    }
+}

@@ -1,0 +1,89 @@
+//! Helpers shared by the integration tests: small hand-built worlds.
+#![allow(dead_code)]
+
+use fault_lab::config::Config;
+use fault_lab::sim::{GrainInit, Layout, Vec3, World};
+
+/// A configuration with the plates unloaded and undriven (p = 0, k = 0, V = 0).
+pub fn free_config() -> Config {
+    let mut c = Config::default();
+    c.drive.pressure = 0.0;
+    c.drive.spring_k = 0.0;
+    c.drive.velocity = 0.0;
+    c
+}
+
+/// Plates on a regular 20 × 5 grid at z = 0 (bottom) and z = `top_z` (top).
+pub fn grid_plates(top_z: f64) -> (Vec<Vec3>, Vec<Vec3>) {
+    let mut bottom = Vec::new();
+    let mut top = Vec::new();
+    for i in 0..20 {
+        for j in 0..5 {
+            let (x, y) = (i as f64 + 0.5, j as f64 + 0.5);
+            bottom.push(Vec3::new(x, y, 0.0));
+            top.push(Vec3::new(x, y, top_z));
+        }
+    }
+    (bottom, top)
+}
+
+/// A world with the given grains between grid plates far apart.
+pub fn world_with(config: Config, grains: Vec<GrainInit>, top_z: f64) -> World {
+    let (bottom, top) = grid_plates(top_z);
+    World::new(
+        config,
+        Layout {
+            grains,
+            bottom,
+            top,
+            top_vel: Vec3::zeros(),
+            bottom_face_z: None,
+            top_face_offset: None,
+            step: 0,
+            drive: None,
+        },
+    )
+    .expect("valid test world")
+}
+
+/// A grain of diameter 1 at `pos` moving with `vel`.
+pub fn grain(pos: Vec3, vel: Vec3) -> GrainInit {
+    GrainInit {
+        pos,
+        vel,
+        omega: Vec3::zeros(),
+        diameter: 1.0,
+    }
+}
+
+/// `n` grains on a jittered lattice filling z in [z0, z1], with random velocities of scale
+/// `v` (deterministic in `seed`).
+pub fn gas(n: usize, z0: f64, z1: f64, v: f64, seed: u64) -> Vec<GrainInit> {
+    let mut rng = fault_lab::sim::rng::Rng::new(seed);
+    let mut out = Vec::new();
+    let (nx, ny) = (16, 4);
+    let layers = n.div_ceil(nx * ny);
+    let dz = (z1 - z0) / layers.max(1) as f64;
+    'a: for k in 0..layers {
+        for j in 0..ny {
+            for i in 0..nx {
+                if out.len() == n {
+                    break 'a;
+                }
+                let pos = Vec3::new(
+                    (i as f64 + 0.5) * 20.0 / nx as f64 + rng.range(-0.1, 0.1),
+                    (j as f64 + 0.5) * 5.0 / ny as f64 + rng.range(-0.1, 0.1),
+                    z0 + (k as f64 + 0.5) * dz,
+                );
+                let vel = Vec3::new(rng.normal(), rng.normal(), rng.normal()) * v;
+                out.push(grain(pos, vel));
+            }
+        }
+    }
+    out
+}
+
+/// Path to the shared folder beside the repository.
+pub fn shared_dir() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared")
+}

@@ -1,0 +1,224 @@
+//! The engine as a product: determinism across thread counts, save/restore bit for bit,
+//! refusal of corrupt states and invalid configurations, LAMMPS import, and a physics
+//! regression from the shipped prepared state.
+
+mod common;
+use common::*;
+use fault_lab::config::Config;
+use fault_lab::sim::state_io::{self, StateError};
+use fault_lab::sim::World;
+use fault_lab::shipped::default_world;
+
+fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap()
+        .install(f)
+}
+
+/// Every bit of the dynamic state, for exact comparisons.
+fn fingerprint(w: &World) -> Vec<u64> {
+    let p = &w.particles;
+    let mut v = Vec::new();
+    for k in 0..p.len() {
+        for q in [p.pos[k], p.vel[k], p.omega[k], p.force[k], p.torque[k]] {
+            v.extend(q.iter().map(|x| x.to_bits()));
+        }
+    }
+    v.extend(w.top.pos.iter().chain(w.top.vel.iter()).map(|x| x.to_bits()));
+    for (a, b, u) in w.neighbors.histories(p) {
+        v.push(((a as u64) << 32) | b as u64);
+        v.extend(u.iter().map(|x| x.to_bits()));
+    }
+    v.push(w.step);
+    v
+}
+
+/// The same start gives a bit-identical trajectory with 1, 2 and 4 threads.
+#[test]
+fn trajectory_is_bit_identical_for_1_2_4_threads() {
+    let start = default_world().expect("shipped state");
+    let run = |threads: usize| {
+        let mut w = start.clone();
+        in_pool(threads, || {
+            // perturbed, so the top plate moves and contacts change
+            w.perturbation.set(fault_lab::config::PerturbationForm::Sin, 0.2, 30.0).unwrap();
+            w.step_n(3000);
+        });
+        fingerprint(&w)
+    };
+    let one = run(1);
+    assert_eq!(one, run(2), "2 threads differ from 1");
+    assert_eq!(one, run(4), "4 threads differ from 1");
+    assert_ne!(one, fingerprint(&start), "the world must have moved");
+}
+
+/// Save at step k, restore, continue: bit-identical to the uninterrupted run; and the
+/// restored world serialises to the same bytes.
+#[test]
+fn save_restore_continue_is_bit_identical() {
+    let mut a = default_world().expect("shipped state");
+    a.perturbation.set(fault_lab::config::PerturbationForm::Compressive, 0.1, 5.0).unwrap();
+    let mut b = a.clone();
+    in_pool(2, || a.step_n(1500));
+    let bytes = state_io::to_bytes(&a);
+    let mut restored = state_io::from_bytes(&bytes).expect("restore");
+    assert_eq!(state_io::to_bytes(&restored), bytes);
+    in_pool(2, || {
+        a.step_n(1500);
+        restored.step_n(1500);
+        b.step_n(3000);
+    });
+    assert_eq!(fingerprint(&a), fingerprint(&b));
+    assert_eq!(fingerprint(&restored), fingerprint(&b));
+}
+
+/// Corrupt, truncated, foreign or other-version files are refused with a clear error.
+#[test]
+fn corrupt_states_are_refused() {
+    let w = default_world().expect("shipped state");
+    let good = state_io::to_bytes(&w);
+    // not gzip at all
+    assert!(matches!(state_io::from_bytes(b"hello"), Err(StateError::NotAState(_))));
+    // truncated gzip
+    assert!(state_io::from_bytes(&good[..good.len() / 2]).is_err());
+    // a flipped bit inside the payload: gzip's CRC or our checksum catches it
+    let mut raw = Vec::new();
+    use std::io::Read;
+    flate2::read::GzDecoder::new(&good[..]).read_to_end(&mut raw).unwrap();
+    let regzip = |raw: &[u8]| {
+        use std::io::Write;
+        let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+        e.write_all(raw).unwrap();
+        e.finish().unwrap()
+    };
+    let mut flipped = raw.clone();
+    let mid = flipped.len() / 2;
+    flipped[mid] ^= 0x10;
+    let e = state_io::from_bytes(&regzip(&flipped)).unwrap_err();
+    assert!(matches!(e, StateError::Checksum), "{e}");
+    // another version
+    let mut v2 = raw.clone();
+    v2[16] = 99;
+    let e = state_io::from_bytes(&regzip(&v2)).unwrap_err();
+    assert!(e.to_string().contains("version 99"), "{e}");
+    // bad magic
+    let mut m = raw.clone();
+    m[0] = b'X';
+    assert!(matches!(state_io::from_bytes(&regzip(&m)), Err(StateError::NotAState(_))));
+    assert!(state_io::from_bytes(&good).is_ok());
+}
+
+/// Each invalid value gives an error naming its field.
+#[test]
+fn invalid_config_values_name_their_field() {
+    let cases = [
+        ("integration.dt=0.01", "integration.dt"),
+        ("integration.dt=-1", "integration.dt"),
+        ("integration.dt=nan", "integration.dt"),
+        ("contact.kn=0", "contact.kn"),
+        ("contact.kn=-5", "contact.kn"),
+        ("contact.gamma_n=-1", "contact.gamma_n"),
+        ("contact.gamma_n=1000", "contact.gamma_n"),
+        ("contact.mu=-0.1", "contact.mu"),
+        ("contact.kt=-1", "contact.kt"),
+        ("system.grain_mass=0", "system.grain_mass"),
+        ("system.grain_diameter=-1", "system.grain_diameter"),
+        ("system.n_grains=0", "system.n_grains"),
+        ("system.n_grains=100000", "system.n_grains"),
+        ("system.ly=2", "system.ly"),
+        ("system.polydispersity=0.9", "system.polydispersity"),
+        ("drive.pressure=-1", "drive.pressure"),
+        ("drive.velocity=inf", "drive.velocity"),
+        ("perturbation.amplitude=0.5", "perturbation.amplitude"),
+        ("perturbation.omega=-2", "perturbation.omega"),
+        ("slips.end_factor=3", "slips.end_factor"),
+    ];
+    for (set, field) in cases {
+        let mut c = Config::default();
+        let err = match c.apply_override(set) {
+            Err(e) => e,
+            Ok(()) => c.validate().expect_err(set),
+        };
+        assert_eq!(err.field, field, "{set}: {err}");
+        assert!(!err.message.is_empty());
+    }
+    // unknown keys, in a file and as an override
+    let e = Config::from_toml_str("[contact]\nkn = 2000\nstiffness = 3\n").unwrap_err();
+    assert!(e.to_string().contains("stiffness"), "{e}");
+    let mut c = Config::default();
+    let e = c.apply_override("contact.stiffness=3").unwrap_err();
+    assert!(e.to_string().contains("stiffness"), "{e}");
+    let e = Config::from_json_str("{\"sistem\": {}}").unwrap_err();
+    assert!(e.to_string().contains("sistem"), "{e}");
+    // the defaults are valid, and a good override applies
+    let mut c = Config::default();
+    c.validate().unwrap();
+    c.apply_override("contact.mu=0.4").unwrap();
+    assert_eq!(c.contact.mu, 0.4);
+    c.apply_override("perturbation.form=\"sin\"").unwrap();
+    assert_eq!(c.perturbation.form, fault_lab::config::PerturbationForm::Sin);
+}
+
+/// The reference deck's start state imports: 1100 grains, t = 200, the deck's faces and
+/// tether, and it runs.
+#[test]
+fn lammps_start_state_imports_and_runs() {
+    let dir = shared_dir().join("anchors/lammps/state");
+    let data = match std::fs::read_to_string(dir.join("shear_start.data")) {
+        Ok(d) => d,
+        Err(e) => {
+            eprintln!("SKIPPED: no anchor data file beside the repository ({e})");
+            return;
+        }
+    };
+    let inc = std::fs::read_to_string(dir.join("shear_state.inc")).unwrap();
+    let deck = fault_lab::sim::lammps::DeckState::parse(&inc).unwrap();
+    let (cfg, layout) = fault_lab::sim::lammps::import_data(&data, &Config::default(), Some(&deck)).unwrap();
+    let mut w = World::new(cfg, layout).unwrap();
+    assert_eq!(w.n_grains, 1100);
+    assert_eq!(w.particles.len(), 1300);
+    assert!((w.time() - 200.0).abs() < 1e-9);
+    assert!((w.bottom.face_z - deck.bottom_face_z).abs() < 1e-12);
+    assert!((w.top.face_z() - (deck.top_face_z0 + w.top.pos.z - deck.top_com_ref)).abs() < 1e-9);
+    assert!((w.drive.tether_x(200.0) - deck.tether_x).abs() < 1e-12);
+    let mu0 = w.mu_eff();
+    assert!(mu0 > 0.2 && mu0 < 0.6, "μ_eff at the start {mu0}");
+    w.step_n(500);
+    assert!(w.top.pos.iter().all(|x| x.is_finite()));
+    assert!((w.lz() - 10.2).abs() < 0.5, "Lz {}", w.lz());
+}
+
+/// Physics regression from the shipped state (300 time units): the plate is stuck most of
+/// the time, μ_eff stays in a plausible band, and the bottom plate with its back face carries
+/// the load p₀ Lx Ly = 100 within 2 % on average.
+#[test]
+fn shipped_state_sticks_and_balances_its_load() {
+    let mut w = default_world().expect("shipped state");
+    let v = w.config.drive.velocity;
+    let n_samples = 3000; // every 0.1 for 300 time units
+    let (mut stuck, mut mu_min, mut mu_max, mut load) = (0usize, f64::INFINITY, f64::NEG_INFINITY, 0.0);
+    let mut n_load = 0usize;
+    in_pool(2, || {
+        for _ in 0..n_samples {
+            for _ in 0..10 {
+                w.step_n(10);
+                load += -(w.loads.bottom_contact.z + w.loads.bottom_face);
+                n_load += 1;
+            }
+            if w.top.vel.x.abs() < 0.1 * v {
+                stuck += 1;
+            }
+            let mu = w.mu_eff();
+            mu_min = mu_min.min(mu);
+            mu_max = mu_max.max(mu);
+        }
+    });
+    let stick = stuck as f64 / n_samples as f64;
+    let mean_load = load / n_load as f64;
+    eprintln!("stick fraction {stick:.3}, μ_eff in [{mu_min:.3}, {mu_max:.3}], bottom load {mean_load:.3}");
+    assert!(stick > 0.5, "stick fraction {stick}");
+    assert!(mu_min > 0.15 && mu_max < 0.7, "μ_eff in [{mu_min}, {mu_max}]");
+    assert!((mean_load - 100.0).abs() < 2.0, "bottom load {mean_load}");
+}

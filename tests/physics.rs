@@ -1,0 +1,227 @@
+//! Physics of the engine against analytic results: binary collisions (contact time,
+//! restitution), momentum conservation, the energy budget of a conservative system, the
+//! contact history life cycle, and the top plate's response to its load.
+
+mod common;
+use common::*;
+use fault_lab::config::binary_contact;
+use fault_lab::sim::{Vec3, World};
+
+/// Overlap of spheres i and j (minimum image) [d].
+fn overlap(w: &World, i: usize, j: usize) -> f64 {
+    let p = &w.particles;
+    p.radius[i] + p.radius[j] - w.bx.min_image(p.pos[i] - p.pos[j]).norm()
+}
+
+/// Run until i and j have touched and separated again; return the contact time (crossings
+/// of δ = 0 interpolated linearly between steps) and the normal relative velocity after.
+fn collide(w: &mut World, i: usize, j: usize, n_hat: Vec3) -> (f64, f64, f64) {
+    let dt = w.dt();
+    let v_before = (w.particles.vel[i] - w.particles.vel[j]).dot(&n_hat);
+    let mut prev = overlap(w, i, j);
+    assert!(prev < 0.0);
+    let (mut t_in, mut t_out) = (None, None);
+    for _ in 0..200_000 {
+        w.step();
+        let now = overlap(w, i, j);
+        let t = w.time();
+        if t_in.is_none() && now > 0.0 {
+            t_in = Some(t - dt + dt * prev / (prev - now));
+        }
+        if t_in.is_some() && now <= 0.0 {
+            t_out = Some(t - dt + dt * prev / (prev - now));
+            // one more step so both half-kicks of the last contact step are in
+            w.step();
+            break;
+        }
+        prev = now;
+    }
+    let v_after = (w.particles.vel[i] - w.particles.vel[j]).dot(&n_hat);
+    (t_out.expect("separated") - t_in.expect("touched"), v_before, v_after)
+}
+
+fn fine_config() -> fault_lab::Config {
+    let mut c = free_config();
+    // dt = 1e-4 resolves the 0.054 contact in 540 steps; the crossings are interpolated, so
+    // the measured contact time is good to ~(dt/t_c)² and the 1 % tolerance is all model.
+    c.integration.dt = 1e-4;
+    c
+}
+
+/// Two grains head-on: t_c = π/sqrt(k_n/m_eff − γ_n²/4) ≈ 0.054 and e = exp(−γ_n t_c/2)
+/// ≈ 0.26 with m_eff = m/2 (SPEC's derived numbers), within 1 %.
+#[test]
+fn grain_grain_collision_has_specs_contact_time_and_restitution() {
+    let c = fine_config();
+    let (tc, e) = binary_contact(c.contact.kn, c.contact.gamma_n, 0.5).unwrap();
+    assert!((tc - 0.054).abs() < 0.0005 && (e - 0.26).abs() < 0.005, "SPEC numbers {tc} {e}");
+    let g = vec![
+        grain(Vec3::new(9.4, 2.5, 20.0), Vec3::new(0.5, 0.0, 0.0)),
+        grain(Vec3::new(10.6, 2.5, 20.0), Vec3::new(-0.5, 0.0, 0.0)),
+    ];
+    let mut w = world_with(c, g, 40.0);
+    let (t, vb, va) = collide(&mut w, 0, 1, Vec3::new(-1.0, 0.0, 0.0));
+    let e_meas = -va / vb;
+    assert!((t - tc).abs() < 0.01 * tc, "contact time {t} vs {tc}");
+    assert!((e_meas - e).abs() < 0.01 * e, "restitution {e_meas} vs {e}");
+    // head-on: no tangential force, no spin
+    assert!(w.particles.omega[0].norm() < 1e-14);
+}
+
+/// A grain dropped head-on onto a sphere of the fixed bottom plate: m_eff = m, so
+/// t_c ≈ 0.085, e ≈ 0.12 (SPEC), within 1 %.
+#[test]
+fn grain_fixed_plate_collision_has_specs_contact_time_and_restitution() {
+    let c = fine_config();
+    let (tc, e) = binary_contact(c.contact.kn, c.contact.gamma_n, 1.0).unwrap();
+    assert!((tc - 0.085).abs() < 0.0005 && (e - 0.12).abs() < 0.002, "SPEC numbers {tc} {e}");
+    let g = vec![grain(Vec3::new(0.5, 0.5, 1.2), Vec3::new(0.0, 0.0, -0.5))];
+    let mut w = world_with(c, g, 40.0);
+    let bottom0 = w.bottom_spheres().start;
+    let (t, vb, va) = collide(&mut w, 0, bottom0, Vec3::z());
+    assert!((t - tc).abs() < 0.01 * tc, "contact time {t} vs {tc}");
+    assert!((-va / vb - e).abs() < 0.01 * e, "restitution {} vs {e}", -va / vb);
+}
+
+/// A grain hitting the free top plate (M = 100) from below: m_eff = M m/(M + m); the
+/// relative velocity is restituted with e(m_eff) and total momentum is conserved.
+#[test]
+fn grain_top_plate_collision_uses_the_plate_mass() {
+    let c = fine_config();
+    let m_eff = 100.0 / 101.0;
+    let (tc, e) = binary_contact(c.contact.kn, c.contact.gamma_n, m_eff).unwrap();
+    let g = vec![grain(Vec3::new(0.5, 0.5, 8.8), Vec3::new(0.0, 0.0, 0.5))];
+    let mut w = world_with(c, g, 10.0);
+    let top0 = w.top_spheres().start;
+    let p0 = w.particles.vel[0].z + 100.0 * w.top.vel.z;
+    let (t, vb, va) = collide(&mut w, 0, top0, Vec3::new(0.0, 0.0, -1.0));
+    assert!((t - tc).abs() < 0.01 * tc, "contact time {t} vs {tc}");
+    assert!((-va / vb - e).abs() < 0.01 * e, "restitution {} vs {e}", -va / vb);
+    let p1 = w.particles.vel[0].z + 100.0 * w.top.vel.z;
+    assert!((p1 - p0).abs() < 1e-12, "momentum {p0} → {p1}");
+}
+
+/// Free grains in the periodic box (far from the plates), with friction, damping and
+/// rotation: pair forces are equal and opposite, so the total momentum stays at its initial
+/// value to round-off (1e-12 relative to Σ m|v|).
+#[test]
+fn momentum_is_conserved_for_free_grains() {
+    let c = free_config();
+    let g = gas(300, 12.0, 18.0, 0.5, 3);
+    let mut w = world_with(c, g, 40.0);
+    let mom = |w: &World| -> Vec3 { (0..w.n_grains).map(|i| w.particles.vel[i] * w.particles.mass[i]).sum() };
+    let scale: f64 = (0..w.n_grains).map(|i| w.particles.vel[i].norm()).sum();
+    let p0 = mom(&w);
+    let mut contact_steps = 0;
+    for _ in 0..3000 {
+        w.step();
+        contact_steps += w.loads.contacts;
+        // nobody reached a plate
+        assert!(w.loads.bottom_contact.norm() == 0.0 && w.loads.top_contact.norm() == 0.0);
+    }
+    let p1 = mom(&w);
+    // a binary collision lasts ~54 steps: demand several hundred collisions
+    assert!(contact_steps > 54 * 300, "the gas must collide ({contact_steps} contact-steps)");
+    assert!((p1 - p0).norm() < 1e-12 * scale, "Δp = {:e}", (p1 - p0).norm());
+    // and it dissipated energy (damped contacts)
+}
+
+/// A conservative fault (γ_n = γ_t = 0, μ = 0, V = 0, with the pressure and the spring on):
+/// the mechanical energy E = kinetic + contacts + back faces + spring + p Lx Ly z_top is
+/// conserved by velocity Verlet up to its O((ω₀ dt)²) error. ω₀ dt = 0.045 for grain pairs,
+/// so the energy held in contacts is wrong by ~(ω₀dt)²/4 ≈ 5e-4 of itself at any time;
+/// bound the excursion at 1e-3 of the kinetic energy scale, and demand second order:
+/// halving dt shrinks the worst excursion at least 3× (exactly 4× for a smooth potential).
+#[test]
+fn energy_of_a_conservative_fault_is_conserved_to_second_order() {
+    let excursion = |dt: f64| -> (f64, f64) {
+        let mut c = free_config();
+        c.contact.gamma_n = 0.0;
+        c.contact.gamma_t = 0.0;
+        c.contact.mu = 0.0;
+        c.drive.pressure = 0.2;
+        c.drive.spring_k = 1.0;
+        c.integration.dt = dt;
+        let g = gas(400, 1.5, 9.0, 0.3, 11);
+        let mut w = world_with(c, g, 10.5);
+        let e0 = w.mechanical_energy();
+        let k0 = w.grain_kinetic_energy();
+        let mut worst: f64 = 0.0;
+        let steps = (3.0 / dt) as u64;
+        let (mut contact_samples, mut top_touched) = (0, false);
+        for _ in 0..steps / 10 {
+            w.step_n(10);
+            worst = worst.max((w.mechanical_energy() - e0).abs());
+            contact_samples += w.loads.contacts;
+            top_touched |= w.loads.top_contact.norm() > 0.0;
+        }
+        assert!(contact_samples > 1000, "the gas must collide ({contact_samples})");
+        assert!(top_touched, "the top plate must take part");
+        (worst / k0, k0)
+    };
+    let (err1, k0) = excursion(1e-3);
+    let (err2, _) = excursion(5e-4);
+    eprintln!("energy excursion / K0: dt {err1:.3e}, dt/2 {err2:.3e} (K0 = {k0:.3})");
+    assert!(err1 < 1e-3, "relative energy excursion {err1:e} (K0 = {k0})");
+    assert!(err2 * 3.0 < err1, "not second order: {err1:e} at dt, {err2:e} at dt/2");
+}
+
+/// History life cycle in a real run: an oblique, sliding contact builds a tangential
+/// displacement; it is dropped (zero) once the grains separate, while the pair is still
+/// in the Verlet list.
+#[test]
+fn history_builds_in_contact_and_is_dropped_when_it_opens() {
+    let c = free_config();
+    // grazing impact: offset in y so the contact is oblique
+    let g = vec![
+        grain(Vec3::new(9.45, 2.3, 20.0), Vec3::new(0.3, 0.0, 0.0)),
+        grain(Vec3::new(10.55, 2.7, 20.0), Vec3::new(-0.3, 0.0, 0.0)),
+    ];
+    let mut w = world_with(c, g, 40.0);
+    let find = |w: &World| {
+        (0..w.neighbors.len()).find(|&k| w.neighbors.pair_i[k] == 0 && w.neighbors.pair_j[k] == 1)
+    };
+    let mut saw_history = false;
+    let mut dropped = false;
+    for _ in 0..2000 {
+        w.step();
+        if let Some(k) = find(&w) {
+            let touching = overlap(&w, 0, 1) > 0.0;
+            let u = w.neighbors.shear[k];
+            if touching && u.norm() > 0.0 {
+                saw_history = true;
+                // history lies in the tangent plane
+                let n = w.bx.min_image(w.particles.pos[0] - w.particles.pos[1]).normalize();
+                assert!(u.dot(&n).abs() < 1e-9 * u.norm().max(1e-300) + 1e-15);
+            }
+            if saw_history && !touching {
+                assert_eq!(u, Vec3::zeros(), "history must be dropped when the contact opens");
+                dropped = true;
+                break;
+            }
+        }
+    }
+    assert!(saw_history && dropped);
+    // the friction spun both grains the same way about z (n × F_t has equal sign)
+    assert!(w.particles.omega[0].z * w.particles.omega[1].z > 0.0);
+}
+
+/// The top plate under a load p Lx Ly resting on a layer: in mechanical equilibrium the
+/// bottom plate and its back face carry the load (2 %: residual oscillation of a damped
+/// layer after 20 time units is far below that).
+#[test]
+fn a_loaded_layer_transmits_the_load_to_the_bottom() {
+    let mut c = free_config();
+    c.drive.pressure = 1.0;
+    let g = gas(400, 1.5, 9.0, 0.0, 5);
+    let mut w = world_with(c, g, 10.5);
+    w.step_n(15_000);
+    let mut sum = 0.0;
+    let n = 5000;
+    for _ in 0..n {
+        w.step();
+        sum += -(w.loads.bottom_contact.z + w.loads.bottom_face);
+    }
+    let mean = sum / n as f64;
+    assert!((mean - 100.0).abs() < 2.0, "bottom carries {mean}, load 100");
+}
