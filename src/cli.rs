@@ -16,12 +16,15 @@ use std::time::Instant;
 #[derive(Debug, Parser)]
 #[command(name = "fault-lab", version, about, long_about = None)]
 pub struct Cli {
+    /// Without a subcommand: `serve` with its defaults (the lab on http://127.0.0.1:8080).
     #[command(subcommand)]
-    pub command: Command,
+    pub command: Option<Command>,
 }
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Serve the lab: simulation on a worker thread, REST + WebSocket API, browser UI.
+    Serve(ServeArgs),
     /// Prepare a sheared fault from a loose lattice (compress, settle, pre-shear, hand over).
     Prepare(PrepareArgs),
     /// Run the fault headless and write plate.csv, slips.csv, summary.json, final_state.
@@ -58,6 +61,30 @@ impl ConfigArgs {
     pub fn given(&self) -> bool {
         self.config.is_some() || !self.overrides.is_empty()
     }
+}
+
+#[derive(Debug, Args, Default)]
+pub struct ServeArgs {
+    /// Address to bind. Loopback by default; anything wider (e.g. 0.0.0.0) must be asked for.
+    #[arg(long, default_value = "127.0.0.1")]
+    pub host: Option<String>,
+    /// Port (0 picks a free one).
+    #[arg(long, default_value_t = 8080)]
+    pub port: u16,
+    #[command(flatten)]
+    pub start: StartArgs,
+    /// Record the session to this Rerun file (.rrd); finalised on Ctrl-C.
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+    /// Start running at once (default: paused).
+    #[arg(long)]
+    pub running: bool,
+    /// Simulation threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Directory of the UI files (default: the source tree's `static/`).
+    #[arg(long)]
+    pub static_dir: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -100,17 +127,21 @@ impl StartArgs {
                 .with_context(|| format!("cannot read {}", data.display()))?;
             let deck = match &self.lammps_state {
                 Some(p) => Some(DeckState::parse(
-                    &std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?,
+                    &std::fs::read_to_string(p)
+                        .with_context(|| format!("cannot read {}", p.display()))?,
                 )?),
                 None => None,
             };
             let (cfg, layout) = import_data(&text, &base, deck.as_ref())?;
             return Ok(World::new(cfg, layout)?);
         }
-        let mut w = match &self.state {
-            Some(p) => state_io::load(p).with_context(|| format!("cannot load state {}", p.display()))?,
-            None => crate::shipped::default_world().context("the shipped default state is unusable")?,
-        };
+        let mut w =
+            match &self.state {
+                Some(p) => state_io::load(p)
+                    .with_context(|| format!("cannot load state {}", p.display()))?,
+                None => crate::shipped::default_world()
+                    .context("the shipped default state is unusable")?,
+            };
         if self.config.given() {
             let cfg = self.config.load(w.config.clone())?;
             w.apply_config(cfg)?;
@@ -136,7 +167,9 @@ pub struct PerturbArgs {
 impl PerturbArgs {
     /// Apply to a world (if an amplitude was given).
     pub fn apply(&self, w: &mut World) -> Result<()> {
-        if self.perturb_amplitude.is_none() && (self.perturb_omega.is_some() || self.perturb_form.is_some()) {
+        if self.perturb_amplitude.is_none()
+            && (self.perturb_omega.is_some() || self.perturb_form.is_some())
+        {
             bail!("--perturb-omega/--perturb-form need --perturb-amplitude");
         }
         if let Some(a) = self.perturb_amplitude {
@@ -209,11 +242,57 @@ fn positive_time(name: &str, v: f64) -> Result<()> {
 /// Entry point of the binary.
 pub fn main() -> Result<()> {
     let cli = Cli::parse();
-    match cli.command {
+    match cli.command.unwrap_or_else(|| {
+        Command::Serve(ServeArgs {
+            port: 8080,
+            ..Default::default()
+        })
+    }) {
+        Command::Serve(a) => cmd_serve(a),
         Command::Prepare(a) => cmd_prepare(a),
         Command::Run(a) => cmd_run(a),
         Command::Bench(a) => cmd_bench(a),
     }
+}
+
+fn cmd_serve(a: ServeArgs) -> Result<()> {
+    let world = a.start.world()?;
+    let recorder = match &a.record {
+        Some(p) => Some(crate::record::Recorder::create(p)?),
+        None => None,
+    };
+    let static_dir = a
+        .static_dir
+        .clone()
+        .unwrap_or_else(crate::server::default_static_dir);
+    if !static_dir.join("index.html").is_file() {
+        bail!(
+            "no UI at {} (index.html missing); pass --static-dir",
+            static_dir.display()
+        );
+    }
+    let (handle, join) = crate::worker::spawn(
+        world,
+        crate::worker::WorkerOptions {
+            threads: a.threads,
+            start_running: a.running,
+            recorder,
+        },
+    )?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?;
+    rt.block_on(crate::server::serve(
+        handle,
+        join,
+        crate::server::ServeOptions {
+            host: a.host.unwrap_or_else(|| "127.0.0.1".into()),
+            port: a.port,
+            static_dir,
+        },
+    ))
 }
 
 fn cmd_prepare(a: PrepareArgs) -> Result<()> {
@@ -222,7 +301,8 @@ fn cmd_prepare(a: PrepareArgs) -> Result<()> {
         cfg.seed = s;
     }
     let pr = &cfg.preparation;
-    let total = ((pr.drag_time + pr.settle_time + pr.preshear_time) / cfg.integration.dt).round() as u64;
+    let total =
+        ((pr.drag_time + pr.settle_time + pr.preshear_time) / cfg.integration.dt).round() as u64;
     let bar = progress_bar(true, total, "prepare");
     let clock = Instant::now();
     let mut offset = 0u64;

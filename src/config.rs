@@ -483,8 +483,15 @@ impl Config {
         let cut = s.max_grain_diameter().max(s.plate_sphere_diameter) + i.skin;
         if s.ly < 3.0 * cut || s.lx < 3.0 * cut {
             return Err(ConfigError::new(
-                if s.ly < 3.0 * cut { "system.ly" } else { "system.lx" },
-                format!("must be at least 3 × (largest diameter + skin) = {:.3} d", 3.0 * cut),
+                if s.ly < 3.0 * cut {
+                    "system.ly"
+                } else {
+                    "system.lx"
+                },
+                format!(
+                    "must be at least 3 × (largest diameter + skin) = {:.3} d",
+                    3.0 * cut
+                ),
             ));
         }
         let p = &self.perturbation;

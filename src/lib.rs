@@ -13,9 +13,12 @@
 pub mod analysis;
 pub mod cli;
 pub mod config;
+pub mod record;
 pub mod run;
+pub mod server;
 pub mod shipped;
 pub mod sim;
+pub mod worker;
 
 pub use config::Config;
 pub use sim::World;

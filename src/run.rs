@@ -212,7 +212,10 @@ pub fn run(world: &mut World, opts: &RunOptions) -> Result<Summary> {
         done += k;
         let s = PlateSample::of(world);
         if !s.x_top.is_finite() || !s.kinetic_energy.is_finite() {
-            anyhow::bail!("the simulation diverged at t = {} (non-finite plate state)", s.t);
+            anyhow::bail!(
+                "the simulation diverged at t = {} (non-finite plate state)",
+                s.t
+            );
         }
         writeln!(plate, "{}", s.csv_row())?;
         stats.push(&s);

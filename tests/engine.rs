@@ -5,9 +5,9 @@
 mod common;
 use common::*;
 use fault_lab::config::Config;
+use fault_lab::shipped::default_world;
 use fault_lab::sim::state_io::{self, StateError};
 use fault_lab::sim::World;
-use fault_lab::shipped::default_world;
 
 fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
     rayon::ThreadPoolBuilder::new()
@@ -26,7 +26,13 @@ fn fingerprint(w: &World) -> Vec<u64> {
             v.extend(q.iter().map(|x| x.to_bits()));
         }
     }
-    v.extend(w.top.pos.iter().chain(w.top.vel.iter()).map(|x| x.to_bits()));
+    v.extend(
+        w.top
+            .pos
+            .iter()
+            .chain(w.top.vel.iter())
+            .map(|x| x.to_bits()),
+    );
     for (a, b, u) in w.neighbors.histories(p) {
         v.push(((a as u64) << 32) | b as u64);
         v.extend(u.iter().map(|x| x.to_bits()));
@@ -43,7 +49,9 @@ fn trajectory_is_bit_identical_for_1_2_4_threads() {
         let mut w = start.clone();
         in_pool(threads, || {
             // perturbed, so the top plate moves and contacts change
-            w.perturbation.set(fault_lab::config::PerturbationForm::Sin, 0.2, 30.0).unwrap();
+            w.perturbation
+                .set(fault_lab::config::PerturbationForm::Sin, 0.2, 30.0)
+                .unwrap();
             w.step_n(3000);
         });
         fingerprint(&w)
@@ -59,7 +67,9 @@ fn trajectory_is_bit_identical_for_1_2_4_threads() {
 #[test]
 fn save_restore_continue_is_bit_identical() {
     let mut a = default_world().expect("shipped state");
-    a.perturbation.set(fault_lab::config::PerturbationForm::Compressive, 0.1, 5.0).unwrap();
+    a.perturbation
+        .set(fault_lab::config::PerturbationForm::Compressive, 0.1, 5.0)
+        .unwrap();
     let mut b = a.clone();
     in_pool(2, || a.step_n(1500));
     let bytes = state_io::to_bytes(&a);
@@ -80,13 +90,18 @@ fn corrupt_states_are_refused() {
     let w = default_world().expect("shipped state");
     let good = state_io::to_bytes(&w);
     // not gzip at all
-    assert!(matches!(state_io::from_bytes(b"hello"), Err(StateError::NotAState(_))));
+    assert!(matches!(
+        state_io::from_bytes(b"hello"),
+        Err(StateError::NotAState(_))
+    ));
     // truncated gzip
     assert!(state_io::from_bytes(&good[..good.len() / 2]).is_err());
     // a flipped bit inside the payload: gzip's CRC or our checksum catches it
     let mut raw = Vec::new();
     use std::io::Read;
-    flate2::read::GzDecoder::new(&good[..]).read_to_end(&mut raw).unwrap();
+    flate2::read::GzDecoder::new(&good[..])
+        .read_to_end(&mut raw)
+        .unwrap();
     let regzip = |raw: &[u8]| {
         use std::io::Write;
         let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
@@ -106,7 +121,10 @@ fn corrupt_states_are_refused() {
     // bad magic
     let mut m = raw.clone();
     m[0] = b'X';
-    assert!(matches!(state_io::from_bytes(&regzip(&m)), Err(StateError::NotAState(_))));
+    assert!(matches!(
+        state_io::from_bytes(&regzip(&m)),
+        Err(StateError::NotAState(_))
+    ));
     assert!(state_io::from_bytes(&good).is_ok());
 }
 
@@ -158,7 +176,10 @@ fn invalid_config_values_name_their_field() {
     c.apply_override("contact.mu=0.4").unwrap();
     assert_eq!(c.contact.mu, 0.4);
     c.apply_override("perturbation.form=\"sin\"").unwrap();
-    assert_eq!(c.perturbation.form, fault_lab::config::PerturbationForm::Sin);
+    assert_eq!(
+        c.perturbation.form,
+        fault_lab::config::PerturbationForm::Sin
+    );
 }
 
 /// The reference deck's start state imports: 1100 grains, t = 200, the deck's faces and
@@ -175,7 +196,8 @@ fn lammps_start_state_imports_and_runs() {
     };
     let inc = std::fs::read_to_string(dir.join("shear_state.inc")).unwrap();
     let deck = fault_lab::sim::lammps::DeckState::parse(&inc).unwrap();
-    let (cfg, layout) = fault_lab::sim::lammps::import_data(&data, &Config::default(), Some(&deck)).unwrap();
+    let (cfg, layout) =
+        fault_lab::sim::lammps::import_data(&data, &Config::default(), Some(&deck)).unwrap();
     let mut w = World::new(cfg, layout).unwrap();
     assert_eq!(w.n_grains, 1100);
     assert_eq!(w.particles.len(), 1300);
@@ -198,7 +220,8 @@ fn shipped_state_sticks_and_balances_its_load() {
     let mut w = default_world().expect("shipped state");
     let v = w.config.drive.velocity;
     let n_samples = 3000; // every 0.1 for 300 time units
-    let (mut stuck, mut mu_min, mut mu_max, mut load) = (0usize, f64::INFINITY, f64::NEG_INFINITY, 0.0);
+    let (mut stuck, mut mu_min, mut mu_max, mut load) =
+        (0usize, f64::INFINITY, f64::NEG_INFINITY, 0.0);
     let mut n_load = 0usize;
     in_pool(2, || {
         for _ in 0..n_samples {
@@ -219,6 +242,9 @@ fn shipped_state_sticks_and_balances_its_load() {
     let mean_load = load / n_load as f64;
     eprintln!("stick fraction {stick:.3}, μ_eff in [{mu_min:.3}, {mu_max:.3}], bottom load {mean_load:.3}");
     assert!(stick > 0.5, "stick fraction {stick}");
-    assert!(mu_min > 0.15 && mu_max < 0.7, "μ_eff in [{mu_min}, {mu_max}]");
+    assert!(
+        mu_min > 0.15 && mu_max < 0.7,
+        "μ_eff in [{mu_min}, {mu_max}]"
+    );
     assert!((mean_load - 100.0).abs() < 2.0, "bottom load {mean_load}");
 }

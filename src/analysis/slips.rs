@@ -155,7 +155,12 @@ mod tests {
                 v = vpk * (std::f64::consts::PI * (t - t0) / dur).sin();
             }
             x += v * dt;
-            let f = 30.0 - if t > t0 { 2.0 * ((t - t0) / dur).min(1.0) } else { 0.0 };
+            let f = 30.0
+                - if t > t0 {
+                    2.0 * ((t - t0) / dur).min(1.0)
+                } else {
+                    0.0
+                };
             if let Some(e) = det.push(t, x, v, f, f / 100.0) {
                 events.push(e);
             }
@@ -167,7 +172,10 @@ mod tests {
         // end: v falls below V = 0.01 about 0.016 before t0 + dur
         assert!((s.t_end - (t0 + dur)).abs() < 0.05, "{s:?}");
         // size: ∫ half-sine = 2 vpk dur/π ≈ 3.183, minus the bits outside the thresholds
-        assert!((s.dx - 2.0 * vpk * dur / std::f64::consts::PI).abs() < 0.01, "{s:?}");
+        assert!(
+            (s.dx - 2.0 * vpk * dur / std::f64::consts::PI).abs() < 0.01,
+            "{s:?}"
+        );
         assert!((s.d_force - 2.0).abs() < 0.05);
         assert!((s.v_max - vpk).abs() < 1e-3);
         assert!(matches!(events[0], SlipEvent::Started { .. }));

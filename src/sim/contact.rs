@@ -155,7 +155,10 @@ mod tests {
             let ft = f.force.x;
             let elastic = -(law.kt * v * law.dt * step as f64) - m_eff * law.gamma_t * v;
             if elastic.abs() <= law.mu * fn_expected {
-                assert!((ft - elastic).abs() < 1e-9, "step {step}: {ft} vs {elastic}");
+                assert!(
+                    (ft - elastic).abs() < 1e-9,
+                    "step {step}: {ft} vs {elastic}"
+                );
             } else {
                 capped_at.get_or_insert(step);
                 assert!((ft.abs() - law.mu * fn_expected).abs() < 1e-9);

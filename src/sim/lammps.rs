@@ -67,7 +67,11 @@ struct Atom {
 /// Read a LAMMPS data file into a layout and the configuration adjusted to it (number of
 /// grains, box). `deck` supplies the back faces and tether; without it the faces are placed
 /// tangent to the outermost plate spheres and the tether at the plate (zero spring force).
-pub fn import_data(text: &str, base: &Config, deck: Option<&DeckState>) -> Result<(Config, Layout)> {
+pub fn import_data(
+    text: &str,
+    base: &Config,
+    deck: Option<&DeckState>,
+) -> Result<(Config, Layout)> {
     let mut lines = text.lines();
     let title = lines.next().unwrap_or_default();
     let step: u64 = title
@@ -90,7 +94,10 @@ pub fn import_data(text: &str, base: &Config, deck: Option<&DeckState>) -> Resul
         let w: Vec<&str> = line.split_whitespace().collect();
         if full.starts_with("Atoms") {
             if !full.contains("sphere") && full.contains('#') {
-                bail!("line {}: Atoms section must be atom_style sphere", lineno + 1);
+                bail!(
+                    "line {}: Atoms section must be atom_style sphere",
+                    lineno + 1
+                );
             }
             section = "Atoms".into();
             continue;
@@ -108,7 +115,10 @@ pub fn import_data(text: &str, base: &Config, deck: Option<&DeckState>) -> Resul
         };
         if section.is_empty() {
             if w.len() == 2 && w[1] == "atoms" {
-                n_atoms = Some(w[0].parse().with_context(|| format!("line {}", lineno + 1))?);
+                n_atoms = Some(
+                    w[0].parse()
+                        .with_context(|| format!("line {}", lineno + 1))?,
+                );
             } else if w.len() == 4 && w[2] == "xlo" {
                 xlo_hi = Some((num(w[0])?, num(w[1])?));
             } else if w.len() == 4 && w[2] == "ylo" {
@@ -129,12 +139,20 @@ pub fn import_data(text: &str, base: &Config, deck: Option<&DeckState>) -> Resul
                     (Some(x), Some(y)) => (x.1 - x.0, y.1 - y.0),
                     _ => bail!("Atoms section before the box bounds"),
                 };
-                let id: u64 = w[0].parse().with_context(|| format!("line {}: id", lineno + 1))?;
-                let kind: u32 = w[1].parse().with_context(|| format!("line {}: type", lineno + 1))?;
+                let id: u64 = w[0]
+                    .parse()
+                    .with_context(|| format!("line {}: id", lineno + 1))?;
+                let kind: u32 = w[1]
+                    .parse()
+                    .with_context(|| format!("line {}: type", lineno + 1))?;
                 let mut pos = Vec3::new(num(w[4])?, num(w[5])?, num(w[6])?);
                 if w.len() == 10 {
-                    let ix: i64 = w[7].parse().with_context(|| format!("line {}", lineno + 1))?;
-                    let iy: i64 = w[8].parse().with_context(|| format!("line {}", lineno + 1))?;
+                    let ix: i64 = w[7]
+                        .parse()
+                        .with_context(|| format!("line {}", lineno + 1))?;
+                    let iy: i64 = w[8]
+                        .parse()
+                        .with_context(|| format!("line {}", lineno + 1))?;
                     pos.x += ix as f64 * lx;
                     pos.y += iy as f64 * ly;
                 }
@@ -155,7 +173,9 @@ pub fn import_data(text: &str, base: &Config, deck: Option<&DeckState>) -> Resul
                 if w.len() != 7 {
                     bail!("line {}: a sphere Velocities row has 7 columns", lineno + 1);
                 }
-                let id: u64 = w[0].parse().with_context(|| format!("line {}: id", lineno + 1))?;
+                let id: u64 = w[0]
+                    .parse()
+                    .with_context(|| format!("line {}: id", lineno + 1))?;
                 let a = atoms
                     .get_mut(&id)
                     .ok_or_else(|| anyhow!("line {}: velocity of unknown atom {id}", lineno + 1))?;
@@ -168,7 +188,10 @@ pub fn import_data(text: &str, base: &Config, deck: Option<&DeckState>) -> Resul
     let _ = lines.next();
     let n_atoms = n_atoms.ok_or_else(|| anyhow!("data file lacks the `N atoms` line"))?;
     if atoms.len() != n_atoms {
-        bail!("data file declares {n_atoms} atoms but lists {}", atoms.len());
+        bail!(
+            "data file declares {n_atoms} atoms but lists {}",
+            atoms.len()
+        );
     }
     let (x, y) = match (xlo_hi, ylo_hi) {
         (Some(x), Some(y)) => (x, y),
@@ -211,7 +234,10 @@ pub fn import_data(text: &str, base: &Config, deck: Option<&DeckState>) -> Resul
                     top_vel += a.vel;
                 }
             }
-            k => bail!("atom {}: type {k} (types are 1 grains, 2 bottom, 3 top)", a.id),
+            k => bail!(
+                "atom {}: type {k} (types are 1 grains, 2 bottom, 3 top)",
+                a.id
+            ),
         }
     }
     if grains.is_empty() || bottom.is_empty() || top.is_empty() {
@@ -224,7 +250,11 @@ pub fn import_data(text: &str, base: &Config, deck: Option<&DeckState>) -> Resul
         cfg.system.plate_sphere_diameter = d;
     }
     if bottom.len() != top.len() {
-        bail!("bottom ({}) and top ({}) plates differ in size", bottom.len(), top.len());
+        bail!(
+            "bottom ({}) and top ({}) plates differ in size",
+            bottom.len(),
+            top.len()
+        );
     }
     let dt = cfg.integration.dt;
     let (bottom_face_z, top_face_offset, drive) = match deck {

@@ -363,7 +363,10 @@ mod tests {
             let got: Vec<(u32, u32)> = nl.pair_i.iter().cloned().zip(nl.pair_j.clone()).collect();
             assert_eq!(got, brute, "seed {seed}");
         }
-        assert!(across_edge > 10, "test must exercise the periodic edges ({across_edge})");
+        assert!(
+            across_edge > 10,
+            "test must exercise the periodic edges ({across_edge})"
+        );
     }
 
     /// A history survives a rebuild (also after the sphere wrapped around the box, which

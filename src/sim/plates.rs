@@ -130,7 +130,10 @@ impl Perturbation {
 
     /// True if any amplitude is (or is ramping) non-zero.
     pub fn is_active(&self) -> bool {
-        self.amp_sin != 0.0 || self.amp_comp != 0.0 || self.target_sin != 0.0 || self.target_comp != 0.0
+        self.amp_sin != 0.0
+            || self.amp_comp != 0.0
+            || self.target_sin != 0.0
+            || self.target_comp != 0.0
     }
 
     /// The target form and amplitude (the form with the non-zero target), if on.
@@ -145,7 +148,12 @@ impl Perturbation {
     }
 
     /// Set the target form, amplitude and frequency. Amplitude must be in [0, 0.2].
-    pub fn set(&mut self, form: PerturbationForm, amplitude: f64, omega: f64) -> Result<(), String> {
+    pub fn set(
+        &mut self,
+        form: PerturbationForm,
+        amplitude: f64,
+        omega: f64,
+    ) -> Result<(), String> {
         if !(0.0..=MAX_PERTURBATION_AMPLITUDE).contains(&amplitude) || !amplitude.is_finite() {
             return Err(format!(
                 "amplitude must be in [0, {MAX_PERTURBATION_AMPLITUDE}] (got {amplitude})"
@@ -172,8 +180,16 @@ impl Perturbation {
         self.target_sin = ts;
         self.target_comp = tc;
         let rt = self.ramp_time;
-        self.rate_sin = if rt > 0.0 { (ts - self.amp_sin).abs() / rt } else { f64::INFINITY };
-        self.rate_comp = if rt > 0.0 { (tc - self.amp_comp).abs() / rt } else { f64::INFINITY };
+        self.rate_sin = if rt > 0.0 {
+            (ts - self.amp_sin).abs() / rt
+        } else {
+            f64::INFINITY
+        };
+        self.rate_comp = if rt > 0.0 {
+            (tc - self.amp_comp).abs() / rt
+        } else {
+            f64::INFINITY
+        };
         if rt <= 0.0 {
             self.amp_sin = ts;
             self.amp_comp = tc;

@@ -138,11 +138,26 @@ pub fn prepare(
     let steps = |t: f64| (t / dt).round() as u64;
     world.set_drive_velocity(0.0);
     world.drag = pr.drag;
-    run_stage(&mut world, Stage::CompressWithDrag, steps(pr.drag_time), &mut progress);
+    run_stage(
+        &mut world,
+        Stage::CompressWithDrag,
+        steps(pr.drag_time),
+        &mut progress,
+    );
     world.drag = 0.0;
-    run_stage(&mut world, Stage::Settle, steps(pr.settle_time), &mut progress);
+    run_stage(
+        &mut world,
+        Stage::Settle,
+        steps(pr.settle_time),
+        &mut progress,
+    );
     world.hand_over_drive(pr.preshear_k, pr.preshear_velocity);
-    run_stage(&mut world, Stage::PreShear, steps(pr.preshear_time), &mut progress);
+    run_stage(
+        &mut world,
+        Stage::PreShear,
+        steps(pr.preshear_time),
+        &mut progress,
+    );
     world.hand_over_drive(config.drive.spring_k, config.drive.velocity);
     Ok(world)
 }

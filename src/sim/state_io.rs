@@ -35,7 +35,9 @@ pub const EXTENSION: &str = "flstate";
 pub enum StateError {
     #[error("not a fault-lab state file (bad magic or not gzip): {0}")]
     NotAState(String),
-    #[error("state format version {found} is not supported (this program reads version {VERSION})")]
+    #[error(
+        "state format version {found} is not supported (this program reads version {VERSION})"
+    )]
     Version { found: u32 },
     #[error("state file is truncated or corrupt: {0}")]
     Corrupt(String),
@@ -175,7 +177,9 @@ pub fn to_bytes(w: &World) -> Vec<u8> {
     o.f(w.bottom.mean_z);
     o.f(w.bottom.face_z);
     let d = &w.drive;
-    for v in [d.spring_k, d.velocity, d.anchor_x, d.anchor_t, w.pressure, w.drag] {
+    for v in [
+        d.spring_k, d.velocity, d.anchor_x, d.anchor_t, w.pressure, w.drag,
+    ] {
         o.f(v);
     }
     let pe = &w.perturbation;
@@ -253,7 +257,9 @@ pub fn from_bytes(bytes: &[u8]) -> Result<World, StateError> {
     let n = header.n_grains + header.n_bottom + header.n_top;
     let per_sphere = 4 + 1 + 8 * 4 + 8 * 15 + 8;
     if n.saturating_mul(per_sphere) > body.len() {
-        return Err(StateError::Corrupt(format!("{n} spheres do not fit in the file")));
+        return Err(StateError::Corrupt(format!(
+            "{n} spheres do not fit in the file"
+        )));
     }
     let mut p = Particles::default();
     for k in 0..n {
@@ -268,7 +274,9 @@ pub fn from_bytes(bytes: &[u8]) -> Result<World, StateError> {
             Body::Top
         };
         if body != expected {
-            return Err(StateError::Mismatch(format!("sphere {k} is {body:?}, expected {expected:?}")));
+            return Err(StateError::Mismatch(format!(
+                "sphere {k} is {body:?}, expected {expected:?}"
+            )));
         }
         p.id.push(id);
         p.body.push(body);
@@ -349,10 +357,19 @@ pub fn from_bytes(bytes: &[u8]) -> Result<World, StateError> {
             body.len() - r.at
         )));
     }
-    let finite = p.pos.iter().chain(&p.vel).chain(&p.omega).all(|v| v.iter().all(|x| x.is_finite()))
-        && [top.pos, top.vel].iter().all(|v| v.iter().all(|x| x.is_finite()));
+    let finite = p
+        .pos
+        .iter()
+        .chain(&p.vel)
+        .chain(&p.omega)
+        .all(|v| v.iter().all(|x| x.is_finite()))
+        && [top.pos, top.vel]
+            .iter()
+            .all(|v| v.iter().all(|x| x.is_finite()));
     if !finite {
-        return Err(StateError::Mismatch("non-finite positions or velocities".into()));
+        return Err(StateError::Mismatch(
+            "non-finite positions or velocities".into(),
+        ));
     }
     let cfg = header.config;
     let bx = PeriodicBox {

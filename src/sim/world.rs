@@ -140,7 +140,16 @@ impl World {
             let m = s.grain_mass * dm * dm * dm;
             let mut p = g.pos;
             let img = bx.wrap(&mut p);
-            particles.push(id, Body::Grain, 0.5 * g.diameter, m, 1.0 / m, p, g.vel, g.omega);
+            particles.push(
+                id,
+                Body::Grain,
+                0.5 * g.diameter,
+                m,
+                1.0 / m,
+                p,
+                g.vel,
+                g.omega,
+            );
             particles.image[id as usize] = img;
             id += 1;
         }
@@ -148,24 +157,52 @@ impl World {
         for b in &layout.bottom {
             let mut p = *b;
             bx.wrap(&mut p);
-            particles.push(id, Body::Bottom, plate_r, plate_m, 0.0, p, Vec3::zeros(), Vec3::zeros());
+            particles.push(
+                id,
+                Body::Bottom,
+                plate_r,
+                plate_m,
+                0.0,
+                p,
+                Vec3::zeros(),
+                Vec3::zeros(),
+            );
             id += 1;
         }
         let n_bottom = layout.bottom.len();
         if layout.top.is_empty() || layout.bottom.is_empty() {
-            return Err(ConfigError::new("system.plate_spheres", "both plates need spheres"));
+            return Err(ConfigError::new(
+                "system.plate_spheres",
+                "both plates need spheres",
+            ));
         }
         let com: Vec3 = layout.top.iter().sum::<Vec3>() / layout.top.len() as f64;
         let offsets: Vec<Vec3> = layout.top.iter().map(|p| p - com).collect();
         for o in &offsets {
             let mut p = com + o;
             bx.wrap(&mut p);
-            particles.push(id, Body::Top, plate_r, plate_m, 1.0 / top_mass, p, layout.top_vel, Vec3::zeros());
+            particles.push(
+                id,
+                Body::Top,
+                plate_r,
+                plate_m,
+                1.0 / top_mass,
+                p,
+                layout.top_vel,
+                Vec3::zeros(),
+            );
             id += 1;
         }
-        let bottom_min = layout.bottom.iter().map(|p| p.z).fold(f64::INFINITY, f64::min);
+        let bottom_min = layout
+            .bottom
+            .iter()
+            .map(|p| p.z)
+            .fold(f64::INFINITY, f64::min);
         let bottom_mean = layout.bottom.iter().map(|p| p.z).sum::<f64>() / n_bottom as f64;
-        let top_max = offsets.iter().map(|p| p.z).fold(f64::NEG_INFINITY, f64::max);
+        let top_max = offsets
+            .iter()
+            .map(|p| p.z)
+            .fold(f64::NEG_INFINITY, f64::max);
         let top = TopPlate {
             pos: com,
             vel: layout.top_vel,
@@ -207,14 +244,23 @@ impl World {
             config,
         };
         if world.config.perturbation.enabled {
-            let omega = world.config.perturbation.omega.unwrap_or_else(|| world.omega_af());
-            let (form, amp) = (world.config.perturbation.form, world.config.perturbation.amplitude);
+            let omega = world
+                .config
+                .perturbation
+                .omega
+                .unwrap_or_else(|| world.omega_af());
+            let (form, amp) = (
+                world.config.perturbation.form,
+                world.config.perturbation.amplitude,
+            );
             world
                 .perturbation
                 .set(form, amp, omega)
                 .map_err(|e| ConfigError::new("perturbation", e))?;
         }
-        world.neighbors.rebuild(&world.particles, &world.bx, world.n_grains);
+        world
+            .neighbors
+            .rebuild(&world.particles, &world.bx, world.n_grains);
         world.compute_forces();
         Ok(world)
     }
@@ -299,7 +345,15 @@ impl World {
     /// ω_AF from the current Lz [rad/time].
     pub fn omega_af(&self) -> f64 {
         let s = &self.config.system;
-        omega_af(self.law.kn, s.grain_diameter, s.grain_mass, self.n_grains, s.lx, s.ly, self.lz())
+        omega_af(
+            self.law.kn,
+            s.grain_diameter,
+            s.grain_mass,
+            self.n_grains,
+            s.lx,
+            s.ly,
+            self.lz(),
+        )
     }
 
     /// Spring force on the top plate along +x [k_m d].
@@ -345,7 +399,13 @@ impl World {
         let p = &self.particles;
         let mut e = self.grain_kinetic_energy() + self.grain_rotational_energy();
         e += 0.5 * self.top.mass * self.top.vel.norm_squared();
-        for (k, (&i, &j)) in self.neighbors.pair_i.iter().zip(&self.neighbors.pair_j).enumerate() {
+        for (k, (&i, &j)) in self
+            .neighbors
+            .pair_i
+            .iter()
+            .zip(&self.neighbors.pair_j)
+            .enumerate()
+        {
             let (i, j) = (i as usize, j as usize);
             let d = self.bx.min_image(p.pos[i] - p.pos[j]).norm();
             let overlap = p.radius[i] + p.radius[j] - d;
@@ -404,7 +464,8 @@ impl World {
         self.step += 1;
         self.perturbation.advance(dt);
         if self.neighbors.needs_rebuild(&self.particles, &self.bx) {
-            self.neighbors.rebuild(&self.particles, &self.bx, self.n_grains);
+            self.neighbors
+                .rebuild(&self.particles, &self.bx, self.n_grains);
         }
         self.compute_forces();
         {
@@ -452,7 +513,12 @@ impl World {
     }
 
     #[inline(always)]
-    fn pair_kinematics(p: &Particles, bx: &PeriodicBox, i: usize, j: usize) -> Option<(PairKinematics, f64, f64)> {
+    fn pair_kinematics(
+        p: &Particles,
+        bx: &PeriodicBox,
+        i: usize,
+        j: usize,
+    ) -> Option<(PairKinematics, f64, f64)> {
         let d = bx.min_image(p.pos[i] - p.pos[j]);
         let rsq = d.norm_squared();
         let (ri, rj) = (p.radius[i], p.radius[j]);
@@ -554,7 +620,10 @@ impl World {
                     let mut fa = Vec3::zeros();
                     let mut ta = Vec3::zeros();
                     let r = radius[s];
-                    let (a, b) = (nl.incidence_start[s] as usize, nl.incidence_start[s + 1] as usize);
+                    let (a, b) = (
+                        nl.incidence_start[s] as usize,
+                        nl.incidence_start[s + 1] as usize,
+                    );
                     for &e in &nl.incidence[a..b] {
                         let o = &outs[(e >> 1) as usize];
                         if !o.touching {

@@ -1,0 +1,129 @@
+//! The OpenAPI 3 document of the REST API, served at `/api/openapi.json`. The test suite
+//! checks that every path listed here is routed and that every routed path is listed.
+
+use serde_json::{json, Value};
+
+/// Every (method, path) of the API, as routed.
+pub const ROUTES: [(&str, &str); 16] = [
+    ("get", "/api/state"),
+    ("post", "/api/start"),
+    ("post", "/api/pause"),
+    ("post", "/api/reset"),
+    ("post", "/api/perturb"),
+    ("delete", "/api/perturb"),
+    ("get", "/api/snapshot"),
+    ("post", "/api/snapshot"),
+    ("post", "/api/spectrum"),
+    ("get", "/api/spectrum/latest"),
+    ("get", "/api/history"),
+    ("post", "/api/speed"),
+    ("get", "/api/recording"),
+    ("get", "/api/openapi.json"),
+    ("get", "/api/ws"),
+    ("get", "/"),
+];
+
+fn op(summary: &str, body: Option<Value>, ok: &str) -> Value {
+    let mut o = json!({
+        "summary": summary,
+        "responses": {
+            "200": {"description": ok},
+            "400": {"description": "bad input", "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}}
+        }
+    });
+    if let Some(b) = body {
+        o["requestBody"] = b;
+    }
+    o
+}
+
+fn json_body(schema: Value, required: bool) -> Value {
+    json!({"required": required, "content": {"application/json": {"schema": schema}}})
+}
+
+/// The document.
+pub fn document() -> Value {
+    let state = "the lab state (StateInfo: running, t, step, plate, perturbation, omega_af, last_slip, recording, config)";
+    let mut paths = serde_json::Map::new();
+    paths.insert(
+        "/api/state".into(),
+        json!({"get": op("Current state", None, state)}),
+    );
+    paths.insert(
+        "/api/start".into(),
+        json!({"post": op("Run the simulation", None, state)}),
+    );
+    paths.insert(
+        "/api/pause".into(),
+        json!({"post": op("Pause the simulation", None, state)}),
+    );
+    paths.insert(
+        "/api/reset".into(),
+        json!({"post": op(
+            "Back to the start state; with `seed` prepare a new one; with `config` change parameters",
+            Some(json_body(json!({"type": "object", "properties": {"seed": {"type": "integer"}, "config": {"type": "object"}}, "additionalProperties": false}), false)),
+            state)}),
+    );
+    paths.insert(
+        "/api/perturb".into(),
+        json!({
+            "post": op(
+                "Switch on or change the periodic pressure perturbation (ramped, phase-continuous)",
+                Some(json_body(json!({"type": "object", "required": ["amplitude"], "additionalProperties": false, "properties": {
+                    "amplitude": {"type": "number", "minimum": 0, "maximum": 0.2, "description": "relative amplitude A"},
+                    "omega": {"type": "number", "exclusiveMinimum": 0, "maximum": 100, "description": "rad per time unit; default ω_AF"},
+                    "form": {"type": "string", "enum": ["compressive", "sin"]}}}), true)),
+                state),
+            "delete": op("Switch the perturbation off (ramped)", None, state)
+        }),
+    );
+    paths.insert(
+        "/api/snapshot".into(),
+        json!({
+            "get": {"summary": "The full state as a .flstate file", "responses": {"200": {"description": "state file", "content": {"application/octet-stream": {}}}}},
+            "post": op("Restore a .flstate file (validated first; a bad file changes nothing)",
+                Some(json!({"required": true, "content": {"application/octet-stream": {}}})), state)
+        }),
+    );
+    paths.insert(
+        "/api/spectrum".into(),
+        json!({"post": {
+            "summary": "Start a replica spectrum at the current time (runs beside the simulation; result over the WebSocket and at /api/spectrum/latest)",
+            "requestBody": json_body(json!({"type": "object", "properties": {"window": {"type": "number"}, "bin_width": {"type": "number"}, "sample_dt": {"type": "number"}, "omega_max": {"type": "number"}, "pad": {"type": "integer"}, "taper": {"type": "string", "enum": ["hann", "none"]}}}), false),
+            "responses": {"202": {"description": "accepted: {id, t}"}, "400": {"description": "bad options"}, "409": {"description": "two spectra already running"}}
+        }}),
+    );
+    paths.insert(
+        "/api/spectrum/latest".into(),
+        json!({"get": {"summary": "The latest spectrum (omega, c_hat, omega_star, omega_af, bin_sum, correlation)", "responses": {"200": {"description": "spectrum"}, "404": {"description": "none yet"}}}}),
+    );
+    paths.insert(
+        "/api/history".into(),
+        json!({"get": {"summary": "Plate samples (every 0.1 time units) from index `since`", "parameters": [
+            {"name": "since", "in": "query", "schema": {"type": "integer", "minimum": 0}},
+            {"name": "max", "in": "query", "schema": {"type": "integer", "minimum": 0, "maximum": 200000}}],
+            "responses": {"200": {"description": "{from, samples}"}}}}),
+    );
+    paths.insert(
+        "/api/speed".into(),
+        json!({"post": op("Limit the simulation speed (time units per wall second) or null for as fast as possible",
+            Some(json_body(json!({"type": "object", "required": ["real_time_factor"], "properties": {"real_time_factor": {"type": ["number", "null"], "exclusiveMinimum": 0, "maximum": 10000}}}), true)), state)}),
+    );
+    paths.insert(
+        "/api/recording".into(),
+        json!({"get": {"summary": "The current Rerun recording (.rrd), flushed", "responses": {"200": {"description": "rrd file", "content": {"application/octet-stream": {}}}, "404": {"description": "not recording"}}}}),
+    );
+    paths.insert("/api/openapi.json".into(), json!({"get": {"summary": "This document", "responses": {"200": {"description": "OpenAPI 3 document"}}}}));
+    paths.insert(
+        "/api/ws".into(),
+        json!({"get": {"summary": "WebSocket: binary frames (FLF1: JSON header + Float32 positions, speeds, u8 classes), JSON events, JSON commands", "responses": {"101": {"description": "switching protocols"}}}}),
+    );
+    paths.insert("/".into(), json!({"get": {"summary": "The browser UI", "responses": {"200": {"description": "HTML"}}}}));
+    json!({
+        "openapi": "3.0.3",
+        "info": {"title": "fault-lab", "version": env!("CARGO_PKG_VERSION"),
+                 "description": "Granular fault lab. Units: m, d, sqrt(m/k_m)."},
+        "paths": paths,
+        "components": {"schemas": {"Error": {"type": "object", "required": ["error"], "properties": {"error": {"type": "string"}}}}}
+    })
+}
