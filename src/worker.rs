@@ -111,6 +111,8 @@ pub enum Command {
     History { since: usize, max: usize },
     /// Simulation speed: `None` as fast as possible, or time units per wall second.
     Speed(Option<f64>),
+    /// Fixed geometry for drawing: box, radii, bottom spheres, top-plate offsets.
+    Geometry,
     /// Flush the recording and report its path.
     FlushRecording,
     /// Stop the worker (finalises the recording).
@@ -137,6 +139,8 @@ pub enum Reply {
     },
     /// The recording file (flushed).
     Recording(Option<std::path::PathBuf>),
+    /// Geometry (JSON).
+    Geometry(serde_json::Value),
     /// Done.
     Ok,
 }
@@ -206,6 +210,8 @@ pub struct StateInfo {
     pub slip_in_progress_since: Option<f64>,
     /// Completed slips since the start.
     pub slip_count: usize,
+    /// All completed slips since the start (or the last reset/restore).
+    pub slips: Vec<Slip>,
     /// Recording path, if recording.
     pub recording: Option<String>,
     /// Speed limit [time units per second], if any.
@@ -640,6 +646,7 @@ impl Worker {
             last_slip: self.slips.slips.last().copied(),
             slip_in_progress_since: self.slips.open_since(),
             slip_count: self.slips.slips.len(),
+            slips: self.slips.slips.clone(),
             recording: self
                 .recorder
                 .as_ref()
@@ -831,6 +838,22 @@ impl Worker {
                 }
                 self.real_time_factor = rtf;
                 state(self)
+            }
+            Command::Geometry => {
+                let w = &self.world;
+                let p = &w.particles;
+                let xyz = |k: usize| [p.pos[k].x, p.pos[k].y, p.pos[k].z];
+                Ok(Reply::Geometry(serde_json::json!({
+                    "lx": w.bx.lx,
+                    "ly": w.bx.ly,
+                    "n_grains": w.n_grains,
+                    "grain_radii": &p.radius[..w.n_grains],
+                    "plate_radius": p.radius.get(w.n_grains).copied().unwrap_or(0.5),
+                    "bottom": w.bottom_spheres().map(xyz).collect::<Vec<_>>(),
+                    "top_offsets": w.top.offsets.iter().map(|o| [o.x, o.y, o.z]).collect::<Vec<_>>(),
+                    "bottom_face_z": w.bottom.face_z,
+                    "top_face_offset": w.top.face_offset,
+                })))
             }
             Command::FlushRecording => {
                 let path = match &mut self.recorder {

@@ -75,6 +75,7 @@ pub fn app(
         .route("/history", get(get_history))
         .route("/speed", post(post_speed))
         .route("/recording", get(get_recording))
+        .route("/geometry", get(get_geometry))
         .route("/openapi.json", get(get_openapi))
         .route("/ws", get(ws::upgrade))
         .fallback(api_not_found);
@@ -266,6 +267,13 @@ async fn get_recording(State(s): State<AppState>) -> Result<Response, ApiError> 
             StatusCode::NOT_FOUND,
             "not recording: start the server with --record PATH".into(),
         )),
+        other => Err(unexpected(other)),
+    }
+}
+
+async fn get_geometry(State(s): State<AppState>) -> Result<Response, ApiError> {
+    match s.worker.ask(Command::Geometry).await? {
+        Reply::Geometry(g) => Ok(Json(g).into_response()),
         other => Err(unexpected(other)),
     }
 }

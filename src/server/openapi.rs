@@ -4,7 +4,8 @@
 use serde_json::{json, Value};
 
 /// Every (method, path) of the API, as routed.
-pub const ROUTES: [(&str, &str); 16] = [
+pub const ROUTES: [(&str, &str); 17] = [
+    ("get", "/api/geometry"),
     ("get", "/api/state"),
     ("post", "/api/start"),
     ("post", "/api/pause"),
@@ -112,6 +113,10 @@ pub fn document() -> Value {
     paths.insert(
         "/api/recording".into(),
         json!({"get": {"summary": "The current Rerun recording (.rrd), flushed", "responses": {"200": {"description": "rrd file", "content": {"application/octet-stream": {}}}, "404": {"description": "not recording"}}}}),
+    );
+    paths.insert(
+        "/api/geometry".into(),
+        json!({"get": {"summary": "Fixed geometry for drawing: lx, ly, grain radii, bottom spheres, top-plate sphere offsets, back faces", "responses": {"200": {"description": "geometry"}}}}),
     );
     paths.insert("/api/openapi.json".into(), json!({"get": {"summary": "This document", "responses": {"200": {"description": "OpenAPI 3 document"}}}}));
     paths.insert(
