@@ -297,6 +297,8 @@ pub struct Frame {
     pub classes: Vec<u8>,
     /// Id of the latest spectrum.
     pub spectrum_id: u64,
+    /// Measured speed [time units per wall second].
+    pub sim_rate: f64,
 }
 
 /// Events broadcast to every listener.
@@ -621,6 +623,7 @@ impl Worker {
             speeds,
             classes: self.rattlers.iter().map(|&r| r as u8).collect(),
             spectrum_id: self.spectrum_id,
+            sim_rate: if self.running { self.sim_rate } else { 0.0 },
         }
     }
 

@@ -16,6 +16,11 @@ let latestSpectrum = null;
 let lastFrame = null;
 let geometry = null;
 let colourBy = 'class';
+// what end-to-end tests (and curious users, in the console) can read
+const lab = { samples, sigmaSeries, frames: 0, plotDraws: 0, errors: [] };
+window.faultLab = lab;
+window.addEventListener('error', (e) => lab.errors.push(String(e.message || e.type)), true);
+window.addEventListener('unhandledrejection', (e) => lab.errors.push(String(e.reason)));
 
 // ---------------------------------------------------------------- REST helpers
 async function api(method, path, body, raw) {
@@ -200,6 +205,7 @@ let plotsDirty = true;
 function drawPlots() {
   if (!plotsDirty) return;
   plotsDirty = false;
+  lab.plotDraws += 1;
   const t = samples.t;
   const tr = t.length ? niceRange(t[0], t[t.length - 1]) : [0, 1];
   plot($('plot-x'), { xs: t, ys: samples.x, color: '#1f77b4', xr: tr, marks: slipStarts });
@@ -271,6 +277,7 @@ function decodeFrame(buf) {
 
 function onFrame(f) {
   lastFrame = f;
+  lab.frames += 1;
   const h = f.header;
   addSamples(h.recent_from, h.recent);
   if (sigmaSeries.t.length === 0 || h.t > sigmaSeries.t[sigmaSeries.t.length - 1]) {
@@ -283,6 +290,7 @@ function onFrame(f) {
   $('status-mu').textContent = h.plate.mu_eff.toFixed(4);
   $('status-lz').textContent = h.plate.lz.toFixed(3);
   $('status-waf').textContent = (h.omega_af / PI).toFixed(3);
+  $('sim-rate').textContent = h.running ? h.sim_rate.toFixed(2) : '0 (paused)';
   $('status-slip').classList.toggle('hidden', !h.slipping);
   const p = h.perturbation;
   $('status-pert').classList.toggle('hidden', !p.enabled);

@@ -87,3 +87,28 @@ pub fn gas(n: usize, z0: f64, z1: f64, v: f64, seed: u64) -> Vec<GrainInit> {
 pub fn shared_dir() -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared")
 }
+
+/// Reading `.rrd` recordings back with the Rerun crate's own decoder.
+pub mod rrd {
+    use rerun::external::re_log_encoding::DecoderApp;
+    use rerun::log::{Chunk, LogMsg};
+    use std::collections::BTreeMap;
+
+    /// Rows per entity path (static and temporal rows together) of a recording.
+    pub fn entity_rows(bytes: &[u8]) -> Result<BTreeMap<String, usize>, String> {
+        let mut out = BTreeMap::new();
+        let mut msgs = 0;
+        for msg in DecoderApp::decode_lazy(std::io::BufReader::new(bytes)) {
+            let msg = msg.map_err(|e| e.to_string())?;
+            msgs += 1;
+            if let LogMsg::ArrowMsg(_, arrow) = msg {
+                let chunk = Chunk::from_arrow_msg(&arrow).map_err(|e| e.to_string())?;
+                *out.entry(chunk.entity_path().to_string()).or_insert(0) += chunk.num_rows();
+            }
+        }
+        if msgs == 0 {
+            return Err("no messages".into());
+        }
+        Ok(out)
+    }
+}
