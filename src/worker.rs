@@ -295,7 +295,7 @@ pub struct Frame {
     /// Grain classes: 0 backbone, 1 rattler.
     #[serde(skip)]
     pub classes: Vec<u8>,
-    /// Id of the latest spectrum.
+    /// Id of the latest finished spectrum (0: none yet).
     pub spectrum_id: u64,
     /// Measured speed [time units per wall second].
     pub sim_rate: f64,
@@ -416,6 +416,7 @@ struct Worker {
     real_time_factor: Option<f64>,
     sim_rate: f64,
     spectrum_id: u64,
+    spectrum_done_id: u64,
     spectra_running: usize,
     latest_spectrum: Option<Arc<Spectrum>>,
     shutdown: bool,
@@ -451,6 +452,7 @@ impl Worker {
             real_time_factor: None,
             sim_rate: 0.0,
             spectrum_id: 0,
+            spectrum_done_id: 0,
             spectra_running: 0,
             latest_spectrum: None,
             shutdown: false,
@@ -622,7 +624,7 @@ impl Worker {
             positions,
             speeds,
             classes: self.rattlers.iter().map(|&r| r as u8).collect(),
-            spectrum_id: self.spectrum_id,
+            spectrum_id: self.spectrum_done_id,
             sim_rate: if self.running { self.sim_rate } else { 0.0 },
         }
     }
@@ -819,6 +821,7 @@ impl Worker {
                     r.log_spectrum(&s, self.world.step);
                 }
                 self.latest_spectrum = Some(s.clone());
+                self.spectrum_done_id = self.spectrum_done_id.max(id);
                 let _ = self.events.send(Event::SpectrumDone { id, spectrum: s });
                 Ok(Reply::Ok)
             }

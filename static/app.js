@@ -13,11 +13,14 @@ let nextSample = 0;                                // index of the next history 
 const sigmaSeries = { t: [], s: [] };
 let slipStarts = [];
 let latestSpectrum = null;
+let shownSpectrum = 0;   // id of the spectrum drawn (the frame carries the latest finished id)
+let recording = null;    // path of the server's recording, if any
 let lastFrame = null;
 let geometry = null;
 let colourBy = 'class';
+let needsRender = true;
 // what end-to-end tests (and curious users, in the console) can read
-const lab = { samples, sigmaSeries, frames: 0, plotDraws: 0, errors: [] };
+const lab = { samples, sigmaSeries, frames: 0, plotDraws: 0, errors: [], ms: { frame: 0, plot: 0, render: 0 } };
 window.faultLab = lab;
 window.addEventListener('error', (e) => lab.errors.push(String(e.message || e.type)), true);
 window.addEventListener('unhandledrejection', (e) => lab.errors.push(String(e.reason)));
@@ -59,29 +62,64 @@ const sun = new THREE.DirectionalLight(0xffffff, 1.6);
 sun.position.set(5, -10, 20);
 scene.add(sun);
 
-const sphereGeo = new THREE.SphereGeometry(1, 14, 10);
-let grainMesh = null, bottomMesh = null, topMesh = null;
-const tmpM = new THREE.Matrix4();
+// Spheres are drawn as shaded point sprites (sphere impostors): one vertex per sphere, cheap
+// enough for laptops and projectors without a GPU.
+const sphereVS = `
+  attribute float radius;
+  attribute vec3 color;
+  uniform float scale;
+  varying vec3 vColor;
+  void main() {
+    vec4 mv = modelViewMatrix * vec4(position, 1.0);
+    gl_Position = projectionMatrix * mv;
+    gl_PointSize = max(2.0, radius * scale / -mv.z);
+    vColor = color;
+  }`;
+const sphereFS = `
+  varying vec3 vColor;
+  void main() {
+    vec2 p = gl_PointCoord * 2.0 - 1.0;
+    float r2 = dot(p, p);
+    if (r2 > 1.0) discard;
+    vec3 n = vec3(p.x, -p.y, sqrt(1.0 - r2));
+    float diff = max(dot(n, normalize(vec3(-0.4, 0.6, 0.7))), 0.0);
+    float spec = pow(max(dot(n, normalize(vec3(-0.2, 0.3, 1.0))), 0.0), 24.0);
+    gl_FragColor = vec4(vColor * (0.3 + 0.8 * diff) + 0.25 * spec, 1.0);
+  }`;
+const sphereUniforms = { scale: { value: 600 } };
+function sphereCloud(n) {
+  const g = new THREE.BufferGeometry();
+  g.setAttribute('position', new THREE.BufferAttribute(new Float32Array(3 * n), 3));
+  g.setAttribute('color', new THREE.BufferAttribute(new Float32Array(3 * n), 3));
+  g.setAttribute('radius', new THREE.BufferAttribute(new Float32Array(n), 1));
+  const m = new THREE.ShaderMaterial({ uniforms: sphereUniforms, vertexShader: sphereVS, fragmentShader: sphereFS });
+  const pts = new THREE.Points(g, m);
+  pts.frustumCulled = false;
+  return pts;
+}
+let grains = null, bottomPts = null, topPts = null;
 const tmpC = new THREE.Color();
-const BACKBONE = new THREE.Color(0x6e8cbe), RATTLER = new THREE.Color(0xf08c28);
+const BACKBONE = new THREE.Color(0x6e8cbe), RATTLER = new THREE.Color(0xf08c28), PLATE = new THREE.Color(0x9a9a9a);
 
 function buildScene(g) {
   geometry = g;
   const n = g.n_grains;
-  grainMesh = new THREE.InstancedMesh(sphereGeo, new THREE.MeshStandardMaterial({ roughness: 0.6 }), n);
-  grainMesh.instanceMatrix.setUsage(THREE.DynamicDrawUsage);
-  for (let i = 0; i < n; i++) grainMesh.setColorAt(i, BACKBONE);
-  scene.add(grainMesh);
-  const plateMat = new THREE.MeshStandardMaterial({ color: 0x9a9a9a, roughness: 0.8 });
-  bottomMesh = new THREE.InstancedMesh(sphereGeo, plateMat, g.bottom.length);
+  grains = sphereCloud(n);
+  grains.geometry.attributes.radius.array.set(g.grain_radii);
+  scene.add(grains);
+  bottomPts = sphereCloud(g.bottom.length);
   g.bottom.forEach((p, k) => {
-    tmpM.makeScale(g.plate_radius, g.plate_radius, g.plate_radius).setPosition(p[0], p[1], p[2]);
-    bottomMesh.setMatrixAt(k, tmpM);
+    bottomPts.geometry.attributes.position.array.set(p, 3 * k);
+    PLATE.toArray(bottomPts.geometry.attributes.color.array, 3 * k);
+    bottomPts.geometry.attributes.radius.array[k] = g.plate_radius;
   });
-  scene.add(bottomMesh);
-  topMesh = new THREE.InstancedMesh(sphereGeo, plateMat, g.top_offsets.length);
-  topMesh.instanceMatrix.setUsage(THREE.DynamicDrawUsage);
-  scene.add(topMesh);
+  scene.add(bottomPts);
+  topPts = sphereCloud(g.top_offsets.length);
+  g.top_offsets.forEach((_, k) => {
+    PLATE.toArray(topPts.geometry.attributes.color.array, 3 * k);
+    topPts.geometry.attributes.radius.array[k] = g.plate_radius;
+  });
+  scene.add(topPts);
   // the periodic box outline
   const box = new THREE.BoxGeometry(g.lx, g.ly, 12);
   const edges = new THREE.LineSegments(new THREE.EdgesGeometry(box), new THREE.LineBasicMaterial({ color: 0x3b4a5c }));
@@ -99,25 +137,25 @@ function speedColour(v, out) {
 }
 
 function drawFrame(f) {
-  if (!grainMesh) return;
-  const n = f.n, pos = f.positions, g = geometry;
+  if (!grains) return;
+  const n = f.n, g = geometry;
+  grains.geometry.attributes.position.array.set(f.positions);
+  const col = grains.geometry.attributes.color.array;
   for (let i = 0; i < n; i++) {
-    const r = g.grain_radii[i];
-    tmpM.makeScale(r, r, r).setPosition(pos[3 * i], pos[3 * i + 1], pos[3 * i + 2]);
-    grainMesh.setMatrixAt(i, tmpM);
-    if (colourBy === 'speed') grainMesh.setColorAt(i, speedColour(f.speeds[i], tmpC));
-    else grainMesh.setColorAt(i, f.classes[i] ? RATTLER : BACKBONE);
+    const c = colourBy === 'speed' ? speedColour(f.speeds[i], tmpC) : (f.classes[i] ? RATTLER : BACKBONE);
+    c.toArray(col, 3 * i);
   }
-  grainMesh.instanceMatrix.needsUpdate = true;
-  if (grainMesh.instanceColor) grainMesh.instanceColor.needsUpdate = true;
+  grains.geometry.attributes.position.needsUpdate = true;
+  grains.geometry.attributes.color.needsUpdate = true;
   const [cx, cy, cz] = f.header.top_plate;
+  const tp = topPts.geometry.attributes.position.array;
   g.top_offsets.forEach((o, k) => {
     let x = (cx + o[0]) % g.lx; if (x < 0) x += g.lx;
     let y = (cy + o[1]) % g.ly; if (y < 0) y += g.ly;
-    tmpM.makeScale(g.plate_radius, g.plate_radius, g.plate_radius).setPosition(x, y, cz + o[2]);
-    topMesh.setMatrixAt(k, tmpM);
+    tp[3 * k] = x; tp[3 * k + 1] = y; tp[3 * k + 2] = cz + o[2];
   });
-  topMesh.instanceMatrix.needsUpdate = true;
+  topPts.geometry.attributes.position.needsUpdate = true;
+  needsRender = true;
 }
 
 function resize() {
@@ -125,9 +163,23 @@ function resize() {
   renderer.setSize(w, h, false);
   camera.aspect = w / Math.max(h, 1);
   camera.updateProjectionMatrix();
+  // point size in pixels = radius · (viewport height) · P₁₁ / depth
+  sphereUniforms.scale.value = h * renderer.getPixelRatio() * camera.projectionMatrix.elements[5];
+  needsRender = true;
 }
 new ResizeObserver(resize).observe(view);
-function animate() { controls.update(); renderer.render(scene, camera); requestAnimationFrame(animate); }
+// render on demand (a new frame, a camera move, a resize), not every animation frame
+controls.addEventListener('change', () => { needsRender = true; });
+let lastRender = 0;
+function animate(now) {
+  controls.update();
+  // at most 20 renders per second: enough for 30 Hz data, light on laptops without a GPU
+  if (needsRender && (now === undefined || now - lastRender > 50)) {
+    needsRender = false; lastRender = now || 0;
+    const t0 = performance.now(); renderer.render(scene, camera); lab.ms.render += performance.now() - t0;
+  }
+  requestAnimationFrame(animate);
+}
 
 // ---------------------------------------------------------------- plots (plain canvas)
 function setupCanvas(c) {
@@ -231,7 +283,7 @@ function drawPlots() {
   }
   plot($('plot-sigma'), { xs: sigmaSeries.t, ys: sigmaSeries.s, color: '#e377c2', marks: slipStarts });
 }
-setInterval(drawPlots, 250);
+setInterval(() => { const t0 = performance.now(); drawPlots(); lab.ms.plot += performance.now() - t0; }, 250);
 window.addEventListener('resize', () => { plotsDirty = true; });
 
 // ---------------------------------------------------------------- data intake
@@ -299,25 +351,31 @@ function onFrame(f) {
     : (p.amplitude_now > 0 ? 'ramping off' : 'off');
   $('pert-server').dataset.amplitude = p.enabled ? p.amplitude : 0;
   $('pert-server').dataset.omega = p.omega;
-  if (latestSpectrum === null && h.spectrum_id > 0) loadSpectrum();
+  if (h.spectrum_id > shownSpectrum) { shownSpectrum = h.spectrum_id; loadSpectrum(); }
   drawFrame(f);
   plotsDirty = true;
+}
+
+function showSpectrumStatus() {
+  const s = latestSpectrum;
+  $('spectrum-status').textContent =
+    `t = ${s.t.toFixed(1)}: ω* = ${(s.omega_star / PI).toFixed(2)}π, ω_AF = ${(s.omega_af / PI).toFixed(2)}π, peak ${s.peak.toFixed(3)}, Σ = ${s.bin_sum.toFixed(3)}`;
 }
 
 async function loadSpectrum() {
   try {
     latestSpectrum = await api('GET', 'spectrum/latest');
-    const s = latestSpectrum;
-    $('spectrum-status').textContent =
-      `t = ${s.t.toFixed(1)}: ω* = ${(s.omega_star / PI).toFixed(2)}π, ω_AF = ${(s.omega_af / PI).toFixed(2)}π, peak ${s.peak.toFixed(3)}, Σ = ${s.bin_sum.toFixed(3)}`;
+    showSpectrumStatus();
     plotsDirty = true;
-  } catch (e) { /* none yet */ }
+  } catch (e) { showError(e); }
 }
 
 function onEvent(ev) {
   switch (ev.event) {
     case 'slip_start': slipStarts.push(ev.t); $('status-slips').textContent = String(slipStarts.length); break;
-    case 'spectrum_done': latestSpectrum = null; loadSpectrum(); break;
+    case 'spectrum_done':
+      if (ev.id > shownSpectrum) { shownSpectrum = ev.id; latestSpectrum = ev.spectrum; showSpectrumStatus(); plotsDirty = true; }
+      break;
     case 'error': showError(new Error(ev.message)); break;
     case 'state':
       if (ev.what === 'reset' || ev.what === 'snapshot restored') restart();
@@ -341,8 +399,10 @@ function connect() {
     if (typeof m.data === 'string') {
       try { onEvent(JSON.parse(m.data)); } catch { /* ignore */ }
     } else {
+      const t0 = performance.now();
       const f = decodeFrame(m.data);
       if (f) onFrame(f);
+      lab.ms.frame += performance.now() - t0;
     }
   };
 }
@@ -409,10 +469,9 @@ $('snapshot-upload').onchange = async (e) => {
   } catch (err) { showError(err); }
   e.target.value = '';
 };
-$('recording-download').onclick = async (e) => {
-  // check first, so a server without --record gives a message instead of a broken download
-  const r = await fetch('api/recording', { method: 'HEAD' }).catch(() => null);
-  if (r && r.status === 404) { e.preventDefault(); $('file-status').textContent = 'not recording: start the server with --record FILE.rrd'; }
+$('recording-download').onclick = (e) => {
+  // a server started without --record has no recording: say so instead of a broken download
+  if (!recording) { e.preventDefault(); $('file-status').textContent = 'not recording: start the server with --record FILE.rrd'; }
 };
 
 // ---------------------------------------------------------------- start
@@ -421,6 +480,8 @@ async function main() {
   try {
     buildScene(await api('GET', 'geometry'));
     const st = await api('GET', 'state');
+    recording = st.recording;
+    $('recording-download').title = recording ? `download ${recording}` : 'not recording (start with --record FILE.rrd)';
     $('omega').value = Math.min(4, Math.max(0.2, st.omega_af / PI)).toFixed(2);
     showSliders();
     await restart();

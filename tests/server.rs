@@ -3,87 +3,11 @@
 //! a stalled client does not hold back others or the simulation) and the Rerun recording.
 
 mod common;
+use common::lab::{wait_until, Lab};
 use fault_lab::server::protocol::decode_frame;
-use fault_lab::worker::{self, Command, WorkerHandle, WorkerOptions};
 use futures_util::{SinkExt, StreamExt};
 use serde_json::{json, Value};
 use std::time::{Duration, Instant};
-
-struct Lab {
-    base: String,
-    worker: WorkerHandle,
-    stop: tokio::sync::watch::Sender<bool>,
-    join: Option<std::thread::JoinHandle<()>>,
-    http: reqwest::Client,
-}
-
-impl Lab {
-    async fn start(record: Option<std::path::PathBuf>) -> Lab {
-        let world = fault_lab::shipped::default_world().expect("shipped state");
-        let recorder = record.map(|p| fault_lab::record::Recorder::create(&p).expect("recorder"));
-        let (worker, join) = worker::spawn(
-            world,
-            WorkerOptions {
-                threads: Some(1),
-                start_running: false,
-                recorder,
-            },
-        )
-        .expect("worker");
-        let (stop, stop_rx) = tokio::sync::watch::channel(false);
-        let app = fault_lab::server::app(worker.clone(), fault_lab::server::default_static_dir(), stop_rx);
-        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-        let addr = listener.local_addr().unwrap();
-        tokio::spawn(async move {
-            let _ = axum::serve(listener, app).await;
-        });
-        Lab {
-            base: format!("http://{addr}"),
-            worker,
-            stop,
-            join: Some(join),
-            http: reqwest::Client::new(),
-        }
-    }
-
-    async fn req(&self, method: &str, path: &str, body: Option<&str>) -> (u16, Value) {
-        let url = format!("{}{}", self.base, path);
-        let m = reqwest::Method::from_bytes(method.as_bytes()).unwrap();
-        let mut r = self.http.request(m, url);
-        if let Some(b) = body {
-            r = r.header("content-type", "application/json").body(b.to_string());
-        }
-        let resp = r.send().await.expect("request");
-        let status = resp.status().as_u16();
-        let text = resp.text().await.unwrap();
-        (status, serde_json::from_str(&text).unwrap_or(Value::String(text)))
-    }
-
-    async fn state(&self) -> Value {
-        let (s, v) = self.req("GET", "/api/state", None).await;
-        assert_eq!(s, 200);
-        v
-    }
-
-    async fn shutdown(mut self) {
-        let _ = self.stop.send(true);
-        let _ = self.worker.ask(Command::Shutdown).await;
-        if let Some(j) = self.join.take() {
-            tokio::task::spawn_blocking(move || j.join().unwrap()).await.unwrap();
-        }
-    }
-}
-
-async fn wait_until(timeout: Duration, mut f: impl AsyncFnMut() -> bool) -> bool {
-    let t0 = Instant::now();
-    while t0.elapsed() < timeout {
-        if f().await {
-            return true;
-        }
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
-    false
-}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn rest_state_machine_start_pause_reset() {
@@ -95,7 +19,13 @@ async fn rest_state_machine_start_pause_reset() {
     assert!(s["omega_af_over_pi"].as_f64().unwrap() > 1.0);
     let (st, s) = lab.req("POST", "/api/start", None).await;
     assert_eq!((st, s["running"].clone()), (200, json!(true)));
-    assert!(wait_until(Duration::from_secs(20), async || lab.state().await["t"].as_f64().unwrap() > t0 + 1.0).await);
+    assert!(
+        wait_until(Duration::from_secs(20), async || lab.state().await["t"]
+            .as_f64()
+            .unwrap()
+            > t0 + 1.0)
+        .await
+    );
     let (_, s) = lab.req("POST", "/api/pause", None).await;
     assert_eq!(s["running"], false);
     let a = lab.state().await["t"].as_f64().unwrap();
@@ -108,19 +38,36 @@ async fn rest_state_machine_start_pause_reset() {
     assert_eq!(s["t"].as_f64().unwrap(), t0);
     assert_eq!(s["running"], false);
     // perturbation on, default ω = ω_AF, off
-    let (st, s) = lab.req("POST", "/api/perturb", Some(r#"{"amplitude": 0.05, "form": "sin"}"#)).await;
+    let (st, s) = lab
+        .req(
+            "POST",
+            "/api/perturb",
+            Some(r#"{"amplitude": 0.05, "form": "sin"}"#),
+        )
+        .await;
     assert_eq!(st, 200, "{s}");
     assert_eq!(s["perturbation"]["enabled"], true);
     assert_eq!(s["perturbation"]["form"], "sin");
-    assert!((s["perturbation"]["omega"].as_f64().unwrap() - s["omega_af"].as_f64().unwrap()).abs() < 1e-9);
-    let (_, s) = lab.req("POST", "/api/perturb", Some(r#"{"amplitude": 0.1, "omega": 4.4}"#)).await;
+    assert!(
+        (s["perturbation"]["omega"].as_f64().unwrap() - s["omega_af"].as_f64().unwrap()).abs()
+            < 1e-9
+    );
+    let (_, s) = lab
+        .req(
+            "POST",
+            "/api/perturb",
+            Some(r#"{"amplitude": 0.1, "omega": 4.4}"#),
+        )
+        .await;
     assert_eq!(s["perturbation"]["amplitude"], 0.1);
     assert_eq!(s["perturbation"]["omega"], 4.4);
     assert_eq!(s["perturbation"]["form"], "compressive");
     let (_, s) = lab.req("DELETE", "/api/perturb", None).await;
     assert_eq!(s["perturbation"]["enabled"], false);
     // speed limit
-    let (st, s) = lab.req("POST", "/api/speed", Some(r#"{"real_time_factor": 5}"#)).await;
+    let (st, s) = lab
+        .req("POST", "/api/speed", Some(r#"{"real_time_factor": 5}"#))
+        .await;
     assert_eq!((st, s["real_time_factor"].clone()), (200, json!(5.0)));
     lab.shutdown().await;
 }
@@ -130,28 +77,130 @@ async fn every_bad_input_gets_a_4xx_naming_the_problem() {
     let lab = Lab::start(None).await;
     let before = lab.state().await;
     let cases: &[(&str, &str, Option<&str>, u16, &str)] = &[
-        ("POST", "/api/perturb", Some(r#"{"amplitude": 0.5}"#), 400, "amplitude"),
-        ("POST", "/api/perturb", Some(r#"{"amplitude": -0.01}"#), 400, "amplitude"),
-        ("POST", "/api/perturb", Some(r#"{"amplitude": NaN}"#), 400, "malformed JSON"),
-        ("POST", "/api/perturb", Some(r#"{"amplitude": "big"}"#), 400, "malformed JSON"),
-        ("POST", "/api/perturb", Some(r#"{"amplitude": 0.05, "omega": -1}"#), 400, "omega"),
-        ("POST", "/api/perturb", Some(r#"{"amplitude": 0.05, "omega": 1e9}"#), 400, "omega"),
-        ("POST", "/api/perturb", Some(r#"{"amplitude": 0.05, "form": "square"}"#), 400, "form"),
-        ("POST", "/api/perturb", Some(r#"{"amplitude": 0.05, "phase": 1}"#), 400, "phase"),
-        ("POST", "/api/perturb", Some(r#"{"amplitude": "#), 400, "malformed JSON"),
+        (
+            "POST",
+            "/api/perturb",
+            Some(r#"{"amplitude": 0.5}"#),
+            400,
+            "amplitude",
+        ),
+        (
+            "POST",
+            "/api/perturb",
+            Some(r#"{"amplitude": -0.01}"#),
+            400,
+            "amplitude",
+        ),
+        (
+            "POST",
+            "/api/perturb",
+            Some(r#"{"amplitude": NaN}"#),
+            400,
+            "malformed JSON",
+        ),
+        (
+            "POST",
+            "/api/perturb",
+            Some(r#"{"amplitude": "big"}"#),
+            400,
+            "malformed JSON",
+        ),
+        (
+            "POST",
+            "/api/perturb",
+            Some(r#"{"amplitude": 0.05, "omega": -1}"#),
+            400,
+            "omega",
+        ),
+        (
+            "POST",
+            "/api/perturb",
+            Some(r#"{"amplitude": 0.05, "omega": 1e9}"#),
+            400,
+            "omega",
+        ),
+        (
+            "POST",
+            "/api/perturb",
+            Some(r#"{"amplitude": 0.05, "form": "square"}"#),
+            400,
+            "form",
+        ),
+        (
+            "POST",
+            "/api/perturb",
+            Some(r#"{"amplitude": 0.05, "phase": 1}"#),
+            400,
+            "phase",
+        ),
+        (
+            "POST",
+            "/api/perturb",
+            Some(r#"{"amplitude": "#),
+            400,
+            "malformed JSON",
+        ),
         ("POST", "/api/perturb", None, 400, "malformed JSON"),
-        ("POST", "/api/speed", Some(r#"{"real_time_factor": -3}"#), 400, "real_time_factor"),
-        ("POST", "/api/speed", Some(r#"{"real_time_factor": 1e30}"#), 400, "real_time_factor"),
-        ("POST", "/api/spectrum", Some(r#"{"window": -1}"#), 400, "window"),
+        (
+            "POST",
+            "/api/speed",
+            Some(r#"{"real_time_factor": -3}"#),
+            400,
+            "real_time_factor",
+        ),
+        (
+            "POST",
+            "/api/speed",
+            Some(r#"{"real_time_factor": 1e30}"#),
+            400,
+            "real_time_factor",
+        ),
+        (
+            "POST",
+            "/api/spectrum",
+            Some(r#"{"window": -1}"#),
+            400,
+            "window",
+        ),
         ("POST", "/api/spectrum", Some(r#"{"pad": 0}"#), 400, "pad"),
-        ("POST", "/api/spectrum", Some(r#"{"windw": 40}"#), 400, "windw"),
-        ("POST", "/api/reset", Some(r#"{"config": {"integration": {"dt": 0.01}}}"#), 400, "integration.dt"),
-        ("POST", "/api/reset", Some(r#"{"config": {"contact": {"kn": -1}}}"#), 400, "contact.kn"),
-        ("POST", "/api/reset", Some(r#"{"config": {"system": {"n_grains": 50}}}"#), 400, "system"),
+        (
+            "POST",
+            "/api/spectrum",
+            Some(r#"{"windw": 40}"#),
+            400,
+            "windw",
+        ),
+        (
+            "POST",
+            "/api/reset",
+            Some(r#"{"config": {"integration": {"dt": 0.01}}}"#),
+            400,
+            "integration.dt",
+        ),
+        (
+            "POST",
+            "/api/reset",
+            Some(r#"{"config": {"contact": {"kn": -1}}}"#),
+            400,
+            "contact.kn",
+        ),
+        (
+            "POST",
+            "/api/reset",
+            Some(r#"{"config": {"system": {"n_grains": 50}}}"#),
+            400,
+            "system",
+        ),
         ("POST", "/api/reset", Some(r#"{"seeed": 3}"#), 400, "seeed"),
         ("GET", "/api/history?since=abc", None, 400, "bad query"),
         ("POST", "/api/snapshot", None, 400, "empty body"),
-        ("POST", "/api/snapshot", Some("this is not a state file"), 400, "snapshot refused"),
+        (
+            "POST",
+            "/api/snapshot",
+            Some("this is not a state file"),
+            400,
+            "snapshot refused",
+        ),
         ("GET", "/api/nope", None, 404, "no such API route"),
         ("GET", "/api/spectrum/latest", None, 404, "no spectrum"),
         ("GET", "/api/recording", None, 404, "not recording"),
@@ -160,22 +209,40 @@ async fn every_bad_input_gets_a_4xx_naming_the_problem() {
         let (st, v) = lab.req(m, path, *body).await;
         assert_eq!(st, *status, "{m} {path} {body:?}: {v}");
         let err = v["error"].as_str().unwrap_or_default();
-        assert!(err.contains(needle), "{m} {path} {body:?}: error {err:?} lacks {needle:?}");
+        assert!(
+            err.contains(needle),
+            "{m} {path} {body:?}: error {err:?} lacks {needle:?}"
+        );
     }
     // wrong methods
     let (st, _) = lab.req("PUT", "/api/state", None).await;
     assert_eq!(st, 405);
     // nothing outside static/ is served
-    for p in ["/../Cargo.toml", "/%2e%2e/Cargo.toml", "/..%2fCargo.toml", "/Cargo.toml", "/../src/main.rs"] {
+    for p in [
+        "/../Cargo.toml",
+        "/%2e%2e/Cargo.toml",
+        "/..%2fCargo.toml",
+        "/Cargo.toml",
+        "/../src/main.rs",
+    ] {
         let resp = reqwest::get(format!("{}{}", lab.base, p)).await.unwrap();
         let st = resp.status().as_u16();
         let text = resp.text().await.unwrap();
         assert!(st == 404 || st == 400, "{p} → {st}");
-        assert!(!text.contains("[package]") && !text.contains("fn main"), "{p} leaked a file");
+        assert!(
+            !text.contains("[package]") && !text.contains("fn main"),
+            "{p} leaked a file"
+        );
     }
     // a body over the limit
     let big = vec![b'x'; fault_lab::server::BODY_LIMIT + 1];
-    let resp = lab.http.post(format!("{}/api/snapshot", lab.base)).body(big).send().await.unwrap();
+    let resp = lab
+        .http
+        .post(format!("{}/api/snapshot", lab.base))
+        .body(big)
+        .send()
+        .await
+        .unwrap();
     assert_eq!(resp.status().as_u16(), 413);
     // and none of it changed the state
     let after = lab.state().await;
@@ -189,14 +256,27 @@ async fn every_bad_input_gets_a_4xx_naming_the_problem() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn snapshot_round_trip_and_spectrum() {
     let lab = Lab::start(None).await;
-    let snap = lab.http.get(format!("{}/api/snapshot", lab.base)).send().await.unwrap();
+    let snap = lab
+        .http
+        .get(format!("{}/api/snapshot", lab.base))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(snap.status().as_u16(), 200);
     let bytes = snap.bytes().await.unwrap().to_vec();
     let t_snap = lab.state().await["t"].as_f64().unwrap();
     lab.req("POST", "/api/start", None).await;
-    assert!(wait_until(Duration::from_secs(20), async || lab.state().await["t"].as_f64().unwrap() > t_snap + 0.5).await);
+    assert!(
+        wait_until(Duration::from_secs(20), async || lab.state().await["t"]
+            .as_f64()
+            .unwrap()
+            > t_snap + 0.5)
+        .await
+    );
     // a replica spectrum beside the running simulation
-    let (st, v) = lab.req("POST", "/api/spectrum", Some(r#"{"window": 2.0}"#)).await;
+    let (st, v) = lab
+        .req("POST", "/api/spectrum", Some(r#"{"window": 2.0}"#))
+        .await;
     assert_eq!(st, 202, "{v}");
     let t_spec = v["t"].as_f64().unwrap();
     let t_running = lab.state().await["t"].as_f64().unwrap();
@@ -217,17 +297,37 @@ async fn snapshot_round_trip_and_spectrum() {
     assert!(lab.state().await["t"].as_f64().unwrap() > t_running);
     lab.req("POST", "/api/pause", None).await;
     // restore: back to the snapshot's time, and the state serialises to the same bytes
-    let resp = lab.http.post(format!("{}/api/snapshot", lab.base)).body(bytes.clone()).send().await.unwrap();
+    let resp = lab
+        .http
+        .post(format!("{}/api/snapshot", lab.base))
+        .body(bytes.clone())
+        .send()
+        .await
+        .unwrap();
     assert_eq!(resp.status().as_u16(), 200);
     let s = lab.state().await;
     assert_eq!(s["t"].as_f64().unwrap(), t_snap);
-    let again = lab.http.get(format!("{}/api/snapshot", lab.base)).send().await.unwrap().bytes().await.unwrap();
+    let again = lab
+        .http
+        .get(format!("{}/api/snapshot", lab.base))
+        .send()
+        .await
+        .unwrap()
+        .bytes()
+        .await
+        .unwrap();
     assert_eq!(again.to_vec(), bytes);
     // a corrupted copy is refused and changes nothing
     let mut bad = bytes.clone();
     let k = bad.len() / 2;
     bad[k] ^= 0xff;
-    let resp = lab.http.post(format!("{}/api/snapshot", lab.base)).body(bad).send().await.unwrap();
+    let resp = lab
+        .http
+        .post(format!("{}/api/snapshot", lab.base))
+        .body(bad)
+        .send()
+        .await
+        .unwrap();
     assert_eq!(resp.status().as_u16(), 400);
     assert_eq!(lab.state().await["t"].as_f64().unwrap(), t_snap);
     lab.shutdown().await;
@@ -247,8 +347,10 @@ async fn openapi_document_matches_the_routes() {
         }
     }
     listed.sort();
-    let mut routed: Vec<(String, String)> =
-        fault_lab::server::openapi::ROUTES.iter().map(|(m, p)| (m.to_string(), p.to_string())).collect();
+    let mut routed: Vec<(String, String)> = fault_lab::server::openapi::ROUTES
+        .iter()
+        .map(|(m, p)| (m.to_string(), p.to_string()))
+        .collect();
     routed.sort();
     assert_eq!(listed, routed);
     // every listed route is really routed: neither 404 nor 405 (a body-less call may be 4xx)
@@ -256,18 +358,34 @@ async fn openapi_document_matches_the_routes() {
         if p == "/api/reset" || p == "/api/snapshot" && m == "post" {
             continue; // destructive or needs a body; covered by the other tests
         }
-        let (st, v) = lab.req(&m.to_uppercase(), p, if m == "post" { Some("{}") } else { None }).await;
+        let (st, v) = lab
+            .req(
+                &m.to_uppercase(),
+                p,
+                if m == "post" { Some("{}") } else { None },
+            )
+            .await;
         assert!(st != 405, "{m} {p}: {st} {v}");
-        assert!(st != 404 || v["error"].as_str().is_some_and(|e| !e.contains("no such API route")), "{m} {p}: {v}");
+        assert!(
+            st != 404
+                || v["error"]
+                    .as_str()
+                    .is_some_and(|e| !e.contains("no such API route")),
+            "{m} {p}: {v}"
+        );
     }
     lab.shutdown().await;
 }
 
-type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+type Ws =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
 async fn ws_connect(lab: &Lab) -> Ws {
     let url = format!("{}/api/ws", lab.base.replace("http://", "ws://"));
-    tokio_tungstenite::connect_async(url).await.expect("ws connect").0
+    tokio_tungstenite::connect_async(url)
+        .await
+        .expect("ws connect")
+        .0
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -278,14 +396,26 @@ async fn websocket_frames_commands_and_a_stalled_client() {
     // a client that connects and never reads
     let _stalled = ws_connect(&lab).await;
     // commands over the socket
-    a.send(Message::text(r#"{"id": 7, "cmd": "start"}"#)).await.unwrap();
-    a.send(Message::text(r#"{"id": 8, "cmd": "perturb", "amplitude": 0.03}"#)).await.unwrap();
-    a.send(Message::text(r#"{"id": 9, "cmd": "perturb", "amplitude": 3}"#)).await.unwrap();
+    a.send(Message::text(r#"{"id": 7, "cmd": "start"}"#))
+        .await
+        .unwrap();
+    a.send(Message::text(
+        r#"{"id": 8, "cmd": "perturb", "amplitude": 0.03}"#,
+    ))
+    .await
+    .unwrap();
+    a.send(Message::text(
+        r#"{"id": 9, "cmd": "perturb", "amplitude": 3}"#,
+    ))
+    .await
+    .unwrap();
     a.send(Message::text(r#"{"cmd": "jump"}"#)).await.unwrap();
     let (mut frames, mut replies, mut first_t, mut last_t) = (0, Vec::new(), None, 0.0);
     let t0 = Instant::now();
     while t0.elapsed() < Duration::from_secs(6) {
-        let Ok(Some(Ok(msg))) = tokio::time::timeout(Duration::from_secs(2), a.next()).await else { break };
+        let Ok(Some(Ok(msg))) = tokio::time::timeout(Duration::from_secs(2), a.next()).await else {
+            break;
+        };
         match msg {
             Message::Binary(b) => {
                 let f = decode_frame(&b).expect("frame parses");
@@ -293,7 +423,9 @@ async fn websocket_frames_commands_and_a_stalled_client() {
                 assert!(f.positions.iter().all(|x| x.is_finite()));
                 assert_eq!(f.classes.len(), 1100);
                 assert!(f.header["plate"]["mu_eff"].as_f64().is_some());
-                assert!(f.header["angles"]["p_theta"].as_array().is_some_and(|p| p.len() == 18));
+                assert!(f.header["angles"]["p_theta"]
+                    .as_array()
+                    .is_some_and(|p| p.len() == 18));
                 let t = f.header["t"].as_f64().unwrap();
                 first_t.get_or_insert(t);
                 last_t = t;
@@ -308,16 +440,30 @@ async fn websocket_frames_commands_and_a_stalled_client() {
             _ => {}
         }
     }
-    let by_id = |id: u64| replies.iter().find(|r| r["reply_to"] == id).cloned().unwrap_or(Value::Null);
+    let by_id = |id: u64| {
+        replies
+            .iter()
+            .find(|r| r["reply_to"] == id)
+            .cloned()
+            .unwrap_or(Value::Null)
+    };
     assert_eq!(by_id(7)["ok"], true);
     assert_eq!(by_id(8)["ok"], true);
     assert_eq!(by_id(8)["state"]["perturbation"]["amplitude"], 0.03);
     assert_eq!(by_id(9)["ok"], false);
     assert!(by_id(9)["error"].as_str().unwrap().contains("amplitude"));
-    assert!(replies.iter().any(|r| r["reply_to"].is_null() && r["ok"] == false), "{replies:?}");
+    assert!(
+        replies
+            .iter()
+            .any(|r| r["reply_to"].is_null() && r["ok"] == false),
+        "{replies:?}"
+    );
     // frames kept coming at a decent rate despite the stalled client (limit 30/s)
     assert!(frames > 40, "only {frames} frames in 6 s");
-    assert!(last_t > first_t.unwrap() + 1.0, "the simulation did not advance: {first_t:?} → {last_t}");
+    assert!(
+        last_t > first_t.unwrap() + 1.0,
+        "the simulation did not advance: {first_t:?} → {last_t}"
+    );
     lab.shutdown().await;
 }
 
@@ -326,13 +472,34 @@ async fn recording_is_valid_while_running_and_complete_after_shutdown() {
     let dir = std::env::temp_dir().join(format!("fault-lab-rec-{}", std::process::id()));
     let path = dir.join("session.rrd");
     let lab = Lab::start(Some(path.clone())).await;
-    lab.req("POST", "/api/perturb", Some(r#"{"amplitude": 0.05}"#)).await;
+    lab.req("POST", "/api/perturb", Some(r#"{"amplitude": 0.05}"#))
+        .await;
     lab.req("POST", "/api/start", None).await;
-    assert!(wait_until(Duration::from_secs(30), async || lab.state().await["t"].as_f64().unwrap() > 203.0).await);
-    let (st, _) = lab.req("POST", "/api/spectrum", Some(r#"{"window": 1.0}"#)).await;
+    assert!(
+        wait_until(Duration::from_secs(30), async || lab.state().await["t"]
+            .as_f64()
+            .unwrap()
+            > 203.0)
+        .await
+    );
+    let (st, _) = lab
+        .req("POST", "/api/spectrum", Some(r#"{"window": 1.0}"#))
+        .await;
     assert_eq!(st, 202);
-    assert!(wait_until(Duration::from_secs(60), async || lab.req("GET", "/api/spectrum/latest", None).await.0 == 200).await);
-    let live = lab.http.get(format!("{}/api/recording", lab.base)).send().await.unwrap();
+    assert!(
+        wait_until(Duration::from_secs(60), async || lab
+            .req("GET", "/api/spectrum/latest", None)
+            .await
+            .0
+            == 200)
+        .await
+    );
+    let live = lab
+        .http
+        .get(format!("{}/api/recording", lab.base))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(live.status().as_u16(), 200);
     let live = live.bytes().await.unwrap();
     assert!(live.len() > 1000);
@@ -346,12 +513,33 @@ async fn recording_is_valid_while_running_and_complete_after_shutdown() {
     eprintln!("entities and rows: {counts:?}");
     // one Scalars row per 0.1 time units of simulated time (±2 for the chunk edges)
     let samples = ((t_end - 200.0) / 0.1).round() as i64;
-    for e in ["/plate/x", "/plate/z", "/plate/lz", "/spring/force", "/friction/mu_eff", "/perturbation/pressure"] {
+    for e in [
+        "/plate/x",
+        "/plate/z",
+        "/plate/lz",
+        "/spring/force",
+        "/friction/mu_eff",
+        "/perturbation/pressure",
+    ] {
         let rows = *counts.get(e).unwrap_or(&0) as i64;
-        assert!((rows - samples - 1).abs() <= 2, "{e}: {rows} rows for {samples} samples (+1 static style)");
+        assert!(
+            (rows - samples - 1).abs() <= 2,
+            "{e}: {rows} rows for {samples} samples (+1 static style)"
+        );
     }
-    for e in ["/grains", "/plates/bottom", "/plates/top", "/trajectories", "/spectrum/c_hat", "/spectrum/omega_star", "/events"] {
-        assert!(counts.get(e).copied().unwrap_or(0) > 0, "{e} missing: {counts:?}");
+    for e in [
+        "/grains",
+        "/plates/bottom",
+        "/plates/top",
+        "/trajectories",
+        "/spectrum/c_hat",
+        "/spectrum/omega_star",
+        "/events",
+    ] {
+        assert!(
+            counts.get(e).copied().unwrap_or(0) > 0,
+            "{e} missing: {counts:?}"
+        );
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

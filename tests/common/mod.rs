@@ -1,6 +1,8 @@
 //! Helpers shared by the integration tests: small hand-built worlds.
 #![allow(dead_code)]
 
+pub mod lab;
+
 use fault_lab::config::Config;
 use fault_lab::sim::{GrainInit, Layout, Vec3, World};
 

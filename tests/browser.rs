@@ -1,0 +1,320 @@
+//! End-to-end in a real headless Chromium (Debian `chromium` + `chromium-driver`), driven over
+//! the W3C WebDriver protocol: load the page, press start, change amplitude and ω, see the
+//! server's perturbation state follow and the plots move, no console errors, a screenshot.
+//!
+//! Without Chromium the test says so loudly and is skipped; with `CI` set it fails instead.
+
+mod common;
+use common::lab::{wait_until, Lab};
+use serde_json::{json, Value};
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+const CHROMIUM: &str = "/usr/bin/chromium";
+const DRIVER: &str = "/usr/bin/chromedriver";
+const ELEMENT: &str = "element-6066-11e4-a52e-4f735466cecf";
+
+struct Driver {
+    child: Child,
+    profile: std::path::PathBuf,
+    base: String,
+    session: String,
+    http: reqwest::Client,
+}
+
+impl Drop for Driver {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        // the browser outlives its driver when a session is not closed (a failed assertion)
+        let _ = Command::new("pkill")
+            .arg("-f")
+            .arg(self.profile.display().to_string())
+            .status();
+        let _ = std::fs::remove_dir_all(&self.profile);
+    }
+}
+
+impl Driver {
+    async fn start() -> Driver {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let child = Command::new(DRIVER)
+            .arg(format!("--port={port}"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("chromedriver starts");
+        let base = format!("http://127.0.0.1:{port}");
+        let http = reqwest::Client::new();
+        let profile = std::env::temp_dir().join(format!("fault-lab-chrome-{}", std::process::id()));
+        let mut d = Driver {
+            child,
+            profile: profile.clone(),
+            base,
+            session: String::new(),
+            http,
+        };
+        let ready = wait_until(Duration::from_secs(20), async || {
+            d.http
+                .get(format!("{}/status", d.base))
+                .send()
+                .await
+                .is_ok_and(|r| r.status().is_success())
+        })
+        .await;
+        assert!(ready, "chromedriver did not come up");
+        let caps = json!({"capabilities": {"alwaysMatch": {
+            "browserName": "chrome",
+            "goog:chromeOptions": {
+                "binary": CHROMIUM,
+                "args": ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                         "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                         "--disable-dev-shm-usage", "--window-size=1366,768",
+                         format!("--user-data-dir={}", profile.display())]
+            },
+            "goog:loggingPrefs": {"browser": "ALL"}
+        }}});
+        let v = d.call("POST", "/session", Some(caps)).await;
+        d.session = v["sessionId"].as_str().expect("session id").to_string();
+        d
+    }
+
+    async fn call(&self, method: &str, path: &str, body: Option<Value>) -> Value {
+        let url = if path == "/session" {
+            format!("{}{}", self.base, path)
+        } else {
+            format!("{}/session/{}{}", self.base, self.session, path)
+        };
+        let m = reqwest::Method::from_bytes(method.as_bytes()).unwrap();
+        let mut r = self.http.request(m, url);
+        if let Some(b) = body {
+            r = r.json(&b);
+        }
+        let v: Value = r
+            .send()
+            .await
+            .expect("webdriver")
+            .json()
+            .await
+            .expect("webdriver json");
+        v["value"].clone()
+    }
+
+    async fn js(&self, script: &str) -> Value {
+        self.call(
+            "POST",
+            "/execute/sync",
+            Some(json!({"script": script, "args": []})),
+        )
+        .await
+    }
+
+    async fn click(&self, css: &str) {
+        let e = self
+            .call(
+                "POST",
+                "/element",
+                Some(json!({"using": "css selector", "value": css})),
+            )
+            .await;
+        let id = e[ELEMENT]
+            .as_str()
+            .unwrap_or_else(|| panic!("no element {css}: {e}"))
+            .to_string();
+        self.call("POST", &format!("/element/{id}/click"), Some(json!({})))
+            .await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_page_drives_the_lab() {
+    if !std::path::Path::new(CHROMIUM).exists() || !std::path::Path::new(DRIVER).exists() {
+        let msg = "!!! BROWSER TEST SKIPPED: /usr/bin/chromium or /usr/bin/chromedriver missing \
+                   (apt-get install chromium chromium-driver) !!!";
+        eprintln!("{msg}");
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "{msg} — in CI it must run"
+        );
+        return;
+    }
+    let lab = Lab::start(None).await;
+    let d = Driver::start().await;
+    d.call(
+        "POST",
+        "/url",
+        Some(json!({"url": format!("{}/", lab.base)})),
+    )
+    .await;
+    assert!(
+        wait_until(Duration::from_secs(30), async || d
+            .js("return !!(window.faultLab && window.faultLab.frames > 0)")
+            .await
+            == json!(true))
+        .await,
+        "the page never received a frame"
+    );
+    let title = d.call("GET", "/title", None).await;
+    assert!(title.as_str().unwrap_or("").contains("fault-lab"));
+
+    // keep the simulation from starving the browser of the machine's two cores
+    lab.req("POST", "/api/speed", Some(r#"{"real_time_factor": 20}"#))
+        .await;
+    // start
+    d.click("#start").await;
+    assert!(
+        wait_until(Duration::from_secs(10), async || lab.state().await
+            ["running"]
+            == json!(true))
+        .await
+    );
+    let n0 = d
+        .js("return window.faultLab.samples.t.length")
+        .await
+        .as_u64()
+        .unwrap();
+    let draws0 = d
+        .js("return window.faultLab.plotDraws")
+        .await
+        .as_u64()
+        .unwrap();
+
+    // perturbation on, amplitude 10 %, ω = 2.5π: the server follows
+    d.click("#perturb-on").await;
+    d.js("const a = document.getElementById('amp'); a.value = 10; a.dispatchEvent(new Event('input'));
+          const w = document.getElementById('omega'); w.value = 2.5; w.dispatchEvent(new Event('input'));")
+        .await;
+    let pi = std::f64::consts::PI;
+    let followed = wait_until(Duration::from_secs(10), async || {
+        let p = &lab.state().await["perturbation"];
+        p["enabled"] == json!(true)
+            && (p["amplitude"].as_f64().unwrap_or(0.0) - 0.10).abs() < 1e-9
+            && (p["omega"].as_f64().unwrap_or(0.0) - 2.5 * pi).abs() < 1e-9
+    })
+    .await;
+    assert!(
+        followed,
+        "server perturbation: {}",
+        lab.state().await["perturbation"]
+    );
+    // "set ω to ω_AF": the slider jumps to the page's ω_AF (2 decimals, in π) and the server follows
+    let page_waf: f64 = d
+        .js("return document.getElementById('status-waf').textContent")
+        .await
+        .as_str()
+        .unwrap()
+        .parse()
+        .unwrap();
+    d.click("#omega-af").await;
+    let slider: f64 = d
+        .js("return document.getElementById('omega').value")
+        .await
+        .as_str()
+        .unwrap()
+        .parse()
+        .unwrap();
+    // ω_AF moves with Lz between two frames: 0.01π covers that and the rounding
+    assert!(
+        (slider - page_waf).abs() < 0.01,
+        "slider {slider} vs page ω_AF {page_waf}π"
+    );
+    let followed = wait_until(Duration::from_secs(10), async || {
+        let w = lab.state().await["perturbation"]["omega"].as_f64().unwrap();
+        (w - slider * pi).abs() < 1e-9
+    })
+    .await;
+    assert!(
+        followed,
+        "ω did not follow the slider: {}",
+        lab.state().await["perturbation"]
+    );
+    let waf_now = lab.state().await["omega_af"].as_f64().unwrap();
+    assert!(
+        (slider * pi - waf_now).abs() < 0.05 * pi,
+        "set to {slider}π, ω_AF now {}π",
+        waf_now / pi
+    );
+    // the page shows the server's state
+    assert!(
+        wait_until(Duration::from_secs(10), async || d
+            .js("return document.getElementById('pert-server').textContent")
+            .await
+            .as_str()
+            .is_some_and(|t| t.contains("A = 10.0")))
+        .await
+    );
+
+    // the plots move: more samples, more redraws
+    assert!(
+        wait_until(Duration::from_secs(20), async || {
+            let n = d
+                .js("return window.faultLab.samples.t.length")
+                .await
+                .as_u64()
+                .unwrap();
+            let draws = d
+                .js("return window.faultLab.plotDraws")
+                .await
+                .as_u64()
+                .unwrap();
+            n > n0 + 20 && draws > draws0 + 3
+        })
+        .await,
+        "plots did not move"
+    );
+    // a spectrum from the button arrives and is drawn
+    d.click("#spectrum-now").await;
+    assert!(
+        wait_until(Duration::from_secs(90), async || lab
+            .req("GET", "/api/spectrum/latest", None)
+            .await
+            .0
+            == 200)
+        .await
+    );
+    assert!(
+        wait_until(Duration::from_secs(10), async || d
+            .js("return document.getElementById('spectrum-status').textContent")
+            .await
+            .as_str()
+            .is_some_and(|t| t.contains("ω*")))
+        .await
+    );
+
+    // the recording link explains itself on a server without --record (no failed request)
+    d.click("#recording-download").await;
+    assert!(d
+        .js("return document.getElementById('file-status').textContent")
+        .await
+        .as_str()
+        .is_some_and(|t| t.contains("not recording")));
+
+    // screenshot
+    let png = d.call("GET", "/screenshot", None).await;
+    use base64::Engine;
+    let bytes = base64::engine::general_purpose::STANDARD
+        .decode(png.as_str().unwrap())
+        .unwrap();
+    let out = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("ui-e2e.png");
+    std::fs::write(&out, &bytes).unwrap();
+    eprintln!("screenshot: {}", out.display());
+    assert!(bytes.len() > 10_000 && bytes.starts_with(b"\x89PNG"));
+
+    // no console errors, no page errors
+    let errors = d.js("return window.faultLab.errors").await;
+    assert_eq!(errors, json!([]), "page errors: {errors}");
+    let logs = d
+        .call("POST", "/se/log", Some(json!({"type": "browser"})))
+        .await;
+    let severe: Vec<&Value> = logs
+        .as_array()
+        .map(|a| a.iter().filter(|e| e["level"] == "SEVERE").collect())
+        .unwrap_or_default();
+    assert!(severe.is_empty(), "console errors: {severe:?}");
+    d.call("DELETE", "", None).await;
+    lab.shutdown().await;
+}

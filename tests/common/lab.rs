@@ -1,0 +1,92 @@
+//! An in-process lab server on a free loopback port, for the server and browser tests.
+
+use fault_lab::worker::{self, Command, WorkerHandle, WorkerOptions};
+use serde_json::Value;
+use std::time::{Duration, Instant};
+
+pub struct Lab {
+    pub base: String,
+    pub worker: WorkerHandle,
+    stop: tokio::sync::watch::Sender<bool>,
+    join: Option<std::thread::JoinHandle<()>>,
+    pub http: reqwest::Client,
+}
+
+impl Lab {
+    pub async fn start(record: Option<std::path::PathBuf>) -> Lab {
+        let world = fault_lab::shipped::default_world().expect("shipped state");
+        let recorder = record.map(|p| fault_lab::record::Recorder::create(&p).expect("recorder"));
+        let (worker, join) = worker::spawn(
+            world,
+            WorkerOptions {
+                threads: Some(1),
+                start_running: false,
+                recorder,
+            },
+        )
+        .expect("worker");
+        let (stop, stop_rx) = tokio::sync::watch::channel(false);
+        let app = fault_lab::server::app(
+            worker.clone(),
+            fault_lab::server::default_static_dir(),
+            stop_rx,
+        );
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        tokio::spawn(async move {
+            let _ = axum::serve(listener, app).await;
+        });
+        Lab {
+            base: format!("http://{addr}"),
+            worker,
+            stop,
+            join: Some(join),
+            http: reqwest::Client::new(),
+        }
+    }
+
+    pub async fn req(&self, method: &str, path: &str, body: Option<&str>) -> (u16, Value) {
+        let url = format!("{}{}", self.base, path);
+        let m = reqwest::Method::from_bytes(method.as_bytes()).unwrap();
+        let mut r = self.http.request(m, url);
+        if let Some(b) = body {
+            r = r
+                .header("content-type", "application/json")
+                .body(b.to_string());
+        }
+        let resp = r.send().await.expect("request");
+        let status = resp.status().as_u16();
+        let text = resp.text().await.unwrap();
+        (
+            status,
+            serde_json::from_str(&text).unwrap_or(Value::String(text)),
+        )
+    }
+
+    pub async fn state(&self) -> Value {
+        let (s, v) = self.req("GET", "/api/state", None).await;
+        assert_eq!(s, 200);
+        v
+    }
+
+    pub async fn shutdown(mut self) {
+        let _ = self.stop.send(true);
+        let _ = self.worker.ask(Command::Shutdown).await;
+        if let Some(j) = self.join.take() {
+            tokio::task::spawn_blocking(move || j.join().unwrap())
+                .await
+                .unwrap();
+        }
+    }
+}
+
+pub async fn wait_until(timeout: Duration, mut f: impl AsyncFnMut() -> bool) -> bool {
+    let t0 = Instant::now();
+    while t0.elapsed() < timeout {
+        if f().await {
+            return true;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    false
+}
