@@ -282,6 +282,29 @@ async fn get_openapi() -> Json<serde_json::Value> {
     Json(openapi::document())
 }
 
+/// Ctrl-C (SIGINT) or SIGTERM.
+async fn shutdown_signal() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{signal, SignalKind};
+        match signal(SignalKind::terminate()) {
+            Ok(mut term) => {
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => {},
+                    _ = term.recv() => {},
+                }
+            }
+            Err(_) => {
+                let _ = tokio::signal::ctrl_c().await;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = tokio::signal::ctrl_c().await;
+    }
+}
+
 /// Options of [`serve`].
 pub struct ServeOptions {
     /// Address to bind (loopback unless told otherwise).
@@ -308,7 +331,7 @@ pub async fn serve(
     let router = app(worker.clone(), opts.static_dir, stop_rx);
     axum::serve(listener, router)
         .with_graceful_shutdown(async move {
-            let _ = tokio::signal::ctrl_c().await;
+            shutdown_signal().await;
             eprintln!("shutting down…");
             let _ = stop_tx.send(true);
         })
