@@ -31,6 +31,13 @@ pub enum Command {
     Run(RunArgs),
     /// Measure the speed of the default system (particle-steps per second).
     Bench(BenchArgs),
+    /// Replica spectra Ĉ(t, ω) along a run (replicas beside the main run, which they never touch).
+    Spectrum(SpectrumArgs),
+    /// Grain-level measurements on a recorded window.
+    #[command(subcommand)]
+    Analyze(AnalyzeCommand),
+    /// The paper's protocol end to end: data, PNG figures and report.md.
+    Reproduce(ReproduceArgs),
 }
 
 /// Configuration options shared by the subcommands.
@@ -219,6 +226,68 @@ pub struct BenchArgs {
     pub state: Option<PathBuf>,
 }
 
+#[derive(Debug, Args)]
+pub struct SpectrumArgs {
+    #[command(flatten)]
+    pub start: StartArgs,
+    /// Replica start times, comma separated [time units].
+    #[arg(long, value_delimiter = ',', conflicts_with_all = ["every", "until"])]
+    pub times: Option<Vec<f64>>,
+    /// Interval between replicas [time units] (with --until).
+    #[arg(long, requires = "until")]
+    pub every: Option<f64>,
+    /// Last replica time [time units] (with --every).
+    #[arg(long, requires = "every")]
+    pub until: Option<f64>,
+    /// Replica window T_w [time units].
+    #[arg(long, default_value_t = 40.0)]
+    pub window: f64,
+    /// Taper: hann or none.
+    #[arg(long, default_value = "hann")]
+    pub taper: String,
+    /// Output directory.
+    #[arg(long)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub perturb: PerturbArgs,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum AnalyzeCommand {
+    /// Record a window and write classes, trajectories, ellipses, position spectra, P(θ), σ, D²_min.
+    Window(WindowArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct WindowArgs {
+    #[command(flatten)]
+    pub start: StartArgs,
+    /// Run this long before the window starts [time units].
+    #[arg(long, default_value_t = 0.0)]
+    pub skip: f64,
+    /// Window length [time units].
+    #[arg(long, default_value_t = 4.0)]
+    pub duration: f64,
+    /// Sampling interval [time units].
+    #[arg(long, default_value_t = 0.01)]
+    pub every: f64,
+    /// Output directory.
+    #[arg(long)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub perturb: PerturbArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct ReproduceArgs {
+    /// Output directory (a rerun reuses its finished phases).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// A demonstration-sized protocol (a few minutes on 2 cores).
+    #[arg(long)]
+    pub quick: bool,
+}
+
 /// Run `f` on a rayon pool with `threads` threads (all cores when `None`).
 pub fn with_threads<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Send) -> Result<T> {
     let mut b = rayon::ThreadPoolBuilder::new();
@@ -252,6 +321,14 @@ pub fn main() -> Result<()> {
         Command::Prepare(a) => cmd_prepare(a),
         Command::Run(a) => cmd_run(a),
         Command::Bench(a) => cmd_bench(a),
+        Command::Spectrum(a) => cmd_spectrum(a),
+        Command::Analyze(AnalyzeCommand::Window(a)) => cmd_window(a),
+        Command::Reproduce(a) => {
+            let report = crate::reproduce::reproduce(&a.out, a.quick)?;
+            println!("{}", std::fs::read_to_string(&report)?);
+            eprintln!("report: {}", report.display());
+            Ok(())
+        }
     }
 }
 
@@ -374,6 +451,179 @@ fn cmd_bench(a: BenchArgs) -> Result<()> {
     );
     println!("timesteps_per_s={sps:.1}");
     println!("particle_steps_per_s={:.0}", sps * n as f64);
+    Ok(())
+}
+
+fn cmd_spectrum(a: SpectrumArgs) -> Result<()> {
+    use crate::analysis::spectrum::{SpectrumOptions, Taper};
+    let mut world = a.start.world()?;
+    a.perturb.apply(&mut world)?;
+    let taper = match a.taper.as_str() {
+        "hann" => Taper::Hann,
+        "none" => Taper::None,
+        t => bail!("--taper must be hann or none (got {t:?})"),
+    };
+    let opts = SpectrumOptions {
+        window: a.window,
+        taper,
+        ..Default::default()
+    };
+    opts.validate()
+        .map_err(|e| anyhow::anyhow!("spectrum: {e}"))?;
+    let t0 = world.time();
+    let times: Vec<f64> = match (&a.times, a.every, a.until) {
+        (Some(t), _, _) => t.clone(),
+        (None, Some(e), Some(u)) => {
+            positive_time("--every", e)?;
+            (0..)
+                .map(|k| t0 + k as f64 * e)
+                .take_while(|&t| t <= u + 1e-9)
+                .collect()
+        }
+        _ => bail!("give --times t1,t2,… or --every DT --until T"),
+    };
+    if times.is_empty() || times.windows(2).any(|w| w[1] < w[0]) || times[0] < t0 - 1e-9 {
+        bail!("times must be ascending and not before the state's time t = {t0}");
+    }
+    std::fs::create_dir_all(&a.out)?;
+    let bar = progress_bar(true, times.len() as u64, "replicas");
+    let threads =
+        std::thread::available_parallelism().map_or(1, |n| n.get().saturating_sub(1).max(1));
+    let spectra = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()?
+        .install(|| {
+            crate::analysis::replicas::spectra_along(
+                &mut world,
+                &times,
+                &opts,
+                threads,
+                100,
+                |_| {},
+                |d, _| bar.set_position(d as u64),
+            )
+        })?;
+    bar.finish_and_clear();
+    crate::reproduce::write_spectra_csv(
+        &a.out.join("spectrum.csv"),
+        &a.out.join("spectra_summary.csv"),
+        &spectra,
+    )?;
+    println!("t,bin_sum,omega_star/pi,omega_af/pi,peak");
+    for s in &spectra {
+        println!(
+            "{:.2},{:.4},{:.3},{:.3},{:.4}",
+            s.t,
+            s.bin_sum,
+            s.omega_star / std::f64::consts::PI,
+            s.omega_af / std::f64::consts::PI,
+            s.peak
+        );
+    }
+    Ok(())
+}
+
+fn cmd_window(a: WindowArgs) -> Result<()> {
+    use crate::analysis::rattlers::RattlerRule;
+    use std::fmt::Write as _;
+    positive_time("--duration", a.duration)?;
+    positive_time("--every", a.every)?;
+    let mut world = a.start.world()?;
+    a.perturb.apply(&mut world)?;
+    world.step_n((a.skip / world.dt()).round() as u64);
+    std::fs::create_dir_all(&a.out)?;
+    let rec = crate::analysis::window::record_window(&mut world, a.duration, a.every, |_, _| {});
+    let ratt = rec.rattlers(RattlerRule::default());
+    let ke = rec.mean_kinetic();
+    let mc = rec.mean_contacts();
+    let bx = world.bx;
+    let d2 = crate::analysis::d2min::d2min(
+        &rec.pos[0],
+        &rec.pos[rec.pos.len() - 1],
+        &bx,
+        crate::analysis::d2min::DEFAULT_CUTOFF,
+    );
+    let mut g = String::from(
+        "grain,class,mean_contacts,kinetic_energy,axis1,axis2,axis3,angle_to_z_deg,d2min\n",
+    );
+    for i in 0..rec.n_grains() {
+        let e = rec.ellipse(i);
+        let _ = writeln!(
+            g,
+            "{i},{},{:.3},{:.4e},{:.4e},{:.4e},{:.4e},{:.2},{}",
+            if ratt[i] { "rattler" } else { "backbone" },
+            mc[i],
+            ke[i],
+            e.axes[0],
+            e.axes[1],
+            e.axes[2],
+            e.angle_to_z_deg,
+            d2[i].map_or(String::new(), |v| format!("{v:.4e}"))
+        );
+    }
+    std::fs::write(a.out.join("grains.csv"), g)?;
+    let mut tr = String::from("grain,t,dx,dy,dz\n");
+    for i in 0..rec.n_grains() {
+        for (f, d) in rec.relative_trajectory(i).iter().enumerate() {
+            let _ = writeln!(
+                tr,
+                "{i},{:.3},{:.5e},{:.5e},{:.5e}",
+                rec.t[f], d.x, d.y, d.z
+            );
+        }
+    }
+    std::fs::write(a.out.join("trajectories.csv"), tr)?;
+    let (omega, rows) = rec.position_spectra(0);
+    let mut mp = String::from("grain,omega,omega_over_pi,power\n");
+    for (i, r) in rows.iter().enumerate() {
+        for (k, v) in r.iter().enumerate() {
+            let _ = writeln!(
+                mp,
+                "{i},{:.5},{:.5},{:.5e}",
+                omega[k],
+                omega[k] / std::f64::consts::PI,
+                v
+            );
+        }
+    }
+    std::fs::write(a.out.join("position_spectra.csv"), mp)?;
+    let mut an = String::from("t,mean_deg,sigma_deg2,std_dev_deg,p_theta_5deg_bins\n");
+    for f in 0..rec.t.len() {
+        let s = rec.angles_at(f, &ratt, 18);
+        let _ = writeln!(
+            an,
+            "{:.3},{:.3},{:.3},{:.3},\"{}\"",
+            rec.t[f],
+            s.mean,
+            s.sigma,
+            s.std_dev,
+            s.p_theta
+                .iter()
+                .map(|v| format!("{v:.5}"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        );
+    }
+    std::fs::write(a.out.join("angles.csv"), an)?;
+    let nr = ratt.iter().filter(|r| **r).count();
+    let mean_ke = |want: bool| {
+        let v: Vec<f64> = (0..ke.len())
+            .filter(|&i| ratt[i] == want)
+            .map(|i| ke[i])
+            .collect();
+        v.iter().sum::<f64>() / v.len().max(1) as f64
+    };
+    let summary = serde_json::json!({
+        "t_start": rec.t[0], "t_end": rec.t[rec.t.len() - 1], "frames": rec.t.len(),
+        "rattler_rule": RattlerRule::default(),
+        "rattler_fraction": nr as f64 / ratt.len().max(1) as f64,
+        "backbone_kinetic_energy": mean_ke(false), "rattler_kinetic_energy": mean_ke(true),
+    });
+    std::fs::write(
+        a.out.join("classes.json"),
+        serde_json::to_string_pretty(&summary)?,
+    )?;
+    println!("{}", serde_json::to_string_pretty(&summary)?);
     Ok(())
 }
 

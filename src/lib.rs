@@ -13,7 +13,9 @@
 pub mod analysis;
 pub mod cli;
 pub mod config;
+pub mod figures;
 pub mod record;
+pub mod reproduce;
 pub mod run;
 pub mod server;
 pub mod shipped;

@@ -17,7 +17,7 @@ pub const PLATE_CSV_HEADER: &str =
 pub const SLIPS_CSV_HEADER: &str = "t_start,t_end,duration,dx,d_force,d_mu,v_max";
 
 /// The plate signals at one instant (units: d, time, k_m).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
 pub struct PlateSample {
     /// Time [time].
     pub t: f64,

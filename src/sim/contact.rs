@@ -90,23 +90,28 @@ pub fn contact_force(law: &ContactLaw, k: &PairKinematics, u_t: &mut Vec3) -> Pa
     let mut u = *u_t;
     let un = u.dot(&n);
     if un != 0.0 {
-        let len = u.norm();
+        let len2 = u.norm_squared();
         u -= n * un;
-        let proj = u.norm();
-        u *= if proj > 0.0 { len / proj } else { 0.0 };
+        let proj2 = u.norm_squared();
+        u *= if proj2 > 0.0 {
+            (len2 / proj2).sqrt()
+        } else {
+            0.0
+        };
     }
     u += v_t * law.dt;
 
     let damp = k.m_eff * law.gamma_t;
     let mut ft = -(u * law.kt) - v_t * damp;
-    let ft_mag = ft.norm();
+    let ft2 = ft.norm_squared();
     let f_crit = law.mu * fn_mag.abs();
-    if ft_mag > f_crit {
+    if ft2 > f_crit * f_crit {
+        let ft_mag = ft2.sqrt();
         if ft_mag > 0.0 {
             ft *= f_crit / ft_mag;
         }
         if law.kt > 0.0 {
-            u = -(ft + v_t * damp) / law.kt;
+            u = -(ft + v_t * damp) * (1.0 / law.kt);
         }
     }
     *u_t = u;

@@ -4,8 +4,7 @@
 //!
 //! Pairs are (i, j) with i a grain and j > i any sphere (grain or plate): plate spheres never
 //! interact with plate spheres. The list is sorted by (i, j), independent of the thread
-//! count, so force sums over it are deterministic. The list also keeps, per sphere, the
-//! ordered incidence of its pairs, used by the parallel force gather.
+//! count, so force sums over it are deterministic.
 
 use super::particles::{Particles, PeriodicBox, Vec3};
 use rayon::prelude::*;
@@ -19,16 +18,16 @@ pub struct NeighborList {
     pub pair_j: Vec<u32>,
     /// Tangential displacement u_t of each pair [d]; zero while the pair does not touch.
     pub shear: Vec<Vec3>,
-    /// Positions of all spheres at the last build [d] (wrapped).
+    /// Effective mass of each pair, 1/(1/m_i + 1/m_j) with a fixed plate's 1/m = 0 [m].
+    pub m_eff: Vec<f64>,
+    /// Grain positions at the last build [d] (wrapped).
     ref_pos: Vec<Vec3>,
+    /// Top-plate centre at the last build [d].
+    ref_top: Vec3,
     /// Skin [d] of the list.
     pub skin: f64,
     /// Number of builds so far (for statistics).
     pub builds: u64,
-    /// Per sphere: start of its entries in `incidence` (length n + 1).
-    pub incidence_start: Vec<u32>,
-    /// Entries `pair << 1 | role`, role 0 = sphere is i, 1 = sphere is j; in pair order.
-    pub incidence: Vec<u32>,
 }
 
 /// Cell list over the bounded slab occupied by the spheres; periodic in x and y.
@@ -147,21 +146,30 @@ impl NeighborList {
         self.pair_i.is_empty()
     }
 
-    /// True when some sphere has moved more than skin/2 since the last build (or never built).
-    pub fn needs_rebuild(&self, p: &Particles, bx: &PeriodicBox) -> bool {
-        if self.ref_pos.len() != p.len() {
+    /// True when some sphere has moved more than skin/2 since the last build (or never built):
+    /// a grain (minimum image of its displacement) or the top plate (whose spheres all move
+    /// with its centre); the bottom plate is fixed.
+    pub fn needs_rebuild(
+        &self,
+        p: &Particles,
+        bx: &PeriodicBox,
+        n_grains: usize,
+        top: Vec3,
+    ) -> bool {
+        if self.ref_pos.len() != n_grains || self.builds == 0 {
             return true;
         }
         let lim = 0.25 * self.skin * self.skin;
-        p.pos
-            .iter()
-            .zip(&self.ref_pos)
-            .any(|(a, b)| bx.min_image_any(a - b).norm_squared() > lim)
+        (top - self.ref_top).norm_squared() > lim
+            || p.pos[..n_grains]
+                .iter()
+                .zip(&self.ref_pos)
+                .any(|(a, b)| bx.min_image(a - b).norm_squared() > lim)
     }
 
     /// Rebuild the pairs from scratch with a cell list, for the `n_grains` first spheres
     /// against everything; carry the history of pairs that persist (matched by id pair).
-    pub fn rebuild(&mut self, p: &Particles, bx: &PeriodicBox, n_grains: usize) {
+    pub fn rebuild(&mut self, p: &Particles, bx: &PeriodicBox, n_grains: usize, top: Vec3) {
         let rmax = p.radius.iter().cloned().fold(0.0, f64::max);
         let cell_min = 2.0 * rmax + self.skin;
         let cells = Cells::build(p, bx, cell_min);
@@ -240,33 +248,17 @@ impl NeighborList {
         let kept = shear.iter().filter(|s| **s != Vec3::zeros()).count();
         debug_assert!(kept <= carried);
 
+        self.m_eff = new_i
+            .iter()
+            .zip(&new_j)
+            .map(|(&i, &j)| 1.0 / (p.inv_contact_mass[i as usize] + p.inv_contact_mass[j as usize]))
+            .collect();
         self.pair_i = new_i;
         self.pair_j = new_j;
         self.shear = shear;
-        self.ref_pos.clone_from(&p.pos);
+        self.ref_pos = p.pos[..n_grains].to_vec();
+        self.ref_top = top;
         self.builds += 1;
-        self.build_incidence(p.len());
-    }
-
-    fn build_incidence(&mut self, n: usize) {
-        let mut count = vec![0u32; n + 1];
-        for (&i, &j) in self.pair_i.iter().zip(&self.pair_j) {
-            count[i as usize + 1] += 1;
-            count[j as usize + 1] += 1;
-        }
-        for k in 0..n {
-            count[k + 1] += count[k];
-        }
-        let mut fill = count.clone();
-        let mut inc = vec![0u32; 2 * self.pair_i.len()];
-        for (pair, (&i, &j)) in self.pair_i.iter().zip(&self.pair_j).enumerate() {
-            inc[fill[i as usize] as usize] = (pair as u32) << 1;
-            fill[i as usize] += 1;
-            inc[fill[j as usize] as usize] = ((pair as u32) << 1) | 1;
-            fill[j as usize] += 1;
-        }
-        self.incidence_start = count;
-        self.incidence = inc;
     }
 
     /// The contact histories of touching pairs, as (id_a, id_b, u_t) with id_a < id_b, sorted.
@@ -345,7 +337,7 @@ mod tests {
             let bx = PeriodicBox { lx: 20.0, ly: 5.0 };
             let p = random_particles(n, &bx, 8.0, seed);
             let mut nl = NeighborList::new(0.25);
-            nl.rebuild(&p, &bx, n_grains);
+            nl.rebuild(&p, &bx, n_grains, Vec3::zeros());
             let mut brute = Vec::new();
             for i in 0..n_grains {
                 for j in (i + 1)..n {
@@ -370,13 +362,13 @@ mod tests {
     }
 
     /// A history survives a rebuild (also after the sphere wrapped around the box, which
-    /// changes nothing keyed by id) and the incidence lists every pair twice, in order.
+    /// changes nothing keyed by id).
     #[test]
     fn history_survives_rebuild_and_wrap() {
         let bx = PeriodicBox { lx: 20.0, ly: 5.0 };
         let mut p = random_particles(300, &bx, 6.0, 9);
         let mut nl = NeighborList::new(0.25);
-        nl.rebuild(&p, &bx, 300);
+        nl.rebuild(&p, &bx, 300, Vec3::zeros());
         for (k, s) in nl.shear.iter_mut().enumerate() {
             *s = Vec3::new(k as f64 + 1.0, 0.5, 0.25);
         }
@@ -388,7 +380,7 @@ mod tests {
         let img = bx.wrap(&mut q);
         assert_eq!(img, [1, 0]);
         p.pos[i] = q;
-        nl.rebuild(&p, &bx, 300);
+        nl.rebuild(&p, &bx, 300, Vec3::zeros());
         let after = nl.histories(&p);
         for h in &after {
             assert!(before.contains(h), "history invented: {h:?}");
@@ -396,15 +388,6 @@ mod tests {
         let untouched: Vec<_> = before.iter().filter(|h| h.0 != 5 && h.1 != 5).collect();
         for h in untouched {
             assert!(after.contains(h), "history lost: {h:?}");
-        }
-        assert_eq!(nl.incidence.len(), 2 * nl.len());
-        for s in 0..p.len() {
-            let (a, b) = (
-                nl.incidence_start[s] as usize,
-                nl.incidence_start[s + 1] as usize,
-            );
-            let e = &nl.incidence[a..b];
-            assert!(e.windows(2).all(|w| w[0] < w[1]));
         }
     }
 }

@@ -50,6 +50,8 @@ pub struct Particles {
     pub inv_contact_mass: Vec<f64>,
     /// Moment of inertia [m d²] (grains: m d²/10 for a solid sphere of diameter d).
     pub inertia: Vec<f64>,
+    /// 1 / inertia [1/(m d²)].
+    pub inv_inertia: Vec<f64>,
     /// Position [d]; x and y wrapped into the periodic box.
     pub pos: Vec<Vec3>,
     /// Velocity [d/time].
@@ -94,6 +96,7 @@ impl Particles {
         self.mass.push(mass);
         self.inv_contact_mass.push(inv_contact_mass);
         self.inertia.push(0.4 * mass * radius * radius);
+        self.inv_inertia.push(1.0 / (0.4 * mass * radius * radius));
         self.pos.push(pos);
         self.vel.push(vel);
         self.omega.push(omega);

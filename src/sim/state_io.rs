@@ -283,7 +283,9 @@ pub fn from_bytes(bytes: &[u8]) -> Result<World, StateError> {
         p.radius.push(r.f()?);
         p.mass.push(r.f()?);
         p.inv_contact_mass.push(r.f()?);
-        p.inertia.push(r.f()?);
+        let inertia = r.f()?;
+        p.inertia.push(inertia);
+        p.inv_inertia.push(1.0 / inertia);
         p.pos.push(r.v()?);
         p.vel.push(r.v()?);
         p.omega.push(r.v()?);
@@ -393,7 +395,8 @@ pub fn from_bytes(bytes: &[u8]) -> Result<World, StateError> {
         loads,
     );
     w.neighbors = NeighborList::new(w.config.integration.skin);
-    w.neighbors.rebuild(&w.particles, &w.bx, w.n_grains);
+    w.neighbors
+        .rebuild(&w.particles, &w.bx, w.n_grains, w.top.pos);
     let installed = w.neighbors.install_histories(&w.particles, &hist);
     if installed != hist.len() {
         return Err(StateError::Mismatch(format!(

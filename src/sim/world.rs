@@ -12,7 +12,6 @@ use super::particles::{Body, Particles, PeriodicBox, Vec3};
 use super::plates::{omega_af, BottomPlate, Drive, Perturbation, TopPlate};
 use super::rng::Rng;
 use crate::config::{Config, ConfigError};
-use rayon::prelude::*;
 
 /// Initial data of one grain.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -68,12 +67,60 @@ pub struct Loads {
     pub contacts: usize,
 }
 
-/// Per-pair output of the parallel force pass.
-#[derive(Debug, Clone, Copy, Default)]
-struct PairOut {
-    force: Vec3,
-    n_cross_ft: Vec3,
-    touching: bool,
+/// What the contact pass reads: positions, velocities, spins, radii, contact masses.
+struct PairView<'a> {
+    pos: &'a [Vec3],
+    vel: &'a [Vec3],
+    omega: &'a [Vec3],
+    radius: &'a [f64],
+    bx: PeriodicBox,
+    law: ContactLaw,
+}
+
+impl PairView<'_> {
+    /// Zero `force`/`torque`, then add the contact forces of the given pairs in order,
+    /// updating their histories. Returns the number of touching pairs.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn accumulate(
+        &self,
+        pi: &[u32],
+        pj: &[u32],
+        m_eff: &[f64],
+        shear: &mut [Vec3],
+        force: &mut [Vec3],
+        torque: &mut [Vec3],
+    ) -> usize {
+        force.iter_mut().for_each(|f| *f = Vec3::zeros());
+        torque.iter_mut().for_each(|t| *t = Vec3::zeros());
+        let mut contacts = 0;
+        for (((&i, &j), m_eff), u) in pi.iter().zip(pj).zip(m_eff).zip(shear.iter_mut()) {
+            let (i, j) = (i as usize, j as usize);
+            let d = self.bx.min_image(self.pos[i] - self.pos[j]);
+            let rsq = d.norm_squared();
+            let (ri, rj) = (self.radius[i], self.radius[j]);
+            let radsum = ri + rj;
+            if rsq >= radsum * radsum {
+                *u = Vec3::zeros();
+                continue;
+            }
+            let r = rsq.sqrt();
+            let kin = PairKinematics {
+                n: d * (1.0 / r),
+                overlap: radsum - r,
+                v_rel: self.vel[i] - self.vel[j],
+                spin_sum: self.omega[i] * ri + self.omega[j] * rj,
+                m_eff: *m_eff,
+            };
+            let out = contact_force(&self.law, &kin, u);
+            force[i] += out.force;
+            force[j] -= out.force;
+            torque[i] -= out.n_cross_ft * ri;
+            torque[j] -= out.n_cross_ft * rj;
+            contacts += 1;
+        }
+        contacts
+    }
 }
 
 /// The simulation state: grains, plates, contacts, drive and configuration.
@@ -111,7 +158,8 @@ pub struct World {
     pub rng: Rng,
     /// Loads of the last force pass.
     pub loads: Loads,
-    pair_out: Vec<PairOut>,
+    scratch_force: Vec<Vec3>,
+    scratch_torque: Vec<Vec3>,
 }
 
 impl World {
@@ -240,7 +288,8 @@ impl World {
             neighbors: NeighborList::new(config.integration.skin),
             rng: Rng::new(config.seed),
             loads: Loads::default(),
-            pair_out: Vec::new(),
+            scratch_force: Vec::new(),
+            scratch_torque: Vec::new(),
             config,
         };
         if world.config.perturbation.enabled {
@@ -260,7 +309,7 @@ impl World {
         }
         world
             .neighbors
-            .rebuild(&world.particles, &world.bx, world.n_grains);
+            .rebuild(&world.particles, &world.bx, world.n_grains, world.top.pos);
         world.compute_forces();
         Ok(world)
     }
@@ -301,7 +350,8 @@ impl World {
             step,
             rng,
             loads,
-            pair_out: Vec::new(),
+            scratch_force: Vec::new(),
+            scratch_torque: Vec::new(),
         }
     }
 
@@ -449,7 +499,7 @@ impl World {
             for i in 0..self.n_grains {
                 let hm = h * p.inv_contact_mass[i];
                 p.vel[i] += p.force[i] * hm;
-                p.omega[i] += p.torque[i] * (h / p.inertia[i]);
+                p.omega[i] += p.torque[i] * (h * p.inv_inertia[i]);
                 p.pos[i] += p.vel[i] * dt;
                 let inc = bx.wrap(&mut p.pos[i]);
                 if inc != [0, 0] {
@@ -463,9 +513,12 @@ impl World {
         self.place_top_spheres();
         self.step += 1;
         self.perturbation.advance(dt);
-        if self.neighbors.needs_rebuild(&self.particles, &self.bx) {
+        if self
+            .neighbors
+            .needs_rebuild(&self.particles, &self.bx, self.n_grains, self.top.pos)
+        {
             self.neighbors
-                .rebuild(&self.particles, &self.bx, self.n_grains);
+                .rebuild(&self.particles, &self.bx, self.n_grains, self.top.pos);
         }
         self.compute_forces();
         {
@@ -473,7 +526,7 @@ impl World {
             for i in 0..self.n_grains {
                 let hm = h * p.inv_contact_mass[i];
                 p.vel[i] += p.force[i] * hm;
-                p.omega[i] += p.torque[i] * (h / p.inertia[i]);
+                p.omega[i] += p.torque[i] * (h * p.inv_inertia[i]);
             }
         }
         self.kick_top(h);
@@ -503,144 +556,55 @@ impl World {
 
     /// Recompute all forces and torques at the current positions; updates contact histories.
     pub fn compute_forces(&mut self) {
-        let parallel = rayon::current_num_threads() > 1;
-        if parallel {
-            self.pair_forces_parallel();
-        } else {
-            self.pair_forces_serial();
-        }
+        self.pair_forces();
         self.external_forces();
     }
 
-    #[inline(always)]
-    fn pair_kinematics(
-        p: &Particles,
-        bx: &PeriodicBox,
-        i: usize,
-        j: usize,
-    ) -> Option<(PairKinematics, f64, f64)> {
-        let d = bx.min_image(p.pos[i] - p.pos[j]);
-        let rsq = d.norm_squared();
-        let (ri, rj) = (p.radius[i], p.radius[j]);
-        let radsum = ri + rj;
-        if rsq >= radsum * radsum {
-            return None;
-        }
-        let r = rsq.sqrt();
-        let n = d / r;
-        Some((
-            PairKinematics {
-                n,
-                overlap: radsum - r,
-                v_rel: p.vel[i] - p.vel[j],
-                spin_sum: p.omega[i] * ri + p.omega[j] * rj,
-                m_eff: 1.0 / (p.inv_contact_mass[i] + p.inv_contact_mass[j]),
-            },
-            ri,
-            rj,
-        ))
-    }
-
-    fn pair_forces_serial(&mut self) {
+    /// Contact forces over the Verlet list. The pairs are split into two fixed halves (first
+    /// grain below or above N/2); each
+    /// half accumulates, in pair order, into its own zeroed force/torque arrays (the first
+    /// into the particles' own, the second into a scratch buffer), and the second is then
+    /// added to the first. The arithmetic is the same whether the halves run one after the
+    /// other or at once on two threads, so the result is bit-identical for any thread count.
+    fn pair_forces(&mut self) {
+        // split at a grain index, not at a pair count: the halves then hold the same touching
+        // pairs in the same order whatever non-touching pairs the list happens to carry (a
+        // list rebuilt at another time, e.g. after a restore, gives the same sums)
+        let half_grain = (self.n_grains / 2) as u32;
+        let mid = self.neighbors.pair_i.partition_point(|&i| i < half_grain);
+        let n = self.particles.len();
+        self.scratch_force.resize(n, Vec3::zeros());
+        self.scratch_torque.resize(n, Vec3::zeros());
         let p = &mut self.particles;
-        for f in p.force.iter_mut() {
-            *f = Vec3::zeros();
-        }
-        for t in p.torque.iter_mut() {
-            *t = Vec3::zeros();
-        }
+        let view = PairView {
+            pos: &p.pos,
+            vel: &p.vel,
+            omega: &p.omega,
+            radius: &p.radius,
+            bx: self.bx,
+            law: self.law,
+        };
         let nl = &mut self.neighbors;
-        let mut contacts = 0;
-        for k in 0..nl.pair_i.len() {
-            let (i, j) = (nl.pair_i[k] as usize, nl.pair_j[k] as usize);
-            match Self::pair_kinematics(p, &self.bx, i, j) {
-                None => nl.shear[k] = Vec3::zeros(),
-                Some((kin, ri, rj)) => {
-                    let out = contact_force(&self.law, &kin, &mut nl.shear[k]);
-                    p.force[i] += out.force;
-                    p.force[j] -= out.force;
-                    p.torque[i] -= out.n_cross_ft * ri;
-                    p.torque[j] -= out.n_cross_ft * rj;
-                    contacts += 1;
-                }
-            }
+        let (pi, pj, me) = (&nl.pair_i, &nl.pair_j, &nl.m_eff);
+        let (shear_a, shear_b) = nl.shear.split_at_mut(mid);
+        let (fa, ta) = (&mut p.force, &mut p.torque);
+        let (fb, tb) = (&mut self.scratch_force, &mut self.scratch_torque);
+        let (ca, cb) = if rayon::current_num_threads() > 1 {
+            rayon::join(
+                || view.accumulate(&pi[..mid], &pj[..mid], &me[..mid], shear_a, fa, ta),
+                || view.accumulate(&pi[mid..], &pj[mid..], &me[mid..], shear_b, fb, tb),
+            )
+        } else {
+            (
+                view.accumulate(&pi[..mid], &pj[..mid], &me[..mid], shear_a, fa, ta),
+                view.accumulate(&pi[mid..], &pj[mid..], &me[mid..], shear_b, fb, tb),
+            )
+        };
+        for k in 0..n {
+            fa[k] += fb[k];
+            ta[k] += tb[k];
         }
-        self.loads.contacts = contacts;
-    }
-
-    /// Same arithmetic as the serial pass in the same order per sphere: pair results are
-    /// computed in parallel, then each sphere sums its pairs in pair order.
-    fn pair_forces_parallel(&mut self) {
-        let np = self.neighbors.len();
-        self.pair_out.resize(np, PairOut::default());
-        const CHUNK: usize = 1024;
-        {
-            let p = &self.particles;
-            let bx = &self.bx;
-            let law = &self.law;
-            let nl = &mut self.neighbors;
-            let (pi, pj) = (&nl.pair_i, &nl.pair_j);
-            self.pair_out
-                .par_chunks_mut(CHUNK)
-                .zip(nl.shear.par_chunks_mut(CHUNK))
-                .enumerate()
-                .for_each(|(c, (outs, shears))| {
-                    let base = c * CHUNK;
-                    for (k, (o, s)) in outs.iter_mut().zip(shears.iter_mut()).enumerate() {
-                        let (i, j) = (pi[base + k] as usize, pj[base + k] as usize);
-                        match Self::pair_kinematics(p, bx, i, j) {
-                            None => {
-                                *s = Vec3::zeros();
-                                o.touching = false;
-                            }
-                            Some((kin, _, _)) => {
-                                let r = contact_force(law, &kin, s);
-                                *o = PairOut {
-                                    force: r.force,
-                                    n_cross_ft: r.n_cross_ft,
-                                    touching: true,
-                                };
-                            }
-                        }
-                    }
-                });
-        }
-        let outs = &self.pair_out;
-        let nl = &self.neighbors;
-        let p = &mut self.particles;
-        let radius = &p.radius;
-        const SCHUNK: usize = 128;
-        p.force
-            .par_chunks_mut(SCHUNK)
-            .zip(p.torque.par_chunks_mut(SCHUNK))
-            .enumerate()
-            .for_each(|(c, (fs, ts))| {
-                for (k, (f, t)) in fs.iter_mut().zip(ts.iter_mut()).enumerate() {
-                    let s = c * SCHUNK + k;
-                    let mut fa = Vec3::zeros();
-                    let mut ta = Vec3::zeros();
-                    let r = radius[s];
-                    let (a, b) = (
-                        nl.incidence_start[s] as usize,
-                        nl.incidence_start[s + 1] as usize,
-                    );
-                    for &e in &nl.incidence[a..b] {
-                        let o = &outs[(e >> 1) as usize];
-                        if !o.touching {
-                            continue;
-                        }
-                        if e & 1 == 0 {
-                            fa += o.force;
-                        } else {
-                            fa -= o.force;
-                        }
-                        ta -= o.n_cross_ft * r;
-                    }
-                    *f = fa;
-                    *t = ta;
-                }
-            });
-        self.loads.contacts = outs.iter().filter(|o| o.touching).count();
+        self.loads.contacts = ca + cb;
     }
 
     /// Back faces, drag, drive spring and load; totals on the top plate; load diagnostics.

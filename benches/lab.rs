@@ -1,0 +1,94 @@
+//! Lab throughput benchmark (not a test): simulation speed of the worker with 0 and with 20
+//! WebSocket clients connected, and with the Rerun recording off and on, measured back to
+//! back in one process. Run with `cargo bench --bench lab` (about a minute).
+//!
+//! Prints particle-steps per second for each case and the ratios to the quiet case.
+
+use fault_lab::worker::{self, Command, Reply, WorkerOptions};
+use futures_util::StreamExt;
+use std::time::{Duration, Instant};
+
+async fn measure(clients: usize, record: bool, seconds: f64) -> f64 {
+    let world = fault_lab::shipped::default_world().expect("shipped state");
+    let spheres = world.particles.len() as f64;
+    let dir = std::env::temp_dir().join(format!("fault-lab-bench-{}", std::process::id()));
+    let recorder = record
+        .then(|| fault_lab::record::Recorder::create(&dir.join("bench.rrd")).expect("recorder"));
+    let (handle, join) = worker::spawn(
+        world,
+        WorkerOptions {
+            threads: Some(1),
+            start_running: false,
+            recorder,
+        },
+    )
+    .unwrap();
+    let (stop, stop_rx) = tokio::sync::watch::channel(false);
+    let app = fault_lab::server::app(
+        handle.clone(),
+        fault_lab::server::default_static_dir(),
+        stop_rx,
+    );
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    tokio::spawn(async move { axum::serve(listener, app).await.ok() });
+    let mut readers = Vec::new();
+    for _ in 0..clients {
+        let (ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/api/ws"))
+            .await
+            .unwrap();
+        readers.push(tokio::spawn(async move {
+            let mut ws = ws;
+            let mut bytes = 0usize;
+            while let Some(Ok(m)) = ws.next().await {
+                bytes += m.len();
+            }
+            bytes
+        }));
+    }
+    let step_of = |r: Reply| match r {
+        Reply::State(s) => s.step,
+        _ => 0,
+    };
+    handle.ask(Command::Start).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let s0 = step_of(handle.ask(Command::State).await.unwrap());
+    let t0 = Instant::now();
+    tokio::time::sleep(Duration::from_secs_f64(seconds)).await;
+    let s1 = step_of(handle.ask(Command::State).await.unwrap());
+    let el = t0.elapsed().as_secs_f64();
+    let _ = stop.send(true);
+    handle.ask(Command::Shutdown).await.ok();
+    tokio::task::spawn_blocking(move || join.join()).await.ok();
+    let mut received = 0;
+    for r in readers {
+        received += r.await.unwrap_or(0);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    let rate = (s1 - s0) as f64 * spheres / el;
+    println!(
+        "clients={clients:2} record={record:5}: {:.3e} particle-steps/s ({:.0} steps/s), clients received {:.1} MB",
+        rate,
+        (s1 - s0) as f64 / el,
+        received as f64 / 1e6
+    );
+    rate
+}
+
+fn main() {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    rt.block_on(async {
+        let secs = 10.0;
+        let quiet = measure(0, false, secs).await;
+        let crowd = measure(20, false, secs).await;
+        let rec = measure(0, true, secs).await;
+        let both = measure(20, true, secs).await;
+        println!("ratio_20_clients={:.3}", crowd / quiet);
+        println!("ratio_recording={:.3}", rec / quiet);
+        println!("ratio_20_clients_recording={:.3}", both / quiet);
+    });
+}
