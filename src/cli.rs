@@ -38,6 +38,8 @@ pub enum Command {
     Analyze(AnalyzeCommand),
     /// The paper's protocol end to end: data, PNG figures and report.md.
     Reproduce(ReproduceArgs),
+    /// Write a LAMMPS data file and input deck equivalent to a state and configuration.
+    ExportLammps(ExportArgs),
 }
 
 /// Configuration options shared by the subcommands.
@@ -86,9 +88,10 @@ pub struct ServeArgs {
     /// Start running at once (default: paused).
     #[arg(long)]
     pub running: bool,
-    /// Simulation threads (default: all cores).
-    #[arg(long)]
-    pub threads: Option<usize>,
+    /// Simulation threads (default 1: on 2 cores the second is better spent on the web
+    /// server, replicas and the browser; see the README's performance notes).
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
     /// Directory of the UI files (default: the source tree's `static/`).
     #[arg(long)]
     pub static_dir: Option<PathBuf>,
@@ -205,9 +208,9 @@ pub struct RunArgs {
     pub sample_every: f64,
     #[command(flatten)]
     pub perturb: PerturbArgs,
-    /// Worker threads (default: all cores).
-    #[arg(long)]
-    pub threads: Option<usize>,
+    /// Worker threads (default 1).
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
 }
 
 #[derive(Debug, Args)]
@@ -279,6 +282,15 @@ pub struct WindowArgs {
 }
 
 #[derive(Debug, Args)]
+pub struct ExportArgs {
+    #[command(flatten)]
+    pub start: StartArgs,
+    /// Output directory (fault.data, in.fault-lab).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(Debug, Args)]
 pub struct ReproduceArgs {
     /// Output directory (a rerun reuses its finished phases).
     #[arg(long)]
@@ -323,6 +335,16 @@ pub fn main() -> Result<()> {
         Command::Bench(a) => cmd_bench(a),
         Command::Spectrum(a) => cmd_spectrum(a),
         Command::Analyze(AnalyzeCommand::Window(a)) => cmd_window(a),
+        Command::ExportLammps(a) => {
+            let w = a.start.world()?;
+            crate::sim::lammps::export(&w, &a.out)?;
+            eprintln!(
+                "wrote {0}/fault.data and {0}/in.fault-lab (t = {1}); run: cd {0} && lmp -in in.fault-lab -var steps N",
+                a.out.display(),
+                w.time()
+            );
+            Ok(())
+        }
         Command::Reproduce(a) => {
             let report = crate::reproduce::reproduce(&a.out, a.quick)?;
             println!("{}", std::fs::read_to_string(&report)?);
@@ -351,7 +373,7 @@ fn cmd_serve(a: ServeArgs) -> Result<()> {
     let (handle, join) = crate::worker::spawn(
         world,
         crate::worker::WorkerOptions {
-            threads: a.threads,
+            threads: Some(a.threads),
             start_running: a.running,
             recorder,
         },
@@ -424,7 +446,7 @@ fn cmd_run(a: RunArgs) -> Result<()> {
         out_dir: a.out.clone(),
         progress: true,
     };
-    let summary = with_threads(a.threads, || run(&mut world, &opts))??;
+    let summary = with_threads(Some(a.threads), || run(&mut world, &opts))??;
     println!("{}", serde_json::to_string_pretty(&summary)?);
     Ok(())
 }

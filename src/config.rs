@@ -92,6 +92,10 @@ pub struct ContactConfig {
     pub clip_attractive: bool,
     /// Stiffness of the flat frictionless back faces behind the plates [k_m] (default k_n).
     pub back_face_stiffness: Option<f64>,
+    /// Keep the tangential displacement's length when rotating it into the new tangent plane
+    /// (default true, SPEC's choice and LAMMPS' newer code); false projects without rescaling,
+    /// as LAMMPS' `gran/hooke/history` of 2021 (used for the cross-check).
+    pub history_rescale: bool,
 }
 
 /// Confinement and drive of the top plate.
@@ -251,6 +255,7 @@ impl Default for ContactConfig {
             mu: 0.5,
             clip_attractive: false,
             back_face_stiffness: None,
+            history_rescale: true,
         }
     }
 }

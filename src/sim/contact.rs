@@ -23,6 +23,12 @@ pub struct ContactLaw {
     pub mu: f64,
     /// Clip a net attractive normal force to zero.
     pub clip_attractive: bool,
+    /// Rescale the rotated tangential displacement to its former length.
+    pub history_rescale: bool,
+    /// LAMMPS' set-up convention: a contact without history whose tangential force exceeds
+    /// the Coulomb limit gets no tangential force (instead of the capped one). Used only for
+    /// the set-up force pass of a state imported from LAMMPS.
+    pub zero_capped_without_history: bool,
     /// Time step [time], for the history update u_t += v_t dt.
     pub dt: f64,
 }
@@ -37,6 +43,8 @@ impl ContactLaw {
             gamma_t: c.contact.gamma_t,
             mu: c.contact.mu,
             clip_attractive: c.contact.clip_attractive,
+            history_rescale: c.contact.history_rescale,
+            zero_capped_without_history: false,
             dt: c.integration.dt,
         }
     }
@@ -72,7 +80,8 @@ pub struct PairForce {
 ///
 /// - normal: F_n = (k_n δ − m_eff γ_n (v_ij·n)) n, optionally clipped at 0;
 /// - history: the stored u_t is first rotated into the current tangent plane keeping its
-///   length (LAMMPS' "rotate and rescale"), then u_t += v_t dt, with
+///   length (LAMMPS' "rotate and rescale"; or only projected, as LAMMPS 2021, when
+///   `history_rescale` is off), then u_t += v_t dt, with
 ///   v_t = v_ij − (v_ij·n) n − (R_i ω_i + R_j ω_j) × n;
 /// - tangential: F_t = −k_t u_t − m_eff γ_t v_t, capped at μ|F_n|; when capped, u_t is reset
 ///   so that −k_t u_t − m_eff γ_t v_t equals the capped force.
@@ -106,6 +115,14 @@ pub fn contact_force(law: &ContactLaw, k: &PairKinematics, u_t: &mut Vec3) -> Pa
     let ft2 = ft.norm_squared();
     let f_crit = law.mu * fn_mag.abs();
     if ft2 > f_crit * f_crit {
+        if law.zero_capped_without_history && u.norm_squared() == 0.0 {
+            *u_t = u;
+            return PairForce {
+                force: n * fn_mag,
+                n_cross_ft: Vec3::zeros(),
+                normal: fn_mag,
+            };
+        }
         let ft_mag = ft2.sqrt();
         if ft_mag > 0.0 {
             ft *= f_crit / ft_mag;

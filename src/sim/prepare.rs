@@ -98,6 +98,7 @@ pub fn initial_layout(config: &Config) -> Layout {
         top_face_offset: None,
         step: 0,
         drive: None,
+        lammps_setup: false,
     }
 }
 

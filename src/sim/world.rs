@@ -46,6 +46,10 @@ pub struct Layout {
     pub step: u64,
     /// Drive spring state (default: config's k_m and V, tether at the plate: zero force).
     pub drive: Option<Drive>,
+    /// Use LAMMPS' set-up convention for the first force pass (contacts without history over
+    /// the Coulomb limit get no tangential force): set for states imported from LAMMPS, so
+    /// both programs start from the same forces.
+    pub lammps_setup: bool,
 }
 
 /// Loads measured in the last force pass [k_m d].
@@ -310,7 +314,10 @@ impl World {
         world
             .neighbors
             .rebuild(&world.particles, &world.bx, world.n_grains, world.top.pos);
-        world.compute_forces();
+        // forces of the initial state with its histories as given (u_t is u_t(t₀): no
+        // increment v_t dt at set-up, as LAMMPS' setup pass)
+        world.pair_forces(false, layout.lammps_setup);
+        world.external_forces();
         Ok(world)
     }
 
@@ -556,7 +563,7 @@ impl World {
 
     /// Recompute all forces and torques at the current positions; updates contact histories.
     pub fn compute_forces(&mut self) {
-        self.pair_forces();
+        self.pair_forces(true, false);
         self.external_forces();
     }
 
@@ -566,7 +573,7 @@ impl World {
     /// into the particles' own, the second into a scratch buffer), and the second is then
     /// added to the first. The arithmetic is the same whether the halves run one after the
     /// other or at once on two threads, so the result is bit-identical for any thread count.
-    fn pair_forces(&mut self) {
+    fn pair_forces(&mut self, update_history: bool, lammps_setup: bool) {
         // split at a grain index, not at a pair count: the halves then hold the same touching
         // pairs in the same order whatever non-touching pairs the list happens to carry (a
         // list rebuilt at another time, e.g. after a restore, gives the same sums)
@@ -582,7 +589,15 @@ impl World {
             omega: &p.omega,
             radius: &p.radius,
             bx: self.bx,
-            law: self.law,
+            law: if update_history {
+                self.law
+            } else {
+                ContactLaw {
+                    dt: 0.0,
+                    zero_capped_without_history: lammps_setup,
+                    ..self.law
+                }
+            },
         };
         let nl = &mut self.neighbors;
         let (pi, pj, me) = (&nl.pair_i, &nl.pair_j, &nl.m_eff);

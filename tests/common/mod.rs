@@ -43,6 +43,7 @@ pub fn world_with(config: Config, grains: Vec<GrainInit>, top_z: f64) -> World {
             top_face_offset: None,
             step: 0,
             drive: None,
+            lammps_setup: false,
         },
     )
     .expect("valid test world")

@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# Same start, same trajectory: fault-lab and LAMMPS from the reference deck's production start
+# state (shared/anchors/lammps/state/shear_start.data + shear_state.inc, t = 200, no contact
+# histories in either), with the deck's parameters (γ_t = 25, top plate free in x, y, z, the
+# deck's tether and back faces), for T time units (default 5). LAMMPS runs the deck that
+# `fault-lab export-lammps` writes for the imported state. Prints the agreement of top-plate
+# x, z, spring force and grain kinetic energy over time; last line `max_dx=… max_dz=… …`.
+#   env: T (default 5), RESCALE (true: SPEC's history rotation; false: LAMMPS 2021's),
+#        FAULT_LAB (binary), SHARED (default ../shared beside the repository)
+set -euo pipefail
+HERE="$(cd "$(dirname "$0")/.." && pwd)"
+SHARED="${SHARED:-$HERE/../shared}"
+STATE="$SHARED/anchors/lammps/state"
+T="${T:-5}"
+BIN="${FAULT_LAB:-${CARGO_TARGET_DIR:-/var/tmp/fault-lab-target}/release/fault-lab}"
+command -v lmp >/dev/null || { echo "lmp not found (apt-get install lammps)"; exit 2; }
+[ -f "$STATE/shear_start.data" ] || { echo "no $STATE/shear_start.data"; exit 2; }
+W="$(mktemp -d /tmp/fault-lab-xcheck.XXXXXX)"; trap 'rm -rf "$W"' EXIT
+STEPS=$(python3 -c "print(round($T/0.001))")
+# RESCALE=false matches LAMMPS 2021's history update exactly (projection without rescaling)
+RESCALE="${RESCALE:-true}"
+SET=(--set "contact.history_rescale=$RESCALE")
+"$BIN" export-lammps --lammps-data "$STATE/shear_start.data" --lammps-state "$STATE/shear_state.inc" --out "$W/lmp" 2>/dev/null
+( cd "$W/lmp" && OMP_NUM_THREADS=1 lmp -in in.fault-lab -var steps "$STEPS" -var every 100 -log log.lammps >/dev/null )
+"$BIN" run --lammps-data "$STATE/shear_start.data" --lammps-state "$STATE/shear_state.inc" \
+    --duration "$T" --sample-every 0.1 --out "$W/fl" "${SET[@]}" >/dev/null 2>&1
+python3 - "$W/fl/plate.csv" "$W/lmp/plate_lammps.csv" <<'PY'
+import csv, sys
+fl = {round(float(r["t"]), 4): r for r in csv.DictReader(open(sys.argv[1]))}
+lm = {round(float(r["t"]), 4): r for r in csv.DictReader(open(sys.argv[2]))}
+ts = sorted(set(fl) & set(lm))
+mx = dict(dx=0.0, dz=0.0, dF=0.0, dKE=0.0)
+print(f"{'t':>8} {'x fault-lab':>14} {'x LAMMPS':>14} {'Δx':>10} {'Δz':>10} {'ΔF':>10} {'KE rel diff':>12}")
+for t in ts:
+    a, b = fl[t], lm[t]
+    dx = float(a["x_top"]) - float(b["x_top"])
+    dz = float(a["z_top"]) - float(b["z_top"])
+    dF = float(a["spring_force"]) - float(b["spring_force"])
+    ka, kb = float(a["kinetic_energy"]), float(b["kinetic_energy"])
+    dk = abs(ka - kb) / max(abs(kb), 1e-300)
+    mx["dx"] = max(mx["dx"], abs(dx)); mx["dz"] = max(mx["dz"], abs(dz)); mx["dF"] = max(mx["dF"], abs(dF)); mx["dKE"] = max(mx["dKE"], dk)
+    if abs(t * 2 - round(t * 2)) < 1e-6:
+        print(f"{t:8.2f} {float(a['x_top']):14.8f} {float(b['x_top']):14.8f} {dx:10.2e} {dz:10.2e} {dF:10.2e} {dk:12.2e}")
+print(f"compared {len(ts)} samples from t = {ts[0]} to {ts[-1]}")
+print(f"max_dx={mx['dx']:.3e} max_dz={mx['dz']:.3e} max_dF={mx['dF']:.3e} max_rel_dKE={mx['dKE']:.3e}")
+PY
