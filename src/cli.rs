@@ -619,11 +619,7 @@ fn cmd_window(a: WindowArgs) -> Result<()> {
             s.mean,
             s.sigma,
             s.std_dev,
-            s.p_theta
-                .iter()
-                .map(|v| format!("{v:.5}"))
-                .collect::<Vec<_>>()
-                .join(" ")
+            s.p_theta_field()
         );
     }
     std::fs::write(a.out.join("angles.csv"), an)?;

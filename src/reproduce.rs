@@ -746,24 +746,14 @@ fn write_outputs(
     peaks.sort_by(f64::total_cmp);
     let median_peak = peaks.get(peaks.len() / 2).copied().unwrap_or(f64::NAN);
     // Fig. 4: P(θ) unperturbed and perturbed
-    let un: Vec<(String, Vec<(f64, f64)>)> = angles
-        .iter()
-        .map(|a| {
-            (
-                format!("t_s − {:.0}", a.dt_to_slip),
-                hist_points(&a.unperturbed),
-            )
-        })
-        .collect();
-    let pe: Vec<(String, Vec<(f64, f64)>)> = angles
-        .iter()
-        .map(|a| {
-            (
-                format!("t_s − {:.0}", a.dt_to_slip),
-                hist_points(&a.perturbed),
-            )
-        })
-        .collect();
+    let curves = |pick: fn(&AngleResult) -> &AngleStats| -> Vec<(String, Vec<(f64, f64)>)> {
+        angles
+            .iter()
+            .map(|a| (format!("t_s − {:.0}", a.dt_to_slip), hist_points(pick(a))))
+            .collect()
+    };
+    let un = curves(|a| &a.unperturbed);
+    let pe = curves(|a| &a.perturbed);
     line_panels(
         &out.join("figures/fig4_p_theta.png"),
         &[
@@ -811,11 +801,7 @@ fn write_outputs(
                 s.mean,
                 s.sigma,
                 s.std_dev,
-                s.p_theta
-                    .iter()
-                    .map(|v| format!("{v:.5}"))
-                    .collect::<Vec<_>>()
-                    .join(" ")
+                s.p_theta_field()
             );
         }
     }

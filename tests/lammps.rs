@@ -7,15 +7,27 @@ use std::process::Command;
 
 #[test]
 fn same_start_same_trajectory_as_lammps() {
-    let have_lmp = Command::new("sh").args(["-c", "command -v lmp"]).output().is_ok_and(|o| o.status.success());
-    let anchor = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/anchors/lammps/state/shear_start.data");
+    let have_lmp = Command::new("sh")
+        .args(["-c", "command -v lmp"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    let anchor = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/anchors/lammps/state/shear_start.data");
     if !have_lmp || !anchor.is_file() {
-        let why = if have_lmp { "no anchor data beside the repository" } else { "lmp not installed (apt-get install lammps)" };
+        let why = if have_lmp {
+            "no anchor data beside the repository"
+        } else {
+            "lmp not installed (apt-get install lammps)"
+        };
         eprintln!("!!! LAMMPS CROSS-CHECK SKIPPED: {why} !!!");
-        assert!(std::env::var_os("CI").is_none() || !anchor.is_file(), "in CI the cross-check must run: {why}");
+        assert!(
+            std::env::var_os("CI").is_none() || !anchor.is_file(),
+            "in CI the cross-check must run: {why}"
+        );
         return;
     }
-    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/lammps_crosscheck.sh");
+    let script =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/lammps_crosscheck.sh");
     let out = Command::new("bash")
         .arg(&script)
         .env("FAULT_LAB", env!("CARGO_BIN_EXE_fault-lab"))

@@ -32,6 +32,17 @@ pub struct AngleStats {
     pub count: usize,
 }
 
+impl AngleStats {
+    /// The P(θ) bins as one space-separated CSV field.
+    pub fn p_theta_field(&self) -> String {
+        self.p_theta
+            .iter()
+            .map(|v| format!("{v:.5}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    }
+}
+
 /// Angle statistics of the velocities, with `bins` bins over [0°, 90°].
 pub fn angle_stats<'a>(velocities: impl IntoIterator<Item = &'a Vec3>, bins: usize) -> AngleStats {
     let bins = bins.max(1);

@@ -315,9 +315,16 @@ pub fn export(world: &crate::sim::World, dir: &std::path::Path) -> Result<()> {
     let zlo = world.bottom.face_z - 2.0;
     let zhi = world.top.face_z() + 15.0;
     let mut d = String::new();
-    let _ = writeln!(d, "LAMMPS data file written by fault-lab, timestep = {}\n", world.step);
+    let _ = writeln!(
+        d,
+        "LAMMPS data file written by fault-lab, timestep = {}\n",
+        world.step
+    );
     let _ = writeln!(d, "{} atoms\n3 atom types\n", p.len());
-    let _ = writeln!(d, "0 {lx} xlo xhi\n0 {ly} ylo yhi\n{zlo} {zhi} zlo zhi\n\nAtoms # sphere\n");
+    let _ = writeln!(
+        d,
+        "0 {lx} xlo xhi\n0 {ly} ylo yhi\n{zlo} {zhi} zlo zhi\n\nAtoms # sphere\n"
+    );
     let density = |k: usize| p.mass[k] / (std::f64::consts::PI / 6.0 * (2.0 * p.radius[k]).powi(3));
     for k in 0..p.len() {
         let (kind, pos, img) = match p.body[k] {
@@ -326,7 +333,11 @@ pub fn export(world: &crate::sim::World, dir: &std::path::Path) -> Result<()> {
             crate::sim::Body::Top => {
                 let u = world.top.pos + world.top.offsets[k - world.n_grains - world.n_bottom];
                 let (ix, iy) = ((u.x / lx).floor(), (u.y / ly).floor());
-                (3, Vec3::new(u.x - ix * lx, u.y - iy * ly, u.z), [ix as i32, iy as i32])
+                (
+                    3,
+                    Vec3::new(u.x - ix * lx, u.y - iy * ly, u.z),
+                    [ix as i32, iy as i32],
+                )
             }
         };
         let _ = writeln!(
@@ -345,7 +356,17 @@ pub fn export(world: &crate::sim::World, dir: &std::path::Path) -> Result<()> {
     let _ = writeln!(d, "\nVelocities\n");
     for k in 0..p.len() {
         let (v, w) = (p.vel[k], p.omega[k]);
-        let _ = writeln!(d, "{} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e}", k + 1, v.x, v.y, v.z, w.x, w.y, w.z);
+        let _ = writeln!(
+            d,
+            "{} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e}",
+            k + 1,
+            v.x,
+            v.y,
+            v.z,
+            w.x,
+            w.y,
+            w.z
+        );
     }
     std::fs::write(dir.join("fault.data"), d)?;
 
@@ -354,15 +375,32 @@ pub fn export(world: &crate::sim::World, dir: &std::path::Path) -> Result<()> {
     let tether = world.drive.tether_x(t);
     let ntop = world.top.offsets.len();
     let eps = 0.5 * c.contact.back_face_stiffness();
-    let r = p.radius[..world.n_grains].iter().cloned().fold(0.0, f64::max);
-    if p.radius[..world.n_grains].iter().any(|x| (x - r).abs() > 1e-12) {
+    let r = p.radius[..world.n_grains]
+        .iter()
+        .cloned()
+        .fold(0.0, f64::max);
+    if p.radius[..world.n_grains]
+        .iter()
+        .any(|x| (x - r).abs() > 1e-12)
+    {
         bail!("polydisperse grains: wall/harmonic has one cutoff, the back faces would differ");
     }
     let ytop = if world.top.y_fixed { "off" } else { "on" };
     let mut deck = String::new();
-    let _ = writeln!(deck, "# LAMMPS deck written by fault-lab {} for the state at t = {t} (step {}).", env!("CARGO_PKG_VERSION"), world.step);
-    let _ = writeln!(deck, "# Same model as fault-lab's configuration; run: lmp -in in.fault-lab -var steps N");
-    let _ = writeln!(deck, "variable steps index 5000\nvariable every index 100\n");
+    let _ = writeln!(
+        deck,
+        "# LAMMPS deck written by fault-lab {} for the state at t = {t} (step {}).",
+        env!("CARGO_PKG_VERSION"),
+        world.step
+    );
+    let _ = writeln!(
+        deck,
+        "# Same model as fault-lab's configuration; run: lmp -in in.fault-lab -var steps N"
+    );
+    let _ = writeln!(
+        deck,
+        "variable steps index 5000\nvariable every index 100\n"
+    );
     deck.push_str("units lj\natom_style sphere\natom_modify map array\nboundary p p f\nprocessors * * 1\nnewton off\ncomm_modify vel yes\n");
     deck.push_str("read_data fault.data\n");
     let _ = writeln!(deck, "reset_timestep {}", world.step);
@@ -381,7 +419,9 @@ pub fn export(world: &crate::sim::World, dir: &std::path::Path) -> Result<()> {
     let _ = writeln!(deck, "timestep {dt}");
     let _ = writeln!(deck, "variable tt equal step*{dt}");
     deck.push_str("# top-plate centre of mass from fix rigid (unwrapped x)\n");
-    deck.push_str("variable xcf equal f_plate[1][1]+f_plate[1][13]*lx\nvariable zcf equal f_plate[1][3]\n");
+    deck.push_str(
+        "variable xcf equal f_plate[1][1]+f_plate[1][13]*lx\nvariable zcf equal f_plate[1][3]\n",
+    );
     let _ = writeln!(deck, "variable zwt equal v_zcf+{}", world.top.face_offset);
     let _ = writeln!(
         deck,
@@ -390,12 +430,28 @@ pub fn export(world: &crate::sim::World, dir: &std::path::Path) -> Result<()> {
     );
     deck.push_str("variable wt equal -f_faces[2]\nvariable wb equal -f_faces[1]\n");
     let _ = writeln!(deck, "variable Fn equal {}", world.pressure * lx * ly);
-    let _ = writeln!(deck, "variable xt equal {tether}+{}*(v_tt-{t})", world.drive.velocity);
-    let _ = writeln!(deck, "variable Fs equal {}*(v_xt-v_xcf)", world.drive.spring_k);
-    let _ = writeln!(deck, "variable fxa equal v_Fs/{ntop}\nvariable fza equal (-v_Fn-v_wt)/{ntop}");
+    let _ = writeln!(
+        deck,
+        "variable xt equal {tether}+{}*(v_tt-{t})",
+        world.drive.velocity
+    );
+    let _ = writeln!(
+        deck,
+        "variable Fs equal {}*(v_xt-v_xcf)",
+        world.drive.spring_k
+    );
+    let _ = writeln!(
+        deck,
+        "variable fxa equal v_Fs/{ntop}\nvariable fza equal (-v_Fn-v_wt)/{ntop}"
+    );
     deck.push_str("compute keg grains ke\n");
-    deck.push_str("fix fz bottom freeze\nfix ig grains nve/sphere\nfix load top addforce v_fxa 0.0 v_fza\n");
-    let _ = writeln!(deck, "fix plate top rigid single force * on {ytop} on torque * off off off");
+    deck.push_str(
+        "fix fz bottom freeze\nfix ig grains nve/sphere\nfix load top addforce v_fxa 0.0 v_fza\n",
+    );
+    let _ = writeln!(
+        deck,
+        "fix plate top rigid single force * on {ytop} on torque * off off off"
+    );
     deck.push_str("variable xc equal xcm(top,x)\nvariable zc equal xcm(top,z)\n");
     deck.push_str("fix out all print ${every} \"$(v_tt:%.4f),$(v_xc:%.10f),$(v_zc:%.10f),$(v_Fs:%.10f),$(c_keg:%.10e)\" file plate_lammps.csv screen no title \"t,x_top,z_top,spring_force,kinetic_energy\"\n");
     deck.push_str("thermo_style custom step v_tt c_keg v_xc v_zc v_Fs\nthermo_modify norm no flush yes\nthermo 1000\n");
