@@ -299,6 +299,8 @@ pub struct Frame {
     pub spectrum_id: u64,
     /// Measured speed [time units per wall second].
     pub sim_rate: f64,
+    /// Speed limit [time units per wall second], if any.
+    pub real_time_factor: Option<f64>,
 }
 
 /// Events broadcast to every listener.
@@ -626,6 +628,7 @@ impl Worker {
             classes: self.rattlers.iter().map(|&r| r as u8).collect(),
             spectrum_id: self.spectrum_done_id,
             sim_rate: if self.running { self.sim_rate } else { 0.0 },
+            real_time_factor: self.real_time_factor,
         }
     }
 

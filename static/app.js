@@ -343,6 +343,10 @@ function onFrame(f) {
   $('status-lz').textContent = h.plate.lz.toFixed(3);
   $('status-waf').textContent = (h.omega_af / PI).toFixed(3);
   $('sim-rate').textContent = h.running ? h.sim_rate.toFixed(2) : '0 (paused)';
+  // follow a speed set elsewhere (another browser, the REST API) unless the user is choosing
+  const want = h.real_time_factor == null ? '' : String(h.real_time_factor);
+  const sel = $('speed');
+  if (document.activeElement !== sel && sel.value !== want && [...sel.options].some((o) => o.value === want)) sel.value = want;
   $('status-slip').classList.toggle('hidden', !h.slipping);
   const p = h.perturbation;
   $('status-pert').classList.toggle('hidden', !p.enabled);
