@@ -509,7 +509,12 @@ impl Worker {
             if !self.running {
                 continue;
             }
-            self.world.step_n(chunk);
+            let stepped =
+                std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.world.step_n(chunk)));
+            if let Err(panic) = stepped {
+                self.recover_from_panic(panic.as_ref(), &frames);
+                continue;
+            }
             rate_sim += chunk as f64 * dt;
             self.after_sample();
             let el = rate_clock.elapsed().as_secs_f64();
@@ -537,6 +542,38 @@ impl Worker {
             r.log_text(self.world.time(), self.world.step, "session end");
             r.finish();
         }
+    }
+
+    /// A panic inside the simulation step must not kill the worker silently: report it, go
+    /// back to the start state (the world may be half-updated) and pause.
+    fn recover_from_panic(
+        &mut self,
+        panic: &(dyn std::any::Any + Send),
+        frames: &watch::Sender<Arc<Frame>>,
+    ) {
+        let what = panic
+            .downcast_ref::<String>()
+            .cloned()
+            .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+            .unwrap_or_else(|| "unknown panic".into());
+        let msg = format!("the simulation step failed ({what}); back to the start state, paused");
+        match state_io::from_bytes(&self.start_state) {
+            Ok(w) => self.world = w,
+            Err(e) => {
+                let _ = self.events.send(Event::Error {
+                    message: format!("{msg}; start state unusable: {e}"),
+                });
+            }
+        }
+        self.running = false;
+        self.reset_tracking();
+        let _ = self.events.send(Event::Error {
+            message: msg.clone(),
+        });
+        if let Some(r) = &mut self.recorder {
+            r.log_text(self.world.time(), self.world.step, &msg);
+        }
+        self.publish(frames);
     }
 
     fn after_sample(&mut self) {
