@@ -429,14 +429,6 @@ fn grain_window(
     let sz = mk(&zs, &idx);
     let syx = mk(&yx, &idx);
     let szx = mk(&zx, &idx);
-    fn to_series(v: &[(String, Vec<(f64, f64)>)]) -> Vec<Series<'_>> {
-        v.iter()
-            .map(|(l, p)| Series {
-                label: l.clone(),
-                points: p,
-            })
-            .collect()
-    }
     let title = format!("t_s − t = {:.0}", main_slip_gap(t, main));
     line_panels(
         &out.join(format!("figures/fig2_trajectories_{tag}.png")),
@@ -630,13 +622,7 @@ fn write_outputs(
                 title: format!("Ĉ(t, j dω), dω = 0.05π, T_w = {}", proto.window),
                 x_label: "t".into(),
                 y_label: "Ĉ".into(),
-                series: series_c
-                    .iter()
-                    .map(|(l, p)| Series {
-                        label: l.clone(),
-                        points: p,
-                    })
-                    .collect(),
+                series: to_series(&series_c),
                 markers: slip_marks.clone(),
                 points: true,
             },
@@ -761,13 +747,7 @@ fn write_outputs(
                 title: "P(θ), unperturbed".into(),
                 x_label: "θ [deg]".into(),
                 y_label: "P(θ) [1/deg]".into(),
-                series: un
-                    .iter()
-                    .map(|(l, p)| Series {
-                        label: l.clone(),
-                        points: p,
-                    })
-                    .collect(),
+                series: to_series(&un),
                 markers: vec![],
                 points: false,
             },
@@ -775,13 +755,7 @@ fn write_outputs(
                 title: "P(θ), compressive perturbation 5 % at ω_AF".into(),
                 x_label: "θ [deg]".into(),
                 y_label: "P(θ) [1/deg]".into(),
-                series: pe
-                    .iter()
-                    .map(|(l, p)| Series {
-                        label: l.clone(),
-                        points: p,
-                    })
-                    .collect(),
+                series: to_series(&pe),
                 markers: vec![],
                 points: false,
             },
@@ -824,6 +798,16 @@ fn write_outputs(
     let path = out.join("report.md");
     std::fs::write(&path, report)?;
     Ok(path)
+}
+
+/// Borrow labelled point lists as plot series.
+fn to_series(v: &[(String, Vec<(f64, f64)>)]) -> Vec<Series<'_>> {
+    v.iter()
+        .map(|(l, p)| Series {
+            label: l.clone(),
+            points: p,
+        })
+        .collect()
 }
 
 fn hist_points(a: &AngleStats) -> Vec<(f64, f64)> {
