@@ -68,7 +68,7 @@ impl Protocol {
     /// A demonstration run of a few minutes: a shorter run, fewer and shorter replicas.
     pub fn quick() -> Self {
         Self {
-            duration: 560.0,
+            duration: 650.0,
             spectrum_every: 20.0,
             window: 20.0,
             checkpoint_every: 25.0,
@@ -83,6 +83,9 @@ impl Protocol {
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct MainResult {
+    /// What produced the cache: reused only by the same program version and protocol.
+    version: String,
+    protocol: Protocol,
     samples: Vec<PlateSample>,
     sigma: Vec<(f64, f64, f64)>,
     spectra: Vec<Spectrum>,
@@ -149,7 +152,9 @@ fn phase_main(out: &Path, start: &World, proto: &Protocol) -> Result<MainResult>
     let cache = out.join("data/main.json");
     if let Ok(text) = std::fs::read_to_string(&cache) {
         if let Ok(m) = serde_json::from_str::<MainResult>(&text) {
-            if m.checkpoints.iter().all(|(_, p)| p.is_file()) {
+            let same = m.version == env!("CARGO_PKG_VERSION")
+                && serde_json::to_string(&m.protocol).ok() == serde_json::to_string(proto).ok();
+            if same && m.checkpoints.iter().all(|(_, p)| p.is_file()) {
                 eprintln!("main run: reusing {}", cache.display());
                 return Ok(m);
             }
@@ -235,6 +240,8 @@ fn phase_main(out: &Path, start: &World, proto: &Protocol) -> Result<MainResult>
     }
     samples.remove(1);
     let m = MainResult {
+        version: env!("CARGO_PKG_VERSION").to_string(),
+        protocol: *proto,
         samples,
         sigma,
         spectra,
@@ -243,6 +250,8 @@ fn phase_main(out: &Path, start: &World, proto: &Protocol) -> Result<MainResult>
         wall_s: clock.elapsed().as_secs_f64(),
     };
     std::fs::write(&cache, serde_json::to_string(&m)?)?;
+    // later phases' caches belong to the previous main run
+    let _ = std::fs::remove_file(out.join("data/angles.json"));
     Ok(m)
 }
 
