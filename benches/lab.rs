@@ -23,15 +23,12 @@ async fn measure(clients: usize, record: bool, seconds: f64) -> f64 {
         },
     )
     .unwrap();
-    let (stop, stop_rx) = tokio::sync::watch::channel(false);
-    let app = fault_lab::server::app(
+    let (addr, stop) = fault_lab::server::serve_on_free_port(
         handle.clone(),
         fault_lab::server::default_static_dir(),
-        stop_rx,
-    );
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    tokio::spawn(async move { axum::serve(listener, app).await.ok() });
+    )
+    .await
+    .unwrap();
     let mut readers = Vec::new();
     for _ in 0..clients {
         let (ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/api/ws"))

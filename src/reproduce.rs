@@ -442,38 +442,20 @@ fn grain_window(
     line_panels(
         &out.join(format!("figures/fig2_trajectories_{tag}.png")),
         &[
-            LinePanel {
-                title: format!("x − drift vs t ({title})"),
-                x_label: "t".into(),
-                y_label: "x [d]".into(),
-                series: to_series(&sx),
-                markers: vec![],
-                points: false,
-            },
-            LinePanel {
-                title: format!("z − drift vs t ({title})"),
-                x_label: "t".into(),
-                y_label: "z [d]".into(),
-                series: to_series(&sz),
-                markers: vec![],
-                points: false,
-            },
-            LinePanel {
-                title: "y against x".into(),
-                x_label: "x [d]".into(),
-                y_label: "y [d]".into(),
-                series: to_series(&syx),
-                markers: vec![],
-                points: false,
-            },
-            LinePanel {
-                title: "z against x".into(),
-                x_label: "x [d]".into(),
-                y_label: "z [d]".into(),
-                series: to_series(&szx),
-                markers: vec![],
-                points: false,
-            },
+            lines(
+                format!("x − drift vs t ({title})"),
+                "t",
+                "x [d]",
+                to_series(&sx),
+            ),
+            lines(
+                format!("z − drift vs t ({title})"),
+                "t",
+                "z [d]",
+                to_series(&sz),
+            ),
+            lines("y against x".into(), "x [d]", "y [d]", to_series(&syx)),
+            lines("z against x".into(), "x [d]", "z [d]", to_series(&szx)),
         ],
         2,
         (1200, 900),
@@ -752,22 +734,18 @@ fn write_outputs(
     line_panels(
         &out.join("figures/fig4_p_theta.png"),
         &[
-            LinePanel {
-                title: "P(θ), unperturbed".into(),
-                x_label: "θ [deg]".into(),
-                y_label: "P(θ) [1/deg]".into(),
-                series: to_series(&un),
-                markers: vec![],
-                points: false,
-            },
-            LinePanel {
-                title: "P(θ), compressive perturbation 5 % at ω_AF".into(),
-                x_label: "θ [deg]".into(),
-                y_label: "P(θ) [1/deg]".into(),
-                series: to_series(&pe),
-                markers: vec![],
-                points: false,
-            },
+            lines(
+                "P(θ), unperturbed".into(),
+                "θ [deg]",
+                "P(θ) [1/deg]",
+                to_series(&un),
+            ),
+            lines(
+                "P(θ), compressive perturbation 5 % at ω_AF".into(),
+                "θ [deg]",
+                "P(θ) [1/deg]",
+                to_series(&pe),
+            ),
         ],
         2,
         (1300, 520),
@@ -807,6 +785,18 @@ fn write_outputs(
     let path = out.join("report.md");
     std::fs::write(&path, report)?;
     Ok(path)
+}
+
+/// A line panel without markers.
+fn lines<'a>(title: String, x: &str, y: &str, series: Vec<Series<'a>>) -> LinePanel<'a> {
+    LinePanel {
+        title,
+        x_label: x.into(),
+        y_label: y.into(),
+        series,
+        markers: vec![],
+        points: false,
+    }
 }
 
 /// Borrow labelled point lists as plot series.

@@ -305,6 +305,22 @@ async fn shutdown_signal() {
     }
 }
 
+/// Serve `app` for `worker` on a free loopback port in the background (tests, benchmarks).
+/// Returns the address and the sender that, set to true, ends the WebSocket sessions.
+pub async fn serve_on_free_port(
+    worker: WorkerHandle,
+    static_dir: PathBuf,
+) -> std::io::Result<(std::net::SocketAddr, tokio::sync::watch::Sender<bool>)> {
+    let (stop, stop_rx) = tokio::sync::watch::channel(false);
+    let router = app(worker, static_dir, stop_rx);
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
+    let addr = listener.local_addr()?;
+    tokio::spawn(async move {
+        let _ = axum::serve(listener, router).await;
+    });
+    Ok((addr, stop))
+}
+
 /// Options of [`serve`].
 pub struct ServeOptions {
     /// Address to bind (loopback unless told otherwise).

@@ -25,17 +25,12 @@ impl Lab {
             },
         )
         .expect("worker");
-        let (stop, stop_rx) = tokio::sync::watch::channel(false);
-        let app = fault_lab::server::app(
+        let (addr, stop) = fault_lab::server::serve_on_free_port(
             worker.clone(),
             fault_lab::server::default_static_dir(),
-            stop_rx,
-        );
-        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-        let addr = listener.local_addr().unwrap();
-        tokio::spawn(async move {
-            let _ = axum::serve(listener, app).await;
-        });
+        )
+        .await
+        .expect("serve");
         Lab {
             base: format!("http://{addr}"),
             worker,
