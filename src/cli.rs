@@ -224,9 +224,10 @@ pub struct BenchArgs {
     /// Untimed warm-up steps.
     #[arg(long, default_value_t = 2_000)]
     pub warmup: u64,
-    /// State to bench (default: the shipped state).
-    #[arg(long)]
-    pub state: Option<PathBuf>,
+    /// What to bench (default: the shipped state), with any configuration changes
+    /// (e.g. `--set integration.skin=0.1`).
+    #[command(flatten)]
+    pub start: StartArgs,
 }
 
 #[derive(Debug, Args)]
@@ -452,10 +453,7 @@ fn cmd_run(a: RunArgs) -> Result<()> {
 }
 
 fn cmd_bench(a: BenchArgs) -> Result<()> {
-    let mut world = match &a.state {
-        Some(p) => state_io::load(p)?,
-        None => crate::shipped::default_world()?,
-    };
+    let mut world = a.start.world()?;
     let n = world.particles.len();
     let (warm, timed, builds) = with_threads(Some(a.threads), || {
         let c = Instant::now();
@@ -468,8 +466,18 @@ fn cmd_bench(a: BenchArgs) -> Result<()> {
     })?;
     let sps = a.steps as f64 / timed;
     println!(
-        "bench: {} spheres ({} grains), {} threads, {} warm-up steps in {:.2} s, {} steps in {:.3} s, {} neighbour rebuilds",
-        n, world.n_grains, a.threads, a.warmup, warm, a.steps, timed, builds
+        "bench: {} spheres ({} grains), {} threads, {} warm-up steps in {:.2} s, {} steps in {:.3} s, {} neighbour rebuilds (skin {} d), {} listed pairs, {} touching",
+        n,
+        world.n_grains,
+        a.threads,
+        a.warmup,
+        warm,
+        a.steps,
+        timed,
+        builds,
+        world.neighbors.skin,
+        world.neighbors.len(),
+        world.loads.contacts
     );
     println!("timesteps_per_s={sps:.1}");
     println!("particle_steps_per_s={:.0}", sps * n as f64);

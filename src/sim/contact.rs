@@ -102,11 +102,13 @@ pub fn contact_force(law: &ContactLaw, k: &PairKinematics, u_t: &mut Vec3) -> Pa
         let len2 = u.norm_squared();
         u -= n * un;
         let proj2 = u.norm_squared();
-        u *= if proj2 > 0.0 {
-            (len2 / proj2).sqrt()
-        } else {
-            0.0
-        };
+        if law.history_rescale {
+            u *= if proj2 > 0.0 {
+                (len2 / proj2).sqrt()
+            } else {
+                0.0
+            };
+        }
     }
     u += v_t * law.dt;
 

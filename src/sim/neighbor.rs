@@ -20,6 +20,10 @@ pub struct NeighborList {
     pub shear: Vec<Vec3>,
     /// Effective mass of each pair, 1/(1/m_i + 1/m_j) with a fixed plate's 1/m = 0 [m].
     pub m_eff: Vec<f64>,
+    /// R_i + R_j of each pair [d] (the touching distance).
+    pub radsum: Vec<f64>,
+    /// The pair touched at the last force pass; false implies a zero `shear`.
+    pub touching: Vec<bool>,
     /// Grain positions at the last build [d] (wrapped).
     ref_pos: Vec<Vec3>,
     /// Top-plate centre at the last build [d].
@@ -42,6 +46,11 @@ struct Cells {
     start: Vec<u32>,
     members: Vec<u32>,
     cell_of: Vec<u32>,
+    /// Positions and radii of the members, in member order (contiguous per cell).
+    mx: Vec<f64>,
+    my: Vec<f64>,
+    mz: Vec<f64>,
+    mr: Vec<f64>,
 }
 
 impl Cells {
@@ -81,6 +90,10 @@ impl Cells {
             members[fill[c as usize] as usize] = k as u32;
             fill[c as usize] += 1;
         }
+        let mx = members.iter().map(|&k| p.pos[k as usize].x).collect();
+        let my = members.iter().map(|&k| p.pos[k as usize].y).collect();
+        let mz = members.iter().map(|&k| p.pos[k as usize].z).collect();
+        let mr = members.iter().map(|&k| p.radius[k as usize]).collect();
         Self {
             nx,
             ny,
@@ -92,16 +105,26 @@ impl Cells {
             start,
             members,
             cell_of,
+            mx,
+            my,
+            mz,
+            mr,
         }
     }
 
-    /// The distinct cells around cell `c` (27 at most; fewer when a dimension has < 3 cells).
-    fn around(&self, c: usize, out: &mut Vec<usize>) {
+    /// The members of the distinct cells around cell `c` (27 at most; fewer when a dimension
+    /// has < 3 cells), as ranges of member slots: the cells x−1, x, x+1 of a row are
+    /// contiguous in member order unless the row wraps, so most rows give one range.
+    fn around(&self, c: usize, out: &mut Vec<(usize, usize)>) {
         out.clear();
         let cx = c % self.nx;
         let cy = (c / self.nx) % self.ny;
         let cz = c / (self.nx * self.ny);
-        let xs = periodic_neighbours(cx, self.nx);
+        let mut xs: Vec<usize> = periodic_neighbours(cx, self.nx)
+            .into_iter()
+            .flatten()
+            .collect();
+        xs.sort_unstable();
         let ys = periodic_neighbours(cy, self.ny);
         for dz in -1i64..=1 {
             let z = cz as i64 + dz;
@@ -109,13 +132,33 @@ impl Cells {
                 continue;
             }
             for &y in ys.iter().flatten() {
-                for &x in xs.iter().flatten() {
-                    out.push((z as usize * self.ny + y) * self.nx + x);
+                let row = (z as usize * self.ny + y) * self.nx;
+                // runs of consecutive x cells → one member range each
+                let mut k = 0;
+                while k < xs.len() {
+                    let mut e = k;
+                    while e + 1 < xs.len() && xs[e + 1] == xs[e] + 1 {
+                        e += 1;
+                    }
+                    out.push((
+                        self.start[row + xs[k]] as usize,
+                        self.start[row + xs[e] + 1] as usize,
+                    ));
+                    k = e + 1;
                 }
             }
         }
         let _ = (self.sx, self.sy, self.sz, self.z0);
     }
+}
+
+/// Largest squared minimum-image displacement between `now` and `then` [d²] (NaN entries
+/// are ignored here; a NaN position is caught by the worker's divergence check).
+pub fn max_displacement2(now: &[Vec3], then: &[Vec3], bx: &PeriodicBox) -> f64 {
+    now.iter()
+        .zip(then)
+        .map(|(a, b)| bx.min_image(a - b).norm_squared())
+        .fold(0.0, f64::max)
 }
 
 /// Indices c−1, c, c+1 (periodic), without repeats when n < 3.
@@ -146,9 +189,25 @@ impl NeighborList {
         self.pair_i.is_empty()
     }
 
-    /// True when some sphere has moved more than skin/2 since the last build (or never built):
-    /// a grain (minimum image of its displacement) or the top plate (whose spheres all move
-    /// with its centre); the bottom plate is fixed.
+    /// Grain positions at the last build [d] (empty before the first build).
+    pub fn reference_positions(&self) -> &[Vec3] {
+        &self.ref_pos
+    }
+
+    /// True when the list must be rebuilt: never built, built for another number of grains,
+    /// or some sphere has moved more than skin/2 since the last build — a grain (the
+    /// largest squared minimum-image displacement from [`Self::reference_positions`],
+    /// `max_grain_disp2` [d²], found by the caller while it moves the grains) or the top
+    /// plate (whose spheres all move with its centre `top`); the bottom plate is fixed.
+    pub fn must_rebuild(&self, n_grains: usize, max_grain_disp2: f64, top: Vec3) -> bool {
+        if self.ref_pos.len() != n_grains || self.builds == 0 {
+            return true;
+        }
+        let lim = 0.25 * self.skin * self.skin;
+        max_grain_disp2 > lim || (top - self.ref_top).norm_squared() > lim
+    }
+
+    /// [`Self::must_rebuild`] with the grain displacements computed here from `p`.
     pub fn needs_rebuild(
         &self,
         p: &Particles,
@@ -156,15 +215,13 @@ impl NeighborList {
         n_grains: usize,
         top: Vec3,
     ) -> bool {
-        if self.ref_pos.len() != n_grains || self.builds == 0 {
-            return true;
-        }
-        let lim = 0.25 * self.skin * self.skin;
-        (top - self.ref_top).norm_squared() > lim
-            || p.pos[..n_grains]
-                .iter()
-                .zip(&self.ref_pos)
-                .any(|(a, b)| bx.min_image(a - b).norm_squared() > lim)
+        let refs = &self.ref_pos;
+        let max_d2 = if refs.len() == n_grains {
+            max_displacement2(&p.pos[..n_grains], refs, bx)
+        } else {
+            f64::INFINITY
+        };
+        self.must_rebuild(n_grains, max_d2, top)
     }
 
     /// Rebuild the pairs from scratch with a cell list, for the `n_grains` first spheres
@@ -177,40 +234,71 @@ impl NeighborList {
 
         // candidate partners of each grain, in parallel chunks, concatenated in grain order
         const CHUNK: usize = 64;
-        let chunks: Vec<(Vec<u32>, Vec<u32>)> = (0..n_grains)
-            .into_par_iter()
-            .step_by(CHUNK)
-            .map(|start| {
-                let mut pi = Vec::new();
-                let mut pj = Vec::new();
-                let mut around = Vec::with_capacity(27);
-                let mut found: Vec<u32> = Vec::with_capacity(32);
-                for i in start..(start + CHUNK).min(n_grains) {
-                    found.clear();
-                    cells.around(cells.cell_of[i] as usize, &mut around);
-                    for &c in &around {
-                        let (a, b) = (cells.start[c] as usize, cells.start[c + 1] as usize);
-                        for &j in &cells.members[a..b] {
-                            let j = j as usize;
-                            if j <= i {
-                                continue;
-                            }
-                            let d = bx.min_image(p.pos[i] - p.pos[j]);
-                            let cut = p.radius[i] + p.radius[j] + skin;
-                            if d.norm_squared() < cut * cut {
-                                found.push(j as u32);
-                            }
-                        }
-                    }
-                    found.sort_unstable();
-                    for &j in &found {
-                        pi.push(i as u32);
-                        pj.push(j);
+        let chunk = |start: usize| {
+            let mut pi = Vec::new();
+            let mut pj = Vec::new();
+            let mut around = Vec::with_capacity(9);
+            let mut found: Vec<u32> = Vec::with_capacity(32);
+            for i in start..(start + CHUNK).min(n_grains) {
+                cells.around(cells.cell_of[i] as usize, &mut around);
+                let (xi, ri) = (p.pos[i], p.radius[i]);
+                // candidates of the surrounding cells, appended without a branch
+                let room: usize = around.iter().map(|&(a, b)| b - a).sum();
+                if found.len() < room {
+                    found.resize(room, 0);
+                }
+                let mut count = 0;
+                let (ii, (hx, hy)) = (i as u32, (0.5 * bx.lx, 0.5 * bx.ly));
+                for &(a, b) in &around {
+                    let members = cells.members[a..b]
+                        .iter()
+                        .zip(&cells.mx[a..b])
+                        .zip(&cells.my[a..b])
+                        .zip(&cells.mz[a..b])
+                        .zip(&cells.mr[a..b]);
+                    for ((((&j, &x), &y), &z), &r) in members {
+                        // minimum image as in PeriodicBox::min_image, as selects
+                        let dx = xi.x - x;
+                        let dx = if dx > hx {
+                            dx - bx.lx
+                        } else if dx < -hx {
+                            dx + bx.lx
+                        } else {
+                            dx
+                        };
+                        let dy = xi.y - y;
+                        let dy = if dy > hy {
+                            dy - bx.ly
+                        } else if dy < -hy {
+                            dy + bx.ly
+                        } else {
+                            dy
+                        };
+                        let dz = xi.z - z;
+                        let cut = (ri + r) + skin;
+                        let keep = (j > ii) & (dx * dx + dy * dy + dz * dz < cut * cut);
+                        found[count] = j;
+                        count += keep as usize;
                     }
                 }
-                (pi, pj)
-            })
-            .collect();
+                let found = &mut found[..count];
+                found.sort_unstable();
+                for &j in found.iter() {
+                    pi.push(i as u32);
+                    pj.push(j);
+                }
+            }
+            (pi, pj)
+        };
+        let chunks: Vec<(Vec<u32>, Vec<u32>)> = if rayon::current_num_threads() > 1 {
+            (0..n_grains)
+                .into_par_iter()
+                .step_by(CHUNK)
+                .map(chunk)
+                .collect()
+        } else {
+            (0..n_grains).step_by(CHUNK).map(chunk).collect()
+        };
         let total: usize = chunks.iter().map(|c| c.0.len()).sum();
         let mut new_i = Vec::with_capacity(total);
         let mut new_j = Vec::with_capacity(total);
@@ -236,13 +324,27 @@ impl NeighborList {
         if !old.windows(2).all(|w| w[0].0 < w[1].0) {
             old.sort_unstable_by_key(|e| e.0);
         }
+        let new_keys: Vec<u64> = new_i.iter().zip(&new_j).map(|(&i, &j)| key(i, j)).collect();
         let mut shear = Vec::with_capacity(total);
-        for (&i, &j) in new_i.iter().zip(&new_j) {
-            let k = key(i, j);
-            shear.push(match old.binary_search_by_key(&k, |e| e.0) {
-                Ok(pos) => old[pos].1,
-                Err(_) => Vec3::zeros(),
-            });
+        if new_keys.windows(2).all(|w| w[0] < w[1]) {
+            // both sorted (ids grow with the index, as in every world built here): merge
+            let mut c = 0;
+            for &k in &new_keys {
+                while c < old.len() && old[c].0 < k {
+                    c += 1;
+                }
+                shear.push(match old.get(c) {
+                    Some(e) if e.0 == k => e.1,
+                    _ => Vec3::zeros(),
+                });
+            }
+        } else {
+            for &k in &new_keys {
+                shear.push(match old.binary_search_by_key(&k, |e| e.0) {
+                    Ok(pos) => old[pos].1,
+                    Err(_) => Vec3::zeros(),
+                });
+            }
         }
         let carried = old.len();
         let kept = shear.iter().filter(|s| **s != Vec3::zeros()).count();
@@ -253,6 +355,12 @@ impl NeighborList {
             .zip(&new_j)
             .map(|(&i, &j)| 1.0 / (p.inv_contact_mass[i as usize] + p.inv_contact_mass[j as usize]))
             .collect();
+        self.radsum = new_i
+            .iter()
+            .zip(&new_j)
+            .map(|(&i, &j)| p.radius[i as usize] + p.radius[j as usize])
+            .collect();
+        self.touching = shear.iter().map(|s| *s != Vec3::zeros()).collect();
         self.pair_i = new_i;
         self.pair_j = new_j;
         self.shear = shear;
@@ -291,6 +399,7 @@ impl NeighborList {
             let (a, b) = if a < b { (a, b) } else { (b, a) };
             if let Ok(pos) = hist.binary_search_by_key(&(a, b), |e| (e.0, e.1)) {
                 self.shear[k] = hist[pos].2;
+                self.touching[k] = true;
                 installed += 1;
             }
         }

@@ -6,7 +6,8 @@
 //! A `World` is `Clone + Send`: the server's worker owns one, analysis replicas are clones.
 //! Nothing here knows about servers, recordings or analysis.
 
-use super::contact::{contact_energy, contact_force, ContactLaw, PairKinematics};
+use super::contact::{contact_energy, ContactLaw};
+use super::force_pass::{self, PairState, Pairs, Spheres, Sums};
 use super::neighbor::NeighborList;
 use super::particles::{Body, Particles, PeriodicBox, Vec3};
 use super::plates::{omega_af, BottomPlate, Drive, Perturbation, TopPlate};
@@ -71,62 +72,6 @@ pub struct Loads {
     pub contacts: usize,
 }
 
-/// What the contact pass reads: positions, velocities, spins, radii, contact masses.
-struct PairView<'a> {
-    pos: &'a [Vec3],
-    vel: &'a [Vec3],
-    omega: &'a [Vec3],
-    radius: &'a [f64],
-    bx: PeriodicBox,
-    law: ContactLaw,
-}
-
-impl PairView<'_> {
-    /// Zero `force`/`torque`, then add the contact forces of the given pairs in order,
-    /// updating their histories. Returns the number of touching pairs.
-    #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    fn accumulate(
-        &self,
-        pi: &[u32],
-        pj: &[u32],
-        m_eff: &[f64],
-        shear: &mut [Vec3],
-        force: &mut [Vec3],
-        torque: &mut [Vec3],
-    ) -> usize {
-        force.iter_mut().for_each(|f| *f = Vec3::zeros());
-        torque.iter_mut().for_each(|t| *t = Vec3::zeros());
-        let mut contacts = 0;
-        for (((&i, &j), m_eff), u) in pi.iter().zip(pj).zip(m_eff).zip(shear.iter_mut()) {
-            let (i, j) = (i as usize, j as usize);
-            let d = self.bx.min_image(self.pos[i] - self.pos[j]);
-            let rsq = d.norm_squared();
-            let (ri, rj) = (self.radius[i], self.radius[j]);
-            let radsum = ri + rj;
-            if rsq >= radsum * radsum {
-                *u = Vec3::zeros();
-                continue;
-            }
-            let r = rsq.sqrt();
-            let kin = PairKinematics {
-                n: d * (1.0 / r),
-                overlap: radsum - r,
-                v_rel: self.vel[i] - self.vel[j],
-                spin_sum: self.omega[i] * ri + self.omega[j] * rj,
-                m_eff: *m_eff,
-            };
-            let out = contact_force(&self.law, &kin, u);
-            force[i] += out.force;
-            force[j] -= out.force;
-            torque[i] -= out.n_cross_ft * ri;
-            torque[j] -= out.n_cross_ft * rj;
-            contacts += 1;
-        }
-        contacts
-    }
-}
-
 /// The simulation state: grains, plates, contacts, drive and configuration.
 #[derive(Debug, Clone)]
 pub struct World {
@@ -164,6 +109,7 @@ pub struct World {
     pub loads: Loads,
     scratch_force: Vec<Vec3>,
     scratch_torque: Vec<Vec3>,
+    scratch_pass: [force_pass::Scratch; 2],
 }
 
 impl World {
@@ -294,6 +240,7 @@ impl World {
             loads: Loads::default(),
             scratch_force: Vec::new(),
             scratch_torque: Vec::new(),
+            scratch_pass: Default::default(),
             config,
         };
         if world.config.perturbation.enabled {
@@ -359,6 +306,7 @@ impl World {
             loads,
             scratch_force: Vec::new(),
             scratch_torque: Vec::new(),
+            scratch_pass: Default::default(),
         }
     }
 
@@ -501,8 +449,15 @@ impl World {
         let dt = self.law.dt;
         let h = 0.5 * dt;
         let bx = self.bx;
+        // kick, drift, wrap, and the largest displacement since the list was built
+        let mut max_d2 = f64::INFINITY;
         {
             let p = &mut self.particles;
+            let refs = self.neighbors.reference_positions();
+            let have_refs = refs.len() == self.n_grains;
+            if have_refs {
+                max_d2 = 0.0;
+            }
             for i in 0..self.n_grains {
                 let hm = h * p.inv_contact_mass[i];
                 p.vel[i] += p.force[i] * hm;
@@ -513,6 +468,9 @@ impl World {
                     p.image[i][0] += inc[0];
                     p.image[i][1] += inc[1];
                 }
+                if have_refs {
+                    max_d2 = max_d2.max(bx.min_image(p.pos[i] - refs[i]).norm_squared());
+                }
             }
         }
         self.kick_top(h);
@@ -522,7 +480,7 @@ impl World {
         self.perturbation.advance(dt);
         if self
             .neighbors
-            .needs_rebuild(&self.particles, &self.bx, self.n_grains, self.top.pos)
+            .must_rebuild(self.n_grains, max_d2, self.top.pos)
         {
             self.neighbors
                 .rebuild(&self.particles, &self.bx, self.n_grains, self.top.pos);
@@ -580,42 +538,69 @@ impl World {
         let half_grain = (self.n_grains / 2) as u32;
         let mid = self.neighbors.pair_i.partition_point(|&i| i < half_grain);
         let n = self.particles.len();
-        self.scratch_force.resize(n, Vec3::zeros());
-        self.scratch_torque.resize(n, Vec3::zeros());
+        // the second half's pairs (i ≥ N/2, j > i) only touch spheres from N/2 on: its
+        // buffers cover those, offset by N/2
+        let off = half_grain as usize;
+        self.scratch_force.resize(n - off, Vec3::zeros());
+        self.scratch_torque.resize(n - off, Vec3::zeros());
         let p = &mut self.particles;
-        let view = PairView {
+        let sph = Spheres {
             pos: &p.pos,
             vel: &p.vel,
             omega: &p.omega,
             radius: &p.radius,
             bx: self.bx,
-            law: if update_history {
-                self.law
-            } else {
-                ContactLaw {
-                    dt: 0.0,
-                    zero_capped_without_history: lammps_setup,
-                    ..self.law
-                }
-            },
+        };
+        let law = if update_history {
+            self.law
+        } else {
+            ContactLaw {
+                dt: 0.0,
+                zero_capped_without_history: lammps_setup,
+                ..self.law
+            }
         };
         let nl = &mut self.neighbors;
-        let (pi, pj, me) = (&nl.pair_i, &nl.pair_j, &nl.m_eff);
-        let (shear_a, shear_b) = nl.shear.split_at_mut(mid);
-        let (fa, ta) = (&mut p.force, &mut p.torque);
-        let (fb, tb) = (&mut self.scratch_force, &mut self.scratch_torque);
-        let (ca, cb) = if rayon::current_num_threads() > 1 {
-            rayon::join(
-                || view.accumulate(&pi[..mid], &pj[..mid], &me[..mid], shear_a, fa, ta),
-                || view.accumulate(&pi[mid..], &pj[mid..], &me[mid..], shear_b, fb, tb),
-            )
-        } else {
-            (
-                view.accumulate(&pi[..mid], &pj[..mid], &me[..mid], shear_a, fa, ta),
-                view.accumulate(&pi[mid..], &pj[mid..], &me[mid..], shear_b, fb, tb),
-            )
+        let all = Pairs {
+            pi: &nl.pair_i,
+            pj: &nl.pair_j,
+            m_eff: &nl.m_eff,
+            radsum: &nl.radsum,
         };
-        for k in 0..n {
+        let (pairs_a, pairs_b) = (all.range(0..mid), all.range(mid..all.pi.len()));
+        let (shear_a, shear_b) = nl.shear.split_at_mut(mid);
+        let (touch_a, touch_b) = nl.touching.split_at_mut(mid);
+        let (state_a, state_b) = (
+            PairState {
+                shear: shear_a,
+                touching: touch_a,
+            },
+            PairState {
+                shear: shear_b,
+                touching: touch_b,
+            },
+        );
+        let sums_a = Sums {
+            first: 0,
+            force: &mut p.force,
+            torque: &mut p.torque,
+        };
+        let sums_b = Sums {
+            first: off,
+            force: &mut self.scratch_force,
+            torque: &mut self.scratch_torque,
+        };
+        let [sa, sb] = &mut self.scratch_pass;
+        let half_a = move || force_pass::accumulate(&law, sph, pairs_a, state_a, sums_a, sa);
+        let half_b = move || force_pass::accumulate(&law, sph, pairs_b, state_b, sums_b, sb);
+        let (ca, cb) = if rayon::current_num_threads() > 1 {
+            rayon::join(half_a, half_b)
+        } else {
+            (half_a(), half_b())
+        };
+        let (fa, ta) = (&mut p.force[off..], &mut p.torque[off..]);
+        let (fb, tb) = (&self.scratch_force, &self.scratch_torque);
+        for k in 0..n - off {
             fa[k] += fb[k];
             ta[k] += tb[k];
         }
