@@ -62,6 +62,40 @@ fn trajectory_is_bit_identical_for_1_2_4_threads() {
     assert_ne!(one, fingerprint(&start), "the world must have moved");
 }
 
+/// The neighbour-list skin and the way the steps are grouped are implementation details:
+/// skins of 0.25 d and 0.04 d (ten times as many rebuilds), steps one by one or in uneven
+/// runs on two threads, all give the same bits.
+#[test]
+fn trajectory_does_not_depend_on_skin_or_step_grouping() {
+    let mut start = default_world().expect("shipped state");
+    start
+        .perturbation
+        .set(fault_lab::config::PerturbationForm::Compressive, 0.2, 20.0)
+        .unwrap();
+    let with_skin = |skin: f64| {
+        let mut w = start.clone();
+        let mut cfg = w.config.clone();
+        cfg.integration.skin = skin;
+        w.apply_config(cfg).expect("skin is a valid change");
+        w
+    };
+    let mut a = with_skin(0.25);
+    in_pool(1, || a.step_n(2000));
+    let mut b = with_skin(0.04);
+    for _ in 0..2000 {
+        b.step();
+    }
+    let mut c = with_skin(0.04);
+    in_pool(2, || {
+        for n in [1u64, 7, 8, 9, 500, 1475] {
+            c.step_n(n);
+        }
+    });
+    assert!(b.neighbors.builds > a.neighbors.builds + 5, "the small skin must rebuild more");
+    assert_eq!(fingerprint(&a), fingerprint(&b), "skin or single steps changed the result");
+    assert_eq!(fingerprint(&a), fingerprint(&c), "grouping on two threads changed the result");
+}
+
 /// Save at step k, restore, continue: bit-identical to the uninterrupted run; and the
 /// restored world serialises to the same bytes.
 #[test]

@@ -5,6 +5,7 @@
 //! Nothing in `sim` knows about the server, the recorder or the analysis.
 
 pub mod contact;
+pub mod duo;
 pub mod force_pass;
 pub mod lammps;
 pub mod neighbor;

@@ -6,6 +6,7 @@
 //! interact with plate spheres. The list is sorted by (i, j), independent of the thread
 //! count, so force sums over it are deterministic.
 
+use super::duo::Duo;
 use super::particles::{Particles, PeriodicBox, Vec3};
 use rayon::prelude::*;
 
@@ -227,6 +228,19 @@ impl NeighborList {
     /// Rebuild the pairs from scratch with a cell list, for the `n_grains` first spheres
     /// against everything; carry the history of pairs that persist (matched by id pair).
     pub fn rebuild(&mut self, p: &Particles, bx: &PeriodicBox, n_grains: usize, top: Vec3) {
+        self.rebuild_with(p, bx, n_grains, top, None);
+    }
+
+    /// [`Self::rebuild`], with the grains' candidate search split between the two threads of
+    /// `duo` when given (the list is the same either way).
+    pub fn rebuild_with(
+        &mut self,
+        p: &Particles,
+        bx: &PeriodicBox,
+        n_grains: usize,
+        top: Vec3,
+        duo: Option<&Duo<'_>>,
+    ) {
         let rmax = p.radius.iter().cloned().fold(0.0, f64::max);
         let cell_min = 2.0 * rmax + self.skin;
         let cells = Cells::build(p, bx, cell_min);
@@ -290,7 +304,14 @@ impl NeighborList {
             }
             (pi, pj)
         };
-        let chunks: Vec<(Vec<u32>, Vec<u32>)> = if rayon::current_num_threads() > 1 {
+        let h = (n_grains / 2).next_multiple_of(CHUNK).min(n_grains);
+        let chunks: Vec<(Vec<u32>, Vec<u32>)> = if let Some(d) = duo {
+            let (a, b) = d.join(
+                || (0..h).step_by(CHUNK).map(chunk).collect::<Vec<_>>(),
+                || (h..n_grains).step_by(CHUNK).map(chunk).collect::<Vec<_>>(),
+            );
+            a.into_iter().chain(b).collect()
+        } else if rayon::current_num_threads() > 1 {
             (0..n_grains)
                 .into_par_iter()
                 .step_by(CHUNK)

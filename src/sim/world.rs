@@ -7,6 +7,7 @@
 //! Nothing here knows about servers, recordings or analysis.
 
 use super::contact::{contact_energy, ContactLaw};
+use super::duo::{self, Duo};
 use super::force_pass::{self, PairState, Pairs, Spheres, Sums};
 use super::neighbor::NeighborList;
 use super::particles::{Body, Particles, PeriodicBox, Vec3};
@@ -72,6 +73,229 @@ pub struct Loads {
     pub contacts: usize,
 }
 
+/// Fewest steps for which `step_n` starts the two-thread helper.
+const MIN_STEPS_FOR_HELPER: u64 = 8;
+
+/// What a grain phase does to each grain, in this order.
+#[derive(Debug, Clone, Copy)]
+struct GrainWork {
+    /// Complete the force: add the second half's contact sums, the back faces and the drag.
+    forces: bool,
+    /// Second half kick with the completed force (end of a step).
+    kick_end: bool,
+    /// First half kick, drift and wrap (start of the next step).
+    drift: bool,
+}
+
+impl GrainWork {
+    const START: Self = Self {
+        forces: false,
+        kick_end: false,
+        drift: true,
+    };
+    const BETWEEN: Self = Self {
+        forces: true,
+        kick_end: true,
+        drift: true,
+    };
+    const END: Self = Self {
+        forces: true,
+        kick_end: true,
+        drift: false,
+    };
+    const FORCES: Self = Self {
+        forces: true,
+        kick_end: false,
+        drift: false,
+    };
+}
+
+/// The parameters of a grain phase.
+#[derive(Debug, Clone, Copy)]
+struct GrainStep {
+    dt: f64,
+    bx: PeriodicBox,
+    kf: f64,
+    bottom_face_z: f64,
+    top_face_z: f64,
+    drag: f64,
+    work: GrainWork,
+}
+
+/// One half of the grains, as disjoint slices of the particle arrays.
+struct GrainLane<'a> {
+    force: &'a mut [Vec3],
+    torque: &'a mut [Vec3],
+    vel: &'a mut [Vec3],
+    omega: &'a mut [Vec3],
+    pos: &'a mut [Vec3],
+    image: &'a mut [[i32; 2]],
+    radius: &'a [f64],
+    mass: &'a [f64],
+    inv_mass: &'a [f64],
+    inv_inertia: &'a [f64],
+    /// Positions at the last list build (empty before the first).
+    refs: &'a [Vec3],
+    /// The second half's contact sums on these grains, if they can have any.
+    second: Option<(&'a [Vec3], &'a [Vec3])>,
+}
+
+/// What a grain phase reports for its half.
+#[derive(Debug, Clone, Copy, Default)]
+struct GrainReport {
+    bottom_face: f64,
+    top_face: f64,
+    max_d2: f64,
+}
+
+/// Split the grains at `h` into two lanes; the second lane's grains get the second half's
+/// sums (which start at sphere `h`).
+fn grain_lanes<'a>(
+    p: &'a mut Particles,
+    n: usize,
+    h: usize,
+    second_force: &'a [Vec3],
+    second_torque: &'a [Vec3],
+    refs: &'a [Vec3],
+) -> (GrainLane<'a>, GrainLane<'a>) {
+    let (fa, fb) = p.force[..n].split_at_mut(h);
+    let (ta, tb) = p.torque[..n].split_at_mut(h);
+    let (va, vb) = p.vel[..n].split_at_mut(h);
+    let (oa, ob) = p.omega[..n].split_at_mut(h);
+    let (xa, xb) = p.pos[..n].split_at_mut(h);
+    let (ia, ib) = p.image[..n].split_at_mut(h);
+    let (ra, rb) = p.radius[..n].split_at(h);
+    let (ma, mb) = p.mass[..n].split_at(h);
+    let (wa, wb) = p.inv_contact_mass[..n].split_at(h);
+    let (ja, jb) = p.inv_inertia[..n].split_at(h);
+    let (refs_a, refs_b) = if refs.len() == n {
+        refs.split_at(h)
+    } else {
+        (&[][..], &[][..])
+    };
+    let second = (second_force.len() >= n - h && second_torque.len() >= n - h)
+        .then(|| (&second_force[..n - h], &second_torque[..n - h]));
+    (
+        GrainLane {
+            force: fa,
+            torque: ta,
+            vel: va,
+            omega: oa,
+            pos: xa,
+            image: ia,
+            radius: ra,
+            mass: ma,
+            inv_mass: wa,
+            inv_inertia: ja,
+            refs: refs_a,
+            second: None,
+        },
+        GrainLane {
+            force: fb,
+            torque: tb,
+            vel: vb,
+            omega: ob,
+            pos: xb,
+            image: ib,
+            radius: rb,
+            mass: mb,
+            inv_mass: wb,
+            inv_inertia: jb,
+            refs: refs_b,
+            second,
+        },
+    )
+}
+
+impl GrainStep {
+    /// The phase for one lane (see [`GrainWork`]): per grain, the same operations in the
+    /// same order as a plain step, so the lanes can run in either order or at once.
+    fn run(&self, l: GrainLane<'_>) -> GrainReport {
+        let w = self.work;
+        match (w.forces, w.kick_end, w.drift) {
+            (false, false, true) => self.run_as::<false, false, true>(l),
+            (true, true, true) => self.run_as::<true, true, true>(l),
+            (true, true, false) => self.run_as::<true, true, false>(l),
+            (true, false, false) => self.run_as::<true, false, false>(l),
+            (forces, kick, drift) => {
+                unreachable!("no grain phase does forces={forces} kick={kick} drift={drift}")
+            }
+        }
+    }
+
+    /// [`Self::run`] compiled for one combination of the work flags (a tight loop each).
+    #[inline(always)]
+    fn run_as<const FORCES: bool, const KICK_END: bool, const DRIFT: bool>(
+        &self,
+        l: GrainLane<'_>,
+    ) -> GrainReport {
+        let (dt, h, bx, kf) = (self.dt, 0.5 * self.dt, self.bx, self.kf);
+        let (zb, zt, drag) = (self.bottom_face_z, self.top_face_z, self.drag);
+        let (mut bottom_face, mut top_face, mut max_d2) = (0.0, 0.0, 0.0f64);
+        let n = l.pos.len();
+        let have_refs = l.refs.len() == n;
+        let second = l.second.filter(|(f, t)| f.len() >= n && t.len() >= n);
+        for i in 0..n {
+            let hm = h * l.inv_mass[i];
+            let hi = h * l.inv_inertia[i];
+            if FORCES {
+                let mut f = l.force[i];
+                let mut t = l.torque[i];
+                if let Some((sf, st)) = second {
+                    f += sf[i];
+                    t += st[i];
+                }
+                let r = l.radius[i];
+                let z = l.pos[i].z;
+                let ob = r - (z - zb);
+                if ob > 0.0 {
+                    f.z += kf * ob;
+                    bottom_face -= kf * ob;
+                }
+                let ot = r - (zt - z);
+                if ot > 0.0 {
+                    f.z -= kf * ot;
+                    top_face += kf * ot;
+                }
+                if drag > 0.0 {
+                    f -= l.vel[i] * (drag * l.mass[i]);
+                }
+                l.force[i] = f;
+                l.torque[i] = t;
+            }
+            let (f, t) = (l.force[i], l.torque[i]);
+            let (mut v, mut om) = (l.vel[i], l.omega[i]);
+            if KICK_END {
+                v += f * hm;
+                om += t * hi;
+            }
+            if DRIFT {
+                v += f * hm;
+                om += t * hi;
+                let mut x = l.pos[i] + v * dt;
+                let inc = bx.wrap(&mut x);
+                if inc != [0, 0] {
+                    l.image[i][0] += inc[0];
+                    l.image[i][1] += inc[1];
+                }
+                if have_refs {
+                    let d2 = bx.min_image(x - l.refs[i]).norm_squared();
+                    // NaN-ignoring like f64::max, without its extra work on this path
+                    max_d2 = if d2 > max_d2 { d2 } else { max_d2 };
+                }
+                l.pos[i] = x;
+            }
+            l.vel[i] = v;
+            l.omega[i] = om;
+        }
+        GrainReport {
+            bottom_face,
+            top_face,
+            max_d2,
+        }
+    }
+}
+
 /// The simulation state: grains, plates, contacts, drive and configuration.
 #[derive(Debug, Clone)]
 pub struct World {
@@ -110,6 +334,8 @@ pub struct World {
     scratch_force: Vec<Vec3>,
     scratch_torque: Vec<Vec3>,
     scratch_pass: [force_pass::Scratch; 2],
+    /// Back-face forces of the last grain phase: bottom (negative = pushed down), top.
+    face_sums: [f64; 2],
 }
 
 impl World {
@@ -241,6 +467,7 @@ impl World {
             scratch_force: Vec::new(),
             scratch_torque: Vec::new(),
             scratch_pass: Default::default(),
+            face_sums: [0.0; 2],
             config,
         };
         if world.config.perturbation.enabled {
@@ -263,7 +490,7 @@ impl World {
             .rebuild(&world.particles, &world.bx, world.n_grains, world.top.pos);
         // forces of the initial state with its histories as given (u_t is u_t(t₀): no
         // increment v_t dt at set-up, as LAMMPS' setup pass)
-        world.pair_forces(false, layout.lammps_setup);
+        world.pair_forces(false, layout.lammps_setup, None);
         world.external_forces();
         Ok(world)
     }
@@ -307,6 +534,7 @@ impl World {
             scratch_force: Vec::new(),
             scratch_torque: Vec::new(),
             scratch_pass: Default::default(),
+            face_sums: [0.0; 2],
         }
     }
 
@@ -437,64 +665,106 @@ impl World {
         e
     }
 
-    /// Advance n steps.
+    /// Advance n steps. Called from inside a rayon pool of more than one thread (as
+    /// `--threads 2` sets up), and for enough steps to pay for starting it, the steps run
+    /// on two threads (see [`super::duo`]); the result is bit-identical either way, since
+    /// both run the same halves in the same arithmetic.
     pub fn step_n(&mut self, n: u64) {
-        for _ in 0..n {
-            self.step();
+        if n == 0 {
+            return;
+        }
+        let in_pool = rayon::current_thread_index().is_some();
+        if in_pool && rayon::current_num_threads() > 1 && n >= MIN_STEPS_FOR_HELPER {
+            duo::with_helper(|d| self.run_steps(n, Some(d)));
+        } else {
+            self.run_steps(n, None);
         }
     }
 
     /// One velocity-Verlet step.
     pub fn step(&mut self) {
-        let dt = self.law.dt;
-        let h = 0.5 * dt;
-        let bx = self.bx;
-        // kick, drift, wrap, and the largest displacement since the list was built
-        let mut max_d2 = f64::INFINITY;
-        {
-            let p = &mut self.particles;
-            let refs = self.neighbors.reference_positions();
-            let have_refs = refs.len() == self.n_grains;
-            if have_refs {
-                max_d2 = 0.0;
-            }
-            for i in 0..self.n_grains {
-                let hm = h * p.inv_contact_mass[i];
-                p.vel[i] += p.force[i] * hm;
-                p.omega[i] += p.torque[i] * (h * p.inv_inertia[i]);
-                p.pos[i] += p.vel[i] * dt;
-                let inc = bx.wrap(&mut p.pos[i]);
-                if inc != [0, 0] {
-                    p.image[i][0] += inc[0];
-                    p.image[i][1] += inc[1];
-                }
-                if have_refs {
-                    max_d2 = max_d2.max(bx.min_image(p.pos[i] - refs[i]).norm_squared());
-                }
-            }
+        self.run_steps(1, None);
+    }
+
+    /// Velocity Verlet for `n ≥ 1` steps: per step, (1) grains: half kick, drift, wrap;
+    /// (2) top plate: half kick, drift; list rebuild if needed; (3) contact forces;
+    /// (4) grains: merged forces, back faces, drag, half kick; (5) top plate: total force,
+    /// half kick. The grain phases run in two halves of the grains, the contact phase in the
+    /// two halves of the list — on two threads with a helper, one after the other without;
+    /// phases (4) and (1) of consecutive steps run in one pass over the grains.
+    fn run_steps(&mut self, n: u64, duo: Option<&Duo<'_>>) {
+        let mut max_d2 = self.grain_phase(GrainWork::START, duo);
+        for s in 0..n {
+            self.top_half_kick_and_drift();
+            self.rebuild_if_moved(max_d2, duo);
+            self.pair_forces(true, false, duo);
+            let last = s + 1 == n;
+            let work = if last {
+                GrainWork::END
+            } else {
+                GrainWork::BETWEEN
+            };
+            max_d2 = self.grain_phase(work, duo);
+            self.top_plate_forces();
+            self.kick_top(0.5 * self.law.dt);
         }
-        self.kick_top(h);
+    }
+
+    /// Phase (1) and/or (4) over both halves of the grains; returns the largest squared
+    /// displacement since the last list build after a drift (∞ before any build).
+    fn grain_phase(&mut self, work: GrainWork, duo: Option<&Duo<'_>>) -> f64 {
+        let h = self.n_grains / 2;
+        let kf = self.config.contact.back_face_stiffness();
+        let g = GrainStep {
+            dt: self.law.dt,
+            bx: self.bx,
+            kf,
+            bottom_face_z: self.bottom.face_z,
+            top_face_z: self.top.face_z(),
+            drag: self.drag,
+            work,
+        };
+        let (a, b) = grain_lanes(
+            &mut self.particles,
+            self.n_grains,
+            h,
+            &self.scratch_force,
+            &self.scratch_torque,
+            self.neighbors.reference_positions(),
+        );
+        let (ra, rb) = match duo {
+            Some(d) => d.join(|| g.run(a), || g.run(b)),
+            None => (g.run(a), g.run(b)),
+        };
+        if work.forces {
+            self.face_sums = [ra.bottom_face + rb.bottom_face, ra.top_face + rb.top_face];
+        }
+        if work.drift && self.neighbors.reference_positions().len() == self.n_grains {
+            ra.max_d2.max(rb.max_d2)
+        } else {
+            f64::INFINITY
+        }
+    }
+
+    /// Phase (2): the top plate's half kick and drift, its spheres placed, the clock and the
+    /// perturbation advanced.
+    fn top_half_kick_and_drift(&mut self) {
+        let dt = self.law.dt;
+        self.kick_top(0.5 * dt);
         self.top.pos += self.top.vel * dt;
         self.place_top_spheres();
         self.step += 1;
         self.perturbation.advance(dt);
+    }
+
+    fn rebuild_if_moved(&mut self, max_d2: f64, duo: Option<&Duo<'_>>) {
         if self
             .neighbors
             .must_rebuild(self.n_grains, max_d2, self.top.pos)
         {
             self.neighbors
-                .rebuild(&self.particles, &self.bx, self.n_grains, self.top.pos);
+                .rebuild_with(&self.particles, &self.bx, self.n_grains, self.top.pos, duo);
         }
-        self.compute_forces();
-        {
-            let p = &mut self.particles;
-            for i in 0..self.n_grains {
-                let hm = h * p.inv_contact_mass[i];
-                p.vel[i] += p.force[i] * hm;
-                p.omega[i] += p.torque[i] * (h * p.inv_inertia[i]);
-            }
-        }
-        self.kick_top(h);
     }
 
     fn kick_top(&mut self, h: f64) {
@@ -521,25 +791,24 @@ impl World {
 
     /// Recompute all forces and torques at the current positions; updates contact histories.
     pub fn compute_forces(&mut self) {
-        self.pair_forces(true, false);
+        self.pair_forces(true, false, None);
         self.external_forces();
     }
 
     /// Contact forces over the Verlet list. The pairs are split into two fixed halves (first
-    /// grain below or above N/2); each
-    /// half accumulates, in pair order, into its own zeroed force/torque arrays (the first
-    /// into the particles' own, the second into a scratch buffer), and the second is then
-    /// added to the first. The arithmetic is the same whether the halves run one after the
-    /// other or at once on two threads, so the result is bit-identical for any thread count.
-    fn pair_forces(&mut self, update_history: bool, lammps_setup: bool) {
+    /// grain below or above N/2); each half accumulates, in pair order, into its own zeroed
+    /// force/torque arrays (the first into the particles' own, the second into a scratch
+    /// buffer that covers the spheres from N/2 on, the only ones its pairs touch); the grain
+    /// phase and [`Self::top_plate_forces`] add the second to the first. The arithmetic is the
+    /// same whether the halves run one after the other or at once on two threads, so the
+    /// result is bit-identical for any thread count.
+    fn pair_forces(&mut self, update_history: bool, lammps_setup: bool, duo: Option<&Duo<'_>>) {
         // split at a grain index, not at a pair count: the halves then hold the same touching
         // pairs in the same order whatever non-touching pairs the list happens to carry (a
-        // list rebuilt at another time, e.g. after a restore, gives the same sums)
+        // list rebuilt at another time, or with another skin, gives the same sums)
         let half_grain = (self.n_grains / 2) as u32;
         let mid = self.neighbors.pair_i.partition_point(|&i| i < half_grain);
         let n = self.particles.len();
-        // the second half's pairs (i ≥ N/2, j > i) only touch spheres from N/2 on: its
-        // buffers cover those, offset by N/2
         let off = half_grain as usize;
         self.scratch_force.resize(n - off, Vec3::zeros());
         self.scratch_torque.resize(n - off, Vec3::zeros());
@@ -593,44 +862,29 @@ impl World {
         let [sa, sb] = &mut self.scratch_pass;
         let half_a = move || force_pass::accumulate(&law, sph, pairs_a, state_a, sums_a, sa);
         let half_b = move || force_pass::accumulate(&law, sph, pairs_b, state_b, sums_b, sb);
-        let (ca, cb) = if rayon::current_num_threads() > 1 {
-            rayon::join(half_a, half_b)
-        } else {
-            (half_a(), half_b())
+        let (ca, cb) = match duo {
+            Some(d) => d.join(half_a, half_b),
+            None => (half_a(), half_b()),
         };
-        let (fa, ta) = (&mut p.force[off..], &mut p.torque[off..]);
-        let (fb, tb) = (&self.scratch_force, &self.scratch_torque);
-        for k in 0..n - off {
-            fa[k] += fb[k];
-            ta[k] += tb[k];
-        }
         self.loads.contacts = ca + cb;
     }
 
-    /// Back faces, drag, drive spring and load; totals on the top plate; load diagnostics.
+    /// Back faces, drag, drive spring and load at the current positions (after
+    /// [`Self::pair_forces`]), without moving anything.
     fn external_forces(&mut self) {
+        self.grain_phase(GrainWork::FORCES, None);
+        self.top_plate_forces();
+    }
+
+    /// Phase (5) without the kick: the second half's sums added to the plates' spheres, the
+    /// plates' contact totals, drive spring and load; the top plate's total force; the
+    /// load diagnostics.
+    fn top_plate_forces(&mut self) {
+        let off = self.n_grains / 2;
         let p = &mut self.particles;
-        let kf = self.config.contact.back_face_stiffness();
-        let (zb, zt) = (self.bottom.face_z, self.top.face_z());
-        let (mut fb, mut ft) = (0.0, 0.0);
-        for i in 0..self.n_grains {
-            let r = p.radius[i];
-            let ob = r - (p.pos[i].z - zb);
-            if ob > 0.0 {
-                p.force[i].z += kf * ob;
-                fb -= kf * ob;
-            }
-            let ot = r - (zt - p.pos[i].z);
-            if ot > 0.0 {
-                p.force[i].z -= kf * ot;
-                ft += kf * ot;
-            }
-        }
-        if self.drag > 0.0 {
-            for i in 0..self.n_grains {
-                let fd = p.vel[i] * (self.drag * p.mass[i]);
-                p.force[i] -= fd;
-            }
+        for k in self.n_grains..p.len() {
+            p.force[k] += self.scratch_force[k - off];
+            p.torque[k] += self.scratch_torque[k - off];
         }
         let mut bottom_contact = Vec3::zeros();
         for k in self.n_grains..self.n_grains + self.n_bottom {
@@ -640,6 +894,7 @@ impl World {
         for k in self.n_grains + self.n_bottom..p.len() {
             top_contact += p.force[k];
         }
+        let [fb, ft] = self.face_sums;
         let t = self.time();
         let spring = self.drive.spring_force(t, self.top.pos.x);
         let load = self.pressure * self.perturbation.factor() * self.bx.lx * self.bx.ly;
