@@ -1,22 +1,37 @@
 #!/usr/bin/env bash
 # Speed against LAMMPS, back to back in one sitting on this machine: the anchor's bench.sh
-# (20 000 production steps of the same system, 1 rank and 2 ranks) and `fault-lab bench`
-# with 1 and 2 threads. Last line: ratio_1t=… ratio_2t=… (fault-lab / LAMMPS, particle-steps/s,
-# all 1300 spheres counted by both).
-#   env: STEPS (default 20000), SHARED (default ../shared beside the repository), FAULT_LAB
+# (STEPS production steps of the same system, 1 rank and 2 ranks) and `fault-lab bench` with 1
+# and 2 threads, in ROUNDS interleaved rounds (this VM's speed wanders by ±30 % from minute to
+# minute, so each round compares programs measured seconds apart). Prints each round, then the
+# medians; last line: ratio_1t=… ratio_2t=… (median over rounds of fault-lab / LAMMPS,
+# particle-steps/s, all 1300 spheres counted by both).
+#   env: STEPS (default 20000), ROUNDS (default 3), SHARED (default ../shared beside the
+#        repository), FAULT_LAB (the binary; default the release build)
 set -euo pipefail
 HERE="$(cd "$(dirname "$0")/.." && pwd)"
 SHARED="${SHARED:-$HERE/../shared}"
 STEPS="${STEPS:-20000}"
+ROUNDS="${ROUNDS:-3}"
 BIN="${FAULT_LAB:-${CARGO_TARGET_DIR:-/var/tmp/fault-lab-target}/release/fault-lab}"
 command -v lmp >/dev/null || { echo "lmp not found (apt-get install lammps)"; exit 2; }
-LOG="$(mktemp)"; trap 'rm -f "$LOG"' EXIT
-echo "== LAMMPS (anchors/lammps/bench.sh, STEPS=$STEPS)"
-STEPS="$STEPS" bash "$SHARED/anchors/lammps/bench.sh" | tee "$LOG"
-L1=$(grep -o "lammps_particle_steps_per_s=[0-9.]*" "$LOG" | tail -1 | cut -d= -f2)
-L2=$(grep -o "lammps_np2_particle_steps_per_s=[0-9.]*" "$LOG" | tail -1 | cut -d= -f2)
-echo "== fault-lab bench"
-F1=$("$BIN" bench --threads 1 --steps "$STEPS" | tee /dev/stderr | grep -o "particle_steps_per_s=[0-9.]*" | cut -d= -f2)
-F2=$("$BIN" bench --threads 2 --steps "$STEPS" | tee /dev/stderr | grep -o "particle_steps_per_s=[0-9.]*" | cut -d= -f2)
-python3 -c "print(f'lammps_1={$L1:.3e} lammps_2={$L2:.3e} fault_lab_1={$F1:.3e} fault_lab_2={$F2:.3e}')"
-python3 -c "print(f'ratio_1t={$F1/$L1:.3f} ratio_2t={$F2/$L2:.3f}')"
+[ -x "$BIN" ] || { echo "$BIN not found (cargo build --release)"; exit 2; }
+LOG="$(mktemp)"; RES="$(mktemp)"; trap 'rm -f "$LOG" "$RES"' EXIT
+echo "machine: $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs); $(date -u +%FT%TZ)"
+for r in $(seq "$ROUNDS"); do
+  STEPS="$STEPS" bash "$SHARED/anchors/lammps/bench.sh" > "$LOG"
+  L1=$(grep -o "lammps_particle_steps_per_s=[0-9.]*" "$LOG" | tail -1 | cut -d= -f2)
+  L2=$(grep -o "lammps_np2_particle_steps_per_s=[0-9.]*" "$LOG" | tail -1 | cut -d= -f2)
+  F1=$("$BIN" bench --threads 1 --steps "$STEPS" | grep -o "particle_steps_per_s=[0-9.]*" | cut -d= -f2)
+  F2=$("$BIN" bench --threads 2 --steps "$STEPS" | grep -o "particle_steps_per_s=[0-9.]*" | cut -d= -f2)
+  echo "$L1 $L2 $F1 $F2" >> "$RES"
+  python3 -c "print(f'round $r: lammps_1={$L1:.3e} lammps_2={$L2:.3e} fault_lab_1={$F1:.3e} fault_lab_2={$F2:.3e} ratio_1t={$F1/$L1:.3f} ratio_2t={$F2/$L2:.3f}')"
+done
+python3 - "$RES" <<'EOF'
+import statistics, sys
+rows = [list(map(float, l.split())) for l in open(sys.argv[1]) if l.strip()]
+med = lambda xs: statistics.median(xs)
+l1, l2, f1, f2 = (med([r[k] for r in rows]) for k in range(4))
+r1 = med([r[2] / r[0] for r in rows]); r2 = med([r[3] / r[1] for r in rows])
+print(f"median: lammps_1={l1:.3e} lammps_2={l2:.3e} fault_lab_1={f1:.3e} fault_lab_2={f2:.3e}")
+print(f"ratio_1t={r1:.3f} ratio_2t={r2:.3f}")
+EOF

@@ -116,7 +116,9 @@ pub struct DriveConfig {
 pub struct IntegrationConfig {
     /// Time step [sqrt(m/k_m)] (default 1e-3; at most contact time / 10).
     pub dt: f64,
-    /// Verlet-list skin [d] (default 0.25).
+    /// Verlet-list skin [d] (default 0.05; the LAMMPS deck uses 0.25). It sets only the
+    /// speed (listed pairs against rebuilds), never the trajectory: the pairs are summed in
+    /// a fixed order whatever else the list holds.
     pub skin: f64,
 }
 
@@ -274,7 +276,7 @@ impl Default for IntegrationConfig {
     fn default() -> Self {
         Self {
             dt: 1e-3,
-            skin: 0.25,
+            skin: 0.05,
         }
     }
 }

@@ -91,9 +91,20 @@ fn trajectory_does_not_depend_on_skin_or_step_grouping() {
             c.step_n(n);
         }
     });
-    assert!(b.neighbors.builds > a.neighbors.builds + 5, "the small skin must rebuild more");
-    assert_eq!(fingerprint(&a), fingerprint(&b), "skin or single steps changed the result");
-    assert_eq!(fingerprint(&a), fingerprint(&c), "grouping on two threads changed the result");
+    assert!(
+        b.neighbors.builds > a.neighbors.builds + 5,
+        "the small skin must rebuild more"
+    );
+    assert_eq!(
+        fingerprint(&a),
+        fingerprint(&b),
+        "skin or single steps changed the result"
+    );
+    assert_eq!(
+        fingerprint(&a),
+        fingerprint(&c),
+        "grouping on two threads changed the result"
+    );
 }
 
 /// Save at step k, restore, continue: bit-identical to the uninterrupted run; and the

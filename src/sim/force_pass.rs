@@ -352,7 +352,7 @@ impl Pass<'_, '_> {
             (l.sx[q], l.sy[q], l.sz[q]) = (s.x, s.y, s.z);
             (l.ux[q], l.uy[q], l.uz[q]) = (u.x, u.y, u.z);
         }
-        self.kernel.run(self.law, l);
+        self.kernel.run(self.law, l, count);
         // scatter, in list order
         for q in 0..count {
             let (k, i, j) = (l.k[q] as usize, l.i[q] as usize, l.j[q] as usize);
@@ -517,36 +517,36 @@ impl Kernel {
     }
 
     #[inline(always)]
-    fn run(self, law: &ContactLaw, l: &mut Lanes) {
+    fn run(self, law: &ContactLaw, l: &mut Lanes, count: usize) {
         match self {
-            Self::Portable => law_lanes(law, l),
+            Self::Portable => law_lanes(law, l, count),
             // SAFETY: these variants are only constructed by `detect` after the CPU reported
             // the feature.
             #[cfg(target_arch = "x86_64")]
-            Self::Avx2 => unsafe { law_lanes_avx2(law, l) },
+            Self::Avx2 => unsafe { law_lanes_avx2(law, l, count) },
             #[cfg(target_arch = "x86_64")]
-            Self::Avx512 => unsafe { law_lanes_avx512(law, l) },
+            Self::Avx512 => unsafe { law_lanes_avx512(law, l, count) },
         }
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn law_lanes_avx2(law: &ContactLaw, l: &mut Lanes) {
-    law_lanes(law, l)
+unsafe fn law_lanes_avx2(law: &ContactLaw, l: &mut Lanes, count: usize) {
+    law_lanes(law, l, count)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
-unsafe fn law_lanes_avx512(law: &ContactLaw, l: &mut Lanes) {
-    law_lanes(law, l)
+unsafe fn law_lanes_avx512(law: &ContactLaw, l: &mut Lanes, count: usize) {
+    law_lanes(law, l, count)
 }
 
 /// The contact law of `contact::contact_force` on all lanes of a block (lanes past the
 /// filled ones hold harmless stale data). Every `if` below is a select between values that
 /// are both computed, so the loop has no branches and vectorises.
 #[inline(always)]
-fn law_lanes(law: &ContactLaw, l: &mut Lanes) {
+fn law_lanes(law: &ContactLaw, l: &mut Lanes, count: usize) {
     let (kn, kt, gamma_n, gamma_t, mu, dt) =
         (law.kn, law.kt, law.gamma_n, law.gamma_t, law.mu, law.dt);
     let (clip, rescale, zero_capped) = (
@@ -555,7 +555,9 @@ fn law_lanes(law: &ContactLaw, l: &mut Lanes) {
         law.zero_capped_without_history,
     );
     let inv_kt = 1.0 / kt;
-    for q in 0..BLOCK {
+    // whole vectors of 8 lanes (the lanes past `count` hold harmless stale data)
+    let lanes = count.next_multiple_of(8).min(BLOCK);
+    for q in 0..lanes {
         let r = l.rsq[q].sqrt();
         let inv = 1.0 / r;
         let (nx, ny, nz) = (l.dx[q] * inv, l.dy[q] * inv, l.dz[q] * inv);
@@ -872,10 +874,10 @@ mod tests {
             a.uz[q] = rng.range(-0.1, 0.1);
         }
         let reference = a.clone();
-        law_lanes(&law, &mut a);
+        law_lanes(&law, &mut a, BLOCK);
         for kernel in kernels() {
             let mut b = reference.clone();
-            kernel.run(&law, &mut b);
+            kernel.run(&law, &mut b, BLOCK);
             check_lanes(&a, &b);
         }
     }

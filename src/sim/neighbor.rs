@@ -29,8 +29,10 @@ pub struct NeighborList {
     ref_pos: Vec<Vec3>,
     /// Top-plate centre at the last build [d].
     ref_top: Vec3,
-    /// Skin [d] of the list.
+    /// Skin [d] of the next build (a change takes effect at the next rebuild).
     pub skin: f64,
+    /// Skin [d] the current pairs were built with (what the rebuild test must use).
+    built_skin: f64,
     /// Number of builds so far (for statistics).
     pub builds: u64,
 }
@@ -204,7 +206,7 @@ impl NeighborList {
         if self.ref_pos.len() != n_grains || self.builds == 0 {
             return true;
         }
-        let lim = 0.25 * self.skin * self.skin;
+        let lim = 0.25 * self.built_skin * self.built_skin;
         max_grain_disp2 > lim || (top - self.ref_top).norm_squared() > lim
     }
 
@@ -387,6 +389,7 @@ impl NeighborList {
         self.shear = shear;
         self.ref_pos = p.pos[..n_grains].to_vec();
         self.ref_top = top;
+        self.built_skin = skin;
         self.builds += 1;
     }
 

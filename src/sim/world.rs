@@ -235,18 +235,30 @@ impl GrainStep {
         let n = l.pos.len();
         let have_refs = l.refs.len() == n;
         let second = l.second.filter(|(f, t)| f.len() >= n && t.len() >= n);
+        // equal lengths up front, so that the loop below needs no bounds checks
+        let (force, torque, vel, omega) = (
+            &mut l.force[..n],
+            &mut l.torque[..n],
+            &mut l.vel[..n],
+            &mut l.omega[..n],
+        );
+        let (image, radius, mass) = (&mut l.image[..n], &l.radius[..n], &l.mass[..n]);
+        let (inv_mass, inv_inertia) = (&l.inv_mass[..n], &l.inv_inertia[..n]);
+        let refs = if have_refs { &l.refs[..n] } else { &[][..] };
+        let second = second.map(|(f, t)| (&f[..n], &t[..n]));
+        let pos = &mut l.pos[..n];
         for i in 0..n {
-            let hm = h * l.inv_mass[i];
-            let hi = h * l.inv_inertia[i];
+            let hm = h * inv_mass[i];
+            let hi = h * inv_inertia[i];
             if FORCES {
-                let mut f = l.force[i];
-                let mut t = l.torque[i];
+                let mut f = force[i];
+                let mut t = torque[i];
                 if let Some((sf, st)) = second {
                     f += sf[i];
                     t += st[i];
                 }
-                let r = l.radius[i];
-                let z = l.pos[i].z;
+                let r = radius[i];
+                let z = pos[i].z;
                 let ob = r - (z - zb);
                 if ob > 0.0 {
                     f.z += kf * ob;
@@ -258,13 +270,13 @@ impl GrainStep {
                     top_face += kf * ot;
                 }
                 if drag > 0.0 {
-                    f -= l.vel[i] * (drag * l.mass[i]);
+                    f -= vel[i] * (drag * mass[i]);
                 }
-                l.force[i] = f;
-                l.torque[i] = t;
+                force[i] = f;
+                torque[i] = t;
             }
-            let (f, t) = (l.force[i], l.torque[i]);
-            let (mut v, mut om) = (l.vel[i], l.omega[i]);
+            let (f, t) = (force[i], torque[i]);
+            let (mut v, mut om) = (vel[i], omega[i]);
             if KICK_END {
                 v += f * hm;
                 om += t * hi;
@@ -272,21 +284,21 @@ impl GrainStep {
             if DRIFT {
                 v += f * hm;
                 om += t * hi;
-                let mut x = l.pos[i] + v * dt;
+                let mut x = pos[i] + v * dt;
                 let inc = bx.wrap(&mut x);
                 if inc != [0, 0] {
-                    l.image[i][0] += inc[0];
-                    l.image[i][1] += inc[1];
+                    image[i][0] += inc[0];
+                    image[i][1] += inc[1];
                 }
                 if have_refs {
-                    let d2 = bx.min_image(x - l.refs[i]).norm_squared();
+                    let d2 = bx.min_image(x - refs[i]).norm_squared();
                     // NaN-ignoring like f64::max, without its extra work on this path
                     max_d2 = if d2 > max_d2 { d2 } else { max_d2 };
                 }
-                l.pos[i] = x;
+                pos[i] = x;
             }
-            l.vel[i] = v;
-            l.omega[i] = om;
+            vel[i] = v;
+            omega[i] = om;
         }
         GrainReport {
             bottom_face,
@@ -762,8 +774,13 @@ impl World {
             .neighbors
             .must_rebuild(self.n_grains, max_d2, self.top.pos)
         {
-            self.neighbors
-                .rebuild_with(&self.particles, &self.bx, self.n_grains, self.top.pos, duo);
+            self.neighbors.rebuild_with(
+                &self.particles,
+                &self.bx,
+                self.n_grains,
+                self.top.pos,
+                duo,
+            );
         }
     }
 
