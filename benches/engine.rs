@@ -1,5 +1,5 @@
-//! Engine stage timings (not a test): a whole step and the force pass alone, with 1 and 2
-//! threads, on the shipped state. `cargo bench --bench engine`.
+//! Engine stage timings (not a test): a whole step, the force pass alone and a list rebuild,
+//! with 1 and 2 threads, on the shipped state. `cargo bench --bench engine`.
 
 use std::time::Instant;
 
@@ -22,8 +22,17 @@ fn main() {
             let t = Instant::now();
             w.step_n(n);
             let step = t.elapsed().as_secs_f64() / n as f64 * 1e6;
+            let t = Instant::now();
+            let m = 200;
+            for _ in 0..m {
+                let (top, ng) = (w.top.pos, w.n_grains);
+                w.neighbors.rebuild(&w.particles, &w.bx, ng, top);
+            }
+            let rebuild = t.elapsed().as_secs_f64() / m as f64 * 1e6;
+            let half = (w.n_grains / 2) as u32;
+            let first_half = w.neighbors.pair_i.iter().filter(|&&i| i < half).count();
             println!(
-                "threads={threads}: step {step:.1} us, force pass {forces:.1} us, {} pairs, {} contacts, {:.2e} particle-steps/s",
+                "threads={threads}: step {step:.1} us, force pass {forces:.1} us, list rebuild {rebuild:.0} us, {} pairs ({first_half} in the first half), {} contacts, {:.2e} particle-steps/s",
                 w.neighbors.len(),
                 w.loads.contacts,
                 w.particles.len() as f64 / step * 1e6

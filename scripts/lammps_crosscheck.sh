@@ -5,7 +5,8 @@
 # deck's tether and back faces), for T time units (default 5). LAMMPS runs the deck that
 # `fault-lab export-lammps` writes for the imported state. Prints the agreement of top-plate
 # x, z, spring force and grain kinetic energy over time; last line `max_dx=… max_dz=… …`.
-#   env: T (default 5), RESCALE (true: SPEC's history rotation; false: LAMMPS 2021's),
+#   env: T (default 5), RESCALE (false, default: LAMMPS 2021's history rotation, projection
+#        only — the same equations in both programs; true: SPEC's rotate-and-rescale),
 #        FAULT_LAB (binary), SHARED (default ../shared beside the repository)
 set -euo pipefail
 HERE="$(cd "$(dirname "$0")/.." && pwd)"
@@ -18,7 +19,7 @@ command -v lmp >/dev/null || { echo "lmp not found (apt-get install lammps)"; ex
 W="$(mktemp -d /tmp/fault-lab-xcheck.XXXXXX)"; trap 'rm -rf "$W"' EXIT
 STEPS=$(python3 -c "print(round($T/0.001))")
 # RESCALE=false matches LAMMPS 2021's history update exactly (projection without rescaling)
-RESCALE="${RESCALE:-true}"
+RESCALE="${RESCALE:-false}"
 SET=(--set "contact.history_rescale=$RESCALE")
 "$BIN" export-lammps --lammps-data "$STATE/shear_start.data" --lammps-state "$STATE/shear_state.inc" --out "$W/lmp" 2>/dev/null
 ( cd "$W/lmp" && OMP_NUM_THREADS=1 lmp -in in.fault-lab -var steps "$STEPS" -var every 100 -log log.lammps >/dev/null )

@@ -91,12 +91,13 @@ impl Duo<'_> {
     }
 }
 
-/// Spin, then (after some 10 µs without news) yield the CPU at each round, so that an
-/// oversubscribed machine still makes progress.
+/// Spin, then (after some 50 µs without news — longer than any phase of a step but a
+/// list rebuild) yield the CPU at each round, so that an oversubscribed machine still makes
+/// progress.
 #[inline]
 fn backoff(spins: &mut u32) {
     *spins = spins.saturating_add(1);
-    if *spins < 256 {
+    if *spins < 2048 {
         std::hint::spin_loop();
     } else {
         std::thread::yield_now();

@@ -331,14 +331,10 @@ impl Pass<'_, '_> {
         self.filled = extra;
     }
 
-    /// Stages 2 and 3 for the first `count` lanes of the block.
+    /// The kinematics of the first `count` lanes, one pair at a time.
     #[inline(always)]
-    fn flush(&mut self, count: usize) {
-        if count == 0 {
-            return;
-        }
+    fn gather_portable(&mut self, count: usize) {
         let (l, sph) = (&mut *self.l, &self.sph);
-        // gather the kinematics of the touching pairs
         for q in 0..count {
             let (k, i, j) = (l.k[q] as usize, l.i[q] as usize, l.j[q] as usize);
             let (ri, rj) = (sph.radius[i], sph.radius[j]);
@@ -352,6 +348,24 @@ impl Pass<'_, '_> {
             (l.sx[q], l.sy[q], l.sz[q]) = (s.x, s.y, s.z);
             (l.ux[q], l.uy[q], l.uz[q]) = (u.x, u.y, u.z);
         }
+    }
+
+    /// Stages 2 and 3 for the first `count` lanes of the block.
+    #[inline(always)]
+    fn flush(&mut self, count: usize) {
+        if count == 0 {
+            return;
+        }
+        // gather the kinematics of the touching pairs
+        match self.kernel {
+            // SAFETY: the CPU has AVX-512 F/BW/VL; the lanes below `count` hold pairs
+            // selected in this pass (k below the pair count, i and j checked against the
+            // sphere arrays in `accumulate_with`).
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512 => unsafe { avx512::gather(self, count) },
+            _ => self.gather_portable(count),
+        }
+        let l = &mut *self.l;
         self.kernel.run(self.law, l, count);
         // scatter, in list order
         for q in 0..count {
@@ -483,6 +497,65 @@ mod avx512 {
         }
         for k in n8..n {
             p.select_one(k);
+        }
+    }
+
+    /// [`Pass::gather_portable`] eight lanes at a time: the same products and sums, with the
+    /// spheres' and pairs' data gathered by index (masked past `count`).
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512 F, BW and VL; the first `count` lanes must hold pairs of
+    /// this pass (k below the pair count, i and j below the sphere count).
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    pub(super) unsafe fn gather(p: &mut Pass<'_, '_>, count: usize) {
+        let vel = p.sph.vel.as_ptr() as *const f64;
+        let omega = p.sph.omega.as_ptr() as *const f64;
+        let radius = p.sph.radius.as_ptr();
+        let m_eff = p.pairs.m_eff.as_ptr();
+        let shear = p.shear.as_ptr() as *const f64;
+        let l = &mut *p.l;
+        let zero = _mm512_setzero_pd();
+        let mut q = 0;
+        while q < count {
+            // SAFETY (loop body): masked lanes past `count` load nothing; the others index
+            // valid entries (the function's contract); the 8-lane loads and stores stay
+            // inside LANES = BLOCK + 8 since q < count <= BLOCK.
+            let left = count - q;
+            let m: u8 = if left >= 8 { 0xff } else { (1u8 << left) - 1 };
+            let kv = _mm256_loadu_si256(l.k.as_ptr().add(q) as *const __m256i);
+            let iv = _mm256_loadu_si256(l.i.as_ptr().add(q) as *const __m256i);
+            let jv = _mm256_loadu_si256(l.j.as_ptr().add(q) as *const __m256i);
+            let k3 = _mm256_add_epi32(kv, _mm256_slli_epi32::<1>(kv));
+            let i3 = _mm256_add_epi32(iv, _mm256_slli_epi32::<1>(iv));
+            let j3 = _mm256_add_epi32(jv, _mm256_slli_epi32::<1>(jv));
+            let ri = _mm512_mask_i32gather_pd::<8>(zero, m, iv, radius);
+            let rj = _mm512_mask_i32gather_pd::<8>(zero, m, jv, radius);
+            let mut v = [zero; 3];
+            let mut spin = [zero; 3];
+            let mut u = [zero; 3];
+            for c in 0..3 {
+                let vi = _mm512_mask_i32gather_pd::<8>(zero, m, i3, vel.add(c));
+                let vj = _mm512_mask_i32gather_pd::<8>(zero, m, j3, vel.add(c));
+                v[c] = _mm512_sub_pd(vi, vj);
+                let oi = _mm512_mask_i32gather_pd::<8>(zero, m, i3, omega.add(c));
+                let oj = _mm512_mask_i32gather_pd::<8>(zero, m, j3, omega.add(c));
+                spin[c] = _mm512_add_pd(_mm512_mul_pd(oi, ri), _mm512_mul_pd(oj, rj));
+                u[c] = _mm512_mask_i32gather_pd::<8>(zero, m, k3, shear.add(c));
+            }
+            let me = _mm512_mask_i32gather_pd::<8>(zero, m, kv, m_eff);
+            _mm512_storeu_pd(l.ri.as_mut_ptr().add(q), ri);
+            _mm512_storeu_pd(l.rj.as_mut_ptr().add(q), rj);
+            _mm512_storeu_pd(l.m_eff.as_mut_ptr().add(q), me);
+            _mm512_storeu_pd(l.vx.as_mut_ptr().add(q), v[0]);
+            _mm512_storeu_pd(l.vy.as_mut_ptr().add(q), v[1]);
+            _mm512_storeu_pd(l.vz.as_mut_ptr().add(q), v[2]);
+            _mm512_storeu_pd(l.sx.as_mut_ptr().add(q), spin[0]);
+            _mm512_storeu_pd(l.sy.as_mut_ptr().add(q), spin[1]);
+            _mm512_storeu_pd(l.sz.as_mut_ptr().add(q), spin[2]);
+            _mm512_storeu_pd(l.ux.as_mut_ptr().add(q), u[0]);
+            _mm512_storeu_pd(l.uy.as_mut_ptr().add(q), u[1]);
+            _mm512_storeu_pd(l.uz.as_mut_ptr().add(q), u[2]);
+            q += 8;
         }
     }
 }
