@@ -208,7 +208,8 @@ pub fn replica_spectrum(
     let ke = replica.grain_kinetic_energy();
     let mut lz_sum = replica.lz();
     for k in 0..n_samples {
-        replica.step_n(every);
+        // replicas run side by side on their own pool: one thread each
+        replica.step_n_one_thread(every);
         frames.push(grain_velocities(&replica));
         lz_sum += replica.lz();
         progress(k + 1, n_samples);

@@ -693,6 +693,14 @@ impl World {
         }
     }
 
+    /// [`Self::step_n`] on the calling thread only, whatever pool it runs in (for work that
+    /// is itself parallel, such as replicas running side by side).
+    pub fn step_n_one_thread(&mut self, n: u64) {
+        if n > 0 {
+            self.run_steps(n, None);
+        }
+    }
+
     /// One velocity-Verlet step.
     pub fn step(&mut self) {
         self.run_steps(1, None);
