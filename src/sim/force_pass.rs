@@ -170,6 +170,11 @@ pub struct Sums<'a> {
     pub force: &'a mut [Vec3],
     /// Torque on each sphere from `first` on [k_m d²].
     pub torque: &'a mut [Vec3],
+    /// Force and torque on the spheres after those (from `first + force.len()` on), kept
+    /// apart: the first sphere of a pair is never there, only the second. These are zeroed
+    /// only where non-zero, so that the cache lines another thread reads stay clean
+    /// when this pass has nothing for them.
+    pub beyond: Option<(&'a mut [Vec3], &'a mut [Vec3])>,
 }
 
 /// Zero the sums, then add the contact forces of `pairs` in list order, updating their
@@ -201,9 +206,17 @@ fn accumulate_with(
         first,
         force,
         torque,
+        beyond,
     } = sums;
     force.iter_mut().for_each(|f| *f = Vec3::zeros());
     torque.iter_mut().for_each(|t| *t = Vec3::zeros());
+    let (beyond_force, beyond_torque) = beyond.unwrap_or((&mut [], &mut []));
+    for v in beyond_force.iter_mut().chain(beyond_torque.iter_mut()) {
+        if v.iter().any(|c| c.to_bits() != 0) {
+            *v = Vec3::zeros();
+        }
+    }
+    let split = force.len();
     let n = pairs.pi.len();
     assert!(
         pairs.pj.len() == n
@@ -219,8 +232,9 @@ fn accumulate_with(
             && sph.omega.len() == spheres
             && sph.radius.len() == spheres
             && first <= spheres
-            && force.len() == spheres - first
-            && torque.len() == spheres - first,
+            && force.len() + beyond_force.len() == spheres - first
+            && torque.len() == force.len()
+            && beyond_torque.len() == beyond_force.len(),
         "sphere arrays of unequal length"
     );
     // the vector stage reads positions by index without bounds checks: check them here once
@@ -230,6 +244,10 @@ fn accumulate_with(
         lo = lo.min(i);
         hi = hi.max(i);
     }
+    assert!(
+        n == 0 || (hi as usize) < first + split,
+        "a pair's first sphere {hi} lies beyond the sums' first part"
+    );
     for &j in pairs.pj {
         lo = lo.min(j);
         hi = hi.max(j);
@@ -246,8 +264,11 @@ fn accumulate_with(
         shear: state.shear,
         touching: state.touching,
         first,
+        split,
         force,
         torque,
+        beyond_force,
+        beyond_torque,
         l: &mut scratch.lanes,
         filled: 0,
         contacts: 0,
@@ -276,8 +297,11 @@ struct Pass<'p, 'a> {
     shear: &'p mut [Vec3],
     touching: &'p mut [bool],
     first: usize,
+    split: usize,
     force: &'p mut [Vec3],
     torque: &'p mut [Vec3],
+    beyond_force: &'p mut [Vec3],
+    beyond_torque: &'p mut [Vec3],
     l: &'p mut Lanes,
     filled: usize,
     contacts: usize,
@@ -374,9 +398,14 @@ impl Pass<'_, '_> {
             let f = Vec3::new(l.fx[q], l.fy[q], l.fz[q]);
             let c = Vec3::new(l.cx[q], l.cy[q], l.cz[q]);
             self.force[i] += f;
-            self.force[j] -= f;
             self.torque[i] -= c * l.ri[q];
-            self.torque[j] -= c * l.rj[q];
+            if j < self.split {
+                self.force[j] -= f;
+                self.torque[j] -= c * l.rj[q];
+            } else {
+                self.beyond_force[j - self.split] -= f;
+                self.beyond_torque[j - self.split] -= c * l.rj[q];
+            }
             self.shear[k] = Vec3::new(l.ux[q], l.uy[q], l.uz[q]);
         }
         self.contacts += count;
@@ -870,6 +899,7 @@ mod tests {
                 first: 0,
                 force: &mut f1,
                 torque: &mut t1,
+                beyond: None,
             };
             let state = PairState {
                 shear: &mut s1,
@@ -886,6 +916,69 @@ mod tests {
             for k in 0..s0.len() {
                 for a in 0..3 {
                     assert_eq!(s0[k][a].to_bits(), s1[k][a].to_bits(), "history {k}");
+                }
+            }
+        }
+    }
+
+    /// Sums split at a sphere index (the first half's layout in a two-lane step: its own
+    /// grains in one array, the spheres beyond in another, zeroed only where non-zero) give
+    /// the same bits as one array, also when the second array holds stale sums.
+    #[test]
+    fn sums_kept_apart_beyond_a_split_are_the_same() {
+        let law = ContactLaw::from_config(&crate::config::Config::default());
+        let c = case(77, 160);
+        let split = 80usize;
+        let keep: Vec<usize> = (0..c.pi.len())
+            .filter(|&k| (c.pi[k] as usize) < split)
+            .collect();
+        let pick_u = |v: &[u32]| keep.iter().map(|&k| v[k]).collect::<Vec<_>>();
+        let pick_f = |v: &[f64]| keep.iter().map(|&k| v[k]).collect::<Vec<_>>();
+        let (pi, pj) = (pick_u(&c.pi), pick_u(&c.pj));
+        let (m_eff, radsum) = (pick_f(&c.m_eff), pick_f(&c.radsum));
+        assert!(pj.iter().filter(|&&j| j as usize >= split).count() > 20);
+        let sph = Spheres {
+            pos: &c.pos,
+            vel: &c.vel,
+            omega: &c.omega,
+            radius: &c.radius,
+            bx: c.bx,
+        };
+        let pairs = Pairs {
+            pi: &pi,
+            pj: &pj,
+            m_eff: &m_eff,
+            radsum: &radsum,
+        };
+        let n = c.pos.len();
+        let shear0: Vec<Vec3> = keep.iter().map(|&k| c.shear[k]).collect();
+        for kernel in kernels() {
+            let (mut f0, mut t0) = (vec![Vec3::zeros(); n], vec![Vec3::zeros(); n]);
+            let (mut s0, mut s1) = (shear0.clone(), shear0.clone());
+            plain_pass(&law, sph, pairs, &mut s0, &mut f0, &mut t0);
+            let (mut fa, mut ta) = (vec![Vec3::zeros(); split], vec![Vec3::zeros(); split]);
+            // stale sums from an earlier pass, including a negative zero
+            let mut fb = vec![Vec3::new(1.0, -0.0, 2.0); n - split];
+            let mut tb = vec![Vec3::new(-0.0, 0.0, 0.0); n - split];
+            let mut touching: Vec<bool> = s1.iter().map(|s| *s != Vec3::zeros()).collect();
+            let state = PairState {
+                shear: &mut s1,
+                touching: &mut touching,
+            };
+            let sums = Sums {
+                first: 0,
+                force: &mut fa,
+                torque: &mut ta,
+                beyond: Some((&mut fb, &mut tb)),
+            };
+            let mut scratch = Scratch::default();
+            accumulate_with(kernel, &law, sph, pairs, state, sums, &mut scratch);
+            let joined_f: Vec<Vec3> = fa.iter().chain(&fb).copied().collect();
+            let joined_t: Vec<Vec3> = ta.iter().chain(&tb).copied().collect();
+            for k in 0..n {
+                for a in 0..3 {
+                    assert_eq!(f0[k][a].to_bits(), joined_f[k][a].to_bits(), "force {k}");
+                    assert_eq!(t0[k][a].to_bits(), joined_t[k][a].to_bits(), "torque {k}");
                 }
             }
         }

@@ -132,10 +132,14 @@ struct GrainLane<'a> {
     image: &'a mut [[i32; 2]],
     radius: &'a [f64],
     mass: &'a [f64],
-    inv_mass: &'a [f64],
-    inv_inertia: &'a [f64],
+    /// h/m and h/I of each grain, repeated for its three components [time/m], [time/(m d²)].
+    kick: &'a [f64],
+    spin_kick: &'a [f64],
     /// Positions at the last list build (empty before the first).
     refs: &'a [Vec3],
+    /// The first half's contact sums on these grains when they are kept apart from
+    /// `force` (the second lane's grains); `None`: `force` holds them.
+    base: Option<(&'a [Vec3], &'a [Vec3])>,
     /// The second half's contact sums on these grains, if they can have any.
     second: Option<(&'a [Vec3], &'a [Vec3])>,
 }
@@ -148,15 +152,16 @@ struct GrainReport {
     max_d2: f64,
 }
 
-/// Split the grains at `h` into two lanes; the second lane's grains get the second half's
-/// sums (which start at sphere `h`).
+/// Split the grains at `h` into two lanes; the second lane's grains take their forces from
+/// the first half's sums beyond `h` plus the second half's sums (both start at sphere `h`).
 fn grain_lanes<'a>(
     p: &'a mut Particles,
     n: usize,
     h: usize,
-    second_force: &'a [Vec3],
-    second_torque: &'a [Vec3],
+    first_beyond: (&'a [Vec3], &'a [Vec3]),
+    second: (&'a [Vec3], &'a [Vec3]),
     refs: &'a [Vec3],
+    (kick, spin_kick): (&'a [f64], &'a [f64]),
 ) -> (GrainLane<'a>, GrainLane<'a>) {
     let (fa, fb) = p.force[..n].split_at_mut(h);
     let (ta, tb) = p.torque[..n].split_at_mut(h);
@@ -166,15 +171,17 @@ fn grain_lanes<'a>(
     let (ia, ib) = p.image[..n].split_at_mut(h);
     let (ra, rb) = p.radius[..n].split_at(h);
     let (ma, mb) = p.mass[..n].split_at(h);
-    let (wa, wb) = p.inv_contact_mass[..n].split_at(h);
-    let (ja, jb) = p.inv_inertia[..n].split_at(h);
+    let (wa, wb) = kick[..3 * n].split_at(3 * h);
+    let (ja, jb) = spin_kick[..3 * n].split_at(3 * h);
     let (refs_a, refs_b) = if refs.len() == n {
         refs.split_at(h)
     } else {
         (&[][..], &[][..])
     };
-    let second = (second_force.len() >= n - h && second_torque.len() >= n - h)
-        .then(|| (&second_force[..n - h], &second_torque[..n - h]));
+    let fits = |(f, t): (&'a [Vec3], &'a [Vec3])| {
+        (f.len() >= n - h && t.len() >= n - h).then(|| (&f[..n - h], &t[..n - h]))
+    };
+    let (base, second) = (fits(first_beyond), fits(second));
     (
         GrainLane {
             force: fa,
@@ -185,9 +192,10 @@ fn grain_lanes<'a>(
             image: ia,
             radius: ra,
             mass: ma,
-            inv_mass: wa,
-            inv_inertia: ja,
+            kick: wa,
+            spin_kick: ja,
             refs: refs_a,
+            base: None,
             second: None,
         },
         GrainLane {
@@ -199,9 +207,10 @@ fn grain_lanes<'a>(
             image: ib,
             radius: rb,
             mass: mb,
-            inv_mass: wb,
-            inv_inertia: jb,
+            kick: wb,
+            spin_kick: jb,
             refs: refs_b,
+            base,
             second,
         },
     )
@@ -229,76 +238,90 @@ impl GrainStep {
         &self,
         l: GrainLane<'_>,
     ) -> GrainReport {
-        let (dt, h, bx, kf) = (self.dt, 0.5 * self.dt, self.bx, self.kf);
+        let (dt, bx, kf) = (self.dt, self.bx, self.kf);
         let (zb, zt, drag) = (self.bottom_face_z, self.top_face_z, self.drag);
         let (mut bottom_face, mut top_face, mut max_d2) = (0.0, 0.0, 0.0f64);
         let n = l.pos.len();
         let have_refs = l.refs.len() == n;
         let second = l.second.filter(|(f, t)| f.len() >= n && t.len() >= n);
-        // equal lengths up front, so that the loop below needs no bounds checks
-        let (force, torque, vel, omega) = (
-            &mut l.force[..n],
-            &mut l.torque[..n],
-            &mut l.vel[..n],
-            &mut l.omega[..n],
-        );
-        let (image, radius, mass) = (&mut l.image[..n], &l.radius[..n], &l.mass[..n]);
-        let (inv_mass, inv_inertia) = (&l.inv_mass[..n], &l.inv_inertia[..n]);
-        let refs = if have_refs { &l.refs[..n] } else { &[][..] };
-        let second = second.map(|(f, t)| (&f[..n], &t[..n]));
-        let pos = &mut l.pos[..n];
-        for i in 0..n {
-            let hm = h * inv_mass[i];
-            let hi = h * inv_inertia[i];
-            if FORCES {
-                let mut f = force[i];
-                let mut t = torque[i];
-                if let Some((sf, st)) = second {
-                    f += sf[i];
-                    t += st[i];
+        let base = l.base.filter(|(f, t)| f.len() >= n && t.len() >= n);
+        // the per-component loops below run over flat f64 views (x, y, z of each grain in a
+        // row), with the kick factors h/m and h/I repeated per component: they vectorise
+        let force = flat_mut(&mut l.force[..n]);
+        let torque = flat_mut(&mut l.torque[..n]);
+        let vel = flat_mut(&mut l.vel[..n]);
+        let omega = flat_mut(&mut l.omega[..n]);
+        let (kick, spin_kick) = (&l.kick[..3 * n], &l.spin_kick[..3 * n]);
+        if FORCES {
+            if let Some((bf, bt)) = base {
+                force.copy_from_slice(flat(&bf[..n]));
+                torque.copy_from_slice(flat(&bt[..n]));
+            }
+            if let Some((sf, st)) = second {
+                for (f, s) in force.iter_mut().zip(flat(&sf[..n])) {
+                    *f += s;
                 }
-                let r = radius[i];
-                let z = pos[i].z;
+                for (t, s) in torque.iter_mut().zip(flat(&st[..n])) {
+                    *t += s;
+                }
+            }
+            let (radius, pos) = (&l.radius[..n], &l.pos[..n]);
+            for i in 0..n {
+                let (r, z) = (radius[i], pos[i].z);
                 let ob = r - (z - zb);
                 if ob > 0.0 {
-                    f.z += kf * ob;
+                    force[3 * i + 2] += kf * ob;
                     bottom_face -= kf * ob;
                 }
                 let ot = r - (zt - z);
                 if ot > 0.0 {
-                    f.z -= kf * ot;
+                    force[3 * i + 2] -= kf * ot;
                     top_face += kf * ot;
                 }
-                if drag > 0.0 {
-                    f -= vel[i] * (drag * mass[i]);
+            }
+            if drag > 0.0 {
+                let mass = &l.mass[..n];
+                for i in 0..n {
+                    let c = drag * mass[i];
+                    for k in 3 * i..3 * i + 3 {
+                        force[k] -= vel[k] * c;
+                    }
                 }
-                force[i] = f;
-                torque[i] = t;
             }
-            let (f, t) = (force[i], torque[i]);
-            let (mut v, mut om) = (vel[i], omega[i]);
-            if KICK_END {
-                v += f * hm;
-                om += t * hi;
+        }
+        if KICK_END {
+            for ((v, f), s) in vel.iter_mut().zip(&*force).zip(kick) {
+                *v += f * s;
             }
-            if DRIFT {
-                v += f * hm;
-                om += t * hi;
-                let mut x = pos[i] + v * dt;
-                let inc = bx.wrap(&mut x);
+            for ((w, t), s) in omega.iter_mut().zip(&*torque).zip(spin_kick) {
+                *w += t * s;
+            }
+        }
+        if DRIFT {
+            for ((v, f), s) in vel.iter_mut().zip(&*force).zip(kick) {
+                *v += f * s;
+            }
+            for ((w, t), s) in omega.iter_mut().zip(&*torque).zip(spin_kick) {
+                *w += t * s;
+            }
+            let x = flat_mut(&mut l.pos[..n]);
+            for (x, v) in x.iter_mut().zip(&*vel) {
+                *x += v * dt;
+            }
+            let (pos, image) = (&mut l.pos[..n], &mut l.image[..n]);
+            let refs = if have_refs { &l.refs[..n] } else { &[][..] };
+            for i in 0..n {
+                let inc = bx.wrap(&mut pos[i]);
                 if inc != [0, 0] {
                     image[i][0] += inc[0];
                     image[i][1] += inc[1];
                 }
                 if have_refs {
-                    let d2 = bx.min_image(x - refs[i]).norm_squared();
+                    let d2 = bx.min_image(pos[i] - refs[i]).norm_squared();
                     // NaN-ignoring like f64::max, without its extra work on this path
                     max_d2 = if d2 > max_d2 { d2 } else { max_d2 };
                 }
-                pos[i] = x;
             }
-            vel[i] = v;
-            omega[i] = om;
         }
         GrainReport {
             bottom_face,
@@ -306,6 +329,20 @@ impl GrainStep {
             max_d2,
         }
     }
+}
+
+/// The components of a run of vectors, x, y, z of each in a row.
+fn flat(v: &[Vec3]) -> &[f64] {
+    const _: () = assert!(std::mem::size_of::<Vec3>() == 3 * std::mem::size_of::<f64>());
+    // SAFETY: a Vec3 is nalgebra's column-major `[[f64; 3]; 1]` storage (`repr(C)`), three
+    // contiguous f64 with the alignment of f64 and no padding (size checked above).
+    unsafe { std::slice::from_raw_parts(v.as_ptr() as *const f64, 3 * v.len()) }
+}
+
+/// [`flat`], mutable.
+fn flat_mut(v: &mut [Vec3]) -> &mut [f64] {
+    // SAFETY: as in `flat`; the borrow of `v` is carried over to the result.
+    unsafe { std::slice::from_raw_parts_mut(v.as_mut_ptr() as *mut f64, 3 * v.len()) }
 }
 
 /// The simulation state: grains, plates, contacts, drive and configuration.
@@ -345,6 +382,14 @@ pub struct World {
     pub loads: Loads,
     scratch_force: Vec<Vec3>,
     scratch_torque: Vec<Vec3>,
+    /// The first half's contact sums on spheres from N/2 on (kept apart from `particles`,
+    /// whose entries there the second lane owns).
+    first_beyond_force: Vec<Vec3>,
+    first_beyond_torque: Vec<Vec3>,
+    /// h/m and h/I per grain component for the kicks (h = dt/2 = `kick_half_dt`).
+    kick: Vec<f64>,
+    spin_kick: Vec<f64>,
+    kick_half_dt: f64,
     scratch_pass: [force_pass::Scratch; 2],
     /// Back-face forces of the last grain phase: bottom (negative = pushed down), top.
     face_sums: [f64; 2],
@@ -478,6 +523,11 @@ impl World {
             loads: Loads::default(),
             scratch_force: Vec::new(),
             scratch_torque: Vec::new(),
+            first_beyond_force: Vec::new(),
+            first_beyond_torque: Vec::new(),
+            kick: Vec::new(),
+            spin_kick: Vec::new(),
+            kick_half_dt: 0.0,
             scratch_pass: Default::default(),
             face_sums: [0.0; 2],
             config,
@@ -545,6 +595,11 @@ impl World {
             loads,
             scratch_force: Vec::new(),
             scratch_torque: Vec::new(),
+            first_beyond_force: Vec::new(),
+            first_beyond_torque: Vec::new(),
+            kick: Vec::new(),
+            spin_kick: Vec::new(),
+            kick_half_dt: 0.0,
             scratch_pass: Default::default(),
             face_sums: [0.0; 2],
         }
@@ -734,6 +789,19 @@ impl World {
     /// displacement since the last list build after a drift (∞ before any build).
     fn grain_phase(&mut self, work: GrainWork, duo: Option<&Duo<'_>>) -> f64 {
         let h = self.n_grains / 2;
+        let half_dt = 0.5 * self.law.dt;
+        if self.kick.len() != 3 * self.n_grains || self.kick_half_dt != half_dt {
+            let p = &self.particles;
+            let per_component = |v: &[f64]| -> Vec<f64> {
+                v[..self.n_grains]
+                    .iter()
+                    .flat_map(|&x| [half_dt * x; 3])
+                    .collect()
+            };
+            self.kick = per_component(&p.inv_contact_mass);
+            self.spin_kick = per_component(&p.inv_inertia);
+            self.kick_half_dt = half_dt;
+        }
         let kf = self.config.contact.back_face_stiffness();
         let g = GrainStep {
             dt: self.law.dt,
@@ -748,9 +816,10 @@ impl World {
             &mut self.particles,
             self.n_grains,
             h,
-            &self.scratch_force,
-            &self.scratch_torque,
+            (&self.first_beyond_force, &self.first_beyond_torque),
+            (&self.scratch_force, &self.scratch_torque),
             self.neighbors.reference_positions(),
+            (&self.kick, &self.spin_kick),
         );
         let (ra, rb) = match duo {
             Some(d) => d.join(|| g.run(a), || g.run(b)),
@@ -837,6 +906,8 @@ impl World {
         let off = half_grain as usize;
         self.scratch_force.resize(n - off, Vec3::zeros());
         self.scratch_torque.resize(n - off, Vec3::zeros());
+        self.first_beyond_force.resize(n - off, Vec3::zeros());
+        self.first_beyond_torque.resize(n - off, Vec3::zeros());
         let p = &mut self.particles;
         let sph = Spheres {
             pos: &p.pos,
@@ -874,15 +945,19 @@ impl World {
                 touching: touch_b,
             },
         );
+        // each lane writes only what it owns: the first half its grains' entries of
+        // `particles` and its sums beyond them, the second half its own buffers
         let sums_a = Sums {
             first: 0,
-            force: &mut p.force,
-            torque: &mut p.torque,
+            force: &mut p.force[..off],
+            torque: &mut p.torque[..off],
+            beyond: Some((&mut self.first_beyond_force, &mut self.first_beyond_torque)),
         };
         let sums_b = Sums {
             first: off,
             force: &mut self.scratch_force,
             torque: &mut self.scratch_torque,
+            beyond: None,
         };
         let [sa, sb] = &mut self.scratch_pass;
         let half_a = move || force_pass::accumulate(&law, sph, pairs_a, state_a, sums_a, sa);
@@ -908,8 +983,8 @@ impl World {
         let off = self.n_grains / 2;
         let p = &mut self.particles;
         for k in self.n_grains..p.len() {
-            p.force[k] += self.scratch_force[k - off];
-            p.torque[k] += self.scratch_torque[k - off];
+            p.force[k] = self.first_beyond_force[k - off] + self.scratch_force[k - off];
+            p.torque[k] = self.first_beyond_torque[k - off] + self.scratch_torque[k - off];
         }
         let mut bottom_contact = Vec3::zeros();
         for k in self.n_grains..self.n_grains + self.n_bottom {
