@@ -183,7 +183,7 @@ impl Recorder {
             }
             tr.push_back([q.x as f32, q.y as f32, q.z as f32]);
         }
-        if self.samples % POINTS_EVERY == 0 {
+        if self.samples.is_multiple_of(POINTS_EVERY) {
             let p = &w.particles;
             let pos: Vec<[f32; 3]> = (0..w.n_grains)
                 .map(|i| [p.pos[i].x as f32, p.pos[i].y as f32, p.pos[i].z as f32])

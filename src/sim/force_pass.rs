@@ -316,7 +316,11 @@ impl Pass<'_, '_> {
         let d = sph.bx.min_image(sph.pos[i as usize] - sph.pos[j as usize]);
         let rsq = d.norm_squared();
         let rs = self.pairs.radsum[k];
-        let touching = !(rsq >= rs * rs);
+        // NaN (a diverged position) counts as touching, so that it reaches the forces
+        let touching = matches!(
+            rsq.partial_cmp(&(rs * rs)),
+            Some(std::cmp::Ordering::Less) | None
+        );
         let (l, q) = (&mut *self.l, self.filled);
         l.k[q] = k as u32;
         l.i[q] = i;
@@ -752,6 +756,7 @@ mod tests {
         force.iter_mut().for_each(|f| *f = Vec3::zeros());
         torque.iter_mut().for_each(|t| *t = Vec3::zeros());
         let mut contacts = 0;
+        #[allow(clippy::needless_range_loop)] // k indexes five arrays in step
         for k in 0..pairs.pi.len() {
             let (i, j) = (pairs.pi[k] as usize, pairs.pj[k] as usize);
             let d = sph.bx.min_image(sph.pos[i] - sph.pos[j]);

@@ -220,6 +220,23 @@ impl GrainStep {
     /// The phase for one lane (see [`GrainWork`]): per grain, the same operations in the
     /// same order as a plain step, so the lanes can run in either order or at once.
     fn run(&self, l: GrainLane<'_>) -> GrainReport {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2.
+            return unsafe { self.run_avx2(l) };
+        }
+        self.run_portable(l)
+    }
+
+    /// [`Self::run_portable`] compiled for AVX2 (the same operations, wider vectors).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn run_avx2(&self, l: GrainLane<'_>) -> GrainReport {
+        self.run_portable(l)
+    }
+
+    #[inline(always)]
+    fn run_portable(&self, l: GrainLane<'_>) -> GrainReport {
         let w = self.work;
         match (w.forces, w.kick_end, w.drift) {
             (false, false, true) => self.run_as::<false, false, true>(l),
@@ -281,10 +298,10 @@ impl GrainStep {
             }
             if drag > 0.0 {
                 let mass = &l.mass[..n];
-                for i in 0..n {
-                    let c = drag * mass[i];
-                    for k in 3 * i..3 * i + 3 {
-                        force[k] -= vel[k] * c;
+                for ((f, v), &m) in force.chunks_mut(3).zip(vel.chunks(3)).zip(mass) {
+                    let c = drag * m;
+                    for (f, v) in f.iter_mut().zip(v) {
+                        *f -= v * c;
                     }
                 }
             }
