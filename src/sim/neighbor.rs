@@ -264,7 +264,7 @@ impl NeighborList {
                     found.resize(room, 0);
                 }
                 let mut count = 0;
-                let (ii, (hx, hy)) = (i as u32, (0.5 * bx.lx, 0.5 * bx.ly));
+                let ii = i as u32;
                 for &(a, b) in &around {
                     let members = cells.members[a..b]
                         .iter()
@@ -273,23 +273,8 @@ impl NeighborList {
                         .zip(&cells.mz[a..b])
                         .zip(&cells.mr[a..b]);
                     for ((((&j, &x), &y), &z), &r) in members {
-                        // minimum image as in PeriodicBox::min_image, as selects
-                        let dx = xi.x - x;
-                        let dx = if dx > hx {
-                            dx - bx.lx
-                        } else if dx < -hx {
-                            dx + bx.lx
-                        } else {
-                            dx
-                        };
-                        let dy = xi.y - y;
-                        let dy = if dy > hy {
-                            dy - bx.ly
-                        } else if dy < -hy {
-                            dy + bx.ly
-                        } else {
-                            dy
-                        };
+                        let dx = PeriodicBox::min_image_1d(xi.x - x, bx.lx);
+                        let dy = PeriodicBox::min_image_1d(xi.y - y, bx.ly);
                         let dz = xi.z - z;
                         let cut = (ri + r) + skin;
                         let keep = (j > ii) & (dx * dx + dy * dy + dz * dz < cut * cut);

@@ -120,18 +120,22 @@ impl PeriodicBox {
     /// difference of wrapped positions).
     #[inline(always)]
     pub fn min_image(&self, mut d: Vec3) -> Vec3 {
-        let (hx, hy) = (0.5 * self.lx, 0.5 * self.ly);
-        if d.x > hx {
-            d.x -= self.lx;
-        } else if d.x < -hx {
-            d.x += self.lx;
-        }
-        if d.y > hy {
-            d.y -= self.ly;
-        } else if d.y < -hy {
-            d.y += self.ly;
-        }
+        d.x = Self::min_image_1d(d.x, self.lx);
+        d.y = Self::min_image_1d(d.y, self.ly);
         d
+    }
+
+    /// One component of [`Self::min_image`]: `d` brought into [−L/2, L/2] by one period.
+    #[inline(always)]
+    pub fn min_image_1d(d: f64, l: f64) -> f64 {
+        let h = 0.5 * l;
+        if d > h {
+            d - l
+        } else if d < -h {
+            d + l
+        } else {
+            d
+        }
     }
 
     /// Minimum image of an arbitrary separation (any size).
