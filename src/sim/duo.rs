@@ -107,7 +107,12 @@ fn backoff(spins: &mut u32) {
 fn helper_loop(shared: &Shared) {
     let mut spins = 0u32;
     loop {
-        let p = shared.slot.swap(std::ptr::null_mut(), Ordering::Acquire);
+        // look before taking: spinning on a swap would keep the line away from the caller
+        let p = if shared.slot.load(Ordering::Relaxed).is_null() {
+            std::ptr::null_mut()
+        } else {
+            shared.slot.swap(std::ptr::null_mut(), Ordering::Acquire)
+        };
         if !p.is_null() {
             // SAFETY: `join` published a pointer to a job that stays alive until `done`.
             let job = unsafe { &*p };
