@@ -397,6 +397,14 @@ pub struct World {
     pub rng: Rng,
     /// Loads of the last force pass.
     pub loads: Loads,
+    /// Working arrays of the step (derived, rebuilt as needed; not part of the state).
+    buf: StepBuffers,
+}
+
+/// The step's working arrays between its phases.
+#[derive(Debug, Clone, Default)]
+struct StepBuffers {
+    /// The second half's contact sums on the spheres from N/2 on.
     scratch_force: Vec<Vec3>,
     scratch_torque: Vec<Vec3>,
     /// The first half's contact sums on spheres from N/2 on (kept apart from `particles`,
@@ -407,6 +415,7 @@ pub struct World {
     kick: Vec<f64>,
     spin_kick: Vec<f64>,
     kick_half_dt: f64,
+    /// The two halves' block scratch of the contact pass.
     scratch_pass: [force_pass::Scratch; 2],
     /// Back-face forces of the last grain phase: bottom (negative = pushed down), top.
     face_sums: [f64; 2],
@@ -538,15 +547,7 @@ impl World {
             neighbors: NeighborList::new(config.integration.skin),
             rng: Rng::new(config.seed),
             loads: Loads::default(),
-            scratch_force: Vec::new(),
-            scratch_torque: Vec::new(),
-            first_beyond_force: Vec::new(),
-            first_beyond_torque: Vec::new(),
-            kick: Vec::new(),
-            spin_kick: Vec::new(),
-            kick_half_dt: 0.0,
-            scratch_pass: Default::default(),
-            face_sums: [0.0; 2],
+            buf: StepBuffers::default(),
             config,
         };
         if world.config.perturbation.enabled {
@@ -610,15 +611,7 @@ impl World {
             step,
             rng,
             loads,
-            scratch_force: Vec::new(),
-            scratch_torque: Vec::new(),
-            first_beyond_force: Vec::new(),
-            first_beyond_torque: Vec::new(),
-            kick: Vec::new(),
-            spin_kick: Vec::new(),
-            kick_half_dt: 0.0,
-            scratch_pass: Default::default(),
-            face_sums: [0.0; 2],
+            buf: StepBuffers::default(),
         }
     }
 
@@ -807,7 +800,7 @@ impl World {
     fn grain_phase(&mut self, work: GrainWork, duo: Option<&Duo<'_>>) -> f64 {
         let h = self.n_grains / 2;
         let half_dt = 0.5 * self.law.dt;
-        if self.kick.len() != 3 * self.n_grains || self.kick_half_dt != half_dt {
+        if self.buf.kick.len() != 3 * self.n_grains || self.buf.kick_half_dt != half_dt {
             let p = &self.particles;
             let per_component = |v: &[f64]| -> Vec<f64> {
                 v[..self.n_grains]
@@ -815,9 +808,9 @@ impl World {
                     .flat_map(|&x| [half_dt * x; 3])
                     .collect()
             };
-            self.kick = per_component(&p.inv_contact_mass);
-            self.spin_kick = per_component(&p.inv_inertia);
-            self.kick_half_dt = half_dt;
+            self.buf.kick = per_component(&p.inv_contact_mass);
+            self.buf.spin_kick = per_component(&p.inv_inertia);
+            self.buf.kick_half_dt = half_dt;
         }
         let kf = self.config.contact.back_face_stiffness();
         let g = GrainStep {
@@ -833,17 +826,17 @@ impl World {
             &mut self.particles,
             self.n_grains,
             h,
-            (&self.first_beyond_force, &self.first_beyond_torque),
-            (&self.scratch_force, &self.scratch_torque),
+            (&self.buf.first_beyond_force, &self.buf.first_beyond_torque),
+            (&self.buf.scratch_force, &self.buf.scratch_torque),
             self.neighbors.reference_positions(),
-            (&self.kick, &self.spin_kick),
+            (&self.buf.kick, &self.buf.spin_kick),
         );
         let (ra, rb) = match duo {
             Some(d) => d.join(|| g.run(a), || g.run(b)),
             None => (g.run(a), g.run(b)),
         };
         if work.forces {
-            self.face_sums = [ra.bottom_face + rb.bottom_face, ra.top_face + rb.top_face];
+            self.buf.face_sums = [ra.bottom_face + rb.bottom_face, ra.top_face + rb.top_face];
         }
         if work.drift && self.neighbors.reference_positions().len() == self.n_grains {
             ra.max_d2.max(rb.max_d2)
@@ -921,10 +914,10 @@ impl World {
         let mid = self.neighbors.pair_i.partition_point(|&i| i < half_grain);
         let n = self.particles.len();
         let off = half_grain as usize;
-        self.scratch_force.resize(n - off, Vec3::zeros());
-        self.scratch_torque.resize(n - off, Vec3::zeros());
-        self.first_beyond_force.resize(n - off, Vec3::zeros());
-        self.first_beyond_torque.resize(n - off, Vec3::zeros());
+        self.buf.scratch_force.resize(n - off, Vec3::zeros());
+        self.buf.scratch_torque.resize(n - off, Vec3::zeros());
+        self.buf.first_beyond_force.resize(n - off, Vec3::zeros());
+        self.buf.first_beyond_torque.resize(n - off, Vec3::zeros());
         let p = &mut self.particles;
         let sph = Spheres {
             pos: &p.pos,
@@ -968,15 +961,18 @@ impl World {
             first: 0,
             force: &mut p.force[..off],
             torque: &mut p.torque[..off],
-            beyond: Some((&mut self.first_beyond_force, &mut self.first_beyond_torque)),
+            beyond: Some((
+                &mut self.buf.first_beyond_force,
+                &mut self.buf.first_beyond_torque,
+            )),
         };
         let sums_b = Sums {
             first: off,
-            force: &mut self.scratch_force,
-            torque: &mut self.scratch_torque,
+            force: &mut self.buf.scratch_force,
+            torque: &mut self.buf.scratch_torque,
             beyond: None,
         };
-        let [sa, sb] = &mut self.scratch_pass;
+        let [sa, sb] = &mut self.buf.scratch_pass;
         let half_a = move || force_pass::accumulate(&law, sph, pairs_a, state_a, sums_a, sa);
         let half_b = move || force_pass::accumulate(&law, sph, pairs_b, state_b, sums_b, sb);
         let (ca, cb) = match duo {
@@ -1000,8 +996,8 @@ impl World {
         let off = self.n_grains / 2;
         let p = &mut self.particles;
         for k in self.n_grains..p.len() {
-            p.force[k] = self.first_beyond_force[k - off] + self.scratch_force[k - off];
-            p.torque[k] = self.first_beyond_torque[k - off] + self.scratch_torque[k - off];
+            p.force[k] = self.buf.first_beyond_force[k - off] + self.buf.scratch_force[k - off];
+            p.torque[k] = self.buf.first_beyond_torque[k - off] + self.buf.scratch_torque[k - off];
         }
         let mut bottom_contact = Vec3::zeros();
         for k in self.n_grains..self.n_grains + self.n_bottom {
@@ -1011,7 +1007,7 @@ impl World {
         for k in self.n_grains + self.n_bottom..p.len() {
             top_contact += p.force[k];
         }
-        let [fb, ft] = self.face_sums;
+        let [fb, ft] = self.buf.face_sums;
         let t = self.time();
         let spring = self.drive.spring_force(t, self.top.pos.x);
         let load = self.pressure * self.perturbation.factor() * self.bx.lx * self.bx.ly;
