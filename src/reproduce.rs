@@ -133,18 +133,18 @@ pub fn reproduce(out: &Path, quick: bool) -> Result<PathBuf> {
     let map_t = (t_s - 20.0 - proto.map_window).max(t0 + 1.0);
     let map = window_at(&main, map_t, proto.map_window, proto.map_every, None)?;
     let angles = phase_angles(out, &main, t_s, &proto)?;
-    let report = write_outputs(
-        out,
-        &proto,
-        &main,
+    let findings = Findings {
+        proto: &proto,
+        main: &main,
         target,
         t_s,
-        &far,
-        &near,
-        &map,
-        &angles,
-        clock.elapsed().as_secs_f64(),
-    )?;
+        far: &far,
+        near: &near,
+        map: &map,
+        angles: &angles,
+        wall: clock.elapsed().as_secs_f64(),
+    };
+    let report = write_outputs(out, &findings)?;
     Ok(report)
 }
 
@@ -533,19 +533,30 @@ fn phase_angles(
     Ok(res)
 }
 
-#[allow(clippy::too_many_arguments)]
-fn write_outputs(
-    out: &Path,
-    proto: &Protocol,
-    main: &MainResult,
+/// Everything the protocol measured, for the data files and the report.
+struct Findings<'a> {
+    proto: &'a Protocol,
+    main: &'a MainResult,
+    /// The slip the grain-level analysis is about, if one was found.
     target: Option<Slip>,
+    /// Its start time [time].
     t_s: f64,
-    far: &(GrainWindow, WindowRecord),
-    near: &(GrainWindow, WindowRecord),
-    map: &WindowRecord,
-    angles: &[AngleResult],
+    far: &'a (GrainWindow, WindowRecord),
+    near: &'a (GrainWindow, WindowRecord),
+    map: &'a WindowRecord,
+    angles: &'a [AngleResult],
+    /// Wall time of the whole protocol [s].
     wall: f64,
-) -> Result<PathBuf> {
+}
+
+fn write_outputs(out: &Path, findings: &Findings<'_>) -> Result<PathBuf> {
+    let &Findings {
+        proto,
+        main,
+        map,
+        angles,
+        ..
+    } = findings;
     // data: plate, slips, sigma, spectra
     let mut plate = String::from(crate::run::PLATE_CSV_HEADER);
     plate.push('\n');
@@ -769,19 +780,7 @@ fn write_outputs(
     std::fs::write(out.join("data/p_theta.csv"), ang)?;
 
     // report
-    let report = report_text(
-        proto,
-        main,
-        target,
-        t_s,
-        far,
-        near,
-        angles,
-        median_peak,
-        waf_mean,
-        &stick,
-        wall,
-    );
+    let report = report_text(findings, median_peak, waf_mean, &stick);
     let path = out.join("report.md");
     std::fs::write(&path, report)?;
     Ok(path)
@@ -866,20 +865,23 @@ pub fn write_spectra_csv(path: &Path, summary: &Path, spectra: &[Spectrum]) -> R
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
 fn report_text(
-    proto: &Protocol,
-    main: &MainResult,
-    target: Option<Slip>,
-    t_s: f64,
-    far: &(GrainWindow, WindowRecord),
-    near: &(GrainWindow, WindowRecord),
-    angles: &[AngleResult],
+    findings: &Findings<'_>,
     median_map_peak: f64,
     waf_mean: f64,
     stick: &[&Spectrum],
-    wall: f64,
 ) -> String {
+    let &Findings {
+        proto,
+        main,
+        target,
+        t_s,
+        far,
+        near,
+        angles,
+        wall,
+        ..
+    } = findings;
     let mut r = String::new();
     let _ = writeln!(
         r,
