@@ -143,7 +143,10 @@ impl StartArgs {
                 None => None,
             };
             let (cfg, layout) = import_data(&text, &base, deck.as_ref())?;
-            return Ok(World::new(cfg, layout)?);
+            let mut w = World::new(cfg, layout)?;
+            // ids stay the data file's order; indices go bottom-up (the fast layout)
+            w.number_grains_by_height();
+            return Ok(w);
         }
         let mut w =
             match &self.state {

@@ -62,6 +62,92 @@ fn trajectory_is_bit_identical_for_1_2_4_threads() {
     assert_ne!(one, fingerprint(&start), "the world must have moved");
 }
 
+/// The step's two lanes share the grains the first half's contacts name. In a shuffled
+/// numbering those reach to the last grain (the second lane then has no grains it may move
+/// early); in the bottom-up numbering of the shipped state to about a tenth of the second
+/// lane. Both give the same bits on 1 and 2 threads.
+#[test]
+fn shuffled_numbering_is_bit_identical_for_1_and_2_threads() {
+    let mut start = default_world().expect("shipped state");
+    let n = start.n_grains;
+    // a fixed shuffle (multiplication by a unit modulo n)
+    let order: Vec<usize> = (0..n).map(|k| (k * 389 + 17) % n).collect();
+    start.reorder_grains(&order).expect("a permutation");
+    let run = |threads: usize| {
+        let mut w = start.clone();
+        in_pool(threads, || w.step_n(1500));
+        fingerprint(&w)
+    };
+    assert_eq!(
+        run(1),
+        run(2),
+        "2 threads differ from 1 in a shuffled numbering"
+    );
+}
+
+/// Renumbering the grains moves ids, states and contact histories with them: the forces
+/// right after are the same up to the rounding of sums taken in another order, and so is
+/// the motion over a short run (before rounding differences grow). Not-a-permutation is
+/// refused.
+#[test]
+fn renumbering_grains_keeps_the_motion() {
+    let mut a = default_world().expect("shipped state");
+    in_pool(1, || a.step_n(200));
+    let mut b = a.clone();
+    let n = a.n_grains;
+    let order: Vec<usize> = (0..n).rev().collect();
+    b.reorder_grains(&order).expect("a permutation");
+    assert!(b.reorder_grains(&[0, 0, 1]).is_err());
+    let mut twice = (0..n).collect::<Vec<_>>();
+    twice[1] = 0;
+    assert!(
+        b.reorder_grains(&twice).is_err(),
+        "a repeated grain is refused"
+    );
+    // grain k of b is grain n-1-k of a, with its id
+    let by_id = |w: &World| {
+        let mut rows: Vec<(u32, usize)> = (0..n).map(|k| (w.particles.id[k], k)).collect();
+        rows.sort_unstable();
+        rows.into_iter().map(|(_, k)| k).collect::<Vec<_>>()
+    };
+    let (ka, kb) = (by_id(&a), by_id(&b));
+    for (&i, &j) in ka.iter().zip(&kb) {
+        assert_eq!(j, n - 1 - i, "ids travel with their grains");
+    }
+    assert_eq!(
+        a.neighbors.histories(&a.particles),
+        b.neighbors.histories(&b.particles),
+        "contact histories travel with their grains (keyed by id)"
+    );
+    a.compute_forces();
+    b.compute_forces();
+    // forces of order 1 (k_m d units) summed over ~6 contacts: reordering the sums moves
+    // them by a few ulps, far below 1e-12
+    let max_diff = |a: &World, b: &World, f: &dyn Fn(&World, usize) -> fault_lab::sim::Vec3| {
+        ka.iter()
+            .zip(&kb)
+            .map(|(&i, &j)| (f(a, i) - f(b, j)).norm())
+            .fold(0.0, f64::max)
+    };
+    let (df, dt) = (
+        max_diff(&a, &b, &|w, k| w.particles.force[k]),
+        max_diff(&a, &b, &|w, k| w.particles.torque[k]),
+    );
+    assert!(
+        df < 1e-12 && dt < 1e-12,
+        "forces differ by {df:e}, torques by {dt:e}"
+    );
+    in_pool(2, || {
+        a.step_n(1000);
+        b.step_n(1000);
+    });
+    // one time unit later: rounding differences of 1e-16 grow, in this stuck packing, to
+    // far below 1e-9 d (the LAMMPS cross-check agrees to 5e-9 d over five time units)
+    let dx = max_diff(&a, &b, &|w, k| w.unwrapped(k));
+    assert!(dx < 1e-9, "positions differ by {dx:e} d after renumbering");
+    assert!((a.top.pos - b.top.pos).norm() < 1e-9);
+}
+
 /// The neighbour-list skin and the way the steps are grouped are implementation details:
 /// skins of 0.25 d and 0.04 d (ten times as many rebuilds), steps one by one or in uneven
 /// runs on two threads, all give the same bits.

@@ -10,7 +10,7 @@
 
 use std::any::Any;
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
-use std::sync::atomic::{AtomicBool, AtomicPtr, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicPtr, AtomicU8, Ordering};
 
 /// One half of a join, published to the helper. Lives on the caller's stack until `done`.
 struct Job {
@@ -88,6 +88,68 @@ impl Duo<'_> {
             .take()
             .expect("the helper ran the job without a result");
         (ra, rb)
+    }
+}
+
+/// A one-way signal from one half of a join to the other: "my first part is done" (so the
+/// other half may go on with what depended on it), or "I failed before it" (so it must not
+/// wait for ever). Raised with Release, seen with Acquire.
+pub struct Signal {
+    state: AtomicU8,
+}
+
+const PENDING: u8 = 0;
+const RAISED: u8 = 1;
+const FAILED: u8 = 2;
+
+impl Default for Signal {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Signal {
+    /// A signal not yet raised.
+    pub fn new() -> Self {
+        Self {
+            state: AtomicU8::new(PENDING),
+        }
+    }
+
+    /// A guard that raises the signal with [`Raise::raise`], or marks it failed if dropped
+    /// first (a panic on the way).
+    pub fn guard(&self) -> Raise<'_> {
+        Raise(self)
+    }
+
+    /// Wait until the signal is raised (true) or its guard was dropped without raising it
+    /// (false).
+    pub fn wait(&self) -> bool {
+        let mut spins = 0u32;
+        loop {
+            match self.state.load(Ordering::Acquire) {
+                RAISED => return true,
+                FAILED => return false,
+                _ => backoff(&mut spins),
+            }
+        }
+    }
+}
+
+/// See [`Signal::guard`].
+pub struct Raise<'s>(&'s Signal);
+
+impl Raise<'_> {
+    /// Raise the signal: everything this thread wrote before is visible to the waiter.
+    pub fn raise(self) {
+        self.0.state.store(RAISED, Ordering::Release);
+        std::mem::forget(self);
+    }
+}
+
+impl Drop for Raise<'_> {
+    fn drop(&mut self) {
+        self.0.state.store(FAILED, Ordering::Release);
     }
 }
 
@@ -186,6 +248,33 @@ mod tests {
         assert!(left.iter().all(|&x| x == s));
         assert!(right.iter().all(|&x| x == 2 * s));
         assert!(ids.iter().all(|&(a, b)| a == main && b != main));
+    }
+
+    /// A raised signal lets the waiter through, with what was written before it visible;
+    /// a guard dropped unraised (a panic on the way) tells the waiter not to wait.
+    #[test]
+    fn signal_is_raised_or_reports_failure() {
+        let mut data = vec![0u64; 64];
+        let signal = Signal::new();
+        with_helper(|duo| {
+            let (_, seen) = duo.join(
+                || {
+                    let g = signal.guard();
+                    data.iter_mut().for_each(|x| *x = 7);
+                    g.raise();
+                },
+                || signal.wait(),
+            );
+            assert!(seen);
+        });
+        assert!(data.iter().all(|&x| x == 7));
+        let failed = Signal::new();
+        let r = catch_unwind(AssertUnwindSafe(|| {
+            let _g = failed.guard();
+            panic!("fails before raising");
+        }));
+        assert!(r.is_err());
+        assert!(!failed.wait(), "a failed signal must not block");
     }
 
     /// A panic on the helper reaches the caller, after which the helper is still usable.

@@ -31,15 +31,114 @@ pub const BLOCK: usize = 64;
 #[derive(Clone, Copy)]
 pub struct Spheres<'a> {
     /// Positions [d] (x, y wrapped).
-    pub pos: &'a [Vec3],
+    pub pos: Rows<'a>,
     /// Velocities [d/time].
-    pub vel: &'a [Vec3],
+    pub vel: Rows<'a>,
     /// Angular velocities [rad/time].
-    pub omega: &'a [Vec3],
+    pub omega: Rows<'a>,
     /// Radii [d].
     pub radius: &'a [f64],
     /// The periodic box.
     pub bx: PeriodicBox,
+}
+
+impl<'a> Spheres<'a> {
+    /// The spheres' arrays, borrowed.
+    pub fn new(
+        pos: &'a [Vec3],
+        vel: &'a [Vec3],
+        omega: &'a [Vec3],
+        radius: &'a [f64],
+        bx: PeriodicBox,
+    ) -> Self {
+        Self {
+            pos: pos.into(),
+            vel: vel.into(),
+            omega: omega.into(),
+            radius,
+            bx,
+        }
+    }
+
+    /// Views of `radius.len()` rows at `pos`, `vel`, `omega` that other threads may write
+    /// at the same time in rows that no pair of the pass names.
+    ///
+    /// # Safety
+    /// The pointers must be valid for reads of `radius.len()` rows for `'a`, and while a pass
+    /// reads through the views no one may write the rows its pairs name (its own spheres and
+    /// their listed partners).
+    pub unsafe fn shared(
+        (pos, vel, omega): (*const Vec3, *const Vec3, *const Vec3),
+        radius: &'a [f64],
+        bx: PeriodicBox,
+    ) -> Self {
+        let len = radius.len();
+        let rows = |ptr| Rows {
+            ptr,
+            len,
+            _life: std::marker::PhantomData,
+        };
+        Self {
+            pos: rows(pos),
+            vel: rows(vel),
+            omega: rows(omega),
+            radius,
+            bx,
+        }
+    }
+}
+
+/// Read-only rows of a per-sphere vector array, indexed like a slice. Made from a slice, or
+/// (see [`Spheres::shared`]) over rows some of which other threads write meanwhile — the
+/// pass only ever reads the rows its pairs name.
+#[derive(Clone, Copy)]
+pub struct Rows<'a> {
+    ptr: *const Vec3,
+    len: usize,
+    _life: std::marker::PhantomData<&'a [Vec3]>,
+}
+
+// SAFETY: `Rows` is a read-only view of `Vec3`s (plain `Send + Sync` data); its creators
+// guarantee that no row it reads is written meanwhile (see `Spheres::shared`).
+unsafe impl Send for Rows<'_> {}
+unsafe impl Sync for Rows<'_> {}
+
+impl<'a> From<&'a [Vec3]> for Rows<'a> {
+    fn from(v: &'a [Vec3]) -> Self {
+        Self {
+            ptr: v.as_ptr(),
+            len: v.len(),
+            _life: std::marker::PhantomData,
+        }
+    }
+}
+
+impl Rows<'_> {
+    /// Number of rows.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// True when there are no rows.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// The first row, for indexed vector loads (rows `0..len` are valid).
+    pub fn as_ptr(&self) -> *const Vec3 {
+        self.ptr
+    }
+}
+
+impl std::ops::Index<usize> for Rows<'_> {
+    type Output = Vec3;
+    #[inline(always)]
+    fn index(&self, i: usize) -> &Vec3 {
+        assert!(i < self.len, "row {i} of {}", self.len);
+        // SAFETY: in bounds (checked); the row is not written while it is read (the
+        // contract of the constructors).
+        unsafe { &*self.ptr.add(i) }
+    }
 }
 
 /// A contiguous run of listed pairs (read-only part).
@@ -877,13 +976,7 @@ mod tests {
 
     fn compare_with(kernel: Kernel, law: &ContactLaw, seed: u64) {
         let c = case(seed, 160);
-        let sph = Spheres {
-            pos: &c.pos,
-            vel: &c.vel,
-            omega: &c.omega,
-            radius: &c.radius,
-            bx: c.bx,
-        };
+        let sph = Spheres::new(&c.pos, &c.vel, &c.omega, &c.radius, c.bx);
         let pairs = Pairs {
             pi: &c.pi,
             pj: &c.pj,
@@ -942,13 +1035,7 @@ mod tests {
         let (pi, pj) = (pick_u(&c.pi), pick_u(&c.pj));
         let (m_eff, radsum) = (pick_f(&c.m_eff), pick_f(&c.radsum));
         assert!(pj.iter().filter(|&&j| j as usize >= split).count() > 20);
-        let sph = Spheres {
-            pos: &c.pos,
-            vel: &c.vel,
-            omega: &c.omega,
-            radius: &c.radius,
-            bx: c.bx,
-        };
+        let sph = Spheres::new(&c.pos, &c.vel, &c.omega, &c.radius, c.bx);
         let pairs = Pairs {
             pi: &pi,
             pj: &pj,

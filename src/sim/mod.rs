@@ -7,6 +7,7 @@
 pub mod contact;
 pub mod duo;
 pub mod force_pass;
+pub mod grain_phase;
 pub mod lammps;
 pub mod neighbor;
 pub mod particles;

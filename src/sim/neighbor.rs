@@ -26,7 +26,7 @@ pub struct NeighborList {
     /// The pair touched at the last force pass; false implies a zero `shear`.
     pub touching: Vec<bool>,
     /// Grain positions at the last build [d] (wrapped).
-    ref_pos: Vec<Vec3>,
+    pub(crate) ref_pos: Vec<Vec3>,
     /// Top-plate centre at the last build [d].
     ref_top: Vec3,
     /// Skin [d] of the next build (a change takes effect at the next rebuild).
@@ -315,12 +315,10 @@ impl NeighborList {
             new_j.extend_from_slice(&b);
         }
 
-        // carry history across the rebuild, matched by (id_i, id_j)
-        let key = |i: u32, j: u32| -> u64 {
-            let (a, b) = (p.id[i as usize], p.id[j as usize]);
-            let (a, b) = if a < b { (a, b) } else { (b, a) };
-            ((a as u64) << 32) | b as u64
-        };
+        // carry history across the rebuild, matched by (i, j): sphere indices do not change
+        // between builds (renumbering the grains starts a new list, with the histories
+        // carried by id), and both lists are sorted by them
+        let key = |i: u32, j: u32| -> u64 { ((i as u64) << 32) | j as u64 };
         let mut old: Vec<(u64, Vec3)> = self
             .pair_i
             .iter()
@@ -335,7 +333,7 @@ impl NeighborList {
         let new_keys: Vec<u64> = new_i.iter().zip(&new_j).map(|(&i, &j)| key(i, j)).collect();
         let mut shear = Vec::with_capacity(total);
         if new_keys.windows(2).all(|w| w[0] < w[1]) {
-            // both sorted (ids grow with the index, as in every world built here): merge
+            // both sorted (as built above): merge
             let mut c = 0;
             for &k in &new_keys {
                 while c < old.len() && old[c].0 < k {
@@ -378,7 +376,9 @@ impl NeighborList {
         self.builds += 1;
     }
 
-    /// The contact histories of touching pairs, as (id_a, id_b, u_t) with id_a < id_b, sorted.
+    /// The contact histories of touching pairs, as (id_a, id_b, u_t) with id_a < id_b,
+    /// sorted, u_t oriented from a to b (the tangential displacement of a relative to b:
+    /// it changes sign with the order of the pair).
     pub fn histories(&self, p: &Particles) -> Vec<(u32, u32, Vec3)> {
         let mut out: Vec<(u32, u32, Vec3)> = self
             .pair_i
@@ -391,7 +391,7 @@ impl NeighborList {
                 if a < b {
                     (a, b, *s)
                 } else {
-                    (b, a, *s)
+                    (b, a, -*s)
                 }
             })
             .collect();
@@ -405,9 +405,9 @@ impl NeighborList {
         let mut installed = 0;
         for (k, (&i, &j)) in self.pair_i.iter().zip(&self.pair_j).enumerate() {
             let (a, b) = (p.id[i as usize], p.id[j as usize]);
-            let (a, b) = if a < b { (a, b) } else { (b, a) };
-            if let Ok(pos) = hist.binary_search_by_key(&(a, b), |e| (e.0, e.1)) {
-                self.shear[k] = hist[pos].2;
+            let (key, sign) = if a < b { ((a, b), 1.0) } else { ((b, a), -1.0) };
+            if let Ok(pos) = hist.binary_search_by_key(&key, |e| (e.0, e.1)) {
+                self.shear[k] = hist[pos].2 * sign;
                 self.touching[k] = true;
                 installed += 1;
             }

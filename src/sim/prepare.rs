@@ -125,7 +125,8 @@ impl Stage {
 }
 
 /// Run the whole preparation; `progress(stage, steps_done_in_stage, steps_in_stage)` is called
-/// every 1000 steps. Returns the world handed over to k_m, V (production start).
+/// every 1000 steps. Returns the world handed over to k_m, V (production start), its grains
+/// numbered from the bottom up.
 pub fn prepare(
     config: &Config,
     mut progress: impl FnMut(Stage, u64, u64),
@@ -160,6 +161,9 @@ pub fn prepare(
         &mut progress,
     );
     world.hand_over_drive(config.drive.spring_k, config.drive.velocity);
+    // the production start: grains numbered bottom-up, the layout the two-thread step
+    // shares least across (see `World::number_grains_by_height`)
+    world.number_grains_by_height();
     Ok(world)
 }
 

@@ -9,6 +9,7 @@
 use super::contact::{contact_energy, ContactLaw};
 use super::duo::{self, Duo};
 use super::force_pass::{self, PairState, Pairs, Spheres, Sums};
+use super::grain_phase::{GrainRows, GrainStep, GrainWork, Merge, FACE_CHUNK};
 use super::neighbor::NeighborList;
 use super::particles::{Body, Particles, PeriodicBox, Vec3};
 use super::plates::{omega_af, BottomPlate, Drive, Perturbation, TopPlate};
@@ -76,290 +77,56 @@ pub struct Loads {
 /// Fewest steps for which `step_n` starts the two-thread helper.
 const MIN_STEPS_FOR_HELPER: u64 = 8;
 
-/// What a grain phase does to each grain, in this order.
-#[derive(Debug, Clone, Copy)]
-struct GrainWork {
-    /// Complete the force: add the second half's contact sums, the back faces and the drag.
-    forces: bool,
-    /// Second half kick with the completed force (end of a step).
-    kick_end: bool,
-    /// First half kick, drift and wrap (start of the next step).
-    drift: bool,
+/// The first half's contact sums on the spheres past the lane split, shared by the two jobs
+/// of [`World::forces_and_grains`]: written by the first lane's pass, read by the second
+/// lane once that pass has signalled that it is done.
+struct Beyond<'a> {
+    force: *mut Vec3,
+    torque: *mut Vec3,
+    len: usize,
+    _borrow: std::marker::PhantomData<&'a mut [Vec3]>,
 }
 
-impl GrainWork {
-    const START: Self = Self {
-        forces: false,
-        kick_end: false,
-        drift: true,
-    };
-    const BETWEEN: Self = Self {
-        forces: true,
-        kick_end: true,
-        drift: true,
-    };
-    const END: Self = Self {
-        forces: true,
-        kick_end: true,
-        drift: false,
-    };
-    const FORCES: Self = Self {
-        forces: true,
-        kick_end: false,
-        drift: false,
-    };
-}
+// SAFETY: a `Beyond` stands for an exclusive borrow of two arrays of `Vec3`; which thread
+// may use it when is the contract of `get_mut` and `get`.
+unsafe impl Send for Beyond<'_> {}
+unsafe impl Sync for Beyond<'_> {}
 
-/// The parameters of a grain phase.
-#[derive(Debug, Clone, Copy)]
-struct GrainStep {
-    dt: f64,
-    bx: PeriodicBox,
-    kf: f64,
-    bottom_face_z: f64,
-    top_face_z: f64,
-    drag: f64,
-    work: GrainWork,
-}
-
-/// One half of the grains, as disjoint slices of the particle arrays.
-struct GrainLane<'a> {
-    force: &'a mut [Vec3],
-    torque: &'a mut [Vec3],
-    vel: &'a mut [Vec3],
-    omega: &'a mut [Vec3],
-    pos: &'a mut [Vec3],
-    image: &'a mut [[i32; 2]],
-    radius: &'a [f64],
-    mass: &'a [f64],
-    /// h/m and h/I of each grain, repeated for its three components [time/m], [time/(m d²)].
-    kick: &'a [f64],
-    spin_kick: &'a [f64],
-    /// Positions at the last list build (empty before the first).
-    refs: &'a [Vec3],
-    /// The first half's contact sums on these grains when they are kept apart from
-    /// `force` (the second lane's grains); `None`: `force` holds them.
-    base: Option<(&'a [Vec3], &'a [Vec3])>,
-    /// The second half's contact sums on these grains, if they can have any.
-    second: Option<(&'a [Vec3], &'a [Vec3])>,
-}
-
-/// What a grain phase reports for its half.
-#[derive(Debug, Clone, Copy, Default)]
-struct GrainReport {
-    bottom_face: f64,
-    top_face: f64,
-    max_d2: f64,
-}
-
-/// Split the grains at `h` into two lanes; the second lane's grains take their forces from
-/// the first half's sums beyond `h` plus the second half's sums (both start at sphere `h`).
-fn grain_lanes<'a>(
-    p: &'a mut Particles,
-    n: usize,
-    h: usize,
-    first_beyond: (&'a [Vec3], &'a [Vec3]),
-    second: (&'a [Vec3], &'a [Vec3]),
-    refs: &'a [Vec3],
-    (kick, spin_kick): (&'a [f64], &'a [f64]),
-) -> (GrainLane<'a>, GrainLane<'a>) {
-    let (fa, fb) = p.force[..n].split_at_mut(h);
-    let (ta, tb) = p.torque[..n].split_at_mut(h);
-    let (va, vb) = p.vel[..n].split_at_mut(h);
-    let (oa, ob) = p.omega[..n].split_at_mut(h);
-    let (xa, xb) = p.pos[..n].split_at_mut(h);
-    let (ia, ib) = p.image[..n].split_at_mut(h);
-    let (ra, rb) = p.radius[..n].split_at(h);
-    let (ma, mb) = p.mass[..n].split_at(h);
-    let (wa, wb) = kick[..3 * n].split_at(3 * h);
-    let (ja, jb) = spin_kick[..3 * n].split_at(3 * h);
-    let (refs_a, refs_b) = if refs.len() == n {
-        refs.split_at(h)
-    } else {
-        (&[][..], &[][..])
-    };
-    let fits = |(f, t): (&'a [Vec3], &'a [Vec3])| {
-        (f.len() >= n - h && t.len() >= n - h).then(|| (&f[..n - h], &t[..n - h]))
-    };
-    let (base, second) = (fits(first_beyond), fits(second));
-    (
-        GrainLane {
-            force: fa,
-            torque: ta,
-            vel: va,
-            omega: oa,
-            pos: xa,
-            image: ia,
-            radius: ra,
-            mass: ma,
-            kick: wa,
-            spin_kick: ja,
-            refs: refs_a,
-            base: None,
-            second: None,
-        },
-        GrainLane {
-            force: fb,
-            torque: tb,
-            vel: vb,
-            omega: ob,
-            pos: xb,
-            image: ib,
-            radius: rb,
-            mass: mb,
-            kick: wb,
-            spin_kick: jb,
-            refs: refs_b,
-            base,
-            second,
-        },
-    )
-}
-
-impl GrainStep {
-    /// The phase for one lane (see [`GrainWork`]): per grain, the same operations in the
-    /// same order as a plain step, so the lanes can run in either order or at once.
-    fn run(&self, l: GrainLane<'_>) -> GrainReport {
-        #[cfg(target_arch = "x86_64")]
-        if std::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has AVX2.
-            return unsafe { self.run_avx2(l) };
-        }
-        self.run_portable(l)
-    }
-
-    /// [`Self::run_portable`] compiled for AVX2 (the same operations, wider vectors).
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn run_avx2(&self, l: GrainLane<'_>) -> GrainReport {
-        self.run_portable(l)
-    }
-
-    #[inline(always)]
-    fn run_portable(&self, l: GrainLane<'_>) -> GrainReport {
-        let w = self.work;
-        match (w.forces, w.kick_end, w.drift) {
-            (false, false, true) => self.run_as::<false, false, true>(l),
-            (true, true, true) => self.run_as::<true, true, true>(l),
-            (true, true, false) => self.run_as::<true, true, false>(l),
-            (true, false, false) => self.run_as::<true, false, false>(l),
-            (forces, kick, drift) => {
-                unreachable!("no grain phase does forces={forces} kick={kick} drift={drift}")
-            }
+impl<'a> Beyond<'a> {
+    fn new(force: &'a mut [Vec3], torque: &'a mut [Vec3]) -> Self {
+        assert_eq!(force.len(), torque.len(), "sum arrays of unequal length");
+        Self {
+            force: force.as_mut_ptr(),
+            torque: torque.as_mut_ptr(),
+            len: force.len(),
+            _borrow: std::marker::PhantomData,
         }
     }
 
-    /// [`Self::run`] compiled for one combination of the work flags (a tight loop each).
-    #[inline(always)]
-    fn run_as<const FORCES: bool, const KICK_END: bool, const DRIFT: bool>(
-        &self,
-        l: GrainLane<'_>,
-    ) -> GrainReport {
-        let (dt, bx, kf) = (self.dt, self.bx, self.kf);
-        let (zb, zt, drag) = (self.bottom_face_z, self.top_face_z, self.drag);
-        let (mut bottom_face, mut top_face, mut max_d2) = (0.0, 0.0, 0.0f64);
-        let n = l.pos.len();
-        let have_refs = l.refs.len() == n;
-        let second = l.second.filter(|(f, t)| f.len() >= n && t.len() >= n);
-        let base = l.base.filter(|(f, t)| f.len() >= n && t.len() >= n);
-        // the per-component loops below run over flat f64 views (x, y, z of each grain in a
-        // row), with the kick factors h/m and h/I repeated per component: they vectorise
-        let force = flat_mut(&mut l.force[..n]);
-        let torque = flat_mut(&mut l.torque[..n]);
-        let vel = flat_mut(&mut l.vel[..n]);
-        let omega = flat_mut(&mut l.omega[..n]);
-        let (kick, spin_kick) = (&l.kick[..3 * n], &l.spin_kick[..3 * n]);
-        if FORCES {
-            if let Some((bf, bt)) = base {
-                force.copy_from_slice(flat(&bf[..n]));
-                torque.copy_from_slice(flat(&bt[..n]));
-            }
-            if let Some((sf, st)) = second {
-                for (f, s) in force.iter_mut().zip(flat(&sf[..n])) {
-                    *f += s;
-                }
-                for (t, s) in torque.iter_mut().zip(flat(&st[..n])) {
-                    *t += s;
-                }
-            }
-            let (radius, pos) = (&l.radius[..n], &l.pos[..n]);
-            for i in 0..n {
-                let (r, z) = (radius[i], pos[i].z);
-                let ob = r - (z - zb);
-                if ob > 0.0 {
-                    force[3 * i + 2] += kf * ob;
-                    bottom_face -= kf * ob;
-                }
-                let ot = r - (zt - z);
-                if ot > 0.0 {
-                    force[3 * i + 2] -= kf * ot;
-                    top_face += kf * ot;
-                }
-            }
-            if drag > 0.0 {
-                let mass = &l.mass[..n];
-                for ((f, v), &m) in force.chunks_mut(3).zip(vel.chunks(3)).zip(mass) {
-                    let c = drag * m;
-                    for (f, v) in f.iter_mut().zip(v) {
-                        *f -= v * c;
-                    }
-                }
-            }
-        }
-        if KICK_END {
-            for ((v, f), s) in vel.iter_mut().zip(&*force).zip(kick) {
-                *v += f * s;
-            }
-            for ((w, t), s) in omega.iter_mut().zip(&*torque).zip(spin_kick) {
-                *w += t * s;
-            }
-        }
-        if DRIFT {
-            for ((v, f), s) in vel.iter_mut().zip(&*force).zip(kick) {
-                *v += f * s;
-            }
-            for ((w, t), s) in omega.iter_mut().zip(&*torque).zip(spin_kick) {
-                *w += t * s;
-            }
-            let x = flat_mut(&mut l.pos[..n]);
-            for (x, v) in x.iter_mut().zip(&*vel) {
-                *x += v * dt;
-            }
-            let (pos, image) = (&mut l.pos[..n], &mut l.image[..n]);
-            let refs = if have_refs { &l.refs[..n] } else { &[][..] };
-            for i in 0..n {
-                let inc = bx.wrap(&mut pos[i]);
-                if inc != [0, 0] {
-                    image[i][0] += inc[0];
-                    image[i][1] += inc[1];
-                }
-                if have_refs {
-                    let d2 = bx.min_image(pos[i] - refs[i]).norm_squared();
-                    // NaN-ignoring like f64::max, without its extra work on this path
-                    max_d2 = if d2 > max_d2 { d2 } else { max_d2 };
-                }
-            }
-        }
-        GrainReport {
-            bottom_face,
-            top_face,
-            max_d2,
+    /// # Safety
+    /// No other access to the arrays while the slices live.
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn get_mut(&self) -> (&'a mut [Vec3], &'a mut [Vec3]) {
+        // SAFETY: the arrays `new` borrowed; exclusivity is the caller's contract.
+        unsafe {
+            (
+                std::slice::from_raw_parts_mut(self.force, self.len),
+                std::slice::from_raw_parts_mut(self.torque, self.len),
+            )
         }
     }
-}
 
-/// The components of a run of vectors, x, y, z of each in a row.
-fn flat(v: &[Vec3]) -> &[f64] {
-    const _: () = assert!(std::mem::size_of::<Vec3>() == 3 * std::mem::size_of::<f64>());
-    // SAFETY: a Vec3 is nalgebra's column-major `[[f64; 3]; 1]` storage (`repr(C)`), three
-    // contiguous f64 with the alignment of f64 and no padding (size checked above).
-    unsafe { std::slice::from_raw_parts(v.as_ptr() as *const f64, 3 * v.len()) }
-}
-
-/// [`flat`], mutable.
-fn flat_mut(v: &mut [Vec3]) -> &mut [f64] {
-    // SAFETY: as in `flat`; the borrow of `v` is carried over to the result.
-    unsafe { std::slice::from_raw_parts_mut(v.as_mut_ptr() as *mut f64, 3 * v.len()) }
+    /// # Safety
+    /// No writes to the arrays while the slices live.
+    unsafe fn get(&self) -> (&'a [Vec3], &'a [Vec3]) {
+        // SAFETY: as in `get_mut`.
+        unsafe {
+            (
+                std::slice::from_raw_parts(self.force, self.len),
+                std::slice::from_raw_parts(self.torque, self.len),
+            )
+        }
+    }
 }
 
 /// The simulation state: grains, plates, contacts, drive and configuration.
@@ -417,8 +184,9 @@ struct StepBuffers {
     kick_half_dt: f64,
     /// The two halves' block scratch of the contact pass.
     scratch_pass: [force_pass::Scratch; 2],
-    /// Back-face forces of the last grain phase: bottom (negative = pushed down), top.
-    face_sums: [f64; 2],
+    /// Back-face sums of the last grain phase per chunk of `FACE_CHUNK` grains [bottom
+    /// (negative = pushed down), top].
+    face_chunks: Vec<[f64; 2]>,
 }
 
 impl World {
@@ -774,75 +542,234 @@ impl World {
     /// Velocity Verlet for `n ≥ 1` steps: per step, (1) grains: half kick, drift, wrap;
     /// (2) top plate: half kick, drift; list rebuild if needed; (3) contact forces;
     /// (4) grains: merged forces, back faces, drag, half kick; (5) top plate: total force,
-    /// half kick. The grain phases run in two halves of the grains, the contact phase in the
-    /// two halves of the list — on two threads with a helper, one after the other without;
-    /// phases (4) and (1) of consecutive steps run in one pass over the grains.
+    /// half kick. Phases (3) and (4), and (4) with the next step's (1), run as one job per
+    /// lane of grains (see [`Self::forces_and_grains`]) — on two threads with a helper, one
+    /// after the other without.
     fn run_steps(&mut self, n: u64, duo: Option<&Duo<'_>>) {
         let mut max_d2 = self.grain_phase(GrainWork::START, duo);
         for s in 0..n {
             self.top_half_kick_and_drift();
             self.rebuild_if_moved(max_d2, duo);
-            self.pair_forces(true, false, duo);
             let last = s + 1 == n;
             let work = if last {
                 GrainWork::END
             } else {
                 GrainWork::BETWEEN
             };
-            max_d2 = self.grain_phase(work, duo);
+            max_d2 = self.forces_and_grains(work, duo);
             self.top_plate_forces();
             self.kick_top(0.5 * self.law.dt);
         }
     }
 
-    /// Phase (1) and/or (4) over both halves of the grains; returns the largest squared
-    /// displacement since the last list build after a drift (∞ before any build).
-    fn grain_phase(&mut self, work: GrainWork, duo: Option<&Duo<'_>>) -> f64 {
-        let h = self.n_grains / 2;
+    /// The grain index that splits the grains into the step's two lanes, and the contact
+    /// pass into its two halves (pairs by their first grain): about N/2, on a face chunk.
+    fn lane_split(&self) -> usize {
+        (self.n_grains / 2) / FACE_CHUNK * FACE_CHUNK
+    }
+
+    /// Size the step's working arrays for the current spheres and time step.
+    fn prepare_buffers(&mut self) {
+        let (ng, n, h) = (self.n_grains, self.particles.len(), self.lane_split());
         let half_dt = 0.5 * self.law.dt;
-        if self.buf.kick.len() != 3 * self.n_grains || self.buf.kick_half_dt != half_dt {
+        let b = &mut self.buf;
+        if b.kick.len() != 3 * ng || b.kick_half_dt != half_dt {
             let p = &self.particles;
             let per_component = |v: &[f64]| -> Vec<f64> {
-                v[..self.n_grains]
-                    .iter()
-                    .flat_map(|&x| [half_dt * x; 3])
-                    .collect()
+                v[..ng].iter().flat_map(|&x| [half_dt * x; 3]).collect()
             };
-            self.buf.kick = per_component(&p.inv_contact_mass);
-            self.buf.spin_kick = per_component(&p.inv_inertia);
-            self.buf.kick_half_dt = half_dt;
+            b.kick = per_component(&p.inv_contact_mass);
+            b.spin_kick = per_component(&p.inv_inertia);
+            b.kick_half_dt = half_dt;
         }
-        let kf = self.config.contact.back_face_stiffness();
-        let g = GrainStep {
+        for v in [
+            &mut b.scratch_force,
+            &mut b.scratch_torque,
+            &mut b.first_beyond_force,
+            &mut b.first_beyond_torque,
+        ] {
+            v.resize(n - h, Vec3::zeros());
+        }
+        b.face_chunks.resize(ng.div_ceil(FACE_CHUNK), [0.0; 2]);
+    }
+
+    /// The parameters of a grain phase doing `work` now.
+    fn grain_step(&self, work: GrainWork) -> GrainStep {
+        GrainStep {
             dt: self.law.dt,
             bx: self.bx,
-            kf,
+            kf: self.config.contact.back_face_stiffness(),
             bottom_face_z: self.bottom.face_z,
             top_face_z: self.top.face_z(),
             drag: self.drag,
             work,
-        };
-        let (a, b) = grain_lanes(
-            &mut self.particles,
-            self.n_grains,
-            h,
-            (&self.buf.first_beyond_force, &self.buf.first_beyond_torque),
-            (&self.buf.scratch_force, &self.buf.scratch_torque),
-            self.neighbors.reference_positions(),
-            (&self.buf.kick, &self.buf.spin_kick),
-        );
-        let (ra, rb) = match duo {
-            Some(d) => d.join(|| g.run(a), || g.run(b)),
-            None => (g.run(a), g.run(b)),
-        };
-        if work.forces {
-            self.buf.face_sums = [ra.bottom_face + rb.bottom_face, ra.top_face + rb.top_face];
         }
+    }
+
+    /// A grain phase alone, over the two lanes (phase (1) at the start of a run, or the
+    /// forces of phase (4) without moving anything); returns the largest squared
+    /// displacement since the last list build after a drift (∞ before any build).
+    fn grain_phase(&mut self, work: GrainWork, duo: Option<&Duo<'_>>) -> f64 {
+        self.prepare_buffers();
+        let (ng, h) = (self.n_grains, self.lane_split());
+        let g = self.grain_step(work);
+        let b = &mut self.buf;
+        let rows = GrainRows::new(
+            &mut self.particles,
+            ng,
+            (&b.kick, &b.spin_kick),
+            self.neighbors.reference_positions(),
+            &mut b.face_chunks,
+        );
+        let merge_b = Merge::Sum {
+            base: (&b.first_beyond_force, &b.first_beyond_torque),
+            second: (&b.scratch_force, &b.scratch_torque),
+        };
+        // SAFETY: the two lanes are disjoint, and nothing else touches the grain rows while
+        // they run (no contact pass runs meanwhile).
+        let (la, lb) = unsafe { (rows.lane(0, h, Merge::InPlace), rows.lane(h, ng, merge_b)) };
+        let (da, db) = match duo {
+            Some(d) => d.join(|| g.run(la), || g.run(lb)),
+            None => (g.run(la), g.run(lb)),
+        };
+        self.max_displacement2(work, da.max(db))
+    }
+
+    /// The lanes' largest squared displacement as the list's rebuild test wants it.
+    fn max_displacement2(&self, work: GrainWork, lanes: f64) -> f64 {
         if work.drift && self.neighbors.reference_positions().len() == self.n_grains {
-            ra.max_d2.max(rb.max_d2)
+            lanes
         } else {
             f64::INFINITY
         }
+    }
+
+    /// Phases (3) and (4) (and the next step's (1) with `GrainWork::BETWEEN`) as one job
+    /// per lane, the two jobs at once on two threads when there is a helper:
+    ///
+    /// - first lane: the first half of the contact pass (pairs whose first grain is below
+    ///   the split), then its grains' phase;
+    /// - second lane: the second half of the pass, the phase of its grains that no pair of
+    ///   the first half names (they can move while that half still runs), then — once the
+    ///   first half is done — the phase of the rest, with the first half's sums on them.
+    ///
+    /// Per grain and per pair the arithmetic is that of [`Self::pair_forces`] followed by
+    /// [`Self::grain_phase`], so the bits are the same whatever the thread count.
+    fn forces_and_grains(&mut self, work: GrainWork, duo: Option<&Duo<'_>>) -> f64 {
+        self.prepare_buffers();
+        let (ng, n, h) = (self.n_grains, self.particles.len(), self.lane_split());
+        let g = self.grain_step(work);
+        let law = self.law;
+        let bx = self.bx;
+        let nl = &mut self.neighbors;
+        let mid = nl.pair_i.partition_point(|&i| (i as usize) < h);
+        // the grains named by the first half's pairs end below `named_end`; the second lane
+        // may move the grains from `m` on while the first half runs
+        let named_end = nl.pair_j[..mid]
+            .iter()
+            .map(|&j| if (j as usize) < ng { j as usize + 1 } else { 0 })
+            .max()
+            .unwrap_or(0);
+        let m = named_end.max(h).next_multiple_of(FACE_CHUNK).min(ng);
+        let all = Pairs {
+            pi: &nl.pair_i,
+            pj: &nl.pair_j,
+            m_eff: &nl.m_eff,
+            radsum: &nl.radsum,
+        };
+        let (pairs_a, pairs_b) = (all.range(0..mid), all.range(mid..all.pi.len()));
+        let (shear_a, shear_b) = nl.shear.split_at_mut(mid);
+        let (touch_a, touch_b) = nl.touching.split_at_mut(mid);
+        let state_a = PairState {
+            shear: shear_a,
+            touching: touch_a,
+        };
+        let state_b = PairState {
+            shear: shear_b,
+            touching: touch_b,
+        };
+        let refs = &nl.ref_pos;
+        let buf = &mut self.buf;
+        let [scratch_a, scratch_b] = &mut buf.scratch_pass;
+        let (second_f, second_t) = (&mut buf.scratch_force, &mut buf.scratch_torque);
+        let beyond = Beyond::new(&mut buf.first_beyond_force, &mut buf.first_beyond_torque);
+        let rows = GrainRows::new(
+            &mut self.particles,
+            ng,
+            (&buf.kick, &buf.spin_kick),
+            refs,
+            &mut buf.face_chunks,
+        );
+        // SAFETY (of the views): the first half's pass reads the rows of its grains (below
+        // h), of their partners (below m: `named_end` was taken from these very pairs) and of
+        // plate spheres; the second half's reads rows from h on (its pairs' first grains are
+        // from h on and every pair's second sphere comes after its first: `accumulate`
+        // checks that none is below `first` = h). Lanes are cut so as to keep off those rows
+        // while the passes that read them run: see each lane below.
+        let sph = unsafe { rows.spheres(bx) };
+        let done_a = duo::Signal::new();
+        let (rows, beyond, done_a) = (&rows, &beyond, &done_a);
+        let job_a = move || {
+            let guard = done_a.guard();
+            // SAFETY: rows 0..h are the first lane's; no pass reads forces.
+            let (force, torque) = unsafe { rows.sums(0, h) };
+            // SAFETY: the second lane reads `beyond` only after `done_a` is raised.
+            let (beyond_force, beyond_torque) = unsafe { beyond.get_mut() };
+            let sums = Sums {
+                first: 0,
+                force,
+                torque,
+                beyond: Some((beyond_force, beyond_torque)),
+            };
+            let contacts = force_pass::accumulate(&law, sph, pairs_a, state_a, sums, scratch_a);
+            guard.raise();
+            // SAFETY: grains below h are named by no pair of the second half, and this
+            // thread's own pass is over.
+            let lane = unsafe { rows.lane(0, h, Merge::InPlace) };
+            (contacts, g.run(lane))
+        };
+        let job_b = move || {
+            let sums = Sums {
+                first: h,
+                force: &mut second_f[..],
+                torque: &mut second_t[..],
+                beyond: None,
+            };
+            let contacts = force_pass::accumulate(&law, sph, pairs_b, state_b, sums, scratch_b);
+            let (second_f, second_t) = (&second_f[..], &second_t[..]);
+            // SAFETY: grains from m on are named by no pair of the first half (so it does not
+            // read them while it runs) and this thread's own pass is over.
+            let interior = unsafe {
+                rows.lane(
+                    m,
+                    ng,
+                    Merge::Second((&second_f[m - h..ng - h], &second_t[m - h..ng - h])),
+                )
+            };
+            let d_interior = g.run(interior);
+            if !done_a.wait() {
+                // the first lane failed (its panic reaches the caller through the join)
+                return (contacts, d_interior);
+            }
+            // SAFETY: the first half's pass is over (signal raised after it): it no longer
+            // reads these rows, nor writes `beyond`.
+            let (base_f, base_t) = unsafe { beyond.get() };
+            let merge = Merge::Sum {
+                base: (&base_f[..m - h], &base_t[..m - h]),
+                second: (&second_f[..m - h], &second_t[..m - h]),
+            };
+            // SAFETY: as above; rows h..m are this lane's and disjoint from `interior`'s,
+            // which is no longer used.
+            let named = unsafe { rows.lane(h, m, merge) };
+            (contacts, d_interior.max(g.run(named)))
+        };
+        let ((ca, da), (cb, db)) = match duo {
+            Some(d) => d.join(job_a, job_b),
+            None => (job_a(), job_b()),
+        };
+        let _ = n;
+        self.loads.contacts = ca + cb;
+        self.max_displacement2(work, da.max(db))
     }
 
     /// Phase (2): the top plate's half kick and drift, its spheres placed, the clock and the
@@ -910,22 +837,14 @@ impl World {
         // split at a grain index, not at a pair count: the halves then hold the same touching
         // pairs in the same order whatever non-touching pairs the list happens to carry (a
         // list rebuilt at another time, or with another skin, gives the same sums)
-        let half_grain = (self.n_grains / 2) as u32;
-        let mid = self.neighbors.pair_i.partition_point(|&i| i < half_grain);
-        let n = self.particles.len();
-        let off = half_grain as usize;
-        self.buf.scratch_force.resize(n - off, Vec3::zeros());
-        self.buf.scratch_torque.resize(n - off, Vec3::zeros());
-        self.buf.first_beyond_force.resize(n - off, Vec3::zeros());
-        self.buf.first_beyond_torque.resize(n - off, Vec3::zeros());
+        self.prepare_buffers();
+        let off = self.lane_split();
+        let mid = self
+            .neighbors
+            .pair_i
+            .partition_point(|&i| (i as usize) < off);
         let p = &mut self.particles;
-        let sph = Spheres {
-            pos: &p.pos,
-            vel: &p.vel,
-            omega: &p.omega,
-            radius: &p.radius,
-            bx: self.bx,
-        };
+        let sph = Spheres::new(&p.pos, &p.vel, &p.omega, &p.radius, self.bx);
         let law = if update_history {
             self.law
         } else {
@@ -993,7 +912,7 @@ impl World {
     /// plates' contact totals, drive spring and load; the top plate's total force; the
     /// load diagnostics.
     fn top_plate_forces(&mut self) {
-        let off = self.n_grains / 2;
+        let off = self.lane_split();
         let p = &mut self.particles;
         for k in self.n_grains..p.len() {
             p.force[k] = self.buf.first_beyond_force[k - off] + self.buf.scratch_force[k - off];
@@ -1007,7 +926,11 @@ impl World {
         for k in self.n_grains + self.n_bottom..p.len() {
             top_contact += p.force[k];
         }
-        let [fb, ft] = self.buf.face_sums;
+        let (mut fb, mut ft) = (0.0, 0.0);
+        for [b, t] in &self.buf.face_chunks {
+            fb += b;
+            ft += t;
+        }
         let t = self.time();
         let spring = self.drive.spring_force(t, self.top.pos.x);
         let load = self.pressure * self.perturbation.factor() * self.bx.lx * self.bx.ly;
@@ -1028,6 +951,68 @@ impl World {
             applied_load: load,
             contacts: self.loads.contacts,
         };
+    }
+
+    /// Renumber the grains: grain `k` becomes the one that was grain `order[k]` (`order` a
+    /// permutation of `0..n_grains`). Ids, states, forces and contact histories travel with
+    /// the grains; the neighbour list is built anew. The motion is the same up to the
+    /// rounding of sums taken in another order.
+    pub fn reorder_grains(&mut self, order: &[usize]) -> Result<(), String> {
+        let n = self.n_grains;
+        let mut seen = vec![false; n];
+        let is_permutation = order.len() == n
+            && order
+                .iter()
+                .all(|&k| k < n && !std::mem::replace(&mut seen[k], true));
+        if !is_permutation {
+            return Err(format!("not a permutation of the {n} grains"));
+        }
+        let hist = self.neighbors.histories(&self.particles);
+        fn permute<T: Copy>(v: &mut [T], order: &[usize]) {
+            let old: Vec<T> = v[..order.len()].to_vec();
+            for (slot, &o) in v.iter_mut().zip(order) {
+                *slot = old[o];
+            }
+        }
+        let p = &mut self.particles;
+        permute(&mut p.id, order);
+        permute(&mut p.body, order);
+        permute(&mut p.radius, order);
+        permute(&mut p.mass, order);
+        permute(&mut p.inv_contact_mass, order);
+        permute(&mut p.inertia, order);
+        permute(&mut p.inv_inertia, order);
+        permute(&mut p.pos, order);
+        permute(&mut p.vel, order);
+        permute(&mut p.omega, order);
+        permute(&mut p.force, order);
+        permute(&mut p.torque, order);
+        permute(&mut p.image, order);
+        let builds = self.neighbors.builds;
+        self.neighbors = NeighborList::new(self.neighbors.skin);
+        self.neighbors
+            .rebuild(&self.particles, &self.bx, n, self.top.pos);
+        self.neighbors.install_histories(&self.particles, &hist);
+        self.neighbors.builds = builds + 1;
+        self.buf = StepBuffers::default();
+        Ok(())
+    }
+
+    /// Number the grains from the bottom up (by height, ties by id; see
+    /// [`Self::reorder_grains`]). The step splits the grains into two lanes by index: in
+    /// height order their boundary is a plane through the layer, across which only about a
+    /// tenth of the contacts reach, so the two threads share little data.
+    pub fn number_grains_by_height(&mut self) {
+        let p = &self.particles;
+        let mut order: Vec<usize> = (0..self.n_grains).collect();
+        order.sort_by(|&a, &b| {
+            p.pos[a]
+                .z
+                .total_cmp(&p.pos[b].z)
+                .then(p.id[a].cmp(&p.id[b]))
+        });
+        self.reorder_grains(&order)
+            .expect("a sorted range is a permutation");
     }
 
     /// Change the physics parameters of a running world. The geometry (`system` except
