@@ -77,6 +77,31 @@ pub struct Loads {
 /// Fewest steps for which `step_n` starts the two-thread helper.
 const MIN_STEPS_FOR_HELPER: u64 = 8;
 
+/// The plate spheres' contact forces and torques as the sums of the two halves of the pass
+/// (`force`/`torque` ← first + second, sphere by sphere), and the total contact force on the
+/// bottom plate (its `n_bottom` spheres come first) and on the top plate.
+fn merge_plate_sums(
+    (force, torque): (&mut [Vec3], &mut [Vec3]),
+    (first_f, first_t): (&[Vec3], &[Vec3]),
+    (second_f, second_t): (&[Vec3], &[Vec3]),
+    n_bottom: usize,
+) -> (Vec3, Vec3) {
+    let (mut bottom, mut top) = (Vec3::zeros(), Vec3::zeros());
+    let rows = force.iter_mut().zip(first_f).zip(second_f).enumerate();
+    for (k, ((f, a), b)) in rows {
+        *f = a + b;
+        if k < n_bottom {
+            bottom += *f;
+        } else {
+            top += *f;
+        }
+    }
+    for ((t, a), b) in torque.iter_mut().zip(first_t).zip(second_t) {
+        *t = a + b;
+    }
+    (bottom, top)
+}
+
 /// The first half's contact sums on the spheres past the lane split, shared by the two jobs
 /// of [`World::forces_and_grains`]: written by the first lane's pass, read by the second
 /// lane once that pass has signalled that it is done.
@@ -556,8 +581,9 @@ impl World {
             } else {
                 GrainWork::BETWEEN
             };
-            max_d2 = self.forces_and_grains(work, duo);
-            self.top_plate_forces();
+            let plates;
+            (max_d2, plates) = self.forces_and_grains(work, duo);
+            self.top_plate_forces_with(plates);
             self.kick_top(0.5 * self.law.dt);
         }
     }
@@ -655,7 +681,7 @@ impl World {
     ///
     /// Per grain and per pair the arithmetic is that of [`Self::pair_forces`] followed by
     /// [`Self::grain_phase`], so the bits are the same whatever the thread count.
-    fn forces_and_grains(&mut self, work: GrainWork, duo: Option<&Duo<'_>>) -> f64 {
+    fn forces_and_grains(&mut self, work: GrainWork, duo: Option<&Duo<'_>>) -> (f64, (Vec3, Vec3)) {
         self.prepare_buffers();
         let (ng, n, h) = (self.n_grains, self.particles.len(), self.lane_split());
         let g = self.grain_step(work);
@@ -691,7 +717,7 @@ impl World {
         let refs = &nl.ref_pos;
         let buf = &mut self.buf;
         let [scratch_a, scratch_b] = &mut buf.scratch_pass;
-        let (second_f, second_t) = (&mut buf.scratch_force, &mut buf.scratch_torque);
+        let second = Beyond::new(&mut buf.scratch_force, &mut buf.scratch_torque);
         let beyond = Beyond::new(&mut buf.first_beyond_force, &mut buf.first_beyond_torque);
         let rows = GrainRows::new(
             &mut self.particles,
@@ -707,9 +733,27 @@ impl World {
         // checks that none is below `first` = h). Lanes are cut so as to keep off those rows
         // while the passes that read them run: see each lane below.
         let sph = unsafe { rows.spheres(bx) };
-        let done_a = duo::Signal::new();
-        let (rows, beyond, done_a) = (&rows, &beyond, &done_a);
-        let job_a = move || {
+        let (done_a, done_b) = (duo::Signal::new(), duo::Signal::new());
+        let (rows, beyond, second) = (&rows, &beyond, &second);
+        let (done_a, done_b) = (&done_a, &done_b);
+        let n_bottom = self.n_bottom;
+        // the plates' rows of the sums merged, and their totals: nothing else touches the
+        // plate rows of force/torque during the job; call only once both halves' sums are
+        // final (both passes over, or the second's signalled and the caller's own done)
+        let plates = move || {
+            // SAFETY: as just said
+            unsafe {
+                let (bf, bt) = beyond.get();
+                let (sf, st) = second.get();
+                merge_plate_sums(
+                    rows.sums(ng, n),
+                    (&bf[ng - h..], &bt[ng - h..]),
+                    (&sf[ng - h..], &st[ng - h..]),
+                    n_bottom,
+                )
+            }
+        };
+        let job_a = move |with_plates: bool| {
             let guard = done_a.guard();
             // SAFETY: rows 0..h are the first lane's; no pass reads forces.
             let (force, torque) = unsafe { rows.sums(0, h) };
@@ -726,17 +770,25 @@ impl World {
             // SAFETY: grains below h are named by no pair of the second half, and this
             // thread's own pass is over.
             let lane = unsafe { rows.lane(0, h, Merge::InPlace) };
-            (contacts, g.run(lane))
+            let d = g.run(lane);
+            // then (on two threads) the plates, once the second half's sums are complete
+            let plates = (with_plates && done_b.wait()).then(plates);
+            (contacts, d, plates)
         };
         let job_b = move || {
+            let guard = done_b.guard();
+            // SAFETY: the first lane reads `second` only after `done_b` is raised.
+            let (force, torque) = unsafe { second.get_mut() };
             let sums = Sums {
                 first: h,
-                force: &mut second_f[..],
-                torque: &mut second_t[..],
+                force,
+                torque,
                 beyond: None,
             };
             let contacts = force_pass::accumulate(&law, sph, pairs_b, state_b, sums, scratch_b);
-            let (second_f, second_t) = (&second_f[..], &second_t[..]);
+            guard.raise();
+            // SAFETY: the sums are final; from here on both lanes only read them.
+            let (second_f, second_t) = unsafe { second.get() };
             // SAFETY: grains from m on are named by no pair of the first half (so it does not
             // read them while it runs) and this thread's own pass is over.
             let interior = unsafe {
@@ -763,13 +815,13 @@ impl World {
             let named = unsafe { rows.lane(h, m, merge) };
             (contacts, d_interior.max(g.run(named)))
         };
-        let ((ca, da), (cb, db)) = match duo {
-            Some(d) => d.join(job_a, job_b),
-            None => (job_a(), job_b()),
+        let ((ca, da, on_a), (cb, db)) = match duo {
+            Some(d) => d.join(|| job_a(true), job_b),
+            None => (job_a(false), job_b()),
         };
-        let _ = n;
+        let contacts = on_a.unwrap_or_else(plates);
         self.loads.contacts = ca + cb;
-        self.max_displacement2(work, da.max(db))
+        (self.max_displacement2(work, da.max(db)), contacts)
     }
 
     /// Phase (2): the top plate's half kick and drift, its spheres placed, the clock and the
@@ -912,20 +964,23 @@ impl World {
     /// plates' contact totals, drive spring and load; the top plate's total force; the
     /// load diagnostics.
     fn top_plate_forces(&mut self) {
-        let off = self.lane_split();
+        let (ng, off) = (self.n_grains, self.lane_split());
+        let b = &self.buf;
         let p = &mut self.particles;
-        for k in self.n_grains..p.len() {
-            p.force[k] = self.buf.first_beyond_force[k - off] + self.buf.scratch_force[k - off];
-            p.torque[k] = self.buf.first_beyond_torque[k - off] + self.buf.scratch_torque[k - off];
-        }
-        let mut bottom_contact = Vec3::zeros();
-        for k in self.n_grains..self.n_grains + self.n_bottom {
-            bottom_contact += p.force[k];
-        }
-        let mut top_contact = Vec3::zeros();
-        for k in self.n_grains + self.n_bottom..p.len() {
-            top_contact += p.force[k];
-        }
+        let contacts = merge_plate_sums(
+            (&mut p.force[ng..], &mut p.torque[ng..]),
+            (
+                &b.first_beyond_force[ng - off..],
+                &b.first_beyond_torque[ng - off..],
+            ),
+            (&b.scratch_force[ng - off..], &b.scratch_torque[ng - off..]),
+            self.n_bottom,
+        );
+        self.top_plate_forces_with(contacts);
+    }
+
+    /// [`Self::top_plate_forces`] with the plates' contact totals (bottom, top) known.
+    fn top_plate_forces_with(&mut self, (bottom_contact, top_contact): (Vec3, Vec3)) {
         let (mut fb, mut ft) = (0.0, 0.0);
         for [b, t] in &self.buf.face_chunks {
             fb += b;
