@@ -462,14 +462,19 @@ fn cmd_bench(a: BenchArgs) -> Result<()> {
         let c = Instant::now();
         world.step_n(a.warmup);
         let warm = c.elapsed().as_secs_f64();
-        let b0 = world.neighbors.builds;
+        let (b0, r0) = (world.neighbors.builds, world.neighbors.refreshes);
         let c = Instant::now();
         world.step_n(a.steps);
-        (warm, c.elapsed().as_secs_f64(), world.neighbors.builds - b0)
+        let nl = &world.neighbors;
+        (
+            warm,
+            c.elapsed().as_secs_f64(),
+            (nl.builds - b0, nl.refreshes - r0),
+        )
     })?;
     let sps = a.steps as f64 / timed;
     println!(
-        "bench: {} spheres ({} grains), {} threads, {} warm-up steps in {:.2} s, {} steps in {:.3} s, {} neighbour rebuilds (skin {} d), {} listed pairs, {} touching",
+        "bench: {} spheres ({} grains), {} threads, {} warm-up steps in {:.2} s, {} steps in {:.3} s, {} neighbour rebuilds (skin {} d) and {} refreshes (inner skin {} d), {} listed pairs, {} touching",
         n,
         world.n_grains,
         a.threads,
@@ -477,8 +482,10 @@ fn cmd_bench(a: BenchArgs) -> Result<()> {
         warm,
         a.steps,
         timed,
-        builds,
+        builds.0,
         world.neighbors.skin,
+        builds.1,
+        world.neighbors.inner_skin,
         world.neighbors.len(),
         world.loads.contacts
     );

@@ -116,10 +116,15 @@ pub struct DriveConfig {
 pub struct IntegrationConfig {
     /// Time step [sqrt(m/k_m)] (default 1e-3; at most contact time / 10).
     pub dt: f64,
-    /// Verlet-list skin [d] (default 0.05; the LAMMPS deck uses 0.25). It sets only the
-    /// speed (listed pairs against rebuilds), never the trajectory: the pairs are summed in
-    /// a fixed order whatever else the list holds.
+    /// Verlet-list skin [d] of the outer list, built from a cell list (default 0.1; the
+    /// LAMMPS deck uses 0.25). It sets only the speed (listed pairs against rebuilds), never
+    /// the trajectory: the pairs are summed in a fixed order whatever else the list holds.
     pub skin: f64,
+    /// Inner skin [d] (default 0.015): the contact pass works on the pairs of the outer list
+    /// within R_i + R_j + inner_skin, refreshed from it whenever a grain has moved
+    /// inner_skin/2 (a full build only when the outer list no longer covers them). At or
+    /// above `skin`: one level. Like `skin`, it never changes the trajectory.
+    pub inner_skin: f64,
 }
 
 /// Shape of the periodic pressure perturbation.
@@ -276,7 +281,8 @@ impl Default for IntegrationConfig {
     fn default() -> Self {
         Self {
             dt: 1e-3,
-            skin: 0.05,
+            skin: 0.1,
+            inner_skin: 0.015,
         }
     }
 }
@@ -467,6 +473,7 @@ impl Config {
         let i = &self.integration;
         positive("integration.dt", i.dt)?;
         positive("integration.skin", i.skin)?;
+        positive("integration.inner_skin", i.inner_skin)?;
         let tc = self.shortest_contact_time().ok_or_else(|| {
             ConfigError::new(
                 "contact.gamma_n",

@@ -148,9 +148,10 @@ fn renumbering_grains_keeps_the_motion() {
     assert!((a.top.pos - b.top.pos).norm() < 1e-9);
 }
 
-/// The neighbour-list skin and the way the steps are grouped are implementation details:
-/// skins of 0.25 d and 0.04 d (ten times as many rebuilds), steps one by one or in uneven
-/// runs on two threads, all give the same bits.
+/// The neighbour-list skins and the way the steps are grouped are implementation details:
+/// one level with a skin of 0.25 d, two levels with skins of 0.04 d / 0.005 d (many more
+/// builds and refreshes), steps one by one or in uneven runs on two threads, all give the
+/// same bits — a pair missed by a list would change them.
 #[test]
 fn trajectory_does_not_depend_on_skin_or_step_grouping() {
     let mut start = default_world().expect("shipped state");
@@ -158,20 +159,26 @@ fn trajectory_does_not_depend_on_skin_or_step_grouping() {
         .perturbation
         .set(fault_lab::config::PerturbationForm::Compressive, 0.2, 20.0)
         .unwrap();
-    let with_skin = |skin: f64| {
+    let with_skin = |skin: f64, inner_skin: f64| {
         let mut w = start.clone();
         let mut cfg = w.config.clone();
         cfg.integration.skin = skin;
+        cfg.integration.inner_skin = inner_skin;
         w.apply_config(cfg).expect("skin is a valid change");
         w
     };
-    let mut a = with_skin(0.25);
+    let mut a = with_skin(0.25, 0.25);
     in_pool(1, || a.step_n(2000));
-    let mut b = with_skin(0.04);
+    let mut b = with_skin(0.04, 0.005);
     for _ in 0..2000 {
         b.step();
     }
-    let mut c = with_skin(0.04);
+    assert!(
+        b.neighbors.refreshes > 50,
+        "the small inner skin must refresh often"
+    );
+    assert_eq!(a.neighbors.refreshes, 0, "one level never refreshes");
+    let mut c = with_skin(0.04, 0.005);
     in_pool(2, || {
         for n in [1u64, 7, 8, 9, 500, 1475] {
             c.step_n(n);

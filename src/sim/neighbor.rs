@@ -1,6 +1,10 @@
-//! Neighbour search: a cell list builds a Verlet list (half list, cutoff R_i + R_j + skin) in
-//! O(N); the list carries each pair's tangential history, keyed by the stable ids of the two
-//! spheres, across rebuilds.
+//! Neighbour search in two levels: a cell list builds an outer Verlet list (half list, cutoff
+//! R_i + R_j + skin) in O(N); the pairs the contact pass works on are those of the outer list
+//! within R_i + R_j + inner skin, refreshed from it (a linear pass) whenever a sphere has
+//! moved half the inner skin, and rebuilt from the cell list only when the outer list can no
+//! longer hold every pair that might touch. The pairs carry each pair's tangential history
+//! across refreshes and builds (matched by sphere index: indices do not change under a list)
+//! and, in state files and renumberings, by the stable ids of the two spheres.
 //!
 //! Pairs are (i, j) with i a grain and j > i any sphere (grain or plate): plate spheres never
 //! interact with plate spheres. The list is sorted by (i, j), independent of the thread
@@ -29,12 +33,32 @@ pub struct NeighborList {
     pub(crate) ref_pos: Vec<Vec3>,
     /// Top-plate centre at the last build [d].
     ref_top: Vec3,
-    /// Skin [d] of the next build (a change takes effect at the next rebuild).
+    /// Skin [d] of the next full build of the outer list (a change takes effect then).
     pub skin: f64,
-    /// Skin [d] the current pairs were built with (what the rebuild test must use).
+    /// Inner skin [d] of the next refresh: the pairs above are those of the outer list that
+    /// were within R_i + R_j + inner_skin at the last refresh (≥ `skin`: one level).
+    pub inner_skin: f64,
+    /// Skin [d] the current pairs were selected with (what the refresh test must use).
     built_skin: f64,
-    /// Number of builds so far (for statistics).
+    /// Number of full builds so far (for statistics).
     pub builds: u64,
+    /// Number of refreshes of the pairs from the outer list without a full build.
+    pub refreshes: u64,
+    /// The outer list: every pair within R_i + R_j + `outer_skin` at the last full build,
+    /// sorted by (i, j); the pairs above are a subsequence of it.
+    outer: OuterList,
+}
+
+/// See [`NeighborList::outer`].
+#[derive(Debug, Clone, Default)]
+struct OuterList {
+    pair_i: Vec<u32>,
+    pair_j: Vec<u32>,
+    m_eff: Vec<f64>,
+    radsum: Vec<f64>,
+    ref_pos: Vec<Vec3>,
+    ref_top: Vec3,
+    skin: f64,
 }
 
 /// Cell list over the bounded slab occupied by the spheres; periodic in x and y.
@@ -174,10 +198,11 @@ fn periodic_neighbours(c: usize, n: usize) -> [Option<usize>; 3] {
 }
 
 impl NeighborList {
-    /// A new, empty list with the given skin [d].
-    pub fn new(skin: f64) -> Self {
+    /// A new, empty list with the given outer and inner skins [d].
+    pub fn new(skin: f64, inner_skin: f64) -> Self {
         Self {
             skin,
+            inner_skin,
             ..Default::default()
         }
     }
@@ -231,6 +256,93 @@ impl NeighborList {
     /// against everything; carry the history of pairs that persist (matched by id pair).
     pub fn rebuild(&mut self, p: &Particles, bx: &PeriodicBox, n_grains: usize, top: Vec3) {
         self.rebuild_with(p, bx, n_grains, top, None);
+    }
+
+    /// Bring the pairs up to date after [`Self::must_rebuild`] said so: a refresh from the
+    /// outer list when it still holds every pair that can touch before the next refresh,
+    /// a full build otherwise (the pairs are the same either way: those within
+    /// R_i + R_j + inner skin, in (i, j) order, with their histories).
+    ///
+    /// The outer list holds the pairs within R + s_out at its build; a grain that has since
+    /// moved by at most d_o, and moves at most s_in/2 more before the next refresh (that is
+    /// the refresh test), can touch only partners that were within R + s_in + 2 d_o at the
+    /// build: so the outer list will do while d_o ≤ (s_out − s_in)/2, with d_o the largest
+    /// displacement of a grain or of the top plate since the build.
+    pub fn refresh_with(
+        &mut self,
+        p: &Particles,
+        bx: &PeriodicBox,
+        n_grains: usize,
+        top: Vec3,
+        duo: Option<&Duo<'_>>,
+    ) {
+        let o = &self.outer;
+        let s_in = self.inner_skin.min(o.skin);
+        let usable = self.builds > 0 && o.ref_pos.len() == n_grains && s_in < o.skin;
+        if usable {
+            let d_grains = max_displacement2(&p.pos[..n_grains], &o.ref_pos, bx);
+            let d2 = d_grains.max((top - o.ref_top).norm_squared());
+            let lim = 0.5 * (o.skin - s_in);
+            // NaN (a diverged position) fails the test: a full build then reports it
+            if d2 <= lim * lim {
+                // the outer pairs' histories: those of the pairs in use (a subsequence of
+                // the outer list), zero for the rest (they do not touch)
+                let mut shear = vec![Vec3::zeros(); o.pair_i.len()];
+                let mut c = 0;
+                for (k, (&i, &j)) in o.pair_i.iter().zip(&o.pair_j).enumerate() {
+                    if c < self.pair_i.len() && self.pair_i[c] == i && self.pair_j[c] == j {
+                        shear[k] = self.shear[c];
+                        c += 1;
+                    }
+                }
+                debug_assert_eq!(c, self.pair_i.len(), "pairs in use not in the outer list");
+                self.select_inner(p, bx, n_grains, top, &shear);
+                self.refreshes += 1;
+                return;
+            }
+        }
+        self.rebuild_with(p, bx, n_grains, top, duo);
+    }
+
+    /// The pairs in use, from the outer list and its histories `shear`: those within
+    /// R_i + R_j + inner skin now (all of them with one level), and any with a history.
+    fn select_inner(
+        &mut self,
+        p: &Particles,
+        bx: &PeriodicBox,
+        n_grains: usize,
+        top: Vec3,
+        shear: &[Vec3],
+    ) {
+        let o = &self.outer;
+        let s_in = self.inner_skin.min(o.skin);
+        let one_level = s_in >= o.skin;
+        let n = o.pair_i.len();
+        let keep: Vec<bool> = (0..n)
+            .map(|k| {
+                let (i, j) = (o.pair_i[k] as usize, o.pair_j[k] as usize);
+                let cut = o.radsum[k] + s_in;
+                one_level
+                    || shear[k] != Vec3::zeros()
+                    || bx.min_image(p.pos[i] - p.pos[j]).norm_squared() < cut * cut
+            })
+            .collect();
+        let pick_u32 = |v: &[u32]| v.iter().zip(&keep).filter(|x| *x.1).map(|x| *x.0).collect();
+        let pick_f64 = |v: &[f64]| v.iter().zip(&keep).filter(|x| *x.1).map(|x| *x.0).collect();
+        self.pair_i = pick_u32(&o.pair_i);
+        self.pair_j = pick_u32(&o.pair_j);
+        self.m_eff = pick_f64(&o.m_eff);
+        self.radsum = pick_f64(&o.radsum);
+        self.shear = shear
+            .iter()
+            .zip(&keep)
+            .filter(|x| *x.1)
+            .map(|x| *x.0)
+            .collect();
+        self.touching = self.shear.iter().map(|s| *s != Vec3::zeros()).collect();
+        self.ref_pos = p.pos[..n_grains].to_vec();
+        self.ref_top = top;
+        self.built_skin = s_in;
     }
 
     /// [`Self::rebuild`], with the grains' candidate search split between the two threads of
@@ -356,23 +468,26 @@ impl NeighborList {
         let kept = shear.iter().filter(|s| **s != Vec3::zeros()).count();
         debug_assert!(kept <= carried);
 
-        self.m_eff = new_i
+        let m_eff = new_i
             .iter()
             .zip(&new_j)
             .map(|(&i, &j)| 1.0 / (p.inv_contact_mass[i as usize] + p.inv_contact_mass[j as usize]))
             .collect();
-        self.radsum = new_i
+        let radsum = new_i
             .iter()
             .zip(&new_j)
             .map(|(&i, &j)| p.radius[i as usize] + p.radius[j as usize])
             .collect();
-        self.touching = shear.iter().map(|s| *s != Vec3::zeros()).collect();
-        self.pair_i = new_i;
-        self.pair_j = new_j;
-        self.shear = shear;
-        self.ref_pos = p.pos[..n_grains].to_vec();
-        self.ref_top = top;
-        self.built_skin = skin;
+        self.outer = OuterList {
+            pair_i: new_i,
+            pair_j: new_j,
+            m_eff,
+            radsum,
+            ref_pos: p.pos[..n_grains].to_vec(),
+            ref_top: top,
+            skin,
+        };
+        self.select_inner(p, bx, n_grains, top, &shear);
         self.builds += 1;
     }
 
@@ -454,7 +569,7 @@ mod tests {
         for (seed, n_grains, n) in [(1u64, 400usize, 500usize), (2, 700, 700), (3, 50, 300)] {
             let bx = PeriodicBox { lx: 20.0, ly: 5.0 };
             let p = random_particles(n, &bx, 8.0, seed);
-            let mut nl = NeighborList::new(0.25);
+            let mut nl = NeighborList::new(0.25, 0.25);
             nl.rebuild(&p, &bx, n_grains, Vec3::zeros());
             let mut brute = Vec::new();
             for i in 0..n_grains {
@@ -479,13 +594,84 @@ mod tests {
         );
     }
 
+    /// Two levels: after random moves of up to half the inner skin between refreshes, the
+    /// pairs in use are exactly the brute-force pairs within R + inner skin at the last
+    /// refresh, refreshes happen without full builds while the outer list covers them, a
+    /// full build comes when it no longer does, and histories ride through refreshes.
+    #[test]
+    fn refreshed_pairs_are_the_brute_force_pairs_within_the_inner_skin() {
+        let bx = PeriodicBox { lx: 20.0, ly: 5.0 };
+        let (n, s_out, s_in) = (500usize, 0.2, 0.04);
+        let mut p = random_particles(n, &bx, 8.0, 4);
+        let mut nl = NeighborList::new(s_out, s_in);
+        nl.rebuild(&p, &bx, n, Vec3::zeros());
+        let brute = |p: &Particles| {
+            let mut v = Vec::new();
+            for i in 0..n {
+                for j in (i + 1)..n {
+                    let d = bx.min_image_any(p.pos[i] - p.pos[j]);
+                    let cut = p.radius[i] + p.radius[j] + s_in;
+                    if d.norm_squared() < cut * cut {
+                        v.push((i as u32, j as u32));
+                    }
+                }
+            }
+            v
+        };
+        let got = |nl: &NeighborList| -> Vec<(u32, u32)> {
+            nl.pair_i.iter().cloned().zip(nl.pair_j.clone()).collect()
+        };
+        assert_eq!(got(&nl), brute(&p));
+        // a history on the first pair, to be carried along
+        nl.shear[0] = Vec3::new(0.1, 0.2, 0.3);
+        let (i0, j0) = (nl.pair_i[0], nl.pair_j[0]);
+        let mut rng = Rng::new(77);
+        // every sphere but the first pair's drifts in its own direction, by 0.7 s_in/2
+        // (0.014 d) per round: less than the refresh test allows
+        let drift: Vec<Vec3> = (0..n)
+            .map(|_| {
+                let d = Vec3::new(
+                    rng.range(-1.0, 1.0),
+                    rng.range(-1.0, 1.0),
+                    rng.range(-1.0, 1.0),
+                );
+                d * (0.7 * 0.5 * s_in / d.norm())
+            })
+            .collect();
+        let mut builds_seen = 0;
+        for round in 0..12 {
+            for (k, (x, d)) in p.pos.iter_mut().zip(&drift).enumerate() {
+                if k as u32 != i0 && k as u32 != j0 {
+                    *x += d;
+                    bx.wrap(x);
+                }
+            }
+            let before = nl.builds;
+            nl.refresh_with(&p, &bx, n, Vec3::zeros(), None);
+            builds_seen += (nl.builds - before) as usize;
+            assert_eq!(got(&nl), brute(&p), "round {round}");
+            let k0 = (0..nl.len())
+                .find(|&k| (nl.pair_i[k], nl.pair_j[k]) == (i0, j0))
+                .expect("the pair with a history stays listed");
+            assert_eq!(nl.shear[k0], Vec3::new(0.1, 0.2, 0.3), "round {round}");
+            assert!(nl.touching[k0]);
+        }
+        // 12 rounds of 0.014 d each: the outer list (skin 0.2, good for grains that moved up
+        // to (0.2 − 0.04)/2 = 0.08 d) serves five rounds, then is rebuilt (after the sixth)
+        assert!(nl.refreshes >= 4, "refreshes {}", nl.refreshes);
+        assert!(
+            builds_seen >= 1,
+            "a full build must come once the outer list is used up"
+        );
+    }
+
     /// A history survives a rebuild (also after the sphere wrapped around the box, which
     /// changes nothing keyed by id).
     #[test]
     fn history_survives_rebuild_and_wrap() {
         let bx = PeriodicBox { lx: 20.0, ly: 5.0 };
         let mut p = random_particles(300, &bx, 6.0, 9);
-        let mut nl = NeighborList::new(0.25);
+        let mut nl = NeighborList::new(0.25, 0.25);
         nl.rebuild(&p, &bx, 300, Vec3::zeros());
         for (k, s) in nl.shear.iter_mut().enumerate() {
             *s = Vec3::new(k as f64 + 1.0, 0.5, 0.25);

@@ -394,7 +394,7 @@ pub fn from_bytes(bytes: &[u8]) -> Result<World, StateError> {
         rng,
         loads,
     );
-    w.neighbors = NeighborList::new(w.config.integration.skin);
+    w.neighbors = NeighborList::new(w.config.integration.skin, w.config.integration.inner_skin);
     w.neighbors
         .rebuild(&w.particles, &w.bx, w.n_grains, w.top.pos);
     let installed = w.neighbors.install_histories(&w.particles, &hist);

@@ -1,7 +1,12 @@
 //! The simulation state (`World`) and the algorithm that advances it: velocity Verlet for the
 //! grains (translation and rotation) and the top plate, the contact force pass over the Verlet
-//! list (serial, or parallel with rayon and bit-identical to serial), the back faces, the
-//! drive spring and the confining pressure.
+//! list, the back faces, the drive spring and the confining pressure.
+//!
+//! A step runs as two lanes of grains split at about N/2 (grains are numbered bottom-up, so
+//! the split is a plane through the layer): per lane, one half of the contact pass (the
+//! pairs whose first grain is the lane's) and then the lane's grain phase (`grain_phase`).
+//! With a helper thread (`duo`) the lanes run at once; without, one after the other, with
+//! the same arithmetic and so the same bits.
 //!
 //! A `World` is `Clone + Send`: the server's worker owns one, analysis replicas are clones.
 //! Nothing here knows about servers, recordings or analysis.
@@ -76,6 +81,38 @@ pub struct Loads {
 
 /// Fewest steps for which `step_n` starts the two-thread helper.
 const MIN_STEPS_FOR_HELPER: u64 = 8;
+
+/// The list's two halves at grain `h`: the pairs whose first grain is below `h`, then the
+/// rest (the list is sorted by first grain), each with its histories; and the grains'
+/// positions at the list's build.
+fn list_halves(nl: &mut NeighborList, h: usize) -> ([(Pairs<'_>, PairState<'_>); 2], &[Vec3]) {
+    let mid = nl.pair_i.partition_point(|&i| (i as usize) < h);
+    let all = Pairs {
+        pi: &nl.pair_i,
+        pj: &nl.pair_j,
+        m_eff: &nl.m_eff,
+        radsum: &nl.radsum,
+    };
+    let (shear_a, shear_b) = nl.shear.split_at_mut(mid);
+    let (touch_a, touch_b) = nl.touching.split_at_mut(mid);
+    let halves = [
+        (
+            all.range(0..mid),
+            PairState {
+                shear: shear_a,
+                touching: touch_a,
+            },
+        ),
+        (
+            all.range(mid..all.pi.len()),
+            PairState {
+                shear: shear_b,
+                touching: touch_b,
+            },
+        ),
+    ];
+    (halves, &nl.ref_pos)
+}
 
 /// The plate spheres' contact forces and torques as the sums of the two halves of the pass
 /// (`force`/`torque` ← first + second, sphere by sphere), and the total contact force on the
@@ -337,7 +374,7 @@ impl World {
             perturbation: Perturbation::off(pc.omega.unwrap_or(1.0), pc.ramp_time),
             drag: 0.0,
             step: layout.step,
-            neighbors: NeighborList::new(config.integration.skin),
+            neighbors: NeighborList::new(config.integration.skin, config.integration.inner_skin),
             rng: Rng::new(config.seed),
             loads: Loads::default(),
             buf: StepBuffers::default(),
@@ -363,7 +400,7 @@ impl World {
             .rebuild(&world.particles, &world.bx, world.n_grains, world.top.pos);
         // forces of the initial state with its histories as given (u_t is u_t(t₀): no
         // increment v_t dt at set-up, as LAMMPS' setup pass)
-        world.pair_forces(false, layout.lammps_setup, None);
+        world.pair_forces(false, layout.lammps_setup);
         world.external_forces();
         Ok(world)
     }
@@ -389,7 +426,7 @@ impl World {
     ) -> Self {
         Self {
             law: ContactLaw::from_config(&config),
-            neighbors: NeighborList::new(config.integration.skin),
+            neighbors: NeighborList::new(config.integration.skin, config.integration.inner_skin),
             config,
             bx,
             particles,
@@ -674,13 +711,17 @@ impl World {
     /// per lane, the two jobs at once on two threads when there is a helper:
     ///
     /// - first lane: the first half of the contact pass (pairs whose first grain is below
-    ///   the split), then its grains' phase;
+    ///   the split), then its grains' phase, then — once the second half's pass is done, and
+    ///   only with a helper — the plates' sums;
     /// - second lane: the second half of the pass, the phase of its grains that no pair of
     ///   the first half names (they can move while that half still runs), then — once the
     ///   first half is done — the phase of the rest, with the first half's sums on them.
     ///
-    /// Per grain and per pair the arithmetic is that of [`Self::pair_forces`] followed by
-    /// [`Self::grain_phase`], so the bits are the same whatever the thread count.
+    /// Without a helper the first lane runs first and the plates come last. Per grain and per
+    /// pair the arithmetic is that of [`Self::pair_forces`] followed by [`Self::grain_phase`]
+    /// and [`Self::top_plate_forces`], so the bits are the same whatever the thread count.
+    /// Returns the lanes' largest squared displacement (see [`Self::grain_phase`]) and the
+    /// plates' contact totals (bottom, top).
     fn forces_and_grains(&mut self, work: GrainWork, duo: Option<&Duo<'_>>) -> (f64, (Vec3, Vec3)) {
         self.prepare_buffers();
         let (ng, n, h) = (self.n_grains, self.particles.len(), self.lane_split());
@@ -688,33 +729,16 @@ impl World {
         let law = self.law;
         let bx = self.bx;
         let nl = &mut self.neighbors;
-        let mid = nl.pair_i.partition_point(|&i| (i as usize) < h);
+        let ([(pairs_a, state_a), (pairs_b, state_b)], refs) = list_halves(nl, h);
         // the grains named by the first half's pairs end below `named_end`; the second lane
         // may move the grains from `m` on while the first half runs
-        let named_end = nl.pair_j[..mid]
+        let named_end = pairs_a
+            .pj
             .iter()
             .map(|&j| if (j as usize) < ng { j as usize + 1 } else { 0 })
             .max()
             .unwrap_or(0);
         let m = named_end.max(h).next_multiple_of(FACE_CHUNK).min(ng);
-        let all = Pairs {
-            pi: &nl.pair_i,
-            pj: &nl.pair_j,
-            m_eff: &nl.m_eff,
-            radsum: &nl.radsum,
-        };
-        let (pairs_a, pairs_b) = (all.range(0..mid), all.range(mid..all.pi.len()));
-        let (shear_a, shear_b) = nl.shear.split_at_mut(mid);
-        let (touch_a, touch_b) = nl.touching.split_at_mut(mid);
-        let state_a = PairState {
-            shear: shear_a,
-            touching: touch_a,
-        };
-        let state_b = PairState {
-            shear: shear_b,
-            touching: touch_b,
-        };
-        let refs = &nl.ref_pos;
         let buf = &mut self.buf;
         let [scratch_a, scratch_b] = &mut buf.scratch_pass;
         let second = Beyond::new(&mut buf.scratch_force, &mut buf.scratch_torque);
@@ -840,7 +864,7 @@ impl World {
             .neighbors
             .must_rebuild(self.n_grains, max_d2, self.top.pos)
         {
-            self.neighbors.rebuild_with(
+            self.neighbors.refresh_with(
                 &self.particles,
                 &self.bx,
                 self.n_grains,
@@ -874,27 +898,24 @@ impl World {
 
     /// Recompute all forces and torques at the current positions; updates contact histories.
     pub fn compute_forces(&mut self) {
-        self.pair_forces(true, false, None);
+        self.pair_forces(true, false);
         self.external_forces();
     }
 
-    /// Contact forces over the Verlet list. The pairs are split into two fixed halves (first
-    /// grain below or above N/2); each half accumulates, in pair order, into its own zeroed
-    /// force/torque arrays (the first into the particles' own, the second into a scratch
-    /// buffer that covers the spheres from N/2 on, the only ones its pairs touch); the grain
-    /// phase and [`Self::top_plate_forces`] add the second to the first. The arithmetic is the
-    /// same whether the halves run one after the other or at once on two threads, so the
-    /// result is bit-identical for any thread count.
-    fn pair_forces(&mut self, update_history: bool, lammps_setup: bool, duo: Option<&Duo<'_>>) {
+    /// Contact forces over the Verlet list, outside a step (set-up, `compute_forces`). The
+    /// pairs are split into two fixed halves (first grain below or above the lane split);
+    /// each half accumulates, in pair order, into its own zeroed force/torque arrays (the
+    /// first into the particles' own, and its sums on spheres past the split into
+    /// `first_beyond`; the second into a scratch buffer that covers the spheres from the
+    /// split on, the only ones its pairs touch); the grain phase and
+    /// [`Self::top_plate_forces`] add them up. A step does the same inside its lanes
+    /// ([`Self::forces_and_grains`]), with the same arithmetic.
+    fn pair_forces(&mut self, update_history: bool, lammps_setup: bool) {
         // split at a grain index, not at a pair count: the halves then hold the same touching
         // pairs in the same order whatever non-touching pairs the list happens to carry (a
         // list rebuilt at another time, or with another skin, gives the same sums)
         self.prepare_buffers();
         let off = self.lane_split();
-        let mid = self
-            .neighbors
-            .pair_i
-            .partition_point(|&i| (i as usize) < off);
         let p = &mut self.particles;
         let sph = Spheres::new(&p.pos, &p.vel, &p.omega, &p.radius, self.bx);
         let law = if update_history {
@@ -906,26 +927,7 @@ impl World {
                 ..self.law
             }
         };
-        let nl = &mut self.neighbors;
-        let all = Pairs {
-            pi: &nl.pair_i,
-            pj: &nl.pair_j,
-            m_eff: &nl.m_eff,
-            radsum: &nl.radsum,
-        };
-        let (pairs_a, pairs_b) = (all.range(0..mid), all.range(mid..all.pi.len()));
-        let (shear_a, shear_b) = nl.shear.split_at_mut(mid);
-        let (touch_a, touch_b) = nl.touching.split_at_mut(mid);
-        let (state_a, state_b) = (
-            PairState {
-                shear: shear_a,
-                touching: touch_a,
-            },
-            PairState {
-                shear: shear_b,
-                touching: touch_b,
-            },
-        );
+        let ([(pairs_a, state_a), (pairs_b, state_b)], _) = list_halves(&mut self.neighbors, off);
         // each lane writes only what it owns: the first half its grains' entries of
         // `particles` and its sums beyond them, the second half its own buffers
         let sums_a = Sums {
@@ -944,12 +946,8 @@ impl World {
             beyond: None,
         };
         let [sa, sb] = &mut self.buf.scratch_pass;
-        let half_a = move || force_pass::accumulate(&law, sph, pairs_a, state_a, sums_a, sa);
-        let half_b = move || force_pass::accumulate(&law, sph, pairs_b, state_b, sums_b, sb);
-        let (ca, cb) = match duo {
-            Some(d) => d.join(half_a, half_b),
-            None => (half_a(), half_b()),
-        };
+        let ca = force_pass::accumulate(&law, sph, pairs_a, state_a, sums_a, sa);
+        let cb = force_pass::accumulate(&law, sph, pairs_b, state_b, sums_b, sb);
         self.loads.contacts = ca + cb;
     }
 
@@ -1044,7 +1042,7 @@ impl World {
         permute(&mut p.torque, order);
         permute(&mut p.image, order);
         let builds = self.neighbors.builds;
-        self.neighbors = NeighborList::new(self.neighbors.skin);
+        self.neighbors = NeighborList::new(self.neighbors.skin, self.neighbors.inner_skin);
         self.neighbors
             .rebuild(&self.particles, &self.bx, n, self.top.pos);
         self.neighbors.install_histories(&self.particles, &hist);
@@ -1096,6 +1094,7 @@ impl World {
         self.pressure = cfg.drive.pressure;
         self.top.y_fixed = cfg.system.top_plate_y_fixed;
         self.neighbors.skin = cfg.integration.skin;
+        self.neighbors.inner_skin = cfg.integration.inner_skin;
         self.perturbation.ramp_time = cfg.perturbation.ramp_time;
         if cfg.perturbation.enabled {
             let omega = cfg.perturbation.omega.unwrap_or_else(|| self.omega_af());
