@@ -311,7 +311,9 @@ fn accumulate_with(
     torque.iter_mut().for_each(|t| *t = Vec3::zeros());
     let (beyond_force, beyond_torque) = beyond.unwrap_or((&mut [], &mut []));
     for v in beyond_force.iter_mut().chain(beyond_torque.iter_mut()) {
-        if v.iter().any(|c| c.to_bits() != 0) {
+        // one test per row (most are +0.0 already): rows left alone stay clean in the cache
+        // of the thread that reads them next
+        if (v.x.to_bits() | v.y.to_bits() | v.z.to_bits()) != 0 {
             *v = Vec3::zeros();
         }
     }

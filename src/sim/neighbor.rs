@@ -318,28 +318,32 @@ impl NeighborList {
         let s_in = self.inner_skin.min(o.skin);
         let one_level = s_in >= o.skin;
         let n = o.pair_i.len();
-        let keep: Vec<bool> = (0..n)
-            .map(|k| {
-                let (i, j) = (o.pair_i[k] as usize, o.pair_j[k] as usize);
-                let cut = o.radsum[k] + s_in;
-                one_level
-                    || shear[k] != Vec3::zeros()
-                    || bx.min_image(p.pos[i] - p.pos[j]).norm_squared() < cut * cut
-            })
-            .collect();
-        let pick_u32 = |v: &[u32]| v.iter().zip(&keep).filter(|x| *x.1).map(|x| *x.0).collect();
-        let pick_f64 = |v: &[f64]| v.iter().zip(&keep).filter(|x| *x.1).map(|x| *x.0).collect();
-        self.pair_i = pick_u32(&o.pair_i);
-        self.pair_j = pick_u32(&o.pair_j);
-        self.m_eff = pick_f64(&o.m_eff);
-        self.radsum = pick_f64(&o.radsum);
-        self.shear = shear
-            .iter()
-            .zip(&keep)
-            .filter(|x| *x.1)
-            .map(|x| *x.0)
-            .collect();
-        self.touching = self.shear.iter().map(|s| *s != Vec3::zeros()).collect();
+        let (pi, pj) = (&mut self.pair_i, &mut self.pair_j);
+        let (m_eff, radsum) = (&mut self.m_eff, &mut self.radsum);
+        let (sh, touching) = (&mut self.shear, &mut self.touching);
+        for v in [&mut *pi, &mut *pj] {
+            v.clear();
+            v.reserve(n);
+        }
+        m_eff.clear();
+        radsum.clear();
+        sh.clear();
+        touching.clear();
+        #[allow(clippy::needless_range_loop)] // k indexes the outer list's five arrays
+        for k in 0..n {
+            let (i, j) = (o.pair_i[k], o.pair_j[k]);
+            let d = bx.min_image(p.pos[i as usize] - p.pos[j as usize]);
+            let cut = o.radsum[k] + s_in;
+            let has_history = shear[k] != Vec3::zeros();
+            if one_level || has_history || d.norm_squared() < cut * cut {
+                pi.push(i);
+                pj.push(j);
+                m_eff.push(o.m_eff[k]);
+                radsum.push(o.radsum[k]);
+                sh.push(shear[k]);
+                touching.push(has_history);
+            }
+        }
         self.ref_pos = p.pos[..n_grains].to_vec();
         self.ref_top = top;
         self.built_skin = s_in;
