@@ -354,25 +354,37 @@ impl GrainStep {
                 }
             }
         }
-        if KICK_END {
+        // the closing half kick, then the next step's opening half kick and drift, per
+        // component in one pass (each a separate rounding, as in a plain step)
+        let x = flat_mut(&mut l.pos[..n]);
+        if KICK_END && DRIFT {
+            let rows = vel.iter_mut().zip(&*force).zip(kick).zip(x.iter_mut());
+            for (((v, f), s), x) in rows {
+                *v += f * s;
+                *v += f * s;
+                *x += *v * dt;
+            }
+            for ((w, t), s) in omega.iter_mut().zip(&*torque).zip(spin_kick) {
+                *w += t * s;
+                *w += t * s;
+            }
+        } else if KICK_END {
             for ((v, f), s) in vel.iter_mut().zip(&*force).zip(kick) {
                 *v += f * s;
+            }
+            for ((w, t), s) in omega.iter_mut().zip(&*torque).zip(spin_kick) {
+                *w += t * s;
+            }
+        } else if DRIFT {
+            for (((v, f), s), x) in vel.iter_mut().zip(&*force).zip(kick).zip(x.iter_mut()) {
+                *v += f * s;
+                *x += *v * dt;
             }
             for ((w, t), s) in omega.iter_mut().zip(&*torque).zip(spin_kick) {
                 *w += t * s;
             }
         }
         if DRIFT {
-            for ((v, f), s) in vel.iter_mut().zip(&*force).zip(kick) {
-                *v += f * s;
-            }
-            for ((w, t), s) in omega.iter_mut().zip(&*torque).zip(spin_kick) {
-                *w += t * s;
-            }
-            let x = flat_mut(&mut l.pos[..n]);
-            for (x, v) in x.iter_mut().zip(&*vel) {
-                *x += v * dt;
-            }
             let (pos, image) = (&mut l.pos[..n], &mut l.image[..n]);
             let refs = if have_refs { &l.refs[..n] } else { &[][..] };
             for i in 0..n {
