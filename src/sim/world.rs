@@ -139,22 +139,23 @@ fn merge_plate_sums(
     (bottom, top)
 }
 
-/// The first half's contact sums on the spheres past the lane split, shared by the two jobs
-/// of [`World::forces_and_grains`]: written by the first lane's pass, read by the second
-/// lane once that pass has signalled that it is done.
-struct Beyond<'a> {
+/// A pair of contact-sum arrays (force, torque) shared by the two jobs of
+/// [`World::forces_and_grains`]: written by one lane's pass, read by the other lane once that
+/// pass has signalled that it is done (the first half's sums past the split, and the second
+/// half's sums).
+struct SharedSums<'a> {
     force: *mut Vec3,
     torque: *mut Vec3,
     len: usize,
     _borrow: std::marker::PhantomData<&'a mut [Vec3]>,
 }
 
-// SAFETY: a `Beyond` stands for an exclusive borrow of two arrays of `Vec3`; which thread
+// SAFETY: a `SharedSums` stands for an exclusive borrow of two arrays of `Vec3`; which thread
 // may use it when is the contract of `get_mut` and `get`.
-unsafe impl Send for Beyond<'_> {}
-unsafe impl Sync for Beyond<'_> {}
+unsafe impl Send for SharedSums<'_> {}
+unsafe impl Sync for SharedSums<'_> {}
 
-impl<'a> Beyond<'a> {
+impl<'a> SharedSums<'a> {
     fn new(force: &'a mut [Vec3], torque: &'a mut [Vec3]) -> Self {
         assert_eq!(force.len(), torque.len(), "sum arrays of unequal length");
         Self {
@@ -741,8 +742,8 @@ impl World {
         let m = named_end.max(h).next_multiple_of(FACE_CHUNK).min(ng);
         let buf = &mut self.buf;
         let [scratch_a, scratch_b] = &mut buf.scratch_pass;
-        let second = Beyond::new(&mut buf.scratch_force, &mut buf.scratch_torque);
-        let beyond = Beyond::new(&mut buf.first_beyond_force, &mut buf.first_beyond_torque);
+        let second = SharedSums::new(&mut buf.scratch_force, &mut buf.scratch_torque);
+        let beyond = SharedSums::new(&mut buf.first_beyond_force, &mut buf.first_beyond_torque);
         let rows = GrainRows::new(
             &mut self.particles,
             ng,
