@@ -40,6 +40,57 @@ pub enum Command {
     Reproduce(ReproduceArgs),
     /// Write a LAMMPS data file and input deck equivalent to a state and configuration.
     ExportLammps(ExportArgs),
+    /// Parameter studies: run on this machine, plan for Slurm, run one task, collect.
+    #[command(subcommand)]
+    Sweep(SweepCommand),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum SweepCommand {
+    /// Plan the study into DIR and run its unfinished tasks here, `--jobs` at a time.
+    Run(SweepRunArgs),
+    /// Write the task list and a Slurm array script (`sbatch DIR/sweep.sbatch`) into DIR.
+    Plan(SweepPlanArgs),
+    /// Run task `--index` of a planned study folder (what each Slurm array element runs).
+    Task(SweepTaskArgs),
+    /// Gather the finished tasks into summary.csv, points.csv, maps and study.md.
+    Collect(SweepCollectArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct SweepRunArgs {
+    /// The study file (TOML).
+    pub study: PathBuf,
+    /// Output folder (a rerun skips finished tasks).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Tasks at a time, each on one thread (default: the number of cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+}
+
+#[derive(Debug, Args)]
+pub struct SweepPlanArgs {
+    /// The study file (TOML).
+    pub study: PathBuf,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(Debug, Args)]
+pub struct SweepTaskArgs {
+    /// A folder written by `sweep plan` or `sweep run`.
+    pub dir: PathBuf,
+    /// Task index (0-based; e.g. $SLURM_ARRAY_TASK_ID).
+    #[arg(long)]
+    pub index: usize,
+}
+
+#[derive(Debug, Args)]
+pub struct SweepCollectArgs {
+    /// A study folder.
+    pub dir: PathBuf,
 }
 
 /// Configuration options shared by the subcommands.
@@ -124,6 +175,10 @@ pub struct StartArgs {
     /// The deck's tether/back-face values (`variable zbw|ztw0|zcr|t_r|xt_r equal …`).
     #[arg(long, requires = "lammps_data")]
     pub lammps_state: Option<PathBuf>,
+    /// Start with every contact history at zero and LAMMPS' set-up convention, as a deck
+    /// written by `export-lammps` starts (for comparisons with LAMMPS).
+    #[arg(long)]
+    pub zero_histories: bool,
     #[command(flatten)]
     pub config: ConfigArgs,
 }
@@ -158,6 +213,9 @@ impl StartArgs {
         if self.config.given() {
             let cfg = self.config.load(w.config.clone())?;
             w.apply_config(cfg)?;
+        }
+        if self.zero_histories {
+            w.forget_contact_histories();
         }
         Ok(w)
     }
@@ -289,9 +347,17 @@ pub struct WindowArgs {
 pub struct ExportArgs {
     #[command(flatten)]
     pub start: StartArgs,
-    /// Output directory (fault.data, in.fault-lab).
+    /// Output directory (fault.data, in.fault-lab, and in.replica with --replica).
     #[arg(long)]
     pub out: PathBuf,
+    /// Export a state with `contact.history_rescale = true` although LAMMPS'
+    /// gran/hooke/history only projects the history (the deck's header says so).
+    #[arg(long)]
+    pub approximate_history: bool,
+    /// Also write `in.replica`: run N steps, stop the drive, record grain velocities and
+    /// their autocorrelation C(τ) for the replica window.
+    #[arg(long)]
+    pub replica: bool,
 }
 
 #[derive(Debug, Args)]
@@ -341,14 +407,20 @@ pub fn main() -> Result<()> {
         Command::Analyze(AnalyzeCommand::Window(a)) => cmd_window(a),
         Command::ExportLammps(a) => {
             let w = a.start.world()?;
-            crate::sim::lammps::export(&w, &a.out)?;
+            let opts = crate::sim::lammps_export::ExportOptions {
+                approximate_history: a.approximate_history,
+                replica: a.replica,
+            };
+            crate::sim::lammps_export::export(&w, &a.out, &opts)?;
             eprintln!(
-                "wrote {0}/fault.data and {0}/in.fault-lab (t = {1}); run: cd {0} && lmp -in in.fault-lab -var steps N",
+                "wrote {0}/fault.data and {0}/in.fault-lab{2} (t = {1}); run: cd {0} && lmp -in in.fault-lab -var steps N",
                 a.out.display(),
-                w.time()
+                w.time(),
+                if a.replica { " and in.replica" } else { "" }
             );
             Ok(())
         }
+        Command::Sweep(s) => cmd_sweep(s),
         Command::Reproduce(a) => {
             let report = crate::reproduce::reproduce(&a.out, a.quick)?;
             println!("{}", std::fs::read_to_string(&report)?);
@@ -666,4 +738,92 @@ fn cmd_window(a: WindowArgs) -> Result<()> {
 /// Path helper: `DIR/final_state.flstate`.
 pub fn final_state_path(dir: &Path) -> PathBuf {
     dir.join(format!("final_state.{}", state_io::EXTENSION))
+}
+
+fn cmd_sweep(cmd: SweepCommand) -> Result<()> {
+    use crate::sweep::{collect::collect, run_all, task::run_task, Study, StudyDir};
+    let binary = std::env::current_exe().unwrap_or_else(|_| PathBuf::from("fault-lab"));
+    match cmd {
+        SweepCommand::Plan(a) => {
+            let study = Study::from_file(&a.study)?;
+            let dir = StudyDir { root: a.out };
+            let tasks = dir.plan(&study, &binary)?;
+            eprintln!(
+                "planned {0} tasks in {1}; submit: sbatch {1}/sweep.sbatch (or: seq 0 {2} | parallel {3} sweep task {1} --index {{}})",
+                tasks.len(),
+                dir.root.display(),
+                tasks.len().saturating_sub(1),
+                binary.display()
+            );
+            Ok(())
+        }
+        SweepCommand::Run(a) => {
+            let study = Study::from_file(&a.study)?;
+            let dir = StudyDir { root: a.out };
+            dir.plan(&study, &binary)?;
+            let jobs = a
+                .jobs
+                .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+            let r = run_all(&dir, &study, jobs, true)?;
+            eprintln!(
+                "{} tasks: {} run now, {} already finished, {} failed; {:.1} s with {jobs} jobs",
+                r.tasks,
+                r.ran,
+                r.skipped,
+                r.failures.len(),
+                r.wall_s
+            );
+            for f in &r.failures {
+                eprintln!("failed: {f}");
+            }
+            let c = collect(&dir, &study)?;
+            eprintln!(
+                "collected {} of {} tasks into {}",
+                c.finished,
+                c.tasks,
+                dir.root.display()
+            );
+            if !r.failures.is_empty() {
+                bail!("{} tasks failed", r.failures.len());
+            }
+            Ok(())
+        }
+        SweepCommand::Task(a) => {
+            let dir = StudyDir { root: a.dir };
+            let study = dir.study()?;
+            let tasks = study.tasks();
+            let t = tasks.get(a.index).ok_or_else(|| {
+                anyhow::anyhow!(
+                    "--index {} is out of range: the study has {} tasks (0 … {})",
+                    a.index,
+                    tasks.len(),
+                    tasks.len().saturating_sub(1)
+                )
+            })?;
+            let clock = Instant::now();
+            let was_done = dir.is_done(t);
+            run_task(&dir, &study, t)?;
+            eprintln!(
+                "task {} ({}): {} in {:.1} s",
+                t.index,
+                t.label(),
+                if was_done { "already finished" } else { "done" },
+                clock.elapsed().as_secs_f64()
+            );
+            Ok(())
+        }
+        SweepCommand::Collect(a) => {
+            let dir = StudyDir { root: a.dir };
+            let study = dir.study()?;
+            let c = collect(&dir, &study)?;
+            for f in &c.files {
+                eprintln!("wrote {}", f.display());
+            }
+            eprintln!(
+                "{} of {} tasks finished; points meeting the regime criterion: {:?}",
+                c.finished, c.tasks, c.regime
+            );
+            Ok(())
+        }
+    }
 }

@@ -371,13 +371,16 @@ impl SystemConfig {
 }
 
 impl Config {
-    /// The shortest binary contact time of the model [time]: the lightest grain pair.
-    /// `None` if overdamped (then validation refuses the configuration).
+    /// The shortest binary contact time of the model [time]: the lightest grain pair, or the
+    /// lightest grain against a top plate lighter than half a grain (effective mass
+    /// m M/(m + M)). `None` if overdamped (then validation refuses the configuration).
     pub fn shortest_contact_time(&self) -> Option<f64> {
         let s = &self.system;
         let dmin = s.min_grain_diameter() / s.grain_diameter;
         let mmin = s.grain_mass * dmin.powi(3);
-        binary_contact(self.contact.kn, self.contact.gamma_n, 0.5 * mmin).map(|(tc, _)| tc)
+        let m_top = s.top_plate_mass();
+        let m_eff = (0.5 * mmin).min(mmin * m_top / (mmin + m_top));
+        binary_contact(self.contact.kn, self.contact.gamma_n, m_eff).map(|(tc, _)| tc)
     }
 
     /// Read a configuration from a `.toml` or `.json` file (by extension; TOML otherwise).

@@ -262,3 +262,99 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
+
+/// A map of one figure over two categorical parameters: `values[i][j]` for `x_labels[i]`,
+/// `y_labels[j]` (NaN: no point), each cell coloured on a linear scale and printed.
+pub struct GridMap<'a> {
+    /// Title.
+    pub title: &'a str,
+    /// Axis names.
+    pub x_name: &'a str,
+    /// See `x_name`.
+    pub y_name: &'a str,
+    /// Category labels.
+    pub x_labels: &'a [String],
+    /// See `x_labels`.
+    pub y_labels: &'a [String],
+    /// Values, by x then y.
+    pub values: &'a [Vec<f64>],
+}
+
+/// Draw a [`GridMap`] into a PNG.
+pub fn grid_map(path: &Path, m: &GridMap, size: (u32, u32)) -> Result<()> {
+    register_font();
+    let root = BitMapBackend::new(path, size).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let (nx, ny) = (m.x_labels.len().max(1), m.y_labels.len().max(1));
+    let (lo, hi) = range(m.values.iter().flatten().cloned());
+    let mut chart = ChartBuilder::on(&root)
+        .caption(m.title, ("sans-serif", 16))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0f64..nx as f64, 0f64..ny as f64)
+        .map_err(err)?;
+    let xl = m.x_labels.to_vec();
+    let yl = m.y_labels.to_vec();
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc(m.x_name)
+        .y_desc(m.y_name)
+        .x_labels(nx * 2 + 1)
+        .y_labels(ny * 2 + 1)
+        .x_label_formatter(&|v| {
+            let k = (v - 0.5).round();
+            if (v - 0.5 - k).abs() < 1e-6 && k >= 0.0 {
+                xl.get(k as usize).cloned().unwrap_or_default()
+            } else {
+                String::new()
+            }
+        })
+        .y_label_formatter(&|v| {
+            let k = (v - 0.5).round();
+            if (v - 0.5 - k).abs() < 1e-6 && k >= 0.0 {
+                yl.get(k as usize).cloned().unwrap_or_default()
+            } else {
+                String::new()
+            }
+        })
+        .label_style(("sans-serif", 12))
+        .draw()
+        .map_err(err)?;
+    for (i, col) in m.values.iter().enumerate() {
+        for (j, &v) in col.iter().enumerate() {
+            let (x0, y0) = (i as f64, j as f64);
+            let fill = if v.is_finite() {
+                let s = ((v - lo) / (hi - lo)).clamp(0.0, 1.0);
+                RGBColor(
+                    (255.0 - 200.0 * s) as u8,
+                    (255.0 - 120.0 * s) as u8,
+                    (255.0 - 40.0 * s) as u8,
+                )
+            } else {
+                RGBColor(230, 230, 230)
+            };
+            chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(x0, y0), (x0 + 1.0, y0 + 1.0)],
+                    fill.filled(),
+                )))
+                .map_err(err)?;
+            let text = if v.is_finite() {
+                format!("{v:.3}")
+            } else {
+                "–".to_string()
+            };
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    text,
+                    (x0 + 0.35, y0 + 0.55),
+                    ("sans-serif", 13),
+                )))
+                .map_err(err)?;
+        }
+    }
+    root.present().map_err(err)?;
+    Ok(())
+}

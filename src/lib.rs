@@ -20,6 +20,7 @@ pub mod run;
 pub mod server;
 pub mod shipped;
 pub mod sim;
+pub mod sweep;
 pub mod worker;
 
 pub use config::Config;

@@ -7,5 +7,6 @@ pub mod d2min;
 pub mod rattlers;
 pub mod replicas;
 pub mod slips;
+pub mod spectral_figures;
 pub mod spectrum;
 pub mod window;

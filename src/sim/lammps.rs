@@ -206,11 +206,16 @@ pub fn import_data(
     let mut top = Vec::new();
     let mut top_vel = Vec3::zeros();
     let mut plate_d = None;
+    let mut top_mass = 0.0;
     for a in atoms.values() {
         let mass = a.density * std::f64::consts::PI / 6.0 * a.diameter.powi(3);
         let d0 = cfg.system.grain_diameter;
         let expected = cfg.system.grain_mass * (a.diameter / d0).powi(3);
-        if (mass - expected).abs() > 1e-6 * expected {
+        // the top plate's spheres carry its mass M (M / their number each); the others
+        // have the grains' density
+        if a.kind == 3 {
+            top_mass += mass;
+        } else if (mass - expected).abs() > 1e-6 * expected {
             bail!(
                 "atom {}: mass {mass} (density × volume) differs from the configured {expected}",
                 a.id
@@ -249,6 +254,13 @@ pub fn import_data(
     if let Some(d) = plate_d {
         cfg.system.plate_sphere_diameter = d;
     }
+    // M as the type-3 masses add up; `None` (the spheres' own mass) when that is what they are
+    let own = cfg.system.plate_spheres as f64 * cfg.system.plate_sphere_mass();
+    cfg.system.top_plate_mass = if (top_mass - own).abs() > 1e-9 * own {
+        Some(top_mass)
+    } else {
+        None
+    };
     if bottom.len() != top.len() {
         bail!(
             "bottom ({}) and top ({}) plates differ in size",
@@ -285,177 +297,4 @@ pub fn import_data(
             lammps_setup: true,
         },
     ))
-}
-
-/// Write `world` as a LAMMPS data file (`fault.data`, atom_style sphere, types 1 grains,
-/// 2 bottom, 3 top, with image flags so the top plate's centre of mass is the world's) and an
-/// input deck (`in.fault-lab`) with the same model: `gran/hooke/history`, frozen bottom, rigid
-/// top plate (translation only) with load and spring via `addforce`, back faces via
-/// `wall/harmonic`, the tether continuing from its current position. Run it with
-/// `lmp -in in.fault-lab -var steps N` (plate signals every 100 steps in `plate_lammps.csv`).
-///
-/// Not exported (LAMMPS has no equivalent in this deck): the pressure perturbation, attractive
-/// force clipping, polydisperse plate spheres. The contact history is not carried either (a
-/// data file has none), as with any LAMMPS `read_data`.
-pub fn export(world: &crate::sim::World, dir: &std::path::Path) -> Result<()> {
-    use std::fmt::Write as _;
-    std::fs::create_dir_all(dir)?;
-    let c = &world.config;
-    if c.contact.clip_attractive {
-        bail!("contact.clip_attractive = true has no LAMMPS equivalent in gran/hooke/history");
-    }
-    if c.contact.history_rescale {
-        eprintln!(
-            "note: gran/hooke/history (LAMMPS 2021) projects the tangential history without rescaling; \
-             fault-lab rescales (contact.history_rescale = true): trajectories differ at O(dt²) per contact step"
-        );
-    }
-    let p = &world.particles;
-    let (lx, ly) = (world.bx.lx, world.bx.ly);
-    let zlo = world.bottom.face_z - 2.0;
-    let zhi = world.top.face_z() + 15.0;
-    let mut d = String::new();
-    let _ = writeln!(
-        d,
-        "LAMMPS data file written by fault-lab, timestep = {}\n",
-        world.step
-    );
-    let _ = writeln!(d, "{} atoms\n3 atom types\n", p.len());
-    let _ = writeln!(
-        d,
-        "0 {lx} xlo xhi\n0 {ly} ylo yhi\n{zlo} {zhi} zlo zhi\n\nAtoms # sphere\n"
-    );
-    let density = |k: usize| p.mass[k] / (std::f64::consts::PI / 6.0 * (2.0 * p.radius[k]).powi(3));
-    for k in 0..p.len() {
-        let (kind, pos, img) = match p.body[k] {
-            crate::sim::Body::Grain => (1, p.pos[k], p.image[k]),
-            crate::sim::Body::Bottom => (2, p.pos[k], [0, 0]),
-            crate::sim::Body::Top => {
-                let u = world.top.pos + world.top.offsets[k - world.n_grains - world.n_bottom];
-                let (ix, iy) = ((u.x / lx).floor(), (u.y / ly).floor());
-                (
-                    3,
-                    Vec3::new(u.x - ix * lx, u.y - iy * ly, u.z),
-                    [ix as i32, iy as i32],
-                )
-            }
-        };
-        let _ = writeln!(
-            d,
-            "{} {kind} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e} {} {} 0",
-            k + 1,
-            2.0 * p.radius[k],
-            density(k),
-            pos.x,
-            pos.y,
-            pos.z,
-            img[0],
-            img[1]
-        );
-    }
-    let _ = writeln!(d, "\nVelocities\n");
-    for k in 0..p.len() {
-        let (v, w) = (p.vel[k], p.omega[k]);
-        let _ = writeln!(
-            d,
-            "{} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e}",
-            k + 1,
-            v.x,
-            v.y,
-            v.z,
-            w.x,
-            w.y,
-            w.z
-        );
-    }
-    std::fs::write(dir.join("fault.data"), d)?;
-
-    let dt = world.dt();
-    let t = world.time();
-    let tether = world.drive.tether_x(t);
-    let ntop = world.top.offsets.len();
-    let eps = 0.5 * c.contact.back_face_stiffness();
-    let r = p.radius[..world.n_grains]
-        .iter()
-        .cloned()
-        .fold(0.0, f64::max);
-    if p.radius[..world.n_grains]
-        .iter()
-        .any(|x| (x - r).abs() > 1e-12)
-    {
-        bail!("polydisperse grains: wall/harmonic has one cutoff, the back faces would differ");
-    }
-    let ytop = if world.top.y_fixed { "off" } else { "on" };
-    let mut deck = String::new();
-    let _ = writeln!(
-        deck,
-        "# LAMMPS deck written by fault-lab {} for the state at t = {t} (step {}).",
-        env!("CARGO_PKG_VERSION"),
-        world.step
-    );
-    let _ = writeln!(
-        deck,
-        "# Same model as fault-lab's configuration; run: lmp -in in.fault-lab -var steps N"
-    );
-    let _ = writeln!(
-        deck,
-        "variable steps index 5000\nvariable every index 100\n"
-    );
-    deck.push_str("units lj\natom_style sphere\natom_modify map array\nboundary p p f\nprocessors * * 1\nnewton off\ncomm_modify vel yes\n");
-    deck.push_str("read_data fault.data\n");
-    let _ = writeln!(deck, "reset_timestep {}", world.step);
-    deck.push_str("group grains type 1\ngroup bottom type 2\ngroup top type 3\n");
-    let _ = writeln!(
-        deck,
-        "pair_style gran/hooke/history {} {} {} {} {} 1\npair_coeff * *",
-        c.contact.kn,
-        c.contact.kt(),
-        c.contact.gamma_n,
-        c.contact.gamma_t,
-        c.contact.mu
-    );
-    let _ = writeln!(deck, "neighbor {} bin", c.integration.skin);
-    deck.push_str("neigh_modify delay 0 every 1 check yes exclude group bottom bottom exclude group top top exclude group bottom top\n");
-    let _ = writeln!(deck, "timestep {dt}");
-    let _ = writeln!(deck, "variable tt equal step*{dt}");
-    deck.push_str("# top-plate centre of mass from fix rigid (unwrapped x)\n");
-    deck.push_str(
-        "variable xcf equal f_plate[1][1]+f_plate[1][13]*lx\nvariable zcf equal f_plate[1][3]\n",
-    );
-    let _ = writeln!(deck, "variable zwt equal v_zcf+{}", world.top.face_offset);
-    let _ = writeln!(
-        deck,
-        "fix faces grains wall/harmonic zlo {} {eps} 1.0 {r} zhi v_zwt {eps} 1.0 {r} units box",
-        world.bottom.face_z
-    );
-    deck.push_str("variable wt equal -f_faces[2]\nvariable wb equal -f_faces[1]\n");
-    let _ = writeln!(deck, "variable Fn equal {}", world.pressure * lx * ly);
-    let _ = writeln!(
-        deck,
-        "variable xt equal {tether}+{}*(v_tt-{t})",
-        world.drive.velocity
-    );
-    let _ = writeln!(
-        deck,
-        "variable Fs equal {}*(v_xt-v_xcf)",
-        world.drive.spring_k
-    );
-    let _ = writeln!(
-        deck,
-        "variable fxa equal v_Fs/{ntop}\nvariable fza equal (-v_Fn-v_wt)/{ntop}"
-    );
-    deck.push_str("compute keg grains ke\n");
-    deck.push_str(
-        "fix fz bottom freeze\nfix ig grains nve/sphere\nfix load top addforce v_fxa 0.0 v_fza\n",
-    );
-    let _ = writeln!(
-        deck,
-        "fix plate top rigid single force * on {ytop} on torque * off off off"
-    );
-    deck.push_str("variable xc equal xcm(top,x)\nvariable zc equal xcm(top,z)\n");
-    deck.push_str("fix out all print ${every} \"$(v_tt:%.4f),$(v_xc:%.10f),$(v_zc:%.10f),$(v_Fs:%.10f),$(c_keg:%.10e)\" file plate_lammps.csv screen no title \"t,x_top,z_top,spring_force,kinetic_energy\"\n");
-    deck.push_str("thermo_style custom step v_tt c_keg v_xc v_zc v_Fs\nthermo_modify norm no flush yes\nthermo 1000\n");
-    deck.push_str("run ${steps}\n");
-    std::fs::write(dir.join("in.fault-lab"), deck)?;
-    Ok(())
 }

@@ -9,6 +9,7 @@ pub mod duo;
 pub mod force_pass;
 pub mod grain_phase;
 pub mod lammps;
+pub mod lammps_export;
 pub mod neighbor;
 pub mod particles;
 pub mod plates;

@@ -897,6 +897,31 @@ impl World {
         }
     }
 
+    /// Freeze the top plate where it is: at rest, unmoved by any force, and a fixed partner
+    /// (effective mass m) for the grains that touch it. For replica variants.
+    pub fn freeze_top_plate(&mut self) {
+        self.top.vel = Vec3::zeros();
+        self.top.mass = f64::INFINITY;
+        for k in self.top_spheres() {
+            self.particles.vel[k] = Vec3::zeros();
+            self.particles.inv_contact_mass[k] = 0.0;
+        }
+        // the pairs' effective masses are taken at a build (histories carry over)
+        self.neighbors
+            .rebuild(&self.particles, &self.bx, self.n_grains, self.top.pos);
+    }
+
+    /// Drop every contact history and recompute the forces at the current positions with
+    /// LAMMPS' set-up convention: the start a LAMMPS `read_data` of this state has (a data
+    /// file carries no histories), for comparisons with an exported deck.
+    pub fn forget_contact_histories(&mut self) {
+        self.neighbors = NeighborList::new(self.neighbors.skin, self.neighbors.inner_skin);
+        self.neighbors
+            .rebuild(&self.particles, &self.bx, self.n_grains, self.top.pos);
+        self.pair_forces(false, true);
+        self.external_forces();
+    }
+
     /// Recompute all forces and torques at the current positions; updates contact histories.
     pub fn compute_forces(&mut self) {
         self.pair_forces(true, false);
