@@ -43,6 +43,50 @@ pub enum Command {
     /// Parameter studies: run on this machine, plan for Slurm, run one task, collect.
     #[command(subcommand)]
     Sweep(SweepCommand),
+    /// The named presets: configuration, shipped state and what each shows.
+    Presets,
+    /// Resonance scan: copies of stick states perturbed at a range of ω, time to the next
+    /// slip and the change of μ_eff, ⟨θ⟩ and σ against an unperturbed copy.
+    Scan(ScanArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct ScanArgs {
+    #[command(flatten)]
+    pub start: StartArgs,
+    /// Stick states K (taken from the run at least --every apart).
+    #[arg(long, default_value_t = 5)]
+    pub states: usize,
+    /// Least time between two states [time units].
+    #[arg(long, default_value_t = 20.0)]
+    pub every: f64,
+    /// Lowest ω in units of π.
+    #[arg(long, default_value_t = 0.25)]
+    pub omega_from: f64,
+    /// Highest ω in units of π.
+    #[arg(long, default_value_t = 3.0)]
+    pub omega_to: f64,
+    /// Number of ω values (evenly spaced).
+    #[arg(long, default_value_t = 12)]
+    pub omegas: usize,
+    /// Forms: compressive, sin or both.
+    #[arg(long, default_value = "both")]
+    pub forms: String,
+    /// Relative amplitude A (0–0.2).
+    #[arg(long, default_value_t = 0.05)]
+    pub amplitude: f64,
+    /// Horizon T: copies without a slip by then are censored [time units].
+    #[arg(long, default_value_t = 50.0)]
+    pub horizon: f64,
+    /// Window of the μ_eff and angle averages [time units].
+    #[arg(long, default_value_t = 10.0)]
+    pub window: f64,
+    /// Copies at a time (default: the number of cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Output directory (scan.csv, scan.json, resonance.png).
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 #[derive(Debug, Subcommand)]
@@ -61,6 +105,9 @@ pub enum SweepCommand {
 pub struct SweepRunArgs {
     /// The study file (TOML).
     pub study: PathBuf,
+    /// Base the study on this preset's configuration (instead of the file's `preset`).
+    #[arg(long)]
+    pub preset: Option<String>,
     /// Output folder (a rerun skips finished tasks).
     #[arg(long)]
     pub out: PathBuf,
@@ -73,6 +120,9 @@ pub struct SweepRunArgs {
 pub struct SweepPlanArgs {
     /// The study file (TOML).
     pub study: PathBuf,
+    /// Base the study on this preset's configuration (instead of the file's `preset`).
+    #[arg(long)]
+    pub preset: Option<String>,
     /// Output folder.
     #[arg(long)]
     pub out: PathBuf,
@@ -167,8 +217,11 @@ pub struct PrepareArgs {
 #[derive(Debug, Args, Clone, Default)]
 pub struct StartArgs {
     /// State file to start from (default: the shipped prepared state).
-    #[arg(long, conflicts_with = "lammps_data")]
+    #[arg(long, conflicts_with_all = ["lammps_data", "preset"])]
     pub state: Option<PathBuf>,
+    /// Start from a named preset's shipped state (`fault-lab presets` lists them).
+    #[arg(long, conflicts_with = "lammps_data")]
+    pub preset: Option<String>,
     /// LAMMPS data file (atom_style sphere; types 1 grains, 2 bottom, 3 top) to start from.
     #[arg(long)]
     pub lammps_data: Option<PathBuf>,
@@ -204,10 +257,14 @@ impl StartArgs {
             return Ok(w);
         }
         let mut w =
-            match &self.state {
-                Some(p) => state_io::load(p)
+            match (&self.state, &self.preset) {
+                (Some(p), _) => state_io::load(p)
                     .with_context(|| format!("cannot load state {}", p.display()))?,
-                None => crate::shipped::default_world()
+                (None, Some(name)) => crate::shipped::preset(name)
+                    .map_err(anyhow::Error::msg)?
+                    .world()
+                    .with_context(|| format!("the shipped state of preset {name} is unusable"))?,
+                (None, None) => crate::shipped::default_world()
                     .context("the shipped default state is unusable")?,
             };
         if self.config.given() {
@@ -368,6 +425,9 @@ pub struct ReproduceArgs {
     /// A demonstration-sized protocol (a few minutes on 2 cores).
     #[arg(long)]
     pub quick: bool,
+    /// Reproduce from this preset's shipped state (default: spec-default).
+    #[arg(long, default_value = "spec-default")]
+    pub preset: String,
 }
 
 /// Run `f` on a rayon pool with `threads` threads (all cores when `None`).
@@ -421,8 +481,25 @@ pub fn main() -> Result<()> {
             Ok(())
         }
         Command::Sweep(s) => cmd_sweep(s),
+        Command::Presets => {
+            for p in crate::shipped::PRESETS {
+                println!("{:<14} {}", p.name, p.summary);
+                let o = if p.overrides.is_empty() {
+                    "SPEC's defaults".to_string()
+                } else {
+                    p.overrides.join(" ")
+                };
+                println!("{:<14} config: {o}; state made with `{}`", "", p.made_with);
+            }
+            Ok(())
+        }
+        Command::Scan(a) => cmd_scan(a),
         Command::Reproduce(a) => {
-            let report = crate::reproduce::reproduce(&a.out, a.quick)?;
+            let preset = crate::shipped::preset(&a.preset).map_err(anyhow::Error::msg)?;
+            let start = preset.world().with_context(|| {
+                format!("the shipped state of preset {} is unusable", preset.name)
+            })?;
+            let report = crate::reproduce::reproduce(&a.out, a.quick, &start)?;
             println!("{}", std::fs::read_to_string(&report)?);
             eprintln!("report: {}", report.display());
             Ok(())
@@ -745,7 +822,7 @@ fn cmd_sweep(cmd: SweepCommand) -> Result<()> {
     let binary = std::env::current_exe().unwrap_or_else(|_| PathBuf::from("fault-lab"));
     match cmd {
         SweepCommand::Plan(a) => {
-            let study = Study::from_file(&a.study)?;
+            let study = Study::from_file_with_preset(&a.study, a.preset.as_deref())?;
             let dir = StudyDir { root: a.out };
             let tasks = dir.plan(&study, &binary)?;
             eprintln!(
@@ -758,7 +835,7 @@ fn cmd_sweep(cmd: SweepCommand) -> Result<()> {
             Ok(())
         }
         SweepCommand::Run(a) => {
-            let study = Study::from_file(&a.study)?;
+            let study = Study::from_file_with_preset(&a.study, a.preset.as_deref())?;
             let dir = StudyDir { root: a.out };
             dir.plan(&study, &binary)?;
             let jobs = a
@@ -826,4 +903,66 @@ fn cmd_sweep(cmd: SweepCommand) -> Result<()> {
             Ok(())
         }
     }
+}
+
+fn cmd_scan(a: ScanArgs) -> Result<()> {
+    use crate::sweep::scan::{scan, scan_csv, ScanOptions};
+    let forms = match a.forms.as_str() {
+        "both" => vec![PerturbationForm::Compressive, PerturbationForm::Sin],
+        f => vec![f.parse::<PerturbationForm>()?],
+    };
+    if a.omegas == 0 || a.omegas > 200 {
+        bail!("--omegas must be in [1, 200] (got {})", a.omegas);
+    }
+    if !(a.omega_from.is_finite()
+        && a.omega_to.is_finite()
+        && a.omega_from > 0.0
+        && a.omega_to >= a.omega_from)
+    {
+        bail!("--omega-from and --omega-to must be numbers with 0 < from ≤ to");
+    }
+    let pi = std::f64::consts::PI;
+    let omegas: Vec<f64> = (0..a.omegas)
+        .map(|k| {
+            let f = if a.omegas > 1 {
+                k as f64 / (a.omegas - 1) as f64
+            } else {
+                0.0
+            };
+            pi * (a.omega_from + f * (a.omega_to - a.omega_from))
+        })
+        .collect();
+    let opts = ScanOptions {
+        states: a.states,
+        every: a.every,
+        omegas,
+        forms,
+        amplitude: a.amplitude,
+        horizon: a.horizon,
+        window: a.window,
+        jobs: a
+            .jobs
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+    };
+    opts.validate()?;
+    let mut world = a.start.world()?;
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("cannot create {}", a.out.display()))?;
+    let n_copies = opts.states * (1 + opts.omegas.len() * opts.forms.len());
+    let bar = progress_bar(true, n_copies as u64, "scan");
+    let clock = Instant::now();
+    let r = scan(&mut world, &opts, |d, _| bar.set_position(d as u64))?;
+    bar.finish_and_clear();
+    std::fs::write(a.out.join("scan.csv"), scan_csv(&r))?;
+    std::fs::write(a.out.join("scan.json"), serde_json::to_string_pretty(&r)?)?;
+    crate::sweep::scan::plot(&r, &a.out.join("resonance.png"))?;
+    eprintln!(
+        "scanned {} copies from {} stick states in {:.0} s; ω_AF = {:.3}π → {}",
+        n_copies,
+        r.state_times.len(),
+        clock.elapsed().as_secs_f64(),
+        r.omega_af / pi,
+        a.out.display()
+    );
+    Ok(())
 }

@@ -228,41 +228,6 @@ pub fn heat_map(
     Ok(())
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn draws_a_png_with_text() {
-        let dir = std::env::temp_dir().join(format!("fault-lab-fig-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let pts: Vec<(f64, f64)> = (0..100)
-            .map(|k| (k as f64 * 0.1, (k as f64 * 0.1).sin()))
-            .collect();
-        let path = dir.join("t.png");
-        line_panels(
-            &path,
-            &[LinePanel {
-                title: "sin".into(),
-                x_label: "t".into(),
-                y_label: "x".into(),
-                series: vec![Series {
-                    label: "sin t".into(),
-                    points: &pts,
-                }],
-                markers: vec![3.0],
-                points: false,
-            }],
-            1,
-            (400, 300),
-        )
-        .unwrap();
-        let bytes = std::fs::read(&path).unwrap();
-        assert!(bytes.starts_with(b"\x89PNG") && bytes.len() > 2000);
-        let _ = std::fs::remove_dir_all(&dir);
-    }
-}
-
 /// A map of one figure over two categorical parameters: `values[i][j]` for `x_labels[i]`,
 /// `y_labels[j]` (NaN: no point), each cell coloured on a linear scale and printed.
 pub struct GridMap<'a> {
@@ -357,4 +322,39 @@ pub fn grid_map(path: &Path, m: &GridMap, size: (u32, u32)) -> Result<()> {
     }
     root.present().map_err(err)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn draws_a_png_with_text() {
+        let dir = std::env::temp_dir().join(format!("fault-lab-fig-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let pts: Vec<(f64, f64)> = (0..100)
+            .map(|k| (k as f64 * 0.1, (k as f64 * 0.1).sin()))
+            .collect();
+        let path = dir.join("t.png");
+        line_panels(
+            &path,
+            &[LinePanel {
+                title: "sin".into(),
+                x_label: "t".into(),
+                y_label: "x".into(),
+                series: vec![Series {
+                    label: "sin t".into(),
+                    points: &pts,
+                }],
+                markers: vec![3.0],
+                points: false,
+            }],
+            1,
+            (400, 300),
+        )
+        .unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        assert!(bytes.starts_with(b"\x89PNG") && bytes.len() > 2000);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

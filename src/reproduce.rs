@@ -103,7 +103,7 @@ struct AngleResult {
 }
 
 /// Run the protocol into `out`.
-pub fn reproduce(out: &Path, quick: bool) -> Result<PathBuf> {
+pub fn reproduce(out: &Path, quick: bool, start: &crate::sim::World) -> Result<PathBuf> {
     let proto = if quick {
         Protocol::quick()
     } else {
@@ -113,7 +113,7 @@ pub fn reproduce(out: &Path, quick: bool) -> Result<PathBuf> {
     std::fs::create_dir_all(out.join("data"))?;
     std::fs::create_dir_all(out.join("figures"))?;
     let clock = Instant::now();
-    let start = crate::shipped::default_world().context("shipped state")?;
+    let start = start.clone();
     let main = phase_main(out, &start, &proto)?;
     let t0 = start.time();
     let target = main.slips.iter().find(|s| s.t_start > t0 + 50.0).copied();

@@ -2,7 +2,8 @@
 //! the W3C WebDriver protocol: load the page, press start, change amplitude and ω, see the
 //! server's perturbation state follow and the plots move, no console errors, a screenshot.
 //!
-//! Without Chromium the test says so loudly and is skipped; with `CI` set it fails instead.
+//! Without Chromium the test fails, unless `FAULT_LAB_ALLOW_SKIP=1` is set (then it says so
+//! loudly and does not run).
 
 mod common;
 use common::lab::{wait_until, Lab};
@@ -24,13 +25,14 @@ struct Driver {
 
 impl Drop for Driver {
     fn drop(&mut self) {
+        // the driver runs in a process group of its own, with the browser it started: end
+        // that group (the browser outlives its driver when a session is not closed), and
+        // nothing else
+        let _ = Command::new("kill")
+            .args(["-KILL", "--", &format!("-{}", self.child.id())])
+            .status();
         let _ = self.child.kill();
         let _ = self.child.wait();
-        // the browser outlives its driver when a session is not closed (a failed assertion)
-        let _ = Command::new("pkill")
-            .arg("-f")
-            .arg(self.profile.display().to_string())
-            .status();
         let _ = std::fs::remove_dir_all(&self.profile);
     }
 }
@@ -42,8 +44,10 @@ impl Driver {
             .local_addr()
             .unwrap()
             .port();
+        use std::os::unix::process::CommandExt;
         let child = Command::new(DRIVER)
             .arg(format!("--port={port}"))
+            .process_group(0)
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
@@ -132,14 +136,10 @@ impl Driver {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_page_drives_the_lab() {
-    if !std::path::Path::new(CHROMIUM).exists() || !std::path::Path::new(DRIVER).exists() {
-        let msg = "!!! BROWSER TEST SKIPPED: /usr/bin/chromium or /usr/bin/chromedriver missing \
-                   (apt-get install chromium chromium-driver) !!!";
-        eprintln!("{msg}");
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "{msg} — in CI it must run"
-        );
+    if !common::prerequisite(
+        "/usr/bin/chromium or /usr/bin/chromedriver missing (apt-get install chromium chromium-driver)",
+        std::path::Path::new(CHROMIUM).exists() && std::path::Path::new(DRIVER).exists(),
+    ) {
         return;
     }
     let lab = Lab::start(None).await;

@@ -328,7 +328,10 @@ fn lammps_start_state_imports_and_runs() {
     let data = match std::fs::read_to_string(dir.join("shear_start.data")) {
         Ok(d) => d,
         Err(e) => {
-            eprintln!("SKIPPED: no anchor data file beside the repository ({e})");
+            common::prerequisite(
+                &format!("no anchor data file beside the repository ({e})"),
+                false,
+            );
             return;
         }
     };

@@ -7,25 +7,14 @@
 //! `FAULT_LAB_ALLOW_SKIP=1` is set (then they say loudly that they did not run). `.ci/run`
 //! installs lammps and never sets it.
 
+mod common;
+use common::prerequisite;
 use fault_lab::analysis::spectrum::{correlation, grain_velocities};
 use fault_lab::sim::state_io;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 const BIN: &str = env!("CARGO_BIN_EXE_fault-lab");
-
-/// True when the prerequisite is there; false (with a loud line) when it is missing and
-/// skipping is allowed; a failure otherwise.
-fn prerequisite(what: &str, present: bool) -> bool {
-    if present {
-        return true;
-    }
-    if std::env::var("FAULT_LAB_ALLOW_SKIP").as_deref() == Ok("1") {
-        eprintln!("!!! SKIPPED (FAULT_LAB_ALLOW_SKIP=1): {what} !!!");
-        return false;
-    }
-    panic!("{what}; install it (.ci/run does) or set FAULT_LAB_ALLOW_SKIP=1 to skip");
-}
 
 fn have_lmp() -> bool {
     prerequisite(

@@ -380,3 +380,66 @@ fn bad_study_files_are_refused_and_nothing_is_written() {
     }
     let _ = std::fs::remove_dir_all(&root);
 }
+
+#[test]
+fn a_tiny_scan_writes_its_curve() {
+    let root = temp_dir("scan");
+    let state = root.join("tiny.flstate");
+    let mut prep = Command::new(BIN);
+    prep.args(["prepare", "--threads", "1", "--out"])
+        .arg(&state);
+    for s in [
+        "system.n_grains=48",
+        "system.lx=4",
+        "system.ly=4",
+        "system.plate_spheres=16",
+        "preparation.drag_time=4",
+        "preparation.settle_time=3",
+        "preparation.preshear_time=3",
+    ] {
+        prep.args(["--set", s]);
+    }
+    assert!(prep.status().unwrap().success());
+    let out = root.join("scan");
+    let o = Command::new(BIN)
+        .args(["scan", "--state"])
+        .arg(&state)
+        .args([
+            "--states",
+            "2",
+            "--every",
+            "1",
+            "--omegas",
+            "3",
+            "--horizon",
+            "3",
+        ])
+        .args(["--window", "1", "--jobs", "2", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let csv = std::fs::read_to_string(out.join("scan.csv")).unwrap();
+    // 3 ω × 2 forms, each over the 2 states
+    assert_eq!(csv.lines().count(), 7, "{csv}");
+    for l in csv.lines().skip(1) {
+        let f: Vec<&str> = l.split(',').collect();
+        let t: f64 = f[3].parse().unwrap();
+        let censored: usize = f[5].parse().unwrap();
+        assert!(t > 0.0 && t <= 3.0 + 1e-9, "{l}");
+        assert!(censored <= 2 && f[6] == "2", "{l}");
+    }
+    assert!(out.join("resonance.png").is_file() && out.join("scan.json").is_file());
+    // a bad amplitude is refused before anything runs
+    let bad = Command::new(BIN)
+        .args(["scan", "--state"])
+        .arg(&state)
+        .args(["--amplitude", "0.5", "--out"])
+        .arg(root.join("bad"))
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("amplitude"));
+    assert!(!root.join("bad").exists());
+    let _ = std::fs::remove_dir_all(&root);
+}

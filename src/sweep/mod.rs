@@ -54,6 +54,9 @@ pub struct Study {
     /// What the study asks (free text, copied into the report).
     #[serde(default)]
     pub description: String,
+    /// A preset whose configuration the study starts from (default: SPEC's defaults).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub preset: Option<String>,
     /// Seeds: each point runs once per seed, preparing its own state (default [1]).
     #[serde(default = "default_seeds")]
     pub seeds: Vec<u64>,
@@ -271,6 +274,17 @@ impl Study {
         Self::from_toml(&text).with_context(|| format!("study {}", path.display()))
     }
 
+    /// Read a study file, its preset replaced by `preset` if given, and check it.
+    pub fn from_file_with_preset(path: &Path, preset: Option<&str>) -> Result<Self> {
+        let mut s = Self::from_file(path)?;
+        if let Some(p) = preset {
+            s.preset = Some(p.to_string());
+            s.check()
+                .with_context(|| format!("study {}", path.display()))?;
+        }
+        Ok(s)
+    }
+
     /// Parse and check a study.
     pub fn from_toml(text: &str) -> Result<Self> {
         let s: Study = toml::from_str(text).map_err(|e| anyhow::anyhow!("{}", e.message()))?;
@@ -348,7 +362,13 @@ impl Study {
 
     /// The configuration of a task: SPEC's defaults, the base, the point, the seed.
     pub fn config(&self, task: &TaskSpec) -> Result<Config> {
-        let mut c = Config::default();
+        let mut c = match &self.preset {
+            Some(name) => crate::shipped::preset(name)
+                .map_err(anyhow::Error::msg)?
+                .config()
+                .map_err(|e| anyhow::anyhow!("preset {name}: {e}"))?,
+            None => Config::default(),
+        };
         for (k, v) in self.base.iter().chain(&task.point) {
             c.apply_override(&format!("{k}={}", value_text(v)))
                 .map_err(|e| anyhow::anyhow!("task {} ({}): {e}", task.index, task.label()))?;

@@ -408,6 +408,62 @@ pub fn scan_csv(r: &ScanResult) -> String {
     s
 }
 
+/// The resonance curve as a PNG: time to the next slip, Δμ_eff, Δ⟨θ⟩ and Δσ against ω/π for
+/// each form (mean and mean ± standard error over the states), ω_AF marked.
+pub fn plot(r: &ScanResult, path: &std::path::Path) -> Result<()> {
+    use crate::figures::{line_panels, LinePanel, Series};
+    let pi = std::f64::consts::PI;
+    type Get = fn(&ScanPoint) -> MeanSe;
+    let quantities: [(&str, &str, Get); 4] = [
+        ("time to the next slip (censored at T)", "t", |p| {
+            p.time_to_slip
+        }),
+        ("Δμ_eff against the unperturbed copy", "Δμ", |p| p.d_mu),
+        ("Δ⟨θ⟩ of the backbone", "deg", |p| p.d_theta),
+        ("Δσ of the backbone", "deg²", |p| p.d_sigma),
+    ];
+    type Labelled = (String, Vec<(f64, f64)>);
+    let mut data: Vec<Vec<Labelled>> = Vec::new();
+    for (_, _, get) in quantities {
+        let mut series = Vec::new();
+        for form in &r.options.forms {
+            let pts: Vec<&ScanPoint> = r.points.iter().filter(|p| p.form == *form).collect();
+            let line = |s: f64| -> Vec<(f64, f64)> {
+                pts.iter()
+                    .map(|p| {
+                        let m = get(p);
+                        let se = if m.se.is_finite() { m.se } else { 0.0 };
+                        (p.omega / pi, m.mean + s * se)
+                    })
+                    .collect()
+            };
+            series.push((format!("{form}"), line(0.0)));
+            series.push((format!("{form} − se"), line(-1.0)));
+            series.push((format!("{form} + se"), line(1.0)));
+        }
+        data.push(series);
+    }
+    let panels: Vec<LinePanel> = quantities
+        .iter()
+        .zip(&data)
+        .map(|((title, unit, _), series)| LinePanel {
+            title: format!("{title}; ω_AF = {:.2}π dashed", r.omega_af / pi),
+            x_label: "ω / π".into(),
+            y_label: (*unit).into(),
+            series: series
+                .iter()
+                .map(|(label, points)| Series {
+                    label: label.clone(),
+                    points,
+                })
+                .collect(),
+            markers: vec![r.omega_af / pi],
+            points: false,
+        })
+        .collect();
+    line_panels(path, &panels, 2, (1200, 800))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

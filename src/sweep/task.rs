@@ -399,7 +399,9 @@ fn measure(world: &mut World, p: &super::Protocol) -> Result<Measured> {
     let mut spectra_csv = String::from("t,omega,c_hat\n");
     let mut skipped = 0;
     let window_len = (p.grain_window / p.record_dt).round() as usize;
-    let mut window: Option<(f64, Vec<Vec<Vec3>>, Vec<u32>, u32)> = None;
+    // an open grain window: its start, its frames, loose counts per grain, counts taken
+    type OpenWindow = (f64, Vec<Vec<Vec3>>, Vec<u32>, u32);
+    let mut window: Option<OpenWindow> = None;
     let mut done_windows: Vec<(f64, Recorded)> = Vec::new();
     let ce = count_every(p.record_dt);
     let rule = RattlerRule::default();

@@ -6,6 +6,20 @@ pub mod lab;
 use fault_lab::config::Config;
 use fault_lab::sim::{GrainInit, Layout, Vec3, World};
 
+/// True when a test's prerequisite is there. When it is missing: false, with a loud line,
+/// if `FAULT_LAB_ALLOW_SKIP=1` is set (the README's opt-out for machines without Chromium,
+/// LAMMPS or the anchor data); otherwise the test fails. CI never sets the opt-out.
+pub fn prerequisite(what: &str, present: bool) -> bool {
+    if present {
+        return true;
+    }
+    if std::env::var("FAULT_LAB_ALLOW_SKIP").as_deref() == Ok("1") {
+        eprintln!("!!! SKIPPED (FAULT_LAB_ALLOW_SKIP=1): {what} !!!");
+        return false;
+    }
+    panic!("{what}; install it (.ci/run does) or set FAULT_LAB_ALLOW_SKIP=1 to skip");
+}
+
 /// A configuration with the plates unloaded and undriven (p = 0, k = 0, V = 0).
 pub fn free_config() -> Config {
     let mut c = Config::default();
