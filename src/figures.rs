@@ -259,8 +259,17 @@ pub fn grid_map(path: &Path, m: &GridMap, size: (u32, u32)) -> Result<()> {
         .y_label_area_size(70)
         .build_cartesian_2d(0f64..nx as f64, 0f64..ny as f64)
         .map_err(err)?;
-    let xl = m.x_labels.to_vec();
-    let yl = m.y_labels.to_vec();
+    // a category's label at the centre of its cell, nothing between
+    let label = |labels: &[String], v: f64| {
+        let k = (v - 0.5).round();
+        if (v - 0.5 - k).abs() < 1e-6 && k >= 0.0 {
+            labels.get(k as usize).cloned().unwrap_or_default()
+        } else {
+            String::new()
+        }
+    };
+    let x_fmt = |v: &f64| label(m.x_labels, *v);
+    let y_fmt = |v: &f64| label(m.y_labels, *v);
     chart
         .configure_mesh()
         .disable_mesh()
@@ -268,22 +277,8 @@ pub fn grid_map(path: &Path, m: &GridMap, size: (u32, u32)) -> Result<()> {
         .y_desc(m.y_name)
         .x_labels(nx * 2 + 1)
         .y_labels(ny * 2 + 1)
-        .x_label_formatter(&|v| {
-            let k = (v - 0.5).round();
-            if (v - 0.5 - k).abs() < 1e-6 && k >= 0.0 {
-                xl.get(k as usize).cloned().unwrap_or_default()
-            } else {
-                String::new()
-            }
-        })
-        .y_label_formatter(&|v| {
-            let k = (v - 0.5).round();
-            if (v - 0.5 - k).abs() < 1e-6 && k >= 0.0 {
-                yl.get(k as usize).cloned().unwrap_or_default()
-            } else {
-                String::new()
-            }
-        })
+        .x_label_formatter(&x_fmt)
+        .y_label_formatter(&y_fmt)
         .label_style(("sans-serif", 12))
         .draw()
         .map_err(err)?;

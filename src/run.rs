@@ -247,15 +247,7 @@ pub fn summarize(w: &World, st: &PlateStats, t_start: f64, steps: u64, wall: f64
         .iter()
         .map(|r| 4.0 / 3.0 * std::f64::consts::PI * r * r * r)
         .sum();
-    let omega_af = crate::sim::plates::omega_af(
-        w.law.kn,
-        s.grain_diameter,
-        s.grain_mass,
-        w.n_grains,
-        s.lx,
-        s.ly,
-        mean_lz,
-    );
+    let omega_af = w.omega_af_at(mean_lz);
     Summary {
         n_grains: w.n_grains,
         t_start,

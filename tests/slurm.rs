@@ -5,31 +5,27 @@
 //! Without slurm-wlm and munge the test fails, unless `FAULT_LAB_ALLOW_SKIP=1` is set.
 
 mod common;
+use common::physics_of;
 use fault_lab::sweep::{run_all, Study, StudyDir};
 use std::path::Path;
 use std::process::Command;
 
 const BIN: &str = env!("CARGO_BIN_EXE_fault-lab");
 
-const TINY: &str = r#"
-name = "tiny-slurm"
-seeds = [1, 2]
-[base]
-"system.n_grains" = 48
-"system.lx" = 4.0
-"system.ly" = 4.0
-"system.plate_spheres" = 16
-"preparation.drag_time" = 4.0
-"preparation.settle_time" = 3.0
-"preparation.preshear_time" = 3.0
-[protocol]
+fn tiny() -> String {
+    common::tiny_study(
+        "tiny-slurm",
+        "[1, 2]",
+        r#"[protocol]
 run_time = 10.0
 spectra_start = 2.0
 spectra_every = 4.0
 window = 2.0
 grain_window = 1.0
 coarse_sample_dt = [0.1]
-"#;
+"#,
+    )
+}
 
 /// The daemons of one single-node Slurm, shut down when dropped.
 struct Slurm {
@@ -53,15 +49,6 @@ fn installed(cmd: &str) -> bool {
         .is_ok_and(|o| o.status.success())
 }
 
-fn physics_of(path: &Path) -> serde_json::Value {
-    let mut v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
-    let m = v.as_object_mut().unwrap();
-    m.remove("prepare_s");
-    m.remove("measure_s");
-    v
-}
-
 #[test]
 fn a_slurm_array_runs_the_study() {
     if !common::prerequisite(
@@ -73,7 +60,11 @@ fn a_slurm_array_runs_the_study() {
         return;
     }
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/slurm_single_node.sh");
-    let up = Command::new("bash").arg(&script).arg("start").output().unwrap();
+    let up = Command::new("bash")
+        .arg(&script)
+        .arg("start")
+        .output()
+        .unwrap();
     let text = String::from_utf8_lossy(&up.stdout).to_string();
     assert!(
         up.status.success(),
@@ -92,7 +83,7 @@ fn a_slurm_array_runs_the_study() {
     let _ = std::fs::remove_dir_all(&root);
     std::fs::create_dir_all(&root).unwrap();
     let study_file = root.join("tiny.toml");
-    std::fs::write(&study_file, TINY).unwrap();
+    std::fs::write(&study_file, tiny()).unwrap();
     let out = root.join("planned");
     assert!(Command::new(BIN)
         .args(["sweep", "plan"])
@@ -114,10 +105,14 @@ fn a_slurm_array_runs_the_study() {
         String::from_utf8_lossy(&job.stdout),
         String::from_utf8_lossy(&job.stderr)
     );
-    let study = Study::from_toml(TINY).unwrap();
+    let study = Study::from_toml(&tiny()).unwrap();
     let dir = StudyDir { root: out.clone() };
     for t in study.tasks() {
-        assert!(dir.is_done(&t), "task {} not finished by the array", t.index);
+        assert!(
+            dir.is_done(&t),
+            "task {} not finished by the array",
+            t.index
+        );
         let log = std::fs::read_to_string(out.join(format!("logs/task-{}.log", t.index))).unwrap();
         assert!(log.contains("done in"), "task {} log: {log}", t.index);
     }

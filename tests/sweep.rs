@@ -3,6 +3,8 @@
 //! with `sweep task --index`, collecting constructed results with known figures, refusing bad
 //! study files before anything is written.
 
+mod common;
+use common::physics_of;
 use fault_lab::analysis::spectral_figures::SpectralFigures;
 use fault_lab::sweep::collect::collect;
 use fault_lab::sweep::task::TaskResult;
@@ -13,19 +15,12 @@ use std::process::Command;
 
 const BIN: &str = env!("CARGO_BIN_EXE_fault-lab");
 
-/// A study of 2 points × 2 seeds that runs in a few seconds per task.
-const TINY: &str = r#"
-name = "tiny"
-seeds = [1, 2]
-[base]
-"system.n_grains" = 48
-"system.lx" = 4.0
-"system.ly" = 4.0
-"system.plate_spheres" = 16
-"preparation.drag_time" = 4.0
-"preparation.settle_time" = 3.0
-"preparation.preshear_time" = 3.0
-[grid]
+/// A study of 2 points × 2 seeds that runs in a fraction of a second per task.
+fn tiny() -> String {
+    common::tiny_study(
+        "tiny",
+        "[1, 2]",
+        r#"[grid]
 "contact.mu" = [0.3, 0.5]
 [protocol]
 run_time = 40.0
@@ -35,7 +30,9 @@ window = 2.0
 grain_window = 1.0
 coarse_sample_dt = [0.1]
 replica_variants = ["spring_removed", "plate_frozen"]
-"#;
+"#,
+    )
+}
 
 fn temp_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("fault-lab-sweep-{name}-{}", std::process::id()));
@@ -44,22 +41,13 @@ fn temp_dir(name: &str) -> PathBuf {
     d
 }
 
-/// A result without its wall times (which differ between runs of the same task).
-fn physics_of(path: &Path) -> serde_json::Value {
-    let mut v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
-    let m = v.as_object_mut().unwrap();
-    m.remove("prepare_s");
-    m.remove("measure_s");
-    v
-}
-
 #[test]
 fn a_tiny_study_runs_collects_and_resumes_after_kill() {
     let root = temp_dir("run");
     let study_file = root.join("tiny.toml");
-    std::fs::write(&study_file, TINY).unwrap();
-    let study = Study::from_toml(TINY).unwrap();
+    let text = tiny();
+    std::fs::write(&study_file, &text).unwrap();
+    let study = Study::from_toml(&text).unwrap();
     assert_eq!(study.tasks().len(), 4);
 
     // reference: all four tasks, two at a time
@@ -181,7 +169,7 @@ fn sweep_task_covers_every_task_exactly_once() {
     let root = temp_dir("task");
     let study_file = root.join("tiny.toml");
     // one seed, two points, a shorter run
-    let text = TINY.replace("seeds = [1, 2]", "seeds = [3]").replace(
+    let text = tiny().replace("seeds = [1, 2]", "seeds = [3]").replace(
         "replica_variants = [\"spring_removed\", \"plate_frozen\"]",
         "replica_variants = []",
     );

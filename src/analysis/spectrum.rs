@@ -224,7 +224,6 @@ pub fn replica_spectrum(
             jstar = j;
         }
     }
-    let s = &replica.config.system;
     let lz = lz_sum / (n_samples + 1) as f64;
     Spectrum {
         t: world.time(),
@@ -233,15 +232,7 @@ pub fn replica_spectrum(
         omega,
         c_hat,
         bin_sum,
-        omega_af: crate::sim::plates::omega_af(
-            world.law.kn,
-            s.grain_diameter,
-            s.grain_mass,
-            world.n_grains,
-            s.lx,
-            s.ly,
-            lz,
-        ),
+        omega_af: world.omega_af_at(lz),
         correlation: c,
         sample_dt,
         kinetic_energy: ke,

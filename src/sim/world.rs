@@ -485,6 +485,12 @@ impl World {
 
     /// ω_AF from the current Lz [rad/time].
     pub fn omega_af(&self) -> f64 {
+        self.omega_af_at(self.lz())
+    }
+
+    /// ω_AF of Eq. (1) for this world's grains and box at a given width `lz` [d] (e.g. a
+    /// mean over a run) [rad/time].
+    pub fn omega_af_at(&self, lz: f64) -> f64 {
         let s = &self.config.system;
         omega_af(
             self.law.kn,
@@ -493,7 +499,7 @@ impl World {
             self.n_grains,
             s.lx,
             s.ly,
-            self.lz(),
+            lz,
         )
     }
 

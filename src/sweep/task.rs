@@ -368,19 +368,6 @@ fn spectrum_of(frames: &[Vec<Vec3>], dt_frames: f64, stride: usize) -> (Vec<f64>
     spectrum_of_correlation(&c, opts.sample_dt, &opts)
 }
 
-fn omega_af_of(w: &World, lz: f64) -> f64 {
-    let s = &w.config.system;
-    crate::sim::plates::omega_af(
-        w.law.kn,
-        s.grain_diameter,
-        s.grain_mass,
-        w.n_grains,
-        s.lx,
-        s.ly,
-        lz,
-    )
-}
-
 /// The task's production run with its measurements.
 fn measure(world: &mut World, p: &super::Protocol) -> Result<Measured> {
     let dt = world.dt();
@@ -498,7 +485,7 @@ fn measure(world: &mut World, p: &super::Protocol) -> Result<Measured> {
     Ok(Measured {
         n_grains: world.n_grains,
         duration: p.run_time,
-        omega_af: omega_af_of(world, mean_lz),
+        omega_af: world.omega_af_at(mean_lz),
         stats,
         slips,
         skipped,
@@ -519,7 +506,7 @@ fn replicas_at(
     spectra_csv: &mut String,
 ) -> Result<()> {
     let rec = record_replica(world, p, None)?;
-    let w_af = omega_af_of(world, rec.mean_lz);
+    let w_af = world.omega_af_at(rec.mean_lz);
     let mut push = |variant: String, (omega, c_hat, bin_sum): (Vec<f64>, Vec<f64>, f64)| {
         rows.push(ReplicaRow {
             t,

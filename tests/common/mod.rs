@@ -20,6 +20,34 @@ pub fn prerequisite(what: &str, present: bool) -> bool {
     panic!("{what}; install it (.ci/run does) or set FAULT_LAB_ALLOW_SKIP=1 to skip");
 }
 
+/// A study of 48 grains in a 4 × 4 box with a preparation of 10 time units (tasks of a
+/// fraction of a second): `name`, `seeds`, then the rest of the file (grid, protocol).
+pub fn tiny_study(name: &str, seeds: &str, rest: &str) -> String {
+    format!(
+        r#"name = "{name}"
+seeds = {seeds}
+[base]
+"system.n_grains" = 48
+"system.lx" = 4.0
+"system.ly" = 4.0
+"system.plate_spheres" = 16
+"preparation.drag_time" = 4.0
+"preparation.settle_time" = 3.0
+"preparation.preshear_time" = 3.0
+{rest}"#
+    )
+}
+
+/// A task's `result.json` without its wall times (which differ between runs of one task).
+pub fn physics_of(path: &std::path::Path) -> serde_json::Value {
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let m = v.as_object_mut().unwrap();
+    m.remove("prepare_s");
+    m.remove("measure_s");
+    v
+}
+
 /// A configuration with the plates unloaded and undriven (p = 0, k = 0, V = 0).
 pub fn free_config() -> Config {
     let mut c = Config::default();

@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# The whole test suite from a fresh clone (the README's test command). Installs what the
+# tests need from Debian's packages when run as root — lammps (the cross-checks), chromium and
+# chromium-driver (the browser test), slurm-wlm and munge (the sweep on a real Slurm) — then
+# runs `cargo test --release`. A test whose prerequisite is missing fails; on a machine where
+# they cannot be installed, FAULT_LAB_ALLOW_SKIP=1 lets those tests skip, loudly.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+need=()
+command -v lmp >/dev/null 2>&1 || need+=(lammps)
+[ -x /usr/bin/chromium ] || need+=(chromium)
+[ -x /usr/bin/chromedriver ] || need+=(chromium-driver)
+command -v slurmctld >/dev/null 2>&1 || need+=(slurm-wlm)
+[ -x /usr/sbin/munged ] || need+=(munge)
+if [ ${#need[@]} -gt 0 ]; then
+  if [ "$(id -u)" = 0 ]; then
+    echo "installing ${need[*]}"
+    apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${need[@]}" >/dev/null
+  else
+    echo "missing ${need[*]}: install them (apt-get install ${need[*]}) or set FAULT_LAB_ALLOW_SKIP=1" >&2
+  fi
+fi
+exec cargo test --release
