@@ -161,6 +161,15 @@ impl std::fmt::Display for PerturbationForm {
     }
 }
 
+/// Largest number of grains a configuration may ask for.
+pub const MAX_GRAINS: usize = 20_000;
+/// Largest number of spheres per plate.
+pub const MAX_PLATE_SPHERES: usize = 40_000;
+/// Largest box side Lx or Ly [d].
+pub const MAX_BOX: f64 = 200.0;
+/// Largest duration of one preparation stage [time].
+pub const MAX_PREPARATION_TIME: f64 = 10_000.0;
+
 /// Largest allowed relative perturbation amplitude A.
 pub const MAX_PERTURBATION_AMPLITUDE: f64 = 0.2;
 
@@ -446,37 +455,58 @@ impl Config {
     /// Check every field; the error names the first offending field and its allowed range.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let s = &self.system;
-        positive("system.n_grains", s.n_grains as f64)?;
-        positive("system.lx", s.lx)?;
-        positive("system.ly", s.ly)?;
-        positive("system.grain_diameter", s.grain_diameter)?;
-        positive("system.grain_mass", s.grain_mass)?;
+        let count = |field: &str, n: usize, max: usize| {
+            if (1..=max).contains(&n) {
+                Ok(())
+            } else {
+                Err(ConfigError::new(
+                    field,
+                    format!("must be in [1, {max}] (got {n})"),
+                ))
+            }
+        };
+        count("system.n_grains", s.n_grains, MAX_GRAINS)?;
+        in_range_open("system.lx", s.lx, 0.0, MAX_BOX)?;
+        in_range_open("system.ly", s.ly, 0.0, MAX_BOX)?;
+        in_range_open("system.grain_diameter", s.grain_diameter, 0.0, 10.0)?;
+        in_range_open("system.grain_mass", s.grain_mass, 0.0, 1e6)?;
         in_range("system.polydispersity", s.polydispersity, 0.0, 0.3)?;
-        positive("system.plate_spheres", s.plate_spheres as f64)?;
-        positive("system.plate_sphere_diameter", s.plate_sphere_diameter)?;
+        count("system.plate_spheres", s.plate_spheres, MAX_PLATE_SPHERES)?;
+        in_range_open(
+            "system.plate_sphere_diameter",
+            s.plate_sphere_diameter,
+            0.0,
+            10.0,
+        )?;
         in_range("system.plate_roughness", s.plate_roughness, 0.0, 2.0)?;
         if let Some(m) = s.top_plate_mass {
-            positive("system.top_plate_mass", m)?;
+            in_range_open("system.top_plate_mass", m, 0.0, 1e9)?;
         }
         let c = &self.contact;
-        positive("contact.kn", c.kn)?;
+        in_range_open("contact.kn", c.kn, 0.0, 1e8)?;
         if let Some(kt) = c.kt {
-            non_negative("contact.kt", kt)?;
+            in_range("contact.kt", kt, 0.0, 1e8)?;
         }
-        non_negative("contact.gamma_n", c.gamma_n)?;
-        non_negative("contact.gamma_t", c.gamma_t)?;
-        non_negative("contact.mu", c.mu)?;
+        in_range("contact.gamma_n", c.gamma_n, 0.0, 1e6)?;
+        in_range("contact.gamma_t", c.gamma_t, 0.0, 1e6)?;
+        in_range("contact.mu", c.mu, 0.0, 10.0)?;
         if let Some(k) = c.back_face_stiffness {
-            positive("contact.back_face_stiffness", k)?;
+            in_range_open("contact.back_face_stiffness", k, 0.0, 1e8)?;
         }
         let d = &self.drive;
-        non_negative("drive.spring_k", d.spring_k)?;
-        finite("drive.velocity", d.velocity)?;
-        non_negative("drive.pressure", d.pressure)?;
+        in_range("drive.spring_k", d.spring_k, 0.0, 1e6)?;
+        in_range("drive.velocity", d.velocity, -10.0, 10.0)?;
+        in_range("drive.pressure", d.pressure, 0.0, 1e4)?;
         let i = &self.integration;
-        positive("integration.dt", i.dt)?;
-        positive("integration.skin", i.skin)?;
-        positive("integration.inner_skin", i.inner_skin)?;
+        in_range_open("integration.dt", i.dt, 0.0, 1.0)?;
+        if i.dt < 1e-7 {
+            return Err(ConfigError::new(
+                "integration.dt",
+                format!("must be at least 1e-7 (got {})", i.dt),
+            ));
+        }
+        in_range_open("integration.skin", i.skin, 0.0, 2.0)?;
+        in_range_open("integration.inner_skin", i.inner_skin, 0.0, 2.0)?;
         let tc = self.shortest_contact_time().ok_or_else(|| {
             ConfigError::new(
                 "contact.gamma_n",
@@ -519,13 +549,13 @@ impl Config {
             MAX_PERTURBATION_AMPLITUDE,
         )?;
         if let Some(w) = p.omega {
-            positive("perturbation.omega", w)?;
+            in_range_open("perturbation.omega", w, 0.0, 1000.0)?;
         }
-        non_negative("perturbation.ramp_time", p.ramp_time)?;
+        in_range("perturbation.ramp_time", p.ramp_time, 0.0, 1e4)?;
         let sl = &self.slips;
-        positive("slips.start_factor", sl.start_factor)?;
-        positive("slips.end_factor", sl.end_factor)?;
-        positive("slips.stick_factor", sl.stick_factor)?;
+        in_range_open("slips.start_factor", sl.start_factor, 0.0, 1e6)?;
+        in_range_open("slips.end_factor", sl.end_factor, 0.0, 1e6)?;
+        in_range_open("slips.stick_factor", sl.stick_factor, 0.0, 1e6)?;
         if sl.end_factor > sl.start_factor {
             return Err(ConfigError::new(
                 "slips.end_factor",
@@ -543,14 +573,39 @@ impl Config {
             3.0,
         )?;
         in_range("preparation.lattice_jitter", pr.lattice_jitter, 0.0, 0.1)?;
-        non_negative("preparation.initial_velocity", pr.initial_velocity)?;
-        non_negative("preparation.drag", pr.drag)?;
-        non_negative("preparation.drag_time", pr.drag_time)?;
-        non_negative("preparation.settle_time", pr.settle_time)?;
-        non_negative("preparation.preshear_k", pr.preshear_k)?;
-        finite("preparation.preshear_velocity", pr.preshear_velocity)?;
-        non_negative("preparation.preshear_time", pr.preshear_time)?;
-        positive("preparation.max_gap", pr.max_gap)?;
+        in_range(
+            "preparation.initial_velocity",
+            pr.initial_velocity,
+            0.0,
+            10.0,
+        )?;
+        in_range("preparation.drag", pr.drag, 0.0, 1e4)?;
+        in_range(
+            "preparation.drag_time",
+            pr.drag_time,
+            0.0,
+            MAX_PREPARATION_TIME,
+        )?;
+        in_range(
+            "preparation.settle_time",
+            pr.settle_time,
+            0.0,
+            MAX_PREPARATION_TIME,
+        )?;
+        in_range("preparation.preshear_k", pr.preshear_k, 0.0, 1e6)?;
+        in_range(
+            "preparation.preshear_velocity",
+            pr.preshear_velocity,
+            -10.0,
+            10.0,
+        )?;
+        in_range(
+            "preparation.preshear_time",
+            pr.preshear_time,
+            0.0,
+            MAX_PREPARATION_TIME,
+        )?;
+        in_range_open("preparation.max_gap", pr.max_gap, 0.0, 1000.0)?;
         let needed = crate::sim::prepare::lattice_gap(self);
         if needed > pr.max_gap {
             return Err(ConfigError::new(
@@ -587,21 +642,16 @@ fn finite(field: &str, v: f64) -> Result<(), ConfigError> {
     }
 }
 
-fn positive(field: &str, v: f64) -> Result<(), ConfigError> {
+/// v in (lo, hi].
+fn in_range_open(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), ConfigError> {
     finite(field, v)?;
-    if v > 0.0 {
+    if v > lo && v <= hi {
         Ok(())
     } else {
-        Err(ConfigError::new(field, format!("must be > 0 (got {v})")))
-    }
-}
-
-fn non_negative(field: &str, v: f64) -> Result<(), ConfigError> {
-    finite(field, v)?;
-    if v >= 0.0 {
-        Ok(())
-    } else {
-        Err(ConfigError::new(field, format!("must be ≥ 0 (got {v})")))
+        Err(ConfigError::new(
+            field,
+            format!("must be in ({lo}, {hi}] (got {v})"),
+        ))
     }
 }
 
@@ -614,5 +664,38 @@ fn in_range(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), ConfigError> {
             field,
             format!("must be in [{lo}, {hi}] (got {v})"),
         ))
+    }
+}
+
+#[cfg(test)]
+mod bound_tests {
+    use super::*;
+
+    /// Every size has an upper bound, refused naming the field: among them the box that
+    /// made the lattice's `nx * ny` wrap to zero, and a grain count of a million.
+    #[test]
+    fn sizes_have_upper_bounds() {
+        let field = |f: &dyn Fn(&mut Config)| {
+            let mut c = Config::default();
+            f(&mut c);
+            c.validate().unwrap_err().field
+        };
+        assert_eq!(field(&|c| c.system.lx = 4939212390.5), "system.lx");
+        assert_eq!(field(&|c| c.system.n_grains = 1_000_000), "system.n_grains");
+        assert_eq!(field(&|c| c.drive.pressure = 1e12), "drive.pressure");
+        assert_eq!(
+            field(&|c| c.preparation.drag_time = 1e9),
+            "preparation.drag_time"
+        );
+        assert_eq!(
+            field(&|c| c.preparation.max_gap = 1e9),
+            "preparation.max_gap"
+        );
+        assert_eq!(field(&|c| c.integration.dt = 1e-12), "integration.dt");
+        assert_eq!(
+            field(&|c| c.perturbation.omega = Some(1e12)),
+            "perturbation.omega"
+        );
+        Config::default().validate().unwrap();
     }
 }
