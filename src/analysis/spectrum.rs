@@ -24,6 +24,13 @@ use crate::sim::{Vec3, World};
 use rustfft::{num_complex::Complex, FftPlanner};
 use serde::{Deserialize, Serialize};
 
+/// Highest bin centre a spectrum may ask for [rad/time].
+pub const MAX_OMEGA: f64 = 1000.0;
+/// Most bins of one spectrum.
+pub const MAX_BINS: usize = 100_000;
+/// Most points of one zero-padded transform (16 bytes each).
+pub const MAX_FFT_POINTS: usize = 16_000_000;
+
 /// Taper of the correlation window.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
@@ -85,11 +92,28 @@ impl SpectrumOptions {
                 self.sample_dt
             ));
         }
-        if !ok(self.omega_max) {
-            return Err(format!("omega_max must be > 0 (got {})", self.omega_max));
+        if !ok(self.omega_max) || self.omega_max > MAX_OMEGA {
+            return Err(format!(
+                "omega_max must be in (0, {MAX_OMEGA}] (got {})",
+                self.omega_max
+            ));
         }
         if !(1..=256).contains(&self.pad) {
             return Err(format!("pad must be in [1, 256] (got {})", self.pad));
+        }
+        let bins = self.omega_max / self.bin_width;
+        if bins > MAX_BINS as f64 {
+            return Err(format!(
+                "omega_max / bin_width = {bins:.0} bins, more than {MAX_BINS}"
+            ));
+        }
+        let fft = (self.window / self.sample_dt + 1.0) * self.pad as f64;
+        if fft > MAX_FFT_POINTS as f64 {
+            return Err(format!(
+                "window / sample_dt × pad = {fft:.0} transform points, more than {MAX_FFT_POINTS} \
+                 (a budget of about {} MB)",
+                MAX_FFT_POINTS * 16 / 1_000_000
+            ));
         }
         Ok(())
     }
@@ -299,6 +323,30 @@ mod tests {
     }
 
     /// C(t, t) = 1 and a constant velocity field gives C ≡ 1.
+    /// The requests that once exhausted memory are refused, naming the field; the defaults
+    /// pass.
+    #[test]
+    fn options_have_resource_budgets() {
+        SpectrumOptions::default().validate().unwrap();
+        let with = |f: &dyn Fn(&mut SpectrumOptions)| {
+            let mut o = SpectrumOptions::default();
+            f(&mut o);
+            o.validate().unwrap_err()
+        };
+        let e = with(&|o| {
+            o.window = 0.1;
+            o.omega_max = 1e12;
+            o.bin_width = 1.0;
+        });
+        assert!(e.contains("omega_max"), "{e}");
+        assert!(with(&|o| o.bin_width = 1e-6).contains("bins"));
+        let e = with(&|o| {
+            o.window = 10_000.0;
+            o.pad = 256;
+        });
+        assert!(e.contains("transform points"), "{e}");
+    }
+
     #[test]
     fn correlation_is_normalised() {
         let v0 = vec![Vec3::new(1.0, 2.0, 3.0), Vec3::new(-1.0, 0.5, 0.0)];
