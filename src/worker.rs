@@ -118,7 +118,7 @@ pub enum Command {
     /// Stop the worker (finalises the recording).
     Shutdown,
     /// A replica finished (internal).
-    SpectrumDone(u64, Box<Spectrum>),
+    SpectrumDone(u64, Result<Box<Spectrum>, String>),
 }
 
 /// Replies.
@@ -835,13 +835,25 @@ impl Worker {
                 let spawned = std::thread::Builder::new()
                     .name(format!("replica-{id}"))
                     .spawn(move || {
-                        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build();
-                        let s = match pool {
-                            Ok(p) => p.install(|| replica_spectrum(&copy, &opts, |_, _| {})),
-                            Err(_) => replica_spectrum(&copy, &opts, |_, _| {}),
-                        };
+                        // the replica always reports back, with its spectrum or its failure,
+                        // so the count of running spectra cannot stay up
+                        let run = std::panic::AssertUnwindSafe(|| {
+                            let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build();
+                            match pool {
+                                Ok(p) => p.install(|| replica_spectrum(&copy, &opts, |_, _| {})),
+                                Err(_) => replica_spectrum(&copy, &opts, |_, _| {}),
+                            }
+                        });
+                        let result = std::panic::catch_unwind(run).map(Box::new).map_err(|p| {
+                            let why = p
+                                .downcast_ref::<&str>()
+                                .map(|s| s.to_string())
+                                .or_else(|| p.downcast_ref::<String>().cloned())
+                                .unwrap_or_else(|| "unknown panic".to_string());
+                            format!("replica spectrum {id} failed: {why}")
+                        });
                         let _ = tx.blocking_send(Envelope {
-                            command: Command::SpectrumDone(id, Box::new(s)),
+                            command: Command::SpectrumDone(id, result),
                             reply: None,
                         });
                     });
@@ -854,9 +866,16 @@ impl Worker {
                 self.spectra_running += 1;
                 Ok(Reply::SpectrumStarted { id, t })
             }
-            Command::SpectrumDone(id, s) => {
+            Command::SpectrumDone(id, result) => {
                 self.spectra_running = self.spectra_running.saturating_sub(1);
-                let s: Arc<Spectrum> = Arc::from(s);
+                let s: Arc<Spectrum> = match result {
+                    Ok(s) => Arc::from(s),
+                    Err(message) => {
+                        self.note(&message);
+                        let _ = self.events.send(Event::Error { message });
+                        return Ok(Reply::Ok);
+                    }
+                };
                 if let Some(r) = &mut self.recorder {
                     r.log_spectrum(&s, self.world.step);
                 }
