@@ -37,7 +37,20 @@ pub const PRESETS: &[Preset] = &[Preset {
     overrides: &[],
     state: DEFAULT_STATE,
     made_with: "fault-lab prepare --out assets/default.flstate",
+},
+Preset {
+    name: "light-plate",
+    summary: LIGHT_PLATE_SUMMARY,
+    overrides: &["system.top_plate_mass=0.1"],
+    state: include_bytes!("../assets/presets/light-plate.flstate"),
+    made_with: "fault-lab prepare --set system.top_plate_mass=0.1 --out assets/presets/light-plate.flstate",
 }];
+
+/// What the light-plate preset shows (docs/study/report.md).
+const LIGHT_PLATE_SUMMARY: &str =
+    "SPEC's model with a top plate of 0.1 grain masses, the study's closest regime: \
+     short slips (median 1.5 time units, about 30 per 1000) and the most replica weight at ω_AF \
+     of all points, but ω* is never at ω_AF: no acoustic-fluidization peak (docs/study).";
 
 /// The preset of this name, or an error listing the names.
 pub fn preset(name: &str) -> Result<&'static Preset, String> {

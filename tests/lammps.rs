@@ -281,3 +281,21 @@ fn exported_replica_deck_gives_the_replica_correlation() {
     assert!((ours[0] - 1.0).abs() < 1e-12 && ours[100] < 0.999);
     let _ = std::fs::remove_dir_all(state.parent().unwrap());
 }
+
+#[test]
+fn every_shipped_preset_agrees_with_lammps() {
+    if !have_lmp() {
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("fault-lab-lmp-presets-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for p in fault_lab::shipped::PRESETS {
+        let path = dir.join(format!("{}.flstate", p.name));
+        std::fs::write(&path, p.state).unwrap();
+        let t0 = state_io::from_bytes(p.state).unwrap().time();
+        let a = cross_check(&[("STATE", path.to_str().unwrap())]);
+        a.assert_full_series(t0);
+        a.assert_same_equations(p.name);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
