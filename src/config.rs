@@ -74,10 +74,24 @@ pub struct SystemConfig {
     pub top_plate_y_fixed: bool,
 }
 
-/// The Hookean spring-dashpot contact law with tangential history (Silbert et al. 2001).
+/// The contact law's form.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum ContactModel {
+    /// Linear spring-dashpot (SPEC; LAMMPS' `gran/hooke/history`).
+    #[default]
+    Hooke,
+    /// Every force term scaled by sqrt(δ R_eff) (LAMMPS' `gran/hertz/history`): k_n is then in
+    /// k_m/d^{3/2}.
+    Hertz,
+}
+
+/// The spring-dashpot contact law with tangential history (Silbert et al. 2001).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ContactConfig {
+    /// Form of the law: "hooke" (default, SPEC's) or "hertz".
+    pub law: ContactModel,
     /// Normal stiffness k_n [k_m] (default 2000).
     pub kn: f64,
     /// Tangential stiffness k_t [k_m] (default 2/7 k_n).
@@ -160,6 +174,11 @@ impl std::fmt::Display for PerturbationForm {
         })
     }
 }
+
+/// Impact speed [d/time] at which the Hertzian law's contact time bounds the time step: the
+/// contact shortens as v^{-1/5}; grains here move at most ~0.1 d/time (slips, preparation),
+/// so 1 leaves a margin.
+pub const HERTZ_REFERENCE_SPEED: f64 = 1.0;
 
 /// Largest number of grains a configuration may ask for.
 pub const MAX_GRAINS: usize = 20_000;
@@ -264,6 +283,7 @@ impl Default for SystemConfig {
 impl Default for ContactConfig {
     fn default() -> Self {
         Self {
+            law: ContactModel::Hooke,
             kn: 2000.0,
             kt: None,
             gamma_n: 50.0,
@@ -382,13 +402,25 @@ impl SystemConfig {
 impl Config {
     /// The shortest binary contact time of the model [time]: the lightest grain pair, or the
     /// lightest grain against a top plate lighter than half a grain (effective mass
-    /// m M/(m + M)). `None` if overdamped (then validation refuses the configuration).
+    /// m M/(m + M)); for the Hertzian law the elastic contact of the smallest pair at
+    /// [`HERTZ_REFERENCE_SPEED`], t_c = 2.9432 (25 m_eff²/(16 k_n² R_eff v))^{1/5}. `None` if
+    /// overdamped (then validation refuses the configuration).
     pub fn shortest_contact_time(&self) -> Option<f64> {
         let s = &self.system;
         let dmin = s.min_grain_diameter() / s.grain_diameter;
         let mmin = s.grain_mass * dmin.powi(3);
         let m_top = s.top_plate_mass();
         let m_eff = (0.5 * mmin).min(mmin * m_top / (mmin + m_top));
+        if self.contact.law == ContactModel::Hertz {
+            // elastic Hertz contact at the reference impact speed; damping only lengthens it
+            let r_eff = 0.25 * s.min_grain_diameter();
+            let v = HERTZ_REFERENCE_SPEED;
+            return Some(
+                2.9432
+                    * (25.0 * m_eff * m_eff / (16.0 * self.contact.kn.powi(2) * r_eff * v))
+                        .powf(0.2),
+            );
+        }
         binary_contact(self.contact.kn, self.contact.gamma_n, m_eff).map(|(tc, _)| tc)
     }
 

@@ -200,6 +200,14 @@ fn non_default_configurations_agree_with_lammps() {
         "perturbation off? {}",
         b.0
     );
+
+    // the Hertzian law, exported as gran/hertz/history
+    let hertz = prepared("hertz", &["contact.law=\"hertz\""]);
+    let t0 = state_io::load(&hertz).unwrap().time();
+    let h = cross_check(&[("STATE", hertz.to_str().unwrap())]);
+    h.assert_full_series(t0);
+    h.assert_same_equations("Hertzian law");
+    let _ = std::fs::remove_dir_all(hertz.parent().unwrap());
     let _ = std::fs::remove_dir_all(light.parent().unwrap());
     let _ = std::fs::remove_dir_all(poly.parent().unwrap());
 }

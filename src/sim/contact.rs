@@ -31,6 +31,9 @@ pub struct ContactLaw {
     pub zero_capped_without_history: bool,
     /// Time step [time], for the history update u_t += v_t dt.
     pub dt: f64,
+    /// Hertzian law (LAMMPS' `gran/hertz/history`): every force term scaled by
+    /// sqrt(δ R_eff), R_eff = R_i R_j/(R_i + R_j); false: the Hookean law.
+    pub hertz: bool,
 }
 
 impl ContactLaw {
@@ -46,6 +49,7 @@ impl ContactLaw {
             history_rescale: c.contact.history_rescale,
             zero_capped_without_history: false,
             dt: c.integration.dt,
+            hertz: c.contact.law == crate::config::ContactModel::Hertz,
         }
     }
 }
@@ -63,6 +67,8 @@ pub struct PairKinematics {
     pub spin_sum: Vec3,
     /// Effective mass m_i m_j/(m_i + m_j) [m] (m for a fixed partner).
     pub m_eff: f64,
+    /// Effective radius R_i R_j/(R_i + R_j) [d] (used by the Hertzian law).
+    pub r_eff: f64,
 }
 
 /// What the law returns for one pair.
@@ -85,11 +91,20 @@ pub struct PairForce {
 ///   v_t = v_ij − (v_ij·n) n − (R_i ω_i + R_j ω_j) × n;
 /// - tangential: F_t = −k_t u_t − m_eff γ_t v_t, capped at μ|F_n|; when capped, u_t is reset
 ///   so that −k_t u_t − m_eff γ_t v_t equals the capped force.
+///
+/// The Hertzian law (`law.hertz`) scales the normal force and the tangential force
+/// (spring and damping) by h = sqrt(δ R_eff), as LAMMPS' `gran/hertz/history`; when capped, u_t
+/// is reset so that h (−k_t u_t − m_eff γ_t v_t) equals the capped force.
 #[inline(always)]
 pub fn contact_force(law: &ContactLaw, k: &PairKinematics, u_t: &mut Vec3) -> PairForce {
     let n = k.n;
     let vn = k.v_rel.dot(&n);
-    let mut fn_mag = law.kn * k.overlap - k.m_eff * law.gamma_n * vn;
+    let h = if law.hertz {
+        (k.overlap * k.r_eff).sqrt()
+    } else {
+        1.0
+    };
+    let mut fn_mag = h * (law.kn * k.overlap - k.m_eff * law.gamma_n * vn);
     if law.clip_attractive && fn_mag < 0.0 {
         fn_mag = 0.0;
     }
@@ -113,7 +128,7 @@ pub fn contact_force(law: &ContactLaw, k: &PairKinematics, u_t: &mut Vec3) -> Pa
     u += v_t * law.dt;
 
     let damp = k.m_eff * law.gamma_t;
-    let mut ft = -(u * law.kt) - v_t * damp;
+    let mut ft = (-(u * law.kt) - v_t * damp) * h;
     let ft2 = ft.norm_squared();
     let f_crit = law.mu * fn_mag.abs();
     if ft2 > f_crit * f_crit {
@@ -129,8 +144,8 @@ pub fn contact_force(law: &ContactLaw, k: &PairKinematics, u_t: &mut Vec3) -> Pa
         if ft_mag > 0.0 {
             ft *= f_crit / ft_mag;
         }
-        if law.kt > 0.0 {
-            u = -(ft + v_t * damp) * (1.0 / law.kt);
+        if law.kt > 0.0 && h > 0.0 {
+            u = -(ft * (1.0 / h) + v_t * damp) * (1.0 / law.kt);
         }
     }
     *u_t = u;
@@ -141,9 +156,16 @@ pub fn contact_force(law: &ContactLaw, k: &PairKinematics, u_t: &mut Vec3) -> Pa
     }
 }
 
-/// Elastic energy stored in a contact [k_m d²]: ½ k_n δ² + ½ k_t |u_t|².
-pub fn contact_energy(law: &ContactLaw, overlap: f64, u_t: &Vec3) -> f64 {
-    0.5 * law.kn * overlap * overlap + 0.5 * law.kt * u_t.norm_squared()
+/// Elastic energy stored in a contact [k_m d²]: ½ k_n δ² + ½ k_t |u_t|² (Hookean), or
+/// (2/5) k_n sqrt(R_eff) δ^{5/2} + ½ h k_t |u_t|² with h = sqrt(δ R_eff) (Hertzian: the normal
+/// force's potential exactly, the tangential spring's at the current stiffness).
+pub fn contact_energy(law: &ContactLaw, overlap: f64, r_eff: f64, u_t: &Vec3) -> f64 {
+    if law.hertz {
+        let h = (overlap * r_eff).sqrt();
+        0.4 * law.kn * h * overlap * overlap + 0.5 * h * law.kt * u_t.norm_squared()
+    } else {
+        0.5 * law.kn * overlap * overlap + 0.5 * law.kt * u_t.norm_squared()
+    }
 }
 
 #[cfg(test)]
@@ -169,6 +191,7 @@ mod tests {
             v_rel: Vec3::new(v, 0.0, 0.0),
             spin_sum: Vec3::zeros(),
             m_eff,
+            r_eff: 0.25,
         };
         let fn_expected = law.kn * overlap;
         let mut u = Vec3::zeros();
@@ -209,6 +232,7 @@ mod tests {
             v_rel: Vec3::new(0.0, 0.01, 0.0),
             spin_sum: Vec3::zeros(),
             m_eff: 0.5,
+            r_eff: 0.25,
         };
         for _ in 0..100 {
             contact_force(&law, &moving, &mut u);
@@ -238,6 +262,7 @@ mod tests {
             v_rel: Vec3::zeros(),
             spin_sum: Vec3::zeros(),
             m_eff: 0.5,
+            r_eff: 0.25,
         };
         contact_force(&law, &k, &mut u);
         assert!(u.dot(&k.n).abs() < 1e-18);
@@ -259,9 +284,55 @@ mod tests {
             v_rel: spin_sum.cross(&n),
             spin_sum,
             m_eff: 0.5,
+            r_eff: 0.25,
         };
         let f = contact_force(&law, &k, &mut u);
         assert!(u.norm() < 1e-18);
         assert!(f.force.x.abs() < 1e-12 && f.force.y.abs() < 1e-12);
+    }
+    /// Hertzian head-on contact without damping, integrated by velocity Verlet on
+    /// m_eff δ̈ = −F_n(δ), F_n = K δ^{3/2} with K = k_n sqrt(R_eff): the contact time is Hertz's
+    /// t_c = 2.9432 δ_max/v = 2.9432 (25 m_eff²/(16 K² v))^{1/5}
+    /// and the rebound speed equals the impact speed. With 4000 steps per contact the
+    /// integrator's error is O((dt/t_c)²) ≈ 1e-7 in e and one step (2.5e-4 relative) in t_c;
+    /// the bounds are 1e-5 and 1e-3.
+    #[test]
+    fn hertz_collision_has_hertz_contact_time_and_no_loss() {
+        let law = ContactLaw {
+            hertz: true,
+            gamma_n: 0.0,
+            gamma_t: 0.0,
+            ..law()
+        };
+        let (m_eff, r_eff, v0) = (0.5, 0.25, 0.1);
+        let tc = 2.9432 * (25.0 * m_eff * m_eff / (16.0 * law.kn * law.kn * r_eff * v0)).powf(0.2);
+        let dt = tc / 4000.0;
+        let (mut d, mut v) = (0.0_f64, v0);
+        let force = |d: f64, v: f64| {
+            let mut u = Vec3::zeros();
+            let k = PairKinematics {
+                n: Vec3::z(),
+                overlap: d,
+                v_rel: Vec3::new(0.0, 0.0, -v),
+                spin_sum: Vec3::zeros(),
+                m_eff,
+                r_eff,
+            };
+            contact_force(&law, &k, &mut u).force.z
+        };
+        let mut a = 0.0;
+        let mut t = 0.0;
+        loop {
+            v += 0.5 * dt * a;
+            d += v * dt;
+            t += dt;
+            a = if d > 0.0 { -force(d, v) / m_eff } else { 0.0 };
+            v += 0.5 * dt * a;
+            if d <= 0.0 {
+                break;
+            }
+        }
+        assert!(((t - tc) / tc).abs() < 1e-3, "contact time {t} vs {tc}");
+        assert!(((-v / v0) - 1.0).abs() < 1e-5, "restitution {}", -v / v0);
     }
 }

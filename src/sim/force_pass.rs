@@ -726,7 +726,7 @@ impl Kernel {
     #[inline(always)]
     fn run(self, law: &ContactLaw, l: &mut Lanes, count: usize) {
         match self {
-            Self::Portable => law_lanes(law, l, count),
+            Self::Portable => law_lanes_either(law, l, count),
             // SAFETY: these variants are only constructed by `detect` after the CPU reported
             // the feature.
             #[cfg(target_arch = "x86_64")]
@@ -740,20 +740,30 @@ impl Kernel {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn law_lanes_avx2(law: &ContactLaw, l: &mut Lanes, count: usize) {
-    law_lanes(law, l, count)
+    law_lanes_either(law, l, count)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
 unsafe fn law_lanes_avx512(law: &ContactLaw, l: &mut Lanes, count: usize) {
-    law_lanes(law, l, count)
+    law_lanes_either(law, l, count)
+}
+
+/// [`law_lanes`] compiled once per law (the Hookean one without the Hertzian scale's work).
+#[inline(always)]
+fn law_lanes_either(law: &ContactLaw, l: &mut Lanes, count: usize) {
+    if law.hertz {
+        law_lanes::<true>(law, l, count)
+    } else {
+        law_lanes::<false>(law, l, count)
+    }
 }
 
 /// The contact law of `contact::contact_force` on all lanes of a block (lanes past the
 /// filled ones hold harmless stale data). Every `if` below is a select between values that
 /// are both computed, so the loop has no branches and vectorises.
 #[inline(always)]
-fn law_lanes(law: &ContactLaw, l: &mut Lanes, count: usize) {
+fn law_lanes<const HERTZ: bool>(law: &ContactLaw, l: &mut Lanes, count: usize) {
     let (kn, kt, gamma_n, gamma_t, mu, dt) =
         (law.kn, law.kt, law.gamma_n, law.gamma_t, law.mu, law.dt);
     let (clip, rescale, zero_capped) = (
@@ -772,7 +782,13 @@ fn law_lanes(law: &ContactLaw, l: &mut Lanes, count: usize) {
         let (vx, vy, vz) = (l.vx[q], l.vy[q], l.vz[q]);
         let m = l.m_eff[q];
         let vn = vx * nx + vy * ny + vz * nz;
-        let f_raw = kn * overlap - m * gamma_n * vn;
+        // Hertzian scale sqrt(δ R_eff), or 1 (the Hookean law: multiplying by 1 keeps its bits)
+        let h = if HERTZ {
+            (overlap * (l.ri[q] * l.rj[q] / (l.ri[q] + l.rj[q]))).sqrt()
+        } else {
+            1.0
+        };
+        let f_raw = h * (kn * overlap - m * gamma_n * vn);
         let fnm = if clip && f_raw < 0.0 { 0.0 } else { f_raw };
         let (sx, sy, sz) = (l.sx[q], l.sy[q], l.sz[q]);
         let (csx, csy, csz) = (sy * nz - sz * ny, sz * nx - sx * nz, sx * ny - sy * nx);
@@ -803,9 +819,9 @@ fn law_lanes(law: &ContactLaw, l: &mut Lanes, count: usize) {
 
         // tangential force, Coulomb cap
         let damp = m * gamma_t;
-        let ftx = -(ux * kt) - vtx * damp;
-        let fty = -(uy * kt) - vty * damp;
-        let ftz = -(uz * kt) - vtz * damp;
+        let ftx = (-(ux * kt) - vtx * damp) * h;
+        let fty = (-(uy * kt) - vty * damp) * h;
+        let ftz = (-(uz * kt) - vtz * damp) * h;
         let ft2 = ftx * ftx + fty * fty + ftz * ftz;
         let f_crit = mu * fnm.abs();
         let slide = ft2 > f_crit * f_crit;
@@ -817,11 +833,12 @@ fn law_lanes(law: &ContactLaw, l: &mut Lanes, count: usize) {
         } else {
             (ftx, fty, ftz)
         };
-        let reset = slide && kt > 0.0;
+        let reset = slide && kt > 0.0 && h > 0.0;
+        let inv_h = 1.0 / h;
         let (wx, wy, wz) = (
-            -(gx + vtx * damp) * inv_kt,
-            -(gy + vty * damp) * inv_kt,
-            -(gz + vtz * damp) * inv_kt,
+            -(gx * inv_h + vtx * damp) * inv_kt,
+            -(gy * inv_h + vty * damp) * inv_kt,
+            -(gz * inv_h + vtz * damp) * inv_kt,
         );
         // LAMMPS' set-up convention: no tangential force for a capped contact without history
         let none = zero_capped && slide && (ux * ux + uy * uy + uz * uz) == 0.0;
@@ -875,6 +892,7 @@ mod tests {
                 v_rel: sph.vel[i] - sph.vel[j],
                 spin_sum: sph.omega[i] * ri + sph.omega[j] * rj,
                 m_eff: pairs.m_eff[k],
+                r_eff: ri * rj / radsum,
             };
             let out = contact_force(law, &kin, &mut shear[k]);
             force[i] += out.force;
@@ -1080,7 +1098,8 @@ mod tests {
 
     /// The blocked pass gives the plain loop's bits: forces, torques, histories and the
     /// contact count, for the default law and for every switch of the law (clipping,
-    /// projection without rescaling, LAMMPS' set-up convention with dt = 0), on packings
+    /// projection without rescaling, LAMMPS' set-up convention with dt = 0, the Hertzian
+    /// form), on packings
     /// with several blocks and a partial last block.
     #[test]
     fn blocked_pass_is_bit_identical_to_the_plain_loop() {
@@ -1101,6 +1120,16 @@ mod tests {
                 ..base
             },
             ContactLaw { kt: 0.0, ..base },
+            ContactLaw {
+                hertz: true,
+                ..base
+            },
+            ContactLaw {
+                hertz: true,
+                clip_attractive: true,
+                history_rescale: false,
+                ..base
+            },
         ];
         for (s, law) in laws.iter().enumerate() {
             let pairs = compare(law, 40 + s as u64);
@@ -1134,7 +1163,7 @@ mod tests {
             a.uz[q] = rng.range(-0.1, 0.1);
         }
         let reference = a.clone();
-        law_lanes(&law, &mut a, BLOCK);
+        law_lanes_either(&law, &mut a, BLOCK);
         for kernel in kernels() {
             let mut b = reference.clone();
             kernel.run(&law, &mut b, BLOCK);

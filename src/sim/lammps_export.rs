@@ -48,6 +48,7 @@ pub const EXPORT_FIELDS: &[(&str, FieldExport)] = &[
     ("system.plate_roughness", FieldExport::DataFile),
     ("system.top_plate_mass", FieldExport::DataFile),
     ("system.top_plate_y_fixed", FieldExport::Deck),
+    ("contact.law", FieldExport::Deck),
     ("contact.kn", FieldExport::Deck),
     ("contact.kt", FieldExport::Deck),
     ("contact.gamma_n", FieldExport::Deck),
@@ -313,7 +314,11 @@ fn deck_setup(world: &World, opts: &ExportOptions) -> String {
     deck.push_str("group grains type 1\ngroup bottom type 2\ngroup top type 3\n");
     let _ = writeln!(
         deck,
-        "pair_style gran/hooke/history {:e} {:e} {:e} {:e} {:e} 1\npair_coeff * *",
+        "pair_style gran/{}/history {:e} {:e} {:e} {:e} {:e} 1\npair_coeff * *",
+        match c.contact.law {
+            crate::config::ContactModel::Hooke => "hooke",
+            crate::config::ContactModel::Hertz => "hertz",
+        },
         c.contact.kn,
         c.contact.kt(),
         c.contact.gamma_n,

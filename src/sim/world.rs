@@ -557,7 +557,8 @@ impl World {
             let d = self.bx.min_image(p.pos[i] - p.pos[j]).norm();
             let overlap = p.radius[i] + p.radius[j] - d;
             if overlap > 0.0 {
-                e += contact_energy(&self.law, overlap, &self.neighbors.shear[k]);
+                let r_eff = p.radius[i] * p.radius[j] / (p.radius[i] + p.radius[j]);
+                e += contact_energy(&self.law, overlap, r_eff, &self.neighbors.shear[k]);
             }
         }
         let kf = self.config.contact.back_face_stiffness();
