@@ -841,7 +841,8 @@ fn cmd_sweep(cmd: SweepCommand) -> Result<()> {
             let jobs = a
                 .jobs
                 .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-            let r = run_all(&dir, &study, jobs, true)?;
+            let runner = crate::sweep::Runner::Subprocess(binary.clone());
+            let r = run_all(&dir, &study, jobs, true, &runner)?;
             eprintln!(
                 "{} tasks: {} run now, {} already finished, {} failed; {:.1} s with {jobs} jobs",
                 r.tasks,

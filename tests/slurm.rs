@@ -6,7 +6,7 @@
 
 mod common;
 use common::physics_of;
-use fault_lab::sweep::{run_all, Study, StudyDir};
+use fault_lab::sweep::{run_all, Runner, Study, StudyDir};
 use std::path::Path;
 use std::process::Command;
 
@@ -121,7 +121,7 @@ fn a_slurm_array_runs_the_study() {
         root: root.join("local"),
     };
     local.plan(&study, Path::new(BIN)).unwrap();
-    let r = run_all(&local, &study, 2, false).unwrap();
+    let r = run_all(&local, &study, 2, false, &Runner::InProcess).unwrap();
     assert!(r.failures.is_empty(), "{:?}", r.failures);
     for t in study.tasks() {
         assert_eq!(

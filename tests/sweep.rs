@@ -8,7 +8,7 @@ use common::physics_of;
 use fault_lab::analysis::spectral_figures::SpectralFigures;
 use fault_lab::sweep::collect::collect;
 use fault_lab::sweep::task::TaskResult;
-use fault_lab::sweep::{run_all, Study, StudyDir};
+use fault_lab::sweep::{run_all, Runner, Study, StudyDir};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -55,7 +55,7 @@ fn a_tiny_study_runs_collects_and_resumes_after_kill() {
         root: root.join("reference"),
     };
     reference.plan(&study, Path::new(BIN)).unwrap();
-    let r = run_all(&reference, &study, 2, false).unwrap();
+    let r = run_all(&reference, &study, 2, false, &Runner::InProcess).unwrap();
     assert_eq!(
         (r.ran, r.skipped, r.failures.len()),
         (4, 0, 0),
@@ -105,12 +105,15 @@ fn a_tiny_study_runs_collects_and_resumes_after_kill() {
         "too few stick replicas in the whole study: {replicas}"
     );
     // a rerun finds everything done
-    let again = run_all(&reference, &study, 2, false).unwrap();
+    let again = run_all(&reference, &study, 2, false, &Runner::InProcess).unwrap();
     assert_eq!((again.ran, again.skipped), (0, 4));
 
-    // interrupted: kill -9 the CLI once the first task is in place, then run again
+    // interrupted: kill -9 the CLI and its task processes (its process group, as Ctrl-C
+    // reaches them) once the first task is in place, then run again
     let out = root.join("killed");
+    use std::os::unix::process::CommandExt;
     let mut child = Command::new(BIN)
+        .process_group(0)
         .args(["sweep", "run"])
         .arg(&study_file)
         .arg("--out")
@@ -126,7 +129,9 @@ fn a_tiny_study_runs_collects_and_resumes_after_kill() {
         assert!(child.try_wait().unwrap().is_none(), "the run ended early");
         std::thread::sleep(std::time::Duration::from_millis(2));
     }
-    child.kill().unwrap();
+    let _ = Command::new("kill")
+        .args(["-KILL", "--", &format!("-{}", child.id())])
+        .status();
     let _ = child.wait();
     let first = std::fs::read(dir.result_file(&tasks[0])).unwrap();
     let finished_before: Vec<bool> = tasks.iter().map(|t| dir.is_done(t)).collect();
