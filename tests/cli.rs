@@ -1,0 +1,264 @@
+//! The command line as a user meets it: bad input gives a clear error naming what is wrong,
+//! a non-zero exit and no output; `run`'s outputs agree with each other (every slip in
+//! `slips.csv` is a move of `x_top` in `plate.csv`, `summary.json` counts the same slips) and
+//! its final state continues bit-identically.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+const BIN: &str = env!("CARGO_BIN_EXE_fault-lab");
+
+fn temp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("fault-lab-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[test]
+fn bad_input_is_refused_with_its_reason_and_writes_nothing() {
+    let root = temp("bad");
+    std::fs::create_dir_all(&root).unwrap();
+    let out = root.join("out");
+    let o = out.to_str().unwrap();
+    let cases: &[(&[&str], &str)] = &[
+        (&["run", "--duration", "0", "--out", o], "--duration"),
+        (&["run", "--duration", "NaN", "--out", o], "--duration"),
+        (&["run", "--duration", "-1", "--out", o], "-1"),
+        (
+            &["run", "--duration", "1", "--threads", "0", "--out", o],
+            "--threads",
+        ),
+        (
+            &["run", "--duration", "1", "--sample-every", "0", "--out", o],
+            "--sample-every",
+        ),
+        (&["spectrum", "--times", "230,210", "--out", o], "ascending"),
+        (
+            &["spectrum", "--every", "-5", "--until", "300", "--out", o],
+            "-5",
+        ),
+        (
+            &[
+                "run",
+                "--duration",
+                "1",
+                "--set",
+                "contact.bogus=1",
+                "--out",
+                o,
+            ],
+            "contact.bogus",
+        ),
+        (
+            &[
+                "run",
+                "--duration",
+                "1",
+                "--set",
+                "contact.mu=-1",
+                "--out",
+                o,
+            ],
+            "contact.mu",
+        ),
+        (
+            &[
+                "run",
+                "--duration",
+                "1",
+                "--set",
+                "system.lx=30",
+                "--out",
+                o,
+            ],
+            "geometry",
+        ),
+        (
+            &[
+                "run",
+                "--state",
+                "/nonexistent.flstate",
+                "--duration",
+                "1",
+                "--out",
+                o,
+            ],
+            "cannot load state",
+        ),
+        (
+            &[
+                "run",
+                "--config",
+                "/nonexistent.toml",
+                "--duration",
+                "1",
+                "--out",
+                o,
+            ],
+            "cannot read config",
+        ),
+        (
+            &["run", "--preset", "nope", "--duration", "1", "--out", o],
+            "no preset",
+        ),
+        (
+            &[
+                "run",
+                "--duration",
+                "1",
+                "--perturb-amplitude",
+                "0.5",
+                "--out",
+                o,
+            ],
+            "amplitude",
+        ),
+        (
+            &["analyze", "window", "--duration", "0", "--out", o],
+            "--duration",
+        ),
+        (
+            &["prepare", "--out", o, "--set", "system.n_grains=0"],
+            "system.n_grains",
+        ),
+        (&["export-lammps", "--out", o], "contact.history_rescale"),
+        (
+            &[
+                "export-lammps",
+                "--set",
+                "contact.clip_attractive=true",
+                "--out",
+                o,
+            ],
+            "contact.clip_attractive",
+        ),
+        (&["scan", "--omegas", "0", "--out", o], "--omegas"),
+    ];
+    for (args, needle) in cases {
+        let r = Command::new(BIN).args(*args).output().unwrap();
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert!(!r.status.success(), "{args:?} was accepted");
+        assert!(
+            err.contains(needle),
+            "{args:?}: error does not name {needle:?}: {err}"
+        );
+        assert!(!out.exists(), "{args:?} wrote {}", out.display());
+    }
+    // an unreadable state file is refused the same way
+    let junk = root.join("junk.flstate");
+    std::fs::write(&junk, b"not a state").unwrap();
+    let r = Command::new(BIN)
+        .args(["run", "--duration", "1", "--out", o, "--state"])
+        .arg(&junk)
+        .output()
+        .unwrap();
+    assert!(
+        !r.status.success() && String::from_utf8_lossy(&r.stderr).contains("cannot load state")
+    );
+    assert!(!out.exists());
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// Rows of a CSV as (header index lookup, rows of fields).
+fn csv(path: &std::path::Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    let rows = lines
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect();
+    (header, rows)
+}
+
+#[test]
+fn run_outputs_agree_and_the_final_state_continues_bit_identically() {
+    // the light plate slips often: 100 time units hold several slips
+    let out = temp("run");
+    let ok = Command::new(BIN)
+        .args([
+            "run",
+            "--preset",
+            "light-plate",
+            "--duration",
+            "100",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(ok.status.success());
+    let (ph, plate) = csv(&out.join("plate.csv"));
+    let col = |name: &str| ph.iter().position(|h| h == name).unwrap();
+    let (t_i, x_i, v_i) = (col("t"), col("x_top"), col("v_top_x"));
+    let at = |t: f64| {
+        plate
+            .iter()
+            .find(|r| (r[t_i].parse::<f64>().unwrap() - t).abs() < 1e-6)
+            .unwrap_or_else(|| panic!("no plate sample at t = {t}"))
+    };
+    let (_, slips) = csv(&out.join("slips.csv"));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert!(slips.len() >= 3, "too few slips to check: {}", slips.len());
+    assert_eq!(
+        summary["slip_count"].as_u64().unwrap() as usize,
+        slips.len()
+    );
+    let v = 0.01; // the preset's drive velocity V
+    for (k, s) in slips.iter().enumerate() {
+        let (t0, t1, dx): (f64, f64, f64) = (
+            s[0].parse().unwrap(),
+            s[1].parse().unwrap(),
+            s[3].parse().unwrap(),
+        );
+        let (a, b) = (at(t0), at(t1));
+        let moved = b[x_i].parse::<f64>().unwrap() - a[x_i].parse::<f64>().unwrap();
+        // both files print the same samples (x to 1e-8, Δx to 1e-6)
+        assert!(
+            (moved - dx).abs() < 2e-6,
+            "slip {k}: Δx {dx} against plate.csv {moved}"
+        );
+        // the detector's thresholds on the plate's velocity: above 2V at the start (the first
+        // sample of the run may open a slip already under way), below V at the end
+        let (va, vb): (f64, f64) = (a[v_i].parse().unwrap(), b[v_i].parse().unwrap());
+        assert!(va > 2.0 * v || t0 == 200.0, "slip {k} starts at v = {va}");
+        assert!(vb < v, "slip {k} ends at v = {vb}");
+        let from_summary = summary["slips"][k]["dx"].as_f64().unwrap();
+        assert!((from_summary - dx).abs() < 1e-6);
+    }
+    // 100 time units in one run equal 60 and then 40 from the saved final state
+    let first = temp("first");
+    let second = temp("second");
+    for (args, dir) in [
+        (
+            vec!["run", "--preset", "light-plate", "--duration", "60"],
+            &first,
+        ),
+        (vec!["run", "--duration", "40"], &second),
+    ] {
+        let mut c = Command::new(BIN);
+        c.args(&args).arg("--out").arg(dir);
+        if dir == &second {
+            c.arg("--state").arg(first.join("final_state.flstate"));
+        }
+        assert!(c.output().unwrap().status.success());
+    }
+    let (_, continued) = csv(&second.join("plate.csv"));
+    assert_eq!(
+        continued.last(),
+        plate.last(),
+        "continuation is not bit-identical"
+    );
+    assert_eq!(
+        std::fs::read(second.join("final_state.flstate")).unwrap(),
+        std::fs::read(out.join("final_state.flstate")).unwrap()
+    );
+    for d in [&out, &first, &second] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
