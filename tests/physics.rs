@@ -134,6 +134,7 @@ fn momentum_is_conserved_for_free_grains() {
     };
     let scale: f64 = (0..w.n_grains).map(|i| w.particles.vel[i].norm()).sum();
     let p0 = mom(&w);
+    let e0 = w.grain_kinetic_energy() + w.grain_rotational_energy();
     let mut contact_steps = 0;
     for _ in 0..3000 {
         w.step();
@@ -152,7 +153,12 @@ fn momentum_is_conserved_for_free_grains() {
         "Δp = {:e}",
         (p1 - p0).norm()
     );
-    // and it dissipated energy (damped contacts)
+    // and it dissipated energy: each collision keeps e² = 0.067 of the energy of the normal
+    // relative motion, and the gas had several collisions per grain, so most of its kinetic
+    // energy is gone (measured: E1/E0 = 0.316 over these 3 time units); half is a bound with room
+    let e1 = w.grain_kinetic_energy() + w.grain_rotational_energy();
+    eprintln!("kinetic energy {e0:.4} → {e1:.4} ({:.3})", e1 / e0);
+    assert!(e1 < 0.5 * e0, "no dissipation: {e0} → {e1}");
 }
 
 /// A conservative fault (γ_n = γ_t = 0, μ = 0, V = 0, with the pressure and the spring on):
