@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Speed against LAMMPS, back to back in one sitting on this machine: the anchor's bench.sh
+# Speed against LAMMPS, back to back in one run on this machine: the anchor's bench.sh
 # (STEPS production steps of the same system, 1 rank and 2 ranks) and `fault-lab bench` with 1
 # and 2 threads, in ROUNDS interleaved rounds (this VM's speed wanders by ±30 % from minute to
 # minute, so each round compares programs measured seconds apart). Prints each round, then the
