@@ -260,10 +260,7 @@ impl StartArgs {
             match (&self.state, &self.preset) {
                 (Some(p), _) => state_io::load(p)
                     .with_context(|| format!("cannot load state {}", p.display()))?,
-                (None, Some(name)) => crate::shipped::preset(name)
-                    .map_err(anyhow::Error::msg)?
-                    .world()
-                    .with_context(|| format!("the shipped state of preset {name} is unusable"))?,
+                (None, Some(name)) => preset_world(name)?,
                 (None, None) => crate::shipped::default_world()
                     .context("the shipped default state is unusable")?,
             };
@@ -430,6 +427,14 @@ pub struct ReproduceArgs {
     pub preset: String,
 }
 
+/// The shipped prepared world of a named preset.
+fn preset_world(name: &str) -> Result<World> {
+    crate::shipped::preset(name)
+        .map_err(anyhow::Error::msg)?
+        .world()
+        .with_context(|| format!("the shipped state of preset {name} is unusable"))
+}
+
 /// Run `f` on a rayon pool with `threads` threads (all cores when `None`).
 pub fn with_threads<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Send) -> Result<T> {
     let mut b = rayon::ThreadPoolBuilder::new();
@@ -495,10 +500,7 @@ pub fn main() -> Result<()> {
         }
         Command::Scan(a) => cmd_scan(a),
         Command::Reproduce(a) => {
-            let preset = crate::shipped::preset(&a.preset).map_err(anyhow::Error::msg)?;
-            let start = preset.world().with_context(|| {
-                format!("the shipped state of preset {} is unusable", preset.name)
-            })?;
+            let start = preset_world(&a.preset)?;
             let report = crate::reproduce::reproduce(&a.out, a.quick, &start)?;
             println!("{}", std::fs::read_to_string(&report)?);
             eprintln!("report: {}", report.display());

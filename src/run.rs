@@ -44,6 +44,18 @@ pub struct PlateSample {
 }
 
 impl PlateSample {
+    /// Sample a world, refusing a diverged one (non-finite plate position or grain energy).
+    pub fn checked(w: &World) -> Result<Self> {
+        let s = Self::of(w);
+        if !s.x_top.is_finite() || !s.kinetic_energy.is_finite() {
+            anyhow::bail!(
+                "the simulation diverged at t = {} (non-finite plate state)",
+                s.t
+            );
+        }
+        Ok(s)
+    }
+
     /// Sample a world.
     pub fn of(w: &World) -> Self {
         let t = w.time();
@@ -210,13 +222,7 @@ pub fn run(world: &mut World, opts: &RunOptions) -> Result<Summary> {
         let k = chunk.min(total_steps - done);
         world.step_n(k);
         done += k;
-        let s = PlateSample::of(world);
-        if !s.x_top.is_finite() || !s.kinetic_energy.is_finite() {
-            anyhow::bail!(
-                "the simulation diverged at t = {} (non-finite plate state)",
-                s.t
-            );
-        }
+        let s = PlateSample::checked(world)?;
         writeln!(plate, "{}", s.csv_row())?;
         stats.push(&s);
         bar.set_position(done);

@@ -161,12 +161,12 @@ pub fn export(world: &World, dir: &Path, opts: &ExportOptions) -> Result<()> {
     check_exportable(world, opts)?;
     std::fs::create_dir_all(dir)?;
     std::fs::write(dir.join("fault.data"), data_file(world))?;
-    let setup = deck_setup(world, opts);
+    let setup = deck_setup(world);
     let mut main = setup.clone();
     main.push_str("variable steps index 5000\nrun ${steps}\n");
     std::fs::write(dir.join("in.fault-lab"), main)?;
     if opts.replica {
-        std::fs::write(dir.join("in.replica"), setup + &replica_tail(world))?;
+        std::fs::write(dir.join("in.replica"), setup + &replica_tail())?;
     }
     Ok(())
 }
@@ -275,7 +275,7 @@ fn load_formula(world: &World) -> String {
 }
 
 /// The deck up to (not including) its `run`: model, state, loads, outputs.
-fn deck_setup(world: &World, opts: &ExportOptions) -> String {
+fn deck_setup(world: &World) -> String {
     let c = &world.config;
     let dt = world.dt();
     let t = world.time();
@@ -305,7 +305,6 @@ fn deck_setup(world: &World, opts: &ExportOptions) -> String {
              # length when rotated into the tangent plane); gran/hooke/history only projects it.\n",
         );
     }
-    let _ = opts;
     deck.push_str("# Run: lmp -in in.fault-lab -var steps N (plate signals in plate_lammps.csv)\n");
     deck.push_str("variable every index 100\n\n");
     deck.push_str("units lj\natom_style sphere\natom_modify map array\nboundary p p f\nprocessors * * 1\nnewton off\ncomm_modify vel yes\n");
@@ -380,7 +379,7 @@ fn deck_setup(world: &World, opts: &ExportOptions) -> String {
 /// The replica protocol after the set-up: run `steps`, stop the tether where it is (V = 0,
 /// spring and load kept, as `analysis::spectrum::replica_spectrum`), then record the grains'
 /// velocities and C(τ) = Σ v_i(0)·v_i(τ) / Σ v_i(0)² every `every` steps for `wsteps`.
-fn replica_tail(world: &World) -> String {
+fn replica_tail() -> String {
     let (steps, every, wsteps) = REPLICA_DEFAULTS;
     let mut s = String::new();
     s.push_str(
@@ -403,7 +402,6 @@ fn replica_tail(world: &World) -> String {
     s.push_str("fix corr all print ${vevery} \"$(v_t0:%.6f),$(v_tau:%.6f),$(v_c:%.12e)\" file replica_correlation.csv screen no title \"t,tau,c\"\n");
     s.push_str("dump vel grains custom ${vevery} replica_velocities.dump id vx vy vz\ndump_modify vel sort id format float %.12e\n");
     s.push_str("run ${wsteps}\n");
-    let _ = world;
     s
 }
 

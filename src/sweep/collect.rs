@@ -135,11 +135,17 @@ pub fn collect(dir: &StudyDir, study: &Study) -> Result<Collected> {
             }
         }
     }
+    // each task's figures by column, computed once (keyed by task index)
+    let by_task: BTreeMap<usize, BTreeMap<String, f64>> = res
+        .iter()
+        .map(|r| (r.task.index, figures_of(r).into_iter().collect()))
+        .collect();
     let value = |r: &TaskResult, c: &str| {
-        figures_of(r)
-            .into_iter()
-            .find(|(k, _)| k == c)
-            .map_or(f64::NAN, |(_, v)| v)
+        by_task
+            .get(&r.task.index)
+            .and_then(|f| f.get(c))
+            .copied()
+            .unwrap_or(f64::NAN)
     };
     let point_value = |pi: usize, k: &str| -> String {
         points[pi]

@@ -10,7 +10,7 @@
 //! (every 0.1).
 
 use super::{ReplicaVariant, Study, StudyDir, TaskSpec};
-use crate::analysis::rattlers::{contact_counts, RattlerRule};
+use crate::analysis::rattlers::{RattlerClassifier, RattlerRule};
 use crate::analysis::slips::Slip;
 use crate::analysis::spectral_figures::{
     median, remove_mean_profile, replica_figures, spectral_figures, velocity_psd, ReplicaFigures,
@@ -297,6 +297,11 @@ struct Recorded {
     mean_lz: f64,
 }
 
+/// The backbone (not rattlers) of a classified window.
+fn backbone_of(classes: &RattlerClassifier) -> Vec<bool> {
+    classes.rattlers().iter().map(|&r| !r).collect()
+}
+
 /// Samples between two contact counts for the backbone rule (every 0.5 time units at the
 /// default sampling).
 fn count_every(sample_dt: f64) -> usize {
@@ -319,9 +324,7 @@ fn record_replica(
     }
     let every = (p.record_dt / r.dt()).round() as u64;
     let n = (p.window / p.record_dt).round() as usize;
-    let rule = RattlerRule::default();
-    let mut loose = vec![0u32; r.n_grains];
-    let mut counts = 0u32;
+    let mut classes = RattlerClassifier::new(r.n_grains, RattlerRule::default());
     let ce = count_every(p.record_dt);
     let mut frames = Vec::with_capacity(n + 1);
     let z0 = r.particles.pos[..r.n_grains].iter().map(|x| x.z).collect();
@@ -333,10 +336,7 @@ fn record_replica(
         frames.push(grain_velocities(&r));
         lz += r.lz();
         if k % ce == 0 {
-            for (l, c) in loose.iter_mut().zip(contact_counts(&r, rule.min_overlap)) {
-                *l += u32::from(c < rule.min_contacts);
-            }
-            counts += 1;
+            classes.push(&r);
         }
     }
     if !r.top.pos.z.is_finite()
@@ -346,11 +346,10 @@ fn record_replica(
     {
         bail!("a replica diverged at t = {}", r.time());
     }
-    let lim = rule.max_loose_fraction * counts as f64;
     Ok(Recorded {
         frames,
         z0,
-        backbone: loose.iter().map(|&l| (l as f64) <= lim).collect(),
+        backbone: backbone_of(&classes),
         mean_lz: lz / (n + 1) as f64,
     })
 }
@@ -374,7 +373,6 @@ fn measure(world: &mut World, p: &super::Protocol) -> Result<Measured> {
     let sample_steps = (p.record_dt / dt).round() as u64;
     let plate_every = ((0.1 / p.record_dt).round() as usize).max(1);
     let total = (p.run_time / p.record_dt).round() as usize;
-    let t0 = world.time();
     let mut times = p.replica_times().into_iter().peekable();
     let mut stats = PlateStats::new(world);
     let mut plate_csv = format!("{PLATE_CSV_HEADER}\n");
@@ -386,12 +384,11 @@ fn measure(world: &mut World, p: &super::Protocol) -> Result<Measured> {
     let mut spectra_csv = String::from("t,omega,c_hat\n");
     let mut skipped = 0;
     let window_len = (p.grain_window / p.record_dt).round() as usize;
-    // an open grain window: its start, its frames, loose counts per grain, counts taken
-    type OpenWindow = (f64, Vec<Vec<Vec3>>, Vec<u32>, u32);
+    // an open grain window: its start, its frames, its backbone rule's counts
+    type OpenWindow = (f64, Vec<Vec<Vec3>>, RattlerClassifier);
     let mut window: Option<OpenWindow> = None;
     let mut done_windows: Vec<(f64, Recorded)> = Vec::new();
     let ce = count_every(p.record_dt);
-    let rule = RattlerRule::default();
     let mut lz_sum = 0.0;
     let mut lz_n = 0usize;
     for k in 0..=total {
@@ -400,33 +397,23 @@ fn measure(world: &mut World, p: &super::Protocol) -> Result<Measured> {
         }
         let t_rel = k as f64 * p.record_dt;
         if k > 0 && k % plate_every == 0 {
-            let s = PlateSample::of(world);
-            if !s.x_top.is_finite() || !s.kinetic_energy.is_finite() {
-                bail!("the simulation diverged at t = {}", s.t);
-            }
+            let s = PlateSample::checked(world)?;
             plate_csv.push_str(&s.csv_row());
             plate_csv.push('\n');
             stats.push(&s);
             lz_sum += s.lz;
             lz_n += 1;
         }
-        if let Some((tw, frames, loose, counts)) = window.as_mut() {
+        if let Some((tw, frames, classes)) = window.as_mut() {
             frames.push(grain_velocities(world));
             if frames.len() % ce == 1 {
-                for (l, c) in loose
-                    .iter_mut()
-                    .zip(contact_counts(world, rule.min_overlap))
-                {
-                    *l += u32::from(c < rule.min_contacts);
-                }
-                *counts += 1;
+                classes.push(world);
             }
             if frames.len() > window_len {
-                let lim = rule.max_loose_fraction * *counts as f64;
                 let rec = Recorded {
                     frames: std::mem::take(frames),
                     z0: Vec::new(),
-                    backbone: loose.iter().map(|&l| (l as f64) <= lim).collect(),
+                    backbone: backbone_of(classes),
                     mean_lz: 0.0,
                 };
                 done_windows.push((*tw, rec));
@@ -442,14 +429,9 @@ fn measure(world: &mut World, p: &super::Protocol) -> Result<Measured> {
             }
             replicas_at(world, p, t_abs, &mut rows, &mut spectra_csv)?;
             if window_len > 0 && window.is_none() {
-                let mut loose = vec![0u32; world.n_grains];
-                for (l, c) in loose
-                    .iter_mut()
-                    .zip(contact_counts(world, rule.min_overlap))
-                {
-                    *l += u32::from(c < rule.min_contacts);
-                }
-                window = Some((t_abs, vec![grain_velocities(world)], loose, 1));
+                let mut classes = RattlerClassifier::new(world.n_grains, RattlerRule::default());
+                classes.push(world);
+                window = Some((t_abs, vec![grain_velocities(world)], classes));
             }
         }
     }
@@ -481,7 +463,6 @@ fn measure(world: &mut World, p: &super::Protocol) -> Result<Measured> {
     } else {
         world.lz()
     };
-    let _ = t0;
     Ok(Measured {
         n_grains: world.n_grains,
         duration: p.run_time,
