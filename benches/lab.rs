@@ -2,7 +2,9 @@
 //! WebSocket clients connected, and with the Rerun recording off and on, measured back to
 //! back in one process. Run with `cargo bench --bench lab` (about a minute).
 //!
-//! Prints particle-steps per second for each case and the ratios to the quiet case.
+//! Prints particle-steps per second for each case and the ratios to the quiet case, then the
+//! resident memory of a `fault-lab serve --running` process with 50 WebSocket clients (25
+//! reading, 25 stalled: connected, never reading).
 
 use fault_lab::worker::{self, Command, Reply, WorkerOptions};
 use futures_util::StreamExt;
@@ -87,5 +89,66 @@ fn main() {
         println!("ratio_20_clients={:.3}", crowd / quiet);
         println!("ratio_recording={:.3}", rec / quiet);
         println!("ratio_20_clients_recording={:.3}", both / quiet);
+        rss_under_clients(50).await;
     });
+}
+
+/// Resident memory [MB] now and at its peak of process `pid`.
+fn rss_mb(pid: u32) -> (f64, f64) {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    let kb = |key: &str| -> f64 {
+        s.lines()
+            .find(|l| l.starts_with(key))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(f64::NAN)
+    };
+    (kb("VmRSS:") / 1024.0, kb("VmHWM:") / 1024.0)
+}
+
+async fn rss_under_clients(clients: usize) {
+    use std::io::BufRead;
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_fault-lab"))
+        .args(["serve", "--port", "0", "--threads", "1", "--running"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("fault-lab serve");
+    let mut out = std::io::BufReader::new(child.stdout.take().unwrap());
+    let mut line = String::new();
+    out.read_line(&mut line).unwrap();
+    std::thread::spawn(move || std::io::copy(&mut out, &mut std::io::sink()));
+    let addr = line
+        .split_whitespace()
+        .find_map(|w| w.strip_prefix("http://"))
+        .unwrap()
+        .trim_end_matches('/')
+        .to_string();
+    let (idle, _) = rss_mb(child.id());
+    let mut held = Vec::new();
+    for k in 0..clients {
+        let (ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/api/ws"))
+            .await
+            .unwrap();
+        if k % 2 == 0 {
+            held.push(tokio::spawn(async move {
+                let mut ws = ws;
+                while let Some(Ok(_)) = ws.next().await {}
+            }));
+        } else {
+            // stalled: kept open, never read
+            held.push(tokio::spawn(async move {
+                let _ws = ws;
+                tokio::time::sleep(Duration::from_secs(3600)).await;
+            }));
+        }
+    }
+    tokio::time::sleep(Duration::from_secs(15)).await;
+    let (now, peak) = rss_mb(child.id());
+    println!("rss_{clients}_clients: idle {idle:.0} MB, after 15 s {now:.0} MB, peak {peak:.0} MB");
+    for h in held {
+        h.abort();
+    }
+    let _ = child.kill();
+    let _ = child.wait();
 }

@@ -196,6 +196,14 @@ pub struct ServeArgs {
     /// Directory of the UI files (default: the source tree's `static/`).
     #[arg(long)]
     pub static_dir: Option<PathBuf>,
+    /// Token the API requires (at least 16 letters, digits or '-'). Off loopback one is
+    /// generated when none is given; the printed address carries it to the browser.
+    #[arg(long)]
+    pub token: Option<String>,
+    /// A further host name the lab answers to (repeatable), e.g. the machine's name on a
+    /// classroom network; the loopback names and --host are always accepted.
+    #[arg(long = "allow-host")]
+    pub allow_hosts: Vec<String>,
 }
 
 #[derive(Debug, Args)]
@@ -545,6 +553,8 @@ fn cmd_serve(a: ServeArgs) -> Result<()> {
             host: a.host.unwrap_or_else(|| "127.0.0.1".into()),
             port: a.port,
             static_dir,
+            token: a.token,
+            allow_hosts: a.allow_hosts,
         },
     ))
 }

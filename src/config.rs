@@ -219,6 +219,10 @@ pub struct SlipConfig {
     pub end_factor: f64,
     /// The plate counts as stuck when |v_x| < stick_factor·V (default 0.1).
     pub stick_factor: f64,
+    /// A slip that starts again within this time of its end is one slip [time] (default
+    /// 0.5: five plate samples). A light plate's velocity noise crosses V and 2V within one
+    /// or two samples; stick phases last tens to hundreds of time units. 0: SPEC's bare rule.
+    pub merge_gap: f64,
 }
 
 /// Preparation protocol (as the reference LAMMPS deck).
@@ -334,6 +338,7 @@ impl Default for SlipConfig {
             start_factor: 2.0,
             end_factor: 1.0,
             stick_factor: 0.1,
+            merge_gap: 0.5,
         }
     }
 }
@@ -588,6 +593,7 @@ impl Config {
         in_range_open("slips.start_factor", sl.start_factor, 0.0, 1e6)?;
         in_range_open("slips.end_factor", sl.end_factor, 0.0, 1e6)?;
         in_range_open("slips.stick_factor", sl.stick_factor, 0.0, 1e6)?;
+        in_range("slips.merge_gap", sl.merge_gap, 0.0, 1000.0)?;
         if sl.end_factor > sl.start_factor {
             return Err(ConfigError::new(
                 "slips.end_factor",

@@ -13,7 +13,7 @@
 use crate::analysis::angles::{angle_stats, AngleStats};
 use crate::analysis::rattlers::{class_stats, ClassStats, RattlerClassifier, RattlerRule};
 use crate::analysis::slips::{Slip, SlipDetector, SlipEvent, SlipThresholds};
-use crate::analysis::spectrum::{replica_spectrum, Spectrum, SpectrumOptions};
+use crate::analysis::spectrum::{replica_spectrum_unless, Spectrum, SpectrumOptions};
 use crate::config::{Config, PerturbationForm, MAX_PERTURBATION_AMPLITUDE};
 use crate::record::Recorder;
 use crate::run::PlateSample;
@@ -31,12 +31,34 @@ pub const MAX_FPS: f64 = 30.0;
 pub const MAX_HISTORY: usize = 2_000_000;
 /// Samples per rattler-classification window (5 time units).
 pub const CLASS_WINDOW: u32 = 50;
+/// Completed slips listed in the state (the latest; all of them are events and recorded).
+pub const STATE_SLIPS: usize = 50;
+/// Largest preparation the lab runs, in grain-steps (grains × steps of the three stages):
+/// the default preparation of 1 100 grains is 1.1 × 10⁸ (about 15 s on one core).
+pub const MAX_PREPARATION_GRAIN_STEPS: f64 = 2e9;
+/// Spectra computed at once.
+pub const MAX_SPECTRA_RUNNING: usize = 2;
 
-/// An error answered to a command: HTTP-like status and a message naming the field.
+/// Why a command was refused or failed (the server maps each kind to its HTTP status).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ErrorKind {
+    /// The request itself is wrong (a value out of range, a state file refused).
+    BadInput,
+    /// The request is fine but conflicts with what is going on (two spectra running, nothing
+    /// to cancel, a preparation already running).
+    Conflict,
+    /// Handling the command failed inside the program; the worker goes on.
+    Internal,
+    /// The worker is gone.
+    Stopped,
+}
+
+/// An error answered to a command: its kind and a message naming the field.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct CommandError {
-    /// 400 bad input, 409 conflict, 500 internal.
-    pub status: u16,
+    /// What sort of error.
+    pub kind: ErrorKind,
     /// What is wrong.
     pub error: String,
 }
@@ -45,13 +67,25 @@ impl CommandError {
     /// A bad-input error.
     pub fn bad(msg: impl Into<String>) -> Self {
         Self {
-            status: 400,
+            kind: ErrorKind::BadInput,
             error: msg.into(),
         }
     }
     fn conflict(msg: impl Into<String>) -> Self {
         Self {
-            status: 409,
+            kind: ErrorKind::Conflict,
+            error: msg.into(),
+        }
+    }
+    fn internal(msg: impl Into<String>) -> Self {
+        Self {
+            kind: ErrorKind::Internal,
+            error: msg.into(),
+        }
+    }
+    fn stopped(msg: impl Into<String>) -> Self {
+        Self {
+            kind: ErrorKind::Stopped,
             error: msg.into(),
         }
     }
@@ -93,8 +127,11 @@ pub enum Command {
     Start,
     /// Pause.
     Pause,
-    /// Back to the start state (optionally re-prepared or reconfigured).
+    /// Back to the start state (optionally reconfigured), or a new preparation started beside
+    /// the running simulation (with a seed).
     Reset(Box<ResetRequest>),
+    /// Stop the preparation in progress (the current world stays).
+    CancelPreparation,
     /// Switch the perturbation on or change it.
     Perturb(PerturbRequest),
     /// Switch the perturbation off.
@@ -105,6 +142,8 @@ pub enum Command {
     Restore(Vec<u8>),
     /// Compute a replica spectrum at the current time.
     Spectrum(SpectrumOptions),
+    /// Stop the spectra in progress.
+    CancelSpectra,
     /// Latest spectrum.
     LatestSpectrum,
     /// Plate history since sample index.
@@ -117,8 +156,10 @@ pub enum Command {
     FlushRecording,
     /// Stop the worker (finalises the recording).
     Shutdown,
-    /// A replica finished (internal).
-    SpectrumDone(u64, Result<Box<Spectrum>, String>),
+    /// A replica finished (`Ok(None)`: cancelled) (internal).
+    SpectrumDone(u64, Result<Option<Box<Spectrum>>, String>),
+    /// A preparation finished (`Ok(None)`: cancelled) (internal).
+    Prepared(Result<Option<Box<World>>, String>),
 }
 
 /// Replies.
@@ -126,6 +167,8 @@ pub enum Command {
 pub enum Reply {
     /// The state.
     State(Box<StateInfo>),
+    /// A preparation was started; the state shows its progress.
+    Preparing(Box<StateInfo>),
     /// Snapshot bytes.
     Snapshot(Vec<u8>),
     /// A spectrum job was accepted.
@@ -208,10 +251,12 @@ pub struct StateInfo {
     pub last_slip: Option<Slip>,
     /// Start of the slip in progress.
     pub slip_in_progress_since: Option<f64>,
-    /// Completed slips since the start.
+    /// Completed slips since the start (or the last reset/restore).
     pub slip_count: usize,
-    /// All completed slips since the start (or the last reset/restore).
+    /// The latest completed slips, at most [`STATE_SLIPS`], oldest first.
     pub slips: Vec<Slip>,
+    /// The preparation running beside the simulation, if any.
+    pub preparation: Option<PreparationInfo>,
     /// Recording path, if recording.
     pub recording: Option<String>,
     /// Speed limit [time units per second], if any.
@@ -224,6 +269,24 @@ pub struct StateInfo {
     pub config: ConfigSummary,
     /// Backbone/rattler statistics of the last window.
     pub classes: Option<ClassStats>,
+}
+
+/// A preparation in progress (`POST /api/reset {"seed": …}`).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct PreparationInfo {
+    /// Seed being prepared.
+    pub seed: u64,
+    /// Steps done of all three stages.
+    pub steps_done: u64,
+    /// Steps of all three stages.
+    pub steps_total: u64,
+}
+
+struct Preparation {
+    seed: u64,
+    steps_total: u64,
+    steps_done: Arc<std::sync::atomic::AtomicU64>,
+    cancel: Arc<std::sync::atomic::AtomicBool>,
 }
 
 /// The configuration fields a user looks at first.
@@ -340,14 +403,9 @@ impl WorkerHandle {
                 reply: Some(tx),
             })
             .await
-            .map_err(|_| CommandError {
-                status: 503,
-                error: "the simulation worker has stopped".into(),
-            })?;
-        rx.await.map_err(|_| CommandError {
-            status: 503,
-            error: "the simulation worker stopped before answering".into(),
-        })?
+            .map_err(|_| CommandError::stopped("the simulation worker has stopped"))?;
+        rx.await
+            .map_err(|_| CommandError::stopped("the simulation worker stopped before answering"))?
     }
 }
 
@@ -371,6 +429,7 @@ pub fn spawn(
     let (ev_tx, _) = broadcast::channel(256);
     let mut state = Worker::new(world, opts.recorder, cmd_tx.clone(), ev_tx.clone());
     state.running = opts.start_running;
+    state.threads = opts.threads;
     let first = Arc::new(state.frame(Vec::new()));
     let (frame_tx, frame_rx) = watch::channel(first);
     let threads = opts.threads;
@@ -419,8 +478,10 @@ struct Worker {
     sim_rate: f64,
     spectrum_id: u64,
     spectrum_done_id: u64,
-    spectra_running: usize,
+    spectra_running: Vec<(u64, Arc<std::sync::atomic::AtomicBool>)>,
     latest_spectrum: Option<Arc<Spectrum>>,
+    preparation: Option<Preparation>,
+    threads: Option<usize>,
     shutdown: bool,
 }
 
@@ -455,8 +516,10 @@ impl Worker {
             sim_rate: 0.0,
             spectrum_id: 0,
             spectrum_done_id: 0,
-            spectra_running: 0,
+            spectra_running: Vec::new(),
             latest_spectrum: None,
+            preparation: None,
+            threads: None,
             shutdown: false,
         };
         w.classes.push(&w.world);
@@ -551,11 +614,7 @@ impl Worker {
         panic: &(dyn std::any::Any + Send),
         frames: &watch::Sender<Arc<Frame>>,
     ) {
-        let what = panic
-            .downcast_ref::<String>()
-            .cloned()
-            .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
-            .unwrap_or_else(|| "unknown panic".into());
+        let what = panic_message(panic);
         let msg = format!("the simulation step failed ({what}); back to the start state, paused");
         match state_io::from_bytes(&self.start_state) {
             Ok(w) => self.world = w,
@@ -627,6 +686,92 @@ impl Worker {
         }
     }
 
+    /// A new world in place of the current one: paused, tracking restarted, announced.
+    fn replace_world(&mut self, w: World, what: &str, frames: &watch::Sender<Arc<Frame>>) {
+        self.world = w;
+        self.running = false;
+        self.reset_tracking();
+        self.note(what);
+        self.publish(frames);
+    }
+
+    /// Prepare a new state from `cfg` on its own thread, beside the running simulation; it
+    /// reports back with [`Command::Prepared`] (also when it fails or is cancelled).
+    fn start_preparation(&mut self, cfg: Config) -> Result<(), CommandError> {
+        if self.preparation.is_some() {
+            return Err(CommandError::conflict(
+                "a preparation is already running; cancel it first (DELETE /api/reset)",
+            ));
+        }
+        cfg.validate()
+            .map_err(|e| CommandError::bad(e.to_string()))?;
+        let steps_total = crate::sim::prepare::preparation_steps(&cfg);
+        let grain_steps = steps_total as f64 * cfg.system.n_grains as f64;
+        if grain_steps > MAX_PREPARATION_GRAIN_STEPS {
+            return Err(CommandError::bad(format!(
+                "preparation: {} grains × {steps_total} steps = {grain_steps:.2e} grain-steps, \
+                 more than the lab's budget of {MAX_PREPARATION_GRAIN_STEPS:.0e} \
+                 (shorten preparation.*_time or prepare with `fault-lab prepare`)",
+                cfg.system.n_grains
+            )));
+        }
+        let steps_done = Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let cancel = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let (done, stop, tx, threads) = (
+            steps_done.clone(),
+            cancel.clone(),
+            self.commands.clone(),
+            self.threads,
+        );
+        let seed = cfg.seed;
+        std::thread::Builder::new()
+            .name(format!("prepare-{seed}"))
+            .spawn(move || {
+                // always reports back, with the world, the cancellation or the failure
+                let run = std::panic::AssertUnwindSafe(|| {
+                    let mut before = 0;
+                    let mut stage = None;
+                    let progress = |s, d, _| {
+                        if stage != Some(s) {
+                            stage = Some(s);
+                            before = done.load(std::sync::atomic::Ordering::Relaxed);
+                        }
+                        done.store(before + d, std::sync::atomic::Ordering::Relaxed);
+                    };
+                    let prepare = || crate::sim::prepare::prepare_unless(&cfg, progress, &stop);
+                    let pool = match threads {
+                        Some(n) => rayon::ThreadPoolBuilder::new().num_threads(n).build(),
+                        None => rayon::ThreadPoolBuilder::new().build(),
+                    };
+                    match pool {
+                        Ok(p) => p.install(prepare),
+                        Err(_) => prepare(),
+                    }
+                });
+                let result = match std::panic::catch_unwind(run) {
+                    Ok(Ok(w)) => Ok(w.map(Box::new)),
+                    Ok(Err(e)) => Err(format!("preparation of seed {seed} refused: {e}")),
+                    Err(p) => Err(format!(
+                        "preparation of seed {seed} failed: {}",
+                        panic_message(p.as_ref())
+                    )),
+                };
+                let _ = tx.blocking_send(Envelope {
+                    command: Command::Prepared(result),
+                    reply: None,
+                });
+            })
+            .map_err(|e| CommandError::internal(format!("cannot start the preparation: {e}")))?;
+        self.preparation = Some(Preparation {
+            seed,
+            steps_total,
+            steps_done,
+            cancel,
+        });
+        self.note(&format!("preparing seed {seed}: {steps_total} steps"));
+        Ok(())
+    }
+
     fn angles(&self) -> AngleStats {
         let p = &self.world.particles;
         angle_stats(
@@ -691,14 +836,19 @@ impl Worker {
             last_slip: self.slips.slips.last().copied(),
             slip_in_progress_since: self.slips.open_since(),
             slip_count: self.slips.slips.len(),
-            slips: self.slips.slips.clone(),
+            slips: self.slips.slips[self.slips.slips.len().saturating_sub(STATE_SLIPS)..].to_vec(),
+            preparation: self.preparation.as_ref().map(|p| PreparationInfo {
+                seed: p.seed,
+                steps_done: p.steps_done.load(std::sync::atomic::Ordering::Relaxed),
+                steps_total: p.steps_total,
+            }),
             recording: self
                 .recorder
                 .as_ref()
                 .map(|r| r.path().display().to_string()),
             real_time_factor: self.real_time_factor,
             sim_rate: if self.running { self.sim_rate } else { 0.0 },
-            spectra_running: self.spectra_running,
+            spectra_running: self.spectra_running.len(),
             config: ConfigSummary::of(w),
             classes: self.class_stats,
         }
@@ -715,8 +865,20 @@ impl Worker {
         }
     }
 
+    /// Execute one command; a panic inside it is answered as an internal error and reported,
+    /// and the worker goes on with the world as the command left it (every command checks its
+    /// input before it changes the world).
     fn handle(&mut self, env: Envelope, frames: &watch::Sender<Arc<Frame>>) {
-        let result = self.execute(env.command, frames);
+        let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            self.execute(env.command, frames)
+        }))
+        .unwrap_or_else(|panic| {
+            let message = format!("the command failed: {}", panic_message(panic.as_ref()));
+            let _ = self.events.send(Event::Error {
+                message: message.clone(),
+            });
+            Err(CommandError::internal(message))
+        });
         if let Some(tx) = env.reply {
             let _ = tx.send(result);
         }
@@ -745,35 +907,46 @@ impl Worker {
                 }
                 state(self)
             }
-            Command::Reset(req) => {
-                let world = match (req.seed, req.config) {
-                    (Some(seed), cfg) => {
-                        let mut cfg = cfg.unwrap_or_else(|| self.world.config.clone());
-                        cfg.seed = seed;
-                        cfg.validate()
+            Command::Reset(req) => match (req.seed, req.config) {
+                (Some(seed), cfg) => {
+                    let mut cfg = cfg.unwrap_or_else(|| self.world.config.clone());
+                    cfg.seed = seed;
+                    self.start_preparation(cfg)?;
+                    Ok(Reply::Preparing(Box::new(self.info())))
+                }
+                (None, cfg) => {
+                    let mut w = state_io::from_bytes(&self.start_state).map_err(|e| {
+                        CommandError::internal(format!("start state unusable: {e}"))
+                    })?;
+                    if let Some(cfg) = cfg {
+                        w.apply_config(cfg)
                             .map_err(|e| CommandError::bad(e.to_string()))?;
-                        crate::sim::prepare::prepare(&cfg, |_, _, _| {})
-                            .map_err(|e| CommandError::bad(e.to_string()))?
                     }
-                    (None, cfg) => {
-                        let mut w =
-                            state_io::from_bytes(&self.start_state).map_err(|e| CommandError {
-                                status: 500,
-                                error: format!("start state unusable: {e}"),
-                            })?;
-                        if let Some(cfg) = cfg {
-                            w.apply_config(cfg)
-                                .map_err(|e| CommandError::bad(e.to_string()))?;
-                        }
-                        w
+                    self.replace_world(w, "reset", frames);
+                    state(self)
+                }
+            },
+            Command::CancelPreparation => match &self.preparation {
+                Some(p) => {
+                    p.cancel.store(true, std::sync::atomic::Ordering::Relaxed);
+                    state(self)
+                }
+                None => Err(CommandError::conflict("no preparation is running")),
+            },
+            Command::Prepared(result) => {
+                let seed = self.preparation.take().map(|p| p.seed).unwrap_or_default();
+                match result {
+                    Ok(Some(w)) => {
+                        self.start_state = state_io::to_bytes(&w);
+                        self.replace_world(*w, &format!("reset: prepared seed {seed}"), frames);
                     }
-                };
-                self.world = world;
-                self.running = false;
-                self.reset_tracking();
-                self.note("reset");
-                self.publish(frames);
-                state(self)
+                    Ok(None) => self.note(&format!("preparation of seed {seed} cancelled")),
+                    Err(message) => {
+                        self.note(&message);
+                        let _ = self.events.send(Event::Error { message });
+                    }
+                }
+                Ok(Reply::Ok)
             }
             Command::Perturb(req) => {
                 if !(req.amplitude.is_finite()
@@ -813,25 +986,24 @@ impl Worker {
             Command::Restore(bytes) => {
                 let w = state_io::from_bytes(&bytes)
                     .map_err(|e| CommandError::bad(format!("snapshot refused: {e}")))?;
-                self.world = w;
-                self.running = false;
-                self.reset_tracking();
-                self.note("snapshot restored");
-                self.publish(frames);
+                self.replace_world(w, "snapshot restored", frames);
                 state(self)
             }
             Command::Spectrum(opts) => {
                 opts.validate().map_err(CommandError::bad)?;
-                if self.spectra_running >= 2 {
-                    return Err(CommandError::conflict(
-                        "two spectra are already running; wait for one to finish",
-                    ));
+                if self.spectra_running.len() >= MAX_SPECTRA_RUNNING {
+                    return Err(CommandError::conflict(format!(
+                        "{MAX_SPECTRA_RUNNING} spectra are already running; wait for one to \
+                         finish or cancel them (DELETE /api/spectrum)"
+                    )));
                 }
                 self.spectrum_id += 1;
                 let id = self.spectrum_id;
                 let copy = self.world.clone();
                 let tx = self.commands.clone();
                 let t = copy.time();
+                let cancel = Arc::new(std::sync::atomic::AtomicBool::new(false));
+                let stop = cancel.clone();
                 let spawned = std::thread::Builder::new()
                     .name(format!("replica-{id}"))
                     .spawn(move || {
@@ -840,36 +1012,50 @@ impl Worker {
                         let run = std::panic::AssertUnwindSafe(|| {
                             let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build();
                             match pool {
-                                Ok(p) => p.install(|| replica_spectrum(&copy, &opts, |_, _| {})),
-                                Err(_) => replica_spectrum(&copy, &opts, |_, _| {}),
+                                Ok(p) => p.install(|| {
+                                    replica_spectrum_unless(&copy, &opts, |_, _| {}, &stop)
+                                }),
+                                Err(_) => replica_spectrum_unless(&copy, &opts, |_, _| {}, &stop),
                             }
                         });
-                        let result = std::panic::catch_unwind(run).map(Box::new).map_err(|p| {
-                            let why = p
-                                .downcast_ref::<&str>()
-                                .map(|s| s.to_string())
-                                .or_else(|| p.downcast_ref::<String>().cloned())
-                                .unwrap_or_else(|| "unknown panic".to_string());
-                            format!("replica spectrum {id} failed: {why}")
-                        });
+                        let result = std::panic::catch_unwind(run)
+                            .map(|s| s.map(Box::new))
+                            .map_err(|p| {
+                                format!(
+                                    "replica spectrum {id} failed: {}",
+                                    panic_message(p.as_ref())
+                                )
+                            });
                         let _ = tx.blocking_send(Envelope {
                             command: Command::SpectrumDone(id, result),
                             reply: None,
                         });
                     });
                 if let Err(e) = spawned {
-                    return Err(CommandError {
-                        status: 500,
-                        error: format!("cannot start the replica: {e}"),
-                    });
+                    return Err(CommandError::internal(format!(
+                        "cannot start the replica: {e}"
+                    )));
                 }
-                self.spectra_running += 1;
+                self.spectra_running.push((id, cancel));
                 Ok(Reply::SpectrumStarted { id, t })
             }
+            Command::CancelSpectra => {
+                if self.spectra_running.is_empty() {
+                    return Err(CommandError::conflict("no spectrum is running"));
+                }
+                for (_, c) in &self.spectra_running {
+                    c.store(true, std::sync::atomic::Ordering::Relaxed);
+                }
+                state(self)
+            }
             Command::SpectrumDone(id, result) => {
-                self.spectra_running = self.spectra_running.saturating_sub(1);
+                self.spectra_running.retain(|(k, _)| *k != id);
                 let s: Arc<Spectrum> = match result {
-                    Ok(s) => Arc::from(s),
+                    Ok(Some(s)) => Arc::from(s),
+                    Ok(None) => {
+                        self.note(&format!("spectrum {id} cancelled"));
+                        return Ok(Reply::Ok);
+                    }
                     Err(message) => {
                         self.note(&message);
                         let _ = self.events.send(Event::Error { message });
@@ -937,4 +1123,13 @@ impl Worker {
             }
         }
     }
+}
+
+/// The message of a caught panic.
+fn panic_message(panic: &(dyn std::any::Any + Send)) -> String {
+    panic
+        .downcast_ref::<String>()
+        .cloned()
+        .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+        .unwrap_or_else(|| "unknown panic".into())
 }

@@ -14,6 +14,7 @@ const sigmaSeries = { t: [], s: [] };
 let slipStarts = [];
 let latestSpectrum = null;
 let shownSpectrum = 0;   // id of the spectrum drawn (the frame carries the latest finished id)
+let slipTotal = 0;      // slips started since the start state (the state lists only the latest)
 let recording = null;    // path of the server's recording, if any
 let lastFrame = null;
 let geometry = null;
@@ -26,8 +27,18 @@ window.addEventListener('error', (e) => lab.errors.push(String(e.message || e.ty
 window.addEventListener('unhandledrejection', (e) => lab.errors.push(String(e.reason)));
 
 // ---------------------------------------------------------------- REST helpers
+// A lab served off loopback needs its token: the address it prints carries it in the
+// fragment (#token=…), which the browser never sends to the server; every request carries it.
+const token = new URLSearchParams(location.hash.slice(1)).get('token');
+const withToken = (url) => (token ? `${url}${url.includes('?') ? '&' : '?'}token=${encodeURIComponent(token)}` : url);
+for (const id of ['snapshot-download', 'recording-download']) {
+  const a = document.getElementById(id);
+  if (a) a.href = withToken(a.getAttribute('href'));
+}
+
 async function api(method, path, body, raw) {
   const opts = { method, headers: {} };
+  if (token) opts.headers.Authorization = `Bearer ${token}`;
   if (body !== undefined) {
     if (raw) { opts.body = body; opts.headers['Content-Type'] = 'application/octet-stream'; }
     else { opts.body = JSON.stringify(body); opts.headers['Content-Type'] = 'application/json'; }
@@ -304,9 +315,10 @@ async function fetchHistory(since) {
   fetchingHistory = true;
   try {
     for (;;) {
-      const h = await api('GET', `history?since=${since}&max=50000`);
+      // pages of at most 20 000 samples (the server's page size)
+      const h = await api('GET', `history?since=${since}&max=20000`);
       addSamples(h.from, h.samples);
-      if (h.samples.length < 50000) break;
+      if (h.samples.length < 20000) break;
       since = h.from + h.samples.length;
     }
   } catch (e) { showError(e); }
@@ -376,7 +388,7 @@ async function loadSpectrum() {
 
 function onEvent(ev) {
   switch (ev.event) {
-    case 'slip_start': slipStarts.push(ev.t); $('status-slips').textContent = String(slipStarts.length); break;
+    case 'slip_start': slipStarts.push(ev.t); slipTotal += 1; $('status-slips').textContent = String(slipTotal); break;
     case 'spectrum_done':
       if (ev.id > shownSpectrum) { shownSpectrum = ev.id; latestSpectrum = ev.spectrum; showSpectrumStatus(); plotsDirty = true; }
       break;
@@ -391,7 +403,7 @@ function onEvent(ev) {
 let ws = null;
 function connect() {
   const url = `${location.protocol === 'https:' ? 'wss' : 'ws'}://${location.host}${location.pathname.replace(/[^/]*$/, '')}api/ws`;
-  ws = new WebSocket(url);
+  ws = new WebSocket(withToken(url));
   ws.binaryType = 'arraybuffer';
   ws.onopen = () => { $('status-conn').textContent = 'live'; $('status-conn').className = 'pill on'; };
   ws.onclose = () => {
@@ -415,9 +427,11 @@ async function restart() {
   samples.t = []; samples.x = []; samples.mu = []; samples.p = [];
   nextSample = 0; sigmaSeries.t = []; sigmaSeries.s = [];
   const st = await api('GET', 'state');
+  // the state lists the latest slips; the count is of all of them
   slipStarts = (st.slips || []).map((s) => s.t_start);
   if (st.slip_in_progress_since != null) slipStarts.push(st.slip_in_progress_since);
-  $('status-slips').textContent = String(slipStarts.length);
+  slipTotal = st.slip_count + (st.slip_in_progress_since != null ? 1 : 0);
+  $('status-slips').textContent = String(slipTotal);
   await fetchHistory(0);
   plotsDirty = true;
 }

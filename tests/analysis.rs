@@ -78,3 +78,117 @@ fn rattler_rule_on_a_constructed_packing() {
         vec![true, false, false, false, false, false, false, true, true]
     );
 }
+
+/// The replica accumulates C(τ_k) as it runs; that is, bit for bit, `correlation` of the
+/// velocity frames recorded by an independent copy stepped the same way, and a cancel flag
+/// already set stops it after its first sample.
+#[test]
+fn streamed_correlation_is_the_correlation_of_recorded_frames() {
+    use fault_lab::analysis::spectrum::{
+        correlation, grain_velocities, replica_spectrum, replica_spectrum_unless,
+    };
+    let w = default_world().unwrap();
+    let opts = SpectrumOptions {
+        window: 0.4,
+        ..Default::default()
+    };
+    let s = replica_spectrum(&w, &opts, |_, _| {});
+    let mut copy = w.clone();
+    copy.set_drive_velocity(0.0);
+    let every = (opts.sample_dt / copy.dt()).round() as u64;
+    let mut frames = vec![grain_velocities(&copy)];
+    for _ in 0..20 {
+        copy.step_n_one_thread(every);
+        frames.push(grain_velocities(&copy));
+    }
+    let c = correlation(&frames);
+    assert_eq!(s.correlation.len(), 21);
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&s.correlation), bits(&c));
+    let cancel = std::sync::atomic::AtomicBool::new(true);
+    let mut calls = 0;
+    let out = replica_spectrum_unless(&w, &opts, |_, _| calls += 1, &cancel);
+    assert!(out.is_none());
+    assert_eq!(
+        calls, 1,
+        "a set cancel flag stops the replica after one sample"
+    );
+}
+
+/// The slip detector on a real plate signal: the light-plate preset (M = 0.1) slides after its
+/// first slip at about V with a noisy velocity that crosses V and 2V every few samples. An
+/// independent notion of one episode of motion: the plate's mean velocity over ±0.5 time
+/// units, (x(t+0.5) − x(t−0.5))/1, above 1.5 V. No such episode may hold two detected slips
+/// (the noise must not cut one slip in two), and the main slip lies in one episode.
+#[test]
+fn noise_near_the_thresholds_does_not_split_a_slip() {
+    use fault_lab::analysis::slips::{SlipDetector, SlipThresholds};
+    let mut w = fault_lab::shipped::preset("light-plate")
+        .unwrap()
+        .world()
+        .unwrap();
+    let v_drive = w.config.drive.velocity;
+    let mut det = SlipDetector::new(SlipThresholds::new(&w.config.slips, v_drive));
+    let every = (0.1 / w.dt()).round() as u64;
+    let (mut t, mut x, mut v) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..1000 {
+        w.step_n(every);
+        let (tk, xk, vk) = (w.time(), w.top.pos.x, w.top.vel.x);
+        let f = w.spring_force();
+        det.push(tk, xk, vk, f, f);
+        t.push(tk);
+        x.push(xk);
+        v.push(vk);
+    }
+    // the same signal through SPEC's bare rule (no hold): the test has teeth only if that
+    // splits an episode
+    let mut bare_cfg = w.config.slips.clone();
+    bare_cfg.merge_gap = 0.0;
+    let mut bare = SlipDetector::new(SlipThresholds::new(&bare_cfg, v_drive));
+    for k in 0..t.len() {
+        bare.push(t[k], x[k], v[k], 0.0, 0.0);
+    }
+    // episodes of the smoothed velocity above 1.5 V, as [start, end] times
+    let mut episodes: Vec<(f64, f64)> = Vec::new();
+    let mut open: Option<f64> = None;
+    for k in 5..t.len() - 5 {
+        let fast = (x[k + 5] - x[k - 5]) / (t[k + 5] - t[k - 5]) > 1.5 * v_drive;
+        match (fast, open) {
+            (true, None) => open = Some(t[k]),
+            (false, Some(t0)) => {
+                episodes.push((t0, t[k]));
+                open = None;
+            }
+            _ => {}
+        }
+    }
+    if let Some(t0) = open {
+        episodes.push((t0, *t.last().unwrap()));
+    }
+    assert!(
+        episodes.len() >= 2,
+        "the signal must have episodes of motion beyond the main slip: {episodes:?}"
+    );
+    let most_in_one_episode = |slips: &[fault_lab::analysis::slips::Slip]| {
+        episodes
+            .iter()
+            .map(|&(a, b)| {
+                slips
+                    .iter()
+                    .filter(|s| s.t_start >= a && s.t_start <= b)
+                    .count()
+            })
+            .max()
+            .unwrap_or(0)
+    };
+    assert!(
+        most_in_one_episode(&bare.slips) >= 2,
+        "without the hold the noise splits an episode ({episodes:?})"
+    );
+    assert_eq!(
+        most_in_one_episode(&det.slips),
+        1,
+        "slips {:?} in episodes {episodes:?}",
+        det.slips
+    );
+}

@@ -389,3 +389,43 @@ fn shipped_state_sticks_and_balances_its_load() {
     );
     assert!((mean_load - 100.0).abs() < 2.0, "bottom load {mean_load}");
 }
+
+/// Save and restore of a configuration far from the defaults (Hertzian law, μ = 0.3,
+/// polydispersity 0.1, M = 2, γ_t = 0, a slip hold of 1, a sin perturbation on): the restored
+/// world has the same configuration, writes the same bytes, and continues bit-identically.
+#[test]
+fn save_restore_of_a_non_default_configuration_continues_bit_identically() {
+    let mut c = Config::default();
+    c.system.n_grains = 48;
+    c.system.lx = 4.0;
+    c.system.ly = 4.0;
+    c.system.plate_spheres = 16;
+    c.system.polydispersity = 0.1;
+    c.system.top_plate_mass = Some(2.0);
+    c.contact.law = fault_lab::config::ContactModel::Hertz;
+    c.contact.mu = 0.3;
+    c.contact.gamma_t = 0.0;
+    c.slips.merge_gap = 1.0;
+    c.preparation.drag_time = 4.0;
+    c.preparation.settle_time = 3.0;
+    c.preparation.preshear_time = 3.0;
+    let mut a = fault_lab::sim::prepare::prepare(&c, |_, _, _| {}).expect("prepare");
+    a.perturbation
+        .set(fault_lab::config::PerturbationForm::Sin, 0.05, 3.0)
+        .unwrap();
+    a.step_n(700);
+    let mut b = a.clone();
+    let bytes = state_io::to_bytes(&a);
+    let mut restored = state_io::from_bytes(&bytes).expect("restore");
+    assert_eq!(restored.config, a.config);
+    assert_ne!(restored.config, Config::default());
+    assert_eq!(state_io::to_bytes(&restored), bytes);
+    in_pool(2, || {
+        restored.step_n(1500);
+        b.step_n(1500);
+    });
+    assert_eq!(fingerprint(&restored), fingerprint(&b));
+    assert!(restored.particles.radius[..48]
+        .windows(2)
+        .any(|r| r[0] != r[1]));
+}

@@ -278,3 +278,126 @@ fn a_loaded_layer_transmits_the_load_to_the_bottom() {
         "bottom carries {mean}, load 100"
     );
 }
+
+/// `contact.clip_attractive = true`: the normal force is clipped at zero where the damping
+/// would pull the spheres together, so the contact ends when k δ + γ m_eff δ̇ first reaches 0
+/// rather than when δ does. With β = γ_n/2, ω₀² = k_n/m_eff, ω_d² = ω₀² − β² and
+/// δ(t) = (v₀/ω_d) e^{−βt} sin ω_d t, the force vanishes at tan ω_d t* = −2βω_d/(ω₀² − 2β²)
+/// (ω_d t* in (π/2, π)); after it the spheres part at constant speed, so
+/// e = −δ̇(t*)/v₀ = −e^{−βt*}(cos ω_d t* − (β/ω_d) sin ω_d t*) = 0.367 for two grains
+/// (against 0.259 unclipped). 1 %: the same integration error as the unclipped collision.
+#[test]
+fn clipped_attraction_gives_the_derived_restitution() {
+    let mut c = fine_config();
+    c.contact.clip_attractive = true;
+    let (kn, gamma, m_eff) = (c.contact.kn, c.contact.gamma_n, 0.5);
+    let (w0, b) = ((kn / m_eff).sqrt(), 0.5 * gamma);
+    let wd = (w0 * w0 - b * b).sqrt();
+    let ts = (std::f64::consts::PI - (2.0 * b * wd / (w0 * w0 - 2.0 * b * b)).atan()) / wd;
+    let e_clip = -(-b * ts).exp() * ((wd * ts).cos() - (b / wd) * (wd * ts).sin());
+    assert!((e_clip - 0.367).abs() < 0.001, "derived {e_clip}");
+    let g = vec![
+        grain(Vec3::new(9.4, 2.5, 20.0), Vec3::new(0.5, 0.0, 0.0)),
+        grain(Vec3::new(10.6, 2.5, 20.0), Vec3::new(-0.5, 0.0, 0.0)),
+    ];
+    let mut w = world_with(c, g, 40.0);
+    let (_, vb, va) = collide(&mut w, 0, 1, Vec3::new(-1.0, 0.0, 0.0));
+    let e_meas = -va / vb;
+    eprintln!("clipped restitution {e_meas:.5} vs derived {e_clip:.5}");
+    assert!(
+        (e_meas - e_clip).abs() < 0.01 * e_clip,
+        "restitution {e_meas} vs {e_clip}"
+    );
+}
+
+/// Polydisperse grains: diameters 0.8 and 1.2 have masses d³ = 0.512 and 1.728, so
+/// m_eff = 0.395; they touch at R₁ + R₂ = 1.0 and their collision has the contact time and
+/// restitution of that m_eff (1 %, as for equal grains), with momentum conserved to round-off.
+#[test]
+fn polydisperse_grains_collide_with_their_own_radii_and_masses() {
+    let c = fine_config();
+    let (m1, m2) = (0.512, 1.728);
+    let m_eff = m1 * m2 / (m1 + m2);
+    let (tc, e) = binary_contact(c.contact.kn, c.contact.gamma_n, m_eff).unwrap();
+    let mut a = grain(Vec3::new(9.4, 2.5, 20.0), Vec3::new(0.5, 0.0, 0.0));
+    a.diameter = 0.8;
+    let mut b = grain(Vec3::new(10.65, 2.5, 20.0), Vec3::new(-0.5, 0.0, 0.0));
+    b.diameter = 1.2;
+    let mut w = world_with(c, vec![a, b], 40.0);
+    assert!((w.particles.mass[0] - m1).abs() < 1e-12 && (w.particles.mass[1] - m2).abs() < 1e-12);
+    let p0 = m1 * w.particles.vel[0].x + m2 * w.particles.vel[1].x;
+    // the first touch comes when the gap of 0.25 d has closed at the relative speed 1
+    let (t, vb, va) = collide(&mut w, 0, 1, Vec3::new(-1.0, 0.0, 0.0));
+    assert!((t - tc).abs() < 0.01 * tc, "contact time {t} vs {tc}");
+    assert!(
+        (-va / vb - e).abs() < 0.01 * e,
+        "restitution {} vs {e}",
+        -va / vb
+    );
+    let p1 = m1 * w.particles.vel[0].x + m2 * w.particles.vel[1].x;
+    assert!((p1 - p0).abs() < 1e-12, "momentum {p0} → {p1}");
+}
+
+/// A non-default top-plate mass M = 2 enters the plate's equation of motion: with no grain
+/// touching it, the load p Lx Ly = 1 accelerates it downward at 1/M (velocity Verlet is exact
+/// for a constant force: 1e-9 is round-off), and the spring k = 1 makes x oscillate with the
+/// period 2π sqrt(M/k) = 8.886 (Verlet's period error is (ωdt)²/24 ~ 2e-8 here; the zero
+/// crossings are interpolated linearly, good to ~1e-6 of the period: 1e-4 has room).
+#[test]
+fn the_top_plate_moves_with_its_configured_mass() {
+    let plate_world = |pressure: f64, spring_k: f64| {
+        let mut c = free_config();
+        c.integration.dt = 1e-3;
+        c.system.top_plate_mass = Some(2.0);
+        c.drive.pressure = pressure;
+        c.drive.spring_k = spring_k;
+        // one grain resting far from both plates
+        let g = vec![grain(Vec3::new(10.0, 2.5, 3.0), Vec3::zeros())];
+        world_with(c, g, 12.0)
+    };
+    // free fall under the load for 2 time units (1 d: the grain is 8 d below)
+    let mut w = plate_world(0.01, 0.0);
+    assert_eq!(w.top.mass, 2.0);
+    let load = w.pressure * w.bx.lx * w.bx.ly;
+    let (z0, t0) = (w.top.pos.z, w.time());
+    w.step_n(2000);
+    let tf = w.time() - t0;
+    let expect = z0 - 0.5 * load / 2.0 * tf * tf;
+    assert!(
+        (w.top.pos.z - expect).abs() < 1e-9,
+        "free fall {} vs {expect}",
+        w.top.pos.z
+    );
+    assert_eq!(
+        w.loads.top_contact.norm(),
+        0.0,
+        "nothing may touch the plate"
+    );
+    // the spring alone: x oscillates about the tether
+    let mut w = plate_world(0.0, 1.0);
+    w.top.pos.x += 0.1;
+    let t0 = w.time();
+    let mut crossings = Vec::new();
+    let mut prev = w.spring_force();
+    while w.time() < t0 + 30.0 {
+        w.step();
+        let f = w.spring_force();
+        if prev * f < 0.0 {
+            crossings.push(w.time() - w.dt() * f / (f - prev));
+        }
+        prev = f;
+        assert_eq!(
+            w.loads.top_contact.norm(),
+            0.0,
+            "nothing may touch the plate"
+        );
+    }
+    assert!(crossings.len() >= 6, "{crossings:?}");
+    let half_periods: Vec<f64> = crossings.windows(2).map(|p| p[1] - p[0]).collect();
+    let period = 2.0 * half_periods.iter().sum::<f64>() / half_periods.len() as f64;
+    let expect = 2.0 * std::f64::consts::PI * 2.0f64.sqrt();
+    assert!(
+        (period - expect).abs() < 1e-4 * expect,
+        "period {period} vs {expect}"
+    );
+}

@@ -140,7 +140,7 @@ async fn every_bad_input_gets_a_4xx_naming_the_problem() {
             400,
             "malformed JSON",
         ),
-        ("POST", "/api/perturb", None, 400, "malformed JSON"),
+        ("POST", "/api/perturb", None, 400, "needs a JSON body"),
         (
             "POST",
             "/api/speed",
@@ -235,7 +235,7 @@ async fn every_bad_input_gets_a_4xx_naming_the_problem() {
         );
     }
     // a body over the limit
-    let big = vec![b'x'; fault_lab::server::BODY_LIMIT + 1];
+    let big = vec![b'x'; fault_lab::server::SNAPSHOT_BODY_LIMIT + 1];
     let resp = lab
         .http
         .post(format!("{}/api/snapshot", lab.base))

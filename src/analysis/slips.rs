@@ -1,9 +1,13 @@
 //! Slip detection on the top-plate velocity, with hysteresis.
 //!
 //! Rule (SPEC): a slip starts when the plate's x velocity exceeds `start_factor · V` and ends
-//! when it falls below `end_factor · V` (defaults 2V and V). Each slip records its start and
-//! end time, duration, size Δx, force drop ΔF = F(start) − F(end), friction drop Δμ and peak
-//! speed. The same detector serves the headless run, the analysis and the lab.
+//! when it falls below `end_factor · V` (defaults 2V and V). A slip that starts again within
+//! `merge_gap` (default 0.5 time units) of such an end is the same slip: a dip of a sample or
+//! two in the noise of a fast plate does not cut one slip in two. A slip is reported once the
+//! gap has passed without a new start; its end is the sample where it fell below. Each slip
+//! records its start and end time, duration, size Δx, force drop ΔF = F(start) − F(end),
+//! friction drop Δμ and peak speed. The same detector serves the headless run, the analysis
+//! and the lab.
 
 use crate::config::SlipConfig;
 use serde::{Deserialize, Serialize};
@@ -13,8 +17,10 @@ use serde::{Deserialize, Serialize};
 pub struct SlipThresholds {
     /// A slip starts above this speed.
     pub start: f64,
-    /// A slip ends below this speed.
+    /// A slip ends below this speed…
     pub end: f64,
+    /// …unless it starts again within this time [time].
+    pub merge_gap: f64,
 }
 
 impl SlipThresholds {
@@ -24,6 +30,7 @@ impl SlipThresholds {
         Self {
             start: cfg.start_factor * v,
             end: cfg.end_factor * v,
+            merge_gap: cfg.merge_gap,
         }
     }
 }
@@ -63,6 +70,9 @@ struct Open {
     force: f64,
     mu: f64,
     v_max: f64,
+    /// Where it fell below the end speed, if it did: (t, x, force, μ); it is over once
+    /// `merge_gap` passes without a new start.
+    ended: Option<(f64, f64, f64, f64)>,
 }
 
 /// Streaming slip detector: feed it plate samples in time order.
@@ -84,7 +94,8 @@ impl SlipDetector {
         }
     }
 
-    /// True while a slip is in progress.
+    /// True while a slip is in progress (also within `merge_gap` after it fell below the end
+    /// speed, while it may still go on).
     pub fn in_slip(&self) -> bool {
         self.open.is_some()
     }
@@ -105,21 +116,33 @@ impl SlipDetector {
                         force,
                         mu,
                         v_max: v,
+                        ended: None,
                     });
                     return Some(SlipEvent::Started { t });
                 }
                 None
             }
             Some(o) => {
-                o.v_max = o.v_max.max(v);
-                if v < self.thresholds.end {
+                let th = self.thresholds;
+                match o.ended {
+                    // started again within the gap: the same slip goes on
+                    Some(_) if v > th.start => o.ended = None,
+                    Some(_) => {}
+                    None if v < th.end => o.ended = Some((t, x, force, mu)),
+                    None => {}
+                }
+                if o.ended.is_none() {
+                    o.v_max = o.v_max.max(v);
+                }
+                let (te, xe, fe, me) = o.ended?;
+                if t - te >= th.merge_gap {
                     let s = Slip {
                         t_start: o.t,
-                        t_end: t,
-                        duration: t - o.t,
-                        dx: x - o.x,
-                        d_force: o.force - force,
-                        d_mu: o.mu - mu,
+                        t_end: te,
+                        duration: te - o.t,
+                        dx: xe - o.x,
+                        d_force: o.force - fe,
+                        d_mu: o.mu - me,
                         v_max: o.v_max,
                     };
                     self.open = None;
@@ -179,5 +202,40 @@ mod tests {
         assert!((s.d_force - 2.0).abs() < 0.05);
         assert!((s.v_max - vpk).abs() < 1e-3);
         assert!(matches!(events[0], SlipEvent::Started { .. }));
+    }
+
+    /// Two velocity pulses: a gap shorter than `merge_gap` between them makes one slip (from
+    /// the first start to the second end, its size the sum), a longer one two slips.
+    #[test]
+    fn a_short_gap_merges_two_pulses_into_one_slip() {
+        let cfg = SlipConfig::default();
+        for (gap, slips) in [(0.3, 1usize), (2.0, 2)] {
+            let mut det = SlipDetector::new(SlipThresholds::new(&cfg, 0.01));
+            let dt = 0.1;
+            let mut x = 0.0;
+            for k in 0..200 {
+                let t = k as f64 * dt;
+                let in_pulse = |a: f64| t >= a && t < a + 1.0;
+                let v = if in_pulse(5.0) || in_pulse(6.0 + gap) {
+                    0.5
+                } else {
+                    0.0
+                };
+                x += v * dt;
+                det.push(t, x, v, 0.0, 0.0);
+            }
+            assert_eq!(det.slips.len(), slips, "gap {gap}: {:?}", det.slips);
+            // each slip's size runs from its first sample (which already moved 0.5 dt) to
+            // the plate's rest: together, all of the motion but one 0.05 per slip
+            let total: f64 = det.slips.iter().map(|s| s.dx).sum();
+            let expect = x - 0.05 * slips as f64;
+            assert!(
+                (total - expect).abs() < 1e-9,
+                "gap {gap}: size {total} vs {expect}"
+            );
+            assert!((det.slips[0].t_start - 5.0).abs() < 1e-9);
+            let last = det.slips.last().unwrap();
+            assert!((last.t_end - (7.0 + gap)).abs() < 0.1 + 1e-9, "{last:?}");
+        }
     }
 }

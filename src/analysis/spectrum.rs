@@ -28,8 +28,9 @@ use serde::{Deserialize, Serialize};
 pub const MAX_OMEGA: f64 = 1000.0;
 /// Most bins of one spectrum.
 pub const MAX_BINS: usize = 100_000;
-/// Most points of one zero-padded transform (16 bytes each).
-pub const MAX_FFT_POINTS: usize = 16_000_000;
+/// Most points of one zero-padded transform (16 bytes each: 64 MiB; the default spectrum
+/// needs 32 016).
+pub const MAX_FFT_POINTS: usize = 4_194_304;
 
 /// Taper of the correlation window.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -220,26 +221,52 @@ pub fn grain_velocities(w: &World) -> Vec<Vec3> {
 pub fn replica_spectrum(
     world: &World,
     opts: &SpectrumOptions,
-    mut progress: impl FnMut(u64, u64),
+    progress: impl FnMut(u64, u64),
 ) -> Spectrum {
+    let never = std::sync::atomic::AtomicBool::new(false);
+    // without a cancel flag the replica always runs to its end
+    replica_spectrum_unless(world, opts, progress, &never).unwrap_or_else(|| unreachable!())
+}
+
+/// [`replica_spectrum`] that gives up (`None`) as soon as `cancel` is set, checked after every
+/// sample. Memory is that of one velocity frame and the correlation: C(τ_k) is accumulated as
+/// the replica runs, with the same sums in the same order as [`correlation`] of the frames.
+pub fn replica_spectrum_unless(
+    world: &World,
+    opts: &SpectrumOptions,
+    mut progress: impl FnMut(u64, u64),
+    cancel: &std::sync::atomic::AtomicBool,
+) -> Option<Spectrum> {
     let mut replica = world.clone();
     replica.set_drive_velocity(0.0);
     let dt = replica.dt();
     let every = ((opts.sample_dt / dt).round() as u64).max(1);
     let n_samples = (opts.window / (every as f64 * dt)).round() as u64;
-    let mut frames = Vec::with_capacity(n_samples as usize + 1);
-    frames.push(grain_velocities(&replica));
+    let v0 = grain_velocities(&replica);
+    let norm: f64 = v0.iter().map(|v| v.norm_squared()).sum();
+    let c_of = |w: &World| {
+        if norm > 0.0 {
+            let v = &w.particles.vel[..w.n_grains];
+            v.iter().zip(&v0).map(|(a, b)| a.dot(b)).sum::<f64>() / norm
+        } else {
+            0.0
+        }
+    };
+    let mut c = Vec::with_capacity(n_samples as usize + 1);
+    c.push(c_of(&replica));
     let ke = replica.grain_kinetic_energy();
     let mut lz_sum = replica.lz();
     for k in 0..n_samples {
         // replicas run side by side on their own pool: one thread each
         replica.step_n_one_thread(every);
-        frames.push(grain_velocities(&replica));
+        c.push(c_of(&replica));
         lz_sum += replica.lz();
         progress(k + 1, n_samples);
+        if cancel.load(std::sync::atomic::Ordering::Relaxed) {
+            return None;
+        }
     }
     let sample_dt = every as f64 * dt;
-    let c = correlation(&frames);
     let (omega, c_hat, bin_sum) = spectrum_of_correlation(&c, sample_dt, opts);
     let (mut jstar, mut peak) = (1usize, f64::NEG_INFINITY);
     for (j, &v) in c_hat.iter().enumerate().skip(1) {
@@ -249,7 +276,7 @@ pub fn replica_spectrum(
         }
     }
     let lz = lz_sum / (n_samples + 1) as f64;
-    Spectrum {
+    Some(Spectrum {
         t: world.time(),
         omega_star: omega.get(jstar).copied().unwrap_or(0.0),
         peak,
@@ -260,7 +287,7 @@ pub fn replica_spectrum(
         correlation: c,
         sample_dt,
         kinetic_energy: ke,
-    }
+    })
 }
 
 #[cfg(test)]

@@ -4,17 +4,19 @@
 use serde_json::{json, Value};
 
 /// Every (method, path) of the API, as routed.
-pub const ROUTES: [(&str, &str); 17] = [
+pub const ROUTES: [(&str, &str); 19] = [
     ("get", "/api/geometry"),
     ("get", "/api/state"),
     ("post", "/api/start"),
     ("post", "/api/pause"),
     ("post", "/api/reset"),
+    ("delete", "/api/reset"),
     ("post", "/api/perturb"),
     ("delete", "/api/perturb"),
     ("get", "/api/snapshot"),
     ("post", "/api/snapshot"),
     ("post", "/api/spectrum"),
+    ("delete", "/api/spectrum"),
     ("get", "/api/spectrum/latest"),
     ("get", "/api/history"),
     ("post", "/api/speed"),
@@ -34,8 +36,14 @@ fn op(summary: &str, body: Option<Value>, ok: &str) -> Value {
     });
     if let Some(b) = body {
         o["requestBody"] = b;
+        o["responses"]["415"] = json!({"description": "the body is not sent as application/json", "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}});
     }
     o
+}
+
+/// A 409 response (the request conflicts with what is going on).
+fn conflict(what: &str) -> Value {
+    json!({"description": what, "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}})
 }
 
 fn json_body(schema: Value, required: bool) -> Value {
@@ -58,12 +66,23 @@ pub fn document() -> Value {
         "/api/pause".into(),
         json!({"post": op("Pause the simulation", None, state)}),
     );
+    let mut reset = op(
+        "Back to the start state (with `config`: changed parameters). With `seed`: prepare a new start state beside the running simulation (202; progress in the state's `preparation`; the new state replaces the world when done)",
+        Some(json_body(json!({"type": "object", "properties": {"seed": {"type": "integer", "minimum": 0}, "config": {"type": "object"}}, "additionalProperties": false}), false)),
+        state,
+    );
+    reset["responses"]["202"] =
+        json!({"description": "preparation started: the state with `preparation`"});
+    reset["responses"]["409"] = conflict("a preparation is already running");
+    let mut cancel_reset = op(
+        "Cancel the preparation in progress (the world stays)",
+        None,
+        state,
+    );
+    cancel_reset["responses"]["409"] = conflict("no preparation is running");
     paths.insert(
         "/api/reset".into(),
-        json!({"post": op(
-            "Back to the start state; with `seed` prepare a new one; with `config` change parameters",
-            Some(json_body(json!({"type": "object", "properties": {"seed": {"type": "integer"}, "config": {"type": "object"}}, "additionalProperties": false}), false)),
-            state)}),
+        json!({"post": reset, "delete": cancel_reset}),
     );
     paths.insert(
         "/api/perturb".into(),
@@ -72,7 +91,7 @@ pub fn document() -> Value {
                 "Switch on or change the periodic pressure perturbation (ramped, phase-continuous)",
                 Some(json_body(json!({"type": "object", "required": ["amplitude"], "additionalProperties": false, "properties": {
                     "amplitude": {"type": "number", "minimum": 0, "maximum": 0.2, "description": "relative amplitude A"},
-                    "omega": {"type": "number", "exclusiveMinimum": 0, "maximum": 100, "description": "rad per time unit; default ω_AF"},
+                    "omega": {"type": "number", "minimum": 0, "exclusiveMinimum": true, "maximum": 100, "description": "rad per time unit; default ω_AF"},
                     "form": {"type": "string", "enum": ["compressive", "sin"]}}}), true)),
                 state),
             "delete": op("Switch the perturbation off (ramped)", None, state)
@@ -82,16 +101,34 @@ pub fn document() -> Value {
         "/api/snapshot".into(),
         json!({
             "get": {"summary": "The full state as a .flstate file", "responses": {"200": {"description": "state file", "content": {"application/octet-stream": {}}}}},
-            "post": op("Restore a .flstate file (validated first; a bad file changes nothing)",
-                Some(json!({"required": true, "content": {"application/octet-stream": {}}})), state)
+            "post": {
+                "summary": "Restore a .flstate file (validated first; a bad file changes nothing). One upload at a time, at most 4 MiB",
+                "requestBody": {"required": true, "content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}}},
+                "responses": {
+                    "200": {"description": state},
+                    "400": {"description": "not a valid state file", "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}},
+                    "409": conflict("another upload is being read"),
+                    "413": {"description": "larger than 4 MiB"}
+                }
+            }
         }),
     );
     paths.insert(
         "/api/spectrum".into(),
         json!({"post": {
-            "summary": "Start a replica spectrum at the current time (runs beside the simulation; result over the WebSocket and at /api/spectrum/latest)",
-            "requestBody": json_body(json!({"type": "object", "properties": {"window": {"type": "number"}, "bin_width": {"type": "number"}, "sample_dt": {"type": "number"}, "omega_max": {"type": "number"}, "pad": {"type": "integer"}, "taper": {"type": "string", "enum": ["hann", "none"]}}}), false),
-            "responses": {"202": {"description": "accepted: {id, t}"}, "400": {"description": "bad options"}, "409": {"description": "two spectra already running"}}
+            "summary": "Start a replica spectrum at the current time (runs beside the simulation; result over the WebSocket and at /api/spectrum/latest). Budgets: omega_max / bin_width ≤ 100 000 bins, (window / sample_dt + 1) × pad ≤ 4 194 304 transform points",
+            "requestBody": json_body(json!({"type": "object", "additionalProperties": false, "properties": {
+                "window": {"type": "number", "minimum": 0, "exclusiveMinimum": true, "maximum": 10000},
+                "bin_width": {"type": "number", "minimum": 0, "exclusiveMinimum": true},
+                "sample_dt": {"type": "number", "minimum": 0, "exclusiveMinimum": true},
+                "omega_max": {"type": "number", "minimum": 0, "exclusiveMinimum": true, "maximum": 1000},
+                "pad": {"type": "integer", "minimum": 1, "maximum": 256},
+                "taper": {"type": "string", "enum": ["hann", "none"]}}}), false),
+            "responses": {"202": {"description": "accepted: {id, t}"}, "400": {"description": "bad options"}, "409": conflict("two spectra already running"), "415": {"description": "the body is not sent as application/json"}}
+        },
+        "delete": {
+            "summary": "Cancel the spectra in progress",
+            "responses": {"200": {"description": state}, "409": conflict("no spectrum is running")}
         }}),
     );
     paths.insert(
@@ -102,13 +139,13 @@ pub fn document() -> Value {
         "/api/history".into(),
         json!({"get": {"summary": "Plate samples (every 0.1 time units) from index `since`", "parameters": [
             {"name": "since", "in": "query", "schema": {"type": "integer", "minimum": 0}},
-            {"name": "max", "in": "query", "schema": {"type": "integer", "minimum": 0, "maximum": 200000}}],
+            {"name": "max", "in": "query", "schema": {"type": "integer", "minimum": 0, "maximum": 20000}}],
             "responses": {"200": {"description": "{from, samples}"}}}}),
     );
     paths.insert(
         "/api/speed".into(),
         json!({"post": op("Limit the simulation speed (time units per wall second) or null for as fast as possible",
-            Some(json_body(json!({"type": "object", "required": ["real_time_factor"], "properties": {"real_time_factor": {"type": ["number", "null"], "exclusiveMinimum": 0, "maximum": 10000}}}), true)), state)}),
+            Some(json_body(json!({"type": "object", "required": ["real_time_factor"], "properties": {"real_time_factor": {"type": "number", "nullable": true, "minimum": 0, "exclusiveMinimum": true, "maximum": 10000}}}), true)), state)}),
     );
     paths.insert(
         "/api/recording".into(),
@@ -127,7 +164,7 @@ pub fn document() -> Value {
     json!({
         "openapi": "3.0.3",
         "info": {"title": "fault-lab", "version": env!("CARGO_PKG_VERSION"),
-                 "description": "Granular fault lab. Units: m, d, sqrt(m/k_m)."},
+                 "description": "Granular fault lab. Units: m, d, sqrt(m/k_m). Every request may also be answered 421 (a Host the lab does not answer to), 401 (off loopback: no or a wrong token, sent as `Authorization: Bearer`), 403 (a state-changing request or WebSocket upgrade from another Origin), 408 (over 30 s), 503 (more than 64 requests in flight)."},
         "paths": paths,
         "components": {"schemas": {"Error": {"type": "object", "required": ["error"], "properties": {"error": {"type": "string"}}}}}
     })

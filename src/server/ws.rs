@@ -74,9 +74,12 @@ async fn session(socket: WebSocket, s: AppState) {
                         Ok(Reply::SpectrumStarted { id: sid, t }) => {
                             serde_json::json!({"reply_to": id, "ok": true, "spectrum_id": sid, "t": t})
                         }
+                        Ok(Reply::Preparing(info)) => {
+                            serde_json::json!({"reply_to": id, "ok": true, "state": info})
+                        }
                         Ok(_) => serde_json::json!({"reply_to": id, "ok": true}),
                         Err(e) => {
-                            serde_json::json!({"reply_to": id, "ok": false, "error": e.error, "status": e.status})
+                            serde_json::json!({"reply_to": id, "ok": false, "error": e.error, "status": super::status_of(e.kind).as_u16()})
                         }
                     }
                 }

@@ -71,6 +71,7 @@ pub const EXPORT_FIELDS: &[(&str, FieldExport)] = &[
     ("slips.start_factor", FieldExport::NoDynamics),
     ("slips.end_factor", FieldExport::NoDynamics),
     ("slips.stick_factor", FieldExport::NoDynamics),
+    ("slips.merge_gap", FieldExport::NoDynamics),
     ("preparation.lattice_spacing_z", FieldExport::NoDynamics),
     ("preparation.lattice_jitter", FieldExport::NoDynamics),
     ("preparation.initial_velocity", FieldExport::NoDynamics),

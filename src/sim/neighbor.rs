@@ -61,6 +61,9 @@ struct OuterList {
     skin: f64,
 }
 
+/// Most cells of a grid (its counts take 4 bytes each).
+pub(crate) const MAX_CELLS: usize = 1 << 21;
+
 /// Cell list over the bounded slab occupied by the spheres; periodic in x and y.
 struct Cells {
     nx: usize,
@@ -82,8 +85,8 @@ struct Cells {
 
 impl Cells {
     fn build(p: &Particles, bx: &PeriodicBox, cell_min: f64) -> Self {
-        let nx = ((bx.lx / cell_min).floor() as usize).max(1);
-        let ny = ((bx.ly / cell_min).floor() as usize).max(1);
+        let nx = ((bx.lx / cell_min).floor() as usize).clamp(1, 1024);
+        let ny = ((bx.ly / cell_min).floor() as usize).clamp(1, 1024);
         let (mut zmin, mut zmax) = (f64::INFINITY, f64::NEG_INFINITY);
         for q in &p.pos {
             zmin = zmin.min(q.z);
@@ -93,7 +96,12 @@ impl Cells {
             zmin = 0.0;
             zmax = 0.0;
         }
-        let nz = (((zmax - zmin) / cell_min).floor() as usize).max(1);
+        // the z range follows the spheres, so a sphere flung far away (a diverging run, a
+        // doctored state) must not grow the grid without bound: past `MAX_CELLS` the layers
+        // get thicker instead. Any cell size ≥ cell_min finds every pair, since the cell
+        // index stays monotone in z and two spheres within cell_min are ≤ 1 layer apart.
+        let max_layers = (MAX_CELLS / (nx.saturating_mul(ny)).max(1)).max(1);
+        let nz = (((zmax - zmin) / cell_min).floor() as usize).clamp(1, max_layers);
         let (sx, sy) = (bx.lx / nx as f64, bx.ly / ny as f64);
         let sz = ((zmax - zmin) / nz as f64).max(cell_min);
         let ncell = nx * ny * nz;
@@ -667,6 +675,35 @@ mod tests {
             builds_seen >= 1,
             "a full build must come once the outer list is used up"
         );
+    }
+
+    /// A sphere flung 10¹⁵ d away (a diverging run, a doctored state) neither grows the grid
+    /// past its budget nor loses a pair: the list is still exactly the brute-force one.
+    #[test]
+    fn a_far_flung_sphere_keeps_the_grid_bounded_and_the_pairs_exact() {
+        let bx = PeriodicBox { lx: 20.0, ly: 5.0 };
+        let n = 300;
+        let mut p = random_particles(n, &bx, 6.0, 11);
+        p.pos[7].z = 1e15;
+        // a second sphere just beside the far one: their pair must be found too
+        p.pos[8] = p.pos[7] + Vec3::new(0.9, 0.0, 0.0);
+        let cells = Cells::build(&p, &bx, 1.25);
+        assert!(cells.nx * cells.ny * cells.nz <= MAX_CELLS);
+        let mut nl = NeighborList::new(0.25, 0.25);
+        nl.rebuild(&p, &bx, n, Vec3::zeros());
+        let mut brute = Vec::new();
+        for i in 0..n {
+            for j in (i + 1)..n {
+                let d = bx.min_image_any(p.pos[i] - p.pos[j]);
+                let cut = p.radius[i] + p.radius[j] + 0.25;
+                if d.norm_squared() < cut * cut {
+                    brute.push((i as u32, j as u32));
+                }
+            }
+        }
+        assert!(brute.contains(&(7, 8)));
+        let got: Vec<(u32, u32)> = nl.pair_i.iter().cloned().zip(nl.pair_j.clone()).collect();
+        assert_eq!(got, brute);
     }
 
     /// A history survives a rebuild (also after the sphere wrapped around the box, which

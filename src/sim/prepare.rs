@@ -7,6 +7,7 @@ use super::particles::Vec3;
 use super::rng::Rng;
 use super::world::{GrainInit, Layout, World};
 use crate::config::{Config, ConfigError};
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// The lattice geometry for a configuration: (sites per layer in x, in y, layers, z of the
 /// first layer, spacing in x, in y).
@@ -129,8 +130,19 @@ impl Stage {
 /// numbered from the bottom up.
 pub fn prepare(
     config: &Config,
-    mut progress: impl FnMut(Stage, u64, u64),
+    progress: impl FnMut(Stage, u64, u64),
 ) -> Result<World, ConfigError> {
+    let never = AtomicBool::new(false);
+    // without a cancel flag the preparation always runs to its end
+    Ok(prepare_unless(config, progress, &never)?.unwrap_or_else(|| unreachable!()))
+}
+
+/// [`prepare`] that gives up (`Ok(None)`) as soon as `cancel` is set, checked every 1000 steps.
+pub fn prepare_unless(
+    config: &Config,
+    mut progress: impl FnMut(Stage, u64, u64),
+    cancel: &AtomicBool,
+) -> Result<Option<World>, ConfigError> {
     config.validate()?;
     let mut world = World::new(config.clone(), initial_layout(config))?;
     // the world's RNG continues after the layout's draws: reseed it from the seed so the
@@ -140,41 +152,45 @@ pub fn prepare(
     let steps = |t: f64| (t / dt).round() as u64;
     world.set_drive_velocity(0.0);
     world.drag = pr.drag;
-    run_stage(
-        &mut world,
-        Stage::CompressWithDrag,
-        steps(pr.drag_time),
-        &mut progress,
-    );
+    let mut stage = |world: &mut World, stage: Stage, n: u64| {
+        let mut done = 0;
+        while done < n {
+            if cancel.load(Ordering::Relaxed) {
+                return false;
+            }
+            let k = (n - done).min(1000);
+            world.step_n(k);
+            done += k;
+            progress(stage, done, n);
+        }
+        true
+    };
+    if !stage(&mut world, Stage::CompressWithDrag, steps(pr.drag_time)) {
+        return Ok(None);
+    }
     world.drag = 0.0;
-    run_stage(
-        &mut world,
-        Stage::Settle,
-        steps(pr.settle_time),
-        &mut progress,
-    );
+    if !stage(&mut world, Stage::Settle, steps(pr.settle_time)) {
+        return Ok(None);
+    }
     world.hand_over_drive(pr.preshear_k, pr.preshear_velocity);
-    run_stage(
-        &mut world,
-        Stage::PreShear,
-        steps(pr.preshear_time),
-        &mut progress,
-    );
+    if !stage(&mut world, Stage::PreShear, steps(pr.preshear_time)) {
+        return Ok(None);
+    }
     world.hand_over_drive(config.drive.spring_k, config.drive.velocity);
     // the production start: grains numbered bottom-up, the layout the two-thread step
     // shares least across (see `World::number_grains_by_height`)
     world.number_grains_by_height();
-    Ok(world)
+    Ok(Some(world))
 }
 
-fn run_stage(world: &mut World, stage: Stage, n: u64, progress: &mut impl FnMut(Stage, u64, u64)) {
-    let mut done = 0;
-    while done < n {
-        let k = (n - done).min(1000);
-        world.step_n(k);
-        done += k;
-        progress(stage, done, n);
-    }
+/// Steps of the whole preparation of `config` (the three stages).
+pub fn preparation_steps(config: &Config) -> u64 {
+    let pr = &config.preparation;
+    let dt = config.integration.dt;
+    [pr.drag_time, pr.settle_time, pr.preshear_time]
+        .iter()
+        .map(|t| (t / dt).round() as u64)
+        .sum()
 }
 
 #[cfg(test)]

@@ -29,6 +29,16 @@ pub const MAGIC: &[u8; 16] = b"FAULT-LAB-STATE\n";
 pub const VERSION: u32 = 1;
 /// File extension used by the CLI.
 pub const EXTENSION: &str = "flstate";
+/// Largest inflated state accepted [bytes]: the largest configuration (`MAX_GRAINS` grains and
+/// `MAX_PLATE_SPHERES` plate spheres, 173 bytes each) with 16 contact histories per grain
+/// (32 bytes each; a dense packing has about 6) fits with room to spare.
+pub const MAX_STATE_BYTES: usize = 32 * 1024 * 1024;
+/// Largest sphere radius accepted in a state [d] (the config allows radii up to ~1 d).
+const MAX_RADIUS: f64 = 10.0;
+/// Largest sphere or plate mass accepted in a state [m] (the config's bound on M).
+const MAX_MASS: f64 = 1e9;
+/// Farthest a sphere may sit from the box's origin in a state [d].
+const MAX_COORDINATE: f64 = 10.0 * crate::config::MAX_BOX;
 
 /// Why a state could not be read.
 #[derive(Debug, thiserror::Error)]
@@ -222,13 +232,35 @@ pub fn to_bytes(w: &World) -> Vec<u8> {
 }
 
 /// Restore a world from bytes written by [`to_bytes`].
+///
+/// What a file can make this cost is bounded before it is paid: the gzip header and the magic
+/// are checked on the first bytes, inflation stops past [`MAX_STATE_BYTES`], every count is
+/// checked against the bytes present before anything is allocated, and every sphere's radius,
+/// mass and position is range-checked.
 pub fn from_bytes(bytes: &[u8]) -> Result<World, StateError> {
-    let mut raw = Vec::new();
-    GzDecoder::new(bytes)
+    if bytes.len() < 2 || bytes[..2] != [0x1f, 0x8b] {
+        return Err(StateError::NotAState("not gzip".into()));
+    }
+    let mut inflate = GzDecoder::new(bytes).take(MAX_STATE_BYTES as u64 + 1);
+    let mut raw = vec![0u8; MAGIC.len()];
+    inflate
+        .read_exact(&mut raw)
+        .map_err(|e| StateError::NotAState(e.to_string()))?;
+    if &raw[..] != MAGIC {
+        return Err(StateError::NotAState("missing magic".into()));
+    }
+    inflate
         .read_to_end(&mut raw)
         .map_err(|e| StateError::NotAState(e.to_string()))?;
-    if raw.len() < MAGIC.len() + 4 + 8 + 8 || &raw[..MAGIC.len()] != MAGIC {
-        return Err(StateError::NotAState("missing magic".into()));
+    if raw.len() > MAX_STATE_BYTES {
+        return Err(StateError::Corrupt(format!(
+            "inflates to more than {} MB, the largest state of {} grains",
+            MAX_STATE_BYTES / 1_000_000,
+            crate::config::MAX_GRAINS
+        )));
+    }
+    if raw.len() < MAGIC.len() + 4 + 8 + 8 {
+        return Err(StateError::Corrupt("shorter than its header".into()));
     }
     let mut r = In {
         b: &raw,
@@ -373,6 +405,7 @@ pub fn from_bytes(bytes: &[u8]) -> Result<World, StateError> {
             "non-finite positions or velocities".into(),
         ));
     }
+    check_ranges(&p, &top)?;
     let cfg = header.config;
     let bx = PeriodicBox {
         lx: cfg.system.lx,
@@ -406,6 +439,48 @@ pub fn from_bytes(bytes: &[u8]) -> Result<World, StateError> {
         )));
     }
     Ok(w)
+}
+
+/// Radii, masses and positions within what a configuration can produce, so a doctored file
+/// cannot make a sphere the size of the box or park it 10¹⁵ d away.
+fn check_ranges(p: &Particles, top: &TopPlate) -> Result<(), StateError> {
+    let bad = |k: usize, what: &str, v: f64, lo: &str, hi: f64| {
+        Err(StateError::Mismatch(format!(
+            "sphere {k}: {what} {v} is outside ({lo}, {hi}]"
+        )))
+    };
+    for k in 0..p.len() {
+        let (r, m) = (p.radius[k], p.mass[k]);
+        if !(r.is_finite() && r > 0.0 && r <= MAX_RADIUS) {
+            return bad(k, "radius", r, "0", MAX_RADIUS);
+        }
+        if !(m.is_finite() && m > 0.0 && m <= MAX_MASS) {
+            return bad(k, "mass", m, "0", MAX_MASS);
+        }
+        let inertia = p.inertia[k];
+        if !(inertia.is_finite() && inertia > 0.0) {
+            return bad(k, "moment of inertia", inertia, "0", f64::INFINITY);
+        }
+        let icm = p.inv_contact_mass[k];
+        if !(icm.is_finite() && icm >= 0.0) {
+            return bad(k, "inverse contact mass", icm, "-0", f64::INFINITY);
+        }
+        if let Some(c) = p.pos[k].iter().find(|c| c.abs() > MAX_COORDINATE) {
+            return bad(k, "coordinate", *c, "-", MAX_COORDINATE);
+        }
+    }
+    if top.pos.iter().any(|c| c.abs() > MAX_COORDINATE) {
+        return Err(StateError::Mismatch(format!(
+            "the top plate lies beyond {MAX_COORDINATE} d"
+        )));
+    }
+    if !(top.mass.is_finite() && top.mass > 0.0 && top.mass <= MAX_MASS) {
+        return Err(StateError::Mismatch(format!(
+            "top-plate mass {} is outside (0, {MAX_MASS}]",
+            top.mass
+        )));
+    }
+    Ok(())
 }
 
 /// Save a world to a file.

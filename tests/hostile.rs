@@ -1,0 +1,558 @@
+//! The lab against hostile input, each case a request that once crashed, exhausted or drove
+//! the server. Crash cases run on an in-process server and must leave it answering
+//! `/api/state` with the state unchanged; memory and signal cases run the release binary
+//! (`fault-lab serve --port 0`) as a child process and read its resident memory from
+//! `/proc/PID/status`.
+
+mod common;
+use common::lab::{wait_until, Lab};
+use serde_json::{json, Value};
+use std::io::{BufRead, BufReader, Write};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// What must not change when a request is refused.
+fn essentials(s: &Value) -> Value {
+    json!([
+        s["t"],
+        s["step"],
+        s["config"],
+        s["perturbation"],
+        s["running"]
+    ])
+}
+
+async fn post(lab: &Lab, path: &str, body: &str) -> (u16, Value) {
+    lab.req("POST", path, Some(body)).await
+}
+
+/// Findings 1–4: requests that crashed the worker or the process are refused with a 4xx
+/// naming the field, and the lab answers on, unchanged.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn crash_requests_are_refused_and_the_lab_answers_unchanged() {
+    let lab = Lab::start(None).await;
+    let before = essentials(&lab.state().await);
+    // 1. a box whose lattice size wrapped to zero inside validation
+    let (st, v) = post(
+        &lab,
+        "/api/reset",
+        r#"{"config":{"system":{"lx":4939212390.5,"ly":4939212390.5}}}"#,
+    )
+    .await;
+    assert_eq!(st, 400, "{v}");
+    assert!(v["error"].as_str().unwrap().contains("system.lx"), "{v}");
+    // 2. a spectrum of 10¹² bins
+    let (st, v) = post(
+        &lab,
+        "/api/spectrum",
+        r#"{"window":0.1,"sample_dt":0.02,"omega_max":1e12,"bin_width":1}"#,
+    )
+    .await;
+    assert_eq!(st, 400, "{v}");
+    assert!(v["error"].as_str().unwrap().contains("omega_max"), "{v}");
+    // 3. a real snapshot with one grain moved to z = 10¹⁵ (the checksum is right)
+    let mut w = fault_lab::shipped::default_world().unwrap();
+    w.particles.pos[3].z = 1e15;
+    let bytes = fault_lab::sim::state_io::to_bytes(&w);
+    let resp = lab
+        .http
+        .post(format!("{}/api/snapshot", lab.base))
+        .header("content-type", "application/octet-stream")
+        .body(bytes)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(resp.status().as_u16(), 400);
+    let text = resp.text().await.unwrap();
+    assert!(text.contains("sphere 3: coordinate"), "{text}");
+    // 4. two spectra whose threads once panicked and left the running count at 2
+    for _ in 0..2 {
+        let (st, v) = post(
+            &lab,
+            "/api/spectrum",
+            r#"{"window":0.1,"omega_max":2e18,"bin_width":1}"#,
+        )
+        .await;
+        assert_eq!(st, 400, "{v}");
+    }
+    let s = lab.state().await;
+    assert_eq!(s["spectra_running"], 0);
+    assert_eq!(essentials(&s), before);
+    // and a good spectrum is still accepted and finishes
+    let (st, v) = post(&lab, "/api/spectrum", r#"{"window":0.5}"#).await;
+    assert_eq!(st, 202, "{v}");
+    assert!(
+        wait_until(Duration::from_secs(20), async || lab.state().await
+            ["spectra_running"]
+            == 0)
+        .await
+    );
+    assert_eq!(essentials(&lab.state().await), before);
+    lab.shutdown().await;
+}
+
+/// Finding 9: a preparation runs beside the lab (the state answers at once, with its
+/// progress) and can be cancelled; one that would never end is refused.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn preparation_runs_beside_the_lab_and_can_be_cancelled() {
+    let lab = Lab::start(None).await;
+    let before = essentials(&lab.state().await);
+    let (st, v) = post(
+        &lab,
+        "/api/reset",
+        r#"{"seed":3,"config":{"preparation":{"drag_time":1e9}}}"#,
+    )
+    .await;
+    assert_eq!(st, 400, "{v}");
+    assert!(v["error"].as_str().unwrap().contains("drag_time"), "{v}");
+    // a million grains with the gap raised to take them
+    let (st, v) = post(
+        &lab,
+        "/api/reset",
+        r#"{"seed":3,"config":{"system":{"n_grains":1000000},"preparation":{"max_gap":1000}}}"#,
+    )
+    .await;
+    assert_eq!(st, 400, "{v}");
+    assert!(v["error"].as_str().unwrap().contains("n_grains"), "{v}");
+    let t0 = Instant::now();
+    let (st, v) = post(&lab, "/api/reset", r#"{"seed":1}"#).await;
+    assert_eq!(st, 202, "{v}");
+    assert!(
+        t0.elapsed() < Duration::from_secs(2),
+        "the reply waits for nothing"
+    );
+    assert_eq!(v["preparation"]["seed"], 1);
+    // the lab answers while it prepares, and the preparation advances
+    assert!(
+        wait_until(Duration::from_secs(20), async || {
+            let t = Instant::now();
+            let s = lab.state().await;
+            assert!(
+                t.elapsed() < Duration::from_secs(1),
+                "state answered slowly"
+            );
+            s["preparation"]["steps_done"].as_u64().unwrap_or(0) > 2000
+        })
+        .await
+    );
+    let (st, v) = post(&lab, "/api/reset", r#"{"seed":2}"#).await;
+    assert_eq!(st, 409, "one preparation at a time: {v}");
+    let (st, _) = lab.req("DELETE", "/api/reset", None).await;
+    assert_eq!(st, 200);
+    assert!(
+        wait_until(Duration::from_secs(10), async || lab.state().await
+            ["preparation"]
+            .is_null())
+        .await
+    );
+    assert_eq!(essentials(&lab.state().await), before);
+    let (st, _) = lab.req("DELETE", "/api/reset", None).await;
+    assert_eq!(st, 409, "nothing left to cancel");
+    lab.shutdown().await;
+}
+
+/// Finding 10 and the cross-site rules: a `text/plain` post, a foreign Origin on a post and on
+/// the WebSocket upgrade, and a foreign Host are all refused; the lab's own origin and
+/// clients without an Origin work.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cross_site_requests_are_refused() {
+    let lab = Lab::start(None).await;
+    let before = essentials(&lab.state().await);
+    let url = format!("{}/api/perturb", lab.base);
+    let body = r#"{"amplitude":0.05}"#;
+    let r = lab
+        .http
+        .post(&url)
+        .header("content-type", "text/plain")
+        .body(body)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 415);
+    let r = lab
+        .http
+        .post(&url)
+        .header("content-type", "application/json")
+        .header("origin", "http://evil.example")
+        .body(body)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 403);
+    let r = lab
+        .http
+        .get(format!("{}/api/snapshot", lab.base))
+        .header("host", "evil.example:8080")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 421, "DNS rebinding: a foreign Host");
+    assert_eq!(essentials(&lab.state().await), before);
+    // the WebSocket upgrade with a foreign Origin is refused, with the lab's own accepted
+    use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+    let ws_url = format!("{}/api/ws", lab.base.replace("http://", "ws://"));
+    let mut req = ws_url.clone().into_client_request().unwrap();
+    req.headers_mut()
+        .insert("origin", "http://evil.example".parse().unwrap());
+    match tokio_tungstenite::connect_async(req).await {
+        Err(tokio_tungstenite::tungstenite::Error::Http(resp)) => {
+            assert_eq!(resp.status().as_u16(), 403)
+        }
+        other => panic!(
+            "foreign-origin upgrade not refused: {:?}",
+            other.map(|_| ())
+        ),
+    }
+    let mut req = ws_url.into_client_request().unwrap();
+    let own = lab.base.clone();
+    req.headers_mut().insert("origin", own.parse().unwrap());
+    assert!(tokio_tungstenite::connect_async(req).await.is_ok());
+    let r = lab
+        .http
+        .post(&url)
+        .header("content-type", "application/json")
+        .header("origin", own)
+        .body(body)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 200, "the lab's own page may post");
+    lab.shutdown().await;
+}
+
+/// With a token (required off loopback) the API refuses requests without it, takes it as a
+/// bearer header, and on the WebSocket upgrade and downloads as a query parameter.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_token_guards_the_api() {
+    use fault_lab::server::Access;
+    let token = "classroom-token-0123456789";
+    let world = fault_lab::shipped::default_world().unwrap();
+    let (worker, join) = fault_lab::worker::spawn(
+        world,
+        fault_lab::worker::WorkerOptions {
+            threads: Some(1),
+            start_running: false,
+            recorder: None,
+        },
+    )
+    .unwrap();
+    let access = Access::for_bind("127.0.0.1", Some(token.into()), &[]).unwrap();
+    let (addr, stop) = fault_lab::server::serve_on_free_port_with(
+        worker.clone(),
+        fault_lab::server::default_static_dir(),
+        access,
+    )
+    .await
+    .unwrap();
+    let http = reqwest::Client::new();
+    let base = format!("http://{addr}");
+    let st = |r: reqwest::Response| r.status().as_u16();
+    assert_eq!(
+        st(http.get(format!("{base}/api/state")).send().await.unwrap()),
+        401
+    );
+    let wrong = http
+        .get(format!("{base}/api/state"))
+        .bearer_auth("classroom-token-0123456780")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(st(wrong), 401);
+    let ok = http
+        .get(format!("{base}/api/state"))
+        .bearer_auth(token)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(st(ok), 200);
+    // the query form only where a browser cannot send a header
+    let q = http
+        .get(format!("{base}/api/state?token={token}"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(st(q), 401);
+    let dl = http
+        .get(format!("{base}/api/snapshot?token={token}"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(st(dl), 200);
+    assert!(
+        tokio_tungstenite::connect_async(format!("ws://{addr}/api/ws"))
+            .await
+            .is_err()
+    );
+    assert!(
+        tokio_tungstenite::connect_async(format!("ws://{addr}/api/ws?token={token}"))
+            .await
+            .is_ok()
+    );
+    // the UI itself is served without the token (it reads the token from its address)
+    assert_eq!(st(http.get(format!("{base}/")).send().await.unwrap()), 200);
+    let _ = stop.send(true);
+    let _ = worker.ask(fault_lab::worker::Command::Shutdown).await;
+    tokio::task::spawn_blocking(move || join.join().unwrap())
+        .await
+        .unwrap();
+}
+
+/// History pages are capped, the state lists a bounded number of slips.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn history_and_state_are_bounded() {
+    let lab = Lab::start(None).await;
+    lab.req("POST", "/api/speed", Some(r#"{"real_time_factor":null}"#))
+        .await;
+    lab.req("POST", "/api/start", None).await;
+    // 25 000 samples would take minutes; the cap is checked with a larger `max` than held
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let (st, h) = lab
+        .req("GET", "/api/history?since=0&max=100000000", None)
+        .await;
+    assert_eq!(st, 200);
+    let n = h["samples"].as_array().unwrap().len();
+    assert!(n > 1 && n <= fault_lab::server::MAX_HISTORY_PAGE, "{n}");
+    let s = lab.state().await;
+    assert!(s["slips"].as_array().unwrap().len() <= fault_lab::worker::STATE_SLIPS);
+    lab.shutdown().await;
+}
+
+// ------------------------------------------------------------------ the binary, as a child
+
+/// `fault-lab serve --port 0` with `args`; returns the child and its base URL.
+fn spawn_server(args: &[&str]) -> (Child, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fault-lab"))
+        .args(["serve", "--port", "0", "--threads", "1"])
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start fault-lab serve");
+    let mut out = BufReader::new(child.stdout.take().unwrap());
+    let mut line = String::new();
+    out.read_line(&mut line).unwrap();
+    // keep both pipes drained, so the server never blocks on (or dies of) a full pipe
+    std::thread::spawn(move || std::io::copy(&mut out, &mut std::io::sink()));
+    let mut err = child.stderr.take().unwrap();
+    std::thread::spawn(move || std::io::copy(&mut err, &mut std::io::sink()));
+    let url = line
+        .split_whitespace()
+        .find(|w| w.starts_with("http://"))
+        .unwrap_or_else(|| panic!("no address in {line:?}"))
+        .trim_end_matches('/')
+        .to_string();
+    (child, url)
+}
+
+/// Resident memory now and at its peak [MB].
+fn rss_mb(pid: u32) -> (f64, f64) {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+    let kb = |key: &str| -> f64 {
+        s.lines()
+            .find(|l| l.starts_with(key))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(f64::NAN)
+    };
+    (kb("VmRSS:") / 1024.0, kb("VmHWM:") / 1024.0)
+}
+
+fn signal(child: &Child, sig: &str) {
+    let ok = Command::new("kill")
+        .args([sig, &child.id().to_string()])
+        .status()
+        .unwrap()
+        .success();
+    assert!(ok);
+}
+
+fn wait_exit(child: &mut Child, within: Duration) -> Option<std::process::ExitStatus> {
+    let t0 = Instant::now();
+    while t0.elapsed() < within {
+        if let Some(s) = child.try_wait().unwrap() {
+            return Some(s);
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    None
+}
+
+fn gzip(bytes: &[u8]) -> Vec<u8> {
+    let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::best());
+    e.write_all(bytes).unwrap();
+    e.finish().unwrap()
+}
+
+/// Findings 5–8, measured on the binary's resident memory. The budgets argued: an upload is
+/// at most 4 MiB and inflates to at most 32 MiB, one at a time; a spectrum holds one velocity
+/// frame and its correlation (4 MB at the longest window) plus a transform of at most 64 MiB,
+/// two at a time; the cell grid is at most 2²¹ cells (8 MB of counts). The server starts at
+/// about 60 MB, so 250 MB bounds every case with a margin for the allocator.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn memory_stays_bounded_under_hostile_requests() {
+    let (mut child, base) = spawn_server(&[]);
+    let pid = child.id();
+    let http = reqwest::Client::new();
+    let (start_rss, _) = rss_mb(pid);
+    // 5. 400 MB of zeros, gzipped: refused on its first bytes; and a bomb that starts with the
+    //    magic: refused when inflation passes the budget
+    let zeros = vec![0u8; 400 << 20];
+    let mut magic_bomb = b"FAULT-LAB-STATE\n".to_vec();
+    magic_bomb.extend_from_slice(&zeros[..200 << 20]);
+    for (what, bomb) in [("zeros", gzip(&zeros)), ("magic", gzip(&magic_bomb))] {
+        let r = http
+            .post(format!("{base}/api/snapshot"))
+            .header("content-type", "application/octet-stream")
+            .body(bomb)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status().as_u16(), 400, "{what}");
+    }
+    drop((zeros, magic_bomb));
+    let (_, peak) = rss_mb(pid);
+    assert!(
+        peak < 250.0,
+        "a gzip bomb peaked the server at {peak:.0} MB"
+    );
+    // 6. 40 concurrent 4 MB uploads during a reset: one is read at a time, the rest refused
+    //    before their bodies are read
+    let big = vec![7u8; fault_lab::server::SNAPSHOT_BODY_LIMIT - 1];
+    let mut jobs = Vec::new();
+    jobs.push(tokio::spawn({
+        let (http, base) = (http.clone(), base.clone());
+        async move {
+            http.post(format!("{base}/api/reset"))
+                .send()
+                .await
+                .map(|r| r.status().as_u16())
+        }
+    }));
+    for _ in 0..40 {
+        let (http, base, big) = (http.clone(), base.clone(), big.clone());
+        jobs.push(tokio::spawn(async move {
+            http.post(format!("{base}/api/snapshot"))
+                .header("content-type", "application/octet-stream")
+                .body(big)
+                .send()
+                .await
+                .map(|r| r.status().as_u16())
+        }));
+    }
+    let mut statuses = Vec::new();
+    for j in jobs {
+        // a refused upload may see its connection closed while still sending
+        if let Ok(s) = j.await.unwrap() {
+            statuses.push(s);
+        }
+    }
+    assert!(
+        statuses.iter().all(|&s| s == 200 || s == 400 || s == 409),
+        "{statuses:?}"
+    );
+    let (_, peak) = rss_mb(pid);
+    assert!(
+        peak < 250.0,
+        "concurrent uploads peaked the server at {peak:.0} MB"
+    );
+    // 7. the longest spectra allowed, twice: memory grows by their correlation only, and they
+    //    can be cancelled
+    let long = r#"{"window":10000,"pad":8}"#;
+    for _ in 0..2 {
+        let r = http
+            .post(format!("{base}/api/spectrum"))
+            .header("content-type", "application/json")
+            .body(long)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status().as_u16(), 202);
+    }
+    let huge = http
+        .post(format!("{base}/api/spectrum"))
+        .header("content-type", "application/json")
+        .body(r#"{"window":10000,"pad":256}"#)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(huge.status().as_u16(), 400, "past the transform budget");
+    tokio::time::sleep(Duration::from_secs(4)).await;
+    let (_, peak) = rss_mb(pid);
+    assert!(peak < 250.0, "two long spectra peaked at {peak:.0} MB");
+    let r = http
+        .delete(format!("{base}/api/spectrum"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+    let state = |http: reqwest::Client, base: String| async move {
+        http.get(format!("{base}/api/state"))
+            .send()
+            .await
+            .unwrap()
+            .json::<Value>()
+            .await
+            .unwrap()
+    };
+    let t0 = Instant::now();
+    while state(http.clone(), base.clone()).await["spectra_running"] != 0 {
+        assert!(t0.elapsed() < Duration::from_secs(5), "cancel not honoured");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    // 8. the highest pressure allowed, running: the grid stays bounded whatever the grains do
+    let r = http
+        .post(format!("{base}/api/reset"))
+        .header("content-type", "application/json")
+        .body(r#"{"config":{"drive":{"pressure":1e4}}}"#)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+    http.post(format!("{base}/api/start")).send().await.unwrap();
+    tokio::time::sleep(Duration::from_secs(4)).await;
+    let s = state(http.clone(), base.clone()).await;
+    assert!(s["t"].is_number(), "the lab still answers: {s}");
+    let (_, peak) = rss_mb(pid);
+    assert!(peak < 250.0, "the pressure run peaked at {peak:.0} MB");
+    eprintln!("server RSS: start {start_rss:.0} MB, peak over the hostile requests {peak:.0} MB");
+    signal(&child, "-TERM");
+    assert!(wait_exit(&mut child, Duration::from_secs(25)).is_some());
+}
+
+/// Ctrl-C stops the server and finalises its recording; a second Ctrl-C exits at once, also
+/// while a preparation runs; SIGTERM is a first Ctrl-C.
+#[test]
+fn signals_stop_the_server_within_its_deadline() {
+    let dir = std::env::temp_dir().join(format!("fault-lab-signals-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let rrd = dir.join("s.rrd");
+    let (mut child, base) = spawn_server(&["--record", rrd.to_str().unwrap()]);
+    let t0 = Instant::now();
+    signal(&child, "-INT");
+    let status = wait_exit(&mut child, Duration::from_secs(25)).expect("exit after Ctrl-C");
+    assert!(status.success(), "{status:?}");
+    assert!(t0.elapsed() < Duration::from_secs(25));
+    assert!(std::fs::metadata(&rrd).unwrap().len() > 0);
+    // busy with a preparation: two Ctrl-C end it at once
+    let (mut child, base2) = spawn_server(&[]);
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let st = rt.block_on(async {
+        reqwest::Client::new()
+            .post(format!("{base2}/api/reset"))
+            .header("content-type", "application/json")
+            .body(r#"{"seed":5}"#)
+            .send()
+            .await
+            .unwrap()
+            .status()
+            .as_u16()
+    });
+    assert_eq!(st, 202);
+    signal(&child, "-INT");
+    std::thread::sleep(Duration::from_millis(200));
+    signal(&child, "-INT");
+    let status = wait_exit(&mut child, Duration::from_secs(5)).expect("second Ctrl-C exits");
+    assert!(status.code() == Some(130) || status.success(), "{status:?}");
+    let _ = base;
+    let _ = std::fs::remove_dir_all(&dir);
+}
