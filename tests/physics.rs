@@ -46,37 +46,60 @@ fn collide(w: &mut World, i: usize, j: usize, n_hat: Vec3) -> (f64, f64, f64) {
 
 fn fine_config() -> fault_lab::Config {
     let mut c = free_config();
-    // dt = 1e-4 resolves the 0.054 contact in 540 steps; the crossings are interpolated, so
-    // the measured contact time is good to ~(dt/t_c)² and the 1 % tolerance is all model.
+    // Velocity Verlet is second order for position-dependent forces only: the damping force
+    // here is evaluated with a predicted half-step velocity, which makes the integration first
+    // order in dt, errors of relative size ~ γ_n dt / 2 = 2.5e-3 at dt = 1e-4. The crossings
+    // of δ = 0 are interpolated linearly, good to ~(ω dt)² = 3e-5. Measured at dt = 1e-4 (see
+    // each test): t_c within 1.0e-3, halving with dt; e within 1.0e-3 for grain pairs (not
+    // shrinking from 1e-4 to 5e-5) and 5.6e-3 against the fixed plate.
     c.integration.dt = 1e-4;
     c
 }
 
 /// Two grains head-on: t_c = π/sqrt(k_n/m_eff − γ_n²/4) ≈ 0.054 and e = exp(−γ_n t_c/2)
-/// ≈ 0.26 with m_eff = m/2 (SPEC's derived numbers), within 1 %.
+/// ≈ 0.26 with m_eff = m/2 (SPEC's derived numbers): t_c within 0.5 % with a first-order
+/// error (halving dt halves it: ratio 2 within 25 %), e within 0.2 % at both steps (twice
+/// the 1.0e-3 measured, which does not shrink with dt).
 #[test]
 fn grain_grain_collision_has_specs_contact_time_and_restitution() {
-    let c = fine_config();
-    let (tc, e) = binary_contact(c.contact.kn, c.contact.gamma_n, 0.5).unwrap();
-    assert!(
-        (tc - 0.054).abs() < 0.0005 && (e - 0.26).abs() < 0.005,
-        "SPEC numbers {tc} {e}"
+    let run = |dt: f64| {
+        let mut c = fine_config();
+        c.integration.dt = dt;
+        let (tc, e) = binary_contact(c.contact.kn, c.contact.gamma_n, 0.5).unwrap();
+        assert!(
+            (tc - 0.054).abs() < 0.0005 && (e - 0.26).abs() < 0.005,
+            "SPEC numbers {tc} {e}"
+        );
+        let g = vec![
+            grain(Vec3::new(9.4, 2.5, 20.0), Vec3::new(0.5, 0.0, 0.0)),
+            grain(Vec3::new(10.6, 2.5, 20.0), Vec3::new(-0.5, 0.0, 0.0)),
+        ];
+        let mut w = world_with(c, g, 40.0);
+        let (t, vb, va) = collide(&mut w, 0, 1, Vec3::new(-1.0, 0.0, 0.0));
+        // head-on: no tangential force, no spin
+        assert!(w.particles.omega[0].norm() < 1e-14);
+        ((t - tc) / tc, (-va / vb - e) / e)
+    };
+    let (dt_err, e_err) = run(1e-4);
+    let (dt_err2, e_err2) = run(5e-5);
+    eprintln!(
+        "grain-grain: relative errors at dt = 1e-4: t_c {dt_err:.2e}, e {e_err:.2e}; \
+         at dt/2: {dt_err2:.2e}, {e_err2:.2e}"
     );
-    let g = vec![
-        grain(Vec3::new(9.4, 2.5, 20.0), Vec3::new(0.5, 0.0, 0.0)),
-        grain(Vec3::new(10.6, 2.5, 20.0), Vec3::new(-0.5, 0.0, 0.0)),
-    ];
-    let mut w = world_with(c, g, 40.0);
-    let (t, vb, va) = collide(&mut w, 0, 1, Vec3::new(-1.0, 0.0, 0.0));
-    let e_meas = -va / vb;
-    assert!((t - tc).abs() < 0.01 * tc, "contact time {t} vs {tc}");
-    assert!((e_meas - e).abs() < 0.01 * e, "restitution {e_meas} vs {e}");
-    // head-on: no tangential force, no spin
-    assert!(w.particles.omega[0].norm() < 1e-14);
+    assert!(dt_err.abs() < 0.005, "contact time error {dt_err}");
+    let ratio = dt_err / dt_err2;
+    assert!(
+        (1.5..2.5).contains(&ratio),
+        "contact time not first order: {dt_err:e} → {dt_err2:e}"
+    );
+    assert!(
+        e_err.abs() < 0.002 && e_err2.abs() < 0.002,
+        "restitution errors {e_err:e}, {e_err2:e}"
+    );
 }
 
 /// A grain dropped head-on onto a sphere of the fixed bottom plate: m_eff = m, so
-/// t_c ≈ 0.085, e ≈ 0.12 (SPEC), within 1 %.
+/// t_c ≈ 0.085, e ≈ 0.12 (SPEC), within 1 % (measured: 5.6e-3 for e, see `fine_config`).
 #[test]
 fn grain_fixed_plate_collision_has_specs_contact_time_and_restitution() {
     let c = fine_config();
@@ -163,13 +186,16 @@ fn momentum_is_conserved_for_free_grains() {
 
 /// A conservative fault (γ_n = γ_t = 0, μ = 0, V = 0, with the pressure and the spring on):
 /// the mechanical energy E = kinetic + contacts + back faces + spring + p Lx Ly z_top is
-/// conserved by velocity Verlet up to its O((ω₀ dt)²) error. ω₀ dt = 0.045 for grain pairs,
-/// so the energy held in contacts is wrong by ~(ω₀dt)²/4 ≈ 5e-4 of itself at any time;
-/// bound the excursion at 1e-3 of the kinetic energy scale, and demand second order:
-/// halving dt shrinks the worst excursion at least 2.5× (exactly 4× for a smooth potential).
+/// conserved by velocity Verlet up to its O((ω₀ dt)²) error. The fastest contact is a grain
+/// pair: ω₀ = sqrt(k_n/m_eff) = sqrt(2000/0.5), ω₀ dt = 0.063 at dt = 1e-3 (0.045 against a
+/// plate, m_eff ≈ m). Verlet conserves a shadow energy in which each contact's elastic
+/// energy carries the factor 1 − (ω₀dt)²/4, so E is off by at most (ω₀dt)²/4 = 1.0e-3 of
+/// the energy held in contacts and back faces at that moment. Bound the excursion at twice
+/// that, taken with the largest contact energy seen, and demand second order: halving dt
+/// shrinks the worst excursion at least 2.5× (exactly 4× for a smooth potential).
 #[test]
 fn energy_of_a_conservative_fault_is_conserved_to_second_order() {
-    let excursion = |dt: f64| -> (f64, f64) {
+    let excursion = |dt: f64| -> (f64, f64, f64) {
         let mut c = free_config();
         c.contact.gamma_n = 0.0;
         c.contact.gamma_t = 0.0;
@@ -181,12 +207,21 @@ fn energy_of_a_conservative_fault_is_conserved_to_second_order() {
         let mut w = world_with(c, g, 10.5);
         let e0 = w.mechanical_energy();
         let k0 = w.grain_kinetic_energy();
-        let mut worst: f64 = 0.0;
+        let (mut worst, mut held): (f64, f64) = (0.0, 0.0);
         let steps = (3.0 / dt) as u64;
         let (mut contact_samples, mut top_touched) = (0, false);
         for _ in 0..steps / 10 {
             w.step_n(10);
-            worst = worst.max((w.mechanical_energy() - e0).abs());
+            let e = w.mechanical_energy();
+            worst = worst.max((e - e0).abs());
+            // what E holds beyond the kinetic, spring and load terms: contacts and back faces
+            let stretch = w.drive.tether_x(w.time()) - w.top.pos.x;
+            let rest = w.grain_kinetic_energy()
+                + w.grain_rotational_energy()
+                + 0.5 * w.top.mass * w.top.vel.norm_squared()
+                + 0.5 * w.drive.spring_k * stretch * stretch
+                + w.pressure * w.bx.lx * w.bx.ly * w.top.pos.z;
+            held = held.max(e - rest);
             contact_samples += w.loads.contacts;
             top_touched |= w.loads.top_contact.norm() > 0.0;
         }
@@ -195,14 +230,20 @@ fn energy_of_a_conservative_fault_is_conserved_to_second_order() {
             "the gas must collide ({contact_samples})"
         );
         assert!(top_touched, "the top plate must take part");
-        (worst / k0, k0)
+        (worst / k0, held / k0, k0)
     };
-    let (err1, k0) = excursion(1e-3);
-    let (err2, _) = excursion(5e-4);
-    eprintln!("energy excursion / K0: dt {err1:.3e}, dt/2 {err2:.3e} (K0 = {k0:.3})");
+    let (err1, held1, k0) = excursion(1e-3);
+    let (err2, _, _) = excursion(5e-4);
+    let omega_dt: f64 = (2000.0f64 / 0.5).sqrt() * 1e-3;
+    let bound = 2.0 * omega_dt * omega_dt / 4.0 * held1;
+    eprintln!(
+        "energy excursion / K0: dt {err1:.3e}, dt/2 {err2:.3e}; contacts held at most \
+         {held1:.3e} K0, bound {bound:.3e} (K0 = {k0:.3})"
+    );
+    assert!(held1 > 0.0, "the contacts must hold energy");
     assert!(
-        err1 < 1e-3,
-        "relative energy excursion {err1:e} (K0 = {k0})"
+        err1 < bound,
+        "relative energy excursion {err1:e} above {bound:e} (K0 = {k0})"
     );
     assert!(
         err2 * 2.5 < err1,
@@ -285,7 +326,8 @@ fn a_loaded_layer_transmits_the_load_to_the_bottom() {
 /// δ(t) = (v₀/ω_d) e^{−βt} sin ω_d t, the force vanishes at tan ω_d t* = −2βω_d/(ω₀² − 2β²)
 /// (ω_d t* in (π/2, π)); after it the spheres part at constant speed, so
 /// e = −δ̇(t*)/v₀ = −e^{−βt*}(cos ω_d t* − (β/ω_d) sin ω_d t*) = 0.367 for two grains
-/// (against 0.259 unclipped). 1 %: the same integration error as the unclipped collision.
+/// (against 0.259 unclipped). 0.5 %: the first-order integration error of `fine_config`, plus
+/// the clip's landing within one step of t* (measured together: 1.5e-3).
 #[test]
 fn clipped_attraction_gives_the_derived_restitution() {
     let mut c = fine_config();
@@ -305,14 +347,15 @@ fn clipped_attraction_gives_the_derived_restitution() {
     let e_meas = -va / vb;
     eprintln!("clipped restitution {e_meas:.5} vs derived {e_clip:.5}");
     assert!(
-        (e_meas - e_clip).abs() < 0.01 * e_clip,
+        (e_meas - e_clip).abs() < 0.005 * e_clip,
         "restitution {e_meas} vs {e_clip}"
     );
 }
 
 /// Polydisperse grains: diameters 0.8 and 1.2 have masses d³ = 0.512 and 1.728, so
 /// m_eff = 0.395; they touch at R₁ + R₂ = 1.0 and their collision has the contact time and
-/// restitution of that m_eff (1 %, as for equal grains), with momentum conserved to round-off.
+/// restitution of that m_eff (1 %, as against the plates), with momentum conserved to
+/// round-off.
 #[test]
 fn polydisperse_grains_collide_with_their_own_radii_and_masses() {
     let c = fine_config();
