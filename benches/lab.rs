@@ -6,16 +6,17 @@
 //! resident memory of a `fault-lab serve --running` process with 50 WebSocket clients (25
 //! reading, 25 stalled: connected, never reading).
 
-use fault_lab::worker::{self, Command, Reply, WorkerOptions};
+use fault_lab::lab::worker::{self, Command, Reply, WorkerOptions};
 use futures_util::StreamExt;
 use std::time::{Duration, Instant};
 
 async fn measure(clients: usize, record: bool, seconds: f64) -> f64 {
-    let world = fault_lab::shipped::default_world().expect("shipped state");
+    let world = fault_lab::engine::shipped::default_world().expect("shipped state");
     let spheres = world.particles.len() as f64;
     let dir = std::env::temp_dir().join(format!("fault-lab-bench-{}", std::process::id()));
-    let recorder = record
-        .then(|| fault_lab::record::Recorder::create(&dir.join("bench.rrd")).expect("recorder"));
+    let recorder = record.then(|| {
+        fault_lab::lab::recorder::Recorder::create(&dir.join("bench.rrd")).expect("recorder")
+    });
     let (handle, join) = worker::spawn(
         world,
         WorkerOptions {
@@ -25,9 +26,9 @@ async fn measure(clients: usize, record: bool, seconds: f64) -> f64 {
         },
     )
     .unwrap();
-    let (addr, stop) = fault_lab::server::serve_on_free_port(
+    let (addr, stop) = fault_lab::lab::server::serve_on_free_port(
         handle.clone(),
-        fault_lab::server::default_static_dir(),
+        fault_lab::lab::server::default_static_dir(),
     )
     .await
     .unwrap();

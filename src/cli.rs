@@ -1,11 +1,11 @@
 //! The `fault-lab` command line: argument parsing and the subcommands. The binary's `main`
 //! only calls [`main`].
 
-use crate::config::{Config, PerturbationForm};
-use crate::run::{progress_bar, run, RunOptions};
-use crate::sim::lammps::{import_data, DeckState};
-use crate::sim::prepare::prepare;
-use crate::sim::{state_io, World};
+use crate::engine::config::{Config, PerturbationForm};
+use crate::engine::lammps::{import_data, DeckState};
+use crate::engine::prepare::prepare;
+use crate::engine::{state_io, World};
+use crate::studies::run::{progress_bar, run, RunOptions};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
 use std::path::{Path, PathBuf};
@@ -264,14 +264,14 @@ impl StartArgs {
             w.number_grains_by_height();
             return Ok(w);
         }
-        let mut w =
-            match (&self.state, &self.preset) {
-                (Some(p), _) => state_io::load(p)
-                    .with_context(|| format!("cannot load state {}", p.display()))?,
-                (None, Some(name)) => preset_world(name)?,
-                (None, None) => crate::shipped::default_world()
-                    .context("the shipped default state is unusable")?,
-            };
+        let mut w = match (&self.state, &self.preset) {
+            (Some(p), _) => {
+                state_io::load(p).with_context(|| format!("cannot load state {}", p.display()))?
+            }
+            (None, Some(name)) => preset_world(name)?,
+            (None, None) => crate::engine::shipped::default_world()
+                .context("the shipped default state is unusable")?,
+        };
         if self.config.given() {
             let cfg = self.config.load(w.config.clone())?;
             w.apply_config(cfg)?;
@@ -437,7 +437,7 @@ pub struct ReproduceArgs {
 
 /// The shipped prepared world of a named preset.
 fn preset_world(name: &str) -> Result<World> {
-    crate::shipped::preset(name)
+    crate::engine::shipped::preset(name)
         .map_err(anyhow::Error::msg)?
         .world()
         .with_context(|| format!("the shipped state of preset {name} is unusable"))
@@ -480,11 +480,11 @@ pub fn main() -> Result<()> {
         Command::Analyze(AnalyzeCommand::Window(a)) => cmd_window(a),
         Command::ExportLammps(a) => {
             let w = a.start.world()?;
-            let opts = crate::sim::lammps_export::ExportOptions {
+            let opts = crate::engine::lammps_export::ExportOptions {
                 approximate_history: a.approximate_history,
                 replica: a.replica,
             };
-            crate::sim::lammps_export::export(&w, &a.out, &opts)?;
+            crate::engine::lammps_export::export(&w, &a.out, &opts)?;
             eprintln!(
                 "wrote {0}/fault.data and {0}/in.fault-lab{2} (t = {1}); run: cd {0} && lmp -in in.fault-lab -var steps N",
                 a.out.display(),
@@ -495,7 +495,7 @@ pub fn main() -> Result<()> {
         }
         Command::Sweep(s) => cmd_sweep(s),
         Command::Presets => {
-            for p in crate::shipped::PRESETS {
+            for p in crate::engine::shipped::PRESETS {
                 println!("{:<14} {}", p.name, p.summary);
                 let o = if p.overrides.is_empty() {
                     "SPEC's defaults".to_string()
@@ -509,7 +509,7 @@ pub fn main() -> Result<()> {
         Command::Scan(a) => cmd_scan(a),
         Command::Reproduce(a) => {
             let start = preset_world(&a.preset)?;
-            let report = crate::reproduce::reproduce(&a.out, a.quick, &start)?;
+            let report = crate::studies::reproduce::reproduce(&a.out, a.quick, &start)?;
             println!("{}", std::fs::read_to_string(&report)?);
             eprintln!("report: {}", report.display());
             Ok(())
@@ -520,22 +520,22 @@ pub fn main() -> Result<()> {
 fn cmd_serve(a: ServeArgs) -> Result<()> {
     let world = a.start.world()?;
     let recorder = match &a.record {
-        Some(p) => Some(crate::record::Recorder::create(p)?),
+        Some(p) => Some(crate::lab::recorder::Recorder::create(p)?),
         None => None,
     };
     let static_dir = a
         .static_dir
         .clone()
-        .unwrap_or_else(crate::server::default_static_dir);
+        .unwrap_or_else(crate::lab::server::default_static_dir);
     if !static_dir.join("index.html").is_file() {
         bail!(
             "no UI at {} (index.html missing); pass --static-dir",
             static_dir.display()
         );
     }
-    let (handle, join) = crate::worker::spawn(
+    let (handle, join) = crate::lab::worker::spawn(
         world,
-        crate::worker::WorkerOptions {
+        crate::lab::worker::WorkerOptions {
             threads: Some(a.threads),
             start_running: a.running,
             recorder,
@@ -546,10 +546,10 @@ fn cmd_serve(a: ServeArgs) -> Result<()> {
         .enable_all()
         .build()
         .context("cannot start the async runtime")?;
-    rt.block_on(crate::server::serve(
+    rt.block_on(crate::lab::server::serve(
         handle,
         join,
-        crate::server::ServeOptions {
+        crate::lab::server::ServeOptions {
             host: a.host.unwrap_or_else(|| "127.0.0.1".into()),
             port: a.port,
             static_dir,
@@ -656,7 +656,7 @@ fn cmd_bench(a: BenchArgs) -> Result<()> {
 }
 
 fn cmd_spectrum(a: SpectrumArgs) -> Result<()> {
-    use crate::analysis::spectrum::{SpectrumOptions, Taper};
+    use crate::measure::spectrum::{SpectrumOptions, Taper};
     let mut world = a.start.world()?;
     a.perturb.apply(&mut world)?;
     let taper = match a.taper.as_str() {
@@ -694,7 +694,7 @@ fn cmd_spectrum(a: SpectrumArgs) -> Result<()> {
         .num_threads(1)
         .build()?
         .install(|| {
-            crate::analysis::replicas::spectra_along(
+            crate::measure::replicas::spectra_along(
                 &mut world,
                 &times,
                 &opts,
@@ -705,7 +705,7 @@ fn cmd_spectrum(a: SpectrumArgs) -> Result<()> {
             )
         })?;
     bar.finish_and_clear();
-    crate::reproduce::write_spectra_csv(
+    crate::measure::csv::write_spectra_csv(
         &a.out.join("spectrum.csv"),
         &a.out.join("spectra_summary.csv"),
         &spectra,
@@ -725,7 +725,7 @@ fn cmd_spectrum(a: SpectrumArgs) -> Result<()> {
 }
 
 fn cmd_window(a: WindowArgs) -> Result<()> {
-    use crate::analysis::rattlers::RattlerRule;
+    use crate::measure::rattlers::RattlerRule;
     use std::fmt::Write as _;
     positive_time("--duration", a.duration)?;
     positive_time("--every", a.every)?;
@@ -733,16 +733,16 @@ fn cmd_window(a: WindowArgs) -> Result<()> {
     a.perturb.apply(&mut world)?;
     world.step_n((a.skip / world.dt()).round() as u64);
     std::fs::create_dir_all(&a.out)?;
-    let rec = crate::analysis::window::record_window(&mut world, a.duration, a.every, |_, _| {});
+    let rec = crate::measure::window::record_window(&mut world, a.duration, a.every, |_, _| {});
     let ratt = rec.rattlers(RattlerRule::default());
     let ke = rec.mean_kinetic();
     let mc = rec.mean_contacts();
     let bx = world.bx;
-    let d2 = crate::analysis::d2min::d2min(
+    let d2 = crate::measure::d2min::d2min(
         &rec.pos[0],
         &rec.pos[rec.pos.len() - 1],
         &bx,
-        crate::analysis::d2min::DEFAULT_CUTOFF,
+        crate::measure::d2min::DEFAULT_CUTOFF,
     );
     let mut g = String::from(
         "grain,class,mean_contacts,kinetic_energy,axis1,axis2,axis3,angle_to_z_deg,d2min\n",
@@ -830,7 +830,7 @@ pub fn final_state_path(dir: &Path) -> PathBuf {
 }
 
 fn cmd_sweep(cmd: SweepCommand) -> Result<()> {
-    use crate::sweep::{collect::collect, run_all, task::run_task, Study, StudyDir};
+    use crate::studies::sweep::{collect::collect, run_all, task::run_task, Study, StudyDir};
     let binary = std::env::current_exe().unwrap_or_else(|_| PathBuf::from("fault-lab"));
     match cmd {
         SweepCommand::Plan(a) => {
@@ -853,7 +853,7 @@ fn cmd_sweep(cmd: SweepCommand) -> Result<()> {
             let jobs = a
                 .jobs
                 .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-            let runner = crate::sweep::Runner::Subprocess(binary.clone());
+            let runner = crate::studies::sweep::Runner::Subprocess(binary.clone());
             let r = run_all(&dir, &study, jobs, true, &runner)?;
             eprintln!(
                 "{} tasks: {} run now, {} already finished, {} failed; {:.1} s with {jobs} jobs",
@@ -919,7 +919,7 @@ fn cmd_sweep(cmd: SweepCommand) -> Result<()> {
 }
 
 fn cmd_scan(a: ScanArgs) -> Result<()> {
-    use crate::sweep::scan::{scan, scan_csv, ScanOptions};
+    use crate::studies::sweep::scan::{scan, scan_csv, ScanOptions};
     let forms = match a.forms.as_str() {
         "both" => vec![PerturbationForm::Compressive, PerturbationForm::Sin],
         f => vec![f.parse::<PerturbationForm>()?],
@@ -968,7 +968,7 @@ fn cmd_scan(a: ScanArgs) -> Result<()> {
     bar.finish_and_clear();
     std::fs::write(a.out.join("scan.csv"), scan_csv(&r))?;
     std::fs::write(a.out.join("scan.json"), serde_json::to_string_pretty(&r)?)?;
-    crate::sweep::scan::plot(&r, &a.out.join("resonance.png"))?;
+    crate::studies::sweep::scan::plot(&r, &a.out.join("resonance.png"))?;
     eprintln!(
         "scanned {} copies from {} stick states in {:.0} s; ω_AF = {:.3}π → {}",
         n_copies,

@@ -3,11 +3,11 @@
 
 mod common;
 use common::*;
-use fault_lab::analysis::rattlers::{contact_counts, RattlerClassifier, RattlerRule};
-use fault_lab::analysis::replicas::spectra_along;
-use fault_lab::analysis::spectrum::SpectrumOptions;
-use fault_lab::shipped::default_world;
-use fault_lab::sim::Vec3;
+use fault_lab::engine::shipped::default_world;
+use fault_lab::engine::Vec3;
+use fault_lab::measure::rattlers::{contact_counts, RattlerClassifier, RattlerRule};
+use fault_lab::measure::replicas::spectra_along;
+use fault_lab::measure::spectrum::SpectrumOptions;
 
 fn state_bits(w: &fault_lab::World) -> Vec<u64> {
     let p = &w.particles;
@@ -84,7 +84,7 @@ fn rattler_rule_on_a_constructed_packing() {
 /// already set stops it after its first sample.
 #[test]
 fn streamed_correlation_is_the_correlation_of_recorded_frames() {
-    use fault_lab::analysis::spectrum::{
+    use fault_lab::measure::spectrum::{
         correlation, grain_velocities, replica_spectrum, replica_spectrum_unless,
     };
     let w = default_world().unwrap();
@@ -122,8 +122,8 @@ fn streamed_correlation_is_the_correlation_of_recorded_frames() {
 /// (the noise must not cut one slip in two), and the main slip lies in one episode.
 #[test]
 fn noise_near_the_thresholds_does_not_split_a_slip() {
-    use fault_lab::analysis::slips::{SlipDetector, SlipThresholds};
-    let mut w = fault_lab::shipped::preset("light-plate")
+    use fault_lab::measure::slips::{SlipDetector, SlipThresholds};
+    let mut w = fault_lab::engine::shipped::preset("light-plate")
         .unwrap()
         .world()
         .unwrap();
@@ -169,7 +169,7 @@ fn noise_near_the_thresholds_does_not_split_a_slip() {
         episodes.len() >= 2,
         "the signal must have episodes of motion beyond the main slip: {episodes:?}"
     );
-    let most_in_one_episode = |slips: &[fault_lab::analysis::slips::Slip]| {
+    let most_in_one_episode = |slips: &[fault_lab::measure::slips::Slip]| {
         episodes
             .iter()
             .map(|&(a, b)| {

@@ -4,10 +4,10 @@
 
 mod common;
 use common::*;
-use fault_lab::config::Config;
-use fault_lab::shipped::default_world;
-use fault_lab::sim::state_io::{self, StateError};
-use fault_lab::sim::World;
+use fault_lab::engine::config::Config;
+use fault_lab::engine::shipped::default_world;
+use fault_lab::engine::state_io::{self, StateError};
+use fault_lab::engine::World;
 
 fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
     rayon::ThreadPoolBuilder::new()
@@ -50,7 +50,7 @@ fn trajectory_is_bit_identical_for_1_2_4_threads() {
         in_pool(threads, || {
             // perturbed, so the top plate moves and contacts change
             w.perturbation
-                .set(fault_lab::config::PerturbationForm::Sin, 0.2, 30.0)
+                .set(fault_lab::engine::config::PerturbationForm::Sin, 0.2, 30.0)
                 .unwrap();
             w.step_n(3000);
         });
@@ -123,7 +123,7 @@ fn renumbering_grains_keeps_the_motion() {
     b.compute_forces();
     // forces of order 1 (k_m d units) summed over ~6 contacts: reordering the sums moves
     // them by a few ulps, far below 1e-12
-    let max_diff = |a: &World, b: &World, f: &dyn Fn(&World, usize) -> fault_lab::sim::Vec3| {
+    let max_diff = |a: &World, b: &World, f: &dyn Fn(&World, usize) -> fault_lab::engine::Vec3| {
         ka.iter()
             .zip(&kb)
             .map(|(&i, &j)| (f(a, i) - f(b, j)).norm())
@@ -157,7 +157,11 @@ fn trajectory_does_not_depend_on_skin_or_step_grouping() {
     let mut start = default_world().expect("shipped state");
     start
         .perturbation
-        .set(fault_lab::config::PerturbationForm::Compressive, 0.2, 20.0)
+        .set(
+            fault_lab::engine::config::PerturbationForm::Compressive,
+            0.2,
+            20.0,
+        )
         .unwrap();
     let with_skin = |skin: f64, inner_skin: f64| {
         let mut w = start.clone();
@@ -206,7 +210,11 @@ fn trajectory_does_not_depend_on_skin_or_step_grouping() {
 fn save_restore_continue_is_bit_identical() {
     let mut a = default_world().expect("shipped state");
     a.perturbation
-        .set(fault_lab::config::PerturbationForm::Compressive, 0.1, 5.0)
+        .set(
+            fault_lab::engine::config::PerturbationForm::Compressive,
+            0.1,
+            5.0,
+        )
         .unwrap();
     let mut b = a.clone();
     in_pool(2, || a.step_n(1500));
@@ -316,7 +324,7 @@ fn invalid_config_values_name_their_field() {
     c.apply_override("perturbation.form=\"sin\"").unwrap();
     assert_eq!(
         c.perturbation.form,
-        fault_lab::config::PerturbationForm::Sin
+        fault_lab::engine::config::PerturbationForm::Sin
     );
 }
 
@@ -336,9 +344,9 @@ fn lammps_start_state_imports_and_runs() {
         }
     };
     let inc = std::fs::read_to_string(dir.join("shear_state.inc")).unwrap();
-    let deck = fault_lab::sim::lammps::DeckState::parse(&inc).unwrap();
+    let deck = fault_lab::engine::lammps::DeckState::parse(&inc).unwrap();
     let (cfg, layout) =
-        fault_lab::sim::lammps::import_data(&data, &Config::default(), Some(&deck)).unwrap();
+        fault_lab::engine::lammps::import_data(&data, &Config::default(), Some(&deck)).unwrap();
     let mut w = World::new(cfg, layout).unwrap();
     assert_eq!(w.n_grains, 1100);
     assert_eq!(w.particles.len(), 1300);
@@ -353,16 +361,23 @@ fn lammps_start_state_imports_and_runs() {
     assert!((w.lz() - 10.2).abs() < 0.5, "Lz {}", w.lz());
 }
 
-/// Physics regression from the shipped state (300 time units): the plate is stuck most of
-/// the time, μ_eff stays in a plausible band, and the bottom plate with its back face carries
-/// the load p₀ Lx Ly = 100 within 2 % on average.
+/// Physics regression from the shipped state against the LAMMPS anchor's statistics
+/// (`../shared/anchors/lammps/README.md`, 2000 time units of the same model: mean μ_eff 0.358,
+/// range 0.316 … 0.417, stuck 83 % of the time). The trajectories are chaotic, so these agree
+/// in distribution only; the spread of runs of the same equations (fault-lab from the anchor's
+/// start 0.356 / 82.3 %, the same with the sums reordered 0.359 / 80.9 %, docs/validation.md)
+/// is ±0.003 in the mean and ±2 points in the stuck share. Over 2000 time units here (three
+/// stick-slip cycles from another realization of the start) the bands are four times that
+/// spread and more: mean μ_eff within 0.02 of 0.358, its range inside [0.29, 0.46], stuck
+/// 83 ± 8 %. And the bottom plate with its back face carries the load p₀ Lx Ly = 100 within
+/// 2 % on average.
 #[test]
-fn shipped_state_sticks_and_balances_its_load() {
+fn shipped_state_has_the_lammps_anchors_statistics() {
     let mut w = default_world().expect("shipped state");
     let v = w.config.drive.velocity;
-    let n_samples = 3000; // every 0.1 for 300 time units
-    let (mut stuck, mut mu_min, mut mu_max, mut load) =
-        (0usize, f64::INFINITY, f64::NEG_INFINITY, 0.0);
+    let n_samples = 20_000; // every 0.1 for 2000 time units
+    let (mut stuck, mut mu_min, mut mu_max, mut mu_sum, mut load) =
+        (0usize, f64::INFINITY, f64::NEG_INFINITY, 0.0, 0.0);
     let mut n_load = 0usize;
     in_pool(2, || {
         for _ in 0..n_samples {
@@ -375,16 +390,22 @@ fn shipped_state_sticks_and_balances_its_load() {
                 stuck += 1;
             }
             let mu = w.mu_eff();
+            mu_sum += mu;
             mu_min = mu_min.min(mu);
             mu_max = mu_max.max(mu);
         }
     });
     let stick = stuck as f64 / n_samples as f64;
+    let mu_mean = mu_sum / n_samples as f64;
     let mean_load = load / n_load as f64;
-    eprintln!("stick fraction {stick:.3}, μ_eff in [{mu_min:.3}, {mu_max:.3}], bottom load {mean_load:.3}");
-    assert!(stick > 0.5, "stick fraction {stick}");
+    eprintln!(
+        "2000 time units: stuck {stick:.3}, mean μ_eff {mu_mean:.4} in [{mu_min:.3}, {mu_max:.3}], \
+         bottom load {mean_load:.3}"
+    );
+    assert!((stick - 0.83).abs() < 0.08, "stuck share {stick}");
+    assert!((mu_mean - 0.358).abs() < 0.02, "mean μ_eff {mu_mean}");
     assert!(
-        mu_min > 0.15 && mu_max < 0.7,
+        mu_min > 0.29 && mu_max < 0.46,
         "μ_eff in [{mu_min}, {mu_max}]"
     );
     assert!((mean_load - 100.0).abs() < 2.0, "bottom load {mean_load}");
@@ -402,16 +423,16 @@ fn save_restore_of_a_non_default_configuration_continues_bit_identically() {
     c.system.plate_spheres = 16;
     c.system.polydispersity = 0.1;
     c.system.top_plate_mass = Some(2.0);
-    c.contact.law = fault_lab::config::ContactModel::Hertz;
+    c.contact.law = fault_lab::engine::config::ContactModel::Hertz;
     c.contact.mu = 0.3;
     c.contact.gamma_t = 0.0;
     c.slips.merge_gap = 1.0;
     c.preparation.drag_time = 4.0;
     c.preparation.settle_time = 3.0;
     c.preparation.preshear_time = 3.0;
-    let mut a = fault_lab::sim::prepare::prepare(&c, |_, _, _| {}).expect("prepare");
+    let mut a = fault_lab::engine::prepare::prepare(&c, |_, _, _| {}).expect("prepare");
     a.perturbation
-        .set(fault_lab::config::PerturbationForm::Sin, 0.05, 3.0)
+        .set(fault_lab::engine::config::PerturbationForm::Sin, 0.05, 3.0)
         .unwrap();
     a.step_n(700);
     let mut b = a.clone();

@@ -51,9 +51,9 @@ async fn crash_requests_are_refused_and_the_lab_answers_unchanged() {
     assert_eq!(st, 400, "{v}");
     assert!(v["error"].as_str().unwrap().contains("omega_max"), "{v}");
     // 3. a real snapshot with one grain moved to z = 10¹⁵ (the checksum is right)
-    let mut w = fault_lab::shipped::default_world().unwrap();
+    let mut w = fault_lab::engine::shipped::default_world().unwrap();
     w.particles.pos[3].z = 1e15;
-    let bytes = fault_lab::sim::state_io::to_bytes(&w);
+    let bytes = fault_lab::engine::state_io::to_bytes(&w);
     let resp = lab
         .http
         .post(format!("{}/api/snapshot", lab.base))
@@ -224,12 +224,12 @@ async fn cross_site_requests_are_refused() {
 /// bearer header, and on the WebSocket upgrade and downloads as a query parameter.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_token_guards_the_api() {
-    use fault_lab::server::Access;
+    use fault_lab::lab::server::Access;
     let token = "classroom-token-0123456789";
-    let world = fault_lab::shipped::default_world().unwrap();
-    let (worker, join) = fault_lab::worker::spawn(
+    let world = fault_lab::engine::shipped::default_world().unwrap();
+    let (worker, join) = fault_lab::lab::worker::spawn(
         world,
-        fault_lab::worker::WorkerOptions {
+        fault_lab::lab::worker::WorkerOptions {
             threads: Some(1),
             start_running: false,
             recorder: None,
@@ -237,9 +237,9 @@ async fn a_token_guards_the_api() {
     )
     .unwrap();
     let access = Access::for_bind("127.0.0.1", Some(token.into()), &[]).unwrap();
-    let (addr, stop) = fault_lab::server::serve_on_free_port_with(
+    let (addr, stop) = fault_lab::lab::server::serve_on_free_port_with(
         worker.clone(),
-        fault_lab::server::default_static_dir(),
+        fault_lab::lab::server::default_static_dir(),
         access,
     )
     .await
@@ -291,7 +291,7 @@ async fn a_token_guards_the_api() {
     // the UI itself is served without the token (it reads the token from its address)
     assert_eq!(st(http.get(format!("{base}/")).send().await.unwrap()), 200);
     let _ = stop.send(true);
-    let _ = worker.ask(fault_lab::worker::Command::Shutdown).await;
+    let _ = worker.ask(fault_lab::lab::worker::Command::Shutdown).await;
     tokio::task::spawn_blocking(move || join.join().unwrap())
         .await
         .unwrap();
@@ -311,9 +311,12 @@ async fn history_and_state_are_bounded() {
         .await;
     assert_eq!(st, 200);
     let n = h["samples"].as_array().unwrap().len();
-    assert!(n > 1 && n <= fault_lab::server::MAX_HISTORY_PAGE, "{n}");
+    assert!(
+        n > 1 && n <= fault_lab::lab::server::MAX_HISTORY_PAGE,
+        "{n}"
+    );
     let s = lab.state().await;
-    assert!(s["slips"].as_array().unwrap().len() <= fault_lab::worker::STATE_SLIPS);
+    assert!(s["slips"].as_array().unwrap().len() <= fault_lab::lab::worker::STATE_SLIPS);
     lab.shutdown().await;
 }
 
@@ -417,7 +420,7 @@ async fn memory_stays_bounded_under_hostile_requests() {
     );
     // 6. 40 concurrent 4 MB uploads during a reset: one is read at a time, the rest refused
     //    before their bodies are read
-    let big = vec![7u8; fault_lab::server::SNAPSHOT_BODY_LIMIT - 1];
+    let big = vec![7u8; fault_lab::lab::server::SNAPSHOT_BODY_LIMIT - 1];
     let mut jobs = Vec::new();
     jobs.push(tokio::spawn({
         let (http, base) = (http.clone(), base.clone());

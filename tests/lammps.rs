@@ -9,8 +9,8 @@
 
 mod common;
 use common::prerequisite;
-use fault_lab::analysis::spectrum::{correlation, grain_velocities};
-use fault_lab::sim::state_io;
+use fault_lab::engine::state_io;
+use fault_lab::measure::spectrum::{correlation, grain_velocities};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -297,7 +297,7 @@ fn every_shipped_preset_agrees_with_lammps() {
     }
     let dir = std::env::temp_dir().join(format!("fault-lab-lmp-presets-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    for p in fault_lab::shipped::PRESETS {
+    for p in fault_lab::engine::shipped::PRESETS {
         let path = dir.join(format!("{}.flstate", p.name));
         std::fs::write(&path, p.state).unwrap();
         let t0 = state_io::from_bytes(p.state).unwrap().time();

@@ -4,8 +4,8 @@
 
 mod common;
 use common::*;
-use fault_lab::config::binary_contact;
-use fault_lab::sim::{Vec3, World};
+use fault_lab::engine::config::binary_contact;
+use fault_lab::engine::{Vec3, World};
 
 /// Overlap of spheres i and j (minimum image) [d].
 fn overlap(w: &World, i: usize, j: usize) -> f64 {

@@ -4,7 +4,7 @@
 
 mod common;
 use common::lab::{wait_until, Lab};
-use fault_lab::server::protocol::decode_frame;
+use fault_lab::lab::server::protocol::decode_frame;
 use futures_util::{SinkExt, StreamExt};
 use serde_json::{json, Value};
 use std::time::{Duration, Instant};
@@ -235,7 +235,7 @@ async fn every_bad_input_gets_a_4xx_naming_the_problem() {
         );
     }
     // a body over the limit
-    let big = vec![b'x'; fault_lab::server::SNAPSHOT_BODY_LIMIT + 1];
+    let big = vec![b'x'; fault_lab::lab::server::SNAPSHOT_BODY_LIMIT + 1];
     let resp = lab
         .http
         .post(format!("{}/api/snapshot", lab.base))
@@ -347,7 +347,7 @@ async fn openapi_document_matches_the_routes() {
         }
     }
     listed.sort();
-    let mut routed: Vec<(String, String)> = fault_lab::server::openapi::ROUTES
+    let mut routed: Vec<(String, String)> = fault_lab::lab::server::openapi::ROUTES
         .iter()
         .map(|(m, p)| (m.to_string(), p.to_string()))
         .collect();

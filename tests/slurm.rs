@@ -6,7 +6,7 @@
 
 mod common;
 use common::physics_of;
-use fault_lab::sweep::{run_all, Runner, Study, StudyDir};
+use fault_lab::studies::sweep::{run_all, Runner, Study, StudyDir};
 use std::path::Path;
 use std::process::Command;
 

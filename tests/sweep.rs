@@ -5,10 +5,10 @@
 
 mod common;
 use common::physics_of;
-use fault_lab::analysis::spectral_figures::SpectralFigures;
-use fault_lab::sweep::collect::collect;
-use fault_lab::sweep::task::TaskResult;
-use fault_lab::sweep::{run_all, Runner, Study, StudyDir};
+use fault_lab::measure::spectral_figures::SpectralFigures;
+use fault_lab::studies::sweep::collect::collect;
+use fault_lab::studies::sweep::task::TaskResult;
+use fault_lab::studies::sweep::{run_all, Runner, Study, StudyDir};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;

@@ -1,6 +1,6 @@
 //! An in-process lab server on a free loopback port, for the server and browser tests.
 
-use fault_lab::worker::{self, Command, WorkerHandle, WorkerOptions};
+use fault_lab::lab::worker::{self, Command, WorkerHandle, WorkerOptions};
 use serde_json::Value;
 use std::time::{Duration, Instant};
 
@@ -14,8 +14,9 @@ pub struct Lab {
 
 impl Lab {
     pub async fn start(record: Option<std::path::PathBuf>) -> Lab {
-        let world = fault_lab::shipped::default_world().expect("shipped state");
-        let recorder = record.map(|p| fault_lab::record::Recorder::create(&p).expect("recorder"));
+        let world = fault_lab::engine::shipped::default_world().expect("shipped state");
+        let recorder =
+            record.map(|p| fault_lab::lab::recorder::Recorder::create(&p).expect("recorder"));
         let (worker, join) = worker::spawn(
             world,
             WorkerOptions {
@@ -25,9 +26,9 @@ impl Lab {
             },
         )
         .expect("worker");
-        let (addr, stop) = fault_lab::server::serve_on_free_port(
+        let (addr, stop) = fault_lab::lab::server::serve_on_free_port(
             worker.clone(),
-            fault_lab::server::default_static_dir(),
+            fault_lab::lab::server::default_static_dir(),
         )
         .await
         .expect("serve");

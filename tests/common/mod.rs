@@ -3,8 +3,8 @@
 
 pub mod lab;
 
-use fault_lab::config::Config;
-use fault_lab::sim::{GrainInit, Layout, Vec3, World};
+use fault_lab::engine::config::Config;
+use fault_lab::engine::{GrainInit, Layout, Vec3, World};
 
 /// True when a test's prerequisite is there. When it is missing: false, with a loud line,
 /// if `FAULT_LAB_ALLOW_SKIP=1` is set (the README's opt-out for machines without Chromium,
@@ -104,7 +104,7 @@ pub fn grain(pos: Vec3, vel: Vec3) -> GrainInit {
 /// `n` grains on a jittered lattice filling z in [z0, z1], with random velocities of scale
 /// `v` (deterministic in `seed`).
 pub fn gas(n: usize, z0: f64, z1: f64, v: f64, seed: u64) -> Vec<GrainInit> {
-    let mut rng = fault_lab::sim::rng::Rng::new(seed);
+    let mut rng = fault_lab::engine::rng::Rng::new(seed);
     let mut out = Vec::new();
     let (nx, ny) = (16, 4);
     let layers = n.div_ceil(nx * ny);

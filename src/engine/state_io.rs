@@ -1,0 +1,495 @@
+//! Full save and restore of a `World` in a versioned, compressed binary format.
+//!
+//! Layout (all inside one gzip stream):
+//! `MAGIC` (16 bytes) · format version (u32 LE) · header length (u64 LE) · header (JSON:
+//! the configuration and the counts) · body (little-endian numbers: every sphere's id, body,
+//! radius, masses, position, velocity, angular velocity, force, torque, images; the top plate;
+//! the bottom plate; drive; pressure; drag; perturbation; step; RNG; loads; contact
+//! histories as (id, id, u_t)) · FNV-1a 64 checksum of everything before it (u64 LE).
+//!
+//! Floating-point values are stored as their exact bits, so restore-and-continue is
+//! bit-identical to an uninterrupted run. Anything corrupt, truncated, of another version or
+//! inconsistent with its own header is refused with an error that says what.
+
+use super::neighbor::NeighborList;
+use super::particles::{Body, Particles, PeriodicBox, Vec3};
+use super::plates::{BottomPlate, Drive, Perturbation, TopPlate};
+use super::rng::Rng;
+use super::world::{Loads, World};
+use crate::engine::config::Config;
+use flate2::read::GzDecoder;
+use flate2::write::GzEncoder;
+use serde::{Deserialize, Serialize};
+use std::io::{Read, Write};
+use std::path::Path;
+
+/// First bytes of every state file (inside the gzip stream).
+pub const MAGIC: &[u8; 16] = b"FAULT-LAB-STATE\n";
+/// Current format version.
+pub const VERSION: u32 = 1;
+/// File extension used by the CLI.
+pub const EXTENSION: &str = "flstate";
+/// Largest inflated state accepted [bytes]: the largest configuration (`MAX_GRAINS` grains and
+/// `MAX_PLATE_SPHERES` plate spheres, 173 bytes each) with 16 contact histories per grain
+/// (32 bytes each; a dense packing has about 6) fits with room to spare.
+pub const MAX_STATE_BYTES: usize = 32 * 1024 * 1024;
+/// Largest sphere radius accepted in a state [d] (the config allows radii up to ~1 d).
+const MAX_RADIUS: f64 = 10.0;
+/// Largest sphere or plate mass accepted in a state [m] (the config's bound on M).
+const MAX_MASS: f64 = 1e9;
+/// Farthest a sphere may sit from the box's origin in a state [d].
+const MAX_COORDINATE: f64 = 10.0 * crate::engine::config::MAX_BOX;
+
+/// Why a state could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum StateError {
+    #[error("not a fault-lab state file (bad magic or not gzip): {0}")]
+    NotAState(String),
+    #[error(
+        "state format version {found} is not supported (this program reads version {VERSION})"
+    )]
+    Version { found: u32 },
+    #[error("state file is truncated or corrupt: {0}")]
+    Corrupt(String),
+    #[error("state file checksum mismatch: the file is corrupt")]
+    Checksum,
+    #[error("state does not fit its configuration: {0}")]
+    Mismatch(String),
+    #[error("i/o error: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+#[derive(Serialize, Deserialize)]
+struct Header {
+    config: Config,
+    n_grains: usize,
+    n_bottom: usize,
+    n_top: usize,
+    n_histories: usize,
+}
+
+const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
+const FNV_PRIME: u64 = 0x0100_0000_01b3;
+
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes
+        .iter()
+        .fold(FNV_OFFSET, |h, &b| (h ^ b as u64).wrapping_mul(FNV_PRIME))
+}
+
+struct Out(Vec<u8>);
+impl Out {
+    fn f(&mut self, v: f64) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn v(&mut self, v: &Vec3) {
+        self.f(v.x);
+        self.f(v.y);
+        self.f(v.z);
+    }
+    fn u64(&mut self, v: u64) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn u32(&mut self, v: u32) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn i32(&mut self, v: i32) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn u8(&mut self, v: u8) {
+        self.0.push(v);
+    }
+}
+
+struct In<'a> {
+    b: &'a [u8],
+    at: usize,
+}
+impl In<'_> {
+    fn take(&mut self, n: usize) -> Result<&[u8], StateError> {
+        if self.at + n > self.b.len() {
+            return Err(StateError::Corrupt(format!(
+                "ends at byte {} while reading {n} more",
+                self.b.len()
+            )));
+        }
+        let s = &self.b[self.at..self.at + n];
+        self.at += n;
+        Ok(s)
+    }
+    fn arr<const N: usize>(&mut self) -> Result<[u8; N], StateError> {
+        let mut a = [0u8; N];
+        a.copy_from_slice(self.take(N)?);
+        Ok(a)
+    }
+    fn f(&mut self) -> Result<f64, StateError> {
+        Ok(f64::from_le_bytes(self.arr()?))
+    }
+    fn v(&mut self) -> Result<Vec3, StateError> {
+        Ok(Vec3::new(self.f()?, self.f()?, self.f()?))
+    }
+    fn u64(&mut self) -> Result<u64, StateError> {
+        Ok(u64::from_le_bytes(self.arr()?))
+    }
+    fn u32(&mut self) -> Result<u32, StateError> {
+        Ok(u32::from_le_bytes(self.arr()?))
+    }
+    fn i32(&mut self) -> Result<i32, StateError> {
+        Ok(i32::from_le_bytes(self.arr()?))
+    }
+    fn u8(&mut self) -> Result<u8, StateError> {
+        Ok(self.take(1)?[0])
+    }
+}
+
+/// Serialise a world to bytes (gzip-compressed).
+pub fn to_bytes(w: &World) -> Vec<u8> {
+    let hist = w.neighbors.histories(&w.particles);
+    let header = Header {
+        config: w.config.clone(),
+        n_grains: w.n_grains,
+        n_bottom: w.n_bottom,
+        n_top: w.top.offsets.len(),
+        n_histories: hist.len(),
+    };
+    let header_json = serde_json::to_vec(&header).unwrap_or_default();
+    let mut o = Out(Vec::with_capacity(64 * w.particles.len() * 8));
+    o.0.extend_from_slice(MAGIC);
+    o.u32(VERSION);
+    o.u64(header_json.len() as u64);
+    o.0.extend_from_slice(&header_json);
+    let p = &w.particles;
+    for k in 0..p.len() {
+        o.u32(p.id[k]);
+        o.u8(p.body[k] as u8);
+        o.f(p.radius[k]);
+        o.f(p.mass[k]);
+        o.f(p.inv_contact_mass[k]);
+        o.f(p.inertia[k]);
+        o.v(&p.pos[k]);
+        o.v(&p.vel[k]);
+        o.v(&p.omega[k]);
+        o.v(&p.force[k]);
+        o.v(&p.torque[k]);
+        o.i32(p.image[k][0]);
+        o.i32(p.image[k][1]);
+    }
+    let t = &w.top;
+    o.v(&t.pos);
+    o.v(&t.vel);
+    o.v(&t.force);
+    o.f(t.mass);
+    o.f(t.face_offset);
+    o.u8(t.y_fixed as u8);
+    for off in &t.offsets {
+        o.v(off);
+    }
+    o.f(w.bottom.mean_z);
+    o.f(w.bottom.face_z);
+    let d = &w.drive;
+    for v in [
+        d.spring_k, d.velocity, d.anchor_x, d.anchor_t, w.pressure, w.drag,
+    ] {
+        o.f(v);
+    }
+    let pe = &w.perturbation;
+    for v in [
+        pe.omega,
+        pe.phase,
+        pe.amp_sin,
+        pe.amp_comp,
+        pe.target_sin,
+        pe.target_comp,
+        pe.ramp_time,
+        pe.rate_sin,
+        pe.rate_comp,
+    ] {
+        o.f(v);
+    }
+    o.u64(w.step);
+    for s in w.rng.state() {
+        o.u64(s);
+    }
+    let l = &w.loads;
+    o.v(&l.bottom_contact);
+    o.f(l.bottom_face);
+    o.v(&l.top_contact);
+    o.f(l.top_face);
+    o.f(l.spring);
+    o.f(l.applied_load);
+    o.u64(l.contacts as u64);
+    for (a, b, u) in &hist {
+        o.u32(*a);
+        o.u32(*b);
+        o.v(u);
+    }
+    let sum = fnv1a(&o.0);
+    o.u64(sum);
+    let mut enc = GzEncoder::new(Vec::new(), flate2::Compression::default());
+    // writing into a Vec cannot fail
+    let _ = enc.write_all(&o.0);
+    enc.finish().unwrap_or_default()
+}
+
+/// Restore a world from bytes written by [`to_bytes`].
+///
+/// What a file can make this cost is bounded before it is paid: the gzip header and the magic
+/// are checked on the first bytes, inflation stops past [`MAX_STATE_BYTES`], every count is
+/// checked against the bytes present before anything is allocated, and every sphere's radius,
+/// mass and position is range-checked.
+pub fn from_bytes(bytes: &[u8]) -> Result<World, StateError> {
+    if bytes.len() < 2 || bytes[..2] != [0x1f, 0x8b] {
+        return Err(StateError::NotAState("not gzip".into()));
+    }
+    let mut inflate = GzDecoder::new(bytes).take(MAX_STATE_BYTES as u64 + 1);
+    let mut raw = vec![0u8; MAGIC.len()];
+    inflate
+        .read_exact(&mut raw)
+        .map_err(|e| StateError::NotAState(e.to_string()))?;
+    if &raw[..] != MAGIC {
+        return Err(StateError::NotAState("missing magic".into()));
+    }
+    inflate
+        .read_to_end(&mut raw)
+        .map_err(|e| StateError::NotAState(e.to_string()))?;
+    if raw.len() > MAX_STATE_BYTES {
+        return Err(StateError::Corrupt(format!(
+            "inflates to more than {} MB, the largest state of {} grains",
+            MAX_STATE_BYTES / 1_000_000,
+            crate::engine::config::MAX_GRAINS
+        )));
+    }
+    if raw.len() < MAGIC.len() + 4 + 8 + 8 {
+        return Err(StateError::Corrupt("shorter than its header".into()));
+    }
+    let mut r = In {
+        b: &raw,
+        at: MAGIC.len(),
+    };
+    let version = r.u32()?;
+    if version != VERSION {
+        return Err(StateError::Version { found: version });
+    }
+    let (body, sum) = raw.split_at(raw.len() - 8);
+    let mut sb = [0u8; 8];
+    sb.copy_from_slice(sum);
+    if fnv1a(body) != u64::from_le_bytes(sb) {
+        return Err(StateError::Checksum);
+    }
+    let hlen = r.u64()? as usize;
+    if hlen > body.len() {
+        return Err(StateError::Corrupt("header length beyond the end".into()));
+    }
+    let header: Header = serde_json::from_slice(r.take(hlen)?)
+        .map_err(|e| StateError::Corrupt(format!("header: {e}")))?;
+    header
+        .config
+        .validate()
+        .map_err(|e| StateError::Mismatch(e.to_string()))?;
+    let n = header.n_grains + header.n_bottom + header.n_top;
+    let per_sphere = 4 + 1 + 8 * 4 + 8 * 15 + 8;
+    if n.saturating_mul(per_sphere) > body.len() {
+        return Err(StateError::Corrupt(format!(
+            "{n} spheres do not fit in the file"
+        )));
+    }
+    let mut p = Particles::default();
+    for k in 0..n {
+        let id = r.u32()?;
+        let body = Body::from_u8(r.u8()?)
+            .ok_or_else(|| StateError::Corrupt(format!("sphere {k}: unknown body")))?;
+        let expected = if k < header.n_grains {
+            Body::Grain
+        } else if k < header.n_grains + header.n_bottom {
+            Body::Bottom
+        } else {
+            Body::Top
+        };
+        if body != expected {
+            return Err(StateError::Mismatch(format!(
+                "sphere {k} is {body:?}, expected {expected:?}"
+            )));
+        }
+        p.id.push(id);
+        p.body.push(body);
+        p.radius.push(r.f()?);
+        p.mass.push(r.f()?);
+        p.inv_contact_mass.push(r.f()?);
+        let inertia = r.f()?;
+        p.inertia.push(inertia);
+        p.inv_inertia.push(1.0 / inertia);
+        p.pos.push(r.v()?);
+        p.vel.push(r.v()?);
+        p.omega.push(r.v()?);
+        p.force.push(r.v()?);
+        p.torque.push(r.v()?);
+        p.image.push([r.i32()?, r.i32()?]);
+    }
+    let pos = r.v()?;
+    let vel = r.v()?;
+    let force = r.v()?;
+    let mass = r.f()?;
+    let face_offset = r.f()?;
+    let y_fixed = r.u8()? != 0;
+    let mut offsets = Vec::with_capacity(header.n_top);
+    for _ in 0..header.n_top {
+        offsets.push(r.v()?);
+    }
+    let top = TopPlate {
+        pos,
+        vel,
+        force,
+        mass,
+        offsets,
+        face_offset,
+        y_fixed,
+    };
+    let bottom = BottomPlate {
+        mean_z: r.f()?,
+        face_z: r.f()?,
+    };
+    let drive = Drive {
+        spring_k: r.f()?,
+        velocity: r.f()?,
+        anchor_x: r.f()?,
+        anchor_t: r.f()?,
+    };
+    let pressure = r.f()?;
+    let drag = r.f()?;
+    let perturbation = Perturbation {
+        omega: r.f()?,
+        phase: r.f()?,
+        amp_sin: r.f()?,
+        amp_comp: r.f()?,
+        target_sin: r.f()?,
+        target_comp: r.f()?,
+        ramp_time: r.f()?,
+        rate_sin: r.f()?,
+        rate_comp: r.f()?,
+    };
+    let step = r.u64()?;
+    let rng = Rng::from_state([r.u64()?, r.u64()?, r.u64()?, r.u64()?]);
+    let loads = Loads {
+        bottom_contact: r.v()?,
+        bottom_face: r.f()?,
+        top_contact: r.v()?,
+        top_face: r.f()?,
+        spring: r.f()?,
+        applied_load: r.f()?,
+        contacts: r.u64()? as usize,
+    };
+    if header.n_histories.saturating_mul(32) > body.len() {
+        return Err(StateError::Corrupt("history count beyond the end".into()));
+    }
+    let mut hist = Vec::with_capacity(header.n_histories);
+    for _ in 0..header.n_histories {
+        hist.push((r.u32()?, r.u32()?, r.v()?));
+    }
+    if r.at != body.len() {
+        return Err(StateError::Corrupt(format!(
+            "{} unexpected bytes after the histories",
+            body.len() - r.at
+        )));
+    }
+    let finite = p
+        .pos
+        .iter()
+        .chain(&p.vel)
+        .chain(&p.omega)
+        .all(|v| v.iter().all(|x| x.is_finite()))
+        && [top.pos, top.vel]
+            .iter()
+            .all(|v| v.iter().all(|x| x.is_finite()));
+    if !finite {
+        return Err(StateError::Mismatch(
+            "non-finite positions or velocities".into(),
+        ));
+    }
+    check_ranges(&p, &top)?;
+    let cfg = header.config;
+    let bx = PeriodicBox {
+        lx: cfg.system.lx,
+        ly: cfg.system.ly,
+    };
+    let mut w = World::from_restored(
+        cfg,
+        bx,
+        p,
+        header.n_grains,
+        header.n_bottom,
+        top,
+        bottom,
+        drive,
+        pressure,
+        perturbation,
+        drag,
+        step,
+        rng,
+        loads,
+    );
+    w.neighbors = NeighborList::new(w.config.integration.skin, w.config.integration.inner_skin);
+    w.neighbors
+        .rebuild(&w.particles, &w.bx, w.n_grains, w.top.pos);
+    let installed = w.neighbors.install_histories(&w.particles, &hist);
+    if installed != hist.len() {
+        return Err(StateError::Mismatch(format!(
+            "{} of {} contact histories belong to pairs that are not near each other",
+            hist.len() - installed,
+            hist.len()
+        )));
+    }
+    Ok(w)
+}
+
+/// Radii, masses and positions within what a configuration can produce, so a doctored file
+/// cannot make a sphere the size of the box or park it 10¹⁵ d away.
+fn check_ranges(p: &Particles, top: &TopPlate) -> Result<(), StateError> {
+    let bad = |k: usize, what: &str, v: f64, lo: &str, hi: f64| {
+        Err(StateError::Mismatch(format!(
+            "sphere {k}: {what} {v} is outside ({lo}, {hi}]"
+        )))
+    };
+    for k in 0..p.len() {
+        let (r, m) = (p.radius[k], p.mass[k]);
+        if !(r.is_finite() && r > 0.0 && r <= MAX_RADIUS) {
+            return bad(k, "radius", r, "0", MAX_RADIUS);
+        }
+        if !(m.is_finite() && m > 0.0 && m <= MAX_MASS) {
+            return bad(k, "mass", m, "0", MAX_MASS);
+        }
+        let inertia = p.inertia[k];
+        if !(inertia.is_finite() && inertia > 0.0) {
+            return bad(k, "moment of inertia", inertia, "0", f64::INFINITY);
+        }
+        let icm = p.inv_contact_mass[k];
+        if !(icm.is_finite() && icm >= 0.0) {
+            return bad(k, "inverse contact mass", icm, "-0", f64::INFINITY);
+        }
+        if let Some(c) = p.pos[k].iter().find(|c| c.abs() > MAX_COORDINATE) {
+            return bad(k, "coordinate", *c, "-", MAX_COORDINATE);
+        }
+    }
+    if top.pos.iter().any(|c| c.abs() > MAX_COORDINATE) {
+        return Err(StateError::Mismatch(format!(
+            "the top plate lies beyond {MAX_COORDINATE} d"
+        )));
+    }
+    if !(top.mass.is_finite() && top.mass > 0.0 && top.mass <= MAX_MASS) {
+        return Err(StateError::Mismatch(format!(
+            "top-plate mass {} is outside (0, {MAX_MASS}]",
+            top.mass
+        )));
+    }
+    Ok(())
+}
+
+/// Save a world to a file.
+pub fn save(w: &World, path: &Path) -> Result<(), StateError> {
+    std::fs::write(path, to_bytes(w))?;
+    Ok(())
+}
+
+/// Load a world from a file.
+pub fn load(path: &Path) -> Result<World, StateError> {
+    from_bytes(&std::fs::read(path)?)
+}

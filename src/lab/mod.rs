@@ -1,0 +1,9 @@
+//! The lab: the worker thread that owns the live world (`worker`), the HTTP/WebSocket server
+//! that talks to it through channels only (`server`), and the Rerun recorder (`recorder`).
+//!
+//! May use: the engine and the measurements; tokio, axum, tower-http, rerun. Names nothing
+//! of the studies or the command line.
+
+pub mod recorder;
+pub mod server;
+pub mod worker;

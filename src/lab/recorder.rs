@@ -1,0 +1,264 @@
+//! The Rerun recording of a lab session (`.rrd`), written by the worker thread.
+//!
+//! Timelines: `sim_time` (time units, logged as seconds) and `step`.
+//! Entities:
+//! - `plate/x`, `plate/z`, `plate/lz`, `spring/force`, `friction/mu_eff`,
+//!   `perturbation/pressure`, `grains/kinetic_energy`: `Scalars` every sample (0.1 time units),
+//!   styled once with static `SeriesLines`;
+//! - `grains`: `Points3D` (positions every `points_every` samples; radii static; class colours
+//!   when the classification changes: backbone grey-blue, rattlers orange);
+//! - `plates/bottom` (static points), `plates/top` (static points in the plate frame plus a
+//!   `Transform3D` per sample);
+//! - `trajectories`: `LineStrips3D` of a few tracked grains over a sliding window;
+//! - `spectrum/c_hat`: `BarChart` of each replica spectrum, with `spectrum/omega_star` and
+//!   `spectrum/omega_af` scalars;
+//! - `events`: `TextLog` (session start/end, start, pause, slips, perturbation changes).
+//!
+//! Never called while holding a lock: the worker owns the recorder.
+
+use crate::engine::World;
+use crate::measure::plate::PlateSample;
+use crate::measure::spectrum::Spectrum;
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+
+/// Samples between two logs of all grain positions (default 10 = every time unit).
+pub const POINTS_EVERY: u64 = 10;
+/// Grains whose trajectories are tracked.
+pub const TRACKED: usize = 4;
+/// Length of the trajectory window (samples).
+pub const TRACK_WINDOW: usize = 200;
+
+/// Colour of backbone grains (RGBA).
+pub const BACKBONE_RGBA: [u8; 4] = [110, 140, 190, 255];
+/// Colour of rattlers (RGBA).
+pub const RATTLER_RGBA: [u8; 4] = [240, 140, 40, 255];
+
+/// Entities of the scalar series, with their display names and colours.
+pub const SERIES: [(&str, &str, [u8; 3]); 7] = [
+    ("plate/x", "top-plate x [d]", [31, 119, 180]),
+    ("plate/z", "top-plate z [d]", [44, 160, 44]),
+    ("plate/lz", "Lz [d]", [23, 190, 207]),
+    ("spring/force", "spring force [k_m d]", [214, 39, 40]),
+    ("friction/mu_eff", "μ_eff", [148, 103, 189]),
+    ("perturbation/pressure", "p(t) [k_m/d]", [255, 127, 14]),
+    (
+        "grains/kinetic_energy",
+        "grain kinetic energy [k_m d²]",
+        [127, 127, 127],
+    ),
+];
+
+/// A session recording.
+pub struct Recorder {
+    rec: rerun::RecordingStream,
+    path: PathBuf,
+    samples: u64,
+    last_classes: Vec<bool>,
+    tracked: Vec<usize>,
+    tracks: Vec<VecDeque<[f32; 3]>>,
+    /// Log calls that failed (the recording goes on).
+    pub errors: u64,
+}
+
+impl Recorder {
+    /// Create `path` (an `.rrd` file) for a new recording.
+    pub fn create(path: &Path) -> anyhow::Result<Self> {
+        if let Some(dir) = path.parent() {
+            if !dir.as_os_str().is_empty() {
+                std::fs::create_dir_all(dir)?;
+            }
+        }
+        let rec = rerun::RecordingStreamBuilder::new("fault-lab")
+            .save(path)
+            .map_err(|e| anyhow::anyhow!("cannot create recording {}: {e}", path.display()))?;
+        Ok(Self {
+            rec,
+            path: path.to_path_buf(),
+            samples: 0,
+            last_classes: Vec::new(),
+            tracked: Vec::new(),
+            tracks: Vec::new(),
+            errors: 0,
+        })
+    }
+
+    /// The file being written.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    fn check<E>(&mut self, r: Result<(), E>) {
+        if r.is_err() {
+            self.errors += 1;
+        }
+    }
+
+    fn set_time(&self, t: f64, step: u64) {
+        self.rec.set_duration_secs("sim_time", t);
+        self.rec.set_time_sequence("step", step as i64);
+    }
+
+    /// Fixed geometry and series styles (static).
+    pub fn log_static_geometry(&mut self, w: &World) {
+        for (entity, name, rgb) in SERIES {
+            let r = self.rec.log_static(
+                entity,
+                &rerun::SeriesLines::new()
+                    .with_names([name])
+                    .with_colors([rerun::Color::from_rgb(rgb[0], rgb[1], rgb[2])]),
+            );
+            self.check(r);
+        }
+        let p = &w.particles;
+        let bottom: Vec<[f32; 3]> = w
+            .bottom_spheres()
+            .map(|k| [p.pos[k].x as f32, p.pos[k].y as f32, p.pos[k].z as f32])
+            .collect();
+        let r = self.rec.log_static(
+            "plates/bottom",
+            &rerun::Points3D::new(bottom)
+                .with_radii(w.bottom_spheres().map(|k| p.radius[k] as f32))
+                .with_colors([rerun::Color::from_rgb(90, 90, 90)]),
+        );
+        self.check(r);
+        let top: Vec<[f32; 3]> = w
+            .top
+            .offsets
+            .iter()
+            .map(|o| [o.x as f32, o.y as f32, o.z as f32])
+            .collect();
+        let r = self.rec.log_static(
+            "plates/top",
+            &rerun::Points3D::new(top)
+                .with_radii(w.top_spheres().map(|k| p.radius[k] as f32))
+                .with_colors([rerun::Color::from_rgb(150, 150, 150)]),
+        );
+        self.check(r);
+        let radii: Vec<f32> = (0..w.n_grains).map(|i| p.radius[i] as f32).collect();
+        let r = self.rec.log_static(
+            "grains",
+            &rerun::Points3D::update_fields().with_radii(radii),
+        );
+        self.check(r);
+        // track grains spread through the layer
+        self.tracked = (0..TRACKED)
+            .map(|k| (k * w.n_grains / TRACKED + w.n_grains / (2 * TRACKED)).min(w.n_grains - 1))
+            .collect();
+        self.tracks = vec![VecDeque::with_capacity(TRACK_WINDOW); self.tracked.len()];
+        self.last_classes.clear();
+    }
+
+    /// One plate sample; every `POINTS_EVERY` samples also the grains and trajectories.
+    pub fn log_sample(&mut self, w: &World, s: &PlateSample, rattler: &[bool]) {
+        self.set_time(s.t, w.step);
+        let values = [
+            s.x_top,
+            s.z_top,
+            s.lz,
+            s.spring_force,
+            s.mu_eff,
+            s.pressure,
+            s.kinetic_energy,
+        ];
+        for ((entity, _, _), v) in SERIES.iter().zip(values) {
+            let r = self.rec.log(*entity, &rerun::Scalars::new([v]));
+            self.check(r);
+        }
+        let lx = w.bx.lx;
+        let r = self.rec.log(
+            "plates/top",
+            &rerun::Transform3D::from_translation([
+                w.top.pos.x.rem_euclid(lx) as f32,
+                w.top.pos.y as f32,
+                w.top.pos.z as f32,
+            ]),
+        );
+        self.check(r);
+        for (k, &i) in self.tracked.iter().enumerate() {
+            let q = w.unwrapped(i);
+            let tr = &mut self.tracks[k];
+            if tr.len() == TRACK_WINDOW {
+                tr.pop_front();
+            }
+            tr.push_back([q.x as f32, q.y as f32, q.z as f32]);
+        }
+        if self.samples.is_multiple_of(POINTS_EVERY) {
+            let p = &w.particles;
+            let pos: Vec<[f32; 3]> = (0..w.n_grains)
+                .map(|i| [p.pos[i].x as f32, p.pos[i].y as f32, p.pos[i].z as f32])
+                .collect();
+            let mut pts = rerun::Points3D::update_fields().with_positions(pos);
+            if self.last_classes.as_slice() != rattler {
+                pts = pts.with_colors(rattler.iter().map(|&r| {
+                    let c = if r { RATTLER_RGBA } else { BACKBONE_RGBA };
+                    rerun::Color::from_unmultiplied_rgba(c[0], c[1], c[2], c[3])
+                }));
+                self.last_classes = rattler.to_vec();
+            }
+            let r = self.rec.log("grains", &pts);
+            self.check(r);
+            let strips: Vec<Vec<[f32; 3]>> = self
+                .tracks
+                .iter()
+                .map(|t| t.iter().copied().collect())
+                .collect();
+            let r = self.rec.log(
+                "trajectories",
+                &rerun::LineStrips3D::new(strips)
+                    .with_radii([0.02f32])
+                    .with_labels(self.tracked.iter().map(|i| format!("grain {i}"))),
+            );
+            self.check(r);
+        }
+        self.samples += 1;
+    }
+
+    /// A replica spectrum, at its start time.
+    pub fn log_spectrum(&mut self, s: &Spectrum, step: u64) {
+        self.set_time(s.t, step);
+        let values: Vec<f64> = s.c_hat.clone();
+        let r = self.rec.log(
+            "spectrum/c_hat",
+            &rerun::BarChart::new(values.as_slice()).with_abscissa(s.omega.as_slice()),
+        );
+        self.check(r);
+        let r = self
+            .rec
+            .log("spectrum/omega_star", &rerun::Scalars::new([s.omega_star]));
+        self.check(r);
+        let r = self
+            .rec
+            .log("spectrum/omega_af", &rerun::Scalars::new([s.omega_af]));
+        self.check(r);
+        let text = format!(
+            "spectrum at t = {:.2}: ω* = {:.3}π, ω_AF = {:.3}π, peak {:.3}, bin sum {:.3}",
+            s.t,
+            s.omega_star / std::f64::consts::PI,
+            s.omega_af / std::f64::consts::PI,
+            s.peak,
+            s.bin_sum
+        );
+        let r = self.rec.log("events", &rerun::TextLog::new(text));
+        self.check(r);
+    }
+
+    /// A text event.
+    pub fn log_text(&mut self, t: f64, step: u64, text: &str) {
+        self.set_time(t, step);
+        let r = self.rec.log("events", &rerun::TextLog::new(text));
+        self.check(r);
+    }
+
+    /// Write everything buffered to the file.
+    pub fn flush(&mut self) {
+        let r = self.rec.flush_blocking();
+        self.check(r);
+    }
+
+    /// Flush and close the file (the recording is complete and valid afterwards).
+    pub fn finish(&mut self) {
+        self.flush();
+        self.rec.disconnect();
+    }
+}

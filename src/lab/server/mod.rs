@@ -1,0 +1,583 @@
+//! The lab's HTTP server: REST under `/api`, the WebSocket `/api/ws`, the OpenAPI document
+//! and the static browser UI. Handlers hold only channel ends to the worker
+//! ([`crate::lab::worker::WorkerHandle`]), never the simulation state.
+//!
+//! Every bad request is answered 4xx with `{"error": "..."}`; nothing here unwraps on a
+//! request path. What a request may cost is bounded before it is paid (see [`access`]): the
+//! body size per route, one state upload at a time, a limit on requests in flight and a
+//! deadline for each; who may ask is checked first (Host, Origin, token).
+
+pub mod access;
+pub mod openapi;
+pub mod protocol;
+mod ws;
+
+use crate::lab::worker::{
+    Command, CommandError, ErrorKind, PerturbRequest, Reply, ResetRequest, WorkerHandle,
+};
+use crate::measure::spectrum::SpectrumOptions;
+pub use access::Access;
+use axum::body::{Body, Bytes};
+use axum::extract::{DefaultBodyLimit, Query, State};
+use axum::http::{header, HeaderMap, StatusCode};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::{Json, Router};
+use serde::Deserialize;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+use tower_http::services::ServeDir;
+
+/// Largest JSON request body [bytes] (the largest real one, a reset with a full
+/// configuration, is about 3 KB).
+pub const BODY_LIMIT: usize = 64 * 1024;
+/// Largest state upload [bytes]: the shipped state of 1 300 spheres is 0.2 MB; 4 MiB holds
+/// about 25 000 spheres. Larger states load through the command line (`serve --state`).
+pub const SNAPSHOT_BODY_LIMIT: usize = 4 * 1024 * 1024;
+/// Requests handled at once; more are answered 503 at once rather than queued.
+pub const MAX_REQUESTS_IN_FLIGHT: usize = 64;
+/// Deadline of one request, body included (a download streams past it) [s].
+pub const REQUEST_TIMEOUT: Duration = Duration::from_secs(30);
+/// Largest page of `GET /api/history` [samples] (about 3 MB of JSON).
+pub const MAX_HISTORY_PAGE: usize = 20_000;
+/// How long shutdown waits for open connections, and then for the worker [s].
+pub const SHUTDOWN_DEADLINE: Duration = Duration::from_secs(10);
+
+/// What the handlers share: channel ends to the worker, who may ask, and the budgets.
+#[derive(Clone)]
+pub struct AppState {
+    /// The worker.
+    pub worker: WorkerHandle,
+    /// Becomes true when the server shuts down (WebSocket sessions then close).
+    pub shutdown: tokio::sync::watch::Receiver<bool>,
+    /// Hosts, origins and token accepted.
+    pub access: Arc<Access>,
+    /// One state upload at a time (a permit is taken before the body is read).
+    restores: Arc<tokio::sync::Semaphore>,
+    /// Requests in flight.
+    in_flight: Arc<tokio::sync::Semaphore>,
+}
+
+/// An error response `{"error": "..."}` with a status.
+pub struct ApiError(pub StatusCode, pub String);
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        (self.0, Json(serde_json::json!({ "error": self.1 }))).into_response()
+    }
+}
+
+/// The HTTP status of a worker error.
+pub(crate) fn status_of(kind: ErrorKind) -> StatusCode {
+    match kind {
+        ErrorKind::BadInput => StatusCode::BAD_REQUEST,
+        ErrorKind::Conflict => StatusCode::CONFLICT,
+        ErrorKind::Internal => StatusCode::INTERNAL_SERVER_ERROR,
+        ErrorKind::Stopped => StatusCode::SERVICE_UNAVAILABLE,
+    }
+}
+
+impl From<CommandError> for ApiError {
+    fn from(e: CommandError) -> Self {
+        Self(status_of(e.kind), e.error)
+    }
+}
+
+/// The directory of the browser UI shipped with the source tree.
+pub fn default_static_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("static")
+}
+
+/// The router: REST, WebSocket, OpenAPI, static files from `static_dir`, behind the access
+/// check and the budgets. WebSocket sessions end when `shutdown` turns true.
+pub fn app(
+    worker: WorkerHandle,
+    static_dir: PathBuf,
+    shutdown: tokio::sync::watch::Receiver<bool>,
+    access: Access,
+) -> Router {
+    let state = AppState {
+        worker,
+        shutdown,
+        access: Arc::new(access),
+        restores: Arc::new(tokio::sync::Semaphore::new(1)),
+        in_flight: Arc::new(tokio::sync::Semaphore::new(MAX_REQUESTS_IN_FLIGHT)),
+    };
+    let api = Router::new()
+        .route("/state", get(get_state))
+        .route("/start", post(post_start))
+        .route("/pause", post(post_pause))
+        .route("/reset", post(post_reset).delete(delete_reset))
+        .route("/perturb", post(post_perturb).delete(delete_perturb))
+        .route(
+            "/snapshot",
+            get(get_snapshot)
+                .post(post_snapshot)
+                .layer(DefaultBodyLimit::max(SNAPSHOT_BODY_LIMIT)),
+        )
+        .route("/spectrum", post(post_spectrum).delete(delete_spectrum))
+        .route("/spectrum/latest", get(get_spectrum_latest))
+        .route("/history", get(get_history))
+        .route("/speed", post(post_speed))
+        .route("/recording", get(get_recording))
+        .route("/geometry", get(get_geometry))
+        .route("/openapi.json", get(get_openapi))
+        .route("/ws", get(ws::upgrade))
+        .fallback(api_not_found)
+        .layer(tower_http::timeout::TimeoutLayer::with_status_code(
+            StatusCode::REQUEST_TIMEOUT,
+            REQUEST_TIMEOUT,
+        ));
+    Router::new()
+        .nest("/api", api)
+        .fallback_service(ServeDir::new(static_dir).append_index_html_on_directories(true))
+        .layer(DefaultBodyLimit::max(BODY_LIMIT))
+        .layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            access::guard,
+        ))
+        .with_state(state)
+}
+
+async fn api_not_found() -> ApiError {
+    ApiError(
+        StatusCode::NOT_FOUND,
+        "no such API route (see /api/openapi.json)".into(),
+    )
+}
+
+/// Parse an optional JSON body; an empty body is `T::default()`.
+fn json_body<T: for<'de> Deserialize<'de> + Default>(
+    headers: &HeaderMap,
+    body: &Bytes,
+) -> Result<T, ApiError> {
+    if body.iter().all(|b| b.is_ascii_whitespace()) {
+        return Ok(T::default());
+    }
+    parse_json(headers, body)
+}
+
+/// Parse a JSON body sent as `application/json`. Any other type is refused, so that a
+/// cross-site form or `text/plain` post (which browsers send without asking) never acts.
+fn parse_json<T: for<'de> Deserialize<'de>>(
+    headers: &HeaderMap,
+    body: &Bytes,
+) -> Result<T, ApiError> {
+    if body.iter().all(|b| b.is_ascii_whitespace()) {
+        return Err(ApiError(
+            StatusCode::BAD_REQUEST,
+            "this request needs a JSON body (see /api/openapi.json)".into(),
+        ));
+    }
+    let json = headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.split(';').next())
+        .is_some_and(|v| v.trim().eq_ignore_ascii_case("application/json"));
+    if !json {
+        return Err(ApiError(
+            StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            "a JSON body must be sent with Content-Type: application/json".into(),
+        ));
+    }
+    serde_json::from_slice(body)
+        .map_err(|e| ApiError(StatusCode::BAD_REQUEST, format!("malformed JSON body: {e}")))
+}
+
+async fn state_reply(s: &AppState, c: Command) -> Result<Response, ApiError> {
+    match s.worker.ask(c).await? {
+        Reply::State(info) => Ok(Json(info).into_response()),
+        Reply::Preparing(info) => Ok((StatusCode::ACCEPTED, Json(info)).into_response()),
+        other => Err(unexpected(other)),
+    }
+}
+
+fn unexpected(r: Reply) -> ApiError {
+    ApiError(
+        StatusCode::INTERNAL_SERVER_ERROR,
+        format!("unexpected worker reply {r:?}"),
+    )
+}
+
+async fn get_state(State(s): State<AppState>) -> Result<Response, ApiError> {
+    state_reply(&s, Command::State).await
+}
+
+async fn post_start(State(s): State<AppState>) -> Result<Response, ApiError> {
+    state_reply(&s, Command::Start).await
+}
+
+async fn post_pause(State(s): State<AppState>) -> Result<Response, ApiError> {
+    state_reply(&s, Command::Pause).await
+}
+
+async fn post_reset(
+    State(s): State<AppState>,
+    headers: HeaderMap,
+    body: Bytes,
+) -> Result<Response, ApiError> {
+    let req: ResetRequest = json_body(&headers, &body)?;
+    state_reply(&s, Command::Reset(Box::new(req))).await
+}
+
+async fn delete_reset(State(s): State<AppState>) -> Result<Response, ApiError> {
+    state_reply(&s, Command::CancelPreparation).await
+}
+
+async fn post_perturb(
+    State(s): State<AppState>,
+    headers: HeaderMap,
+    body: Bytes,
+) -> Result<Response, ApiError> {
+    let req: PerturbRequest = parse_json(&headers, &body)?;
+    state_reply(&s, Command::Perturb(req)).await
+}
+
+async fn delete_perturb(State(s): State<AppState>) -> Result<Response, ApiError> {
+    state_reply(&s, Command::StopPerturb).await
+}
+
+async fn get_snapshot(State(s): State<AppState>) -> Result<Response, ApiError> {
+    match s.worker.ask(Command::Snapshot).await? {
+        Reply::Snapshot(bytes) => Ok((
+            [
+                (header::CONTENT_TYPE, "application/octet-stream"),
+                (
+                    header::CONTENT_DISPOSITION,
+                    "attachment; filename=\"fault-lab.flstate\"",
+                ),
+            ],
+            bytes,
+        )
+            .into_response()),
+        other => Err(unexpected(other)),
+    }
+}
+
+/// A state upload: one at a time (the permit is taken before the body is read, so concurrent
+/// uploads cost no memory), the body read up to [`SNAPSHOT_BODY_LIMIT`].
+async fn post_snapshot(State(s): State<AppState>, body: Body) -> Result<Response, ApiError> {
+    let Ok(_permit) = s.restores.clone().try_acquire_owned() else {
+        return Err(ApiError(
+            StatusCode::CONFLICT,
+            "another state upload is being read; try again when it is done".into(),
+        ));
+    };
+    let body = axum::body::to_bytes(body, SNAPSHOT_BODY_LIMIT)
+        .await
+        .map_err(|e| {
+            ApiError(
+                StatusCode::PAYLOAD_TOO_LARGE,
+                format!("state upload refused: {e} (at most {SNAPSHOT_BODY_LIMIT} bytes)"),
+            )
+        })?;
+    if body.is_empty() {
+        return Err(ApiError(
+            StatusCode::BAD_REQUEST,
+            "empty body: send a .flstate file".into(),
+        ));
+    }
+    state_reply(&s, Command::Restore(body.to_vec())).await
+}
+
+async fn post_spectrum(
+    State(s): State<AppState>,
+    headers: HeaderMap,
+    body: Bytes,
+) -> Result<Response, ApiError> {
+    let opts: SpectrumOptions = json_body(&headers, &body)?;
+    match s.worker.ask(Command::Spectrum(opts)).await? {
+        Reply::SpectrumStarted { id, t } => Ok((
+            StatusCode::ACCEPTED,
+            Json(serde_json::json!({ "id": id, "t": t, "window": opts.window })),
+        )
+            .into_response()),
+        other => Err(unexpected(other)),
+    }
+}
+
+async fn delete_spectrum(State(s): State<AppState>) -> Result<Response, ApiError> {
+    state_reply(&s, Command::CancelSpectra).await
+}
+
+async fn get_spectrum_latest(State(s): State<AppState>) -> Result<Response, ApiError> {
+    match s.worker.ask(Command::LatestSpectrum).await? {
+        Reply::Spectrum(Some(sp)) => Ok(Json(sp).into_response()),
+        Reply::Spectrum(None) => Err(ApiError(
+            StatusCode::NOT_FOUND,
+            "no spectrum yet: POST /api/spectrum".into(),
+        )),
+        other => Err(unexpected(other)),
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct HistoryQuery {
+    #[serde(default)]
+    since: usize,
+    #[serde(default)]
+    max: Option<usize>,
+}
+
+async fn get_history(
+    State(s): State<AppState>,
+    q: Result<Query<HistoryQuery>, axum::extract::rejection::QueryRejection>,
+) -> Result<Response, ApiError> {
+    let Query(q) = q.map_err(|e| ApiError(StatusCode::BAD_REQUEST, format!("bad query: {e}")))?;
+    let max = q.max.unwrap_or(MAX_HISTORY_PAGE).min(MAX_HISTORY_PAGE);
+    match s
+        .worker
+        .ask(Command::History {
+            since: q.since,
+            max,
+        })
+        .await?
+    {
+        Reply::History { from, samples } => {
+            #[derive(serde::Serialize)]
+            struct Page<'a> {
+                from: usize,
+                samples: &'a [crate::measure::plate::PlateSample],
+            }
+            Ok(Json(Page {
+                from,
+                samples: &samples,
+            })
+            .into_response())
+        }
+        other => Err(unexpected(other)),
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SpeedRequest {
+    real_time_factor: Option<f64>,
+}
+
+async fn post_speed(
+    State(s): State<AppState>,
+    headers: HeaderMap,
+    body: Bytes,
+) -> Result<Response, ApiError> {
+    let req: SpeedRequest = parse_json(&headers, &body)?;
+    state_reply(&s, Command::Speed(req.real_time_factor)).await
+}
+
+async fn get_recording(State(s): State<AppState>) -> Result<Response, ApiError> {
+    match s.worker.ask(Command::FlushRecording).await? {
+        Reply::Recording(Some(path)) => {
+            let cannot = |e: std::io::Error| {
+                ApiError(
+                    StatusCode::INTERNAL_SERVER_ERROR,
+                    format!("cannot read the recording: {e}"),
+                )
+            };
+            // the bytes flushed so far, streamed in chunks (the file grows meanwhile: what
+            // lies past the flushed length may be a message half written)
+            let file = tokio::fs::File::open(&path).await.map_err(cannot)?;
+            let len = file.metadata().await.map_err(cannot)?.len();
+            let body = Body::from_stream(file_chunks(file, len));
+            let name = path
+                .file_name()
+                .and_then(|n| n.to_str())
+                .unwrap_or("session.rrd")
+                .to_string();
+            Ok((
+                [
+                    (header::CONTENT_TYPE, "application/octet-stream".to_string()),
+                    (header::CONTENT_LENGTH, len.to_string()),
+                    (
+                        header::CONTENT_DISPOSITION,
+                        format!("attachment; filename=\"{name}\""),
+                    ),
+                ],
+                body,
+            )
+                .into_response())
+        }
+        Reply::Recording(None) => Err(ApiError(
+            StatusCode::NOT_FOUND,
+            "not recording: start the server with --record PATH".into(),
+        )),
+        other => Err(unexpected(other)),
+    }
+}
+
+/// The first `len` bytes of `file` in chunks of 64 KiB.
+fn file_chunks(
+    file: tokio::fs::File,
+    len: u64,
+) -> impl futures_util::Stream<Item = std::io::Result<Bytes>> {
+    use tokio::io::AsyncReadExt;
+    futures_util::stream::unfold(Some(file.take(len)), |f| async move {
+        let mut f = f?;
+        let mut buf = vec![0u8; 64 * 1024];
+        match f.read(&mut buf).await {
+            Ok(0) => None,
+            Ok(n) => {
+                buf.truncate(n);
+                Some((Ok(Bytes::from(buf)), Some(f)))
+            }
+            Err(e) => Some((Err(e), None)),
+        }
+    })
+}
+
+async fn get_geometry(State(s): State<AppState>) -> Result<Response, ApiError> {
+    match s.worker.ask(Command::Geometry).await? {
+        Reply::Geometry(g) => Ok(Json(g).into_response()),
+        other => Err(unexpected(other)),
+    }
+}
+
+async fn get_openapi() -> Json<serde_json::Value> {
+    Json(openapi::document())
+}
+
+/// Ctrl-C (SIGINT) and SIGTERM, listened to from the moment this is made (so a signal that
+/// comes right after the address is printed is not missed).
+struct Signals {
+    #[cfg(unix)]
+    interrupt: tokio::signal::unix::Signal,
+    #[cfg(unix)]
+    terminate: tokio::signal::unix::Signal,
+}
+
+impl Signals {
+    fn listen() -> std::io::Result<Self> {
+        #[cfg(unix)]
+        {
+            use tokio::signal::unix::{signal, SignalKind};
+            Ok(Self {
+                interrupt: signal(SignalKind::interrupt())?,
+                terminate: signal(SignalKind::terminate())?,
+            })
+        }
+        #[cfg(not(unix))]
+        Ok(Self {})
+    }
+
+    /// The next Ctrl-C or SIGTERM.
+    async fn next(&mut self) {
+        #[cfg(unix)]
+        tokio::select! {
+            _ = self.interrupt.recv() => {},
+            _ = self.terminate.recv() => {},
+        }
+        #[cfg(not(unix))]
+        {
+            let _ = tokio::signal::ctrl_c().await;
+        }
+    }
+}
+
+/// Serve `app` for `worker` on a free loopback port in the background (tests, benchmarks),
+/// with the loopback access rules. Returns the address and the sender that, set to true,
+/// ends the WebSocket sessions.
+pub async fn serve_on_free_port(
+    worker: WorkerHandle,
+    static_dir: PathBuf,
+) -> std::io::Result<(std::net::SocketAddr, tokio::sync::watch::Sender<bool>)> {
+    serve_on_free_port_with(worker, static_dir, Access::loopback()).await
+}
+
+/// [`serve_on_free_port`] with the given access rules.
+pub async fn serve_on_free_port_with(
+    worker: WorkerHandle,
+    static_dir: PathBuf,
+    access: Access,
+) -> std::io::Result<(std::net::SocketAddr, tokio::sync::watch::Sender<bool>)> {
+    let (stop, stop_rx) = tokio::sync::watch::channel(false);
+    let router = app(worker, static_dir, stop_rx, access);
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
+    let addr = listener.local_addr()?;
+    tokio::spawn(async move {
+        let _ = axum::serve(listener, router).await;
+    });
+    Ok((addr, stop))
+}
+
+/// Options of [`serve`].
+pub struct ServeOptions {
+    /// Address to bind (loopback unless told otherwise).
+    pub host: String,
+    /// Port (0: any free port).
+    pub port: u16,
+    /// UI files.
+    pub static_dir: PathBuf,
+    /// Token required off loopback (generated when none is given).
+    pub token: Option<String>,
+    /// Further host names the lab answers to (beside the loopback names and `host`).
+    pub allow_hosts: Vec<String>,
+}
+
+/// Serve until Ctrl-C or SIGTERM, then stop the worker (which finalises the recording) and
+/// return. Shutdown waits at most [`SHUTDOWN_DEADLINE`] for open connections and as long again
+/// for the worker; a second Ctrl-C exits at once.
+pub async fn serve(
+    worker: WorkerHandle,
+    join: std::thread::JoinHandle<()>,
+    opts: ServeOptions,
+) -> anyhow::Result<()> {
+    let access = Access::for_bind(&opts.host, opts.token, &opts.allow_hosts)?;
+    let addr = format!("{}:{}", opts.host, opts.port);
+    let listener = tokio::net::TcpListener::bind(&addr)
+        .await
+        .map_err(|e| anyhow::anyhow!("cannot listen on {addr}: {e}"))?;
+    let local = listener.local_addr()?;
+    let mut signals = Signals::listen()?;
+    match access.token() {
+        Some(t) => println!(
+            "fault-lab serving on http://{local}/#token={t}  (open that address; Ctrl-C to stop)"
+        ),
+        None => println!("fault-lab serving on http://{local}/  (Ctrl-C to stop)"),
+    }
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    let router = app(worker.clone(), opts.static_dir, stop_rx.clone(), access);
+    let (signalled_tx, mut signalled) = tokio::sync::watch::channel(false);
+    tokio::spawn(async move {
+        signals.next().await;
+        eprintln!("shutting down… (Ctrl-C again to exit at once)");
+        let _ = stop_tx.send(true);
+        let _ = signalled_tx.send(true);
+        signals.next().await;
+        eprintln!("second interrupt: exiting without finalising the recording");
+        std::process::exit(130);
+    });
+    let mut graceful = stop_rx;
+    let serving = axum::serve(listener, router).with_graceful_shutdown(async move {
+        let _ = graceful.wait_for(|s| *s).await;
+    });
+    let deadline = async move {
+        let _ = signalled.wait_for(|s| *s).await;
+        tokio::time::sleep(SHUTDOWN_DEADLINE).await;
+    };
+    tokio::select! {
+        r = serving => r?,
+        _ = deadline => eprintln!(
+            "connections still open after {} s: closing them",
+            SHUTDOWN_DEADLINE.as_secs()
+        ),
+    }
+    let stopped = tokio::time::timeout(SHUTDOWN_DEADLINE, async move {
+        let _ = worker.ask(Command::Shutdown).await;
+        drop(worker);
+        tokio::task::spawn_blocking(move || join.join()).await
+    })
+    .await;
+    match stopped {
+        Ok(Ok(Ok(()))) => {
+            eprintln!("stopped; recording (if any) finalised");
+            Ok(())
+        }
+        Ok(Ok(Err(_))) => Err(anyhow::anyhow!("the worker thread panicked")),
+        Ok(Err(e)) => Err(anyhow::anyhow!("worker join: {e}")),
+        Err(_) => Err(anyhow::anyhow!(
+            "the worker did not stop within {} s; exiting without finalising the recording",
+            SHUTDOWN_DEADLINE.as_secs()
+        )),
+    }
+}

@@ -1,0 +1,18 @@
+//! The measurements of the paper, on a stepping world's samples, on copies of the world
+//! (replicas) or on recorded series, never changing the live world: plate samples and run
+//! statistics, slips, replica spectra, velocity angles P(θ) and σ, backbone and rattlers,
+//! grain windows (trajectories, ellipses, position spectra), D²_min; and every CSV writer.
+//!
+//! May use: the engine; rustfft, serde. Names nothing above it (lab, studies) and no async,
+//! web, recording or plotting crate.
+
+pub mod angles;
+pub mod csv;
+pub mod d2min;
+pub mod plate;
+pub mod rattlers;
+pub mod replicas;
+pub mod slips;
+pub mod spectral_figures;
+pub mod spectrum;
+pub mod window;

@@ -1,0 +1,11 @@
+//! The studies, headless: a run of a world for a duration (`run`), the paper's reproduction
+//! (`reproduce`), parameter studies and resonance scans (`sweep`), and the figures they draw
+//! (`figures`).
+//!
+//! May use: the engine and the measurements; plotters, indicatif. Names nothing of the lab
+//! (worker, server, recorder) or the command line.
+
+pub mod figures;
+pub mod reproduce;
+pub mod run;
+pub mod sweep;

@@ -1,0 +1,155 @@
+//! The headless run loop: advance a world for a duration, sample the plate signals, detect
+//! slips, and write `plate.csv`, `slips.csv`, `summary.json` and the final state.
+
+use crate::engine::state_io;
+use crate::engine::World;
+use crate::measure::csv::write_slips;
+use crate::measure::plate::{PlateSample, PlateStats, PLATE_CSV_HEADER};
+use crate::measure::slips::Slip;
+use anyhow::{Context, Result};
+use serde::Serialize;
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Statistics of a run, written as `summary.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    /// Number of grains.
+    pub n_grains: usize,
+    /// Start and end time [time].
+    pub t_start: f64,
+    pub t_end: f64,
+    /// Steps taken.
+    pub steps: u64,
+    /// Mean fault width [d].
+    pub mean_lz: f64,
+    /// Grain volume over Lx Ly ⟨Lz⟩.
+    pub packing_fraction: f64,
+    /// Mean, smallest and largest μ_eff over the samples.
+    pub mean_mu_eff: f64,
+    pub min_mu_eff: f64,
+    pub max_mu_eff: f64,
+    /// Fraction of samples with |v_top_x| < stick_factor · V.
+    pub stick_fraction: f64,
+    /// Number of completed slips.
+    pub slip_count: usize,
+    /// The slips.
+    pub slips: Vec<Slip>,
+    /// ω_AF from the mean Lz [rad/time], and in units of π.
+    pub omega_af: f64,
+    pub omega_af_over_pi: f64,
+    /// Wall-clock time of the stepping [s].
+    pub wall_time_s: f64,
+    /// Spheres (grains and plate spheres) × steps per wall-clock second.
+    pub particle_steps_per_s: f64,
+}
+
+/// Options of [`run`].
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Simulated duration [time].
+    pub duration: f64,
+    /// Sampling interval of `plate.csv` [time].
+    pub sample_every: f64,
+    /// Output directory.
+    pub out_dir: PathBuf,
+    /// Show a progress bar on stderr.
+    pub progress: bool,
+}
+
+/// Run a world for `opts.duration`, writing the outputs into `opts.out_dir`.
+pub fn run(world: &mut World, opts: &RunOptions) -> Result<Summary> {
+    std::fs::create_dir_all(&opts.out_dir)
+        .with_context(|| format!("cannot create {}", opts.out_dir.display()))?;
+    let dt = world.dt();
+    let total_steps = (opts.duration / dt).round() as u64;
+    let chunk = ((opts.sample_every / dt).round() as u64).max(1);
+    let plate_path = opts.out_dir.join("plate.csv");
+    let mut plate = std::io::BufWriter::new(
+        std::fs::File::create(&plate_path)
+            .with_context(|| format!("cannot write {}", plate_path.display()))?,
+    );
+    writeln!(plate, "{PLATE_CSV_HEADER}")?;
+    let mut stats = PlateStats::new(world);
+    let first = PlateSample::of(world);
+    writeln!(plate, "{}", first.csv_row())?;
+    stats.push(&first);
+    let t_start = world.time();
+    let bar = progress_bar(opts.progress, total_steps, "run");
+    let clock = Instant::now();
+    let mut done = 0;
+    while done < total_steps {
+        let k = chunk.min(total_steps - done);
+        world.step_n(k);
+        done += k;
+        let s = PlateSample::checked(world)?;
+        writeln!(plate, "{}", s.csv_row())?;
+        stats.push(&s);
+        bar.set_position(done);
+    }
+    let wall = clock.elapsed().as_secs_f64();
+    bar.finish_and_clear();
+    plate.flush()?;
+    write_slips(&opts.out_dir.join("slips.csv"), &stats.slips.slips)?;
+    let summary = summarize(world, &stats, t_start, done, wall);
+    std::fs::write(
+        opts.out_dir.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?,
+    )?;
+    state_io::save(
+        world,
+        &opts
+            .out_dir
+            .join(format!("final_state.{}", state_io::EXTENSION)),
+    )?;
+    Ok(summary)
+}
+
+/// Build the summary of a finished run.
+pub fn summarize(w: &World, st: &PlateStats, t_start: f64, steps: u64, wall: f64) -> Summary {
+    let s = &w.config.system;
+    let mean_lz = st.mean_lz();
+    let grain_volume: f64 = w.particles.radius[..w.n_grains]
+        .iter()
+        .map(|r| 4.0 / 3.0 * std::f64::consts::PI * r * r * r)
+        .sum();
+    let omega_af = w.omega_af_at(mean_lz);
+    Summary {
+        n_grains: w.n_grains,
+        t_start,
+        t_end: w.time(),
+        steps,
+        mean_lz,
+        packing_fraction: grain_volume / (s.lx * s.ly * mean_lz),
+        mean_mu_eff: st.mean_mu(),
+        min_mu_eff: st.min_mu,
+        max_mu_eff: st.max_mu,
+        stick_fraction: st.stick_fraction(),
+        slip_count: st.slips.slips.len(),
+        slips: st.slips.slips.clone(),
+        omega_af,
+        omega_af_over_pi: omega_af / std::f64::consts::PI,
+        wall_time_s: wall,
+        particle_steps_per_s: if wall > 0.0 {
+            (w.particles.len() as u64 * steps) as f64 / wall
+        } else {
+            0.0
+        },
+    }
+}
+
+/// A progress bar on stderr (hidden when `show` is false or stderr is not a terminal).
+pub fn progress_bar(show: bool, len: u64, what: &str) -> indicatif::ProgressBar {
+    if !show {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(len);
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "{msg:>10} [{elapsed_precise}] {wide_bar} {percent:>3}% eta {eta}",
+    ) {
+        bar.set_style(style);
+    }
+    bar.set_message(what.to_string());
+    bar
+}

@@ -1,0 +1,338 @@
+//! `fault-lab reproduce --quick` end to end, as a user runs it (about a minute on two cores):
+//! a run killed once its main phase is written resumes from it; a second run reuses every
+//! cached phase and writes the same report; and the report's numbers are recomputed here from
+//! the CSVs it wrote (slips, spectra, grain windows, P(θ), σ), formatted as the report does,
+//! and found in it.
+
+use std::collections::BTreeMap;
+use std::f64::consts::PI;
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn bin() -> &'static str {
+    env!("CARGO_BIN_EXE_fault-lab")
+}
+
+/// A CSV as a header and rows of fields (a field in double quotes may hold commas).
+fn csv(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let split = |line: &str| -> Vec<String> {
+        let (mut out, mut cur, mut quoted) = (Vec::new(), String::new(), false);
+        for ch in line.chars() {
+            match ch {
+                '"' => quoted = !quoted,
+                ',' if !quoted => out.push(std::mem::take(&mut cur)),
+                c => cur.push(c),
+            }
+        }
+        out.push(cur);
+        out
+    };
+    let mut lines = text.lines();
+    let header = split(lines.next().unwrap());
+    (header, lines.map(split).collect())
+}
+
+/// Column `name` of a CSV as numbers.
+fn column(t: &(Vec<String>, Vec<Vec<String>>), name: &str) -> Vec<f64> {
+    let k =
+        t.0.iter()
+            .position(|h| h == name)
+            .unwrap_or_else(|| panic!("no column {name}"));
+    t.1.iter().map(|r| r[k].parse().unwrap()).collect()
+}
+
+fn text_column(t: &(Vec<String>, Vec<Vec<String>>), name: &str) -> Vec<String> {
+    let k = t.0.iter().position(|h| h == name).unwrap();
+    t.1.iter().map(|r| r[k].clone()).collect()
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
+/// The report without its wall-time line (which differs from run to run).
+fn report_body(dir: &Path) -> String {
+    std::fs::read_to_string(dir.join("report.md"))
+        .unwrap()
+        .lines()
+        .filter(|l| !l.starts_with("Protocol:"))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+fn run_reproduce(dir: &Path) -> (bool, String, f64) {
+    let t0 = Instant::now();
+    let out = Command::new(bin())
+        .args(["reproduce", "--quick", "--out"])
+        .arg(dir)
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stderr).to_string(),
+        t0.elapsed().as_secs_f64(),
+    )
+}
+
+#[test]
+fn quick_reproduction_resumes_reuses_and_reports_what_its_csvs_say() {
+    let dir = std::env::temp_dir().join(format!("fault-lab-repro-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    // 1. killed as soon as the main phase is on disk
+    let mut child = Command::new(bin())
+        .args(["reproduce", "--quick", "--out"])
+        .arg(&dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let main_json = dir.join("data/main.json");
+    let t0 = Instant::now();
+    while !main_json.is_file() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(600),
+            "no main phase after 10 min"
+        );
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "finished before it could be killed"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!dir.join("report.md").is_file(), "killed before the report");
+    // 2. resumed: the main phase is reused, the rest computed
+    let (ok, err, resumed_s) = run_reproduce(&dir);
+    assert!(ok, "{err}");
+    assert!(err.contains("main run: reusing"), "{err}");
+    let first = report_body(&dir);
+    // 3. again: every cached phase reused, the same report
+    let (ok, err, cached_s) = run_reproduce(&dir);
+    assert!(ok, "{err}");
+    assert!(err.contains("main run: reusing"), "{err}");
+    assert!(err.contains("P(θ): reusing"), "{err}");
+    assert_eq!(
+        report_body(&dir),
+        first,
+        "a rerun on the caches changes the report"
+    );
+    eprintln!("resumed run {resumed_s:.1} s, fully cached run {cached_s:.1} s");
+
+    // 4. the numbers of the report, recomputed from the CSVs
+    let report = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    let has = |s: &str| assert!(report.contains(s), "report lacks {s:?}\n{report}");
+    let data = dir.join("data");
+    let slips = csv(&data.join("slips.csv"));
+    let (ts0, ts1, sdx, sdmu) = (
+        column(&slips, "t_start"),
+        column(&slips, "t_end"),
+        column(&slips, "dx"),
+        column(&slips, "d_mu"),
+    );
+    has(&format!("Slips detected: {}", ts0.len()));
+    for k in 0..ts0.len() {
+        has(&format!(
+            "- t = {:.1} … {:.1}: Δx = {:.2} d, Δμ = {:.4}",
+            ts0[k], ts1[k], sdx[k], sdmu[k]
+        ));
+    }
+    // the target slip: the first starting more than 50 after the start (t = 200)
+    let t_s = ts0
+        .iter()
+        .copied()
+        .find(|&t| t > 250.0)
+        .expect("a slip to aim at");
+    has(&format!("Target slip: t_s = {t_s:.1}."));
+    let in_slip = |t: f64| (0..ts0.len()).any(|k| t >= ts0[k] - 1.0 && t <= ts1[k] + 1.0);
+
+    // spectra: stick replicas are those away from every slip by more than 1 time unit
+    let summary = csv(&data.join("spectra_summary.csv"));
+    let (st, star, bsum, waf) = (
+        column(&summary, "t"),
+        column(&summary, "omega_star"),
+        column(&summary, "bin_sum"),
+        column(&summary, "omega_af"),
+    );
+    let stick: Vec<usize> = (0..st.len()).filter(|&k| !in_slip(st[k])).collect();
+    let mut stars: Vec<f64> = stick.iter().map(|&k| star[k] / PI).collect();
+    stars.sort_by(f64::total_cmp);
+    let in_band = stick
+        .iter()
+        // the CSV holds ω* to 1e-6; a bin centre on a band edge must count as the program
+        // counted it
+        .filter(|&&k| star[k] >= 1.3 * PI - 1e-5 && star[k] <= 1.5 * PI + 1e-5)
+        .count();
+    let waf_mean = mean(&waf);
+    has(&format!(
+        "median ω* of {} stick replicas = {:.2}π; ω_AF (Eq. 1, measured Lz) = {:.3}π; {} of {} replicas",
+        stick.len(),
+        stars[stars.len() / 2],
+        waf_mean / PI,
+        in_band,
+        stick.len()
+    ));
+    let stick_sum: Vec<f64> = stick.iter().map(|&k| bsum[k]).collect();
+    has(&format!("mean bin sum = {:.4}", mean(&stick_sum)));
+    // the binned spectra, by replica time
+    let spec = csv(&data.join("spectrum.csv"));
+    let (sp_t, sp_w, sp_c) = (
+        column(&spec, "t"),
+        column(&spec, "omega"),
+        column(&spec, "c_hat"),
+    );
+    let mut by_t: BTreeMap<String, Vec<(f64, f64)>> = BTreeMap::new();
+    for k in 0..sp_t.len() {
+        by_t.entry(format!("{:.3}", sp_t[k]))
+            .or_default()
+            .push((sp_w[k], sp_c[k]));
+    }
+    let bins_of = |t: f64| &by_t[&format!("{t:.3}")];
+    let at = |t: f64, w: f64| {
+        let b = bins_of(t);
+        let dw = b[1].0;
+        b.get((w / dw).round() as usize).map_or(0.0, |x| x.1)
+    };
+    let max_off = stick
+        .iter()
+        .map(|&k| {
+            let b = bins_of(st[k]);
+            let js = (star[k] / b[1].0).round() as i64;
+            b.iter()
+                .enumerate()
+                .filter(|(j, _)| (*j as i64 - js).abs() > 1 && *j > 0)
+                .map(|(_, x)| x.1)
+                .fold(0.0, f64::max)
+        })
+        .fold(0.0, f64::max);
+    has(&format!(
+        "largest off-peak bin (beyond ±1 bin of ω*) over stick replicas = {max_off:.3}"
+    ));
+    let near: Vec<f64> = st
+        .iter()
+        .copied()
+        .filter(|&t| t < t_s && t >= t_s - 20.0)
+        .collect();
+    let far: Vec<f64> = st
+        .iter()
+        .copied()
+        .filter(|&t| t < t_s - 40.0 && !in_slip(t))
+        .collect();
+    let mean_at = |ts: &[f64], w: f64| mean(&ts.iter().map(|&t| at(t, w)).collect::<Vec<_>>());
+    has(&format!(
+        "mean Ĉ(1.4π) at t_s − 20 … t_s: {:.4} ({} replicas); far from the slip: {:.4} ({} replicas); mean Ĉ(ω_AF) {:.4} vs {:.4}",
+        mean_at(&near, 1.4 * PI),
+        near.len(),
+        mean_at(&far, 1.4 * PI),
+        far.len(),
+        mean_at(&near, waf_mean),
+        mean_at(&far, waf_mean)
+    ));
+
+    // grain windows: classes, energies, D²_min, ellipse axes
+    let window = |name: &str| {
+        let g = csv(&data.join(name));
+        let class = text_column(&g, "class");
+        // an empty field is a grain without a value (D²_min of a grain without neighbours)
+        let of = |col: &str, want: &str| -> Vec<f64> {
+            text_column(&g, col)
+                .into_iter()
+                .zip(&class)
+                .filter(|(v, c)| c.as_str() == want && !v.is_empty())
+                .map(|(v, _)| v.parse().unwrap())
+                .collect()
+        };
+        let frac =
+            class.iter().filter(|c| c.as_str() == "rattler").count() as f64 / class.len() as f64;
+        (
+            frac,
+            mean(&of("kinetic_energy", "backbone")),
+            mean(&of("kinetic_energy", "rattler")),
+            mean(&of("d2min", "backbone")),
+            mean(&of("d2min", "rattler")),
+            mean(&of("angle_to_z_deg", "backbone")),
+        )
+    };
+    let (f_frac, f_kb, f_kr, f_db, f_dr, f_ang) = window("grains_far.csv");
+    let (n_frac, _, _, _, _, n_ang) = window("grains_near.csv");
+    has(&format!(
+        "{:.1} % far from the slip, {:.1} % near it",
+        100.0 * f_frac,
+        100.0 * n_frac
+    ));
+    has(&format!(
+        "ratio {:.1} (backbone {:.2e}, rattlers {:.2e} per grain)",
+        f_kr / f_kb,
+        f_kb,
+        f_kr
+    ));
+    has(&format!(
+        "mean D²_min over the window: rattlers {f_dr:.2e}, backbone {f_db:.2e}"
+    ));
+    has(&format!(
+        "mean angle of the backbone's major axes with z: {f_ang:.1}° at t_s − 20, {n_ang:.1}° at t_s − 5"
+    ));
+
+    // P(θ): the first and last sampled times, unperturbed and perturbed
+    let pt = csv(&data.join("p_theta.csv"));
+    let (dts, pert, means, sig) = (
+        column(&pt, "dt_to_slip"),
+        text_column(&pt, "perturbed"),
+        column(&pt, "mean_deg"),
+        column(&pt, "sigma_deg2"),
+    );
+    let hist = text_column(&pt, "p_theta_5deg_bins");
+    let row = |dt: f64, p: &str| {
+        (0..dts.len())
+            .find(|&k| dts[k] == dt && pert[k] == p)
+            .unwrap_or_else(|| panic!("no P(θ) row at t_s − {dt} perturbed = {p}"))
+    };
+    let (dt_far, dt_near) = (dts[0], *dts.last().unwrap());
+    let (uf, pf, un, pn) = (
+        row(dt_far, "false"),
+        row(dt_far, "true"),
+        row(dt_near, "false"),
+        row(dt_near, "true"),
+    );
+    let h: Vec<f64> = hist[uf]
+        .split_whitespace()
+        .map(|v| v.parse().unwrap())
+        .collect();
+    let peak_bin = (0..h.len()).fold(0, |b, k| if h[k] > h[b] { k } else { b });
+    has(&format!(
+        "P(θ) peak at {:.1}° (t_s − {dt_far:.0}), mean θ = {:.1}°",
+        (peak_bin as f64 + 0.5) * 5.0,
+        means[uf]
+    ));
+    has(&format!(
+        "mean θ {:.1}° → {:.1}°, σ {:.0} → {:.0} deg² (t_s − {dt_far:.0} → t_s − {dt_near:.0})",
+        means[uf], means[un], sig[uf], sig[un]
+    ));
+    has(&format!(
+        "Δ⟨θ⟩ = {:+.1}° at t_s − {dt_far:.0}, {:+.1}° at t_s − {dt_near:.0}",
+        means[pf] - means[uf],
+        means[pn] - means[un]
+    ));
+
+    // σ(t) in three windows around the target slip
+    let sg = csv(&data.join("sigma.csv"));
+    let (sg_t, sg_s) = (column(&sg, "t"), column(&sg, "sigma_deg2"));
+    let t_end = ts1[ts0.iter().position(|&t| t == t_s).unwrap()];
+    let window_mean = |a: f64, b: f64| {
+        mean(
+            &(0..sg_t.len())
+                .filter(|&k| sg_t[k] >= a && sg_t[k] < b)
+                .map(|k| sg_s[k])
+                .collect::<Vec<_>>(),
+        )
+    };
+    has(&format!(
+        "mean σ: {:.0} deg² in [t_s − 60, t_s − 20], {:.0} in [t_s − 10, t_s], {:.0} in the 20 after the slip",
+        window_mean(t_s - 60.0, t_s - 20.0),
+        window_mean(t_s - 10.0, t_s),
+        window_mean(t_end, t_end + 20.0)
+    ));
+    let _ = std::fs::remove_dir_all(&dir);
+}
