@@ -1,8 +1,8 @@
 //! `fault-lab reproduce --quick` end to end, as a user runs it (about a minute on two cores):
 //! a run killed once its main phase is written resumes from it; a second run reuses every
 //! cached phase and writes the same report; and the report's numbers are recomputed here from
-//! the CSVs it wrote (slips, spectra, grain windows, P(θ), σ), formatted as the report does,
-//! and found in it.
+//! the CSVs it wrote (slips, spectra, grain windows, the grain map, P(θ), σ), formatted as the
+//! report does, and found in it.
 
 use std::collections::BTreeMap;
 use std::f64::consts::PI;
@@ -314,6 +314,35 @@ fn quick_reproduction_resumes_reuses_and_reports_what_its_csvs_say() {
         "Δ⟨θ⟩ = {:+.1}° at t_s − {dt_far:.0}, {:+.1}° at t_s − {dt_near:.0}",
         means[pf] - means[uf],
         means[pn] - means[un]
+    ));
+
+    // the grain × ω map: each backbone grain's peak bin (bin 0 left out), their median
+    let map = csv(&data.join("grain_omega_map.csv"));
+    let (grain, w_pi, power) = (
+        column(&map, "grain"),
+        column(&map, "omega_over_pi"),
+        column(&map, "power"),
+    );
+    let class = text_column(&map, "class");
+    let mut best: BTreeMap<i64, (f64, f64, bool)> = BTreeMap::new(); // grain → (power, ω/π, backbone)
+    let mut first_bin = std::collections::BTreeSet::new();
+    for k in 0..grain.len() {
+        let g = grain[k] as i64;
+        if first_bin.insert(g) {
+            continue; // bin 0 of this grain
+        }
+        let e = best
+            .entry(g)
+            .or_insert((f64::MIN, 0.0, class[k] == "backbone"));
+        if power[k] > e.0 {
+            *e = (power[k], w_pi[k], e.2);
+        }
+    }
+    let mut peaks: Vec<f64> = best.values().filter(|e| e.2).map(|e| e.1).collect();
+    peaks.sort_by(f64::total_cmp);
+    has(&format!(
+        "median peak of the backbone grains' x spectra = {:.2}π",
+        peaks[peaks.len() / 2]
     ));
 
     // σ(t) in three windows around the target slip

@@ -543,3 +543,61 @@ async fn recording_is_valid_while_running_and_complete_after_shutdown() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Spectra along the run (the paper's Fig. 1): switched on, the lab takes a replica every
+/// `every` time units beside the running simulation, skips (and counts) one while the previous
+/// still runs, and serves the series Ĉ(t, ω_j) at the paper's bins, ω_AF and the modal ω*.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn spectra_along_the_run() {
+    let lab = Lab::start(None).await;
+    for bad in [
+        r#"{"every": 0.5}"#,
+        r#"{"every": -1}"#,
+        r#"{"every": 1e9}"#,
+        r#"{}"#,
+    ] {
+        let (st, v) = lab.req("POST", "/api/spectra/auto", Some(bad)).await;
+        assert_eq!(st, 400, "{bad}: {v}");
+    }
+    let (st, s) = lab
+        .req("POST", "/api/spectra/auto", Some(r#"{"every": 1}"#))
+        .await;
+    assert_eq!(st, 200, "{s}");
+    assert_eq!(s["spectra_along_every"], 1.0);
+    lab.req("POST", "/api/start", None).await;
+    // a replica of 40 time units takes seconds; the run advances several units meanwhile, so
+    // some are skipped
+    assert!(
+        wait_until(Duration::from_secs(60), async || {
+            let (_, a) = lab.req("GET", "/api/spectra/along", None).await;
+            a["points"].as_array().is_some_and(|p| p.len() >= 2)
+        })
+        .await,
+        "two spectra along the run"
+    );
+    lab.req("POST", "/api/pause", None).await;
+    let (_, a) = lab.req("GET", "/api/spectra/along", None).await;
+    let points = a["points"].as_array().unwrap();
+    assert_eq!(a["bins"], json!([20, 28, 36]));
+    let ts: Vec<f64> = points.iter().map(|p| p["t"].as_f64().unwrap()).collect();
+    assert!(ts.windows(2).all(|w| w[1] >= w[0] + 1.0 - 1e-9), "{ts:?}");
+    for p in points {
+        assert_eq!(p["c_hat"].as_array().unwrap().len(), 5);
+    }
+    let s = lab.state().await;
+    assert!(s["spectra_along_skipped"].as_u64().unwrap() >= 1, "{s}");
+    // the latest spectrum's own bins agree with its point in the series
+    let (_, latest) = lab.req("GET", "/api/spectrum/latest", None).await;
+    let last = points.last().unwrap();
+    if (latest["t"].as_f64().unwrap() - last["t"].as_f64().unwrap()).abs() < 1e-9 {
+        let c = latest["c_hat"].as_array().unwrap();
+        let j20 = c[20].as_f64().unwrap() as f32 as f64;
+        assert_eq!(last["c_hat"][0].as_f64().unwrap(), j20);
+    }
+    let (st, s) = lab
+        .req("POST", "/api/spectra/auto", Some(r#"{"every": null}"#))
+        .await;
+    assert_eq!(st, 200);
+    assert!(s["spectra_along_every"].is_null());
+    lab.shutdown().await;
+}

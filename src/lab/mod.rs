@@ -4,6 +4,7 @@
 //! May use: the engine and the measurements; tokio, axum, tower-http, rerun. Names nothing
 //! of the studies or the command line.
 
+pub mod api;
 pub mod recorder;
 pub mod server;
 pub mod worker;

@@ -57,8 +57,9 @@ pub struct Recorder {
     last_classes: Vec<bool>,
     tracked: Vec<usize>,
     tracks: Vec<VecDeque<[f32; 3]>>,
-    /// Log calls that failed (the recording goes on).
-    pub errors: u64,
+    /// Log calls that failed (the recording goes on), and the first one's reason.
+    errors: u64,
+    first_error: Option<String>,
 }
 
 impl Recorder {
@@ -80,6 +81,7 @@ impl Recorder {
             tracked: Vec::new(),
             tracks: Vec::new(),
             errors: 0,
+            first_error: None,
         })
     }
 
@@ -88,10 +90,16 @@ impl Recorder {
         &self.path
     }
 
-    fn check<E>(&mut self, r: Result<(), E>) {
-        if r.is_err() {
+    fn check<E: std::fmt::Display>(&mut self, r: Result<(), E>) {
+        if let Err(e) = r {
             self.errors += 1;
+            self.first_error.get_or_insert_with(|| e.to_string());
         }
+    }
+
+    /// Log calls that failed so far (shown in the lab's state and at the end of a session).
+    pub fn errors(&self) -> u64 {
+        self.errors
     }
 
     fn set_time(&self, t: f64, step: u64) {
@@ -231,6 +239,24 @@ impl Recorder {
             .rec
             .log("spectrum/omega_af", &rerun::Scalars::new([s.omega_af]));
         self.check(r);
+        // the series along the run (the paper's Fig. 1): Ĉ at j = 20, 28, 36, at ω_AF and at
+        // this replica's ω*, each a scalar at the replica's start time
+        let dw = s.omega.get(1).copied().unwrap_or(1.0);
+        let bin = |w: f64| (w / dw).round() as usize;
+        for (name, j) in [
+            ("j20", 20),
+            ("j28", 28),
+            ("j36", 36),
+            ("omega_af", bin(s.omega_af)),
+            ("omega_star", bin(s.omega_star)),
+        ] {
+            if let Some(&c) = s.c_hat.get(j) {
+                let r = self
+                    .rec
+                    .log(format!("spectrum/along/{name}"), &rerun::Scalars::new([c]));
+                self.check(r);
+            }
+        }
         let text = format!(
             "spectrum at t = {:.2}: ω* = {:.3}π, ω_AF = {:.3}π, peak {:.3}, bin sum {:.3}",
             s.t,
@@ -260,5 +286,12 @@ impl Recorder {
     pub fn finish(&mut self) {
         self.flush();
         self.rec.disconnect();
+        if let Some(e) = &self.first_error {
+            eprintln!(
+                "recording {}: {} log calls failed (first: {e})",
+                self.path.display(),
+                self.errors
+            );
+        }
     }
 }

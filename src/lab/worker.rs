@@ -10,27 +10,33 @@
 //! most 30 times per wall-clock second. Replica spectra run on copies on a separate thread and
 //! report back through the command channel, so they never pause the simulation.
 
-use crate::engine::config::{Config, PerturbationForm, MAX_PERTURBATION_AMPLITUDE};
+use crate::engine::config::{Config, MAX_PERTURBATION_AMPLITUDE};
 use crate::engine::{state_io, World};
+use crate::lab::api::{
+    AlongPoint, AlongSeries, CommandError, ConfigSummary, Event, Frame, PerturbRequest,
+    PerturbationInfo, PreparationInfo, ResetRequest, StateInfo,
+};
 use crate::lab::recorder::Recorder;
-use crate::measure::angles::{angle_stats, AngleStats};
+use crate::measure::angles::AngleStats;
 use crate::measure::plate::PlateSample;
-use crate::measure::rattlers::{class_stats, ClassStats, RattlerClassifier, RattlerRule};
-use crate::measure::slips::{Slip, SlipDetector, SlipEvent, SlipThresholds};
+use crate::measure::probe::{Probe, ProbeOptions};
+use crate::measure::slips::SlipEvent;
 use crate::measure::spectrum::{replica_spectrum_unless, Spectrum, SpectrumOptions};
-use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::sync::{broadcast, mpsc, oneshot, watch};
 
 /// Sampling interval of the plate signals [time].
-pub const SAMPLE_EVERY: f64 = 0.1;
+pub use crate::measure::probe::SAMPLE_EVERY;
 /// Largest frame rate [1/s].
 pub const MAX_FPS: f64 = 30.0;
 /// Longest kept plate history (samples).
 pub const MAX_HISTORY: usize = 2_000_000;
-/// Samples per rattler-classification window (5 time units).
-pub const CLASS_WINDOW: u32 = 50;
+/// What the worker measures at each sample: plate, slips and the grains' classes.
+const PROBE: ProbeOptions = ProbeOptions {
+    classes: true,
+    sigma_every: None,
+};
 /// Completed slips listed in the state (the latest; all of them are events and recorded).
 pub const STATE_SLIPS: usize = 50;
 /// Largest preparation the lab runs, in grain-steps (grains × steps of the three stages):
@@ -38,84 +44,41 @@ pub const STATE_SLIPS: usize = 50;
 pub const MAX_PREPARATION_GRAIN_STEPS: f64 = 2e9;
 /// Spectra computed at once.
 pub const MAX_SPECTRA_RUNNING: usize = 2;
+/// Shortest and longest interval of the spectra along the run [time].
+pub const MIN_AUTO_EVERY: f64 = 1.0;
+pub const MAX_AUTO_EVERY: f64 = 1000.0;
+/// Finished spectra kept for the series along the run (161 bins of f32 each: 3 MB).
+pub const MAX_ALONG: usize = 5000;
 
-/// Why a command was refused or failed (the server maps each kind to its HTTP status).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ErrorKind {
-    /// The request itself is wrong (a value out of range, a state file refused).
-    BadInput,
-    /// The request is fine but conflicts with what is going on (two spectra running, nothing
-    /// to cancel, a preparation already running).
-    Conflict,
-    /// Handling the command failed inside the program; the worker goes on.
-    Internal,
-    /// The worker is gone.
-    Stopped,
+/// What the series along the run keeps of one finished spectrum.
+struct AlongSpectrum {
+    t: f64,
+    omega_star: f64,
+    omega_af: f64,
+    bin_width: f64,
+    star_bin: usize,
+    af_bin: usize,
+    c_hat: Vec<f32>,
 }
 
-/// An error answered to a command: its kind and a message naming the field.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct CommandError {
-    /// What sort of error.
-    pub kind: ErrorKind,
-    /// What is wrong.
-    pub error: String,
-}
+impl AlongSpectrum {
+    fn of(s: &Spectrum) -> Self {
+        let dw = s.omega.get(1).copied().unwrap_or(1.0);
+        Self {
+            t: s.t,
+            omega_star: s.omega_star,
+            omega_af: s.omega_af,
+            bin_width: dw,
+            star_bin: (s.omega_star / dw).round() as usize,
+            af_bin: (s.omega_af / dw).round() as usize,
+            c_hat: s.c_hat.iter().map(|&c| c as f32).collect(),
+        }
+    }
 
-impl CommandError {
-    /// A bad-input error.
-    pub fn bad(msg: impl Into<String>) -> Self {
-        Self {
-            kind: ErrorKind::BadInput,
-            error: msg.into(),
-        }
+    /// Ĉ of bin j (NaN beyond the reported bins).
+    fn at(&self, j: usize) -> f64 {
+        self.c_hat.get(j).map_or(f64::NAN, |&c| c as f64)
     }
-    fn conflict(msg: impl Into<String>) -> Self {
-        Self {
-            kind: ErrorKind::Conflict,
-            error: msg.into(),
-        }
-    }
-    fn internal(msg: impl Into<String>) -> Self {
-        Self {
-            kind: ErrorKind::Internal,
-            error: msg.into(),
-        }
-    }
-    fn stopped(msg: impl Into<String>) -> Self {
-        Self {
-            kind: ErrorKind::Stopped,
-            error: msg.into(),
-        }
-    }
-}
-
-/// A perturbation request (`POST /api/perturb`).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PerturbRequest {
-    /// Relative amplitude A in [0, 0.2].
-    pub amplitude: f64,
-    /// Angular frequency [rad/time]; default ω_AF from the current Lz.
-    #[serde(default)]
-    pub omega: Option<f64>,
-    /// Form (default compressive).
-    #[serde(default)]
-    pub form: Option<PerturbationForm>,
-}
-
-/// A reset request (`POST /api/reset`).
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ResetRequest {
-    /// Prepare a new state with this seed (takes ~30 s of simulation) instead of restoring
-    /// the start state.
-    #[serde(default)]
-    pub seed: Option<u64>,
-    /// Configuration to prepare with, or (without seed) to apply to the start state.
-    #[serde(default)]
-    pub config: Option<Config>,
 }
 
 /// What the worker can be asked.
@@ -146,6 +109,10 @@ pub enum Command {
     CancelSpectra,
     /// Latest spectrum.
     LatestSpectrum,
+    /// Spectra along the run every so much simulated time, or off.
+    AutoSpectra(Option<f64>),
+    /// The series of the finished spectra along the run.
+    Along,
     /// Plate history since sample index.
     History { since: usize, max: usize },
     /// Simulation speed: `None` as fast as possible, or time units per wall second.
@@ -175,6 +142,8 @@ pub enum Reply {
     SpectrumStarted { id: u64, t: f64 },
     /// The latest spectrum, if any.
     Spectrum(Option<Arc<Spectrum>>),
+    /// The spectra along the run.
+    Along(AlongSeries),
     /// Plate history.
     History {
         from: usize,
@@ -196,190 +165,11 @@ pub struct Envelope {
     pub reply: Option<oneshot::Sender<Result<Reply, CommandError>>>,
 }
 
-/// Perturbation as reported.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct PerturbationInfo {
-    /// On (target amplitude non-zero).
-    pub enabled: bool,
-    /// Form of the target.
-    pub form: PerturbationForm,
-    /// Target amplitude.
-    pub amplitude: f64,
-    /// Current (ramped) amplitudes of the two forms.
-    pub amplitude_now: f64,
-    /// Angular frequency [rad/time].
-    pub omega: f64,
-    /// ω in units of π.
-    pub omega_over_pi: f64,
-    /// p(t)/p₀ now.
-    pub pressure_factor: f64,
-}
-
-impl PerturbationInfo {
-    fn of(w: &World) -> Self {
-        let p = &w.perturbation;
-        let (form, amplitude) = p.target().unwrap_or((w.config.perturbation.form, 0.0));
-        Self {
-            enabled: p.target().is_some(),
-            form,
-            amplitude,
-            amplitude_now: p.amp_sin + p.amp_comp,
-            omega: p.omega,
-            omega_over_pi: p.omega / std::f64::consts::PI,
-            pressure_factor: p.factor(),
-        }
-    }
-}
-
-/// `GET /api/state`.
-#[derive(Debug, Clone, Serialize)]
-pub struct StateInfo {
-    /// Running or paused.
-    pub running: bool,
-    /// Simulation time [time].
-    pub t: f64,
-    /// Step counter.
-    pub step: u64,
-    /// Latest plate signals.
-    pub plate: PlateSample,
-    /// Perturbation.
-    pub perturbation: PerturbationInfo,
-    /// ω_AF from the current Lz [rad/time] and in units of π.
-    pub omega_af: f64,
-    pub omega_af_over_pi: f64,
-    /// Last completed slip.
-    pub last_slip: Option<Slip>,
-    /// Start of the slip in progress.
-    pub slip_in_progress_since: Option<f64>,
-    /// Completed slips since the start (or the last reset/restore).
-    pub slip_count: usize,
-    /// The latest completed slips, at most [`STATE_SLIPS`], oldest first.
-    pub slips: Vec<Slip>,
-    /// The preparation running beside the simulation, if any.
-    pub preparation: Option<PreparationInfo>,
-    /// Recording path, if recording.
-    pub recording: Option<String>,
-    /// Speed limit [time units per second], if any.
-    pub real_time_factor: Option<f64>,
-    /// Measured speed [time units per wall second].
-    pub sim_rate: f64,
-    /// Spectrum jobs running.
-    pub spectra_running: usize,
-    /// Summary of the configuration.
-    pub config: ConfigSummary,
-    /// Backbone/rattler statistics of the last window.
-    pub classes: Option<ClassStats>,
-}
-
-/// A preparation in progress (`POST /api/reset {"seed": …}`).
-#[derive(Debug, Clone, Copy, Serialize)]
-pub struct PreparationInfo {
-    /// Seed being prepared.
-    pub seed: u64,
-    /// Steps done of all three stages.
-    pub steps_done: u64,
-    /// Steps of all three stages.
-    pub steps_total: u64,
-}
-
 struct Preparation {
     seed: u64,
     steps_total: u64,
     steps_done: Arc<std::sync::atomic::AtomicU64>,
     cancel: Arc<std::sync::atomic::AtomicBool>,
-}
-
-/// The configuration fields a user looks at first.
-#[derive(Debug, Clone, Serialize)]
-pub struct ConfigSummary {
-    pub n_grains: usize,
-    pub lx: f64,
-    pub ly: f64,
-    pub kn: f64,
-    pub mu: f64,
-    pub gamma_n: f64,
-    pub dt: f64,
-    pub drive_velocity: f64,
-    pub spring_k: f64,
-    pub pressure: f64,
-    pub seed: u64,
-}
-
-impl ConfigSummary {
-    fn of(w: &World) -> Self {
-        let c = &w.config;
-        Self {
-            n_grains: w.n_grains,
-            lx: c.system.lx,
-            ly: c.system.ly,
-            kn: c.contact.kn,
-            mu: c.contact.mu,
-            gamma_n: c.contact.gamma_n,
-            dt: c.integration.dt,
-            drive_velocity: w.drive.velocity,
-            spring_k: w.drive.spring_k,
-            pressure: w.pressure,
-            seed: c.seed,
-        }
-    }
-}
-
-/// One published frame: what the UI draws.
-#[derive(Debug, Clone, Serialize)]
-pub struct Frame {
-    /// Frame counter.
-    pub seq: u64,
-    /// Running or paused.
-    pub running: bool,
-    /// Simulation time and step.
-    pub t: f64,
-    pub step: u64,
-    /// Latest plate signals.
-    pub plate: PlateSample,
-    /// Plate samples since the previous frame (index of the first in the history).
-    pub recent_from: usize,
-    pub recent: Vec<PlateSample>,
-    /// Perturbation state.
-    pub perturbation: PerturbationInfo,
-    /// ω_AF [rad/time].
-    pub omega_af: f64,
-    /// Slip in progress.
-    pub slipping: bool,
-    /// P(θ) and σ of the backbone grains now.
-    pub angles: AngleStats,
-    /// Top-plate centre [d] and its back-face height; bottom face height.
-    pub top_plate: [f64; 3],
-    /// Grain positions (x, y, z wrapped), 3 per grain [d].
-    #[serde(skip)]
-    pub positions: Vec<f32>,
-    /// Grain speeds [d/time].
-    #[serde(skip)]
-    pub speeds: Vec<f32>,
-    /// Grain classes: 0 backbone, 1 rattler.
-    #[serde(skip)]
-    pub classes: Vec<u8>,
-    /// Id of the latest finished spectrum (0: none yet).
-    pub spectrum_id: u64,
-    /// Measured speed [time units per wall second].
-    pub sim_rate: f64,
-    /// Speed limit [time units per wall second], if any.
-    pub real_time_factor: Option<f64>,
-}
-
-/// Events broadcast to every listener.
-#[derive(Debug, Clone, Serialize)]
-#[serde(tag = "event", rename_all = "snake_case")]
-pub enum Event {
-    /// A slip started.
-    SlipStart { t: f64 },
-    /// A slip ended.
-    SlipEnd { slip: Slip },
-    /// A spectrum finished.
-    SpectrumDone { id: u64, spectrum: Arc<Spectrum> },
-    /// Started, paused, reset, restored, perturbation changed…
-    State { what: String, t: f64 },
-    /// Something went wrong (the worker goes on).
-    Error { message: String },
 }
 
 /// Handles to a running worker.
@@ -464,10 +254,7 @@ struct Worker {
     world: World,
     start_state: Vec<u8>,
     running: bool,
-    slips: SlipDetector,
-    classes: RattlerClassifier,
-    rattlers: Vec<bool>,
-    class_stats: Option<ClassStats>,
+    probe: Probe,
     history: Vec<PlateSample>,
     last_frame_sample: usize,
     seq: u64,
@@ -482,6 +269,12 @@ struct Worker {
     latest_spectrum: Option<Arc<Spectrum>>,
     preparation: Option<Preparation>,
     threads: Option<usize>,
+    /// Spectra along the run: every this much simulated time, if on.
+    auto_every: Option<f64>,
+    next_auto: f64,
+    auto_running: Option<u64>,
+    auto_skipped: u64,
+    along: Vec<AlongSpectrum>,
     shutdown: bool,
 }
 
@@ -492,21 +285,13 @@ impl Worker {
         commands: mpsc::Sender<Envelope>,
         events: broadcast::Sender<Event>,
     ) -> Self {
-        let n = world.n_grains;
         let start_state = state_io::to_bytes(&world);
-        let slips = SlipDetector::new(SlipThresholds::new(
-            &world.config.slips,
-            world.config.drive.velocity,
-        ));
         let mut w = Self {
             history: vec![PlateSample::of(&world)],
+            probe: Probe::new(&world, PROBE),
             world,
             start_state,
             running: false,
-            slips,
-            classes: RattlerClassifier::new(n, RattlerRule::default()),
-            rattlers: vec![false; n],
-            class_stats: None,
             last_frame_sample: 0,
             seq: 0,
             recorder,
@@ -520,9 +305,16 @@ impl Worker {
             latest_spectrum: None,
             preparation: None,
             threads: None,
+            auto_every: None,
+            next_auto: 0.0,
+            auto_running: None,
+            auto_skipped: 0,
+            along: Vec::new(),
             shutdown: false,
         };
-        w.classes.push(&w.world);
+        // the start state counts in the first classification window (it has no plate
+        // sample: the slips start with the first step)
+        w.probe.add_contacts(&w.world);
         if let Some(r) = &mut w.recorder {
             r.log_static_geometry(&w.world);
             r.log_text(w.world.time(), w.world.step, "session start");
@@ -532,16 +324,10 @@ impl Worker {
 
     fn reset_tracking(&mut self) {
         let w = &self.world;
-        self.slips = SlipDetector::new(SlipThresholds::new(
-            &w.config.slips,
-            w.config.drive.velocity,
-        ));
-        self.classes = RattlerClassifier::new(w.n_grains, RattlerRule::default());
-        self.rattlers = vec![false; w.n_grains];
-        self.class_stats = None;
+        self.probe = Probe::new(w, PROBE);
         self.history = vec![PlateSample::of(w)];
         self.last_frame_sample = 0;
-        self.classes.push(&self.world);
+        self.probe.add_contacts(&self.world);
         if let Some(r) = &mut self.recorder {
             r.log_static_geometry(&self.world);
         }
@@ -580,6 +366,7 @@ impl Worker {
             }
             rate_sim += chunk as f64 * dt;
             self.after_sample();
+            self.maybe_auto_spectrum();
             let el = rate_clock.elapsed().as_secs_f64();
             if el > 0.5 {
                 self.sim_rate = rate_sim / el;
@@ -636,28 +423,28 @@ impl Worker {
     }
 
     fn after_sample(&mut self) {
-        let s = PlateSample::of(&self.world);
-        if !s.x_top.is_finite() || !s.kinetic_energy.is_finite() {
-            self.running = false;
-            let msg = format!(
-                "the simulation diverged at t = {:.3}; paused (reset or restore a snapshot)",
-                s.t
-            );
-            let _ = self.events.send(Event::Error {
-                message: msg.clone(),
-            });
-            if let Some(r) = &mut self.recorder {
-                r.log_text(s.t, self.world.step, &msg);
+        let o = match self.probe.observe(&self.world) {
+            Ok(o) => o,
+            Err(_) => {
+                self.running = false;
+                let t = self.world.time();
+                let msg = format!(
+                    "the simulation diverged at t = {t:.3}; paused (reset or restore a snapshot)"
+                );
+                let _ = self.events.send(Event::Error {
+                    message: msg.clone(),
+                });
+                if let Some(r) = &mut self.recorder {
+                    r.log_text(t, self.world.step, &msg);
+                }
+                return;
             }
-            return;
-        }
+        };
+        let s = o.sample;
         if self.history.len() < MAX_HISTORY {
             self.history.push(s);
         }
-        if let Some(ev) = self
-            .slips
-            .push(s.t, s.x_top, s.v_top_x, s.spring_force, s.mu_eff)
-        {
+        if let Some(ev) = o.slip {
             let (event, text) = match ev {
                 SlipEvent::Started { t } => {
                     (Event::SlipStart { t }, format!("slip start t = {t:.2}"))
@@ -675,14 +462,111 @@ impl Worker {
                 r.log_text(s.t, self.world.step, &text);
             }
         }
-        self.classes.push(&self.world);
-        if self.classes.samples() >= CLASS_WINDOW {
-            self.rattlers = self.classes.rattlers();
-            self.class_stats = Some(class_stats(&self.world, &self.rattlers));
-            self.classes.reset();
-        }
         if let Some(r) = &mut self.recorder {
-            r.log_sample(&self.world, &s, &self.rattlers);
+            r.log_sample(&self.world, &s, self.probe.rattlers());
+        }
+    }
+
+    /// Start a replica spectrum of the current state on its own thread; it reports back with
+    /// [`Command::SpectrumDone`] whatever happens to it. `auto`: one of the spectra along the
+    /// run.
+    fn start_spectrum(
+        &mut self,
+        opts: SpectrumOptions,
+        auto: bool,
+    ) -> Result<(u64, f64), CommandError> {
+        opts.validate().map_err(CommandError::bad)?;
+        if self.spectra_running.len() >= MAX_SPECTRA_RUNNING {
+            return Err(CommandError::conflict(format!(
+                "{MAX_SPECTRA_RUNNING} spectra are already running; wait for one to \
+                 finish or cancel them (DELETE /api/spectrum)"
+            )));
+        }
+        self.spectrum_id += 1;
+        let id = self.spectrum_id;
+        let copy = self.world.clone();
+        let tx = self.commands.clone();
+        let t = copy.time();
+        let cancel = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let stop = cancel.clone();
+        std::thread::Builder::new()
+            .name(format!("replica-{id}"))
+            .spawn(move || {
+                // the replica always reports back, with its spectrum or its failure, so the
+                // count of running spectra cannot stay up
+                let run = std::panic::AssertUnwindSafe(|| {
+                    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build();
+                    match pool {
+                        Ok(p) => {
+                            p.install(|| replica_spectrum_unless(&copy, &opts, |_, _| {}, &stop))
+                        }
+                        Err(_) => replica_spectrum_unless(&copy, &opts, |_, _| {}, &stop),
+                    }
+                });
+                let result = std::panic::catch_unwind(run)
+                    .map(|s| s.map(Box::new))
+                    .map_err(|p| {
+                        format!(
+                            "replica spectrum {id} failed: {}",
+                            panic_message(p.as_ref())
+                        )
+                    });
+                let _ = tx.blocking_send(Envelope {
+                    command: Command::SpectrumDone(id, result),
+                    reply: None,
+                });
+            })
+            .map_err(|e| CommandError::internal(format!("cannot start the replica: {e}")))?;
+        self.spectra_running.push((id, cancel));
+        if auto {
+            self.auto_running = Some(id);
+        }
+        Ok((id, t))
+    }
+
+    /// The spectra along the run, when due: one every `auto_every` of simulated time, skipped
+    /// (and counted) while the previous one still runs, never queued.
+    fn maybe_auto_spectrum(&mut self) {
+        let Some(every) = self.auto_every else {
+            return;
+        };
+        let t = self.world.time();
+        if t + 1e-9 < self.next_auto {
+            return;
+        }
+        self.next_auto = t + every;
+        if self.auto_running.is_some() || self.spectra_running.len() >= MAX_SPECTRA_RUNNING {
+            self.auto_skipped += 1;
+            return;
+        }
+        if let Err(e) = self.start_spectrum(SpectrumOptions::default(), true) {
+            let _ = self.events.send(Event::Error { message: e.error });
+        }
+    }
+
+    /// Ĉ(t, ω_j) of the finished spectra at the paper's j = 20, 28, 36, at each replica's ω_AF
+    /// and at the modal ω* of them all.
+    fn along_series(&self) -> AlongSeries {
+        let mut count = std::collections::BTreeMap::new();
+        for a in &self.along {
+            *count.entry(a.star_bin).or_insert(0usize) += 1;
+        }
+        let modal = count.into_iter().max_by_key(|e| e.1).map_or(28, |e| e.0);
+        AlongSeries {
+            bin_width: self.along.first().map_or(0.0, |a| a.bin_width),
+            bins: [20, 28, 36],
+            modal_bin: modal,
+            skipped: self.auto_skipped,
+            points: self
+                .along
+                .iter()
+                .map(|a| AlongPoint {
+                    t: a.t,
+                    omega_star: a.omega_star,
+                    omega_af: a.omega_af,
+                    c_hat: [a.at(20), a.at(28), a.at(36), a.at(a.af_bin), a.at(modal)],
+                })
+                .collect(),
         }
     }
 
@@ -773,13 +657,7 @@ impl Worker {
     }
 
     fn angles(&self) -> AngleStats {
-        let p = &self.world.particles;
-        angle_stats(
-            (0..self.world.n_grains)
-                .filter(|&i| !self.rattlers[i])
-                .map(|i| &p.vel[i]),
-            18,
-        )
+        self.probe.angles(&self.world)
     }
 
     fn frame(&mut self, recent: Vec<PlateSample>) -> Frame {
@@ -802,12 +680,12 @@ impl Worker {
             recent,
             perturbation: PerturbationInfo::of(w),
             omega_af: w.omega_af(),
-            slipping: self.slips.in_slip(),
+            slipping: self.probe.slips().in_slip(),
             angles: self.angles(),
             top_plate: [w.top.pos.x, w.top.pos.y, w.top.pos.z],
             positions,
             speeds,
-            classes: self.rattlers.iter().map(|&r| r as u8).collect(),
+            classes: self.probe.rattlers().iter().map(|&r| r as u8).collect(),
             spectrum_id: self.spectrum_done_id,
             sim_rate: if self.running { self.sim_rate } else { 0.0 },
             real_time_factor: self.real_time_factor,
@@ -825,6 +703,7 @@ impl Worker {
     fn info(&self) -> StateInfo {
         let w = &self.world;
         let omega_af = w.omega_af();
+        let slips = &self.probe.slips().slips;
         StateInfo {
             running: self.running,
             t: w.time(),
@@ -833,10 +712,10 @@ impl Worker {
             perturbation: PerturbationInfo::of(w),
             omega_af,
             omega_af_over_pi: omega_af / std::f64::consts::PI,
-            last_slip: self.slips.slips.last().copied(),
-            slip_in_progress_since: self.slips.open_since(),
-            slip_count: self.slips.slips.len(),
-            slips: self.slips.slips[self.slips.slips.len().saturating_sub(STATE_SLIPS)..].to_vec(),
+            last_slip: slips.last().copied(),
+            slip_in_progress_since: self.probe.slips().open_since(),
+            slip_count: slips.len(),
+            slips: slips[slips.len().saturating_sub(STATE_SLIPS)..].to_vec(),
             preparation: self.preparation.as_ref().map(|p| PreparationInfo {
                 seed: p.seed,
                 steps_done: p.steps_done.load(std::sync::atomic::Ordering::Relaxed),
@@ -846,11 +725,14 @@ impl Worker {
                 .recorder
                 .as_ref()
                 .map(|r| r.path().display().to_string()),
+            recording_errors: self.recorder.as_ref().map_or(0, |r| r.errors()),
             real_time_factor: self.real_time_factor,
             sim_rate: if self.running { self.sim_rate } else { 0.0 },
             spectra_running: self.spectra_running.len(),
+            spectra_along_every: self.auto_every,
+            spectra_along_skipped: self.auto_skipped,
             config: ConfigSummary::of(w),
-            classes: self.class_stats,
+            classes: self.probe.class_stats(),
         }
     }
 
@@ -990,55 +872,27 @@ impl Worker {
                 state(self)
             }
             Command::Spectrum(opts) => {
-                opts.validate().map_err(CommandError::bad)?;
-                if self.spectra_running.len() >= MAX_SPECTRA_RUNNING {
-                    return Err(CommandError::conflict(format!(
-                        "{MAX_SPECTRA_RUNNING} spectra are already running; wait for one to \
-                         finish or cancel them (DELETE /api/spectrum)"
-                    )));
-                }
-                self.spectrum_id += 1;
-                let id = self.spectrum_id;
-                let copy = self.world.clone();
-                let tx = self.commands.clone();
-                let t = copy.time();
-                let cancel = Arc::new(std::sync::atomic::AtomicBool::new(false));
-                let stop = cancel.clone();
-                let spawned = std::thread::Builder::new()
-                    .name(format!("replica-{id}"))
-                    .spawn(move || {
-                        // the replica always reports back, with its spectrum or its failure,
-                        // so the count of running spectra cannot stay up
-                        let run = std::panic::AssertUnwindSafe(|| {
-                            let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build();
-                            match pool {
-                                Ok(p) => p.install(|| {
-                                    replica_spectrum_unless(&copy, &opts, |_, _| {}, &stop)
-                                }),
-                                Err(_) => replica_spectrum_unless(&copy, &opts, |_, _| {}, &stop),
-                            }
-                        });
-                        let result = std::panic::catch_unwind(run)
-                            .map(|s| s.map(Box::new))
-                            .map_err(|p| {
-                                format!(
-                                    "replica spectrum {id} failed: {}",
-                                    panic_message(p.as_ref())
-                                )
-                            });
-                        let _ = tx.blocking_send(Envelope {
-                            command: Command::SpectrumDone(id, result),
-                            reply: None,
-                        });
-                    });
-                if let Err(e) = spawned {
-                    return Err(CommandError::internal(format!(
-                        "cannot start the replica: {e}"
-                    )));
-                }
-                self.spectra_running.push((id, cancel));
+                let (id, t) = self.start_spectrum(opts, false)?;
                 Ok(Reply::SpectrumStarted { id, t })
             }
+            Command::AutoSpectra(every) => {
+                if let Some(e) = every {
+                    if !(e.is_finite() && (MIN_AUTO_EVERY..=MAX_AUTO_EVERY).contains(&e)) {
+                        return Err(CommandError::bad(format!(
+                            "every must be in [{MIN_AUTO_EVERY}, {MAX_AUTO_EVERY}] time units, \
+                             or null to switch off (got {e})"
+                        )));
+                    }
+                }
+                self.auto_every = every;
+                self.next_auto = self.world.time();
+                self.note(&match every {
+                    Some(e) => format!("spectra along the run: every {e} time units"),
+                    None => "spectra along the run: off".into(),
+                });
+                state(self)
+            }
+            Command::Along => Ok(Reply::Along(self.along_series())),
             Command::CancelSpectra => {
                 if self.spectra_running.is_empty() {
                     return Err(CommandError::conflict("no spectrum is running"));
@@ -1050,6 +904,9 @@ impl Worker {
             }
             Command::SpectrumDone(id, result) => {
                 self.spectra_running.retain(|(k, _)| *k != id);
+                if self.auto_running == Some(id) {
+                    self.auto_running = None;
+                }
                 let s: Arc<Spectrum> = match result {
                     Ok(Some(s)) => Arc::from(s),
                     Ok(None) => {
@@ -1066,6 +923,9 @@ impl Worker {
                     r.log_spectrum(&s, self.world.step);
                 }
                 self.latest_spectrum = Some(s.clone());
+                if self.along.len() < MAX_ALONG {
+                    self.along.push(AlongSpectrum::of(&s));
+                }
                 self.spectrum_done_id = self.spectrum_done_id.max(id);
                 let _ = self.events.send(Event::SpectrumDone { id, spectrum: s });
                 Ok(Reply::Ok)

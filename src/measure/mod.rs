@@ -10,6 +10,7 @@ pub mod angles;
 pub mod csv;
 pub mod d2min;
 pub mod plate;
+pub mod probe;
 pub mod rattlers;
 pub mod replicas;
 pub mod slips;

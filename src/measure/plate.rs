@@ -1,7 +1,7 @@
 //! The plate signals of a stepping world: one sample ([`PlateSample`]) and the statistics of
 //! a run of them ([`PlateStats`]: mean Lz and μ_eff, the stuck share, the slips).
 
-use super::slips::{SlipDetector, SlipThresholds};
+use super::slips::{SlipDetector, SlipEvent, SlipThresholds};
 use crate::engine::World;
 use anyhow::Result;
 use serde::Serialize;
@@ -118,8 +118,8 @@ impl PlateStats {
         }
     }
 
-    /// Add one sample.
-    pub fn push(&mut self, s: &PlateSample) {
+    /// Add one sample; what it changed in the slips.
+    pub fn push(&mut self, s: &PlateSample) -> Option<SlipEvent> {
         self.n += 1;
         self.sum_lz += s.lz;
         self.sum_mu += s.mu_eff;
@@ -129,7 +129,7 @@ impl PlateStats {
             self.stuck += 1;
         }
         self.slips
-            .push(s.t, s.x_top, s.v_top_x, s.spring_force, s.mu_eff);
+            .push(s.t, s.x_top, s.v_top_x, s.spring_force, s.mu_eff)
     }
 
     /// Mean Lz [d].

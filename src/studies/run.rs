@@ -4,7 +4,8 @@
 use crate::engine::state_io;
 use crate::engine::World;
 use crate::measure::csv::write_slips;
-use crate::measure::plate::{PlateSample, PlateStats, PLATE_CSV_HEADER};
+use crate::measure::plate::{PlateStats, PLATE_CSV_HEADER};
+use crate::measure::probe::{Probe, ProbeOptions};
 use crate::measure::slips::Slip;
 use anyhow::{Context, Result};
 use serde::Serialize;
@@ -71,10 +72,9 @@ pub fn run(world: &mut World, opts: &RunOptions) -> Result<Summary> {
             .with_context(|| format!("cannot write {}", plate_path.display()))?,
     );
     writeln!(plate, "{PLATE_CSV_HEADER}")?;
-    let mut stats = PlateStats::new(world);
-    let first = PlateSample::of(world);
-    writeln!(plate, "{}", first.csv_row())?;
-    stats.push(&first);
+    let mut probe = Probe::new(world, ProbeOptions::default());
+    let first = probe.observe(world)?;
+    writeln!(plate, "{}", first.sample.csv_row())?;
     let t_start = world.time();
     let bar = progress_bar(opts.progress, total_steps, "run");
     let clock = Instant::now();
@@ -83,16 +83,15 @@ pub fn run(world: &mut World, opts: &RunOptions) -> Result<Summary> {
         let k = chunk.min(total_steps - done);
         world.step_n(k);
         done += k;
-        let s = PlateSample::checked(world)?;
-        writeln!(plate, "{}", s.csv_row())?;
-        stats.push(&s);
+        let o = probe.observe(world)?;
+        writeln!(plate, "{}", o.sample.csv_row())?;
         bar.set_position(done);
     }
     let wall = clock.elapsed().as_secs_f64();
     bar.finish_and_clear();
     plate.flush()?;
-    write_slips(&opts.out_dir.join("slips.csv"), &stats.slips.slips)?;
-    let summary = summarize(world, &stats, t_start, done, wall);
+    write_slips(&opts.out_dir.join("slips.csv"), &probe.slips().slips)?;
+    let summary = summarize(world, probe.stats(), t_start, done, wall);
     std::fs::write(
         opts.out_dir.join("summary.json"),
         serde_json::to_string_pretty(&summary)?,

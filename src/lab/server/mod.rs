@@ -12,9 +12,8 @@ pub mod openapi;
 pub mod protocol;
 mod ws;
 
-use crate::lab::worker::{
-    Command, CommandError, ErrorKind, PerturbRequest, Reply, ResetRequest, WorkerHandle,
-};
+use crate::lab::api::{CommandError, ErrorKind, PerturbRequest, ResetRequest};
+use crate::lab::worker::{Command, Reply, WorkerHandle};
 use crate::measure::spectrum::SpectrumOptions;
 pub use access::Access;
 use axum::body::{Body, Bytes};
@@ -118,6 +117,8 @@ pub fn app(
         )
         .route("/spectrum", post(post_spectrum).delete(delete_spectrum))
         .route("/spectrum/latest", get(get_spectrum_latest))
+        .route("/spectra/auto", post(post_spectra_auto))
+        .route("/spectra/along", get(get_spectra_along))
         .route("/history", get(get_history))
         .route("/speed", post(post_speed))
         .route("/recording", get(get_recording))
@@ -299,6 +300,31 @@ async fn post_spectrum(
 
 async fn delete_spectrum(State(s): State<AppState>) -> Result<Response, ApiError> {
     state_reply(&s, Command::CancelSpectra).await
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct AutoRequest {
+    // required, may be null: without `deserialize_with` serde would take a missing field as null
+    #[serde(deserialize_with = "Option::deserialize")]
+    every: Option<f64>,
+}
+
+/// Spectra along the run: `{"every": 5}` (time units) or `{"every": null}` (off).
+async fn post_spectra_auto(
+    State(s): State<AppState>,
+    headers: HeaderMap,
+    body: Bytes,
+) -> Result<Response, ApiError> {
+    let req: AutoRequest = parse_json(&headers, &body)?;
+    state_reply(&s, Command::AutoSpectra(req.every)).await
+}
+
+async fn get_spectra_along(State(s): State<AppState>) -> Result<Response, ApiError> {
+    match s.worker.ask(Command::Along).await? {
+        Reply::Along(a) => Ok(Json(a).into_response()),
+        other => Err(unexpected(other)),
+    }
 }
 
 async fn get_spectrum_latest(State(s): State<AppState>) -> Result<Response, ApiError> {

@@ -4,7 +4,7 @@
 use serde_json::{json, Value};
 
 /// Every (method, path) of the API, as routed.
-pub const ROUTES: [(&str, &str); 19] = [
+pub const ROUTES: [(&str, &str); 21] = [
     ("get", "/api/geometry"),
     ("get", "/api/state"),
     ("post", "/api/start"),
@@ -18,6 +18,8 @@ pub const ROUTES: [(&str, &str); 19] = [
     ("post", "/api/spectrum"),
     ("delete", "/api/spectrum"),
     ("get", "/api/spectrum/latest"),
+    ("post", "/api/spectra/auto"),
+    ("get", "/api/spectra/along"),
     ("get", "/api/history"),
     ("post", "/api/speed"),
     ("get", "/api/recording"),
@@ -130,6 +132,17 @@ pub fn document() -> Value {
             "summary": "Cancel the spectra in progress",
             "responses": {"200": {"description": state}, "409": conflict("no spectrum is running")}
         }}),
+    );
+    paths.insert(
+        "/api/spectra/auto".into(),
+        json!({"post": op(
+            "Spectra along the run: a replica every `every` time units beside the running simulation (skipped, not queued, while the previous one runs), or null for off",
+            Some(json_body(json!({"type": "object", "required": ["every"], "additionalProperties": false, "properties": {"every": {"type": "number", "nullable": true, "minimum": 1, "maximum": 1000}}}), true)),
+            state)}),
+    );
+    paths.insert(
+        "/api/spectra/along".into(),
+        json!({"get": {"summary": "The finished spectra along the run: Ĉ(t, ω_j) at j = 20, 28, 36, at each replica's ω_AF and at the modal ω* (the paper's Fig. 1)", "responses": {"200": {"description": "{bin_width, bins, modal_bin, skipped, points: [{t, omega_star, omega_af, c_hat: [5]}]}"}}}}),
     );
     paths.insert(
         "/api/spectrum/latest".into(),

@@ -6,21 +6,21 @@
 //! |---|---|
 //! | 0..4 | magic `FLF1` |
 //! | 4..8 | u32 header length H |
-//! | 8..8+H | header: UTF-8 JSON of [`crate::lab::worker::Frame`] plus `"n"` (grain count) |
+//! | 8..8+H | header: UTF-8 JSON of [`crate::lab::api::Frame`] plus `"n"` (grain count) |
 //! | pad | zero bytes up to a multiple of 4 |
 //! | 3n × f32 | grain positions x, y, z [d] (x, y wrapped into the box) |
 //! | n × f32 | grain speeds [d/time] |
 //! | n × u8 | grain class: 0 backbone, 1 rattler |
 //!
 //! **Text messages** from the server are JSON events (`{"event": "slip_start", …}`, see
-//! [`crate::lab::worker::Event`]), replies to commands (`{"reply_to": id, "ok": bool, …}`) and
+//! [`crate::lab::api::Event`]), replies to commands (`{"reply_to": id, "ok": bool, …}`) and
 //! `{"event": "lagged", "skipped": k}` when this client fell behind on events.
 //!
 //! **Commands** a client may send as text: `{"id": 1, "cmd": "start" | "pause" | "state" |
 //! "stop_perturb" | "spectrum"}`, `{"cmd": "perturb", "amplitude": 0.05, "omega": 4.4,
 //! "form": "compressive"}`, `{"cmd": "speed", "real_time_factor": 20}`.
 
-use crate::lab::worker::{Frame, PerturbRequest};
+use crate::lab::api::{Frame, PerturbRequest};
 use serde::Deserialize;
 
 /// Magic of a binary frame.

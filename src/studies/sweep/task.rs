@@ -11,7 +11,8 @@
 
 use super::{ReplicaVariant, Study, StudyDir, TaskSpec};
 use crate::engine::{Vec3, World};
-use crate::measure::plate::{PlateSample, PlateStats, PLATE_CSV_HEADER};
+use crate::measure::plate::{PlateStats, PLATE_CSV_HEADER};
+use crate::measure::probe::{Probe, ProbeOptions};
 use crate::measure::rattlers::{RattlerClassifier, RattlerRule};
 use crate::measure::slips::Slip;
 use crate::measure::spectral_figures::{
@@ -374,12 +375,11 @@ fn measure(world: &mut World, p: &super::Protocol) -> Result<Measured> {
     let plate_every = ((0.1 / p.record_dt).round() as usize).max(1);
     let total = (p.run_time / p.record_dt).round() as usize;
     let mut times = p.replica_times().into_iter().peekable();
-    let mut stats = PlateStats::new(world);
+    let mut probe = Probe::new(world, ProbeOptions::default());
     let mut plate_csv = format!("{PLATE_CSV_HEADER}\n");
-    let first = PlateSample::of(world);
+    let first = probe.observe(world)?.sample;
     plate_csv.push_str(&first.csv_row());
     plate_csv.push('\n');
-    stats.push(&first);
     let mut rows = Vec::new();
     let mut spectra_csv = String::from("t,omega,c_hat\n");
     let mut skipped = 0;
@@ -397,10 +397,9 @@ fn measure(world: &mut World, p: &super::Protocol) -> Result<Measured> {
         }
         let t_rel = k as f64 * p.record_dt;
         if k > 0 && k % plate_every == 0 {
-            let s = PlateSample::checked(world)?;
+            let s = probe.observe(world)?.sample;
             plate_csv.push_str(&s.csv_row());
             plate_csv.push('\n');
-            stats.push(&s);
             lz_sum += s.lz;
             lz_n += 1;
         }
@@ -423,7 +422,7 @@ fn measure(world: &mut World, p: &super::Protocol) -> Result<Measured> {
         while times.peek().is_some_and(|&t| t <= t_rel + 1e-9) {
             let t_abs = world.time();
             times.next();
-            if stats.slips.in_slip() {
+            if probe.slips().in_slip() {
                 skipped += 1;
                 continue;
             }
@@ -435,7 +434,7 @@ fn measure(world: &mut World, p: &super::Protocol) -> Result<Measured> {
             }
         }
     }
-    let slips = stats.slips.slips.clone();
+    let slips = probe.slips().slips.clone();
     let next_slip = |t: f64| {
         slips
             .iter()
@@ -467,7 +466,7 @@ fn measure(world: &mut World, p: &super::Protocol) -> Result<Measured> {
         n_grains: world.n_grains,
         duration: p.run_time,
         omega_af: world.omega_af_at(mean_lz),
-        stats,
+        stats: probe.stats().clone(),
         slips,
         skipped,
         rows,

@@ -1,0 +1,305 @@
+//! The lab's API types, in one place: what a client sends (perturbation and reset requests),
+//! what it is answered (the state, its perturbation, preparation and configuration summary),
+//! what streams to it (frames and events) and the worker's typed errors (which only the server
+//! maps to HTTP statuses).
+
+use crate::engine::config::{Config, PerturbationForm};
+use crate::engine::World;
+use crate::measure::angles::AngleStats;
+use crate::measure::plate::PlateSample;
+use crate::measure::rattlers::ClassStats;
+use crate::measure::slips::Slip;
+use crate::measure::spectrum::Spectrum;
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// Why a command was refused or failed (the server maps each kind to its HTTP status).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ErrorKind {
+    /// The request itself is wrong (a value out of range, a state file refused).
+    BadInput,
+    /// The request is fine but conflicts with what is going on (two spectra running, nothing
+    /// to cancel, a preparation already running).
+    Conflict,
+    /// Handling the command failed inside the program; the worker goes on.
+    Internal,
+    /// The worker is gone.
+    Stopped,
+}
+
+/// An error answered to a command: its kind and a message naming the field.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CommandError {
+    /// What sort of error.
+    pub kind: ErrorKind,
+    /// What is wrong.
+    pub error: String,
+}
+
+impl CommandError {
+    /// A bad-input error.
+    pub fn bad(msg: impl Into<String>) -> Self {
+        Self {
+            kind: ErrorKind::BadInput,
+            error: msg.into(),
+        }
+    }
+    pub(crate) fn conflict(msg: impl Into<String>) -> Self {
+        Self {
+            kind: ErrorKind::Conflict,
+            error: msg.into(),
+        }
+    }
+    pub(crate) fn internal(msg: impl Into<String>) -> Self {
+        Self {
+            kind: ErrorKind::Internal,
+            error: msg.into(),
+        }
+    }
+    pub(crate) fn stopped(msg: impl Into<String>) -> Self {
+        Self {
+            kind: ErrorKind::Stopped,
+            error: msg.into(),
+        }
+    }
+}
+
+/// A perturbation request (`POST /api/perturb`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PerturbRequest {
+    /// Relative amplitude A in [0, 0.2].
+    pub amplitude: f64,
+    /// Angular frequency [rad/time]; default ω_AF from the current Lz.
+    #[serde(default)]
+    pub omega: Option<f64>,
+    /// Form (default compressive).
+    #[serde(default)]
+    pub form: Option<PerturbationForm>,
+}
+
+/// A reset request (`POST /api/reset`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ResetRequest {
+    /// Prepare a new state with this seed (takes ~30 s of simulation) instead of restoring
+    /// the start state.
+    #[serde(default)]
+    pub seed: Option<u64>,
+    /// Configuration to prepare with, or (without seed) to apply to the start state.
+    #[serde(default)]
+    pub config: Option<Config>,
+}
+
+/// Perturbation as reported.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PerturbationInfo {
+    /// On (target amplitude non-zero).
+    pub enabled: bool,
+    /// Form of the target.
+    pub form: PerturbationForm,
+    /// Target amplitude.
+    pub amplitude: f64,
+    /// Current (ramped) amplitudes of the two forms.
+    pub amplitude_now: f64,
+    /// Angular frequency [rad/time].
+    pub omega: f64,
+    /// ω in units of π.
+    pub omega_over_pi: f64,
+    /// p(t)/p₀ now.
+    pub pressure_factor: f64,
+}
+
+impl PerturbationInfo {
+    pub(crate) fn of(w: &World) -> Self {
+        let p = &w.perturbation;
+        let (form, amplitude) = p.target().unwrap_or((w.config.perturbation.form, 0.0));
+        Self {
+            enabled: p.target().is_some(),
+            form,
+            amplitude,
+            amplitude_now: p.amp_sin + p.amp_comp,
+            omega: p.omega,
+            omega_over_pi: p.omega / std::f64::consts::PI,
+            pressure_factor: p.factor(),
+        }
+    }
+}
+
+/// `GET /api/state`.
+#[derive(Debug, Clone, Serialize)]
+pub struct StateInfo {
+    /// Running or paused.
+    pub running: bool,
+    /// Simulation time [time].
+    pub t: f64,
+    /// Step counter.
+    pub step: u64,
+    /// Latest plate signals.
+    pub plate: PlateSample,
+    /// Perturbation.
+    pub perturbation: PerturbationInfo,
+    /// ω_AF from the current Lz [rad/time] and in units of π.
+    pub omega_af: f64,
+    pub omega_af_over_pi: f64,
+    /// Last completed slip.
+    pub last_slip: Option<Slip>,
+    /// Start of the slip in progress.
+    pub slip_in_progress_since: Option<f64>,
+    /// Completed slips since the start (or the last reset/restore).
+    pub slip_count: usize,
+    /// The latest completed slips, at most [`STATE_SLIPS`], oldest first.
+    pub slips: Vec<Slip>,
+    /// The preparation running beside the simulation, if any.
+    pub preparation: Option<PreparationInfo>,
+    /// Recording path, if recording.
+    pub recording: Option<String>,
+    /// Log calls to the recording that failed (the recording goes on).
+    pub recording_errors: u64,
+    /// Speed limit [time units per second], if any.
+    pub real_time_factor: Option<f64>,
+    /// Measured speed [time units per wall second].
+    pub sim_rate: f64,
+    /// Spectrum jobs running.
+    pub spectra_running: usize,
+    /// Spectra along the run: their interval [time], if on.
+    pub spectra_along_every: Option<f64>,
+    /// Spectra along the run skipped because the previous one still ran.
+    pub spectra_along_skipped: u64,
+    /// Summary of the configuration.
+    pub config: ConfigSummary,
+    /// Backbone/rattler statistics of the last window.
+    pub classes: Option<ClassStats>,
+}
+
+/// A preparation in progress (`POST /api/reset {"seed": …}`).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct PreparationInfo {
+    /// Seed being prepared.
+    pub seed: u64,
+    /// Steps done of all three stages.
+    pub steps_done: u64,
+    /// Steps of all three stages.
+    pub steps_total: u64,
+}
+
+/// The configuration fields a user looks at first.
+#[derive(Debug, Clone, Serialize)]
+pub struct ConfigSummary {
+    pub n_grains: usize,
+    pub lx: f64,
+    pub ly: f64,
+    pub kn: f64,
+    pub mu: f64,
+    pub gamma_n: f64,
+    pub dt: f64,
+    pub drive_velocity: f64,
+    pub spring_k: f64,
+    pub pressure: f64,
+    pub seed: u64,
+}
+
+impl ConfigSummary {
+    pub(crate) fn of(w: &World) -> Self {
+        let c = &w.config;
+        Self {
+            n_grains: w.n_grains,
+            lx: c.system.lx,
+            ly: c.system.ly,
+            kn: c.contact.kn,
+            mu: c.contact.mu,
+            gamma_n: c.contact.gamma_n,
+            dt: c.integration.dt,
+            drive_velocity: w.drive.velocity,
+            spring_k: w.drive.spring_k,
+            pressure: w.pressure,
+            seed: c.seed,
+        }
+    }
+}
+
+/// One published frame: what the UI draws.
+#[derive(Debug, Clone, Serialize)]
+pub struct Frame {
+    /// Frame counter.
+    pub seq: u64,
+    /// Running or paused.
+    pub running: bool,
+    /// Simulation time and step.
+    pub t: f64,
+    pub step: u64,
+    /// Latest plate signals.
+    pub plate: PlateSample,
+    /// Plate samples since the previous frame (index of the first in the history).
+    pub recent_from: usize,
+    pub recent: Vec<PlateSample>,
+    /// Perturbation state.
+    pub perturbation: PerturbationInfo,
+    /// ω_AF [rad/time].
+    pub omega_af: f64,
+    /// Slip in progress.
+    pub slipping: bool,
+    /// P(θ) and σ of the backbone grains now.
+    pub angles: AngleStats,
+    /// Top-plate centre [d] and its back-face height; bottom face height.
+    pub top_plate: [f64; 3],
+    /// Grain positions (x, y, z wrapped), 3 per grain [d].
+    #[serde(skip)]
+    pub positions: Vec<f32>,
+    /// Grain speeds [d/time].
+    #[serde(skip)]
+    pub speeds: Vec<f32>,
+    /// Grain classes: 0 backbone, 1 rattler.
+    #[serde(skip)]
+    pub classes: Vec<u8>,
+    /// Id of the latest finished spectrum (0: none yet).
+    pub spectrum_id: u64,
+    /// Measured speed [time units per wall second].
+    pub sim_rate: f64,
+    /// Speed limit [time units per wall second], if any.
+    pub real_time_factor: Option<f64>,
+}
+
+/// Events broadcast to every listener.
+#[derive(Debug, Clone, Serialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum Event {
+    /// A slip started.
+    SlipStart { t: f64 },
+    /// A slip ended.
+    SlipEnd { slip: Slip },
+    /// A spectrum finished.
+    SpectrumDone { id: u64, spectrum: Arc<Spectrum> },
+    /// Started, paused, reset, restored, perturbation changed…
+    State { what: String, t: f64 },
+    /// Something went wrong (the worker goes on).
+    Error { message: String },
+}
+
+/// The spectra along the run (`GET /api/spectra/along`): the paper's Fig. 1 panels.
+#[derive(Debug, Clone, Serialize)]
+pub struct AlongSeries {
+    /// Bin width dω [rad/time].
+    pub bin_width: f64,
+    /// The paper's bins j (ω_j = j dω).
+    pub bins: [usize; 3],
+    /// The modal bin of ω* over the series.
+    pub modal_bin: usize,
+    /// Spectra skipped because the previous one still ran.
+    pub skipped: u64,
+    /// One point per finished spectrum, in order.
+    pub points: Vec<AlongPoint>,
+}
+
+/// One finished spectrum of the series along the run.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct AlongPoint {
+    /// Replica start time [time].
+    pub t: f64,
+    /// Its ω* and ω_AF [rad/time].
+    pub omega_star: f64,
+    pub omega_af: f64,
+    /// Ĉ at j = 20, 28, 36, at the bin of its ω_AF and at the modal ω*.
+    pub c_hat: [f64; 5],
+}
