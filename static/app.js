@@ -21,7 +21,8 @@ let geometry = null;
 let colourBy = 'class';
 let needsRender = true;
 // what end-to-end tests (and curious users, in the console) can read
-const lab = { samples, sigmaSeries, frames: 0, plotDraws: 0, errors: [], ms: { frame: 0, plot: 0, render: 0 } };
+let along = null;        // GET /api/spectra/along: Ĉ(t, ω_j) of the spectra along the run
+const lab = { samples, sigmaSeries, frames: 0, plotDraws: 0, errors: [], ms: { frame: 0, plot: 0, render: 0 }, along: () => along };
 window.faultLab = lab;
 window.addEventListener('error', (e) => lab.errors.push(String(e.message || e.type)), true);
 window.addEventListener('unhandledrejection', (e) => lab.errors.push(String(e.reason)));
@@ -293,8 +294,84 @@ function drawPlots() {
     plot($('plot-theta'), { xs, ys: a.p_theta, bars: true, color: '#8c564b', xr: [0, 90], yr: [0, Math.max(0.01, ...a.p_theta) * 1.1] });
   }
   plot($('plot-sigma'), { xs: sigmaSeries.t, ys: sigmaSeries.s, color: '#e377c2', marks: slipStarts });
+  drawAlong();
 }
 setInterval(() => { const t0 = performance.now(); drawPlots(); lab.ms.plot += performance.now() - t0; }, 250);
+
+// Ĉ is not bounded (C(t, t') can exceed 1 when the velocities grow during a replica, e.g. at a
+// slip): the axis spans the 2nd–98th percentiles of the values with a margin, and points beyond
+// it are drawn on the edge as open triangles, so one outlier never flattens the panel.
+function robustRange(values) {
+  const v = values.filter(Number.isFinite).sort((a, b) => a - b);
+  if (!v.length) return [0, 1];
+  const q = (p) => v[Math.min(v.length - 1, Math.max(0, Math.round(p * (v.length - 1))))];
+  let [lo, hi] = [Math.min(0, q(0.02)), q(0.98)];
+  if (hi - lo < 1e-6) hi = lo + 1e-3;
+  const pad = 0.1 * (hi - lo);
+  return [lo - pad, hi + pad];
+}
+
+const ALONG_COLOURS = ['#1f77b4', '#2ca02c', '#9467bd', '#d62728', '#17becf'];
+function drawAlong() {
+  const c = $('plot-along');
+  if (!along || !along.points.length) { plot(c, { xs: [], ys: [] }); return; }
+  const pts = along.points;
+  const labels = [...along.bins.map((j) => `j=${j}`), 'ω_AF', `ω* (j=${along.modal_bin})`];
+  $('along-key').innerHTML = labels.map((l, k) => `<b style="color:${ALONG_COLOURS[k]}">${l}</b>`).join(' · ') +
+    (along.skipped ? ` <span class="small">(${along.skipped} skipped)</span>` : '');
+  const all = pts.flatMap((p) => p.c_hat);
+  const yr = robustRange(all);
+  const xs = pts.map((p) => p.t);
+  const xr = niceRange(Math.min(...xs, samples.t[0] ?? xs[0]), Math.max(...xs, samples.t[samples.t.length - 1] ?? xs[0]));
+  const { ctx, w, h } = setupCanvas(c);
+  const L = 44, R = 6, T = 6, B = 16;
+  const X = (x) => L + (x - xr[0]) / (xr[1] - xr[0]) * (w - L - R);
+  const Y = (y) => h - B - (y - yr[0]) / (yr[1] - yr[0]) * (h - T - B);
+  ctx.strokeStyle = '#c8ced6'; ctx.lineWidth = 1; ctx.strokeRect(L, T, w - L - R, h - T - B);
+  ctx.fillStyle = '#4a5560'; ctx.font = '10px system-ui';
+  ctx.textAlign = 'right'; ctx.fillText(fmt(yr[1]), L - 3, T + 8); ctx.fillText(fmt(yr[0]), L - 3, h - B);
+  ctx.textAlign = 'left'; ctx.fillText(fmt(xr[0]), L, h - 3);
+  ctx.textAlign = 'right'; ctx.fillText(fmt(xr[1]), w - R, h - 3);
+  ctx.save(); ctx.beginPath(); ctx.rect(L, T - 4, w - L - R, h - T - B + 8); ctx.clip();
+  ctx.strokeStyle = '#e8893a'; ctx.setLineDash([4, 3]);
+  for (const m of slipStarts) { if (m >= xr[0] && m <= xr[1]) { ctx.beginPath(); ctx.moveTo(X(m), T); ctx.lineTo(X(m), h - B); ctx.stroke(); } }
+  ctx.setLineDash([]);
+  let clipped = 0;
+  for (let k = 0; k < 5; k++) {
+    ctx.strokeStyle = ALONG_COLOURS[k]; ctx.fillStyle = ALONG_COLOURS[k]; ctx.lineWidth = 1.2;
+    ctx.beginPath();
+    let open = false;
+    for (const p of pts) {
+      const v = p.c_hat[k];
+      if (!Number.isFinite(v)) { open = false; continue; }
+      const y = Math.min(yr[1], Math.max(yr[0], v));
+      const px = X(p.t), py = Y(y);
+      if (open) ctx.lineTo(px, py); else ctx.moveTo(px, py);
+      open = true;
+    }
+    ctx.stroke();
+    for (const p of pts) {
+      const v = p.c_hat[k];
+      if (!Number.isFinite(v) || (v >= yr[0] && v <= yr[1])) continue;
+      clipped += 1;
+      const px = X(p.t), up = v > yr[1], py = up ? T + 1 : h - B - 1;
+      ctx.beginPath(); ctx.moveTo(px, py); ctx.lineTo(px - 3, py + (up ? 6 : -6)); ctx.lineTo(px + 3, py + (up ? 6 : -6)); ctx.closePath(); ctx.stroke();
+    }
+  }
+  ctx.restore();
+  lab.alongClipped = clipped;
+}
+
+// at most one fetch a second, and always one after the latest request
+let alongFetch = 0, alongTimer = null;
+function fetchAlong() {
+  if (alongTimer) return;
+  const wait = Math.max(0, 1000 - (performance.now() - alongFetch));
+  alongTimer = setTimeout(async () => {
+    alongTimer = null; alongFetch = performance.now();
+    try { along = await api('GET', 'spectra/along'); plotsDirty = true; } catch (e) { showError(e); }
+  }, wait);
+}
 window.addEventListener('resize', () => { plotsDirty = true; });
 
 // ---------------------------------------------------------------- data intake
@@ -358,7 +435,11 @@ function onFrame(f) {
   // follow a speed set elsewhere (another browser, the REST API) unless the user is choosing
   const want = h.real_time_factor == null ? '' : String(h.real_time_factor);
   const sel = $('speed');
-  if (document.activeElement !== sel && sel.value !== want && [...sel.options].some((o) => o.value === want)) sel.value = want;
+  if (document.activeElement !== sel && sel.value !== want) {
+    // a speed not in the list (set through the API) gets its own entry
+    if (![...sel.options].some((o) => o.value === want)) sel.add(new Option(`${want} time units / s`, want));
+    sel.value = want;
+  }
   $('status-slip').classList.toggle('hidden', !h.slipping);
   const p = h.perturbation;
   $('status-pert').classList.toggle('hidden', !p.enabled);
@@ -391,6 +472,7 @@ function onEvent(ev) {
     case 'slip_start': slipStarts.push(ev.t); slipTotal += 1; $('status-slips').textContent = String(slipTotal); break;
     case 'spectrum_done':
       if (ev.id > shownSpectrum) { shownSpectrum = ev.id; latestSpectrum = ev.spectrum; showSpectrumStatus(); plotsDirty = true; }
+      fetchAlong();
       break;
     case 'error': showError(new Error(ev.message)); break;
     case 'state':
@@ -432,6 +514,8 @@ async function restart() {
   if (st.slip_in_progress_since != null) slipStarts.push(st.slip_in_progress_since);
   slipTotal = st.slip_count + (st.slip_in_progress_since != null ? 1 : 0);
   $('status-slips').textContent = String(slipTotal);
+  $('along-on').checked = st.spectra_along_every != null;
+  along = null; fetchAlong();
   await fetchHistory(0);
   plotsDirty = true;
 }
@@ -470,6 +554,13 @@ $('omega-af').onclick = () => {
 $('speed').onchange = (e) => {
   const v = e.target.value;
   api('POST', 'speed', { real_time_factor: v === '' ? null : Number(v) }).catch(showError);
+};
+$('along-on').onchange = async (e) => {
+  try {
+    const st = await api('POST', 'spectra/auto', { every: e.target.checked ? 5 : null });
+    e.target.checked = st.spectra_along_every != null;
+    if (e.target.checked) fetchAlong();
+  } catch (err) { showError(err); e.target.checked = !e.target.checked; }
 };
 $('spectrum-now').onclick = async () => {
   try {

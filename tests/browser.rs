@@ -164,6 +164,15 @@ async fn the_page_drives_the_lab() {
     // keep the simulation from starving the browser of the machine's two cores
     lab.req("POST", "/api/speed", Some(r#"{"real_time_factor": 20}"#))
         .await;
+    // the speed set through the API shows in the page's selector (20 is not one of its entries)
+    assert!(
+        wait_until(Duration::from_secs(10), async || d
+            .js("return document.getElementById('speed').value")
+            .await
+            == json!("20"))
+        .await,
+        "the speed selector does not follow the server"
+    );
     // start
     d.click("#start").await;
     assert!(
@@ -282,6 +291,39 @@ async fn the_page_drives_the_lab() {
             .await
             .as_str()
             .is_some_and(|t| t.contains("ω*")))
+        .await
+    );
+
+    // spectra along the run: the switch turns them on at the server, and the panel of
+    // Ĉ(t, ω_j) fills with the finished ones
+    d.click("#along-on").await;
+    assert!(
+        wait_until(Duration::from_secs(10), async || lab.state().await
+            ["spectra_along_every"]
+            == json!(5.0))
+        .await,
+        "the switch did not reach the server"
+    );
+    assert!(
+        wait_until(Duration::from_secs(90), async || d
+            .js("const a = window.faultLab.along(); return a ? a.points.length : 0")
+            .await
+            .as_u64()
+            .unwrap_or(0)
+            >= 2)
+        .await,
+        "no spectra along the run on the page"
+    );
+    assert!(d
+        .js("return document.getElementById('along-key').textContent")
+        .await
+        .as_str()
+        .is_some_and(|t| t.contains("ω_AF") && t.contains("j=28")));
+    d.click("#along-on").await;
+    assert!(
+        wait_until(Duration::from_secs(10), async || lab.state().await
+            ["spectra_along_every"]
+            .is_null())
         .await
     );
 

@@ -325,6 +325,10 @@ impl Worker {
     fn reset_tracking(&mut self) {
         let w = &self.world;
         self.probe = Probe::new(w, PROBE);
+        // the series along the run belongs to the run it came from
+        self.along.clear();
+        self.auto_skipped = 0;
+        self.next_auto = w.time();
         self.history = vec![PlateSample::of(w)];
         self.last_frame_sample = 0;
         self.probe.add_contacts(&self.world);
@@ -948,6 +952,8 @@ impl Worker {
                     }
                 }
                 self.real_time_factor = rtf;
+                // a paused lab publishes no frames: send one so every page shows the speed
+                self.publish(frames);
                 state(self)
             }
             Command::Geometry => {

@@ -47,6 +47,23 @@ pub struct LinePanel<'a> {
     pub markers: Vec<f64>,
     /// Draw points instead of lines.
     pub points: bool,
+    /// A y axis over the 2nd–98th percentiles of the values (with 0 and a margin) instead of
+    /// all of them; values beyond it are drawn on the edge as triangles and counted in the
+    /// title. For quantities with rare outliers (Ĉ of a replica at a slip).
+    pub robust_y: bool,
+}
+
+/// The robust y range of `robust_y` (see [`LinePanel`]).
+pub(crate) fn robust_range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
+    let mut v: Vec<f64> = vals.filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return (0.0, 1.0);
+    }
+    v.sort_by(f64::total_cmp);
+    let q = |p: f64| v[((p * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)];
+    let (lo, hi) = (q(0.02).min(0.0), q(0.98).max(0.0));
+    let span = (hi - lo).max(1e-12);
+    (lo - 0.1 * span, hi + 0.1 * span)
 }
 
 fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
@@ -79,9 +96,22 @@ pub fn line_panels(path: &Path, panels: &[LinePanel], cols: usize, size: (u32, u
     let areas = root.split_evenly((rows, cols.max(1)));
     for (p, area) in panels.iter().zip(areas.iter()) {
         let (x0, x1) = range(p.series.iter().flat_map(|s| s.points.iter().map(|q| q.0)));
-        let (y0, y1) = range(p.series.iter().flat_map(|s| s.points.iter().map(|q| q.1)));
+        let ys = || p.series.iter().flat_map(|s| s.points.iter().map(|q| q.1));
+        let (y0, y1) = if p.robust_y {
+            robust_range(ys())
+        } else {
+            range(ys())
+        };
+        let clipped = ys()
+            .filter(|&y| y.is_finite() && (y < y0 || y > y1))
+            .count();
+        let title = if clipped > 0 {
+            format!("{} ({clipped} beyond the axis, on its edge)", p.title)
+        } else {
+            p.title.clone()
+        };
         let mut chart = ChartBuilder::on(area)
-            .caption(&p.title, ("sans-serif", 16))
+            .caption(&title, ("sans-serif", 16))
             .margin(8)
             .x_label_area_size(32)
             .y_label_area_size(62)
@@ -113,15 +143,29 @@ pub fn line_panels(path: &Path, panels: &[LinePanel], cols: usize, size: (u32, u
         }
         for (k, s) in p.series.iter().enumerate() {
             let c = PALETTE[k % PALETTE.len()];
+            if clipped > 0 {
+                let edge = s.points.iter().filter(|q| q.1 < y0 || q.1 > y1);
+                chart
+                    .draw_series(edge.map(|&(x, y)| {
+                        TriangleMarker::new((x, y.clamp(y0, y1)), 5, c.stroke_width(1))
+                    }))
+                    .map_err(err)?;
+            }
+            let inside: Vec<(f64, f64)> = s
+                .points
+                .iter()
+                .copied()
+                .filter(|q| !p.robust_y || (q.1 >= y0 && q.1 <= y1))
+                .collect();
             if p.points {
                 chart
-                    .draw_series(s.points.iter().map(|&q| Circle::new(q, 2, c.filled())))
+                    .draw_series(inside.iter().map(|&q| Circle::new(q, 2, c.filled())))
                     .map_err(err)?
                     .label(s.label.clone())
                     .legend(move |(x, y)| Circle::new((x + 8, y), 3, c.filled()));
             } else {
                 chart
-                    .draw_series(LineSeries::new(s.points.iter().copied(), c.stroke_width(2)))
+                    .draw_series(LineSeries::new(inside.iter().copied(), c.stroke_width(2)))
                     .map_err(err)?
                     .label(s.label.clone())
                     .legend(move |(x, y)| {
@@ -323,6 +367,21 @@ pub fn grid_map(path: &Path, m: &GridMap, size: (u32, u32)) -> Result<()> {
 mod tests {
     use super::*;
 
+    /// One replica at a slip (Ĉ = −70) among small values must not set the axis: the robust
+    /// range holds the others (and 0) and leaves the outlier beyond it.
+    #[test]
+    fn one_outlier_does_not_set_the_robust_axis() {
+        let mut v: Vec<f64> = (0..100).map(|k| 0.001 * (k % 10) as f64).collect();
+        v.push(-70.0);
+        let (lo, hi) = robust_range(v.iter().copied());
+        assert!(
+            lo > -0.01 && lo <= 0.0 && (0.009..0.02).contains(&hi),
+            "{lo} {hi}"
+        );
+        assert!(-70.0 < lo);
+        assert!(range(v.iter().copied()).0 < -70.0);
+    }
+
     #[test]
     fn draws_a_png_with_text() {
         let dir = std::env::temp_dir().join(format!("fault-lab-fig-{}", std::process::id()));
@@ -343,6 +402,7 @@ mod tests {
                 }],
                 markers: vec![3.0],
                 points: false,
+                robust_y: false,
             }],
             1,
             (400, 300),

@@ -88,6 +88,7 @@ pub(super) fn write_outputs(out: &Path, findings: &Findings<'_>) -> Result<PathB
                 }],
                 markers: slip_marks.clone(),
                 points: false,
+                robust_y: false,
             },
             LinePanel {
                 title: format!("Ĉ(t, j dω), dω = 0.05π, T_w = {}", proto.window),
@@ -96,6 +97,8 @@ pub(super) fn write_outputs(out: &Path, findings: &Findings<'_>) -> Result<PathB
                 series: to_series(&series_c),
                 markers: slip_marks.clone(),
                 points: true,
+                // Ĉ is not bounded: one replica at a slip must not flatten the others
+                robust_y: true,
             },
             LinePanel {
                 title: "σ(t) = ⟨θ²⟩ − ⟨θ⟩² of backbone velocities".into(),
@@ -107,6 +110,7 @@ pub(super) fn write_outputs(out: &Path, findings: &Findings<'_>) -> Result<PathB
                 }],
                 markers: slip_marks.clone(),
                 points: false,
+                robust_y: false,
             },
         ],
         1,
@@ -152,6 +156,7 @@ pub(super) fn write_outputs(out: &Path, findings: &Findings<'_>) -> Result<PathB
             ],
             markers: vec![],
             points: false,
+            robust_y: false,
         }],
         1,
         (900, 500),
@@ -265,6 +270,7 @@ pub(super) fn lines<'a>(title: String, x: &str, y: &str, series: Vec<Series<'a>>
         series,
         markers: vec![],
         points: false,
+        robust_y: false,
     }
 }
 

@@ -459,6 +459,7 @@ pub fn plot(r: &ScanResult, path: &std::path::Path) -> Result<()> {
                 .collect(),
             markers: vec![r.omega_af / pi],
             points: false,
+            robust_y: false,
         })
         .collect();
     line_panels(path, &panels, 2, (1200, 800))
