@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # The whole test suite from a fresh clone (the README's test command). Installs what the
 # tests need from Debian's packages when run as root — lammps (the cross-checks), chromium and
-# chromium-driver (the browser test), slurm-wlm and munge (the sweep on a real Slurm) — then
-# runs `cargo test --release`. A test whose prerequisite is missing fails; on a machine where
-# they cannot be installed, FAULT_LAB_ALLOW_SKIP=1 lets those tests skip, loudly.
+# chromium-driver (the browser test), slurm-wlm and munge (the sweep on a real Slurm) — and
+# schemathesis from PyPI (the API contract), then runs `cargo test --release`. A test whose
+# prerequisite is missing fails; on a machine where they cannot be installed,
+# FAULT_LAB_ALLOW_SKIP=1 lets those tests skip, loudly.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 need=()
@@ -21,4 +22,11 @@ if [ ${#need[@]} -gt 0 ]; then
     echo "missing ${need[*]}: install them (apt-get install ${need[*]}) or set FAULT_LAB_ALLOW_SKIP=1" >&2
   fi
 fi
+# the API contract test runs schemathesis (PyPI, pinned) against the served OpenAPI document
+ST_VENV=/var/tmp/fault-lab-schemathesis-venv
+if ! "$ST_VENV/bin/schemathesis" --version 2>/dev/null | grep -q "3.39.16"; then
+  python3 -m venv "$ST_VENV" && "$ST_VENV/bin/pip" install -q "schemathesis==3.39.16" "hypothesis==6.115.0" \
+    || echo "cannot install schemathesis: the contract test will fail (FAULT_LAB_ALLOW_SKIP=1 skips it)" >&2
+fi
+export FAULT_LAB_SCHEMATHESIS="$ST_VENV/bin/schemathesis"
 exec cargo test --release

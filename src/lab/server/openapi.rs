@@ -151,9 +151,9 @@ pub fn document() -> Value {
     paths.insert(
         "/api/history".into(),
         json!({"get": {"summary": "Plate samples (every 0.1 time units) from index `since`", "parameters": [
-            {"name": "since", "in": "query", "schema": {"type": "integer", "minimum": 0}},
+            {"name": "since", "in": "query", "schema": {"type": "integer", "minimum": 0, "maximum": 2000000}},
             {"name": "max", "in": "query", "schema": {"type": "integer", "minimum": 0, "maximum": 20000}}],
-            "responses": {"200": {"description": "{from, samples}"}}}}),
+            "responses": {"200": {"description": "{from, samples}"}, "400": {"description": "a query parameter that is not `since` or `max`, or not a number in range", "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}}}}}),
     );
     paths.insert(
         "/api/speed".into(),

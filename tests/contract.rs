@@ -1,0 +1,59 @@
+//! The API contract, checked as a new user's fuzzer would: schemathesis (PyPI 3.39.16, the
+//! venv `scripts/test.sh` makes; path in `FAULT_LAB_SCHEMATHESIS`) runs every operation of
+//! `/api/openapi.json` against the release binary (`fault-lab serve --port 0`) with all its
+//! checks: no 5xx, every status and content type documented, every body matching its schema,
+//! schema-invalid input refused. A fixed seed makes the run repeatable.
+
+mod common;
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+
+#[test]
+fn schemathesis_finds_nothing_in_the_openapi_contract() {
+    let st = std::env::var("FAULT_LAB_SCHEMATHESIS")
+        .unwrap_or_else(|_| "/var/tmp/fault-lab-schemathesis-venv/bin/schemathesis".into());
+    let present = Command::new(&st)
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !common::prerequisite(
+        &format!("schemathesis at {st} (scripts/test.sh installs it)"),
+        present,
+    ) {
+        return;
+    }
+    let mut server = Command::new(env!("CARGO_BIN_EXE_fault-lab"))
+        .args(["serve", "--port", "0", "--threads", "1"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut out = BufReader::new(server.stdout.take().unwrap());
+    let mut line = String::new();
+    out.read_line(&mut line).unwrap();
+    std::thread::spawn(move || std::io::copy(&mut out, &mut std::io::sink()));
+    let base = line
+        .split_whitespace()
+        .find(|w| w.starts_with("http://"))
+        .unwrap()
+        .trim_end_matches('/')
+        .to_string();
+    let run = Command::new(&st)
+        .args(["run", &format!("{base}/api/openapi.json")])
+        .args(["--checks", "all", "--hypothesis-max-examples", "100"])
+        .args(["--hypothesis-seed", "1", "--exclude-path", "/api/ws"])
+        .output()
+        .unwrap();
+    let _ = server.kill();
+    let _ = server.wait();
+    let report = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success(),
+        "schemathesis found problems:\n{report}"
+    );
+    assert!(report.contains("passed"), "{report}");
+    assert!(
+        !report.contains("failed") && !report.contains("errored"),
+        "{report}"
+    );
+}
