@@ -2,7 +2,7 @@
 //! venv `scripts/test.sh` makes; path in `FAULT_LAB_SCHEMATHESIS`) runs every operation of
 //! `/api/openapi.json` against the release binary (`fault-lab serve --port 0`) with all its
 //! checks: no 5xx, every status and content type documented, every body matching its schema,
-//! schema-invalid input refused. A fixed seed makes the run repeatable.
+//! schema-invalid input refused; at least 1 000 cases. A fixed seed makes the run repeatable.
 
 mod common;
 use std::io::{BufRead, BufReader};
@@ -40,7 +40,7 @@ fn schemathesis_finds_nothing_in_the_openapi_contract() {
         .to_string();
     let run = Command::new(&st)
         .args(["run", &format!("{base}/api/openapi.json")])
-        .args(["--checks", "all", "--hypothesis-max-examples", "100"])
+        .args(["--checks", "all", "--hypothesis-max-examples", "200"])
         .args(["--hypothesis-seed", "1", "--exclude-path", "/api/ws"])
         .output()
         .unwrap();

@@ -601,3 +601,90 @@ async fn spectra_along_the_run() {
     assert!(s["spectra_along_every"].is_null());
     lab.shutdown().await;
 }
+
+/// The WebSocket against bad input: binary garbage, invalid JSON, unknown commands and
+/// out-of-range values are each answered `ok: false` with the reason, on the same open
+/// connection; a 10 MiB text message closes that connection (the 64 KiB frame limit) and
+/// nothing else; the lab answers on with its state unchanged.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn websocket_bad_input_gets_an_error_each() {
+    use tokio_tungstenite::tungstenite::Message;
+    let lab = Lab::start(None).await;
+    let before = lab.state().await;
+    let (mut ws, _) = tokio_tungstenite::connect_async(format!(
+        "{}/api/ws",
+        lab.base.replace("http://", "ws://")
+    ))
+    .await
+    .unwrap();
+    let bad: Vec<Message> = vec![
+        Message::Binary(vec![0xde, 0xad, 0xbe, 0xef].into()),
+        Message::Text("{not json".into()),
+        Message::Text(r#"{"cmd": "explode"}"#.into()),
+        Message::Text(r#"{"cmd": "perturb", "amplitude": 5}"#.into()),
+        Message::Text(r#"{"cmd": "perturb", "amplitude": 0.05, "omega": -3}"#.into()),
+        Message::Text(r#"{"cmd": "speed", "real_time_factor": 1e300}"#.into()),
+    ];
+    for m in bad {
+        ws.send(m.clone()).await.unwrap();
+        let t0 = Instant::now();
+        let reply = loop {
+            assert!(t0.elapsed() < Duration::from_secs(10), "no reply to {m:?}");
+            match ws.next().await {
+                Some(Ok(Message::Text(t))) => {
+                    let v: Value = serde_json::from_str(&t).unwrap();
+                    if v.get("ok").is_some() {
+                        break v;
+                    }
+                }
+                Some(Ok(_)) => {}
+                other => panic!("connection lost after {m:?}: {other:?}"),
+            }
+        };
+        assert_eq!(reply["ok"], false, "{m:?} → {reply}");
+        assert!(!reply["error"].as_str().unwrap_or("").is_empty(), "{reply}");
+    }
+    // a 10 MiB message closes its own connection only
+    let (mut big, _) = tokio_tungstenite::connect_async(format!(
+        "{}/api/ws",
+        lab.base.replace("http://", "ws://")
+    ))
+    .await
+    .unwrap();
+    let _ = big.send(Message::Text("x".repeat(10 << 20).into())).await;
+    let closed = tokio::time::timeout(Duration::from_secs(10), async {
+        loop {
+            match big.next().await {
+                None | Some(Err(_)) | Some(Ok(Message::Close(_))) => break true,
+                Some(Ok(_)) => {}
+            }
+        }
+    })
+    .await;
+    assert_eq!(
+        closed,
+        Ok(true),
+        "the oversized message did not close its connection"
+    );
+    // the first connection still works, and nothing changed
+    ws.send(Message::Text(r#"{"id": 7, "cmd": "state"}"#.into()))
+        .await
+        .unwrap();
+    let ok = tokio::time::timeout(Duration::from_secs(10), async {
+        loop {
+            if let Some(Ok(Message::Text(t))) = ws.next().await {
+                let v: Value = serde_json::from_str(&t).unwrap();
+                if v["reply_to"] == 7 {
+                    break v["ok"] == true;
+                }
+            }
+        }
+    })
+    .await;
+    assert_eq!(ok, Ok(true));
+    let after = lab.state().await;
+    for k in ["t", "step", "running", "perturbation", "real_time_factor"] {
+        assert_eq!(before[k], after[k], "{k} changed");
+    }
+    lab.shutdown().await;
+}

@@ -59,6 +59,14 @@ async fn session(socket: WebSocket, s: AppState) {
             let text = match msg {
                 Message::Text(t) => t.to_string(),
                 Message::Close(_) => break,
+                Message::Binary(b) => {
+                    let reply = serde_json::json!({"reply_to": null, "ok": false,
+                        "error": format!("binary message of {} bytes ignored: commands are JSON text", b.len())});
+                    if reply_tx.send(reply.to_string()).await.is_err() {
+                        break;
+                    }
+                    continue;
+                }
                 _ => continue,
             };
             let reply = match serde_json::from_str::<WsCommand>(&text) {
