@@ -352,6 +352,10 @@ function drawAlong() {
     ctx.stroke();
     for (const p of pts) {
       const v = p.c_hat[k];
+      if (Number.isFinite(v) && v >= yr[0] && v <= yr[1]) { ctx.beginPath(); ctx.arc(X(p.t), Y(v), 2, 0, 2 * Math.PI); ctx.fill(); }
+    }
+    for (const p of pts) {
+      const v = p.c_hat[k];
       if (!Number.isFinite(v) || (v >= yr[0] && v <= yr[1])) continue;
       clipped += 1;
       const px = X(p.t), up = v > yr[1], py = up ? T + 1 : h - B - 1;

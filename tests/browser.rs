@@ -77,7 +77,7 @@ impl Driver {
                 "binary": CHROMIUM,
                 "args": ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                          "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                         "--disable-dev-shm-usage", "--window-size=1366,768",
+                         "--disable-dev-shm-usage", "--window-size=1366,1000",
                          format!("--user-data-dir={}", profile.display())]
             },
             "goog:loggingPrefs": {"browser": "ALL"}
