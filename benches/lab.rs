@@ -23,6 +23,7 @@ async fn measure(clients: usize, record: bool, seconds: f64) -> f64 {
             threads: Some(1),
             start_running: false,
             recorder,
+            preset: None,
         },
     )
     .unwrap();

@@ -245,6 +245,16 @@ pub struct StartArgs {
 }
 
 impl StartArgs {
+    /// The preset this start is: the one named, or `spec-default` when nothing else is
+    /// given (the shipped state); none for a state file or a LAMMPS data file.
+    pub fn preset_name(&self) -> Option<String> {
+        match (&self.state, &self.preset, &self.lammps_data) {
+            (None, Some(p), None) => Some(p.clone()),
+            (None, None, None) => Some("spec-default".into()),
+            _ => None,
+        }
+    }
+
     /// Build the starting world.
     pub fn world(&self) -> Result<World> {
         if let Some(data) = &self.lammps_data {
@@ -539,6 +549,7 @@ fn cmd_serve(a: ServeArgs) -> Result<()> {
             threads: Some(a.threads),
             start_running: a.running,
             recorder,
+            preset: a.start.preset_name(),
         },
     )?;
     let rt = tokio::runtime::Builder::new_multi_thread()

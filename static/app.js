@@ -14,6 +14,7 @@ const sigmaSeries = { t: [], s: [] };
 let slipStarts = [];
 let latestSpectrum = null;
 let shownSpectrum = 0;   // id of the spectrum drawn (the frame carries the latest finished id)
+let presets = [];       // GET /api/presets: [{name, summary}]
 let slipTotal = 0;      // slips started since the start state (the state lists only the latest)
 let recording = null;    // path of the server's recording, if any
 let lastFrame = null;
@@ -519,6 +520,7 @@ async function restart() {
   slipTotal = st.slip_count + (st.slip_in_progress_since != null ? 1 : 0);
   $('status-slips').textContent = String(slipTotal);
   $('along-on').checked = st.spectra_along_every != null;
+  showPreset(st.preset);
   along = null; fetchAlong();
   await fetchHistory(0);
   plotsDirty = true;
@@ -559,6 +561,15 @@ $('speed').onchange = (e) => {
   const v = e.target.value;
   api('POST', 'speed', { real_time_factor: v === '' ? null : Number(v) }).catch(showError);
 };
+function showPreset(name) {
+  $('preset').value = name || '';
+  const p = presets.find((q) => q.name === name);
+  $('preset-summary').textContent = p ? p.summary : 'a state that is not one of the presets';
+}
+$('preset').onchange = async (e) => {
+  if (!e.target.value) return;
+  try { const st = await api('POST', 'reset', { preset: e.target.value }); showPreset(st.preset); } catch (err) { showError(err); }
+};
 $('along-on').onchange = async (e) => {
   try {
     const st = await api('POST', 'spectra/auto', { every: e.target.checked ? 5 : null });
@@ -592,6 +603,10 @@ async function main() {
   showSliders();
   try {
     buildScene(await api('GET', 'geometry'));
+    presets = await api('GET', 'presets');
+    const sel = $('preset');
+    for (const p of presets) sel.add(new Option(p.name, p.name));
+    sel.add(new Option('(another state)', ''));
     const st = await api('GET', 'state');
     recording = st.recording;
     $('recording-download').title = recording ? `download ${recording}` : 'not recording (start with --record FILE.rrd)';

@@ -158,6 +158,19 @@ async fn the_page_drives_the_lab() {
         .await,
         "the page never received a frame"
     );
+    // the preset selector shows the preset the lab runs, with what it shows
+    assert!(
+        wait_until(Duration::from_secs(10), async || d
+            .js("return document.getElementById('preset').value")
+            .await
+            == json!("spec-default"))
+        .await
+    );
+    assert!(d
+        .js("return document.getElementById('preset-summary').textContent")
+        .await
+        .as_str()
+        .is_some_and(|t| t.contains("SPEC")));
     let title = d.call("GET", "/title", None).await;
     assert!(title.as_str().unwrap_or("").contains("fault-lab"));
 

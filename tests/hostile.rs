@@ -233,6 +233,7 @@ async fn a_token_guards_the_api() {
             threads: Some(1),
             start_running: false,
             recorder: None,
+            preset: None,
         },
     )
     .unwrap();

@@ -688,3 +688,55 @@ async fn websocket_bad_input_gets_an_error_each() {
     }
     lab.shutdown().await;
 }
+
+/// Presets: listed with what each shows; a reset to one makes it the start state (shown in
+/// the state, and `reset` alone returns to it); an unknown name and a seed with a preset are
+/// refused naming the problem.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn reset_to_a_preset() {
+    let lab = Lab::start(None).await;
+    let (st, p) = lab.req("GET", "/api/presets", None).await;
+    assert_eq!(st, 200);
+    let names: Vec<&str> = p
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x["name"].as_str().unwrap())
+        .collect();
+    assert!(
+        names.contains(&"spec-default") && names.contains(&"light-plate"),
+        "{p}"
+    );
+    assert!(p[0]["summary"].as_str().unwrap().len() > 20);
+    let (st, v) = lab
+        .req("POST", "/api/reset", Some(r#"{"preset": "heavy-rain"}"#))
+        .await;
+    assert_eq!(st, 400);
+    assert!(v["error"].as_str().unwrap().contains("light-plate"), "{v}");
+    let (st, v) = lab
+        .req(
+            "POST",
+            "/api/reset",
+            Some(r#"{"preset": "light-plate", "seed": 3}"#),
+        )
+        .await;
+    assert_eq!(st, 400, "{v}");
+    let light = fault_lab::engine::shipped::preset("light-plate")
+        .unwrap()
+        .world()
+        .unwrap();
+    let (st, s) = lab
+        .req("POST", "/api/reset", Some(r#"{"preset": "light-plate"}"#))
+        .await;
+    assert_eq!(st, 200, "{s}");
+    assert_eq!(s["preset"], "light-plate");
+    assert_eq!(s["plate"]["x_top"].as_f64().unwrap(), light.top.pos.x);
+    // run a little, then reset alone: back to the preset's start
+    lab.req("POST", "/api/start", None).await;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    lab.req("POST", "/api/pause", None).await;
+    let (_, s) = lab.req("POST", "/api/reset", None).await;
+    assert_eq!(s["plate"]["x_top"].as_f64().unwrap(), light.top.pos.x);
+    assert_eq!(s["preset"], "light-plate");
+    lab.shutdown().await;
+}

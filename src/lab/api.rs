@@ -90,6 +90,10 @@ pub struct ResetRequest {
     /// Configuration to prepare with, or (without seed) to apply to the start state.
     #[serde(default)]
     pub config: Option<Config>,
+    /// A shipped preset (`GET /api/presets`) to become the start state (with `config`: changed
+    /// parameters applied to it); excludes `seed`.
+    #[serde(default)]
+    pub preset: Option<String>,
 }
 
 /// Perturbation as reported.
@@ -163,6 +167,8 @@ pub struct StateInfo {
     pub sim_rate: f64,
     /// Spectrum jobs running.
     pub spectra_running: usize,
+    /// The shipped preset the run started from, if any.
+    pub preset: Option<String>,
     /// Spectra along the run: their interval [time], if on.
     pub spectra_along_every: Option<f64>,
     /// Spectra along the run skipped because the previous one still ran.

@@ -269,6 +269,19 @@ impl Recorder {
         self.check(r);
     }
 
+    /// The preset the session runs, as a recording property and an event.
+    pub fn log_preset(&mut self, name: &str, summary: &str) {
+        let r = self.rec.send_property(
+            "preset",
+            &rerun::TextDocument::new(format!("{name}: {summary}")),
+        );
+        self.check(r);
+        let r = self
+            .rec
+            .log("events", &rerun::TextLog::new(format!("preset {name}")));
+        self.check(r);
+    }
+
     /// A text event.
     pub fn log_text(&mut self, t: f64, step: u64, text: &str) {
         self.set_time(t, step);

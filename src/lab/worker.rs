@@ -207,6 +207,8 @@ pub struct WorkerOptions {
     pub start_running: bool,
     /// Recorder, if recording.
     pub recorder: Option<Recorder>,
+    /// The preset the world is, if it is one (shown in the state and the recording).
+    pub preset: Option<String>,
 }
 
 /// Start the worker thread on a world. Returns the handle and the thread's join handle (which
@@ -220,6 +222,16 @@ pub fn spawn(
     let mut state = Worker::new(world, opts.recorder, cmd_tx.clone(), ev_tx.clone());
     state.running = opts.start_running;
     state.threads = opts.threads;
+    state.preset = opts.preset;
+    if let (Some(r), Some(p)) = (
+        &mut state.recorder,
+        state
+            .preset
+            .as_deref()
+            .and_then(|n| crate::engine::shipped::preset(n).ok()),
+    ) {
+        r.log_preset(p.name, p.summary);
+    }
     let first = Arc::new(state.frame(Vec::new()));
     let (frame_tx, frame_rx) = watch::channel(first);
     let threads = opts.threads;
@@ -275,6 +287,7 @@ struct Worker {
     auto_running: Option<u64>,
     auto_skipped: u64,
     along: Vec<AlongSpectrum>,
+    preset: Option<String>,
     shutdown: bool,
 }
 
@@ -310,6 +323,7 @@ impl Worker {
             auto_running: None,
             auto_skipped: 0,
             along: Vec::new(),
+            preset: None,
             shutdown: false,
         };
         // the start state counts in the first classification window (it has no plate
@@ -734,6 +748,7 @@ impl Worker {
             sim_rate: if self.running { self.sim_rate } else { 0.0 },
             spectra_running: self.spectra_running.len(),
             spectra_along_every: self.auto_every,
+            preset: self.preset.clone(),
             spectra_along_skipped: self.auto_skipped,
             config: ConfigSummary::of(w),
             classes: self.probe.class_stats(),
@@ -793,14 +808,35 @@ impl Worker {
                 }
                 state(self)
             }
-            Command::Reset(req) => match (req.seed, req.config) {
-                (Some(seed), cfg) => {
+            Command::Reset(req) => match (req.seed, req.config, req.preset) {
+                (Some(_), _, Some(_)) => Err(CommandError::bad(
+                    "seed and preset exclude each other: a preset is a prepared state (give \
+                     seed, with or without config, to prepare a new one)",
+                )),
+                (None, cfg, Some(name)) => {
+                    let p = crate::engine::shipped::preset(&name).map_err(CommandError::bad)?;
+                    let mut w = p.world().map_err(|e| {
+                        CommandError::internal(format!("preset {name}: state unusable: {e}"))
+                    })?;
+                    if let Some(cfg) = cfg {
+                        w.apply_config(cfg)
+                            .map_err(|e| CommandError::bad(e.to_string()))?;
+                    }
+                    self.start_state = p.state.to_vec();
+                    self.preset = Some(p.name.to_string());
+                    if let Some(r) = &mut self.recorder {
+                        r.log_preset(p.name, p.summary);
+                    }
+                    self.replace_world(w, &format!("reset: preset {}", p.name), frames);
+                    state(self)
+                }
+                (Some(seed), cfg, None) => {
                     let mut cfg = cfg.unwrap_or_else(|| self.world.config.clone());
                     cfg.seed = seed;
                     self.start_preparation(cfg)?;
                     Ok(Reply::Preparing(Box::new(self.info())))
                 }
-                (None, cfg) => {
+                (None, cfg, None) => {
                     let mut w = state_io::from_bytes(&self.start_state).map_err(|e| {
                         CommandError::internal(format!("start state unusable: {e}"))
                     })?;
@@ -824,6 +860,7 @@ impl Worker {
                 match result {
                     Ok(Some(w)) => {
                         self.start_state = state_io::to_bytes(&w);
+                        self.preset = None;
                         self.replace_world(*w, &format!("reset: prepared seed {seed}"), frames);
                     }
                     Ok(None) => self.note(&format!("preparation of seed {seed} cancelled")),

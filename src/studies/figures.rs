@@ -155,6 +155,8 @@ pub fn line_panels(path: &Path, panels: &[LinePanel], cols: usize, size: (u32, u
                 .points
                 .iter()
                 .copied()
+                // a non-finite point (σ of a sample without backbone grains) is a gap
+                .filter(|q| q.0.is_finite() && q.1.is_finite())
                 .filter(|q| !p.robust_y || (q.1 >= y0 && q.1 <= y1))
                 .collect();
             if p.points {
@@ -165,7 +167,12 @@ pub fn line_panels(path: &Path, panels: &[LinePanel], cols: usize, size: (u32, u
                     .legend(move |(x, y)| Circle::new((x + 8, y), 3, c.filled()));
             } else {
                 chart
-                    .draw_series(LineSeries::new(inside.iter().copied(), c.stroke_width(2)))
+                    // a thick polyline through thousands of jagged points grows miter spikes
+                    // beyond the panel: dense series are drawn one pixel wide
+                    .draw_series(LineSeries::new(
+                        inside.iter().copied(),
+                        c.stroke_width(if inside.len() > 1000 { 1 } else { 2 }),
+                    ))
                     .map_err(err)?
                     .label(s.label.clone())
                     .legend(move |(x, y)| {

@@ -23,6 +23,7 @@ impl Lab {
                 threads: Some(1),
                 start_running: false,
                 recorder,
+                preset: Some("spec-default".into()),
             },
         )
         .expect("worker");

@@ -123,6 +123,7 @@ pub fn app(
         .route("/speed", post(post_speed))
         .route("/recording", get(get_recording))
         .route("/geometry", get(get_geometry))
+        .route("/presets", get(get_presets))
         .route("/openapi.json", get(get_openapi))
         .route("/ws", get(ws::upgrade))
         .fallback(api_not_found)
@@ -457,6 +458,16 @@ async fn get_geometry(State(s): State<AppState>) -> Result<Response, ApiError> {
         Reply::Geometry(g) => Ok(Json(g).into_response()),
         other => Err(unexpected(other)),
     }
+}
+
+/// The shipped presets: name and what each shows.
+async fn get_presets() -> Json<serde_json::Value> {
+    Json(serde_json::Value::Array(
+        crate::engine::shipped::PRESETS
+            .iter()
+            .map(|p| serde_json::json!({"name": p.name, "summary": p.summary}))
+            .collect(),
+    ))
 }
 
 async fn get_openapi() -> Json<serde_json::Value> {

@@ -4,8 +4,9 @@
 use serde_json::{json, Value};
 
 /// Every (method, path) of the API, as routed.
-pub const ROUTES: [(&str, &str); 21] = [
+pub const ROUTES: [(&str, &str); 22] = [
     ("get", "/api/geometry"),
+    ("get", "/api/presets"),
     ("get", "/api/state"),
     ("post", "/api/start"),
     ("post", "/api/pause"),
@@ -70,7 +71,7 @@ pub fn document() -> Value {
     );
     let mut reset = op(
         "Back to the start state (with `config`: changed parameters). With `seed`: prepare a new start state beside the running simulation (202; progress in the state's `preparation`; the new state replaces the world when done)",
-        Some(json_body(json!({"type": "object", "properties": {"seed": {"type": "integer", "minimum": 0}, "config": {"type": "object"}}, "additionalProperties": false}), false)),
+        Some(json_body(json!({"type": "object", "properties": {"seed": {"type": "integer", "minimum": 0}, "config": {"type": "object"}, "preset": {"type": "string", "description": "a name from /api/presets; excludes seed"}}, "additionalProperties": false}), false)),
         state,
     );
     reset["responses"]["202"] =
@@ -167,6 +168,10 @@ pub fn document() -> Value {
     paths.insert(
         "/api/geometry".into(),
         json!({"get": {"summary": "Fixed geometry for drawing: lx, ly, grain radii, bottom spheres, top-plate sphere offsets, back faces", "responses": {"200": {"description": "geometry"}}}}),
+    );
+    paths.insert(
+        "/api/presets".into(),
+        json!({"get": {"summary": "The shipped presets: [{name, summary}] (POST /api/reset {\"preset\": name} starts from one)", "responses": {"200": {"description": "presets"}}}}),
     );
     paths.insert("/api/openapi.json".into(), json!({"get": {"summary": "This document", "responses": {"200": {"description": "OpenAPI 3 document"}}}}));
     paths.insert(
