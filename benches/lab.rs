@@ -1,6 +1,7 @@
 //! Lab throughput benchmark (not a test): simulation speed of the worker with 0 and with 20
-//! WebSocket clients connected, and with the Rerun recording off and on, measured back to
-//! back in one process. Run with `cargo bench --bench lab` (about a minute).
+//! WebSocket clients connected, with 50 and one stalled, and with the Rerun recording off and
+//! on, measured back to back in one process. Run with `cargo bench --bench lab` (about two
+//! minutes).
 //!
 //! Prints particle-steps per second for each case and the ratios to the quiet case, then the
 //! resident memory of a `fault-lab serve --running` process with 50 WebSocket clients (25
@@ -10,7 +11,7 @@ use fault_lab::lab::worker::{self, Command, Reply, WorkerOptions};
 use futures_util::StreamExt;
 use std::time::{Duration, Instant};
 
-async fn measure(clients: usize, record: bool, seconds: f64) -> f64 {
+async fn measure(clients: usize, stalled: usize, record: bool, seconds: f64) -> f64 {
     let world = fault_lab::engine::shipped::default_world().expect("shipped state");
     let spheres = world.particles.len() as f64;
     let dir = std::env::temp_dir().join(format!("fault-lab-bench-{}", std::process::id()));
@@ -47,6 +48,14 @@ async fn measure(clients: usize, record: bool, seconds: f64) -> f64 {
             bytes
         }));
     }
+    // stalled clients: connected, never reading
+    let mut held = Vec::new();
+    for _ in 0..stalled {
+        let (ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/api/ws"))
+            .await
+            .unwrap();
+        held.push(ws);
+    }
     let step_of = |r: Reply| match r {
         Reply::State(s) => s.step,
         _ => 0,
@@ -59,6 +68,7 @@ async fn measure(clients: usize, record: bool, seconds: f64) -> f64 {
     let s1 = step_of(handle.ask(Command::State).await.unwrap());
     let el = t0.elapsed().as_secs_f64();
     let _ = stop.send(true);
+    drop(held);
     handle.ask(Command::Shutdown).await.ok();
     tokio::task::spawn_blocking(move || join.join()).await.ok();
     let mut received = 0;
@@ -68,7 +78,7 @@ async fn measure(clients: usize, record: bool, seconds: f64) -> f64 {
     let _ = std::fs::remove_dir_all(&dir);
     let rate = (s1 - s0) as f64 * spheres / el;
     println!(
-        "clients={clients:2} record={record:5}: {:.3e} particle-steps/s ({:.0} steps/s), clients received {:.1} MB",
+        "clients={clients:2} stalled={stalled} record={record:5}: {:.3e} particle-steps/s ({:.0} steps/s), clients received {:.1} MB",
         rate,
         (s1 - s0) as f64 / el,
         received as f64 / 1e6
@@ -84,11 +94,13 @@ fn main() {
         .unwrap();
     rt.block_on(async {
         let secs = 10.0;
-        let quiet = measure(0, false, secs).await;
-        let crowd = measure(20, false, secs).await;
-        let rec = measure(0, true, secs).await;
-        let both = measure(20, true, secs).await;
+        let quiet = measure(0, 0, false, secs).await;
+        let crowd = measure(20, 0, false, secs).await;
+        let rec = measure(0, 0, true, secs).await;
+        let both = measure(20, 0, true, secs).await;
+        let class = measure(50, 1, false, secs).await;
         println!("ratio_20_clients={:.3}", crowd / quiet);
+        println!("ratio_50_clients_1_stalled={:.3}", class / quiet);
         println!("ratio_recording={:.3}", rec / quiet);
         println!("ratio_20_clients_recording={:.3}", both / quiet);
         rss_under_clients(50).await;

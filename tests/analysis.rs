@@ -192,3 +192,40 @@ fn noise_near_the_thresholds_does_not_split_a_slip() {
         det.slips
     );
 }
+
+/// Replicas give the same numbers whatever the number of threads they run on: the spectra
+/// along a run with one replica thread and with two are identical, bit for bit, and so are
+/// the main runs beside them.
+#[test]
+fn replica_spectra_do_not_depend_on_the_thread_count() {
+    let opts = SpectrumOptions {
+        window: 1.0,
+        ..Default::default()
+    };
+    let run = |threads: usize| {
+        let mut w = default_world().unwrap();
+        let t0 = w.time();
+        let s = spectra_along(
+            &mut w,
+            &[t0 + 0.5, t0 + 1.0, t0 + 1.5, t0 + 2.0],
+            &opts,
+            threads,
+            100,
+            |_| {},
+            |_, _| {},
+        )
+        .unwrap();
+        (s, state_bits(&w))
+    };
+    let (one, w1) = run(1);
+    let (two, w2) = run(2);
+    assert_eq!(w1, w2);
+    assert_eq!(one.len(), 4);
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    for (a, b) in one.iter().zip(&two) {
+        assert_eq!(a.t, b.t);
+        assert_eq!(bits(&a.c_hat), bits(&b.c_hat));
+        assert_eq!(bits(&a.correlation), bits(&b.correlation));
+        assert_eq!(a.omega_star.to_bits(), b.omega_star.to_bits());
+    }
+}
