@@ -243,23 +243,6 @@ impl NeighborList {
         max_grain_disp2 > lim || (top - self.ref_top).norm_squared() > lim
     }
 
-    /// [`Self::must_rebuild`] with the grain displacements computed here from `p`.
-    pub fn needs_rebuild(
-        &self,
-        p: &Particles,
-        bx: &PeriodicBox,
-        n_grains: usize,
-        top: Vec3,
-    ) -> bool {
-        let refs = &self.ref_pos;
-        let max_d2 = if refs.len() == n_grains {
-            max_displacement2(&p.pos[..n_grains], refs, bx)
-        } else {
-            f64::INFINITY
-        };
-        self.must_rebuild(n_grains, max_d2, top)
-    }
-
     /// Rebuild the pairs from scratch with a cell list, for the `n_grains` first spheres
     /// against everything; carry the history of pairs that persist (matched by id pair).
     pub fn rebuild(&mut self, p: &Particles, bx: &PeriodicBox, n_grains: usize, top: Vec3) {
