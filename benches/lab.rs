@@ -7,6 +7,9 @@
 //! resident memory of a `fault-lab serve --running` process with 50 WebSocket clients (25
 //! reading, 25 stalled: connected, never reading).
 
+#[path = "../tests/common/child.rs"]
+mod child;
+
 use fault_lab::lab::worker::{self, Command, Reply, WorkerOptions};
 use futures_util::StreamExt;
 use std::time::{Duration, Instant};
@@ -107,38 +110,10 @@ fn main() {
     });
 }
 
-/// Resident memory [MB] now and at its peak of process `pid`.
-fn rss_mb(pid: u32) -> (f64, f64) {
-    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
-    let kb = |key: &str| -> f64 {
-        s.lines()
-            .find(|l| l.starts_with(key))
-            .and_then(|l| l.split_whitespace().nth(1))
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(f64::NAN)
-    };
-    (kb("VmRSS:") / 1024.0, kb("VmHWM:") / 1024.0)
-}
-
 async fn rss_under_clients(clients: usize) {
-    use std::io::BufRead;
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_fault-lab"))
-        .args(["serve", "--port", "0", "--threads", "1", "--running"])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .expect("fault-lab serve");
-    let mut out = std::io::BufReader::new(child.stdout.take().unwrap());
-    let mut line = String::new();
-    out.read_line(&mut line).unwrap();
-    std::thread::spawn(move || std::io::copy(&mut out, &mut std::io::sink()));
-    let addr = line
-        .split_whitespace()
-        .find_map(|w| w.strip_prefix("http://"))
-        .unwrap()
-        .trim_end_matches('/')
-        .to_string();
-    let (idle, _) = rss_mb(child.id());
+    let (mut server, base) = child::spawn_server(&["--running"]);
+    let addr = base.trim_start_matches("http://").to_string();
+    let (idle, _) = child::rss_mb(server.id());
     let mut held = Vec::new();
     for k in 0..clients {
         let (ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/api/ws"))
@@ -158,11 +133,11 @@ async fn rss_under_clients(clients: usize) {
         }
     }
     tokio::time::sleep(Duration::from_secs(15)).await;
-    let (now, peak) = rss_mb(child.id());
+    let (now, peak) = child::rss_mb(server.id());
     println!("rss_{clients}_clients: idle {idle:.0} MB, after 15 s {now:.0} MB, peak {peak:.0} MB");
     for h in held {
         h.abort();
     }
-    let _ = child.kill();
-    let _ = child.wait();
+    let _ = server.kill();
+    let _ = server.wait();
 }

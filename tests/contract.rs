@@ -5,8 +5,7 @@
 //! schema-invalid input refused; at least 1 000 cases. A fixed seed makes the run repeatable.
 
 mod common;
-use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
+use std::process::Command;
 
 #[test]
 fn schemathesis_finds_nothing_in_the_openapi_contract() {
@@ -22,22 +21,7 @@ fn schemathesis_finds_nothing_in_the_openapi_contract() {
     ) {
         return;
     }
-    let mut server = Command::new(env!("CARGO_BIN_EXE_fault-lab"))
-        .args(["serve", "--port", "0", "--threads", "1"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut out = BufReader::new(server.stdout.take().unwrap());
-    let mut line = String::new();
-    out.read_line(&mut line).unwrap();
-    std::thread::spawn(move || std::io::copy(&mut out, &mut std::io::sink()));
-    let base = line
-        .split_whitespace()
-        .find(|w| w.starts_with("http://"))
-        .unwrap()
-        .trim_end_matches('/')
-        .to_string();
+    let (mut server, base) = common::child::spawn_server(&[]);
     let run = Command::new(&st)
         .args(["run", &format!("{base}/api/openapi.json")])
         .args(["--checks", "all", "--hypothesis-max-examples", "200"])

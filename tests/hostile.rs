@@ -5,10 +5,11 @@
 //! `/proc/PID/status`.
 
 mod common;
+use common::child::{rss_mb, spawn_server};
 use common::lab::{wait_until, Lab};
 use serde_json::{json, Value};
-use std::io::{BufRead, BufReader, Write};
-use std::process::{Child, Command, Stdio};
+use std::io::Write;
+use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 /// What must not change when a request is refused.
@@ -322,44 +323,6 @@ async fn history_and_state_are_bounded() {
 }
 
 // ------------------------------------------------------------------ the binary, as a child
-
-/// `fault-lab serve --port 0` with `args`; returns the child and its base URL.
-fn spawn_server(args: &[&str]) -> (Child, String) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_fault-lab"))
-        .args(["serve", "--port", "0", "--threads", "1"])
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start fault-lab serve");
-    let mut out = BufReader::new(child.stdout.take().unwrap());
-    let mut line = String::new();
-    out.read_line(&mut line).unwrap();
-    // keep both pipes drained, so the server never blocks on (or dies of) a full pipe
-    std::thread::spawn(move || std::io::copy(&mut out, &mut std::io::sink()));
-    let mut err = child.stderr.take().unwrap();
-    std::thread::spawn(move || std::io::copy(&mut err, &mut std::io::sink()));
-    let url = line
-        .split_whitespace()
-        .find(|w| w.starts_with("http://"))
-        .unwrap_or_else(|| panic!("no address in {line:?}"))
-        .trim_end_matches('/')
-        .to_string();
-    (child, url)
-}
-
-/// Resident memory now and at its peak [MB].
-fn rss_mb(pid: u32) -> (f64, f64) {
-    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
-    let kb = |key: &str| -> f64 {
-        s.lines()
-            .find(|l| l.starts_with(key))
-            .and_then(|l| l.split_whitespace().nth(1))
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(f64::NAN)
-    };
-    (kb("VmRSS:") / 1024.0, kb("VmHWM:") / 1024.0)
-}
 
 fn signal(child: &Child, sig: &str) {
     let ok = Command::new("kill")

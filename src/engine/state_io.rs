@@ -11,7 +11,6 @@
 //! bit-identical to an uninterrupted run. Anything corrupt, truncated, of another version or
 //! inconsistent with its own header is refused with an error that says what.
 
-use super::neighbor::NeighborList;
 use super::particles::{Body, Particles, PeriodicBox, Vec3};
 use super::plates::{BottomPlate, Drive, Perturbation, TopPlate};
 use super::rng::Rng;
@@ -427,7 +426,6 @@ pub fn from_bytes(bytes: &[u8]) -> Result<World, StateError> {
         rng,
         loads,
     );
-    w.neighbors = NeighborList::new(w.config.integration.skin, w.config.integration.inner_skin);
     w.neighbors
         .rebuild(&w.particles, &w.bx, w.n_grains, w.top.pos);
     let installed = w.neighbors.install_histories(&w.particles, &hist);

@@ -507,33 +507,16 @@ impl Worker {
         let t = copy.time();
         let cancel = Arc::new(std::sync::atomic::AtomicBool::new(false));
         let stop = cancel.clone();
-        std::thread::Builder::new()
-            .name(format!("replica-{id}"))
-            .spawn(move || {
-                // the replica always reports back, with its spectrum or its failure, so the
-                // count of running spectra cannot stay up
-                let run = std::panic::AssertUnwindSafe(|| {
-                    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build();
-                    match pool {
-                        Ok(p) => {
-                            p.install(|| replica_spectrum_unless(&copy, &opts, |_, _| {}, &stop))
-                        }
-                        Err(_) => replica_spectrum_unless(&copy, &opts, |_, _| {}, &stop),
-                    }
-                });
-                let result = std::panic::catch_unwind(run)
-                    .map(|s| s.map(Box::new))
-                    .map_err(|p| {
-                        format!(
-                            "replica spectrum {id} failed: {}",
-                            panic_message(p.as_ref())
-                        )
-                    });
-                let _ = tx.blocking_send(Envelope {
-                    command: Command::SpectrumDone(id, result),
-                    reply: None,
-                });
-            })
+        // replicas run side by side, one thread each
+        let work = move || replica_spectrum_unless(&copy, &opts, |_, _| {}, &stop);
+        let report = move |r: Result<Option<Spectrum>, String>| {
+            Command::SpectrumDone(
+                id,
+                r.map(|s| s.map(Box::new))
+                    .map_err(|why| format!("replica spectrum {id} failed: {why}")),
+            )
+        };
+        spawn_reporting(format!("replica-{id}"), Some(1), tx, work, report)
             .map_err(|e| CommandError::internal(format!("cannot start the replica: {e}")))?;
         self.spectra_running.push((id, cancel));
         if auto {
@@ -626,43 +609,27 @@ impl Worker {
             self.threads,
         );
         let seed = cfg.seed;
-        std::thread::Builder::new()
-            .name(format!("prepare-{seed}"))
-            .spawn(move || {
-                // always reports back, with the world, the cancellation or the failure
-                let run = std::panic::AssertUnwindSafe(|| {
-                    let mut before = 0;
-                    let mut stage = None;
-                    let progress = |s, d, _| {
-                        if stage != Some(s) {
-                            stage = Some(s);
-                            before = done.load(std::sync::atomic::Ordering::Relaxed);
-                        }
-                        done.store(before + d, std::sync::atomic::Ordering::Relaxed);
-                    };
-                    let prepare = || crate::engine::prepare::prepare_unless(&cfg, progress, &stop);
-                    let pool = match threads {
-                        Some(n) => rayon::ThreadPoolBuilder::new().num_threads(n).build(),
-                        None => rayon::ThreadPoolBuilder::new().build(),
-                    };
-                    match pool {
-                        Ok(p) => p.install(prepare),
-                        Err(_) => prepare(),
-                    }
-                });
-                let result = match std::panic::catch_unwind(run) {
-                    Ok(Ok(w)) => Ok(w.map(Box::new)),
-                    Ok(Err(e)) => Err(format!("preparation of seed {seed} refused: {e}")),
-                    Err(p) => Err(format!(
-                        "preparation of seed {seed} failed: {}",
-                        panic_message(p.as_ref())
-                    )),
-                };
-                let _ = tx.blocking_send(Envelope {
-                    command: Command::Prepared(result),
-                    reply: None,
-                });
+        let work = move || {
+            let mut before = 0;
+            let mut stage = None;
+            let progress = |s, d, _| {
+                if stage != Some(s) {
+                    stage = Some(s);
+                    before = done.load(std::sync::atomic::Ordering::Relaxed);
+                }
+                done.store(before + d, std::sync::atomic::Ordering::Relaxed);
+            };
+            crate::engine::prepare::prepare_unless(&cfg, progress, &stop)
+        };
+        type Prepared = Result<Option<World>, crate::engine::config::ConfigError>;
+        let report = move |r: Result<Prepared, String>| {
+            Command::Prepared(match r {
+                Ok(Ok(w)) => Ok(w.map(Box::new)),
+                Ok(Err(e)) => Err(format!("preparation of seed {seed} refused: {e}")),
+                Err(why) => Err(format!("preparation of seed {seed} failed: {why}")),
             })
+        };
+        spawn_reporting(format!("prepare-{seed}"), threads, tx, work, report)
             .map_err(|e| CommandError::internal(format!("cannot start the preparation: {e}")))?;
         self.preparation = Some(Preparation {
             seed,
@@ -1026,6 +993,39 @@ impl Worker {
             }
         }
     }
+}
+
+/// Run `work` on its own named thread, inside a rayon pool of `threads` (all cores for
+/// `None`). Whatever becomes of it — a result or a panic (its message) — `report` turns into
+/// the command sent back to the worker: nothing started this way can leave the worker waiting
+/// for it or counting it as running.
+fn spawn_reporting<T: Send + 'static>(
+    name: String,
+    threads: Option<usize>,
+    commands: mpsc::Sender<Envelope>,
+    work: impl FnOnce() -> T + Send + 'static,
+    report: impl FnOnce(Result<T, String>) -> Command + Send + 'static,
+) -> std::io::Result<()> {
+    std::thread::Builder::new()
+        .name(name)
+        .spawn(move || {
+            let run = std::panic::AssertUnwindSafe(|| {
+                let pool = match threads {
+                    Some(n) => rayon::ThreadPoolBuilder::new().num_threads(n).build(),
+                    None => rayon::ThreadPoolBuilder::new().build(),
+                };
+                match pool {
+                    Ok(p) => p.install(work),
+                    Err(_) => work(),
+                }
+            });
+            let result = std::panic::catch_unwind(run).map_err(|p| panic_message(p.as_ref()));
+            let _ = commands.blocking_send(Envelope {
+                command: report(result),
+                reply: None,
+            });
+        })
+        .map(|_| ())
 }
 
 /// The message of a caught panic.

@@ -154,6 +154,24 @@ impl Spectrum {
     }
 }
 
+/// The most frequent of `bins` (the modal ω* bin of a set of spectra; of equally frequent
+/// bins the highest), or `None` for none.
+pub fn modal_bin(bins: impl IntoIterator<Item = usize>) -> Option<usize> {
+    let mut count = std::collections::BTreeMap::new();
+    for j in bins {
+        *count.entry(j).or_insert(0usize) += 1;
+    }
+    count.into_iter().max_by_key(|e| e.1).map(|e| e.0)
+}
+
+impl Spectrum {
+    /// The bin of ω* (bin width from the bin centres).
+    pub fn star_bin(&self) -> usize {
+        let dw = self.omega.get(1).copied().unwrap_or(1.0);
+        (self.omega_star / dw).round() as usize
+    }
+}
+
 /// Bin a sampled correlation C(τ_k), k = 0..K (τ_K = T_w), into Ĉ(ω_j). See the module doc.
 pub fn spectrum_of_correlation(
     c: &[f64],

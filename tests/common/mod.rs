@@ -1,6 +1,7 @@
 //! Helpers shared by the integration tests: small hand-built worlds.
 #![allow(dead_code)]
 
+pub mod child;
 pub mod lab;
 
 use fault_lab::engine::config::Config;

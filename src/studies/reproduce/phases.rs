@@ -425,16 +425,5 @@ pub(super) fn in_slip(t: f64, slips: &[Slip]) -> bool {
 }
 
 pub(super) fn modal_bin(spectra: &[&Spectrum]) -> usize {
-    let mut count = std::collections::BTreeMap::new();
-    for s in spectra {
-        let dw = s.omega.get(1).copied().unwrap_or(1.0);
-        *count
-            .entry((s.omega_star / dw).round() as usize)
-            .or_insert(0) += 1;
-    }
-    count
-        .into_iter()
-        .max_by_key(|e| e.1)
-        .map(|e| e.0)
-        .unwrap_or(28)
+    crate::measure::spectrum::modal_bin(spectra.iter().map(|s| s.star_bin())).unwrap_or(28)
 }
