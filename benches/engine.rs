@@ -6,12 +6,9 @@ use std::time::Instant;
 fn main() {
     let base = fault_lab::engine::shipped::default_world().expect("shipped state");
     for threads in [1usize, 2] {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        pool.install(|| {
+        {
             let mut w = base.clone();
+            w.set_step_threads(threads);
             w.step_n(1000);
             let n = 5000;
             let t = Instant::now();
@@ -29,8 +26,8 @@ fn main() {
                 w.neighbors.rebuild(&w.particles, &w.bx, ng, top);
             }
             let rebuild = t.elapsed().as_secs_f64() / m as f64 * 1e6;
-            // the lanes' split (as the step takes it: about N/2, on a chunk of 16 grains) and
-            // how far into the second lane the first half's pairs reach
+            // the shares' split (as the step takes it: about N/2, on a chunk of 16 grains) and
+            // how far into the second share the first half's pairs reach
             let (ng, half) = (w.n_grains, (w.n_grains / 2) / 16 * 16);
             let nl = &w.neighbors;
             let first_half = nl.pair_i.iter().filter(|&&i| (i as usize) < half).count();
@@ -40,13 +37,13 @@ fn main() {
                 .collect::<std::collections::BTreeSet<_>>();
             let reach = named.last().map_or(0, |&j| j as usize + 1 - half);
             println!(
-                "threads={threads}: step {step:.1} us, force pass {forces:.1} us, list rebuild {rebuild:.0} us, {} pairs ({first_half} in the first half; they name {} grains of the second lane, within its first {reach} of {}), {} contacts, {:.2e} particle-steps/s",
+                "threads={threads}: step {step:.1} us, force pass {forces:.1} us, list rebuild {rebuild:.0} us, {} pairs ({first_half} in the first half; they name {} grains of the second share, within its first {reach} of {}), {} contacts, {:.2e} particle-steps/s",
                 w.neighbors.len(),
                 named.len(),
                 ng - half,
                 w.loads.contacts,
                 w.particles.len() as f64 / step * 1e6
             );
-        });
+        }
     }
 }

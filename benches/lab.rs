@@ -24,7 +24,7 @@ async fn measure(clients: usize, stalled: usize, record: bool, seconds: f64) -> 
     let (handle, join) = worker::spawn(
         world,
         WorkerOptions {
-            threads: Some(1),
+            threads: 1,
             start_running: false,
             recorder,
             preset: None,

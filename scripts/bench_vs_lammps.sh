@@ -6,7 +6,9 @@
 # medians; last line: ratio_1t=… ratio_2t=… (median over rounds of fault-lab / LAMMPS,
 # particle-steps/s, all 1300 spheres counted by both).
 #   env: STEPS (default 20000), ROUNDS (default 3), SHARED (default ../shared beside the
-#        repository), FAULT_LAB (the binary; default the release build)
+#        repository), FAULT_LAB (the binary; default the release build), COMPARE (a second
+#        fault-lab binary, e.g. another commit's build, measured in the same rounds: its
+#        ratios are printed as compare_1t=… compare_2t=…)
 set -euo pipefail
 HERE="$(cd "$(dirname "$0")/.." && pwd)"
 SHARED="${SHARED:-$HERE/../shared}"
@@ -23,8 +25,13 @@ for r in $(seq "$ROUNDS"); do
   L2=$(grep -o "lammps_np2_particle_steps_per_s=[0-9.]*" "$LOG" | tail -1 | cut -d= -f2)
   F1=$("$BIN" bench --threads 1 --steps "$STEPS" | grep -o "particle_steps_per_s=[0-9.]*" | cut -d= -f2)
   F2=$("$BIN" bench --threads 2 --steps "$STEPS" | grep -o "particle_steps_per_s=[0-9.]*" | cut -d= -f2)
-  echo "$L1 $L2 $F1 $F2" >> "$RES"
-  python3 -c "print(f'round $r: lammps_1={$L1:.3e} lammps_2={$L2:.3e} fault_lab_1={$F1:.3e} fault_lab_2={$F2:.3e} ratio_1t={$F1/$L1:.3f} ratio_2t={$F2/$L2:.3f}')"
+  C1=0; C2=0
+  if [ -n "${COMPARE:-}" ]; then
+    C1=$("$COMPARE" bench --threads 1 --steps "$STEPS" | grep -o "particle_steps_per_s=[0-9.]*" | cut -d= -f2)
+    C2=$("$COMPARE" bench --threads 2 --steps "$STEPS" | grep -o "particle_steps_per_s=[0-9.]*" | cut -d= -f2)
+  fi
+  echo "$L1 $L2 $F1 $F2 $C1 $C2" >> "$RES"
+  python3 -c "print(f'round $r: lammps_1={$L1:.3e} lammps_2={$L2:.3e} fault_lab_1={$F1:.3e} fault_lab_2={$F2:.3e} ratio_1t={$F1/$L1:.3f} ratio_2t={$F2/$L2:.3f}' + (f' compare_1={$C1:.3e} compare_2={$C2:.3e}' if $C1 else ''))"
 done
 python3 - "$RES" <<'EOF'
 import statistics, sys
@@ -34,4 +41,8 @@ l1, l2, f1, f2 = (med([r[k] for r in rows]) for k in range(4))
 r1 = med([r[2] / r[0] for r in rows]); r2 = med([r[3] / r[1] for r in rows])
 print(f"median: lammps_1={l1:.3e} lammps_2={l2:.3e} fault_lab_1={f1:.3e} fault_lab_2={f2:.3e}")
 print(f"ratio_1t={r1:.3f} ratio_2t={r2:.3f}")
+if rows[0][4] > 0:
+    c1 = med([r[4] / r[0] for r in rows]); c2 = med([r[5] / r[1] for r in rows])
+    print(f"compare: fault_lab_1={med([r[4] for r in rows]):.3e} fault_lab_2={med([r[5] for r in rows]):.3e}")
+    print(f"compare_1t={c1:.3f} compare_2t={c2:.3f}")
 EOF

@@ -5,6 +5,7 @@ use crate::engine::config::{Config, PerturbationForm};
 use crate::engine::lammps::{import_data, DeckState};
 use crate::engine::prepare::prepare;
 use crate::engine::{state_io, World};
+use crate::measure::cores::Cores;
 use crate::studies::run::{progress_bar, run, RunOptions};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
@@ -189,8 +190,8 @@ pub struct ServeArgs {
     /// Start running at once (default: paused).
     #[arg(long)]
     pub running: bool,
-    /// Simulation threads (default 1: on 2 cores the second is better spent on the web
-    /// server, replicas and the browser; see the README's performance notes).
+    /// Threads stepping the live world, 1 or 2 (default 1: on 2 cores the second is better
+    /// spent on the web server, replicas and the browser; see docs/performance.md).
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
     /// Directory of the UI files (default: the source tree's `static/`).
@@ -216,7 +217,8 @@ pub struct PrepareArgs {
     /// Random seed (plates, lattice jitter, initial velocities).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Worker threads (default: all cores).
+    /// Threads stepping the world: 1 or 2 (default: 2 on a machine of 2 cores or more; the
+    /// state is the same bits with either).
     #[arg(long)]
     pub threads: Option<usize>,
 }
@@ -341,14 +343,14 @@ pub struct RunArgs {
     pub sample_every: f64,
     #[command(flatten)]
     pub perturb: PerturbArgs,
-    /// Worker threads (default 1).
+    /// Threads stepping the world: 1 or 2 (default 1; the trajectory is the same bits).
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
 }
 
 #[derive(Debug, Args)]
 pub struct BenchArgs {
-    /// Worker threads (default 1).
+    /// Threads stepping the world: 1 or 2 (default 1; the trajectory is the same bits).
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
     /// Timed steps.
@@ -387,6 +389,10 @@ pub struct SpectrumArgs {
     pub out: PathBuf,
     #[command(flatten)]
     pub perturb: PerturbArgs,
+    /// Worlds stepping at once, the main run and replicas, each on one thread (default: all
+    /// cores; the spectra do not depend on it).
+    #[arg(long)]
+    pub threads: Option<usize>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -443,6 +449,10 @@ pub struct ReproduceArgs {
     /// Reproduce from this preset's shipped state (default: spec-default).
     #[arg(long, default_value = "spec-default")]
     pub preset: String,
+    /// Worlds stepping at once, each on one thread (default: all cores; the results do not
+    /// depend on it).
+    #[arg(long)]
+    pub threads: Option<usize>,
 }
 
 /// The shipped prepared world of a named preset.
@@ -453,17 +463,14 @@ fn preset_world(name: &str) -> Result<World> {
         .with_context(|| format!("the shipped state of preset {name} is unusable"))
 }
 
-/// Run `f` on a rayon pool with `threads` threads (all cores when `None`).
-pub fn with_threads<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Send) -> Result<T> {
-    let mut b = rayon::ThreadPoolBuilder::new();
-    if let Some(n) = threads {
-        if n == 0 {
-            bail!("--threads must be at least 1");
-        }
-        b = b.num_threads(n);
+/// Threads that step one world (`--threads`): 1 or 2, the step's two shares (both cores, up
+/// to 2, when not given).
+fn step_threads(threads: Option<usize>) -> Result<usize> {
+    match threads {
+        None => Ok(std::thread::available_parallelism().map_or(1, |n| n.get().min(2))),
+        Some(n @ 1..=2) => Ok(n),
+        Some(n) => bail!("--threads must be 1 or 2: the step has two shares (got {n})"),
     }
-    let pool = b.build().context("cannot start the thread pool")?;
-    Ok(pool.install(f))
 }
 
 fn positive_time(name: &str, v: f64) -> Result<()> {
@@ -519,7 +526,8 @@ pub fn main() -> Result<()> {
         Command::Scan(a) => cmd_scan(a),
         Command::Reproduce(a) => {
             let start = preset_world(&a.preset)?;
-            let report = crate::studies::reproduce::reproduce(&a.out, a.quick, &start)?;
+            let cores = Cores::new(a.threads).map_err(|e| anyhow::anyhow!("--threads: {e}"))?;
+            let report = crate::studies::reproduce::reproduce(&a.out, a.quick, &start, &cores)?;
             println!("{}", std::fs::read_to_string(&report)?);
             eprintln!("report: {}", report.display());
             Ok(())
@@ -546,7 +554,7 @@ fn cmd_serve(a: ServeArgs) -> Result<()> {
     let (handle, join) = crate::lab::worker::spawn(
         world,
         crate::lab::worker::WorkerOptions {
-            threads: Some(a.threads),
+            threads: step_threads(Some(a.threads))?,
             start_running: a.running,
             recorder,
             preset: a.start.preset_name(),
@@ -583,8 +591,9 @@ fn cmd_prepare(a: PrepareArgs) -> Result<()> {
     let mut offset = 0u64;
     let mut last_stage = None;
     let mut last_n = 0;
-    let world = with_threads(a.threads, || {
-        prepare(&cfg, |stage, done, n| {
+    let threads = step_threads(a.threads)?;
+    let world = {
+        prepare(&cfg, threads, |stage, done, n| {
             if last_stage != Some(stage) {
                 if last_stage.is_some() {
                     offset += last_n;
@@ -595,7 +604,7 @@ fn cmd_prepare(a: PrepareArgs) -> Result<()> {
             last_n = n;
             bar.set_position(offset + done);
         })
-    })??;
+    }?;
     bar.finish_and_clear();
     state_io::save(&world, &a.out).with_context(|| format!("cannot write {}", a.out.display()))?;
     eprintln!(
@@ -622,7 +631,8 @@ fn cmd_run(a: RunArgs) -> Result<()> {
         out_dir: a.out.clone(),
         progress: true,
     };
-    let summary = with_threads(Some(a.threads), || run(&mut world, &opts))??;
+    world.set_step_threads(step_threads(Some(a.threads))?);
+    let summary = run(&mut world, &opts)?;
     println!("{}", serde_json::to_string_pretty(&summary)?);
     Ok(())
 }
@@ -630,7 +640,8 @@ fn cmd_run(a: RunArgs) -> Result<()> {
 fn cmd_bench(a: BenchArgs) -> Result<()> {
     let mut world = a.start.world()?;
     let n = world.particles.len();
-    let (warm, timed, builds) = with_threads(Some(a.threads), || {
+    world.set_step_threads(step_threads(Some(a.threads))?);
+    let (warm, timed, builds) = {
         let c = Instant::now();
         world.step_n(a.warmup);
         let warm = c.elapsed().as_secs_f64();
@@ -643,7 +654,7 @@ fn cmd_bench(a: BenchArgs) -> Result<()> {
             c.elapsed().as_secs_f64(),
             (nl.builds - b0, nl.refreshes - r0),
         )
-    })?;
+    };
     let sps = a.steps as f64 / timed;
     println!(
         "bench: {} spheres ({} grains), {} threads, {} warm-up steps in {:.2} s, {} steps in {:.3} s, {} neighbour rebuilds (skin {} d) and {} refreshes (inner skin {} d), {} listed pairs, {} touching",
@@ -699,22 +710,16 @@ fn cmd_spectrum(a: SpectrumArgs) -> Result<()> {
     }
     std::fs::create_dir_all(&a.out)?;
     let bar = progress_bar(true, times.len() as u64, "replicas");
-    let threads =
-        std::thread::available_parallelism().map_or(1, |n| n.get().saturating_sub(1).max(1));
-    let spectra = rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
-        .build()?
-        .install(|| {
-            crate::measure::replicas::spectra_along(
-                &mut world,
-                &times,
-                &opts,
-                threads,
-                100,
-                |_| {},
-                |d, _| bar.set_position(d as u64),
-            )
-        })?;
+    let cores = Cores::new(a.threads).map_err(|e| anyhow::anyhow!("--threads: {e}"))?;
+    let spectra = crate::measure::replicas::spectra_along(
+        &mut world,
+        &times,
+        &opts,
+        &cores,
+        100,
+        |_| {},
+        |d, _| bar.set_position(d as u64),
+    )?;
     bar.finish_and_clear();
     crate::measure::csv::write_spectra_csv(
         &a.out.join("spectrum.csv"),

@@ -12,7 +12,7 @@
 //!
 //! | layer | owns | may use |
 //! |---|---|---|
-//! | [`engine`] | configuration, state, contact law, neighbours, stepping, preparation, state files, LAMMPS import/export, shipped presets | std, serde, rayon, nalgebra, flate2 |
+//! | [`engine`] | configuration, state, contact law, neighbours, stepping, preparation, state files, LAMMPS import/export, shipped presets | std, serde, nalgebra, flate2 (threads: its own helper, no pool) |
 //! | [`measure`] | what is measured on a stepping world or a copy: plate samples and statistics, slips, classes, P(θ) and σ, spectra, windows, D²_min; every CSV writer | `engine`; rustfft |
 //! | [`lab`] | the worker that owns the live world, the HTTP/WebSocket server, the Rerun recorder | `engine`, `measure`; tokio, axum, tower-http, rerun |
 //! | [`studies`] | headless runs, the paper's reproduction, parameter studies and scans, figures | `engine`, `measure`; plotters, indicatif |
@@ -49,6 +49,7 @@ mod layers {
                 "plotters",
                 "indicatif",
                 "rustfft",
+                "rayon",
             ],
         ),
         (

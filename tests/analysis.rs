@@ -6,6 +6,7 @@ use common::*;
 use fault_lab::engine::shipped::default_world;
 use fault_lab::engine::Vec3;
 use fault_lab::measure::rattlers::{contact_counts, RattlerClassifier, RattlerRule};
+use fault_lab::measure::cores::Cores;
 use fault_lab::measure::replicas::spectra_along;
 use fault_lab::measure::spectrum::SpectrumOptions;
 
@@ -33,7 +34,7 @@ fn replicas_leave_the_main_run_unchanged() {
         &mut with,
         &[t0 + 0.5, t0 + 1.0, t0 + 1.5],
         &opts,
-        2,
+        &Cores::new(Some(2)).unwrap(),
         100,
         |_| {},
         |_, _| {},
@@ -193,9 +194,9 @@ fn noise_near_the_thresholds_does_not_split_a_slip() {
     );
 }
 
-/// Replicas give the same numbers whatever the number of threads they run on: the spectra
-/// along a run with one replica thread and with two are identical, bit for bit, and so are
-/// the main runs beside them.
+/// Replicas give the same numbers whatever the number of cores they run on: the spectra
+/// along a run on one core (the main run itself steps every replica, the queue filling up),
+/// on two and on three are identical, bit for bit, and so are the main runs beside them.
 #[test]
 fn replica_spectra_do_not_depend_on_the_thread_count() {
     let opts = SpectrumOptions {
@@ -209,7 +210,7 @@ fn replica_spectra_do_not_depend_on_the_thread_count() {
             &mut w,
             &[t0 + 0.5, t0 + 1.0, t0 + 1.5, t0 + 2.0],
             &opts,
-            threads,
+            &Cores::new(Some(threads)).unwrap(),
             100,
             |_| {},
             |_, _| {},
@@ -218,14 +219,16 @@ fn replica_spectra_do_not_depend_on_the_thread_count() {
         (s, state_bits(&w))
     };
     let (one, w1) = run(1);
-    let (two, w2) = run(2);
-    assert_eq!(w1, w2);
     assert_eq!(one.len(), 4);
     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-    for (a, b) in one.iter().zip(&two) {
-        assert_eq!(a.t, b.t);
-        assert_eq!(bits(&a.c_hat), bits(&b.c_hat));
-        assert_eq!(bits(&a.correlation), bits(&b.correlation));
-        assert_eq!(a.omega_star.to_bits(), b.omega_star.to_bits());
+    for threads in [2, 3] {
+        let (other, w) = run(threads);
+        assert_eq!(w1, w, "main run with {threads} cores");
+        for (a, b) in one.iter().zip(&other) {
+            assert_eq!(a.t, b.t);
+            assert_eq!(bits(&a.c_hat), bits(&b.c_hat));
+            assert_eq!(bits(&a.correlation), bits(&b.correlation));
+            assert_eq!(a.omega_star.to_bits(), b.omega_star.to_bits());
+        }
     }
 }

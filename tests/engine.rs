@@ -9,12 +9,10 @@ use fault_lab::engine::shipped::default_world;
 use fault_lab::engine::state_io::{self, StateError};
 use fault_lab::engine::World;
 
-fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .unwrap()
-        .install(f)
+/// `w` set to step on `threads` threads.
+fn on(threads: usize, mut w: World) -> World {
+    w.set_step_threads(threads);
+    w
 }
 
 /// Every bit of the dynamic state, for exact comparisons.
@@ -41,31 +39,32 @@ fn fingerprint(w: &World) -> Vec<u64> {
     v
 }
 
-/// The same start gives a bit-identical trajectory with 1, 2 and 4 threads.
+/// The same start gives a bit-identical trajectory with 1 and 2 threads (asking for 4 steps
+/// on 2: the step has two shares).
 #[test]
-fn trajectory_is_bit_identical_for_1_2_4_threads() {
+fn trajectory_is_bit_identical_for_1_and_2_threads() {
     let start = default_world().expect("shipped state");
+    assert_eq!(start.step_threads(), 1, "one thread unless asked");
     let run = |threads: usize| {
-        let mut w = start.clone();
-        in_pool(threads, || {
-            // perturbed, so the top plate moves and contacts change
-            w.perturbation
-                .set(fault_lab::engine::config::PerturbationForm::Sin, 0.2, 30.0)
-                .unwrap();
-            w.step_n(3000);
-        });
+        let mut w = on(threads, start.clone());
+        // perturbed, so the top plate moves and contacts change
+        w.perturbation
+            .set(fault_lab::engine::config::PerturbationForm::Sin, 0.2, 30.0)
+            .unwrap();
+        w.step_n(3000);
         fingerprint(&w)
     };
     let one = run(1);
     assert_eq!(one, run(2), "2 threads differ from 1");
-    assert_eq!(one, run(4), "4 threads differ from 1");
+    assert_eq!(on(4, start.clone()).step_threads(), 2);
+    assert_eq!(on(0, start.clone()).step_threads(), 1);
     assert_ne!(one, fingerprint(&start), "the world must have moved");
 }
 
-/// The step's two lanes share the grains the first half's contacts name. In a shuffled
-/// numbering those reach to the last grain (the second lane then has no grains it may move
+/// The step's two shares share the grains the first half's contacts name. In a shuffled
+/// numbering those reach to the last grain (the second share then has no grains it may move
 /// early); in the bottom-up numbering of the shipped state to about a tenth of the second
-/// lane. Both give the same bits on 1 and 2 threads.
+/// share. Both give the same bits on 1 and 2 threads.
 #[test]
 fn shuffled_numbering_is_bit_identical_for_1_and_2_threads() {
     let mut start = default_world().expect("shipped state");
@@ -74,8 +73,8 @@ fn shuffled_numbering_is_bit_identical_for_1_and_2_threads() {
     let order: Vec<usize> = (0..n).map(|k| (k * 389 + 17) % n).collect();
     start.reorder_grains(&order).expect("a permutation");
     let run = |threads: usize| {
-        let mut w = start.clone();
-        in_pool(threads, || w.step_n(1500));
+        let mut w = on(threads, start.clone());
+        w.step_n(1500);
         fingerprint(&w)
     };
     assert_eq!(
@@ -92,7 +91,7 @@ fn shuffled_numbering_is_bit_identical_for_1_and_2_threads() {
 #[test]
 fn renumbering_grains_keeps_the_motion() {
     let mut a = default_world().expect("shipped state");
-    in_pool(1, || a.step_n(200));
+    a.step_n(200);
     let mut b = a.clone();
     let n = a.n_grains;
     let order: Vec<usize> = (0..n).rev().collect();
@@ -137,10 +136,9 @@ fn renumbering_grains_keeps_the_motion() {
         df < 1e-12 && dt < 1e-12,
         "forces differ by {df:e}, torques by {dt:e}"
     );
-    in_pool(2, || {
-        a.step_n(1000);
-        b.step_n(1000);
-    });
+    let (mut a, mut b) = (on(2, a), on(2, b));
+    a.step_n(1000);
+    b.step_n(1000);
     // one time unit later: rounding differences of 1e-16 grow, in this stuck packing, to
     // far below 1e-9 d (the LAMMPS cross-check agrees to 5e-9 d over five time units)
     let dx = max_diff(&a, &b, &|w, k| w.unwrapped(k));
@@ -172,7 +170,7 @@ fn trajectory_does_not_depend_on_skin_or_step_grouping() {
         w
     };
     let mut a = with_skin(0.25, 0.25);
-    in_pool(1, || a.step_n(2000));
+    a.step_n(2000);
     let mut b = with_skin(0.04, 0.005);
     for _ in 0..2000 {
         b.step();
@@ -182,12 +180,10 @@ fn trajectory_does_not_depend_on_skin_or_step_grouping() {
         "the small inner skin must refresh often"
     );
     assert_eq!(a.neighbors.refreshes, 0, "one level never refreshes");
-    let mut c = with_skin(0.04, 0.005);
-    in_pool(2, || {
-        for n in [1u64, 7, 8, 9, 500, 1475] {
-            c.step_n(n);
-        }
-    });
+    let mut c = on(2, with_skin(0.04, 0.005));
+    for n in [1u64, 7, 8, 9, 500, 1475] {
+        c.step_n(n);
+    }
     assert!(
         b.neighbors.builds > a.neighbors.builds + 5,
         "the small skin must rebuild more"
@@ -216,16 +212,15 @@ fn save_restore_continue_is_bit_identical() {
             5.0,
         )
         .unwrap();
-    let mut b = a.clone();
-    in_pool(2, || a.step_n(1500));
+    let mut b = on(2, a.clone());
+    let mut a = on(2, a);
+    a.step_n(1500);
     let bytes = state_io::to_bytes(&a);
-    let mut restored = state_io::from_bytes(&bytes).expect("restore");
+    let mut restored = on(2, state_io::from_bytes(&bytes).expect("restore"));
     assert_eq!(state_io::to_bytes(&restored), bytes);
-    in_pool(2, || {
-        a.step_n(1500);
-        restored.step_n(1500);
-        b.step_n(3000);
-    });
+    a.step_n(1500);
+    restored.step_n(1500);
+    b.step_n(3000);
     assert_eq!(fingerprint(&a), fingerprint(&b));
     assert_eq!(fingerprint(&restored), fingerprint(&b));
 }
@@ -373,13 +368,13 @@ fn lammps_start_state_imports_and_runs() {
 /// 2 % on average.
 #[test]
 fn shipped_state_has_the_lammps_anchors_statistics() {
-    let mut w = default_world().expect("shipped state");
+    let mut w = on(2, default_world().expect("shipped state"));
     let v = w.config.drive.velocity;
     let n_samples = 20_000; // every 0.1 for 2000 time units
     let (mut stuck, mut mu_min, mut mu_max, mut mu_sum, mut load) =
         (0usize, f64::INFINITY, f64::NEG_INFINITY, 0.0, 0.0);
     let mut n_load = 0usize;
-    in_pool(2, || {
+    {
         for _ in 0..n_samples {
             for _ in 0..10 {
                 w.step_n(10);
@@ -394,7 +389,7 @@ fn shipped_state_has_the_lammps_anchors_statistics() {
             mu_min = mu_min.min(mu);
             mu_max = mu_max.max(mu);
         }
-    });
+    }
     let stick = stuck as f64 / n_samples as f64;
     let mu_mean = mu_sum / n_samples as f64;
     let mean_load = load / n_load as f64;
@@ -430,21 +425,20 @@ fn save_restore_of_a_non_default_configuration_continues_bit_identically() {
     c.preparation.drag_time = 4.0;
     c.preparation.settle_time = 3.0;
     c.preparation.preshear_time = 3.0;
-    let mut a = fault_lab::engine::prepare::prepare(&c, |_, _, _| {}).expect("prepare");
+    let mut a = fault_lab::engine::prepare::prepare(&c, 1, |_, _, _| {}).expect("prepare");
     a.perturbation
         .set(fault_lab::engine::config::PerturbationForm::Sin, 0.05, 3.0)
         .unwrap();
     a.step_n(700);
-    let mut b = a.clone();
+    let b = a.clone();
     let bytes = state_io::to_bytes(&a);
-    let mut restored = state_io::from_bytes(&bytes).expect("restore");
+    let restored = state_io::from_bytes(&bytes).expect("restore");
     assert_eq!(restored.config, a.config);
     assert_ne!(restored.config, Config::default());
     assert_eq!(state_io::to_bytes(&restored), bytes);
-    in_pool(2, || {
-        restored.step_n(1500);
-        b.step_n(1500);
-    });
+    let (mut restored, mut b) = (on(2, restored), on(2, b));
+    restored.step_n(1500);
+    b.step_n(1500);
     assert_eq!(fingerprint(&restored), fingerprint(&b));
     assert!(restored.particles.radius[..48]
         .windows(2)

@@ -231,7 +231,7 @@ async fn a_token_guards_the_api() {
     let (worker, join) = fault_lab::lab::worker::spawn(
         world,
         fault_lab::lab::worker::WorkerOptions {
-            threads: Some(1),
+            threads: 1,
             start_running: false,
             recorder: None,
             preset: None,

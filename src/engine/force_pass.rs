@@ -1039,7 +1039,7 @@ mod tests {
         }
     }
 
-    /// Sums split at a sphere index (the first half's layout in a two-lane step: its own
+    /// Sums split at a sphere index (the first half's layout in a two-share step: its own
     /// grains in one array, the spheres beyond in another, zeroed only where non-zero) give
     /// the same bits as one array, also when the second array holds stale sums.
     #[test]

@@ -1,16 +1,17 @@
-//! The grain phases of a velocity-Verlet step, per lane of grains: the force completed from
+//! The grain phases of a velocity-Verlet step, per share of grains: the force completed from
 //! the contact pass's sums (plus back faces and drag), the closing half kick, and the next
 //! step's opening half kick, drift and wrap (with the neighbour list's displacement check).
 //!
-//! A lane is a contiguous run of grains. Per grain the operations are the same whatever
-//! the lanes, so lanes can run in any order or at once on two threads with the same bits;
+//! A *share* is a contiguous run of grains, one thread's part of a step (the word *lane* is
+//! kept for the SIMD slots of the contact pass, `force_pass`). Per grain the operations are the same whatever
+//! the shares, so shares can run in any order or at once on two threads with the same bits;
 //! the back-face sums are kept per chunk of [`FACE_CHUNK`] grains and added in chunk order,
-//! so they too do not depend on where lanes start and end (lanes start on chunk bounds).
+//! so they too do not depend on where shares start and end (shares start on chunk bounds).
 
 use super::force_pass::Spheres;
 use super::particles::{Particles, PeriodicBox, Vec3};
 
-/// Grains per chunk of the back-face sums; lanes start at multiples of it.
+/// Grains per chunk of the back-face sums; shares start at multiples of it.
 pub(crate) const FACE_CHUNK: usize = 16;
 
 /// What a grain phase does to each grain, in this order.
@@ -61,10 +62,10 @@ pub(crate) struct GrainStep {
     pub work: GrainWork,
 }
 
-/// Where a lane's contact forces are when its phase starts.
+/// Where a share's contact forces are when its phase starts.
 #[derive(Clone, Copy)]
 pub(crate) enum Merge<'a> {
-    /// In the lane's own `force`/`torque` rows (the first half of the contact pass).
+    /// In the share's own `force`/`torque` rows (the first half of the contact pass).
     InPlace,
     /// The first half's sums kept apart (`base`) plus the second half's (`second`).
     Sum {
@@ -76,8 +77,8 @@ pub(crate) enum Merge<'a> {
     Second((&'a [Vec3], &'a [Vec3])),
 }
 
-/// One lane of grains, as disjoint slices of the particle arrays.
-pub(crate) struct GrainLane<'a> {
+/// One share of grains, as disjoint slices of the particle arrays.
+pub(crate) struct GrainShare<'a> {
     pub force: &'a mut [Vec3],
     pub torque: &'a mut [Vec3],
     pub vel: &'a mut [Vec3],
@@ -92,13 +93,13 @@ pub(crate) struct GrainLane<'a> {
     /// Positions at the last list build (empty before the first).
     pub refs: &'a [Vec3],
     pub merge: Merge<'a>,
-    /// Back-face sums [bottom, top] of the lane's chunks of [`FACE_CHUNK`] grains.
+    /// Back-face sums [bottom, top] of the share's chunks of [`FACE_CHUNK`] grains.
     pub faces: &'a mut [[f64; 2]],
 }
 
 /// Raw views of the grain rows of the particle arrays and of the step's per-grain arrays,
-/// from which lanes are cut (see [`Self::lane`]). Everything is derived from one pointer
-/// per array, so that lanes handed to two threads and the contact pass's read-only views
+/// from which shares are cut (see [`Self::share`]). Everything is derived from one pointer
+/// per array, so that shares handed to two threads and the contact pass's read-only views
 /// ([`super::force_pass::Spheres::shared`]) can coexist.
 pub(crate) struct GrainRows<'a> {
     /// Grains (the first rows).
@@ -121,7 +122,7 @@ pub(crate) struct GrainRows<'a> {
 }
 
 // SAFETY: a `GrainRows` stands for exclusive borrows of its rows (of `Send + Sync` data);
-// sending it to or sharing it with another thread is what `lane`'s contract governs.
+// sending it to or sharing it with another thread is what `share`'s contract governs.
 unsafe impl Send for GrainRows<'_> {}
 unsafe impl Sync for GrainRows<'_> {}
 
@@ -166,7 +167,7 @@ impl<'a> GrainRows<'a> {
     /// The contact pass's view of all the spheres (grains and plates).
     ///
     /// # Safety
-    /// While a pass reads through it, no lane may hold the rows its pairs name.
+    /// While a pass reads through it, no share may hold the rows its pairs name.
     pub unsafe fn spheres(&self, bx: PeriodicBox) -> Spheres<'a> {
         debug_assert_eq!(self.radius.len(), self.spheres);
         // SAFETY: the pointers cover all `spheres` rows for 'a; the rest is the caller's.
@@ -192,25 +193,25 @@ impl<'a> GrainRows<'a> {
         }
     }
 
-    /// The lane of grains `lo..hi` (`lo` a multiple of [`FACE_CHUNK`] unless the lane is
+    /// The share of grains `lo..hi` (`lo` a multiple of [`FACE_CHUNK`] unless the share is
     /// empty, `hi` one or `n`).
     ///
     /// # Safety
-    /// While the lane lives, nothing else may access its rows of the grain arrays or its
-    /// chunks of the face sums: lanes in use at the same time must be disjoint, and no
+    /// While the share lives, nothing else may access its rows of the grain arrays or its
+    /// chunks of the face sums: shares in use at the same time must be disjoint, and no
     /// contact pass may read their positions, velocities or spins meanwhile.
-    pub unsafe fn lane(&self, lo: usize, hi: usize, merge: Merge<'a>) -> GrainLane<'a> {
+    pub unsafe fn share(&self, lo: usize, hi: usize, merge: Merge<'a>) -> GrainShare<'a> {
         assert!(
             lo <= hi && hi <= self.n && (lo.is_multiple_of(FACE_CHUNK) || lo == hi),
-            "lane {lo}..{hi} of {} grains",
+            "share {lo}..{hi} of {} grains",
             self.n
         );
         assert!(
             hi.is_multiple_of(FACE_CHUNK) || hi == self.n,
-            "lane {lo}..{hi} ends inside a face chunk"
+            "share {lo}..{hi} ends inside a face chunk"
         );
         let len = hi - lo;
-        // an empty lane has no chunks (its `lo` may lie inside the last one)
+        // an empty share has no chunks (its `lo` may lie inside the last one)
         let c0 = lo / FACE_CHUNK;
         let c1 = if lo == hi {
             c0
@@ -220,7 +221,7 @@ impl<'a> GrainRows<'a> {
         // SAFETY: the rows lo..hi lie within the n rows the pointers were taken from (checked
         // above); exclusivity is the caller's contract.
         unsafe {
-            GrainLane {
+            GrainShare {
                 force: std::slice::from_raw_parts_mut(self.force.add(lo), len),
                 torque: std::slice::from_raw_parts_mut(self.torque.add(lo), len),
                 vel: std::slice::from_raw_parts_mut(self.vel.add(lo), len),
@@ -244,11 +245,11 @@ impl<'a> GrainRows<'a> {
 }
 
 impl GrainStep {
-    /// The phase for one lane (see [`GrainWork`]): per grain, the same operations in the
-    /// same order as a plain step, so the lanes can run in either order or at once. Returns
+    /// The phase for one share (see [`GrainWork`]): per grain, the same operations in the
+    /// same order as a plain step, so the shares can run in either order or at once. Returns
     /// the largest squared displacement since the last list build after a drift (0 without
     /// reference positions or drift).
-    pub fn run(&self, l: GrainLane<'_>) -> f64 {
+    pub fn run(&self, l: GrainShare<'_>) -> f64 {
         #[cfg(target_arch = "x86_64")]
         if std::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2.
@@ -260,12 +261,12 @@ impl GrainStep {
     /// [`Self::run_portable`] compiled for AVX2 (the same operations, wider vectors).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn run_avx2(&self, l: GrainLane<'_>) -> f64 {
+    unsafe fn run_avx2(&self, l: GrainShare<'_>) -> f64 {
         self.run_portable(l)
     }
 
     #[inline(always)]
-    fn run_portable(&self, l: GrainLane<'_>) -> f64 {
+    fn run_portable(&self, l: GrainShare<'_>) -> f64 {
         let w = self.work;
         match (w.forces, w.kick_end, w.drift) {
             (false, false, true) => self.run_as::<false, false, true>(l),
@@ -282,7 +283,7 @@ impl GrainStep {
     #[inline(always)]
     fn run_as<const FORCES: bool, const KICK_END: bool, const DRIFT: bool>(
         &self,
-        l: GrainLane<'_>,
+        l: GrainShare<'_>,
     ) -> f64 {
         let (dt, bx, kf) = (self.dt, self.bx, self.kf);
         let (zb, zt, drag) = (self.bottom_face_z, self.top_face_z, self.drag);

@@ -4,8 +4,9 @@
 //! `force_pass`, `grain_phase` and `duo`, velocity Verlet in `world`), preparation, state
 //! files, LAMMPS import/export and the shipped presets.
 //!
-//! May use: std, serde, rayon, nalgebra, flate2. Names nothing above it (measurements, lab,
-//! studies) and no async, web, recording or plotting crate.
+//! May use: std, serde, nalgebra, flate2; its only threads are the step's own helper (no
+//! thread pool: how many threads step a world is its explicit `step_threads`). Names nothing
+//! above it (measurements, lab, studies) and no async, web, recording or plotting crate.
 
 pub mod config;
 pub mod contact;

@@ -12,7 +12,6 @@
 
 use super::duo::Duo;
 use super::particles::{Particles, PeriodicBox, Vec3};
-use rayon::prelude::*;
 
 /// A Verlet list with per-pair contact history.
 #[derive(Debug, Clone, Default)]
@@ -405,12 +404,6 @@ impl NeighborList {
                 || (h..n_grains).step_by(CHUNK).map(chunk).collect::<Vec<_>>(),
             );
             a.into_iter().chain(b).collect()
-        } else if rayon::current_num_threads() > 1 {
-            (0..n_grains)
-                .into_par_iter()
-                .step_by(CHUNK)
-                .map(chunk)
-                .collect()
         } else {
             (0..n_grains).step_by(CHUNK).map(chunk).collect()
         };

@@ -127,24 +127,28 @@ impl Stage {
 
 /// Run the whole preparation; `progress(stage, steps_done_in_stage, steps_in_stage)` is called
 /// every 1000 steps. Returns the world handed over to k_m, V (production start), its grains
-/// numbered from the bottom up.
+/// numbered from the bottom up. `threads` step it (1 or 2, see [`World::set_step_threads`];
+/// the state is the same bits with either); the world returned keeps that setting.
 pub fn prepare(
     config: &Config,
+    threads: usize,
     progress: impl FnMut(Stage, u64, u64),
 ) -> Result<World, ConfigError> {
     let never = AtomicBool::new(false);
     // without a cancel flag the preparation always runs to its end
-    Ok(prepare_unless(config, progress, &never)?.unwrap_or_else(|| unreachable!()))
+    Ok(prepare_unless(config, threads, progress, &never)?.unwrap_or_else(|| unreachable!()))
 }
 
 /// [`prepare`] that gives up (`Ok(None)`) as soon as `cancel` is set, checked every 1000 steps.
 pub fn prepare_unless(
     config: &Config,
+    threads: usize,
     mut progress: impl FnMut(Stage, u64, u64),
     cancel: &AtomicBool,
 ) -> Result<Option<World>, ConfigError> {
     config.validate()?;
     let mut world = World::new(config.clone(), initial_layout(config))?;
+    world.set_step_threads(threads);
     // the world's RNG continues after the layout's draws: reseed it from the seed so the
     // saved state records a well-defined generator
     let pr = &config.preparation;

@@ -2,10 +2,10 @@
 //! grains (translation and rotation) and the top plate, the contact force pass over the Verlet
 //! list, the back faces, the drive spring and the confining pressure.
 //!
-//! A step runs as two lanes of grains split at about N/2 (grains are numbered bottom-up, so
-//! the split is a plane through the layer): per lane, one half of the contact pass (the
-//! pairs whose first grain is the lane's) and then the lane's grain phase (`grain_phase`).
-//! With a helper thread (`duo`) the lanes run at once; without, one after the other, with
+//! A step runs as two shares of grains split at about N/2 (grains are numbered bottom-up, so
+//! the split is a plane through the layer): per share, one half of the contact pass (the
+//! pairs whose first grain is the share's) and then the share's grain phase (`grain_phase`).
+//! With a helper thread (`duo`) the shares run at once; without, one after the other, with
 //! the same arithmetic and so the same bits.
 //!
 //! A `World` is `Clone + Send`: the server's worker owns one, analysis replicas are clones.
@@ -140,7 +140,7 @@ fn merge_plate_sums(
 }
 
 /// A pair of contact-sum arrays (force, torque) shared by the two jobs of
-/// [`World::forces_and_grains`]: written by one lane's pass, read by the other lane once that
+/// [`World::forces_and_grains`]: written by one share's pass, read by the other share once that
 /// pass has signalled that it is done (the first half's sums past the split, and the second
 /// half's sums).
 struct SharedSums<'a> {
@@ -229,6 +229,10 @@ pub struct World {
     pub loads: Loads,
     /// Working arrays of the step (derived, rebuilt as needed; not part of the state).
     buf: StepBuffers,
+    /// Threads that step this world: 1, or 2 with a helper thread (see [`Self::step_n`]).
+    /// A setting of the stepping, not part of the state: the trajectory is the same bits
+    /// with either.
+    step_threads: usize,
 }
 
 /// The step's working arrays between its phases.
@@ -238,7 +242,7 @@ struct StepBuffers {
     scratch_force: Vec<Vec3>,
     scratch_torque: Vec<Vec3>,
     /// The first half's contact sums on spheres from N/2 on (kept apart from `particles`,
-    /// whose entries there the second lane owns).
+    /// whose entries there the second share owns).
     first_beyond_force: Vec<Vec3>,
     first_beyond_torque: Vec<Vec3>,
     /// h/m and h/I per grain component for the kicks (h = dt/2 = `kick_half_dt`).
@@ -379,6 +383,7 @@ impl World {
             rng: Rng::new(config.seed),
             loads: Loads::default(),
             buf: StepBuffers::default(),
+            step_threads: 1,
             config,
         };
         if world.config.perturbation.enabled {
@@ -443,6 +448,7 @@ impl World {
             rng,
             loads,
             buf: StepBuffers::default(),
+            step_threads: 1,
         }
     }
 
@@ -580,24 +586,34 @@ impl World {
         e
     }
 
-    /// Advance n steps. Called from inside a rayon pool of more than one thread (as
-    /// `--threads 2` sets up), and for enough steps to pay for starting it, the steps run
-    /// on two threads (see [`super::duo`]); the result is bit-identical either way, since
-    /// both run the same halves in the same arithmetic.
+    /// Advance n steps on [`Self::step_threads`] threads: with 2, and for enough steps to pay
+    /// for starting it, a helper thread takes one share of grains (see [`super::duo`]); the
+    /// result is bit-identical either way, since both run the same halves in the same
+    /// arithmetic.
     pub fn step_n(&mut self, n: u64) {
         if n == 0 {
             return;
         }
-        let in_pool = rayon::current_thread_index().is_some();
-        if in_pool && rayon::current_num_threads() > 1 && n >= MIN_STEPS_FOR_HELPER {
+        if self.step_threads >= 2 && n >= MIN_STEPS_FOR_HELPER {
             duo::with_helper(|d| self.run_steps(n, Some(d)));
         } else {
             self.run_steps(n, None);
         }
     }
 
-    /// [`Self::step_n`] on the calling thread only, whatever pool it runs in (for work that
-    /// is itself parallel, such as replicas running side by side).
+    /// Threads [`Self::step_n`] uses: 1 (the default) or 2.
+    pub fn step_threads(&self) -> usize {
+        self.step_threads
+    }
+
+    /// Step on `threads` threads from now on: 1, or 2 with a helper thread (more than 2 count
+    /// as 2: the step has two shares). Copies made afterwards inherit it.
+    pub fn set_step_threads(&mut self, threads: usize) {
+        self.step_threads = threads.clamp(1, 2);
+    }
+
+    /// [`Self::step_n`] on the calling thread only, whatever [`Self::step_threads`] says (for
+    /// work that is itself parallel, such as replicas running side by side).
     pub fn step_n_one_thread(&mut self, n: u64) {
         if n > 0 {
             self.run_steps(n, None);
@@ -613,7 +629,7 @@ impl World {
     /// (2) top plate: half kick, drift; list rebuild if needed; (3) contact forces;
     /// (4) grains: merged forces, back faces, drag, half kick; (5) top plate: total force,
     /// half kick. Phases (3) and (4), and (4) with the next step's (1), run as one job per
-    /// lane of grains (see [`Self::forces_and_grains`]) — on two threads with a helper, one
+    /// share of grains (see [`Self::forces_and_grains`]) — on two threads with a helper, one
     /// after the other without.
     fn run_steps(&mut self, n: u64, duo: Option<&Duo<'_>>) {
         let mut max_d2 = self.grain_phase(GrainWork::START, duo);
@@ -633,15 +649,15 @@ impl World {
         }
     }
 
-    /// The grain index that splits the grains into the step's two lanes, and the contact
+    /// The grain index that splits the grains into the step's two shares, and the contact
     /// pass into its two halves (pairs by their first grain): about N/2, on a face chunk.
-    fn lane_split(&self) -> usize {
+    fn share_split(&self) -> usize {
         (self.n_grains / 2) / FACE_CHUNK * FACE_CHUNK
     }
 
     /// Size the step's working arrays for the current spheres and time step.
     fn prepare_buffers(&mut self) {
-        let (ng, n, h) = (self.n_grains, self.particles.len(), self.lane_split());
+        let (ng, n, h) = (self.n_grains, self.particles.len(), self.share_split());
         let half_dt = 0.5 * self.law.dt;
         let b = &mut self.buf;
         if b.kick.len() != 3 * ng || b.kick_half_dt != half_dt {
@@ -677,12 +693,12 @@ impl World {
         }
     }
 
-    /// A grain phase alone, over the two lanes (phase (1) at the start of a run, or the
+    /// A grain phase alone, over the two shares (phase (1) at the start of a run, or the
     /// forces of phase (4) without moving anything); returns the largest squared
     /// displacement since the last list build after a drift (∞ before any build).
     fn grain_phase(&mut self, work: GrainWork, duo: Option<&Duo<'_>>) -> f64 {
         self.prepare_buffers();
-        let (ng, h) = (self.n_grains, self.lane_split());
+        let (ng, h) = (self.n_grains, self.share_split());
         let g = self.grain_step(work);
         let b = &mut self.buf;
         let rows = GrainRows::new(
@@ -696,9 +712,9 @@ impl World {
             base: (&b.first_beyond_force, &b.first_beyond_torque),
             second: (&b.scratch_force, &b.scratch_torque),
         };
-        // SAFETY: the two lanes are disjoint, and nothing else touches the grain rows while
+        // SAFETY: the two shares are disjoint, and nothing else touches the grain rows while
         // they run (no contact pass runs meanwhile).
-        let (la, lb) = unsafe { (rows.lane(0, h, Merge::InPlace), rows.lane(h, ng, merge_b)) };
+        let (la, lb) = unsafe { (rows.share(0, h, Merge::InPlace), rows.share(h, ng, merge_b)) };
         let (da, db) = match duo {
             Some(d) => d.join(|| g.run(la), || g.run(lb)),
             None => (g.run(la), g.run(lb)),
@@ -706,39 +722,39 @@ impl World {
         self.max_displacement2(work, da.max(db))
     }
 
-    /// The lanes' largest squared displacement as the list's rebuild test wants it.
-    fn max_displacement2(&self, work: GrainWork, lanes: f64) -> f64 {
+    /// The shares' largest squared displacement as the list's rebuild test wants it.
+    fn max_displacement2(&self, work: GrainWork, shares: f64) -> f64 {
         if work.drift && self.neighbors.reference_positions().len() == self.n_grains {
-            lanes
+            shares
         } else {
             f64::INFINITY
         }
     }
 
     /// Phases (3) and (4) (and the next step's (1) with `GrainWork::BETWEEN`) as one job
-    /// per lane, the two jobs at once on two threads when there is a helper:
+    /// per share, the two jobs at once on two threads when there is a helper:
     ///
-    /// - first lane: the first half of the contact pass (pairs whose first grain is below
+    /// - first share: the first half of the contact pass (pairs whose first grain is below
     ///   the split), then its grains' phase, then — once the second half's pass is done, and
     ///   only with a helper — the plates' sums;
-    /// - second lane: the second half of the pass, the phase of its grains that no pair of
+    /// - second share: the second half of the pass, the phase of its grains that no pair of
     ///   the first half names (they can move while that half still runs), then — once the
     ///   first half is done — the phase of the rest, with the first half's sums on them.
     ///
-    /// Without a helper the first lane runs first and the plates come last. Per grain and per
+    /// Without a helper the first share runs first and the plates come last. Per grain and per
     /// pair the arithmetic is that of [`Self::pair_forces`] followed by [`Self::grain_phase`]
     /// and [`Self::top_plate_forces`], so the bits are the same whatever the thread count.
-    /// Returns the lanes' largest squared displacement (see [`Self::grain_phase`]) and the
+    /// Returns the shares' largest squared displacement (see [`Self::grain_phase`]) and the
     /// plates' contact totals (bottom, top).
     fn forces_and_grains(&mut self, work: GrainWork, duo: Option<&Duo<'_>>) -> (f64, (Vec3, Vec3)) {
         self.prepare_buffers();
-        let (ng, n, h) = (self.n_grains, self.particles.len(), self.lane_split());
+        let (ng, n, h) = (self.n_grains, self.particles.len(), self.share_split());
         let g = self.grain_step(work);
         let law = self.law;
         let bx = self.bx;
         let nl = &mut self.neighbors;
         let ([(pairs_a, state_a), (pairs_b, state_b)], refs) = list_halves(nl, h);
-        // the grains named by the first half's pairs end below `named_end`; the second lane
+        // the grains named by the first half's pairs end below `named_end`; the second share
         // may move the grains from `m` on while the first half runs
         let named_end = pairs_a
             .pj
@@ -762,8 +778,8 @@ impl World {
         // h), of their partners (below m: `named_end` was taken from these very pairs) and of
         // plate spheres; the second half's reads rows from h on (its pairs' first grains are
         // from h on and every pair's second sphere comes after its first: `accumulate`
-        // checks that none is below `first` = h). Lanes are cut so as to keep off those rows
-        // while the passes that read them run: see each lane below.
+        // checks that none is below `first` = h). Shares are cut so as to keep off those rows
+        // while the passes that read them run: see each share below.
         let sph = unsafe { rows.spheres(bx) };
         let (done_a, done_b) = (duo::Signal::new(), duo::Signal::new());
         let (rows, beyond, second) = (&rows, &beyond, &second);
@@ -787,9 +803,9 @@ impl World {
         };
         let job_a = move |with_plates: bool| {
             let guard = done_a.guard();
-            // SAFETY: rows 0..h are the first lane's; no pass reads forces.
+            // SAFETY: rows 0..h are the first share's; no pass reads forces.
             let (force, torque) = unsafe { rows.sums(0, h) };
-            // SAFETY: the second lane reads `beyond` only after `done_a` is raised.
+            // SAFETY: the second share reads `beyond` only after `done_a` is raised.
             let (beyond_force, beyond_torque) = unsafe { beyond.get_mut() };
             let sums = Sums {
                 first: 0,
@@ -801,15 +817,15 @@ impl World {
             guard.raise();
             // SAFETY: grains below h are named by no pair of the second half, and this
             // thread's own pass is over.
-            let lane = unsafe { rows.lane(0, h, Merge::InPlace) };
-            let d = g.run(lane);
+            let share = unsafe { rows.share(0, h, Merge::InPlace) };
+            let d = g.run(share);
             // then (on two threads) the plates, once the second half's sums are complete
             let plates = (with_plates && done_b.wait()).then(plates);
             (contacts, d, plates)
         };
         let job_b = move || {
             let guard = done_b.guard();
-            // SAFETY: the first lane reads `second` only after `done_b` is raised.
+            // SAFETY: the first share reads `second` only after `done_b` is raised.
             let (force, torque) = unsafe { second.get_mut() };
             let sums = Sums {
                 first: h,
@@ -819,12 +835,12 @@ impl World {
             };
             let contacts = force_pass::accumulate(&law, sph, pairs_b, state_b, sums, scratch_b);
             guard.raise();
-            // SAFETY: the sums are final; from here on both lanes only read them.
+            // SAFETY: the sums are final; from here on both shares only read them.
             let (second_f, second_t) = unsafe { second.get() };
             // SAFETY: grains from m on are named by no pair of the first half (so it does not
             // read them while it runs) and this thread's own pass is over.
             let interior = unsafe {
-                rows.lane(
+                rows.share(
                     m,
                     ng,
                     Merge::Second((&second_f[m - h..ng - h], &second_t[m - h..ng - h])),
@@ -832,7 +848,7 @@ impl World {
             };
             let d_interior = g.run(interior);
             if !done_a.wait() {
-                // the first lane failed (its panic reaches the caller through the join)
+                // the first share failed (its panic reaches the caller through the join)
                 return (contacts, d_interior);
             }
             // SAFETY: the first half's pass is over (signal raised after it): it no longer
@@ -842,9 +858,9 @@ impl World {
                 base: (&base_f[..m - h], &base_t[..m - h]),
                 second: (&second_f[..m - h], &second_t[..m - h]),
             };
-            // SAFETY: as above; rows h..m are this lane's and disjoint from `interior`'s,
+            // SAFETY: as above; rows h..m are this share's and disjoint from `interior`'s,
             // which is no longer used.
-            let named = unsafe { rows.lane(h, m, merge) };
+            let named = unsafe { rows.share(h, m, merge) };
             (contacts, d_interior.max(g.run(named)))
         };
         let ((ca, da, on_a), (cb, db)) = match duo {
@@ -936,19 +952,19 @@ impl World {
     }
 
     /// Contact forces over the Verlet list, outside a step (set-up, `compute_forces`). The
-    /// pairs are split into two fixed halves (first grain below or above the lane split);
+    /// pairs are split into two fixed halves (first grain below or above the share split);
     /// each half accumulates, in pair order, into its own zeroed force/torque arrays (the
     /// first into the particles' own, and its sums on spheres past the split into
     /// `first_beyond`; the second into a scratch buffer that covers the spheres from the
     /// split on, the only ones its pairs touch); the grain phase and
-    /// [`Self::top_plate_forces`] add them up. A step does the same inside its lanes
+    /// [`Self::top_plate_forces`] add them up. A step does the same inside its shares
     /// ([`Self::forces_and_grains`]), with the same arithmetic.
     fn pair_forces(&mut self, update_history: bool, lammps_setup: bool) {
         // split at a grain index, not at a pair count: the halves then hold the same touching
         // pairs in the same order whatever non-touching pairs the list happens to carry (a
         // list rebuilt at another time, or with another skin, gives the same sums)
         self.prepare_buffers();
-        let off = self.lane_split();
+        let off = self.share_split();
         let p = &mut self.particles;
         let sph = Spheres::new(&p.pos, &p.vel, &p.omega, &p.radius, self.bx);
         let law = if update_history {
@@ -961,7 +977,7 @@ impl World {
             }
         };
         let ([(pairs_a, state_a), (pairs_b, state_b)], _) = list_halves(&mut self.neighbors, off);
-        // each lane writes only what it owns: the first half its grains' entries of
+        // each share writes only what it owns: the first half its grains' entries of
         // `particles` and its sums beyond them, the second half its own buffers
         let sums_a = Sums {
             first: 0,
@@ -995,7 +1011,7 @@ impl World {
     /// plates' contact totals, drive spring and load; the top plate's total force; the
     /// load diagnostics.
     fn top_plate_forces(&mut self) {
-        let (ng, off) = (self.n_grains, self.lane_split());
+        let (ng, off) = (self.n_grains, self.share_split());
         let b = &self.buf;
         let p = &mut self.particles;
         let contacts = merge_plate_sums(
@@ -1085,7 +1101,7 @@ impl World {
     }
 
     /// Number the grains from the bottom up (by height, ties by id; see
-    /// [`Self::reorder_grains`]). The step splits the grains into two lanes by index: in
+    /// [`Self::reorder_grains`]). The step splits the grains into two shares by index: in
     /// height order their boundary is a plane through the layer, across which only about a
     /// tenth of the contacts reach, so the two threads share little data.
     pub fn number_grains_by_height(&mut self) {

@@ -201,8 +201,9 @@ impl WorkerHandle {
 
 /// Options of the worker.
 pub struct WorkerOptions {
-    /// Rayon threads for the simulation (None: all cores).
-    pub threads: Option<usize>,
+    /// Threads stepping the live world and a preparation: 1 or 2 (see
+    /// [`World::set_step_threads`]).
+    pub threads: usize,
     /// Start running immediately.
     pub start_running: bool,
     /// Recorder, if recording.
@@ -219,6 +220,8 @@ pub fn spawn(
 ) -> std::io::Result<(WorkerHandle, std::thread::JoinHandle<()>)> {
     let (cmd_tx, cmd_rx) = mpsc::channel(256);
     let (ev_tx, _) = broadcast::channel(256);
+    let mut world = world;
+    world.set_step_threads(opts.threads);
     let mut state = Worker::new(world, opts.recorder, cmd_tx.clone(), ev_tx.clone());
     state.running = opts.start_running;
     state.threads = opts.threads;
@@ -234,24 +237,9 @@ pub fn spawn(
     }
     let first = Arc::new(state.frame(Vec::new()));
     let (frame_tx, frame_rx) = watch::channel(first);
-    let threads = opts.threads;
     let join = std::thread::Builder::new()
         .name("fault-lab-worker".into())
-        .spawn(move || {
-            let pool = match threads {
-                Some(n) => rayon::ThreadPoolBuilder::new().num_threads(n).build(),
-                None => rayon::ThreadPoolBuilder::new().build(),
-            };
-            match pool {
-                Ok(pool) => pool.install(|| state.run(cmd_rx, frame_tx)),
-                Err(e) => {
-                    let _ = state.events.send(Event::Error {
-                        message: format!("cannot start the thread pool: {e}"),
-                    });
-                    state.run(cmd_rx, frame_tx)
-                }
-            }
-        })?;
+        .spawn(move || state.run(cmd_rx, frame_tx))?;
     Ok((
         WorkerHandle {
             commands: cmd_tx,
@@ -280,7 +268,8 @@ struct Worker {
     spectra_running: Vec<(u64, Arc<std::sync::atomic::AtomicBool>)>,
     latest_spectrum: Option<Arc<Spectrum>>,
     preparation: Option<Preparation>,
-    threads: Option<usize>,
+    /// Threads stepping the live world (and a preparation).
+    threads: usize,
     /// Spectra along the run: every this much simulated time, if on.
     auto_every: Option<f64>,
     next_auto: f64,
@@ -317,7 +306,7 @@ impl Worker {
             spectra_running: Vec::new(),
             latest_spectrum: None,
             preparation: None,
-            threads: None,
+            threads: 1,
             auto_every: None,
             next_auto: 0.0,
             auto_running: None,
@@ -422,7 +411,10 @@ impl Worker {
         let what = panic_message(panic);
         let msg = format!("the simulation step failed ({what}); back to the start state, paused");
         match state_io::from_bytes(&self.start_state) {
-            Ok(w) => self.world = w,
+            Ok(mut w) => {
+                w.set_step_threads(self.threads);
+                self.world = w;
+            }
             Err(e) => {
                 let _ = self.events.send(Event::Error {
                     message: format!("{msg}; start state unusable: {e}"),
@@ -516,7 +508,7 @@ impl Worker {
                     .map_err(|why| format!("replica spectrum {id} failed: {why}")),
             )
         };
-        spawn_reporting(format!("replica-{id}"), Some(1), tx, work, report)
+        spawn_reporting(format!("replica-{id}"), tx, work, report)
             .map_err(|e| CommandError::internal(format!("cannot start the replica: {e}")))?;
         self.spectra_running.push((id, cancel));
         if auto {
@@ -573,6 +565,8 @@ impl Worker {
 
     /// A new world in place of the current one: paused, tracking restarted, announced.
     fn replace_world(&mut self, w: World, what: &str, frames: &watch::Sender<Arc<Frame>>) {
+        let mut w = w;
+        w.set_step_threads(self.threads);
         self.world = w;
         self.running = false;
         self.reset_tracking();
@@ -619,7 +613,7 @@ impl Worker {
                 }
                 done.store(before + d, std::sync::atomic::Ordering::Relaxed);
             };
-            crate::engine::prepare::prepare_unless(&cfg, progress, &stop)
+            crate::engine::prepare::prepare_unless(&cfg, threads, progress, &stop)
         };
         type Prepared = Result<Option<World>, crate::engine::config::ConfigError>;
         let report = move |r: Result<Prepared, String>| {
@@ -629,7 +623,7 @@ impl Worker {
                 Err(why) => Err(format!("preparation of seed {seed} failed: {why}")),
             })
         };
-        spawn_reporting(format!("prepare-{seed}"), threads, tx, work, report)
+        spawn_reporting(format!("prepare-{seed}"), tx, work, report)
             .map_err(|e| CommandError::internal(format!("cannot start the preparation: {e}")))?;
         self.preparation = Some(Preparation {
             seed,
@@ -995,13 +989,11 @@ impl Worker {
     }
 }
 
-/// Run `work` on its own named thread, inside a rayon pool of `threads` (all cores for
-/// `None`). Whatever becomes of it — a result or a panic (its message) — `report` turns into
+/// Run `work` on its own named thread. Whatever becomes of it — a result or a panic (its message) — `report` turns into
 /// the command sent back to the worker: nothing started this way can leave the worker waiting
 /// for it or counting it as running.
 fn spawn_reporting<T: Send + 'static>(
     name: String,
-    threads: Option<usize>,
     commands: mpsc::Sender<Envelope>,
     work: impl FnOnce() -> T + Send + 'static,
     report: impl FnOnce(Result<T, String>) -> Command + Send + 'static,
@@ -1009,17 +1001,7 @@ fn spawn_reporting<T: Send + 'static>(
     std::thread::Builder::new()
         .name(name)
         .spawn(move || {
-            let run = std::panic::AssertUnwindSafe(|| {
-                let pool = match threads {
-                    Some(n) => rayon::ThreadPoolBuilder::new().num_threads(n).build(),
-                    None => rayon::ThreadPoolBuilder::new().build(),
-                };
-                match pool {
-                    Ok(p) => p.install(work),
-                    Err(_) => work(),
-                }
-            });
-            let result = std::panic::catch_unwind(run).map_err(|p| panic_message(p.as_ref()));
+            let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(work)).map_err(|p| panic_message(p.as_ref()));
             let _ = commands.blocking_send(Envelope {
                 command: report(result),
                 reply: None,

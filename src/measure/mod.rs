@@ -7,6 +7,7 @@
 //! web, recording or plotting crate.
 
 pub mod angles;
+pub mod cores;
 pub mod csv;
 pub mod d2min;
 pub mod plate;

@@ -1,60 +1,73 @@
 //! Replica spectra along a run: the main world advances; at each chosen time an exact copy
-//! (contact histories included) is handed to a separate thread pool, where it runs with the
-//! drive stopped and yields its spectrum. The main trajectory is the same bit for bit with or
-//! without replicas (they only ever see copies).
+//! (contact histories included) is queued on the [`Cores`], where a free core runs it with the
+//! drive stopped and yields its spectrum. The main run never waits for a replica (a full
+//! queue makes it run that replica itself), and its trajectory is the same bit for bit with or
+//! without replicas (they only ever see copies); each replica's numbers are the same whatever
+//! the number of cores.
 
+use super::cores::Cores;
 use super::spectrum::{replica_spectrum, Spectrum, SpectrumOptions};
 use crate::engine::World;
+use std::cell::RefCell;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
 
-/// Advance `world` through `times` (ascending, ≥ its current time), start a replica at each
-/// and return the spectra in the order of `times`. `between(world)` is called after every
-/// `sample_steps` steps of the main run (for plate samples, angles, …); `progress(done, total)`
-/// counts finished replicas. `replica_threads` sizes the replicas' pool.
+/// Advance `world` through `times` (ascending, ≥ its current time) on the calling thread, one
+/// thread stepping, start a replica at each and return the spectra in the order of `times`.
+/// `between(world)` is called after every `sample_steps` steps of the main run (for plate
+/// samples, angles, …); `progress(done, total)` counts finished replicas.
 pub fn spectra_along(
     world: &mut World,
     times: &[f64],
     opts: &SpectrumOptions,
-    replica_threads: usize,
+    cores: &Cores,
     sample_steps: u64,
     mut between: impl FnMut(&World),
-    mut progress: impl FnMut(usize, usize),
+    progress: impl FnMut(usize, usize),
 ) -> anyhow::Result<Vec<Spectrum>> {
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(replica_threads.max(1))
-        .thread_name(|k| format!("replica-{k}"))
-        .build()?;
-    let (tx, rx) = std::sync::mpsc::channel::<(usize, Spectrum)>();
     let dt = world.dt();
-    let mut out: Vec<Option<Spectrum>> = vec![None; times.len()];
-    let mut done = 0;
-    for (k, &t) in times.iter().enumerate() {
-        let target = (t / dt).round() as u64;
-        while world.step < target {
-            let n = (target - world.step).min(sample_steps.max(1));
-            world.step_n(n);
-            between(world);
-            while let Ok((j, s)) = rx.try_recv() {
-                out[j] = Some(s);
-                done += 1;
-                progress(done, times.len());
-            }
+    let total = times.len();
+    let slots: Vec<Mutex<Option<Spectrum>>> = (0..total).map(|_| Mutex::new(None)).collect();
+    let finished = AtomicUsize::new(0);
+    let progress = RefCell::new((progress, 0usize));
+    let report = || {
+        let d = finished.load(Ordering::Acquire);
+        let mut p = progress.borrow_mut();
+        if d != p.1 {
+            p.1 = d;
+            (p.0)(d, total);
         }
-        let copy = world.clone();
-        let tx = tx.clone();
-        let o = *opts;
-        pool.spawn(move || {
-            let s = replica_spectrum(&copy, &o, |_, _| {});
-            let _ = tx.send((k, s));
-        });
-    }
-    drop(tx);
-    for (j, s) in rx {
-        out[j] = Some(s);
-        done += 1;
-        progress(done, times.len());
-    }
-    out.into_iter()
+    };
+    let (slots_ref, finished_ref) = (&slots, &finished);
+    let outcome = cores.run(
+        |queue| {
+            for (k, &t) in times.iter().enumerate() {
+                let target = (t / dt).round() as u64;
+                while world.step < target {
+                    let n = (target - world.step).min(sample_steps.max(1));
+                    world.step_n_one_thread(n);
+                    between(world);
+                    report();
+                }
+                let copy = world.clone();
+                let o = *opts;
+                queue.push_or_run(move || {
+                    let s = replica_spectrum(&copy, &o, |_, _| {});
+                    *slots_ref[k].lock().unwrap_or_else(|p| p.into_inner()) = Some(s);
+                    finished_ref.fetch_add(1, Ordering::AcqRel);
+                });
+            }
+        },
+        report,
+    );
+    let why = outcome.panics.first().cloned().unwrap_or_default();
+    slots
+        .into_iter()
         .enumerate()
-        .map(|(j, s)| s.ok_or_else(|| anyhow::anyhow!("replica {j} did not finish")))
+        .map(|(j, s)| {
+            s.into_inner()
+                .unwrap_or_else(|p| p.into_inner())
+                .ok_or_else(|| anyhow::anyhow!("replica {j} did not finish: {why}"))
+        })
         .collect()
 }

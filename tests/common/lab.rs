@@ -20,7 +20,7 @@ impl Lab {
         let (worker, join) = worker::spawn(
             world,
             WorkerOptions {
-                threads: Some(1),
+                threads: 1,
                 start_running: false,
                 recorder,
                 preset: Some("spec-default".into()),

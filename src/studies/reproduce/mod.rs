@@ -14,6 +14,7 @@
 use crate::engine::config::PerturbationForm;
 use crate::engine::{state_io, World};
 use crate::measure::angles::AngleStats;
+use crate::measure::cores::Cores;
 use crate::measure::csv::write_spectra_csv;
 use crate::measure::d2min::{d2min, DEFAULT_CUTOFF};
 use crate::measure::plate::PlateSample;
@@ -42,8 +43,14 @@ use phases::*;
 pub use protocol::Protocol;
 use report::*;
 
-/// Run the protocol into `out`.
-pub fn reproduce(out: &Path, quick: bool, start: &crate::engine::World) -> Result<PathBuf> {
+/// Run the protocol into `out`, its worlds stepping on `cores` (the results do not depend on
+/// how many).
+pub fn reproduce(
+    out: &Path,
+    quick: bool,
+    start: &crate::engine::World,
+    cores: &Cores,
+) -> Result<PathBuf> {
     let proto = if quick {
         Protocol::quick()
     } else {
@@ -54,7 +61,7 @@ pub fn reproduce(out: &Path, quick: bool, start: &crate::engine::World) -> Resul
     std::fs::create_dir_all(out.join("figures"))?;
     let clock = Instant::now();
     let start = start.clone();
-    let main = phase_main(out, &start, &proto)?;
+    let main = phase_main(out, &start, &proto, cores)?;
     let t0 = start.time();
     let target = main.slips.iter().find(|s| s.t_start > t0 + 50.0).copied();
     let t_s = target
@@ -68,20 +75,16 @@ pub fn reproduce(out: &Path, quick: bool, start: &crate::engine::World) -> Resul
             "none detected: end of run"
         }
     );
-    let far = grain_window(out, &main, t_s - 20.0, &proto, "far")?;
-    let near = grain_window(out, &main, t_s - 5.0, &proto, "near")?;
-    let map_t = (t_s - 20.0 - proto.map_window).max(t0 + 1.0);
-    let map = window_at(&main, map_t, proto.map_window, proto.map_every, None)?;
-    let angles = phase_angles(out, &main, t_s, &proto)?;
+    let windows = phase_windows(out, &main, (t0, t_s), &proto, cores)?;
     let findings = Findings {
         proto: &proto,
         main: &main,
         target,
         t_s,
-        far: &far,
-        near: &near,
-        map: &map,
-        angles: &angles,
+        far: &windows.far,
+        near: &windows.near,
+        map: &windows.map,
+        angles: &windows.angles,
         wall: clock.elapsed().as_secs_f64(),
     };
     let report = write_outputs(out, &findings)?;

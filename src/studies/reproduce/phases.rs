@@ -24,7 +24,12 @@ pub(super) struct AngleResult {
     pub(super) perturbed: AngleStats,
 }
 
-pub(super) fn phase_main(out: &Path, start: &World, proto: &Protocol) -> Result<MainResult> {
+pub(super) fn phase_main(
+    out: &Path,
+    start: &World,
+    proto: &Protocol,
+    cores: &Cores,
+) -> Result<MainResult> {
     let cache = out.join("data/main.json");
     if let Ok(text) = std::fs::read_to_string(&cache) {
         if let Ok(m) = serde_json::from_str::<MainResult>(&text) {
@@ -86,22 +91,15 @@ pub(super) fn phase_main(out: &Path, start: &World, proto: &Protocol) -> Result<
     };
     // a checkpoint at the start (its sample duplicates the first one: dropped below)
     between(&world);
-    let replica_threads =
-        std::thread::available_parallelism().map_or(1, |n| n.get().saturating_sub(1).max(1));
-    let spectra = rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
-        .build()?
-        .install(|| {
-            spectra_along(
-                &mut world,
-                &times,
-                &opts,
-                replica_threads,
-                (0.1 / dt).round() as u64,
-                &mut between,
-                |_, _| {},
-            )
-        })?;
+    let spectra = spectra_along(
+        &mut world,
+        &times,
+        &opts,
+        cores,
+        (0.1 / dt).round() as u64,
+        &mut between,
+        |_, _| {},
+    )?;
     bar.finish_and_clear();
     if let Some(e) = diverged {
         anyhow::bail!("main run: {e}");
@@ -366,56 +364,124 @@ pub(super) fn main_slip_gap(t: f64, main: &MainResult) -> f64 {
         .fold(f64::INFINITY, f64::min)
 }
 
-pub(super) fn phase_angles(
+/// The grain-level windows after the main run: far from and near the slip, the stick window
+/// of the grain × ω map, and P(θ) at each offset before the slip without and with the
+/// perturbation; every window an independent task on the cores.
+pub(super) struct Windows {
+    pub(super) far: (GrainWindow, WindowRecord),
+    pub(super) near: (GrainWindow, WindowRecord),
+    pub(super) map: WindowRecord,
+    pub(super) angles: Vec<AngleResult>,
+}
+
+/// Times before the slip at which P(θ) is measured [time].
+const ANGLE_OFFSETS: [f64; 5] = [40.0, 20.0, 10.0, 5.0, 2.0];
+
+/// What one window task yields.
+enum WindowTask {
+    Grain(Box<(GrainWindow, WindowRecord)>),
+    Map(WindowRecord),
+    Angle(AngleStats),
+}
+
+pub(super) fn phase_windows(
     out: &Path,
     main: &MainResult,
-    t_s: f64,
+    (t0, t_s): (f64, f64),
     proto: &Protocol,
-) -> Result<Vec<AngleResult>> {
+    cores: &Cores,
+) -> Result<Windows> {
     let cache = out.join("data/angles.json");
-    if let Ok(text) = std::fs::read_to_string(&cache) {
-        if let Ok(a) = serde_json::from_str::<Vec<AngleResult>>(&text) {
-            eprintln!("P(θ): reusing {}", cache.display());
-            return Ok(a);
+    let cached = std::fs::read_to_string(&cache)
+        .ok()
+        .and_then(|text| serde_json::from_str::<Vec<AngleResult>>(&text).ok());
+    if cached.is_some() {
+        eprintln!("P(θ): reusing {}", cache.display());
+    }
+    type Job<'a> = Box<dyn FnOnce() -> Result<WindowTask> + Send + 'a>;
+    let grain = |t: f64, tag: &'static str| -> Job<'_> {
+        Box::new(move || {
+            grain_window(out, main, t, proto, tag).map(|g| WindowTask::Grain(Box::new(g)))
+        })
+    };
+    let map_t = (t_s - 20.0 - proto.map_window).max(t0 + 1.0);
+    let mut jobs: Vec<Job<'_>> = vec![
+        grain(t_s - 20.0, "far"),
+        grain(t_s - 5.0, "near"),
+        Box::new(move || {
+            window_at(main, map_t, proto.map_window, proto.map_every, None).map(WindowTask::Map)
+        }),
+    ];
+    if cached.is_none() {
+        for d in ANGLE_OFFSETS {
+            let t = t_s - d;
+            for perturb_from in [None, Some(t - 10.0)] {
+                jobs.push(Box::new(move || {
+                    let rec = window_at(main, t, proto.angle_window, 0.02, perturb_from)?;
+                    Ok(WindowTask::Angle(mean_angles(&rec)))
+                }));
+            }
         }
     }
-    let offsets = [40.0, 20.0, 10.0, 5.0, 2.0];
-    let bar = progress_bar(true, offsets.len() as u64, "P(θ)");
-    let mut res = Vec::new();
-    for d in offsets {
-        let t = t_s - d;
-        let mean_of = |rec: &WindowRecord| -> AngleStats {
-            let ratt = rec.rattlers(RattlerRule::default());
-            // P(θ) over all frames of the window: average the per-frame histograms
-            let per: Vec<AngleStats> = (0..rec.vel.len())
-                .map(|f| rec.angles_at(f, &ratt, 18))
-                .collect();
-            let nb = per[0].p_theta.len();
-            let k = per.len() as f64;
-            AngleStats {
-                bin_deg: per[0].bin_deg,
-                p_theta: (0..nb)
-                    .map(|b| per.iter().map(|a| a.p_theta[b]).sum::<f64>() / k)
-                    .collect(),
-                mean: per.iter().map(|a| a.mean).sum::<f64>() / k,
-                sigma: per.iter().map(|a| a.sigma).sum::<f64>() / k,
-                std_dev: per.iter().map(|a| a.std_dev).sum::<f64>() / k,
-                count: per.iter().map(|a| a.count).sum(),
-            }
-        };
-        let un = window_at(main, t, proto.angle_window, 0.02, None)?;
-        let pe = window_at(main, t, proto.angle_window, 0.02, Some(t - 10.0))?;
-        res.push(AngleResult {
-            t,
-            dt_to_slip: d,
-            unperturbed: mean_of(&un),
-            perturbed: mean_of(&pe),
-        });
+    let bar = progress_bar(true, jobs.len() as u64, "windows");
+    let mut done = cores.map(jobs).into_iter().map(|r| {
         bar.inc(1);
-    }
+        r.map_err(anyhow::Error::msg).and_then(|r| r)
+    });
+    let mut next = || done.next().context("a window task is missing")?;
+    let (Ok(WindowTask::Grain(far)), Ok(WindowTask::Grain(near)), Ok(WindowTask::Map(map))) =
+        (next(), next(), next())
+    else {
+        anyhow::bail!("a grain window failed");
+    };
+    let angles = match cached {
+        Some(a) => a,
+        None => {
+            let mut res = Vec::new();
+            for d in ANGLE_OFFSETS {
+                let (WindowTask::Angle(unperturbed), WindowTask::Angle(perturbed)) =
+                    (next()?, next()?)
+                else {
+                    anyhow::bail!("a P(θ) window returned something else");
+                };
+                res.push(AngleResult {
+                    t: t_s - d,
+                    dt_to_slip: d,
+                    unperturbed,
+                    perturbed,
+                });
+            }
+            write_cache(&cache, &serde_json::to_string(&res)?)?;
+            res
+        }
+    };
     bar.finish_and_clear();
-    write_cache(&cache, &serde_json::to_string(&res)?)?;
-    Ok(res)
+    Ok(Windows {
+        far: *far,
+        near: *near,
+        map,
+        angles,
+    })
+}
+
+/// P(θ) over all frames of a window: the per-frame histograms averaged.
+fn mean_angles(rec: &WindowRecord) -> AngleStats {
+    let ratt = rec.rattlers(RattlerRule::default());
+    let per: Vec<AngleStats> = (0..rec.vel.len())
+        .map(|f| rec.angles_at(f, &ratt, crate::measure::probe::ANGLE_BINS))
+        .collect();
+    let nb = per[0].p_theta.len();
+    let k = per.len() as f64;
+    AngleStats {
+        bin_deg: per[0].bin_deg,
+        p_theta: (0..nb)
+            .map(|b| per.iter().map(|a| a.p_theta[b]).sum::<f64>() / k)
+            .collect(),
+        mean: per.iter().map(|a| a.mean).sum::<f64>() / k,
+        sigma: per.iter().map(|a| a.sigma).sum::<f64>() / k,
+        std_dev: per.iter().map(|a| a.std_dev).sum::<f64>() / k,
+        count: per.iter().map(|a| a.count).sum(),
+    }
 }
 
 pub(super) fn in_slip(t: f64, slips: &[Slip]) -> bool {

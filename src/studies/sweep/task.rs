@@ -112,7 +112,7 @@ pub fn run_task(dir: &StudyDir, study: &Study, t: &TaskSpec) -> Result<()> {
     }
     let cfg = study.config(t)?;
     let clock = Instant::now();
-    let mut world = crate::engine::prepare::prepare(&cfg, |_, _, _| {})
+    let mut world = crate::engine::prepare::prepare(&cfg, 1, |_, _, _| {})
         .map_err(|e| anyhow::anyhow!("task {}: {e}", t.index))?;
     let prepare_s = clock.elapsed().as_secs_f64();
     let clock = Instant::now();
