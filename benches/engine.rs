@@ -31,7 +31,10 @@ fn main() {
             let (ng, half) = (w.n_grains, (w.n_grains / 2) / 16 * 16);
             let nl = &w.neighbors;
             let first_half = nl.pair_i.iter().filter(|&&i| (i as usize) < half).count();
-            let named = nl.pair_i.iter().zip(&nl.pair_j)
+            let named = nl
+                .pair_i
+                .iter()
+                .zip(&nl.pair_j)
                 .filter(|(&i, &j)| (i as usize) < half && (j as usize) >= half && (j as usize) < ng)
                 .map(|(_, &j)| j)
                 .collect::<std::collections::BTreeSet<_>>();

@@ -5,8 +5,8 @@ mod common;
 use common::*;
 use fault_lab::engine::shipped::default_world;
 use fault_lab::engine::Vec3;
-use fault_lab::measure::rattlers::{contact_counts, RattlerClassifier, RattlerRule};
 use fault_lab::measure::cores::Cores;
+use fault_lab::measure::rattlers::{contact_counts, RattlerClassifier, RattlerRule};
 use fault_lab::measure::replicas::spectra_along;
 use fault_lab::measure::spectrum::SpectrumOptions;
 

@@ -29,7 +29,8 @@ pub struct ContactLaw {
     /// the Coulomb limit gets no tangential force (instead of the capped one). Used only for
     /// the set-up force pass of a state imported from LAMMPS.
     pub zero_capped_without_history: bool,
-    /// Time step [time], for the history update u_t += v_t dt.
+    /// Time over which a pass advances the histories, u_t += v_t dt [time]: the step dt,
+    /// or 0 in a set-up pass (see [`Self::holding_history`]).
     pub dt: f64,
     /// Hertzian law (LAMMPS' `gran/hertz/history`): every force term scaled by
     /// sqrt(δ R_eff), R_eff = R_i R_j/(R_i + R_j); false: the Hookean law.
@@ -50,6 +51,18 @@ impl ContactLaw {
             zero_capped_without_history: false,
             dt: c.integration.dt,
             hertz: c.contact.law == crate::engine::config::ContactModel::Hertz,
+        }
+    }
+
+    /// The law of a set-up pass: forces at the current positions with every history held
+    /// (its increment v_t dt is zero; the stored displacement is still rotated into the
+    /// current tangent plane, as a step would), with LAMMPS' set-up convention for capped
+    /// contacts without history when `lammps_setup`.
+    pub fn holding_history(self, lammps_setup: bool) -> Self {
+        Self {
+            dt: 0.0,
+            zero_capped_without_history: lammps_setup,
+            ..self
         }
     }
 }
@@ -254,7 +267,7 @@ mod tests {
     /// without changing its length.
     #[test]
     fn history_is_rotated_with_its_length_kept() {
-        let law = ContactLaw { dt: 0.0, ..law() };
+        let law = law().holding_history(false);
         let mut u = Vec3::new(0.0, 1e-3, 0.0);
         let k = PairKinematics {
             n: Vec3::new(0.0, 1.0, 1.0).normalize(),

@@ -1114,11 +1114,7 @@ mod tests {
                 history_rescale: false,
                 ..base
             },
-            ContactLaw {
-                dt: 0.0,
-                zero_capped_without_history: true,
-                ..base
-            },
+            base.holding_history(true),
             ContactLaw { kt: 0.0, ..base },
             ContactLaw {
                 hertz: true,

@@ -970,11 +970,7 @@ impl World {
         let law = if update_history {
             self.law
         } else {
-            ContactLaw {
-                dt: 0.0,
-                zero_capped_without_history: lammps_setup,
-                ..self.law
-            }
+            self.law.holding_history(lammps_setup)
         };
         let ([(pairs_a, state_a), (pairs_b, state_b)], _) = list_halves(&mut self.neighbors, off);
         // each share writes only what it owns: the first half its grains' entries of

@@ -1001,7 +1001,8 @@ fn spawn_reporting<T: Send + 'static>(
     std::thread::Builder::new()
         .name(name)
         .spawn(move || {
-            let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(work)).map_err(|p| panic_message(p.as_ref()));
+            let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(work))
+                .map_err(|p| panic_message(p.as_ref()));
             let _ = commands.blocking_send(Envelope {
                 command: report(result),
                 reply: None,

@@ -224,10 +224,7 @@ impl<'env> Queue<'env> {
                     if st.lead_done {
                         break None;
                     }
-                    st = self
-                        .changed
-                        .wait(st)
-                        .unwrap_or_else(|p| p.into_inner());
+                    st = self.changed.wait(st).unwrap_or_else(|p| p.into_inner());
                 }
             };
             let Some(task) = task else { return };
@@ -331,14 +328,15 @@ mod tests {
     #[test]
     fn a_panicking_task_is_reported_and_the_rest_run() {
         let cores = Cores::new(Some(2)).expect("threads in range");
-        let tasks: Vec<Box<dyn FnOnce() -> u32 + Send>> = vec![
-            Box::new(|| 1),
-            Box::new(|| panic!("boom")),
-            Box::new(|| 3),
-        ];
+        let tasks: Vec<Box<dyn FnOnce() -> u32 + Send>> =
+            vec![Box::new(|| 1), Box::new(|| panic!("boom")), Box::new(|| 3)];
         let got = cores.map(tasks);
         assert_eq!(got[0], Ok(1));
-        assert!(got[1].as_ref().is_err_and(|e| e.contains("boom")), "{:?}", got[1]);
+        assert!(
+            got[1].as_ref().is_err_and(|e| e.contains("boom")),
+            "{:?}",
+            got[1]
+        );
         assert_eq!(got[2], Ok(3));
     }
 

@@ -18,14 +18,38 @@ pub(super) struct Findings<'a> {
     pub(super) wall: f64,
 }
 
-pub(super) fn write_outputs(out: &Path, findings: &Findings<'_>) -> Result<PathBuf> {
-    let &Findings {
-        proto,
-        main,
-        map,
-        angles,
-        ..
-    } = findings;
+/// Write the data files, the figures and the report into `out` (the figures, independent of
+/// each other, drawn side by side on `cores`); returns the report's path.
+pub(super) fn write_outputs(out: &Path, findings: &Findings<'_>, cores: &Cores) -> Result<PathBuf> {
+    let main = findings.main;
+    let stick: Vec<&Spectrum> = main
+        .spectra
+        .iter()
+        .filter(|s| !in_slip(s.t, &main.slips))
+        .collect();
+    let stick = &stick;
+    type Out<'a> = Box<dyn FnOnce() -> Result<f64> + Send + 'a>;
+    let jobs: Vec<Out<'_>> = vec![
+        Box::new(move || write_data(out, main).map(|_| 0.0)),
+        Box::new(move || fig1(out, findings, stick).map(|_| 0.0)),
+        Box::new(move || fig1b(out, main, stick)),
+        Box::new(move || fig3(out, findings.map)),
+        Box::new(move || fig4(out, findings.angles).map(|_| 0.0)),
+    ];
+    let done: Vec<f64> = cores
+        .map(jobs)
+        .into_iter()
+        .map(|r| r.map_err(anyhow::Error::msg).and_then(|r| r))
+        .collect::<Result<_>>()?;
+    let (waf_mean, median_peak) = (done[2], done[3]);
+    let report = report_text(findings, median_peak, waf_mean, stick);
+    let path = out.join("report.md");
+    std::fs::write(&path, report)?;
+    Ok(path)
+}
+
+/// The main run's data: plate, slips, σ, spectra.
+fn write_data(out: &Path, main: &MainResult) -> Result<()> {
     // data: plate, slips, sigma, spectra
     let mut plate = String::from(crate::measure::plate::PLATE_CSV_HEADER);
     plate.push('\n');
@@ -45,17 +69,17 @@ pub(super) fn write_outputs(out: &Path, findings: &Findings<'_>) -> Result<PathB
         &out.join("data/spectra_summary.csv"),
         &main.spectra,
     )?;
+    Ok(())
+}
 
+/// Fig. 1: the plate's x with the slips, Ĉ at three bins and the modal ω*, σ(t).
+fn fig1(out: &Path, findings: &Findings<'_>, stick: &[&Spectrum]) -> Result<()> {
+    let (proto, main) = (findings.proto, findings.main);
     // Fig. 1: plate x with slips; Ĉ at three bins incl. ω*; σ(t)
     let slip_marks: Vec<f64> = main.slips.iter().map(|s| s.t_start).collect();
     let x: Vec<(f64, f64)> = main.samples.iter().map(|s| (s.t, s.x_top)).collect();
     let sig: Vec<(f64, f64)> = main.sigma.iter().map(|s| (s.0, s.1)).collect();
-    let stick: Vec<&Spectrum> = main
-        .spectra
-        .iter()
-        .filter(|s| !in_slip(s.t, &main.slips))
-        .collect();
-    let star_j = modal_bin(&stick);
+    let star_j = modal_bin(stick);
     let bins = [20usize, 28, 36, star_j];
     let series_c: Vec<(String, Vec<(f64, f64)>)> = bins
         .iter()
@@ -116,6 +140,12 @@ pub(super) fn write_outputs(out: &Path, findings: &Findings<'_>) -> Result<PathB
         1,
         (1200, 1200),
     )?;
+    Ok(())
+}
+
+/// The mean spectrum of the stick replicas with ω_AF marked; returns the mean ω_AF
+/// [rad/time].
+fn fig1b(out: &Path, main: &MainResult, stick: &[&Spectrum]) -> Result<f64> {
     // mean stick spectrum
     let mean_spec: Vec<(f64, f64)> = if let Some(s0) = stick.first() {
         (0..s0.c_hat.len())
@@ -161,6 +191,12 @@ pub(super) fn write_outputs(out: &Path, findings: &Findings<'_>) -> Result<PathB
         1,
         (900, 500),
     )?;
+    Ok(waf_mean)
+}
+
+/// Fig. 3: the grain × ω map of x(t) in a stick window, and its data; returns the median
+/// peak frequency of the backbone's rows [ω/π].
+fn fig3(out: &Path, map: &WindowRecord) -> Result<f64> {
     // Fig. 3: grain × ω map of x(t)
     let (omega, rows) = map.position_spectra(0);
     let om_pi: Vec<f64> = omega.iter().map(|w| w / PI).collect();
@@ -208,6 +244,11 @@ pub(super) fn write_outputs(out: &Path, findings: &Findings<'_>) -> Result<PathB
         .collect();
     peaks.sort_by(f64::total_cmp);
     let median_peak = peaks.get(peaks.len() / 2).copied().unwrap_or(f64::NAN);
+    Ok(median_peak)
+}
+
+/// Fig. 4: P(θ) before the slip, unperturbed and perturbed, and its data.
+fn fig4(out: &Path, angles: &[AngleResult]) -> Result<()> {
     // Fig. 4: P(θ) unperturbed and perturbed
     let curves = |pick: fn(&AngleResult) -> &AngleStats| -> Vec<(String, Vec<(f64, f64)>)> {
         angles
@@ -253,12 +294,7 @@ pub(super) fn write_outputs(out: &Path, findings: &Findings<'_>) -> Result<PathB
         }
     }
     std::fs::write(out.join("data/p_theta.csv"), ang)?;
-
-    // report
-    let report = report_text(findings, median_peak, waf_mean, &stick);
-    let path = out.join("report.md");
-    std::fs::write(&path, report)?;
-    Ok(path)
+    Ok(())
 }
 
 /// A line panel without markers.

@@ -87,6 +87,6 @@ pub fn reproduce(
         angles: &windows.angles,
         wall: clock.elapsed().as_secs_f64(),
     };
-    let report = write_outputs(out, &findings)?;
+    let report = write_outputs(out, &findings, cores)?;
     Ok(report)
 }
