@@ -2,24 +2,40 @@
 
 use super::*;
 
+/// The report: the protocol, the slips, then a table of the paper's statements, each beside
+/// the measured number and a verdict.
 pub(super) fn report_text(
     findings: &Findings<'_>,
     median_map_peak: f64,
     waf_mean: f64,
     stick: &[&Spectrum],
 ) -> String {
+    let mut r = String::new();
+    header(&mut r, findings);
+    let _ = writeln!(r, "| paper | measured | verdict |\n|---|---|---|");
+    spectrum_rows(&mut r, findings, waf_mean, stick);
+    grain_rows(&mut r, findings, median_map_peak, waf_mean);
+    angle_rows(&mut r, findings.angles);
+    sigma_row(&mut r, findings);
+    let _ = writeln!(
+        r,
+        "\nWhere a row disagrees: the model is the paper's as SPEC fixes it (N = 1100, back faces, γ_t = 25), measured as it is, with no parameter tuned. ω_AF of Eq. (1) with the measured Lz ≈ 10.3 is {:.2}π, above the paper's 1.4π (the paper's Lz and N are not given); the replicas' energy sits where this model puts it. In a stick phase the backbone's kinetic energy is ~1e-9 per grain, so single windows are noisy: the numbers above are means over replicas and windows.",
+        waf_mean / PI
+    );
+    let _ = writeln!(r, "\nFigures: `figures/fig1_plate_spectra_sigma.png`, `figures/fig1b_mean_stick_spectrum.png`, `figures/fig2_trajectories_far.png`, `figures/fig2_trajectories_near.png`, `figures/fig3_grain_omega_map.png`, `figures/fig4_p_theta.png`. Data in `data/`.");
+    r
+}
+
+/// The protocol, the slips detected and the target slip.
+fn header(r: &mut String, findings: &Findings<'_>) {
     let &Findings {
         proto,
         main,
         target,
         t_s,
-        far,
-        near,
-        angles,
         wall,
         ..
     } = findings;
-    let mut r = String::new();
     let _ = writeln!(
         r,
         "# fault-lab reproduce — the paper's statements beside the measured numbers\n"
@@ -47,7 +63,11 @@ pub(super) fn report_text(
             ""
         }
     );
-    // spectra
+}
+
+/// The rows on the replica spectra: ω*, the off-peak bins, the bin sum, Ĉ(ω*) before slips.
+fn spectrum_rows(r: &mut String, findings: &Findings<'_>, waf_mean: f64, stick: &[&Spectrum]) {
+    let (main, t_s) = (findings.main, findings.t_s);
     let in_band = stick
         .iter()
         .filter(|s| s.omega_star >= 1.3 * PI - 1e-9 && s.omega_star <= 1.5 * PI + 1e-9)
@@ -82,7 +102,6 @@ pub(super) fn report_text(
         .collect();
     let at =
         |v: &[&Spectrum], w: f64| v.iter().map(|s| s.at(w)).sum::<f64>() / v.len().max(1) as f64;
-    let _ = writeln!(r, "| paper | measured | verdict |\n|---|---|---|");
     let _ = writeln!(
         r,
         "| ω* ≈ 1.4π ≈ ω_AF | median ω* of {} stick replicas = {:.2}π; ω_AF (Eq. 1, measured Lz) = {:.3}π; {} of {} replicas have ω* in (1.3π, 1.5π) | {} |",
@@ -116,6 +135,12 @@ pub(super) fn report_text(
         at(&far_slip, waf_mean),
         verdict(at(&near_slip, 1.4 * PI) > at(&far_slip, 1.4 * PI), "grows", "does not grow")
     );
+}
+
+/// The rows on the grain windows: rattlers, their kinetic energy and D²_min, the backbone's
+/// frequency, the ellipses' tilt.
+fn grain_rows(r: &mut String, findings: &Findings<'_>, median_map_peak: f64, waf_mean: f64) {
+    let (far, near) = (findings.far, findings.near);
     let (fw, _) = far;
     let (nw, _) = near;
     let _ = writeln!(
@@ -154,6 +179,10 @@ pub(super) fn report_text(
         nw.mean_angle_to_z,
         verdict(fw.mean_angle_to_z > nw.mean_angle_to_z, "tilts toward z", "does not tilt")
     );
+}
+
+/// The rows on P(θ) before the slip, unperturbed and perturbed.
+fn angle_rows(r: &mut String, angles: &[AngleResult]) {
     if let (Some(a_far), Some(a_near)) = (angles.first(), angles.last()) {
         let peak = |a: &AngleStats| {
             let (b, _) = a
@@ -194,6 +223,11 @@ pub(super) fn report_text(
             verdict(shift_far < 0.0 && shift_far.abs() > shift_near.abs(), "agrees", "disagrees")
         );
     }
+}
+
+/// The row on σ(t) before and after the target slip.
+fn sigma_row(r: &mut String, findings: &Findings<'_>) {
+    let (main, target, t_s) = (findings.main, findings.target, findings.t_s);
     let before: Vec<f64> = main
         .sigma
         .iter()
@@ -222,13 +256,6 @@ pub(super) fn report_text(
         mean(&after),
         verdict(mean(&before) > mean(&earlier), "increases", "does not increase")
     );
-    let _ = writeln!(
-        r,
-        "\nWhere a row disagrees: the model is the paper's as SPEC fixes it (N = 1100, back faces, γ_t = 25), measured as it is, with no parameter tuned. ω_AF of Eq. (1) with the measured Lz ≈ 10.3 is {:.2}π, above the paper's 1.4π (the paper's Lz and N are not given); the replicas' energy sits where this model puts it. In a stick phase the backbone's kinetic energy is ~1e-9 per grain, so single windows are noisy: the numbers above are means over replicas and windows.",
-        waf_mean / PI
-    );
-    let _ = writeln!(r, "\nFigures: `figures/fig1_plate_spectra_sigma.png`, `figures/fig1b_mean_stick_spectrum.png`, `figures/fig2_trajectories_far.png`, `figures/fig2_trajectories_near.png`, `figures/fig3_grain_omega_map.png`, `figures/fig4_p_theta.png`. Data in `data/`.");
-    r
 }
 
 pub(super) fn verdict(ok: bool, yes: &str, no: &str) -> String {
