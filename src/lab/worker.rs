@@ -751,15 +751,14 @@ impl Worker {
         command: Command,
         frames: &watch::Sender<Arc<Frame>>,
     ) -> Result<Reply, CommandError> {
-        let state = |w: &Self| Ok(Reply::State(Box::new(w.info())));
         match command {
-            Command::State => state(self),
+            Command::State => self.state_reply(),
             Command::Start => {
                 if !self.running {
                     self.running = true;
                     self.note("start");
                 }
-                state(self)
+                self.state_reply()
             }
             Command::Pause => {
                 if self.running {
@@ -767,133 +766,35 @@ impl Worker {
                     self.note("pause");
                     self.publish(frames);
                 }
-                state(self)
+                self.state_reply()
             }
-            Command::Reset(req) => match (req.seed, req.config, req.preset) {
-                (Some(_), _, Some(_)) => Err(CommandError::bad(
-                    "seed and preset exclude each other: a preset is a prepared state (give \
-                     seed, with or without config, to prepare a new one)",
-                )),
-                (None, cfg, Some(name)) => {
-                    let p = crate::engine::shipped::preset(&name).map_err(CommandError::bad)?;
-                    let mut w = p.world().map_err(|e| {
-                        CommandError::internal(format!("preset {name}: state unusable: {e}"))
-                    })?;
-                    if let Some(cfg) = cfg {
-                        w.apply_config(cfg)
-                            .map_err(|e| CommandError::bad(e.to_string()))?;
-                    }
-                    self.start_state = p.state.to_vec();
-                    self.preset = Some(p.name.to_string());
-                    if let Some(r) = &mut self.recorder {
-                        r.log_preset(p.name, p.summary);
-                    }
-                    self.replace_world(w, &format!("reset: preset {}", p.name), frames);
-                    state(self)
-                }
-                (Some(seed), cfg, None) => {
-                    let mut cfg = cfg.unwrap_or_else(|| self.world.config.clone());
-                    cfg.seed = seed;
-                    self.start_preparation(cfg)?;
-                    Ok(Reply::Preparing(Box::new(self.info())))
-                }
-                (None, cfg, None) => {
-                    let mut w = state_io::from_bytes(&self.start_state).map_err(|e| {
-                        CommandError::internal(format!("start state unusable: {e}"))
-                    })?;
-                    if let Some(cfg) = cfg {
-                        w.apply_config(cfg)
-                            .map_err(|e| CommandError::bad(e.to_string()))?;
-                    }
-                    self.replace_world(w, "reset", frames);
-                    state(self)
-                }
-            },
+            Command::Reset(req) => self.reset(*req, frames),
             Command::CancelPreparation => match &self.preparation {
                 Some(p) => {
                     p.cancel.store(true, std::sync::atomic::Ordering::Relaxed);
-                    state(self)
+                    self.state_reply()
                 }
                 None => Err(CommandError::conflict("no preparation is running")),
             },
-            Command::Prepared(result) => {
-                let seed = self.preparation.take().map(|p| p.seed).unwrap_or_default();
-                match result {
-                    Ok(Some(w)) => {
-                        self.start_state = state_io::to_bytes(&w);
-                        self.preset = None;
-                        self.replace_world(*w, &format!("reset: prepared seed {seed}"), frames);
-                    }
-                    Ok(None) => self.note(&format!("preparation of seed {seed} cancelled")),
-                    Err(message) => {
-                        self.note(&message);
-                        let _ = self.events.send(Event::Error { message });
-                    }
-                }
-                Ok(Reply::Ok)
-            }
-            Command::Perturb(req) => {
-                if !(req.amplitude.is_finite()
-                    && (0.0..=MAX_PERTURBATION_AMPLITUDE).contains(&req.amplitude))
-                {
-                    return Err(CommandError::bad(format!(
-                        "amplitude must be a number in [0, {MAX_PERTURBATION_AMPLITUDE}] (got {})",
-                        req.amplitude
-                    )));
-                }
-                let omega = req.omega.unwrap_or_else(|| self.world.omega_af());
-                if !(omega.is_finite() && omega > 0.0 && omega <= 100.0) {
-                    return Err(CommandError::bad(format!(
-                        "omega must be a number in (0, 100] rad/time (got {omega})"
-                    )));
-                }
-                let form = req.form.unwrap_or_default();
-                self.world
-                    .perturbation
-                    .set(form, req.amplitude, omega)
-                    .map_err(CommandError::bad)?;
-                let text = format!(
-                    "perturbation {form}: A = {:.3}, ω = {:.4} ({:.3}π)",
-                    req.amplitude,
-                    omega,
-                    omega / std::f64::consts::PI
-                );
-                self.note(&text);
-                state(self)
-            }
+            Command::Prepared(result) => self.prepared(result, frames),
+            Command::Perturb(req) => self.perturb(req),
             Command::StopPerturb => {
                 self.world.perturbation.switch_off();
                 self.note("perturbation off");
-                state(self)
+                self.state_reply()
             }
             Command::Snapshot => Ok(Reply::Snapshot(state_io::to_bytes(&self.world))),
             Command::Restore(bytes) => {
                 let w = state_io::from_bytes(&bytes)
                     .map_err(|e| CommandError::bad(format!("snapshot refused: {e}")))?;
                 self.replace_world(w, "snapshot restored", frames);
-                state(self)
+                self.state_reply()
             }
             Command::Spectrum(opts) => {
                 let (id, t) = self.start_spectrum(opts, false)?;
                 Ok(Reply::SpectrumStarted { id, t })
             }
-            Command::AutoSpectra(every) => {
-                if let Some(e) = every {
-                    if !(e.is_finite() && (MIN_AUTO_EVERY..=MAX_AUTO_EVERY).contains(&e)) {
-                        return Err(CommandError::bad(format!(
-                            "every must be in [{MIN_AUTO_EVERY}, {MAX_AUTO_EVERY}] time units, \
-                             or null to switch off (got {e})"
-                        )));
-                    }
-                }
-                self.auto_every = every;
-                self.next_auto = self.world.time();
-                self.note(&match every {
-                    Some(e) => format!("spectra along the run: every {e} time units"),
-                    None => "spectra along the run: off".into(),
-                });
-                state(self)
-            }
+            Command::AutoSpectra(every) => self.auto_spectra(every),
             Command::Along => Ok(Reply::Along(self.along_series())),
             Command::CancelSpectra => {
                 if self.spectra_running.is_empty() {
@@ -902,36 +803,9 @@ impl Worker {
                 for (_, c) in &self.spectra_running {
                     c.store(true, std::sync::atomic::Ordering::Relaxed);
                 }
-                state(self)
+                self.state_reply()
             }
-            Command::SpectrumDone(id, result) => {
-                self.spectra_running.retain(|(k, _)| *k != id);
-                if self.auto_running == Some(id) {
-                    self.auto_running = None;
-                }
-                let s: Arc<Spectrum> = match result {
-                    Ok(Some(s)) => Arc::from(s),
-                    Ok(None) => {
-                        self.note(&format!("spectrum {id} cancelled"));
-                        return Ok(Reply::Ok);
-                    }
-                    Err(message) => {
-                        self.note(&message);
-                        let _ = self.events.send(Event::Error { message });
-                        return Ok(Reply::Ok);
-                    }
-                };
-                if let Some(r) = &mut self.recorder {
-                    r.log_spectrum(&s, self.world.step);
-                }
-                self.latest_spectrum = Some(s.clone());
-                if self.along.len() < MAX_ALONG {
-                    self.along.push(AlongSpectrum::of(&s));
-                }
-                self.spectrum_done_id = self.spectrum_done_id.max(id);
-                let _ = self.events.send(Event::SpectrumDone { id, spectrum: s });
-                Ok(Reply::Ok)
-            }
+            Command::SpectrumDone(id, result) => self.spectrum_done(id, result),
             Command::LatestSpectrum => Ok(Reply::Spectrum(self.latest_spectrum.clone())),
             Command::History { since, max } => {
                 let from = since.min(self.history.len());
@@ -941,35 +815,8 @@ impl Worker {
                     samples: self.history[from..to].to_vec(),
                 })
             }
-            Command::Speed(rtf) => {
-                if let Some(r) = rtf {
-                    if !(r.is_finite() && r > 0.0 && r <= 1e4) {
-                        return Err(CommandError::bad(format!(
-                            "real_time_factor must be in (0, 10000] time units per second, or null (got {r})"
-                        )));
-                    }
-                }
-                self.real_time_factor = rtf;
-                // a paused lab publishes no frames: send one so every page shows the speed
-                self.publish(frames);
-                state(self)
-            }
-            Command::Geometry => {
-                let w = &self.world;
-                let p = &w.particles;
-                let xyz = |k: usize| [p.pos[k].x, p.pos[k].y, p.pos[k].z];
-                Ok(Reply::Geometry(serde_json::json!({
-                    "lx": w.bx.lx,
-                    "ly": w.bx.ly,
-                    "n_grains": w.n_grains,
-                    "grain_radii": &p.radius[..w.n_grains],
-                    "plate_radius": p.radius.get(w.n_grains).copied().unwrap_or(0.5),
-                    "bottom": w.bottom_spheres().map(xyz).collect::<Vec<_>>(),
-                    "top_offsets": w.top.offsets.iter().map(|o| [o.x, o.y, o.z]).collect::<Vec<_>>(),
-                    "bottom_face_z": w.bottom.face_z,
-                    "top_face_offset": w.top.face_offset,
-                })))
-            }
+            Command::Speed(rtf) => self.speed(rtf, frames),
+            Command::Geometry => self.geometry(),
             Command::FlushRecording => {
                 let path = match &mut self.recorder {
                     Some(r) => {
@@ -986,6 +833,202 @@ impl Worker {
                 Ok(Reply::Ok)
             }
         }
+    }
+
+    /// The reply of a command that answers with the state.
+    fn state_reply(&self) -> Result<Reply, CommandError> {
+        Ok(Reply::State(Box::new(self.info())))
+    }
+
+    /// `POST /api/reset`: a preset, a new preparation of a seed, or the start state again, each with
+    /// an optional configuration.
+    fn reset(
+        &mut self,
+        req: ResetRequest,
+        frames: &watch::Sender<Arc<Frame>>,
+    ) -> Result<Reply, CommandError> {
+        match (req.seed, req.config, req.preset) {
+            (Some(_), _, Some(_)) => Err(CommandError::bad(
+                "seed and preset exclude each other: a preset is a prepared state (give \
+                 seed, with or without config, to prepare a new one)",
+            )),
+            (None, cfg, Some(name)) => {
+                let p = crate::engine::shipped::preset(&name).map_err(CommandError::bad)?;
+                let mut w = p.world().map_err(|e| {
+                    CommandError::internal(format!("preset {name}: state unusable: {e}"))
+                })?;
+                if let Some(cfg) = cfg {
+                    w.apply_config(cfg)
+                        .map_err(|e| CommandError::bad(e.to_string()))?;
+                }
+                self.start_state = p.state.to_vec();
+                self.preset = Some(p.name.to_string());
+                if let Some(r) = &mut self.recorder {
+                    r.log_preset(p.name, p.summary);
+                }
+                self.replace_world(w, &format!("reset: preset {}", p.name), frames);
+                self.state_reply()
+            }
+            (Some(seed), cfg, None) => {
+                let mut cfg = cfg.unwrap_or_else(|| self.world.config.clone());
+                cfg.seed = seed;
+                self.start_preparation(cfg)?;
+                Ok(Reply::Preparing(Box::new(self.info())))
+            }
+            (None, cfg, None) => {
+                let mut w = state_io::from_bytes(&self.start_state)
+                    .map_err(|e| CommandError::internal(format!("start state unusable: {e}")))?;
+                if let Some(cfg) = cfg {
+                    w.apply_config(cfg)
+                        .map_err(|e| CommandError::bad(e.to_string()))?;
+                }
+                self.replace_world(w, "reset", frames);
+                self.state_reply()
+            }
+        }
+    }
+
+    /// A preparation has reported back: its world replaces the current one (or why not).
+    fn prepared(
+        &mut self,
+        result: Result<Option<Box<World>>, String>,
+        frames: &watch::Sender<Arc<Frame>>,
+    ) -> Result<Reply, CommandError> {
+        let seed = self.preparation.take().map(|p| p.seed).unwrap_or_default();
+        match result {
+            Ok(Some(w)) => {
+                self.start_state = state_io::to_bytes(&w);
+                self.preset = None;
+                self.replace_world(*w, &format!("reset: prepared seed {seed}"), frames);
+            }
+            Ok(None) => self.note(&format!("preparation of seed {seed} cancelled")),
+            Err(message) => {
+                self.note(&message);
+                let _ = self.events.send(Event::Error { message });
+            }
+        }
+        Ok(Reply::Ok)
+    }
+
+    /// `POST /api/perturb`: the pressure perturbation, its amplitude and ω checked.
+    fn perturb(&mut self, req: PerturbRequest) -> Result<Reply, CommandError> {
+        if !(req.amplitude.is_finite()
+            && (0.0..=MAX_PERTURBATION_AMPLITUDE).contains(&req.amplitude))
+        {
+            return Err(CommandError::bad(format!(
+                "amplitude must be a number in [0, {MAX_PERTURBATION_AMPLITUDE}] (got {})",
+                req.amplitude
+            )));
+        }
+        let omega = req.omega.unwrap_or_else(|| self.world.omega_af());
+        if !(omega.is_finite() && omega > 0.0 && omega <= 100.0) {
+            return Err(CommandError::bad(format!(
+                "omega must be a number in (0, 100] rad/time (got {omega})"
+            )));
+        }
+        let form = req.form.unwrap_or_default();
+        self.world
+            .perturbation
+            .set(form, req.amplitude, omega)
+            .map_err(CommandError::bad)?;
+        let text = format!(
+            "perturbation {form}: A = {:.3}, ω = {:.4} ({:.3}π)",
+            req.amplitude,
+            omega,
+            omega / std::f64::consts::PI
+        );
+        self.note(&text);
+        self.state_reply()
+    }
+
+    /// `POST /api/spectra/auto`: a replica every `every` time units beside the run, or none.
+    fn auto_spectra(&mut self, every: Option<f64>) -> Result<Reply, CommandError> {
+        if let Some(e) = every {
+            if !(e.is_finite() && (MIN_AUTO_EVERY..=MAX_AUTO_EVERY).contains(&e)) {
+                return Err(CommandError::bad(format!(
+                    "every must be in [{MIN_AUTO_EVERY}, {MAX_AUTO_EVERY}] time units, \
+                     or null to switch off (got {e})"
+                )));
+            }
+        }
+        self.auto_every = every;
+        self.next_auto = self.world.time();
+        self.note(&match every {
+            Some(e) => format!("spectra along the run: every {e} time units"),
+            None => "spectra along the run: off".into(),
+        });
+        self.state_reply()
+    }
+
+    /// A replica has reported back: its spectrum recorded, kept and announced (or why not).
+    fn spectrum_done(
+        &mut self,
+        id: u64,
+        result: Result<Option<Box<Spectrum>>, String>,
+    ) -> Result<Reply, CommandError> {
+        self.spectra_running.retain(|(k, _)| *k != id);
+        if self.auto_running == Some(id) {
+            self.auto_running = None;
+        }
+        let s: Arc<Spectrum> = match result {
+            Ok(Some(s)) => Arc::from(s),
+            Ok(None) => {
+                self.note(&format!("spectrum {id} cancelled"));
+                return Ok(Reply::Ok);
+            }
+            Err(message) => {
+                self.note(&message);
+                let _ = self.events.send(Event::Error { message });
+                return Ok(Reply::Ok);
+            }
+        };
+        if let Some(r) = &mut self.recorder {
+            r.log_spectrum(&s, self.world.step);
+        }
+        self.latest_spectrum = Some(s.clone());
+        if self.along.len() < MAX_ALONG {
+            self.along.push(AlongSpectrum::of(&s));
+        }
+        self.spectrum_done_id = self.spectrum_done_id.max(id);
+        let _ = self.events.send(Event::SpectrumDone { id, spectrum: s });
+        Ok(Reply::Ok)
+    }
+
+    /// `POST /api/speed`: the real-time factor, or as fast as possible.
+    fn speed(
+        &mut self,
+        rtf: Option<f64>,
+        frames: &watch::Sender<Arc<Frame>>,
+    ) -> Result<Reply, CommandError> {
+        if let Some(r) = rtf {
+            if !(r.is_finite() && r > 0.0 && r <= 1e4) {
+                return Err(CommandError::bad(format!(
+                    "real_time_factor must be in (0, 10000] time units per second, or null (got {r})"
+                )));
+            }
+        }
+        self.real_time_factor = rtf;
+        // a paused lab publishes no frames: send one so every page shows the speed
+        self.publish(frames);
+        self.state_reply()
+    }
+
+    /// `GET /api/geometry`: what the UI draws that does not move with the grains.
+    fn geometry(&self) -> Result<Reply, CommandError> {
+        let w = &self.world;
+        let p = &w.particles;
+        let xyz = |k: usize| [p.pos[k].x, p.pos[k].y, p.pos[k].z];
+        Ok(Reply::Geometry(serde_json::json!({
+            "lx": w.bx.lx,
+            "ly": w.bx.ly,
+            "n_grains": w.n_grains,
+            "grain_radii": &p.radius[..w.n_grains],
+            "plate_radius": p.radius.get(w.n_grains).copied().unwrap_or(0.5),
+            "bottom": w.bottom_spheres().map(xyz).collect::<Vec<_>>(),
+            "top_offsets": w.top.offsets.iter().map(|o| [o.x, o.y, o.z]).collect::<Vec<_>>(),
+            "bottom_face_z": w.bottom.face_z,
+            "top_face_offset": w.top.face_offset,
+        })))
     }
 }
 
