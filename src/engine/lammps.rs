@@ -64,16 +64,92 @@ struct Atom {
     omega: Vec3,
 }
 
-/// Read a LAMMPS data file into a layout and the configuration adjusted to it (number of
-/// grains, box). `deck` supplies the back faces and tether; without it the faces are placed
-/// tangent to the outermost plate spheres and the tether at the plate (zero spring force).
-pub fn import_data(
-    text: &str,
-    base: &Config,
-    deck: Option<&DeckState>,
-) -> Result<(Config, Layout)> {
-    let mut lines = text.lines();
-    let title = lines.next().unwrap_or_default();
+/// One row of the `Atoms` section (atom_style sphere: id type diameter density x y z, and
+/// the image flags ix iy iz when present, unwrapped over the box `(lx, ly)`).
+fn atom_row(
+    w: &[&str],
+    lineno: usize,
+    box_xy: Option<(f64, f64)>,
+    atoms: &mut BTreeMap<u64, Atom>,
+) -> Result<()> {
+    let num = |s: &str| number(s, lineno);
+    if w.len() != 7 && w.len() != 10 {
+        bail!(
+                "line {}: an atom_style sphere row has 7 or 10 columns (id type diameter density x y z [ix iy iz]), found {}",
+                lineno + 1,
+                w.len()
+            );
+    }
+    let Some((lx, ly)) = box_xy else {
+        bail!("Atoms section before the box bounds")
+    };
+    let id: u64 = w[0]
+        .parse()
+        .with_context(|| format!("line {}: id", lineno + 1))?;
+    let kind: u32 = w[1]
+        .parse()
+        .with_context(|| format!("line {}: type", lineno + 1))?;
+    let mut pos = Vec3::new(num(w[4])?, num(w[5])?, num(w[6])?);
+    if w.len() == 10 {
+        let ix: i64 = w[7]
+            .parse()
+            .with_context(|| format!("line {}", lineno + 1))?;
+        let iy: i64 = w[8]
+            .parse()
+            .with_context(|| format!("line {}", lineno + 1))?;
+        pos.x += ix as f64 * lx;
+        pos.y += iy as f64 * ly;
+    }
+    let atom = Atom {
+        id,
+        kind,
+        diameter: num(w[2])?,
+        density: num(w[3])?,
+        pos,
+        vel: Vec3::zeros(),
+        omega: Vec3::zeros(),
+    };
+    if atoms.insert(id, atom).is_some() {
+        bail!("line {}: atom id {id} appears twice", lineno + 1);
+    }
+    Ok(())
+}
+
+/// One row of the `Velocities` section (id vx vy vz ωx ωy ωz) of a listed atom.
+fn velocity_row(w: &[&str], lineno: usize, atoms: &mut BTreeMap<u64, Atom>) -> Result<()> {
+    let num = |s: &str| number(s, lineno);
+    if w.len() != 7 {
+        bail!("line {}: a sphere Velocities row has 7 columns", lineno + 1);
+    }
+    let id: u64 = w[0]
+        .parse()
+        .with_context(|| format!("line {}: id", lineno + 1))?;
+    let a = atoms
+        .get_mut(&id)
+        .ok_or_else(|| anyhow!("line {}: velocity of unknown atom {id}", lineno + 1))?;
+    a.vel = Vec3::new(num(w[1])?, num(w[2])?, num(w[3])?);
+    a.omega = Vec3::new(num(w[4])?, num(w[5])?, num(w[6])?);
+    Ok(())
+}
+
+/// A number of a data file's line `lineno` (0-based).
+fn number(s: &str, lineno: usize) -> Result<f64> {
+    s.parse::<f64>()
+        .map_err(|_| anyhow!("line {}: not a number: {s:?}", lineno + 1))
+}
+
+/// What a data file lists: its timestep, atom count, box bounds and atoms by id.
+struct DataFile {
+    step: u64,
+    n_atoms: Option<usize>,
+    xlo_hi: Option<(f64, f64)>,
+    ylo_hi: Option<(f64, f64)>,
+    atoms: BTreeMap<u64, Atom>,
+}
+
+/// Parse a data file's header and its Atoms and Velocities sections.
+fn parse_data(text: &str) -> Result<DataFile> {
+    let title = text.lines().next().unwrap_or_default();
     let step: u64 = title
         .split("timestep =")
         .nth(1)
@@ -109,10 +185,7 @@ pub fn import_data(
             section = full.split_whitespace().next().unwrap_or("").to_string();
             continue;
         }
-        let num = |s: &str| -> Result<f64> {
-            s.parse::<f64>()
-                .map_err(|_| anyhow!("line {}: not a number: {s:?}", lineno + 1))
-        };
+        let num = |s: &str| number(s, lineno);
         if section.is_empty() {
             if w.len() == 2 && w[1] == "atoms" {
                 n_atoms = Some(
@@ -128,64 +201,37 @@ pub fn import_data(
         }
         match section.as_str() {
             "Atoms" => {
-                if w.len() != 7 && w.len() != 10 {
-                    bail!(
-                        "line {}: an atom_style sphere row has 7 or 10 columns (id type diameter density x y z [ix iy iz]), found {}",
-                        lineno + 1,
-                        w.len()
-                    );
-                }
-                let (lx, ly) = match (xlo_hi, ylo_hi) {
-                    (Some(x), Some(y)) => (x.1 - x.0, y.1 - y.0),
-                    _ => bail!("Atoms section before the box bounds"),
-                };
-                let id: u64 = w[0]
-                    .parse()
-                    .with_context(|| format!("line {}: id", lineno + 1))?;
-                let kind: u32 = w[1]
-                    .parse()
-                    .with_context(|| format!("line {}: type", lineno + 1))?;
-                let mut pos = Vec3::new(num(w[4])?, num(w[5])?, num(w[6])?);
-                if w.len() == 10 {
-                    let ix: i64 = w[7]
-                        .parse()
-                        .with_context(|| format!("line {}", lineno + 1))?;
-                    let iy: i64 = w[8]
-                        .parse()
-                        .with_context(|| format!("line {}", lineno + 1))?;
-                    pos.x += ix as f64 * lx;
-                    pos.y += iy as f64 * ly;
-                }
-                let atom = Atom {
-                    id,
-                    kind,
-                    diameter: num(w[2])?,
-                    density: num(w[3])?,
-                    pos,
-                    vel: Vec3::zeros(),
-                    omega: Vec3::zeros(),
-                };
-                if atoms.insert(id, atom).is_some() {
-                    bail!("line {}: atom id {id} appears twice", lineno + 1);
-                }
+                let box_xy = xlo_hi.zip(ylo_hi).map(|(x, y)| (x.1 - x.0, y.1 - y.0));
+                atom_row(&w, lineno, box_xy, &mut atoms)?
             }
-            "Velocities" => {
-                if w.len() != 7 {
-                    bail!("line {}: a sphere Velocities row has 7 columns", lineno + 1);
-                }
-                let id: u64 = w[0]
-                    .parse()
-                    .with_context(|| format!("line {}: id", lineno + 1))?;
-                let a = atoms
-                    .get_mut(&id)
-                    .ok_or_else(|| anyhow!("line {}: velocity of unknown atom {id}", lineno + 1))?;
-                a.vel = Vec3::new(num(w[1])?, num(w[2])?, num(w[3])?);
-                a.omega = Vec3::new(num(w[4])?, num(w[5])?, num(w[6])?);
-            }
+            "Velocities" => velocity_row(&w, lineno, &mut atoms)?,
             _ => {}
         }
     }
-    let _ = lines.next();
+    Ok(DataFile {
+        step,
+        n_atoms,
+        xlo_hi,
+        ylo_hi,
+        atoms,
+    })
+}
+
+/// Read a LAMMPS data file into a layout and the configuration adjusted to it (number of
+/// grains, box). `deck` supplies the back faces and tether; without it the faces are placed
+/// tangent to the outermost plate spheres and the tether at the plate (zero spring force).
+pub fn import_data(
+    text: &str,
+    base: &Config,
+    deck: Option<&DeckState>,
+) -> Result<(Config, Layout)> {
+    let DataFile {
+        step,
+        n_atoms,
+        xlo_hi,
+        ylo_hi,
+        atoms,
+    } = parse_data(text)?;
     let n_atoms = n_atoms.ok_or_else(|| anyhow!("data file lacks the `N atoms` line"))?;
     if atoms.len() != n_atoms {
         bail!(
@@ -268,7 +314,6 @@ pub fn import_data(
             top.len()
         );
     }
-    let dt = cfg.integration.dt;
     let (bottom_face_z, top_face_offset, drive) = match deck {
         Some(s) => (
             Some(s.bottom_face_z),
@@ -282,7 +327,6 @@ pub fn import_data(
         ),
         None => (None, None, None),
     };
-    let _ = dt;
     Ok((
         cfg,
         Layout {
