@@ -443,7 +443,7 @@ pub struct ReproduceArgs {
     /// Output directory (a rerun reuses its finished phases).
     #[arg(long)]
     pub out: PathBuf,
-    /// A demonstration-sized protocol (a few minutes on 2 cores).
+    /// A demonstration-sized protocol (about a minute on 2 cores).
     #[arg(long)]
     pub quick: bool,
     /// Reproduce from this preset's shipped state (default: spec-default).

@@ -4,12 +4,13 @@
 //! Phases, each writing its results before the next starts (a rerun skips finished phases, and
 //! later phases restart from checkpoints of the main run, so an interruption loses little):
 //! 1. `main`: the stick-slip run with plate samples, σ(t) of the backbone, checkpoints, and
-//!    replica spectra along it (replicas on their own thread pool; the main run never waits).
-//! 2. `windows`: grain-level windows far from (t_s − 20) and near (t_s − 5) the first slip
-//!    after the start-up relaxation: trajectories, ellipses, rattlers, D²_min; a longer stick
-//!    window for the grain × ω map.
-//! 3. `angles`: P(θ) at several times before the slip, unperturbed and with the compressive
-//!    perturbation at ω_AF and 5 % switched on 10 time units earlier.
+//!    replica spectra along it (replicas on every core beside it; the main run never waits).
+//! 2. `windows`, every window an independent task on the cores: grain-level windows far from
+//!    (t_s − 20) and near (t_s − 5) the first slip after the start-up relaxation:
+//!    trajectories, ellipses, rattlers, D²_min; a longer stick window for the grain × ω map;
+//!    P(θ) at several times before the slip, unperturbed and with the compressive
+//!    perturbation at ω_AF and 5 % switched on 10 time units earlier (cached as `angles`).
+//! 3. the outputs: data files, figures (drawn side by side) and the report.
 
 use crate::engine::config::PerturbationForm;
 use crate::engine::{state_io, World};

@@ -24,7 +24,7 @@ pub struct Protocol {
 }
 
 impl Protocol {
-    /// The full protocol (about half an hour on 2 cores).
+    /// The full protocol (about six minutes on 2 cores).
     pub fn full() -> Self {
         Self {
             duration: 1300.0,
@@ -38,7 +38,7 @@ impl Protocol {
             angle_window: 1.0,
         }
     }
-    /// A demonstration run of a few minutes: a shorter run, fewer and shorter replicas.
+    /// A demonstration run of about a minute: a shorter run, fewer and shorter replicas.
     pub fn quick() -> Self {
         Self {
             duration: 650.0,
