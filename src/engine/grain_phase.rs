@@ -199,7 +199,8 @@ impl<'a> GrainRows<'a> {
     /// # Safety
     /// While the share lives, nothing else may access its rows of the grain arrays or its
     /// chunks of the face sums: shares in use at the same time must be disjoint, and no
-    /// contact pass may read their positions, velocities or spins meanwhile.
+    /// contact pass may read their positions, velocities or spins meanwhile (how the step
+    /// meets this: `super::shares`).
     pub unsafe fn share(&self, lo: usize, hi: usize, merge: Merge<'a>) -> GrainShare<'a> {
         assert!(
             lo <= hi && hi <= self.n && (lo.is_multiple_of(FACE_CHUNK) || lo == hi),

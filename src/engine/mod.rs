@@ -20,6 +20,7 @@ pub mod particles;
 pub mod plates;
 pub mod prepare;
 pub mod rng;
+pub(crate) mod shares;
 pub mod shipped;
 pub mod state_io;
 pub mod world;

@@ -6,7 +6,8 @@
 //! the split is a plane through the layer): per share, one half of the contact pass (the
 //! pairs whose first grain is the share's) and then the share's grain phase (`grain_phase`).
 //! With a helper thread (`duo`) the shares run at once; without, one after the other, with
-//! the same arithmetic and so the same bits.
+//! the same arithmetic and so the same bits. What makes the two threads safe is stated and
+//! checked in one place, `shares`.
 //!
 //! A `World` is `Clone + Send`: the server's worker owns one, analysis replicas are clones.
 //! Nothing here knows about servers, recordings or analysis.
@@ -19,6 +20,7 @@ use super::neighbor::NeighborList;
 use super::particles::{Body, Particles, PeriodicBox, Vec3};
 use super::plates::{omega_af, BottomPlate, Drive, Perturbation, TopPlate};
 use super::rng::Rng;
+use super::shares::SharePlan;
 use crate::engine::config::{Config, ConfigError};
 
 /// Initial data of one grain.
@@ -754,15 +756,9 @@ impl World {
         let bx = self.bx;
         let nl = &mut self.neighbors;
         let ([(pairs_a, state_a), (pairs_b, state_b)], refs) = list_halves(nl, h);
-        // the grains named by the first half's pairs end below `named_end`; the second share
-        // may move the grains from `m` on while the first half runs
-        let named_end = pairs_a
-            .pj
-            .iter()
-            .map(|&j| if (j as usize) < ng { j as usize + 1 } else { 0 })
-            .max()
-            .unwrap_or(0);
-        let m = named_end.max(h).next_multiple_of(FACE_CHUNK).min(ng);
+        // where the shares are cut, and the invariant every SAFETY note below relies on:
+        // see `super::shares`
+        let SharePlan { h, m } = SharePlan::new(ng, h, pairs_a.pj, pairs_b.pi);
         let buf = &mut self.buf;
         let [scratch_a, scratch_b] = &mut buf.scratch_pass;
         let second = SharedSums::new(&mut buf.scratch_force, &mut buf.scratch_torque);
@@ -774,12 +770,10 @@ impl World {
             refs,
             &mut buf.face_chunks,
         );
-        // SAFETY (of the views): the first half's pass reads the rows of its grains (below
-        // h), of their partners (below m: `named_end` was taken from these very pairs) and of
-        // plate spheres; the second half's reads rows from h on (its pairs' first grains are
-        // from h on and every pair's second sphere comes after its first: `accumulate`
-        // checks that none is below `first` = h). Shares are cut so as to keep off those rows
-        // while the passes that read them run: see each share below.
+        // SAFETY (of the views): by the invariant of `super::shares`, the first half's pass
+        // reads the rows below m and plate rows (I2), the second half's the rows from h on
+        // (I3); shares are cut so as to keep off those rows while the passes that read them
+        // run: see each share below.
         let sph = unsafe { rows.spheres(bx) };
         let (done_a, done_b) = (duo::Signal::new(), duo::Signal::new());
         let (rows, beyond, second) = (&rows, &beyond, &second);
