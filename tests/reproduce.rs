@@ -120,6 +120,55 @@ fn quick_reproduction_resumes_reuses_and_reports_what_its_csvs_say() {
         "a rerun on the caches changes the report"
     );
     eprintln!("resumed run {resumed_s:.1} s, fully cached run {cached_s:.1} s");
+    // 3b. the windows and outputs on one thread give the same files as on every core: a copy
+    // with the main phase cached and the windows' cache removed, redone with --threads 1
+    let one = dir.with_extension("one-thread");
+    let _ = std::fs::remove_dir_all(&one);
+    std::fs::create_dir_all(one.join("data")).unwrap();
+    std::fs::create_dir_all(one.join("checkpoints")).unwrap();
+    let main_text = std::fs::read_to_string(dir.join("data/main.json")).unwrap();
+    std::fs::write(one.join("data/main.json"), &main_text).unwrap();
+    for e in std::fs::read_dir(dir.join("checkpoints"))
+        .unwrap()
+        .flatten()
+    {
+        std::fs::copy(e.path(), one.join("checkpoints").join(e.file_name())).unwrap();
+    }
+    // the cache names its checkpoints by path: point them at the copies
+    let moved = main_text.replace(
+        &dir.join("checkpoints").display().to_string(),
+        &one.join("checkpoints").display().to_string(),
+    );
+    std::fs::write(one.join("data/main.json"), moved).unwrap();
+    let out = Command::new(bin())
+        .args(["reproduce", "--quick", "--threads", "1", "--out"])
+        .arg(&one)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("main run: reusing"), "{err}");
+    assert!(
+        !err.contains("P(θ): reusing"),
+        "the windows must be redone: {err}"
+    );
+    assert_eq!(report_body(&one), first, "one thread changes the report");
+    for f in [
+        "p_theta.csv",
+        "grains_far.csv",
+        "grains_near.csv",
+        "trajectories_far.csv",
+        "trajectories_near.csv",
+        "grain_omega_map.csv",
+        "spectrum.csv",
+    ] {
+        assert_eq!(
+            std::fs::read(one.join("data").join(f)).unwrap(),
+            std::fs::read(dir.join("data").join(f)).unwrap(),
+            "{f} differs with one thread"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&one);
 
     // 4. the numbers of the report, recomputed from the CSVs
     let report = std::fs::read_to_string(dir.join("report.md")).unwrap();
