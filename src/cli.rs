@@ -9,14 +9,14 @@ use crate::measure::cores::Cores;
 use crate::studies::run::{progress_bar, run, RunOptions};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
 /// A 3D granular fault lab: stick-slip, acoustic fluidization, replicas, spectra.
 /// Units: mass m, length d (grain diameter), time sqrt(m/k_m).
 #[derive(Debug, Parser)]
 #[command(name = "fault-lab", version, about, long_about = None)]
-pub struct Cli {
+pub(crate) struct Cli {
     /// Without a subcommand: `serve` with its defaults (the lab on http://127.0.0.1:8080).
     #[command(subcommand)]
     pub command: Option<Command>,
@@ -249,7 +249,7 @@ pub struct StartArgs {
 impl StartArgs {
     /// The preset this start is: the one named, or `spec-default` when nothing else is
     /// given (the shipped state); none for a state file or a LAMMPS data file.
-    pub fn preset_name(&self) -> Option<String> {
+    pub(crate) fn preset_name(&self) -> Option<String> {
         match (&self.state, &self.preset, &self.lammps_data) {
             (None, Some(p), None) => Some(p.clone()),
             (None, None, None) => Some("spec-default".into()),
@@ -311,7 +311,7 @@ pub struct PerturbArgs {
 
 impl PerturbArgs {
     /// Apply to a world (if an amplitude was given).
-    pub fn apply(&self, w: &mut World) -> Result<()> {
+    pub(crate) fn apply(&self, w: &mut World) -> Result<()> {
         if self.perturb_amplitude.is_none()
             && (self.perturb_omega.is_some() || self.perturb_form.is_some())
         {
@@ -838,11 +838,6 @@ fn cmd_window(a: WindowArgs) -> Result<()> {
     )?;
     println!("{}", serde_json::to_string_pretty(&summary)?);
     Ok(())
-}
-
-/// Path helper: `DIR/final_state.flstate`.
-pub fn final_state_path(dir: &Path) -> PathBuf {
-    dir.join(format!("final_state.{}", state_io::EXTENSION))
 }
 
 fn cmd_sweep(cmd: SweepCommand) -> Result<()> {

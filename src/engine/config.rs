@@ -178,19 +178,19 @@ impl std::fmt::Display for PerturbationForm {
 /// Impact speed [d/time] at which the Hertzian law's contact time bounds the time step: the
 /// contact shortens as v^{-1/5}; grains here move at most ~0.1 d/time (slips, preparation),
 /// so 1 leaves a margin.
-pub const HERTZ_REFERENCE_SPEED: f64 = 1.0;
+pub(crate) const HERTZ_REFERENCE_SPEED: f64 = 1.0;
 
 /// Largest number of grains a configuration may ask for.
-pub const MAX_GRAINS: usize = 20_000;
+pub(crate) const MAX_GRAINS: usize = 20_000;
 /// Largest number of spheres per plate.
-pub const MAX_PLATE_SPHERES: usize = 40_000;
+pub(crate) const MAX_PLATE_SPHERES: usize = 40_000;
 /// Largest box side Lx or Ly [d].
-pub const MAX_BOX: f64 = 200.0;
+pub(crate) const MAX_BOX: f64 = 200.0;
 /// Largest duration of one preparation stage [time].
-pub const MAX_PREPARATION_TIME: f64 = 10_000.0;
+pub(crate) const MAX_PREPARATION_TIME: f64 = 10_000.0;
 
 /// Largest allowed relative perturbation amplitude A.
-pub const MAX_PERTURBATION_AMPLITUDE: f64 = 0.2;
+pub(crate) const MAX_PERTURBATION_AMPLITUDE: f64 = 0.2;
 
 /// Periodic normal-pressure perturbation on the top plate.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -366,7 +366,7 @@ impl ContactConfig {
         self.kt.unwrap_or(self.kn * 2.0 / 7.0)
     }
     /// Back-face stiffness actually used [k_m].
-    pub fn back_face_stiffness(&self) -> f64 {
+    pub(crate) fn back_face_stiffness(&self) -> f64 {
         self.back_face_stiffness.unwrap_or(self.kn)
     }
 }
@@ -386,7 +386,7 @@ pub fn binary_contact(kn: f64, gamma_n: f64, m_eff: f64) -> Option<(f64, f64)> {
 
 impl SystemConfig {
     /// Mass of a plate sphere [m]: same density as the grains.
-    pub fn plate_sphere_mass(&self) -> f64 {
+    pub(crate) fn plate_sphere_mass(&self) -> f64 {
         self.grain_mass * (self.plate_sphere_diameter / self.grain_diameter).powi(3)
     }
     /// Top-plate mass M actually used [m].
@@ -395,11 +395,11 @@ impl SystemConfig {
             .unwrap_or(self.plate_spheres as f64 * self.plate_sphere_mass())
     }
     /// Smallest grain diameter [d].
-    pub fn min_grain_diameter(&self) -> f64 {
+    pub(crate) fn min_grain_diameter(&self) -> f64 {
         self.grain_diameter * (1.0 - self.polydispersity)
     }
     /// Largest grain diameter [d].
-    pub fn max_grain_diameter(&self) -> f64 {
+    pub(crate) fn max_grain_diameter(&self) -> f64 {
         self.grain_diameter * (1.0 + self.polydispersity)
     }
 }
@@ -410,7 +410,7 @@ impl Config {
     /// m M/(m + M)); for the Hertzian law the elastic contact of the smallest pair at
     /// [`HERTZ_REFERENCE_SPEED`], t_c = 2.9432 (25 m_eff²/(16 k_n² R_eff v))^{1/5}. `None` if
     /// overdamped (then validation refuses the configuration).
-    pub fn shortest_contact_time(&self) -> Option<f64> {
+    pub(crate) fn shortest_contact_time(&self) -> Option<f64> {
         let s = &self.system;
         let dmin = s.min_grain_diameter() / s.grain_diameter;
         let mmin = s.grain_mass * dmin.powi(3);
@@ -430,7 +430,7 @@ impl Config {
     }
 
     /// Read a configuration from a `.toml` or `.json` file (by extension; TOML otherwise).
-    pub fn from_file(path: &Path) -> anyhow::Result<Self> {
+    pub(crate) fn from_file(path: &Path) -> anyhow::Result<Self> {
         let text = std::fs::read_to_string(path)
             .map_err(|e| anyhow::anyhow!("cannot read config {}: {e}", path.display()))?;
         let is_json = path

@@ -39,7 +39,7 @@ pub struct ContactLaw {
 
 impl ContactLaw {
     /// The law of a configuration.
-    pub fn from_config(c: &Config) -> Self {
+    pub(crate) fn from_config(c: &Config) -> Self {
         Self {
             kn: c.contact.kn,
             kt: c.contact.kt(),
@@ -58,7 +58,7 @@ impl ContactLaw {
     /// (its increment v_t dt is zero; the stored displacement is still rotated into the
     /// current tangent plane, as a step would), with LAMMPS' set-up convention for capped
     /// contacts without history when `lammps_setup`.
-    pub fn holding_history(self, lammps_setup: bool) -> Self {
+    pub(crate) fn holding_history(self, lammps_setup: bool) -> Self {
         Self {
             dt: 0.0,
             zero_capped_without_history: lammps_setup,
@@ -172,7 +172,7 @@ pub fn contact_force(law: &ContactLaw, k: &PairKinematics, u_t: &mut Vec3) -> Pa
 /// Elastic energy stored in a contact [k_m d²]: ½ k_n δ² + ½ k_t |u_t|² (Hookean), or
 /// (2/5) k_n sqrt(R_eff) δ^{5/2} + ½ h k_t |u_t|² with h = sqrt(δ R_eff) (Hertzian: the normal
 /// force's potential exactly, the tangential spring's at the current stiffness).
-pub fn contact_energy(law: &ContactLaw, overlap: f64, r_eff: f64, u_t: &Vec3) -> f64 {
+pub(crate) fn contact_energy(law: &ContactLaw, overlap: f64, r_eff: f64, u_t: &Vec3) -> f64 {
     if law.hertz {
         let h = (overlap * r_eff).sqrt();
         0.4 * law.kn * h * overlap * overlap + 0.5 * h * law.kt * u_t.norm_squared()

@@ -27,7 +27,7 @@ struct Shared {
 }
 
 /// Handle to the helper thread of a run (see the module doc).
-pub struct Duo<'s> {
+pub(crate) struct Duo<'s> {
     shared: &'s Shared,
 }
 
@@ -94,7 +94,7 @@ impl Duo<'_> {
 /// A one-way signal from one half of a join to the other: "my first part is done" (so the
 /// other half may go on with what depended on it), or "I failed before it" (so it must not
 /// wait for ever). Raised with Release, seen with Acquire.
-pub struct Signal {
+pub(crate) struct Signal {
     state: AtomicU8,
 }
 
@@ -118,7 +118,7 @@ impl Signal {
 
     /// A guard that raises the signal with [`Raise::raise`], or marks it failed if dropped
     /// first (a panic on the way).
-    pub fn guard(&self) -> Raise<'_> {
+    pub(crate) fn guard(&self) -> Raise<'_> {
         Raise(self)
     }
 
@@ -137,11 +137,11 @@ impl Signal {
 }
 
 /// See [`Signal::guard`].
-pub struct Raise<'s>(&'s Signal);
+pub(crate) struct Raise<'s>(&'s Signal);
 
 impl Raise<'_> {
     /// Raise the signal: everything this thread wrote before is visible to the waiter.
-    pub fn raise(self) {
+    pub(crate) fn raise(self) {
         self.0.state.store(RAISED, Ordering::Release);
         std::mem::forget(self);
     }
@@ -196,7 +196,7 @@ fn helper_loop(shared: &Shared) {
 }
 
 /// Run `f` with a spinning helper thread (see the module doc).
-pub fn with_helper<R>(f: impl FnOnce(&Duo<'_>) -> R) -> R {
+pub(crate) fn with_helper<R>(f: impl FnOnce(&Duo<'_>) -> R) -> R {
     let shared = Shared {
         slot: AtomicPtr::new(std::ptr::null_mut()),
         quit: AtomicBool::new(false),

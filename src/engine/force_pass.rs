@@ -25,11 +25,11 @@ use super::contact::ContactLaw;
 use super::particles::{PeriodicBox, Vec3};
 
 /// Touching pairs per block (the block's arrays, ~12 KiB, stay in L1).
-pub const BLOCK: usize = 64;
+pub(crate) const BLOCK: usize = 64;
 
 /// What the pass reads of the spheres.
 #[derive(Clone, Copy)]
-pub struct Spheres<'a> {
+pub(crate) struct Spheres<'a> {
     /// Positions [d] (x, y wrapped).
     pub pos: Rows<'a>,
     /// Velocities [d/time].
@@ -125,7 +125,7 @@ impl Rows<'_> {
     }
 
     /// The first row, for indexed vector loads (rows `0..len` are valid).
-    pub fn as_ptr(&self) -> *const Vec3 {
+    pub(crate) fn as_ptr(&self) -> *const Vec3 {
         self.ptr
     }
 }
@@ -143,7 +143,7 @@ impl std::ops::Index<usize> for Rows<'_> {
 
 /// A contiguous run of listed pairs (read-only part).
 #[derive(Clone, Copy)]
-pub struct Pairs<'a> {
+pub(crate) struct Pairs<'a> {
     /// First sphere of each pair.
     pub pi: &'a [u32],
     /// Second sphere of each pair.
@@ -167,7 +167,7 @@ impl<'a> Pairs<'a> {
 }
 
 /// The mutable per-pair state of the same run.
-pub struct PairState<'a> {
+pub(crate) struct PairState<'a> {
     /// Tangential displacement u_t [d].
     pub shear: &'a mut [Vec3],
     /// The pair touched at the last pass (false ⇒ its u_t is zero).
@@ -243,7 +243,7 @@ impl Lanes {
 
 /// Reusable scratch of one half of the pass.
 #[derive(Clone)]
-pub struct Scratch {
+pub(crate) struct Scratch {
     lanes: Box<Lanes>,
 }
 
@@ -262,7 +262,7 @@ impl std::fmt::Debug for Scratch {
 }
 
 /// Where a half's forces go: `force[k − first]`, `torque[k − first]` for sphere k ≥ first.
-pub struct Sums<'a> {
+pub(crate) struct Sums<'a> {
     /// First sphere covered by the arrays.
     pub first: usize,
     /// Force on each sphere from `first` on [k_m d].
@@ -281,7 +281,7 @@ pub struct Sums<'a> {
 ///
 /// Panics if the arrays differ in length or a pair names a sphere outside `sph` or below
 /// `sums.first`.
-pub fn accumulate(
+pub(crate) fn accumulate(
     law: &ContactLaw,
     sph: Spheres<'_>,
     pairs: Pairs<'_>,

@@ -26,22 +26,22 @@ pub(crate) struct GrainWork {
 }
 
 impl GrainWork {
-    pub const START: Self = Self {
+    pub(crate) const START: Self = Self {
         forces: false,
         kick_end: false,
         drift: true,
     };
-    pub const BETWEEN: Self = Self {
+    pub(crate) const BETWEEN: Self = Self {
         forces: true,
         kick_end: true,
         drift: true,
     };
-    pub const END: Self = Self {
+    pub(crate) const END: Self = Self {
         forces: true,
         kick_end: true,
         drift: false,
     };
-    pub const FORCES: Self = Self {
+    pub(crate) const FORCES: Self = Self {
         forces: true,
         kick_end: false,
         drift: false,

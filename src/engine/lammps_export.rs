@@ -20,7 +20,7 @@ use std::path::Path;
 
 /// How the export treats one configuration field.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum FieldExport {
+pub(crate) enum FieldExport {
     /// Carried by the data file (positions, radii, masses, box).
     DataFile,
     /// Carried by the deck (pair style, fixes, variables).
@@ -35,7 +35,7 @@ pub enum FieldExport {
 }
 
 /// Every leaf field of [`Config`] (dotted path) and how the export treats it.
-pub const EXPORT_FIELDS: &[(&str, FieldExport)] = &[
+pub(crate) const EXPORT_FIELDS: &[(&str, FieldExport)] = &[
     ("seed", FieldExport::NoDynamics),
     ("system.n_grains", FieldExport::DataFile),
     ("system.lx", FieldExport::DataFile),
@@ -97,7 +97,7 @@ pub struct ExportOptions {
 }
 
 /// Values of the replica deck's variables that `in.replica` uses by default.
-pub const REPLICA_DEFAULTS: (u64, u64, u64) = (0, 20, 40_000);
+pub(crate) const REPLICA_DEFAULTS: (u64, u64, u64) = (0, 20, 40_000);
 
 fn field_value(cfg: &Config, path: &str) -> serde_json::Value {
     let mut v = serde_json::to_value(cfg).unwrap_or(serde_json::Value::Null);
@@ -127,7 +127,7 @@ fn refusal(cfg: &Config, path: &str, opts: &ExportOptions) -> Option<&'static st
 }
 
 /// Refuse what the deck cannot reproduce; the error names the field.
-pub fn check_exportable(world: &World, opts: &ExportOptions) -> Result<()> {
+pub(crate) fn check_exportable(world: &World, opts: &ExportOptions) -> Result<()> {
     for &(path, how) in EXPORT_FIELDS {
         if !matches!(how, FieldExport::Refused | FieldExport::Approximate) {
             continue;

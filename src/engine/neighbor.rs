@@ -188,7 +188,7 @@ impl Cells {
 
 /// Largest squared minimum-image displacement between `now` and `then` [d²] (NaN entries
 /// are ignored here; a NaN position is caught by the worker's divergence check).
-pub fn max_displacement2(now: &[Vec3], then: &[Vec3], bx: &PeriodicBox) -> f64 {
+pub(crate) fn max_displacement2(now: &[Vec3], then: &[Vec3], bx: &PeriodicBox) -> f64 {
     now.iter()
         .zip(then)
         .map(|(a, b)| bx.min_image(a - b).norm_squared())
@@ -225,7 +225,7 @@ impl NeighborList {
     }
 
     /// Grain positions at the last build [d] (empty before the first build).
-    pub fn reference_positions(&self) -> &[Vec3] {
+    pub(crate) fn reference_positions(&self) -> &[Vec3] {
         &self.ref_pos
     }
 
@@ -234,7 +234,7 @@ impl NeighborList {
     /// largest squared minimum-image displacement from [`Self::reference_positions`],
     /// `max_grain_disp2` [d²], found by the caller while it moves the grains) or the top
     /// plate (whose spheres all move with its centre `top`); the bottom plate is fixed.
-    pub fn must_rebuild(&self, n_grains: usize, max_grain_disp2: f64, top: Vec3) -> bool {
+    pub(crate) fn must_rebuild(&self, n_grains: usize, max_grain_disp2: f64, top: Vec3) -> bool {
         if self.ref_pos.len() != n_grains || self.builds == 0 {
             return true;
         }
@@ -258,7 +258,7 @@ impl NeighborList {
     /// the refresh test), can touch only partners that were within R + s_in + 2 d_o at the
     /// build: so the outer list will do while d_o ≤ (s_out − s_in)/2, with d_o the largest
     /// displacement of a grain or of the top plate since the build.
-    pub fn refresh_with(
+    pub(crate) fn refresh_with(
         &mut self,
         p: &Particles,
         bx: &PeriodicBox,
@@ -341,7 +341,7 @@ impl NeighborList {
 
     /// [`Self::rebuild`], with the grains' candidate search split between the two threads of
     /// `duo` when given (the list is the same either way).
-    pub fn rebuild_with(
+    pub(crate) fn rebuild_with(
         &mut self,
         p: &Particles,
         bx: &PeriodicBox,
@@ -504,7 +504,7 @@ impl NeighborList {
 
     /// Install histories (from a saved state) into the current list; pairs not in the list
     /// are dropped. Returns how many were installed.
-    pub fn install_histories(&mut self, p: &Particles, hist: &[(u32, u32, Vec3)]) -> usize {
+    pub(crate) fn install_histories(&mut self, p: &Particles, hist: &[(u32, u32, Vec3)]) -> usize {
         let mut installed = 0;
         for (k, (&i, &j)) in self.pair_i.iter().zip(&self.pair_j).enumerate() {
             let (a, b) = (p.id[i as usize], p.id[j as usize]);

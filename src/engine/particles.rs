@@ -24,7 +24,7 @@ pub enum Body {
 
 impl Body {
     /// From the stored byte; `None` for an unknown value.
-    pub fn from_u8(v: u8) -> Option<Self> {
+    pub(crate) fn from_u8(v: u8) -> Option<Self> {
         match v {
             0 => Some(Self::Grain),
             1 => Some(Self::Bottom),
@@ -127,7 +127,7 @@ impl PeriodicBox {
 
     /// One component of [`Self::min_image`]: `d` brought into [−L/2, L/2] by one period.
     #[inline(always)]
-    pub fn min_image_1d(d: f64, l: f64) -> f64 {
+    pub(crate) fn min_image_1d(d: f64, l: f64) -> f64 {
         let h = 0.5 * l;
         if d > h {
             d - l
@@ -139,7 +139,7 @@ impl PeriodicBox {
     }
 
     /// Minimum image of an arbitrary separation (any size).
-    pub fn min_image_any(&self, mut d: Vec3) -> Vec3 {
+    pub(crate) fn min_image_any(&self, mut d: Vec3) -> Vec3 {
         d.x -= self.lx * (d.x / self.lx).round();
         d.y -= self.ly * (d.y / self.ly).round();
         d
@@ -147,7 +147,7 @@ impl PeriodicBox {
 
     /// Wrap a coordinate into [0, L); returns the number of box lengths added to the image.
     #[inline(always)]
-    pub fn wrap_coord(x: &mut f64, l: f64) -> i32 {
+    pub(crate) fn wrap_coord(x: &mut f64, l: f64) -> i32 {
         if *x >= 0.0 && *x < l {
             return 0;
         }
@@ -166,7 +166,7 @@ impl PeriodicBox {
 
     /// Wrap a position into the box, returning the image increments.
     #[inline(always)]
-    pub fn wrap(&self, p: &mut Vec3) -> [i32; 2] {
+    pub(crate) fn wrap(&self, p: &mut Vec3) -> [i32; 2] {
         [
             Self::wrap_coord(&mut p.x, self.lx),
             Self::wrap_coord(&mut p.y, self.ly),

@@ -66,7 +66,7 @@ impl Drive {
     }
     /// Change stiffness and velocity at time t, with the tether placed so that the spring
     /// force stays continuous.
-    pub fn hand_over(&mut self, t: f64, x_plate: f64, spring_k: f64, velocity: f64) {
+    pub(crate) fn hand_over(&mut self, t: f64, x_plate: f64, spring_k: f64, velocity: f64) {
         let f = self.spring_force(t, x_plate);
         self.anchor_x = if spring_k > 0.0 {
             x_plate + f / spring_k
@@ -78,7 +78,7 @@ impl Drive {
         self.velocity = velocity;
     }
     /// Stop (V = 0) or restart the tether at time t without moving it.
-    pub fn set_velocity(&mut self, t: f64, velocity: f64) {
+    pub(crate) fn set_velocity(&mut self, t: f64, velocity: f64) {
         self.anchor_x = self.tether_x(t);
         self.anchor_t = t;
         self.velocity = velocity;
@@ -129,7 +129,7 @@ impl Perturbation {
     }
 
     /// True if any amplitude is (or is ramping) non-zero.
-    pub fn is_active(&self) -> bool {
+    pub(crate) fn is_active(&self) -> bool {
         self.amp_sin != 0.0
             || self.amp_comp != 0.0
             || self.target_sin != 0.0
@@ -172,7 +172,7 @@ impl Perturbation {
     }
 
     /// Ramp both forms to zero.
-    pub fn switch_off(&mut self) {
+    pub(crate) fn switch_off(&mut self) {
         self.retarget(0.0, 0.0);
     }
 

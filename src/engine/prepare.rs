@@ -22,7 +22,7 @@ fn lattice(config: &Config) -> (usize, usize, usize, f64, f64, f64) {
 }
 
 /// Height of the top plate's reference plane for the initial lattice [d]: the initial gap.
-pub fn lattice_gap(config: &Config) -> f64 {
+pub(crate) fn lattice_gap(config: &Config) -> f64 {
     let s = &config.system;
     let (_, _, nl, z0, _, _) = lattice(config);
     let az = config.preparation.lattice_spacing_z;
@@ -38,7 +38,7 @@ pub fn lattice_gap(config: &Config) -> f64 {
 
 /// The initial loose configuration: lattice grains with random velocities, random rough
 /// plates (bumps pointing into the gap). Deterministic in the seed.
-pub fn initial_layout(config: &Config) -> Layout {
+pub(crate) fn initial_layout(config: &Config) -> Layout {
     let s = &config.system;
     let pr = &config.preparation;
     let mut rng = Rng::new(config.seed);
@@ -140,7 +140,7 @@ pub fn prepare(
 }
 
 /// [`prepare`] that gives up (`Ok(None)`) as soon as `cancel` is set, checked every 1000 steps.
-pub fn prepare_unless(
+pub(crate) fn prepare_unless(
     config: &Config,
     threads: usize,
     mut progress: impl FnMut(Stage, u64, u64),
@@ -188,7 +188,7 @@ pub fn prepare_unless(
 }
 
 /// Steps of the whole preparation of `config` (the three stages).
-pub fn preparation_steps(config: &Config) -> u64 {
+pub(crate) fn preparation_steps(config: &Config) -> u64 {
     let pr = &config.preparation;
     let dt = config.integration.dt;
     [pr.drag_time, pr.settle_time, pr.preshear_time]

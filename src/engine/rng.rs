@@ -26,7 +26,7 @@ impl Rng {
     }
 
     /// Rebuild from a saved state.
-    pub fn from_state(s: [u64; 4]) -> Self {
+    pub(crate) fn from_state(s: [u64; 4]) -> Self {
         Self { s }
     }
 
@@ -36,7 +36,7 @@ impl Rng {
     }
 
     /// Next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
+    pub(crate) fn next_u64(&mut self) -> u64 {
         let result = self.s[1].wrapping_mul(5).rotate_left(7).wrapping_mul(9);
         let t = self.s[1] << 17;
         self.s[2] ^= self.s[0];
@@ -49,7 +49,7 @@ impl Rng {
     }
 
     /// Uniform in [0, 1) with 53 random bits.
-    pub fn uniform(&mut self) -> f64 {
+    pub(crate) fn uniform(&mut self) -> f64 {
         (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
     }
 

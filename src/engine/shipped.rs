@@ -11,7 +11,7 @@ use crate::engine::state_io::{self, StateError};
 use crate::engine::World;
 
 /// The compressed default state file, embedded in the binary.
-pub const DEFAULT_STATE: &[u8] = include_bytes!("../../assets/default.flstate");
+pub(crate) const DEFAULT_STATE: &[u8] = include_bytes!("../../assets/default.flstate");
 
 /// A named configuration with its shipped prepared state.
 #[derive(Debug, Clone, Copy)]

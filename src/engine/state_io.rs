@@ -23,15 +23,15 @@ use std::io::{Read, Write};
 use std::path::Path;
 
 /// First bytes of every state file (inside the gzip stream).
-pub const MAGIC: &[u8; 16] = b"FAULT-LAB-STATE\n";
+pub(crate) const MAGIC: &[u8; 16] = b"FAULT-LAB-STATE\n";
 /// Current format version.
-pub const VERSION: u32 = 1;
+pub(crate) const VERSION: u32 = 1;
 /// File extension used by the CLI.
-pub const EXTENSION: &str = "flstate";
+pub(crate) const EXTENSION: &str = "flstate";
 /// Largest inflated state accepted [bytes]: the largest configuration (`MAX_GRAINS` grains and
 /// `MAX_PLATE_SPHERES` plate spheres, 173 bytes each) with 16 contact histories per grain
 /// (32 bytes each; a dense packing has about 6) fits with room to spare.
-pub const MAX_STATE_BYTES: usize = 32 * 1024 * 1024;
+pub(crate) const MAX_STATE_BYTES: usize = 32 * 1024 * 1024;
 /// Largest sphere radius accepted in a state [d] (the config allows radii up to ~1 d).
 const MAX_RADIUS: f64 = 10.0;
 /// Largest sphere or plate mass accepted in a state [m] (the config's bound on M).

@@ -482,7 +482,7 @@ impl World {
     }
 
     /// Confining pressure applied now, p(t) = p₀ · perturbation factor [k_m/d].
-    pub fn applied_pressure(&self) -> f64 {
+    pub(crate) fn applied_pressure(&self) -> f64 {
         self.pressure * self.perturbation.factor()
     }
 
@@ -498,7 +498,7 @@ impl World {
 
     /// ω_AF of Eq. (1) for this world's grains and box at a given width `lz` [d] (e.g. a
     /// mean over a run) [rad/time].
-    pub fn omega_af_at(&self, lz: f64) -> f64 {
+    pub(crate) fn omega_af_at(&self, lz: f64) -> f64 {
         let s = &self.config.system;
         omega_af(
             self.law.kn,
@@ -916,7 +916,7 @@ impl World {
 
     /// Freeze the top plate where it is: at rest, unmoved by any force, and a fixed partner
     /// (effective mass m) for the grains that touch it. For replica variants.
-    pub fn freeze_top_plate(&mut self) {
+    pub(crate) fn freeze_top_plate(&mut self) {
         self.top.vel = Vec3::zeros();
         self.top.mass = f64::INFINITY;
         for k in self.top_spheres() {
@@ -1094,7 +1094,7 @@ impl World {
     /// [`Self::reorder_grains`]). The step splits the grains into two shares by index: in
     /// height order their boundary is a plane through the layer, across which only about a
     /// tenth of the contacts reach, so the two threads share little data.
-    pub fn number_grains_by_height(&mut self) {
+    pub(crate) fn number_grains_by_height(&mut self) {
         let p = &self.particles;
         let mut order: Vec<usize> = (0..self.n_grains).collect();
         order.sort_by(|&a, &b| {
@@ -1156,7 +1156,7 @@ impl World {
     }
 
     /// Change the spring and drive velocity, keeping the spring force continuous.
-    pub fn hand_over_drive(&mut self, spring_k: f64, velocity: f64) {
+    pub(crate) fn hand_over_drive(&mut self, spring_k: f64, velocity: f64) {
         let t = self.time();
         let x = self.top.pos.x;
         self.drive.hand_over(t, x, spring_k, velocity);

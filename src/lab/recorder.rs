@@ -23,19 +23,19 @@ use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 
 /// Samples between two logs of all grain positions (default 10 = every time unit).
-pub const POINTS_EVERY: u64 = 10;
+pub(crate) const POINTS_EVERY: u64 = 10;
 /// Grains whose trajectories are tracked.
-pub const TRACKED: usize = 4;
+pub(crate) const TRACKED: usize = 4;
 /// Length of the trajectory window (samples).
-pub const TRACK_WINDOW: usize = 200;
+pub(crate) const TRACK_WINDOW: usize = 200;
 
 /// Colour of backbone grains (RGBA).
-pub const BACKBONE_RGBA: [u8; 4] = [110, 140, 190, 255];
+pub(crate) const BACKBONE_RGBA: [u8; 4] = [110, 140, 190, 255];
 /// Colour of rattlers (RGBA).
-pub const RATTLER_RGBA: [u8; 4] = [240, 140, 40, 255];
+pub(crate) const RATTLER_RGBA: [u8; 4] = [240, 140, 40, 255];
 
 /// Entities of the scalar series, with their display names and colours.
-pub const SERIES: [(&str, &str, [u8; 3]); 7] = [
+pub(crate) const SERIES: [(&str, &str, [u8; 3]); 7] = [
     ("plate/x", "top-plate x [d]", [31, 119, 180]),
     ("plate/z", "top-plate z [d]", [44, 160, 44]),
     ("plate/lz", "Lz [d]", [23, 190, 207]),
@@ -108,7 +108,7 @@ impl Recorder {
     }
 
     /// Fixed geometry and series styles (static).
-    pub fn log_static_geometry(&mut self, w: &World) {
+    pub(crate) fn log_static_geometry(&mut self, w: &World) {
         for (entity, name, rgb) in SERIES {
             let r = self.rec.log_static(
                 entity,
@@ -158,7 +158,7 @@ impl Recorder {
     }
 
     /// One plate sample; every `POINTS_EVERY` samples also the grains and trajectories.
-    pub fn log_sample(&mut self, w: &World, s: &PlateSample, rattler: &[bool]) {
+    pub(crate) fn log_sample(&mut self, w: &World, s: &PlateSample, rattler: &[bool]) {
         self.set_time(s.t, w.step);
         let values = [
             s.x_top,
@@ -223,7 +223,7 @@ impl Recorder {
     }
 
     /// A replica spectrum, at its start time.
-    pub fn log_spectrum(&mut self, s: &Spectrum, step: u64) {
+    pub(crate) fn log_spectrum(&mut self, s: &Spectrum, step: u64) {
         self.set_time(s.t, step);
         let values: Vec<f64> = s.c_hat.clone();
         let r = self.rec.log(
@@ -270,7 +270,7 @@ impl Recorder {
     }
 
     /// The preset the session runs, as a recording property and an event.
-    pub fn log_preset(&mut self, name: &str, summary: &str) {
+    pub(crate) fn log_preset(&mut self, name: &str, summary: &str) {
         let r = self.rec.send_property(
             "preset",
             &rerun::TextDocument::new(format!("{name}: {summary}")),
@@ -283,14 +283,14 @@ impl Recorder {
     }
 
     /// A text event.
-    pub fn log_text(&mut self, t: f64, step: u64, text: &str) {
+    pub(crate) fn log_text(&mut self, t: f64, step: u64, text: &str) {
         self.set_time(t, step);
         let r = self.rec.log("events", &rerun::TextLog::new(text));
         self.check(r);
     }
 
     /// Write everything buffered to the file.
-    pub fn flush(&mut self) {
+    pub(crate) fn flush(&mut self) {
         let r = self.rec.flush_blocking();
         self.check(r);
     }

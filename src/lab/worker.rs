@@ -29,9 +29,9 @@ use tokio::sync::{broadcast, mpsc, oneshot, watch};
 /// Sampling interval of the plate signals [time].
 pub use crate::measure::probe::SAMPLE_EVERY;
 /// Largest frame rate [1/s].
-pub const MAX_FPS: f64 = 30.0;
+pub(crate) const MAX_FPS: f64 = 30.0;
 /// Longest kept plate history (samples).
-pub const MAX_HISTORY: usize = 2_000_000;
+pub(crate) const MAX_HISTORY: usize = 2_000_000;
 /// What the worker measures at each sample: plate, slips and the grains' classes.
 const PROBE: ProbeOptions = ProbeOptions {
     classes: true,
@@ -41,14 +41,14 @@ const PROBE: ProbeOptions = ProbeOptions {
 pub const STATE_SLIPS: usize = 50;
 /// Largest preparation the lab runs, in grain-steps (grains × steps of the three stages):
 /// the default preparation of 1 100 grains is 1.1 × 10⁸ (about 15 s on one core).
-pub const MAX_PREPARATION_GRAIN_STEPS: f64 = 2e9;
+pub(crate) const MAX_PREPARATION_GRAIN_STEPS: f64 = 2e9;
 /// Spectra computed at once.
-pub const MAX_SPECTRA_RUNNING: usize = 2;
+pub(crate) const MAX_SPECTRA_RUNNING: usize = 2;
 /// Shortest and longest interval of the spectra along the run [time].
-pub const MIN_AUTO_EVERY: f64 = 1.0;
-pub const MAX_AUTO_EVERY: f64 = 1000.0;
+pub(crate) const MIN_AUTO_EVERY: f64 = 1.0;
+pub(crate) const MAX_AUTO_EVERY: f64 = 1000.0;
 /// Finished spectra kept for the series along the run (161 bins of f32 each: 3 MB).
-pub const MAX_ALONG: usize = 5000;
+pub(crate) const MAX_ALONG: usize = 5000;
 
 /// What the series along the run keeps of one finished spectrum.
 struct AlongSpectrum {

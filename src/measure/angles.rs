@@ -6,7 +6,7 @@ use crate::engine::Vec3;
 use serde::{Deserialize, Serialize};
 
 /// θ of one velocity [degrees]; `None` for a zero velocity.
-pub fn theta_deg(v: &Vec3) -> Option<f64> {
+pub(crate) fn theta_deg(v: &Vec3) -> Option<f64> {
     let n = v.norm();
     if n > 0.0 && n.is_finite() {
         Some((v.z.abs() / n).clamp(0.0, 1.0).acos().to_degrees())
@@ -34,7 +34,7 @@ pub struct AngleStats {
 
 impl AngleStats {
     /// The P(θ) bins as one space-separated CSV field.
-    pub fn p_theta_field(&self) -> String {
+    pub(crate) fn p_theta_field(&self) -> String {
         self.p_theta
             .iter()
             .map(|v| format!("{v:.5}"))
@@ -44,7 +44,10 @@ impl AngleStats {
 }
 
 /// Angle statistics of the velocities, with `bins` bins over [0°, 90°].
-pub fn angle_stats<'a>(velocities: impl IntoIterator<Item = &'a Vec3>, bins: usize) -> AngleStats {
+pub(crate) fn angle_stats<'a>(
+    velocities: impl IntoIterator<Item = &'a Vec3>,
+    bins: usize,
+) -> AngleStats {
     let bins = bins.max(1);
     let bin_deg = 90.0 / bins as f64;
     let mut hist = vec![0usize; bins];

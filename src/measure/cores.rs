@@ -29,7 +29,7 @@ pub struct Cores {
 }
 
 /// Largest thread count accepted (a bound on what a caller can ask for).
-pub const MAX_THREADS: usize = 256;
+pub(crate) const MAX_THREADS: usize = 256;
 
 impl Cores {
     /// `threads` worlds at a time (default: the number of cores), at most [`MAX_THREADS`].
@@ -65,7 +65,7 @@ impl Cores {
     }
 
     /// Tasks waiting at most (two per thread: a worker finishing one always finds another).
-    pub fn queue_limit(&self) -> usize {
+    pub(crate) fn queue_limit(&self) -> usize {
         2 * self.threads
     }
 
@@ -183,7 +183,7 @@ impl<'env> Queue<'env> {
 
     /// Queue `task`, or run it here at once when the queue is full (the caller never waits
     /// for a worker, and at most [`Cores::queue_limit`] tasks wait in memory).
-    pub fn push_or_run(&self, task: impl FnOnce() + Send + 'env) {
+    pub(crate) fn push_or_run(&self, task: impl FnOnce() + Send + 'env) {
         let mut st = self.lock();
         if st.tasks.len() >= self.limit {
             drop(st);

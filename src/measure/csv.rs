@@ -9,10 +9,10 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 /// Header of `slips.csv`, exactly.
-pub const SLIPS_CSV_HEADER: &str = "t_start,t_end,duration,dx,d_force,d_mu,v_max";
+pub(crate) const SLIPS_CSV_HEADER: &str = "t_start,t_end,duration,dx,d_force,d_mu,v_max";
 
 /// Write `slips.csv`.
-pub fn write_slips(path: &Path, slips: &[Slip]) -> Result<()> {
+pub(crate) fn write_slips(path: &Path, slips: &[Slip]) -> Result<()> {
     let mut out = String::from(SLIPS_CSV_HEADER);
     out.push('\n');
     for s in slips {
@@ -25,7 +25,7 @@ pub fn write_slips(path: &Path, slips: &[Slip]) -> Result<()> {
 }
 
 /// Write `spectrum.csv` (t, omega, c_hat, omega_over_pi) and the per-time summary.
-pub fn write_spectra_csv(path: &Path, summary: &Path, spectra: &[Spectrum]) -> Result<()> {
+pub(crate) fn write_spectra_csv(path: &Path, summary: &Path, spectra: &[Spectrum]) -> Result<()> {
     let mut s = String::from("t,omega,c_hat,omega_over_pi\n");
     let mut m = String::from(
         "t,bin_sum,omega_star,omega_star_over_pi,peak,omega_af,omega_af_over_pi,kinetic_energy\n",

@@ -13,7 +13,7 @@ use crate::engine::Vec3;
 use nalgebra::Matrix3;
 
 /// Default neighbour cutoff [d].
-pub const DEFAULT_CUTOFF: f64 = 1.4;
+pub(crate) const DEFAULT_CUTOFF: f64 = 1.4;
 
 /// D²_min of every grain between reference positions `ref_pos` and current positions `cur_pos`
 /// (both unwrapped or both wrapped consistently: only u = cur − ref and minimum-image

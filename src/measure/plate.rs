@@ -7,7 +7,7 @@ use anyhow::Result;
 use serde::Serialize;
 
 /// Header of `plate.csv`, exactly.
-pub const PLATE_CSV_HEADER: &str =
+pub(crate) const PLATE_CSV_HEADER: &str =
     "t,x_top,y_top,z_top,lz,v_top_x,tether_x,spring_force,mu_eff,kinetic_energy,pressure";
 
 /// The plate signals at one instant (units: d, time, k_m).
@@ -69,7 +69,7 @@ impl PlateSample {
     }
 
     /// One CSV row matching [`PLATE_CSV_HEADER`].
-    pub fn csv_row(&self) -> String {
+    pub(crate) fn csv_row(&self) -> String {
         format!(
             "{:.4},{:.8},{:.8},{:.8},{:.8},{:.6e},{:.8},{:.8},{:.8},{:.6e},{:.8}",
             self.t,
@@ -89,7 +89,7 @@ impl PlateSample {
 
 /// Accumulates the plate statistics of a run.
 #[derive(Debug, Clone)]
-pub struct PlateStats {
+pub(crate) struct PlateStats {
     n: usize,
     sum_lz: f64,
     sum_mu: f64,
@@ -141,7 +141,7 @@ impl PlateStats {
         self.sum_mu / self.n.max(1) as f64
     }
     /// Fraction of samples stuck.
-    pub fn stick_fraction(&self) -> f64 {
+    pub(crate) fn stick_fraction(&self) -> f64 {
         self.stuck as f64 / self.n.max(1) as f64
     }
 }

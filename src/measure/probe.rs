@@ -14,13 +14,13 @@ use anyhow::Result;
 /// Interval of the plate samples [time].
 pub const SAMPLE_EVERY: f64 = 0.1;
 /// Samples per rattler-classification window (5 time units).
-pub const CLASS_WINDOW: u32 = 50;
+pub(crate) const CLASS_WINDOW: u32 = 50;
 /// Bins of P(θ) over 0–90° (5° each).
-pub const ANGLE_BINS: usize = 18;
+pub(crate) const ANGLE_BINS: usize = 18;
 
 /// What a probe measures beside the plate and the slips.
 #[derive(Debug, Clone, Copy, Default)]
-pub struct ProbeOptions {
+pub(crate) struct ProbeOptions {
     /// Classify the grains into backbone and rattlers (every [`CLASS_WINDOW`] samples).
     pub classes: bool,
     /// Take σ every this many samples, counting the state the probe was made on as sample 1
@@ -30,20 +30,18 @@ pub struct ProbeOptions {
 
 /// One observation.
 #[derive(Debug, Clone, Copy)]
-pub struct Observation {
+pub(crate) struct Observation {
     /// The plate sample.
     pub sample: PlateSample,
     /// A slip that started or ended with it.
     pub slip: Option<SlipEvent>,
-    /// The grains were reclassified with it.
-    pub reclassified: bool,
     /// (t, σ [deg²], standard deviation [deg]) of the backbone, when taken.
     pub sigma: Option<(f64, f64, f64)>,
 }
 
 /// The measurements of a stepping world (see the module doc).
 #[derive(Debug, Clone)]
-pub struct Probe {
+pub(crate) struct Probe {
     opts: ProbeOptions,
     stats: PlateStats,
     classes: RattlerClassifier,
@@ -67,11 +65,13 @@ impl Probe {
 
     /// Observe `w` at a plate sample (see the module doc). A diverged world (non-finite
     /// plate state or grain energy) is an error and changes nothing.
-    pub fn observe(&mut self, w: &World) -> Result<Observation> {
+    pub(crate) fn observe(&mut self, w: &World) -> Result<Observation> {
         let sample = PlateSample::checked(w)?;
         let slip = self.stats.push(&sample);
         self.samples += 1;
-        let reclassified = self.opts.classes && self.add_contacts(w);
+        if self.opts.classes {
+            self.add_contacts(w);
+        }
         let sigma = match self.opts.sigma_every {
             Some(k) if self.opts.classes && self.samples.is_multiple_of(k) => {
                 let a = self.angles(w);
@@ -82,7 +82,6 @@ impl Probe {
         Ok(Observation {
             sample,
             slip,
-            reclassified,
             sigma,
         })
     }
@@ -90,7 +89,7 @@ impl Probe {
     /// Add `w`'s contacts to the rattler window without a plate sample (the state a run starts
     /// from, before its first step); true when the window was full and the grains were
     /// reclassified.
-    pub fn add_contacts(&mut self, w: &World) -> bool {
+    pub(crate) fn add_contacts(&mut self, w: &World) -> bool {
         self.classes.push(w);
         if self.classes.samples() >= CLASS_WINDOW {
             self.rattlers = self.classes.rattlers();
@@ -113,7 +112,7 @@ impl Probe {
     }
 
     /// The run statistics so far.
-    pub fn stats(&self) -> &PlateStats {
+    pub(crate) fn stats(&self) -> &PlateStats {
         &self.stats
     }
 
@@ -128,7 +127,7 @@ impl Probe {
     }
 
     /// Backbone and rattler statistics of the latest window.
-    pub fn class_stats(&self) -> Option<ClassStats> {
+    pub(crate) fn class_stats(&self) -> Option<ClassStats> {
         self.class_stats
     }
 }

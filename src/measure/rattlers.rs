@@ -70,7 +70,7 @@ impl RattlerClassifier {
     }
 
     /// Add the contact counts of one sample.
-    pub fn push_counts(&mut self, counts: &[u32]) {
+    pub(crate) fn push_counts(&mut self, counts: &[u32]) {
         for (l, &c) in self.loose.iter_mut().zip(counts) {
             if c < self.rule.min_contacts {
                 *l += 1;
@@ -118,7 +118,7 @@ pub struct ClassStats {
 }
 
 /// Class statistics of a world for a classification.
-pub fn class_stats(w: &World, rattler: &[bool]) -> ClassStats {
+pub(crate) fn class_stats(w: &World, rattler: &[bool]) -> ClassStats {
     let p = &w.particles;
     let (mut kb, mut nb, mut kr, mut nr) = (0.0, 0usize, 0.0, 0usize);
     for (i, &r) in rattler.iter().enumerate().take(w.n_grains) {

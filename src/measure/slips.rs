@@ -101,7 +101,7 @@ impl SlipDetector {
     }
 
     /// Start time of the slip in progress.
-    pub fn open_since(&self) -> Option<f64> {
+    pub(crate) fn open_since(&self) -> Option<f64> {
         self.open.map(|o| o.t)
     }
 

@@ -26,16 +26,16 @@ use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
 /// Read a number written by serde_json, where NaN (no value) is written as `null`.
-pub fn nan_from_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+pub(crate) fn nan_from_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
     Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// Half width of the band around ω_AF [rad/time]: 0.1π.
-pub const AF_BAND: f64 = 0.1 * PI;
+pub(crate) const AF_BAND: f64 = 0.1 * PI;
 /// Lower edge of the "high" band [rad/time]: 0.5π.
-pub const HIGH_BAND: f64 = 0.5 * PI;
+pub(crate) const HIGH_BAND: f64 = 0.5 * PI;
 /// Upper edge of the "low" band [rad/time]: 0.15π.
-pub const LOW_BAND: f64 = 0.15 * PI;
+pub(crate) const LOW_BAND: f64 = 0.15 * PI;
 
 /// The figures of one replica spectrum (see the module doc).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -66,7 +66,7 @@ pub struct ReplicaFigures {
 }
 
 /// Figures of one spectrum given by its bin centres and values.
-pub fn replica_figures(omega: &[f64], c_hat: &[f64], omega_af: f64) -> ReplicaFigures {
+pub(crate) fn replica_figures(omega: &[f64], c_hat: &[f64], omega_af: f64) -> ReplicaFigures {
     let mut f = ReplicaFigures {
         near_af: 0.0,
         off_af_max: f64::NEG_INFINITY,
@@ -160,7 +160,7 @@ pub fn spectral_figures(list: &[ReplicaFigures]) -> SpectralFigures {
 
 /// The backbone velocity power spectrum of a grain window and its peak above 0.5π.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct VelocityPsd {
+pub(crate) struct VelocityPsd {
     /// Angular frequencies [rad/time], 0 … Nyquist.
     pub omega: Vec<f64>,
     /// P(ω) [d² /time] (see the module doc).
@@ -173,7 +173,7 @@ pub struct VelocityPsd {
 
 /// Backbone velocity PSD of frames `frames[k][i]` (grain i at t_k = k Δt) over the grains
 /// with `include[i]`.
-pub fn velocity_psd(frames: &[Vec<Vec3>], sample_dt: f64, include: &[bool]) -> VelocityPsd {
+pub(crate) fn velocity_psd(frames: &[Vec<Vec3>], sample_dt: f64, include: &[bool]) -> VelocityPsd {
     let n = frames.len();
     let grains: Vec<usize> = (0..include.len()).filter(|&i| include[i]).collect();
     let mut power = vec![0.0; n / 2 + 1];
@@ -228,7 +228,7 @@ pub fn velocity_psd(frames: &[Vec<Vec3>], sample_dt: f64, include: &[bool]) -> V
 /// slabs of `slab` d by their height in the first frame, and each slab's mean velocity over
 /// all frames and its grains is subtracted from its grains (steady creep goes, collective
 /// oscillations stay).
-pub fn remove_mean_profile(frames: &[Vec<Vec3>], z0: &[f64], slab: f64) -> Vec<Vec<Vec3>> {
+pub(crate) fn remove_mean_profile(frames: &[Vec<Vec3>], z0: &[f64], slab: f64) -> Vec<Vec<Vec3>> {
     if frames.is_empty() || z0.is_empty() {
         return frames.to_vec();
     }

@@ -25,12 +25,12 @@ use rustfft::{num_complex::Complex, FftPlanner};
 use serde::{Deserialize, Serialize};
 
 /// Highest bin centre a spectrum may ask for [rad/time].
-pub const MAX_OMEGA: f64 = 1000.0;
+pub(crate) const MAX_OMEGA: f64 = 1000.0;
 /// Most bins of one spectrum.
-pub const MAX_BINS: usize = 100_000;
+pub(crate) const MAX_BINS: usize = 100_000;
 /// Most points of one zero-padded transform (16 bytes each: 64 MiB; the default spectrum
 /// needs 32 016).
-pub const MAX_FFT_POINTS: usize = 4_194_304;
+pub(crate) const MAX_FFT_POINTS: usize = 4_194_304;
 
 /// Taper of the correlation window.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -156,7 +156,7 @@ impl Spectrum {
 
 /// The most frequent of `bins` (the modal ω* bin of a set of spectra; of equally frequent
 /// bins the highest), or `None` for none.
-pub fn modal_bin(bins: impl IntoIterator<Item = usize>) -> Option<usize> {
+pub(crate) fn modal_bin(bins: impl IntoIterator<Item = usize>) -> Option<usize> {
     let mut count = std::collections::BTreeMap::new();
     for j in bins {
         *count.entry(j).or_insert(0usize) += 1;
@@ -166,14 +166,14 @@ pub fn modal_bin(bins: impl IntoIterator<Item = usize>) -> Option<usize> {
 
 impl Spectrum {
     /// The bin of ω* (bin width from the bin centres).
-    pub fn star_bin(&self) -> usize {
+    pub(crate) fn star_bin(&self) -> usize {
         let dw = self.omega.get(1).copied().unwrap_or(1.0);
         (self.omega_star / dw).round() as usize
     }
 }
 
 /// Bin a sampled correlation C(τ_k), k = 0..K (τ_K = T_w), into Ĉ(ω_j). See the module doc.
-pub fn spectrum_of_correlation(
+pub(crate) fn spectrum_of_correlation(
     c: &[f64],
     sample_dt: f64,
     opts: &SpectrumOptions,

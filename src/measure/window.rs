@@ -18,7 +18,7 @@ use serde::Serialize;
 
 /// A recorded window.
 #[derive(Debug, Clone)]
-pub struct WindowRecord {
+pub(crate) struct WindowRecord {
     /// Frame times [time].
     pub t: Vec<f64>,
     /// Unwrapped grain positions per frame [d].
@@ -33,7 +33,7 @@ pub struct WindowRecord {
 }
 
 /// Advance `world` (pass a copy) for `duration`, recording every `every` [time].
-pub fn record_window(
+pub(crate) fn record_window(
     world: &mut World,
     duration: f64,
     every: f64,
@@ -69,7 +69,7 @@ pub fn record_window(
 
 /// One grain's ellipse: principal axes of its displacement covariance.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Ellipse {
+pub(crate) struct Ellipse {
     /// Grain index.
     pub grain: usize,
     /// Standard deviations along the three principal axes, largest first [d].
@@ -83,7 +83,7 @@ pub struct Ellipse {
 }
 
 /// Remove the least-squares line a + b t from a series.
-pub fn detrend(t: &[f64], x: &[f64]) -> Vec<f64> {
+pub(crate) fn detrend(t: &[f64], x: &[f64]) -> Vec<f64> {
     let n = t.len() as f64;
     if t.len() < 2 {
         return x.iter().map(|_| 0.0).collect();
@@ -118,7 +118,7 @@ impl WindowRecord {
     }
 
     /// Mean force-bearing contacts of each grain over the window.
-    pub fn mean_contacts(&self) -> Vec<f64> {
+    pub(crate) fn mean_contacts(&self) -> Vec<f64> {
         let n = self.n_grains();
         let mut m = vec![0.0; n];
         for c in &self.contacts {
@@ -132,7 +132,7 @@ impl WindowRecord {
     }
 
     /// Mean translational kinetic energy of each grain over the window (unit mass) [k_m d²].
-    pub fn mean_kinetic(&self) -> Vec<f64> {
+    pub(crate) fn mean_kinetic(&self) -> Vec<f64> {
         let n = self.n_grains();
         let mut k = vec![0.0; n];
         for v in &self.vel {
@@ -146,14 +146,14 @@ impl WindowRecord {
     }
 
     /// Trajectory of grain i relative to its window mean (not detrended) [d].
-    pub fn relative_trajectory(&self, i: usize) -> Vec<Vec3> {
+    pub(crate) fn relative_trajectory(&self, i: usize) -> Vec<Vec3> {
         let n = self.pos.len().max(1) as f64;
         let mean: Vec3 = self.pos.iter().map(|p| p[i]).sum::<Vec3>() / n;
         self.pos.iter().map(|p| p[i] - mean).collect()
     }
 
     /// Detrended displacement series of grain i (x, y, z each minus its least-squares line).
-    pub fn detrended(&self, i: usize) -> [Vec<f64>; 3] {
+    pub(crate) fn detrended(&self, i: usize) -> [Vec<f64>; 3] {
         let c = |k: usize| -> Vec<f64> { self.pos.iter().map(|p| p[i][k]).collect() };
         [
             detrend(&self.t, &c(0)),
@@ -177,7 +177,7 @@ impl WindowRecord {
 
     /// Power spectrum of each grain's detrended x(t) (Hann window), normalised per grain to
     /// unit sum; returns (ω grid [rad/time], rows per grain).
-    pub fn position_spectra(&self, component: usize) -> (Vec<f64>, Vec<Vec<f64>>) {
+    pub(crate) fn position_spectra(&self, component: usize) -> (Vec<f64>, Vec<Vec<f64>>) {
         let m = self.t.len();
         if m < 4 {
             return (Vec::new(), Vec::new());
@@ -213,7 +213,7 @@ impl WindowRecord {
     }
 
     /// P(θ) and σ of the backbone grains at frame f.
-    pub fn angles_at(&self, f: usize, rattler: &[bool], bins: usize) -> AngleStats {
+    pub(crate) fn angles_at(&self, f: usize, rattler: &[bool], bins: usize) -> AngleStats {
         let v = &self.vel[f];
         angle_stats(
             (0..v.len())
@@ -225,7 +225,7 @@ impl WindowRecord {
 }
 
 /// Ellipse from a displacement covariance matrix.
-pub fn ellipse_of_covariance(grain: usize, c: &Matrix3<f64>) -> Ellipse {
+pub(crate) fn ellipse_of_covariance(grain: usize, c: &Matrix3<f64>) -> Ellipse {
     let eig = SymmetricEigen::new(*c);
     let mut idx = [0usize, 1, 2];
     idx.sort_by(|&a, &b| {

@@ -17,7 +17,7 @@ fn register_font() {
 }
 
 /// Colours of successive series.
-pub const PALETTE: [RGBColor; 6] = [
+pub(crate) const PALETTE: [RGBColor; 6] = [
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),
     RGBColor(148, 103, 189),
@@ -27,7 +27,7 @@ pub const PALETTE: [RGBColor; 6] = [
 ];
 
 /// One line series.
-pub struct Series<'a> {
+pub(crate) struct Series<'a> {
     /// Legend label.
     pub label: String,
     /// Points.
@@ -35,7 +35,7 @@ pub struct Series<'a> {
 }
 
 /// A line panel.
-pub struct LinePanel<'a> {
+pub(crate) struct LinePanel<'a> {
     /// Panel title.
     pub title: String,
     /// Axis labels.
@@ -88,7 +88,12 @@ fn err<E: std::fmt::Display>(e: E) -> anyhow::Error {
 }
 
 /// Draw panels stacked in a grid (`cols` wide) into one PNG.
-pub fn line_panels(path: &Path, panels: &[LinePanel], cols: usize, size: (u32, u32)) -> Result<()> {
+pub(crate) fn line_panels(
+    path: &Path,
+    panels: &[LinePanel],
+    cols: usize,
+    size: (u32, u32),
+) -> Result<()> {
     register_font();
     let root = BitMapBackend::new(path, size).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
@@ -210,7 +215,7 @@ fn format_tick(v: f64) -> String {
 }
 
 /// Title and axis labels of a figure.
-pub struct Labels<'a> {
+pub(crate) struct Labels<'a> {
     /// Title.
     pub title: &'a str,
     /// x axis.
@@ -220,7 +225,7 @@ pub struct Labels<'a> {
 }
 
 /// A heat map of `rows` (row index on x, column on y), values coloured on a log scale.
-pub fn heat_map(
+pub(crate) fn heat_map(
     path: &Path,
     labels: &Labels,
     y_values: &[f64],
@@ -281,7 +286,7 @@ pub fn heat_map(
 
 /// A map of one figure over two categorical parameters: `values[i][j]` for `x_labels[i]`,
 /// `y_labels[j]` (NaN: no point), each cell coloured on a linear scale and printed.
-pub struct GridMap<'a> {
+pub(crate) struct GridMap<'a> {
     /// Title.
     pub title: &'a str,
     /// Axis names.
@@ -297,7 +302,7 @@ pub struct GridMap<'a> {
 }
 
 /// Draw a [`GridMap`] into a PNG.
-pub fn grid_map(path: &Path, m: &GridMap, size: (u32, u32)) -> Result<()> {
+pub(crate) fn grid_map(path: &Path, m: &GridMap, size: (u32, u32)) -> Result<()> {
     register_font();
     let root = BitMapBackend::new(path, size).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;

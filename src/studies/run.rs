@@ -106,7 +106,13 @@ pub fn run(world: &mut World, opts: &RunOptions) -> Result<Summary> {
 }
 
 /// Build the summary of a finished run.
-pub fn summarize(w: &World, st: &PlateStats, t_start: f64, steps: u64, wall: f64) -> Summary {
+pub(crate) fn summarize(
+    w: &World,
+    st: &PlateStats,
+    t_start: f64,
+    steps: u64,
+    wall: f64,
+) -> Summary {
     let s = &w.config.system;
     let mean_lz = st.mean_lz();
     let grain_volume: f64 = w.particles.radius[..w.n_grains]
@@ -139,7 +145,7 @@ pub fn summarize(w: &World, st: &PlateStats, t_start: f64, steps: u64, wall: f64
 }
 
 /// A progress bar on stderr (hidden when `show` is false or stderr is not a terminal).
-pub fn progress_bar(show: bool, len: u64, what: &str) -> indicatif::ProgressBar {
+pub(crate) fn progress_bar(show: bool, len: u64, what: &str) -> indicatif::ProgressBar {
     if !show {
         return indicatif::ProgressBar::hidden();
     }

@@ -30,22 +30,22 @@ use tower_http::services::ServeDir;
 
 /// Largest JSON request body [bytes] (the largest real one, a reset with a full
 /// configuration, is about 3 KB).
-pub const BODY_LIMIT: usize = 64 * 1024;
+pub(crate) const BODY_LIMIT: usize = 64 * 1024;
 /// Largest state upload [bytes]: the shipped state of 1 300 spheres is 0.2 MB; 4 MiB holds
 /// about 25 000 spheres. Larger states load through the command line (`serve --state`).
 pub const SNAPSHOT_BODY_LIMIT: usize = 4 * 1024 * 1024;
 /// Requests handled at once; more are answered 503 at once rather than queued.
-pub const MAX_REQUESTS_IN_FLIGHT: usize = 64;
+pub(crate) const MAX_REQUESTS_IN_FLIGHT: usize = 64;
 /// Deadline of one request, body included (a download streams past it) [s].
-pub const REQUEST_TIMEOUT: Duration = Duration::from_secs(30);
+pub(crate) const REQUEST_TIMEOUT: Duration = Duration::from_secs(30);
 /// Largest page of `GET /api/history` [samples] (about 3 MB of JSON).
 pub const MAX_HISTORY_PAGE: usize = 20_000;
 /// How long shutdown waits for open connections, and then for the worker [s].
-pub const SHUTDOWN_DEADLINE: Duration = Duration::from_secs(10);
+pub(crate) const SHUTDOWN_DEADLINE: Duration = Duration::from_secs(10);
 
 /// What the handlers share: channel ends to the worker, who may ask, and the budgets.
 #[derive(Clone)]
-pub struct AppState {
+pub(crate) struct AppState {
     /// The worker.
     pub worker: WorkerHandle,
     /// Becomes true when the server shuts down (WebSocket sessions then close).
@@ -59,7 +59,7 @@ pub struct AppState {
 }
 
 /// An error response `{"error": "..."}` with a status.
-pub struct ApiError(pub StatusCode, pub String);
+pub(crate) struct ApiError(pub StatusCode, pub String);
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
@@ -90,7 +90,7 @@ pub fn default_static_dir() -> PathBuf {
 
 /// The router: REST, WebSocket, OpenAPI, static files from `static_dir`, behind the access
 /// check and the budgets. WebSocket sessions end when `shutdown` turns true.
-pub fn app(
+pub(crate) fn app(
     worker: WorkerHandle,
     static_dir: PathBuf,
     shutdown: tokio::sync::watch::Receiver<bool>,

@@ -24,10 +24,10 @@ use crate::lab::api::{Frame, PerturbRequest};
 use serde::Deserialize;
 
 /// Magic of a binary frame.
-pub const FRAME_MAGIC: &[u8; 4] = b"FLF1";
+pub(crate) const FRAME_MAGIC: &[u8; 4] = b"FLF1";
 
 /// Encode a frame as one binary message.
-pub fn encode_frame(f: &Frame) -> Vec<u8> {
+pub(crate) fn encode_frame(f: &Frame) -> Vec<u8> {
     let mut header = serde_json::to_value(f).unwrap_or_default();
     if let Some(obj) = header.as_object_mut() {
         obj.insert("n".into(), serde_json::Value::from(f.speeds.len()));
@@ -96,7 +96,7 @@ pub fn decode_frame(b: &[u8]) -> Option<DecodedFrame> {
 /// A command sent by a client over the WebSocket.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(tag = "cmd", rename_all = "snake_case", deny_unknown_fields)]
-pub enum WsCommand {
+pub(crate) enum WsCommand {
     /// Run.
     Start {
         #[serde(default)]
@@ -155,7 +155,7 @@ impl WsCommand {
     }
 
     /// As a worker command.
-    pub fn into_command(self) -> crate::lab::worker::Command {
+    pub(crate) fn into_command(self) -> crate::lab::worker::Command {
         use crate::lab::worker::Command as C;
         match self {
             Self::Start { .. } => C::Start,

@@ -16,7 +16,7 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 /// Numbers of a task by column name (the summary's numeric columns).
-pub fn figures_of(r: &TaskResult) -> Vec<(String, f64)> {
+pub(crate) fn figures_of(r: &TaskResult) -> Vec<(String, f64)> {
     let mut v = vec![
         ("n_grains".to_string(), r.n_grains as f64),
         ("slips_per_1000".into(), r.slips_per_1000),
@@ -67,7 +67,7 @@ pub fn figures_of(r: &TaskResult) -> Vec<(String, f64)> {
 }
 
 /// Mean and standard error of finite values (NaN when none; se NaN for one value).
-pub fn mean_se(values: &[f64]) -> (f64, f64) {
+pub(crate) fn mean_se(values: &[f64]) -> (f64, f64) {
     let v: Vec<f64> = values.iter().cloned().filter(|x| x.is_finite()).collect();
     let n = v.len();
     if n == 0 {

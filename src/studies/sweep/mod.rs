@@ -40,10 +40,10 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// Largest number of tasks a study may expand to.
-pub const MAX_TASKS: usize = 10_000;
+pub(crate) const MAX_TASKS: usize = 10_000;
 
 /// A point of a study: dotted configuration keys and their values.
-pub type Point = BTreeMap<String, toml::Value>;
+pub(crate) type Point = BTreeMap<String, toml::Value>;
 
 /// The study file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -214,7 +214,7 @@ impl Protocol {
     }
 
     /// Replica start times, relative to the production start [time].
-    pub fn replica_times(&self) -> Vec<f64> {
+    pub(crate) fn replica_times(&self) -> Vec<f64> {
         let mut out = Vec::new();
         let mut t = self.spectra_start;
         while t <= self.run_time + 1e-9 && out.len() < 100_000 {
@@ -244,7 +244,7 @@ impl TaskSpec {
         format!("task-{:04}", self.index)
     }
     /// `key=value` list of the point, for messages.
-    pub fn label(&self) -> String {
+    pub(crate) fn label(&self) -> String {
         let p: Vec<String> = self
             .point
             .iter()
@@ -259,7 +259,7 @@ impl TaskSpec {
 }
 
 /// A value as it is written in an override.
-pub fn value_text(v: &toml::Value) -> String {
+pub(crate) fn value_text(v: &toml::Value) -> String {
     match v {
         toml::Value::String(s) => format!("{s:?}"),
         other => other.to_string(),
@@ -268,14 +268,14 @@ pub fn value_text(v: &toml::Value) -> String {
 
 impl Study {
     /// Read and check a study file.
-    pub fn from_file(path: &Path) -> Result<Self> {
+    pub(crate) fn from_file(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("cannot read study {}", path.display()))?;
         Self::from_toml(&text).with_context(|| format!("study {}", path.display()))
     }
 
     /// Read a study file, its preset replaced by `preset` if given, and check it.
-    pub fn from_file_with_preset(path: &Path, preset: Option<&str>) -> Result<Self> {
+    pub(crate) fn from_file_with_preset(path: &Path, preset: Option<&str>) -> Result<Self> {
         let mut s = Self::from_file(path)?;
         if let Some(p) = preset {
             s.preset = Some(p.to_string());
@@ -348,7 +348,7 @@ impl Study {
     }
 
     /// The varied keys, in order of first appearance.
-    pub fn varied_keys(&self) -> Vec<String> {
+    pub(crate) fn varied_keys(&self) -> Vec<String> {
         let mut keys: Vec<String> = Vec::new();
         for p in self.points() {
             for k in p.keys() {
@@ -486,7 +486,7 @@ impl StudyDir {
 }
 
 /// Write a file through a temporary name and a rename, so that it is either whole or absent.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let tmp = path.with_extension(format!("tmp-{}", std::process::id()));
     std::fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
     std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))

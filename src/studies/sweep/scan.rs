@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 
 /// Angle bins of P(θ) over [0°, 90°] (5° each, as the paper's figure).
-pub const ANGLE_BINS: usize = 18;
+pub(crate) const ANGLE_BINS: usize = 18;
 
 /// What to scan.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -151,7 +151,7 @@ pub struct ScanPoint {
 /// Per (form, ω) statistics over the states from the copies' outcomes:
 /// `perturbed[s][c]` is state s's copy for the c-th (form, ω), `reference[s]` its unperturbed
 /// copy.
-pub fn summarize(
+pub(crate) fn summarize(
     keys: &[(PerturbationForm, f64)],
     perturbed: &[Vec<CopyOutcome>],
     reference: &[CopyOutcome],
@@ -183,7 +183,7 @@ pub fn summarize(
 }
 
 /// Run a copy from `start` (perturbed as given, or not) for the horizon or until a slip.
-pub fn run_copy(
+pub(crate) fn run_copy(
     start: &World,
     perturb: Option<(PerturbationForm, f64, f64)>,
     horizon: f64,
@@ -264,7 +264,7 @@ fn finish(
 }
 
 /// Collect K stick states from a run of `world`, at least `every` apart.
-pub fn stick_states(world: &mut World, states: usize, every: f64) -> Result<Vec<World>> {
+pub(crate) fn stick_states(world: &mut World, states: usize, every: f64) -> Result<Vec<World>> {
     let dt = world.dt();
     let step = (0.1 / dt).round().max(1.0) as u64;
     let mut det = SlipDetector::new(SlipThresholds::new(
@@ -382,7 +382,7 @@ pub fn scan(
 }
 
 /// The curve as CSV.
-pub fn scan_csv(r: &ScanResult) -> String {
+pub(crate) fn scan_csv(r: &ScanResult) -> String {
     let mut s = String::from(
         "form,omega,omega_over_pi,time_to_slip,time_to_slip_se,censored,states,d_mu,d_mu_se,d_theta,d_theta_se,d_sigma,d_sigma_se\n",
     );
@@ -410,7 +410,7 @@ pub fn scan_csv(r: &ScanResult) -> String {
 
 /// The resonance curve as a PNG: time to the next slip, Δμ_eff, Δ⟨θ⟩ and Δσ against ω/π for
 /// each form (mean and mean ± standard error over the states), ω_AF marked.
-pub fn plot(r: &ScanResult, path: &std::path::Path) -> Result<()> {
+pub(crate) fn plot(r: &ScanResult, path: &std::path::Path) -> Result<()> {
     use crate::studies::figures::{line_panels, LinePanel, Series};
     let pi = std::f64::consts::PI;
     type Get = fn(&ScanPoint) -> MeanSe;

@@ -29,10 +29,10 @@ use std::time::Instant;
 
 /// The standard replica's measurement: Eq. (2) as written (all grains, raw velocities,
 /// sampled every `sample_dt`).
-pub const EQ2: &str = "eq2";
+pub(crate) const EQ2: &str = "eq2";
 
 /// A grain window more than this long before the next slip counts as "far" from it [time].
-pub const FAR_FROM_SLIP: f64 = 20.0;
+pub(crate) const FAR_FROM_SLIP: f64 = 20.0;
 
 /// Everything a task measured (the figures the study's tables are made of).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -106,7 +106,7 @@ pub struct TaskResult {
 }
 
 /// Run a task unless its result exists; write its folder atomically.
-pub fn run_task(dir: &StudyDir, study: &Study, t: &TaskSpec) -> Result<()> {
+pub(crate) fn run_task(dir: &StudyDir, study: &Study, t: &TaskSpec) -> Result<()> {
     if dir.is_done(t) {
         return Ok(());
     }
@@ -151,7 +151,7 @@ pub fn run_task(dir: &StudyDir, study: &Study, t: &TaskSpec) -> Result<()> {
 }
 
 /// The measurement variants of a protocol, by the names of the tables.
-pub fn variant_names(p: &super::Protocol) -> Vec<String> {
+pub(crate) fn variant_names(p: &super::Protocol) -> Vec<String> {
     let mut v = vec![EQ2.to_string()];
     v.extend(p.coarse_sample_dt.iter().map(|c| format!("coarse_{c}")));
     v.push("backbone".into());
