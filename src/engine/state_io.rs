@@ -237,27 +237,7 @@ pub fn to_bytes(w: &World) -> Vec<u8> {
 /// checked against the bytes present before anything is allocated, and every sphere's radius,
 /// mass and position is range-checked.
 pub fn from_bytes(bytes: &[u8]) -> Result<World, StateError> {
-    if bytes.len() < 2 || bytes[..2] != [0x1f, 0x8b] {
-        return Err(StateError::NotAState("not gzip".into()));
-    }
-    let mut inflate = GzDecoder::new(bytes).take(MAX_STATE_BYTES as u64 + 1);
-    let mut raw = vec![0u8; MAGIC.len()];
-    inflate
-        .read_exact(&mut raw)
-        .map_err(|e| StateError::NotAState(e.to_string()))?;
-    if &raw[..] != MAGIC {
-        return Err(StateError::NotAState("missing magic".into()));
-    }
-    inflate
-        .read_to_end(&mut raw)
-        .map_err(|e| StateError::NotAState(e.to_string()))?;
-    if raw.len() > MAX_STATE_BYTES {
-        return Err(StateError::Corrupt(format!(
-            "inflates to more than {} MB, the largest state of {} grains",
-            MAX_STATE_BYTES / 1_000_000,
-            crate::engine::config::MAX_GRAINS
-        )));
-    }
+    let raw = inflate(bytes)?;
     if raw.len() < MAGIC.len() + 4 + 8 + 8 {
         return Err(StateError::Corrupt("shorter than its header".into()));
     }
@@ -292,57 +272,8 @@ pub fn from_bytes(bytes: &[u8]) -> Result<World, StateError> {
             "{n} spheres do not fit in the file"
         )));
     }
-    let mut p = Particles::default();
-    for k in 0..n {
-        let id = r.u32()?;
-        let body = Body::from_u8(r.u8()?)
-            .ok_or_else(|| StateError::Corrupt(format!("sphere {k}: unknown body")))?;
-        let expected = if k < header.n_grains {
-            Body::Grain
-        } else if k < header.n_grains + header.n_bottom {
-            Body::Bottom
-        } else {
-            Body::Top
-        };
-        if body != expected {
-            return Err(StateError::Mismatch(format!(
-                "sphere {k} is {body:?}, expected {expected:?}"
-            )));
-        }
-        p.id.push(id);
-        p.body.push(body);
-        p.radius.push(r.f()?);
-        p.mass.push(r.f()?);
-        p.inv_contact_mass.push(r.f()?);
-        let inertia = r.f()?;
-        p.inertia.push(inertia);
-        p.inv_inertia.push(1.0 / inertia);
-        p.pos.push(r.v()?);
-        p.vel.push(r.v()?);
-        p.omega.push(r.v()?);
-        p.force.push(r.v()?);
-        p.torque.push(r.v()?);
-        p.image.push([r.i32()?, r.i32()?]);
-    }
-    let pos = r.v()?;
-    let vel = r.v()?;
-    let force = r.v()?;
-    let mass = r.f()?;
-    let face_offset = r.f()?;
-    let y_fixed = r.u8()? != 0;
-    let mut offsets = Vec::with_capacity(header.n_top);
-    for _ in 0..header.n_top {
-        offsets.push(r.v()?);
-    }
-    let top = TopPlate {
-        pos,
-        vel,
-        force,
-        mass,
-        offsets,
-        face_offset,
-        y_fixed,
-    };
+    let p = read_spheres(&mut r, &header)?;
+    let top = read_top_plate(&mut r, header.n_top)?;
     let bottom = BottomPlate {
         mean_z: r.f()?,
         face_z: r.f()?,
@@ -355,28 +286,10 @@ pub fn from_bytes(bytes: &[u8]) -> Result<World, StateError> {
     };
     let pressure = r.f()?;
     let drag = r.f()?;
-    let perturbation = Perturbation {
-        omega: r.f()?,
-        phase: r.f()?,
-        amp_sin: r.f()?,
-        amp_comp: r.f()?,
-        target_sin: r.f()?,
-        target_comp: r.f()?,
-        ramp_time: r.f()?,
-        rate_sin: r.f()?,
-        rate_comp: r.f()?,
-    };
+    let perturbation = read_perturbation(&mut r)?;
     let step = r.u64()?;
     let rng = Rng::from_state([r.u64()?, r.u64()?, r.u64()?, r.u64()?]);
-    let loads = Loads {
-        bottom_contact: r.v()?,
-        bottom_face: r.f()?,
-        top_contact: r.v()?,
-        top_face: r.f()?,
-        spring: r.f()?,
-        applied_load: r.f()?,
-        contacts: r.u64()? as usize,
-    };
+    let loads = read_loads(&mut r)?;
     if header.n_histories.saturating_mul(32) > body.len() {
         return Err(StateError::Corrupt("history count beyond the end".into()));
     }
@@ -437,6 +350,122 @@ pub fn from_bytes(bytes: &[u8]) -> Result<World, StateError> {
         )));
     }
     Ok(w)
+}
+
+/// The inflated bytes of a state file: gzip and the magic checked on the first bytes, and at
+/// most [`MAX_STATE_BYTES`] inflated (a small file cannot claim gigabytes of memory).
+fn inflate(bytes: &[u8]) -> Result<Vec<u8>, StateError> {
+    if bytes.len() < 2 || bytes[..2] != [0x1f, 0x8b] {
+        return Err(StateError::NotAState("not gzip".into()));
+    }
+    let mut inflate = GzDecoder::new(bytes).take(MAX_STATE_BYTES as u64 + 1);
+    let mut raw = vec![0u8; MAGIC.len()];
+    inflate
+        .read_exact(&mut raw)
+        .map_err(|e| StateError::NotAState(e.to_string()))?;
+    if &raw[..] != MAGIC {
+        return Err(StateError::NotAState("missing magic".into()));
+    }
+    inflate
+        .read_to_end(&mut raw)
+        .map_err(|e| StateError::NotAState(e.to_string()))?;
+    if raw.len() > MAX_STATE_BYTES {
+        return Err(StateError::Corrupt(format!(
+            "inflates to more than {} MB, the largest state of {} grains",
+            MAX_STATE_BYTES / 1_000_000,
+            crate::engine::config::MAX_GRAINS
+        )));
+    }
+    Ok(raw)
+}
+
+/// The spheres' rows, each checked to be the body its index says.
+fn read_spheres(r: &mut In<'_>, header: &Header) -> Result<Particles, StateError> {
+    let n = header.n_grains + header.n_bottom + header.n_top;
+    let mut p = Particles::default();
+    for k in 0..n {
+        let id = r.u32()?;
+        let body = Body::from_u8(r.u8()?)
+            .ok_or_else(|| StateError::Corrupt(format!("sphere {k}: unknown body")))?;
+        let expected = if k < header.n_grains {
+            Body::Grain
+        } else if k < header.n_grains + header.n_bottom {
+            Body::Bottom
+        } else {
+            Body::Top
+        };
+        if body != expected {
+            return Err(StateError::Mismatch(format!(
+                "sphere {k} is {body:?}, expected {expected:?}"
+            )));
+        }
+        p.id.push(id);
+        p.body.push(body);
+        p.radius.push(r.f()?);
+        p.mass.push(r.f()?);
+        p.inv_contact_mass.push(r.f()?);
+        let inertia = r.f()?;
+        p.inertia.push(inertia);
+        p.inv_inertia.push(1.0 / inertia);
+        p.pos.push(r.v()?);
+        p.vel.push(r.v()?);
+        p.omega.push(r.v()?);
+        p.force.push(r.v()?);
+        p.torque.push(r.v()?);
+        p.image.push([r.i32()?, r.i32()?]);
+    }
+    Ok(p)
+}
+
+/// The top plate's rigid-body state and its spheres' offsets.
+fn read_top_plate(r: &mut In<'_>, n_top: usize) -> Result<TopPlate, StateError> {
+    let pos = r.v()?;
+    let vel = r.v()?;
+    let force = r.v()?;
+    let mass = r.f()?;
+    let face_offset = r.f()?;
+    let y_fixed = r.u8()? != 0;
+    let mut offsets = Vec::with_capacity(n_top);
+    for _ in 0..n_top {
+        offsets.push(r.v()?);
+    }
+    Ok(TopPlate {
+        pos,
+        vel,
+        force,
+        mass,
+        offsets,
+        face_offset,
+        y_fixed,
+    })
+}
+
+/// The pressure perturbation's state.
+fn read_perturbation(r: &mut In<'_>) -> Result<Perturbation, StateError> {
+    Ok(Perturbation {
+        omega: r.f()?,
+        phase: r.f()?,
+        amp_sin: r.f()?,
+        amp_comp: r.f()?,
+        target_sin: r.f()?,
+        target_comp: r.f()?,
+        ramp_time: r.f()?,
+        rate_sin: r.f()?,
+        rate_comp: r.f()?,
+    })
+}
+
+/// The loads of the last force pass.
+fn read_loads(r: &mut In<'_>) -> Result<Loads, StateError> {
+    Ok(Loads {
+        bottom_contact: r.v()?,
+        bottom_face: r.f()?,
+        top_contact: r.v()?,
+        top_face: r.f()?,
+        spring: r.f()?,
+        applied_load: r.f()?,
+        contacts: r.u64()? as usize,
+    })
 }
 
 /// Radii, masses and positions within what a configuration can produce, so a doctored file

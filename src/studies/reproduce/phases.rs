@@ -2,6 +2,8 @@
 //! replica spectra), the grain windows, P(θ) before the slip; each phase's cache.
 
 use super::*;
+use crate::engine::particles::PeriodicBox;
+use crate::measure::window::Ellipse;
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub(super) struct MainResult {
@@ -205,32 +207,11 @@ pub(super) fn grain_window(
         }
     }
     let n = rec.n_grains();
-    // tracked grains: a backbone grain in mid-layer, its two nearest backbone neighbours and
-    // the nearest rattler (as the paper's Fig. 2)
-    let mid = rec.pos[0].iter().map(|p| p.z).sum::<f64>() / n as f64;
     let bx = crate::engine::particles::PeriodicBox {
         lx: rec.lx,
         ly: rec.ly,
     };
-    let center = (0..n)
-        .filter(|&i| !ratt[i])
-        .min_by(|&a, &b| {
-            (rec.pos[0][a].z - mid)
-                .abs()
-                .total_cmp(&(rec.pos[0][b].z - mid).abs())
-        })
-        .unwrap_or(0);
-    let dist = |j: usize| bx.min_image_any(rec.pos[0][j] - rec.pos[0][center]).norm();
-    let mut bb: Vec<usize> = (0..n).filter(|&j| j != center && !ratt[j]).collect();
-    bb.sort_by(|&a, &b| dist(a).total_cmp(&dist(b)));
-    let mut tracked = vec![center];
-    tracked.extend(bb.iter().take(2));
-    if let Some(r) = (0..n)
-        .filter(|&j| ratt[j])
-        .min_by(|&a, &b| dist(a).total_cmp(&dist(b)))
-    {
-        tracked.push(r);
-    }
+    let tracked = tracked_grains(&rec, &ratt, &bx);
     let ell: Vec<_> = (0..n).map(|i| rec.ellipse(i)).collect();
     let backbone_ell: Vec<_> = ell.iter().filter(|e| !ratt[e.grain]).collect();
     let mean_angle = backbone_ell.iter().map(|e| e.angle_to_z_deg).sum::<f64>()
@@ -252,9 +233,62 @@ pub(super) fn grain_window(
             .collect();
         v.iter().sum::<f64>() / v.len().max(1) as f64
     };
-    // data files
+    write_window_csvs(out, tag, &rec, &ratt, &tracked, &ell, (&ke, &d2))?;
+    fig2(out, tag, &rec, &ratt, &tracked, main_slip_gap(t, main))?;
+    let gw = GrainWindow {
+        t,
+        rattler_fraction: nr as f64 / n.max(1) as f64,
+        backbone_ke: kb / nb.max(1) as f64,
+        rattler_ke: kr / nr.max(1) as f64,
+        tracked,
+        mean_angle_to_z: mean_angle,
+        median_axes: axes,
+        d2min_backbone_mean: mean_of(false),
+        d2min_rattler_mean: mean_of(true),
+    };
+    Ok((gw, rec))
+}
+
+/// The grains Fig. 2 follows (as the paper's): a backbone grain in mid-layer, its two nearest
+/// backbone neighbours and the nearest rattler.
+fn tracked_grains(rec: &WindowRecord, ratt: &[bool], bx: &PeriodicBox) -> Vec<usize> {
+    let n = rec.n_grains();
+    let mid = rec.pos[0].iter().map(|p| p.z).sum::<f64>() / n as f64;
+    let center = (0..n)
+        .filter(|&i| !ratt[i])
+        .min_by(|&a, &b| {
+            (rec.pos[0][a].z - mid)
+                .abs()
+                .total_cmp(&(rec.pos[0][b].z - mid).abs())
+        })
+        .unwrap_or(0);
+    let dist = |j: usize| bx.min_image_any(rec.pos[0][j] - rec.pos[0][center]).norm();
+    let mut bb: Vec<usize> = (0..n).filter(|&j| j != center && !ratt[j]).collect();
+    bb.sort_by(|&a, &b| dist(a).total_cmp(&dist(b)));
+    let mut tracked = vec![center];
+    tracked.extend(bb.iter().take(2));
+    if let Some(r) = (0..n)
+        .filter(|&j| ratt[j])
+        .min_by(|&a, &b| dist(a).total_cmp(&dist(b)))
+    {
+        tracked.push(r);
+    }
+    tracked
+}
+
+/// A grain window's data files: the tracked grains' trajectories and every grain's ellipse,
+/// class, contacts, kinetic energy (`ke`) and D²_min (`d2`).
+fn write_window_csvs(
+    out: &Path,
+    tag: &str,
+    rec: &WindowRecord,
+    ratt: &[bool],
+    tracked: &[usize],
+    ell: &[Ellipse],
+    (ke, d2): (&[f64], &[Option<f64>]),
+) -> Result<()> {
     let mut tr = String::from("grain,class,t,dx,dy,dz\n");
-    for &i in &tracked {
+    for &i in tracked {
         for (f, d) in rec.relative_trajectory(i).iter().enumerate() {
             let _ = writeln!(
                 tr,
@@ -270,7 +304,7 @@ pub(super) fn grain_window(
     std::fs::write(out.join(format!("data/trajectories_{tag}.csv")), tr)?;
     let mut el = String::from("grain,class,axis1,axis2,axis3,major_x,major_y,major_z,angle_to_z_deg,normal_angle_to_z_deg,mean_contacts,kinetic_energy,d2min\n");
     let mc = rec.mean_contacts();
-    for e in &ell {
+    for e in ell {
         let i = e.grain;
         let _ = writeln!(
             el,
@@ -290,12 +324,24 @@ pub(super) fn grain_window(
         );
     }
     std::fs::write(out.join(format!("data/grains_{tag}.csv")), el)?;
-    // figure: x, z against t and y, z against x for the tracked grains
+    Ok(())
+}
+
+/// Fig. 2: x and z of the tracked backbone grains against t, y and z against x, for a window
+/// `gap` time units before the next slip.
+fn fig2(
+    out: &Path,
+    tag: &str,
+    rec: &WindowRecord,
+    ratt: &[bool],
+    tracked: &[usize],
+    gap: f64,
+) -> Result<()> {
     let mut xs: Vec<Vec<(f64, f64)>> = Vec::new();
     let mut zs: Vec<Vec<(f64, f64)>> = Vec::new();
     let mut yx: Vec<Vec<(f64, f64)>> = Vec::new();
     let mut zx: Vec<Vec<(f64, f64)>> = Vec::new();
-    for &i in &tracked {
+    for &i in tracked {
         let [dx, dy, dz] = rec.detrended(i);
         xs.push(rec.t.iter().zip(&dx).map(|(a, b)| (*a, *b)).collect());
         zs.push(rec.t.iter().zip(&dz).map(|(a, b)| (*a, *b)).collect());
@@ -320,7 +366,7 @@ pub(super) fn grain_window(
     let sz = mk(&zs, &idx);
     let syx = mk(&yx, &idx);
     let szx = mk(&zx, &idx);
-    let title = format!("t_s − t = {:.0}", main_slip_gap(t, main));
+    let title = format!("t_s − t = {gap:.0}");
     line_panels(
         &out.join(format!("figures/fig2_trajectories_{tag}.png")),
         &[
@@ -342,18 +388,7 @@ pub(super) fn grain_window(
         2,
         (1200, 900),
     )?;
-    let gw = GrainWindow {
-        t,
-        rattler_fraction: nr as f64 / n.max(1) as f64,
-        backbone_ke: kb / nb.max(1) as f64,
-        rattler_ke: kr / nr.max(1) as f64,
-        tracked,
-        mean_angle_to_z: mean_angle,
-        median_axes: axes,
-        d2min_backbone_mean: mean_of(false),
-        d2min_rattler_mean: mean_of(true),
-    };
-    Ok((gw, rec))
+    Ok(())
 }
 
 pub(super) fn main_slip_gap(t: f64, main: &MainResult) -> f64 {
