@@ -8,16 +8,16 @@ fn main() {
     for threads in [1usize, 2] {
         {
             let mut w = base.clone();
-            w.set_step_threads(threads);
-            w.step_n(1000);
+            let mut stepper = fault_lab::engine::Stepper::new(threads);
+            stepper.step_n(&mut w, 1000);
             let n = 5000;
             let t = Instant::now();
             for _ in 0..n {
-                w.compute_forces();
+                stepper.compute_forces(&mut w);
             }
             let forces = t.elapsed().as_secs_f64() / n as f64 * 1e6;
             let t = Instant::now();
-            w.step_n(n);
+            stepper.step_n(&mut w, n);
             let step = t.elapsed().as_secs_f64() / n as f64 * 1e6;
             let t = Instant::now();
             let m = 200;

@@ -630,8 +630,8 @@ fn cmd_run(a: RunArgs) -> Result<()> {
         sample_every: a.sample_every,
         out_dir: a.out.clone(),
         progress: true,
+        threads: step_threads(Some(a.threads))?,
     };
-    world.set_step_threads(step_threads(Some(a.threads))?);
     let summary = run(&mut world, &opts)?;
     println!("{}", serde_json::to_string_pretty(&summary)?);
     Ok(())
@@ -640,14 +640,14 @@ fn cmd_run(a: RunArgs) -> Result<()> {
 fn cmd_bench(a: BenchArgs) -> Result<()> {
     let mut world = a.start.world()?;
     let n = world.particles.len();
-    world.set_step_threads(step_threads(Some(a.threads))?);
+    let mut stepper = crate::engine::Stepper::new(step_threads(Some(a.threads))?);
     let (warm, timed, builds) = {
         let c = Instant::now();
-        world.step_n(a.warmup);
+        stepper.step_n(&mut world, a.warmup);
         let warm = c.elapsed().as_secs_f64();
         let (b0, r0) = (world.neighbors.builds, world.neighbors.refreshes);
         let c = Instant::now();
-        world.step_n(a.steps);
+        stepper.step_n(&mut world, a.steps);
         let nl = &world.neighbors;
         (
             warm,

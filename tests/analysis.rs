@@ -99,7 +99,7 @@ fn streamed_correlation_is_the_correlation_of_recorded_frames() {
     let every = (opts.sample_dt / copy.dt()).round() as u64;
     let mut frames = vec![grain_velocities(&copy)];
     for _ in 0..20 {
-        copy.step_n_one_thread(every);
+        copy.step_n(every);
         frames.push(grain_velocities(&copy));
     }
     let c = correlation(&frames);

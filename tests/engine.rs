@@ -7,12 +7,38 @@ use common::*;
 use fault_lab::engine::config::Config;
 use fault_lab::engine::shipped::default_world;
 use fault_lab::engine::state_io::{self, StateError};
-use fault_lab::engine::World;
+use fault_lab::engine::{Stepper, World};
 
-/// `w` set to step on `threads` threads.
-fn on(threads: usize, mut w: World) -> World {
-    w.set_step_threads(threads);
-    w
+/// A world with its own stepper on `threads` threads (it reads as the world).
+struct On {
+    w: World,
+    s: Stepper,
+}
+
+impl On {
+    fn step_n(&mut self, n: u64) {
+        self.s.step_n(&mut self.w, n);
+    }
+}
+
+impl std::ops::Deref for On {
+    type Target = World;
+    fn deref(&self) -> &World {
+        &self.w
+    }
+}
+
+impl std::ops::DerefMut for On {
+    fn deref_mut(&mut self) -> &mut World {
+        &mut self.w
+    }
+}
+
+fn on(threads: usize, w: World) -> On {
+    On {
+        w,
+        s: Stepper::new(threads),
+    }
 }
 
 /// Every bit of the dynamic state, for exact comparisons.
@@ -44,7 +70,6 @@ fn fingerprint(w: &World) -> Vec<u64> {
 #[test]
 fn trajectory_is_bit_identical_for_1_and_2_threads() {
     let start = default_world().expect("shipped state");
-    assert_eq!(start.step_threads(), 1, "one thread unless asked");
     let run = |threads: usize| {
         let mut w = on(threads, start.clone());
         // perturbed, so the top plate moves and contacts change
@@ -56,8 +81,8 @@ fn trajectory_is_bit_identical_for_1_and_2_threads() {
     };
     let one = run(1);
     assert_eq!(one, run(2), "2 threads differ from 1");
-    assert_eq!(on(4, start.clone()).step_threads(), 2);
-    assert_eq!(on(0, start.clone()).step_threads(), 1);
+    assert_eq!(Stepper::new(4).threads(), 2);
+    assert_eq!(Stepper::new(0).threads(), 1);
     assert_ne!(one, fingerprint(&start), "the world must have moved");
 }
 
@@ -443,4 +468,43 @@ fn save_restore_of_a_non_default_configuration_continues_bit_identically() {
     assert!(restored.particles.radius[..48]
         .windows(2)
         .any(|r| r[0] != r[1]));
+}
+
+/// A stepper holds no state of a world: one stepper taking turns between two worlds of the
+/// same size but different grains (monodisperse and polydisperse, so different masses and
+/// kick factors) gives each the same bits as a stepper of its own, on one thread and two.
+#[test]
+fn one_stepper_steps_two_worlds_as_their_own_would() {
+    let small = |polydispersity: f64| {
+        let mut c = Config::default();
+        c.system.n_grains = 48;
+        c.system.lx = 4.0;
+        c.system.ly = 4.0;
+        c.system.plate_spheres = 16;
+        c.system.polydispersity = polydispersity;
+        c.preparation.drag_time = 4.0;
+        c.preparation.settle_time = 3.0;
+        c.preparation.preshear_time = 3.0;
+        fault_lab::engine::prepare::prepare(&c, 1, |_, _, _| {}).expect("prepare")
+    };
+    let (a0, b0) = (small(0.0), small(0.1));
+    assert_ne!(a0.particles.mass[..48], b0.particles.mass[..48]);
+    for threads in [1, 2] {
+        let (mut a, mut b) = (a0.clone(), b0.clone());
+        let mut shared = Stepper::new(threads);
+        for _ in 0..5 {
+            shared.step_n(&mut a, 100);
+            shared.step_n(&mut b, 100);
+        }
+        let (mut a_own, mut b_own) = (a0.clone(), b0.clone());
+        Stepper::new(threads).step_n(&mut a_own, 500);
+        Stepper::new(threads).step_n(&mut b_own, 500);
+        assert_eq!(fingerprint(&a), fingerprint(&a_own), "{threads} threads");
+        assert_eq!(fingerprint(&b), fingerprint(&b_own), "{threads} threads");
+        assert_ne!(
+            fingerprint(&a),
+            fingerprint(&a0),
+            "the world must have moved"
+        );
+    }
 }

@@ -264,11 +264,11 @@ fn exported_replica_deck_gives_the_replica_correlation() {
     cfg.contact.history_rescale = false;
     w.apply_config(cfg).unwrap();
     w.forget_contact_histories();
-    w.step_n_one_thread(1000);
+    w.step_n(1000);
     w.set_drive_velocity(0.0);
     let mut frames = vec![grain_velocities(&w)];
     for _ in 0..100 {
-        w.step_n_one_thread(20);
+        w.step_n(20);
         frames.push(grain_velocities(&w));
     }
     let ours = correlation(&frames);

@@ -5,6 +5,7 @@
 
 use super::particles::Vec3;
 use super::rng::Rng;
+use super::stepper::Stepper;
 use super::world::{GrainInit, Layout, World};
 use crate::engine::config::{Config, ConfigError};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -127,8 +128,8 @@ impl Stage {
 
 /// Run the whole preparation; `progress(stage, steps_done_in_stage, steps_in_stage)` is called
 /// every 1000 steps. Returns the world handed over to k_m, V (production start), its grains
-/// numbered from the bottom up. `threads` step it (1 or 2, see [`World::set_step_threads`];
-/// the state is the same bits with either); the world returned keeps that setting.
+/// numbered from the bottom up. `threads` step it (1 or 2, see [`Stepper::new`]; the state
+/// is the same bits with either).
 pub fn prepare(
     config: &Config,
     threads: usize,
@@ -148,7 +149,7 @@ pub(crate) fn prepare_unless(
 ) -> Result<Option<World>, ConfigError> {
     config.validate()?;
     let mut world = World::new(config.clone(), initial_layout(config))?;
-    world.set_step_threads(threads);
+    let mut stepper = Stepper::new(threads);
     // the world's RNG continues after the layout's draws: reseed it from the seed so the
     // saved state records a well-defined generator
     let pr = &config.preparation;
@@ -163,7 +164,7 @@ pub(crate) fn prepare_unless(
                 return false;
             }
             let k = (n - done).min(1000);
-            world.step_n(k);
+            stepper.step_n(world, k);
             done += k;
             progress(stage, done, n);
         }

@@ -11,7 +11,7 @@
 //! report back through the command channel, so they never pause the simulation.
 
 use crate::engine::config::{Config, MAX_PERTURBATION_AMPLITUDE};
-use crate::engine::{state_io, World};
+use crate::engine::{state_io, Stepper, World};
 use crate::lab::api::{
     AlongPoint, AlongSeries, CommandError, ConfigSummary, Event, Frame, PerturbRequest,
     PerturbationInfo, PreparationInfo, ResetRequest, StateInfo,
@@ -202,7 +202,7 @@ impl WorkerHandle {
 /// Options of the worker.
 pub struct WorkerOptions {
     /// Threads stepping the live world and a preparation: 1 or 2 (see
-    /// [`World::set_step_threads`]).
+    /// [`Stepper::new`]).
     pub threads: usize,
     /// Start running immediately.
     pub start_running: bool,
@@ -220,11 +220,10 @@ pub fn spawn(
 ) -> std::io::Result<(WorkerHandle, std::thread::JoinHandle<()>)> {
     let (cmd_tx, cmd_rx) = mpsc::channel(256);
     let (ev_tx, _) = broadcast::channel(256);
-    let mut world = world;
-    world.set_step_threads(opts.threads);
     let mut state = Worker::new(world, opts.recorder, cmd_tx.clone(), ev_tx.clone());
     state.running = opts.start_running;
     state.threads = opts.threads;
+    state.stepper = Stepper::new(opts.threads);
     state.preset = opts.preset;
     if let (Some(r), Some(p)) = (
         &mut state.recorder,
@@ -270,6 +269,8 @@ struct Worker {
     preparation: Option<Preparation>,
     /// Threads stepping the live world (and a preparation).
     threads: usize,
+    /// What steps the live world (on `threads` threads).
+    stepper: Stepper,
     /// Spectra along the run: every this much simulated time, if on.
     auto_every: Option<f64>,
     next_auto: f64,
@@ -307,6 +308,7 @@ impl Worker {
             latest_spectrum: None,
             preparation: None,
             threads: 1,
+            stepper: Stepper::new(1),
             auto_every: None,
             next_auto: 0.0,
             auto_running: None,
@@ -365,8 +367,9 @@ impl Worker {
             if !self.running {
                 continue;
             }
-            let stepped =
-                std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.world.step_n(chunk)));
+            let stepped = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                self.stepper.step_n(&mut self.world, chunk)
+            }));
             if let Err(panic) = stepped {
                 self.recover_from_panic(panic.as_ref(), &frames);
                 continue;
@@ -411,10 +414,7 @@ impl Worker {
         let what = panic_message(panic);
         let msg = format!("the simulation step failed ({what}); back to the start state, paused");
         match state_io::from_bytes(&self.start_state) {
-            Ok(mut w) => {
-                w.set_step_threads(self.threads);
-                self.world = w;
-            }
+            Ok(w) => self.world = w,
             Err(e) => {
                 let _ = self.events.send(Event::Error {
                     message: format!("{msg}; start state unusable: {e}"),
@@ -565,8 +565,6 @@ impl Worker {
 
     /// A new world in place of the current one: paused, tracking restarted, announced.
     fn replace_world(&mut self, w: World, what: &str, frames: &watch::Sender<Arc<Frame>>) {
-        let mut w = w;
-        w.set_step_threads(self.threads);
         self.world = w;
         self.running = false;
         self.reset_tracking();

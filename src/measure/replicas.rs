@@ -7,7 +7,7 @@
 
 use super::cores::Cores;
 use super::spectrum::{replica_spectrum, Spectrum, SpectrumOptions};
-use crate::engine::World;
+use crate::engine::{Stepper, World};
 use std::cell::RefCell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
@@ -41,11 +41,12 @@ pub fn spectra_along(
     let (slots_ref, finished_ref) = (&slots, &finished);
     let outcome = cores.run(
         |queue| {
+            let mut stepper = Stepper::new(1);
             for (k, &t) in times.iter().enumerate() {
                 let target = (t / dt).round() as u64;
                 while world.step < target {
                     let n = (target - world.step).min(sample_steps.max(1));
-                    world.step_n_one_thread(n);
+                    stepper.step_n(world, n);
                     between(world);
                     report();
                 }

@@ -271,12 +271,13 @@ pub fn replica_spectrum_unless(
         }
     };
     let mut c = Vec::with_capacity(n_samples as usize + 1);
+    let mut stepper = crate::engine::Stepper::new(1);
     c.push(c_of(&replica));
     let ke = replica.grain_kinetic_energy();
     let mut lz_sum = replica.lz();
     for k in 0..n_samples {
         // replicas run side by side on their own pool: one thread each
-        replica.step_n_one_thread(every);
+        stepper.step_n(&mut replica, every);
         c.push(c_of(&replica));
         lz_sum += replica.lz();
         progress(k + 1, n_samples);

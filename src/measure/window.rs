@@ -59,8 +59,9 @@ pub(crate) fn record_window(
         rec.contacts.push(contact_counts(w, rule.min_overlap));
     };
     push(world, &mut rec);
+    let mut stepper = crate::engine::Stepper::new(1);
     for f in 0..n {
-        world.step_n(k);
+        stepper.step_n(world, k);
         push(world, &mut rec);
         progress(f + 1, n);
     }

@@ -2,6 +2,7 @@
 //! slips, and write `plate.csv`, `slips.csv`, `summary.json` and the final state.
 
 use crate::engine::state_io;
+use crate::engine::Stepper;
 use crate::engine::World;
 use crate::measure::csv::write_slips;
 use crate::measure::plate::{PlateStats, PLATE_CSV_HEADER};
@@ -57,6 +58,8 @@ pub struct RunOptions {
     pub out_dir: PathBuf,
     /// Show a progress bar on stderr.
     pub progress: bool,
+    /// Threads stepping the world: 1 or 2 (see [`Stepper::new`]).
+    pub threads: usize,
 }
 
 /// Run a world for `opts.duration`, writing the outputs into `opts.out_dir`.
@@ -79,9 +82,10 @@ pub fn run(world: &mut World, opts: &RunOptions) -> Result<Summary> {
     let bar = progress_bar(opts.progress, total_steps, "run");
     let clock = Instant::now();
     let mut done = 0;
+    let mut stepper = Stepper::new(opts.threads);
     while done < total_steps {
         let k = chunk.min(total_steps - done);
-        world.step_n(k);
+        stepper.step_n(world, k);
         done += k;
         let o = probe.observe(world)?;
         writeln!(plate, "{}", o.sample.csv_row())?;

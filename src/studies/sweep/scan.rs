@@ -206,8 +206,9 @@ pub(crate) fn run_copy(
     let (mut mu, mut n_mu) = (0.0, 0usize);
     let mut angles = Vec::new();
     let n = (horizon / (every as f64 * dt)).round() as usize;
+    let mut stepper = crate::engine::Stepper::new(1);
     for _ in 0..n {
-        w.step_n_one_thread(every);
+        stepper.step_n(&mut w, every);
         let t = w.time() - t0;
         if !w.top.pos.z.is_finite() {
             bail!("a scan copy diverged at t = {}", w.time());
@@ -274,8 +275,9 @@ pub(crate) fn stick_states(world: &mut World, states: usize, every: f64) -> Resu
     let mut out = Vec::new();
     let mut last = f64::NEG_INFINITY;
     let limit = world.time() + 1e5;
+    let mut stepper = crate::engine::Stepper::new(1);
     while out.len() < states {
-        world.step_n_one_thread(step);
+        stepper.step_n(world, step);
         let t = world.time();
         if t > limit || !world.top.pos.z.is_finite() {
             bail!("no {states} stick states found (run diverged or too long)");

@@ -330,9 +330,10 @@ fn record_replica(
     let mut frames = Vec::with_capacity(n + 1);
     let z0 = r.particles.pos[..r.n_grains].iter().map(|x| x.z).collect();
     let mut lz = 0.0;
+    let mut stepper = crate::engine::Stepper::new(1);
     for k in 0..=n {
         if k > 0 {
-            r.step_n_one_thread(every);
+            stepper.step_n(&mut r, every);
         }
         frames.push(grain_velocities(&r));
         lz += r.lz();
@@ -391,9 +392,10 @@ fn measure(world: &mut World, p: &super::Protocol) -> Result<Measured> {
     let ce = count_every(p.record_dt);
     let mut lz_sum = 0.0;
     let mut lz_n = 0usize;
+    let mut stepper = crate::engine::Stepper::new(1);
     for k in 0..=total {
         if k > 0 {
-            world.step_n_one_thread(sample_steps);
+            stepper.step_n(world, sample_steps);
         }
         let t_rel = k as f64 * p.record_dt;
         if k > 0 && k % plate_every == 0 {
