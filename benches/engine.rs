@@ -22,14 +22,13 @@ fn main() {
             let t = Instant::now();
             let m = 200;
             for _ in 0..m {
-                let (top, ng) = (w.top.pos, w.n_grains);
-                w.neighbors.rebuild(&w.particles, &w.bx, ng, top);
+                w.rebuild_neighbors();
             }
             let rebuild = t.elapsed().as_secs_f64() / m as f64 * 1e6;
             // the shares' split (as the step takes it: about N/2, on a chunk of 16 grains) and
             // how far into the second share the first half's pairs reach
-            let (ng, half) = (w.n_grains, (w.n_grains / 2) / 16 * 16);
-            let nl = &w.neighbors;
+            let (ng, half) = (w.n_grains(), (w.n_grains() / 2) / 16 * 16);
+            let nl = w.neighbors();
             let first_half = nl.pair_i.iter().filter(|&&i| (i as usize) < half).count();
             let named = nl
                 .pair_i
@@ -41,11 +40,11 @@ fn main() {
             let reach = named.last().map_or(0, |&j| j as usize + 1 - half);
             println!(
                 "threads={threads}: step {step:.1} us, force pass {forces:.1} us, list rebuild {rebuild:.0} us, {} pairs ({first_half} in the first half; they name {} grains of the second share, within its first {reach} of {}), {} contacts, {:.2e} particle-steps/s",
-                w.neighbors.len(),
+                w.neighbors().len(),
                 named.len(),
                 ng - half,
-                w.loads.contacts,
-                w.particles.len() as f64 / step * 1e6
+                w.loads().contacts,
+                w.particles().len() as f64 / step * 1e6
             );
         }
     }

@@ -11,7 +11,7 @@ use fault_lab::measure::replicas::spectra_along;
 use fault_lab::measure::spectrum::SpectrumOptions;
 
 fn state_bits(w: &fault_lab::World) -> Vec<u64> {
-    let p = &w.particles;
+    let p = &w.particles();
     p.pos
         .iter()
         .chain(&p.vel)
@@ -41,7 +41,7 @@ fn replicas_leave_the_main_run_unchanged() {
     )
     .unwrap();
     without.step_n(1500);
-    assert_eq!(with.step, without.step);
+    assert_eq!(with.steps_taken(), without.steps_taken());
     assert_eq!(state_bits(&with), state_bits(&without));
     assert_eq!(spectra.len(), 3);
     for (s, t) in spectra.iter().zip([t0 + 0.5, t0 + 1.0, t0 + 1.5]) {
@@ -69,7 +69,7 @@ fn rattler_rule_on_a_constructed_packing() {
     let w = world_with(c, g, 40.0);
     let counts = contact_counts(&w, RattlerRule::default().min_overlap);
     assert_eq!(counts, vec![1, 2, 2, 2, 2, 2, 2, 1, 0]);
-    let mut cls = RattlerClassifier::new(w.n_grains, RattlerRule::default());
+    let mut cls = RattlerClassifier::new(w.n_grains(), RattlerRule::default());
     for _ in 0..10 {
         cls.push(&w);
     }
@@ -128,13 +128,13 @@ fn noise_near_the_thresholds_does_not_split_a_slip() {
         .unwrap()
         .world()
         .unwrap();
-    let v_drive = w.config.drive.velocity;
-    let mut det = SlipDetector::new(SlipThresholds::new(&w.config.slips, v_drive));
+    let v_drive = w.config().drive.velocity;
+    let mut det = SlipDetector::new(SlipThresholds::new(&w.config().slips, v_drive));
     let every = (0.1 / w.dt()).round() as u64;
     let (mut t, mut x, mut v) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..1000 {
         w.step_n(every);
-        let (tk, xk, vk) = (w.time(), w.top.pos.x, w.top.vel.x);
+        let (tk, xk, vk) = (w.time(), w.top().pos.x, w.top().vel.x);
         let f = w.spring_force();
         det.push(tk, xk, vk, f, f);
         t.push(tk);
@@ -143,7 +143,7 @@ fn noise_near_the_thresholds_does_not_split_a_slip() {
     }
     // the same signal through SPEC's bare rule (no hold): the test has teeth only if that
     // splits an episode
-    let mut bare_cfg = w.config.slips.clone();
+    let mut bare_cfg = w.config().slips.clone();
     bare_cfg.merge_gap = 0.0;
     let mut bare = SlipDetector::new(SlipThresholds::new(&bare_cfg, v_drive));
     for k in 0..t.len() {

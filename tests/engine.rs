@@ -43,7 +43,7 @@ fn on(threads: usize, w: World) -> On {
 
 /// Every bit of the dynamic state, for exact comparisons.
 fn fingerprint(w: &World) -> Vec<u64> {
-    let p = &w.particles;
+    let p = &w.particles();
     let mut v = Vec::new();
     for k in 0..p.len() {
         for q in [p.pos[k], p.vel[k], p.omega[k], p.force[k], p.torque[k]] {
@@ -51,17 +51,17 @@ fn fingerprint(w: &World) -> Vec<u64> {
         }
     }
     v.extend(
-        w.top
+        w.top()
             .pos
             .iter()
-            .chain(w.top.vel.iter())
+            .chain(w.top().vel.iter())
             .map(|x| x.to_bits()),
     );
-    for (a, b, u) in w.neighbors.histories(p) {
+    for (a, b, u) in w.neighbors().histories(p) {
         v.push(((a as u64) << 32) | b as u64);
         v.extend(u.iter().map(|x| x.to_bits()));
     }
-    v.push(w.step);
+    v.push(w.steps_taken());
     v
 }
 
@@ -73,7 +73,7 @@ fn trajectory_is_bit_identical_for_1_and_2_threads() {
     let run = |threads: usize| {
         let mut w = on(threads, start.clone());
         // perturbed, so the top plate moves and contacts change
-        w.perturbation
+        w.perturbation_mut()
             .set(fault_lab::engine::config::PerturbationForm::Sin, 0.2, 30.0)
             .unwrap();
         w.step_n(3000);
@@ -93,7 +93,7 @@ fn trajectory_is_bit_identical_for_1_and_2_threads() {
 #[test]
 fn shuffled_numbering_is_bit_identical_for_1_and_2_threads() {
     let mut start = default_world().expect("shipped state");
-    let n = start.n_grains;
+    let n = start.n_grains();
     // a fixed shuffle (multiplication by a unit modulo n)
     let order: Vec<usize> = (0..n).map(|k| (k * 389 + 17) % n).collect();
     start.reorder_grains(&order).expect("a permutation");
@@ -118,7 +118,7 @@ fn renumbering_grains_keeps_the_motion() {
     let mut a = default_world().expect("shipped state");
     a.step_n(200);
     let mut b = a.clone();
-    let n = a.n_grains;
+    let n = a.n_grains();
     let order: Vec<usize> = (0..n).rev().collect();
     b.reorder_grains(&order).expect("a permutation");
     assert!(b.reorder_grains(&[0, 0, 1]).is_err());
@@ -130,7 +130,7 @@ fn renumbering_grains_keeps_the_motion() {
     );
     // grain k of b is grain n-1-k of a, with its id
     let by_id = |w: &World| {
-        let mut rows: Vec<(u32, usize)> = (0..n).map(|k| (w.particles.id[k], k)).collect();
+        let mut rows: Vec<(u32, usize)> = (0..n).map(|k| (w.particles().id[k], k)).collect();
         rows.sort_unstable();
         rows.into_iter().map(|(_, k)| k).collect::<Vec<_>>()
     };
@@ -139,8 +139,8 @@ fn renumbering_grains_keeps_the_motion() {
         assert_eq!(j, n - 1 - i, "ids travel with their grains");
     }
     assert_eq!(
-        a.neighbors.histories(&a.particles),
-        b.neighbors.histories(&b.particles),
+        a.neighbors().histories(a.particles()),
+        b.neighbors().histories(b.particles()),
         "contact histories travel with their grains (keyed by id)"
     );
     a.compute_forces();
@@ -154,8 +154,8 @@ fn renumbering_grains_keeps_the_motion() {
             .fold(0.0, f64::max)
     };
     let (df, dt) = (
-        max_diff(&a, &b, &|w, k| w.particles.force[k]),
-        max_diff(&a, &b, &|w, k| w.particles.torque[k]),
+        max_diff(&a, &b, &|w, k| w.particles().force[k]),
+        max_diff(&a, &b, &|w, k| w.particles().torque[k]),
     );
     assert!(
         df < 1e-12 && dt < 1e-12,
@@ -168,7 +168,7 @@ fn renumbering_grains_keeps_the_motion() {
     // far below 1e-9 d (the LAMMPS cross-check agrees to 5e-9 d over five time units)
     let dx = max_diff(&a, &b, &|w, k| w.unwrapped(k));
     assert!(dx < 1e-9, "positions differ by {dx:e} d after renumbering");
-    assert!((a.top.pos - b.top.pos).norm() < 1e-9);
+    assert!((a.top().pos - b.top().pos).norm() < 1e-9);
 }
 
 /// The neighbour-list skins and the way the steps are grouped are implementation details:
@@ -179,7 +179,7 @@ fn renumbering_grains_keeps_the_motion() {
 fn trajectory_does_not_depend_on_skin_or_step_grouping() {
     let mut start = default_world().expect("shipped state");
     start
-        .perturbation
+        .perturbation_mut()
         .set(
             fault_lab::engine::config::PerturbationForm::Compressive,
             0.2,
@@ -188,7 +188,7 @@ fn trajectory_does_not_depend_on_skin_or_step_grouping() {
         .unwrap();
     let with_skin = |skin: f64, inner_skin: f64| {
         let mut w = start.clone();
-        let mut cfg = w.config.clone();
+        let mut cfg = w.config().clone();
         cfg.integration.skin = skin;
         cfg.integration.inner_skin = inner_skin;
         w.apply_config(cfg).expect("skin is a valid change");
@@ -201,16 +201,16 @@ fn trajectory_does_not_depend_on_skin_or_step_grouping() {
         b.step();
     }
     assert!(
-        b.neighbors.refreshes > 50,
+        b.neighbors().refreshes > 50,
         "the small inner skin must refresh often"
     );
-    assert_eq!(a.neighbors.refreshes, 0, "one level never refreshes");
+    assert_eq!(a.neighbors().refreshes, 0, "one level never refreshes");
     let mut c = on(2, with_skin(0.04, 0.005));
     for n in [1u64, 7, 8, 9, 500, 1475] {
         c.step_n(n);
     }
     assert!(
-        b.neighbors.builds > a.neighbors.builds + 5,
+        b.neighbors().builds > a.neighbors().builds + 5,
         "the small skin must rebuild more"
     );
     assert_eq!(
@@ -230,7 +230,7 @@ fn trajectory_does_not_depend_on_skin_or_step_grouping() {
 #[test]
 fn save_restore_continue_is_bit_identical() {
     let mut a = default_world().expect("shipped state");
-    a.perturbation
+    a.perturbation_mut()
         .set(
             fault_lab::engine::config::PerturbationForm::Compressive,
             0.1,
@@ -368,16 +368,18 @@ fn lammps_start_state_imports_and_runs() {
     let (cfg, layout) =
         fault_lab::engine::lammps::import_data(&data, &Config::default(), Some(&deck)).unwrap();
     let mut w = World::new(cfg, layout).unwrap();
-    assert_eq!(w.n_grains, 1100);
-    assert_eq!(w.particles.len(), 1300);
+    assert_eq!(w.n_grains(), 1100);
+    assert_eq!(w.particles().len(), 1300);
     assert!((w.time() - 200.0).abs() < 1e-9);
-    assert!((w.bottom.face_z - deck.bottom_face_z).abs() < 1e-12);
-    assert!((w.top.face_z() - (deck.top_face_z0 + w.top.pos.z - deck.top_com_ref)).abs() < 1e-9);
-    assert!((w.drive.tether_x(200.0) - deck.tether_x).abs() < 1e-12);
+    assert!((w.bottom().face_z - deck.bottom_face_z).abs() < 1e-12);
+    assert!(
+        (w.top().face_z() - (deck.top_face_z0 + w.top().pos.z - deck.top_com_ref)).abs() < 1e-9
+    );
+    assert!((w.drive().tether_x(200.0) - deck.tether_x).abs() < 1e-12);
     let mu0 = w.mu_eff();
     assert!(mu0 > 0.2 && mu0 < 0.6, "μ_eff at the start {mu0}");
     w.step_n(500);
-    assert!(w.top.pos.iter().all(|x| x.is_finite()));
+    assert!(w.top().pos.iter().all(|x| x.is_finite()));
     assert!((w.lz() - 10.2).abs() < 0.5, "Lz {}", w.lz());
 }
 
@@ -394,7 +396,7 @@ fn lammps_start_state_imports_and_runs() {
 #[test]
 fn shipped_state_has_the_lammps_anchors_statistics() {
     let mut w = on(2, default_world().expect("shipped state"));
-    let v = w.config.drive.velocity;
+    let v = w.config().drive.velocity;
     let n_samples = 20_000; // every 0.1 for 2000 time units
     let (mut stuck, mut mu_min, mut mu_max, mut mu_sum, mut load) =
         (0usize, f64::INFINITY, f64::NEG_INFINITY, 0.0, 0.0);
@@ -403,10 +405,10 @@ fn shipped_state_has_the_lammps_anchors_statistics() {
         for _ in 0..n_samples {
             for _ in 0..10 {
                 w.step_n(10);
-                load += -(w.loads.bottom_contact.z + w.loads.bottom_face);
+                load += -(w.loads().bottom_contact.z + w.loads().bottom_face);
                 n_load += 1;
             }
-            if w.top.vel.x.abs() < 0.1 * v {
+            if w.top().vel.x.abs() < 0.1 * v {
                 stuck += 1;
             }
             let mu = w.mu_eff();
@@ -451,21 +453,21 @@ fn save_restore_of_a_non_default_configuration_continues_bit_identically() {
     c.preparation.settle_time = 3.0;
     c.preparation.preshear_time = 3.0;
     let mut a = fault_lab::engine::prepare::prepare(&c, 1, |_, _, _| {}).expect("prepare");
-    a.perturbation
+    a.perturbation_mut()
         .set(fault_lab::engine::config::PerturbationForm::Sin, 0.05, 3.0)
         .unwrap();
     a.step_n(700);
     let b = a.clone();
     let bytes = state_io::to_bytes(&a);
     let restored = state_io::from_bytes(&bytes).expect("restore");
-    assert_eq!(restored.config, a.config);
-    assert_ne!(restored.config, Config::default());
+    assert_eq!(restored.config(), a.config());
+    assert_ne!(restored.config(), &Config::default());
     assert_eq!(state_io::to_bytes(&restored), bytes);
     let (mut restored, mut b) = (on(2, restored), on(2, b));
     restored.step_n(1500);
     b.step_n(1500);
     assert_eq!(fingerprint(&restored), fingerprint(&b));
-    assert!(restored.particles.radius[..48]
+    assert!(restored.particles().radius[..48]
         .windows(2)
         .any(|r| r[0] != r[1]));
 }
@@ -488,7 +490,7 @@ fn one_stepper_steps_two_worlds_as_their_own_would() {
         fault_lab::engine::prepare::prepare(&c, 1, |_, _, _| {}).expect("prepare")
     };
     let (a0, b0) = (small(0.0), small(0.1));
-    assert_ne!(a0.particles.mass[..48], b0.particles.mass[..48]);
+    assert_ne!(a0.particles().mass[..48], b0.particles().mass[..48]);
     for threads in [1, 2] {
         let (mut a, mut b) = (a0.clone(), b0.clone());
         let mut shared = Stepper::new(threads);

@@ -53,7 +53,7 @@ async fn crash_requests_are_refused_and_the_lab_answers_unchanged() {
     assert!(v["error"].as_str().unwrap().contains("omega_max"), "{v}");
     // 3. a real snapshot with one grain moved to z = 10¹⁵ (the checksum is right)
     let mut w = fault_lab::engine::shipped::default_world().unwrap();
-    w.particles.pos[3].z = 1e15;
+    w.particles_mut().pos[3].z = 1e15;
     let bytes = fault_lab::engine::state_io::to_bytes(&w);
     let resp = lab
         .http

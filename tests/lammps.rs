@@ -145,7 +145,7 @@ fn non_default_configurations_agree_with_lammps() {
     let light = prepared("light", &["system.top_plate_mass=2", "contact.gamma_t=0"]);
     let bytes = std::fs::read(&light).unwrap();
     let w = state_io::from_bytes(&bytes).unwrap();
-    assert_eq!(w.top.mass, 2.0);
+    assert_eq!(w.top().mass, 2.0);
     let dir = light.with_extension("export");
     let ok = Command::new(BIN)
         .args([
@@ -260,7 +260,7 @@ fn exported_replica_deck_gives_the_replica_correlation() {
     assert_eq!(lmp.len(), 101, "C(τ) every 0.02 over 2 time units");
     // fault-lab: the same start (histories at zero), the same protocol
     let mut w = state_io::load(&state).unwrap();
-    let mut cfg = w.config.clone();
+    let mut cfg = w.config().clone();
     cfg.contact.history_rescale = false;
     w.apply_config(cfg).unwrap();
     w.forget_contact_histories();

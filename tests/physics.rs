@@ -9,15 +9,15 @@ use fault_lab::engine::{Vec3, World};
 
 /// Overlap of spheres i and j (minimum image) [d].
 fn overlap(w: &World, i: usize, j: usize) -> f64 {
-    let p = &w.particles;
-    p.radius[i] + p.radius[j] - w.bx.min_image(p.pos[i] - p.pos[j]).norm()
+    let p = &w.particles();
+    p.radius[i] + p.radius[j] - w.periodic_box().min_image(p.pos[i] - p.pos[j]).norm()
 }
 
 /// Run until i and j have touched and separated again; return the contact time (crossings
 /// of δ = 0 interpolated linearly between steps) and the normal relative velocity after.
 fn collide(w: &mut World, i: usize, j: usize, n_hat: Vec3) -> (f64, f64, f64) {
     let dt = w.dt();
-    let v_before = (w.particles.vel[i] - w.particles.vel[j]).dot(&n_hat);
+    let v_before = (w.particles().vel[i] - w.particles().vel[j]).dot(&n_hat);
     let mut prev = overlap(w, i, j);
     assert!(prev < 0.0);
     let (mut t_in, mut t_out) = (None, None);
@@ -36,7 +36,7 @@ fn collide(w: &mut World, i: usize, j: usize, n_hat: Vec3) -> (f64, f64, f64) {
         }
         prev = now;
     }
-    let v_after = (w.particles.vel[i] - w.particles.vel[j]).dot(&n_hat);
+    let v_after = (w.particles().vel[i] - w.particles().vel[j]).dot(&n_hat);
     (
         t_out.expect("separated") - t_in.expect("touched"),
         v_before,
@@ -77,7 +77,7 @@ fn grain_grain_collision_has_specs_contact_time_and_restitution() {
         let mut w = world_with(c, g, 40.0);
         let (t, vb, va) = collide(&mut w, 0, 1, Vec3::new(-1.0, 0.0, 0.0));
         // head-on: no tangential force, no spin
-        assert!(w.particles.omega[0].norm() < 1e-14);
+        assert!(w.particles().omega[0].norm() < 1e-14);
         ((t - tc) / tc, (-va / vb - e) / e)
     };
     let (dt_err, e_err) = run(1e-4);
@@ -130,7 +130,7 @@ fn grain_top_plate_collision_uses_the_plate_mass() {
     let g = vec![grain(Vec3::new(0.5, 0.5, 8.8), Vec3::new(0.0, 0.0, 0.5))];
     let mut w = world_with(c, g, 10.0);
     let top0 = w.top_spheres().start;
-    let p0 = w.particles.vel[0].z + 100.0 * w.top.vel.z;
+    let p0 = w.particles().vel[0].z + 100.0 * w.top().vel.z;
     let (t, vb, va) = collide(&mut w, 0, top0, Vec3::new(0.0, 0.0, -1.0));
     assert!((t - tc).abs() < 0.01 * tc, "contact time {t} vs {tc}");
     assert!(
@@ -138,7 +138,7 @@ fn grain_top_plate_collision_uses_the_plate_mass() {
         "restitution {} vs {e}",
         -va / vb
     );
-    let p1 = w.particles.vel[0].z + 100.0 * w.top.vel.z;
+    let p1 = w.particles().vel[0].z + 100.0 * w.top().vel.z;
     assert!((p1 - p0).abs() < 1e-12, "momentum {p0} → {p1}");
 }
 
@@ -151,19 +151,19 @@ fn momentum_is_conserved_for_free_grains() {
     let g = gas(300, 12.0, 18.0, 0.5, 3);
     let mut w = world_with(c, g, 40.0);
     let mom = |w: &World| -> Vec3 {
-        (0..w.n_grains)
-            .map(|i| w.particles.vel[i] * w.particles.mass[i])
+        (0..w.n_grains())
+            .map(|i| w.particles().vel[i] * w.particles().mass[i])
             .sum()
     };
-    let scale: f64 = (0..w.n_grains).map(|i| w.particles.vel[i].norm()).sum();
+    let scale: f64 = (0..w.n_grains()).map(|i| w.particles().vel[i].norm()).sum();
     let p0 = mom(&w);
     let e0 = w.grain_kinetic_energy() + w.grain_rotational_energy();
     let mut contact_steps = 0;
     for _ in 0..3000 {
         w.step();
-        contact_steps += w.loads.contacts;
+        contact_steps += w.loads().contacts;
         // nobody reached a plate
-        assert!(w.loads.bottom_contact.norm() == 0.0 && w.loads.top_contact.norm() == 0.0);
+        assert!(w.loads().bottom_contact.norm() == 0.0 && w.loads().top_contact.norm() == 0.0);
     }
     let p1 = mom(&w);
     // a binary collision lasts ~54 steps: demand several hundred collisions
@@ -215,15 +215,15 @@ fn energy_of_a_conservative_fault_is_conserved_to_second_order() {
             let e = w.mechanical_energy();
             worst = worst.max((e - e0).abs());
             // what E holds beyond the kinetic, spring and load terms: contacts and back faces
-            let stretch = w.drive.tether_x(w.time()) - w.top.pos.x;
+            let stretch = w.drive().tether_x(w.time()) - w.top().pos.x;
             let rest = w.grain_kinetic_energy()
                 + w.grain_rotational_energy()
-                + 0.5 * w.top.mass * w.top.vel.norm_squared()
-                + 0.5 * w.drive.spring_k * stretch * stretch
-                + w.pressure * w.bx.lx * w.bx.ly * w.top.pos.z;
+                + 0.5 * w.top().mass * w.top().vel.norm_squared()
+                + 0.5 * w.drive().spring_k * stretch * stretch
+                + w.pressure() * w.periodic_box().lx * w.periodic_box().ly * w.top().pos.z;
             held = held.max(e - rest);
-            contact_samples += w.loads.contacts;
-            top_touched |= w.loads.top_contact.norm() > 0.0;
+            contact_samples += w.loads().contacts;
+            top_touched |= w.loads().top_contact.norm() > 0.0;
         }
         assert!(
             contact_samples > 1000,
@@ -264,7 +264,8 @@ fn history_builds_in_contact_and_is_dropped_when_it_opens() {
     ];
     let mut w = world_with(c, g, 40.0);
     let find = |w: &World| {
-        (0..w.neighbors.len()).find(|&k| w.neighbors.pair_i[k] == 0 && w.neighbors.pair_j[k] == 1)
+        (0..w.neighbors().len())
+            .find(|&k| w.neighbors().pair_i[k] == 0 && w.neighbors().pair_j[k] == 1)
     };
     let mut saw_history = false;
     let mut dropped = false;
@@ -272,13 +273,14 @@ fn history_builds_in_contact_and_is_dropped_when_it_opens() {
         w.step();
         if let Some(k) = find(&w) {
             let touching = overlap(&w, 0, 1) > 0.0;
-            let u = w.neighbors.shear[k];
+            let u = w.neighbors().shear[k];
             if touching && u.norm() > 0.0 {
                 saw_history = true;
                 // history lies in the tangent plane
-                let n =
-                    w.bx.min_image(w.particles.pos[0] - w.particles.pos[1])
-                        .normalize();
+                let n = w
+                    .periodic_box()
+                    .min_image(w.particles().pos[0] - w.particles().pos[1])
+                    .normalize();
                 assert!(u.dot(&n).abs() < 1e-9 * u.norm().max(1e-300) + 1e-15);
             }
             if saw_history && !touching {
@@ -294,7 +296,7 @@ fn history_builds_in_contact_and_is_dropped_when_it_opens() {
     }
     assert!(saw_history && dropped);
     // the friction spun both grains the same way about z (n × F_t has equal sign)
-    assert!(w.particles.omega[0].z * w.particles.omega[1].z > 0.0);
+    assert!(w.particles().omega[0].z * w.particles().omega[1].z > 0.0);
 }
 
 /// The top plate under a load p Lx Ly resting on a layer: in mechanical equilibrium the
@@ -311,7 +313,7 @@ fn a_loaded_layer_transmits_the_load_to_the_bottom() {
     let n = 5000;
     for _ in 0..n {
         w.step();
-        sum += -(w.loads.bottom_contact.z + w.loads.bottom_face);
+        sum += -(w.loads().bottom_contact.z + w.loads().bottom_face);
     }
     let mean = sum / n as f64;
     assert!(
@@ -367,8 +369,10 @@ fn polydisperse_grains_collide_with_their_own_radii_and_masses() {
     let mut b = grain(Vec3::new(10.65, 2.5, 20.0), Vec3::new(-0.5, 0.0, 0.0));
     b.diameter = 1.2;
     let mut w = world_with(c, vec![a, b], 40.0);
-    assert!((w.particles.mass[0] - m1).abs() < 1e-12 && (w.particles.mass[1] - m2).abs() < 1e-12);
-    let p0 = m1 * w.particles.vel[0].x + m2 * w.particles.vel[1].x;
+    assert!(
+        (w.particles().mass[0] - m1).abs() < 1e-12 && (w.particles().mass[1] - m2).abs() < 1e-12
+    );
+    let p0 = m1 * w.particles().vel[0].x + m2 * w.particles().vel[1].x;
     // the first touch comes when the gap of 0.25 d has closed at the relative speed 1
     let (t, vb, va) = collide(&mut w, 0, 1, Vec3::new(-1.0, 0.0, 0.0));
     assert!((t - tc).abs() < 0.01 * tc, "contact time {t} vs {tc}");
@@ -377,7 +381,7 @@ fn polydisperse_grains_collide_with_their_own_radii_and_masses() {
         "restitution {} vs {e}",
         -va / vb
     );
-    let p1 = m1 * w.particles.vel[0].x + m2 * w.particles.vel[1].x;
+    let p1 = m1 * w.particles().vel[0].x + m2 * w.particles().vel[1].x;
     assert!((p1 - p0).abs() < 1e-12, "momentum {p0} → {p1}");
 }
 
@@ -400,25 +404,25 @@ fn the_top_plate_moves_with_its_configured_mass() {
     };
     // free fall under the load for 2 time units (1 d: the grain is 8 d below)
     let mut w = plate_world(0.01, 0.0);
-    assert_eq!(w.top.mass, 2.0);
-    let load = w.pressure * w.bx.lx * w.bx.ly;
-    let (z0, t0) = (w.top.pos.z, w.time());
+    assert_eq!(w.top().mass, 2.0);
+    let load = w.pressure() * w.periodic_box().lx * w.periodic_box().ly;
+    let (z0, t0) = (w.top().pos.z, w.time());
     w.step_n(2000);
     let tf = w.time() - t0;
     let expect = z0 - 0.5 * load / 2.0 * tf * tf;
     assert!(
-        (w.top.pos.z - expect).abs() < 1e-9,
+        (w.top().pos.z - expect).abs() < 1e-9,
         "free fall {} vs {expect}",
-        w.top.pos.z
+        w.top().pos.z
     );
     assert_eq!(
-        w.loads.top_contact.norm(),
+        w.loads().top_contact.norm(),
         0.0,
         "nothing may touch the plate"
     );
     // the spring alone: x oscillates about the tether
     let mut w = plate_world(0.0, 1.0);
-    w.top.pos.x += 0.1;
+    w.top_mut().pos.x += 0.1;
     let t0 = w.time();
     let mut crossings = Vec::new();
     let mut prev = w.spring_force();
@@ -430,7 +434,7 @@ fn the_top_plate_moves_with_its_configured_mass() {
         }
         prev = f;
         assert_eq!(
-            w.loads.top_contact.norm(),
+            w.loads().top_contact.norm(),
             0.0,
             "nothing may touch the plate"
         );

@@ -730,13 +730,13 @@ async fn reset_to_a_preset() {
         .await;
     assert_eq!(st, 200, "{s}");
     assert_eq!(s["preset"], "light-plate");
-    assert_eq!(s["plate"]["x_top"].as_f64().unwrap(), light.top.pos.x);
+    assert_eq!(s["plate"]["x_top"].as_f64().unwrap(), light.top().pos.x);
     // run a little, then reset alone: back to the preset's start
     lab.req("POST", "/api/start", None).await;
     tokio::time::sleep(Duration::from_millis(500)).await;
     lab.req("POST", "/api/pause", None).await;
     let (_, s) = lab.req("POST", "/api/reset", None).await;
-    assert_eq!(s["plate"]["x_top"].as_f64().unwrap(), light.top.pos.x);
+    assert_eq!(s["plate"]["x_top"].as_f64().unwrap(), light.top().pos.x);
     assert_eq!(s["preset"], "light-plate");
     lab.shutdown().await;
 }

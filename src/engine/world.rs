@@ -80,37 +80,123 @@ pub struct Loads {
 #[derive(Debug, Clone)]
 pub struct World {
     /// The configuration the world was built with (physics parameters).
-    pub config: Config,
+    pub(crate) config: Config,
     /// The contact law (from the configuration).
-    pub law: ContactLaw,
+    pub(crate) law: ContactLaw,
     /// Periodic box.
-    pub bx: PeriodicBox,
+    pub(crate) bx: PeriodicBox,
     /// All spheres: grains, then bottom plate, then top plate.
-    pub particles: Particles,
+    pub(crate) particles: Particles,
     /// Number of grains (the first spheres).
-    pub n_grains: usize,
+    pub(crate) n_grains: usize,
     /// Number of bottom-plate spheres (after the grains).
-    pub n_bottom: usize,
+    pub(crate) n_bottom: usize,
     /// The top plate.
-    pub top: TopPlate,
+    pub(crate) top: TopPlate,
     /// The bottom plate.
-    pub bottom: BottomPlate,
+    pub(crate) bottom: BottomPlate,
     /// The drive spring.
-    pub drive: Drive,
+    pub(crate) drive: Drive,
     /// Nominal confining pressure p₀ [k_m/d].
-    pub pressure: f64,
+    pub(crate) pressure: f64,
     /// Periodic pressure perturbation.
-    pub perturbation: Perturbation,
+    pub(crate) perturbation: Perturbation,
     /// Viscous drag per unit mass on grains and top plate [1/time] (preparation only).
-    pub drag: f64,
+    pub(crate) drag: f64,
     /// Steps taken; time = step · dt.
-    pub step: u64,
+    pub(crate) step: u64,
     /// Verlet list with contact histories.
-    pub neighbors: NeighborList,
+    pub(crate) neighbors: NeighborList,
     /// Random number generator (preparation).
-    pub rng: Rng,
+    pub(crate) rng: Rng,
     /// Loads of the last force pass.
-    pub loads: Loads,
+    pub(crate) loads: Loads,
+}
+
+impl World {
+    /// The configuration the world was built with (physics parameters).
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// The periodic box.
+    pub fn periodic_box(&self) -> &PeriodicBox {
+        &self.bx
+    }
+
+    /// All spheres: grains, then bottom plate, then top plate.
+    pub fn particles(&self) -> &Particles {
+        &self.particles
+    }
+
+    /// All spheres, to set a state up by hand (a test's constructed packing, a doctored
+    /// file): the neighbour list is not told, so rebuild it ([`Self::rebuild_neighbors`])
+    /// after moving spheres far.
+    pub fn particles_mut(&mut self) -> &mut Particles {
+        &mut self.particles
+    }
+
+    /// Number of grains (the first spheres).
+    pub fn n_grains(&self) -> usize {
+        self.n_grains
+    }
+
+    /// The top plate.
+    pub fn top(&self) -> &TopPlate {
+        &self.top
+    }
+
+    /// The top plate, to move by hand in a set-up (its spheres follow at the next step).
+    pub fn top_mut(&mut self) -> &mut TopPlate {
+        &mut self.top
+    }
+
+    /// The bottom plate.
+    pub fn bottom(&self) -> &BottomPlate {
+        &self.bottom
+    }
+
+    /// The drive spring.
+    pub fn drive(&self) -> &Drive {
+        &self.drive
+    }
+
+    /// Nominal confining pressure p₀ [k_m/d].
+    pub fn pressure(&self) -> f64 {
+        self.pressure
+    }
+
+    /// The periodic pressure perturbation.
+    pub fn perturbation(&self) -> &Perturbation {
+        &self.perturbation
+    }
+
+    /// The pressure perturbation, to switch on, change or off.
+    pub fn perturbation_mut(&mut self) -> &mut Perturbation {
+        &mut self.perturbation
+    }
+
+    /// Steps taken; time = steps · dt.
+    pub fn steps_taken(&self) -> u64 {
+        self.step
+    }
+
+    /// The Verlet list with its contact histories (read-only: the step keeps it).
+    pub fn neighbors(&self) -> &NeighborList {
+        &self.neighbors
+    }
+
+    /// Rebuild the Verlet list now, carrying the contact histories over (the trajectory does
+    /// not depend on when the list is built).
+    pub fn rebuild_neighbors(&mut self) {
+        self.neighbors
+            .rebuild(&self.particles, &self.bx, self.n_grains, self.top.pos);
+    }
+
+    /// Loads of the last force pass.
+    pub fn loads(&self) -> &Loads {
+        &self.loads
+    }
 }
 
 impl World {
