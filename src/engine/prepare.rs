@@ -91,17 +91,7 @@ pub(crate) fn initial_layout(config: &Config) -> Layout {
         let sd = pr.initial_velocity;
         g.vel = Vec3::new(rng.normal() * sd, rng.normal() * sd, rng.normal() * sd);
     }
-    Layout {
-        grains,
-        bottom,
-        top,
-        top_vel: Vec3::zeros(),
-        bottom_face_z: None,
-        top_face_offset: None,
-        step: 0,
-        drive: None,
-        lammps_setup: false,
-    }
+    Layout::new(grains, bottom, top)
 }
 
 /// Stages of the preparation, for progress reports.

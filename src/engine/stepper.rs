@@ -2,8 +2,9 @@
 //! its sets): a [`Stepper`] owns what a step needs beside the [`World`] — its working arrays,
 //! its thread count and, while a run of steps lasts, its helper thread — and advances any
 //! world it is given by velocity Verlet. The arrays are scratch: nothing in them outlives a
-//! call (the kick factors are taken from the world at each call), so one stepper can step
-//! several worlds, and a fresh stepper continues a world bit for bit.
+//! call but the kick factors, which are kept only while the world's masses are the same ones
+//! (`World::masses`), so one stepper can step several worlds, and a fresh stepper continues a
+//! world bit for bit.
 //!
 //! The step runs as two shares of grains (see `shares` for the invariant that makes two
 //! threads safe, and `grain_phase` and `force_pass` for the phases).
@@ -143,6 +144,8 @@ struct StepBuffers {
     kick: Vec<f64>,
     spin_kick: Vec<f64>,
     kick_half_dt: f64,
+    /// The `World::masses` the kick factors were taken from (0: none yet).
+    kick_masses: u64,
     /// The two halves' block scratch of the contact pass.
     scratch_pass: [force_pass::Scratch; 2],
     /// Back-face sums of the last grain phase per chunk of `FACE_CHUNK` grains [bottom
@@ -180,7 +183,6 @@ impl Stepper {
         if n == 0 {
             return;
         }
-        self.forget_kicks();
         if self.threads >= 2 && n >= MIN_STEPS_FOR_HELPER {
             duo::with_helper(|d| self.run_steps(w, n, Some(d)));
         } else {
@@ -190,14 +192,12 @@ impl Stepper {
 
     /// One velocity-Verlet step of `w`.
     pub fn step(&mut self, w: &mut World) {
-        self.forget_kicks();
         self.run_steps(w, 1, None);
     }
 
     /// Recompute all forces and torques of `w` at its current positions; updates contact
     /// histories.
     pub fn compute_forces(&mut self, w: &mut World) {
-        self.forget_kicks();
         self.pair_forces(w, true, false);
         self.external_forces(w);
     }
@@ -205,15 +205,8 @@ impl Stepper {
     /// The forces of a set-up pass: histories held (no increment v_t dt), with LAMMPS'
     /// convention for capped contacts without history when `lammps_setup`.
     pub(crate) fn setup_forces(&mut self, w: &mut World, lammps_setup: bool) {
-        self.forget_kicks();
         self.pair_forces(w, false, lammps_setup);
         self.external_forces(w);
-    }
-
-    /// The kick factors are taken from the world at the first phase of each call (the masses
-    /// of the world given may not be those of the last one).
-    fn forget_kicks(&mut self) {
-        self.buf.kick_half_dt = f64::NAN;
     }
 
     /// The back faces' normal forces of the last grain phase [bottom, top], summed chunk by
@@ -256,7 +249,7 @@ impl Stepper {
         let (ng, n, h) = (w.n_grains, w.particles.len(), w.share_split());
         let half_dt = 0.5 * w.law.dt;
         let b = &mut self.buf;
-        if b.kick.len() != 3 * ng || b.kick_half_dt != half_dt {
+        if b.kick.len() != 3 * ng || b.kick_half_dt != half_dt || b.kick_masses != w.masses {
             let p = &w.particles;
             let per_component = |v: &[f64]| -> Vec<f64> {
                 v[..ng].iter().flat_map(|&x| [half_dt * x; 3]).collect()
@@ -264,6 +257,7 @@ impl Stepper {
             b.kick = per_component(&p.inv_contact_mass);
             b.spin_kick = per_component(&p.inv_inertia);
             b.kick_half_dt = half_dt;
+            b.kick_masses = w.masses;
         }
         for v in [
             &mut b.scratch_force,

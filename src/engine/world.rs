@@ -57,6 +57,24 @@ pub struct Layout {
     pub lammps_setup: bool,
 }
 
+impl Layout {
+    /// Grains and plates at rest where given, everything else by default: faces tangent to
+    /// the plates, the tether at the plate, step 0, SPEC's set-up convention.
+    pub fn new(grains: Vec<GrainInit>, bottom: Vec<Vec3>, top: Vec<Vec3>) -> Self {
+        Self {
+            grains,
+            bottom,
+            top,
+            top_vel: Vec3::zeros(),
+            bottom_face_z: None,
+            top_face_offset: None,
+            step: 0,
+            drive: None,
+            lammps_setup: false,
+        }
+    }
+}
+
 /// Loads measured in the last force pass [k_m d].
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Loads {
@@ -111,6 +129,19 @@ pub struct World {
     pub(crate) rng: Rng,
     /// Loads of the last force pass.
     pub(crate) loads: Loads,
+    /// Which grain masses and inertias the world has: a number drawn afresh whenever they may
+    /// change (construction, restore, renumbering, reconfiguration, `particles_mut`) and
+    /// shared by clones, so a [`Stepper`] recomputes its kick factors only for other masses.
+    /// Not part of the state.
+    pub(crate) masses: u64,
+}
+
+/// The source of [`World::masses`] numbers: unique within the process.
+static NEXT_MASSES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+
+/// A number no other set of masses has.
+fn fresh_masses() -> u64 {
+    NEXT_MASSES.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
 }
 
 impl World {
@@ -133,6 +164,7 @@ impl World {
     /// file): the neighbour list is not told, so rebuild it ([`Self::rebuild_neighbors`])
     /// after moving spheres far.
     pub fn particles_mut(&mut self) -> &mut Particles {
+        self.masses = fresh_masses();
         &mut self.particles
     }
 
@@ -325,6 +357,7 @@ impl World {
             neighbors: NeighborList::new(config.integration.skin, config.integration.inner_skin),
             rng: Rng::new(config.seed),
             loads: Loads::default(),
+            masses: fresh_masses(),
             config,
         };
         if world.config.perturbation.enabled {
@@ -387,6 +420,7 @@ impl World {
             step,
             rng,
             loads,
+            masses: fresh_masses(),
         }
     }
 
@@ -675,6 +709,7 @@ impl World {
     /// the grains; the neighbour list is built anew. The motion is the same up to the
     /// rounding of sums taken in another order.
     pub fn reorder_grains(&mut self, order: &[usize]) -> Result<(), String> {
+        self.masses = fresh_masses();
         let n = self.n_grains;
         let mut seen = vec![false; n];
         let is_permutation = order.len() == n
@@ -736,6 +771,7 @@ impl World {
     /// over with its force continuous; the perturbation follows `perturbation.*`.
     pub fn apply_config(&mut self, cfg: Config) -> Result<(), ConfigError> {
         cfg.validate()?;
+        self.masses = fresh_masses();
         let mut sys_new = cfg.system.clone();
         sys_new.top_plate_y_fixed = self.config.system.top_plate_y_fixed;
         if sys_new != self.config.system {

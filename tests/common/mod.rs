@@ -75,21 +75,7 @@ pub fn grid_plates(top_z: f64) -> (Vec<Vec3>, Vec<Vec3>) {
 /// A world with the given grains between grid plates far apart.
 pub fn world_with(config: Config, grains: Vec<GrainInit>, top_z: f64) -> World {
     let (bottom, top) = grid_plates(top_z);
-    World::new(
-        config,
-        Layout {
-            grains,
-            bottom,
-            top,
-            top_vel: Vec3::zeros(),
-            bottom_face_z: None,
-            top_face_offset: None,
-            step: 0,
-            drive: None,
-            lammps_setup: false,
-        },
-    )
-    .expect("valid test world")
+    World::new(config, Layout::new(grains, bottom, top)).expect("valid test world")
 }
 
 /// A grain of diameter 1 at `pos` moving with `vel`.
