@@ -49,6 +49,22 @@ pub enum Command {
     /// Resonance scan: copies of stick states perturbed at a range of ω, time to the next
     /// slip and the change of μ_eff, ⟨θ⟩ and σ against an unperturbed copy.
     Scan(ScanArgs),
+    /// Session recordings (.rrd): what they hold.
+    #[command(subcommand)]
+    Recording(RecordingCommand),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum RecordingCommand {
+    /// The checkpoints of a recording (each a full state to resume from with
+    /// `serve --from-recording FILE --at T`), and whether each is intact.
+    Info {
+        /// The recording.
+        path: PathBuf,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(Debug, Args)]
@@ -187,6 +203,14 @@ pub struct ServeArgs {
     /// Record the session to this Rerun file (.rrd); finalised on Ctrl-C.
     #[arg(long)]
     pub record: Option<PathBuf>,
+    /// Also stream the recording live to a running Rerun viewer at this gRPC address
+    /// (default: the viewer's own, rerun+http://127.0.0.1:9876/proxy); alone, without --record,
+    /// the viewer is the only place it goes.
+    #[arg(long, num_args = 0..=1, default_missing_value = rerun::DEFAULT_CONNECT_URL)]
+    pub rerun_connect: Option<String>,
+    /// Simulated time between two checkpoints (full states) in the recording [time units].
+    #[arg(long, default_value_t = crate::lab::recorder::DEFAULT_CHECKPOINT_EVERY)]
+    pub checkpoint_every: f64,
     /// Start running at once (default: paused).
     #[arg(long)]
     pub running: bool,
@@ -229,6 +253,13 @@ pub struct StartArgs {
     /// State file to start from (default: the shipped prepared state).
     #[arg(long, conflicts_with_all = ["lammps_data", "preset"])]
     pub state: Option<PathBuf>,
+    /// Continue a recorded session: the recording's latest intact checkpoint (at or before
+    /// --at, if given).
+    #[arg(long, conflicts_with_all = ["state", "lammps_data", "preset"])]
+    pub from_recording: Option<PathBuf>,
+    /// With --from-recording: the latest checkpoint at or before this time [time units].
+    #[arg(long, requires = "from_recording")]
+    pub at: Option<f64>,
     /// Start from a named preset's shipped state (`fault-lab presets` lists them).
     #[arg(long, conflicts_with = "lammps_data")]
     pub preset: Option<String>,
@@ -250,6 +281,9 @@ impl StartArgs {
     /// The preset this start is: the one named, or `spec-default` when nothing else is
     /// given (the shipped state); none for a state file or a LAMMPS data file.
     pub(crate) fn preset_name(&self) -> Option<String> {
+        if self.from_recording.is_some() {
+            return None;
+        }
         match (&self.state, &self.preset, &self.lammps_data) {
             (None, Some(p), None) => Some(p.clone()),
             (None, None, None) => Some("spec-default".into()),
@@ -276,12 +310,28 @@ impl StartArgs {
             w.number_grains_by_height();
             return Ok(w);
         }
-        let mut w = match (&self.state, &self.preset) {
-            (Some(p), _) => {
+        if let Some(at) = self.at {
+            if !at.is_finite() {
+                bail!("--at must be a time in time units, not {at}");
+            }
+        }
+        let mut w = match (&self.from_recording, &self.state, &self.preset) {
+            (Some(rec), _, _) => {
+                let (w, c) = crate::lab::recording::resume_from(rec, self.at)?;
+                eprintln!(
+                    "continuing {} from checkpoint {} at t = {} (step {})",
+                    rec.display(),
+                    c.index,
+                    c.t,
+                    c.step
+                );
+                w
+            }
+            (None, Some(p), _) => {
                 state_io::load(p).with_context(|| format!("cannot load state {}", p.display()))?
             }
-            (None, Some(name)) => preset_world(name)?,
-            (None, None) => crate::engine::shipped::default_world()
+            (None, None, Some(name)) => preset_world(name)?,
+            (None, None, None) => crate::engine::shipped::default_world()
                 .context("the shipped default state is unusable")?,
         };
         if self.config.given() {
@@ -524,6 +574,7 @@ pub fn main() -> Result<()> {
             Ok(())
         }
         Command::Scan(a) => cmd_scan(a),
+        Command::Recording(RecordingCommand::Info { path, json }) => recording_info(&path, json),
         Command::Reproduce(a) => {
             let start = preset_world(&a.preset)?;
             let cores = Cores::new(a.threads).map_err(|e| anyhow::anyhow!("--threads: {e}"))?;
@@ -535,11 +586,78 @@ pub fn main() -> Result<()> {
     }
 }
 
+fn recording_info(path: &std::path::Path, json: bool) -> Result<()> {
+    use crate::lab::recording;
+    let file = std::fs::File::open(path)
+        .with_context(|| format!("cannot open recording {}", path.display()))?;
+    let found = recording::scan(std::io::BufReader::new(file), |_, _| false)?;
+    let spans = recording::scalar_series(
+        std::io::BufReader::new(std::fs::File::open(path)?),
+        "plate/x",
+    )?;
+    let (first, last) = (spans.first().map(|s| s.0), spans.last().map(|s| s.0));
+    if json {
+        let doc = serde_json::json!({
+            "path": path.display().to_string(),
+            "messages": found.messages,
+            "finalised": found.finalised,
+            "stopped": found.stopped,
+            "plate_samples": spans.len(),
+            "sim_time_first": first.map(|n| n as f64 * 1e-9),
+            "sim_time_last": last.map(|n| n as f64 * 1e-9),
+            "checkpoints": found.checkpoints,
+        });
+        println!("{}", serde_json::to_string_pretty(&doc)?);
+        return Ok(());
+    }
+    println!("{}: {} messages", path.display(), found.messages);
+    match (&found.stopped, found.finalised) {
+        (Some(why), _) => println!("corrupt: decoding stopped ({why}); what came before is usable"),
+        (None, true) => println!("finalised: decoded to its footer"),
+        (None, false) => println!(
+            "not finalised: no footer (cut short, or still being written); every complete \
+             message decoded"
+        ),
+    }
+    if let (Some(a), Some(b)) = (first, last) {
+        println!(
+            "{} plate samples, sim_time {:.3} … {:.3}",
+            spans.len(),
+            a as f64 * 1e-9,
+            b as f64 * 1e-9
+        );
+    }
+    println!("{} checkpoints:", found.checkpoints.len());
+    println!(
+        "{:>5} {:>12} {:>10} {:>10} {:>18}  intact",
+        "k", "t", "step", "bytes", "checksum"
+    );
+    for c in &found.checkpoints {
+        println!(
+            "{:>5} {:>12.3} {:>10} {:>10} {:>18}  {}",
+            c.index,
+            c.t,
+            c.step,
+            c.bytes,
+            format!("{:016x}", c.checksum),
+            if c.intact { "yes" } else { "NO" }
+        );
+    }
+    Ok(())
+}
+
 fn cmd_serve(a: ServeArgs) -> Result<()> {
     let world = a.start.world()?;
-    let recorder = match &a.record {
-        Some(p) => Some(crate::lab::recorder::Recorder::create(p)?),
-        None => None,
+    let recorder = if a.record.is_some() || a.rerun_connect.is_some() {
+        Some(crate::lab::recorder::Recorder::open(
+            &crate::lab::recorder::RecordTargets {
+                file: a.record.clone(),
+                connect: a.rerun_connect.clone(),
+                checkpoint_every: a.checkpoint_every,
+            },
+        )?)
+    } else {
+        None
     };
     let static_dir = a
         .static_dir

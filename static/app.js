@@ -481,7 +481,7 @@ function onEvent(ev) {
       break;
     case 'error': showError(new Error(ev.message)); break;
     case 'state':
-      if (ev.what === 'reset' || ev.what === 'snapshot restored') restart();
+      if (ev.what === 'reset' || String(ev.what).endsWith(' restored')) restart();
       break;
     default: break;
   }
@@ -590,6 +590,19 @@ $('snapshot-upload').onchange = async (e) => {
     const buf = await file.arrayBuffer();
     await api('POST', 'snapshot', buf, true);
     $('file-status').textContent = `restored ${file.name}`;
+  } catch (err) { showError(err); }
+  e.target.value = '';
+};
+$('recording-upload').onchange = async (e) => {
+  const file = e.target.files[0];
+  if (!file) return;
+  const at = $('resume-at').value.trim();
+  if (at !== '' && !Number.isFinite(Number(at))) { showError(new Error(`"${at}" is not a time`)); e.target.value = ''; return; }
+  $('file-status').textContent = `reading ${file.name}…`;
+  try {
+    // the file goes as it is read: the server decodes it as it arrives
+    const st = await api('POST', 'recording/resume' + (at === '' ? '' : `?at=${encodeURIComponent(at)}`), file, true);
+    $('file-status').textContent = `continuing ${file.name} from its checkpoint at t = ${st.t.toFixed(2)} (paused)`;
   } catch (err) { showError(err); }
   e.target.value = '';
 };

@@ -348,6 +348,67 @@ async fn the_page_drives_the_lab() {
         .as_str()
         .is_some_and(|t| t.contains("not recording")));
 
+    // continue a recording from the page: a session recorded by another server (checkpoints
+    // every time unit), uploaded with "at t = 202.5", becomes the lab's state at its checkpoint
+    // at t = 202, paused
+    let dir = std::env::temp_dir().join(format!("fault-lab-ui-rrd-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let rrd = dir.join("shared.rrd");
+    let (mut other, other_base) = common::child::spawn_server(&[
+        "--record",
+        rrd.to_str().unwrap(),
+        "--running",
+        "--checkpoint-every",
+        "1",
+    ]);
+    let http = reqwest::Client::new();
+    assert!(
+        wait_until(Duration::from_secs(60), async || {
+            let r = http.get(format!("{other_base}/api/state")).send().await;
+            match r {
+                Ok(r) => r.json::<Value>().await.ok().and_then(|v| v["t"].as_f64()) >= Some(204.0),
+                Err(_) => false,
+            }
+        })
+        .await
+    );
+    common::child::signal(&other, "-INT");
+    assert!(common::child::wait_exit(&mut other, Duration::from_secs(30)).is_some());
+    d.js("document.getElementById('resume-at').value = '202.5'; return 0")
+        .await;
+    let input = d
+        .call(
+            "POST",
+            "/element",
+            Some(json!({"using": "css selector", "value": "#recording-upload"})),
+        )
+        .await;
+    let id = input[ELEMENT]
+        .as_str()
+        .expect("the upload input")
+        .to_string();
+    d.call(
+        "POST",
+        &format!("/element/{id}/value"),
+        Some(json!({"text": rrd.to_str().unwrap()})),
+    )
+    .await;
+    assert!(
+        wait_until(Duration::from_secs(30), async || d
+            .js("return document.getElementById('file-status').textContent")
+            .await
+            .as_str()
+            .is_some_and(|t| t.contains("continuing shared.rrd")))
+        .await,
+        "the page did not report the continued recording: {}",
+        d.js("return document.getElementById('file-status').textContent")
+            .await
+    );
+    let st = lab.state().await;
+    assert_eq!(st["t"], json!(202.0), "{st}");
+    assert_eq!(st["running"], json!(false));
+    let _ = std::fs::remove_dir_all(&dir);
+
     // screenshot
     let png = d.call("GET", "/screenshot", None).await;
     use base64::Engine;

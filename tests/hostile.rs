@@ -5,11 +5,10 @@
 //! `/proc/PID/status`.
 
 mod common;
-use common::child::{rss_mb, spawn_server};
+use common::child::{rss_mb, signal, spawn_server, wait_exit};
 use common::lab::{wait_until, Lab};
 use serde_json::{json, Value};
 use std::io::Write;
-use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 /// What must not change when a request is refused.
@@ -323,26 +322,6 @@ async fn history_and_state_are_bounded() {
 }
 
 // ------------------------------------------------------------------ the binary, as a child
-
-fn signal(child: &Child, sig: &str) {
-    let ok = Command::new("kill")
-        .args([sig, &child.id().to_string()])
-        .status()
-        .unwrap()
-        .success();
-    assert!(ok);
-}
-
-fn wait_exit(child: &mut Child, within: Duration) -> Option<std::process::ExitStatus> {
-    let t0 = Instant::now();
-    while t0.elapsed() < within {
-        if let Some(s) = child.try_wait().unwrap() {
-            return Some(s);
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    None
-}
 
 fn gzip(bytes: &[u8]) -> Vec<u8> {
     let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::best());

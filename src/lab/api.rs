@@ -159,6 +159,8 @@ pub struct StateInfo {
     pub preparation: Option<PreparationInfo>,
     /// Recording path, if recording.
     pub recording: Option<String>,
+    /// Checkpoints (full states) logged to the recording so far.
+    pub recording_checkpoints: u64,
     /// Log calls to the recording that failed (the recording goes on).
     pub recording_errors: u64,
     /// Speed limit [time units per second], if any.

@@ -6,5 +6,6 @@
 
 pub mod api;
 pub mod recorder;
+pub mod recording;
 pub mod server;
 pub mod worker;

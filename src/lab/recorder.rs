@@ -12,11 +12,18 @@
 //! - `trajectories`: `LineStrips3D` of a few tracked grains over a sliding window;
 //! - `spectrum/c_hat`: `BarChart` of each replica spectrum, with `spectrum/omega_star` and
 //!   `spectrum/omega_af` scalars;
-//! - `events`: `TextLog` (session start/end, start, pause, slips, perturbation changes).
+//! - `events`: `TextLog` (session start/end, start, pause, slips, perturbation changes);
+//! - `checkpoints`: the full state (the `.flstate` bytes, a `Blob`) with its time, step and
+//!   FNV-1a 64 check sum, at the session's start, after every reset or restore and every
+//!   checkpoint interval of simulated time (default 25 time units), so a recording is also a
+//!   restart file (`lab::recording` reads them back).
+//!
+//! A recording goes to a file, to a running Rerun viewer over gRPC, or both.
 //!
 //! Never called while holding a lock: the worker owns the recorder.
 
-use crate::engine::World;
+use crate::engine::{state_io, World};
+use crate::lab::recording::{FIELD_CHECKSUM, FIELD_STATE, FIELD_STEP, FIELD_TIME};
 use crate::measure::plate::PlateSample;
 use crate::measure::spectrum::Spectrum;
 use std::collections::VecDeque;
@@ -28,6 +35,10 @@ pub(crate) const POINTS_EVERY: u64 = 10;
 pub(crate) const TRACKED: usize = 4;
 /// Length of the trajectory window (samples).
 pub(crate) const TRACK_WINDOW: usize = 200;
+
+/// Longest wait for the sinks to take what is buffered (a file takes it at once; a viewer
+/// that is gone never does).
+pub(crate) const FLUSH_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(20);
 
 /// Colour of backbone grains (RGBA).
 pub(crate) const BACKBONE_RGBA: [u8; 4] = [110, 140, 190, 255];
@@ -49,10 +60,42 @@ pub(crate) const SERIES: [(&str, &str, [u8; 3]); 7] = [
     ),
 ];
 
+/// Default checkpoint interval [time units].
+pub const DEFAULT_CHECKPOINT_EVERY: f64 = 25.0;
+/// Bounds of the checkpoint interval [time units]: a state is ~100 kB, so one per time unit
+/// at most keeps a recording's growth within a few times its grain positions'.
+pub const CHECKPOINT_EVERY_RANGE: (f64, f64) = (1.0, 1.0e6);
+
+/// Where a recording goes, and how often it checkpoints.
+#[derive(Debug, Clone)]
+pub struct RecordTargets {
+    /// The `.rrd` file to write, if any.
+    pub file: Option<PathBuf>,
+    /// The gRPC address of a running Rerun viewer to stream to, if any
+    /// (`rerun+http://HOST:PORT/proxy`).
+    pub connect: Option<String>,
+    /// Simulated time between two checkpoints [time units].
+    pub checkpoint_every: f64,
+}
+
+impl RecordTargets {
+    /// A file only, checkpointing every [`DEFAULT_CHECKPOINT_EVERY`].
+    pub fn file(path: &Path) -> Self {
+        Self {
+            file: Some(path.to_path_buf()),
+            connect: None,
+            checkpoint_every: DEFAULT_CHECKPOINT_EVERY,
+        }
+    }
+}
+
 /// A session recording.
 pub struct Recorder {
     rec: rerun::RecordingStream,
-    path: PathBuf,
+    path: Option<PathBuf>,
+    checkpoint_every: f64,
+    next_checkpoint: f64,
+    checkpoints: u64,
     samples: u64,
     last_classes: Vec<bool>,
     tracked: Vec<usize>,
@@ -65,17 +108,51 @@ pub struct Recorder {
 impl Recorder {
     /// Create `path` (an `.rrd` file) for a new recording.
     pub fn create(path: &Path) -> anyhow::Result<Self> {
-        if let Some(dir) = path.parent() {
-            if !dir.as_os_str().is_empty() {
-                std::fs::create_dir_all(dir)?;
+        Self::open(&RecordTargets::file(path))
+    }
+
+    /// Open a recording to a file, a viewer or both.
+    pub fn open(to: &RecordTargets) -> anyhow::Result<Self> {
+        let (lo, hi) = CHECKPOINT_EVERY_RANGE;
+        if !(to.checkpoint_every.is_finite() && (lo..=hi).contains(&to.checkpoint_every)) {
+            anyhow::bail!(
+                "checkpoint interval {} out of range: {lo} ≤ interval ≤ {hi} time units",
+                to.checkpoint_every
+            );
+        }
+        let mut sinks: Vec<Box<dyn rerun::sink::LogSink>> = Vec::new();
+        if let Some(path) = &to.file {
+            if let Some(dir) = path.parent() {
+                if !dir.as_os_str().is_empty() {
+                    std::fs::create_dir_all(dir)?;
+                }
             }
+            let sink = rerun::sink::FileSink::new(path.clone())
+                .map_err(|e| anyhow::anyhow!("cannot create recording {}: {e}", path.display()))?;
+            sinks.push(Box::new(sink));
+        }
+        if let Some(url) = &to.connect {
+            let uri = match url.parse::<rerun::external::re_uri::RedapUri>() {
+                Ok(rerun::external::re_uri::RedapUri::Proxy(uri)) => uri,
+                Ok(_) => anyhow::bail!(
+                    "{url} is not a viewer's gRPC address (rerun+http://HOST:PORT/proxy)"
+                ),
+                Err(e) => anyhow::bail!("{url} is not a viewer's gRPC address: {e}"),
+            };
+            sinks.push(Box::new(rerun::sink::GrpcSink::new(uri)));
+        }
+        if sinks.is_empty() {
+            anyhow::bail!("a recording needs a file or a viewer to go to");
         }
         let rec = rerun::RecordingStreamBuilder::new("fault-lab")
-            .save(path)
-            .map_err(|e| anyhow::anyhow!("cannot create recording {}: {e}", path.display()))?;
+            .set_sinks(sinks)
+            .map_err(|e| anyhow::anyhow!("cannot start the recording: {e}"))?;
         Ok(Self {
             rec,
-            path: path.to_path_buf(),
+            path: to.file.clone(),
+            checkpoint_every: to.checkpoint_every,
+            next_checkpoint: f64::NEG_INFINITY,
+            checkpoints: 0,
             samples: 0,
             last_classes: Vec::new(),
             tracked: Vec::new(),
@@ -85,9 +162,14 @@ impl Recorder {
         })
     }
 
-    /// The file being written.
-    pub fn path(&self) -> &Path {
-        &self.path
+    /// The file being written, if the recording goes to one.
+    pub fn path(&self) -> Option<&Path> {
+        self.path.as_deref()
+    }
+
+    /// Checkpoints logged so far.
+    pub fn checkpoints(&self) -> u64 {
+        self.checkpoints
     }
 
     fn check<E: std::fmt::Display>(&mut self, r: Result<(), E>) {
@@ -282,6 +364,42 @@ impl Recorder {
         self.check(r);
     }
 
+    /// The full state of `w` as a checkpoint, now; the next one falls on the next multiple of
+    /// the checkpoint interval.
+    pub(crate) fn log_checkpoint(&mut self, w: &World) {
+        let t = w.time();
+        let bytes = state_io::to_bytes(w);
+        let sum = state_io::fnv1a(&bytes);
+        let size = bytes.len();
+        self.set_time(t, w.step);
+        let values = rerun::AnyValues::default()
+            .with_component::<rerun::components::Blob>(FIELD_STATE, [bytes])
+            .with_component::<rerun::components::Scalar>(FIELD_TIME, [t])
+            .with_component::<rerun::components::Scalar>(FIELD_STEP, [w.step as f64])
+            .with_component::<rerun::components::Text>(FIELD_CHECKSUM, [format!("{sum:016x}")]);
+        let r = self
+            .rec
+            .log(crate::lab::recording::CHECKPOINT_ENTITY, &values);
+        self.check(r);
+        let text = format!("checkpoint t = {t:.3} (step {}, {size} bytes)", w.step);
+        let r = self.rec.log("events", &rerun::TextLog::new(text));
+        self.check(r);
+        // hand it to the sinks now, so a recording cut short keeps every earlier checkpoint
+        // (never waits: a viewer that went away must not stall the simulation)
+        let r = self.rec.flush_async();
+        self.check(r);
+        self.checkpoints += 1;
+        let every = self.checkpoint_every;
+        self.next_checkpoint = ((t / every + 1e-9).floor() + 1.0) * every;
+    }
+
+    /// A checkpoint if the interval has passed since the last one.
+    pub(crate) fn maybe_checkpoint(&mut self, w: &World) {
+        if w.time() >= self.next_checkpoint - 1e-9 * self.checkpoint_every {
+            self.log_checkpoint(w);
+        }
+    }
+
     /// A text event.
     pub(crate) fn log_text(&mut self, t: f64, step: u64, text: &str) {
         self.set_time(t, step);
@@ -289,9 +407,9 @@ impl Recorder {
         self.check(r);
     }
 
-    /// Write everything buffered to the file.
+    /// Write everything buffered to the file (a viewer gets at most [`FLUSH_TIMEOUT`]).
     pub(crate) fn flush(&mut self) {
-        let r = self.rec.flush_blocking();
+        let r = self.rec.flush_with_timeout(FLUSH_TIMEOUT);
         self.check(r);
     }
 
@@ -302,7 +420,9 @@ impl Recorder {
         if let Some(e) = &self.first_error {
             eprintln!(
                 "recording {}: {} log calls failed (first: {e})",
-                self.path.display(),
+                self.path
+                    .as_ref()
+                    .map_or("(viewer)".into(), |p| p.display().to_string()),
                 self.errors
             );
         }

@@ -22,6 +22,7 @@ use crate::measure::plate::PlateSample;
 use crate::measure::probe::{Probe, ProbeOptions};
 use crate::measure::slips::SlipEvent;
 use crate::measure::spectrum::{replica_spectrum_unless, Spectrum, SpectrumOptions};
+use std::path::Path;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::sync::{broadcast, mpsc, oneshot, watch};
@@ -101,8 +102,9 @@ pub enum Command {
     StopPerturb,
     /// The full state, in the CLI's format.
     Snapshot,
-    /// Replace the state (validated first).
-    Restore(Vec<u8>),
+    /// Replace the state (validated first): the `.flstate` bytes and what they are (the event
+    /// says "`what` restored").
+    Restore(Vec<u8>, String),
     /// Compute a replica spectrum at the current time.
     Spectrum(SpectrumOptions),
     /// Stop the spectra in progress.
@@ -323,6 +325,7 @@ impl Worker {
         if let Some(r) = &mut w.recorder {
             r.log_static_geometry(&w.world);
             r.log_text(w.world.time(), w.world.step, "session start");
+            r.log_checkpoint(&w.world);
         }
         w
     }
@@ -339,6 +342,7 @@ impl Worker {
         self.probe.add_contacts(&self.world);
         if let Some(r) = &mut self.recorder {
             r.log_static_geometry(&self.world);
+            r.log_checkpoint(&self.world);
         }
     }
 
@@ -474,6 +478,7 @@ impl Worker {
         }
         if let Some(r) = &mut self.recorder {
             r.log_sample(&self.world, &s, self.probe.rattlers());
+            r.maybe_checkpoint(&self.world);
         }
     }
 
@@ -701,7 +706,9 @@ impl Worker {
             recording: self
                 .recorder
                 .as_ref()
-                .map(|r| r.path().display().to_string()),
+                .and_then(|r| r.path())
+                .map(|p| p.display().to_string()),
+            recording_checkpoints: self.recorder.as_ref().map_or(0, |r| r.checkpoints()),
             recording_errors: self.recorder.as_ref().map_or(0, |r| r.errors()),
             real_time_factor: self.real_time_factor,
             sim_rate: if self.running { self.sim_rate } else { 0.0 },
@@ -782,10 +789,12 @@ impl Worker {
                 self.state_reply()
             }
             Command::Snapshot => Ok(Reply::Snapshot(state_io::to_bytes(&self.world))),
-            Command::Restore(bytes) => {
+            Command::Restore(bytes, what) => {
                 let w = state_io::from_bytes(&bytes)
-                    .map_err(|e| CommandError::bad(format!("snapshot refused: {e}")))?;
-                self.replace_world(w, "snapshot restored", frames);
+                    .map_err(|e| CommandError::bad(format!("{what} refused: {e}")))?;
+                // a restored state is no longer the preset it may have come from
+                self.preset = None;
+                self.replace_world(w, &format!("{what} restored"), frames);
                 self.state_reply()
             }
             Command::Spectrum(opts) => {
@@ -819,7 +828,7 @@ impl Worker {
                 let path = match &mut self.recorder {
                     Some(r) => {
                         r.flush();
-                        Some(r.path().to_path_buf())
+                        r.path().map(Path::to_path_buf)
                     }
                     None => None,
                 };

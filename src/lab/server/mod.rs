@@ -34,6 +34,9 @@ pub(crate) const BODY_LIMIT: usize = 64 * 1024;
 /// Largest state upload [bytes]: the shipped state of 1 300 spheres is 0.2 MB; 4 MiB holds
 /// about 25 000 spheres. Larger states load through the command line (`serve --state`).
 pub const SNAPSHOT_BODY_LIMIT: usize = 4 * 1024 * 1024;
+/// Largest recording upload to continue from [bytes] (decoded as it arrives, never held
+/// whole; larger recordings continue through `serve --from-recording`).
+pub const RECORDING_UPLOAD_LIMIT: u64 = 2 << 30;
 /// Requests handled at once; more are answered 503 at once rather than queued.
 pub(crate) const MAX_REQUESTS_IN_FLIGHT: usize = 64;
 /// Deadline of one request, body included (a download streams past it) [s].
@@ -122,6 +125,7 @@ pub(crate) fn app(
         .route("/history", get(get_history))
         .route("/speed", post(post_speed))
         .route("/recording", get(get_recording))
+        .route("/recording/resume", post(post_recording_resume))
         .route("/geometry", get(get_geometry))
         .route("/presets", get(get_presets))
         .route("/openapi.json", get(get_openapi))
@@ -280,7 +284,123 @@ async fn post_snapshot(State(s): State<AppState>, body: Body) -> Result<Response
             "empty body: send a .flstate file".into(),
         ));
     }
-    state_reply(&s, Command::Restore(body.to_vec())).await
+    state_reply(&s, Command::Restore(body.to_vec(), "snapshot".into())).await
+}
+
+/// `POST /api/recording/resume?at=T`: where to continue a recording.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ResumeQuery {
+    /// The latest checkpoint at or before this time [time units] (default: the latest).
+    at: Option<f64>,
+}
+
+/// Continue an uploaded recording (`.rrd`) from its latest intact checkpoint at or before
+/// `at`: one upload at a time, shared with the state uploads; the body is decoded as it
+/// arrives (at most [`RECORDING_UPLOAD_LIMIT`] bytes), so memory stays one message and the
+/// checkpoint kept whatever the recording's size.
+async fn post_recording_resume(
+    State(s): State<AppState>,
+    q: Result<Query<ResumeQuery>, axum::extract::rejection::QueryRejection>,
+    body: Body,
+) -> Result<Response, ApiError> {
+    let Query(q) = q.map_err(|e| ApiError(StatusCode::BAD_REQUEST, format!("bad query: {e}")))?;
+    if let Some(at) = q.at {
+        if !at.is_finite() || at.abs() > 1e12 {
+            return Err(ApiError(
+                StatusCode::BAD_REQUEST,
+                format!("at = {at}: a time in time units, |at| ≤ 10¹²"),
+            ));
+        }
+    }
+    let Ok(_permit) = s.restores.clone().try_acquire_owned() else {
+        return Err(ApiError(
+            StatusCode::CONFLICT,
+            "another upload is being read; try again when it is done".into(),
+        ));
+    };
+    let (tx, rx) = tokio::sync::mpsc::channel::<Bytes>(16);
+    let at = q.at;
+    let decoding = tokio::task::spawn_blocking(move || {
+        use crate::lab::recording;
+        let reader = std::io::BufReader::new(ChannelReader {
+            frames: rx,
+            current: Bytes::new(),
+        });
+        recording::scan(reader, recording::prefer_latest_before(at))
+    });
+    let mut frames = body.into_data_stream();
+    let mut total: u64 = 0;
+    while let Some(frame) = futures_util::StreamExt::next(&mut frames).await {
+        let frame = frame.map_err(|e| {
+            ApiError(
+                StatusCode::BAD_REQUEST,
+                format!("the upload broke off: {e}"),
+            )
+        })?;
+        total += frame.len() as u64;
+        if total > RECORDING_UPLOAD_LIMIT {
+            return Err(ApiError(
+                StatusCode::PAYLOAD_TOO_LARGE,
+                format!(
+                    "recording upload refused: larger than {RECORDING_UPLOAD_LIMIT} bytes \
+                     (continue larger ones with `serve --from-recording FILE`)"
+                ),
+            ));
+        }
+        if tx.send(frame).await.is_err() {
+            break; // the decoder stopped (not a recording): its answer says why
+        }
+    }
+    drop(tx);
+    if total == 0 {
+        return Err(ApiError(
+            StatusCode::BAD_REQUEST,
+            "empty body: send a recording (.rrd)".into(),
+        ));
+    }
+    let found = decoding
+        .await
+        .map_err(|e| {
+            ApiError(
+                StatusCode::INTERNAL_SERVER_ERROR,
+                format!("reading the recording failed: {e}"),
+            )
+        })?
+        .map_err(|e| ApiError(StatusCode::BAD_REQUEST, e.to_string()))?;
+    let Some((info, _)) = &found.chosen else {
+        let e = crate::lab::recording::restore_chosen(found, at)
+            .err()
+            .map_or_else(|| "no checkpoint".to_string(), |e| e.to_string());
+        return Err(ApiError(StatusCode::UNPROCESSABLE_ENTITY, e));
+    };
+    let what = format!(
+        "checkpoint {} (t = {}) of the recording",
+        info.index, info.t
+    );
+    let bytes = found.chosen.map(|c| c.1).unwrap_or_default();
+    state_reply(&s, Command::Restore(bytes, what)).await
+}
+
+/// The frames of an upload as a blocking reader (for the recording decoder, which runs on a
+/// blocking thread); the channel's bound keeps at most 16 frames in memory.
+struct ChannelReader {
+    frames: tokio::sync::mpsc::Receiver<Bytes>,
+    current: Bytes,
+}
+
+impl std::io::Read for ChannelReader {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        while self.current.is_empty() {
+            match self.frames.blocking_recv() {
+                Some(b) => self.current = b,
+                None => return Ok(0),
+            }
+        }
+        let n = buf.len().min(self.current.len());
+        buf[..n].copy_from_slice(&self.current.split_to(n));
+        Ok(n)
+    }
 }
 
 async fn post_spectrum(

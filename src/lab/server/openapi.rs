@@ -4,7 +4,7 @@
 use serde_json::{json, Value};
 
 /// Every (method, path) of the API, as routed.
-pub const ROUTES: [(&str, &str); 22] = [
+pub const ROUTES: [(&str, &str); 23] = [
     ("get", "/api/geometry"),
     ("get", "/api/presets"),
     ("get", "/api/state"),
@@ -24,6 +24,7 @@ pub const ROUTES: [(&str, &str); 22] = [
     ("get", "/api/history"),
     ("post", "/api/speed"),
     ("get", "/api/recording"),
+    ("post", "/api/recording/resume"),
     ("get", "/api/openapi.json"),
     ("get", "/api/ws"),
     ("get", "/"),
@@ -112,6 +113,23 @@ pub fn document() -> Value {
                     "400": {"description": "not a valid state file", "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}},
                     "409": conflict("another upload is being read"),
                     "413": {"description": "larger than 4 MiB"}
+                }
+            }
+        }),
+    );
+    paths.insert(
+        "/api/recording/resume".into(),
+        json!({
+            "post": {
+                "summary": "Continue a recording (.rrd): its latest intact checkpoint at or before `at` (default the latest) becomes the state, paused. Decoded as it arrives; one upload at a time, at most 2 GiB",
+                "parameters": [{"name": "at", "in": "query", "schema": {"type": "number", "minimum": -1e12, "maximum": 1e12}}],
+                "requestBody": {"required": true, "content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}}},
+                "responses": {
+                    "200": {"description": state},
+                    "400": {"description": "not a recording, a query parameter that is not `at` or not a number in range, or a checkpoint that does not restore", "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}},
+                    "409": conflict("another upload is being read"),
+                    "413": {"description": "larger than 2 GiB"},
+                    "422": {"description": "a recording without an intact checkpoint at or before `at`", "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}}
                 }
             }
         }),

@@ -1,0 +1,452 @@
+//! Recordings that resume: every `.rrd` carries the full state at checkpoints, and a session
+//! continued from one is the original session, bit for bit. Real servers (the release binary),
+//! real files, Rerun's own decoder and the official `rerun` CLI of rerun-sdk 0.36.3 (the venv
+//! `scripts/test.sh` makes; path in `FAULT_LAB_RERUN`).
+
+mod common;
+
+use common::child::{signal, spawn_server, wait_exit};
+use fault_lab::engine::state_io;
+use fault_lab::lab::recording::{self, CheckpointInfo, RecordingScan};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+/// The scalar series compared between an original and a continued session.
+const SERIES: [&str; 5] = [
+    "plate/x",
+    "plate/z",
+    "spring/force",
+    "friction/mu_eff",
+    "grains/kinetic_energy",
+];
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("fault-lab-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn scan_file(path: &Path) -> RecordingScan {
+    let f = std::fs::File::open(path).unwrap();
+    recording::scan(std::io::BufReader::new(f), |_, _| false).unwrap()
+}
+
+fn series(path: &Path, entity: &str) -> Vec<(i64, f64)> {
+    let f = std::fs::File::open(path).unwrap();
+    recording::scalar_series(std::io::BufReader::new(f), entity).unwrap()
+}
+
+fn checkpoint_at(list: &[CheckpointInfo], t: f64) -> &CheckpointInfo {
+    list.iter()
+        .find(|c| (c.t - t).abs() < 1e-9)
+        .unwrap_or_else(|| panic!("no checkpoint at t = {t} in {list:?}"))
+}
+
+/// The lab's simulated time, by `GET /api/state`.
+async fn lab_time(http: &reqwest::Client, base: &str) -> Option<f64> {
+    let r = http.get(format!("{base}/api/state")).send().await.ok()?;
+    let v: serde_json::Value = r.json().await.ok()?;
+    v["t"].as_f64()
+}
+
+/// Wait until the lab's time reaches `t` (at most two minutes).
+async fn run_until(base: &str, t: f64) {
+    let http = reqwest::Client::new();
+    let t0 = Instant::now();
+    loop {
+        if let Some(now) = lab_time(&http, base).await {
+            if now >= t {
+                return;
+            }
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(120),
+            "the lab did not reach t = {t} within two minutes"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+/// The official `rerun` CLI, if installed.
+fn rerun_cli() -> Option<PathBuf> {
+    let p = PathBuf::from(
+        std::env::var("FAULT_LAB_RERUN")
+            .unwrap_or_else(|_| "/var/tmp/fault-lab-rerun-venv/bin/rerun".into()),
+    );
+    let ok = Command::new(&p)
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| String::from_utf8_lossy(&o.stdout).contains("0.36.3"));
+    ok.then_some(p)
+}
+
+/// `rerun` with its configuration in `dir` (analytics off, nothing written to $HOME).
+fn rerun_cmd(cli: &Path, dir: &Path) -> Command {
+    let with_env = |c: &mut Command| {
+        c.env("XDG_CONFIG_HOME", dir.join("config"))
+            .env("XDG_DATA_HOME", dir.join("data"));
+    };
+    if !dir.join("config").exists() {
+        let mut off = Command::new(cli);
+        with_env(&mut off);
+        let _ = off.args(["analytics", "disable"]).output();
+    }
+    let mut c = Command::new(cli);
+    with_env(&mut c);
+    c
+}
+
+fn stop(child: &mut std::process::Child) {
+    signal(child, "-INT");
+    let status = wait_exit(child, Duration::from_secs(30)).expect("server stops on Ctrl-C");
+    assert!(status.success(), "{status:?}");
+}
+
+/// Record a session (checkpoints every 5 time units), continue it from the checkpoint at
+/// t = 205 in a second server, and compare: the continued session's first checkpoint is the
+/// recorded state re-serialised (same check sum: restoring loses nothing), its checkpoint five
+/// time units later is the original's (the full state, bit for bit), and every plate sample it
+/// recorded equals the original's at the same time, bit for bit.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_continued_recording_is_the_original_run_bit_for_bit() {
+    let dir = scratch("resume");
+    let a = dir.join("a.rrd");
+    let b = dir.join("b.rrd");
+    let (mut server, base) = spawn_server(&[
+        "--record",
+        a.to_str().unwrap(),
+        "--running",
+        "--checkpoint-every",
+        "5",
+    ]);
+    run_until(&base, 216.5).await;
+    stop(&mut server);
+
+    let orig = scan_file(&a);
+    assert!(
+        orig.finalised,
+        "a recording stopped by Ctrl-C ends with its footer"
+    );
+    assert!(orig.stopped.is_none());
+    let times: Vec<f64> = orig.checkpoints.iter().map(|c| c.t).collect();
+    for t in [200.0, 205.0, 210.0, 215.0] {
+        assert!(times.contains(&t), "checkpoints at {times:?}");
+    }
+    assert!(orig.checkpoints.iter().all(|c| c.intact));
+
+    // continue from the latest checkpoint at or before 208: the one at 205
+    let (mut server, base) = spawn_server(&[
+        "--from-recording",
+        a.to_str().unwrap(),
+        "--at",
+        "208",
+        "--record",
+        b.to_str().unwrap(),
+        "--running",
+        "--checkpoint-every",
+        "5",
+    ]);
+    run_until(&base, 214.0).await;
+    stop(&mut server);
+
+    let cont = scan_file(&b);
+    let first = &cont.checkpoints[0];
+    assert_eq!(first.t, 205.0);
+    assert_eq!(
+        first.checksum,
+        checkpoint_at(&orig.checkpoints, 205.0).checksum,
+        "the restored state, written again, is not the recorded one"
+    );
+    assert_eq!(
+        checkpoint_at(&cont.checkpoints, 210.0).checksum,
+        checkpoint_at(&orig.checkpoints, 210.0).checksum,
+        "five time units after the checkpoint the full state differs from the original's"
+    );
+    for entity in SERIES {
+        let original: HashMap<i64, u64> = series(&a, entity)
+            .into_iter()
+            .map(|(t, v)| (t, v.to_bits()))
+            .collect();
+        let continued = series(&b, entity);
+        assert!(
+            continued.len() >= 85,
+            "{entity}: {} samples continued",
+            continued.len()
+        );
+        assert_eq!(continued[0].0, 205_100_000_000, "{entity}: first sample");
+        for (t, v) in &continued {
+            let o = original
+                .get(t)
+                .unwrap_or_else(|| panic!("{entity}: no original sample at {t} ns"));
+            assert_eq!(
+                *o,
+                v.to_bits(),
+                "{entity} at t = {} differs",
+                *t as f64 * 1e-9
+            );
+        }
+        eprintln!(
+            "{entity}: {} continued samples equal the original's bit for bit",
+            continued.len()
+        );
+    }
+
+    // the official tooling reads both as valid recordings
+    if common::prerequisite(
+        "the rerun CLI of rerun-sdk 0.36.3 (scripts/test.sh installs it)",
+        rerun_cli().is_some(),
+    ) {
+        let cli = rerun_cli().unwrap();
+        for f in [&a, &b] {
+            let out = rerun_cmd(&cli, &dir)
+                .args(["rrd", "verify"])
+                .arg(f)
+                .output()
+                .unwrap();
+            assert!(
+                out.status.success(),
+                "rerun rrd verify {}: {}",
+                f.display(),
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A recording whose writer is killed (SIGKILL, nothing finalised) still continues from its
+/// last complete checkpoint; so does every cut of it: each lists a prefix of the checkpoints,
+/// all intact, and resumes at the last one listed.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_recording_cut_short_resumes_from_its_last_complete_checkpoint() {
+    let dir = scratch("killed");
+    let k = dir.join("k.rrd");
+    let (mut server, base) = spawn_server(&[
+        "--record",
+        k.to_str().unwrap(),
+        "--running",
+        "--checkpoint-every",
+        "2",
+    ]);
+    run_until(&base, 207.0).await;
+    server.kill().unwrap();
+    let _ = server.wait();
+
+    let killed = scan_file(&k);
+    assert!(!killed.finalised, "a killed writer leaves no footer");
+    assert!(
+        killed.checkpoints.len() >= 3,
+        "checkpoints of the killed recording: {:?}",
+        killed.checkpoints
+    );
+    assert!(killed.checkpoints.iter().all(|c| c.intact));
+    let bytes = std::fs::read(&k).unwrap();
+    let mut resumed_times = Vec::new();
+    for cut in [
+        bytes.len() * 2 / 5,
+        bytes.len() * 3 / 5,
+        bytes.len() * 4 / 5,
+        bytes.len(),
+    ] {
+        let path = dir.join(format!("cut-{cut}.rrd"));
+        std::fs::write(&path, &bytes[..cut]).unwrap();
+        let found = scan_file(&path);
+        let n = found.checkpoints.len();
+        assert!(
+            n >= 1,
+            "a cut at {cut} of {} bytes lists no checkpoint",
+            bytes.len()
+        );
+        assert_eq!(
+            found.checkpoints[..],
+            killed.checkpoints[..n],
+            "a cut lists other checkpoints than the file's first ones"
+        );
+        let (world, info) = recording::resume_from(&path, None).unwrap();
+        assert_eq!(info, found.checkpoints[n - 1]);
+        assert_eq!(world.time(), info.t);
+        assert_eq!(
+            state_io::fnv1a(&state_io::to_bytes(&world)),
+            info.checksum,
+            "the resumed world is not the checkpoint's state"
+        );
+        resumed_times.push(info.t);
+        // and the command line says the same
+        let out = Command::new(env!("CARGO_BIN_EXE_fault-lab"))
+            .args(["recording", "info", "--json"])
+            .arg(&path)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(doc["finalised"], false);
+        assert_eq!(doc["checkpoints"].as_array().unwrap().len(), n);
+    }
+    assert!(
+        resumed_times.windows(2).all(|w| w[0] <= w[1]) && resumed_times[0] < resumed_times[3],
+        "longer cuts resume later: {resumed_times:?}"
+    );
+    // a cut inside the first message: no checkpoint, a clear error
+    let path = dir.join("head.rrd");
+    std::fs::write(&path, &bytes[..bytes.len().min(64)]).unwrap();
+    let err = recording::resume_from(&path, None).unwrap_err().to_string();
+    assert!(err.contains("no intact checkpoint"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `serve --rerun-connect URL` streams to a running viewer beside the file: the official
+/// `rerun` CLI (rerun-sdk 0.36.3) receives it and saves what arrives; read back, it holds the
+/// same plate samples as the file and intact checkpoints the file also has.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_running_rerun_viewer_receives_the_session_live() {
+    if !common::prerequisite(
+        "the rerun CLI of rerun-sdk 0.36.3 (scripts/test.sh installs it)",
+        rerun_cli().is_some(),
+    ) {
+        return;
+    }
+    let cli = rerun_cli().unwrap();
+    let dir = scratch("connect");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let received = dir.join("received.rrd");
+    let log = std::fs::File::create(dir.join("rerun.log")).unwrap();
+    let mut viewer = rerun_cmd(&cli, &dir)
+        .args(["--port", &port.to_string(), "--save"])
+        .arg(&received)
+        .stdout(log.try_clone().unwrap())
+        .stderr(log)
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while !std::fs::read_to_string(dir.join("rerun.log"))
+        .unwrap_or_default()
+        .contains("Listening for gRPC")
+    {
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "rerun did not start"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let file = dir.join("file.rrd");
+    let url = format!("rerun+http://127.0.0.1:{port}/proxy");
+    let (mut server, base) = spawn_server(&[
+        "--rerun-connect",
+        &url,
+        "--record",
+        file.to_str().unwrap(),
+        "--running",
+        "--checkpoint-every",
+        "5",
+    ]);
+    run_until(&base, 211.0).await;
+    stop(&mut server);
+    // what the viewer has, it has saved once the stream is closed; give it a moment
+    let t0 = Instant::now();
+    let wanted = series(&file, "plate/x").len();
+    loop {
+        let got = std::fs::metadata(&received).map_or(0, |m| m.len());
+        if got > 0 && series(&received, "plate/x").len() >= wanted {
+            break;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "the viewer saved {got} bytes, fewer plate samples than the file's {wanted}"
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    signal(&viewer, "-TERM");
+    if wait_exit(&mut viewer, Duration::from_secs(10)).is_none() {
+        let _ = viewer.kill();
+        let _ = viewer.wait();
+    }
+    let in_file: HashMap<i64, u64> = series(&file, "plate/x")
+        .into_iter()
+        .map(|(t, v)| (t, v.to_bits()))
+        .collect();
+    let arrived = series(&received, "plate/x");
+    assert_eq!(arrived.len(), in_file.len());
+    for (t, v) in &arrived {
+        assert_eq!(in_file.get(t), Some(&v.to_bits()), "plate/x at {t} ns");
+    }
+    let live = scan_file(&received);
+    let saved = scan_file(&file);
+    assert!(live.checkpoints.len() >= 3, "{:?}", live.checkpoints);
+    assert_eq!(live.checkpoints, saved.checkpoints);
+    assert!(live.checkpoints.iter().all(|c| c.intact));
+    eprintln!(
+        "the viewer received {} plate samples and {} checkpoints, as the file has",
+        arrived.len(),
+        live.checkpoints.len()
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Bad recording options are refused with a clear error before anything starts.
+#[test]
+fn bad_recording_options_are_refused() {
+    let bin = env!("CARGO_BIN_EXE_fault-lab");
+    let dir = scratch("refused");
+    let not_rrd = dir.join("x.rrd");
+    std::fs::write(&not_rrd, b"not a recording").unwrap();
+    let cases: [(&[&str], &str); 5] = [
+        (
+            &[
+                "serve",
+                "--port",
+                "0",
+                "--record",
+                "/tmp/unused.rrd",
+                "--checkpoint-every",
+                "0",
+            ],
+            "checkpoint interval",
+        ),
+        (
+            &["serve", "--port", "0", "--rerun-connect", "http://nowhere"],
+            "gRPC address",
+        ),
+        (
+            &[
+                "serve",
+                "--port",
+                "0",
+                "--from-recording",
+                "/nonexistent/x.rrd",
+            ],
+            "cannot open recording",
+        ),
+        (
+            &[
+                "serve",
+                "--port",
+                "0",
+                "--from-recording",
+                not_rrd.to_str().unwrap(),
+            ],
+            "not a Rerun recording",
+        ),
+        (
+            &["recording", "info", not_rrd.to_str().unwrap()],
+            "not a Rerun recording",
+        ),
+    ];
+    for (args, says) in cases {
+        let out = Command::new(bin).args(args).output().unwrap();
+        assert!(!out.status.success(), "{args:?} was accepted");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
