@@ -450,3 +450,79 @@ fn bad_recording_options_are_refused() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Hostile uploads to `POST /api/recording/resume`: a frame claiming 1 TiB, an Arrow message
+/// claiming 1 TiB decompressed, 64 MiB of random bytes behind a valid stream header, and a
+/// bad `at` — each a 4xx with its reason, the server alive and its memory bounded. The budget
+/// argued: the decoder holds at most one message (≤ 64 MiB framed and decompressed) and the
+/// upload channel 16 frames; the server starts at about 60 MB, so 250 MB bounds it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn hostile_recording_uploads_are_refused_within_budget() {
+    let dir = scratch("hostile-rrd");
+    let real = dir.join("real.rrd");
+    let (mut server, base) = spawn_server(&["--record", real.to_str().unwrap(), "--running"]);
+    run_until(&base, 201.0).await;
+    stop(&mut server);
+    let bytes = std::fs::read(&real).unwrap();
+    let head = &bytes[..12];
+    let first_end = 12 + 16 + u64::from_le_bytes(bytes[20..28].try_into().unwrap()) as usize;
+
+    let mut frame_bomb = head.to_vec();
+    frame_bomb.extend_from_slice(&2u64.to_le_bytes());
+    frame_bomb.extend_from_slice(&(1u64 << 40).to_le_bytes());
+    frame_bomb.extend_from_slice(&[0u8; 1 << 16]);
+    let msg = [
+        0x10, 0x02, 0x18, 0x80, 0x80, 0x80, 0x80, 0x80, 0x20, 0x20, 0x01, 0x2a, 4, 1, 2, 3, 4,
+    ];
+    let mut size_bomb = bytes[..first_end].to_vec();
+    size_bomb.extend_from_slice(&2u64.to_le_bytes());
+    size_bomb.extend_from_slice(&(msg.len() as u64).to_le_bytes());
+    size_bomb.extend_from_slice(&msg);
+    let mut noise = head.to_vec();
+    let mut x = 0x9e37_79b9_7f4a_7c15u64;
+    noise.extend((0..64 << 20).map(|_| {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        x as u8
+    }));
+
+    let (mut server, base) = spawn_server(&[]);
+    let http = reqwest::Client::new();
+    let cases: [(&str, Vec<u8>, &str, u16); 4] = [
+        ("", frame_bomb, "more than the", 400),
+        ("", size_bomb, "no intact checkpoint", 422),
+        ("", noise, "", 400),
+        ("?at=1e300", bytes.clone(), "|at|", 400),
+    ];
+    for (query, body, says, status) in cases {
+        let r = http
+            .post(format!("{base}/api/recording/resume{query}"))
+            .header("content-type", "application/octet-stream")
+            .body(body)
+            .send()
+            .await
+            .unwrap();
+        let code = r.status().as_u16();
+        let text = r.text().await.unwrap();
+        assert!(
+            code == status || (says.is_empty() && (400..500).contains(&code)),
+            "{query} {says}: {code} {text}"
+        );
+        assert!(text.contains(says), "{text}");
+    }
+    // the real recording still continues, and the server is well
+    let r = http
+        .post(format!("{base}/api/recording/resume"))
+        .header("content-type", "application/octet-stream")
+        .body(bytes)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+    let (_, peak) = common::child::rss_mb(server.id());
+    eprintln!("server RSS peak over the hostile uploads: {peak:.0} MB");
+    assert!(peak < 250.0, "peaked at {peak:.0} MB");
+    stop(&mut server);
+    let _ = std::fs::remove_dir_all(&dir);
+}

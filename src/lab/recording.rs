@@ -2,16 +2,19 @@
 //! bytes, logged every checkpoint interval on the `sim_time` timeline) and its scalar series.
 //!
 //! The file is decoded message by message with Rerun's own decoder (`re_log_encoding`), so
-//! memory stays bounded by one message and the checkpoint kept, whatever the file's size. A
+//! memory stays bounded by one message and the checkpoint kept, whatever the file's size. The
+//! bytes may come from anyone (an upload): the frames are checked as they pass
+//! ([`FrameGuard`]) and the messages are decoded at the transport level first, so a message or
+//! a decompressed size beyond [`MAX_MESSAGE_BYTES`] is refused before it is allocated. A
 //! recording cut short (the writer killed mid-write) decodes up to its last complete message;
-//! a checkpoint counts only if its bytes match the check sum logged with them and they restore
-//! to a world at the logged time.
+//! a checkpoint counts only if its bytes match the check sum logged with them.
 
 use crate::engine::state_io;
 use crate::engine::World;
-use rerun::external::re_log_encoding::Decoder;
-use rerun::log::{Chunk, LogMsg};
-use std::io::BufRead;
+use re_protos::log_msg::v1alpha1::log_msg::Msg;
+use rerun::external::re_log_encoding::{Decoder, ToApplication};
+use rerun::log::Chunk;
+use std::io::{BufRead, Read};
 use std::path::Path;
 
 /// Entity of the checkpoints.
@@ -26,6 +29,10 @@ pub(crate) const FIELD_STEP: &str = "step";
 pub(crate) const FIELD_CHECKSUM: &str = "checksum";
 /// Component of the `Scalars` archetype's values.
 const SCALARS_COMPONENT: &str = "Scalars:scalars";
+/// Largest message of a recording accepted, framed and decompressed [bytes]. The largest the
+/// lab writes is a batch of grain positions or a checkpoint (a few MB at the largest
+/// configuration); anything beyond is refused as corrupt, never allocated.
+pub const MAX_MESSAGE_BYTES: u64 = 64 << 20;
 /// Largest state a checkpoint may carry [bytes] (the compressed `.flstate`; the inflated
 /// bound is `state_io`'s own).
 const MAX_CHECKPOINT_BYTES: usize = 256 << 20;
@@ -111,7 +118,8 @@ fn each_chunk_of<R: BufRead>(
         stopped: None,
         finalised: false,
     };
-    let mut messages = Decoder::<LogMsg>::decode_lazy(reader);
+    let mut messages =
+        Decoder::<Msg>::decode_lazy(std::io::BufReader::new(FrameGuard::new(reader)));
     for msg in messages.by_ref() {
         let msg = match msg {
             Ok(m) => m,
@@ -124,10 +132,20 @@ fn each_chunk_of<R: BufRead>(
             }
         };
         out.messages += 1;
-        let LogMsg::ArrowMsg(_, arrow) = &msg else {
+        let Msg::ArrowMsg(arrow) = &msg else {
             continue;
         };
-        let Ok(chunk) = Chunk::from_arrow_msg(arrow) else {
+        if arrow.uncompressed_size > MAX_MESSAGE_BYTES {
+            out.stopped = Some(format!(
+                "a message claims {} bytes decompressed, more than the {MAX_MESSAGE_BYTES} accepted",
+                arrow.uncompressed_size
+            ));
+            break;
+        }
+        let Ok(arrow) = arrow.to_application(()) else {
+            continue;
+        };
+        let Ok(chunk) = Chunk::from_arrow_msg(&arrow) else {
             continue;
         };
         if chunk.entity_path().to_string() == path {
@@ -257,4 +275,273 @@ pub fn scalar_series<R: BufRead>(
         }
     })?;
     Ok(out)
+}
+
+/// The framing of an `.rrd` stream, checked as its bytes pass to the decoder: a stream header
+/// (12 bytes: `RRF2`, version, options), then messages (a 16-byte header, kind and length, and
+/// the payload); after an end message (kind 0) a 32-byte stream footer, then possibly another
+/// stream. A message header whose kind is not one of the four is the start of a concatenated
+/// stream's header (as the decoder reads it). A length beyond [`MAX_MESSAGE_BYTES`] ends the
+/// stream with an error instead of reaching the decoder, which would allocate it.
+pub(crate) struct FrameGuard<R> {
+    inner: R,
+    part: Part,
+    /// The bytes of the header being read.
+    header: Vec<u8>,
+    /// A refusal to report at the next read (the bytes before the refused header went first).
+    refused: Option<std::io::Error>,
+}
+
+/// Where in the framing the next byte falls.
+#[derive(Clone, Copy, Debug)]
+enum Part {
+    StreamHeader,
+    MessageHeader,
+    /// Payload bytes left, and whether it is an end message's.
+    Payload(u64, bool),
+    StreamFooter,
+}
+
+const STREAM_HEADER_BYTES: usize = 12;
+const MESSAGE_HEADER_BYTES: usize = 16;
+const STREAM_FOOTER_BYTES: usize = 32;
+
+impl<R: Read> FrameGuard<R> {
+    pub(crate) fn new(inner: R) -> Self {
+        Self {
+            inner,
+            part: Part::StreamHeader,
+            header: Vec::with_capacity(MESSAGE_HEADER_BYTES),
+            refused: None,
+        }
+    }
+
+    /// Follow the framing over `all`; on a refused header, the error and how many of these
+    /// bytes came before that header.
+    fn follow(&mut self, all: &[u8]) -> Result<(), (usize, std::io::Error)> {
+        let mut bytes = all;
+        while !bytes.is_empty() {
+            let want = match self.part {
+                Part::Payload(left, end) => {
+                    let take = (bytes.len() as u64).min(left);
+                    bytes = &bytes[take as usize..];
+                    self.part = match (left - take, end) {
+                        (0, true) => Part::StreamFooter,
+                        (0, false) => Part::MessageHeader,
+                        (rest, _) => Part::Payload(rest, end),
+                    };
+                    continue;
+                }
+                Part::StreamHeader => STREAM_HEADER_BYTES,
+                Part::MessageHeader => MESSAGE_HEADER_BYTES,
+                Part::StreamFooter => STREAM_FOOTER_BYTES,
+            };
+            let take = (want - self.header.len()).min(bytes.len());
+            self.header.extend_from_slice(&bytes[..take]);
+            bytes = &bytes[take..];
+            if self.header.len() == want {
+                let header_len = self.header.len();
+                if let Err(e) = self.header_done() {
+                    let end = all.len() - bytes.len();
+                    return Err((end.saturating_sub(header_len), e));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn header_done(&mut self) -> std::io::Result<()> {
+        match self.part {
+            // a stream header is followed by messages, a footer by another stream (or nothing)
+            Part::StreamHeader => {
+                self.header.clear();
+                self.part = Part::MessageHeader;
+            }
+            Part::StreamFooter => {
+                self.header.clear();
+                self.part = Part::StreamHeader;
+            }
+            Part::MessageHeader => {
+                let word = |i: usize| {
+                    let mut b = [0u8; 8];
+                    b.copy_from_slice(&self.header[i..i + 8]);
+                    u64::from_le_bytes(b)
+                };
+                let (kind, len) = (word(0), word(8));
+                if kind > 3 {
+                    // a concatenated stream's header: its 12 bytes, and 4 of the next header
+                    let rest = self.header.split_off(STREAM_HEADER_BYTES);
+                    self.header = rest;
+                    return Ok(());
+                }
+                if len > MAX_MESSAGE_BYTES {
+                    return Err(std::io::Error::new(
+                        std::io::ErrorKind::InvalidData,
+                        format!(
+                            "a message of {len} bytes, more than the {MAX_MESSAGE_BYTES} accepted"
+                        ),
+                    ));
+                }
+                self.header.clear();
+                self.part = if len == 0 && kind == 0 {
+                    Part::StreamFooter
+                } else if len == 0 {
+                    Part::MessageHeader
+                } else {
+                    Part::Payload(len, kind == 0)
+                };
+            }
+            Part::Payload(..) => {}
+        }
+        Ok(())
+    }
+}
+
+impl<R: Read> Read for FrameGuard<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        if let Some(e) = self.refused.take() {
+            return Err(e);
+        }
+        let n = self.inner.read(buf)?;
+        match self.follow(&buf[..n]) {
+            Ok(()) => Ok(n),
+            Err((0, e)) => Err(e),
+            Err((before, e)) => {
+                self.refused = Some(e);
+                Ok(before)
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lab::recorder::Recorder;
+
+    /// A recording of the shipped world: its geometry and two checkpoints 0.05 time units
+    /// apart; returns the file's bytes.
+    fn small_recording(dir: &Path) -> Vec<u8> {
+        let path = dir.join("small.rrd");
+        let mut w = crate::engine::shipped::default_world().unwrap();
+        let mut r = Recorder::create(&path).unwrap();
+        r.log_static_geometry(&w);
+        r.log_checkpoint(&w);
+        w.step_n(50);
+        r.log_checkpoint(&w);
+        r.finish();
+        assert_eq!(r.errors(), 0);
+        std::fs::read(&path).unwrap()
+    }
+
+    fn scratch(name: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("fault-lab-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    fn scan_bytes(bytes: &[u8]) -> Result<RecordingScan, RecordingError> {
+        scan(bytes, prefer_latest_before(None))
+    }
+
+    /// The end of the first message (stream header, message header, payload).
+    fn first_message_end(bytes: &[u8]) -> usize {
+        let len = u64::from_le_bytes(bytes[20..28].try_into().unwrap()) as usize;
+        STREAM_HEADER_BYTES + MESSAGE_HEADER_BYTES + len
+    }
+
+    #[test]
+    fn the_guard_passes_a_real_recording_and_every_cut_of_it() {
+        let dir = scratch("guard");
+        let bytes = small_recording(&dir);
+        let found = scan_bytes(&bytes).unwrap();
+        assert!(found.finalised && found.stopped.is_none());
+        assert_eq!(found.checkpoints.len(), 2);
+        assert!(found.checkpoints.iter().all(|c| c.intact));
+        let (info, state) = found.chosen.unwrap();
+        assert_eq!(info.index, 1, "the latest checkpoint is chosen");
+        assert_eq!(state_io::fnv1a(&state), info.checksum);
+        // every cut: the guard never objects, and what is listed is a prefix
+        for cut in (0..bytes.len()).step_by(bytes.len() / 97 + 1) {
+            let mut sink = Vec::new();
+            FrameGuard::new(&bytes[..cut])
+                .read_to_end(&mut sink)
+                .unwrap_or_else(|e| panic!("cut at {cut}: {e}"));
+            if let Ok(f) = scan_bytes(&bytes[..cut]) {
+                assert!(f.checkpoints.len() <= 2 && !f.finalised || cut == bytes.len());
+                for (a, b) in f.checkpoints.iter().zip(&found.checkpoints) {
+                    assert_eq!(a, b);
+                }
+            }
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// A frame claiming 1 TiB is refused before the decoder sees it (the decoder would
+    /// allocate it and abort the process): as the first message, the bytes are no recording;
+    /// after a valid one, decoding stops there.
+    #[test]
+    fn a_forged_frame_length_is_refused_unallocated() {
+        let dir = scratch("forged-frame");
+        let bytes = small_recording(&dir);
+        let mut forged = bytes[..STREAM_HEADER_BYTES].to_vec();
+        forged.extend_from_slice(&2u64.to_le_bytes());
+        forged.extend_from_slice(&(1u64 << 40).to_le_bytes());
+        forged.extend_from_slice(&[0u8; 4096]);
+        let err = scan_bytes(&forged).unwrap_err().to_string();
+        assert!(err.contains("more than the"), "{err}");
+        let mut after = bytes[..first_message_end(&bytes)].to_vec();
+        after.extend_from_slice(&forged[STREAM_HEADER_BYTES..]);
+        let f = scan_bytes(&after).unwrap();
+        assert!(f.stopped.is_some_and(|s| s.contains("more than the")));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// An Arrow message whose declared decompressed size is 1 TiB is refused before it is
+    /// decompressed (the decoder would allocate that size).
+    #[test]
+    fn a_forged_decompressed_size_is_refused() {
+        let dir = scratch("forged-size");
+        let bytes = small_recording(&dir);
+        // ArrowMsg: compression = LZ4 (field 2), uncompressed_size = 2⁴⁰ (3), encoding =
+        // Arrow IPC (4), payload of 4 bytes (5)
+        let mut msg = vec![
+            0x10, 0x02, 0x18, 0x80, 0x80, 0x80, 0x80, 0x80, 0x20, 0x20, 0x01,
+        ];
+        msg.extend_from_slice(&[0x2a, 4, 1, 2, 3, 4]);
+        let mut forged = bytes[..first_message_end(&bytes)].to_vec();
+        forged.extend_from_slice(&2u64.to_le_bytes());
+        forged.extend_from_slice(&(msg.len() as u64).to_le_bytes());
+        forged.extend_from_slice(&msg);
+        let f = scan_bytes(&forged).unwrap();
+        let why = f.stopped.unwrap_or_default();
+        assert!(why.contains("decompressed"), "{why}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn latest_before_prefers_the_latest_time_then_the_last_written() {
+        let info = |index, t| CheckpointInfo {
+            index,
+            t,
+            step: 0,
+            checksum: 0,
+            bytes: 0,
+            intact: true,
+        };
+        let mut pick = prefer_latest_before(Some(10.0));
+        assert!(pick(&info(0, 5.0), None));
+        assert!(!pick(&info(1, 12.0), Some(&info(0, 5.0))), "past `at`");
+        assert!(pick(&info(2, 10.0), Some(&info(0, 5.0))), "at `at` itself");
+        assert!(
+            !pick(&info(3, 4.0), Some(&info(2, 10.0))),
+            "earlier than the choice"
+        );
+        assert!(
+            pick(&info(4, 10.0), Some(&info(2, 10.0))),
+            "same time, written later"
+        );
+        let mut latest = prefer_latest_before(None);
+        assert!(latest(&info(5, 1e9), Some(&info(4, 10.0))));
+    }
 }
