@@ -1048,32 +1048,14 @@ fn cmd_sweep(cmd: SweepCommand) -> Result<()> {
 }
 
 fn cmd_scan(a: ScanArgs) -> Result<()> {
-    use crate::studies::sweep::scan::{scan, scan_csv, ScanOptions};
+    use crate::measure::scan::{scan, scan_csv, ScanOptions};
     let forms = match a.forms.as_str() {
         "both" => vec![PerturbationForm::Compressive, PerturbationForm::Sin],
         f => vec![f.parse::<PerturbationForm>()?],
     };
-    if a.omegas == 0 || a.omegas > 200 {
-        bail!("--omegas must be in [1, 200] (got {})", a.omegas);
-    }
-    if !(a.omega_from.is_finite()
-        && a.omega_to.is_finite()
-        && a.omega_from > 0.0
-        && a.omega_to >= a.omega_from)
-    {
-        bail!("--omega-from and --omega-to must be numbers with 0 < from ≤ to");
-    }
     let pi = std::f64::consts::PI;
-    let omegas: Vec<f64> = (0..a.omegas)
-        .map(|k| {
-            let f = if a.omegas > 1 {
-                k as f64 / (a.omegas - 1) as f64
-            } else {
-                0.0
-            };
-            pi * (a.omega_from + f * (a.omega_to - a.omega_from))
-        })
-        .collect();
+    let omegas = crate::measure::scan::omega_grid(a.omega_from, a.omega_to, a.omegas)
+        .map_err(|e| anyhow::anyhow!("--omegas/--omega-from/--omega-to: {e}"))?;
     let opts = ScanOptions {
         states: a.states,
         every: a.every,
@@ -1093,7 +1075,8 @@ fn cmd_scan(a: ScanArgs) -> Result<()> {
     let n_copies = opts.states * (1 + opts.omegas.len() * opts.forms.len());
     let bar = progress_bar(true, n_copies as u64, "scan");
     let clock = Instant::now();
-    let r = scan(&mut world, &opts, |d, _| bar.set_position(d as u64))?;
+    let never = std::sync::atomic::AtomicBool::new(false);
+    let r = scan(&mut world, &opts, |d, _| bar.set_position(d as u64), &never)?;
     bar.finish_and_clear();
     std::fs::write(a.out.join("scan.csv"), scan_csv(&r))?;
     std::fs::write(a.out.join("scan.json"), serde_json::to_string_pretty(&r)?)?;

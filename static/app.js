@@ -23,7 +23,8 @@ let colourBy = 'class';
 let needsRender = true;
 // what end-to-end tests (and curious users, in the console) can read
 let along = null;        // GET /api/spectra/along: Ĉ(t, ω_j) of the spectra along the run
-const lab = { samples, sigmaSeries, frames: 0, plotDraws: 0, errors: [], ms: { frame: 0, plot: 0, render: 0 }, along: () => along };
+let scanStatus = null;   // GET /api/scan: the running or last resonance scan
+const lab = { samples, sigmaSeries, frames: 0, plotDraws: 0, errors: [], ms: { frame: 0, plot: 0, render: 0 }, along: () => along, scan: () => scanStatus };
 window.faultLab = lab;
 window.addEventListener('error', (e) => lab.errors.push(String(e.message || e.type)), true);
 window.addEventListener('unhandledrejection', (e) => lab.errors.push(String(e.reason)));
@@ -296,6 +297,7 @@ function drawPlots() {
   }
   plot($('plot-sigma'), { xs: sigmaSeries.t, ys: sigmaSeries.s, color: '#e377c2', marks: slipStarts });
   drawAlong();
+  drawScan();
 }
 setInterval(() => { const t0 = performance.now(); drawPlots(); lab.ms.plot += performance.now() - t0; }, 250);
 
@@ -366,6 +368,82 @@ function drawAlong() {
   ctx.restore();
   lab.alongClipped = clipped;
 }
+
+// the resonance curve: mean time to the next slip (± its standard error) per form against
+// ω/π, the unperturbed copies' mean as a dashed line, ω_AF marked
+const FORM_COLOURS = { compressive: '#1f77b4', sin: '#2ca02c' };
+function drawScan() {
+  const c = $('plot-scan');
+  const r = scanStatus && scanStatus.result;
+  if (!r || !r.points.length) { plot(c, { xs: [], ys: [] }); return; }
+  const pts = r.points;
+  const xs = pts.map((p) => p.omega / PI);
+  const tops = pts.map((p) => p.time_to_slip.mean + (Number.isFinite(p.time_to_slip.se) ? p.time_to_slip.se : 0));
+  const refT = r.reference.map((o) => o.time_to_slip);
+  const ref = refT.reduce((a, b) => a + b, 0) / Math.max(1, refT.length);
+  const af = r.omega_af / PI;
+  const xr = niceRange(Math.min(...xs, af), Math.max(...xs, af));
+  const yr = [0, Math.max(...tops, ref, r.options.horizon) * 1.05];
+  const { ctx, w, h } = setupCanvas(c);
+  const L = 44, R = 6, T = 6, B = 16;
+  const X = (x) => L + (x - xr[0]) / (xr[1] - xr[0]) * (w - L - R);
+  const Y = (y) => h - B - (y - yr[0]) / (yr[1] - yr[0]) * (h - T - B);
+  ctx.strokeStyle = '#c8ced6'; ctx.lineWidth = 1; ctx.strokeRect(L, T, w - L - R, h - T - B);
+  ctx.fillStyle = '#4a5560'; ctx.font = '10px system-ui';
+  ctx.textAlign = 'right'; ctx.fillText(fmt(yr[1]), L - 3, T + 8); ctx.fillText('0', L - 3, h - B);
+  ctx.textAlign = 'left'; ctx.fillText(fmt(xr[0]), L, h - 3);
+  ctx.textAlign = 'right'; ctx.fillText(fmt(xr[1]), w - R, h - 3);
+  ctx.strokeStyle = '#7f7f7f'; ctx.setLineDash([4, 3]);
+  ctx.beginPath(); ctx.moveTo(L, Y(ref)); ctx.lineTo(w - R, Y(ref)); ctx.stroke();
+  ctx.setLineDash([]);
+  ctx.strokeStyle = '#d62728'; ctx.lineWidth = 1.5;
+  ctx.beginPath(); ctx.moveTo(X(af), T); ctx.lineTo(X(af), h - B); ctx.stroke();
+  ctx.fillStyle = '#d62728'; ctx.textAlign = 'left'; ctx.fillText('ω_AF', X(af) + 3, T + 10);
+  for (const form of r.options.forms) {
+    const fp = pts.filter((p) => p.form === form);
+    const col = FORM_COLOURS[form] || '#333';
+    ctx.strokeStyle = col; ctx.fillStyle = col; ctx.lineWidth = 1.5;
+    ctx.beginPath();
+    fp.forEach((p, i) => { const px = X(p.omega / PI), py = Y(p.time_to_slip.mean); if (i) ctx.lineTo(px, py); else ctx.moveTo(px, py); });
+    ctx.stroke();
+    for (const p of fp) {
+      const px = X(p.omega / PI), m = p.time_to_slip.mean, se = Number.isFinite(p.time_to_slip.se) ? p.time_to_slip.se : 0;
+      ctx.beginPath(); ctx.arc(px, Y(m), 2.5, 0, 2 * Math.PI); ctx.fill();
+      ctx.beginPath(); ctx.moveTo(px, Y(m - se)); ctx.lineTo(px, Y(m + se)); ctx.stroke();
+    }
+  }
+  $('scan-key').innerHTML = r.options.forms.map((f) => `<b style="color:${FORM_COLOURS[f] || '#333'}">${f}</b>`).join(' · ') +
+    ` · <span style="color:#7f7f7f">unperturbed ${fmt(ref)}</span> · <b style="color:#d62728">ω_AF = ${af.toFixed(2)}π</b> · ${r.reference.length} states, censored at ${fmt(r.options.horizon)}`;
+}
+
+function showScanStatus() {
+  const s = scanStatus;
+  $('scan-cancel').disabled = !(s && s.running);
+  $('scan-start').disabled = !!(s && s.running);
+  if (!s) { $('scan-status').textContent = 'no scan yet'; return; }
+  if (s.running) $('scan-status').textContent = `scan ${s.id}: ${s.done} / ${s.total} copies…`;
+  else if (s.result) $('scan-status').textContent = `scan ${s.id} done (${s.total} copies, from t = ${s.started_at.toFixed(1)})`;
+  else $('scan-status').textContent = `scan ${s.id}: ${s.ended}`;
+}
+
+async function fetchScan() {
+  try { scanStatus = await api('GET', 'scan'); } catch (e) { showError(e); }
+  showScanStatus();
+  plotsDirty = true;
+}
+
+$('scan-start').onclick = async () => {
+  const num = (id) => Number($(id).value);
+  const req = { omega_from: num('scan-from'), omega_to: num('scan-to'), omegas: num('scan-n'), states: num('scan-states'), horizon: num('scan-horizon') };
+  req.window = Math.min(10, req.horizon);
+  try {
+    scanStatus = await api('POST', 'scan', req);
+    showScanStatus();
+  } catch (e) { $('scan-status').textContent = e.message; }
+};
+$('scan-cancel').onclick = async () => {
+  try { scanStatus = await api('DELETE', 'scan'); showScanStatus(); } catch (e) { $('scan-status').textContent = e.message; }
+};
 
 // at most one fetch a second, and always one after the latest request
 let alongFetch = 0, alongTimer = null;
@@ -480,6 +558,10 @@ function onEvent(ev) {
       fetchAlong();
       break;
     case 'error': showError(new Error(ev.message)); break;
+    case 'scan_progress':
+      if (scanStatus && scanStatus.id === ev.id) { scanStatus.done = ev.done; scanStatus.total = ev.total; showScanStatus(); }
+      break;
+    case 'scan_ended': scanStatus = ev.status; showScanStatus(); plotsDirty = true; break;
     case 'state':
       if (ev.what === 'reset' || String(ev.what).endsWith(' restored')) restart();
       break;
@@ -626,6 +708,7 @@ async function main() {
     $('omega').value = Math.min(4, Math.max(0.2, st.omega_af / PI)).toFixed(2);
     showSliders();
     await restart();
+    await fetchScan();
   } catch (e) { showError(e); }
   resize();
   animate();

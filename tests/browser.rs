@@ -348,6 +348,39 @@ async fn the_page_drives_the_lab() {
         .as_str()
         .is_some_and(|t| t.contains("not recording")));
 
+    // a resonance scan from the page: small (1 state, 3 ω, horizon 4), its progress shown and
+    // its curve drawn with ω_AF marked
+    d.js("for (const [id, v] of [['scan-from', '1'], ['scan-to', '3'], ['scan-n', '3'], ['scan-states', '1'], ['scan-horizon', '4']]) document.getElementById(id).value = v; return 0")
+        .await;
+    d.click("#scan-start").await;
+    assert!(
+        wait_until(Duration::from_secs(120), async || d
+            .js("const s = window.faultLab.scan(); return !!(s && s.result)")
+            .await
+            == json!(true))
+        .await,
+        "no scan result on the page: {}",
+        d.js("return document.getElementById('scan-status').textContent")
+            .await
+    );
+    assert!(
+        wait_until(Duration::from_secs(5), async || d
+            .js("return document.getElementById('scan-key').textContent")
+            .await
+            .as_str()
+            .is_some_and(|t| t.contains("ω_AF") && t.contains("compressive")))
+        .await,
+        "the curve's key: {} (page errors {})",
+        d.js("return document.getElementById('scan-key').textContent")
+            .await,
+        d.js("return window.faultLab.errors").await
+    );
+    assert!(d
+        .js("return document.getElementById('scan-status').textContent")
+        .await
+        .as_str()
+        .is_some_and(|t| t.contains("done (4 copies")));
+
     // continue a recording from the page: a session recorded by another server (checkpoints
     // every time unit), uploaded with "at t = 202.5", becomes the lab's state at its checkpoint
     // at t = 202, paused

@@ -740,3 +740,95 @@ async fn reset_to_a_preset() {
     assert_eq!(s["preset"], "light-plate");
     lab.shutdown().await;
 }
+
+/// The resonance scan in the lab: it runs on a copy beside the simulation (the paused lab's
+/// world is the shipped state, so the scan's result must equal `measure::scan::scan` run
+/// here on that state with the same options, bit for bit); one at a time; bad requests and
+/// budgets refused; a running scan cancels within a copy's sample.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn resonance_scan_beside_the_simulation() {
+    let lab = Lab::start(None).await;
+    let (st, none) = lab.req("GET", "/api/scan", None).await;
+    assert_eq!((st, none), (200, Value::Null));
+    for bad in [
+        r#"{"states": 0}"#,
+        r#"{"omegas": 99}"#,
+        r#"{"omega_from": 3, "omega_to": 1}"#,
+        r#"{"amplitude": 0.9}"#,
+        r#"{"forms": ["sin", "sin"]}"#,
+        r#"{"horizon": 30, "window": 31}"#,
+        r#"{"states": 10, "omegas": 24, "forms": ["compressive", "sin"], "horizon": 200}"#,
+        r#"{"unknown": 1}"#,
+    ] {
+        let (st, v) = lab.req("POST", "/api/scan", Some(bad)).await;
+        assert_eq!(st, 400, "{bad}: {v}");
+    }
+    let small = r#"{"states": 1, "every": 2, "omega_from": 1, "omega_to": 3, "omegas": 3, "horizon": 4, "window": 2}"#;
+    let (st, v) = lab.req("POST", "/api/scan", Some(small)).await;
+    assert_eq!(st, 202, "{v}");
+    assert_eq!(v["total"], 4);
+    let (st, _) = lab.req("POST", "/api/scan", Some("{}")).await;
+    assert_eq!(st, 409, "one scan at a time");
+    let mut status = Value::Null;
+    assert!(
+        wait_until(Duration::from_secs(120), async || {
+            status = lab.req("GET", "/api/scan", None).await.1;
+            status["running"] == false
+        })
+        .await
+    );
+    assert_eq!(status["done"], 4, "{status}");
+    let result = &status["result"];
+    assert_eq!(result["points"].as_array().unwrap().len(), 3);
+
+    // the same scan here, on the lab's state (the shipped one: the lab never ran)
+    let opts = fault_lab::measure::scan::ScanOptions {
+        states: 1,
+        every: 2.0,
+        omegas: fault_lab::measure::scan::omega_grid(1.0, 3.0, 3).unwrap(),
+        forms: vec![fault_lab::engine::config::PerturbationForm::Compressive],
+        amplitude: 0.05,
+        horizon: 4.0,
+        window: 2.0,
+        jobs: 1,
+    };
+    let mut world = fault_lab::engine::shipped::default_world().unwrap();
+    let never = std::sync::atomic::AtomicBool::new(false);
+    let here = tokio::task::spawn_blocking(move || {
+        fault_lab::measure::scan::scan(&mut world, &opts, |_, _| {}, &never).unwrap()
+    })
+    .await
+    .unwrap();
+    assert_eq!(
+        result["points"],
+        serde_json::to_value(&here.points).unwrap(),
+        "the lab's scan differs from the same scan run on the same state"
+    );
+    assert_eq!(result["omega_af"], json!(here.omega_af));
+
+    // a default scan (21 copies of 30 time units) while the lab runs: cancelled at once, and
+    // the simulation went on meanwhile
+    lab.req("POST", "/api/start", None).await;
+    let t0 = lab.state().await["t"].as_f64().unwrap();
+    let (st, v) = lab.req("POST", "/api/scan", Some("{}")).await;
+    assert_eq!(st, 202, "{v}");
+    assert_eq!(v["id"], 2);
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let (st, _) = lab.req("DELETE", "/api/scan", None).await;
+    assert_eq!(st, 200);
+    let cancelled_at = Instant::now();
+    assert!(
+        wait_until(Duration::from_secs(10), async || {
+            status = lab.req("GET", "/api/scan", None).await.1;
+            status["running"] == false
+        })
+        .await
+    );
+    assert!(cancelled_at.elapsed() < Duration::from_secs(5));
+    assert_eq!(status["ended"], json!(fault_lab::measure::scan::CANCELLED));
+    assert!(status["result"].is_null());
+    assert!(lab.state().await["t"].as_f64().unwrap() > t0);
+    let (st, _) = lab.req("DELETE", "/api/scan", None).await;
+    assert_eq!(st, 409, "nothing to cancel");
+    lab.shutdown().await;
+}

@@ -283,6 +283,12 @@ pub enum Event {
     State { what: String, t: f64 },
     /// Something went wrong (the worker goes on).
     Error { message: String },
+    /// A copy of the resonance scan finished.
+    ScanProgress { id: u64, done: usize, total: usize },
+    /// The resonance scan ended: its result, or why not.
+    ScanEnded {
+        status: Box<crate::lab::scan::ScanStatus>,
+    },
 }
 
 /// The spectra along the run (`GET /api/spectra/along`): the paper's Fig. 1 panels.

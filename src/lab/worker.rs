@@ -17,9 +17,11 @@ use crate::lab::api::{
     PerturbationInfo, PreparationInfo, ResetRequest, StateInfo,
 };
 use crate::lab::recorder::Recorder;
+use crate::lab::scan::{LabScan, ScanRequest, ScanStatus};
 use crate::measure::angles::AngleStats;
 use crate::measure::plate::PlateSample;
 use crate::measure::probe::{Probe, ProbeOptions};
+use crate::measure::scan::ScanResult;
 use crate::measure::slips::SlipEvent;
 use crate::measure::spectrum::{replica_spectrum_unless, Spectrum, SpectrumOptions};
 use std::path::Path;
@@ -129,6 +131,14 @@ pub enum Command {
     SpectrumDone(u64, Result<Option<Box<Spectrum>>, String>),
     /// A preparation finished (`Ok(None)`: cancelled) (internal).
     Prepared(Result<Option<Box<World>>, String>),
+    /// Start a resonance scan on a copy of the world (one at a time).
+    Scan(Box<ScanRequest>),
+    /// Cancel the running scan.
+    CancelScan,
+    /// The scan's status (the running one, or the last one).
+    ScanStatus,
+    /// A scan finished (`Ok(None)`: cancelled) (internal).
+    ScanDone(u64, Result<Option<Box<ScanResult>>, String>),
 }
 
 /// Replies.
@@ -155,6 +165,8 @@ pub enum Reply {
     Recording(Option<std::path::PathBuf>),
     /// Geometry (JSON).
     Geometry(serde_json::Value),
+    /// A resonance scan's status (`None`: no scan yet).
+    Scan(Option<Box<ScanStatus>>),
     /// Done.
     Ok,
 }
@@ -280,6 +292,8 @@ struct Worker {
     auto_skipped: u64,
     along: Vec<AlongSpectrum>,
     preset: Option<String>,
+    /// The resonance scan running, or the last one.
+    scan: Option<LabScan>,
     shutdown: bool,
 }
 
@@ -317,6 +331,7 @@ impl Worker {
             auto_skipped: 0,
             along: Vec::new(),
             preset: None,
+            scan: None,
             shutdown: false,
         };
         // the start state counts in the first classification window (it has no plate
@@ -480,6 +495,110 @@ impl Worker {
             r.log_sample(&self.world, &s, self.probe.rattlers());
             r.maybe_checkpoint(&self.world);
         }
+    }
+
+    /// Start a resonance scan on a copy of the current state, on its own thread (one copy
+    /// after the other, beside the running simulation); it reports back with
+    /// [`Command::ScanDone`] whatever happens to it, and its progress as events.
+    fn start_scan(&mut self, req: ScanRequest) -> Result<Reply, CommandError> {
+        if self.scan.as_ref().is_some_and(|s| s.status.running) {
+            return Err(CommandError::conflict(
+                "a resonance scan is already running; wait for it or cancel it (DELETE /api/scan)",
+            ));
+        }
+        let opts = req.options()?;
+        let id = self.scan.as_ref().map_or(0, |s| s.status.id) + 1;
+        let mut copy = self.world.clone();
+        let cancel = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let done = Arc::new(std::sync::atomic::AtomicUsize::new(0));
+        let (stop, count, events) = (cancel.clone(), done.clone(), self.events.clone());
+        let work = move || {
+            let progress = |d: usize, total: usize| {
+                count.store(d, std::sync::atomic::Ordering::Relaxed);
+                let _ = events.send(Event::ScanProgress { id, done: d, total });
+            };
+            match crate::measure::scan::scan(&mut copy, &opts, progress, &stop) {
+                Ok(r) => Ok(Some(Box::new(r))),
+                Err(_) if stop.load(std::sync::atomic::Ordering::Relaxed) => Ok(None),
+                Err(e) => Err(e.to_string()),
+            }
+        };
+        let report = move |r: Result<Result<Option<Box<ScanResult>>, String>, String>| {
+            Command::ScanDone(id, r.and_then(|x| x))
+        };
+        spawn_reporting(format!("scan-{id}"), self.commands.clone(), work, report)
+            .map_err(|e| CommandError::internal(format!("cannot start the scan: {e}")))?;
+        let status = ScanStatus {
+            id,
+            running: true,
+            done: 0,
+            total: req.copies(),
+            started_at: self.world.time(),
+            request: req,
+            result: None,
+            ended: None,
+        };
+        self.scan = Some(LabScan {
+            status: status.clone(),
+            cancel,
+            done,
+        });
+        self.note(&format!(
+            "resonance scan {id} started ({} copies)",
+            status.total
+        ));
+        Ok(Reply::Scan(Some(Box::new(status))))
+    }
+
+    fn scan_done(
+        &mut self,
+        id: u64,
+        result: Result<Option<Box<ScanResult>>, String>,
+    ) -> Result<Reply, CommandError> {
+        let Some(scan) = self.scan.as_mut().filter(|s| s.status.id == id) else {
+            return Ok(Reply::Ok);
+        };
+        let mut status = scan.status();
+        status.running = false;
+        let text = match result {
+            Ok(Some(r)) => {
+                let pi = std::f64::consts::PI;
+                let best = r
+                    .points
+                    .iter()
+                    .filter(|p| p.time_to_slip.mean.is_finite())
+                    .min_by(|a, b| a.time_to_slip.mean.total_cmp(&b.time_to_slip.mean));
+                let text = match best {
+                    Some(b) => format!(
+                        "resonance scan {id} done: the shortest time to the next slip, {:.2}, at ω = {:.2}π ({}); ω_AF = {:.2}π",
+                        b.time_to_slip.mean,
+                        b.omega / pi,
+                        b.form,
+                        r.omega_af / pi
+                    ),
+                    None => format!("resonance scan {id} done"),
+                };
+                status.result = Some(Arc::from(r));
+                text
+            }
+            Ok(None) => {
+                status.ended = Some(crate::measure::scan::CANCELLED.into());
+                format!("resonance scan {id} cancelled")
+            }
+            Err(e) => {
+                status.ended = Some(e.clone());
+                let _ = self.events.send(Event::Error {
+                    message: format!("resonance scan {id} failed: {e}"),
+                });
+                format!("resonance scan {id} failed: {e}")
+            }
+        };
+        scan.status = status.clone();
+        let _ = self.events.send(Event::ScanEnded {
+            status: Box::new(status),
+        });
+        self.note(&text);
+        Ok(Reply::Ok)
     }
 
     /// Start a replica spectrum of the current state on its own thread; it reports back with
@@ -813,6 +932,18 @@ impl Worker {
                 self.state_reply()
             }
             Command::SpectrumDone(id, result) => self.spectrum_done(id, result),
+            Command::Scan(req) => self.start_scan(*req),
+            Command::CancelScan => match &self.scan {
+                Some(s) if s.status.running => {
+                    s.cancel.store(true, std::sync::atomic::Ordering::Relaxed);
+                    Ok(Reply::Scan(Some(Box::new(s.status()))))
+                }
+                _ => Err(CommandError::conflict("no resonance scan is running")),
+            },
+            Command::ScanStatus => Ok(Reply::Scan(
+                self.scan.as_ref().map(|s| Box::new(s.status())),
+            )),
+            Command::ScanDone(id, result) => self.scan_done(id, result),
             Command::LatestSpectrum => Ok(Reply::Spectrum(self.latest_spectrum.clone())),
             Command::History { since, max } => {
                 let from = since.min(self.history.len());

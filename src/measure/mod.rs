@@ -1,6 +1,6 @@
 //! The measurements of the paper, on a stepping world's samples, on copies of the world
 //! (replicas) or on recorded series, never changing the live world: plate samples and run
-//! statistics, slips, replica spectra, velocity angles P(θ) and σ, backbone and rattlers,
+//! statistics, slips, replica spectra, the resonance scan on copies, velocity angles P(θ) and σ, backbone and rattlers,
 //! grain windows (trajectories, ellipses, position spectra), D²_min; and every CSV writer.
 //!
 //! May use: the engine; rustfft, serde. Names nothing above it (lab, studies) and no async,
@@ -14,6 +14,7 @@ pub mod plate;
 pub mod probe;
 pub mod rattlers;
 pub mod replicas;
+pub mod scan;
 pub mod slips;
 pub mod spectral_figures;
 pub mod spectrum;

@@ -122,6 +122,7 @@ pub(crate) fn app(
         .route("/spectrum/latest", get(get_spectrum_latest))
         .route("/spectra/auto", post(post_spectra_auto))
         .route("/spectra/along", get(get_spectra_along))
+        .route("/scan", get(get_scan).post(post_scan).delete(delete_scan))
         .route("/history", get(get_history))
         .route("/speed", post(post_speed))
         .route("/recording", get(get_recording))
@@ -439,6 +440,34 @@ async fn post_spectra_auto(
 ) -> Result<Response, ApiError> {
     let req: AutoRequest = parse_json(&headers, &body)?;
     state_reply(&s, Command::AutoSpectra(req.every)).await
+}
+
+/// A resonance scan on a copy of the live world (`{}` for the defaults; see
+/// [`crate::lab::scan::ScanRequest`]): 202 with its status.
+async fn post_scan(
+    State(s): State<AppState>,
+    headers: HeaderMap,
+    body: Bytes,
+) -> Result<Response, ApiError> {
+    let req: crate::lab::scan::ScanRequest = json_body(&headers, &body)?;
+    scan_reply(&s, Command::Scan(Box::new(req)), StatusCode::ACCEPTED).await
+}
+
+async fn get_scan(State(s): State<AppState>) -> Result<Response, ApiError> {
+    scan_reply(&s, Command::ScanStatus, StatusCode::OK).await
+}
+
+async fn delete_scan(State(s): State<AppState>) -> Result<Response, ApiError> {
+    scan_reply(&s, Command::CancelScan, StatusCode::OK).await
+}
+
+async fn scan_reply(s: &AppState, c: Command, ok: StatusCode) -> Result<Response, ApiError> {
+    match s.worker.ask(c).await? {
+        Reply::Scan(Some(status)) => Ok((ok, Json(status)).into_response()),
+        // no scan has run yet: `null` (a page asking at start gets no error)
+        Reply::Scan(None) => Ok((ok, Json(serde_json::Value::Null)).into_response()),
+        other => Err(unexpected(other)),
+    }
 }
 
 async fn get_spectra_along(State(s): State<AppState>) -> Result<Response, ApiError> {

@@ -4,7 +4,7 @@
 use serde_json::{json, Value};
 
 /// Every (method, path) of the API, as routed.
-pub const ROUTES: [(&str, &str); 23] = [
+pub const ROUTES: [(&str, &str); 26] = [
     ("get", "/api/geometry"),
     ("get", "/api/presets"),
     ("get", "/api/state"),
@@ -21,6 +21,9 @@ pub const ROUTES: [(&str, &str); 23] = [
     ("get", "/api/spectrum/latest"),
     ("post", "/api/spectra/auto"),
     ("get", "/api/spectra/along"),
+    ("get", "/api/scan"),
+    ("post", "/api/scan"),
+    ("delete", "/api/scan"),
     ("get", "/api/history"),
     ("post", "/api/speed"),
     ("get", "/api/recording"),
@@ -52,6 +55,240 @@ fn conflict(what: &str) -> Value {
 
 fn json_body(schema: Value, required: bool) -> Value {
     json!({"required": required, "content": {"application/json": {"schema": schema}}})
+}
+
+/// The `operationId` of an operation: its method and path, e.g. `post_api_spectra_auto`.
+pub(crate) fn operation_id(method: &str, path: &str) -> String {
+    let p: String = path
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+        .collect();
+    let p = p.trim_matches('_');
+    if p.is_empty() {
+        format!("{method}_ui")
+    } else {
+        format!("{method}_{p}")
+    }
+}
+
+fn name_operations(paths: &mut serde_json::Map<String, Value>) {
+    for (path, ops) in paths.iter_mut() {
+        if let Some(ops) = ops.as_object_mut() {
+            for (method, op) in ops.iter_mut() {
+                op["operationId"] = json!(operation_id(method, path));
+            }
+        }
+    }
+}
+
+/// What a response lets a client do next (OpenAPI links, which a stateful fuzzer follows):
+/// (from method, from path, status, link name, to method, to path, parameters, request body).
+type Link = (
+    &'static str,
+    &'static str,
+    &'static str,
+    &'static str,
+    &'static str,
+    &'static str,
+    Option<Value>,
+    Option<&'static str>,
+);
+
+fn links() -> Vec<Link> {
+    let state = "/api/state";
+    vec![
+        (
+            "post",
+            "/api/start",
+            "200",
+            "Pause",
+            "post",
+            "/api/pause",
+            None,
+            None,
+        ),
+        (
+            "post",
+            "/api/start",
+            "200",
+            "State",
+            "get",
+            state,
+            None,
+            None,
+        ),
+        (
+            "post",
+            "/api/pause",
+            "200",
+            "Start",
+            "post",
+            "/api/start",
+            None,
+            None,
+        ),
+        (
+            "get",
+            state,
+            "200",
+            "Start",
+            "post",
+            "/api/start",
+            None,
+            None,
+        ),
+        (
+            "get",
+            state,
+            "200",
+            "Snapshot",
+            "get",
+            "/api/snapshot",
+            None,
+            None,
+        ),
+        (
+            "post",
+            "/api/reset",
+            "200",
+            "State",
+            "get",
+            state,
+            None,
+            None,
+        ),
+        (
+            "post",
+            "/api/reset",
+            "202",
+            "CancelPreparation",
+            "delete",
+            "/api/reset",
+            None,
+            None,
+        ),
+        (
+            "post",
+            "/api/reset",
+            "202",
+            "State",
+            "get",
+            state,
+            None,
+            None,
+        ),
+        (
+            "post",
+            "/api/perturb",
+            "200",
+            "StopPerturbation",
+            "delete",
+            "/api/perturb",
+            None,
+            None,
+        ),
+        (
+            "post",
+            "/api/perturb",
+            "200",
+            "Spectrum",
+            "post",
+            "/api/spectrum",
+            None,
+            None,
+        ),
+        (
+            "get",
+            "/api/snapshot",
+            "200",
+            "Restore",
+            "post",
+            "/api/snapshot",
+            None,
+            Some("$response.body"),
+        ),
+        (
+            "post",
+            "/api/snapshot",
+            "200",
+            "Start",
+            "post",
+            "/api/start",
+            None,
+            None,
+        ),
+        (
+            "post",
+            "/api/spectrum",
+            "202",
+            "Latest",
+            "get",
+            "/api/spectrum/latest",
+            None,
+            None,
+        ),
+        (
+            "post",
+            "/api/spectrum",
+            "202",
+            "Cancel",
+            "delete",
+            "/api/spectrum",
+            None,
+            None,
+        ),
+        (
+            "post",
+            "/api/spectra/auto",
+            "200",
+            "Along",
+            "get",
+            "/api/spectra/along",
+            None,
+            None,
+        ),
+        (
+            "get",
+            "/api/history",
+            "200",
+            "Next",
+            "get",
+            "/api/history",
+            Some(json!({"since": "$response.body#/from"})),
+            None,
+        ),
+        (
+            "get",
+            "/api/presets",
+            "200",
+            "Reset",
+            "post",
+            "/api/reset",
+            None,
+            None,
+        ),
+    ]
+}
+
+fn link_operations(paths: &mut serde_json::Map<String, Value>) {
+    for (method, path, status, name, to_method, to_path, parameters, body) in links() {
+        let Some(response) = paths
+            .get_mut(path)
+            .and_then(|ops| ops.get_mut(method))
+            .and_then(|op| op.get_mut("responses"))
+            .and_then(|r| r.get_mut(status))
+        else {
+            continue;
+        };
+        let mut link = json!({"operationId": operation_id(to_method, to_path)});
+        if let Some(p) = parameters {
+            link["parameters"] = p;
+        }
+        if let Some(b) = body {
+            link["requestBody"] = json!(b);
+        }
+        response["links"][name] = link;
+    }
 }
 
 /// The document.
@@ -116,6 +353,38 @@ pub fn document() -> Value {
                 }
             }
         }),
+    );
+    let scan_status = "the scan's status (ScanStatus: id, running, done, total, started_at, request, result — the resonance curve once done —, ended)";
+    let mut start_scan = op(
+        "Start a resonance scan on a copy of the live world, beside the running simulation (one at a time; progress as scan_progress events, the end as scan_ended). Every field has a default; the scan's stepping, copies × horizon + states × every, is at most 10 000 time units",
+        Some(json_body(json!({"type": "object", "additionalProperties": false, "properties": {
+            "states": {"type": "integer", "minimum": 1, "maximum": 10},
+            "every": {"type": "number", "minimum": 1, "maximum": 200},
+            "omega_from": {"type": "number", "minimum": 0, "exclusiveMinimum": true, "maximum": 20, "description": "in units of π"},
+            "omega_to": {"type": "number", "minimum": 0, "exclusiveMinimum": true, "maximum": 20, "description": "in units of π, ≥ omega_from"},
+            "omegas": {"type": "integer", "minimum": 1, "maximum": 24},
+            "forms": {"type": "array", "minItems": 1, "maxItems": 2, "uniqueItems": true, "items": {"type": "string", "enum": ["compressive", "sin"]}},
+            "amplitude": {"type": "number", "minimum": 0, "maximum": 0.2},
+            "horizon": {"type": "number", "minimum": 1, "maximum": 200},
+            "window": {"type": "number", "minimum": 0, "exclusiveMinimum": true, "maximum": 200, "description": "≤ horizon"}}}), false)),
+        scan_status,
+    );
+    if let Some(r) = start_scan["responses"].as_object_mut() {
+        if let Some(ok) = r.remove("200") {
+            r.insert("202".into(), ok);
+        }
+    }
+    start_scan["responses"]["409"] = conflict("a scan is already running");
+    let get_scan = op(
+        "The resonance scan running, or the last one (null when none has run)",
+        None,
+        scan_status,
+    );
+    let mut cancel_scan = op("Cancel the running resonance scan", None, scan_status);
+    cancel_scan["responses"]["409"] = conflict("no scan is running");
+    paths.insert(
+        "/api/scan".into(),
+        json!({"post": start_scan, "get": get_scan, "delete": cancel_scan}),
     );
     paths.insert(
         "/api/recording/resume".into(),
@@ -197,6 +466,8 @@ pub fn document() -> Value {
         json!({"get": {"summary": "WebSocket: binary frames (FLF1: JSON header + Float32 positions, speeds, u8 classes), JSON events, JSON commands", "responses": {"101": {"description": "switching protocols"}}}}),
     );
     paths.insert("/".into(), json!({"get": {"summary": "The browser UI", "responses": {"200": {"description": "HTML"}}}}));
+    name_operations(&mut paths);
+    link_operations(&mut paths);
     json!({
         "openapi": "3.0.3",
         "info": {"title": "fault-lab", "version": env!("CARGO_PKG_VERSION"),
@@ -204,4 +475,28 @@ pub fn document() -> Value {
         "paths": paths,
         "components": {"schemas": {"Error": {"type": "object", "required": ["error"], "properties": {"error": {"type": "string"}}}}}
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_link_joins_two_documented_operations() {
+        let doc = document();
+        let ids: Vec<String> = ROUTES.iter().map(|(m, p)| operation_id(m, p)).collect();
+        let unique: std::collections::BTreeSet<&String> = ids.iter().collect();
+        assert_eq!(unique.len(), ids.len(), "operation ids collide: {ids:?}");
+        for (method, path, status, name, to_method, to_path, _, _) in links() {
+            let link = &doc["paths"][path][method]["responses"][status]["links"][name];
+            assert!(link.is_object(), "{method} {path} {status}: no link {name}");
+            let to = operation_id(to_method, to_path);
+            assert_eq!(link["operationId"], json!(to));
+            assert_eq!(
+                doc["paths"][to_path][to_method]["operationId"],
+                json!(to),
+                "the link {name} points at no operation"
+            );
+        }
+    }
 }

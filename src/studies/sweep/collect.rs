@@ -66,20 +66,7 @@ pub(crate) fn figures_of(r: &TaskResult) -> Vec<(String, f64)> {
     v
 }
 
-/// Mean and standard error of finite values (NaN when none; se NaN for one value).
-pub(crate) fn mean_se(values: &[f64]) -> (f64, f64) {
-    let v: Vec<f64> = values.iter().cloned().filter(|x| x.is_finite()).collect();
-    let n = v.len();
-    if n == 0 {
-        return (f64::NAN, f64::NAN);
-    }
-    let mean = v.iter().sum::<f64>() / n as f64;
-    if n == 1 {
-        return (mean, f64::NAN);
-    }
-    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
-    (mean, (var / n as f64).sqrt())
-}
+pub(crate) use crate::measure::scan::mean_se;
 
 fn num(x: f64) -> String {
     if x.is_finite() {

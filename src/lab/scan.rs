@@ -1,0 +1,231 @@
+//! The lab's resonance scan: `POST /api/scan` runs `measure::scan` on a copy of the live
+//! world beside the running simulation (one at a time, on a thread of its own, one copy after
+//! the other), reports its progress as events and in `GET /api/scan`, and can be cancelled
+//! (`DELETE /api/scan`). The request's sizes are bounded by a budget of simulated time.
+
+use crate::engine::config::PerturbationForm;
+use crate::lab::api::CommandError;
+use crate::measure::scan::{omega_grid, ScanOptions, ScanResult};
+use serde::{Deserialize, Serialize};
+use std::sync::atomic::{AtomicBool, AtomicUsize};
+use std::sync::Arc;
+
+/// Largest simulated time a lab scan may step, copies and the run collecting the states
+/// together [time units]: about 10 minutes of one core here.
+pub const MAX_SCAN_TIME: f64 = 10_000.0;
+
+/// A scan request (`POST /api/scan`); every field has a default (a classroom scan of about
+/// a minute: 3 states, 6 ω from 0.5π to 3π, compressive, A = 0.05, T = 30).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScanRequest {
+    /// Stick states K, 1–10.
+    #[serde(default = "default_states")]
+    pub states: usize,
+    /// Least simulated time between two states [time units], 1–200.
+    #[serde(default = "default_every")]
+    pub every: f64,
+    /// Lowest ω scanned, in units of π.
+    #[serde(default = "default_omega_from")]
+    pub omega_from: f64,
+    /// Highest ω scanned, in units of π (≤ 20).
+    #[serde(default = "default_omega_to")]
+    pub omega_to: f64,
+    /// Number of ω, 1–24.
+    #[serde(default = "default_omegas")]
+    pub omegas: usize,
+    /// Forms scanned (one or both).
+    #[serde(default = "default_forms")]
+    pub forms: Vec<PerturbationForm>,
+    /// Relative amplitude A, 0 < A ≤ 0.2.
+    #[serde(default = "default_amplitude")]
+    pub amplitude: f64,
+    /// Horizon T [time units], 1–200: a copy without a slip by then is censored.
+    #[serde(default = "default_horizon")]
+    pub horizon: f64,
+    /// Window of the μ_eff and angle averages [time units], ≤ T.
+    #[serde(default = "default_window")]
+    pub window: f64,
+}
+
+fn default_states() -> usize {
+    3
+}
+fn default_every() -> f64 {
+    10.0
+}
+fn default_omega_from() -> f64 {
+    0.5
+}
+fn default_omega_to() -> f64 {
+    3.0
+}
+fn default_omegas() -> usize {
+    6
+}
+fn default_forms() -> Vec<PerturbationForm> {
+    vec![PerturbationForm::Compressive]
+}
+fn default_amplitude() -> f64 {
+    0.05
+}
+fn default_horizon() -> f64 {
+    30.0
+}
+fn default_window() -> f64 {
+    10.0
+}
+
+impl Default for ScanRequest {
+    fn default() -> Self {
+        Self {
+            states: default_states(),
+            every: default_every(),
+            omega_from: default_omega_from(),
+            omega_to: default_omega_to(),
+            omegas: default_omegas(),
+            forms: default_forms(),
+            amplitude: default_amplitude(),
+            horizon: default_horizon(),
+            window: default_window(),
+        }
+    }
+}
+
+impl ScanRequest {
+    /// The scan's options (one copy at a time), checked against the lab's bounds and budget.
+    pub fn options(&self) -> Result<ScanOptions, CommandError> {
+        let bad = |m: String| Err(CommandError::bad(m));
+        if !(1..=10).contains(&self.states) {
+            return bad(format!("states must be in [1, 10] (got {})", self.states));
+        }
+        if !(1..=24).contains(&self.omegas) {
+            return bad(format!("omegas must be in [1, 24] (got {})", self.omegas));
+        }
+        if !(self.omega_to.is_finite() && self.omega_to <= 20.0) {
+            return bad(format!("omega_to must be ≤ 20 (π) (got {})", self.omega_to));
+        }
+        if !(self.every.is_finite() && (1.0..=200.0).contains(&self.every)) {
+            return bad(format!("every must be in [1, 200] (got {})", self.every));
+        }
+        if !(self.horizon.is_finite() && (1.0..=200.0).contains(&self.horizon)) {
+            return bad(format!(
+                "horizon must be in [1, 200] (got {})",
+                self.horizon
+            ));
+        }
+        let mut forms = self.forms.clone();
+        forms.dedup();
+        if forms.is_empty() || forms.len() > 2 || forms.len() != self.forms.len() {
+            return bad("forms: one or both of compressive and sin, each once".into());
+        }
+        let omegas = omega_grid(self.omega_from, self.omega_to, self.omegas)
+            .map_err(|e| CommandError::bad(e.to_string()))?;
+        let opts = ScanOptions {
+            states: self.states,
+            every: self.every,
+            omegas,
+            forms,
+            amplitude: self.amplitude,
+            horizon: self.horizon,
+            window: self.window,
+            jobs: 1,
+        };
+        opts.validate()
+            .map_err(|e| CommandError::bad(e.to_string()))?;
+        let budget = self.stepping();
+        if budget > MAX_SCAN_TIME {
+            return bad(format!(
+                "a scan of {budget:.0} time units of stepping is beyond the lab's {MAX_SCAN_TIME:.0} \
+                 (fewer states, ω or forms, or a shorter horizon; `fault-lab scan` has no bound)"
+            ));
+        }
+        Ok(opts)
+    }
+
+    /// The copies the scan runs: per state one unperturbed and one per (form, ω).
+    pub fn copies(&self) -> usize {
+        self.states * (1 + self.omegas * self.forms.len())
+    }
+
+    /// The most simulated time the scan steps [time units]: every copy to its horizon, and
+    /// the run that collects the states.
+    pub fn stepping(&self) -> f64 {
+        self.copies() as f64 * self.horizon + self.states as f64 * self.every
+    }
+}
+
+/// The lab's scan, as `GET /api/scan` shows it.
+#[derive(Debug, Clone, Serialize)]
+pub struct ScanStatus {
+    /// Scans started so far (this one's number).
+    pub id: u64,
+    /// Running now.
+    pub running: bool,
+    /// Copies finished, of `total`.
+    pub done: usize,
+    /// Copies of the scan.
+    pub total: usize,
+    /// Simulated time of the live world when the scan started [time units].
+    pub started_at: f64,
+    /// What was asked.
+    pub request: ScanRequest,
+    /// The result, once finished.
+    pub result: Option<Arc<ScanResult>>,
+    /// Why it ended without a result (cancelled, or an error).
+    pub ended: Option<String>,
+}
+
+/// The scan the worker keeps: the running one's flags, or the last one's outcome.
+pub(crate) struct LabScan {
+    pub(crate) status: ScanStatus,
+    pub(crate) cancel: Arc<AtomicBool>,
+    pub(crate) done: Arc<AtomicUsize>,
+}
+
+impl LabScan {
+    /// The status now (the finished copies read from the running scan's counter).
+    pub(crate) fn status(&self) -> ScanStatus {
+        let mut s = self.status.clone();
+        if s.running {
+            s.done = self.done.load(std::sync::atomic::Ordering::Relaxed);
+        }
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_default_scan_fits_the_budget_and_sizes_are_bounded() {
+        let d = ScanRequest::default();
+        let o = d.options().unwrap();
+        assert_eq!(o.omegas.len(), 6);
+        assert_eq!(d.copies(), 3 * 7);
+        assert!((d.stepping() - (21.0 * 30.0 + 30.0)).abs() < 1e-9);
+        let e = |f: &dyn Fn(&mut ScanRequest)| {
+            let mut r = ScanRequest::default();
+            f(&mut r);
+            r.options().unwrap_err().error
+        };
+        assert!(e(&|r| r.states = 11).contains("states"));
+        assert!(e(&|r| r.omegas = 0).contains("omegas"));
+        assert!(e(&|r| r.omega_to = f64::NAN).contains("omega_to"));
+        assert!(e(&|r| r.omega_from = 4.0).contains("ω range"));
+        assert!(e(&|r| r.horizon = 500.0).contains("horizon"));
+        assert!(e(&|r| r.amplitude = 0.5).contains("amplitude"));
+        assert!(e(&|r| r.forms = vec![]).contains("forms"));
+        assert!(e(&|r| r.window = 40.0).contains("window"));
+        // 10 states × (1 + 24 × 2) copies × 200 = 98 000 time units: beyond the budget
+        let err = e(&|r| {
+            r.states = 10;
+            r.omegas = 24;
+            r.forms = vec![PerturbationForm::Compressive, PerturbationForm::Sin];
+            r.horizon = 200.0;
+            r.window = 10.0;
+        });
+        assert!(err.contains("beyond the lab's"), "{err}");
+    }
+}
