@@ -134,6 +134,19 @@ impl Driver {
     }
 }
 
+/// A screenshot of the page, kept in the target's scratch folder as `name`.
+async fn screenshot(d: &Driver, name: &str) {
+    let png = d.call("GET", "/screenshot", None).await;
+    use base64::Engine;
+    let bytes = base64::engine::general_purpose::STANDARD
+        .decode(png.as_str().unwrap())
+        .unwrap();
+    let out = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
+    std::fs::write(&out, &bytes).unwrap();
+    eprintln!("screenshot: {}", out.display());
+    assert!(bytes.len() > 10_000 && bytes.starts_with(b"\x89PNG"));
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_page_drives_the_lab() {
     if !common::prerequisite(
@@ -332,6 +345,7 @@ async fn the_page_drives_the_lab() {
         .await
         .as_str()
         .is_some_and(|t| t.contains("ω_AF") && t.contains("j=28")));
+    screenshot(&d, "ui-fig1.png").await;
     d.click("#along-on").await;
     assert!(
         wait_until(Duration::from_secs(10), async || lab.state().await
@@ -442,16 +456,7 @@ async fn the_page_drives_the_lab() {
     assert_eq!(st["running"], json!(false));
     let _ = std::fs::remove_dir_all(&dir);
 
-    // screenshot
-    let png = d.call("GET", "/screenshot", None).await;
-    use base64::Engine;
-    let bytes = base64::engine::general_purpose::STANDARD
-        .decode(png.as_str().unwrap())
-        .unwrap();
-    let out = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("ui-e2e.png");
-    std::fs::write(&out, &bytes).unwrap();
-    eprintln!("screenshot: {}", out.display());
-    assert!(bytes.len() > 10_000 && bytes.starts_with(b"\x89PNG"));
+    screenshot(&d, "ui-e2e.png").await;
 
     // no console errors, no page errors
     let errors = d.js("return window.faultLab.errors").await;

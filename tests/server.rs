@@ -744,10 +744,14 @@ async fn reset_to_a_preset() {
 /// The resonance scan in the lab: it runs on a copy beside the simulation (the paused lab's
 /// world is the shipped state, so the scan's result must equal `measure::scan::scan` run
 /// here on that state with the same options, bit for bit); one at a time; bad requests and
-/// budgets refused; a running scan cancels within a copy's sample.
+/// budgets refused; a running scan cancels within a copy's sample; the finished scan's curve
+/// is in the recording.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn resonance_scan_beside_the_simulation() {
-    let lab = Lab::start(None).await;
+    let dir = std::env::temp_dir().join(format!("fault-lab-scan-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let rrd = dir.join("scan.rrd");
+    let lab = Lab::start(Some(rrd.clone())).await;
     let (st, none) = lab.req("GET", "/api/scan", None).await;
     assert_eq!((st, none), (200, Value::Null));
     for bad in [
@@ -831,4 +835,14 @@ async fn resonance_scan_beside_the_simulation() {
     let (st, _) = lab.req("DELETE", "/api/scan", None).await;
     assert_eq!(st, 409, "nothing to cancel");
     lab.shutdown().await;
+    // the finished scan's curve is in the recording
+    let rows = common::rrd::entity_rows(&std::fs::read(&rrd).unwrap()).unwrap();
+    for e in [
+        "/scan/compressive/time_to_slip",
+        "/scan/omega_af",
+        "/scan/unperturbed_time_to_slip",
+    ] {
+        assert_eq!(rows.get(e), Some(&1), "{e} in {rows:?}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }

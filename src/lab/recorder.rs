@@ -12,6 +12,9 @@
 //! - `trajectories`: `LineStrips3D` of a few tracked grains over a sliding window;
 //! - `spectrum/c_hat`: `BarChart` of each replica spectrum, with `spectrum/omega_star` and
 //!   `spectrum/omega_af` scalars;
+//! - `scan/<form>/time_to_slip`: `BarChart` of each finished resonance scan (mean time to the
+//!   next slip per ω, abscissa ω/π), with `scan/omega_af` (ω_AF/π) and
+//!   `scan/unperturbed_time_to_slip` scalars, at the live time the scan ended;
 //! - `events`: `TextLog` (session start/end, start, pause, slips, perturbation changes);
 //! - `checkpoints`: the full state (the `.flstate` bytes, a `Blob`) with its time, step and
 //!   FNV-1a 64 check sum, at the session's start, after every reset or restore and every
@@ -349,6 +352,41 @@ impl Recorder {
         );
         let r = self.rec.log("events", &rerun::TextLog::new(text));
         self.check(r);
+    }
+
+    /// A finished resonance scan's curve, at the live time `t` it ended.
+    pub(crate) fn log_scan(&mut self, r: &crate::measure::scan::ScanResult, t: f64, step: u64) {
+        let pi = std::f64::consts::PI;
+        self.set_time(t, step);
+        for form in &r.options.forms {
+            let (x, y): (Vec<f64>, Vec<f64>) = r
+                .points
+                .iter()
+                .filter(|p| p.form == *form)
+                .map(|p| (p.omega / pi, p.time_to_slip.mean))
+                .unzip();
+            let res = self.rec.log(
+                format!("scan/{form}/time_to_slip"),
+                &rerun::BarChart::new(y.as_slice()).with_abscissa(x.as_slice()),
+            );
+            self.check(res);
+        }
+        let res = self
+            .rec
+            .log("scan/omega_af", &rerun::Scalars::new([r.omega_af / pi]));
+        self.check(res);
+        let unperturbed = crate::measure::scan::mean_se(
+            &r.reference
+                .iter()
+                .map(|o| o.time_to_slip)
+                .collect::<Vec<_>>(),
+        )
+        .0;
+        let res = self.rec.log(
+            "scan/unperturbed_time_to_slip",
+            &rerun::Scalars::new([unperturbed]),
+        );
+        self.check(res);
     }
 
     /// The preset the session runs, as a recording property and an event.

@@ -578,6 +578,9 @@ impl Worker {
                     ),
                     None => format!("resonance scan {id} done"),
                 };
+                if let Some(rec) = &mut self.recorder {
+                    rec.log_scan(&r, self.world.time(), self.world.step);
+                }
                 status.result = Some(Arc::from(r));
                 text
             }
