@@ -10,7 +10,7 @@ use crate::studies::run::{progress_bar, run, RunOptions};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 /// A 3D granular fault lab: stick-slip, acoustic fluidization, replicas, spectra.
 /// Units: mass m, length d (grain diameter), time sqrt(m/k_m).
@@ -683,7 +683,7 @@ fn cmd_serve(a: ServeArgs) -> Result<()> {
         .enable_all()
         .build()
         .context("cannot start the async runtime")?;
-    rt.block_on(crate::lab::server::serve(
+    let served = rt.block_on(crate::lab::server::serve(
         handle,
         join,
         crate::lab::server::ServeOptions {
@@ -693,7 +693,10 @@ fn cmd_serve(a: ServeArgs) -> Result<()> {
             token: a.token,
             allow_hosts: a.allow_hosts,
         },
-    ))
+    ));
+    // a worker that did not stop in time is left behind, not waited for
+    rt.shutdown_timeout(Duration::from_secs(1));
+    served
 }
 
 fn cmd_prepare(a: PrepareArgs) -> Result<()> {

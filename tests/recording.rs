@@ -526,3 +526,40 @@ async fn hostile_recording_uploads_are_refused_within_budget() {
     stop(&mut server);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A viewer that is not there (nothing listens at the address) holds nothing back: the lab
+/// runs at its pace, the file beside the stream gets every checkpoint, and Ctrl-C stops the
+/// server within seconds with the file finalised.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_viewer_that_is_not_there_holds_nothing_back() {
+    let dir = scratch("no-viewer");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let file = dir.join("file.rrd");
+    let url = format!("rerun+http://127.0.0.1:{port}/proxy");
+    let (mut server, base) = spawn_server(&[
+        "--rerun-connect",
+        &url,
+        "--record",
+        file.to_str().unwrap(),
+        "--running",
+        "--checkpoint-every",
+        "5",
+    ]);
+    // the shipped system steps ~17 time units per second here: 30 units in under a minute
+    run_until(&base, 230.0).await;
+    let t0 = Instant::now();
+    stop(&mut server);
+    assert!(
+        t0.elapsed() < Duration::from_secs(8),
+        "stopping took {:?}",
+        t0.elapsed()
+    );
+    let found = scan_file(&file);
+    assert!(found.finalised, "the file is finalised");
+    assert!(found.checkpoints.len() >= 7, "{:?}", found.checkpoints);
+    let _ = std::fs::remove_dir_all(&dir);
+}

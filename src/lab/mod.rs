@@ -10,4 +10,5 @@ pub mod recorder;
 pub mod recording;
 pub mod scan;
 pub mod server;
+pub(crate) mod viewer_sink;
 pub mod worker;

@@ -31,6 +31,8 @@ use crate::measure::plate::PlateSample;
 use crate::measure::spectrum::Spectrum;
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 
 /// Samples between two logs of all grain positions (default 10 = every time unit).
 pub(crate) const POINTS_EVERY: u64 = 10;
@@ -97,6 +99,8 @@ pub struct Recorder {
     rec: rerun::RecordingStream,
     path: Option<PathBuf>,
     checkpoint_every: f64,
+    /// Messages the viewer did not get (it was not keeping up, or not there).
+    viewer_dropped: Option<Arc<AtomicU64>>,
     next_checkpoint: f64,
     checkpoints: u64,
     samples: u64,
@@ -124,6 +128,7 @@ impl Recorder {
             );
         }
         let mut sinks: Vec<Box<dyn rerun::sink::LogSink>> = Vec::new();
+        let mut viewer_dropped = None;
         if let Some(path) = &to.file {
             if let Some(dir) = path.parent() {
                 if !dir.as_os_str().is_empty() {
@@ -142,7 +147,10 @@ impl Recorder {
                 ),
                 Err(e) => anyhow::bail!("{url} is not a viewer's gRPC address: {e}"),
             };
-            sinks.push(Box::new(rerun::sink::GrpcSink::new(uri)));
+            let sink = crate::lab::viewer_sink::ViewerSink::new(uri)
+                .map_err(|e| anyhow::anyhow!("cannot start the stream to {url}: {e}"))?;
+            viewer_dropped = Some(sink.dropped());
+            sinks.push(Box::new(sink));
         }
         if sinks.is_empty() {
             anyhow::bail!("a recording needs a file or a viewer to go to");
@@ -154,6 +162,7 @@ impl Recorder {
             rec,
             path: to.file.clone(),
             checkpoint_every: to.checkpoint_every,
+            viewer_dropped,
             next_checkpoint: f64::NEG_INFINITY,
             checkpoints: 0,
             samples: 0,
@@ -455,6 +464,12 @@ impl Recorder {
     pub fn finish(&mut self) {
         self.flush();
         self.rec.disconnect();
+        if let Some(d) = &self.viewer_dropped {
+            let n = d.load(Ordering::Relaxed);
+            if n > 0 {
+                eprintln!("the Rerun viewer missed {n} messages (not there, or not keeping up)");
+            }
+        }
         if let Some(e) = &self.first_error {
             eprintln!(
                 "recording {}: {} log calls failed (first: {e})",
