@@ -971,6 +971,16 @@ impl Worker {
             Command::Shutdown => {
                 self.shutdown = true;
                 self.running = false;
+                // work beside the world stops with it
+                for (_, cancel) in &self.spectra_running {
+                    cancel.store(true, std::sync::atomic::Ordering::Relaxed);
+                }
+                if let Some(s) = &self.scan {
+                    s.cancel.store(true, std::sync::atomic::Ordering::Relaxed);
+                }
+                if let Some(p) = &self.preparation {
+                    p.cancel.store(true, std::sync::atomic::Ordering::Relaxed);
+                }
                 Ok(Reply::Ok)
             }
         }
