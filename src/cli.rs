@@ -591,18 +591,14 @@ fn recording_info(path: &std::path::Path, json: bool) -> Result<()> {
     let file = std::fs::File::open(path)
         .with_context(|| format!("cannot open recording {}", path.display()))?;
     let found = recording::scan(std::io::BufReader::new(file), |_, _| false)?;
-    let spans = recording::scalar_series(
-        std::io::BufReader::new(std::fs::File::open(path)?),
-        "plate/x",
-    )?;
-    let (first, last) = (spans.first().map(|s| s.0), spans.last().map(|s| s.0));
+    let (first, last) = (found.plate_span.map(|s| s.0), found.plate_span.map(|s| s.1));
     if json {
         let doc = serde_json::json!({
             "path": path.display().to_string(),
             "messages": found.messages,
             "finalised": found.finalised,
             "stopped": found.stopped,
-            "plate_samples": spans.len(),
+            "plate_samples": found.plate_samples,
             "sim_time_first": first.map(|n| n as f64 * 1e-9),
             "sim_time_last": last.map(|n| n as f64 * 1e-9),
             "checkpoints": found.checkpoints,
@@ -622,7 +618,7 @@ fn recording_info(path: &std::path::Path, json: bool) -> Result<()> {
     if let (Some(a), Some(b)) = (first, last) {
         println!(
             "{} plate samples, sim_time {:.3} … {:.3}",
-            spans.len(),
+            found.plate_samples,
             a as f64 * 1e-9,
             b as f64 * 1e-9
         );

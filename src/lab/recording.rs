@@ -68,6 +68,10 @@ pub struct RecordingScan {
     /// Whether the recording ends with its footer (written when a recording is finalised; a
     /// recording cut short, or still being written, has none).
     pub finalised: bool,
+    /// Plate samples (`plate/x` values) in the recording.
+    pub plate_samples: usize,
+    /// The first and last plate sample's `sim_time` [ns], if any.
+    pub plate_span: Option<(i64, i64)>,
 }
 
 /// Errors reading a recording.
@@ -104,15 +108,18 @@ struct Decoded {
     finalised: bool,
 }
 
-/// Decode `reader` message by message and hand every chunk of `entity` (a path such as
-/// `plate/x`) to `each`. An error on the first message means the bytes are no recording; a
-/// later one ends the decoding (what came before stays usable).
+/// Decode `reader` message by message and hand every chunk of one of `entities` (paths such
+/// as `plate/x`) to `each`, with the entity's index. An error on the first message means the
+/// bytes are no recording; a later one ends the decoding (what came before stays usable).
 fn each_chunk_of<R: BufRead>(
     reader: R,
-    entity: &str,
-    mut each: impl FnMut(&Chunk),
+    entities: &[&str],
+    mut each: impl FnMut(usize, &Chunk),
 ) -> Result<Decoded, RecordingError> {
-    let path = format!("/{}", entity.trim_start_matches('/'));
+    let paths: Vec<String> = entities
+        .iter()
+        .map(|e| format!("/{}", e.trim_start_matches('/')))
+        .collect();
     let mut out = Decoded {
         messages: 0,
         stopped: None,
@@ -148,8 +155,9 @@ fn each_chunk_of<R: BufRead>(
         let Ok(chunk) = Chunk::from_arrow_msg(&arrow) else {
             continue;
         };
-        if chunk.entity_path().to_string() == path {
-            each(&chunk);
+        let path = chunk.entity_path().to_string();
+        if let Some(which) = paths.iter().position(|p| *p == path) {
+            each(which, &chunk);
         }
     }
     out.finalised = messages.rrd_manifests().is_ok_and(|m| !m.is_empty());
@@ -165,7 +173,15 @@ pub fn scan<R: BufRead>(
 ) -> Result<RecordingScan, RecordingError> {
     let mut checkpoints = Vec::new();
     let mut chosen: Option<(CheckpointInfo, Vec<u8>)> = None;
-    let decoded = each_chunk_of(reader, CHECKPOINT_ENTITY, |chunk| {
+    let (mut plate_samples, mut plate_span) = (0usize, None::<(i64, i64)>);
+    let decoded = each_chunk_of(reader, &[CHECKPOINT_ENTITY, "plate/x"], |which, chunk| {
+        if which == 1 {
+            for (t, _) in scalars_of(chunk) {
+                plate_samples += 1;
+                plate_span = Some(plate_span.map_or((t, t), |(a, b)| (a.min(t), b.max(t))));
+            }
+            return;
+        }
         for (info, bytes) in checkpoints_of(chunk, checkpoints.len()) {
             if info.intact && choose(&info, chosen.as_ref().map(|c| &c.0)) {
                 chosen = Some((info.clone(), bytes));
@@ -179,7 +195,25 @@ pub fn scan<R: BufRead>(
         messages: decoded.messages,
         stopped: decoded.stopped,
         finalised: decoded.finalised,
+        plate_samples,
+        plate_span,
     })
+}
+
+impl RecordingScan {
+    /// Why no checkpoint was chosen (none intact at or before `at`), for an error message.
+    pub fn no_checkpoint(&self, at: Option<f64>) -> RecordingError {
+        let listed = self.checkpoints.len();
+        let intact = self.checkpoints.iter().filter(|c| c.intact).count();
+        let when = at.map_or(String::new(), |t| format!(" at or before t = {t}"));
+        let stopped = self
+            .stopped
+            .as_ref()
+            .map_or(String::new(), |s| format!("; decoding stopped: {s}"));
+        RecordingError::NoCheckpoint(format!(
+            "no intact checkpoint{when} in the recording ({listed} listed, {intact} intact{stopped})"
+        ))
+    }
 }
 
 /// The checkpoints of one chunk of the checkpoint entity, numbered from `first`.
@@ -241,17 +275,9 @@ pub fn restore_chosen(
     found: RecordingScan,
     at: Option<f64>,
 ) -> Result<(World, CheckpointInfo), RecordingError> {
+    let missing = found.no_checkpoint(at);
     let Some((info, bytes)) = found.chosen else {
-        let listed = found.checkpoints.len();
-        let intact = found.checkpoints.iter().filter(|c| c.intact).count();
-        let when = at.map_or(String::new(), |t| format!(" at or before t = {t}"));
-        return Err(RecordingError::NoCheckpoint(format!(
-            "no intact checkpoint{when} in the recording ({listed} listed, {intact} intact{})",
-            found
-                .stopped
-                .as_ref()
-                .map_or(String::new(), |s| format!("; decoding stopped: {s}"))
-        )));
+        return Err(missing);
     };
     let world = state_io::from_bytes(&bytes)
         .map_err(|source| RecordingError::Restore { t: info.t, source })?;
@@ -265,16 +291,17 @@ pub fn scalar_series<R: BufRead>(
     entity: &str,
 ) -> Result<Vec<(i64, f64)>, RecordingError> {
     let mut out = Vec::new();
-    each_chunk_of(reader, entity, |chunk| {
-        let times = chunk.iter_component_indices("sim_time".into(), SCALARS_COMPONENT.into());
-        let values = chunk.iter_component::<rerun::components::Scalar>(SCALARS_COMPONENT.into());
-        for ((t, _), v) in times.zip(values) {
-            if let Some(v) = v.first() {
-                out.push((t.as_i64(), v.0 .0));
-            }
-        }
-    })?;
+    each_chunk_of(reader, &[entity], |_, chunk| out.extend(scalars_of(chunk)))?;
     Ok(out)
+}
+
+/// The (`sim_time` in nanoseconds, value) rows of a chunk of a scalar series.
+fn scalars_of(chunk: &Chunk) -> impl Iterator<Item = (i64, f64)> + '_ {
+    let times = chunk.iter_component_indices("sim_time".into(), SCALARS_COMPONENT.into());
+    let values = chunk.iter_component::<rerun::components::Scalar>(SCALARS_COMPONENT.into());
+    times
+        .zip(values)
+        .filter_map(|((t, _), v)| v.first().map(|v| (t.as_i64(), v.0 .0)))
 }
 
 /// The framing of an `.rrd` stream, checked as its bytes pass to the decoder: a stream header

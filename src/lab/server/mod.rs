@@ -370,10 +370,8 @@ async fn post_recording_resume(
         })?
         .map_err(|e| ApiError(StatusCode::BAD_REQUEST, e.to_string()))?;
     let Some((info, _)) = &found.chosen else {
-        let e = crate::lab::recording::restore_chosen(found, at)
-            .err()
-            .map_or_else(|| "no checkpoint".to_string(), |e| e.to_string());
-        return Err(ApiError(StatusCode::UNPROCESSABLE_ENTITY, e));
+        let why = found.no_checkpoint(at).to_string();
+        return Err(ApiError(StatusCode::UNPROCESSABLE_ENTITY, why));
     };
     let what = format!(
         "checkpoint {} (t = {}) of the recording",
