@@ -81,213 +81,82 @@ fn name_operations(paths: &mut serde_json::Map<String, Value>) {
     }
 }
 
-/// What a response lets a client do next (OpenAPI links, which a stateful fuzzer follows):
-/// (from method, from path, status, link name, to method, to path, parameters, request body).
-type Link = (
-    &'static str,
-    &'static str,
-    &'static str,
-    &'static str,
-    &'static str,
-    &'static str,
-    Option<Value>,
-    Option<&'static str>,
-);
+/// What a response lets a client do next (OpenAPI links, which a stateful fuzzer follows),
+/// one per line: `METHOD PATH STATUS NAME -> METHOD PATH`, then optionally `| since=EXPR`
+/// (the target's `since` parameter) or `| body=EXPR` (its request body).
+const LINKS: &str = "
+    post /api/start 200 Pause -> post /api/pause
+    post /api/start 200 State -> get /api/state
+    post /api/pause 200 Start -> post /api/start
+    get /api/state 200 Start -> post /api/start
+    get /api/state 200 Snapshot -> get /api/snapshot
+    post /api/reset 200 State -> get /api/state
+    post /api/reset 202 CancelPreparation -> delete /api/reset
+    post /api/reset 202 State -> get /api/state
+    post /api/perturb 200 StopPerturbation -> delete /api/perturb
+    post /api/perturb 200 Spectrum -> post /api/spectrum
+    get /api/snapshot 200 Restore -> post /api/snapshot | body=$response.body
+    post /api/snapshot 200 Start -> post /api/start
+    post /api/spectrum 202 Latest -> get /api/spectrum/latest
+    post /api/spectrum 202 Cancel -> delete /api/spectrum
+    post /api/spectra/auto 200 Along -> get /api/spectra/along
+    post /api/scan 202 Status -> get /api/scan
+    post /api/scan 202 Cancel -> delete /api/scan
+    get /api/history 200 Next -> get /api/history | since=$response.body#/from
+    get /api/presets 200 Reset -> post /api/reset
+";
 
-fn links() -> Vec<Link> {
-    let state = "/api/state";
-    vec![
-        (
-            "post",
-            "/api/start",
-            "200",
-            "Pause",
-            "post",
-            "/api/pause",
-            None,
-            None,
-        ),
-        (
-            "post",
-            "/api/start",
-            "200",
-            "State",
-            "get",
-            state,
-            None,
-            None,
-        ),
-        (
-            "post",
-            "/api/pause",
-            "200",
-            "Start",
-            "post",
-            "/api/start",
-            None,
-            None,
-        ),
-        (
-            "get",
-            state,
-            "200",
-            "Start",
-            "post",
-            "/api/start",
-            None,
-            None,
-        ),
-        (
-            "get",
-            state,
-            "200",
-            "Snapshot",
-            "get",
-            "/api/snapshot",
-            None,
-            None,
-        ),
-        (
-            "post",
-            "/api/reset",
-            "200",
-            "State",
-            "get",
-            state,
-            None,
-            None,
-        ),
-        (
-            "post",
-            "/api/reset",
-            "202",
-            "CancelPreparation",
-            "delete",
-            "/api/reset",
-            None,
-            None,
-        ),
-        (
-            "post",
-            "/api/reset",
-            "202",
-            "State",
-            "get",
-            state,
-            None,
-            None,
-        ),
-        (
-            "post",
-            "/api/perturb",
-            "200",
-            "StopPerturbation",
-            "delete",
-            "/api/perturb",
-            None,
-            None,
-        ),
-        (
-            "post",
-            "/api/perturb",
-            "200",
-            "Spectrum",
-            "post",
-            "/api/spectrum",
-            None,
-            None,
-        ),
-        (
-            "get",
-            "/api/snapshot",
-            "200",
-            "Restore",
-            "post",
-            "/api/snapshot",
-            None,
-            Some("$response.body"),
-        ),
-        (
-            "post",
-            "/api/snapshot",
-            "200",
-            "Start",
-            "post",
-            "/api/start",
-            None,
-            None,
-        ),
-        (
-            "post",
-            "/api/spectrum",
-            "202",
-            "Latest",
-            "get",
-            "/api/spectrum/latest",
-            None,
-            None,
-        ),
-        (
-            "post",
-            "/api/spectrum",
-            "202",
-            "Cancel",
-            "delete",
-            "/api/spectrum",
-            None,
-            None,
-        ),
-        (
-            "post",
-            "/api/spectra/auto",
-            "200",
-            "Along",
-            "get",
-            "/api/spectra/along",
-            None,
-            None,
-        ),
-        (
-            "get",
-            "/api/history",
-            "200",
-            "Next",
-            "get",
-            "/api/history",
-            Some(json!({"since": "$response.body#/from"})),
-            None,
-        ),
-        (
-            "get",
-            "/api/presets",
-            "200",
-            "Reset",
-            "post",
-            "/api/reset",
-            None,
-            None,
-        ),
-    ]
+/// One link of [`LINKS`].
+struct Link<'a> {
+    method: &'a str,
+    path: &'a str,
+    status: &'a str,
+    name: &'a str,
+    to_method: &'a str,
+    to_path: &'a str,
+    /// What the link sets: `since=EXPR` or `body=EXPR`.
+    sets: Option<(&'a str, &'a str)>,
+}
+
+fn links() -> impl Iterator<Item = Link<'static>> {
+    LINKS.lines().filter(|l| !l.trim().is_empty()).map(|line| {
+        let (link, sets) = match line.split_once('|') {
+            Some((l, s)) => (l, s.trim().split_once('=')),
+            None => (line, None),
+        };
+        let w: Vec<&str> = link.split_whitespace().collect();
+        match w[..] {
+            [method, path, status, name, "->", to_method, to_path] => Link {
+                method,
+                path,
+                status,
+                name,
+                to_method,
+                to_path,
+                sets,
+            },
+            _ => panic!("a malformed link: {line}"),
+        }
+    })
 }
 
 fn link_operations(paths: &mut serde_json::Map<String, Value>) {
-    for (method, path, status, name, to_method, to_path, parameters, body) in links() {
+    for l in links() {
         let Some(response) = paths
-            .get_mut(path)
-            .and_then(|ops| ops.get_mut(method))
+            .get_mut(l.path)
+            .and_then(|ops| ops.get_mut(l.method))
             .and_then(|op| op.get_mut("responses"))
-            .and_then(|r| r.get_mut(status))
+            .and_then(|r| r.get_mut(l.status))
         else {
             continue;
         };
-        let mut link = json!({"operationId": operation_id(to_method, to_path)});
-        if let Some(p) = parameters {
-            link["parameters"] = p;
+        let mut link = json!({"operationId": operation_id(l.to_method, l.to_path)});
+        match l.sets {
+            Some(("body", expr)) => link["requestBody"] = json!(expr),
+            Some((param, expr)) => link["parameters"] = json!({ param: expr }),
+            None => {}
         }
-        if let Some(b) = body {
-            link["requestBody"] = json!(b);
-        }
-        response["links"][name] = link;
+        response["links"][l.name] = link;
     }
 }
 
@@ -487,16 +356,24 @@ mod tests {
         let ids: Vec<String> = ROUTES.iter().map(|(m, p)| operation_id(m, p)).collect();
         let unique: std::collections::BTreeSet<&String> = ids.iter().collect();
         assert_eq!(unique.len(), ids.len(), "operation ids collide: {ids:?}");
-        for (method, path, status, name, to_method, to_path, _, _) in links() {
+        let mut n = 0;
+        for l in links() {
+            let (method, path, status, name) = (l.method, l.path, l.status, l.name);
             let link = &doc["paths"][path][method]["responses"][status]["links"][name];
             assert!(link.is_object(), "{method} {path} {status}: no link {name}");
-            let to = operation_id(to_method, to_path);
+            let to = operation_id(l.to_method, l.to_path);
             assert_eq!(link["operationId"], json!(to));
             assert_eq!(
-                doc["paths"][to_path][to_method]["operationId"],
+                doc["paths"][l.to_path][l.to_method]["operationId"],
                 json!(to),
                 "the link {name} points at no operation"
             );
+            n += 1;
         }
+        assert_eq!(n, 19);
+        let next = &doc["paths"]["/api/history"]["get"]["responses"]["200"]["links"]["Next"];
+        assert_eq!(next["parameters"]["since"], "$response.body#/from");
+        let restore = &doc["paths"]["/api/snapshot"]["get"]["responses"]["200"]["links"]["Restore"];
+        assert_eq!(restore["requestBody"], "$response.body");
     }
 }
