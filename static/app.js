@@ -222,13 +222,11 @@ function fmt(v) {
 }
 
 // opts: {xs, ys, color, xr, yr, marks: [x], bars: bool, vlines: [{x, color, label}]}
-function plot(canvas, opts) {
+// A panel's frame: the canvas cleared, the plot area outlined, the ranges' ends written on the
+// axes; returns the context, the margins and the maps from data to pixels.
+function axes(canvas, [x0, x1], [y0, y1]) {
   const { ctx, w, h } = setupCanvas(canvas);
   const L = 44, R = 6, T = 6, B = 16;
-  const xs = opts.xs, ys = opts.ys;
-  let [x0, x1] = opts.xr || niceRange(Math.min(...xs), Math.max(...xs));
-  let [y0, y1] = opts.yr || niceRange(Math.min(...ys), Math.max(...ys));
-  if (!xs.length) { x0 = 0; x1 = 1; }
   const X = (x) => L + (x - x0) / (x1 - x0) * (w - L - R);
   const Y = (y) => h - B - (y - y0) / (y1 - y0) * (h - T - B);
   ctx.strokeStyle = '#c8ced6'; ctx.lineWidth = 1;
@@ -238,6 +236,15 @@ function plot(canvas, opts) {
   ctx.fillText(fmt(y1), L - 3, T + 8); ctx.fillText(fmt(y0), L - 3, h - B);
   ctx.textAlign = 'left'; ctx.fillText(fmt(x0), L, h - 3);
   ctx.textAlign = 'right'; ctx.fillText(fmt(x1), w - R, h - 3);
+  return { ctx, w, h, L, R, T, B, X, Y };
+}
+
+function plot(canvas, opts) {
+  const xs = opts.xs, ys = opts.ys;
+  let [x0, x1] = opts.xr || niceRange(Math.min(...xs), Math.max(...xs));
+  const [y0, y1] = opts.yr || niceRange(Math.min(...ys), Math.max(...ys));
+  if (!xs.length) { x0 = 0; x1 = 1; }
+  const { ctx, w, h, L, R, T, B, X, Y } = axes(canvas, [x0, x1], [y0, y1]);
   ctx.save();
   ctx.beginPath(); ctx.rect(L, T, w - L - R, h - T - B); ctx.clip();
   for (const m of (opts.marks || [])) {
@@ -326,15 +333,7 @@ function drawAlong() {
   const yr = robustRange(all);
   const xs = pts.map((p) => p.t);
   const xr = niceRange(Math.min(...xs, samples.t[0] ?? xs[0]), Math.max(...xs, samples.t[samples.t.length - 1] ?? xs[0]));
-  const { ctx, w, h } = setupCanvas(c);
-  const L = 44, R = 6, T = 6, B = 16;
-  const X = (x) => L + (x - xr[0]) / (xr[1] - xr[0]) * (w - L - R);
-  const Y = (y) => h - B - (y - yr[0]) / (yr[1] - yr[0]) * (h - T - B);
-  ctx.strokeStyle = '#c8ced6'; ctx.lineWidth = 1; ctx.strokeRect(L, T, w - L - R, h - T - B);
-  ctx.fillStyle = '#4a5560'; ctx.font = '10px system-ui';
-  ctx.textAlign = 'right'; ctx.fillText(fmt(yr[1]), L - 3, T + 8); ctx.fillText(fmt(yr[0]), L - 3, h - B);
-  ctx.textAlign = 'left'; ctx.fillText(fmt(xr[0]), L, h - 3);
-  ctx.textAlign = 'right'; ctx.fillText(fmt(xr[1]), w - R, h - 3);
+  const { ctx, w, h, L, R, T, B, X, Y } = axes(c, xr, yr);
   ctx.save(); ctx.beginPath(); ctx.rect(L, T - 4, w - L - R, h - T - B + 8); ctx.clip();
   ctx.strokeStyle = '#e8893a'; ctx.setLineDash([4, 3]);
   for (const m of slipStarts) { if (m >= xr[0] && m <= xr[1]) { ctx.beginPath(); ctx.moveTo(X(m), T); ctx.lineTo(X(m), h - B); ctx.stroke(); } }
@@ -384,15 +383,7 @@ function drawScan() {
   const af = r.omega_af / PI;
   const xr = niceRange(Math.min(...xs, af), Math.max(...xs, af));
   const yr = [0, Math.max(...tops, ref, r.options.horizon) * 1.05];
-  const { ctx, w, h } = setupCanvas(c);
-  const L = 44, R = 6, T = 6, B = 16;
-  const X = (x) => L + (x - xr[0]) / (xr[1] - xr[0]) * (w - L - R);
-  const Y = (y) => h - B - (y - yr[0]) / (yr[1] - yr[0]) * (h - T - B);
-  ctx.strokeStyle = '#c8ced6'; ctx.lineWidth = 1; ctx.strokeRect(L, T, w - L - R, h - T - B);
-  ctx.fillStyle = '#4a5560'; ctx.font = '10px system-ui';
-  ctx.textAlign = 'right'; ctx.fillText(fmt(yr[1]), L - 3, T + 8); ctx.fillText('0', L - 3, h - B);
-  ctx.textAlign = 'left'; ctx.fillText(fmt(xr[0]), L, h - 3);
-  ctx.textAlign = 'right'; ctx.fillText(fmt(xr[1]), w - R, h - 3);
+  const { ctx, w, h, L, R, T, B, X, Y } = axes(c, xr, yr);
   ctx.strokeStyle = '#7f7f7f'; ctx.setLineDash([4, 3]);
   ctx.beginPath(); ctx.moveTo(L, Y(ref)); ctx.lineTo(w - R, Y(ref)); ctx.stroke();
   ctx.setLineDash([]);
