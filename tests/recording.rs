@@ -105,6 +105,18 @@ fn stop(child: &mut std::process::Child) {
     assert!(status.success(), "{status:?}");
 }
 
+/// `fault-lab serve --running` with `args` until the lab's time reaches `t`, then Ctrl-C;
+/// returns how long stopping took.
+async fn serve_until(args: &[&str], t: f64) -> Duration {
+    let mut all = vec!["--running"];
+    all.extend_from_slice(args);
+    let (mut server, base) = spawn_server(&all);
+    run_until(&base, t).await;
+    let t0 = Instant::now();
+    stop(&mut server);
+    t0.elapsed()
+}
+
 /// Record a session (checkpoints every 5 time units), continue it from the checkpoint at
 /// t = 205 in a second server, and compare: the continued session's first checkpoint is the
 /// recorded state re-serialised (same check sum: restoring loses nothing), its checkpoint five
@@ -115,15 +127,11 @@ async fn a_continued_recording_is_the_original_run_bit_for_bit() {
     let dir = scratch("resume");
     let a = dir.join("a.rrd");
     let b = dir.join("b.rrd");
-    let (mut server, base) = spawn_server(&[
-        "--record",
-        a.to_str().unwrap(),
-        "--running",
-        "--checkpoint-every",
-        "5",
-    ]);
-    run_until(&base, 216.5).await;
-    stop(&mut server);
+    serve_until(
+        &["--record", a.to_str().unwrap(), "--checkpoint-every", "5"],
+        216.5,
+    )
+    .await;
 
     let orig = scan_file(&a);
     assert!(
@@ -138,19 +146,20 @@ async fn a_continued_recording_is_the_original_run_bit_for_bit() {
     assert!(orig.checkpoints.iter().all(|c| c.intact));
 
     // continue from the latest checkpoint at or before 208: the one at 205
-    let (mut server, base) = spawn_server(&[
-        "--from-recording",
-        a.to_str().unwrap(),
-        "--at",
-        "208",
-        "--record",
-        b.to_str().unwrap(),
-        "--running",
-        "--checkpoint-every",
-        "5",
-    ]);
-    run_until(&base, 214.0).await;
-    stop(&mut server);
+    serve_until(
+        &[
+            "--from-recording",
+            a.to_str().unwrap(),
+            "--at",
+            "208",
+            "--record",
+            b.to_str().unwrap(),
+            "--checkpoint-every",
+            "5",
+        ],
+        214.0,
+    )
+    .await;
 
     let cont = scan_file(&b);
     let first = &cont.checkpoints[0];
@@ -341,17 +350,18 @@ async fn a_running_rerun_viewer_receives_the_session_live() {
     }
     let file = dir.join("file.rrd");
     let url = format!("rerun+http://127.0.0.1:{port}/proxy");
-    let (mut server, base) = spawn_server(&[
-        "--rerun-connect",
-        &url,
-        "--record",
-        file.to_str().unwrap(),
-        "--running",
-        "--checkpoint-every",
-        "5",
-    ]);
-    run_until(&base, 211.0).await;
-    stop(&mut server);
+    serve_until(
+        &[
+            "--rerun-connect",
+            &url,
+            "--record",
+            file.to_str().unwrap(),
+            "--checkpoint-every",
+            "5",
+        ],
+        211.0,
+    )
+    .await;
     // what the viewer has, it has saved once the stream is closed; give it a moment
     let t0 = Instant::now();
     let wanted = series(&file, "plate/x").len();
@@ -460,9 +470,7 @@ fn bad_recording_options_are_refused() {
 async fn hostile_recording_uploads_are_refused_within_budget() {
     let dir = scratch("hostile-rrd");
     let real = dir.join("real.rrd");
-    let (mut server, base) = spawn_server(&["--record", real.to_str().unwrap(), "--running"]);
-    run_until(&base, 201.0).await;
-    stop(&mut server);
+    serve_until(&["--record", real.to_str().unwrap()], 201.0).await;
     let bytes = std::fs::read(&real).unwrap();
     let head = &bytes[..12];
     let first_end = 12 + 16 + u64::from_le_bytes(bytes[20..28].try_into().unwrap()) as usize;
@@ -540,23 +548,22 @@ async fn a_viewer_that_is_not_there_holds_nothing_back() {
         .port();
     let file = dir.join("file.rrd");
     let url = format!("rerun+http://127.0.0.1:{port}/proxy");
-    let (mut server, base) = spawn_server(&[
-        "--rerun-connect",
-        &url,
-        "--record",
-        file.to_str().unwrap(),
-        "--running",
-        "--checkpoint-every",
-        "5",
-    ]);
     // the shipped system steps ~17 time units per second here: 30 units in under a minute
-    run_until(&base, 230.0).await;
-    let t0 = Instant::now();
-    stop(&mut server);
+    let stopping = serve_until(
+        &[
+            "--rerun-connect",
+            &url,
+            "--record",
+            file.to_str().unwrap(),
+            "--checkpoint-every",
+            "5",
+        ],
+        230.0,
+    )
+    .await;
     assert!(
-        t0.elapsed() < Duration::from_secs(8),
-        "stopping took {:?}",
-        t0.elapsed()
+        stopping < Duration::from_secs(8),
+        "stopping took {stopping:?}"
     );
     let found = scan_file(&file);
     assert!(found.finalised, "the file is finalised");
