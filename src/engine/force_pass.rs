@@ -202,9 +202,13 @@ struct Lanes {
     fx: [f64; LANES],
     fy: [f64; LANES],
     fz: [f64; LANES],
-    cx: [f64; LANES],
-    cy: [f64; LANES],
-    cz: [f64; LANES],
+    /// (n × f_t) R_i and (n × f_t) R_j: what the pair takes off sphere i's and j's torque.
+    tix: [f64; LANES],
+    tiy: [f64; LANES],
+    tiz: [f64; LANES],
+    tjx: [f64; LANES],
+    tjy: [f64; LANES],
+    tjz: [f64; LANES],
 }
 
 impl Lanes {
@@ -234,9 +238,12 @@ impl Lanes {
             fx: z,
             fy: z,
             fz: z,
-            cx: z,
-            cy: z,
-            cz: z,
+            tix: z,
+            tiy: z,
+            tiz: z,
+            tjx: z,
+            tjy: z,
+            tjz: z,
         })
     }
 }
@@ -310,13 +317,8 @@ fn accumulate_with(
     force.iter_mut().for_each(|f| *f = Vec3::zeros());
     torque.iter_mut().for_each(|t| *t = Vec3::zeros());
     let (beyond_force, beyond_torque) = beyond.unwrap_or((&mut [], &mut []));
-    for v in beyond_force.iter_mut().chain(beyond_torque.iter_mut()) {
-        // one test per row (most are +0.0 already): rows left alone stay clean in the cache
-        // of the thread that reads them next
-        if (v.x.to_bits() | v.y.to_bits() | v.z.to_bits()) != 0 {
-            *v = Vec3::zeros();
-        }
-    }
+    zero_dirty_rows(beyond_force);
+    zero_dirty_rows(beyond_torque);
     let split = force.len();
     let n = pairs.pi.len();
     assert!(
@@ -340,19 +342,13 @@ fn accumulate_with(
     );
     // the vector stage reads positions by index without bounds checks: check them here once
     // (plain loops, so that they vectorise)
-    let (mut lo, mut hi) = (u32::MAX, 0u32);
-    for &i in pairs.pi {
-        lo = lo.min(i);
-        hi = hi.max(i);
-    }
+    let (lo_i, hi_i, _) = index_bounds(pairs.pi, None);
     assert!(
-        n == 0 || (hi as usize) < first + split,
-        "a pair's first sphere {hi} lies beyond the sums' first part"
+        n == 0 || (hi_i as usize) < first + split,
+        "a pair's first sphere {hi_i} lies beyond the sums' first part"
     );
-    for &j in pairs.pj {
-        lo = lo.min(j);
-        hi = hi.max(j);
-    }
+    let (lo_j, hi_j, _) = index_bounds(pairs.pj, None);
+    let (lo, hi) = (lo_i.min(lo_j), hi_i.max(hi_j));
     assert!(
         n == 0 || ((hi as usize) < spheres && lo as usize >= first),
         "pairs name spheres {lo}..={hi}, outside {first}..{spheres}"
@@ -387,6 +383,57 @@ fn accumulate_with(
     }
     pass.flush(pass.filled);
     pass.contacts
+}
+
+/// Zero the rows of `rows` that are not all +0.0, eight at a time (most are +0.0 already):
+/// rows left alone stay clean in the cache of the thread that reads them next.
+fn zero_dirty_rows(rows: &mut [Vec3]) {
+    for chunk in rows.chunks_mut(8) {
+        let dirty = chunk.iter().fold(0u64, |a, v| {
+            a | v.x.to_bits() | v.y.to_bits() | v.z.to_bits()
+        });
+        if dirty != 0 {
+            chunk.fill(Vec3::zeros());
+        }
+    }
+}
+
+/// The smallest and largest of `v` ((u32::MAX, 0) when empty), and, when `below` is given,
+/// one past the largest element below it (0 when none is); with AVX2 when the CPU has it
+/// (the list is scanned every step).
+pub(crate) fn index_bounds(v: &[u32], below: Option<u32>) -> (u32, u32, u32) {
+    #[inline(always)]
+    fn plain(v: &[u32], below: Option<u32>) -> (u32, u32, u32) {
+        // integer reductions without selects, which the compiler vectorises
+        let lo = v.iter().copied().fold(u32::MAX, u32::min);
+        let hi = v.iter().copied().fold(0, u32::max);
+        let end = below.map_or(0, |limit| {
+            // limit − 1 − x for x < limit, u32::MAX for the others: the smallest is
+            // limit − 1 − (the largest x below the limit)
+            let least = v
+                .iter()
+                .map(|&x| x.max(limit).wrapping_sub(x).wrapping_sub(1))
+                .fold(u32::MAX, u32::min);
+            if least == u32::MAX {
+                0
+            } else {
+                limit - least
+            }
+        });
+        (lo, hi, end)
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2")]
+        unsafe fn avx2(v: &[u32], below: Option<u32>) -> (u32, u32, u32) {
+            plain(v, below)
+        }
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2.
+            return unsafe { avx2(v, below) };
+        }
+    }
+    plain(v, below)
 }
 
 /// The state of one half's pass: inputs, outputs and the block being filled.
@@ -497,21 +544,30 @@ impl Pass<'_, '_> {
         let l = &mut *self.l;
         self.kernel.run(self.law, l, count);
         // scatter, in list order
+        let (first, split) = (self.first, self.split);
         for q in 0..count {
             let (k, i, j) = (l.k[q] as usize, l.i[q] as usize, l.j[q] as usize);
-            let (i, j) = (i - self.first, j - self.first);
             let f = Vec3::new(l.fx[q], l.fy[q], l.fz[q]);
-            let c = Vec3::new(l.cx[q], l.cy[q], l.cz[q]);
-            self.force[i] += f;
-            self.torque[i] -= c * l.ri[q];
-            if j < self.split {
-                self.force[j] -= f;
-                self.torque[j] -= c * l.rj[q];
-            } else {
-                self.beyond_force[j - self.split] -= f;
-                self.beyond_torque[j - self.split] -= c * l.rj[q];
+            let ti = Vec3::new(l.tix[q], l.tiy[q], l.tiz[q]);
+            let tj = Vec3::new(l.tjx[q], l.tjy[q], l.tjz[q]);
+            let u = Vec3::new(l.ux[q], l.uy[q], l.uz[q]);
+            // SAFETY: the lanes hold pairs selected in this pass: k is below the pair count
+            // (the length of `shear`), and `accumulate_with` checked every pair's spheres:
+            // first <= i < first + split, first <= j < first + split + beyond.len().
+            unsafe {
+                let i = i - first;
+                *self.force.get_unchecked_mut(i) += f;
+                *self.torque.get_unchecked_mut(i) -= ti;
+                let j = j - first;
+                if j < split {
+                    *self.force.get_unchecked_mut(j) -= f;
+                    *self.torque.get_unchecked_mut(j) -= tj;
+                } else {
+                    *self.beyond_force.get_unchecked_mut(j - split) -= f;
+                    *self.beyond_torque.get_unchecked_mut(j - split) -= tj;
+                }
+                *self.shear.get_unchecked_mut(k) = u;
             }
-            self.shear[k] = Vec3::new(l.ux[q], l.uy[q], l.uz[q]);
         }
         self.contacts += count;
     }
@@ -850,9 +906,13 @@ fn law_lanes<const HERTZ: bool>(law: &ContactLaw, l: &mut Lanes, count: usize) {
         l.fx[q] = if none { fnx } else { fnx + gx };
         l.fy[q] = if none { fny } else { fny + gy };
         l.fz[q] = if none { fnz } else { fnz + gz };
-        l.cx[q] = if none { 0.0 } else { ny * gz - nz * gy };
-        l.cy[q] = if none { 0.0 } else { nz * gx - nx * gz };
-        l.cz[q] = if none { 0.0 } else { nx * gy - ny * gx };
+        let cx = if none { 0.0 } else { ny * gz - nz * gy };
+        let cy = if none { 0.0 } else { nz * gx - nx * gz };
+        let cz = if none { 0.0 } else { nx * gy - ny * gx };
+        // the torque arms here, in the vector loop, rather than in the scalar scatter
+        let (ri, rj) = (l.ri[q], l.rj[q]);
+        (l.tix[q], l.tiy[q], l.tiz[q]) = (cx * ri, cy * ri, cz * ri);
+        (l.tjx[q], l.tjy[q], l.tjz[q]) = (cx * rj, cy * rj, cz * rj);
     }
 }
 
@@ -1173,8 +1233,9 @@ mod tests {
                 (a.fx[q], b.fx[q]),
                 (a.fy[q], b.fy[q]),
                 (a.fz[q], b.fz[q]),
-                (a.cx[q], b.cx[q]),
-                (a.cz[q], b.cz[q]),
+                (a.tix[q], b.tix[q]),
+                (a.tiz[q], b.tiz[q]),
+                (a.tjy[q], b.tjy[q]),
                 (a.ux[q], b.ux[q]),
                 (a.uz[q], b.uz[q]),
             ] {

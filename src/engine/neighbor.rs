@@ -311,29 +311,36 @@ impl NeighborList {
         let (pi, pj) = (&mut self.pair_i, &mut self.pair_j);
         let (m_eff, radsum) = (&mut self.m_eff, &mut self.radsum);
         let (sh, touching) = (&mut self.shear, &mut self.touching);
-        for v in [&mut *pi, &mut *pj] {
-            v.clear();
-            v.reserve(n);
-        }
-        m_eff.clear();
-        radsum.clear();
-        sh.clear();
-        touching.clear();
+        // every outer pair written at slot `kept`, which advances only for a pair kept: no
+        // branch on the distance (as unpredictable here as in the contact pass)
+        pi.resize(n, 0);
+        pj.resize(n, 0);
+        m_eff.resize(n, 0.0);
+        radsum.resize(n, 0.0);
+        sh.resize(n, Vec3::zeros());
+        touching.resize(n, false);
+        let mut kept = 0;
         #[allow(clippy::needless_range_loop)] // k indexes the outer list's five arrays
         for k in 0..n {
             let (i, j) = (o.pair_i[k], o.pair_j[k]);
             let d = bx.min_image(p.pos[i as usize] - p.pos[j as usize]);
             let cut = o.radsum[k] + s_in;
             let has_history = shear[k] != Vec3::zeros();
-            if one_level || has_history || d.norm_squared() < cut * cut {
-                pi.push(i);
-                pj.push(j);
-                m_eff.push(o.m_eff[k]);
-                radsum.push(o.radsum[k]);
-                sh.push(shear[k]);
-                touching.push(has_history);
-            }
+            let keep = one_level | has_history | (d.norm_squared() < cut * cut);
+            pi[kept] = i;
+            pj[kept] = j;
+            m_eff[kept] = o.m_eff[k];
+            radsum[kept] = o.radsum[k];
+            sh[kept] = shear[k];
+            touching[kept] = has_history;
+            kept += keep as usize;
         }
+        pi.truncate(kept);
+        pj.truncate(kept);
+        m_eff.truncate(kept);
+        radsum.truncate(kept);
+        sh.truncate(kept);
+        touching.truncate(kept);
         self.ref_pos = p.pos[..n_grains].to_vec();
         self.ref_top = top;
         self.built_skin = s_in;

@@ -23,6 +23,7 @@
 //! only after the writer's signal. Both shares run the arithmetic of the one-thread step in
 //! the same order, which is why one thread and two give the same bits.
 
+use super::force_pass::index_bounds;
 use super::grain_phase::FACE_CHUNK;
 
 /// Where the shares of one step are cut (see the module doc).
@@ -49,17 +50,7 @@ impl SharePlan {
             second_pi.first().is_none_or(|&i| i as usize >= h),
             "the second half of the pairs starts below the split (list not sorted by i)"
         );
-        let named_end = first_pj
-            .iter()
-            .map(|&j| {
-                if (j as usize) < n_grains {
-                    j as usize + 1
-                } else {
-                    0
-                }
-            })
-            .max()
-            .unwrap_or(0);
+        let named_end = index_bounds(first_pj, Some(n_grains as u32)).2 as usize;
         let m = named_end.max(h).next_multiple_of(FACE_CHUNK).min(n_grains);
         Self { h, m }
     }
