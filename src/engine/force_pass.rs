@@ -202,6 +202,9 @@ struct Lanes {
     fx: [f64; LANES],
     fy: [f64; LANES],
     fz: [f64; LANES],
+    /// Normal force magnitude and Hertzian scale (between the law's loops).
+    fnm: [f64; LANES],
+    h: [f64; LANES],
     /// (n × f_t) R_i and (n × f_t) R_j: what the pair takes off sphere i's and j's torque.
     tix: [f64; LANES],
     tiy: [f64; LANES],
@@ -238,6 +241,8 @@ impl Lanes {
             fx: z,
             fy: z,
             fz: z,
+            fnm: z,
+            h: z,
             tix: z,
             tiy: z,
             tiz: z,
@@ -817,7 +822,14 @@ fn law_lanes_either(law: &ContactLaw, l: &mut Lanes, count: usize) {
 
 /// The contact law of `contact::contact_force` on all lanes of a block (lanes past the
 /// filled ones hold harmless stale data). Every `if` below is a select between values that
-/// are both computed, so the loop has no branches and vectorises.
+/// are both computed, so the loops have no branches and vectorise.
+///
+/// The law runs as three loops over the block, each ending where the next one's square root
+/// or division begins: (1) the normal and the overlap, (2) the normal force, the relative
+/// tangential velocity and the rotated history, (3) the tangential force and its Coulomb cap.
+/// One loop over the whole law is a chain of six square roots and divisions per lane, longer
+/// than the CPU can look ahead across lanes; three short ones let it overlap the lanes. Each
+/// lane's operations are those of the one loop, in the same order, so the same bits.
 #[inline(always)]
 fn law_lanes<const HERTZ: bool>(law: &ContactLaw, l: &mut Lanes, count: usize) {
     let (kn, kt, gamma_n, gamma_t, mu, dt) =
@@ -830,11 +842,20 @@ fn law_lanes<const HERTZ: bool>(law: &ContactLaw, l: &mut Lanes, count: usize) {
     let inv_kt = 1.0 / kt;
     // whole vectors of 8 lanes (the lanes past `count` hold harmless stale data)
     let lanes = count.next_multiple_of(8).min(BLOCK);
+
+    // (1) the unit normal (in place of the separation) and the overlap (in place of r²)
     for q in 0..lanes {
         let r = l.rsq[q].sqrt();
         let inv = 1.0 / r;
-        let (nx, ny, nz) = (l.dx[q] * inv, l.dy[q] * inv, l.dz[q] * inv);
-        let overlap = (l.ri[q] + l.rj[q]) - r;
+        (l.dx[q], l.dy[q], l.dz[q]) = (l.dx[q] * inv, l.dy[q] * inv, l.dz[q] * inv);
+        l.rsq[q] = (l.ri[q] + l.rj[q]) - r;
+    }
+
+    // (2) normal force; tangential velocity (in place of v); history rotated into the
+    // tangent plane (length kept unless told otherwise) and advanced (in place)
+    for q in 0..lanes {
+        let (nx, ny, nz) = (l.dx[q], l.dy[q], l.dz[q]);
+        let overlap = l.rsq[q];
         let (vx, vy, vz) = (l.vx[q], l.vy[q], l.vz[q]);
         let m = l.m_eff[q];
         let vn = vx * nx + vy * ny + vz * nz;
@@ -845,14 +866,17 @@ fn law_lanes<const HERTZ: bool>(law: &ContactLaw, l: &mut Lanes, count: usize) {
             1.0
         };
         let f_raw = h * (kn * overlap - m * gamma_n * vn);
-        let fnm = if clip && f_raw < 0.0 { 0.0 } else { f_raw };
+        l.fnm[q] = if clip && f_raw < 0.0 { 0.0 } else { f_raw };
+        if HERTZ {
+            l.h[q] = h;
+        }
         let (sx, sy, sz) = (l.sx[q], l.sy[q], l.sz[q]);
         let (csx, csy, csz) = (sy * nz - sz * ny, sz * nx - sx * nz, sx * ny - sy * nx);
         let vtx = (vx - nx * vn) - csx;
         let vty = (vy - ny * vn) - csy;
         let vtz = (vz - nz * vn) - csz;
+        (l.vx[q], l.vy[q], l.vz[q]) = (vtx, vty, vtz);
 
-        // history rotated into the tangent plane (length kept unless told otherwise)
         let (ux, uy, uz) = (l.ux[q], l.uy[q], l.uz[q]);
         let un = ux * nx + uy * ny + uz * nz;
         let len2 = ux * ux + uy * uy + uz * uz;
@@ -869,12 +893,20 @@ fn law_lanes<const HERTZ: bool>(law: &ContactLaw, l: &mut Lanes, count: usize) {
             (px, py, pz)
         };
         let rotate = un != 0.0;
-        let ux = if rotate { px } else { ux } + vtx * dt;
-        let uy = if rotate { py } else { uy } + vty * dt;
-        let uz = if rotate { pz } else { uz } + vtz * dt;
+        l.ux[q] = if rotate { px } else { ux } + vtx * dt;
+        l.uy[q] = if rotate { py } else { uy } + vty * dt;
+        l.uz[q] = if rotate { pz } else { uz } + vtz * dt;
+    }
 
-        // tangential force, Coulomb cap
-        let damp = m * gamma_t;
+    // (3) tangential force, Coulomb cap; the forces and torque arms
+    for q in 0..lanes {
+        let (nx, ny, nz) = (l.dx[q], l.dy[q], l.dz[q]);
+        let (vtx, vty, vtz) = (l.vx[q], l.vy[q], l.vz[q]);
+        let (ux, uy, uz) = (l.ux[q], l.uy[q], l.uz[q]);
+        let fnm = l.fnm[q];
+        // the Hookean law's scale is the constant 1, as in loop (2): no division by it
+        let h = if HERTZ { l.h[q] } else { 1.0 };
+        let damp = l.m_eff[q] * gamma_t;
         let ftx = (-(ux * kt) - vtx * damp) * h;
         let fty = (-(uy * kt) - vty * damp) * h;
         let ftz = (-(uz * kt) - vtz * damp) * h;
