@@ -548,31 +548,39 @@ impl Pass<'_, '_> {
         }
         let l = &mut *self.l;
         self.kernel.run(self.law, l, count);
-        // scatter, in list order
+        // scatter, in list order (the arrays as locals, so that their addresses stay in
+        // registers across the stores)
         let (first, split) = (self.first, self.split);
+        let (force, torque) = (&mut *self.force, &mut *self.torque);
+        let (beyond_force, beyond_torque) = (&mut *self.beyond_force, &mut *self.beyond_torque);
         for q in 0..count {
-            let (k, i, j) = (l.k[q] as usize, l.i[q] as usize, l.j[q] as usize);
+            let (i, j) = (l.i[q] as usize, l.j[q] as usize);
             let f = Vec3::new(l.fx[q], l.fy[q], l.fz[q]);
             let ti = Vec3::new(l.tix[q], l.tiy[q], l.tiz[q]);
             let tj = Vec3::new(l.tjx[q], l.tjy[q], l.tjz[q]);
-            let u = Vec3::new(l.ux[q], l.uy[q], l.uz[q]);
-            // SAFETY: the lanes hold pairs selected in this pass: k is below the pair count
-            // (the length of `shear`), and `accumulate_with` checked every pair's spheres:
-            // first <= i < first + split, first <= j < first + split + beyond.len().
+            // SAFETY: the lanes hold pairs selected in this pass, whose spheres
+            // `accumulate_with` checked: first <= i < first + split and
+            // first <= j < first + split + beyond.len().
             unsafe {
                 let i = i - first;
-                *self.force.get_unchecked_mut(i) += f;
-                *self.torque.get_unchecked_mut(i) -= ti;
+                *force.get_unchecked_mut(i) += f;
+                *torque.get_unchecked_mut(i) -= ti;
                 let j = j - first;
                 if j < split {
-                    *self.force.get_unchecked_mut(j) -= f;
-                    *self.torque.get_unchecked_mut(j) -= tj;
+                    *force.get_unchecked_mut(j) -= f;
+                    *torque.get_unchecked_mut(j) -= tj;
                 } else {
-                    *self.beyond_force.get_unchecked_mut(j - split) -= f;
-                    *self.beyond_torque.get_unchecked_mut(j - split) -= tj;
+                    *beyond_force.get_unchecked_mut(j - split) -= f;
+                    *beyond_torque.get_unchecked_mut(j - split) -= tj;
                 }
-                *self.shear.get_unchecked_mut(k) = u;
             }
+        }
+        // the histories, each pair's own slot
+        let shear = &mut *self.shear;
+        for q in 0..count {
+            let k = l.k[q] as usize;
+            // SAFETY: k is a pair of this pass, below the pair count (the length of `shear`).
+            unsafe { *shear.get_unchecked_mut(k) = Vec3::new(l.ux[q], l.uy[q], l.uz[q]) };
         }
         self.contacts += count;
     }
