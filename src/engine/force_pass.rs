@@ -1196,6 +1196,46 @@ mod tests {
         }
     }
 
+    /// The vectorised index scan agrees with a plain search: the bounds and one past the
+    /// largest index below a limit, for empty and short runs, lengths around the vector width,
+    /// limits below, inside and above the values, and the extremes of u32.
+    #[test]
+    fn index_bounds_agree_with_a_plain_search() {
+        let mut rng = Rng::new(11);
+        let expected = |v: &[u32], below: Option<u32>| {
+            let lo = v.iter().copied().min().unwrap_or(u32::MAX);
+            let hi = v.iter().copied().max().unwrap_or(0);
+            let end = below.map_or(0, |b| {
+                v.iter()
+                    .filter(|&&x| x < b)
+                    .map(|&x| x + 1)
+                    .max()
+                    .unwrap_or(0)
+            });
+            (lo, hi, end)
+        };
+        let mut runs: Vec<Vec<u32>> = vec![vec![], vec![0], vec![u32::MAX], vec![u32::MAX, 0]];
+        for len in [1, 7, 8, 9, 15, 16, 17, 63, 64, 65, 1500] {
+            runs.push((0..len).map(|_| (rng.next_u64() % 1300) as u32).collect());
+        }
+        for v in &runs {
+            for below in [
+                None,
+                Some(0),
+                Some(1),
+                Some(650),
+                Some(1100),
+                Some(u32::MAX),
+            ] {
+                assert_eq!(
+                    index_bounds(v, below),
+                    expected(v, below),
+                    "{v:?} below {below:?}"
+                );
+            }
+        }
+    }
+
     /// The blocked pass gives the plain loop's bits: forces, torques, histories and the
     /// contact count, for the default law and for every switch of the law (clipping,
     /// projection without rescaling, LAMMPS' set-up convention with dt = 0, the Hertzian
