@@ -177,7 +177,9 @@ pub(crate) struct PairState<'a> {
 /// Lane slots of a block: [`BLOCK`] plus room for one more vector of 8 appended at once.
 const LANES: usize = BLOCK + 8;
 
-/// One block of touching pairs, quantity by quantity (inputs, then outputs).
+/// One block of touching pairs, quantity by quantity (inputs, then outputs). The law's loops
+/// pass their results on in place of inputs they no longer need: the unit normal in `dx`,
+/// `dy`, `dz`, the overlap in `rsq`, the tangential velocity in `vx`, `vy`, `vz`.
 #[derive(Clone)]
 struct Lanes {
     k: [u32; LANES],
@@ -346,7 +348,7 @@ fn accumulate_with(
         "sphere arrays of unequal length"
     );
     // the vector stage reads positions by index without bounds checks: check them here once
-    // (plain loops, so that they vectorise)
+    // (integer reductions that vectorise: `index_bounds`)
     let (lo_i, hi_i, _) = index_bounds(pairs.pi, None);
     assert!(
         n == 0 || (hi_i as usize) < first + split,
@@ -1314,9 +1316,13 @@ mod tests {
                 (a.fy[q], b.fy[q]),
                 (a.fz[q], b.fz[q]),
                 (a.tix[q], b.tix[q]),
+                (a.tiy[q], b.tiy[q]),
                 (a.tiz[q], b.tiz[q]),
+                (a.tjx[q], b.tjx[q]),
                 (a.tjy[q], b.tjy[q]),
+                (a.tjz[q], b.tjz[q]),
                 (a.ux[q], b.ux[q]),
+                (a.uy[q], b.uy[q]),
                 (a.uz[q], b.uz[q]),
             ] {
                 assert_eq!(x.to_bits(), y.to_bits(), "lane {q}");
