@@ -39,11 +39,7 @@ impl Drop for Driver {
 
 impl Driver {
     async fn start() -> Driver {
-        let port = std::net::TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
+        let port = common::child::free_port();
         use std::os::unix::process::CommandExt;
         let child = Command::new(DRIVER)
             .arg(format!("--port={port}"))
@@ -117,6 +113,12 @@ impl Driver {
         .await
     }
 
+    /// The text of the element with id `id` (None when there is no such element).
+    async fn text(&self, id: &str) -> Option<String> {
+        let script = format!("return document.getElementById('{id}')?.textContent");
+        self.js(&script).await.as_str().map(str::to_owned)
+    }
+
     async fn click(&self, css: &str) {
         let e = self
             .call(
@@ -180,9 +182,8 @@ async fn the_page_drives_the_lab() {
         .await
     );
     assert!(d
-        .js("return document.getElementById('preset-summary').textContent")
+        .text("preset-summary")
         .await
-        .as_str()
         .is_some_and(|t| t.contains("SPEC")));
     let title = d.call("GET", "/title", None).await;
     assert!(title.as_str().unwrap_or("").contains("fault-lab"));
@@ -237,13 +238,7 @@ async fn the_page_drives_the_lab() {
         lab.state().await["perturbation"]
     );
     // "set ω to ω_AF": the slider jumps to the page's ω_AF (2 decimals, in π) and the server follows
-    let page_waf: f64 = d
-        .js("return document.getElementById('status-waf').textContent")
-        .await
-        .as_str()
-        .unwrap()
-        .parse()
-        .unwrap();
+    let page_waf: f64 = d.text("status-waf").await.unwrap().parse().unwrap();
     d.click("#omega-af").await;
     let slider: f64 = d
         .js("return document.getElementById('omega').value")
@@ -276,9 +271,8 @@ async fn the_page_drives_the_lab() {
     // the page shows the server's state
     assert!(
         wait_until(Duration::from_secs(10), async || d
-            .js("return document.getElementById('pert-server').textContent")
+            .text("pert-server")
             .await
-            .as_str()
             .is_some_and(|t| t.contains("A = 10.0")))
         .await
     );
@@ -313,9 +307,8 @@ async fn the_page_drives_the_lab() {
     );
     assert!(
         wait_until(Duration::from_secs(10), async || d
-            .js("return document.getElementById('spectrum-status').textContent")
+            .text("spectrum-status")
             .await
-            .as_str()
             .is_some_and(|t| t.contains("ω*")))
         .await
     );
@@ -341,9 +334,8 @@ async fn the_page_drives_the_lab() {
         "no spectra along the run on the page"
     );
     assert!(d
-        .js("return document.getElementById('along-key').textContent")
+        .text("along-key")
         .await
-        .as_str()
         .is_some_and(|t| t.contains("ω_AF") && t.contains("j=28")));
     screenshot(&d, "ui-fig1.png").await;
     d.click("#along-on").await;
@@ -357,9 +349,8 @@ async fn the_page_drives_the_lab() {
     // the recording link explains itself on a server without --record (no failed request)
     d.click("#recording-download").await;
     assert!(d
-        .js("return document.getElementById('file-status').textContent")
+        .text("file-status")
         .await
-        .as_str()
         .is_some_and(|t| t.contains("not recording")));
 
     // a resonance scan from the page: small (1 state, 3 ω, horizon 4), its progress shown and
@@ -373,26 +364,22 @@ async fn the_page_drives_the_lab() {
             .await
             == json!(true))
         .await,
-        "no scan result on the page: {}",
-        d.js("return document.getElementById('scan-status').textContent")
-            .await
+        "no scan result on the page: {:?}",
+        d.text("scan-status").await
     );
     assert!(
         wait_until(Duration::from_secs(5), async || d
-            .js("return document.getElementById('scan-key').textContent")
+            .text("scan-key")
             .await
-            .as_str()
             .is_some_and(|t| t.contains("ω_AF") && t.contains("compressive")))
         .await,
-        "the curve's key: {} (page errors {})",
-        d.js("return document.getElementById('scan-key').textContent")
-            .await,
+        "the curve's key: {:?} (page errors {})",
+        d.text("scan-key").await,
         d.js("return window.faultLab.errors").await
     );
     assert!(d
-        .js("return document.getElementById('scan-status').textContent")
+        .text("scan-status")
         .await
-        .as_str()
         .is_some_and(|t| t.contains("done (4 copies")));
 
     // continue a recording from the page: a session recorded by another server (checkpoints
@@ -442,14 +429,12 @@ async fn the_page_drives_the_lab() {
     .await;
     assert!(
         wait_until(Duration::from_secs(30), async || d
-            .js("return document.getElementById('file-status').textContent")
+            .text("file-status")
             .await
-            .as_str()
             .is_some_and(|t| t.contains("continuing shared.rrd")))
         .await,
-        "the page did not report the continued recording: {}",
-        d.js("return document.getElementById('file-status').textContent")
-            .await
+        "the page did not report the continued recording: {:?}",
+        d.text("file-status").await
     );
     let st = lab.state().await;
     assert_eq!(st["t"], json!(202.0), "{st}");

@@ -323,11 +323,7 @@ async fn a_running_rerun_viewer_receives_the_session_live() {
     }
     let cli = rerun_cli().unwrap();
     let dir = scratch("connect");
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
+    let port = common::child::free_port();
     let received = dir.join("received.rrd");
     let log = std::fs::File::create(dir.join("rerun.log")).unwrap();
     let mut viewer = rerun_cmd(&cli, &dir)
@@ -541,11 +537,7 @@ async fn hostile_recording_uploads_are_refused_within_budget() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_viewer_that_is_not_there_holds_nothing_back() {
     let dir = scratch("no-viewer");
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
+    let port = common::child::free_port();
     let file = dir.join("file.rrd");
     let url = format!("rerun+http://127.0.0.1:{port}/proxy");
     // the shipped system steps ~17 time units per second here: 30 units in under a minute
