@@ -17,77 +17,40 @@ pub const MAX_SCAN_TIME: f64 = 10_000.0;
 /// A scan request (`POST /api/scan`); every field has a default (a classroom scan of about
 /// a minute: 3 states, 6 ω from 0.5π to 3π, compressive, A = 0.05, T = 30).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct ScanRequest {
     /// Stick states K, 1–10.
-    #[serde(default = "default_states")]
     pub states: usize,
     /// Least simulated time between two states [time units], 1–200.
-    #[serde(default = "default_every")]
     pub every: f64,
     /// Lowest ω scanned, in units of π.
-    #[serde(default = "default_omega_from")]
     pub omega_from: f64,
     /// Highest ω scanned, in units of π (≤ 20).
-    #[serde(default = "default_omega_to")]
     pub omega_to: f64,
     /// Number of ω, 1–24.
-    #[serde(default = "default_omegas")]
     pub omegas: usize,
     /// Forms scanned (one or both).
-    #[serde(default = "default_forms")]
     pub forms: Vec<PerturbationForm>,
     /// Relative amplitude A, 0 < A ≤ 0.2.
-    #[serde(default = "default_amplitude")]
     pub amplitude: f64,
     /// Horizon T [time units], 1–200: a copy without a slip by then is censored.
-    #[serde(default = "default_horizon")]
     pub horizon: f64,
     /// Window of the μ_eff and angle averages [time units], ≤ T.
-    #[serde(default = "default_window")]
     pub window: f64,
-}
-
-fn default_states() -> usize {
-    3
-}
-fn default_every() -> f64 {
-    10.0
-}
-fn default_omega_from() -> f64 {
-    0.5
-}
-fn default_omega_to() -> f64 {
-    3.0
-}
-fn default_omegas() -> usize {
-    6
-}
-fn default_forms() -> Vec<PerturbationForm> {
-    vec![PerturbationForm::Compressive]
-}
-fn default_amplitude() -> f64 {
-    0.05
-}
-fn default_horizon() -> f64 {
-    30.0
-}
-fn default_window() -> f64 {
-    10.0
 }
 
 impl Default for ScanRequest {
     fn default() -> Self {
         Self {
-            states: default_states(),
-            every: default_every(),
-            omega_from: default_omega_from(),
-            omega_to: default_omega_to(),
-            omegas: default_omegas(),
-            forms: default_forms(),
-            amplitude: default_amplitude(),
-            horizon: default_horizon(),
-            window: default_window(),
+            states: 3,
+            every: 10.0,
+            omega_from: 0.5,
+            omega_to: 3.0,
+            omegas: 6,
+            forms: vec![PerturbationForm::Compressive],
+            amplitude: 0.05,
+            horizon: 30.0,
+            window: 10.0,
         }
     }
 }
