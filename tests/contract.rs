@@ -24,10 +24,16 @@ fn schemathesis_finds_nothing_in_the_openapi_contract() {
         return;
     }
     let (mut server, base) = common::child::spawn_server(&[]);
+    // Hypothesis keeps a cache in its working directory: give it one outside the repository
+    let scratch = std::env::temp_dir().join("fault-lab-contract");
+    std::fs::create_dir_all(&scratch).unwrap();
     let run = Command::new(&st)
+        .current_dir(&scratch)
         .args(["run", &format!("{base}/api/openapi.json")])
         .args(["--checks", "all", "--hypothesis-max-examples", "100"])
         .args(["--hypothesis-seed", "1", "--exclude-path", "/api/ws"])
+        // no example database: the cases follow from the seed alone
+        .args(["--hypothesis-database", "none"])
         .args(["--stateful=links", "--experimental=stateful-test-runner"])
         .env("PYTHONWARNINGS", "ignore")
         .output()
