@@ -4,7 +4,7 @@
 use std::time::Instant;
 
 fn main() {
-    let base = fault_lab::engine::shipped::default_world().expect("shipped state");
+    let base = fault_lab::engine::io::shipped::default_world().expect("shipped state");
     for threads in [1usize, 2] {
         {
             let mut w = base.clone();

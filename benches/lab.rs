@@ -15,7 +15,7 @@ use futures_util::StreamExt;
 use std::time::{Duration, Instant};
 
 async fn measure(clients: usize, stalled: usize, record: bool, seconds: f64) -> f64 {
-    let world = fault_lab::engine::shipped::default_world().expect("shipped state");
+    let world = fault_lab::engine::io::shipped::default_world().expect("shipped state");
     let spheres = world.particles().len() as f64;
     let dir = std::env::temp_dir().join(format!("fault-lab-bench-{}", std::process::id()));
     let recorder = record.then(|| {

@@ -1,28 +1,33 @@
 #!/usr/bin/env bash
-# Speed against LAMMPS, back to back in one run on this machine: the anchor's bench.sh
-# (STEPS production steps of the same system, 1 rank and 2 ranks) and `fault-lab bench` with 1
+# Speed against LAMMPS, back to back in one run on this machine: LAMMPS running the deck that
+# `fault-lab export-lammps` writes for the shipped state (STEPS production steps of the same
+# system, timed by LAMMPS' own "Loop time", 1 rank and 2 ranks) and `fault-lab bench` with 1
 # and 2 threads, in ROUNDS interleaved rounds (this VM's speed wanders by ±30 % from minute to
 # minute, so each round compares programs measured seconds apart). Prints each round, then the
 # medians; last line: ratio_1t=… ratio_2t=… (median over rounds of fault-lab / LAMMPS,
 # particle-steps/s, all 1300 spheres counted by both).
-#   env: STEPS (default 20000), ROUNDS (default 3), SHARED (default ../shared beside the
-#        repository), FAULT_LAB (the binary; default the release build), COMPARE (a second
+#   env: STEPS (default 20000), ROUNDS (default 3), FAULT_LAB (the binary; default the release build), COMPARE (a second
 #        fault-lab binary, e.g. another commit's build, measured in the same rounds: its
 #        ratios are printed as compare_1t=… compare_2t=…)
 set -euo pipefail
 HERE="$(cd "$(dirname "$0")/.." && pwd)"
-SHARED="${SHARED:-$HERE/../shared}"
 STEPS="${STEPS:-20000}"
 ROUNDS="${ROUNDS:-3}"
 BIN="${FAULT_LAB:-${CARGO_TARGET_DIR:-/var/tmp/fault-lab-target}/release/fault-lab}"
 command -v lmp >/dev/null || { echo "lmp not found (apt-get install lammps)"; exit 2; }
 [ -x "$BIN" ] || { echo "$BIN not found (cargo build --release)"; exit 2; }
-LOG="$(mktemp)"; RES="$(mktemp)"; trap 'rm -f "$LOG" "$RES"' EXIT
+RES="$(mktemp)"; DECK="$(mktemp -d)"; trap 'rm -rf "$RES" "$DECK"' EXIT
+# the same model from the same state: the deck this program writes for the shipped state
+"$BIN" export-lammps --out "$DECK" 2>/dev/null
+export OMP_NUM_THREADS=1 OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
+# particle-steps/s of a LAMMPS log (all 1300 spheres counted, as LAMMPS counts atoms)
+lammps_rate() { awk '/^Loop time of/ {lt=$4; st=$9} END {printf "%.0f\n", 1300*st/lt}' "$1"; }
 echo "machine: $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs); $(date -u +%FT%TZ)"
 for r in $(seq "$ROUNDS"); do
-  STEPS="$STEPS" bash "$SHARED/anchors/lammps/bench.sh" > "$LOG"
-  L1=$(grep -o "lammps_particle_steps_per_s=[0-9.]*" "$LOG" | tail -1 | cut -d= -f2)
-  L2=$(grep -o "lammps_np2_particle_steps_per_s=[0-9.]*" "$LOG" | tail -1 | cut -d= -f2)
+  ( cd "$DECK" && lmp -in in.fault-lab -var steps "$STEPS" -log log.np1 >/dev/null )
+  ( cd "$DECK" && mpirun -np 2 lmp -in in.fault-lab -var steps "$STEPS" -log log.np2 >/dev/null )
+  L1=$(lammps_rate "$DECK/log.np1")
+  L2=$(lammps_rate "$DECK/log.np2")
   F1=$("$BIN" bench --threads 1 --steps "$STEPS" | grep -o "particle_steps_per_s=[0-9.]*" | cut -d= -f2)
   F2=$("$BIN" bench --threads 2 --steps "$STEPS" | grep -o "particle_steps_per_s=[0-9.]*" | cut -d= -f2)
   C1=0; C2=0

@@ -5,16 +5,16 @@
 # Prints the agreement of top-plate x, z, spring force and grain kinetic energy every 0.5, and
 # as last line `samples=… t_first=… t_last=… p_min=… p_max=… max_dx=… max_dz=… max_dF=… max_rel_dKE=…`.
 #   env: STATE (a .flstate; default: the reference deck's production start,
-#        shared/anchors/lammps/state/shear_start.data + shear_state.inc, t = 200),
+#        tests/data/lammps/shear_start.data + shear_state.inc, t = 200),
 #        SETS (extra config overrides, space separated, e.g. "contact.mu=0.3"),
 #        T (default 5), RESCALE (false, default: LAMMPS 2021's history rotation, projection
 #        only — the same equations in both programs; true: SPEC's rotate-and-rescale, exported
 #        with --approximate-history), DT (the state's time step, default 0.001),
-#        FAULT_LAB (binary), SHARED (default ../shared)
+#        FAULT_LAB (binary), ANCHOR (the folder of the reference start state; default the
+#        repository's tests/data/lammps)
 set -euo pipefail
 HERE="$(cd "$(dirname "$0")/.." && pwd)"
-SHARED="${SHARED:-$HERE/../shared}"
-ANCHOR="$SHARED/anchors/lammps/state"
+ANCHOR="${ANCHOR:-$HERE/tests/data/lammps}"
 T="${T:-5}"
 BIN="${FAULT_LAB:-${CARGO_TARGET_DIR:-/var/tmp/fault-lab-target}/release/fault-lab}"
 command -v lmp >/dev/null || { echo "lmp not found (apt-get install lammps)"; exit 2; }

@@ -594,6 +594,7 @@ async function restart() {
   $('status-slips').textContent = String(slipTotal);
   $('along-on').checked = st.spectra_along_every != null;
   showPreset(st.preset);
+  showRing(st);
   along = null; fetchAlong();
   await fetchHistory(0);
   plotsDirty = true;
@@ -624,6 +625,22 @@ function sendPerturbation() {
 for (const id of ['amp', 'omega']) $(id).addEventListener('input', () => { showSliders(); if ($('perturb-on').checked) sendPerturbation(); });
 $('form').onchange = () => { if ($('perturb-on').checked) sendPerturbation(); };
 $('perturb-on').onchange = sendPerturbation;
+// the fault's own frequency, measured by `fault-lab ringdown` on the preset's shipped state
+let omegaRing = null;
+function showRing(st) {
+  omegaRing = st.omega_ring == null ? null : st.omega_ring;
+  $('status-wring').textContent = omegaRing == null ? 'not measured' : `${(omegaRing / PI).toFixed(3)}π`;
+  $('omega-ring').disabled = omegaRing == null;
+  $('omega-ring').title = omegaRing == null
+    ? 'this state has no measured ω_ring (fault-lab ringdown measures it)'
+    : `the ring-down's ω_ring = ${(omegaRing / PI).toFixed(3)}π ± ${(st.omega_ring_se / PI).toFixed(3)}π`;
+}
+$('omega-ring').onclick = () => {
+  if (omegaRing == null) return;
+  $('omega').value = Math.min(4, Math.max(0.2, omegaRing / PI)).toFixed(2);
+  showSliders();
+  if ($('perturb-on').checked) sendPerturbation();
+};
 $('omega-af').onclick = () => {
   if (!lastFrame) return;
   $('omega').value = (lastFrame.header.omega_af / PI).toFixed(2);

@@ -3,7 +3,7 @@
 
 mod common;
 use common::*;
-use fault_lab::engine::shipped::default_world;
+use fault_lab::engine::io::shipped::default_world;
 use fault_lab::engine::Vec3;
 use fault_lab::measure::cores::Cores;
 use fault_lab::measure::rattlers::{contact_counts, RattlerClassifier, RattlerRule};
@@ -124,7 +124,7 @@ fn streamed_correlation_is_the_correlation_of_recorded_frames() {
 #[test]
 fn noise_near_the_thresholds_does_not_split_a_slip() {
     use fault_lab::measure::slips::{SlipDetector, SlipThresholds};
-    let mut w = fault_lab::engine::shipped::preset("light-plate")
+    let mut w = fault_lab::engine::io::shipped::preset("light-plate")
         .unwrap()
         .world()
         .unwrap();

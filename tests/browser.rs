@@ -8,7 +8,7 @@
 mod common;
 use common::lab::{wait_until, Lab};
 use serde_json::{json, Value};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::Duration;
 
 const CHROMIUM: &str = "/usr/bin/chromium";
@@ -16,7 +16,7 @@ const DRIVER: &str = "/usr/bin/chromedriver";
 const ELEMENT: &str = "element-6066-11e4-a52e-4f735466cecf";
 
 struct Driver {
-    child: Child,
+    child: common::child::Group,
     profile: std::path::PathBuf,
     base: String,
     session: String,
@@ -28,11 +28,9 @@ impl Drop for Driver {
         // the driver runs in a process group of its own, with the browser it started: end
         // that group (the browser outlives its driver when a session is not closed), and
         // nothing else
-        let _ = Command::new("kill")
-            .args(["-KILL", "--", &format!("-{}", self.child.id())])
-            .status();
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        if !self.child.end() {
+            eprintln!("chromedriver's process group outlived SIGKILL by 10 s");
+        }
         let _ = std::fs::remove_dir_all(&self.profile);
     }
 }
@@ -40,14 +38,13 @@ impl Drop for Driver {
 impl Driver {
     async fn start() -> Driver {
         let port = common::child::free_port();
-        use std::os::unix::process::CommandExt;
-        let child = Command::new(DRIVER)
-            .arg(format!("--port={port}"))
-            .process_group(0)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("chromedriver starts");
+        let child = common::child::Group::spawn(
+            Command::new(DRIVER)
+                .arg(format!("--port={port}"))
+                .stdout(Stdio::null())
+                .stderr(Stdio::null()),
+        )
+        .expect("chromedriver starts");
         let base = format!("http://127.0.0.1:{port}");
         let http = reqwest::Client::new();
         let profile = std::env::temp_dir().join(format!("fault-lab-chrome-{}", std::process::id()));

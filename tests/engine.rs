@@ -4,9 +4,9 @@
 
 mod common;
 use common::*;
-use fault_lab::engine::config::Config;
-use fault_lab::engine::shipped::default_world;
-use fault_lab::engine::state_io::{self, StateError};
+use fault_lab::engine::io::shipped::default_world;
+use fault_lab::engine::io::state_io::{self, StateError};
+use fault_lab::engine::state::config::Config;
 use fault_lab::engine::{Stepper, World};
 
 /// A world with its own stepper on `threads` threads (it reads as the world).
@@ -74,7 +74,11 @@ fn trajectory_is_bit_identical_for_1_and_2_threads() {
         let mut w = on(threads, start.clone());
         // perturbed, so the top plate moves and contacts change
         w.perturbation_mut()
-            .set(fault_lab::engine::config::PerturbationForm::Sin, 0.2, 30.0)
+            .set(
+                fault_lab::engine::state::config::PerturbationForm::Sin,
+                0.2,
+                30.0,
+            )
             .unwrap();
         w.step_n(3000);
         fingerprint(&w)
@@ -181,7 +185,7 @@ fn trajectory_does_not_depend_on_skin_or_step_grouping() {
     start
         .perturbation_mut()
         .set(
-            fault_lab::engine::config::PerturbationForm::Compressive,
+            fault_lab::engine::state::config::PerturbationForm::Compressive,
             0.2,
             20.0,
         )
@@ -232,7 +236,7 @@ fn save_restore_continue_is_bit_identical() {
     let mut a = default_world().expect("shipped state");
     a.perturbation_mut()
         .set(
-            fault_lab::engine::config::PerturbationForm::Compressive,
+            fault_lab::engine::state::config::PerturbationForm::Compressive,
             0.1,
             5.0,
         )
@@ -344,7 +348,7 @@ fn invalid_config_values_name_their_field() {
     c.apply_override("perturbation.form=\"sin\"").unwrap();
     assert_eq!(
         c.perturbation.form,
-        fault_lab::engine::config::PerturbationForm::Sin
+        fault_lab::engine::state::config::PerturbationForm::Sin
     );
 }
 
@@ -352,21 +356,12 @@ fn invalid_config_values_name_their_field() {
 /// tether, and it runs.
 #[test]
 fn lammps_start_state_imports_and_runs() {
-    let dir = shared_dir().join("anchors/lammps/state");
-    let data = match std::fs::read_to_string(dir.join("shear_start.data")) {
-        Ok(d) => d,
-        Err(e) => {
-            common::prerequisite(
-                &format!("no anchor data file beside the repository ({e})"),
-                false,
-            );
-            return;
-        }
-    };
-    let inc = std::fs::read_to_string(dir.join("shear_state.inc")).unwrap();
-    let deck = fault_lab::engine::lammps::DeckState::parse(&inc).unwrap();
+    let dir = anchor_dir();
+    let data = std::fs::read_to_string(dir.join("shear_start.data")).expect("tests/data/lammps");
+    let inc = std::fs::read_to_string(dir.join("shear_state.inc")).expect("tests/data/lammps");
+    let deck = fault_lab::engine::io::lammps::DeckState::parse(&inc).unwrap();
     let (cfg, layout) =
-        fault_lab::engine::lammps::import_data(&data, &Config::default(), Some(&deck)).unwrap();
+        fault_lab::engine::io::lammps::import_data(&data, &Config::default(), Some(&deck)).unwrap();
     let mut w = World::new(cfg, layout).unwrap();
     assert_eq!(w.n_grains(), 1100);
     assert_eq!(w.particles().len(), 1300);
@@ -384,7 +379,7 @@ fn lammps_start_state_imports_and_runs() {
 }
 
 /// Physics regression from the shipped state against the LAMMPS anchor's statistics
-/// (`../shared/anchors/lammps/README.md`, 2000 time units of the same model: mean μ_eff 0.358,
+/// (`tests/data/lammps/README.md`, 2000 time units of the same model: mean μ_eff 0.358,
 /// range 0.316 … 0.417, stuck 83 % of the time). The trajectories are chaotic, so these agree
 /// in distribution only; the spread of runs of the same equations (fault-lab from the anchor's
 /// start 0.356 / 82.3 %, the same with the sums reordered 0.359 / 80.9 %, docs/validation.md)
@@ -445,16 +440,20 @@ fn save_restore_of_a_non_default_configuration_continues_bit_identically() {
     c.system.plate_spheres = 16;
     c.system.polydispersity = 0.1;
     c.system.top_plate_mass = Some(2.0);
-    c.contact.law = fault_lab::engine::config::ContactModel::Hertz;
+    c.contact.law = fault_lab::engine::state::config::ContactModel::Hertz;
     c.contact.mu = 0.3;
     c.contact.gamma_t = 0.0;
     c.slips.merge_gap = 1.0;
     c.preparation.drag_time = 4.0;
     c.preparation.settle_time = 3.0;
     c.preparation.preshear_time = 3.0;
-    let mut a = fault_lab::engine::prepare::prepare(&c, 1, |_, _, _| {}).expect("prepare");
+    let mut a = fault_lab::engine::state::prepare::prepare(&c, 1, |_, _, _| {}).expect("prepare");
     a.perturbation_mut()
-        .set(fault_lab::engine::config::PerturbationForm::Sin, 0.05, 3.0)
+        .set(
+            fault_lab::engine::state::config::PerturbationForm::Sin,
+            0.05,
+            3.0,
+        )
         .unwrap();
     a.step_n(700);
     let b = a.clone();
@@ -487,7 +486,7 @@ fn one_stepper_steps_two_worlds_as_their_own_would() {
         c.preparation.drag_time = 4.0;
         c.preparation.settle_time = 3.0;
         c.preparation.preshear_time = 3.0;
-        fault_lab::engine::prepare::prepare(&c, 1, |_, _, _| {}).expect("prepare")
+        fault_lab::engine::state::prepare::prepare(&c, 1, |_, _, _| {}).expect("prepare")
     };
     let (a0, b0) = (small(0.0), small(0.1));
     assert_ne!(a0.particles().mass[..48], b0.particles().mass[..48]);

@@ -51,9 +51,9 @@ async fn crash_requests_are_refused_and_the_lab_answers_unchanged() {
     assert_eq!(st, 400, "{v}");
     assert!(v["error"].as_str().unwrap().contains("omega_max"), "{v}");
     // 3. a real snapshot with one grain moved to z = 10¹⁵ (the checksum is right)
-    let mut w = fault_lab::engine::shipped::default_world().unwrap();
+    let mut w = fault_lab::engine::io::shipped::default_world().unwrap();
     w.particles_mut().pos[3].z = 1e15;
-    let bytes = fault_lab::engine::state_io::to_bytes(&w);
+    let bytes = fault_lab::engine::io::state_io::to_bytes(&w);
     let resp = lab
         .http
         .post(format!("{}/api/snapshot", lab.base))
@@ -226,7 +226,7 @@ async fn cross_site_requests_are_refused() {
 async fn a_token_guards_the_api() {
     use fault_lab::lab::server::Access;
     let token = "classroom-token-0123456789";
-    let world = fault_lab::engine::shipped::default_world().unwrap();
+    let world = fault_lab::engine::io::shipped::default_world().unwrap();
     let (worker, join) = fault_lab::lab::worker::spawn(
         world,
         fault_lab::lab::worker::WorkerOptions {
@@ -501,4 +501,84 @@ fn signals_stop_the_server_within_its_deadline() {
     assert!(status.code() == Some(130) || status.success(), "{status:?}");
     let _ = base;
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The first 12 bytes of a real recording (Rerun's stream header), written here by the crate's
+/// own recording stream.
+fn rrd_stream_header() -> Vec<u8> {
+    let path = std::env::temp_dir().join(format!("fault-lab-header-{}.rrd", std::process::id()));
+    {
+        let rec = rerun::RecordingStreamBuilder::new("header")
+            .save(&path)
+            .expect("a recording stream to a file");
+        rec.log("x", &rerun::Scalars::new([1.0])).unwrap();
+    }
+    let bytes = std::fs::read(&path).unwrap();
+    let _ = std::fs::remove_file(&path);
+    bytes[..12].to_vec()
+}
+
+/// A slow upload does not hold the single upload slot: a valid header followed by one byte a
+/// second is refused (408) once it falls below the least rate, within the idle bound plus a
+/// second or two, and the next upload is read at once (not 409). While it trickles, others
+/// are refused with 409, as before.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_trickling_upload_gives_up_the_upload_slot() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let (server, base) = spawn_server(&[]);
+    let addr = base.trim_start_matches("http://").to_string();
+    let header = rrd_stream_header();
+    let mut s = tokio::net::TcpStream::connect(&addr).await.unwrap();
+    let head = format!(
+        "POST /api/recording/resume HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/octet-stream\r\nContent-Length: 100000\r\n\r\n"
+    );
+    s.write_all(head.as_bytes()).await.unwrap();
+    s.write_all(&header).await.unwrap();
+    let t0 = Instant::now();
+    let http = reqwest::Client::new();
+    let other = |bytes: Vec<u8>| {
+        http.post(format!("{base}/api/recording/resume"))
+            .header("content-type", "application/octet-stream")
+            .body(bytes)
+            .send()
+    };
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let busy = other(b"not a recording".to_vec()).await.unwrap();
+    assert_eq!(
+        busy.status().as_u16(),
+        409,
+        "the slot is not held while the upload runs"
+    );
+    // one byte a second until the server answers
+    let mut answer = Vec::new();
+    let mut buf = [0u8; 4096];
+    loop {
+        assert!(
+            t0.elapsed() < Duration::from_secs(12),
+            "no answer to the trickle in 12 s"
+        );
+        let _ = s.write_all(&[0u8]).await;
+        match tokio::time::timeout(Duration::from_secs(1), s.read(&mut buf)).await {
+            Ok(Ok(0)) => break,
+            Ok(Ok(n)) => {
+                answer.extend_from_slice(&buf[..n]);
+                if answer.windows(4).any(|w| w == b"\r\n\r\n") {
+                    break;
+                }
+            }
+            Ok(Err(_)) => break,
+            Err(_) => {}
+        }
+    }
+    let text = String::from_utf8_lossy(&answer).to_string();
+    assert!(text.starts_with("HTTP/1.1 408"), "{text}");
+    let waited = t0.elapsed();
+    assert!(
+        waited < Duration::from_secs(9),
+        "held the slot for {waited:?}"
+    );
+    // the slot is free again: the next upload is read (and refused as no recording)
+    let next = other(b"not a recording".to_vec()).await.unwrap();
+    assert_eq!(next.status().as_u16(), 400, "{:?}", next.text().await);
+    server.end_and_check();
 }

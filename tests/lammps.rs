@@ -3,13 +3,13 @@
 //! reference deck's start and from prepared states of non-default configurations exported by
 //! `fault-lab export-lammps`; the exported replica deck gives fault-lab's replica correlation.
 //!
-//! Without `lmp` or the anchor data beside the repository these tests fail, unless
+//! The reference start state is the repository's `tests/data/lammps`. Without `lmp` these tests fail, unless
 //! `FAULT_LAB_ALLOW_SKIP=1` is set (then they say loudly that they did not run). `.ci/run`
 //! installs lammps and never sets it.
 
 mod common;
 use common::prerequisite;
-use fault_lab::engine::state_io;
+use fault_lab::engine::io::state_io;
 use fault_lab::measure::spectrum::{correlation, grain_velocities};
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -27,7 +27,7 @@ fn have_lmp() -> bool {
 }
 
 fn anchor() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/anchors/lammps/state")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/lammps")
 }
 
 /// The cross-check's last line as a lookup of its `key=value` numbers (∞ when missing).
@@ -89,11 +89,12 @@ fn cross_check(env: &[(&str, &str)]) -> Agreement {
 #[test]
 fn same_start_same_trajectory_as_lammps() {
     let a = anchor();
-    let data = prerequisite(
-        "no anchor data beside the repository (../shared/anchors/lammps/state)",
+    // the reference start state is part of the repository: missing, the checkout is broken
+    assert!(
         a.join("shear_start.data").is_file() && a.join("shear_state.inc").is_file(),
+        "tests/data/lammps holds no reference start state"
     );
-    if !have_lmp() || !data {
+    if !have_lmp() {
         return;
     }
     // the same equations (LAMMPS 2021's history rotation: projection only)
@@ -297,7 +298,7 @@ fn every_shipped_preset_agrees_with_lammps() {
     }
     let dir = std::env::temp_dir().join(format!("fault-lab-lmp-presets-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    for p in fault_lab::engine::shipped::PRESETS {
+    for p in fault_lab::engine::io::shipped::PRESETS {
         let path = dir.join(format!("{}.flstate", p.name));
         std::fs::write(&path, p.state).unwrap();
         let t0 = state_io::from_bytes(p.state).unwrap().time();

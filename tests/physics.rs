@@ -4,7 +4,7 @@
 
 mod common;
 use common::*;
-use fault_lab::engine::config::binary_contact;
+use fault_lab::engine::state::config::binary_contact;
 use fault_lab::engine::{Vec3, World};
 
 /// Overlap of spheres i and j (minimum image) [d].

@@ -6,7 +6,7 @@
 mod common;
 
 use common::child::{signal, spawn_server, wait_exit};
-use fault_lab::engine::state_io;
+use fault_lab::engine::io::state_io;
 use fault_lab::lab::recording::{self, CheckpointInfo, RecordingScan};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -326,13 +326,16 @@ async fn a_running_rerun_viewer_receives_the_session_live() {
     let port = common::child::free_port();
     let received = dir.join("received.rrd");
     let log = std::fs::File::create(dir.join("rerun.log")).unwrap();
-    let mut viewer = rerun_cmd(&cli, &dir)
-        .args(["--port", &port.to_string(), "--save"])
-        .arg(&received)
-        .stdout(log.try_clone().unwrap())
-        .stderr(log)
-        .spawn()
-        .unwrap();
+    // rerun's Python entry point starts the native viewer as a child: both in one group,
+    // ended together by the guard (here at the end, or if the test fails on the way)
+    let mut viewer = common::child::Group::spawn(
+        rerun_cmd(&cli, &dir)
+            .args(["--port", &port.to_string(), "--save"])
+            .arg(&received)
+            .stdout(log.try_clone().unwrap())
+            .stderr(log),
+    )
+    .unwrap();
     let t0 = Instant::now();
     while !std::fs::read_to_string(dir.join("rerun.log"))
         .unwrap_or_default()
@@ -373,10 +376,9 @@ async fn a_running_rerun_viewer_receives_the_session_live() {
         std::thread::sleep(Duration::from_millis(200));
     }
     signal(&viewer, "-TERM");
-    if wait_exit(&mut viewer, Duration::from_secs(10)).is_none() {
-        let _ = viewer.kill();
-        let _ = viewer.wait();
-    }
+    let _ = wait_exit(&mut viewer, Duration::from_secs(10));
+    // the entry point and the native viewer it started: none of them left
+    viewer.end_and_check();
     let in_file: HashMap<i64, u64> = series(&file, "plate/x")
         .into_iter()
         .map(|(t, v)| (t, v.to_bits()))

@@ -4,6 +4,8 @@
 //! the CSVs it wrote (slips, spectra, grain windows, the grain map, P(θ), σ), formatted as the
 //! report does, and found in it.
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::f64::consts::PI;
 use std::path::Path;
@@ -81,13 +83,14 @@ fn quick_reproduction_resumes_reuses_and_reports_what_its_csvs_say() {
     let dir = std::env::temp_dir().join(format!("fault-lab-repro-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     // 1. killed as soon as the main phase is on disk
-    let mut child = Command::new(bin())
-        .args(["reproduce", "--quick", "--out"])
-        .arg(&dir)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = common::child::Group::spawn(
+        Command::new(bin())
+            .args(["reproduce", "--quick", "--out"])
+            .arg(&dir)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null()),
+    )
+    .unwrap();
     let main_json = dir.join("data/main.json");
     let t0 = Instant::now();
     while !main_json.is_file() {
@@ -101,8 +104,7 @@ fn quick_reproduction_resumes_reuses_and_reports_what_its_csvs_say() {
         );
         std::thread::sleep(Duration::from_millis(100));
     }
-    child.kill().unwrap();
-    child.wait().unwrap();
+    child.end_and_check();
     assert!(!dir.join("report.md").is_file(), "killed before the report");
     // 2. resumed: the main phase is reused, the rest computed
     let (ok, err, resumed_s) = run_reproduce(&dir);

@@ -721,7 +721,7 @@ async fn reset_to_a_preset() {
         )
         .await;
     assert_eq!(st, 400, "{v}");
-    let light = fault_lab::engine::shipped::preset("light-plate")
+    let light = fault_lab::engine::io::shipped::preset("light-plate")
         .unwrap()
         .world()
         .unwrap();
@@ -790,13 +790,13 @@ async fn resonance_scan_beside_the_simulation() {
         states: 1,
         every: 2.0,
         omegas: fault_lab::measure::scan::omega_grid(1.0, 3.0, 3).unwrap(),
-        forms: vec![fault_lab::engine::config::PerturbationForm::Compressive],
+        forms: vec![fault_lab::engine::state::config::PerturbationForm::Compressive],
         amplitude: 0.05,
         horizon: 4.0,
         window: 2.0,
         jobs: 1,
     };
-    let mut world = fault_lab::engine::shipped::default_world().unwrap();
+    let mut world = fault_lab::engine::io::shipped::default_world().unwrap();
     let never = std::sync::atomic::AtomicBool::new(false);
     let here = tokio::task::spawn_blocking(move || {
         fault_lab::measure::scan::scan(&mut world, &opts, |_, _| {}, &never).unwrap()

@@ -111,16 +111,15 @@ fn a_tiny_study_runs_collects_and_resumes_after_kill() {
     // interrupted: kill -9 the CLI and its task processes (its process group, as Ctrl-C
     // reaches them) once the first task is in place, then run again
     let out = root.join("killed");
-    use std::os::unix::process::CommandExt;
-    let mut child = Command::new(BIN)
-        .process_group(0)
-        .args(["sweep", "run"])
-        .arg(&study_file)
-        .arg("--out")
-        .arg(&out)
-        .args(["--jobs", "1"])
-        .spawn()
-        .unwrap();
+    let mut child = common::child::Group::spawn(
+        Command::new(BIN)
+            .args(["sweep", "run"])
+            .arg(&study_file)
+            .arg("--out")
+            .arg(&out)
+            .args(["--jobs", "1"]),
+    )
+    .unwrap();
     let dir = StudyDir { root: out.clone() };
     let tasks = study.tasks();
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(300);
@@ -129,10 +128,7 @@ fn a_tiny_study_runs_collects_and_resumes_after_kill() {
         assert!(child.try_wait().unwrap().is_none(), "the run ended early");
         std::thread::sleep(std::time::Duration::from_millis(2));
     }
-    let _ = Command::new("kill")
-        .args(["-KILL", "--", &format!("-{}", child.id())])
-        .status();
-    let _ = child.wait();
+    child.end_and_check();
     let first = std::fs::read(dir.result_file(&tasks[0])).unwrap();
     let finished_before: Vec<bool> = tasks.iter().map(|t| dir.is_done(t)).collect();
     assert!(
@@ -294,6 +290,7 @@ seeds = [1, 2]
             prepare_s: 1.0,
             measure_s: 1.0,
             version: "test".into(),
+            ring: None,
         };
         let folder = dir.tasks_dir().join(t.folder());
         std::fs::create_dir_all(&folder).unwrap();

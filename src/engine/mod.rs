@@ -1,33 +1,20 @@
-//! The engine, the lowest layer: the configuration (`config`, SPEC's defaults with units and
-//! bounds), the data (`particles`, `plates`, `neighbor` with its contact histories, gathered
-//! in `world::World`, the state), the algorithms that advance it (`contact` law, the
-//! two-thread step of `force_pass`, `grain_phase`, `duo` and `shares`, velocity Verlet in
-//! `stepper::Stepper`, which owns the step's working arrays and threads), preparation, state
-//! files, LAMMPS import/export and the shipped presets.
+//! The engine, the lowest layer, in three parts:
+//!
+//! | folder | owns |
+//! |---|---|
+//! | [`state`] | the state and its set-up: the configuration (SPEC's defaults with units and bounds), the particles, the plates and their loading, the [`World`] that gathers them, the preparation of a sheared fault, the seedable generator |
+//! | [`step`] | what advances the state: the contact law, the neighbour lists with their contact histories, the force pass, the grain phases, the two shares and the two-thread helper, and the [`Stepper`] (velocity Verlet, owning the step's working arrays and threads) |
+//! | [`io`] | the state in and out of the program: state files, LAMMPS import and export, the shipped states and presets |
 //!
 //! May use: std, serde, nalgebra, flate2; its only threads are the step's own helper (no
 //! thread pool: how many threads step a world is the explicit count of its `Stepper`). Names
 //! nothing above it (measurements, lab, studies) and no async, web, recording or plotting
 //! crate.
 
-pub mod config;
-pub mod contact;
-pub mod duo;
-pub mod force_pass;
-pub mod grain_phase;
-pub mod lammps;
-pub mod lammps_export;
-pub mod neighbor;
-pub mod particles;
-pub mod plates;
-pub mod prepare;
-pub mod rng;
-pub(crate) mod shares;
-pub mod shipped;
-pub mod state_io;
-pub mod stepper;
-pub mod world;
+pub mod io;
+pub mod state;
+pub mod step;
 
-pub use particles::{Body, Vec3};
-pub use stepper::Stepper;
-pub use world::{GrainInit, Layout, Loads, World};
+pub use state::particles::{Body, Vec3};
+pub use state::world::{GrainInit, Layout, Loads, World};
+pub use step::stepper::Stepper;

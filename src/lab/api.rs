@@ -3,8 +3,9 @@
 //! what streams to it (frames and events) and the worker's typed errors (which only the server
 //! maps to HTTP statuses).
 
-use crate::engine::config::{Config, PerturbationForm};
+use crate::engine::state::config::{Config, PerturbationForm};
 use crate::engine::World;
+pub use crate::lab::error::{CommandError, ErrorKind};
 use crate::measure::angles::AngleStats;
 use crate::measure::plate::PlateSample;
 use crate::measure::rattlers::ClassStats;
@@ -12,58 +13,6 @@ use crate::measure::slips::Slip;
 use crate::measure::spectrum::Spectrum;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
-
-/// Why a command was refused or failed (the server maps each kind to its HTTP status).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ErrorKind {
-    /// The request itself is wrong (a value out of range, a state file refused).
-    BadInput,
-    /// The request is fine but conflicts with what is going on (two spectra running, nothing
-    /// to cancel, a preparation already running).
-    Conflict,
-    /// Handling the command failed inside the program; the worker goes on.
-    Internal,
-    /// The worker is gone.
-    Stopped,
-}
-
-/// An error answered to a command: its kind and a message naming the field.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct CommandError {
-    /// What sort of error.
-    pub kind: ErrorKind,
-    /// What is wrong.
-    pub error: String,
-}
-
-impl CommandError {
-    /// A bad-input error.
-    pub fn bad(msg: impl Into<String>) -> Self {
-        Self {
-            kind: ErrorKind::BadInput,
-            error: msg.into(),
-        }
-    }
-    pub(crate) fn conflict(msg: impl Into<String>) -> Self {
-        Self {
-            kind: ErrorKind::Conflict,
-            error: msg.into(),
-        }
-    }
-    pub(crate) fn internal(msg: impl Into<String>) -> Self {
-        Self {
-            kind: ErrorKind::Internal,
-            error: msg.into(),
-        }
-    }
-    pub(crate) fn stopped(msg: impl Into<String>) -> Self {
-        Self {
-            kind: ErrorKind::Stopped,
-            error: msg.into(),
-        }
-    }
-}
 
 /// A perturbation request (`POST /api/perturb`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -147,6 +96,12 @@ pub struct StateInfo {
     /// ω_AF from the current Lz [rad/time] and in units of π.
     pub omega_af: f64,
     pub omega_af_over_pi: f64,
+    /// The fault's own frequency ω_ring measured by `fault-lab ringdown` on the preset's
+    /// shipped state [rad/time], and its standard error (none for a state that is no preset,
+    /// or a preset not measured).
+    pub omega_ring: Option<f64>,
+    /// See `omega_ring`.
+    pub omega_ring_se: Option<f64>,
     /// Last completed slip.
     pub last_slip: Option<Slip>,
     /// Start of the slip in progress.

@@ -6,6 +6,7 @@
 //! of the studies or the command line.
 
 pub mod api;
+pub mod error;
 pub mod recorder;
 pub mod recording;
 pub mod scan;

@@ -25,7 +25,7 @@
 //!
 //! Never called while holding a lock: the worker owns the recorder.
 
-use crate::engine::{state_io, World};
+use crate::engine::{io::state_io, World};
 use crate::lab::recording::{FIELD_CHECKSUM, FIELD_STATE, FIELD_STEP, FIELD_TIME};
 use crate::measure::plate::PlateSample;
 use crate::measure::spectrum::Spectrum;

@@ -9,7 +9,7 @@
 //! recording cut short (the writer killed mid-write) decodes up to its last complete message;
 //! a checkpoint counts only if its bytes match the check sum logged with them.
 
-use crate::engine::state_io;
+use crate::engine::io::state_io;
 use crate::engine::World;
 use re_protos::log_msg::v1alpha1::log_msg::Msg;
 use rerun::external::re_log_encoding::{Decoder, ToApplication};
@@ -57,12 +57,16 @@ pub struct CheckpointInfo {
 /// What reading a recording found.
 #[derive(Debug, Default)]
 pub struct RecordingScan {
-    /// Every checkpoint, in the order written.
+    /// The checkpoints in the order written, the first [`MAX_LISTED_CHECKPOINTS`] of them.
     pub checkpoints: Vec<CheckpointInfo>,
+    /// Checkpoint rows found (listed or not).
+    pub checkpoint_rows: usize,
     /// The state bytes of the checkpoint chosen (see [`scan`]).
     pub chosen: Option<(CheckpointInfo, Vec<u8>)>,
     /// Messages decoded.
     pub messages: u64,
+    /// Messages whose contents did not decode (skipped; decoding went on).
+    pub dropped: u64,
     /// Why decoding stopped before the end of the file (a corrupt recording), if it did.
     pub stopped: Option<String>,
     /// Whether the recording ends with its footer (written when a recording is finalised; a
@@ -104,37 +108,89 @@ pub enum RecordingError {
 /// What decoding a whole recording met.
 struct Decoded {
     messages: u64,
+    dropped: u64,
     stopped: Option<String>,
     finalised: bool,
 }
 
+/// A reader that counts the bytes read through it (the position decoding has reached).
+struct Counting<R> {
+    inner: R,
+    read: std::rc::Rc<std::cell::Cell<u64>>,
+}
+
+impl<R: Read> Read for Counting<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        self.read.set(self.read.get() + n as u64);
+        Ok(n)
+    }
+}
+
+/// The message of a caught panic.
+fn panic_text(p: &(dyn std::any::Any + Send)) -> String {
+    p.downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| p.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "a panic without a message".into())
+}
+
 /// Decode `reader` message by message and hand every chunk of one of `entities` (paths such
 /// as `plate/x`) to `each`, with the entity's index. An error on the first message means the
-/// bytes are no recording; a later one ends the decoding (what came before stays usable).
+/// bytes are no recording; a later one ends the decoding (what came before stays usable). A
+/// panic inside Rerun's or Arrow's decoding (a forged or bit-flipped message can make them
+/// index out of bounds) is contained: decoding stops there, with the byte offset reached, and
+/// what came before stays usable. Messages that decode at the transport level but whose
+/// contents do not (a bad Arrow payload) are counted as dropped.
 fn each_chunk_of<R: BufRead>(
     reader: R,
     entities: &[&str],
     mut each: impl FnMut(usize, &Chunk),
 ) -> Result<Decoded, RecordingError> {
+    use std::panic::{catch_unwind, AssertUnwindSafe};
     let paths: Vec<String> = entities
         .iter()
         .map(|e| format!("/{}", e.trim_start_matches('/')))
         .collect();
     let mut out = Decoded {
         messages: 0,
+        dropped: 0,
         stopped: None,
         finalised: false,
     };
+    let read = std::rc::Rc::new(std::cell::Cell::new(0u64));
+    let counted = Counting {
+        inner: reader,
+        read: read.clone(),
+    };
     let mut messages =
-        Decoder::<Msg>::decode_lazy(std::io::BufReader::new(FrameGuard::new(reader)));
-    for msg in messages.by_ref() {
+        Decoder::<Msg>::decode_lazy(std::io::BufReader::new(FrameGuard::new(counted)));
+    let mut panicked = false;
+    loop {
+        let next = match catch_unwind(AssertUnwindSafe(|| messages.next())) {
+            Ok(n) => n,
+            Err(p) => {
+                panicked = true;
+                let why = format!(
+                    "the decoder failed on the message before byte offset {}: {}",
+                    read.get(),
+                    panic_text(p.as_ref())
+                );
+                if out.messages == 0 {
+                    return Err(RecordingError::NotARecording(why));
+                }
+                out.stopped = Some(why);
+                break;
+            }
+        };
+        let Some(msg) = next else { break };
         let msg = match msg {
             Ok(m) => m,
             Err(e) if out.messages == 0 => {
                 return Err(RecordingError::NotARecording(e.to_string()))
             }
             Err(e) => {
-                out.stopped = Some(e.to_string());
+                out.stopped = Some(format!("{e} (before byte offset {})", read.get()));
                 break;
             }
         };
@@ -144,23 +200,46 @@ fn each_chunk_of<R: BufRead>(
         };
         if arrow.uncompressed_size > MAX_MESSAGE_BYTES {
             out.stopped = Some(format!(
-                "a message claims {} bytes decompressed, more than the {MAX_MESSAGE_BYTES} accepted",
-                arrow.uncompressed_size
+                "a message claims {} bytes decompressed, more than the {MAX_MESSAGE_BYTES} accepted (before byte offset {})",
+                arrow.uncompressed_size,
+                read.get()
             ));
             break;
         }
-        let Ok(arrow) = arrow.to_application(()) else {
-            continue;
-        };
-        let Ok(chunk) = Chunk::from_arrow_msg(&arrow) else {
-            continue;
-        };
-        let path = chunk.entity_path().to_string();
-        if let Some(which) = paths.iter().position(|p| *p == path) {
-            each(which, &chunk);
+        let handled = catch_unwind(AssertUnwindSafe(|| {
+            let Ok(arrow) = arrow.to_application(()) else {
+                return false;
+            };
+            let Ok(chunk) = Chunk::from_arrow_msg(&arrow) else {
+                return false;
+            };
+            let path = chunk.entity_path().to_string();
+            if let Some(which) = paths.iter().position(|p| *p == path) {
+                each(which, &chunk);
+            }
+            true
+        }));
+        match handled {
+            Ok(true) => {}
+            Ok(false) => out.dropped += 1,
+            Err(p) => {
+                panicked = true;
+                out.dropped += 1;
+                out.stopped = Some(format!(
+                    "the decoder failed on the message before byte offset {}: {}",
+                    read.get(),
+                    panic_text(p.as_ref())
+                ));
+                break;
+            }
         }
     }
-    out.finalised = messages.rrd_manifests().is_ok_and(|m| !m.is_empty());
+    out.finalised = !panicked
+        && out.stopped.is_none()
+        && catch_unwind(AssertUnwindSafe(|| {
+            messages.rrd_manifests().is_ok_and(|m| !m.is_empty())
+        }))
+        .unwrap_or(false);
     Ok(out)
 }
 
@@ -172,6 +251,7 @@ pub fn scan<R: BufRead>(
     mut choose: impl FnMut(&CheckpointInfo, Option<&CheckpointInfo>) -> bool,
 ) -> Result<RecordingScan, RecordingError> {
     let mut checkpoints = Vec::new();
+    let mut listed = 0usize;
     let mut chosen: Option<(CheckpointInfo, Vec<u8>)> = None;
     let (mut plate_samples, mut plate_span) = (0usize, None::<(i64, i64)>);
     let decoded = each_chunk_of(reader, &[CHECKPOINT_ENTITY, "plate/x"], |which, chunk| {
@@ -182,17 +262,22 @@ pub fn scan<R: BufRead>(
             }
             return;
         }
-        for (info, bytes) in checkpoints_of(chunk, checkpoints.len()) {
+        each_checkpoint_of(chunk, listed, |info, bytes| {
+            listed += 1;
             if info.intact && choose(&info, chosen.as_ref().map(|c| &c.0)) {
-                chosen = Some((info.clone(), bytes));
+                chosen = Some((info.clone(), bytes.to_vec()));
             }
-            checkpoints.push(info);
-        }
+            if checkpoints.len() < MAX_LISTED_CHECKPOINTS {
+                checkpoints.push(info);
+            }
+        });
     })?;
     Ok(RecordingScan {
         checkpoints,
         chosen,
+        checkpoint_rows: listed,
         messages: decoded.messages,
+        dropped: decoded.dropped,
         stopped: decoded.stopped,
         finalised: decoded.finalised,
         plate_samples,
@@ -216,13 +301,23 @@ impl RecordingScan {
     }
 }
 
-/// The checkpoints of one chunk of the checkpoint entity, numbered from `first`.
-fn checkpoints_of(chunk: &Chunk, first: usize) -> Vec<(CheckpointInfo, Vec<u8>)> {
+/// Fewest bytes a checkpoint's state can have: a gzip stream's header and trailer (18) around
+/// the state file's magic, version and header length (28). A shorter row cannot be a state and
+/// is not listed.
+const MIN_CHECKPOINT_BYTES: usize = 46;
+/// Most checkpoints listed by a scan (about 6 MB of listing); beyond, rows are counted only.
+/// The lab writes one every 25 time units: a recording of 2.5 million time units.
+pub const MAX_LISTED_CHECKPOINTS: usize = 100_000;
+
+/// Hand each checkpoint row of one chunk of the checkpoint entity to `each`, with its info
+/// (numbered from `first`) and its bytes, borrowed: only the checkpoint a caller keeps is
+/// copied. Rows that cannot be a state (too short, too long, no check sum) are skipped.
+fn each_checkpoint_of(chunk: &Chunk, first: usize, mut each: impl FnMut(CheckpointInfo, &[u8])) {
     let states = chunk.iter_component::<rerun::components::Blob>(FIELD_STATE.into());
     let times = chunk.iter_component::<rerun::components::Scalar>(FIELD_TIME.into());
     let steps = chunk.iter_component::<rerun::components::Scalar>(FIELD_STEP.into());
     let sums = chunk.iter_component::<rerun::components::Text>(FIELD_CHECKSUM.into());
-    let mut out = Vec::new();
+    let mut k = 0;
     for (((state, time), step), sum) in states.zip(times).zip(steps).zip(sums) {
         let (Some(state), Some(time), Some(step), Some(sum)) =
             (state.first(), time.first(), step.first(), sum.first())
@@ -230,23 +325,23 @@ fn checkpoints_of(chunk: &Chunk, first: usize) -> Vec<(CheckpointInfo, Vec<u8>)>
             continue;
         };
         let bytes: &[u8] = state.0.as_ref();
-        if bytes.len() > MAX_CHECKPOINT_BYTES {
+        if bytes.len() > MAX_CHECKPOINT_BYTES || bytes.len() < MIN_CHECKPOINT_BYTES {
             continue;
         }
         let Ok(checksum) = u64::from_str_radix(sum.as_str(), 16) else {
             continue;
         };
         let info = CheckpointInfo {
-            index: first + out.len(),
+            index: first + k,
             t: time.0 .0,
             step: step.0 .0 as u64,
             checksum,
             bytes: bytes.len(),
             intact: state_io::fnv1a(bytes) == checksum,
         };
-        out.push((info, bytes.to_vec()));
+        k += 1;
+        each(info, bytes);
     }
-    out
 }
 
 /// The checkpoint to resume from: the latest intact one at or before `at` (the latest of the
@@ -450,7 +545,7 @@ mod tests {
     /// apart; returns the file's bytes.
     fn small_recording(dir: &Path) -> Vec<u8> {
         let path = dir.join("small.rrd");
-        let mut w = crate::engine::shipped::default_world().unwrap();
+        let mut w = crate::engine::io::shipped::default_world().unwrap();
         let mut r = Recorder::create(&path).unwrap();
         r.log_static_geometry(&w);
         r.log_checkpoint(&w);

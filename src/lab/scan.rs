@@ -3,8 +3,8 @@
 //! the other), reports its progress as events and in `GET /api/scan`, and can be cancelled
 //! (`DELETE /api/scan`). The request's sizes are bounded by a budget of simulated time.
 
-use crate::engine::config::PerturbationForm;
-use crate::lab::api::CommandError;
+use crate::engine::state::config::PerturbationForm;
+use crate::lab::error::CommandError;
 use crate::measure::scan::{omega_grid, ScanOptions, ScanResult};
 use serde::{Deserialize, Serialize};
 use std::sync::atomic::{AtomicBool, AtomicUsize};
@@ -13,6 +13,19 @@ use std::sync::Arc;
 /// Largest simulated time a lab scan may step, copies and the run collecting the states
 /// together [time units]: about 10 minutes of one core here.
 pub const MAX_SCAN_TIME: f64 = 10_000.0;
+
+/// Lowest ω a lab scan starts from, in units of π (a period of 40 time units).
+pub const MIN_OMEGA_OVER_PI: f64 = 0.05;
+
+/// A number for an error message: plain when of ordinary size, in exponent form otherwise (so
+/// that 1e308 is not written out as 309 digits).
+pub(crate) fn shown(v: f64) -> String {
+    if v != 0.0 && v.is_finite() && !(1e-4..1e6).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
 
 /// A scan request (`POST /api/scan`); every field has a default (a classroom scan of about
 /// a minute: 3 states, 6 ω from 0.5π to 3π, compressive, A = 0.05, T = 30).
@@ -66,15 +79,41 @@ impl ScanRequest {
             return bad(format!("omegas must be in [1, 24] (got {})", self.omegas));
         }
         if !(self.omega_to.is_finite() && self.omega_to <= 20.0) {
-            return bad(format!("omega_to must be ≤ 20 (π) (got {})", self.omega_to));
+            return bad(format!(
+                "omega_to must be ≤ 20 (π) (got {})",
+                shown(self.omega_to)
+            ));
+        }
+        if !(self.omega_from.is_finite() && self.omega_from >= MIN_OMEGA_OVER_PI) {
+            return bad(format!(
+                "omega_from must be ≥ {MIN_OMEGA_OVER_PI} (π): a lower ω has a period longer than any horizon (got {})",
+                shown(self.omega_from)
+            ));
+        }
+        if self.omegas > 1 && self.omega_to <= self.omega_from {
+            return bad(format!(
+                "the ω range: with {} ω, omega_to must be above omega_from (got {} … {}): the same ω twice is one point",
+                self.omegas,
+                shown(self.omega_from),
+                shown(self.omega_to)
+            ));
+        }
+        if !(self.amplitude.is_finite() && self.amplitude > 0.0) {
+            return bad(format!(
+                "amplitude must be in (0, 0.2]: a scan at A = 0 is the unperturbed copy (got {})",
+                shown(self.amplitude)
+            ));
         }
         if !(self.every.is_finite() && (1.0..=200.0).contains(&self.every)) {
-            return bad(format!("every must be in [1, 200] (got {})", self.every));
+            return bad(format!(
+                "every must be in [1, 200] (got {})",
+                shown(self.every)
+            ));
         }
         if !(self.horizon.is_finite() && (1.0..=200.0).contains(&self.horizon)) {
             return bad(format!(
                 "horizon must be in [1, 200] (got {})",
-                self.horizon
+                shown(self.horizon)
             ));
         }
         let mut forms = self.forms.clone();

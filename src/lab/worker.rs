@@ -10,8 +10,8 @@
 //! most 30 times per wall-clock second. Replica spectra run on copies on a separate thread and
 //! report back through the command channel, so they never pause the simulation.
 
-use crate::engine::config::{Config, MAX_PERTURBATION_AMPLITUDE};
-use crate::engine::{state_io, Stepper, World};
+use crate::engine::state::config::{Config, MAX_PERTURBATION_AMPLITUDE};
+use crate::engine::{io::state_io, Stepper, World};
 use crate::lab::api::{
     AlongPoint, AlongSeries, CommandError, ConfigSummary, Event, Frame, PerturbRequest,
     PerturbationInfo, PreparationInfo, ResetRequest, StateInfo,
@@ -244,7 +244,7 @@ pub fn spawn(
         state
             .preset
             .as_deref()
-            .and_then(|n| crate::engine::shipped::preset(n).ok()),
+            .and_then(|n| crate::engine::io::shipped::preset(n).ok()),
     ) {
         r.log_preset(p.name, p.summary);
     }
@@ -709,7 +709,7 @@ impl Worker {
         }
         cfg.validate()
             .map_err(|e| CommandError::bad(e.to_string()))?;
-        let steps_total = crate::engine::prepare::preparation_steps(&cfg);
+        let steps_total = crate::engine::state::prepare::preparation_steps(&cfg);
         let grain_steps = steps_total as f64 * cfg.system.n_grains as f64;
         if grain_steps > MAX_PREPARATION_GRAIN_STEPS {
             return Err(CommandError::bad(format!(
@@ -738,9 +738,9 @@ impl Worker {
                 }
                 done.store(before + d, std::sync::atomic::Ordering::Relaxed);
             };
-            crate::engine::prepare::prepare_unless(&cfg, threads, progress, &stop)
+            crate::engine::state::prepare::prepare_unless(&cfg, threads, progress, &stop)
         };
-        type Prepared = Result<Option<World>, crate::engine::config::ConfigError>;
+        type Prepared = Result<Option<World>, crate::engine::state::config::ConfigError>;
         let report = move |r: Result<Prepared, String>| {
             Command::Prepared(match r {
                 Ok(Ok(w)) => Ok(w.map(Box::new)),
@@ -804,6 +804,12 @@ impl Worker {
         let _ = frames.send(Arc::new(f));
     }
 
+    /// The measured resonance of the preset the world is, if it is one and it was measured.
+    fn measured_ring(&self) -> Option<crate::engine::io::shipped::MeasuredRing> {
+        let name = self.preset.as_deref()?;
+        crate::engine::io::shipped::preset(name).ok()?.ring
+    }
+
     fn info(&self) -> StateInfo {
         let w = &self.world;
         let omega_af = w.omega_af();
@@ -816,6 +822,8 @@ impl Worker {
             perturbation: PerturbationInfo::of(w),
             omega_af,
             omega_af_over_pi: omega_af / std::f64::consts::PI,
+            omega_ring: self.measured_ring().map(|r| r.omega),
+            omega_ring_se: self.measured_ring().map(|r| r.omega_se),
             last_slip: slips.last().copied(),
             slip_in_progress_since: self.probe.slips().open_since(),
             slip_count: slips.len(),
@@ -1004,7 +1012,7 @@ impl Worker {
                  seed, with or without config, to prepare a new one)",
             )),
             (None, cfg, Some(name)) => {
-                let p = crate::engine::shipped::preset(&name).map_err(CommandError::bad)?;
+                let p = crate::engine::io::shipped::preset(&name).map_err(CommandError::bad)?;
                 let mut w = p.world().map_err(|e| {
                     CommandError::internal(format!("preset {name}: state unusable: {e}"))
                 })?;

@@ -77,7 +77,7 @@ pub(crate) fn angle_stats<'a>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::rng::Rng;
+    use crate::engine::state::rng::Rng;
 
     #[test]
     fn in_plane_velocities_give_ninety_degrees() {

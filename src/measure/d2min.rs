@@ -8,7 +8,7 @@
 //! `X = Σ r r⁰ᵀ`, `Y = Σ r⁰ r⁰ᵀ`, `F = X Y⁻¹`, `D² = Σ |r − F r⁰|²`.
 //! A grain whose neighbours do not span three dimensions (Y singular) has no D²_min (`None`).
 
-use crate::engine::particles::PeriodicBox;
+use crate::engine::state::particles::PeriodicBox;
 use crate::engine::Vec3;
 use nalgebra::Matrix3;
 
@@ -93,7 +93,7 @@ pub fn d2min(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::rng::Rng;
+    use crate::engine::state::rng::Rng;
 
     fn cubic_star(center: Vec3) -> Vec<Vec3> {
         let mut p = vec![center];

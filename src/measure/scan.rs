@@ -12,7 +12,7 @@
 //! runs on copies only (the world it starts from is a copy too, advanced to collect the
 //! states), can be cancelled between two samples of any copy, and reports its progress.
 
-use crate::engine::config::PerturbationForm;
+use crate::engine::state::config::PerturbationForm;
 use crate::engine::World;
 use crate::measure::angles::angle_stats;
 use crate::measure::probe::ANGLE_BINS;
@@ -81,7 +81,9 @@ impl ScanOptions {
         if self.forms.is_empty() {
             bail!("forms: none given");
         }
-        if !(0.0..=crate::engine::config::MAX_PERTURBATION_AMPLITUDE).contains(&self.amplitude) {
+        if !(0.0..=crate::engine::state::config::MAX_PERTURBATION_AMPLITUDE)
+            .contains(&self.amplitude)
+        {
             bail!("amplitude must be in [0, 0.2] (got {})", self.amplitude);
         }
         for (name, v, max) in [

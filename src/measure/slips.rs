@@ -9,7 +9,7 @@
 //! friction drop Δμ and peak speed. The same detector serves the headless run, the analysis
 //! and the lab.
 
-use crate::engine::config::SlipConfig;
+use crate::engine::state::config::SlipConfig;
 use serde::{Deserialize, Serialize};
 
 /// Velocity thresholds of the detector [d/time].

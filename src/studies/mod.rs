@@ -5,6 +5,7 @@
 //! May use: the engine and the measurements; plotters, indicatif. Names nothing of the lab
 //! (worker, server, recorder) or the command line.
 
+pub mod acoustics;
 pub mod figures;
 pub mod reproduce;
 pub mod run;

@@ -1,7 +1,8 @@
 //! The headless run loop: advance a world for a duration, sample the plate signals, detect
-//! slips, and write `plate.csv`, `slips.csv`, `summary.json` and the final state.
+//! slips, and write `plate.csv`, `slips.csv`, `summary.json`, the final state and the fault's
+//! seismogram (`seismogram.csv`: both plates' total normal forces at a fine cadence).
 
-use crate::engine::state_io;
+use crate::engine::io::state_io;
 use crate::engine::Stepper;
 use crate::engine::World;
 use crate::measure::csv::write_slips;
@@ -60,7 +61,14 @@ pub struct RunOptions {
     pub progress: bool,
     /// Threads stepping the world: 1 or 2 (see [`Stepper::new`]).
     pub threads: usize,
+    /// Sampling interval of `seismogram.csv` [time] (none: no seismogram).
+    pub seismogram_every: Option<f64>,
 }
+
+/// Header of `seismogram.csv`: time, the bottom plate's total normal force (its spheres and
+/// its back face, compressive positive) and the grains' normal force on the top plate
+/// (upwards positive) [k_m d].
+pub(crate) const SEISMOGRAM_CSV_HEADER: &str = "t,bottom_normal,top_normal";
 
 /// Run a world for `opts.duration`, writing the outputs into `opts.out_dir`.
 pub fn run(world: &mut World, opts: &RunOptions) -> Result<Summary> {
@@ -79,21 +87,50 @@ pub fn run(world: &mut World, opts: &RunOptions) -> Result<Summary> {
     let first = probe.observe(world)?;
     writeln!(plate, "{}", first.sample.csv_row())?;
     let t_start = world.time();
+    let mut seis = match opts.seismogram_every {
+        Some(every) => {
+            let g = ((every / dt).round() as u64).max(1);
+            let path = opts.out_dir.join("seismogram.csv");
+            let mut f = std::io::BufWriter::new(
+                std::fs::File::create(&path)
+                    .with_context(|| format!("cannot write {}", path.display()))?,
+            );
+            writeln!(f, "{SEISMOGRAM_CSV_HEADER}")?;
+            write_seismogram_row(&mut f, world)?;
+            Some((g, f))
+        }
+        None => None,
+    };
     let bar = progress_bar(opts.progress, total_steps, "run");
     let clock = Instant::now();
     let mut done = 0;
+    let mut next_plate = chunk.min(total_steps);
     let mut stepper = Stepper::new(opts.threads);
     while done < total_steps {
-        let k = chunk.min(total_steps - done);
-        stepper.step_n(world, k);
-        done += k;
-        let o = probe.observe(world)?;
-        writeln!(plate, "{}", o.sample.csv_row())?;
-        bar.set_position(done);
+        // the next plate sample or seismogram sample, whichever comes first (the trajectory
+        // does not depend on how the steps are grouped)
+        let next_seis = seis.as_ref().map_or(u64::MAX, |(g, _)| (done / g + 1) * g);
+        let stop = next_plate.min(next_seis).min(total_steps);
+        stepper.step_n(world, stop - done);
+        done = stop;
+        if let Some((g, f)) = seis.as_mut() {
+            if done % *g == 0 {
+                write_seismogram_row(f, world)?;
+            }
+        }
+        if done == next_plate {
+            let o = probe.observe(world)?;
+            writeln!(plate, "{}", o.sample.csv_row())?;
+            bar.set_position(done);
+            next_plate = (done + chunk).min(total_steps);
+        }
     }
     let wall = clock.elapsed().as_secs_f64();
     bar.finish_and_clear();
     plate.flush()?;
+    if let Some((_, mut f)) = seis {
+        f.flush()?;
+    }
     write_slips(&opts.out_dir.join("slips.csv"), &probe.slips().slips)?;
     let summary = summarize(world, probe.stats(), t_start, done, wall);
     std::fs::write(
@@ -107,6 +144,19 @@ pub fn run(world: &mut World, opts: &RunOptions) -> Result<Summary> {
             .join(format!("final_state.{}", state_io::EXTENSION)),
     )?;
     Ok(summary)
+}
+
+/// One row of `seismogram.csv`.
+fn write_seismogram_row(f: &mut impl Write, w: &World) -> Result<()> {
+    use crate::measure::acoustics::ringdown::{bottom_normal_force, top_normal_force};
+    writeln!(
+        f,
+        "{:.6},{:.9e},{:.9e}",
+        w.time(),
+        bottom_normal_force(w),
+        top_normal_force(w)
+    )?;
+    Ok(())
 }
 
 /// Build the summary of a finished run.

@@ -14,7 +14,7 @@ pub struct Lab {
 
 impl Lab {
     pub async fn start(record: Option<std::path::PathBuf>) -> Lab {
-        let world = fault_lab::engine::shipped::default_world().expect("shipped state");
+        let world = fault_lab::engine::io::shipped::default_world().expect("shipped state");
         let recorder =
             record.map(|p| fault_lab::lab::recorder::Recorder::create(&p).expect("recorder"));
         let (worker, join) = worker::spawn(

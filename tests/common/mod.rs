@@ -4,12 +4,12 @@
 pub mod child;
 pub mod lab;
 
-use fault_lab::engine::config::Config;
+use fault_lab::engine::state::config::Config;
 use fault_lab::engine::{GrainInit, Layout, Vec3, World};
 
 /// True when a test's prerequisite is there. When it is missing: false, with a loud line,
 /// if `FAULT_LAB_ALLOW_SKIP=1` is set (the README's opt-out for machines without Chromium,
-/// LAMMPS or the anchor data); otherwise the test fails. CI never sets the opt-out.
+/// LAMMPS); otherwise the test fails. CI never sets the opt-out.
 pub fn prerequisite(what: &str, present: bool) -> bool {
     if present {
         return true;
@@ -91,7 +91,7 @@ pub fn grain(pos: Vec3, vel: Vec3) -> GrainInit {
 /// `n` grains on a jittered lattice filling z in [z0, z1], with random velocities of scale
 /// `v` (deterministic in `seed`).
 pub fn gas(n: usize, z0: f64, z1: f64, v: f64, seed: u64) -> Vec<GrainInit> {
-    let mut rng = fault_lab::engine::rng::Rng::new(seed);
+    let mut rng = fault_lab::engine::state::rng::Rng::new(seed);
     let mut out = Vec::new();
     let (nx, ny) = (16, 4);
     let layers = n.div_ceil(nx * ny);
@@ -115,9 +115,9 @@ pub fn gas(n: usize, z0: f64, z1: f64, v: f64, seed: u64) -> Vec<GrainInit> {
     out
 }
 
-/// Path to the shared folder beside the repository.
-pub fn shared_dir() -> std::path::PathBuf {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared")
+/// The reference LAMMPS start state kept in the repository (`tests/data/lammps`).
+pub fn anchor_dir() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/lammps")
 }
 
 /// Reading `.rrd` recordings back with the Rerun crate's own decoder.

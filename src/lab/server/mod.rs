@@ -188,6 +188,14 @@ fn parse_json<T: for<'de> Deserialize<'de>>(
             "a JSON body must be sent with Content-Type: application/json".into(),
         ));
     }
+    // every request body is an object: an array would fill a struct's fields by position
+    // (serde accepts a sequence for a struct), `[]` standing for every default
+    if body.iter().find(|b| !b.is_ascii_whitespace()) != Some(&b'{') {
+        return Err(ApiError(
+            StatusCode::BAD_REQUEST,
+            "the body must be a JSON object ({ … }; see /api/openapi.json)".into(),
+        ));
+    }
     serde_json::from_slice(body)
         .map_err(|e| ApiError(StatusCode::BAD_REQUEST, format!("malformed JSON body: {e}")))
 }
@@ -332,7 +340,21 @@ async fn post_recording_resume(
     });
     let mut frames = body.into_data_stream();
     let mut total: u64 = 0;
-    while let Some(frame) = futures_util::StreamExt::next(&mut frames).await {
+    // whether the body was read to its end (else the answer closes the connection)
+    let mut read_whole = true;
+    let began = tokio::time::Instant::now();
+    loop {
+        let next = tokio::time::timeout(UPLOAD_IDLE, futures_util::StreamExt::next(&mut frames));
+        let Ok(next) = next.await else {
+            return Ok(closing(ApiError(
+                StatusCode::REQUEST_TIMEOUT,
+                format!(
+                    "the upload stalled: nothing arrived for {} s",
+                    UPLOAD_IDLE.as_secs()
+                ),
+            )));
+        };
+        let Some(frame) = next else { break };
         let frame = frame.map_err(|e| {
             ApiError(
                 StatusCode::BAD_REQUEST,
@@ -340,38 +362,60 @@ async fn post_recording_resume(
             )
         })?;
         total += frame.len() as u64;
+        let elapsed = began.elapsed().as_secs_f64();
+        if elapsed > UPLOAD_IDLE.as_secs_f64() && (total as f64) < UPLOAD_MIN_RATE * elapsed {
+            return Ok(closing(ApiError(
+                StatusCode::REQUEST_TIMEOUT,
+                format!(
+                    "the upload is too slow: {total} bytes in {elapsed:.0} s, below {} KiB/s \
+                     (one upload at a time: a slow one would hold the others back)",
+                    UPLOAD_MIN_RATE as u64 / 1024
+                ),
+            )));
+        }
         if total > RECORDING_UPLOAD_LIMIT {
-            return Err(ApiError(
+            return Ok(closing(ApiError(
                 StatusCode::PAYLOAD_TOO_LARGE,
                 format!(
                     "recording upload refused: larger than {RECORDING_UPLOAD_LIMIT} bytes \
                      (continue larger ones with `serve --from-recording FILE`)"
                 ),
-            ));
+            )));
         }
         if tx.send(frame).await.is_err() {
-            break; // the decoder stopped (not a recording): its answer says why
+            // the decoder stopped (not a recording): its answer says why, once the rest of
+            // the upload is read and discarded (within a bound)
+            read_whole = drain(&mut frames, total).await;
+            break;
         }
     }
     drop(tx);
+    let answer = |e: ApiError| -> Result<Response, ApiError> {
+        if read_whole {
+            Err(e)
+        } else {
+            Ok(closing(e))
+        }
+    };
     if total == 0 {
         return Err(ApiError(
             StatusCode::BAD_REQUEST,
             "empty body: send a recording (.rrd)".into(),
         ));
     }
-    let found = decoding
-        .await
-        .map_err(|e| {
-            ApiError(
-                StatusCode::INTERNAL_SERVER_ERROR,
-                format!("reading the recording failed: {e}"),
-            )
-        })?
-        .map_err(|e| ApiError(StatusCode::BAD_REQUEST, e.to_string()))?;
+    let found = decoding.await.map_err(|e| {
+        ApiError(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            format!("reading the recording failed: {e}"),
+        )
+    })?;
+    let found = match found {
+        Ok(f) => f,
+        Err(e) => return answer(ApiError(StatusCode::BAD_REQUEST, e.to_string())),
+    };
     let Some((info, _)) = &found.chosen else {
         let why = found.no_checkpoint(at).to_string();
-        return Err(ApiError(StatusCode::UNPROCESSABLE_ENTITY, why));
+        return answer(ApiError(StatusCode::UNPROCESSABLE_ENTITY, why));
     };
     let what = format!(
         "checkpoint {} (t = {}) of the recording",
@@ -379,6 +423,54 @@ async fn post_recording_resume(
     );
     let bytes = found.chosen.map(|c| c.1).unwrap_or_default();
     state_reply(&s, Command::Restore(bytes, what)).await
+}
+
+/// Longest pause between two parts of a recording upload before it is refused (the single
+/// upload slot is not held by a stalled client).
+pub(crate) const UPLOAD_IDLE: Duration = Duration::from_secs(5);
+/// Least mean rate of a recording upload after its first [`UPLOAD_IDLE`] [bytes/s]: 16 KiB/s,
+/// a hundredth of a slow classroom network's.
+pub(crate) const UPLOAD_MIN_RATE: f64 = 16.0 * 1024.0;
+
+/// Most of an upload read and discarded after its answer is known [bytes]: on loopback or a
+/// classroom network a fraction of a second.
+const DRAIN_LIMIT: u64 = 256 << 20;
+/// Longest time spent discarding the rest of an upload.
+const DRAIN_TIME: Duration = Duration::from_secs(5);
+
+/// Read and discard the rest of a refused upload (`total` bytes read so far), at most to
+/// [`RECORDING_UPLOAD_LIMIT`] in all, [`DRAIN_LIMIT`] more and [`DRAIN_TIME`]; whether it
+/// reached the body's end. A server that answers early and closes while the client still
+/// sends makes the kernel reset the connection, and the client may lose the answer or find
+/// its pooled connection broken at its next request; read to the end, the connection stays
+/// usable.
+async fn drain(frames: &mut axum::body::BodyDataStream, mut total: u64) -> bool {
+    let until = tokio::time::Instant::now() + DRAIN_TIME;
+    let start = total;
+    loop {
+        let next = tokio::time::timeout_at(until, futures_util::StreamExt::next(frames)).await;
+        match next {
+            Ok(None) => return true,
+            Ok(Some(Ok(frame))) => {
+                total += frame.len() as u64;
+                if total > RECORDING_UPLOAD_LIMIT || total - start > DRAIN_LIMIT {
+                    return false;
+                }
+            }
+            Ok(Some(Err(_))) | Err(_) => return false,
+        }
+    }
+}
+
+/// An error answered before the request's body was read to its end, with `Connection:
+/// close`: the client is told not to send another request on this connection.
+fn closing(e: ApiError) -> Response {
+    let mut r = e.into_response();
+    r.headers_mut().insert(
+        header::CONNECTION,
+        header::HeaderValue::from_static("close"),
+    );
+    r
 }
 
 /// The frames of an upload as a blocking reader (for the recording decoder, which runs on a
@@ -610,7 +702,7 @@ async fn get_geometry(State(s): State<AppState>) -> Result<Response, ApiError> {
 /// The shipped presets: name and what each shows.
 async fn get_presets() -> Json<serde_json::Value> {
     Json(serde_json::Value::Array(
-        crate::engine::shipped::PRESETS
+        crate::engine::io::shipped::PRESETS
             .iter()
             .map(|p| serde_json::json!({"name": p.name, "summary": p.summary}))
             .collect(),

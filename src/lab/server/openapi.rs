@@ -162,7 +162,7 @@ fn link_operations(paths: &mut serde_json::Map<String, Value>) {
 
 /// The document.
 pub fn document() -> Value {
-    let state = "the lab state (StateInfo: running, t, step, plate, perturbation, omega_af, last_slip, recording, config)";
+    let state = "the lab state (StateInfo: running, t, step, plate, perturbation, omega_af, omega_ring (measured, or null), last_slip, recording, config)";
     let mut paths = serde_json::Map::new();
     paths.insert(
         "/api/state".into(),

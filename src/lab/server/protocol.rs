@@ -120,7 +120,7 @@ pub(crate) enum WsCommand {
         #[serde(default)]
         omega: Option<f64>,
         #[serde(default)]
-        form: Option<crate::engine::config::PerturbationForm>,
+        form: Option<crate::engine::state::config::PerturbationForm>,
     },
     /// Perturbation off.
     StopPerturb {

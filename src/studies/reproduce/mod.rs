@@ -12,8 +12,8 @@
 //!    perturbation at ω_AF and 5 % switched on 10 time units earlier (cached as `angles`).
 //! 3. the outputs: data files, figures (drawn side by side) and the report.
 
-use crate::engine::config::PerturbationForm;
-use crate::engine::{state_io, World};
+use crate::engine::state::config::PerturbationForm;
+use crate::engine::{io::state_io, World};
 use crate::measure::angles::AngleStats;
 use crate::measure::cores::Cores;
 use crate::measure::csv::write_spectra_csv;

@@ -2,7 +2,7 @@
 //! replica spectra), the grain windows, P(θ) before the slip; each phase's cache.
 
 use super::*;
-use crate::engine::particles::PeriodicBox;
+use crate::engine::state::particles::PeriodicBox;
 use crate::measure::window::Ellipse;
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -207,7 +207,7 @@ pub(super) fn grain_window(
         }
     }
     let n = rec.n_grains();
-    let bx = crate::engine::particles::PeriodicBox {
+    let bx = crate::engine::state::particles::PeriodicBox {
         lx: rec.lx,
         ly: rec.ly,
     };

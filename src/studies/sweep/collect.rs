@@ -61,6 +61,14 @@ pub(crate) fn figures_of(r: &TaskResult) -> Vec<(String, f64)> {
         "replicas_skipped_in_slip".into(),
         r.replicas_skipped_in_slip as f64,
     ));
+    if let Some(g) = &r.ring {
+        v.push(("ring_omega_over_pi".into(), g.omega / pi));
+        v.push(("ring_omega_se_over_pi".into(), g.omega_se / pi));
+        v.push(("ring_gamma".into(), g.gamma));
+        v.push(("ring_gamma_se".into(), g.gamma_se));
+        v.push(("ring_lz".into(), g.lz));
+        v.push(("ring_af_ratio".into(), g.omega_af / g.omega));
+    }
     v.push(("prepare_s".into(), r.prepare_s));
     v.push(("measure_s".into(), r.measure_s));
     v

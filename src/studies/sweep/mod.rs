@@ -33,7 +33,7 @@ pub mod collect;
 pub mod scan;
 pub mod task;
 
-use crate::engine::config::Config;
+use crate::engine::state::config::Config;
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -132,6 +132,33 @@ pub struct Protocol {
     /// Slab thickness of the mean velocity profile ⟨v⟩(z) removed in the `profile_removed`
     /// variant [d] (default 1).
     pub profile_slab: f64,
+    /// Stick states rung after the run (`ringdown`; default 0: no ring-down): the task's
+    /// measured ω_ring and Γ. (The ring-down's fields are written to a planned study only when
+    /// they differ from their defaults.)
+    #[serde(skip_serializing_if = "is_zero")]
+    pub ringdown_states: usize,
+    /// The ring-down's knock (default `plate-vz:0.01`).
+    #[serde(skip_serializing_if = "is_default_kick")]
+    pub ringdown_kick: String,
+    /// The ring-down's horizon [time] (default 40).
+    #[serde(skip_serializing_if = "is_default_horizon")]
+    pub ringdown_horizon: f64,
+    /// Least time between the ring-down's states [time] (default 10).
+    #[serde(skip_serializing_if = "is_default_every")]
+    pub ringdown_every: f64,
+}
+
+fn is_zero(v: &usize) -> bool {
+    *v == 0
+}
+fn is_default_kick(v: &str) -> bool {
+    v == "plate-vz:0.01"
+}
+fn is_default_horizon(v: &f64) -> bool {
+    *v == 40.0
+}
+fn is_default_every(v: &f64) -> bool {
+    *v == 10.0
 }
 
 impl Default for Protocol {
@@ -147,11 +174,31 @@ impl Default for Protocol {
             replica_variants: Vec::new(),
             grain_window: 10.0,
             profile_slab: 1.0,
+            ringdown_states: 0,
+            ringdown_kick: "plate-vz:0.01".into(),
+            ringdown_horizon: 40.0,
+            ringdown_every: 10.0,
         }
     }
 }
 
 impl Protocol {
+    /// The ring-down's options (when `ringdown_states` > 0), checked against `dt`.
+    pub(crate) fn ringdown(
+        &self,
+        dt: f64,
+    ) -> std::result::Result<crate::measure::acoustics::ringdown::RingdownOptions, String> {
+        let opts = crate::measure::acoustics::ringdown::RingdownOptions {
+            knock: self.ringdown_kick.parse()?,
+            states: self.ringdown_states,
+            every: self.ringdown_every,
+            horizon: self.ringdown_horizon,
+            ..Default::default()
+        };
+        opts.validate(dt)?;
+        Ok(opts)
+    }
+
     /// Check the protocol against a task's time step; the error names the field.
     pub fn validate(&self, dt: f64) -> Result<()> {
         let pos = |name: &str, v: f64, max: f64| -> Result<()> {
@@ -166,6 +213,10 @@ impl Protocol {
         pos("record_dt", self.record_dt, 10.0)?;
         pos("sample_dt", self.sample_dt, 10.0)?;
         pos("profile_slab", self.profile_slab, 100.0)?;
+        if self.ringdown_states > 0 {
+            self.ringdown(dt)
+                .map_err(|e| anyhow::anyhow!("protocol.ringdown_*: {e}"))?;
+        }
         if !(self.spectra_start.is_finite() && self.spectra_start >= 0.0) {
             bail!(
                 "protocol.spectra_start must be ≥ 0 (got {})",
@@ -363,7 +414,7 @@ impl Study {
     /// The configuration of a task: SPEC's defaults, the base, the point, the seed.
     pub fn config(&self, task: &TaskSpec) -> Result<Config> {
         let mut c = match &self.preset {
-            Some(name) => crate::engine::shipped::preset(name)
+            Some(name) => crate::engine::io::shipped::preset(name)
                 .map_err(anyhow::Error::msg)?
                 .config()
                 .map_err(|e| anyhow::anyhow!("preset {name}: {e}"))?,

@@ -103,6 +103,9 @@ pub struct TaskResult {
     pub measure_s: f64,
     /// Program version that computed it.
     pub version: String,
+    /// The ring-down after the run, if the protocol asks for one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ring: Option<TaskRing>,
 }
 
 /// Run a task unless its result exists; write its folder atomically.
@@ -112,18 +115,42 @@ pub(crate) fn run_task(dir: &StudyDir, study: &Study, t: &TaskSpec) -> Result<()
     }
     let cfg = study.config(t)?;
     let clock = Instant::now();
-    let mut world = crate::engine::prepare::prepare(&cfg, 1, |_, _, _| {})
+    let mut world = crate::engine::state::prepare::prepare(&cfg, 1, |_, _, _| {})
         .map_err(|e| anyhow::anyhow!("task {}: {e}", t.index))?;
     let prepare_s = clock.elapsed().as_secs_f64();
     let clock = Instant::now();
     let m = measure(&mut world, &study.protocol)
         .with_context(|| format!("task {} ({})", t.index, t.label()))?;
-    let result = m.result(
+    let mut result = m.result(
         t.clone(),
         &study.protocol,
         prepare_s,
         clock.elapsed().as_secs_f64(),
     );
+    let ring = if study.protocol.ringdown_states > 0 {
+        let opts = study
+            .protocol
+            .ringdown(world.dt())
+            .map_err(|e| anyhow::anyhow!("task {}: protocol.ringdown_*: {e}", t.index))?;
+        let cores = crate::measure::cores::Cores::new(Some(1)).map_err(anyhow::Error::msg)?;
+        let never = std::sync::atomic::AtomicBool::new(false);
+        let r = crate::measure::acoustics::ringdown::ringdown(&mut world, &opts, &cores, &never)
+            .with_context(|| format!("task {} ({}): ring-down", t.index, t.label()))?;
+        let lz = r.states.iter().map(|s| s.lz).sum::<f64>() / r.states.len().max(1) as f64;
+        result.ring = Some(TaskRing {
+            omega: r.omega,
+            omega_se: r.omega_se,
+            gamma: r.gamma,
+            gamma_se: r.gamma_se,
+            rings_found: r.rings_found,
+            states: r.states.len(),
+            omega_af: r.omega_af_eq1,
+            lz,
+        });
+        Some(r)
+    } else {
+        None
+    };
     let tasks = dir.tasks_dir();
     std::fs::create_dir_all(&tasks)?;
     let tmp = tasks.join(format!("{}.tmp-{}", t.folder(), std::process::id()));
@@ -136,6 +163,9 @@ pub(crate) fn run_task(dir: &StudyDir, study: &Study, t: &TaskSpec) -> Result<()
     std::fs::write(tmp.join("replicas.csv"), m.replicas_csv())?;
     std::fs::write(tmp.join("spectra.csv"), &m.spectra_csv)?;
     std::fs::write(tmp.join("windows.csv"), m.windows_csv())?;
+    if let Some(r) = &ring {
+        std::fs::write(tmp.join("ring.json"), serde_json::to_string_pretty(r)?)?;
+    }
     std::fs::write(
         tmp.join("result.json"),
         serde_json::to_string_pretty(&result)?,
@@ -158,6 +188,33 @@ pub(crate) fn variant_names(p: &super::Protocol) -> Vec<String> {
     v.push("profile_removed".into());
     v.extend(p.replica_variants.iter().map(|r| r.name().to_string()));
     v
+}
+
+/// A task's ring-down: ω_ring and Γ over its stick states (`ring.json` has the states).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TaskRing {
+    /// Mean ω_ring [rad/time].
+    #[serde(deserialize_with = "crate::measure::spectral_figures::nan_from_null")]
+    pub omega: f64,
+    /// Its standard error.
+    #[serde(deserialize_with = "crate::measure::spectral_figures::nan_from_null")]
+    pub omega_se: f64,
+    /// Mean Γ [1/time].
+    #[serde(deserialize_with = "crate::measure::spectral_figures::nan_from_null")]
+    pub gamma: f64,
+    /// Its standard error.
+    #[serde(deserialize_with = "crate::measure::spectral_figures::nan_from_null")]
+    pub gamma_se: f64,
+    /// States with a ring, of `states`.
+    pub rings_found: usize,
+    /// States rung.
+    pub states: usize,
+    /// Eq. (1)'s ω_AF of the first state [rad/time].
+    #[serde(deserialize_with = "crate::measure::spectral_figures::nan_from_null")]
+    pub omega_af: f64,
+    /// Mean Lz of the states [d].
+    #[serde(deserialize_with = "crate::measure::spectral_figures::nan_from_null")]
+    pub lz: f64,
 }
 
 /// One replica's figures for one variant.
@@ -248,6 +305,7 @@ impl Measured {
             prepare_s,
             measure_s,
             version: env!("CARGO_PKG_VERSION").to_string(),
+            ring: None,
         }
     }
 

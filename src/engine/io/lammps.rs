@@ -4,10 +4,10 @@
 //!
 //! The data file carries no contact histories: they start at zero, as in LAMMPS' `read_data`.
 
-use super::particles::Vec3;
-use super::plates::Drive;
-use super::world::{GrainInit, Layout};
-use crate::engine::config::Config;
+use crate::engine::state::config::Config;
+use crate::engine::state::particles::Vec3;
+use crate::engine::state::plates::Drive;
+use crate::engine::state::world::{GrainInit, Layout};
 use anyhow::{anyhow, bail, Context, Result};
 use std::collections::BTreeMap;
 

@@ -21,8 +21,8 @@
 //! scatter adds in the same order as the plain loop, so the pass gives the same bits as the
 //! plain loop on every instruction set; `tests` below check it against that loop.
 
-use super::contact::ContactLaw;
-use super::particles::{PeriodicBox, Vec3};
+use crate::engine::state::particles::{PeriodicBox, Vec3};
+use crate::engine::step::contact::ContactLaw;
 
 /// Touching pairs per block (the block's arrays, ~12 KiB, stay in L1).
 pub(crate) const BLOCK: usize = 64;
@@ -594,7 +594,7 @@ impl Pass<'_, '_> {
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
     use super::{Pass, BLOCK};
-    use crate::engine::particles::Vec3;
+    use crate::engine::state::particles::Vec3;
     use std::arch::x86_64::*;
 
     /// # Safety
@@ -961,8 +961,8 @@ fn law_lanes<const HERTZ: bool>(law: &ContactLaw, l: &mut Lanes, count: usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::contact::{contact_force, PairKinematics};
-    use crate::engine::rng::Rng;
+    use crate::engine::state::rng::Rng;
+    use crate::engine::step::contact::{contact_force, PairKinematics};
 
     /// The plain loop the blocked pass replaces: test and law pair by pair.
     fn plain_pass(
@@ -1146,7 +1146,7 @@ mod tests {
     /// the same bits as one array, also when the second array holds stale sums.
     #[test]
     fn sums_kept_apart_beyond_a_split_are_the_same() {
-        let law = ContactLaw::from_config(&crate::engine::config::Config::default());
+        let law = ContactLaw::from_config(&crate::engine::state::config::Config::default());
         let c = case(77, 160);
         let split = 80usize;
         let keep: Vec<usize> = (0..c.pi.len())
@@ -1245,7 +1245,7 @@ mod tests {
     /// with several blocks and a partial last block.
     #[test]
     fn blocked_pass_is_bit_identical_to_the_plain_loop() {
-        let base = ContactLaw::from_config(&crate::engine::config::Config::default());
+        let base = ContactLaw::from_config(&crate::engine::state::config::Config::default());
         let laws = [
             base,
             ContactLaw {
@@ -1278,7 +1278,7 @@ mod tests {
     /// The detected kernel and the portable one give the same lanes.
     #[test]
     fn every_instruction_set_gives_the_same_bits() {
-        let law = ContactLaw::from_config(&crate::engine::config::Config::default());
+        let law = ContactLaw::from_config(&crate::engine::state::config::Config::default());
         let mut rng = Rng::new(7);
         let mut a = Lanes::new();
         for q in 0..BLOCK {

@@ -3,39 +3,12 @@
 //! drive at rest, first with a viscous drag, then without; pre-shear with a stiff, fast
 //! spring; hand-over to the production spring k_m and velocity V with the force continuous.
 
-use super::particles::Vec3;
-use super::rng::Rng;
-use super::stepper::Stepper;
-use super::world::{GrainInit, Layout, World};
-use crate::engine::config::{Config, ConfigError};
+use crate::engine::state::config::{Config, ConfigError};
+use crate::engine::state::particles::Vec3;
+use crate::engine::state::rng::Rng;
+use crate::engine::state::world::{GrainInit, Layout, World};
+use crate::engine::step::stepper::Stepper;
 use std::sync::atomic::{AtomicBool, Ordering};
-
-/// The lattice geometry for a configuration: (sites per layer in x, in y, layers, z of the
-/// first layer, spacing in x, in y).
-fn lattice(config: &Config) -> (usize, usize, usize, f64, f64, f64) {
-    let s = &config.system;
-    let a = config.preparation.lattice_spacing_z;
-    let nx = ((s.lx / a).floor() as usize).max(1);
-    let ny = ((s.ly / a).floor() as usize).max(1);
-    let nl = s.n_grains.div_ceil(nx * ny).max(1);
-    let z0 = s.plate_roughness + 0.5 * s.plate_sphere_diameter + 0.5 * s.max_grain_diameter() + 0.1;
-    (nx, ny, nl, z0, s.lx / nx as f64, s.ly / ny as f64)
-}
-
-/// Height of the top plate's reference plane for the initial lattice [d]: the initial gap.
-pub(crate) fn lattice_gap(config: &Config) -> f64 {
-    let s = &config.system;
-    let (_, _, nl, z0, _, _) = lattice(config);
-    let az = config.preparation.lattice_spacing_z;
-    let top_grain = z0 + (nl as f64 - 1.0) * az;
-    (top_grain
-        + config.preparation.lattice_jitter
-        + 0.5 * s.max_grain_diameter()
-        + s.plate_roughness
-        + 0.5 * s.plate_sphere_diameter
-        + 0.3)
-        .ceil()
-}
 
 /// The initial loose configuration: lattice grains with random velocities, random rough
 /// plates (bumps pointing into the gap). Deterministic in the seed.
@@ -43,7 +16,7 @@ pub(crate) fn initial_layout(config: &Config) -> Layout {
     let s = &config.system;
     let pr = &config.preparation;
     let mut rng = Rng::new(config.seed);
-    let (nx, ny, nl, z0, ax, ay) = lattice(config);
+    let (nx, ny, nl, z0, ax, ay) = config.initial_lattice();
     let az = pr.lattice_spacing_z;
     let jit = pr.lattice_jitter;
     let mut grains = Vec::with_capacity(s.n_grains);
@@ -68,7 +41,7 @@ pub(crate) fn initial_layout(config: &Config) -> Layout {
             }
         }
     }
-    let ztop = lattice_gap(config);
+    let ztop = config.lattice_gap();
     let bottom: Vec<Vec3> = (0..s.plate_spheres)
         .map(|_| {
             Vec3::new(
@@ -195,10 +168,10 @@ mod tests {
     #[test]
     fn default_lattice_matches_the_reference_deck() {
         let c = Config::default();
-        let (nx, ny, nl, z0, _, _) = lattice(&c);
+        let (nx, ny, nl, z0, _, _) = c.initial_lattice();
         assert_eq!((nx, ny, nl), (17, 4, 17));
         assert!((z0 - 1.6).abs() < 1e-12);
-        assert_eq!(lattice_gap(&c), 22.0);
+        assert_eq!(c.lattice_gap(), 22.0);
         let l = initial_layout(&c);
         assert_eq!(l.grains.len(), 1100);
         assert_eq!(l.bottom.len(), 100);

@@ -4,8 +4,8 @@
 //!
 //! Pure data plus small formulas; the world applies them in its force pass.
 
-use super::particles::Vec3;
-use crate::engine::config::{PerturbationForm, MAX_PERTURBATION_AMPLITUDE};
+use crate::engine::state::config::{PerturbationForm, MAX_PERTURBATION_AMPLITUDE};
+use crate::engine::state::particles::Vec3;
 
 /// The top plate: a rigid body of mass M translating in x, y, z.
 #[derive(Debug, Clone, PartialEq)]

@@ -11,11 +11,11 @@
 //! bit-identical to an uninterrupted run. Anything corrupt, truncated, of another version or
 //! inconsistent with its own header is refused with an error that says what.
 
-use super::particles::{Body, Particles, PeriodicBox, Vec3};
-use super::plates::{BottomPlate, Drive, Perturbation, TopPlate};
-use super::rng::Rng;
-use super::world::{Loads, World};
-use crate::engine::config::Config;
+use crate::engine::state::config::Config;
+use crate::engine::state::particles::{Body, Particles, PeriodicBox, Vec3};
+use crate::engine::state::plates::{BottomPlate, Drive, Perturbation, TopPlate};
+use crate::engine::state::rng::Rng;
+use crate::engine::state::world::{Loads, World};
 use flate2::read::GzDecoder;
 use flate2::write::GzEncoder;
 use serde::{Deserialize, Serialize};
@@ -37,7 +37,7 @@ const MAX_RADIUS: f64 = 10.0;
 /// Largest sphere or plate mass accepted in a state [m] (the config's bound on M).
 const MAX_MASS: f64 = 1e9;
 /// Farthest a sphere may sit from the box's origin in a state [d].
-const MAX_COORDINATE: f64 = 10.0 * crate::engine::config::MAX_BOX;
+const MAX_COORDINATE: f64 = 10.0 * crate::engine::state::config::MAX_BOX;
 
 /// Why a state could not be read.
 #[derive(Debug, thiserror::Error)]
@@ -341,8 +341,10 @@ pub fn from_bytes(bytes: &[u8]) -> Result<World, StateError> {
         rng,
         loads,
     );
+    check_state(&w)?;
     w.neighbors
         .rebuild(&w.particles, &w.bx, w.n_grains, w.top.pos);
+    check_overlaps(&w)?;
     let installed = w.neighbors.install_histories(&w.particles, &hist);
     if installed != hist.len() {
         return Err(StateError::Mismatch(format!(
@@ -375,7 +377,7 @@ fn inflate(bytes: &[u8]) -> Result<Vec<u8>, StateError> {
         return Err(StateError::Corrupt(format!(
             "inflates to more than {} MB, the largest state of {} grains",
             MAX_STATE_BYTES / 1_000_000,
-            crate::engine::config::MAX_GRAINS
+            crate::engine::state::config::MAX_GRAINS
         )));
     }
     Ok(raw)
@@ -508,6 +510,203 @@ fn check_ranges(p: &Particles, top: &TopPlate) -> Result<(), StateError> {
             "top-plate mass {} is outside (0, {MAX_MASS}]",
             top.mass
         )));
+    }
+    Ok(())
+}
+
+/// Deepest overlap of two spheres a state may hold [in units of the smaller radius]: a
+/// sheared state under p₀ = 1 has overlaps of about p₀/k_n ≈ 10⁻³ d; a tenth of a radius is
+/// a hundred times that and still leaves the contact law's time step valid.
+pub(crate) const MAX_OVERLAP: f64 = 0.1;
+/// Largest step count of a state: t = step · dt stays exact (2⁵³) and far from wrapping.
+pub(crate) const MAX_STEP: u64 = 1 << 53;
+/// How far a grain may lie outside the gap between the back faces [d].
+const FACE_MARGIN: f64 = 1.0;
+
+/// Every field of a restored state checked against its configuration and physical bounds
+/// before the state may replace anything: the one check behind uploads, recordings'
+/// checkpoints, `--state` and the shipped presets (all read through [`from_bytes`]).
+/// Finite forces, torques, loads and plate state; pressure, drive and perturbation within the
+/// configuration's bounds; the step count within [`MAX_STEP`]; sphere counts as the
+/// configuration says; ids unique; grains' radii within the configured diameters, masses and
+/// moments of inertia those of their radii; grains between the back faces (within
+/// [`FACE_MARGIN`]) and no two closer than a cell grid allows (the overlaps themselves are
+/// checked once the neighbour list is built, [`check_overlaps`]).
+pub(crate) fn check_state(w: &World) -> Result<(), StateError> {
+    let bad = |m: String| Err(StateError::Mismatch(m));
+    let p = &w.particles;
+    let c = &w.config;
+    let s = &c.system;
+    let finite3 = |v: &Vec3| v.iter().all(|x| x.is_finite());
+    if let Some(k) = (0..p.len()).find(|&k| !finite3(&p.force[k]) || !finite3(&p.torque[k])) {
+        return bad(format!("sphere {k}: a non-finite force or torque"));
+    }
+    if !(finite3(&w.top.force)
+        && w.top.offsets.iter().all(finite3)
+        && w.top.face_offset.is_finite())
+    {
+        return bad("the top plate's force, sphere offsets or face are not finite".into());
+    }
+    let l = &w.loads;
+    if !(finite3(&l.bottom_contact)
+        && finite3(&l.top_contact)
+        && [l.bottom_face, l.top_face, l.spring, l.applied_load]
+            .iter()
+            .all(|x| x.is_finite()))
+    {
+        return bad("the loads of the last force pass are not finite".into());
+    }
+    if !(w.pressure.is_finite() && (0.0..=1e4).contains(&w.pressure)) {
+        return bad(format!(
+            "pressure {:e} is outside [0, 10⁴] k_m/d",
+            w.pressure
+        ));
+    }
+    let d = &w.drive;
+    if !(d.spring_k.is_finite() && (0.0..=1e6).contains(&d.spring_k)) {
+        return bad(format!(
+            "drive spring {:e} is outside [0, 10⁶] k_m",
+            d.spring_k
+        ));
+    }
+    if !(d.velocity.is_finite() && d.velocity.abs() <= 10.0) {
+        return bad(format!(
+            "drive velocity {:e} is outside [−10, 10] d/time",
+            d.velocity
+        ));
+    }
+    if !(d.anchor_x.is_finite() && d.anchor_t.is_finite()) {
+        return bad("the drive's tether is not finite".into());
+    }
+    if !(w.drag.is_finite() && (0.0..=1e3).contains(&w.drag)) {
+        return bad(format!("drag {:e} is outside [0, 10³]", w.drag));
+    }
+    let pt = &w.perturbation;
+    let amp = crate::engine::state::config::MAX_PERTURBATION_AMPLITUDE;
+    let amps = [pt.amp_sin, pt.amp_comp, pt.target_sin, pt.target_comp];
+    if !(pt.omega.is_finite()
+        && pt.omega >= 0.0
+        && pt.omega <= 1e3
+        && pt.phase.is_finite()
+        && pt.ramp_time.is_finite()
+        && pt.ramp_time >= 0.0
+        && pt.rate_sin.is_finite()
+        && pt.rate_comp.is_finite()
+        && amps
+            .iter()
+            .all(|a| a.is_finite() && (0.0..=amp).contains(a)))
+    {
+        return bad("the perturbation's ω, phase, amplitudes or ramp are out of range".into());
+    }
+    if w.step > MAX_STEP {
+        return bad(format!("step {} is beyond 2⁵³", w.step));
+    }
+    if w.n_grains != s.n_grains {
+        return bad(format!(
+            "{} grains in the file, {} in its configuration",
+            w.n_grains, s.n_grains
+        ));
+    }
+    let n_top = p.len() - w.n_grains - w.n_bottom;
+    if w.n_bottom == 0 || n_top != s.plate_spheres {
+        return bad(format!(
+            "plates of {} (bottom) and {} (top) spheres; the configuration's top plate has {}",
+            w.n_bottom, n_top, s.plate_spheres
+        ));
+    }
+    let mut ids = p.id.clone();
+    ids.sort_unstable();
+    if let Some(w2) = ids.windows(2).find(|w2| w2[0] == w2[1]) {
+        return bad(format!("sphere id {} is used twice", w2[0]));
+    }
+    let (r_lo, r_hi) = (0.5 * s.min_grain_diameter(), 0.5 * s.max_grain_diameter());
+    let tol = 1e-9;
+    let (zb, zt) = (w.bottom.face_z, w.top.face_z());
+    if !(zb.is_finite() && zt.is_finite() && zt > zb) {
+        return bad(format!(
+            "back faces at z = {zb} and {zt}: the top one must be above"
+        ));
+    }
+    for g in 0..w.n_grains {
+        let r = p.radius[g];
+        if !(r >= r_lo * (1.0 - tol) && r <= r_hi * (1.0 + tol)) {
+            return bad(format!(
+                "grain {g}: radius {r} is outside the configured [{r_lo}, {r_hi}] d"
+            ));
+        }
+        let m = s.grain_mass * (2.0 * r / s.grain_diameter).powi(3);
+        if (p.mass[g] - m).abs() > 1e-9 * m {
+            return bad(format!(
+                "grain {g}: mass {} is not that of its radius ({m})",
+                p.mass[g]
+            ));
+        }
+        let inertia = 0.4 * p.mass[g] * r * r;
+        if (p.inertia[g] - inertia).abs() > 1e-9 * inertia {
+            return bad(format!(
+                "grain {g}: moment of inertia {} is not 0.4 m r² = {inertia}",
+                p.inertia[g]
+            ));
+        }
+        if (p.inv_contact_mass[g] * p.mass[g] - 1.0).abs() > 1e-9 {
+            return bad(format!("grain {g}: its contact mass is not its mass"));
+        }
+        let z = p.pos[g].z;
+        if z < zb - FACE_MARGIN || z > zt + FACE_MARGIN {
+            return bad(format!(
+                "grain {g} at z = {z} lies outside the gap between the back faces ({zb} … {zt})"
+            ));
+        }
+        let (x, y) = (p.pos[g].x, p.pos[g].y);
+        if !(-tol..=w.bx.lx * (1.0 + tol)).contains(&x)
+            || !(-tol..=w.bx.ly * (1.0 + tol)).contains(&y)
+        {
+            return bad(format!(
+                "grain {g} at (x, y) = ({x}, {y}) is not wrapped into the box"
+            ));
+        }
+    }
+    // no cell of side d_min holds more than 4 grain centres (spheres of diameter ≥ d_min
+    // overlapping by at most a tenth of a radius fit 2 at most), so the neighbour list that
+    // comes next stays of the usual size
+    let side = 2.0 * r_lo;
+    let cells = |len: f64| ((len / side).floor() as usize).max(1);
+    let (nx, ny) = (cells(w.bx.lx), cells(w.bx.ly));
+    let nz = cells(zt - zb + 2.0 * FACE_MARGIN);
+    if nx.saturating_mul(ny).saturating_mul(nz) <= 1 << 24 {
+        let mut count = std::collections::HashMap::<usize, u32>::new();
+        for g in 0..w.n_grains {
+            let q = p.pos[g];
+            let i = ((q.x / side) as usize).min(nx - 1);
+            let j = ((q.y / side) as usize).min(ny - 1);
+            let k = (((q.z - zb + FACE_MARGIN) / side) as usize).min(nz - 1);
+            let e = count.entry((k * ny + j) * nx + i).or_insert(0);
+            *e += 1;
+            if *e > 4 {
+                return bad(format!(
+                    "more than 4 grain centres within one cell of {side} d (near grain {g}): the grains overlap"
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// No two touching spheres overlap by more than [`MAX_OVERLAP`] of the smaller radius (on
+/// the neighbour list just built).
+fn check_overlaps(w: &World) -> Result<(), StateError> {
+    let (p, nl) = (&w.particles, &w.neighbors);
+    for k in 0..nl.len() {
+        let (i, j) = (nl.pair_i[k] as usize, nl.pair_j[k] as usize);
+        let dist = w.bx.min_image(p.pos[i] - p.pos[j]).norm();
+        let overlap = nl.radsum[k] - dist;
+        let r = p.radius[i].min(p.radius[j]);
+        if overlap > MAX_OVERLAP * r {
+            return Err(StateError::Mismatch(format!(
+                "spheres {} and {} overlap by {overlap:.3} d, more than {MAX_OVERLAP} of a radius",
+                p.id[i], p.id[j]
+            )));
+        }
     }
     Ok(())
 }

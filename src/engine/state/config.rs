@@ -405,6 +405,35 @@ impl SystemConfig {
 }
 
 impl Config {
+    /// The loose lattice the preparation starts from: (sites per layer in x, in y, layers, z
+    /// of the first layer [d], spacing in x [d], in y [d]). A property of the configuration's
+    /// own numbers (system size, N, the preparation's spacing), so that validation can check
+    /// that N fits without knowing the preparation.
+    pub(crate) fn initial_lattice(&self) -> (usize, usize, usize, f64, f64, f64) {
+        let s = &self.system;
+        let a = self.preparation.lattice_spacing_z;
+        let nx = ((s.lx / a).floor() as usize).max(1);
+        let ny = ((s.ly / a).floor() as usize).max(1);
+        let nl = s.n_grains.div_ceil(nx * ny).max(1);
+        let z0 =
+            s.plate_roughness + 0.5 * s.plate_sphere_diameter + 0.5 * s.max_grain_diameter() + 0.1;
+        (nx, ny, nl, z0, s.lx / nx as f64, s.ly / ny as f64)
+    }
+
+    /// Height of the top plate's reference plane for the initial lattice [d]: the initial gap.
+    pub(crate) fn lattice_gap(&self) -> f64 {
+        let s = &self.system;
+        let (_, _, nl, z0, _, _) = self.initial_lattice();
+        let az = self.preparation.lattice_spacing_z;
+        let top_grain = z0 + (nl as f64 - 1.0) * az;
+        (top_grain
+            + self.preparation.lattice_jitter
+            + 0.5 * s.max_grain_diameter()
+            + s.plate_roughness
+            + 0.5 * s.plate_sphere_diameter
+            + 0.3)
+            .ceil()
+    }
     /// The shortest binary contact time of the model [time]: the lightest grain pair, or the
     /// lightest grain against a top plate lighter than half a grain (effective mass
     /// m M/(m + M)); for the Hertzian law the elastic contact of the smallest pair at
@@ -644,7 +673,7 @@ impl Config {
             MAX_PREPARATION_TIME,
         )?;
         in_range_open("preparation.max_gap", pr.max_gap, 0.0, 1000.0)?;
-        let needed = crate::engine::prepare::lattice_gap(self);
+        let needed = self.lattice_gap();
         if needed > pr.max_gap {
             return Err(ConfigError::new(
                 "system.n_grains",

@@ -5,8 +5,8 @@
 //! and its stored tangential displacement to the force and torques, and updates the
 //! displacement. It knows nothing of neighbour lists or bodies.
 
-use super::particles::Vec3;
-use crate::engine::config::Config;
+use crate::engine::state::config::Config;
+use crate::engine::state::particles::Vec3;
 
 /// Parameters of the law, copied out of the configuration once per step.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -50,7 +50,7 @@ impl ContactLaw {
             history_rescale: c.contact.history_rescale,
             zero_capped_without_history: false,
             dt: c.integration.dt,
-            hertz: c.contact.law == crate::engine::config::ContactModel::Hertz,
+            hertz: c.contact.law == crate::engine::state::config::ContactModel::Hertz,
         }
     }
 

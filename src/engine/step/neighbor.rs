@@ -10,8 +10,8 @@
 //! interact with plate spheres. The list is sorted by (i, j), independent of the thread
 //! count, so force sums over it are deterministic.
 
-use super::duo::Duo;
-use super::particles::{Particles, PeriodicBox, Vec3};
+use crate::engine::state::particles::{Particles, PeriodicBox, Vec3};
+use crate::engine::step::duo::Duo;
 
 /// A Verlet list with per-pair contact history.
 #[derive(Debug, Clone, Default)]
@@ -529,8 +529,8 @@ impl NeighborList {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::particles::Body;
-    use crate::engine::rng::Rng;
+    use crate::engine::state::particles::Body;
+    use crate::engine::state::rng::Rng;
 
     fn random_particles(n: usize, bx: &PeriodicBox, zmax: f64, seed: u64) -> Particles {
         let mut rng = Rng::new(seed);

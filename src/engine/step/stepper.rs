@@ -9,13 +9,14 @@
 //! The step runs as two shares of grains (see `shares` for the invariant that makes two
 //! threads safe, and `grain_phase` and `force_pass` for the phases).
 
-use super::duo::{self, Duo};
-use super::force_pass::{self, PairState, Pairs, Spheres, Sums};
-use super::grain_phase::{GrainRows, GrainWork, Merge, FACE_CHUNK};
-use super::neighbor::NeighborList;
-use super::particles::Vec3;
-use super::shares::SharePlan;
-use super::world::World;
+use crate::engine::state::config::{Config, ConfigError};
+use crate::engine::state::particles::Vec3;
+use crate::engine::state::world::{Layout, World};
+use crate::engine::step::duo::{self, Duo};
+use crate::engine::step::force_pass::{self, PairState, Pairs, Spheres, Sums};
+use crate::engine::step::grain_phase::{GrainRows, GrainWork, Merge, FACE_CHUNK};
+use crate::engine::step::neighbor::NeighborList;
+use crate::engine::step::shares::SharePlan;
 
 /// Fewest steps for which `step_n` starts the two-thread helper.
 const MIN_STEPS_FOR_HELPER: u64 = 8;
@@ -177,7 +178,7 @@ impl Stepper {
     }
 
     /// Advance `w` by `n` steps: with 2 threads, and for enough steps to pay for starting it,
-    /// a helper thread takes one share of grains (see [`super::duo`]); the result is
+    /// a helper thread takes one share of grains (see [`crate::engine::step::duo`]); the result is
     /// bit-identical either way, since both run the same halves in the same arithmetic.
     pub fn step_n(&mut self, w: &mut World, n: u64) {
         if n == 0 {
@@ -328,7 +329,7 @@ impl Stepper {
         let nl = &mut w.neighbors;
         let ([(pairs_a, state_a), (pairs_b, state_b)], refs) = list_halves(nl, h);
         // where the shares are cut, and the invariant every SAFETY note below relies on:
-        // see `super::shares`
+        // see `crate::engine::step::shares`
         let SharePlan { h, m } = SharePlan::new(ng, h, pairs_a.pj, pairs_b.pi);
         let buf = &mut self.buf;
         let [scratch_a, scratch_b] = &mut buf.scratch_pass;
@@ -341,7 +342,7 @@ impl Stepper {
             refs,
             &mut buf.face_chunks,
         );
-        // SAFETY (of the views): by the invariant of `super::shares`, the first half's pass
+        // SAFETY (of the views): by the invariant of `crate::engine::step::shares`, the first half's pass
         // reads the rows below m and plate rows (I2), the second half's the rows from h on
         // (I3); shares are cut so as to keep off those rows while the passes that read them
         // run: see each share below.
@@ -506,5 +507,46 @@ impl Stepper {
             w.n_bottom,
         );
         w.top_plate_forces_with(contacts, self.face_sums());
+    }
+}
+
+/// What a world needs a stepper for: its construction (the initial forces) and the one-thread
+/// conveniences. They live beside the stepper, so that the state knows nothing of how it is
+/// stepped.
+impl World {
+    /// A world from a configuration and a layout, with the forces of its initial state (its
+    /// histories as given: u_t is u_t(t₀), no increment v_t dt at set-up, as LAMMPS' setup
+    /// pass).
+    pub fn new(config: Config, layout: Layout) -> Result<Self, ConfigError> {
+        let lammps_setup = layout.lammps_setup;
+        let mut world = World::assemble(config, layout)?;
+        Stepper::new(1).setup_forces(&mut world, lammps_setup);
+        Ok(world)
+    }
+
+    /// Advance `n` steps on one thread with a fresh [`Stepper`] (a convenience: a loop of
+    /// short runs, or a run on two threads, holds its own stepper).
+    pub fn step_n(&mut self, n: u64) {
+        Stepper::new(1).step_n(self, n);
+    }
+
+    /// One velocity-Verlet step (see [`Self::step_n`]).
+    pub fn step(&mut self) {
+        Stepper::new(1).step(self);
+    }
+
+    /// Recompute all forces and torques at the current positions; updates contact histories.
+    pub fn compute_forces(&mut self) {
+        Stepper::new(1).compute_forces(self);
+    }
+
+    /// Drop every contact history and recompute the forces at the current positions with
+    /// LAMMPS' set-up convention: the start a LAMMPS `read_data` of this state has (a data
+    /// file carries no histories), for comparisons with an exported deck.
+    pub fn forget_contact_histories(&mut self) {
+        self.neighbors = NeighborList::new(self.neighbors.skin, self.neighbors.inner_skin);
+        self.neighbors
+            .rebuild(&self.particles, &self.bx, self.n_grains, self.top.pos);
+        Stepper::new(1).setup_forces(self, true);
     }
 }

@@ -8,15 +8,14 @@
 //! A `World` is `Clone + Send`: the server's worker owns one, analysis replicas are clones.
 //! Nothing here knows about servers, recordings or analysis.
 
-use super::contact::{contact_energy, ContactLaw};
-use super::duo::Duo;
-use super::grain_phase::{GrainStep, GrainWork, FACE_CHUNK};
-use super::neighbor::NeighborList;
-use super::particles::{Body, Particles, PeriodicBox, Vec3};
-use super::plates::{omega_af, BottomPlate, Drive, Perturbation, TopPlate};
-use super::rng::Rng;
-use super::stepper::Stepper;
-use crate::engine::config::{Config, ConfigError};
+use crate::engine::state::config::{Config, ConfigError};
+use crate::engine::state::particles::{Body, Particles, PeriodicBox, Vec3};
+use crate::engine::state::plates::{omega_af, BottomPlate, Drive, Perturbation, TopPlate};
+use crate::engine::state::rng::Rng;
+use crate::engine::step::contact::{contact_energy, ContactLaw};
+use crate::engine::step::duo::Duo;
+use crate::engine::step::grain_phase::{GrainStep, GrainWork, FACE_CHUNK};
+use crate::engine::step::neighbor::NeighborList;
 
 /// Initial data of one grain.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -232,8 +231,9 @@ impl World {
 }
 
 impl World {
-    /// Build a world from a layout. Forces are computed for the initial positions.
-    pub fn new(config: Config, layout: Layout) -> Result<Self, ConfigError> {
+    /// Assemble a world from a layout, its forces not yet computed ([`World::new`], beside
+    /// the stepper, computes them).
+    pub(crate) fn assemble(config: Config, layout: Layout) -> Result<Self, ConfigError> {
         config.validate()?;
         let s = &config.system;
         let bx = PeriodicBox { lx: s.lx, ly: s.ly };
@@ -378,9 +378,6 @@ impl World {
         world
             .neighbors
             .rebuild(&world.particles, &world.bx, world.n_grains, world.top.pos);
-        // forces of the initial state with its histories as given (u_t is u_t(t₀): no
-        // increment v_t dt at set-up, as LAMMPS' setup pass)
-        Stepper::new(1).setup_forces(&mut world, layout.lammps_setup);
         Ok(world)
     }
 
@@ -558,22 +555,6 @@ impl World {
         e
     }
 
-    /// Advance `n` steps on one thread with a fresh [`Stepper`] (a convenience: a loop of
-    /// short runs, or a run on two threads, holds its own stepper).
-    pub fn step_n(&mut self, n: u64) {
-        Stepper::new(1).step_n(self, n);
-    }
-
-    /// One velocity-Verlet step (see [`Self::step_n`]).
-    pub fn step(&mut self) {
-        Stepper::new(1).step(self);
-    }
-
-    /// Recompute all forces and torques at the current positions; updates contact histories.
-    pub fn compute_forces(&mut self) {
-        Stepper::new(1).compute_forces(self);
-    }
-
     /// The grain index that splits the grains into the step's two shares, and the contact
     /// pass into its two halves (pairs by their first grain): about N/2, on a face chunk.
     pub(crate) fn share_split(&self) -> usize {
@@ -662,16 +643,6 @@ impl World {
         // the pairs' effective masses are taken at a build (histories carry over)
         self.neighbors
             .rebuild(&self.particles, &self.bx, self.n_grains, self.top.pos);
-    }
-
-    /// Drop every contact history and recompute the forces at the current positions with
-    /// LAMMPS' set-up convention: the start a LAMMPS `read_data` of this state has (a data
-    /// file carries no histories), for comparisons with an exported deck.
-    pub fn forget_contact_histories(&mut self) {
-        self.neighbors = NeighborList::new(self.neighbors.skin, self.neighbors.inner_skin);
-        self.neighbors
-            .rebuild(&self.particles, &self.bx, self.n_grains, self.top.pos);
-        Stepper::new(1).setup_forces(self, true);
     }
 
     /// Phase (5) without the kick, with the plates' contact totals (bottom, top) and the back
@@ -813,6 +784,14 @@ impl World {
     pub fn set_drive_velocity(&mut self, velocity: f64) {
         let t = self.time();
         self.drive.set_velocity(t, velocity);
+    }
+
+    /// Set the confining pressure p₀ [k_m/d] from now on (a knock of the ring-down: a step or
+    /// a pulse of the load), the top plate's force recomputed at once.
+    pub(crate) fn set_pressure(&mut self, pressure: f64) {
+        self.pressure = pressure;
+        self.loads.applied_load = pressure * self.perturbation.factor() * self.bx.lx * self.bx.ly;
+        self.compute_external_only();
     }
 
     /// Change the spring and drive velocity, keeping the spring force continuous.

@@ -10,10 +10,10 @@
 //! them at zero, as any `read_data` does; `World::forget_contact_histories` gives fault-lab
 //! the same start, which is how the two are compared.
 
-use super::particles::{Body, Vec3};
-use super::plates::Perturbation;
-use super::World;
-use crate::engine::config::Config;
+use crate::engine::state::config::Config;
+use crate::engine::state::particles::{Body, Vec3};
+use crate::engine::state::plates::Perturbation;
+use crate::engine::World;
 use anyhow::{bail, Result};
 use std::fmt::Write as _;
 use std::path::Path;
@@ -316,8 +316,8 @@ fn deck_setup(world: &World) -> String {
         deck,
         "pair_style gran/{}/history {:e} {:e} {:e} {:e} {:e} 1\npair_coeff * *",
         match c.contact.law {
-            crate::engine::config::ContactModel::Hooke => "hooke",
-            crate::engine::config::ContactModel::Hertz => "hertz",
+            crate::engine::state::config::ContactModel::Hooke => "hooke",
+            crate::engine::state::config::ContactModel::Hertz => "hertz",
         },
         c.contact.kn,
         c.contact.kt(),

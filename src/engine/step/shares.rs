@@ -1,6 +1,6 @@
 //! The two shares of a step and the invariant that lets two threads work on one world at
-//! once, stated and checked here; the `SAFETY` comments of [`super::world`]'s two-thread step
-//! (`World::forces_and_grains`), of [`super::grain_phase::GrainRows`] and of the contact
+//! once, stated and checked here; the `SAFETY` comments of [`crate::engine::state::world`]'s two-thread step
+//! (`World::forces_and_grains`), of [`crate::engine::step::grain_phase::GrainRows`] and of the contact
 //! pass's views refer to it.
 //!
 //! The grains split at `h` (about N/2, a multiple of [`FACE_CHUNK`]): the *first share* is
@@ -9,7 +9,7 @@
 //! i < h, the *second half* i ≥ h. The invariant:
 //!
 //! - **(I1) order.** Every listed pair (i, j) has i < j, and the list is sorted by i (the
-//!   neighbour list builds it so; [`super::force_pass::accumulate`] checks j against the
+//!   neighbour list builds it so; [`crate::engine::step::force_pass::accumulate`] checks j against the
 //!   pass's first sphere, and the halves are cut with one `partition_point` on i).
 //! - **(I2) what the first half names.** Its pairs name grains below `named_end` (the largest
 //!   grain j among them, plus one) and plate spheres; `m` = max(`named_end`, h) rounded up to
@@ -23,8 +23,8 @@
 //! only after the writer's signal. Both shares run the arithmetic of the one-thread step in
 //! the same order, which is why one thread and two give the same bits.
 
-use super::force_pass::index_bounds;
-use super::grain_phase::FACE_CHUNK;
+use crate::engine::step::force_pass::index_bounds;
+use crate::engine::step::grain_phase::FACE_CHUNK;
 
 /// Where the shares of one step are cut (see the module doc).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -8,8 +8,8 @@
 //! the back-face sums are kept per chunk of [`FACE_CHUNK`] grains and added in chunk order,
 //! so they too do not depend on where shares start and end (shares start on chunk bounds).
 
-use super::force_pass::Spheres;
-use super::particles::{Particles, PeriodicBox, Vec3};
+use crate::engine::state::particles::{Particles, PeriodicBox, Vec3};
+use crate::engine::step::force_pass::Spheres;
 
 /// Grains per chunk of the back-face sums; shares start at multiples of it.
 pub(crate) const FACE_CHUNK: usize = 16;
@@ -100,7 +100,7 @@ pub(crate) struct GrainShare<'a> {
 /// Raw views of the grain rows of the particle arrays and of the step's per-grain arrays,
 /// from which shares are cut (see [`Self::share`]). Everything is derived from one pointer
 /// per array, so that shares handed to two threads and the contact pass's read-only views
-/// ([`super::force_pass::Spheres::shared`]) can coexist.
+/// ([`crate::engine::step::force_pass::Spheres::shared`]) can coexist.
 pub(crate) struct GrainRows<'a> {
     /// Grains (the first rows).
     n: usize,
@@ -200,7 +200,7 @@ impl<'a> GrainRows<'a> {
     /// While the share lives, nothing else may access its rows of the grain arrays or its
     /// chunks of the face sums: shares in use at the same time must be disjoint, and no
     /// contact pass may read their positions, velocities or spins meanwhile (how the step
-    /// meets this: `super::shares`).
+    /// meets this: `crate::engine::step::shares`).
     pub unsafe fn share(&self, lo: usize, hi: usize, merge: Merge<'a>) -> GrainShare<'a> {
         assert!(
             lo <= hi && hi <= self.n && (lo.is_multiple_of(FACE_CHUNK) || lo == hi),

@@ -1,0 +1,133 @@
+//! `fault-lab modes`: the normal modes of a stuck state (the contact network linearised), the
+//! modes a knock excites, and their density of states.
+
+use super::StartArgs;
+use crate::measure::acoustics::modes::{mode_shape, modes_of, MODES_MEMORY_BUDGET};
+use crate::measure::acoustics::ringdown::Knock;
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use std::f64::consts::PI;
+use std::path::PathBuf;
+
+#[derive(Debug, Args)]
+pub struct ModesArgs {
+    #[command(flatten)]
+    pub start: StartArgs,
+    /// Run this long first [time units] (the state must then be stuck).
+    #[arg(long, default_value_t = 0.0)]
+    pub after: f64,
+    /// The knock whose response is projected on the modes (as `ringdown --kick`); `none`
+    /// for the modes alone.
+    #[arg(long, default_value = "plate-vz:0.01")]
+    pub kick: String,
+    /// Threads of the eigensolver (default 2, or 1 on one core).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Memory the dense eigensolver may use [GB] (default 6; the shipped state needs about 0.8).
+    #[arg(long, default_value_t = MODES_MEMORY_BUDGET as f64 / 1e9)]
+    pub memory_gb: f64,
+    /// Output directory (modes.json, vdos.png, mode.json).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+pub(super) fn cmd_modes(a: ModesArgs) -> Result<()> {
+    let knock: Option<Knock> = match a.kick.as_str() {
+        "none" => None,
+        k => Some(
+            k.parse()
+                .map_err(|e: String| anyhow::anyhow!("--kick: {e}"))?,
+        ),
+    };
+    if !(a.after.is_finite() && (0.0..=1e5).contains(&a.after)) {
+        bail!(
+            "--after must be in [0, 100000] time units (got {})",
+            a.after
+        );
+    }
+    if !(a.memory_gb.is_finite() && a.memory_gb > 0.0 && a.memory_gb <= 64.0) {
+        bail!("--memory-gb must be in (0, 64] (got {})", a.memory_gb);
+    }
+    let threads = match a.threads {
+        None => std::thread::available_parallelism().map_or(1, |n| n.get().min(2)),
+        Some(n @ 1..=64) => n,
+        Some(n) => bail!("--threads must be in 1 … 64 (got {n})"),
+    };
+    let mut world = a.start.world()?;
+    if a.after > 0.0 {
+        let n = (a.after / world.dt()).round() as u64;
+        crate::engine::Stepper::new(1).step_n(&mut world, n);
+    }
+    let v = world.config().drive.velocity.abs().max(1e-12);
+    let vx = world.top().vel.x;
+    if vx.abs() > 2.0 * v {
+        bail!(
+            "the state at t = {:.2} is sliding (the top plate's v_x = {vx:.3e} > 2V = {:.3e}): \
+             normal modes are those of a stuck contact network; take a state in a stick phase \
+             (--after T)",
+            world.time(),
+            2.0 * v
+        );
+    }
+    let budget = (a.memory_gb * 1e9) as usize;
+    let (report, modes) = modes_of(&world, knock, threads, budget)?;
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("cannot create {}", a.out.display()))?;
+    std::fs::write(
+        a.out.join("modes.json"),
+        serde_json::to_string_pretty(&report)?,
+    )?;
+    let omega: Vec<f64> = report.modes.iter().map(|m| m.omega).collect();
+    let plate: Vec<f64> = report.modes.iter().map(|m| m.plate_participation).collect();
+    crate::studies::acoustics::plot_vdos(
+        &omega,
+        &plate,
+        report.excited.as_ref().map(|m| m.omega),
+        report.omega_af_eq1,
+        &a.out.join("vdos.png"),
+    )?;
+    let shown = report
+        .excited
+        .as_ref()
+        .or(report.plate_mode.as_ref())
+        .map(|m| m.index);
+    if let Some(k) = shown {
+        let shape = mode_shape(&modes, k, world.n_grains())?;
+        std::fs::write(a.out.join("mode.json"), serde_json::to_string(&shape)?)?;
+    }
+    eprintln!(
+        "{} contacts ({} sliding, {} with a plate), {} dofs ({} solved), {} modes in {:.1} s ({}); {} unstable",
+        report.census.contacts,
+        report.census.sliding,
+        report.census.plate_contacts,
+        report.dofs,
+        report.dofs_solved,
+        report.modes.len(),
+        report.solve_s,
+        report.solver,
+        report.unstable_modes
+    );
+    if let Some(m) = &report.plate_mode {
+        println!(
+            "plate mode: ω = {:.4}π ({:.4} rad/time), plate share {:.3}, Γ = {:.4}, ζ = {:.4}",
+            m.omega / PI,
+            m.omega,
+            m.plate_participation,
+            m.gamma,
+            m.zeta
+        );
+    }
+    if let Some(m) = &report.excited {
+        println!(
+            "excited mode: ω = {:.4}π ({:.4} rad/time), {:.1} % of the knock's response, plate share {:.3}, Γ = {:.4}, ζ = {:.4}; Eq. (1)'s ω_AF = {:.4}π",
+            m.omega / PI,
+            m.omega,
+            100.0 * m.excitation,
+            m.plate_participation,
+            m.gamma,
+            m.zeta,
+            report.omega_af_eq1 / PI
+        );
+    }
+    Ok(())
+}

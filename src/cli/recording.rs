@@ -1,0 +1,99 @@
+//! `fault-lab recording`: what a session recording (.rrd) holds: its checkpoints, whether
+//! each is intact, and where decoding stopped.
+
+use anyhow::{Context, Result};
+use clap::Subcommand;
+use std::path::PathBuf;
+
+#[derive(Debug, Subcommand)]
+pub enum RecordingCommand {
+    /// The checkpoints of a recording (each a full state to resume from with
+    /// `serve --from-recording FILE --at T`), and whether each is intact.
+    Info {
+        /// The recording.
+        path: PathBuf,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+pub(super) fn recording_info(path: &std::path::Path, json: bool) -> Result<()> {
+    use crate::lab::recording;
+    let file = std::fs::File::open(path)
+        .with_context(|| format!("cannot open recording {}", path.display()))?;
+    let found = recording::scan(std::io::BufReader::new(file), |_, _| false)?;
+    let (first, last) = (found.plate_span.map(|s| s.0), found.plate_span.map(|s| s.1));
+    if json {
+        let doc = serde_json::json!({
+            "path": path.display().to_string(),
+            "messages": found.messages,
+            "dropped": found.dropped,
+            "checkpoint_rows": found.checkpoint_rows,
+            "finalised": found.finalised,
+            "stopped": found.stopped,
+            "plate_samples": found.plate_samples,
+            "sim_time_first": first.map(|n| n as f64 * 1e-9),
+            "sim_time_last": last.map(|n| n as f64 * 1e-9),
+            "checkpoints": found.checkpoints,
+        });
+        println!("{}", serde_json::to_string_pretty(&doc)?);
+        return Ok(());
+    }
+    println!("{}: {} messages", path.display(), found.messages);
+    let skipped = if found.dropped > 0 {
+        format!(
+            "; {} of them did not decode and were skipped",
+            found.dropped
+        )
+    } else {
+        String::new()
+    };
+    match (&found.stopped, found.finalised) {
+        (Some(why), _) => {
+            println!("corrupt: decoding stopped ({why}); what came before is usable{skipped}")
+        }
+        (None, true) if found.dropped == 0 => println!("finalised: decoded to its footer"),
+        (None, true) => println!("finalised, but damaged: read to its footer{skipped}"),
+        (None, false) if found.dropped == 0 => println!(
+            "not finalised: no footer (cut short, or still being written); every complete \
+             message decoded"
+        ),
+        (None, false) => {
+            println!("not finalised: no footer (cut short, or still being written){skipped}")
+        }
+    }
+    if let (Some(a), Some(b)) = (first, last) {
+        println!(
+            "{} plate samples, sim_time {:.3} … {:.3}",
+            found.plate_samples,
+            a as f64 * 1e-9,
+            b as f64 * 1e-9
+        );
+    }
+    if found.checkpoint_rows > found.checkpoints.len() {
+        println!(
+            "{} checkpoints, the first {} listed:",
+            found.checkpoint_rows,
+            found.checkpoints.len()
+        );
+    } else {
+        println!("{} checkpoints:", found.checkpoints.len());
+    }
+    println!(
+        "{:>5} {:>12} {:>10} {:>10} {:>18}  intact",
+        "k", "t", "step", "bytes", "checksum"
+    );
+    for c in &found.checkpoints {
+        println!(
+            "{:>5} {:>12.3} {:>10} {:>10} {:>18}  {}",
+            c.index,
+            c.t,
+            c.step,
+            c.bytes,
+            format!("{:016x}", c.checksum),
+            if c.intact { "yes" } else { "NO" }
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,102 @@
+//! `fault-lab spectrum`: replica spectra Ĉ(t, ω) along a run.
+
+use super::{positive_time, PerturbArgs, StartArgs};
+use crate::measure::cores::Cores;
+use crate::studies::run::progress_bar;
+use anyhow::{bail, Result};
+use clap::Args;
+use std::path::PathBuf;
+
+#[derive(Debug, Args)]
+pub struct SpectrumArgs {
+    #[command(flatten)]
+    pub start: StartArgs,
+    /// Replica start times, comma separated [time units].
+    #[arg(long, value_delimiter = ',', conflicts_with_all = ["every", "until"])]
+    pub times: Option<Vec<f64>>,
+    /// Interval between replicas [time units] (with --until).
+    #[arg(long, requires = "until")]
+    pub every: Option<f64>,
+    /// Last replica time [time units] (with --every).
+    #[arg(long, requires = "every")]
+    pub until: Option<f64>,
+    /// Replica window T_w [time units].
+    #[arg(long, default_value_t = 40.0)]
+    pub window: f64,
+    /// Taper: hann or none.
+    #[arg(long, default_value = "hann")]
+    pub taper: String,
+    /// Output directory.
+    #[arg(long)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub perturb: PerturbArgs,
+    /// Worlds stepping at once, the main run and replicas, each on one thread (default: all
+    /// cores; the spectra do not depend on it).
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+pub(super) fn cmd_spectrum(a: SpectrumArgs) -> Result<()> {
+    use crate::measure::spectrum::{SpectrumOptions, Taper};
+    let mut world = a.start.world()?;
+    a.perturb
+        .apply(&mut world, a.start.preset_name().as_deref())?;
+    let taper = match a.taper.as_str() {
+        "hann" => Taper::Hann,
+        "none" => Taper::None,
+        t => bail!("--taper must be hann or none (got {t:?})"),
+    };
+    let opts = SpectrumOptions {
+        window: a.window,
+        taper,
+        ..Default::default()
+    };
+    opts.validate()
+        .map_err(|e| anyhow::anyhow!("spectrum: {e}"))?;
+    let t0 = world.time();
+    let times: Vec<f64> = match (&a.times, a.every, a.until) {
+        (Some(t), _, _) => t.clone(),
+        (None, Some(e), Some(u)) => {
+            positive_time("--every", e)?;
+            (0..)
+                .map(|k| t0 + k as f64 * e)
+                .take_while(|&t| t <= u + 1e-9)
+                .collect()
+        }
+        _ => bail!("give --times t1,t2,… or --every DT --until T"),
+    };
+    if times.is_empty() || times.windows(2).any(|w| w[1] < w[0]) || times[0] < t0 - 1e-9 {
+        bail!("times must be ascending and not before the state's time t = {t0}");
+    }
+    std::fs::create_dir_all(&a.out)?;
+    let bar = progress_bar(true, times.len() as u64, "replicas");
+    let cores = Cores::new(a.threads).map_err(|e| anyhow::anyhow!("--threads: {e}"))?;
+    let spectra = crate::measure::replicas::spectra_along(
+        &mut world,
+        &times,
+        &opts,
+        &cores,
+        100,
+        |_| {},
+        |d, _| bar.set_position(d as u64),
+    )?;
+    bar.finish_and_clear();
+    crate::measure::csv::write_spectra_csv(
+        &a.out.join("spectrum.csv"),
+        &a.out.join("spectra_summary.csv"),
+        &spectra,
+    )?;
+    println!("t,bin_sum,omega_star/pi,omega_af/pi,peak");
+    for s in &spectra {
+        println!(
+            "{:.2},{:.4},{:.3},{:.3},{:.4}",
+            s.t,
+            s.bin_sum,
+            s.omega_star / std::f64::consts::PI,
+            s.omega_af / std::f64::consts::PI,
+            s.peak
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,149 @@
+//! `fault-lab sweep`: parameter studies (plan, run here, one Slurm task, collect).
+
+use anyhow::{bail, Result};
+use clap::{Args, Subcommand};
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Debug, Subcommand)]
+pub enum SweepCommand {
+    /// Plan the study into DIR and run its unfinished tasks here, `--jobs` at a time.
+    Run(SweepRunArgs),
+    /// Write the task list and a Slurm array script (`sbatch DIR/sweep.sbatch`) into DIR.
+    Plan(SweepPlanArgs),
+    /// Run task `--index` of a planned study folder (what each Slurm array element runs).
+    Task(SweepTaskArgs),
+    /// Gather the finished tasks into summary.csv, points.csv, maps and study.md.
+    Collect(SweepCollectArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct SweepRunArgs {
+    /// The study file (TOML).
+    pub study: PathBuf,
+    /// Base the study on this preset's configuration (instead of the file's `preset`).
+    #[arg(long)]
+    pub preset: Option<String>,
+    /// Output folder (a rerun skips finished tasks).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Tasks at a time, each on one thread (default: the number of cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+}
+
+#[derive(Debug, Args)]
+pub struct SweepPlanArgs {
+    /// The study file (TOML).
+    pub study: PathBuf,
+    /// Base the study on this preset's configuration (instead of the file's `preset`).
+    #[arg(long)]
+    pub preset: Option<String>,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(Debug, Args)]
+pub struct SweepTaskArgs {
+    /// A folder written by `sweep plan` or `sweep run`.
+    pub dir: PathBuf,
+    /// Task index (0-based; e.g. $SLURM_ARRAY_TASK_ID).
+    #[arg(long)]
+    pub index: usize,
+}
+
+#[derive(Debug, Args)]
+pub struct SweepCollectArgs {
+    /// A study folder.
+    pub dir: PathBuf,
+}
+
+pub(super) fn cmd_sweep(cmd: SweepCommand) -> Result<()> {
+    use crate::studies::sweep::{collect::collect, run_all, task::run_task, Study, StudyDir};
+    let binary = std::env::current_exe().unwrap_or_else(|_| PathBuf::from("fault-lab"));
+    match cmd {
+        SweepCommand::Plan(a) => {
+            let study = Study::from_file_with_preset(&a.study, a.preset.as_deref())?;
+            let dir = StudyDir { root: a.out };
+            let tasks = dir.plan(&study, &binary)?;
+            eprintln!(
+                "planned {0} tasks in {1}; submit: sbatch {1}/sweep.sbatch (or: seq 0 {2} | parallel {3} sweep task {1} --index {{}})",
+                tasks.len(),
+                dir.root.display(),
+                tasks.len().saturating_sub(1),
+                binary.display()
+            );
+            Ok(())
+        }
+        SweepCommand::Run(a) => {
+            let study = Study::from_file_with_preset(&a.study, a.preset.as_deref())?;
+            let dir = StudyDir { root: a.out };
+            dir.plan(&study, &binary)?;
+            let jobs = a
+                .jobs
+                .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+            let runner = crate::studies::sweep::Runner::Subprocess(binary.clone());
+            let r = run_all(&dir, &study, jobs, true, &runner)?;
+            eprintln!(
+                "{} tasks: {} run now, {} already finished, {} failed; {:.1} s with {jobs} jobs",
+                r.tasks,
+                r.ran,
+                r.skipped,
+                r.failures.len(),
+                r.wall_s
+            );
+            for f in &r.failures {
+                eprintln!("failed: {f}");
+            }
+            let c = collect(&dir, &study)?;
+            eprintln!(
+                "collected {} of {} tasks into {}",
+                c.finished,
+                c.tasks,
+                dir.root.display()
+            );
+            if !r.failures.is_empty() {
+                bail!("{} tasks failed", r.failures.len());
+            }
+            Ok(())
+        }
+        SweepCommand::Task(a) => {
+            let dir = StudyDir { root: a.dir };
+            let study = dir.study()?;
+            let tasks = study.tasks();
+            let t = tasks.get(a.index).ok_or_else(|| {
+                anyhow::anyhow!(
+                    "--index {} is out of range: the study has {} tasks (0 … {})",
+                    a.index,
+                    tasks.len(),
+                    tasks.len().saturating_sub(1)
+                )
+            })?;
+            let clock = Instant::now();
+            let was_done = dir.is_done(t);
+            run_task(&dir, &study, t)?;
+            eprintln!(
+                "task {} ({}): {} in {:.1} s",
+                t.index,
+                t.label(),
+                if was_done { "already finished" } else { "done" },
+                clock.elapsed().as_secs_f64()
+            );
+            Ok(())
+        }
+        SweepCommand::Collect(a) => {
+            let dir = StudyDir { root: a.dir };
+            let study = dir.study()?;
+            let c = collect(&dir, &study)?;
+            for f in &c.files {
+                eprintln!("wrote {}", f.display());
+            }
+            eprintln!(
+                "{} of {} tasks finished; points meeting the regime criterion: {:?}",
+                c.finished, c.tasks, c.regime
+            );
+            Ok(())
+        }
+    }
+}

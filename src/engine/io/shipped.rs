@@ -1,0 +1,252 @@
+//! The prepared states that ship with the program, and the named presets built on them.
+//!
+//! `spec-default` is SPEC's model (N = 1100, seed 12345, sheared and handed over to k_m = 1,
+//! V = 0.01, t = 200), so that `run`, `bench` and the lab start at once; it was made with
+//! `fault-lab prepare --out assets/default.flstate` and its grains are numbered bottom-up
+//! (as `prepare` leaves them). Each preset names a configuration (SPEC's defaults with its
+//! overrides), a prepared state of that configuration, and one line saying honestly what it
+//! shows; `fault-lab presets` lists them.
+
+use crate::engine::io::state_io::{self, StateError};
+use crate::engine::World;
+
+/// The compressed default state file, embedded in the binary.
+pub(crate) const DEFAULT_STATE: &[u8] = include_bytes!("../../../assets/default.flstate");
+
+/// A named configuration with its shipped prepared state.
+#[derive(Debug, Clone, Copy)]
+pub struct Preset {
+    /// Name used by `--preset` and the lab.
+    pub name: &'static str,
+    /// What it is and what it shows, in one line.
+    pub summary: &'static str,
+    /// The configuration: overrides of SPEC's defaults (`section.key=value`).
+    pub overrides: &'static [&'static str],
+    /// The prepared state (a `.flstate`).
+    pub state: &'static [u8],
+    /// How the state was made.
+    pub made_with: &'static str,
+    /// The fault's own frequency measured on the shipped state (`fault-lab ringdown`), if
+    /// it has been.
+    pub ring: Option<MeasuredRing>,
+}
+
+/// A preset's resonance as `fault-lab ringdown --preset NAME` measured it: the dominant mode
+/// of the bottom plate's normal force after a knock, mean ± standard error over the states.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MeasuredRing {
+    /// ω_ring [rad/time].
+    pub omega: f64,
+    /// Its standard error [rad/time].
+    pub omega_se: f64,
+    /// The ring's amplitude decay rate Γ [1/time].
+    pub gamma: f64,
+    /// Its standard error [1/time].
+    pub gamma_se: f64,
+    /// The command that measured it (its date and machine in docs/study/resonance.md).
+    pub measured_with: &'static str,
+}
+
+/// The presets, the default first.
+pub const PRESETS: &[Preset] = &[Preset {
+    name: "spec-default",
+    summary: "SPEC's model as the paper's equations fix it: stick-slip with long slips \
+              (25–120 time units, one per 460–700); replica spectra put their weight in the \
+              lowest bin, not at ω_AF (docs/reproduce, docs/study).",
+    overrides: &[],
+    state: DEFAULT_STATE,
+    made_with: "fault-lab prepare --out assets/default.flstate",
+    ring: SPEC_DEFAULT_RING,
+},
+Preset {
+    name: "light-plate",
+    summary: LIGHT_PLATE_SUMMARY,
+    overrides: &["system.top_plate_mass=0.1"],
+    state: include_bytes!("../../../assets/presets/light-plate.flstate"),
+    made_with: "fault-lab prepare --set system.top_plate_mass=0.1 --out assets/presets/light-plate.flstate",
+    ring: LIGHT_PLATE_RING,
+}];
+
+/// `spec-default`'s measured resonance.
+const SPEC_DEFAULT_RING: Option<MeasuredRing> = None;
+/// `light-plate`'s measured resonance.
+const LIGHT_PLATE_RING: Option<MeasuredRing> = None;
+
+/// What the light-plate preset shows (docs/study/report.md).
+const LIGHT_PLATE_SUMMARY: &str =
+    "SPEC's model with a top plate of 0.1 grain masses, the study's closest regime: \
+     short slips (median 1.5 time units, about 30 per 1000) and the most replica weight at ω_AF \
+     of all points, but ω* is never at ω_AF: no acoustic-fluidization peak (docs/study).";
+
+/// The preset of this name, or an error listing the names.
+pub fn preset(name: &str) -> Result<&'static Preset, String> {
+    PRESETS.iter().find(|p| p.name == name).ok_or_else(|| {
+        let names: Vec<&str> = PRESETS.iter().map(|p| p.name).collect();
+        format!("no preset {name:?}; the presets are: {}", names.join(", "))
+    })
+}
+
+impl Preset {
+    /// The preset's prepared world.
+    pub fn world(&self) -> Result<World, StateError> {
+        state_io::from_bytes(self.state)
+    }
+    /// The preset's configuration: SPEC's defaults with its overrides.
+    pub fn config(
+        &self,
+    ) -> Result<crate::engine::state::config::Config, crate::engine::state::config::ConfigError>
+    {
+        let mut c = crate::engine::state::config::Config::default();
+        for o in self.overrides {
+            c.apply_override(o)?;
+        }
+        c.validate()?;
+        Ok(c)
+    }
+}
+
+/// The shipped default world.
+pub fn default_world() -> Result<World, StateError> {
+    state_io::from_bytes(DEFAULT_STATE)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every preset loads, its state validates, and the state was made with the preset's
+    /// configuration (geometry and contact law as the overrides say).
+    #[test]
+    fn presets_load_and_match_their_configuration() {
+        for p in PRESETS {
+            let w = p.world().unwrap_or_else(|e| panic!("{}: {e}", p.name));
+            let c = p.config().unwrap();
+            w.config.validate().unwrap();
+            assert_eq!(w.config.system, c.system, "{}", p.name);
+            assert_eq!(w.config.contact, c.contact, "{}", p.name);
+            assert_eq!(w.config.drive, c.drive, "{}", p.name);
+            assert!(
+                p.state.len() < 2 * 1024 * 1024,
+                "{} state too large",
+                p.name
+            );
+        }
+        assert!(preset("nope").unwrap_err().contains("spec-default"));
+    }
+}
+
+#[cfg(test)]
+mod hostile_states {
+    //! Every class of hostile state file is refused by `state_io::from_bytes` (its check
+    //! lives there; the shipped state is what the cases doctor).
+    use super::default_world;
+    use crate::engine::io::state_io::{from_bytes, to_bytes};
+    use crate::engine::{Vec3, World};
+
+    /// Every class of hostile state found in review is refused by `from_bytes` with the reason
+    /// named, and the shipped state itself passes (the check cannot refuse everything).
+    #[test]
+    fn hostile_states_are_refused_each_with_its_reason() {
+        let base = default_world().unwrap();
+        assert!(
+            from_bytes(&to_bytes(&base)).is_ok(),
+            "the shipped state is refused"
+        );
+        let n = base.n_grains;
+        type Doctor = fn(&mut World, usize);
+        let cases: &[(&str, Doctor, &str)] = &[
+            (
+                "NaN force",
+                |w, _| w.particles.force[3].x = f64::NAN,
+                "force or torque",
+            ),
+            (
+                "NaN torque",
+                |w, _| w.particles.torque[8].z = f64::NAN,
+                "force or torque",
+            ),
+            ("NaN pressure", |w, _| w.pressure = f64::NAN, "pressure"),
+            ("huge pressure", |w, _| w.pressure = 1e300, "pressure"),
+            (
+                "drive velocity 1e300",
+                |w, _| w.drive.velocity = 1e300,
+                "drive velocity",
+            ),
+            ("NaN tether", |w, _| w.drive.anchor_x = f64::NAN, "tether"),
+            (
+                "zero inertia",
+                |w, _| w.particles.inertia[2] = 0.0,
+                "moment of inertia",
+            ),
+            (
+                "doubled inertia",
+                |w, _| w.particles.inertia[2] *= 2.0,
+                "moment of inertia",
+            ),
+            ("negative mass", |w, _| w.particles.mass[4] = -1.0, "mass"),
+            (
+                "mass of another radius",
+                |w, _| w.particles.mass[4] = 2.0,
+                "mass",
+            ),
+            (
+                "500 grains claimed",
+                |w, _| w.config.system.n_grains = 500,
+                "grains in the file",
+            ),
+            (
+                "every id equal",
+                |w, n| w.particles.id[..n].iter_mut().for_each(|i| *i = 7),
+                "used twice",
+            ),
+            (
+                "all grains at one point",
+                |w, n| {
+                    w.particles.pos[..n]
+                        .iter_mut()
+                        .for_each(|p| *p = Vec3::new(1.0, 1.0, 5.0))
+                },
+                "overlap",
+            ),
+            (
+                "grains far above the box",
+                |w, n| {
+                    w.particles.pos[..n]
+                        .iter_mut()
+                        .enumerate()
+                        .for_each(|(k, p)| p.z = 1000.0 + 0.9 * k as f64)
+                },
+                "outside the gap",
+            ),
+            (
+                "radius 10",
+                |w, n| w.particles.radius[..n].iter_mut().for_each(|r| *r = 10.0),
+                "radius",
+            ),
+            ("step 2⁶⁴ − 1", |w, _| w.step = u64::MAX, "step"),
+            (
+                "NaN perturbation",
+                |w, _| w.perturbation.omega = f64::NAN,
+                "perturbation",
+            ),
+            ("NaN load", |w, _| w.loads.top_face = f64::NAN, "loads"),
+            (
+                "two grains into one",
+                |w, _| {
+                    let q = w.particles.pos[0];
+                    w.particles.pos[1] = q + Vec3::new(0.05, 0.0, 0.0);
+                },
+                "overlap",
+            ),
+        ];
+        for (what, doctor, says) in cases {
+            let mut w = base.clone();
+            doctor(&mut w, n);
+            let e = match from_bytes(&to_bytes(&w)) {
+                Ok(_) => panic!("{what}: accepted"),
+                Err(e) => e.to_string(),
+            };
+            assert!(e.contains(says), "{what}: {e}");
+        }
+    }
+}

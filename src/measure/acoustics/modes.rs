@@ -1,0 +1,386 @@
+//! The normal modes of a stuck state: the engine's contact list linearised into a network
+//! ([`super::modes_la`]): every touching pair's normal spring k_n with its prestress term and
+//! its tangential spring k_t (dropped at the Coulomb cap: a sliding contact has no tangential
+//! incremental stiffness), the back faces' springs on the grains they push, the drive spring
+//! k_m on the plate's x; grains' translations and rotations, the top plate's three
+//! translations with its mass M, the bottom plate fixed. The dashpots (γ_n, γ_t) give each
+//! mode's damping to first order.
+//!
+//! Which modes a knock excites: two copies of the state with the drive stopped, one knocked,
+//! run side by side; their velocity difference (the knock's response, the creep both share
+//! removed) projected on the modes at [`OVERLAP_SAMPLES`] instants over
+//! [`OVERLAP_SPAN`] time units (about one ring period, so a mode's kinetic share is averaged
+//! over its phase). The mode with the largest mean share above the ring floor is "the excited
+//! mode" that a ring-down's ω_ring is held against.
+//!
+//! Units: ω in rad per time unit, Γ in 1 per time unit, shapes mass-normalised (φᵀMφ = 1, in
+//! d·m^{1/2}).
+
+use super::modes_la::{normal_modes_threads, Body, ContactLink, Modes, Network, Other, Solver};
+use super::ringdown::{Knock, MIN_RING_OMEGA};
+use crate::engine::{Body as SphereBody, Stepper, World};
+use anyhow::{bail, Result};
+use serde::Serialize;
+
+/// Largest memory the dense eigensolver may use [bytes] (the default state needs about
+/// 0.8 GB: two 6 600 × 6 600 matrices).
+pub const MODES_MEMORY_BUDGET: usize = 6 << 30;
+/// Instants at which the knock's response is projected on the modes.
+pub const OVERLAP_SAMPLES: usize = 16;
+/// The time they span, starting [`OVERLAP_FROM`] after the knock [time units].
+pub const OVERLAP_SPAN: f64 = 2.0;
+/// When the projection starts after the knock [time units].
+pub const OVERLAP_FROM: f64 = 0.5;
+
+/// What went into the network.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Census {
+    /// Touching contacts.
+    pub contacts: usize,
+    /// Of them, with the top plate and the bottom plate.
+    pub plate_contacts: usize,
+    /// Of them, at the Coulomb cap (tangential spring dropped).
+    pub sliding: usize,
+    /// Grains pushed by a back face.
+    pub face_springs: usize,
+    /// Grains with no contact at all (rattlers: zero-frequency modes).
+    pub free_grains: usize,
+}
+
+/// The linearised network of a world's contacts (see the module doc).
+pub(crate) fn network_of(w: &World) -> Result<(Network, Census)> {
+    let law = &w.law;
+    if law.hertz {
+        bail!("modes: the linearisation is for the Hookean law (contact.law = \"hooke\"), not the Hertzian");
+    }
+    let p = &w.particles;
+    let n = w.n_grains;
+    let mut net = Network::new(
+        p.mass[..n].to_vec(),
+        p.radius[..n].to_vec(),
+        Some(w.top.mass),
+    )
+    .map_err(|e| anyhow::anyhow!("modes: {e}"))?;
+    let nl = &w.neighbors;
+    let mut census = Census {
+        contacts: 0,
+        plate_contacts: 0,
+        sliding: 0,
+        face_springs: 0,
+        free_grains: 0,
+    };
+    let mut touched = vec![false; n];
+    for k in 0..nl.len() {
+        let (mut i, mut j) = (nl.pair_i[k] as usize, nl.pair_j[k] as usize);
+        if p.body[i] != SphereBody::Grain {
+            std::mem::swap(&mut i, &mut j);
+        }
+        if p.body[i] != SphereBody::Grain {
+            continue;
+        }
+        let d = w.bx.min_image(p.pos[i] - p.pos[j]);
+        let r = d.norm();
+        let overlap = nl.radsum[k] - r;
+        if overlap <= 0.0 || r <= 0.0 {
+            continue;
+        }
+        let nrm = d / r;
+        let other = match p.body[j] {
+            SphereBody::Grain => Other::Grain(j),
+            SphereBody::Top => Other::Plate,
+            SphereBody::Bottom => Other::Fixed,
+        };
+        let f_n = law.kn * overlap;
+        let sliding = law.kt * nl.shear[k].norm() >= (1.0 - 1e-6) * law.mu * f_n;
+        census.contacts += 1;
+        census.plate_contacts += usize::from(!matches!(other, Other::Grain(_)));
+        census.sliding += usize::from(sliding);
+        touched[i] = true;
+        if let Other::Grain(j) = other {
+            touched[j] = true;
+        }
+        net.add_contact(ContactLink {
+            i,
+            j: other,
+            n: [nrm.x, nrm.y, nrm.z],
+            r,
+            r_i: p.radius[i],
+            r_j: p.radius[j],
+            f_n,
+            k_n: law.kn,
+            k_t: law.kt,
+            m_eff: nl.m_eff[k],
+            gamma_n: law.gamma_n,
+            gamma_t: law.gamma_t,
+            sliding,
+        })
+        .map_err(|e| anyhow::anyhow!("modes: contact {k}: {e}"))?;
+    }
+    let kf = w.config.contact.back_face_stiffness();
+    let (zb, zt) = (w.bottom.face_z, w.top.face_z());
+    for g in 0..n {
+        let (rg, z) = (p.radius[g], p.pos[g].z);
+        if rg - (z - zb) > 0.0 {
+            net.add_face_spring(g, false, kf)
+                .map_err(|e| anyhow::anyhow!("modes: {e}"))?;
+            census.face_springs += 1;
+            touched[g] = true;
+        }
+        if rg - (zt - z) > 0.0 {
+            net.add_face_spring(g, true, kf)
+                .map_err(|e| anyhow::anyhow!("modes: {e}"))?;
+            census.face_springs += 1;
+            touched[g] = true;
+        }
+    }
+    net.add_drive_spring(w.drive.spring_k)
+        .map_err(|e| anyhow::anyhow!("modes: {e}"))?;
+    census.free_grains = touched.iter().filter(|t| !**t).count();
+    Ok((net, census))
+}
+
+/// A world's generalised velocity on the network's rows: each grain's v and ω, then the top
+/// plate's v.
+pub fn velocity_field(w: &World) -> Vec<f64> {
+    let n = w.n_grains;
+    let p = &w.particles;
+    let mut v = Vec::with_capacity(6 * n + 3);
+    for g in 0..n {
+        v.extend_from_slice(&[p.vel[g].x, p.vel[g].y, p.vel[g].z]);
+        v.extend_from_slice(&[p.omega[g].x, p.omega[g].y, p.omega[g].z]);
+    }
+    v.extend_from_slice(&[w.top.vel.x, w.top.vel.y, w.top.vel.z]);
+    v
+}
+
+/// One mode's figures.
+#[derive(Debug, Clone, Serialize)]
+pub struct ModeFigures {
+    /// Index in ascending ω.
+    pub index: usize,
+    /// Angular frequency [rad/time].
+    pub omega: f64,
+    /// Participation ratio over the grains' translations (1: all alike, 1/N: one grain).
+    pub participation_ratio: f64,
+    /// Share of the grains' translational amplitude along z.
+    pub z_polarisation: f64,
+    /// Share of the mode's kinetic energy in the top plate.
+    pub plate_participation: f64,
+    /// Decay rate of its amplitude from the dashpots, Γ = φᵀCφ/2 [1/time].
+    pub gamma: f64,
+    /// Damping ratio ζ = Γ/ω.
+    pub zeta: f64,
+    /// Mean share of the knock's response kinetic energy in this mode (if a knock was given).
+    pub excitation: f64,
+}
+
+/// The normal modes of a state and the modes a knock excites.
+#[derive(Debug, Clone, Serialize)]
+pub struct ModesReport {
+    /// The state's time [time units].
+    pub t: f64,
+    /// Eq. (1)'s ω_AF [rad/time].
+    pub omega_af_eq1: f64,
+    /// What went into the network.
+    pub census: Census,
+    /// Degrees of freedom in all, and solved (after the free rows are dropped).
+    pub dofs: usize,
+    /// Rows solved.
+    pub dofs_solved: usize,
+    /// Rows dropped as free (zero-frequency modes).
+    pub dofs_dropped: usize,
+    /// Numerically zero eigenvalues among the solved.
+    pub zero_modes: usize,
+    /// Negative eigenvalues (from the prestress term), and the most negative λ.
+    pub unstable_modes: usize,
+    /// The most negative eigenvalue λ = ω² [1/time²], if any.
+    pub most_negative_lambda: Option<f64>,
+    /// Solver and time [s].
+    pub solver: String,
+    /// Wall-clock seconds of the eigensolve.
+    pub solve_s: f64,
+    /// The knock whose response was projected, if any.
+    pub kick: Option<Knock>,
+    /// Share of the response's energy in the free rows (not in any solved mode).
+    pub excitation_outside: f64,
+    /// The excited mode (the largest mean excitation with ω above 0.15π).
+    pub excited: Option<ModeFigures>,
+    /// The 12 most excited modes, most first.
+    pub most_excited: Vec<ModeFigures>,
+    /// The mode with the largest plate participation (the plate bouncing on the packing).
+    pub plate_mode: Option<ModeFigures>,
+    /// Every mode with ω > 0, ascending (for the density of states).
+    pub modes: Vec<ModeFigures>,
+}
+
+/// The shape of one mode on the grains, for the lab to animate: per grain the translation
+/// (normalised so the largest is 1) and the plate's.
+#[derive(Debug, Clone, Serialize)]
+pub struct ModeShape {
+    /// The mode's ω [rad/time].
+    pub omega: f64,
+    /// Per grain (in the state's order) the displacement [relative: the largest is 1].
+    pub grains: Vec<[f64; 3]>,
+    /// The top plate's.
+    pub plate: [f64; 3],
+}
+
+/// The response of a state to a knock: the velocity difference between a knocked copy and an
+/// unknocked one (both with the drive stopped) at `OVERLAP_SAMPLES` instants.
+fn knock_response(w: &World, knock: Knock) -> Vec<Vec<f64>> {
+    let mut calm = w.clone();
+    calm.set_drive_velocity(0.0);
+    let mut hit = calm.clone();
+    knock.apply(&mut hit);
+    let dt = w.dt();
+    let first = (OVERLAP_FROM / dt).round() as u64;
+    let gap = ((OVERLAP_SPAN / OVERLAP_SAMPLES as f64) / dt)
+        .round()
+        .max(1.0) as u64;
+    let mut s = Stepper::new(1);
+    s.step_n(&mut calm, first);
+    s.step_n(&mut hit, first);
+    if let Knock::PressurePulse(_) = knock {
+        hit.set_pressure(calm.pressure);
+    }
+    let mut out = Vec::with_capacity(OVERLAP_SAMPLES);
+    for _ in 0..OVERLAP_SAMPLES {
+        let (a, b) = (velocity_field(&hit), velocity_field(&calm));
+        out.push(a.iter().zip(&b).map(|(x, y)| x - y).collect());
+        s.step_n(&mut calm, gap);
+        s.step_n(&mut hit, gap);
+    }
+    out
+}
+
+/// The normal modes of `w` with their figures, and the modes `knock` excites (if given).
+/// `threads`: the eigensolver's (faer's) threads.
+pub(crate) fn modes_of(
+    w: &World,
+    knock: Option<Knock>,
+    threads: usize,
+    budget: usize,
+) -> Result<(ModesReport, Modes)> {
+    let (net, census) = network_of(w)?;
+    let clock = std::time::Instant::now();
+    let modes = normal_modes_threads(&net, Solver::Faer, budget, Some(threads.max(1)))
+        .map_err(|e| anyhow::anyhow!("modes: {e}"))?;
+    let solve_s = clock.elapsed().as_secs_f64();
+    let damping = net.damping();
+    let mut excitation = vec![0.0; modes.len()];
+    let mut outside = 0.0;
+    if let Some(k) = knock {
+        let samples = knock_response(w, k);
+        let mass = net.mass_diagonal();
+        for v in &samples {
+            let e: f64 = v.iter().zip(&mass).map(|(x, m)| m * x * x).sum();
+            if e <= 0.0 {
+                continue;
+            }
+            let c = modes
+                .overlap(v)
+                .map_err(|e| anyhow::anyhow!("modes: {e}"))?;
+            let mut inside = 0.0;
+            for (x, ck) in excitation.iter_mut().zip(&c) {
+                *x += ck * ck / e / samples.len() as f64;
+                inside += ck * ck / e;
+            }
+            outside += (1.0 - inside).max(0.0) / samples.len() as f64;
+        }
+    }
+    let mut figures = Vec::new();
+    for k in 0..modes.len() {
+        let w_k = modes.omega[k];
+        if w_k <= 0.0 {
+            continue;
+        }
+        let md = modes
+            .modal_damping(k, &damping)
+            .map_err(|e| anyhow::anyhow!("modes: {e}"))?;
+        let get = |r: Result<f64, _>| r.unwrap_or(f64::NAN);
+        figures.push(ModeFigures {
+            index: k,
+            omega: w_k,
+            participation_ratio: get(modes.participation_ratio(k)),
+            z_polarisation: get(modes.z_polarisation(k)),
+            plate_participation: get(modes.plate_participation(k)),
+            gamma: md.gamma,
+            zeta: md.zeta.unwrap_or(f64::NAN),
+            excitation: excitation[k],
+        });
+    }
+    let mut by_excitation: Vec<&ModeFigures> = figures.iter().collect();
+    by_excitation.sort_by(|a, b| b.excitation.total_cmp(&a.excitation));
+    let excited = knock.and_then(|_| {
+        by_excitation
+            .iter()
+            .find(|m| m.omega > MIN_RING_OMEGA)
+            .map(|m| (*m).clone())
+    });
+    let most_excited = if knock.is_some() {
+        by_excitation
+            .iter()
+            .take(12)
+            .map(|m| (*m).clone())
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let plate_mode = figures
+        .iter()
+        .max_by(|a, b| a.plate_participation.total_cmp(&b.plate_participation))
+        .cloned();
+    let report = ModesReport {
+        t: w.time(),
+        omega_af_eq1: w.omega_af(),
+        census,
+        dofs: net.dofs(),
+        dofs_solved: modes.dofs.len(),
+        dofs_dropped: modes.dropped.len(),
+        zero_modes: modes.n_zero,
+        unstable_modes: modes.n_unstable,
+        most_negative_lambda: modes.most_negative,
+        solver: format!("faer dense self-adjoint eigendecomposition, {threads} threads"),
+        solve_s,
+        kick: knock,
+        excitation_outside: outside,
+        excited,
+        most_excited,
+        plate_mode,
+        modes: figures,
+    };
+    Ok((report, modes))
+}
+
+/// Mode `k`'s shape on the grains and the plate (translations, the largest 1).
+pub(crate) fn mode_shape(modes: &Modes, k: usize, n_grains: usize) -> Result<ModeShape> {
+    let mut grains = vec![[0.0; 3]; n_grains];
+    let mut plate = [0.0; 3];
+    let col = modes.shapes.column(k);
+    for (d, x) in modes.dofs.iter().zip(col.iter()) {
+        if !d.component.is_translation() {
+            continue;
+        }
+        let a = d.component.axis();
+        match d.body {
+            Body::Grain(g) if g < n_grains => grains[g][a] = *x,
+            Body::Plate => plate[a] = *x,
+            _ => {}
+        }
+    }
+    let top = grains
+        .iter()
+        .chain(std::iter::once(&plate))
+        .map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt())
+        .fold(0.0, f64::max);
+    if top > 0.0 {
+        for v in grains.iter_mut().chain(std::iter::once(&mut plate)) {
+            v.iter_mut().for_each(|x| *x /= top);
+        }
+    }
+    Ok(ModeShape {
+        omega: modes.omega.get(k).copied().unwrap_or(f64::NAN),
+        grains,
+        plate,
+    })
+}
