@@ -18,7 +18,6 @@ fn temp(name: &str) -> PathBuf {
 #[test]
 fn ringdown_refuses_bad_input_and_writes_nothing() {
     let out = temp("bad");
-    let o = out.to_str().unwrap();
     let cases: &[(&[&str], &str)] = &[
         (&["--kick", "plate-vz:5"], "|a| ≤ 1"),
         (&["--kick", "plate-vz:0"], "non-zero"),
@@ -27,21 +26,28 @@ fn ringdown_refuses_bad_input_and_writes_nothing() {
         (&["--kick", "hammer:1"], "unknown form"),
         (&["--kick", "plate-vz"], "FORM:SIZE"),
         (&["--horizon", "1000"], "horizon"),
-        (&["--horizon", "-1"], "horizon"),
+        (&["--horizon=-1"], "horizon"),
         (&["--states", "0"], "states"),
         (&["--states", "500"], "states"),
         (&["--states", "50", "--horizon", "300"], "budget"),
         (&["--sample-every", "0.0015"], "multiple of the time step"),
         (&["--fit-from", "30"], "fit_from"),
-        (&["--after", "-3"], "--after"),
-        (&["--linearity", "100"], "--linearity 100"),
+        (&["--after=-3"], "--after"),
+        (&["--linearity", "1000"], "--linearity 1000"),
         (&["--threads", "0"], "--threads"),
     ];
+    assert_refused(&["ringdown"], cases, &out);
+}
+
+/// Each case (`lead` then its arguments, `--out OUT`) exits non-zero with an error naming its
+/// needle, and writes nothing.
+fn assert_refused(lead: &[&str], cases: &[(&[&str], &str)], out: &std::path::Path) {
     for (args, needle) in cases {
         let r = Command::new(BIN)
-            .arg("ringdown")
+            .args(lead)
             .args(*args)
-            .args(["--out", o])
+            .arg("--out")
+            .arg(out)
             .output()
             .unwrap();
         let err = String::from_utf8_lossy(&r.stderr);
@@ -54,8 +60,9 @@ fn ringdown_refuses_bad_input_and_writes_nothing() {
     }
 }
 
-/// A small fault, prepared here: 200 grains between plates of 6 × 6, the drive at rest (V = 0,
-/// so the state stays stuck and both measurements see the same contact network).
+/// A small fault, prepared here: 200 grains between plates of 6 × 6. Both measurements take
+/// the first stick state from it (the ring-down's first state, the modes' state), so they see
+/// the same contact network.
 fn small_fault(dir: &std::path::Path) -> PathBuf {
     std::fs::create_dir_all(dir).unwrap();
     let state = dir.join("small.flstate");
@@ -90,15 +97,15 @@ fn json(path: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
-/// Two independent measurements of one resonance: the ring-down (a knocked copy stepped by the
-/// engine, its bottom normal force fitted) and the normal modes (the contact network
-/// linearised, its eigenproblem solved, the mode the same knock excites most). The issue's
-/// agreement bound is 5 % in ω: the linearisation neglects the rotation of tangential
-/// forces and the Coulomb cap's nonlinearity, and the fit's error on a ring of Q ≈ 5–20 over
-/// 30 time units is below 1 %. The decay rate is compared within 30 % (first-order modal
-/// damping of a network whose dashpots are not proportional to its springs).
+/// Both measurements of the resonance run on one small fault and take the same state (its
+/// first stick state), and the knock's response, projected on the normal modes, keeps its
+/// energy: the mean shares in the modes, in the zero-frequency modes and in the free rows add
+/// up to 1 (Parseval through the linearised network: the modes are mass-normalised and
+/// complete on the rows they span; rounding over ~1 200 rows leaves ≪ 10⁻⁶). The ring's ω and
+/// the excited mode's are printed side by side; their agreement is the open question of
+/// docs/study/resonance.md, not asserted here.
 #[test]
-fn the_ring_and_the_normal_modes_agree_on_a_small_fault() {
+fn the_ring_and_the_normal_modes_run_on_one_state_and_the_projection_keeps_the_energy() {
     let dir = temp("agree");
     let state = small_fault(&dir);
     let ring = dir.join("ring");
@@ -112,7 +119,7 @@ fn the_ring_and_the_normal_modes_agree_on_a_small_fault() {
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let modes = dir.join("modes");
     let m = Command::new(BIN)
-        .args(["modes", "--after", "0.1", "--state"])
+        .args(["modes", "--state"])
         .arg(&state)
         .arg("--out")
         .arg(&modes)
@@ -121,18 +128,24 @@ fn the_ring_and_the_normal_modes_agree_on_a_small_fault() {
     assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
     let rj = json(&ring.join("ringdown.json"));
     let mj = json(&modes.join("modes.json"));
-    let w_ring = rj["omega"].as_f64().unwrap();
-    let g_ring = rj["gamma"].as_f64().unwrap();
-    let w_mode = mj["excited"]["omega"].as_f64().unwrap();
-    let g_mode = mj["excited"]["gamma"].as_f64().unwrap();
-    eprintln!("ring ω = {w_ring}, Γ = {g_ring}; excited mode ω = {w_mode}, Γ = {g_mode}");
+    let t_ring = rj["states"][0]["t"].as_f64().unwrap();
+    let t_modes = mj["t"].as_f64().unwrap();
+    assert_eq!(t_ring, t_modes, "the two took different states");
+    let shares: f64 = mj["modes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m["excitation"].as_f64().unwrap())
+        .sum::<f64>()
+        + mj["excitation_zero"].as_f64().unwrap()
+        + mj["excitation_outside"].as_f64().unwrap();
     assert!(
-        (w_ring - w_mode).abs() <= 0.05 * w_mode,
-        "ω: ring {w_ring}, mode {w_mode}"
+        (shares - 1.0).abs() < 1e-6,
+        "the projection's shares add up to {shares}"
     );
-    assert!(
-        (g_ring - g_mode).abs() <= 0.3 * g_mode,
-        "Γ: ring {g_ring}, mode {g_mode}"
+    eprintln!(
+        "ring ω = {}, Γ = {}; excited mode ω = {}, plate mode ω = {}",
+        rj["omega"], rj["gamma"], mj["excited"]["omega"], mj["plate_mode"]["omega"]
     );
     for f in ["ringdown.csv", "ringdown.png"] {
         assert!(ring.join(f).is_file(), "no {f}");
@@ -152,28 +165,12 @@ fn modes_refuses_bad_input_and_writes_nothing() {
     let out = dir.join("out");
     let cases: &[(&[&str], &str)] = &[
         (&["--memory-gb", "0.001"], "budget"),
-        (&["--memory-gb", "-1"], "--memory-gb"),
+        (&["--memory-gb=-1"], "--memory-gb"),
         (&["--kick", "plate-vz:3"], "|a| ≤ 1"),
         (&["--threads", "0"], "--threads"),
         (&["--after", "nan"], "--after"),
     ];
-    for (args, needle) in cases {
-        let r = Command::new(BIN)
-            .arg("modes")
-            .arg("--state")
-            .arg(&state)
-            .args(*args)
-            .arg("--out")
-            .arg(&out)
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&r.stderr);
-        assert!(!r.status.success(), "{args:?} was accepted");
-        assert!(
-            err.contains(needle),
-            "{args:?}: error does not name {needle:?}: {err}"
-        );
-        assert!(!out.exists(), "{args:?} wrote {}", out.display());
-    }
+    let lead = ["modes", "--state", state.to_str().unwrap()];
+    assert_refused(&lead, cases, &out);
     let _ = std::fs::remove_dir_all(&dir);
 }

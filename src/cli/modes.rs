@@ -58,15 +58,21 @@ pub(super) fn cmd_modes(a: ModesArgs) -> Result<()> {
         let n = (a.after / world.dt()).round() as u64;
         crate::engine::Stepper::new(1).step_n(&mut world, n);
     }
-    let v = world.config().drive.velocity.abs().max(1e-12);
+    // the modes are those of a stuck contact network: the first stick state from here (the
+    // state itself when it is stuck, the end of the slip it is in otherwise), as the
+    // ring-down takes its states
+    let v = world.config().drive.velocity;
     let vx = world.top().vel.x;
-    if vx.abs() > 2.0 * v {
-        bail!(
-            "the state at t = {:.2} is sliding (the top plate's v_x = {vx:.3e} > 2V = {:.3e}): \
-             normal modes are those of a stuck contact network; take a state in a stick phase \
-             (--after T)",
-            world.time(),
-            2.0 * v
+    let t0 = world.time();
+    let never = std::sync::atomic::AtomicBool::new(false);
+    let mut states = crate::measure::scan::stick_states(&mut world, 1, 0.0, &never)?;
+    let Some(world) = states.pop() else {
+        bail!("no stick state found after t = {t0}");
+    };
+    if vx.abs() > 2.0 * v.abs() {
+        eprintln!(
+            "the state at t = {t0:.2} is sliding (the top plate's v_x = {vx:.3e} > 2V): the modes are those of the first stick state after it, at t = {:.2}",
+            world.time()
         );
     }
     let budget = (a.memory_gb * 1e9) as usize;

@@ -118,19 +118,19 @@ pub(crate) fn network_of(w: &World) -> Result<(Network, Census)> {
     }
     let kf = w.config.contact.back_face_stiffness();
     let (zb, zt) = (w.bottom.face_z, w.top.face_z());
-    for g in 0..n {
+    for (g, touched_g) in touched.iter_mut().enumerate() {
         let (rg, z) = (p.radius[g], p.pos[g].z);
         if rg - (z - zb) > 0.0 {
             net.add_face_spring(g, false, kf)
                 .map_err(|e| anyhow::anyhow!("modes: {e}"))?;
             census.face_springs += 1;
-            touched[g] = true;
+            *touched_g = true;
         }
         if rg - (zt - z) > 0.0 {
             net.add_face_spring(g, true, kf)
                 .map_err(|e| anyhow::anyhow!("modes: {e}"))?;
             census.face_springs += 1;
-            touched[g] = true;
+            *touched_g = true;
         }
     }
     net.add_drive_spring(w.drive.spring_k)
@@ -203,6 +203,8 @@ pub struct ModesReport {
     pub kick: Option<Knock>,
     /// Share of the response's energy in the free rows (not in any solved mode).
     pub excitation_outside: f64,
+    /// Share of the response's energy in the solved modes of zero frequency.
+    pub excitation_zero: f64,
     /// The excited mode (the largest mean excitation with ω above 0.15π).
     pub excited: Option<ModeFigures>,
     /// The 12 most excited modes, most first.
@@ -280,18 +282,23 @@ pub(crate) fn modes_of(
             let c = modes
                 .overlap(v)
                 .map_err(|e| anyhow::anyhow!("modes: {e}"))?;
-            let mut inside = 0.0;
             for (x, ck) in excitation.iter_mut().zip(&c) {
                 *x += ck * ck / e / samples.len() as f64;
-                inside += ck * ck / e;
             }
-            outside += (1.0 - inside).max(0.0) / samples.len() as f64;
+            // the free rows' share computed on its own (not as what the modes leave), so that
+            // the shares adding up to 1 checks the projection
+            let free = modes
+                .dropped_energy(&net, v)
+                .map_err(|e| anyhow::anyhow!("modes: {e}"))?;
+            outside += free / e / samples.len() as f64;
         }
     }
     let mut figures = Vec::new();
-    for k in 0..modes.len() {
+    let mut excitation_zero = 0.0;
+    for (k, &share) in excitation.iter().enumerate() {
         let w_k = modes.omega[k];
         if w_k <= 0.0 {
+            excitation_zero += share;
             continue;
         }
         let md = modes
@@ -306,7 +313,7 @@ pub(crate) fn modes_of(
             plate_participation: get(modes.plate_participation(k)),
             gamma: md.gamma,
             zeta: md.zeta.unwrap_or(f64::NAN),
-            excitation: excitation[k],
+            excitation: share,
         });
     }
     let mut by_excitation: Vec<&ModeFigures> = figures.iter().collect();
@@ -344,6 +351,7 @@ pub(crate) fn modes_of(
         solve_s,
         kick: knock,
         excitation_outside: outside,
+        excitation_zero,
         excited,
         most_excited,
         plate_mode,

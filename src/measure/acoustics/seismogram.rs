@@ -206,7 +206,7 @@ pub fn spectrogram(
         ));
     }
     let n = (opts.window / s.dt).round() as usize;
-    if n < 8 || n > MAX_WINDOW_SAMPLES {
+    if !(8..=MAX_WINDOW_SAMPLES).contains(&n) {
         return Err(format!(
             "spectrogram: a window of {n} samples is not in 8 … {MAX_WINDOW_SAMPLES}"
         ));
