@@ -67,8 +67,16 @@ Preset {
     ring: LIGHT_PLATE_RING,
 }];
 
-/// `spec-default`'s measured resonance.
-const SPEC_DEFAULT_RING: Option<MeasuredRing> = None;
+/// `spec-default`'s measured resonance: five stick states from t = 267.7 to 307.7, each
+/// ringing at 3.27–3.46 rad/time (docs/model.md says how; the states and fits are
+/// `ringdown.json` of the command).
+const SPEC_DEFAULT_RING: Option<MeasuredRing> = Some(MeasuredRing {
+    omega: 3.365827824396187,
+    omega_se: 0.034718770105865396,
+    gamma: 0.2491491936445715,
+    gamma_se: 0.023927266076988668,
+    measured_with: "fault-lab ringdown --preset spec-default --kick plate-vz:0.01",
+});
 /// `light-plate`'s measured resonance.
 const LIGHT_PLATE_RING: Option<MeasuredRing> = None;
 
