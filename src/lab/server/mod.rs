@@ -313,20 +313,28 @@ async fn post_recording_resume(
     q: Result<Query<ResumeQuery>, axum::extract::rejection::QueryRejection>,
     body: Body,
 ) -> Result<Response, ApiError> {
-    let Query(q) = q.map_err(|e| ApiError(StatusCode::BAD_REQUEST, format!("bad query: {e}")))?;
+    let q = match q {
+        Ok(Query(q)) => q,
+        Err(e) => {
+            let e = ApiError(StatusCode::BAD_REQUEST, format!("bad query: {e}"));
+            return Ok(refuse_unread(body, e).await);
+        }
+    };
     if let Some(at) = q.at {
         if !at.is_finite() || at.abs() > 1e12 {
-            return Err(ApiError(
+            let e = ApiError(
                 StatusCode::BAD_REQUEST,
                 format!("at = {at}: a time in time units, |at| ≤ 10¹²"),
-            ));
+            );
+            return Ok(refuse_unread(body, e).await);
         }
     }
     let Ok(_permit) = s.restores.clone().try_acquire_owned() else {
-        return Err(ApiError(
+        let e = ApiError(
             StatusCode::CONFLICT,
             "another upload is being read; try again when it is done".into(),
-        ));
+        );
+        return Ok(refuse_unread(body, e).await);
     };
     let (tx, rx) = tokio::sync::mpsc::channel::<Bytes>(16);
     let at = q.at;
@@ -459,6 +467,17 @@ async fn drain(frames: &mut axum::body::BodyDataStream, mut total: u64) -> bool 
             }
             Ok(Some(Err(_))) | Err(_) => return false,
         }
+    }
+}
+
+/// Refuse an upload before reading it: its body is read and discarded first (within the
+/// drain's bounds), so the connection stays usable; beyond them the answer closes it.
+async fn refuse_unread(body: Body, e: ApiError) -> Response {
+    let mut frames = body.into_data_stream();
+    if drain(&mut frames, 0).await {
+        e.into_response()
+    } else {
+        closing(e)
     }
 }
 
