@@ -242,6 +242,16 @@ pub fn spectrogram(
 mod tests {
     use super::*;
 
+    /// A test signal as a seismogram from t = 0.
+    fn trace(dt: f64, data: Vec<f64>) -> Seismogram {
+        Seismogram {
+            t0: 0.0,
+            dt,
+            unit: "k_m d".into(),
+            data,
+        }
+    }
+
     fn noise(n: usize, rms: f64, seed: u64) -> Vec<f64> {
         // xorshift64*, Box–Muller
         let mut x = seed | 1;
@@ -289,12 +299,7 @@ mod tests {
                 100.0 + 1.0 * (-0.02 * t).exp() * (w * t).cos() + nz[k]
             })
             .collect();
-        let s = Seismogram {
-            t0: 0.0,
-            dt,
-            unit: "k_m d".into(),
-            data: x,
-        };
+        let s = trace(dt, x);
         let sg = spectrogram(&s, &SpectrogramOptions::default(), w, 100.0).unwrap();
         assert_eq!(sg.t.len(), 51);
         // a window of 10 time units resolves ω no finer than its Hann main lobe, ±2·2π/10 =
@@ -339,18 +344,14 @@ mod tests {
                 (1.0 * t + 0.04 * t * t).sin()
             })
             .collect();
-        let s = Seismogram {
-            t0: 0.0,
-            dt,
-            unit: "".into(),
-            data: x,
-        };
+        let s = trace(dt, x);
         let w_ring = 5.0;
         let sg = spectrogram(&s, &SpectrogramOptions::default(), w_ring, 1.0).unwrap();
         for g in &sg.song {
-            let inst = 1.0 + 0.08 * g.t; // the chirp's frequency at the window's centre
-                                         // the window sweeps 0.8 rad/time: with the band ±0.47 a window centred on the
-                                         // ring keeps most of its power, one 2 rad/time away almost none
+            // the chirp's frequency at the window's centre; the window sweeps 0.8 rad/time:
+            // with the band ±0.47 a window centred on the ring keeps most of its power, one
+            // 2 rad/time away almost none
+            let inst = 1.0 + 0.08 * g.t;
             if (inst - w_ring).abs() < 0.1 {
                 assert!(g.share > 0.6, "share {} at ω {inst}", g.share);
             }
@@ -373,12 +374,7 @@ mod tests {
                 100.0 + 0.05 * t + 2.0 * (-t / 15.0).exp() + nz[k]
             })
             .collect();
-        let s = Seismogram {
-            t0: 0.0,
-            dt,
-            unit: "".into(),
-            data: x,
-        };
+        let s = trace(dt, x);
         let sg = spectrogram(&s, &SpectrogramOptions::default(), 3.2, 100.0).unwrap();
         for g in &sg.song {
             // the drift's curvature leaks below 0.15π only (detrended, the residual
