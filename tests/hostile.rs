@@ -139,6 +139,13 @@ async fn preparation_runs_beside_the_lab_and_can_be_cancelled() {
     assert_eq!(st, 409, "one preparation at a time: {v}");
     let (st, _) = lab.req("DELETE", "/api/reset", None).await;
     assert_eq!(st, 200);
+    // finding 27.6: a second cancel while the first is under way has nothing to cancel
+    let (st, v) = lab.req("DELETE", "/api/reset", None).await;
+    assert_eq!(st, 409, "cancelled twice: {v}");
+    assert!(
+        v["error"].as_str().unwrap().contains("being cancelled"),
+        "{v}"
+    );
     assert!(
         wait_until(Duration::from_secs(10), async || lab.state().await
             ["preparation"]
@@ -524,13 +531,21 @@ fn rrd_stream_header() -> Vec<u8> {
 /// are refused with 409, as before.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_trickling_upload_gives_up_the_upload_slot() {
-    use tokio::io::{AsyncReadExt, AsyncWriteExt};
     let (server, base) = spawn_server(&[]);
+    for route in ["/api/recording/resume", "/api/snapshot"] {
+        trickle(&base, route).await;
+    }
+    server.end_and_check();
+}
+
+/// One trickling upload to `route`, then a check that the slot is free.
+async fn trickle(base: &str, route: &str) {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
     let addr = base.trim_start_matches("http://").to_string();
     let header = rrd_stream_header();
     let mut s = tokio::net::TcpStream::connect(&addr).await.unwrap();
     let head = format!(
-        "POST /api/recording/resume HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/octet-stream\r\nContent-Length: 100000\r\n\r\n"
+        "POST {route} HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/octet-stream\r\nContent-Length: 100000\r\n\r\n"
     );
     s.write_all(head.as_bytes()).await.unwrap();
     s.write_all(&header).await.unwrap();
@@ -571,14 +586,93 @@ async fn a_trickling_upload_gives_up_the_upload_slot() {
         }
     }
     let text = String::from_utf8_lossy(&answer).to_string();
-    assert!(text.starts_with("HTTP/1.1 408"), "{text}");
+    assert!(text.starts_with("HTTP/1.1 408"), "{route}: {text}");
     let waited = t0.elapsed();
     assert!(
         waited < Duration::from_secs(9),
-        "held the slot for {waited:?}"
+        "{route}: held the slot for {waited:?}"
     );
     // the slot is free again: the next upload is read (and refused as no recording)
     let next = other(b"not a recording".to_vec()).await.unwrap();
     assert_eq!(next.status().as_u16(), 400, "{:?}", next.text().await);
-    server.end_and_check();
+}
+
+/// Finding 27.6: a reset's configuration changes only the fields it names, merged onto the
+/// configuration of the state it resets to (a preset's or the start state's); a field that is
+/// no configuration's, or a configuration that is not an object, is refused naming it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_reset_changes_only_the_fields_it_names() {
+    let lab = Lab::start(None).await;
+    let default_mu = lab.state().await["config"]["mu"].as_f64().unwrap();
+    let (st, v) = post(
+        &lab,
+        "/api/reset",
+        r#"{"preset": "light-plate", "config": {"contact": {"mu": 0.1}}}"#,
+    )
+    .await;
+    assert_eq!(st, 200, "only μ changed: {v}");
+    assert_eq!(v["preset"], "light-plate", "{v}");
+    assert_eq!(v["config"]["mu"], 0.1, "{v}");
+    // the light plate's start state again, with another change: μ returns to the preset's
+    let (st, v) = post(
+        &lab,
+        "/api/reset",
+        r#"{"config": {"drive": {"velocity": 0.02}}}"#,
+    )
+    .await;
+    assert_eq!(st, 200, "{v}");
+    assert_eq!(v["config"]["mu"], default_mu, "{v}");
+    assert_eq!(v["config"]["drive_velocity"], 0.02, "{v}");
+    // null returns a field to its default; the geometry still cannot change
+    let (st, v) = post(
+        &lab,
+        "/api/reset",
+        r#"{"config": {"contact": {"mu": 0.2}, "drive": {"velocity": null}}}"#,
+    )
+    .await;
+    assert_eq!(st, 200, "{v}");
+    assert_eq!(v["config"]["mu"], 0.2, "{v}");
+    assert_ne!(v["config"]["drive_velocity"], 0.02, "{v}");
+    let before = essentials(&lab.state().await);
+    for (bad, says) in [
+        (r#"{"config": {"contact": {"muu": 0.1}}}"#, "muu"),
+        (r#"{"config": {"system": {"n_grains": 700}}}"#, "geometry"),
+        (r#"{"config": [1, 2]}"#, "object"),
+        (r#"{"config": {"contact": {"mu": "high"}}}"#, "config"),
+    ] {
+        let (st, v) = post(&lab, "/api/reset", bad).await;
+        assert_eq!(st, 400, "{bad}: {v}");
+        assert!(v["error"].as_str().unwrap().contains(says), "{bad}: {v}");
+    }
+    assert_eq!(
+        essentials(&lab.state().await),
+        before,
+        "a refused reset changed the lab"
+    );
+    lab.shutdown().await;
+}
+
+/// Finding 27.6 for the state upload: one beyond its 4 MiB bound is read to its end and
+/// refused (413), so the client's connection stays usable: the same client's next requests
+/// are answered, ten times over.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_oversized_state_upload_leaves_the_connection_usable() {
+    let lab = Lab::start(None).await;
+    let big = vec![7u8; fault_lab::lab::server::SNAPSHOT_BODY_LIMIT + (1 << 20)];
+    for round in 0..10 {
+        let r = lab
+            .http
+            .post(format!("{}/api/snapshot", lab.base))
+            .header("content-type", "application/octet-stream")
+            .body(big.clone())
+            .send()
+            .await
+            .unwrap_or_else(|e| panic!("round {round}: the upload failed: {e}"));
+        assert_eq!(r.status().as_u16(), 413, "round {round}");
+        let text = r.text().await.unwrap();
+        assert!(text.contains("larger than"), "{text}");
+        let (st, _) = lab.req("GET", "/api/state", None).await;
+        assert_eq!(st, 200, "round {round}: the next request");
+    }
+    lab.shutdown().await;
 }

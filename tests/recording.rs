@@ -564,3 +564,295 @@ async fn a_viewer_that_is_not_there_holds_nothing_back() {
     assert!(found.checkpoints.len() >= 7, "{:?}", found.checkpoints);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A small deterministic generator for the damage (xorshift64*).
+struct Damage(u64);
+
+impl Damage {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
+    }
+    fn below(&mut self, n: usize) -> usize {
+        (self.next() % n.max(1) as u64) as usize
+    }
+}
+
+/// One damaged copy of `real`: bit flips (1 to 200), a cut, or a splice (a piece of the file
+/// moved, repeated or replaced by noise), in turn.
+fn damaged(real: &[u8], case: usize, g: &mut Damage) -> (String, Vec<u8>) {
+    let mut b = real.to_vec();
+    match case % 4 {
+        0 | 1 => {
+            let flips = 1 + g.below(if case.is_multiple_of(4) { 8 } else { 200 });
+            for _ in 0..flips {
+                let at = g.below(b.len());
+                b[at] ^= 1 << g.below(8);
+            }
+            (format!("{flips} bit flips"), b)
+        }
+        2 => {
+            let at = g.below(b.len());
+            b.truncate(at);
+            (format!("cut at {at}"), b)
+        }
+        _ => {
+            let (from, len) = (g.below(b.len()), 1 + g.below(1 << 16));
+            let piece: Vec<u8> = match g.below(3) {
+                0 => b[from..(from + len).min(b.len())].to_vec(),
+                1 => (0..len).map(|_| g.next() as u8).collect(),
+                _ => Vec::new(),
+            };
+            let at = g.below(b.len());
+            let end = (at + g.below(1 << 16)).min(b.len());
+            let what = format!(
+                "splice: bytes {at}..{end} replaced by {} bytes",
+                piece.len()
+            );
+            b.splice(at..end, piece);
+            (what, b)
+        }
+    }
+}
+
+/// Finding 27.1 as a property: damaged copies of a real recording (bit flips, cuts, splices;
+/// 1 000 cases, `FAULT_LAB_FUZZ_CASES` for more) never panic the reader, and whatever it
+/// keeps is the recording's own: every intact checkpoint it lists has the check sum of one
+/// the recording holds, and the one it would resume from restores to that state. So a
+/// recording from a colleague can only be resumed from one of its real checkpoints, or
+/// refused. A sample of the cases goes through `POST /api/recording/resume` (never a 5xx,
+/// a 200 only with a real checkpoint) and `recording info` (never a crash).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn damaged_recordings_never_crash_and_keep_only_real_checkpoints() {
+    let dir = scratch("fuzz-rrd");
+    let real_path = dir.join("real.rrd");
+    serve_until(
+        &[
+            "--record",
+            real_path.to_str().unwrap(),
+            "--checkpoint-every",
+            "1",
+        ],
+        203.0,
+    )
+    .await;
+    let real = std::fs::read(&real_path).unwrap();
+    let original = scan_file(&real_path);
+    assert!(
+        original.checkpoints.len() >= 3,
+        "{:?}",
+        original.checkpoints
+    );
+    let sums: std::collections::HashSet<u64> =
+        original.checkpoints.iter().map(|c| c.checksum).collect();
+
+    // panics inside Rerun's and Arrow's decoders are expected and contained: keep their
+    // messages off the test's output, every other panic's message as it was
+    let default_hook = std::sync::Arc::new(std::panic::take_hook());
+    let hook = default_hook.clone();
+    std::panic::set_hook(Box::new(move |info| {
+        let in_dependency = info
+            .location()
+            .is_some_and(|l| l.file().contains(".cargo/registry"));
+        if !in_dependency {
+            hook(info)
+        }
+    }));
+
+    let cases: usize = std::env::var("FAULT_LAB_FUZZ_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1000);
+    let mut g = Damage(0x5eed_0fda_3a9e);
+    let (mut resumable, mut refused, mut sample) = (0, 0, Vec::new());
+    for case in 0..cases {
+        let (what, bytes) = damaged(&real, case, &mut g);
+        let found = std::panic::catch_unwind(|| {
+            recording::scan(
+                std::io::Cursor::new(&bytes[..]),
+                recording::prefer_latest_before(None),
+            )
+        });
+        let found = found.unwrap_or_else(|_| panic!("case {case} ({what}): the reader panicked"));
+        match found {
+            Err(_) => refused += 1,
+            Ok(found) => {
+                for c in found.checkpoints.iter().filter(|c| c.intact) {
+                    assert!(
+                        sums.contains(&c.checksum),
+                        "case {case} ({what}): an intact checkpoint the recording never had: {c:?}"
+                    );
+                }
+                match recording::restore_chosen(found, None) {
+                    Ok((world, info)) => {
+                        assert_eq!(
+                            state_io::fnv1a(&state_io::to_bytes(&world)),
+                            info.checksum,
+                            "case {case} ({what}): resumed to another state than the checkpoint's"
+                        );
+                        resumable += 1;
+                    }
+                    Err(_) => refused += 1,
+                }
+            }
+        }
+        if case % 50 == 7 {
+            sample.push((case, what, bytes));
+        }
+    }
+    let _ = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| default_hook(info)));
+    eprintln!("{cases} damaged recordings: {resumable} resumable, {refused} refused");
+    assert_eq!(resumable + refused, cases);
+    assert!(
+        resumable > 0 && refused > 0,
+        "the damage should leave some recordings resumable and make others unusable"
+    );
+
+    // the same through the server and the command line
+    let (mut server, base) = spawn_server(&[]);
+    let http = reqwest::Client::new();
+    for (case, what, bytes) in &sample {
+        let r = http
+            .post(format!("{base}/api/recording/resume"))
+            .header("content-type", "application/octet-stream")
+            .body(bytes.clone())
+            .send()
+            .await
+            .unwrap();
+        let code = r.status().as_u16();
+        let text = r.text().await.unwrap();
+        assert!(
+            code == 200 || (400..500).contains(&code),
+            "case {case} ({what}): {code} {text}"
+        );
+        if code == 200 {
+            let t = serde_json::from_str::<serde_json::Value>(&text).unwrap()["t"]
+                .as_f64()
+                .unwrap();
+            assert!(
+                original.checkpoints.iter().any(|c| (c.t - t).abs() < 1e-9),
+                "case {case} ({what}): resumed at t = {t}, not a checkpoint's time"
+            );
+        }
+        let path = dir.join(format!("case-{case}.rrd"));
+        std::fs::write(&path, bytes).unwrap();
+        let out = Command::new(env!("CARGO_BIN_EXE_fault-lab"))
+            .args(["recording", "info"])
+            .arg(&path)
+            .output()
+            .unwrap();
+        assert!(
+            matches!(out.status.code(), Some(0 | 1)),
+            "case {case} ({what}): recording info ended with {:?}: {}",
+            out.status,
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    assert!(lab_time(&http, &base).await.is_some(), "the server answers");
+    stop(&mut server);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A recording whose checkpoint rows cannot be states (200 000 one-byte rows per message,
+/// the finding of 27.2) or look like states (200 000 rows of 64 bytes with right check sums)
+/// costs one message of memory, whatever its length: the server's resident set stays under
+/// the 250 MB budget of docs/api.md over 40 such messages each (the decoder holds one message,
+/// here about 2–15 MB decompressed, and the list of at most 100 000 checkpoints of 56 bytes),
+/// and `recording info` reads them within the same budget.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_recording_of_many_rows_costs_one_message_of_memory() {
+    use rerun::components::{Blob, Scalar, Text};
+    let dir = scratch("rows-rrd");
+    let mut files = Vec::new();
+    for (name, size) in [("one-byte", 1usize), ("state-like", 64)] {
+        let path = dir.join(format!("{name}.rrd"));
+        let rec = rerun::RecordingStreamBuilder::new("fault-lab")
+            .save(&path)
+            .unwrap();
+        let rows = 200_000usize;
+        for m in 0..40usize {
+            let blobs: Vec<Vec<u8>> = (0..rows).map(|r| vec![(r + m) as u8; size]).collect();
+            let sums: Vec<String> = blobs
+                .iter()
+                .map(|b| format!("{:016x}", state_io::fnv1a(b)))
+                .collect();
+            let times: Vec<f64> = (0..rows).map(|r| (m * rows + r) as f64).collect();
+            let values = rerun::AnyValues::default()
+                .with_component::<Blob>(recording::FIELD_STATE, blobs)
+                .with_component::<Scalar>(recording::FIELD_TIME, times.clone())
+                .with_component::<Scalar>(recording::FIELD_STEP, times)
+                .with_component::<Text>(recording::FIELD_CHECKSUM, sums);
+            let columns = rerun::AsComponents::as_serialized_batches(&values)
+                .into_iter()
+                .map(|b| b.partitioned(std::iter::repeat_n(1, rows)).unwrap());
+            let steps = (m * rows) as i64..((m + 1) * rows) as i64;
+            rec.send_columns(
+                recording::CHECKPOINT_ENTITY,
+                [rerun::TimeColumn::new_sequence("step", steps)],
+                columns,
+            )
+            .unwrap();
+        }
+        rec.flush_blocking().unwrap();
+        drop(rec);
+        files.push(path);
+    }
+    let (mut server, base) = spawn_server(&[]);
+    let http = reqwest::Client::new();
+    for path in &files {
+        let len = std::fs::metadata(path).unwrap().len();
+        let r = http
+            .post(format!("{base}/api/recording/resume"))
+            .header("content-type", "application/octet-stream")
+            .body(std::fs::read(path).unwrap())
+            .send()
+            .await
+            .unwrap();
+        let code = r.status().as_u16();
+        let text = r.text().await.unwrap();
+        assert!(
+            (400..500).contains(&code),
+            "{}: {code} {text}",
+            path.display()
+        );
+        let (_, peak) = common::child::rss_mb(server.id());
+        eprintln!(
+            "{} ({len} bytes): {code}; server RSS peak so far {peak:.0} MB",
+            path.display()
+        );
+        assert!(peak < 250.0, "peaked at {peak:.0} MB");
+        // recording info: its peak read from /proc while it runs (the high-water mark only
+        // grows, so the last reading before it ends is within a poll of the true peak)
+        let mut info = Command::new(env!("CARGO_BIN_EXE_fault-lab"))
+            .args(["recording", "info"])
+            .arg(path)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut info_peak = 0.0f64;
+        while info.try_wait().unwrap().is_none() {
+            if let Ok(s) = std::fs::read_to_string(format!("/proc/{}/status", info.id())) {
+                if let Some(kb) = s
+                    .lines()
+                    .find(|l| l.starts_with("VmHWM:"))
+                    .and_then(|l| l.split_whitespace().nth(1))
+                    .and_then(|v| v.parse::<f64>().ok())
+                {
+                    info_peak = info_peak.max(kb / 1024.0);
+                }
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        eprintln!("recording info on it: peak {info_peak:.0} MB");
+        assert!(
+            info_peak < 250.0,
+            "recording info peaked at {info_peak:.0} MB"
+        );
+    }
+    stop(&mut server);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -604,8 +604,8 @@ async fn spectra_along_the_run() {
 
 /// The WebSocket against bad input: binary garbage, invalid JSON, unknown commands and
 /// out-of-range values are each answered `ok: false` with the reason, on the same open
-/// connection; a 10 MiB text message closes that connection (the 64 KiB frame limit) and
-/// nothing else; the lab answers on with its state unchanged.
+/// connection; a text message beyond the 64 KiB limit (64 KiB + 1, 1 MiB, 10 MiB) closes that
+/// connection with 1009 and nothing else; the lab answers on with its state unchanged.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn websocket_bad_input_gets_an_error_each() {
     use tokio_tungstenite::tungstenite::Message;
@@ -644,28 +644,45 @@ async fn websocket_bad_input_gets_an_error_each() {
         assert_eq!(reply["ok"], false, "{m:?} → {reply}");
         assert!(!reply["error"].as_str().unwrap_or("").is_empty(), "{reply}");
     }
-    // a 10 MiB message closes its own connection only
-    let (mut big, _) = tokio_tungstenite::connect_async(format!(
-        "{}/api/ws",
-        lab.base.replace("http://", "ws://")
-    ))
-    .await
-    .unwrap();
-    let _ = big.send(Message::Text("x".repeat(10 << 20).into())).await;
-    let closed = tokio::time::timeout(Duration::from_secs(10), async {
-        loop {
-            match big.next().await {
-                None | Some(Err(_)) | Some(Ok(Message::Close(_))) => break true,
-                Some(Ok(_)) => {}
+    // a message beyond 64 KiB closes its own connection only, with a close frame that says
+    // why (1009, "message too big") whatever its size: the client reads it while it still
+    // sends (a browser does), and gets it before the connection goes
+    for size in [(64 << 10) + 1, 1 << 20, 10 << 20] {
+        let (big, _) = tokio_tungstenite::connect_async(format!(
+            "{}/api/ws",
+            lab.base.replace("http://", "ws://")
+        ))
+        .await
+        .unwrap();
+        let (mut sink, mut stream) = big.split();
+        let sending = tokio::spawn(async move {
+            let _ = sink.send(Message::Text("x".repeat(size).into())).await;
+            sink
+        });
+        let closed = tokio::time::timeout(Duration::from_secs(10), async {
+            loop {
+                match stream.next().await {
+                    Some(Ok(Message::Close(frame))) => break Ok(frame),
+                    Some(Ok(_)) => {}
+                    other => break Err(format!("{other:?}")),
+                }
             }
-        }
-    })
-    .await;
-    assert_eq!(
-        closed,
-        Ok(true),
-        "the oversized message did not close its connection"
-    );
+        })
+        .await
+        .unwrap_or_else(|_| panic!("a message of {size} bytes did not close its connection"));
+        let frame = closed
+            .unwrap_or_else(|e| {
+                panic!("a message of {size} bytes: connection lost without a close frame: {e}")
+            })
+            .unwrap_or_else(|| panic!("a message of {size} bytes: a close frame without a code"));
+        assert_eq!(
+            u16::from(frame.code),
+            1009,
+            "a message of {size} bytes: closed with {frame:?}"
+        );
+        assert!(frame.reason.contains("bytes"), "{frame:?}");
+        sending.abort();
+    }
     // the first connection still works, and nothing changed
     ws.send(Message::Text(r#"{"id": 7, "cmd": "state"}"#.into()))
         .await

@@ -3,7 +3,7 @@
 //! what streams to it (frames and events) and the worker's typed errors (which only the server
 //! maps to HTTP statuses).
 
-use crate::engine::state::config::{Config, PerturbationForm};
+use crate::engine::state::config::PerturbationForm;
 use crate::engine::World;
 pub use crate::lab::error::{CommandError, ErrorKind};
 use crate::measure::angles::AngleStats;
@@ -36,9 +36,11 @@ pub struct ResetRequest {
     /// the start state.
     #[serde(default)]
     pub seed: Option<u64>,
-    /// Configuration to prepare with, or (without seed) to apply to the start state.
+    /// The configuration's changes (any part of it: `{"contact": {"mu": 0.1}}`), merged
+    /// ([`Config::with_changes`](crate::engine::state::config::Config::with_changes)) onto the configuration of the state reset to (the preset's,
+    /// or the start state's), or with a seed onto the current one to prepare anew.
     #[serde(default)]
-    pub config: Option<Config>,
+    pub config: Option<serde_json::Value>,
     /// A shipped preset (`GET /api/presets`) to become the start state (with `config`: changed
     /// parameters applied to it); excludes `seed`.
     #[serde(default)]

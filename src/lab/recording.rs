@@ -18,15 +18,15 @@ use std::io::{BufRead, Read};
 use std::path::Path;
 
 /// Entity of the checkpoints.
-pub(crate) const CHECKPOINT_ENTITY: &str = "checkpoints";
+pub const CHECKPOINT_ENTITY: &str = "checkpoints";
 /// Field of a checkpoint holding the state bytes (a `Blob`).
-pub(crate) const FIELD_STATE: &str = "state";
+pub const FIELD_STATE: &str = "state";
 /// Field holding the simulated time of the state [time units] (a `Scalar`).
-pub(crate) const FIELD_TIME: &str = "time";
+pub const FIELD_TIME: &str = "time";
 /// Field holding the step count of the state (a `Scalar`, exact below 2⁵³).
-pub(crate) const FIELD_STEP: &str = "step";
+pub const FIELD_STEP: &str = "step";
 /// Field holding the FNV-1a 64 check sum of the state bytes, 16 hex digits (a `Text`).
-pub(crate) const FIELD_CHECKSUM: &str = "checksum";
+pub const FIELD_CHECKSUM: &str = "checksum";
 /// Component of the `Scalars` archetype's values.
 const SCALARS_COMPONENT: &str = "Scalars:scalars";
 /// Largest message of a recording accepted, framed and decompressed [bytes]. The largest the
@@ -207,6 +207,12 @@ fn each_chunk_of<R: BufRead>(
             break;
         }
         let handled = catch_unwind(AssertUnwindSafe(|| {
+            // the Arrow reader allocates the sizes a message's own header claims before it
+            // reads them (a failed allocation aborts the process, past any catch_unwind):
+            // they are checked against the message's bytes first
+            if arrow_sizes_hold(arrow).is_err() {
+                return false;
+            }
             let Ok(arrow) = arrow.to_application(()) else {
                 return false;
             };
@@ -243,7 +249,74 @@ fn each_chunk_of<R: BufRead>(
     Ok(out)
 }
 
-/// Read a recording from `reader`, listing its checkpoints and keeping the bytes of the
+/// Whether the Arrow IPC stream of a message is framed as it claims: every metadata length and
+/// body length it declares lies within the (decompressed) payload. Arrow's stream reader
+/// allocates each declared length zeroed before reading into it, so one flipped bit in a length
+/// (or a forged one) would ask for up to 2⁶³ bytes; here it is a damaged message instead.
+fn arrow_sizes_hold(msg: &re_protos::log_msg::v1alpha1::ArrowMsg) -> Result<(), String> {
+    use re_protos::common::v1alpha1::Compression;
+    let decompressed;
+    let data: &[u8] = match msg.compression() {
+        Compression::Lz4 => {
+            // the caller has bounded uncompressed_size by MAX_MESSAGE_BYTES
+            let mut out = vec![0u8; msg.uncompressed_size as usize];
+            let n = rerun::external::re_log_encoding::external::lz4_flex::block::decompress_into(
+                &msg.payload,
+                &mut out,
+            )
+            .map_err(|e| format!("LZ4: {e}"))?;
+            out.truncate(n);
+            decompressed = out;
+            &decompressed
+        }
+        Compression::None | Compression::Unspecified => &msg.payload,
+    };
+    ipc_stream_sizes_hold(data)
+}
+
+/// The framing of an Arrow IPC stream: (continuation marker 0xFFFFFFFF) · i32 metadata length
+/// · metadata (a flatbuffer `Message`, verified) · body of the message's `bodyLength`, until
+/// the end marker or the end of the bytes. Every length must fit in what is left.
+fn ipc_stream_sizes_hold(data: &[u8]) -> Result<(), String> {
+    let word = |at: usize| -> Option<i32> {
+        data.get(at..at + 4)
+            .map(|b| i32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    };
+    let mut at = 0usize;
+    loop {
+        let Some(mut len) = word(at) else {
+            return Ok(());
+        };
+        at += 4;
+        if len == -1 {
+            let Some(l) = word(at) else { return Ok(()) };
+            len = l;
+            at += 4;
+        }
+        if len == 0 {
+            return Ok(());
+        }
+        let left = data.len() - at;
+        let meta_len = usize::try_from(len).map_err(|_| format!("metadata length {len}"))?;
+        if meta_len > left {
+            return Err(format!(
+                "metadata of {meta_len} bytes claimed with {left} left"
+            ));
+        }
+        let message = rerun::external::arrow::ipc::root_as_message(&data[at..at + meta_len])
+            .map_err(|e| format!("metadata: {e}"))?;
+        at += meta_len;
+        let left = (data.len() - at) as u64;
+        let body = u64::try_from(message.bodyLength())
+            .map_err(|_| format!("body length {}", message.bodyLength()))?;
+        if body > left {
+            return Err(format!("a body of {body} bytes claimed with {left} left"));
+        }
+        at += body as usize;
+    }
+}
+
+/// Read a recording from `reader`, listing its checkpoints/// Read a recording from `reader`, listing its checkpoints and keeping the bytes of the
 /// intact one `choose` prefers: `choose(candidate, current)` is true when the candidate
 /// replaces the current choice.
 pub fn scan<R: BufRead>(
@@ -564,6 +637,60 @@ mod tests {
 
     fn scan_bytes(bytes: &[u8]) -> Result<RecordingScan, RecordingError> {
         scan(bytes, prefer_latest_before(None))
+    }
+
+    /// The IPC framing check against a real stream written by Arrow itself: the whole stream
+    /// holds; a body cut by one byte, a metadata length claiming 2³¹ − 1 bytes and a body
+    /// length raised past the end (found by its value in the flatbuffer) do not.
+    #[test]
+    fn ipc_framing_is_checked_against_the_bytes() {
+        use rerun::external::arrow::array::{ArrayRef, Int64Array, RecordBatch};
+        use rerun::external::arrow::ipc::writer::StreamWriter;
+        let values: ArrayRef = std::sync::Arc::new(Int64Array::from_iter_values(0..1000));
+        let batch = RecordBatch::try_from_iter([("x", values)]).unwrap();
+        let mut bytes = Vec::new();
+        {
+            let mut w = StreamWriter::try_new(&mut bytes, &batch.schema()).unwrap();
+            w.write(&batch).unwrap();
+            w.finish().unwrap();
+        }
+        assert_eq!(ipc_stream_sizes_hold(&bytes), Ok(()));
+        // without the end marker (8 bytes) and one byte of the batch's body
+        let cut = &bytes[..bytes.len() - 9];
+        assert!(ipc_stream_sizes_hold(cut).unwrap_err().contains("body"));
+        let mut long_meta = bytes.clone();
+        long_meta[4..8].copy_from_slice(&i32::MAX.to_le_bytes());
+        assert!(ipc_stream_sizes_hold(&long_meta)
+            .unwrap_err()
+            .contains("metadata"));
+        // the batch's body length (8 000 bytes of values) raised: of the places its value
+        // appears (the buffer's length too), the one the parsed message reads as bodyLength
+        let body = 8000i64.to_le_bytes();
+        let raised = (1i64 << 62).to_le_bytes();
+        let long_body = (0..bytes.len() - 8)
+            .filter(|&at| bytes[at..at + 8] == body)
+            .map(|at| {
+                let mut b = bytes.clone();
+                b[at..at + 8].copy_from_slice(&raised);
+                b
+            })
+            .find(|b| {
+                // the batch is the stream's second message; find its metadata as the check does
+                let mut at = 0;
+                let mut lens = Vec::new();
+                while at + 8 <= b.len() && lens.len() < 2 {
+                    let len = i32::from_le_bytes(b[at + 4..at + 8].try_into().unwrap()) as usize;
+                    let m = rerun::external::arrow::ipc::root_as_message(&b[at + 8..at + 8 + len]);
+                    let Ok(m) = m else { return false };
+                    lens.push(m.bodyLength());
+                    at += 8 + len + m.bodyLength().max(0) as usize;
+                }
+                lens.last() == Some(&(1i64 << 62))
+            })
+            .expect("the body length in the batch's metadata");
+        assert!(ipc_stream_sizes_hold(&long_body)
+            .unwrap_err()
+            .contains("body"));
     }
 
     /// The end of the first message (stream header, message header, payload).

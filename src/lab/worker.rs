@@ -905,10 +905,13 @@ impl Worker {
             }
             Command::Reset(req) => self.reset(*req, frames),
             Command::CancelPreparation => match &self.preparation {
-                Some(p) => {
+                Some(p) if !p.cancel.load(std::sync::atomic::Ordering::Relaxed) => {
                     p.cancel.store(true, std::sync::atomic::Ordering::Relaxed);
                     self.state_reply()
                 }
+                Some(_) => Err(CommandError::conflict(
+                    "no preparation is running (the last one is being cancelled)",
+                )),
                 None => Err(CommandError::conflict("no preparation is running")),
             },
             Command::Prepared(result) => self.prepared(result, frames),
@@ -1016,7 +1019,11 @@ impl Worker {
                 let mut w = p.world().map_err(|e| {
                     CommandError::internal(format!("preset {name}: state unusable: {e}"))
                 })?;
-                if let Some(cfg) = cfg {
+                if let Some(changes) = cfg {
+                    let cfg = w
+                        .config
+                        .with_changes(&changes)
+                        .map_err(|e| CommandError::bad(e.to_string()))?;
                     w.apply_config(cfg)
                         .map_err(|e| CommandError::bad(e.to_string()))?;
                 }
@@ -1029,7 +1036,14 @@ impl Worker {
                 self.state_reply()
             }
             (Some(seed), cfg, None) => {
-                let mut cfg = cfg.unwrap_or_else(|| self.world.config.clone());
+                let mut cfg = match cfg {
+                    Some(changes) => self
+                        .world
+                        .config
+                        .with_changes(&changes)
+                        .map_err(|e| CommandError::bad(e.to_string()))?,
+                    None => self.world.config.clone(),
+                };
                 cfg.seed = seed;
                 self.start_preparation(cfg)?;
                 Ok(Reply::Preparing(Box::new(self.info())))
@@ -1037,7 +1051,11 @@ impl Worker {
             (None, cfg, None) => {
                 let mut w = state_io::from_bytes(&self.start_state)
                     .map_err(|e| CommandError::internal(format!("start state unusable: {e}")))?;
-                if let Some(cfg) = cfg {
+                if let Some(changes) = cfg {
+                    let cfg = w
+                        .config
+                        .with_changes(&changes)
+                        .map_err(|e| CommandError::bad(e.to_string()))?;
                     w.apply_config(cfg)
                         .map_err(|e| CommandError::bad(e.to_string()))?;
                 }

@@ -518,6 +518,37 @@ impl Config {
         Ok(())
     }
 
+    /// This configuration with the fields of a partial one replaced (a JSON merge patch,
+    /// RFC 7396: objects merge key by key, any other value replaces, `null` returns a field to
+    /// its default). `{"contact": {"mu": 0.1}}` changes μ and keeps everything else; unknown
+    /// keys are refused naming the key.
+    pub fn with_changes(&self, changes: &serde_json::Value) -> Result<Config, ConfigError> {
+        fn merge(base: &mut serde_json::Value, patch: &serde_json::Value) {
+            match (base, patch) {
+                (serde_json::Value::Object(b), serde_json::Value::Object(p)) => {
+                    for (k, v) in p {
+                        if v.is_null() {
+                            b.remove(k);
+                        } else {
+                            merge(b.entry(k.clone()).or_insert(serde_json::Value::Null), v);
+                        }
+                    }
+                }
+                (b, p) => *b = p.clone(),
+            }
+        }
+        if !changes.is_object() {
+            return Err(ConfigError::new(
+                "config",
+                "must be an object of the sections to change",
+            ));
+        }
+        let mut root = serde_json::to_value(self)
+            .map_err(|e| ConfigError::new("config", format!("cannot serialise config: {e}")))?;
+        merge(&mut root, changes);
+        serde_json::from_value(root).map_err(|e| ConfigError::new("config", e.to_string()))
+    }
+
     /// Check every field; the error names the first offending field and its allowed range.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let s = &self.system;

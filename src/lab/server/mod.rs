@@ -10,7 +10,7 @@
 pub mod access;
 pub mod openapi;
 pub mod protocol;
-mod ws;
+pub mod ws;
 
 use crate::lab::api::{CommandError, ErrorKind, PerturbRequest, ResetRequest};
 use crate::lab::worker::{Command, Reply, WorkerHandle};
@@ -59,6 +59,8 @@ pub(crate) struct AppState {
     restores: Arc<tokio::sync::Semaphore>,
     /// Requests in flight.
     in_flight: Arc<tokio::sync::Semaphore>,
+    /// WebSocket sessions open ([`ws::MAX_WS_SESSIONS`]).
+    ws_sessions: Arc<tokio::sync::Semaphore>,
 }
 
 /// An error response `{"error": "..."}` with a status.
@@ -105,6 +107,7 @@ pub(crate) fn app(
         access: Arc::new(access),
         restores: Arc::new(tokio::sync::Semaphore::new(1)),
         in_flight: Arc::new(tokio::sync::Semaphore::new(MAX_REQUESTS_IN_FLIGHT)),
+        ws_sessions: Arc::new(tokio::sync::Semaphore::new(ws::MAX_WS_SESSIONS)),
     };
     let api = Router::new()
         .route("/state", get(get_state))
@@ -274,26 +277,44 @@ async fn get_snapshot(State(s): State<AppState>) -> Result<Response, ApiError> {
 /// uploads cost no memory), the body read up to [`SNAPSHOT_BODY_LIMIT`].
 async fn post_snapshot(State(s): State<AppState>, body: Body) -> Result<Response, ApiError> {
     let Ok(_permit) = s.restores.clone().try_acquire_owned() else {
-        return Err(ApiError(
+        let e = ApiError(
             StatusCode::CONFLICT,
-            "another state upload is being read; try again when it is done".into(),
-        ));
+            "another upload is being read; try again when it is done".into(),
+        );
+        return Ok(refuse_unread(body, e).await);
     };
-    let body = axum::body::to_bytes(body, SNAPSHOT_BODY_LIMIT)
-        .await
-        .map_err(|e| {
-            ApiError(
-                StatusCode::PAYLOAD_TOO_LARGE,
-                format!("state upload refused: {e} (at most {SNAPSHOT_BODY_LIMIT} bytes)"),
-            )
-        })?;
+    let mut upload = Upload::new(body);
+    let mut body = Vec::new();
+    loop {
+        match upload.next().await {
+            Ok(Some(frame)) => {
+                if upload.total > SNAPSHOT_BODY_LIMIT as u64 {
+                    let e = ApiError(
+                        StatusCode::PAYLOAD_TOO_LARGE,
+                        format!(
+                            "state upload refused: larger than {SNAPSHOT_BODY_LIMIT} bytes \
+                             (load larger states with `serve --state FILE`)"
+                        ),
+                    );
+                    return Ok(if upload.drain().await {
+                        e.into_response()
+                    } else {
+                        closing(e)
+                    });
+                }
+                body.extend_from_slice(&frame);
+            }
+            Ok(None) => break,
+            Err(refused) => return Ok(refused),
+        }
+    }
     if body.is_empty() {
         return Err(ApiError(
             StatusCode::BAD_REQUEST,
             "empty body: send a .flstate file".into(),
         ));
     }
-    state_reply(&s, Command::Restore(body.to_vec(), "snapshot".into())).await
+    state_reply(&s, Command::Restore(body, "snapshot".into())).await
 }
 
 /// `POST /api/recording/resume?at=T`: where to continue a recording.
@@ -346,57 +367,33 @@ async fn post_recording_resume(
         });
         recording::scan(reader, recording::prefer_latest_before(at))
     });
-    let mut frames = body.into_data_stream();
-    let mut total: u64 = 0;
+    let mut upload = Upload::new(body);
     // whether the body was read to its end (else the answer closes the connection)
     let mut read_whole = true;
-    let began = tokio::time::Instant::now();
     loop {
-        let next = tokio::time::timeout(UPLOAD_IDLE, futures_util::StreamExt::next(&mut frames));
-        let Ok(next) = next.await else {
-            return Ok(closing(ApiError(
-                StatusCode::REQUEST_TIMEOUT,
-                format!(
-                    "the upload stalled: nothing arrived for {} s",
-                    UPLOAD_IDLE.as_secs()
-                ),
-            )));
+        let frame = match upload.next().await {
+            Ok(Some(frame)) => frame,
+            Ok(None) => break,
+            Err(refused) => return Ok(refused),
         };
-        let Some(frame) = next else { break };
-        let frame = frame.map_err(|e| {
-            ApiError(
-                StatusCode::BAD_REQUEST,
-                format!("the upload broke off: {e}"),
-            )
-        })?;
-        total += frame.len() as u64;
-        let elapsed = began.elapsed().as_secs_f64();
-        if elapsed > UPLOAD_IDLE.as_secs_f64() && (total as f64) < UPLOAD_MIN_RATE * elapsed {
-            return Ok(closing(ApiError(
-                StatusCode::REQUEST_TIMEOUT,
-                format!(
-                    "the upload is too slow: {total} bytes in {elapsed:.0} s, below {} KiB/s \
-                     (one upload at a time: a slow one would hold the others back)",
-                    UPLOAD_MIN_RATE as u64 / 1024
-                ),
-            )));
-        }
-        if total > RECORDING_UPLOAD_LIMIT {
-            return Ok(closing(ApiError(
+        if upload.total > RECORDING_UPLOAD_LIMIT {
+            let e = ApiError(
                 StatusCode::PAYLOAD_TOO_LARGE,
                 format!(
                     "recording upload refused: larger than {RECORDING_UPLOAD_LIMIT} bytes \
                      (continue larger ones with `serve --from-recording FILE`)"
                 ),
-            )));
+            );
+            return Ok(closing(e));
         }
         if tx.send(frame).await.is_err() {
             // the decoder stopped (not a recording): its answer says why, once the rest of
             // the upload is read and discarded (within a bound)
-            read_whole = drain(&mut frames, total).await;
+            read_whole = upload.drain().await;
             break;
         }
     }
+    let total = upload.total;
     drop(tx);
     let answer = |e: ApiError| -> Result<Response, ApiError> {
         if read_whole {
@@ -433,10 +430,10 @@ async fn post_recording_resume(
     state_reply(&s, Command::Restore(bytes, what)).await
 }
 
-/// Longest pause between two parts of a recording upload before it is refused (the single
-/// upload slot is not held by a stalled client).
+/// Longest pause between two parts of an upload (a recording or a state) before it is
+/// refused (the single upload slot is not held by a stalled client).
 pub(crate) const UPLOAD_IDLE: Duration = Duration::from_secs(5);
-/// Least mean rate of a recording upload after its first [`UPLOAD_IDLE`] [bytes/s]: 16 KiB/s,
+/// Least mean rate of an upload after its first [`UPLOAD_IDLE`] [bytes/s]: 16 KiB/s,
 /// a hundredth of a slow classroom network's.
 pub(crate) const UPLOAD_MIN_RATE: f64 = 16.0 * 1024.0;
 
@@ -445,6 +442,67 @@ pub(crate) const UPLOAD_MIN_RATE: f64 = 16.0 * 1024.0;
 const DRAIN_LIMIT: u64 = 256 << 20;
 /// Longest time spent discarding the rest of an upload.
 const DRAIN_TIME: Duration = Duration::from_secs(5);
+
+/// An upload read part by part within the slot's rules: refused (with `Connection: close`,
+/// its rest unread) when nothing arrives for [`UPLOAD_IDLE`] or its mean rate falls below
+/// [`UPLOAD_MIN_RATE`]; `total` counts the bytes read so far.
+struct Upload {
+    frames: axum::body::BodyDataStream,
+    total: u64,
+    began: tokio::time::Instant,
+}
+
+impl Upload {
+    fn new(body: Body) -> Self {
+        Self {
+            frames: body.into_data_stream(),
+            total: 0,
+            began: tokio::time::Instant::now(),
+        }
+    }
+
+    /// The next part, `None` at the body's end, or the answer that refuses the upload.
+    async fn next(&mut self) -> Result<Option<Bytes>, Response> {
+        let next =
+            tokio::time::timeout(UPLOAD_IDLE, futures_util::StreamExt::next(&mut self.frames));
+        let Ok(next) = next.await else {
+            return Err(closing(ApiError(
+                StatusCode::REQUEST_TIMEOUT,
+                format!(
+                    "the upload stalled: nothing arrived for {} s",
+                    UPLOAD_IDLE.as_secs()
+                ),
+            )));
+        };
+        let Some(frame) = next else { return Ok(None) };
+        let frame = frame.map_err(|e| {
+            ApiError(
+                StatusCode::BAD_REQUEST,
+                format!("the upload broke off: {e}"),
+            )
+            .into_response()
+        })?;
+        self.total += frame.len() as u64;
+        let elapsed = self.began.elapsed().as_secs_f64();
+        let total = self.total;
+        if elapsed > UPLOAD_IDLE.as_secs_f64() && (total as f64) < UPLOAD_MIN_RATE * elapsed {
+            return Err(closing(ApiError(
+                StatusCode::REQUEST_TIMEOUT,
+                format!(
+                    "the upload is too slow: {total} bytes in {elapsed:.0} s, below {} KiB/s \
+                     (one upload at a time: a slow one would hold the others back)",
+                    UPLOAD_MIN_RATE as u64 / 1024
+                ),
+            )));
+        }
+        Ok(Some(frame))
+    }
+
+    /// Read and discard the rest ([`drain`]); whether the body's end was reached.
+    async fn drain(&mut self) -> bool {
+        drain(&mut self.frames, self.total).await
+    }
+}
 
 /// Read and discard the rest of a refused upload (`total` bytes read so far), at most to
 /// [`RECORDING_UPLOAD_LIMIT`] in all, [`DRAIN_LIMIT`] more and [`DRAIN_TIME`]; whether it

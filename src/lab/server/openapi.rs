@@ -178,7 +178,7 @@ pub fn document() -> Value {
     );
     let mut reset = op(
         "Back to the start state (with `config`: changed parameters). With `seed`: prepare a new start state beside the running simulation (202; progress in the state's `preparation`; the new state replaces the world when done)",
-        Some(json_body(json!({"type": "object", "properties": {"seed": {"type": "integer", "minimum": 0}, "config": {"type": "object"}, "preset": {"type": "string", "description": "a name from /api/presets; excludes seed"}}, "additionalProperties": false}), false)),
+        Some(json_body(json!({"type": "object", "properties": {"seed": {"type": "integer", "minimum": 0}, "config": {"type": "object", "description": "the parameters to change: a partial configuration merged onto the one of the state reset to"}, "preset": {"type": "string", "description": "a name from /api/presets; excludes seed"}}, "additionalProperties": false}), false)),
         state,
     );
     reset["responses"]["202"] =

@@ -2,24 +2,75 @@
 //! (JSON text; a lagging client is told how many it missed) out; commands (JSON text) in.
 //! Sending and receiving are two tasks joined by `select!`, so a stalled client blocks only
 //! itself.
+//!
+//! Bounds: at most [`MAX_WS_SESSIONS`] sessions at once (more are answered 503), messages and
+//! frames of at most [`MAX_WS_MESSAGE`] bytes. A larger message, or one the protocol cannot
+//! read, ends its own session with a close frame that says why (1009 "message too big",
+//! 1007 bad UTF-8, 1002 a protocol error); the session then lingers [`CLOSE_LINGER`] so the
+//! client can read the close frame before the connection goes.
 
 use super::protocol::{encode_frame, WsCommand};
 use super::AppState;
 use crate::lab::worker::Reply;
-use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::extract::ws::{close_code, CloseFrame, Message, WebSocket, WebSocketUpgrade};
 use axum::extract::State;
-use axum::response::Response;
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
 use futures_util::{SinkExt, StreamExt};
+use std::time::Duration;
 use tokio::sync::{broadcast, mpsc};
 
+/// Largest WebSocket message (and frame) a client may send [bytes]; commands are a few
+/// hundred bytes.
+pub const MAX_WS_MESSAGE: usize = 64 * 1024;
+/// WebSocket sessions open at once (a classroom's browsers with room to spare); each holds
+/// at most one message of [`MAX_WS_MESSAGE`] bytes.
+pub const MAX_WS_SESSIONS: usize = 64;
+/// How long a session refused for a bad message stays open after its close frame, so the
+/// client reads the reason before the connection ends.
+pub(crate) const CLOSE_LINGER: Duration = Duration::from_secs(2);
+
 pub(super) async fn upgrade(State(s): State<AppState>, ws: WebSocketUpgrade) -> Response {
-    ws.max_message_size(64 * 1024)
-        .on_upgrade(move |socket| session(socket, s))
+    let Ok(permit) = s.ws_sessions.clone().try_acquire_owned() else {
+        return super::ApiError(
+            StatusCode::SERVICE_UNAVAILABLE,
+            format!("{MAX_WS_SESSIONS} WebSocket sessions are open; try again when one closes"),
+        )
+        .into_response();
+    };
+    ws.max_message_size(MAX_WS_MESSAGE)
+        .max_frame_size(MAX_WS_MESSAGE)
+        .on_upgrade(move |socket| async move {
+            session(socket, s).await;
+            drop(permit);
+        })
+}
+
+/// What the sending half sends: a text (an event or a reply) or the close that ends the
+/// session for a message the client should not have sent.
+enum Out {
+    Text(String),
+    Close(u16, String),
+}
+
+/// The close code and reason for a message the session cannot read.
+fn refusal(e: axum::Error) -> (u16, String) {
+    use tungstenite::error::{CapacityError, Error as WsError};
+    let inner = e.into_inner();
+    match inner.downcast_ref::<WsError>() {
+        Some(WsError::Capacity(CapacityError::MessageTooLong { size, max_size })) => (
+            close_code::SIZE,
+            format!("message of {size} bytes refused: at most {max_size}"),
+        ),
+        Some(WsError::Capacity(c)) => (close_code::SIZE, format!("refused: {c}")),
+        Some(WsError::Utf8(_)) => (close_code::INVALID, "text message not UTF-8".into()),
+        _ => (close_code::PROTOCOL, format!("unreadable message: {inner}")),
+    }
 }
 
 async fn session(socket: WebSocket, s: AppState) {
     let (mut sink, mut stream) = socket.split();
-    let (reply_tx, mut reply_rx) = mpsc::channel::<String>(32);
+    let (reply_tx, mut reply_rx) = mpsc::channel::<Out>(32);
     let mut frames = s.worker.frames.clone();
     let mut events = s.worker.events.subscribe();
     let mut shutdown = s.shutdown.clone();
@@ -41,7 +92,19 @@ async fn session(socket: WebSocket, s: AppState) {
                     Err(broadcast::error::RecvError::Closed) => break,
                 },
                 r = reply_rx.recv() => match r {
-                    Some(text) => Message::Text(text.into()),
+                    Some(Out::Text(text)) => Message::Text(text.into()),
+                    Some(Out::Close(code, reason)) => {
+                        // a close frame's reason holds at most 123 bytes
+                        let mut reason = reason;
+                        while reason.len() > 120 {
+                            reason.pop();
+                        }
+                        let frame = CloseFrame { code, reason: reason.into() };
+                        if sink.send(Message::Close(Some(frame))).await.is_ok() {
+                            tokio::time::sleep(CLOSE_LINGER).await;
+                        }
+                        return;
+                    }
                     None => break,
                 },
                 _ = shutdown.changed() => break,
@@ -55,14 +118,25 @@ async fn session(socket: WebSocket, s: AppState) {
 
     let worker = s.worker.clone();
     let recv = async move {
-        while let Some(Ok(msg)) = stream.next().await {
+        while let Some(msg) = stream.next().await {
+            let msg = match msg {
+                Ok(m) => m,
+                Err(e) => {
+                    let (code, reason) = refusal(e);
+                    if reply_tx.send(Out::Close(code, reason)).await.is_ok() {
+                        // the sending half ends the session once the close is out
+                        std::future::pending::<()>().await;
+                    }
+                    break;
+                }
+            };
             let text = match msg {
                 Message::Text(t) => t.to_string(),
                 Message::Close(_) => break,
                 Message::Binary(b) => {
                     let reply = serde_json::json!({"reply_to": null, "ok": false,
                         "error": format!("binary message of {} bytes ignored: commands are JSON text", b.len())});
-                    if reply_tx.send(reply.to_string()).await.is_err() {
+                    if reply_tx.send(Out::Text(reply.to_string())).await.is_err() {
                         break;
                     }
                     continue;
@@ -92,7 +166,7 @@ async fn session(socket: WebSocket, s: AppState) {
                     }
                 }
             };
-            if reply_tx.send(reply.to_string()).await.is_err() {
+            if reply_tx.send(Out::Text(reply.to_string())).await.is_err() {
                 break;
             }
         }
