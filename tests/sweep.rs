@@ -291,6 +291,7 @@ seeds = [1, 2]
             measure_s: 1.0,
             version: "test".into(),
             ring: None,
+            song: None,
         };
         let folder = dir.tasks_dir().join(t.folder());
         std::fs::create_dir_all(&folder).unwrap();

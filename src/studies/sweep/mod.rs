@@ -31,6 +31,7 @@
 
 pub mod collect;
 pub mod scan;
+pub mod song;
 pub mod task;
 
 use crate::engine::state::config::Config;
@@ -146,6 +147,10 @@ pub struct Protocol {
     /// Least time between the ring-down's states [time] (default 10).
     #[serde(skip_serializing_if = "is_default_every")]
     pub ringdown_every: f64,
+    /// The song figures (`song`): the run's seismogram around the task's ω_ring and the two
+    /// criteria of [`song`] (default false; needs the ring-down).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub song: bool,
 }
 
 fn is_zero(v: &usize) -> bool {
@@ -178,6 +183,7 @@ impl Default for Protocol {
             ringdown_kick: "plate-vz:0.01".into(),
             ringdown_horizon: 40.0,
             ringdown_every: 10.0,
+            song: false,
         }
     }
 }
@@ -213,6 +219,9 @@ impl Protocol {
         pos("record_dt", self.record_dt, 10.0)?;
         pos("sample_dt", self.sample_dt, 10.0)?;
         pos("profile_slab", self.profile_slab, 100.0)?;
+        if self.song && self.ringdown_states == 0 {
+            bail!("protocol.song needs the task's ω_ring: set protocol.ringdown_states > 0");
+        }
         if self.ringdown_states > 0 {
             self.ringdown(dt)
                 .map_err(|e| anyhow::anyhow!("protocol.ringdown_*: {e}"))?;

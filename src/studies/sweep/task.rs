@@ -7,10 +7,14 @@
 //! Files: `result.json` ([`TaskResult`]), `replicas.csv` (one row per replica and variant:
 //! the figures of `analysis::spectral_figures`), `spectra.csv` (Ĉ of the Eq. (2) replicas),
 //! `windows.csv` (the grain windows' velocity-spectrum peaks), `slips.csv`, `plate.csv`
-//! (every 0.1).
+//! (every 0.1); with the protocol's ring-down `ring.json`, and with its song `song.csv` (the
+//! song figures of each spectrogram window) and `seismogram.csv` (the bottom plate's normal
+//! force every `record_dt`).
 
 use super::{ReplicaVariant, Study, StudyDir, TaskSpec};
 use crate::engine::{Vec3, World};
+use crate::measure::acoustics::ringdown::bottom_normal_force;
+use crate::measure::acoustics::seismogram::Seismogram;
 use crate::measure::plate::{PlateStats, PLATE_CSV_HEADER};
 use crate::measure::probe::{Probe, ProbeOptions};
 use crate::measure::rattlers::{RattlerClassifier, RattlerRule};
@@ -106,6 +110,9 @@ pub struct TaskResult {
     /// The ring-down after the run, if the protocol asks for one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ring: Option<TaskRing>,
+    /// The song figures around the ring-down's ω_ring, if the protocol asks for them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub song: Option<super::song::TaskSong>,
 }
 
 /// Run a task unless its result exists; write its folder atomically.
@@ -127,6 +134,8 @@ pub(crate) fn run_task(dir: &StudyDir, study: &Study, t: &TaskSpec) -> Result<()
         prepare_s,
         clock.elapsed().as_secs_f64(),
     );
+    // the state at the end of the run, before the ring-down runs on: the song's quiet copy
+    let end_of_run = study.protocol.song.then(|| world.clone());
     let ring = if study.protocol.ringdown_states > 0 {
         let opts = study
             .protocol
@@ -151,6 +160,21 @@ pub(crate) fn run_task(dir: &StudyDir, study: &Study, t: &TaskSpec) -> Result<()
     } else {
         None
     };
+    let mut song_csv = None;
+    if let (Some(end), Some(r)) = (&end_of_run, &result.ring) {
+        if r.omega.is_finite() && r.omega > 0.0 {
+            let input = super::song::SongInput {
+                seismogram: &m.seismogram,
+                slips: &m.slips,
+                eq2: &m.eq2,
+                load: end.pressure() * end.bx.lx * end.bx.ly,
+            };
+            let (song, csv) = super::song::task_song(&input, end, r.omega)
+                .map_err(|e| anyhow::anyhow!("task {} ({}): song: {e}", t.index, t.label()))?;
+            result.song = Some(song);
+            song_csv = Some(csv);
+        }
+    }
     let tasks = dir.tasks_dir();
     std::fs::create_dir_all(&tasks)?;
     let tmp = tasks.join(format!("{}.tmp-{}", t.folder(), std::process::id()));
@@ -165,6 +189,10 @@ pub(crate) fn run_task(dir: &StudyDir, study: &Study, t: &TaskSpec) -> Result<()
     std::fs::write(tmp.join("windows.csv"), m.windows_csv())?;
     if let Some(r) = &ring {
         std::fs::write(tmp.join("ring.json"), serde_json::to_string_pretty(r)?)?;
+    }
+    if let Some(csv) = &song_csv {
+        std::fs::write(tmp.join("song.csv"), csv)?;
+        std::fs::write(tmp.join("seismogram.csv"), m.seismogram_csv())?;
     }
     std::fs::write(
         tmp.join("result.json"),
@@ -248,9 +276,23 @@ struct Measured {
     windows: Vec<WindowRow>,
     plate_csv: String,
     spectra_csv: String,
+    /// The bottom plate's normal force every `record_dt` (with the protocol's song only).
+    seismogram: Seismogram,
+    /// Eq. (2)'s (ω, Ĉ) of each replica (with the protocol's song only).
+    eq2: Vec<(Vec<f64>, Vec<f64>)>,
 }
 
 impl Measured {
+    /// `seismogram.csv`: time and the bottom plate's normal force [k_m d].
+    fn seismogram_csv(&self) -> String {
+        let s = &self.seismogram;
+        let mut out = String::from("t,bottom_normal\n");
+        for (k, f) in s.data.iter().enumerate() {
+            let _ = writeln!(out, "{:.4},{f:.9e}", s.t0 + k as f64 * s.dt);
+        }
+        out
+    }
+
     fn result(
         &self,
         task: TaskSpec,
@@ -306,6 +348,7 @@ impl Measured {
             measure_s,
             version: env!("CARGO_PKG_VERSION").to_string(),
             ring: None,
+            song: None,
         }
     }
 
@@ -451,9 +494,19 @@ fn measure(world: &mut World, p: &super::Protocol) -> Result<Measured> {
     let mut lz_sum = 0.0;
     let mut lz_n = 0usize;
     let mut stepper = crate::engine::Stepper::new(1);
+    let mut seismogram = Seismogram {
+        t0: world.time(),
+        dt: p.record_dt,
+        unit: "k_m d".into(),
+        data: Vec::new(),
+    };
+    let mut eq2 = Vec::new();
     for k in 0..=total {
         if k > 0 {
             stepper.step_n(world, sample_steps);
+        }
+        if p.song {
+            seismogram.data.push(bottom_normal_force(world));
         }
         let t_rel = k as f64 * p.record_dt;
         if k > 0 && k % plate_every == 0 {
@@ -486,7 +539,7 @@ fn measure(world: &mut World, p: &super::Protocol) -> Result<Measured> {
                 skipped += 1;
                 continue;
             }
-            replicas_at(world, p, t_abs, &mut rows, &mut spectra_csv)?;
+            replicas_at(world, p, t_abs, &mut rows, &mut spectra_csv, &mut eq2)?;
             if window_len > 0 && window.is_none() {
                 let mut classes = RattlerClassifier::new(world.n_grains, RattlerRule::default());
                 classes.push(world);
@@ -533,6 +586,8 @@ fn measure(world: &mut World, p: &super::Protocol) -> Result<Measured> {
         windows,
         plate_csv,
         spectra_csv,
+        seismogram,
+        eq2: if p.song { eq2 } else { Vec::new() },
     })
 }
 
@@ -544,6 +599,7 @@ fn replicas_at(
     t: f64,
     rows: &mut Vec<ReplicaRow>,
     spectra_csv: &mut String,
+    eq2_spectra: &mut Vec<(Vec<f64>, Vec<f64>)>,
 ) -> Result<()> {
     let rec = record_replica(world, p, None)?;
     let w_af = world.omega_af_at(rec.mean_lz);
@@ -559,6 +615,9 @@ fn replicas_at(
     let eq2 = spectrum_of(&rec.frames, p.record_dt, stride(p.sample_dt));
     for (o, c) in eq2.0.iter().zip(&eq2.1) {
         let _ = writeln!(spectra_csv, "{t:.3},{o:.6},{c:.6e}");
+    }
+    if p.song {
+        eq2_spectra.push((eq2.0.clone(), eq2.1.clone()));
     }
     push(EQ2.to_string(), eq2);
     for &c in &p.coarse_sample_dt {
