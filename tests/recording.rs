@@ -202,6 +202,34 @@ async fn a_continued_recording_is_the_original_run_bit_for_bit() {
             continued.len()
         );
     }
+    // the fault's seismogram every 0.01, continued bit for bit as well
+    for entity in ["seismogram/bottom_normal", "seismogram/top_normal"] {
+        let original: HashMap<i64, u64> = series(&a, entity)
+            .into_iter()
+            .map(|(t, v)| (t, v.to_bits()))
+            .collect();
+        let continued = series(&b, entity);
+        assert!(
+            continued.len() >= 850,
+            "{entity}: {} samples",
+            continued.len()
+        );
+        assert_eq!(continued[0].0, 205_010_000_000, "{entity}: first sample");
+        assert!(
+            continued
+                .windows(2)
+                .all(|w| (w[1].0 - w[0].0 - 10_000_000).abs() <= 1),
+            "{entity}: not every 0.01"
+        );
+        for (t, v) in &continued {
+            assert_eq!(
+                original.get(t),
+                Some(&v.to_bits()),
+                "{entity} at t = {} differs",
+                *t as f64 * 1e-9
+            );
+        }
+    }
 
     // the official tooling reads both as valid recordings
     if common::prerequisite(

@@ -411,6 +411,7 @@ async fn websocket_frames_commands_and_a_stalled_client() {
     .unwrap();
     a.send(Message::text(r#"{"cmd": "jump"}"#)).await.unwrap();
     let (mut frames, mut replies, mut first_t, mut last_t) = (0, Vec::new(), None, 0.0);
+    let mut seismogram: Vec<(f64, f64)> = Vec::new();
     let t0 = Instant::now();
     while t0.elapsed() < Duration::from_secs(6) {
         let Ok(Some(Ok(msg))) = tokio::time::timeout(Duration::from_secs(2), a.next()).await else {
@@ -430,6 +431,25 @@ async fn websocket_frames_commands_and_a_stalled_client() {
                 first_t.get_or_insert(t);
                 last_t = t;
                 frames += 1;
+                // the seismogram since the previous frame: every 0.01, the last at the frame's t
+                let samples = f.header["seismogram"].as_array().expect("seismogram");
+                let ts: Vec<f64> = samples.iter().map(|x| x["t"].as_f64().unwrap()).collect();
+                assert!(
+                    ts.windows(2).all(|w| (w[1] - w[0] - 0.01).abs() < 1e-9),
+                    "seismogram times {ts:?}"
+                );
+                if let Some(&last) = ts.last() {
+                    assert!(
+                        (last - t).abs() < 1e-9,
+                        "last sample {last} at frame t = {t}"
+                    );
+                }
+                seismogram.extend(samples.iter().map(|x| {
+                    (
+                        x["t"].as_f64().unwrap(),
+                        x["bottom_normal"].as_f64().unwrap(),
+                    )
+                }));
             }
             Message::Text(t) => {
                 let v: Value = serde_json::from_str(&t).unwrap();
@@ -460,6 +480,21 @@ async fn websocket_frames_commands_and_a_stalled_client() {
     );
     // frames kept coming at a decent rate despite the stalled client (limit 30/s)
     assert!(frames > 40, "only {frames} frames in 6 s");
+    // the bottom plate carries the load (no gravity in the model): its mean normal force is
+    // p Lx Ly within the perturbation's 3 % and the plate's accelerations (10 % allowed)
+    assert!(
+        seismogram.len() > 100,
+        "{} seismogram samples",
+        seismogram.len()
+    );
+    let c = &lab.state().await["config"];
+    let load =
+        c["pressure"].as_f64().unwrap() * c["lx"].as_f64().unwrap() * c["ly"].as_f64().unwrap();
+    let mean = seismogram.iter().map(|s| s.1).sum::<f64>() / seismogram.len() as f64;
+    assert!(
+        (mean / load - 1.0).abs() < 0.1,
+        "bottom normal force {mean}, load {load}"
+    );
     assert!(
         last_t > first_t.unwrap() + 1.0,
         "the simulation did not advance: {first_t:?} → {last_t}"

@@ -184,6 +184,29 @@ impl ConfigSummary {
     }
 }
 
+/// One sample of the fault's seismogram.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SeismogramSample {
+    /// Time [time units].
+    pub t: f64,
+    /// The bottom plate's total normal force (its spheres and its back face), compressive
+    /// positive [k_m d] (≈ p Lx Ly at rest).
+    pub bottom_normal: f64,
+    /// The grains' total normal force on the top plate, upwards positive [k_m d].
+    pub top_normal: f64,
+}
+
+impl SeismogramSample {
+    pub(crate) fn of(w: &crate::engine::World) -> Self {
+        use crate::measure::acoustics::ringdown::{bottom_normal_force, top_normal_force};
+        Self {
+            t: w.time(),
+            bottom_normal: bottom_normal_force(w),
+            top_normal: top_normal_force(w),
+        }
+    }
+}
+
 /// One published frame: what the UI draws.
 #[derive(Debug, Clone, Serialize)]
 pub struct Frame {
@@ -199,6 +222,10 @@ pub struct Frame {
     /// Plate samples since the previous frame (index of the first in the history).
     pub recent_from: usize,
     pub recent: Vec<PlateSample>,
+    /// The fault's seismogram since the previous frame: both plates' normal forces every
+    /// [`SEISMOGRAM_EVERY`](crate::lab::worker::SEISMOGRAM_EVERY) (at most the latest
+    /// [`MAX_SEISMOGRAM_BACKLOG`](crate::lab::worker::MAX_SEISMOGRAM_BACKLOG)).
+    pub seismogram: Vec<SeismogramSample>,
     /// Perturbation state.
     pub perturbation: PerturbationInfo,
     /// ω_AF [rad/time].

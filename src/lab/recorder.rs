@@ -447,6 +447,19 @@ impl Recorder {
         }
     }
 
+    /// One sample of the fault's seismogram: `seismogram/bottom_normal` and
+    /// `seismogram/top_normal` [k_m d].
+    pub(crate) fn log_seismogram(&mut self, step: u64, s: &crate::lab::api::SeismogramSample) {
+        self.set_time(s.t, step);
+        for (entity, v) in [
+            ("seismogram/bottom_normal", s.bottom_normal),
+            ("seismogram/top_normal", s.top_normal),
+        ] {
+            let r = self.rec.log(entity, &rerun::Scalars::new([v]));
+            self.check(r);
+        }
+    }
+
     /// A text event.
     pub(crate) fn log_text(&mut self, t: f64, step: u64, text: &str) {
         self.set_time(t, step);

@@ -14,7 +14,7 @@ use crate::engine::state::config::{Config, MAX_PERTURBATION_AMPLITUDE};
 use crate::engine::{io::state_io, Stepper, World};
 use crate::lab::api::{
     AlongPoint, AlongSeries, CommandError, ConfigSummary, Event, Frame, PerturbRequest,
-    PerturbationInfo, PreparationInfo, ResetRequest, StateInfo,
+    PerturbationInfo, PreparationInfo, ResetRequest, SeismogramSample, StateInfo,
 };
 use crate::lab::recorder::Recorder;
 use crate::lab::scan::{LabScan, ScanRequest, ScanStatus};
@@ -33,6 +33,12 @@ use tokio::sync::{broadcast, mpsc, oneshot, watch};
 pub use crate::measure::probe::SAMPLE_EVERY;
 /// Largest frame rate [1/s].
 pub(crate) const MAX_FPS: f64 = 30.0;
+/// Interval of the lab's seismogram (both plates' normal forces, in the frames and the
+/// recording) [time units]; the stepping pauses for a sample this often (a multiple of dt,
+/// else every sample interval of the plate).
+pub const SEISMOGRAM_EVERY: f64 = 0.01;
+/// Most seismogram samples waiting for the next frame (the latest kept): 50 time units.
+pub const MAX_SEISMOGRAM_BACKLOG: usize = 5_000;
 /// Longest kept plate history (samples).
 pub(crate) const MAX_HISTORY: usize = 2_000_000;
 /// What the worker measures at each sample: plate, slips and the grains' classes.
@@ -270,6 +276,8 @@ struct Worker {
     probe: Probe,
     history: Vec<PlateSample>,
     last_frame_sample: usize,
+    /// Seismogram samples since the last frame.
+    seismogram: std::collections::VecDeque<SeismogramSample>,
     seq: u64,
     recorder: Option<Recorder>,
     commands: mpsc::Sender<Envelope>,
@@ -312,6 +320,7 @@ impl Worker {
             start_state,
             running: false,
             last_frame_sample: 0,
+            seismogram: std::collections::VecDeque::new(),
             seq: 0,
             recorder,
             commands,
@@ -354,6 +363,7 @@ impl Worker {
         self.next_auto = w.time();
         self.history = vec![PlateSample::of(w)];
         self.last_frame_sample = 0;
+        self.seismogram.clear();
         self.probe.add_contacts(&self.world);
         if let Some(r) = &mut self.recorder {
             r.log_static_geometry(&self.world);
@@ -364,6 +374,12 @@ impl Worker {
     fn run(&mut self, mut rx: mpsc::Receiver<Envelope>, frames: watch::Sender<Arc<Frame>>) {
         let dt = self.world.dt();
         let chunk = ((SAMPLE_EVERY / dt).round() as u64).max(1);
+        // the seismogram's steps: a divisor of the plate's (the trajectory does not depend on
+        // how the steps are grouped)
+        let seis_steps = match ((SEISMOGRAM_EVERY / dt).round() as u64).max(1) {
+            s if chunk.is_multiple_of(s) => s,
+            _ => chunk,
+        };
         let mut last_frame = Instant::now();
         let mut rate_clock = Instant::now();
         let mut rate_sim = 0.0;
@@ -387,7 +403,13 @@ impl Worker {
                 continue;
             }
             let stepped = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                self.stepper.step_n(&mut self.world, chunk)
+                let mut done = 0;
+                while done < chunk {
+                    let n = seis_steps.min(chunk - done);
+                    self.stepper.step_n(&mut self.world, n);
+                    done += n;
+                    self.seismogram_sample();
+                }
             }));
             if let Err(panic) = stepped {
                 self.recover_from_panic(panic.as_ref(), &frames);
@@ -449,6 +471,18 @@ impl Worker {
             r.log_text(self.world.time(), self.world.step, &msg);
         }
         self.publish(frames);
+    }
+
+    /// A seismogram sample of the live world: kept for the next frame and recorded.
+    fn seismogram_sample(&mut self) {
+        let s = SeismogramSample::of(&self.world);
+        if self.seismogram.len() == MAX_SEISMOGRAM_BACKLOG {
+            self.seismogram.pop_front();
+        }
+        self.seismogram.push_back(s);
+        if let Some(r) = &mut self.recorder {
+            r.log_seismogram(self.world.step, &s);
+        }
     }
 
     fn after_sample(&mut self) {
@@ -782,6 +816,7 @@ impl Worker {
             plate: *self.history.last().unwrap_or(&PlateSample::of(w)),
             recent_from: self.last_frame_sample,
             recent,
+            seismogram: self.seismogram.drain(..).collect(),
             perturbation: PerturbationInfo::of(w),
             omega_af: w.omega_af(),
             slipping: self.probe.slips().in_slip(),

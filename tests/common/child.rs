@@ -1,5 +1,6 @@
 //! Child processes of the tests: every one in a process group of its own ([`Group`]), ended
-//! with all it started when its guard drops (at the end of a test or while the test panics);
+//! with all it started when its guard drops (at the end of a test or while the test panics),
+//! and by the kernel when the test process dies without unwinding;
 //! the release binary as `fault-lab serve --port 0`; its resident memory. Shared by the tests
 //! (`mod common`) and the lab bench (`#[path]`).
 #![allow(dead_code)]
@@ -20,8 +21,24 @@ pub struct Group {
 }
 
 impl Group {
-    /// Start `cmd` in a process group of its own.
+    /// Start `cmd` in a process group of its own, killed by the kernel if the test process
+    /// dies without unwinding (an abort or a signal: no guard drops then).
     pub fn spawn(cmd: &mut Command) -> std::io::Result<Group> {
+        extern "C" {
+            fn prctl(option: i32, ...) -> i32;
+        }
+        /// prctl's PR_SET_PDEATHSIG: the signal the child gets when its parent thread ends.
+        const PR_SET_PDEATHSIG: i32 = 1;
+        const SIGKILL: i32 = 9;
+        // SAFETY: between fork and exec only prctl (async-signal-safe) runs
+        unsafe {
+            cmd.pre_exec(|| {
+                if prctl(PR_SET_PDEATHSIG, SIGKILL) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                Ok(())
+            });
+        }
         let child = cmd.process_group(0).spawn()?;
         Ok(Group {
             child,
