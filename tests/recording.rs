@@ -39,6 +39,53 @@ fn series(path: &Path, entity: &str) -> Vec<(i64, f64)> {
     recording::scalar_series(std::io::BufReader::new(f), entity).unwrap()
 }
 
+/// The series `entity` of the continued recording `b`: at least `min` samples, the first at
+/// `first` ns, every `every` ns if given (±1 ns of rounding), and each equal, bit for bit, to
+/// the original `a`'s sample at the same time.
+fn continued_equals_original(
+    a: &Path,
+    b: &Path,
+    entity: &str,
+    min: usize,
+    first: i64,
+    every: Option<i64>,
+) {
+    let original: HashMap<i64, u64> = series(a, entity)
+        .into_iter()
+        .map(|(t, v)| (t, v.to_bits()))
+        .collect();
+    let continued = series(b, entity);
+    assert!(
+        continued.len() >= min,
+        "{entity}: {} samples continued",
+        continued.len()
+    );
+    assert_eq!(continued[0].0, first, "{entity}: first sample");
+    if let Some(every) = every {
+        assert!(
+            continued
+                .windows(2)
+                .all(|w| (w[1].0 - w[0].0 - every).abs() <= 1),
+            "{entity}: not every {every} ns"
+        );
+    }
+    for (t, v) in &continued {
+        let o = original
+            .get(t)
+            .unwrap_or_else(|| panic!("{entity}: no original sample at {t} ns"));
+        assert_eq!(
+            *o,
+            v.to_bits(),
+            "{entity} at t = {} differs",
+            *t as f64 * 1e-9
+        );
+    }
+    eprintln!(
+        "{entity}: {} continued samples equal the original's bit for bit",
+        continued.len()
+    );
+}
+
 fn checkpoint_at(list: &[CheckpointInfo], t: f64) -> &CheckpointInfo {
     list.iter()
         .find(|c| (c.t - t).abs() < 1e-9)
@@ -175,60 +222,11 @@ async fn a_continued_recording_is_the_original_run_bit_for_bit() {
         "five time units after the checkpoint the full state differs from the original's"
     );
     for entity in SERIES {
-        let original: HashMap<i64, u64> = series(&a, entity)
-            .into_iter()
-            .map(|(t, v)| (t, v.to_bits()))
-            .collect();
-        let continued = series(&b, entity);
-        assert!(
-            continued.len() >= 85,
-            "{entity}: {} samples continued",
-            continued.len()
-        );
-        assert_eq!(continued[0].0, 205_100_000_000, "{entity}: first sample");
-        for (t, v) in &continued {
-            let o = original
-                .get(t)
-                .unwrap_or_else(|| panic!("{entity}: no original sample at {t} ns"));
-            assert_eq!(
-                *o,
-                v.to_bits(),
-                "{entity} at t = {} differs",
-                *t as f64 * 1e-9
-            );
-        }
-        eprintln!(
-            "{entity}: {} continued samples equal the original's bit for bit",
-            continued.len()
-        );
+        continued_equals_original(&a, &b, entity, 85, 205_100_000_000, None);
     }
     // the fault's seismogram every 0.01, continued bit for bit as well
     for entity in ["seismogram/bottom_normal", "seismogram/top_normal"] {
-        let original: HashMap<i64, u64> = series(&a, entity)
-            .into_iter()
-            .map(|(t, v)| (t, v.to_bits()))
-            .collect();
-        let continued = series(&b, entity);
-        assert!(
-            continued.len() >= 850,
-            "{entity}: {} samples",
-            continued.len()
-        );
-        assert_eq!(continued[0].0, 205_010_000_000, "{entity}: first sample");
-        assert!(
-            continued
-                .windows(2)
-                .all(|w| (w[1].0 - w[0].0 - 10_000_000).abs() <= 1),
-            "{entity}: not every 0.01"
-        );
-        for (t, v) in &continued {
-            assert_eq!(
-                original.get(t),
-                Some(&v.to_bits()),
-                "{entity} at t = {} differs",
-                *t as f64 * 1e-9
-            );
-        }
+        continued_equals_original(&a, &b, entity, 850, 205_010_000_000, Some(10_000_000));
     }
 
     // the official tooling reads both as valid recordings
