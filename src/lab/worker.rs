@@ -402,15 +402,16 @@ impl Worker {
             if !self.running {
                 continue;
             }
+            let mut samples = Vec::new();
             let stepped = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                let mut done = 0;
-                while done < chunk {
-                    let n = seis_steps.min(chunk - done);
-                    self.stepper.step_n(&mut self.world, n);
-                    done += n;
-                    self.seismogram_sample();
-                }
+                self.stepper
+                    .step_n_observed(&mut self.world, chunk, seis_steps, |w| {
+                        samples.push((w.step, SeismogramSample::of(w)))
+                    })
             }));
+            for (step, s) in samples {
+                self.seismogram_sample(step, s);
+            }
             if let Err(panic) = stepped {
                 self.recover_from_panic(panic.as_ref(), &frames);
                 continue;
@@ -474,14 +475,13 @@ impl Worker {
     }
 
     /// A seismogram sample of the live world: kept for the next frame and recorded.
-    fn seismogram_sample(&mut self) {
-        let s = SeismogramSample::of(&self.world);
+    fn seismogram_sample(&mut self, step: u64, s: SeismogramSample) {
         if self.seismogram.len() == MAX_SEISMOGRAM_BACKLOG {
             self.seismogram.pop_front();
         }
         self.seismogram.push_back(s);
         if let Some(r) = &mut self.recorder {
-            r.log_seismogram(self.world.step, &s);
+            r.log_seismogram(step, &s);
         }
     }
 

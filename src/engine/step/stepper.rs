@@ -191,6 +191,33 @@ impl Stepper {
         }
     }
 
+    /// `n` steps of `w` with `each(w)` called after every `every` of them (the last group may
+    /// be shorter), under one start of the two-thread helper: a fine sampling of the world
+    /// without a helper start per group. The trajectory is that of `step_n(w, n)`.
+    pub fn step_n_observed(
+        &mut self,
+        w: &mut World,
+        n: u64,
+        every: u64,
+        mut each: impl FnMut(&World),
+    ) {
+        let every = every.max(1);
+        let mut groups = |this: &mut Self, w: &mut World, duo: Option<&Duo<'_>>| {
+            let mut done = 0;
+            while done < n {
+                let k = every.min(n - done);
+                this.run_steps(w, k, duo);
+                done += k;
+                each(w);
+            }
+        };
+        if self.threads >= 2 && n >= MIN_STEPS_FOR_HELPER {
+            duo::with_helper(|d| groups(self, w, Some(d)));
+        } else {
+            groups(self, w, None);
+        }
+    }
+
     /// One velocity-Verlet step of `w`.
     pub fn step(&mut self, w: &mut World) {
         self.run_steps(w, 1, None);
