@@ -4,16 +4,23 @@
 //! - **The fault sings**: over the stick windows of the run's seismogram (the bottom plate's
 //!   normal force; windows of 10 time units every 1 that overlap no slip), the median song
 //!   share is at least [`SINGS_SHARE`] and the median song amplitude is more than
-//!   [`SINGS_ABOVE_QUIET`] times the quiet fault's (the floor below).
+//!   [`SINGS_ABOVE_FLOOR`] times the numerical noise floor (below).
 //! - **The paper's Fig. 1**: Eq. (2)'s ω* lies within ±0.1π of ω_ring in at least
 //!   [`FIG1_STAR_FRACTION`] of the stick replicas, the median largest bin outside that band is
 //!   below [`FIG1_OFF_MAX`], and the run has slips, none longer than [`FIG1_SLIP_MAX`].
 //!
-//! The floor: a copy of the world at the end of the run with the drive stopped (V = 0, the
-//! spring held) and nothing else changed, followed for [`QUIET_TIME`]; the song amplitude of
-//! its last window, when whatever rang has died away (e^{−Γ·40} < 10⁻⁴ at the Γ measured for
-//! the shipped state). It is what the fault gives with nothing feeding it: the integrator's
-//! noise, creep and what is left of the ring — the level a song must stand above.
+//! The floor is the arithmetic's: two copies of the world at the end of the run, one with its
+//! grains numbered in reverse ([`World::reorder_grains`]: the same motion up to the rounding
+//! of every force sum taken in another order), followed side by side. Their seismograms part
+//! at the rounding level (10⁻¹⁶ of the load) and the packing's dynamics amplifies the
+//! difference exponentially (for the shipped state by about e³ a time unit, so that after
+//! ~10 time units the two are different trajectories, each as valid as the other). The floor
+//! is the rms of the difference over its first [`FLOOR_SPAN`], before that growth: broadband,
+//! so an upper bound of what rounding puts in the song band. A song must stand above it to
+//! be the fault's and not the arithmetic's. The growth rate of the difference is reported
+//! beside it ([`TaskSong::divergence_rate`]: how soon the arithmetic decides which wave train
+//! is played, never whether one is). A copy with the drive stopped is no floor: the ring of
+//! the last slip and the creep go on in it, and at small γ_n they outlast any affordable time.
 //!
 //! ω_ring is the task's own ring-down (its protocol must ask for one). Units: time in
 //! sqrt(m/k_m), amplitudes in units of the load p Lx Ly.
@@ -28,17 +35,22 @@ use std::fmt::Write as _;
 
 /// Least median song share of the stick windows for "the fault sings".
 pub(crate) const SINGS_SHARE: f64 = 0.5;
-/// How far above the quiet fault's amplitude the median stick amplitude must be: three
-/// times, so that a median at the floor's own level, with the floor's scatter, never counts.
-pub(crate) const SINGS_ABOVE_QUIET: f64 = 3.0;
+/// How far above the numerical noise floor the median stick amplitude must be: three times,
+/// so that a median at the floor's own level, with the floor's scatter, never counts.
+pub(crate) const SINGS_ABOVE_FLOOR: f64 = 3.0;
 /// Least fraction of the stick replicas whose ω* lies within ±0.1π of ω_ring.
 pub(crate) const FIG1_STAR_FRACTION: f64 = 0.5;
 /// Largest median of a replica's largest bin outside ω_ring ± 0.1π.
 pub(crate) const FIG1_OFF_MAX: f64 = 0.05;
 /// Longest slip allowed [time].
 pub(crate) const FIG1_SLIP_MAX: f64 = 5.0;
-/// How long the quiet copy runs [time]; its last spectrogram window is the floor.
-pub(crate) const QUIET_TIME: f64 = 50.0;
+/// How long the two copies of the floor run side by side [time]: long enough for their
+/// difference to grow from rounding to a measurable share of the load.
+pub(crate) const FLOOR_TIME: f64 = 12.0;
+/// The first span of the difference whose rms is the floor [time].
+pub(crate) const FLOOR_SPAN: f64 = 1.0;
+/// The difference's growth is fitted up to where its rms reaches this share of the load.
+const DIVERGED: f64 = 1e-4;
 
 /// A task's song figures (`result.json`'s `song`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -59,9 +71,15 @@ pub struct TaskSong {
     /// Median song share of all windows (slips included).
     #[serde(deserialize_with = "crate::measure::spectral_figures::nan_from_null")]
     pub share_median_all: f64,
-    /// The quiet fault's song amplitude: the floor [load].
+    /// The numerical noise floor: the rms of what rounding alone changes in the seismogram
+    /// over [`FLOOR_SPAN`] [load].
     #[serde(deserialize_with = "crate::measure::spectral_figures::nan_from_null")]
-    pub quiet_amplitude: f64,
+    pub floor_amplitude: f64,
+    /// Growth rate of that difference [1/time]: the slope of ln(rms) over the time units
+    /// between the first and the one where it reaches [`DIVERGED`] of the load (NaN if it
+    /// never grows past the first).
+    #[serde(deserialize_with = "crate::measure::spectral_figures::nan_from_null")]
+    pub divergence_rate: f64,
     /// The first criterion.
     pub sings: bool,
     /// Eq. (2) replicas of the run (all taken in stick phases).
@@ -82,27 +100,65 @@ fn overlaps_a_slip(t: f64, window: f64, slips: &[Slip]) -> bool {
     slips.iter().any(|s| s.t_start <= b && s.t_end >= a)
 }
 
-/// The bottom plate's normal force of a copy of `world` with the drive stopped, every
-/// `every` for `QUIET_TIME`.
-fn quiet_seismogram(world: &World, every: f64) -> Seismogram {
-    let mut w = world.clone();
-    w.set_drive_velocity(0.0);
-    let steps = ((every / w.dt()).round() as u64).max(1);
-    let n = (QUIET_TIME / every).round() as usize;
-    let t0 = w.time();
+/// The difference of the bottom plate's normal force between a copy of `world` and a copy
+/// with its grains numbered in reverse, every `every` for [`FLOOR_TIME`].
+fn rounding_seismogram(world: &World, every: f64) -> Result<Seismogram, String> {
+    let mut as_is = world.clone();
+    let mut reversed = world.clone();
+    let order: Vec<usize> = (0..world.n_grains()).rev().collect();
+    reversed.reorder_grains(&order)?;
+    let steps = ((every / world.dt()).round() as u64).max(1);
+    let n = (FLOOR_TIME / every).round() as usize;
     let mut stepper = crate::engine::Stepper::new(1);
+    let difference = |a: &World, b: &World| bottom_normal_force(a) - bottom_normal_force(b);
     let mut data = Vec::with_capacity(n + 1);
-    data.push(bottom_normal_force(&w));
+    data.push(difference(&as_is, &reversed));
     for _ in 0..n {
-        stepper.step_n(&mut w, steps);
-        data.push(bottom_normal_force(&w));
+        stepper.step_n(&mut as_is, steps);
+        stepper.step_n(&mut reversed, steps);
+        data.push(difference(&as_is, &reversed));
     }
-    Seismogram {
-        t0,
+    Ok(Seismogram {
+        t0: world.time(),
         dt: every,
         unit: "k_m d".into(),
         data,
+    })
+}
+
+/// The floor (rms over the first [`FLOOR_SPAN`], in units of `load`) and the growth rate of
+/// the rounding difference `d`.
+fn floor_and_growth(d: &Seismogram, load: f64) -> (f64, f64) {
+    let per_span = ((FLOOR_SPAN / d.dt).round() as usize).max(1);
+    let rms: Vec<f64> = d
+        .data
+        .chunks_exact(per_span)
+        .map(|c| (c.iter().map(|x| x * x).sum::<f64>() / c.len() as f64).sqrt() / load)
+        .collect();
+    let Some(&floor) = rms.first() else {
+        return (f64::NAN, f64::NAN);
+    };
+    // least squares of ln(rms) against the span's index, from the first span to the one
+    // that reaches DIVERGED (or the last), skipping spans where the copies still agree
+    let end = rms
+        .iter()
+        .position(|&r| r >= DIVERGED)
+        .unwrap_or(rms.len() - 1);
+    let points: Vec<(f64, f64)> = (0..=end)
+        .filter(|&k| rms[k] > 0.0)
+        .map(|k| (k as f64 * FLOOR_SPAN, rms[k].ln()))
+        .collect();
+    if points.len() < 2 {
+        return (floor, f64::NAN);
     }
+    let n = points.len() as f64;
+    let (mx, my) = points
+        .iter()
+        .fold((0.0, 0.0), |(a, b), (x, y)| (a + x / n, b + y / n));
+    let (sxy, sxx) = points.iter().fold((0.0, 0.0), |(a, b), (x, y)| {
+        (a + (x - mx) * (y - my), b + (x - mx) * (x - mx))
+    });
+    (floor, sxy / sxx)
 }
 
 /// What the song study needs of a task, gathered by its measurement.
@@ -141,14 +197,13 @@ pub(crate) fn task_song(
             stick_amp.push(s.amplitude);
         }
     }
-    let quiet = quiet_seismogram(world, input.seismogram.dt);
-    let quiet_sg = spectrogram(&quiet, &opts, omega_ring, input.load)?;
-    let quiet_amplitude = quiet_sg.song.last().map_or(f64::NAN, |s| s.amplitude);
+    let rounding = rounding_seismogram(world, input.seismogram.dt)?;
+    let (floor_amplitude, divergence_rate) = floor_and_growth(&rounding, input.load);
     let share_median = median(stick_share.iter().copied());
     let amplitude_median = median(stick_amp.iter().copied());
     let sings = share_median >= SINGS_SHARE
-        && amplitude_median > SINGS_ABOVE_QUIET * quiet_amplitude
-        && quiet_amplitude.is_finite();
+        && amplitude_median > SINGS_ABOVE_FLOOR * floor_amplitude
+        && floor_amplitude.is_finite();
 
     let figures: Vec<_> = input
         .eq2
@@ -179,7 +234,8 @@ pub(crate) fn task_song(
             share_median,
             amplitude_median,
             share_median_all: median(all_share),
-            quiet_amplitude,
+            floor_amplitude,
+            divergence_rate,
             sings,
             replicas: figures.len(),
             star_near_ring_fraction,
@@ -208,7 +264,7 @@ mod tests {
 
     /// The criteria on signals of known answer, the floor from the shipped state: a force
     /// ringing at ω_ring with half the load through the stick phase sings (far above the
-    /// shipped state's quiet floor, a few % of the load), and with Eq. (2)'s spectra peaked
+    /// floor), and with Eq. (2)'s spectra peaked
     /// at ω_ring and short slips it shows Fig. 1; a creeping drift with a little noise does
     /// neither (its share is the noise's, spread over the band above 0.15π, of which ±0.15π
     /// around ω_ring is well under half up to the Nyquist frequency of 50π).
@@ -272,8 +328,17 @@ mod tests {
             (song.amplitude_median / expected - 1.0).abs() < 0.01,
             "{song:?}: expected {expected}"
         );
+        // the floor is rounding: not nothing (the two orders do differ), and over its first
+        // time unit far below any physical signal. Rounding is 1e-16 of the load per sum; a
+        // floor above 1e-11 would mean the two numberings move differently, not only round
+        // differently (measured on the shipped state: ~1e-13). The difference then grows
+        // exponentially, by e^1 to e^6 a time unit (measured ~e^3): a positive, finite rate.
         assert!(
-            song.quiet_amplitude.is_finite() && song.quiet_amplitude > 0.0,
+            song.floor_amplitude > 0.0 && song.floor_amplitude < 1e-11,
+            "{song:?}"
+        );
+        assert!(
+            song.divergence_rate > 1.0 && song.divergence_rate < 6.0,
             "{song:?}"
         );
         assert!(song.sings && song.fig1, "{song:?}");

@@ -134,7 +134,7 @@ pub(crate) fn run_task(dir: &StudyDir, study: &Study, t: &TaskSpec) -> Result<()
         prepare_s,
         clock.elapsed().as_secs_f64(),
     );
-    // the state at the end of the run, before the ring-down runs on: the song's quiet copy
+    // the state at the end of the run, before the ring-down runs on: the song's floor
     let end_of_run = study.protocol.song.then(|| world.clone());
     let ring = if study.protocol.ringdown_states > 0 {
         let opts = study
