@@ -24,7 +24,15 @@ let needsRender = true;
 // what end-to-end tests (and curious users, in the console) can read
 let along = null;        // GET /api/spectra/along: Ĉ(t, ω_j) of the spectra along the run
 let scanStatus = null;   // GET /api/scan: the running or last resonance scan
-const lab = { samples, sigmaSeries, frames: 0, plotDraws: 0, errors: [], ms: { frame: 0, plot: 0, render: 0 }, along: () => along, scan: () => scanStatus };
+let knockStatus = null;  // GET /api/knock: the running or last knock
+const seis = { t: [], f: [] };   // the seismogram (bottom plate's normal force), last 50 time units
+let song = null;         // GET /api/song: the live spectrogram's windows (kept: the last 50)
+const audio = { ctx: null, gain: null, source: null, loops: 0 };
+const lab = {
+  samples, sigmaSeries, seis, frames: 0, plotDraws: 0, errors: [], ms: { frame: 0, plot: 0, render: 0 },
+  along: () => along, scan: () => scanStatus, knock: () => knockStatus, song: () => song,
+  audio: () => ({ state: audio.ctx ? audio.ctx.state : 'none', playing: !!audio.source, loops: audio.loops }),
+};
 window.faultLab = lab;
 window.addEventListener('error', (e) => lab.errors.push(String(e.message || e.type)), true);
 window.addEventListener('unhandledrejection', (e) => lab.errors.push(String(e.reason)));
@@ -305,6 +313,9 @@ function drawPlots() {
   plot($('plot-sigma'), { xs: sigmaSeries.t, ys: sigmaSeries.s, color: '#e377c2', marks: slipStarts });
   drawAlong();
   drawScan();
+  drawSeismogram();
+  drawSpectrogram();
+  drawKnock();
 }
 setInterval(() => { const t0 = performance.now(); drawPlots(); lab.ms.plot += performance.now() - t0; }, 250);
 
@@ -495,6 +506,7 @@ function onFrame(f) {
   lab.frames += 1;
   const h = f.header;
   addSamples(h.recent_from, h.recent);
+  addSeismogram(h.seismogram || []);
   if (sigmaSeries.t.length === 0 || h.t > sigmaSeries.t[sigmaSeries.t.length - 1]) {
     sigmaSeries.t.push(h.t); sigmaSeries.s.push(h.angles.sigma);
     if (sigmaSeries.t.length > 20000) { sigmaSeries.t.shift(); sigmaSeries.s.shift(); }
@@ -553,6 +565,10 @@ function onEvent(ev) {
       if (scanStatus && scanStatus.id === ev.id) { scanStatus.done = ev.done; scanStatus.total = ev.total; showScanStatus(); }
       break;
     case 'scan_ended': scanStatus = ev.status; showScanStatus(); plotsDirty = true; break;
+    case 'knock_progress':
+      if (knockStatus && knockStatus.id === ev.id) { knockStatus.followed = ev.followed; showKnockStatus(); }
+      break;
+    case 'knock_ended': knockStatus = ev.status; showKnockStatus(); showRing(null); plotsDirty = true; break;
     case 'state':
       if (ev.what === 'reset' || String(ev.what).endsWith(' restored')) restart();
       break;
@@ -586,6 +602,7 @@ function connect() {
 async function restart() {
   samples.t = []; samples.x = []; samples.mu = []; samples.p = [];
   nextSample = 0; sigmaSeries.t = []; sigmaSeries.s = [];
+  seis.t = []; seis.f = []; song = null; songSince = null;
   const st = await api('GET', 'state');
   // the state lists the latest slips; the count is of all of them
   slipStarts = (st.slips || []).map((s) => s.t_start);
@@ -594,6 +611,7 @@ async function restart() {
   $('status-slips').textContent = String(slipTotal);
   $('along-on').checked = st.spectra_along_every != null;
   showPreset(st.preset);
+  knockRun = (knockStatus ? knockStatus.id : 0) + 1;
   showRing(st);
   along = null; fetchAlong();
   await fetchHistory(0);
@@ -625,21 +643,46 @@ function sendPerturbation() {
 for (const id of ['amp', 'omega']) $(id).addEventListener('input', () => { showSliders(); if ($('perturb-on').checked) sendPerturbation(); });
 $('form').onchange = () => { if ($('perturb-on').checked) sendPerturbation(); };
 $('perturb-on').onchange = sendPerturbation;
-// the fault's own frequency, measured by `fault-lab ringdown` on the preset's shipped state
+// the fault's own frequency: the latest knock's of this run, else the one `fault-lab ringdown`
+// measured on the preset's shipped state (`st`: the state, when it is known anew)
 let omegaRing = null;
-function showRing(st) {
-  omegaRing = st.omega_ring == null ? null : st.omega_ring;
-  $('status-wring').textContent = omegaRing == null ? 'not measured' : `${(omegaRing / PI).toFixed(3)}π`;
-  $('omega-ring').disabled = omegaRing == null;
-  $('omega-ring').title = omegaRing == null
-    ? 'this state has no measured ω_ring (fault-lab ringdown measures it)'
-    : `the ring-down's ω_ring = ${(omegaRing / PI).toFixed(3)}π ± ${(st.omega_ring_se / PI).toFixed(3)}π`;
+let presetRing = null;   // { omega, se } of the preset, if measured
+let knockRun = 0;        // knocks of an earlier run do not count: the id of the first of this run
+function knockRing() {
+  const r = knockStatus && knockStatus.id >= knockRun && knockStatus.result;
+  return r && r.omega_ring != null ? r : null;
 }
-$('omega-ring').onclick = () => {
-  if (omegaRing == null) return;
-  $('omega').value = Math.min(4, Math.max(0.2, omegaRing / PI)).toFixed(2);
+function showRing(st) {
+  if (st) presetRing = st.omega_ring == null ? null : { omega: st.omega_ring, se: st.omega_ring_se };
+  const k = knockRing();
+  const before = omegaRing;
+  omegaRing = k ? k.omega_ring : (presetRing ? presetRing.omega : null);
+  $('status-wring').textContent = omegaRing == null ? 'not measured' : `${(omegaRing / PI).toFixed(3)}π`;
+  for (const id of ['omega-ring', 'omega-off', 'knock-perturb']) $(id).disabled = omegaRing == null;
+  const what = k
+    ? `the knock at t = ${k.t.toFixed(1)}: ω_ring = ${(k.omega_ring / PI).toFixed(3)}π, Q = ${k.q == null ? '∞' : k.q.toFixed(1)}`
+    : (presetRing ? `the preset's ring-down: ω_ring = ${(presetRing.omega / PI).toFixed(3)}π ± ${(presetRing.se / PI).toFixed(3)}π` : null);
+  $('omega-ring').title = what || 'no measured ω_ring yet: knock the fault';
+  $('omega-off').title = omegaRing == null ? 'knock the fault first' : `ω_ring/2 = ${(omegaRing / 2 / PI).toFixed(3)}π: an octave below the fault's own frequency`;
+  // the resonance scan's defaults centre on the measured frequency: 0.4 … 2 ω_ring
+  if (omegaRing != null && omegaRing !== before) {
+    $('scan-from').value = (0.4 * omegaRing / PI).toFixed(2);
+    $('scan-to').value = (2 * omegaRing / PI).toFixed(2);
+  }
+  plotsDirty = true;
+}
+function setOmega(omega) {
+  $('omega').value = Math.min(4, Math.max(0.2, omega / PI)).toFixed(2);
   showSliders();
   if ($('perturb-on').checked) sendPerturbation();
+}
+$('omega-ring').onclick = () => { if (omegaRing != null) setOmega(omegaRing); };
+$('omega-off').onclick = () => { if (omegaRing != null) setOmega(omegaRing / 2); };
+$('knock-perturb').onclick = () => {
+  if (omegaRing == null) return;
+  $('perturb-on').checked = true;
+  setOmega(omegaRing);
+  sendPerturbation();
 };
 $('omega-af').onclick = () => {
   if (!lastFrame) return;
@@ -717,9 +760,199 @@ async function main() {
     showSliders();
     await restart();
     await fetchScan();
+    await fetchKnock();
   } catch (e) { showError(e); }
   resize();
   animate();
   connect();
 }
+
+// ---------------------------------------------------------------- the fault's acoustics
+// The seismogram comes with every frame (samples every 0.01 since the previous frame); the
+// spectrogram and its song share are the server's (GET /api/song, the windows of
+// measure::acoustics::seismogram): the page draws them and defines nothing.
+const SEIS_SPAN = 50;
+function addSeismogram(list) {
+  for (const x of list) {
+    const n = seis.t.length;
+    if (n && x.t <= seis.t[n - 1]) continue;
+    seis.t.push(x.t); seis.f.push(x.bottom_normal);
+  }
+  const tEnd = seis.t[seis.t.length - 1];
+  let drop = 0;
+  while (drop < seis.t.length && seis.t[drop] < tEnd - SEIS_SPAN) drop += 1;
+  if (drop) { seis.t.splice(0, drop); seis.f.splice(0, drop); }
+  if (list.length) fetchSong();
+}
+
+// at most one song fetch a second; each asks only for the windows after the last one held
+let songFetch = 0, songTimer = null, songSince = null;
+function fetchSong() {
+  if (songTimer) return;
+  const wait = Math.max(0, 1000 - (performance.now() - songFetch));
+  songTimer = setTimeout(async () => {
+    songTimer = null; songFetch = performance.now();
+    try {
+      const v = await api('GET', 'song' + (songSince == null ? '' : `?since=${songSince}`));
+      const old = song ? song.windows : [];
+      const windows = old.concat(v.windows);
+      const last = windows.length ? windows[windows.length - 1].t : null;
+      song = { ...v, windows: last == null ? [] : windows.filter((w) => w.t >= last - v.span) };
+      songSince = last;
+      plotsDirty = true;
+    } catch (e) { showError(e); }
+  }, wait);
+}
+
+function drawSeismogram() {
+  const c = $('plot-seis');
+  if (seis.t.length < 2) { plot(c, { xs: [], ys: [] }); return; }
+  const mean = seis.f.reduce((a, b) => a + b, 0) / seis.f.length;
+  const ys = seis.f.map((f) => 100 * (f / mean - 1));
+  const t1 = seis.t[seis.t.length - 1];
+  plot(c, { xs: seis.t, ys, color: '#3d6fb6', xr: [t1 - SEIS_SPAN, t1], yr: robustRange(ys), marks: slipStarts });
+}
+
+// time × ω, log power over four decades below the panel's largest; ω_ring's and ω_AF's lines
+function drawSpectrogram() {
+  const c = $('plot-sgram');
+  const sc = $('plot-share');
+  const ws = song ? song.windows : [];
+  if (!ws.length) {
+    plot(c, { xs: [], ys: [] }); plot(sc, { xs: [], ys: [] });
+    return;
+  }
+  const t1 = ws[ws.length - 1].t;
+  const xr = [t1 - SEIS_SPAN, t1];
+  const bins = ws[0].power.length;
+  const wMax = (bins - 1) * song.d_omega / PI;
+  const { ctx, w, h, L, R, T, B, X, Y } = axes(c, xr, [0, wMax]);
+  let top = 0;
+  for (const win of ws) for (const p of win.power) if (p > top) top = p;
+  const dx = Math.max(1, (w - L - R) * song.hop / SEIS_SPAN);
+  const dy = (h - T - B) / bins;
+  for (const win of ws) {
+    const x = X(win.t) - dx / 2;
+    for (let k = 0; k < bins; k++) {
+      const v = top > 0 && win.power[k] > 0 ? Math.max(0, 1 + Math.log10(win.power[k] / top) / 4) : 0;
+      ctx.fillStyle = `hsl(${240 - 200 * v}, 80%, ${12 + 50 * v}%)`;
+      ctx.fillRect(x, Y((k + 0.5) * song.d_omega / PI), dx + 0.5, dy + 0.5);
+    }
+  }
+  const line = (om, col, label, off) => {
+    if (om == null || om / PI > wMax) return;
+    ctx.strokeStyle = col; ctx.lineWidth = 1.2; ctx.setLineDash([5, 3]);
+    ctx.beginPath(); ctx.moveTo(L, Y(om / PI)); ctx.lineTo(w - R, Y(om / PI)); ctx.stroke();
+    ctx.setLineDash([]); ctx.fillStyle = col; ctx.textAlign = 'left'; ctx.fillText(label, L + 3 + (off || 0), Y(om / PI) - 3);
+  };
+  line(song.omega_ring, '#ffffff', 'ω_ring');
+  if (lastFrame) line(lastFrame.header.omega_af, '#ff6b6b', 'ω_AF (Eq. 1)', 50);
+  ctx.strokeStyle = '#e8893a';
+  for (const m of slipStarts) if (m >= xr[0] && m <= xr[1]) { ctx.beginPath(); ctx.moveTo(X(m), T); ctx.lineTo(X(m), T + 6); ctx.stroke(); }
+  $('sgram-key').innerHTML = song.omega_ring == null
+    ? 'ω<sub>ring</sub> not known yet: knock the fault'
+    : `<b>ω<sub>ring</sub> = ${(song.omega_ring / PI).toFixed(3)}π</b> (${song.omega_ring_source}) dashed white; ω<sub>AF</sub> red`;
+  const withShare = ws.filter((x) => x.share != null);
+  plot(sc, {
+    xs: withShare.map((x) => x.t), ys: withShare.map((x) => x.share), color: '#2a9d8f', xr, yr: [0, 1], marks: slipStarts,
+  });
+  const shares = withShare.slice(-10).map((x) => x.share).sort((a, b) => a - b);
+  $('share-key').textContent = shares.length
+    ? `median of the last ${shares.length}: ${shares[Math.floor(shares.length / 2)].toFixed(2)}; it sings above 0.5`
+    : 'needs ω_ring: knock the fault';
+}
+
+function showKnockStatus() {
+  const k = knockStatus;
+  $('knock-cancel').disabled = !(k && k.running);
+  $('knock-start').disabled = !!(k && k.running);
+  if (!k) { $('knock-status').textContent = 'no knock yet'; return; }
+  if (k.running) { $('knock-status').textContent = `knock ${k.id}: listening… ${k.followed.toFixed(0)} / ${k.horizon} time units`; return; }
+  const r = k.result;
+  if (!r) { $('knock-status').textContent = `knock ${k.id}: ${k.ended}`; return; }
+  if (r.omega_ring == null) { $('knock-status').textContent = `knock ${k.id} at t = ${r.t.toFixed(1)}: no ring above 0.15π found`; return; }
+  $('knock-status').innerHTML = `knock ${k.id} at t = ${r.t.toFixed(1)}: it rings at <b>ω<sub>ring</sub> = ${(r.omega_ring / PI).toFixed(3)}π</b>, ` +
+    `Q = ${r.q == null ? '∞' : r.q.toFixed(1)} (decays as e<sup>−${r.gamma.toFixed(3)} t</sup>); Eq. (1) says ω<sub>AF</sub> = ${(r.omega_af / PI).toFixed(3)}π, ` +
+    `so the measured ring is ${(r.omega_ring / r.omega_af).toFixed(2)} × Eq. (1)'s` + (r.slipping ? ' — the state was slipping: this is the slip\'s ring' : '');
+}
+
+async function fetchKnock() {
+  try { knockStatus = await api('GET', 'knock'); } catch (e) { showError(e); }
+  showKnockStatus();
+  showRing(null);
+}
+
+$('knock-start').onclick = async () => {
+  const req = { form: $('knock-form').value, size: Number($('knock-size').value), horizon: Number($('knock-horizon').value) };
+  try {
+    knockStatus = await api('POST', 'knock', req);
+    showKnockStatus();
+  } catch (e) { $('knock-status').textContent = e.message; }
+};
+$('knock-cancel').onclick = async () => {
+  try { knockStatus = await api('DELETE', 'knock'); showKnockStatus(); } catch (e) { $('knock-status').textContent = e.message; }
+};
+$('knock-form').onchange = (e) => {
+  // a sensible size for each form: a velocity of 0.01 d/time, or 5 % of the pressure
+  $('knock-size').value = e.target.value.startsWith('plate') ? '0.01' : '0.05';
+};
+
+function drawKnock() {
+  const r = knockStatus && knockStatus.result;
+  if (!r) { plot($('plot-knock'), { xs: [], ys: [] }); plot($('plot-knock-spec'), { xs: [], ys: [] }); return; }
+  const xs = r.ring.map((_, i) => i * r.ring_every);
+  const ys = r.ring.map((v) => 100 * v);
+  plot($('plot-knock'), { xs, ys, color: '#3d6fb6', yr: robustRange(ys), marks: [r.fit_from] });
+  const vl = [{ x: r.omega_af / PI, color: '#d62728', label: 'ω_AF', dy: 11 }];
+  if (r.omega_ring != null) vl.unshift({ x: r.omega_ring / PI, color: '#2a9d8f', label: 'ω_ring' });
+  plot($('plot-knock-spec'), { xs: r.spectrum_omega.map((w) => w / PI), ys: r.spectrum_power, color: '#264653', yr: [0, 1.05], vlines: vl });
+  $('knock-key').textContent = `${r.knock} at t = ${r.t.toFixed(1)}; the fit from ${r.fit_from} on, residual ${(100 * r.residual).toFixed(0)} %`;
+}
+
+// ---------------------------------------------------------------- hear it
+// The last 50 time units of the seismogram, its mean removed, as a loop of sound: 100 samples
+// a time unit played at 22 050 a second (220.5 time units a second; ω = π, 0.5 cycles a time
+// unit, sounds at 110 Hz). 1 % of the mean force is full scale. Refreshed every second with
+// a short fade, so the sound follows the run. No audio graph until the switch is turned on.
+const SOUND_RATE = 22050;
+function refreshSound() {
+  if (!audio.ctx || seis.f.length < 100) return;
+  const n = seis.f.length;
+  const mean = seis.f.reduce((a, b) => a + b, 0) / n;
+  const buf = audio.ctx.createBuffer(1, n, SOUND_RATE);
+  const ch = buf.getChannelData(0);
+  const fade = Math.min(200, n >> 2);
+  for (let i = 0; i < n; i++) {
+    let v = (seis.f[i] / mean - 1) / 0.01;
+    v = Math.max(-1, Math.min(1, v));
+    const edge = Math.min(1, i / fade, (n - 1 - i) / fade);
+    ch[i] = v * edge;
+  }
+  const src = audio.ctx.createBufferSource();
+  src.buffer = buf; src.loop = true; src.connect(audio.gain);
+  src.start();
+  if (audio.source) { try { audio.source.stop(audio.ctx.currentTime + 0.02); } catch { /* stopped */ } }
+  audio.source = src;
+  audio.loops += 1;
+}
+let soundTimer = null;
+$('sound-on').onchange = async (e) => {
+  if (e.target.checked) {
+    if (!audio.ctx) {
+      audio.ctx = new AudioContext();
+      audio.gain = audio.ctx.createGain();
+      audio.gain.connect(audio.ctx.destination);
+    }
+    audio.gain.gain.value = Number($('sound-volume').value);
+    await audio.ctx.resume();
+    refreshSound();
+    soundTimer = setInterval(refreshSound, 1000);
+  } else {
+    clearInterval(soundTimer); soundTimer = null;
+    if (audio.source) { try { audio.source.stop(); } catch { /* stopped */ } audio.source = null; }
+    if (audio.ctx) await audio.ctx.suspend();
+  }
+};
+$('sound-volume').oninput = (e) => { if (audio.gain) audio.gain.gain.value = Number(e.target.value); };
+
 main();

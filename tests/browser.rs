@@ -454,3 +454,151 @@ async fn the_page_drives_the_lab() {
     d.call("DELETE", "", None).await;
     lab.shutdown().await;
 }
+
+/// The fault's acoustics in the page: knock it and see the fitted ω_ring drawn beside Eq. (1)'s
+/// ω_AF; one click perturbs at it or off it; the live seismogram and its spectrogram update
+/// around the knock's ω_ring; the sound switch makes an audio graph only when asked and stops
+/// it again. No page errors.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_page_knocks_the_fault_and_listens_to_it() {
+    if !common::prerequisite(
+        "/usr/bin/chromium or /usr/bin/chromedriver missing (apt-get install chromium chromium-driver)",
+        std::path::Path::new(CHROMIUM).exists() && std::path::Path::new(DRIVER).exists(),
+    ) {
+        return;
+    }
+    let lab = Lab::start(None).await;
+    let d = Driver::start().await;
+    d.call(
+        "POST",
+        "/url",
+        Some(json!({"url": format!("{}/", lab.base)})),
+    )
+    .await;
+    assert!(
+        wait_until(Duration::from_secs(30), async || d
+            .js("return !!(window.faultLab && window.faultLab.frames > 0)")
+            .await
+            == json!(true))
+        .await,
+        "the page never received a frame"
+    );
+    // no audio graph before the user asks for one
+    assert_eq!(
+        d.js("return window.faultLab.audio().state").await,
+        json!("none")
+    );
+    lab.req("POST", "/api/speed", Some(r#"{"real_time_factor": 20}"#))
+        .await;
+    d.click("#start").await;
+    d.click("#knock-start").await;
+    assert!(
+        wait_until(Duration::from_secs(150), async || d
+            .js("const k = window.faultLab.knock(); return !!(k && k.result)")
+            .await
+            == json!(true))
+        .await,
+        "no knock result on the page: {:?}",
+        d.text("knock-status").await
+    );
+    let omega_ring = lab.req("GET", "/api/knock", None).await.1["result"]["omega_ring"]
+        .as_f64()
+        .expect("the knock rang");
+    let pi = std::f64::consts::PI;
+    let shown = format!("{:.3}π", omega_ring / pi);
+    assert!(
+        d.text("knock-status")
+            .await
+            .is_some_and(|t| t.contains(&shown) && t.contains("Eq. (1) says")),
+        "{:?}",
+        d.text("knock-status").await
+    );
+    assert_eq!(d.text("status-wring").await, Some(shown.clone()));
+    assert!(d
+        .text("knock-key")
+        .await
+        .is_some_and(|t| t.contains("plate-vz:0.01")));
+    // one click to ω_ring, one off it (ω_ring/2), on the slider the perturbation uses
+    d.click("#omega-ring").await;
+    let slider = || async {
+        d.js("return Number(document.getElementById('omega').value)")
+            .await
+            .as_f64()
+            .unwrap()
+    };
+    assert!((slider().await - omega_ring / pi).abs() < 0.006);
+    d.click("#omega-off").await;
+    assert!((slider().await - omega_ring / 2.0 / pi).abs() < 0.006);
+    // the resonance scan's defaults centre on it: 0.4 … 2 ω_ring
+    let from = d
+        .js("return Number(document.getElementById('scan-from').value)")
+        .await;
+    assert!((from.as_f64().unwrap() - 0.4 * omega_ring / pi).abs() < 0.006);
+    // "perturb at ω_ring" switches the perturbation on at it, on the server
+    d.click("#knock-perturb").await;
+    assert!(
+        wait_until(Duration::from_secs(10), async || {
+            let p = &lab.state().await["perturbation"];
+            p["enabled"] == json!(true)
+                && (p["omega"].as_f64().unwrap() - omega_ring).abs() < 0.006 * pi
+        })
+        .await,
+        "the perturbation is not on at ω_ring"
+    );
+    // the seismogram and its spectrogram, around the knock's ω_ring
+    assert!(
+        wait_until(Duration::from_secs(120), async || d
+            .js("const s = window.faultLab.song(); return !!(s && s.windows.length >= 3 && window.faultLab.seis.t.length > 1000)")
+            .await
+            == json!(true))
+        .await,
+        "no spectrogram on the page"
+    );
+    assert!(
+        wait_until(Duration::from_secs(10), async || d
+            .text("sgram-key")
+            .await
+            .is_some_and(|t| t.contains(&shown) && t.contains("knock")))
+        .await,
+        "{:?}",
+        d.text("sgram-key").await
+    );
+    assert!(d
+        .text("share-key")
+        .await
+        .is_some_and(|t| t.contains("median")));
+    // sound: the switch makes the graph and plays, the switch again stops it
+    d.click("#sound-on").await;
+    assert!(
+        wait_until(Duration::from_secs(10), async || d
+            .js("const a = window.faultLab.audio(); return a.state === 'running' && a.playing && a.loops >= 1")
+            .await
+            == json!(true))
+        .await,
+        "{}",
+        d.js("return window.faultLab.audio()").await
+    );
+    d.click("#sound-on").await;
+    assert!(
+        wait_until(Duration::from_secs(10), async || d
+            .js("const a = window.faultLab.audio(); return a.state === 'suspended' && !a.playing")
+            .await
+            == json!(true))
+        .await,
+        "{}",
+        d.js("return window.faultLab.audio()").await
+    );
+    screenshot(&d, "ui-acoustics.png").await;
+    let errors = d.js("return window.faultLab.errors").await;
+    assert_eq!(errors, json!([]), "page errors: {errors}");
+    let logs = d
+        .call("POST", "/se/log", Some(json!({"type": "browser"})))
+        .await;
+    let severe: Vec<&Value> = logs
+        .as_array()
+        .map(|a| a.iter().filter(|e| e["level"] == "SEVERE").collect())
+        .unwrap_or_default();
+    assert!(severe.is_empty(), "console errors: {severe:?}");
+    d.call("DELETE", "", None).await;
+    lab.shutdown().await;
+}

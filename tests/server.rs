@@ -898,3 +898,157 @@ async fn resonance_scan_beside_the_simulation() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The knock: a copy of the lab's state rung beside the simulation gives exactly what the
+/// ring-down gives for the same state here (same code, same numbers: equal to the last bit),
+/// at the fault's measured frequency; one knock at a time, cancellable, every bound named;
+/// the live spectrogram takes its song share around the knock's ω_ring from then on; the
+/// ring and its fit are in the recording.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_knock_rings_a_copy_beside_the_run() {
+    let dir = std::env::temp_dir().join(format!("fault-lab-knock-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let rrd = dir.join("knock.rrd");
+    let lab = Lab::start(Some(rrd.clone())).await;
+    let (st, none) = lab.req("GET", "/api/knock", None).await;
+    assert_eq!((st, none), (200, Value::Null));
+    for (bad, field) in [
+        (r#"{"size": 0}"#, "size"),
+        (r#"{"size": 2}"#, "size"),
+        (r#"{"form": "pressure-step", "size": 0.7}"#, "size"),
+        (r#"{"horizon": 1000}"#, "horizon"),
+        (r#"{"horizon": 10}"#, "horizon"),
+        (r#"{"form": "thump"}"#, "thump"),
+        (r#"{"sise": 0.01}"#, "sise"),
+    ] {
+        let (st, v) = lab.req("POST", "/api/knock", Some(bad)).await;
+        assert_eq!(st, 400, "{bad}: {v}");
+        assert!(v["error"].as_str().unwrap().contains(field), "{bad}: {v}");
+    }
+    let (st, v) = lab
+        .req("POST", "/api/knock", Some(r#"{"horizon": 30}"#))
+        .await;
+    assert_eq!(st, 202, "{v}");
+    assert_eq!(v["running"], true);
+    let (st, _) = lab.req("POST", "/api/knock", Some("{}")).await;
+    assert_eq!(st, 409, "one knock at a time");
+    let mut status = Value::Null;
+    assert!(
+        wait_until(Duration::from_secs(120), async || {
+            status = lab.req("GET", "/api/knock", None).await.1;
+            status["running"] == false
+        })
+        .await,
+        "{status}"
+    );
+    let r = &status["result"];
+    assert!(r.is_object(), "{status}");
+
+    // the same ring-down here, on the lab's state (the shipped one: the lab never ran)
+    let world = fault_lab::engine::io::shipped::default_world().unwrap();
+    let req = fault_lab::lab::knock::KnockRequest {
+        horizon: 30.0,
+        ..Default::default()
+    };
+    let opts = req.options(world.dt()).unwrap();
+    let never = std::sync::atomic::AtomicBool::new(false);
+    let here = tokio::task::spawn_blocking(move || {
+        fault_lab::measure::acoustics::ringdown::ring_state(&world, &opts, &never).unwrap()
+    })
+    .await
+    .unwrap();
+    let ring = here.ring.expect("the shipped state rings");
+    assert_eq!(r["omega_ring"], json!(ring.omega), "{r}");
+    assert_eq!(r["gamma"], json!(ring.gamma), "{r}");
+    assert_eq!(r["omega_af"], json!(here.omega_af));
+    // and at the fault's own frequency: within 15 % of the preset's shipped ω_ring (the mean
+    // of five stick states of one run, whose scatter is ~1.3 %; this single state's ring was
+    // measured 5 % below it), far from Eq. (1)'s ω_AF, 66 % above it
+    let shipped = lab.state().await["omega_ring"].as_f64().unwrap();
+    let w = r["omega_ring"].as_f64().unwrap();
+    assert!((w / shipped - 1.0).abs() < 0.15, "{w} vs {shipped}");
+    let load = r["load"].as_f64().unwrap();
+    assert!(load > 0.0);
+    assert_eq!(
+        r["ring"].as_array().unwrap().len(),
+        1501,
+        "30 time units every 0.02"
+    );
+    assert_eq!(r["spectrum_power"].as_array().unwrap().len(), 301);
+
+    // the run goes on while a knock rings; a cancelled knock ends at once
+    lab.req("POST", "/api/start", None).await;
+    let t0 = lab.state().await["t"].as_f64().unwrap();
+    let (st, v) = lab
+        .req("POST", "/api/knock", Some(r#"{"horizon": 60}"#))
+        .await;
+    assert_eq!((st, v["id"].clone()), (202, json!(2)), "{v}");
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let (st, _) = lab.req("DELETE", "/api/knock", None).await;
+    assert_eq!(st, 200);
+    assert!(
+        wait_until(Duration::from_secs(10), async || {
+            status = lab.req("GET", "/api/knock", None).await.1;
+            status["running"] == false
+        })
+        .await
+    );
+    assert_eq!(status["ended"], json!(fault_lab::measure::scan::CANCELLED));
+    let (st, _) = lab.req("DELETE", "/api/knock", None).await;
+    assert_eq!(st, 409, "nothing to cancel");
+
+    // the live spectrogram: a window every time unit once ten have run, around the knock's
+    // ω_ring (the first knock's: the cancelled one measured nothing)
+    let mut song = Value::Null;
+    assert!(
+        wait_until(Duration::from_secs(120), async || {
+            song = lab.req("GET", "/api/song", None).await.1;
+            song["windows"].as_array().is_some_and(|w| w.len() >= 3)
+        })
+        .await,
+        "{song}"
+    );
+    // three windows of 10 every 1: 12 time units of samples (less one sample interval)
+    assert!(lab.state().await["t"].as_f64().unwrap() > t0 + 11.9);
+    assert_eq!(song["omega_ring"], json!(w));
+    assert_eq!(song["omega_ring_source"], "knock");
+    let d_omega = song["d_omega"].as_f64().unwrap();
+    // windows of 10 time units zero-padded 4 times: bins 2π/40 apart, up to 4π
+    assert!((d_omega - std::f64::consts::PI / 20.0).abs() < 1e-9);
+    let windows = song["windows"].as_array().unwrap();
+    for pair in windows.windows(2) {
+        let dt = pair[1]["t"].as_f64().unwrap() - pair[0]["t"].as_f64().unwrap();
+        assert!((dt - 1.0).abs() < 1e-6, "hop {dt}");
+    }
+    for win in windows {
+        assert_eq!(win["power"].as_array().unwrap().len(), 81);
+        let share = win["share"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&share), "{win}");
+    }
+    let last = windows.last().unwrap()["t"].as_f64().unwrap();
+    let (st, later) = lab
+        .req("GET", &format!("/api/song?since={last}"), None)
+        .await;
+    assert_eq!(st, 200);
+    assert!(later["windows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|w| w["t"].as_f64().unwrap() > last));
+    let (st, _) = lab.req("GET", "/api/song?since=NaN", None).await;
+    assert_eq!(st, 400);
+    let (st, _) = lab.req("GET", "/api/song?until=3", None).await;
+    assert_eq!(st, 400);
+    lab.shutdown().await;
+    let rows = common::rrd::entity_rows(&std::fs::read(&rrd).unwrap()).unwrap();
+    for e in [
+        "/knock/ring",
+        "/knock/spectrum",
+        "/knock/omega_ring",
+        "/knock/omega_af",
+        "/knock/q",
+    ] {
+        assert_eq!(rows.get(e), Some(&1), "{e} in {rows:?}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -273,6 +273,16 @@ pub enum Event {
     ScanEnded {
         status: Box<crate::lab::scan::ScanStatus>,
     },
+    /// The knocked copy has been followed this long [time units] (every 2).
+    KnockProgress {
+        id: u64,
+        followed: f64,
+        horizon: f64,
+    },
+    /// The knock ended: its ring and fit, or why not.
+    KnockEnded {
+        status: Box<crate::lab::knock::KnockStatus>,
+    },
 }
 
 /// The spectra along the run (`GET /api/spectra/along`): the paper's Fig. 1 panels.

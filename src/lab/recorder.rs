@@ -15,6 +15,12 @@
 //! - `scan/<form>/time_to_slip`: `BarChart` of each finished resonance scan (mean time to the
 //!   next slip per ω, abscissa ω/π), with `scan/omega_af` (ω_AF/π) and
 //!   `scan/unperturbed_time_to_slip` scalars, at the live time the scan ended;
+//! - `seismogram/bottom_normal`, `seismogram/top_normal`: `Scalars`, both plates' normal
+//!   forces every 0.01 time units [k_m d];
+//! - `knock/ring`: `BarChart` of each finished knock's ring (the bottom plate's normal force
+//!   after the knock minus its value at it, in units of the load, abscissa the time since the
+//!   knock), `knock/spectrum` (its power, abscissa ω/π), and the scalars `knock/omega_ring`,
+//!   `knock/omega_af` (both /π) and `knock/q`, at the live time the knock ended;
 //! - `events`: `TextLog` (session start/end, start, pause, slips, perturbation changes);
 //! - `checkpoints`: the full state (the `.flstate` bytes, a `Blob`) with its time, step and
 //!   FNV-1a 64 check sum, at the session's start, after every reset or restore and every
@@ -396,6 +402,34 @@ impl Recorder {
             &rerun::Scalars::new([unperturbed]),
         );
         self.check(res);
+    }
+
+    /// A finished knock's ring and fit, at the live time `t` it ended.
+    pub(crate) fn log_knock(&mut self, k: &crate::lab::knock::KnockResult, t: f64, step: u64) {
+        let pi = std::f64::consts::PI;
+        self.set_time(t, step);
+        let times: Vec<f64> = (0..k.ring.len()).map(|i| i as f64 * k.ring_every).collect();
+        let r = self.rec.log(
+            "knock/ring",
+            &rerun::BarChart::new(k.ring.as_slice()).with_abscissa(times.as_slice()),
+        );
+        self.check(r);
+        let over_pi: Vec<f64> = k.spectrum_omega.iter().map(|w| w / pi).collect();
+        let r = self.rec.log(
+            "knock/spectrum",
+            &rerun::BarChart::new(k.spectrum_power.as_slice()).with_abscissa(over_pi.as_slice()),
+        );
+        self.check(r);
+        for (entity, v) in [
+            ("knock/omega_ring", k.omega_ring.map(|w| w / pi)),
+            ("knock/omega_af", Some(k.omega_af / pi)),
+            ("knock/q", k.q),
+        ] {
+            if let Some(v) = v {
+                let r = self.rec.log(entity, &rerun::Scalars::new([v]));
+                self.check(r);
+            }
+        }
     }
 
     /// The preset the session runs, as a recording property and an event.

@@ -16,8 +16,10 @@ use crate::lab::api::{
     AlongPoint, AlongSeries, CommandError, ConfigSummary, Event, Frame, PerturbRequest,
     PerturbationInfo, PreparationInfo, ResetRequest, SeismogramSample, StateInfo,
 };
+use crate::lab::knock::{KnockRequest, KnockResult, KnockStatus, LabKnock};
 use crate::lab::recorder::Recorder;
 use crate::lab::scan::{LabScan, ScanRequest, ScanStatus};
+use crate::lab::song::{LiveSong, SongView};
 use crate::measure::angles::AngleStats;
 use crate::measure::plate::PlateSample;
 use crate::measure::probe::{Probe, ProbeOptions};
@@ -145,6 +147,16 @@ pub enum Command {
     ScanStatus,
     /// A scan finished (`Ok(None)`: cancelled) (internal).
     ScanDone(u64, Result<Option<Box<ScanResult>>, String>),
+    /// Knock a copy of the world and fit its ring (one at a time).
+    Knock(Box<KnockRequest>),
+    /// Cancel the running knock.
+    CancelKnock,
+    /// The knock's status (the running one, or the last one).
+    KnockStatus,
+    /// A knock finished (`Ok(None)`: cancelled) (internal).
+    KnockDone(u64, Result<Option<Box<KnockResult>>, String>),
+    /// The live spectrogram's windows after a time [time units].
+    Song { since: f64 },
 }
 
 /// Replies.
@@ -173,6 +185,10 @@ pub enum Reply {
     Geometry(serde_json::Value),
     /// A resonance scan's status (`None`: no scan yet).
     Scan(Option<Box<ScanStatus>>),
+    /// A knock's status (`None`: no knock yet).
+    Knock(Option<Box<KnockStatus>>),
+    /// The live spectrogram.
+    Song(Box<SongView>),
     /// Done.
     Ok,
 }
@@ -302,6 +318,14 @@ struct Worker {
     preset: Option<String>,
     /// The resonance scan running, or the last one.
     scan: Option<LabScan>,
+    /// The knock running, or the last one.
+    knock: Option<LabKnock>,
+    /// ω_ring of the latest knock of this run that found a ring [rad/time].
+    knocked_ring: Option<f64>,
+    /// Runs started so far (a reset or a restore starts one).
+    run: u64,
+    /// The seismogram's last 50 time units and its spectrogram.
+    song: LiveSong,
     shutdown: bool,
 }
 
@@ -341,6 +365,10 @@ impl Worker {
             along: Vec::new(),
             preset: None,
             scan: None,
+            knock: None,
+            knocked_ring: None,
+            run: 0,
+            song: LiveSong::new(SEISMOGRAM_EVERY),
             shutdown: false,
         };
         // the start state counts in the first classification window (it has no plate
@@ -364,6 +392,10 @@ impl Worker {
         self.history = vec![PlateSample::of(w)];
         self.last_frame_sample = 0;
         self.seismogram.clear();
+        self.song.clear();
+        // a ring measured on another run says nothing of this one
+        self.knocked_ring = None;
+        self.run += 1;
         self.probe.add_contacts(&self.world);
         if let Some(r) = &mut self.recorder {
             r.log_static_geometry(&self.world);
@@ -480,9 +512,148 @@ impl Worker {
             self.seismogram.pop_front();
         }
         self.seismogram.push_back(s);
+        let load = self.world.pressure() * self.world.bx.lx * self.world.bx.ly;
+        let ring = self.song_ring().map(|r| r.0);
+        self.song.push(s.t, s.bottom_normal, ring, load);
         if let Some(r) = &mut self.recorder {
             r.log_seismogram(step, &s);
         }
+    }
+
+    /// The ω_ring the live song is taken around: the latest knock's, else the preset's.
+    fn song_ring(&self) -> Option<(f64, &'static str)> {
+        self.knocked_ring
+            .map(|w| (w, "knock"))
+            .or_else(|| self.measured_ring().map(|r| (r.omega, "preset")))
+    }
+
+    /// Knock a copy of the current state on its own thread (beside the running simulation);
+    /// it reports back with [`Command::KnockDone`] whatever happens to it, and its progress
+    /// as events.
+    fn start_knock(&mut self, req: KnockRequest) -> Result<Reply, CommandError> {
+        if self.knock.as_ref().is_some_and(|k| k.status.running) {
+            return Err(CommandError::conflict(
+                "a knock is already ringing; wait for it or cancel it (DELETE /api/knock)",
+            ));
+        }
+        let opts = req.options(self.world.dt())?;
+        let id = self.knock.as_ref().map_or(0, |k| k.status.id) + 1;
+        let copy = self.world.clone();
+        let slipping = self.probe.slips().in_slip();
+        let load = self.world.pressure() * self.world.bx.lx * self.world.bx.ly;
+        let cancel = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let followed = Arc::new(std::sync::atomic::AtomicU64::new(0f64.to_bits()));
+        let (stop, count, events) = (cancel.clone(), followed.clone(), self.events.clone());
+        let horizon = opts.horizon;
+        let work = move || {
+            let mut told = 0.0;
+            let mut progress = |t: f64| {
+                count.store(t.to_bits(), std::sync::atomic::Ordering::Relaxed);
+                if t - told >= 2.0 - 1e-9 {
+                    told = t;
+                    let _ = events.send(Event::KnockProgress {
+                        id,
+                        followed: t,
+                        horizon,
+                    });
+                }
+            };
+            match crate::measure::acoustics::ringdown::ring_state_observed(
+                &copy,
+                &opts,
+                &stop,
+                &mut progress,
+            ) {
+                Ok(r) => Ok(Some(Box::new(KnockResult::of(&r, &opts, load, slipping)))),
+                Err(_) if stop.load(std::sync::atomic::Ordering::Relaxed) => Ok(None),
+                Err(e) => Err(e.to_string()),
+            }
+        };
+        let report = move |r: Result<Result<Option<Box<KnockResult>>, String>, String>| {
+            Command::KnockDone(id, r.and_then(|x| x))
+        };
+        spawn_reporting(format!("knock-{id}"), self.commands.clone(), work, report)
+            .map_err(|e| CommandError::internal(format!("cannot start the knock: {e}")))?;
+        let status = KnockStatus {
+            id,
+            running: true,
+            followed: 0.0,
+            horizon,
+            started_at: self.world.time(),
+            request: req,
+            result: None,
+            ended: None,
+        };
+        self.knock = Some(LabKnock {
+            status: status.clone(),
+            cancel,
+            followed,
+            run: self.run,
+        });
+        self.note(&format!(
+            "knock {id} started ({}, followed for {horizon} time units)",
+            status.request.knock().label()
+        ));
+        Ok(Reply::Knock(Some(Box::new(status))))
+    }
+
+    fn knock_done(
+        &mut self,
+        id: u64,
+        result: Result<Option<Box<KnockResult>>, String>,
+    ) -> Result<Reply, CommandError> {
+        let Some(knock) = self.knock.as_mut().filter(|k| k.status.id == id) else {
+            return Ok(Reply::Ok);
+        };
+        let mut status = knock.status();
+        status.running = false;
+        status.followed = status.horizon;
+        let pi = std::f64::consts::PI;
+        let text = match result {
+            Ok(Some(r)) => {
+                let text = match (r.omega_ring, r.q) {
+                    (Some(w), q) => format!(
+                        "knock {id} rang at ω_ring = {:.3}π (Q = {}); Eq. (1)'s ω_AF = {:.3}π{}",
+                        w / pi,
+                        q.map_or("∞".into(), |q| format!("{q:.1}")),
+                        r.omega_af / pi,
+                        if r.slipping {
+                            " (the state was slipping: the ring is the slip's)"
+                        } else {
+                            ""
+                        }
+                    ),
+                    (None, _) => format!("knock {id}: no ring above 0.15π found"),
+                };
+                // a knock of an earlier run (reset or restored since) says nothing of this one
+                if r.omega_ring.is_some() && knock.run == self.run {
+                    self.knocked_ring = r.omega_ring;
+                }
+                if let Some(rec) = &mut self.recorder {
+                    rec.log_knock(&r, self.world.time(), self.world.step);
+                }
+                status.result = Some(Arc::from(r));
+                text
+            }
+            Ok(None) => {
+                status.ended = Some(crate::measure::scan::CANCELLED.into());
+                status.followed = 0.0;
+                format!("knock {id} cancelled")
+            }
+            Err(e) => {
+                status.ended = Some(e.clone());
+                let _ = self.events.send(Event::Error {
+                    message: format!("knock {id} failed: {e}"),
+                });
+                format!("knock {id} failed: {e}")
+            }
+        };
+        knock.status = status.clone();
+        let _ = self.events.send(Event::KnockEnded {
+            status: Box::new(status),
+        });
+        self.note(&text);
+        Ok(Reply::Ok)
     }
 
     fn after_sample(&mut self) {
@@ -993,6 +1164,21 @@ impl Worker {
                 self.scan.as_ref().map(|s| Box::new(s.status())),
             )),
             Command::ScanDone(id, result) => self.scan_done(id, result),
+            Command::Knock(req) => self.start_knock(*req),
+            Command::CancelKnock => match &self.knock {
+                Some(k) if k.status.running => {
+                    k.cancel.store(true, std::sync::atomic::Ordering::Relaxed);
+                    Ok(Reply::Knock(Some(Box::new(k.status()))))
+                }
+                _ => Err(CommandError::conflict("no knock is ringing")),
+            },
+            Command::KnockStatus => Ok(Reply::Knock(
+                self.knock.as_ref().map(|k| Box::new(k.status())),
+            )),
+            Command::KnockDone(id, result) => self.knock_done(id, result),
+            Command::Song { since } => Ok(Reply::Song(Box::new(
+                self.song.view(since, self.song_ring()),
+            ))),
             Command::LatestSpectrum => Ok(Reply::Spectrum(self.latest_spectrum.clone())),
             Command::History { since, max } => {
                 let from = since.min(self.history.len());
@@ -1023,6 +1209,9 @@ impl Worker {
                 }
                 if let Some(s) = &self.scan {
                     s.cancel.store(true, std::sync::atomic::Ordering::Relaxed);
+                }
+                if let Some(k) = &self.knock {
+                    k.cancel.store(true, std::sync::atomic::Ordering::Relaxed);
                 }
                 if let Some(p) = &self.preparation {
                     p.cancel.store(true, std::sync::atomic::Ordering::Relaxed);

@@ -126,6 +126,11 @@ pub(crate) fn app(
         .route("/spectra/auto", post(post_spectra_auto))
         .route("/spectra/along", get(get_spectra_along))
         .route("/scan", get(get_scan).post(post_scan).delete(delete_scan))
+        .route(
+            "/knock",
+            get(get_knock).post(post_knock).delete(delete_knock),
+        )
+        .route("/song", get(get_song))
         .route("/history", get(get_history))
         .route("/speed", post(post_speed))
         .route("/recording", get(get_recording))
@@ -633,6 +638,61 @@ async fn scan_reply(s: &AppState, c: Command, ok: StatusCode) -> Result<Response
         Reply::Scan(Some(status)) => Ok((ok, Json(status)).into_response()),
         // no scan has run yet: `null` (a page asking at start gets no error)
         Reply::Scan(None) => Ok((ok, Json(serde_json::Value::Null)).into_response()),
+        other => Err(unexpected(other)),
+    }
+}
+
+/// Knock a copy of the live world and fit its ring (`{}` for the defaults; see
+/// [`crate::lab::knock::KnockRequest`]): 202 with its status.
+async fn post_knock(
+    State(s): State<AppState>,
+    headers: HeaderMap,
+    body: Bytes,
+) -> Result<Response, ApiError> {
+    let req: crate::lab::knock::KnockRequest = json_body(&headers, &body)?;
+    knock_reply(&s, Command::Knock(Box::new(req)), StatusCode::ACCEPTED).await
+}
+
+async fn get_knock(State(s): State<AppState>) -> Result<Response, ApiError> {
+    knock_reply(&s, Command::KnockStatus, StatusCode::OK).await
+}
+
+async fn delete_knock(State(s): State<AppState>) -> Result<Response, ApiError> {
+    knock_reply(&s, Command::CancelKnock, StatusCode::OK).await
+}
+
+async fn knock_reply(s: &AppState, c: Command, ok: StatusCode) -> Result<Response, ApiError> {
+    match s.worker.ask(c).await? {
+        Reply::Knock(Some(status)) => Ok((ok, Json(status)).into_response()),
+        // no knock yet: `null`
+        Reply::Knock(None) => Ok((ok, Json(serde_json::Value::Null)).into_response()),
+        other => Err(unexpected(other)),
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SongQuery {
+    /// Only the windows centred after this time [time units].
+    #[serde(default)]
+    since: Option<f64>,
+}
+
+/// The live spectrogram of the seismogram: its windows after `since` (all kept by default).
+async fn get_song(
+    State(s): State<AppState>,
+    q: Result<Query<SongQuery>, axum::extract::rejection::QueryRejection>,
+) -> Result<Response, ApiError> {
+    let Query(q) = q.map_err(|e| ApiError(StatusCode::BAD_REQUEST, format!("bad query: {e}")))?;
+    let since = q.since.unwrap_or(f64::NEG_INFINITY);
+    if since.is_nan() {
+        return Err(ApiError(
+            StatusCode::BAD_REQUEST,
+            "since must be a number (a time in time units)".into(),
+        ));
+    }
+    match s.worker.ask(Command::Song { since }).await? {
+        Reply::Song(v) => Ok(Json(v).into_response()),
         other => Err(unexpected(other)),
     }
 }

@@ -4,7 +4,7 @@
 use serde_json::{json, Value};
 
 /// Every (method, path) of the API, as routed.
-pub const ROUTES: [(&str, &str); 26] = [
+pub const ROUTES: [(&str, &str); 30] = [
     ("get", "/api/geometry"),
     ("get", "/api/presets"),
     ("get", "/api/state"),
@@ -24,6 +24,10 @@ pub const ROUTES: [(&str, &str); 26] = [
     ("get", "/api/scan"),
     ("post", "/api/scan"),
     ("delete", "/api/scan"),
+    ("get", "/api/knock"),
+    ("post", "/api/knock"),
+    ("delete", "/api/knock"),
+    ("get", "/api/song"),
     ("get", "/api/history"),
     ("post", "/api/speed"),
     ("get", "/api/recording"),
@@ -102,6 +106,8 @@ const LINKS: &str = "
     post /api/spectra/auto 200 Along -> get /api/spectra/along
     post /api/scan 202 Status -> get /api/scan
     post /api/scan 202 Cancel -> delete /api/scan
+    post /api/knock 202 Status -> get /api/knock
+    post /api/knock 202 Cancel -> delete /api/knock
     get /api/history 200 Next -> get /api/history | since=$response.body#/from
     get /api/presets 200 Reset -> post /api/reset
 ";
@@ -255,6 +261,39 @@ pub fn document() -> Value {
         "/api/scan".into(),
         json!({"post": start_scan, "get": get_scan, "delete": cancel_scan}),
     );
+    let knock_status = "the knock's status (KnockStatus: id, running, followed, horizon, started_at, request, result — the ring, its fit (omega_ring, gamma, q, amplitude, residual) and spectrum, Eq. (1)'s omega_af — once done —, ended)";
+    let mut start_knock = op(
+        "Knock a copy of the live world and fit its ring, beside the running simulation (never pausing or touching it; one at a time; progress as knock_progress events, the end as knock_ended): the copy's drive stopped, knocked, followed for `horizon`, the bottom plate's normal force fitted with damped sinusoids. Every field has a default (plate-vz, 0.01, 30)",
+        Some(json_body(json!({"type": "object", "additionalProperties": false, "properties": {
+            "form": {"type": "string", "enum": ["plate-vz", "plate-vx", "pressure-step", "pressure-pulse"], "description": "a velocity impulse on the top plate (z or x) or a pressure step or pulse (0.05 time units)"},
+            "size": {"type": "number", "minimum": -1, "maximum": 1, "description": "d/time for plate-vz and plate-vx (|size| ≤ 1), relative to p₀ for the pressure forms (|size| ≤ 0.5); non-zero"},
+            "horizon": {"type": "number", "minimum": 20, "maximum": 60, "description": "time units the knocked copy is followed (the fit needs about ten periods of the ring)"}}}), false)),
+        knock_status,
+    );
+    if let Some(r) = start_knock["responses"].as_object_mut() {
+        if let Some(ok) = r.remove("200") {
+            r.insert("202".into(), ok);
+        }
+    }
+    start_knock["responses"]["409"] = conflict("a knock is already ringing");
+    let get_knock = op(
+        "The knock ringing, or the last one (null when none has run)",
+        None,
+        knock_status,
+    );
+    let mut cancel_knock = op("Cancel the ringing knock", None, knock_status);
+    cancel_knock["responses"]["409"] = conflict("no knock is ringing");
+    paths.insert(
+        "/api/knock".into(),
+        json!({"post": start_knock, "get": get_knock, "delete": cancel_knock}),
+    );
+    let mut song = op(
+        "The live spectrogram of the fault's seismogram (the bottom plate's normal force): the windows of the last 50 time units centred after `since` (window 10, hop 1, detrended, Hann; power per bin in load²), each with its song share and amplitude around the ω_ring in use (the latest knock's, else the preset's; null before either)",
+        None,
+        "SongView: window, hop, d_omega, span, omega_ring, omega_ring_source, windows [{t, power, share, amplitude, omega_ring}]",
+    );
+    song["parameters"] = json!([{"name": "since", "in": "query", "schema": {"type": "number"}, "description": "time units; default: all windows kept"}]);
+    paths.insert("/api/song".into(), json!({"get": song}));
     paths.insert(
         "/api/recording/resume".into(),
         json!({

@@ -487,6 +487,17 @@ fn contact_census(w: &World) -> (usize, f64, std::collections::BTreeSet<(u32, u3
 
 /// Ring one stick state: knock a copy with the drive stopped and follow it.
 pub fn ring_state(start: &World, opts: &RingdownOptions, cancel: &AtomicBool) -> Result<StateRing> {
+    ring_state_observed(start, opts, cancel, &mut |_| {})
+}
+
+/// [`ring_state`], telling `progress` the time followed since the knock [time units] every
+/// 100 samples.
+pub fn ring_state_observed(
+    start: &World,
+    opts: &RingdownOptions,
+    cancel: &AtomicBool,
+    progress: &mut dyn FnMut(f64),
+) -> Result<StateRing> {
     let mut w = start.clone();
     w.set_drive_velocity(0.0);
     let dt = w.dt();
@@ -519,6 +530,9 @@ pub fn ring_state(start: &World, opts: &RingdownOptions, cancel: &AtomicBool) ->
             stepper.step_n(&mut w, every);
             if !w.top.pos.z.is_finite() {
                 bail!("the knocked copy of t = {} diverged", start.time());
+            }
+            if k % 100 == 0 {
+                progress(k as f64 * opts.sample_every);
             }
         }
         if k == pulse_end && matches!(opts.knock, Knock::PressurePulse(_)) {

@@ -1,0 +1,282 @@
+//! The lab's knock: `POST /api/knock` rings a copy of the live world beside the running
+//! simulation, never pausing or touching it. The copy's drive is stopped (V = 0, the spring
+//! held: the replica of Eq. (2)), the copy is knocked and followed for its horizon, and the
+//! bottom plate's normal force (the fault's seismometer) is fitted with damped sinusoids by
+//! `measure::acoustics::ringdown`, exactly as `fault-lab ringdown` does for one state. One knock
+//! at a time, on a thread of its own; progress as `knock_progress` events, the end as
+//! `knock_ended`; `GET /api/knock` shows the running or the last one, `DELETE /api/knock`
+//! cancels it. Its budget: one copy of at most [`MAX_KNOCK_HORIZON`] time units.
+//!
+//! Units: time in sqrt(m/k_m), ω in rad per time unit, forces in units of the load p₀ Lx Ly.
+
+use crate::lab::error::CommandError;
+use crate::lab::scan::shown;
+use crate::measure::acoustics::ringdown::{
+    hann_power, Knock, Linearity, RingdownOptions, StateRing, MAX_PLATE_KICK, MAX_PRESSURE_KICK,
+};
+use serde::{Deserialize, Serialize};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+
+/// Longest a lab knock follows its copy [time units]: about half a minute of one core for
+/// the shipped state.
+pub const MAX_KNOCK_HORIZON: f64 = 60.0;
+/// Shortest horizon [time units]: ten periods of the ring (≈ 2 time units each). The fit
+/// needs them to tell the ring from the plate's slower motion: followed for 10 time units,
+/// the shipped state's dominant fitted mode is a 0.63π component, for 30 its ring at ≈ π.
+pub const MIN_KNOCK_HORIZON: f64 = 20.0;
+/// Sampling interval of the ring the status carries (the fit uses the finer 0.005) [time].
+pub const KNOCK_TRACE_EVERY: f64 = 0.02;
+/// The ring's spectrum in the status: ω from 0 to this [rad/time] (6π) …
+pub const KNOCK_SPECTRUM_MAX: f64 = 6.0 * std::f64::consts::PI;
+/// … on this many points.
+pub const KNOCK_SPECTRUM_POINTS: usize = 301;
+
+/// How the copy is knocked (`measure::acoustics::ringdown::Knock`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum KnockForm {
+    /// The top plate's z velocity changed by `size` [d/time].
+    PlateVz,
+    /// The top plate's x velocity changed by `size` [d/time].
+    PlateVx,
+    /// The pressure multiplied by 1 + `size` from the knock on.
+    PressureStep,
+    /// The pressure multiplied by 1 + `size` for 0.05 time units.
+    PressurePulse,
+}
+
+/// A knock request (`POST /api/knock`); every field has a default: `plate-vz`, 0.01, 30.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct KnockRequest {
+    /// The knock's form.
+    pub form: KnockForm,
+    /// Its size: a velocity [d/time] (|size| ≤ 1) or a relative pressure (|size| ≤ 0.5),
+    /// non-zero.
+    pub size: f64,
+    /// How long the knocked copy is followed [time units], 20–60.
+    pub horizon: f64,
+}
+
+impl Default for KnockRequest {
+    fn default() -> Self {
+        Self {
+            form: KnockForm::PlateVz,
+            size: 0.01,
+            horizon: 30.0,
+        }
+    }
+}
+
+impl KnockRequest {
+    /// The knock itself.
+    pub fn knock(&self) -> Knock {
+        match self.form {
+            KnockForm::PlateVz => Knock::PlateVz(self.size),
+            KnockForm::PlateVx => Knock::PlateVx(self.size),
+            KnockForm::PressureStep => Knock::PressureStep(self.size),
+            KnockForm::PressurePulse => Knock::PressurePulse(self.size),
+        }
+    }
+
+    /// The ring-down's options for one state of time step `dt`, checked against the lab's
+    /// bounds (the field named in the error).
+    pub fn options(&self, dt: f64) -> Result<RingdownOptions, CommandError> {
+        let bound = match self.form {
+            KnockForm::PlateVz | KnockForm::PlateVx => MAX_PLATE_KICK,
+            _ => MAX_PRESSURE_KICK,
+        };
+        if !(self.size.is_finite() && self.size != 0.0 && self.size.abs() <= bound) {
+            return Err(CommandError::bad(format!(
+                "size must be a non-zero number with |size| ≤ {bound} for {} (got {})",
+                self.knock().label().split(':').next().unwrap_or("the form"),
+                shown(self.size)
+            )));
+        }
+        if !(self.horizon.is_finite()
+            && (MIN_KNOCK_HORIZON..=MAX_KNOCK_HORIZON).contains(&self.horizon))
+        {
+            return Err(CommandError::bad(format!(
+                "horizon must be in [{MIN_KNOCK_HORIZON}, {MAX_KNOCK_HORIZON}] time units (got {})",
+                shown(self.horizon)
+            )));
+        }
+        let base = RingdownOptions::default();
+        let opts = RingdownOptions {
+            knock: self.knock(),
+            states: 1,
+            horizon: self.horizon,
+            sample_every: (base.sample_every / dt).round().max(1.0) * dt,
+            ..base
+        };
+        opts.validate(dt).map_err(CommandError::bad)?;
+        Ok(opts)
+    }
+}
+
+/// What a finished knock measured, as the page draws it.
+#[derive(Debug, Clone, Serialize)]
+pub struct KnockResult {
+    /// Live time of the state that was copied [time units].
+    pub t: f64,
+    /// The knock, as the command line writes it (`plate-vz:0.01`).
+    pub knock: String,
+    /// The state was in a slip when copied: its ring is the slip's, not a stick state's.
+    pub slipping: bool,
+    /// Eq. (1)'s ω_AF of the state [rad/time].
+    pub omega_af: f64,
+    /// The fitted ring of the bottom plate's normal force: ω_ring [rad/time] (null: no ring
+    /// above 0.15π found).
+    pub omega_ring: Option<f64>,
+    /// Its decay rate Γ [1/time].
+    pub gamma: Option<f64>,
+    /// Its quality factor Q = ω/(2Γ).
+    pub q: Option<f64>,
+    /// Its amplitude at the start of the fit [load].
+    pub amplitude: Option<f64>,
+    /// rms(signal − model)/rms(signal) of the fit.
+    pub residual: f64,
+    /// The fit starts this long after the knock [time units].
+    pub fit_from: f64,
+    /// The load p₀ Lx Ly the forces are in units of [k_m d].
+    pub load: f64,
+    /// Sampling interval of `ring` [time units].
+    pub ring_every: f64,
+    /// The bottom plate's normal force after the knock, minus its value at the knock [load].
+    pub ring: Vec<f64>,
+    /// The ring's Hann-windowed power spectrum from `fit_from` on: ω [rad/time] …
+    pub spectrum_omega: Vec<f64>,
+    /// … and its power (the largest 1).
+    pub spectrum_power: Vec<f64>,
+    /// How far the knock took the contact network (contacts opened or closed, sliding).
+    pub linearity: Linearity,
+}
+
+impl KnockResult {
+    /// The result of one state's ring (`load` the state's p₀ Lx Ly).
+    pub(crate) fn of(ring: &StateRing, opts: &RingdownOptions, load: f64, slipping: bool) -> Self {
+        let fit = ring.fits.first();
+        let (trace, dt) = match &ring.traces {
+            Some(tr) => (tr.bottom_normal.as_slice(), tr.dt),
+            None => (&[][..], opts.sample_every),
+        };
+        let f0 = trace.first().copied().unwrap_or(0.0);
+        let stride = ((KNOCK_TRACE_EVERY / dt).round() as usize).max(1);
+        let ring_trace = trace
+            .iter()
+            .step_by(stride)
+            .map(|f| (f - f0) / load)
+            .collect();
+        let spectrum_omega: Vec<f64> = (0..KNOCK_SPECTRUM_POINTS)
+            .map(|k| k as f64 * KNOCK_SPECTRUM_MAX / (KNOCK_SPECTRUM_POINTS - 1) as f64)
+            .collect();
+        let skip = ((opts.fit_from / dt).round() as usize).min(trace.len());
+        let mut power = hann_power(&trace[skip..], dt, &spectrum_omega);
+        let top = power.iter().cloned().fold(0.0, f64::max);
+        if top > 0.0 {
+            power.iter_mut().for_each(|p| *p /= top);
+        }
+        let m = ring.ring.as_ref();
+        Self {
+            t: ring.t,
+            knock: opts.knock.label(),
+            slipping,
+            omega_af: ring.omega_af,
+            omega_ring: m.map(|m| m.omega),
+            gamma: m.map(|m| m.gamma),
+            q: m.map(|m| m.q).filter(|q| q.is_finite()),
+            amplitude: m.map(|m| m.amplitude / load),
+            residual: fit.map_or(f64::NAN, |f| f.residual),
+            fit_from: opts.fit_from,
+            load,
+            ring_every: dt * stride as f64,
+            ring: ring_trace,
+            spectrum_omega,
+            spectrum_power: power,
+            linearity: ring.linearity,
+        }
+    }
+}
+
+/// The lab's knock, as `GET /api/knock` shows it.
+#[derive(Debug, Clone, Serialize)]
+pub struct KnockStatus {
+    /// Knocks started so far (this one's number).
+    pub id: u64,
+    /// Running now.
+    pub running: bool,
+    /// Time followed since the knock [time units], of `horizon`.
+    pub followed: f64,
+    /// See `followed`.
+    pub horizon: f64,
+    /// Live time when the knock started [time units].
+    pub started_at: f64,
+    /// What was asked.
+    pub request: KnockRequest,
+    /// The result, once finished.
+    pub result: Option<Arc<KnockResult>>,
+    /// Why it ended without a result (cancelled, or an error).
+    pub ended: Option<String>,
+}
+
+/// The knock the worker keeps: the running one's flags, or the last one's outcome.
+pub(crate) struct LabKnock {
+    pub(crate) status: KnockStatus,
+    pub(crate) cancel: Arc<AtomicBool>,
+    /// Time followed, as f64 bits.
+    pub(crate) followed: Arc<AtomicU64>,
+    /// The worker's run the knocked state belongs to.
+    pub(crate) run: u64,
+}
+
+impl LabKnock {
+    /// The status now (the time followed read from the running knock's counter).
+    pub(crate) fn status(&self) -> KnockStatus {
+        let mut s = self.status.clone();
+        if s.running {
+            s.followed = f64::from_bits(self.followed.load(Ordering::Relaxed));
+        }
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The defaults are accepted and every bound names its field: a size of zero, beyond
+    /// its form's bound or not a number; a horizon outside [20, 60].
+    #[test]
+    fn the_default_knock_is_accepted_and_bounds_name_their_field() {
+        let dt = 0.0025;
+        let o = KnockRequest::default().options(dt).unwrap();
+        assert_eq!(o.states, 1);
+        assert!((o.sample_every - 0.005).abs() < 1e-12);
+        let e = |f: &dyn Fn(&mut KnockRequest)| {
+            let mut r = KnockRequest::default();
+            f(&mut r);
+            r.options(dt).unwrap_err().error
+        };
+        assert!(e(&|r| r.size = 0.0).contains("size"));
+        assert!(e(&|r| r.size = f64::NAN).contains("size"));
+        assert!(e(&|r| r.size = 1.5).contains("size"));
+        // a pressure knock's bound is 0.5, a velocity's 1
+        let mut ok = KnockRequest {
+            form: KnockForm::PressureStep,
+            size: 0.4,
+            horizon: 30.0,
+        };
+        assert!(ok.options(dt).is_ok());
+        ok.size = 0.6;
+        assert!(ok.options(dt).unwrap_err().error.contains("0.5"));
+        assert!(e(&|r| r.horizon = 19.0).contains("horizon"));
+        assert!(e(&|r| r.horizon = 61.0).contains("horizon"));
+        assert!(e(&|r| r.horizon = f64::INFINITY).contains("horizon"));
+        // unknown fields are refused by the JSON reader, a partial body takes the defaults
+        assert!(serde_json::from_str::<KnockRequest>(r#"{"sise": 0.1}"#).is_err());
+        let partial: KnockRequest = serde_json::from_str(r#"{"size": -0.02}"#).unwrap();
+        assert_eq!(partial.form, KnockForm::PlateVz);
+        assert_eq!(partial.horizon, 30.0);
+    }
+}
