@@ -570,7 +570,8 @@ function onEvent(ev) {
       break;
     case 'knock_ended': knockStatus = ev.status; showKnockStatus(); showRing(null); plotsDirty = true; break;
     case 'state':
-      if (ev.what === 'reset' || String(ev.what).endsWith(' restored')) restart();
+      // a new run: reset (to the start state, a preset or a prepared seed) or a restore
+      if (/^reset(:|$)/.test(String(ev.what)) || String(ev.what).endsWith(' restored')) restart();
       break;
     default: break;
   }
@@ -954,5 +955,51 @@ $('sound-on').onchange = async (e) => {
   }
 };
 $('sound-volume').oninput = (e) => { if (audio.gain) audio.gain.gain.value = Number(e.target.value); };
+// ---------------------------------------------------------------- the teacher's guide
+// The steps of docs/teaching.md, each pointing at the panels it is about (outlined).
+const GUIDE = [
+  { title: '1. Start the fault', focus: ['start', 'plot-x', 'plot-mu'],
+    text: '<p>Press <b>Start</b>. The top plate is pressed down and pulled to the right by a soft spring. Watch <b>top-plate x</b>: it barely moves (stick) while the spring loads and <b>μ<sub>eff</sub></b> rises.</p>' },
+  { title: '2. Stick and slip', focus: ['plot-x', 'plot-mu', 'status-slip'],
+    text: '<p>Then it slips: x jumps, μ<sub>eff</sub> drops, the red <b>SLIP</b> label shows. A laboratory earthquake. Slips are marked by dashed lines in every panel. (The <i>light-plate</i> preset has short slips, about 30 per 1000 time units.)</p>' },
+  { title: '3. Knock the fault and hear it ring', focus: ['knock-panel', 'plot-knock', 'plot-knock-spec'],
+    text: '<p>Press <b>Knock the fault</b>: a copy of the running fault is tapped and listened to, beside the run. The bottom plate\'s force rings and dies away; its fitted frequency is <b>ω<sub>ring</sub></b>, the fault\'s own. Compare it with Eq. (1)\'s ω<sub>AF</sub> (red): the paper\'s first guess, a wave between two walls. Switch on <b>Hear it</b> to hear the seismogram.</p>' },
+  { title: '4. Does it sing by itself?', focus: ['plot-seis', 'plot-sgram', 'plot-share'],
+    text: '<p>The <b>seismogram</b> is the bottom plate\'s force as the run goes; its <b>spectrogram</b> shows which ω it carries, with ω<sub>ring</sub> dashed. The <b>song share</b> is the part of its power near ω<sub>ring</sub>: above 0.5 the fault sings at its own frequency. Watch it after a slip, and late in a stick phase.</p>' },
+  { title: '5. Perturb on and off resonance', focus: ['omega-ring', 'omega-off', 'perturb-on', 'amp'],
+    text: '<p>Click <b>ω<sub>ring</sub> (measured)</b> and tick <b>on</b>: the pressure now oscillates at the fault\'s own frequency. Does the next slip come sooner? Then try <b>off resonance</b> (ω<sub>ring</sub>/2) and <b>ω<sub>AF</sub></b>. The <b>resonance scan</b> answers the question properly, on copies, with error bars.</p>' },
+  { title: '6. Save the session for the class', focus: ['recording-download', 'snapshot-download'],
+    text: '<p>A server started with <code>--record session.rrd</code> records everything: plate signals, the seismogram, the knocks, the grains. <b>⤓ recording</b> downloads it; open it in the Rerun viewer, or <b>continue a recording</b> from any of its checkpoints. <b>⤓ snapshot</b> saves the state now.</p>' },
+];
+let guideStep = 0;
+function showGuide() {
+  document.querySelectorAll('.guide-focus').forEach((e) => e.classList.remove('guide-focus'));
+  const g = GUIDE[guideStep];
+  $('guide-title').textContent = g.title;
+  $('guide-text').innerHTML = g.text;
+  $('guide-step').textContent = `step ${guideStep + 1} of ${GUIDE.length}`;
+  $('guide-prev').disabled = guideStep === 0;
+  $('guide-next').textContent = guideStep === GUIDE.length - 1 ? 'done' : 'next ›';
+  for (const id of g.focus) {
+    const e = $(id);
+    if (!e) continue;
+    const box = e.closest('fieldset, figure') || e;
+    box.classList.add('guide-focus');
+  }
+  const first = $(g.focus[0]);
+  if (first) (first.closest('fieldset, figure') || first).scrollIntoView({ block: 'nearest' });
+  lab.guide = { open: true, step: guideStep };
+}
+function closeGuide() {
+  $('guide').classList.add('hidden');
+  document.querySelectorAll('.guide-focus').forEach((e) => e.classList.remove('guide-focus'));
+  lab.guide = { open: false, step: guideStep };
+}
+$('guide-open').onclick = () => { $('guide').classList.remove('hidden'); showGuide(); };
+$('guide-prev').onclick = () => { if (guideStep > 0) { guideStep -= 1; showGuide(); } };
+$('guide-next').onclick = () => { if (guideStep < GUIDE.length - 1) { guideStep += 1; showGuide(); } else closeGuide(); };
+$('guide-close').onclick = closeGuide;
+lab.guide = { open: false, step: 0 };
+lab.guideSteps = GUIDE.length;
 
 main();

@@ -146,8 +146,13 @@ async fn screenshot(d: &Driver, name: &str) {
     assert!(bytes.len() > 10_000 && bytes.starts_with(b"\x89PNG"));
 }
 
+/// One browser at a time: two Chromiums and two labs on the machine's two cores starve each
+/// other (a replica spectrum that takes 20 s alone then misses its 90 s).
+static ONE_BROWSER: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_page_drives_the_lab() {
+    let _one = ONE_BROWSER.lock().await;
     if !common::prerequisite(
         "/usr/bin/chromium or /usr/bin/chromedriver missing (apt-get install chromium chromium-driver)",
         std::path::Path::new(CHROMIUM).exists() && std::path::Path::new(DRIVER).exists(),
@@ -461,6 +466,7 @@ async fn the_page_drives_the_lab() {
 /// it again. No page errors.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_page_knocks_the_fault_and_listens_to_it() {
+    let _one = ONE_BROWSER.lock().await;
     if !common::prerequisite(
         "/usr/bin/chromium or /usr/bin/chromedriver missing (apt-get install chromium chromium-driver)",
         std::path::Path::new(CHROMIUM).exists() && std::path::Path::new(DRIVER).exists(),
@@ -490,6 +496,24 @@ async fn the_page_knocks_the_fault_and_listens_to_it() {
     );
     lab.req("POST", "/api/speed", Some(r#"{"real_time_factor": 20}"#))
         .await;
+    // the light plate, stuck most of the time: the page shows its shipped ω_ring until a knock
+    // of this run measures one
+    let (st, v) = lab
+        .req("POST", "/api/reset", Some(r#"{"preset": "light-plate"}"#))
+        .await;
+    assert_eq!(st, 200, "{v}");
+    let pi = std::f64::consts::PI;
+    let shipped = format!("{:.3}π", v["omega_ring"].as_f64().unwrap() / pi);
+    assert!(
+        wait_until(Duration::from_secs(10), async || d
+            .text("status-wring")
+            .await
+            == Some(shipped.clone()))
+        .await,
+        "{:?} vs {shipped} (page errors {})",
+        d.text("status-wring").await,
+        d.js("return window.faultLab.errors").await
+    );
     d.click("#start").await;
     d.click("#knock-start").await;
     assert!(
@@ -504,7 +528,6 @@ async fn the_page_knocks_the_fault_and_listens_to_it() {
     let omega_ring = lab.req("GET", "/api/knock", None).await.1["result"]["omega_ring"]
         .as_f64()
         .expect("the knock rang");
-    let pi = std::f64::consts::PI;
     let shown = format!("{:.3}π", omega_ring / pi);
     assert!(
         d.text("knock-status")
@@ -589,6 +612,40 @@ async fn the_page_knocks_the_fault_and_listens_to_it() {
         d.js("return window.faultLab.audio()").await
     );
     screenshot(&d, "ui-acoustics.png").await;
+    // the teacher's guide: every step opens with its panels outlined, then closes
+    d.click("#guide-open").await;
+    let steps = d
+        .js("return window.faultLab.guideSteps")
+        .await
+        .as_u64()
+        .unwrap();
+    assert_eq!(steps, 6, "the steps of docs/teaching.md");
+    for k in 0..steps {
+        let at = d.js("return window.faultLab.guide").await;
+        assert_eq!(at, json!({"open": true, "step": k}));
+        assert!(d
+            .text("guide-title")
+            .await
+            .is_some_and(|t| t.starts_with(&format!("{}.", k + 1))));
+        let outlined = d
+            .js("return document.querySelectorAll('.guide-focus').length")
+            .await;
+        assert!(
+            outlined.as_u64().unwrap() >= 1,
+            "step {k}: nothing outlined"
+        );
+        screenshot(&d, &format!("guide-{}.png", k + 1)).await;
+        d.click("#guide-next").await;
+    }
+    assert_eq!(
+        d.js("return window.faultLab.guide.open").await,
+        json!(false)
+    );
+    assert_eq!(
+        d.js("return document.querySelectorAll('.guide-focus').length")
+            .await,
+        json!(0)
+    );
     let errors = d.js("return window.faultLab.errors").await;
     assert_eq!(errors, json!([]), "page errors: {errors}");
     let logs = d

@@ -925,6 +925,8 @@ async fn a_knock_rings_a_copy_beside_the_run() {
         assert_eq!(st, 400, "{bad}: {v}");
         assert!(v["error"].as_str().unwrap().contains(field), "{bad}: {v}");
     }
+    // a WebSocket client hears the knock's progress and its end
+    let mut ws = ws_connect(&lab).await;
     let (st, v) = lab
         .req("POST", "/api/knock", Some(r#"{"horizon": 30}"#))
         .await;
@@ -943,6 +945,34 @@ async fn a_knock_rings_a_copy_beside_the_run() {
     );
     let r = &status["result"];
     assert!(r.is_object(), "{status}");
+    let (mut progress, mut ended) = (Vec::new(), Value::Null);
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while ended.is_null() && Instant::now() < deadline {
+        let Ok(Some(Ok(m))) = tokio::time::timeout(Duration::from_secs(5), ws.next()).await else {
+            break;
+        };
+        if let tokio_tungstenite::tungstenite::Message::Text(t) = m {
+            let e: Value = serde_json::from_str(&t).unwrap();
+            match e["event"].as_str() {
+                Some("knock_progress") => progress.push(e["followed"].as_f64().unwrap()),
+                Some("knock_ended") => ended = e["status"].clone(),
+                _ => {}
+            }
+        }
+    }
+    // every 2 time units of the 30 followed (the last one, at 30, before the end)
+    assert!(progress.len() >= 10, "{progress:?}");
+    assert!(
+        progress
+            .windows(2)
+            .all(|p| (p[1] - p[0] - 2.0).abs() < 1e-6),
+        "{progress:?}"
+    );
+    assert_eq!(ended["result"]["omega_ring"], r["omega_ring"], "{ended}");
+    drop(ws);
+    // the shipped state lies in a slip (its plate moves at several V): flagged, though the
+    // paused lab's slip detector has not watched it yet
+    assert_eq!(r["slipping"], json!(true), "{r}");
 
     // the same ring-down here, on the lab's state (the shipped one: the lab never ran)
     let world = fault_lab::engine::io::shipped::default_world().unwrap();
@@ -1008,8 +1038,9 @@ async fn a_knock_rings_a_copy_beside_the_run() {
         .await,
         "{song}"
     );
-    // three windows of 10 every 1: 12 time units of samples (less one sample interval)
-    assert!(lab.state().await["t"].as_f64().unwrap() > t0 + 11.9);
+    // the run started at t = 200: the first window (10 time units) is centred 5 later
+    let first = song["windows"][0]["t"].as_f64().unwrap();
+    assert!(first > 204.99 && first > t0 - 1.0, "{first}");
     assert_eq!(song["omega_ring"], json!(w));
     assert_eq!(song["omega_ring_source"], "knock");
     let d_omega = song["d_omega"].as_f64().unwrap();

@@ -539,7 +539,14 @@ impl Worker {
         let opts = req.options(self.world.dt())?;
         let id = self.knock.as_ref().map_or(0, |k| k.status.id) + 1;
         let copy = self.world.clone();
-        let slipping = self.probe.slips().in_slip();
+        // in a slip: as the slip detector sees the run, or by the plate's own speed (a state
+        // restored or reset mid-slip, which the detector has not watched yet)
+        let threshold = crate::measure::slips::SlipThresholds::new(
+            &self.world.config.slips,
+            self.world.drive.velocity,
+        )
+        .start;
+        let slipping = self.probe.slips().in_slip() || self.world.top.vel.x.abs() > threshold;
         let load = self.world.pressure() * self.world.bx.lx * self.world.bx.ly;
         let cancel = Arc::new(std::sync::atomic::AtomicBool::new(false));
         let followed = Arc::new(std::sync::atomic::AtomicU64::new(0f64.to_bits()));

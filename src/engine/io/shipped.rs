@@ -77,8 +77,17 @@ const SPEC_DEFAULT_RING: Option<MeasuredRing> = Some(MeasuredRing {
     gamma_se: 0.023927266076988668,
     measured_with: "fault-lab ringdown --preset spec-default --kick plate-vz:0.01",
 });
-/// `light-plate`'s measured resonance.
-const LIGHT_PLATE_RING: Option<MeasuredRing> = None;
+/// `light-plate`'s measured resonance: five stick states from t = 287.4 to 328.2, ringing at
+/// 0.93–1.49π, Γ 0.007–0.05. Less clean than `spec-default`'s: the fits leave 47–88 % of the
+/// signal (the state moves by itself as much as the knock moves it: a knock ten times smaller
+/// changes as many contacts, 20–55 % during the ring, and gives 1.35 ± 0.26π).
+const LIGHT_PLATE_RING: Option<MeasuredRing> = Some(MeasuredRing {
+    omega: 3.4746740945532606,
+    omega_se: 0.3099229222987207,
+    gamma: 0.03441073461104019,
+    gamma_se: 0.008043235985556469,
+    measured_with: "fault-lab ringdown --preset light-plate --kick plate-vz:0.01",
+});
 
 /// What the light-plate preset shows (docs/study/report.md).
 const LIGHT_PLATE_SUMMARY: &str =

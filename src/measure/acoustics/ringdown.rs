@@ -5,8 +5,9 @@
 //! plate's total normal force (its spheres' contacts and its back face: the fault's
 //! seismometer), the top plate's, the top plate's z, v_z and x, and the grains' kinetic energy.
 //! Each trace, from `fit_from` after the knock, is fitted as a sum of damped sinusoids
-//! ([`super::fit`]); the dominant mode of the seismometer (the largest amplitude above
-//! [`MIN_RING_OMEGA`]) is the state's ring, ω_ring. Over the states: mean ± standard error of
+//! ([`super::fit`]); the dominant mode of the seismometer (of the modes above
+//! [`MIN_RING_OMEGA`], the one that carries the most of the signal's energy over the fitted
+//! span, [`dominant`]) is the state's ring, ω_ring. Over the states: mean ± standard error of
 //! ω_ring and its decay rate Γ, and of the harmonics found.
 //!
 //! Beside the fit: the ring's Hann-windowed power spectrum, Eq. (2)'s Ĉ of the knocked replica
@@ -345,7 +346,7 @@ pub struct StateRing {
     pub plate_vx: f64,
     /// The fits, one per signal of [`SIGNALS`].
     pub fits: Vec<SignalFit>,
-    /// The seismometer's dominant mode (the largest amplitude above [`MIN_RING_OMEGA`]).
+    /// The seismometer's dominant mode ([`dominant`] over the fitted span).
     pub ring: Option<Mode>,
     /// The knock's departure from the linear regime.
     pub linearity: Linearity,
@@ -584,7 +585,7 @@ pub fn ring_state_observed(
             },
         )
         .collect();
-    let ring = dominant(&fits[0].modes);
+    let ring = dominant(&fits[0].modes, opts.horizon - opts.fit_from);
     let sopts = SpectrumOptions::default();
     let window = (sopts.window / opts.sample_every).round() as usize;
     let c = &corr[..corr.len().min(window + 1)];
@@ -618,12 +619,25 @@ pub fn ring_state_observed(
     })
 }
 
-/// The dominant mode of a fit: the largest amplitude with ω above [`MIN_RING_OMEGA`].
-pub fn dominant(modes: &[Mode]) -> Option<Mode> {
+/// The dominant mode of a fit over a span of `span` time units: of the modes with ω above
+/// [`MIN_RING_OMEGA`], the one that carries the most of the signal's energy over the span,
+/// ∫₀^span (A e^{−Γt})² dt = A² (1 − e^{−2Γ·span}) / (2Γ) (A²·span for Γ ≤ 0, a mode that does
+/// not decay counted as constant, never as growing). The largest amplitude at the fit's start
+/// would pick a knock's short-lived transients (at small γ_n the fits hold modes at 4–5π with
+/// Γ ≈ 0.7 and twice the amplitude of the ring at ≈ 1.1π that outlasts them by 50 times).
+pub fn dominant(modes: &[Mode], span: f64) -> Option<Mode> {
+    let energy = |m: &Mode| {
+        let a2 = m.amplitude * m.amplitude;
+        if m.gamma > 1e-12 {
+            a2 * (1.0 - (-2.0 * m.gamma * span).exp()) / (2.0 * m.gamma)
+        } else {
+            a2 * span
+        }
+    };
     modes
         .iter()
         .filter(|m| m.omega > MIN_RING_OMEGA && m.gamma.is_finite())
-        .max_by(|a, b| a.amplitude.total_cmp(&b.amplitude))
+        .max_by(|a, b| energy(a).total_cmp(&energy(b)))
         .cloned()
 }
 
@@ -806,6 +820,43 @@ pub fn traces_csv(r: &Ringdown) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn mode(omega: f64, gamma: f64, amplitude: f64) -> Mode {
+        Mode {
+            omega,
+            gamma,
+            q: omega / (2.0 * gamma),
+            amplitude,
+            phase: 0.0,
+            error: 0.0,
+        }
+    }
+
+    /// The dominant mode is the one with the most energy over the span, not the largest at
+    /// its start. The numbers of a fit at γ_n = 2 (song study, task 4): a transient at 5.34π,
+    /// Γ = 0.72, A = 0.0118, beside a ring at 1.10π, Γ = 0.014, A = 0.0024. Over 39.5 time
+    /// units the transient carries A²/2Γ = 9.7e-5, the ring A²(1 − e^{−1.1})/2Γ = 1.4e-4:
+    /// the ring. Over 2 time units the transient's 9.1e-5 beats the ring's 1.1e-5. Equal
+    /// decay: the larger amplitude; a mode below 0.15π (creep) is never the ring.
+    #[test]
+    fn the_dominant_mode_carries_the_most_energy() {
+        let transient = mode(5.34 * PI, 0.72, 0.0118);
+        let ring = mode(1.10 * PI, 0.014, 0.0024);
+        let creep = mode(0.05 * PI, 0.001, 1.0);
+        let modes = [transient.clone(), ring.clone(), creep];
+        assert_eq!(dominant(&modes, 39.5).unwrap().omega, ring.omega);
+        assert_eq!(dominant(&modes, 2.0).unwrap().omega, transient.omega);
+        let a = mode(1.0 * PI, 0.1, 1.0);
+        let b = mode(2.0 * PI, 0.1, 1.5);
+        assert_eq!(dominant(&[a, b.clone()], 40.0).unwrap().omega, b.omega);
+        // a mode fitted as growing counts as constant: it does not win by its growth
+        let growing = mode(3.0 * PI, -0.5, 0.001);
+        assert_eq!(
+            dominant(&[growing, ring.clone()], 39.5).unwrap().omega,
+            ring.omega
+        );
+        assert!(dominant(&[mode(0.1 * PI, 0.01, 5.0)], 40.0).is_none());
+    }
 
     /// The column's two limits: a weightless end gives the quarter-wave column, ω = (π/2) c/Lz;
     /// a heavy end the end mass on the column's spring, ω = sqrt(modulus·A/(Lz M)). Bisection to
