@@ -409,7 +409,7 @@ mod tests {
             );
             n += 1;
         }
-        assert_eq!(n, 19);
+        assert_eq!(n, 21);
         let next = &doc["paths"]["/api/history"]["get"]["responses"]["200"]["links"]["Next"];
         assert_eq!(next["parameters"]["since"], "$response.body#/from");
         let restore = &doc["paths"]["/api/snapshot"]["get"]["responses"]["200"]["links"]["Restore"];
