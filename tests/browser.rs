@@ -150,14 +150,15 @@ async fn screenshot(d: &Driver, name: &str) {
 /// other (a replica spectrum that takes 20 s alone then misses its 90 s).
 static ONE_BROWSER: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_page_drives_the_lab() {
-    let _one = ONE_BROWSER.lock().await;
+/// One browser's turn: a lab, Chromium on its page, the first frame received (None when the
+/// prerequisite is missing and skipping is allowed).
+async fn open_the_page() -> Option<(tokio::sync::MutexGuard<'static, ()>, Lab, Driver)> {
+    let one = ONE_BROWSER.lock().await;
     if !common::prerequisite(
         "/usr/bin/chromium or /usr/bin/chromedriver missing (apt-get install chromium chromium-driver)",
         std::path::Path::new(CHROMIUM).exists() && std::path::Path::new(DRIVER).exists(),
     ) {
-        return;
+        return None;
     }
     let lab = Lab::start(None).await;
     let d = Driver::start().await;
@@ -175,6 +176,30 @@ async fn the_page_drives_the_lab() {
         .await,
         "the page never received a frame"
     );
+    Some((one, lab, d))
+}
+
+/// No page errors and no console errors; then the browser session and the lab end.
+async fn close_without_errors(d: Driver, lab: Lab) {
+    let errors = d.js("return window.faultLab.errors").await;
+    assert_eq!(errors, json!([]), "page errors: {errors}");
+    let logs = d
+        .call("POST", "/se/log", Some(json!({"type": "browser"})))
+        .await;
+    let severe: Vec<&Value> = logs
+        .as_array()
+        .map(|a| a.iter().filter(|e| e["level"] == "SEVERE").collect())
+        .unwrap_or_default();
+    assert!(severe.is_empty(), "console errors: {severe:?}");
+    d.call("DELETE", "", None).await;
+    lab.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_page_drives_the_lab() {
+    let Some((_one, lab, d)) = open_the_page().await else {
+        return;
+    };
     // the preset selector shows the preset the lab runs, with what it shows
     assert!(
         wait_until(Duration::from_secs(10), async || d
@@ -446,18 +471,7 @@ async fn the_page_drives_the_lab() {
     screenshot(&d, "ui-e2e.png").await;
 
     // no console errors, no page errors
-    let errors = d.js("return window.faultLab.errors").await;
-    assert_eq!(errors, json!([]), "page errors: {errors}");
-    let logs = d
-        .call("POST", "/se/log", Some(json!({"type": "browser"})))
-        .await;
-    let severe: Vec<&Value> = logs
-        .as_array()
-        .map(|a| a.iter().filter(|e| e["level"] == "SEVERE").collect())
-        .unwrap_or_default();
-    assert!(severe.is_empty(), "console errors: {severe:?}");
-    d.call("DELETE", "", None).await;
-    lab.shutdown().await;
+    close_without_errors(d, lab).await;
 }
 
 /// The fault's acoustics in the page: knock it and see the fitted ω_ring drawn beside Eq. (1)'s
@@ -466,29 +480,9 @@ async fn the_page_drives_the_lab() {
 /// it again. No page errors.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_page_knocks_the_fault_and_listens_to_it() {
-    let _one = ONE_BROWSER.lock().await;
-    if !common::prerequisite(
-        "/usr/bin/chromium or /usr/bin/chromedriver missing (apt-get install chromium chromium-driver)",
-        std::path::Path::new(CHROMIUM).exists() && std::path::Path::new(DRIVER).exists(),
-    ) {
+    let Some((_one, lab, d)) = open_the_page().await else {
         return;
-    }
-    let lab = Lab::start(None).await;
-    let d = Driver::start().await;
-    d.call(
-        "POST",
-        "/url",
-        Some(json!({"url": format!("{}/", lab.base)})),
-    )
-    .await;
-    assert!(
-        wait_until(Duration::from_secs(30), async || d
-            .js("return !!(window.faultLab && window.faultLab.frames > 0)")
-            .await
-            == json!(true))
-        .await,
-        "the page never received a frame"
-    );
+    };
     // no audio graph before the user asks for one
     assert_eq!(
         d.js("return window.faultLab.audio().state").await,
@@ -646,16 +640,5 @@ async fn the_page_knocks_the_fault_and_listens_to_it() {
             .await,
         json!(0)
     );
-    let errors = d.js("return window.faultLab.errors").await;
-    assert_eq!(errors, json!([]), "page errors: {errors}");
-    let logs = d
-        .call("POST", "/se/log", Some(json!({"type": "browser"})))
-        .await;
-    let severe: Vec<&Value> = logs
-        .as_array()
-        .map(|a| a.iter().filter(|e| e["level"] == "SEVERE").collect())
-        .unwrap_or_default();
-    assert!(severe.is_empty(), "console errors: {severe:?}");
-    d.call("DELETE", "", None).await;
-    lab.shutdown().await;
+    close_without_errors(d, lab).await;
 }
