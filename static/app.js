@@ -300,7 +300,8 @@ function drawPlots() {
     plot($('plot-spec'), {
       xs, ys: s.c_hat, bars: true, color: '#2ca02c', xr: [0, Math.min(8, xs[xs.length - 1])],
       yr: [Math.min(0, ...s.c_hat), Math.max(0.02, ...s.c_hat) * 1.1],
-      vlines: [{ x: s.omega_af / PI, color: '#d62728', label: 'ω_AF' }, { x: s.omega_star / PI, color: '#17becf', label: 'ω*', dy: 11 }],
+      vlines: [{ x: s.omega_af / PI, color: '#d62728', label: 'ω_AF' }, { x: s.omega_star / PI, color: '#17becf', label: 'ω*', dy: 11 }]
+        .concat(omegaRing == null ? [] : [{ x: omegaRing / PI, color: '#2a9d8f', label: 'ω_ring', dy: 22 }]),
     });
   } else {
     plot($('plot-spec'), { xs: [], ys: [] });
@@ -392,7 +393,8 @@ function drawScan() {
   const refT = r.reference.map((o) => o.time_to_slip);
   const ref = refT.reduce((a, b) => a + b, 0) / Math.max(1, refT.length);
   const af = r.omega_af / PI;
-  const xr = niceRange(Math.min(...xs, af), Math.max(...xs, af));
+  const ring = r.omega_ring == null ? null : r.omega_ring / PI;
+  const xr = niceRange(Math.min(...xs, af, ring ?? af), Math.max(...xs, af, ring ?? af));
   const yr = [0, Math.max(...tops, ref, r.options.horizon) * 1.05];
   const { ctx, w, h, L, R, T, B, X, Y } = axes(c, xr, yr);
   ctx.strokeStyle = '#7f7f7f'; ctx.setLineDash([4, 3]);
@@ -401,6 +403,12 @@ function drawScan() {
   ctx.strokeStyle = '#d62728'; ctx.lineWidth = 1.5;
   ctx.beginPath(); ctx.moveTo(X(af), T); ctx.lineTo(X(af), h - B); ctx.stroke();
   ctx.fillStyle = '#d62728'; ctx.textAlign = 'left'; ctx.fillText('ω_AF', X(af) + 3, T + 10);
+  if (ring != null) {
+    ctx.strokeStyle = '#2a9d8f'; ctx.setLineDash([4, 3]);
+    ctx.beginPath(); ctx.moveTo(X(ring), T); ctx.lineTo(X(ring), h - B); ctx.stroke();
+    ctx.setLineDash([]);
+    ctx.fillStyle = '#2a9d8f'; ctx.fillText('ω_ring', X(ring) + 3, T + 22);
+  }
   for (const form of r.options.forms) {
     const fp = pts.filter((p) => p.form === form);
     const col = FORM_COLOURS[form] || '#333';
@@ -415,7 +423,9 @@ function drawScan() {
     }
   }
   $('scan-key').innerHTML = r.options.forms.map((f) => `<b style="color:${FORM_COLOURS[f] || '#333'}">${f}</b>`).join(' · ') +
-    ` · <span style="color:#7f7f7f">unperturbed ${fmt(ref)}</span> · <b style="color:#d62728">ω_AF = ${af.toFixed(2)}π</b> · ${r.reference.length} states, censored at ${fmt(r.options.horizon)}`;
+    ` · <span style="color:#7f7f7f">unperturbed ${fmt(ref)}</span> · <b style="color:#d62728">ω_AF (Eq. 1) = ${af.toFixed(2)}π</b>` +
+    (ring == null ? '' : ` · <b style="color:#2a9d8f">ω_ring (measured) = ${ring.toFixed(2)}π</b>`) +
+    ` · ${r.reference.length} states, censored at ${fmt(r.options.horizon)}`;
 }
 
 function showScanStatus() {

@@ -32,6 +32,22 @@ fn bad_input_is_refused_with_its_reason_and_writes_nothing() {
             &["run", "--duration", "1", "--sample-every", "0", "--out", o],
             "--sample-every",
         ),
+        (
+            &[
+                "run",
+                "--duration",
+                "1",
+                "--perturb-amplitude",
+                "0.05",
+                "--perturb-omega",
+                "ring",
+                "--set",
+                "contact.kn=4e5",
+                "--out",
+                o,
+            ],
+            "another fault",
+        ),
         (&["spectrum", "--times", "230,210", "--out", o], "ascending"),
         (
             &["spectrum", "--every", "-5", "--until", "300", "--out", o],
@@ -231,6 +247,56 @@ fn run_outputs_agree_and_the_final_state_continues_bit_identically() {
         let from_summary = summary["slips"][k]["dx"].as_f64().unwrap();
         assert!((from_summary - dx).abs() < 1e-6);
     }
+    // the preset as shipped: its measured ω_ring (the number `fault-lab presets` prints)
+    // beside Eq. (1)'s, and the seismogram's song around it
+    let ring = summary["omega_ring"].as_f64().expect("a preset's ω_ring");
+    assert!((ring - 3.4746740945532606).abs() < 1e-12, "{ring}");
+    assert_eq!(summary["song_centre"], "omega_ring");
+    // spectrogram.csv: windows of 10 every 1 over 100 time units; a window is marked as
+    // overlapping a slip exactly when slips.csv says so, and the summary's share is the
+    // median over the others
+    let (sh, song) = csv(&out.join("spectrogram.csv"));
+    assert_eq!(
+        &sh[..4],
+        [
+            "t",
+            "song_share_around_omega_ring",
+            "song_amplitude_around_omega_ring",
+            "overlaps_slip"
+        ]
+    );
+    assert_eq!(song.len(), 91);
+    let spans: Vec<(f64, f64)> = slips
+        .iter()
+        .map(|s| (s[0].parse().unwrap(), s[1].parse().unwrap()))
+        .collect();
+    let mut stick: Vec<f64> = Vec::new();
+    for r in &song {
+        let t: f64 = r[0].parse().unwrap();
+        let across = spans.iter().any(|&(a, b)| a <= t + 5.0 && b >= t - 5.0);
+        assert_eq!(r[3] == "1", across, "window at {t}");
+        let share: f64 = r[1].parse().unwrap();
+        if !across && share.is_finite() {
+            stick.push(share);
+        }
+    }
+    stick.sort_by(f64::total_cmp);
+    if let Some(m) = summary["song_share_stick_median"].as_f64() {
+        let n = stick.len();
+        let median = if n % 2 == 1 {
+            stick[n / 2]
+        } else {
+            0.5 * (stick[n / 2 - 1] + stick[n / 2])
+        };
+        // the CSV prints 6 decimals
+        assert!((median - m).abs() < 1e-6, "median {median} against {m}");
+    } else {
+        assert!(
+            stick.is_empty(),
+            "a null share with {} stick windows",
+            stick.len()
+        );
+    }
     // 100 time units in one run equal 60 and then 40 from the saved final state
     let first = temp("first");
     let second = temp("second");
@@ -248,6 +314,12 @@ fn run_outputs_agree_and_the_final_state_continues_bit_identically() {
         }
         assert!(c.output().unwrap().status.success());
     }
+    // a state file is no preset: its ω_ring is unknown, and the song is around ω_AF, named so
+    let unmeasured: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(second.join("summary.json")).unwrap())
+            .unwrap();
+    assert!(unmeasured["omega_ring"].is_null());
+    assert_eq!(unmeasured["song_centre"], "omega_af");
     let (_, continued) = csv(&second.join("plate.csv"));
     assert_eq!(
         continued.last(),

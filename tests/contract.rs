@@ -5,54 +5,63 @@
 //! schema-invalid input refused; then its stateful phase, which follows the document's links
 //! (state → snapshot → restore, perturb → spectrum → cancel, presets → reset, …) through
 //! sequences of calls. At least 1 000 cases in all. A fixed seed makes the run repeatable.
+//! Beside it, schemathesis' default runner (which follows the same links after each case, as
+//! a new user's first `schemathesis run` does) on two more seeds: nothing may depend on the
+//! seed the stateful run happens to use. The two tests run in parallel, each with a server.
 
 mod common;
 use std::process::Command;
 
-#[test]
-fn schemathesis_finds_nothing_in_the_openapi_contract() {
+/// The schemathesis named by `FAULT_LAB_SCHEMATHESIS`, or none (the prerequisite check has
+/// reported it missing).
+fn schemathesis() -> Option<String> {
     let st = std::env::var("FAULT_LAB_SCHEMATHESIS")
         .unwrap_or_else(|_| "/var/tmp/fault-lab-schemathesis-venv/bin/schemathesis".into());
     let present = Command::new(&st)
         .arg("--version")
         .output()
         .is_ok_and(|o| o.status.success());
-    if !common::prerequisite(
+    common::prerequisite(
         &format!("schemathesis at {st} (scripts/test.sh installs it)"),
         present,
-    ) {
-        return;
-    }
+    )
+    .then_some(st)
+}
+
+/// One `schemathesis run` of every operation (but the WebSocket) against a fresh server with
+/// all checks, `examples` cases per operation, the seed and no example database (the cases
+/// follow from the seed alone), plus `extra` arguments. Asserts that nothing failed or
+/// errored; returns the report and its case count.
+fn run_against_a_server(st: &str, examples: u32, seed: u64, extra: &[&str]) -> (String, u64) {
     let (mut server, base) = common::child::spawn_server(&[]);
     // Hypothesis keeps a cache in its working directory: give it one outside the repository
-    let scratch = std::env::temp_dir().join("fault-lab-contract");
+    let scratch = std::env::temp_dir().join(format!("fault-lab-contract-{seed}"));
     std::fs::create_dir_all(&scratch).unwrap();
-    let run = Command::new(&st)
+    let run = Command::new(st)
         .current_dir(&scratch)
-        .args(["run", &format!("{base}/api/openapi.json")])
-        .args(["--checks", "all", "--hypothesis-max-examples", "100"])
-        .args(["--hypothesis-seed", "1", "--exclude-path", "/api/ws"])
-        // no example database: the cases follow from the seed alone
-        .args(["--hypothesis-database", "none"])
-        .args(["--stateful=links", "--experimental=stateful-test-runner"])
+        .args([
+            "run",
+            &format!("{base}/api/openapi.json"),
+            "--checks",
+            "all",
+        ])
+        .args(["--hypothesis-max-examples", &examples.to_string()])
+        .args(["--hypothesis-seed", &seed.to_string()])
+        .args(["--exclude-path", "/api/ws", "--hypothesis-database", "none"])
+        .args(extra)
         .env("PYTHONWARNINGS", "ignore")
         .output()
         .unwrap();
-    let _ = server.kill();
-    let _ = server.wait();
-    let report = String::from_utf8_lossy(&run.stdout);
+    assert!(server.end(), "the server's process group outlived it");
+    let report = String::from_utf8_lossy(&run.stdout).into_owned();
     assert!(
         run.status.success(),
-        "schemathesis found problems:\n{report}"
+        "schemathesis (seed {seed}) found problems:\n{report}"
     );
     assert!(report.contains("passed"), "{report}");
     assert!(
         !report.contains("failed") && !report.contains("errored"),
-        "{report}"
-    );
-    assert!(
-        report.contains("Stateful tests") && report.contains("Links"),
-        "no stateful phase ran:\n{report}"
+        "seed {seed}:\n{report}"
     );
     // "not_a_server_error   N / N passed": every case, unit and stateful
     let cases: u64 = report
@@ -61,14 +70,46 @@ fn schemathesis_finds_nothing_in_the_openapi_contract() {
         .and_then(|l| l.split_whitespace().nth(1))
         .and_then(|n| n.parse().ok())
         .unwrap_or(0);
-    assert!(cases >= 1000, "only {cases} cases:\n{report}");
     let summary = report
         .lines()
         .rev()
         .find(|l| l.contains("passed"))
         .unwrap_or("");
     eprintln!(
-        "schemathesis: {cases} cases without a server error; {}",
+        "schemathesis seed {seed}: {cases} cases without a server error; {}",
         summary.trim_matches(['=', ' '])
     );
+    (report, cases)
+}
+
+#[test]
+fn schemathesis_finds_nothing_in_the_openapi_contract() {
+    let Some(st) = schemathesis() else { return };
+    // 50 examples per operation: ~1 400 cases with the links followed
+    let (report, cases) = run_against_a_server(
+        &st,
+        50,
+        1,
+        &["--stateful=links", "--experimental=stateful-test-runner"],
+    );
+    assert!(
+        report.contains("Stateful tests") && report.contains("Links"),
+        "no stateful phase ran:\n{report}"
+    );
+    assert!(cases >= 1000, "only {cases} cases:\n{report}");
+}
+
+#[test]
+fn the_default_runner_finds_nothing_whatever_the_seed() {
+    let Some(st) = schemathesis() else { return };
+    // 29412: the seed a new user's run met the snapshot link's errors with; 7 another. 25
+    // cases per operation each: ~500 cases per seed (links followed included), over 1 000 in
+    // all beside the stateful run's
+    let mut total = 0;
+    for seed in [29412, 7] {
+        let (report, cases) = run_against_a_server(&st, 25, seed, &[]);
+        assert!(cases >= 400, "seed {seed}: only {cases} cases:\n{report}");
+        total += cases;
+    }
+    assert!(total >= 1000, "only {total} cases over the seeds");
 }

@@ -282,6 +282,49 @@ fn quick_reproduction_resumes_reuses_and_reports_what_its_csvs_say() {
         mean_at(&far, waf_mean)
     ));
 
+    // the fault's own resonance (spec-default's shipped ω_ring): the stick replicas whose ω*
+    // is within 0.1π of it, counted from the CSV
+    let ring = 3.365827824396187;
+    let at_ring = stick
+        .iter()
+        .filter(|&&k| (star[k] - ring).abs() <= 0.1 * PI + 1e-5)
+        .count();
+    has(&format!(
+        "{at_ring} of {} stick replicas have ω* within 0.1π of ω_ring",
+        stick.len()
+    ));
+    // the seismogram: every 0.01 through the main run; its song share is the median over
+    // the spectrogram's windows clear of slips (the windows' own slip marks checked against
+    // slips.csv)
+    let seis = csv(&data.join("seismogram.csv"));
+    let seis_t = column(&seis, "t");
+    assert!(seis_t.windows(2).all(|w| (w[1] - w[0] - 0.01).abs() < 1e-6));
+    let sg = csv(&data.join("spectrogram.csv"));
+    let (sg_t, sg_share, sg_slip) = (
+        column(&sg, "t"),
+        column(&sg, "song_share_around_omega_ring"),
+        column(&sg, "overlaps_slip"),
+    );
+    let mut quiet: Vec<f64> = Vec::new();
+    for k in 0..sg_t.len() {
+        let across = (0..ts0.len()).any(|j| ts0[j] <= sg_t[k] + 5.0 && ts1[j] >= sg_t[k] - 5.0);
+        assert_eq!(sg_slip[k] == 1.0, across, "window at {}", sg_t[k]);
+        if !across && sg_share[k].is_finite() {
+            quiet.push(sg_share[k]);
+        }
+    }
+    quiet.sort_by(f64::total_cmp);
+    let n = quiet.len();
+    assert!(n > 0, "no stick window in the seismogram");
+    let median = if n % 2 == 1 {
+        quiet[n / 2]
+    } else {
+        0.5 * (quiet[n / 2 - 1] + quiet[n / 2])
+    };
+    has(&format!(
+        "in stick windows of 10 around the measured ω_ring: {median:.3}"
+    ));
+
     // grain windows: classes, energies, D²_min, ellipse axes
     let window = |name: &str| {
         let g = csv(&data.join(name));

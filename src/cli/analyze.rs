@@ -38,8 +38,7 @@ pub(super) fn cmd_window(a: WindowArgs) -> Result<()> {
     positive_time("--duration", a.duration)?;
     positive_time("--every", a.every)?;
     let mut world = a.start.world()?;
-    a.perturb
-        .apply(&mut world, a.start.preset_name().as_deref())?;
+    a.perturb.apply(&mut world, &a.start)?;
     world.step_n((a.skip / world.dt()).round() as u64);
     std::fs::create_dir_all(&a.out)?;
     let rec = crate::measure::window::record_window(&mut world, a.duration, a.every, |_, _| {});

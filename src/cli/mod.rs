@@ -5,6 +5,7 @@
 
 mod analyze;
 mod bench;
+mod cycle;
 mod export;
 mod modes;
 mod prepare;
@@ -20,6 +21,7 @@ mod sweep;
 
 pub use analyze::{AnalyzeCommand, WindowArgs};
 pub use bench::BenchArgs;
+pub use cycle::CycleArgs;
 pub use export::ExportArgs;
 pub use modes::ModesArgs;
 pub use prepare::PrepareArgs;
@@ -82,6 +84,10 @@ pub enum Command {
     /// The normal modes of a stuck state (the contact network linearised): frequencies,
     /// damping, participation, and the modes a knock excites.
     Modes(ModesArgs),
+    /// The song along the stick-slip cycle: the seismogram's song share and amplitude and
+    /// Eq. (2)'s Ĉ near ω_ring (as written, its fluctuation, its z-components) binned by the
+    /// time to the next slip and since the last, mean ± se over slips.
+    Cycle(CycleArgs),
     /// Session recordings (.rrd): what they hold.
     #[command(subcommand)]
     Recording(RecordingCommand),
@@ -161,6 +167,18 @@ impl StartArgs {
         }
     }
 
+    /// The fault's measured resonance for this start: its preset's `ringdown` figure when the
+    /// start is a preset's shipped state as shipped (a `--config` change or zeroed histories
+    /// make another fault, which nobody has rung); none otherwise.
+    pub(crate) fn measured_ring(&self) -> Option<crate::engine::io::shipped::MeasuredRing> {
+        if self.config.given() || self.zero_histories {
+            return None;
+        }
+        crate::engine::io::shipped::preset(&self.preset_name()?)
+            .ok()?
+            .ring
+    }
+
     /// Build the starting world.
     pub fn world(&self) -> Result<World> {
         if let Some(data) = &self.lammps_data {
@@ -231,9 +249,9 @@ pub struct PerturbArgs {
 }
 
 impl PerturbArgs {
-    /// Apply to a world (if an amplitude was given); `preset` names the preset the world
-    /// started from, whose measured ω_ring `ring` stands for.
-    pub(crate) fn apply(&self, w: &mut World, preset: Option<&str>) -> Result<()> {
+    /// Apply to a world (if an amplitude was given) built from `start`, whose measured ω_ring
+    /// `ring` stands for.
+    pub(crate) fn apply(&self, w: &mut World, start: &StartArgs) -> Result<()> {
         if self.perturb_amplitude.is_none()
             && (self.perturb_omega.is_some() || self.perturb_form.is_some())
         {
@@ -243,7 +261,7 @@ impl PerturbArgs {
             let omega = match self.perturb_omega {
                 None | Some(OmegaChoice::Af) => w.omega_af(),
                 Some(OmegaChoice::Value(v)) => v,
-                Some(OmegaChoice::Ring) => ring_of(preset)?,
+                Some(OmegaChoice::Ring) => ring_of(start)?,
             };
             let form = self.perturb_form.unwrap_or_default();
             w.perturbation
@@ -278,18 +296,24 @@ impl std::str::FromStr for OmegaChoice {
     }
 }
 
-/// The measured ω_ring of a preset [rad/time], or why there is none.
-fn ring_of(preset: Option<&str>) -> Result<f64> {
-    let Some(name) = preset else {
-        bail!(
+/// The measured ω_ring of a start [rad/time], or why there is none.
+fn ring_of(start: &StartArgs) -> Result<f64> {
+    if let Some(r) = start.measured_ring() {
+        return Ok(r.omega);
+    }
+    match start.preset_name() {
+        None => bail!(
             "--perturb-omega ring: this start is no preset, so its ω_ring is not known; measure it \
              (`fault-lab ringdown --state S --out DIR`) and give the number"
-        );
-    };
-    let p = crate::engine::io::shipped::preset(name).map_err(anyhow::Error::msg)?;
-    match p.ring {
-        Some(r) => Ok(r.omega),
-        None => bail!("--perturb-omega ring: preset {name} has no measured ω_ring yet (`fault-lab ringdown --preset {name}`)"),
+        ),
+        Some(name) if start.config.given() || start.zero_histories => bail!(
+            "--perturb-omega ring: preset {name}'s ω_ring was measured on its configuration as \
+             shipped; with --config/--set or --zero-histories it is another fault: measure it \
+             (`fault-lab ringdown`) and give the number"
+        ),
+        Some(name) => bail!(
+            "--perturb-omega ring: preset {name} has no measured ω_ring yet (`fault-lab ringdown --preset {name}`)"
+        ),
     }
 }
 
@@ -342,6 +366,7 @@ pub fn main() -> Result<()> {
         }
         Command::Reproduce(a) => reproduce::cmd_reproduce(a),
         Command::Ringdown(a) => ringdown::cmd_ringdown(a),
+        Command::Cycle(a) => cycle::cmd_cycle(a),
         Command::Modes(a) => modes::cmd_modes(a),
     }
 }

@@ -26,7 +26,10 @@ pub struct ReproduceArgs {
 pub(super) fn cmd_reproduce(a: ReproduceArgs) -> Result<()> {
     let start = preset_world(&a.preset)?;
     let cores = Cores::new(a.threads).map_err(|e| anyhow::anyhow!("--threads: {e}"))?;
-    let report = crate::studies::reproduce::reproduce(&a.out, a.quick, &start, &cores)?;
+    let ring = crate::engine::io::shipped::preset(&a.preset)
+        .map_err(anyhow::Error::msg)?
+        .ring;
+    let report = crate::studies::reproduce::reproduce(&a.out, a.quick, &start, ring, &cores)?;
     println!("{}", std::fs::read_to_string(&report)?);
     eprintln!("report: {}", report.display());
     Ok(())

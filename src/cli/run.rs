@@ -1,5 +1,5 @@
 //! `fault-lab run`: the fault headless for a duration (plate.csv, slips.csv, summary.json,
-//! the final state).
+//! the seismogram and its spectrogram, the final state).
 
 use super::{positive_time, step_threads, PerturbArgs, StartArgs};
 use crate::studies::run::{run, RunOptions};
@@ -41,8 +41,7 @@ pub(super) fn cmd_run(a: RunArgs) -> Result<()> {
         );
     }
     let mut world = a.start.world()?;
-    a.perturb
-        .apply(&mut world, a.start.preset_name().as_deref())?;
+    a.perturb.apply(&mut world, &a.start)?;
     let opts = RunOptions {
         duration: a.duration,
         sample_every: a.sample_every,
@@ -54,6 +53,7 @@ pub(super) fn cmd_run(a: RunArgs) -> Result<()> {
         } else {
             None
         },
+        ring: a.start.measured_ring(),
     };
     let summary = run(&mut world, &opts)?;
     println!("{}", serde_json::to_string_pretty(&summary)?);

@@ -77,13 +77,20 @@ pub(super) fn cmd_scan(a: ScanArgs) -> Result<()> {
     let bar = progress_bar(true, n_copies as u64, "scan");
     let clock = Instant::now();
     let never = std::sync::atomic::AtomicBool::new(false);
-    let r = scan(&mut world, &opts, |d, _| bar.set_position(d as u64), &never)?;
+    let mut r = scan(&mut world, &opts, |d, _| bar.set_position(d as u64), &never)?;
+    r.omega_ring = a.start.measured_ring().map(|g| g.omega);
     bar.finish_and_clear();
     std::fs::write(a.out.join("scan.csv"), scan_csv(&r))?;
     std::fs::write(a.out.join("scan.json"), serde_json::to_string_pretty(&r)?)?;
     crate::studies::sweep::scan::plot(&r, &a.out.join("resonance.png"))?;
+    let ring = r
+        .omega_ring
+        .map_or("not measured for this start".into(), |w| {
+            format!("{:.3}π", w / pi)
+        });
     eprintln!(
-        "scanned {} copies from {} stick states in {:.0} s; ω_AF = {:.3}π → {}",
+        "scanned {} copies from {} stick states in {:.0} s; ω_AF (Eq. 1) = {:.3}π, ω_ring \
+         (measured) = {ring} → {}",
         n_copies,
         r.state_times.len(),
         clock.elapsed().as_secs_f64(),

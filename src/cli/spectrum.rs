@@ -2,6 +2,7 @@
 
 use super::{positive_time, PerturbArgs, StartArgs};
 use crate::measure::cores::Cores;
+use crate::measure::spectral_figures::band_sum;
 use crate::studies::run::progress_bar;
 use anyhow::{bail, Result};
 use clap::Args;
@@ -40,8 +41,7 @@ pub struct SpectrumArgs {
 pub(super) fn cmd_spectrum(a: SpectrumArgs) -> Result<()> {
     use crate::measure::spectrum::{SpectrumOptions, Taper};
     let mut world = a.start.world()?;
-    a.perturb
-        .apply(&mut world, a.start.preset_name().as_deref())?;
+    a.perturb.apply(&mut world, &a.start)?;
     let taper = match a.taper.as_str() {
         "hann" => Taper::Hann,
         "none" => Taper::None,
@@ -87,16 +87,36 @@ pub(super) fn cmd_spectrum(a: SpectrumArgs) -> Result<()> {
         &a.out.join("spectra_summary.csv"),
         &spectra,
     )?;
-    println!("t,bin_sum,omega_star/pi,omega_af/pi,peak");
+    // the weight near Eq. (1)'s ω_AF and near the measured ω_ring (±0.1π each), side by side
+    let ring = a.start.measured_ring();
+    let pi = std::f64::consts::PI;
+    println!("t,bin_sum,omega_star/pi,omega_af/pi,peak,near_af,near_ring");
     for s in &spectra {
+        let near_ring = ring.map_or(String::new(), |r| {
+            format!("{:.4}", band_sum(&s.omega, &s.c_hat, r.omega))
+        });
         println!(
-            "{:.2},{:.4},{:.3},{:.3},{:.4}",
+            "{:.2},{:.4},{:.3},{:.3},{:.4},{:.4},{near_ring}",
             s.t,
             s.bin_sum,
-            s.omega_star / std::f64::consts::PI,
-            s.omega_af / std::f64::consts::PI,
-            s.peak
+            s.omega_star / pi,
+            s.omega_af / pi,
+            s.peak,
+            band_sum(&s.omega, &s.c_hat, s.omega_af),
         );
+    }
+    match ring {
+        Some(r) => eprintln!(
+            "ω_AF is Eq. (1)'s (each replica's mean Lz); ω_ring = {:.3}π ± {:.3}π is the fault's \
+             measured resonance ({}); near_*: Σ Ĉ within 0.1π of each",
+            r.omega / pi,
+            r.omega_se / pi,
+            r.measured_with
+        ),
+        None => eprintln!(
+            "ω_AF is Eq. (1)'s (each replica's mean Lz); this start's ω_ring is not measured \
+             (`fault-lab ringdown` on it), so near_ring is empty"
+        ),
     }
     Ok(())
 }

@@ -767,13 +767,15 @@ impl Worker {
         id: u64,
         result: Result<Option<Box<ScanResult>>, String>,
     ) -> Result<Reply, CommandError> {
+        let ring = self.song_ring().map(|(w, _)| w);
         let Some(scan) = self.scan.as_mut().filter(|s| s.status.id == id) else {
             return Ok(Reply::Ok);
         };
         let mut status = scan.status();
         status.running = false;
         let text = match result {
-            Ok(Some(r)) => {
+            Ok(Some(mut r)) => {
+                r.omega_ring = ring;
                 let pi = std::f64::consts::PI;
                 let best = r
                     .points
@@ -782,11 +784,12 @@ impl Worker {
                     .min_by(|a, b| a.time_to_slip.mean.total_cmp(&b.time_to_slip.mean));
                 let text = match best {
                     Some(b) => format!(
-                        "resonance scan {id} done: the shortest time to the next slip, {:.2}, at ω = {:.2}π ({}); ω_AF = {:.2}π",
+                        "resonance scan {id} done: the shortest time to the next slip, {:.2}, at ω = {:.2}π ({}); ω_AF (Eq. 1) = {:.2}π{}",
                         b.time_to_slip.mean,
                         b.omega / pi,
                         b.form,
-                        r.omega_af / pi
+                        r.omega_af / pi,
+                        r.omega_ring.map_or(String::new(), |w| format!(", ω_ring (measured) = {:.2}π", w / pi))
                     ),
                     None => format!("resonance scan {id} done"),
                 };

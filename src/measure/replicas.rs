@@ -22,12 +22,35 @@ pub fn spectra_along(
     opts: &SpectrumOptions,
     cores: &Cores,
     sample_steps: u64,
-    mut between: impl FnMut(&World),
+    between: impl FnMut(&World),
     progress: impl FnMut(usize, usize),
 ) -> anyhow::Result<Vec<Spectrum>> {
+    let o = *opts;
+    replicas_along(
+        world,
+        times,
+        cores,
+        sample_steps,
+        between,
+        progress,
+        move |copy| replica_spectrum(copy, &o, |_, _| {}),
+    )
+}
+
+/// [`spectra_along`] with any measurement of the copies: `replica(copy)` runs on a free core
+/// for the copy made at each of `times`; the results in the order of `times`.
+pub(crate) fn replicas_along<T: Send>(
+    world: &mut World,
+    times: &[f64],
+    cores: &Cores,
+    sample_steps: u64,
+    mut between: impl FnMut(&World),
+    progress: impl FnMut(usize, usize),
+    replica: impl Fn(&World) -> T + Sync,
+) -> anyhow::Result<Vec<T>> {
     let dt = world.dt();
     let total = times.len();
-    let slots: Vec<Mutex<Option<Spectrum>>> = (0..total).map(|_| Mutex::new(None)).collect();
+    let slots: Vec<Mutex<Option<T>>> = (0..total).map(|_| Mutex::new(None)).collect();
     let finished = AtomicUsize::new(0);
     let progress = RefCell::new((progress, 0usize));
     let report = || {
@@ -38,7 +61,7 @@ pub fn spectra_along(
             (p.0)(d, total);
         }
     };
-    let (slots_ref, finished_ref) = (&slots, &finished);
+    let (slots_ref, finished_ref, replica_ref) = (&slots, &finished, &replica);
     let outcome = cores.run(
         |queue| {
             let mut stepper = Stepper::new(1);
@@ -51,9 +74,8 @@ pub fn spectra_along(
                     report();
                 }
                 let copy = world.clone();
-                let o = *opts;
                 queue.push_or_run(move || {
-                    let s = replica_spectrum(&copy, &o, |_, _| {});
+                    let s = replica_ref(&copy);
                     *slots_ref[k].lock().unwrap_or_else(|p| p.into_inner()) = Some(s);
                     finished_ref.fetch_add(1, Ordering::AcqRel);
                 });

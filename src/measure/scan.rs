@@ -362,8 +362,12 @@ pub struct ScanResult {
     pub options: ScanOptions,
     /// Times of the stick states [time].
     pub state_times: Vec<f64>,
-    /// ω_AF of the first state [rad/time].
+    /// ω_AF of the first state (Eq. (1)) [rad/time].
     pub omega_af: f64,
+    /// The fault's measured resonance ω_ring [rad/time], when the caller knows it (a preset's
+    /// `ringdown`, the lab's knock); the scan itself does not measure it.
+    #[serde(default)]
+    pub omega_ring: Option<f64>,
     /// The unperturbed copies.
     pub reference: Vec<CopyOutcome>,
     /// The resonance curve.
@@ -442,6 +446,7 @@ pub fn scan(
         options: opts.clone(),
         state_times: states.iter().map(|w| w.time()).collect(),
         omega_af: states.first().map_or(f64::NAN, |w| w.omega_af()),
+        omega_ring: None,
         points: summarize(&keys, &perturbed, &reference),
         reference,
     })

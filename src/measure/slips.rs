@@ -75,6 +75,12 @@ struct Open {
     ended: Option<(f64, f64, f64, f64)>,
 }
 
+/// Whether a window of `window` time units centred on `t` overlaps one of `slips` [time].
+pub(crate) fn overlaps_a_slip(t: f64, window: f64, slips: &[Slip]) -> bool {
+    let (a, b) = (t - window / 2.0, t + window / 2.0);
+    slips.iter().any(|s| s.t_start <= b && s.t_end >= a)
+}
+
 /// Streaming slip detector: feed it plate samples in time order.
 #[derive(Debug, Clone)]
 pub struct SlipDetector {

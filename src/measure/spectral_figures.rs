@@ -65,6 +65,17 @@ pub struct ReplicaFigures {
     pub omega_af: f64,
 }
 
+/// Σ Ĉ over the bins within [`AF_BAND`] (0.1π) of `centre` [rad/time]: the weight of a
+/// spectrum near a frequency (ω_AF of Eq. (1), or the measured ω_ring).
+pub fn band_sum(omega: &[f64], c_hat: &[f64], centre: f64) -> f64 {
+    omega
+        .iter()
+        .zip(c_hat)
+        .filter(|(w, _)| (**w - centre).abs() <= AF_BAND + 1e-12)
+        .map(|(_, c)| c)
+        .sum()
+}
+
 /// Figures of one spectrum given by its bin centres and values.
 pub(crate) fn replica_figures(omega: &[f64], c_hat: &[f64], omega_af: f64) -> ReplicaFigures {
     let mut f = ReplicaFigures {
@@ -290,6 +301,11 @@ mod tests {
         assert!((s.star_near_af_fraction - 2.0 / 3.0).abs() < 1e-12);
         assert!((s.low_weight - 0.0).abs() < 1e-12);
         assert!(spectral_figures(&[]).near_af.is_nan());
+        // the band sum is the same weight near any centre: near_af at ω_AF, 0.02 near 3π,
+        // nothing between bins
+        assert_eq!(band_sum(&omega, &c, 1.4 * PI), g.near_af);
+        assert!((band_sum(&omega, &c, 3.0 * PI) - 0.02).abs() < 1e-15);
+        assert_eq!(band_sum(&omega, &c, 2.2 * PI), 0.0);
     }
 
     #[test]

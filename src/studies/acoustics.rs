@@ -163,3 +163,178 @@ pub(crate) fn plot_vdos(
     ];
     line_panels(path, &panels, 1, (1100, 900))
 }
+
+/// What a song is taken around: the measured ω_ring when the start's is known, else Eq. (1)'s
+/// ω_AF, named as such in every output.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct SongCentre {
+    /// The centre [rad/time].
+    pub omega: f64,
+    /// `omega_ring` (measured) or `omega_af` (Eq. (1), the start's ring being unknown).
+    pub name: &'static str,
+}
+
+impl SongCentre {
+    /// The measured ω_ring if there is one, else ω_AF.
+    pub(crate) fn of(omega_ring: Option<f64>, omega_af: f64) -> Self {
+        match omega_ring {
+            Some(w) => Self {
+                omega: w,
+                name: "omega_ring",
+            },
+            None => Self {
+                omega: omega_af,
+                name: "omega_af",
+            },
+        }
+    }
+}
+
+/// The seismogram's running spectrogram (window 10, hop 1, Hann, detrended) written as
+/// `spectrogram.csv` (a row per window: its centre time, the song share and amplitude around
+/// `centre`, whether it overlaps a slip, then the power per ω bin up to 4π) at `csv` and drawn
+/// at `png` (time × ω/π, log colour, the centre named in the title). Returns the median song
+/// share over the stick windows (NaN without any).
+pub(crate) fn write_spectrogram(
+    csv_path: &Path,
+    png: &Path,
+    seis: &crate::measure::acoustics::seismogram::Seismogram,
+    slips: &[crate::measure::slips::Slip],
+    centre: SongCentre,
+    load: f64,
+) -> Result<f64> {
+    use crate::measure::acoustics::seismogram::{spectrogram, SpectrogramOptions};
+    use std::fmt::Write as _;
+    let opts = SpectrogramOptions::default();
+    let sg = spectrogram(seis, &opts, centre.omega, load).map_err(anyhow::Error::msg)?;
+    let mut csv = format!(
+        "t,song_share_around_{0},song_amplitude_around_{0},overlaps_slip",
+        centre.name
+    );
+    for w in &sg.omega {
+        let _ = write!(csv, ",p_{:.4}pi", w / PI);
+    }
+    csv.push('\n');
+    let mut stick_share = Vec::new();
+    for (song, power) in sg.song.iter().zip(&sg.power) {
+        let slipping = crate::measure::slips::overlaps_a_slip(song.t, opts.window, slips);
+        if !slipping {
+            stick_share.push(song.share);
+        }
+        let _ = write!(
+            csv,
+            "{:.3},{:.6},{:.6e},{}",
+            song.t, song.share, song.amplitude, slipping as u8
+        );
+        for p in power {
+            let _ = write!(csv, ",{p:.6e}");
+        }
+        csv.push('\n');
+    }
+    std::fs::write(csv_path, csv)?;
+    if !sg.t.is_empty() {
+        let (a, b) = (sg.t[0], sg.t[sg.t.len() - 1]);
+        let title = format!(
+            "spectrogram of the bottom plate's normal force, windows {} at t = {a:.0} … {b:.0} (one column per hop of {}); song around {} = {:.3}π",
+            opts.window,
+            opts.hop,
+            if centre.name == "omega_ring" { "ω_ring (measured)" } else { "ω_AF (Eq. 1; ω_ring not measured)" },
+            centre.omega / PI
+        );
+        let omega_over_pi: Vec<f64> = sg.omega.iter().map(|w| w / PI).collect();
+        crate::studies::figures::heat_map(
+            png,
+            &crate::studies::figures::Labels {
+                title: &title,
+                x: "window",
+                y: "ω / π",
+            },
+            &omega_over_pi,
+            &sg.power,
+            4.0,
+            (1100, 500),
+        )?;
+    }
+    Ok(crate::measure::spectral_figures::median(stick_share))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::measure::acoustics::seismogram::Seismogram;
+    use crate::measure::slips::Slip;
+
+    #[test]
+    fn the_spectrogram_file_holds_the_song_of_a_known_signal() {
+        // a line at 1.1π of amplitude 0.01 on a load of 100, a slow creep (a ramp, which the
+        // detrending removes) and, in 40 … 45, a slip: broadband steps that no window across
+        // it may count as stick. Windows of 10 every 1 over 0 … 100 at dt 0.01.
+        let (dt, w) = (0.01, 1.1 * PI);
+        let data: Vec<f64> = (0..10_000)
+            .map(|k| {
+                let t = k as f64 * dt;
+                let kick = if (40.0..45.0).contains(&t) {
+                    ((k * 7919) % 13) as f64 * 0.05
+                } else {
+                    0.0
+                };
+                100.0 + 1e-3 * t + 0.01 * (w * t).sin() + kick
+            })
+            .collect();
+        let seis = Seismogram {
+            t0: 0.0,
+            dt,
+            unit: "k_m d".into(),
+            data,
+        };
+        let slip = Slip {
+            t_start: 40.0,
+            t_end: 45.0,
+            duration: 5.0,
+            dx: 0.1,
+            d_force: 0.1,
+            d_mu: 0.01,
+            v_max: 0.2,
+        };
+        let dir =
+            std::env::temp_dir().join(format!("fault-lab-spectrogram-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (csv, png) = (dir.join("s.csv"), dir.join("s.png"));
+        let centre = SongCentre::of(Some(w), 1.7 * PI);
+        let share = write_spectrogram(&csv, &png, &seis, &[slip], centre, 100.0).unwrap();
+        // the line alone above 0.15π in the stick windows: the share is the part of a Hann
+        // window's spectral energy within ±0.15π = ±0.75 bins of 2π/10, which the continuous
+        // kernel sinc(f)/(1 − f²) puts at 0.7995 (integrated numerically); the padded grid's
+        // 0.05π bins sample that integral, a few per cent off at most
+        assert!((share - 0.7995).abs() < 0.04, "stick share {share}");
+        let text = std::fs::read_to_string(&csv).unwrap();
+        let mut lines = text.lines();
+        let header = lines.next().unwrap();
+        assert!(header.starts_with("t,song_share_around_omega_ring,song_amplitude_around_omega_ring,overlaps_slip,p_0.0000pi,"), "{header}");
+        let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+        // windows of 10 every 1 from 5 (centre of 0 … 10) to 95: 91 (up to rounding of the
+        // centre by half a sample)
+        assert_eq!(rows.len(), 91);
+        let cols = header.split(',').count();
+        assert!(rows.iter().all(|r| r.len() == cols));
+        for r in &rows {
+            let t: f64 = r[0].parse().unwrap();
+            let across = t + 5.0 >= 40.0 && t - 5.0 <= 45.0;
+            assert_eq!(r[3] == "1", across, "window at {t}");
+        }
+        // without a measured ring the song is around ω_AF, and says so
+        let _ = write_spectrogram(
+            &csv,
+            &png,
+            &seis,
+            &[slip],
+            SongCentre::of(None, 1.7 * PI),
+            100.0,
+        )
+        .unwrap();
+        let text = std::fs::read_to_string(&csv).unwrap();
+        assert!(text.starts_with("t,song_share_around_omega_af,"));
+        assert!(png.is_file());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

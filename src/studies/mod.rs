@@ -1,11 +1,12 @@
 //! The studies, headless: a run of a world for a duration (`run`), the paper's reproduction
-//! (`reproduce`), parameter studies and resonance scans (`sweep`), and the figures they draw
-//! (`figures`).
+//! (`reproduce`), parameter studies and resonance scans (`sweep`), the song along the
+//! stick-slip cycle (`cycle`), and the figures they draw (`figures`, `acoustics`).
 //!
 //! May use: the engine and the measurements; plotters, indicatif. Names nothing of the lab
 //! (worker, server, recorder) or the command line.
 
 pub mod acoustics;
+pub mod cycle;
 pub mod figures;
 pub mod reproduce;
 pub mod run;

@@ -1,6 +1,7 @@
 //! The headless run loop: advance a world for a duration, sample the plate signals, detect
 //! slips, and write `plate.csv`, `slips.csv`, `summary.json`, the final state and the fault's
-//! seismogram (`seismogram.csv`: both plates' total normal forces at a fine cadence).
+//! seismogram (`seismogram.csv`: both plates' total normal forces at a fine cadence) with its
+//! running spectrogram and song share (`spectrogram.csv`, `spectrogram.png`).
 
 use crate::engine::io::state_io;
 use crate::engine::Stepper;
@@ -9,6 +10,7 @@ use crate::measure::csv::write_slips;
 use crate::measure::plate::{PlateStats, PLATE_CSV_HEADER};
 use crate::measure::probe::{Probe, ProbeOptions};
 use crate::measure::slips::Slip;
+use crate::studies::acoustics::{write_spectrogram, SongCentre};
 use anyhow::{Context, Result};
 use serde::Serialize;
 use std::io::Write;
@@ -42,6 +44,18 @@ pub struct Summary {
     /// ω_AF from the mean Lz [rad/time], and in units of π.
     pub omega_af: f64,
     pub omega_af_over_pi: f64,
+    /// The fault's measured resonance ω_ring [rad/time] (in units of π, its standard error),
+    /// and the command that measured it: known for a preset's state as shipped, null for
+    /// any other start (`fault-lab ringdown` measures it).
+    pub omega_ring: Option<f64>,
+    pub omega_ring_over_pi: Option<f64>,
+    pub omega_ring_se: Option<f64>,
+    pub omega_ring_measured_with: Option<String>,
+    /// Median song share of the seismogram's stick windows (`spectrogram.csv`): around
+    /// ω_ring when it is known, else around ω_AF, as `song_centre` (`omega_ring`/`omega_af`)
+    /// says; null without a seismogram or a window of 10 time units clear of slips.
+    pub song_share_stick_median: Option<f64>,
+    pub song_centre: Option<String>,
     /// Wall-clock time of the stepping [s].
     pub wall_time_s: f64,
     /// Spheres (grains and plate spheres) × steps per wall-clock second.
@@ -63,6 +77,8 @@ pub struct RunOptions {
     pub threads: usize,
     /// Sampling interval of `seismogram.csv` [time] (none: no seismogram).
     pub seismogram_every: Option<f64>,
+    /// The start's measured resonance, for the summary (none: not measured).
+    pub ring: Option<crate::engine::io::shipped::MeasuredRing>,
 }
 
 /// Header of `seismogram.csv`: time, the bottom plate's total normal force (its spheres and
@@ -96,8 +112,8 @@ pub fn run(world: &mut World, opts: &RunOptions) -> Result<Summary> {
                     .with_context(|| format!("cannot write {}", path.display()))?,
             );
             writeln!(f, "{SEISMOGRAM_CSV_HEADER}")?;
-            write_seismogram_row(&mut f, world)?;
-            Some((g, f))
+            let first = write_seismogram_row(&mut f, world)?;
+            Some((g, f, vec![first]))
         }
         None => None,
     };
@@ -109,13 +125,15 @@ pub fn run(world: &mut World, opts: &RunOptions) -> Result<Summary> {
     while done < total_steps {
         // the next plate sample or seismogram sample, whichever comes first (the trajectory
         // does not depend on how the steps are grouped)
-        let next_seis = seis.as_ref().map_or(u64::MAX, |(g, _)| (done / g + 1) * g);
+        let next_seis = seis
+            .as_ref()
+            .map_or(u64::MAX, |(g, _, _)| (done / g + 1) * g);
         let stop = next_plate.min(next_seis).min(total_steps);
         stepper.step_n(world, stop - done);
         done = stop;
-        if let Some((g, f)) = seis.as_mut() {
+        if let Some((g, f, trace)) = seis.as_mut() {
             if done % *g == 0 {
-                write_seismogram_row(f, world)?;
+                trace.push(write_seismogram_row(f, world)?);
             }
         }
         if done == next_plate {
@@ -128,11 +146,29 @@ pub fn run(world: &mut World, opts: &RunOptions) -> Result<Summary> {
     let wall = clock.elapsed().as_secs_f64();
     bar.finish_and_clear();
     plate.flush()?;
-    if let Some((_, mut f)) = seis {
+    let mut summary = summarize(world, probe.stats(), t_start, done, wall, opts.ring);
+    if let Some((g, mut f, trace)) = seis {
         f.flush()?;
+        let seismogram = crate::measure::acoustics::seismogram::Seismogram {
+            t0: t_start,
+            dt: g as f64 * dt,
+            unit: "k_m d".into(),
+            data: trace,
+        };
+        let centre = SongCentre::of(summary.omega_ring, summary.omega_af);
+        let load = world.pressure() * world.bx.lx * world.bx.ly;
+        let share = write_spectrogram(
+            &opts.out_dir.join("spectrogram.csv"),
+            &opts.out_dir.join("spectrogram.png"),
+            &seismogram,
+            &probe.slips().slips,
+            centre,
+            load,
+        )?;
+        summary.song_share_stick_median = share.is_finite().then_some(share);
+        summary.song_centre = Some(centre.name.into());
     }
     write_slips(&opts.out_dir.join("slips.csv"), &probe.slips().slips)?;
-    let summary = summarize(world, probe.stats(), t_start, done, wall);
     std::fs::write(
         opts.out_dir.join("summary.json"),
         serde_json::to_string_pretty(&summary)?,
@@ -146,17 +182,18 @@ pub fn run(world: &mut World, opts: &RunOptions) -> Result<Summary> {
     Ok(summary)
 }
 
-/// One row of `seismogram.csv`.
-fn write_seismogram_row(f: &mut impl Write, w: &World) -> Result<()> {
+/// One row of `seismogram.csv`; returns the bottom plate's normal force [k_m d].
+fn write_seismogram_row(f: &mut impl Write, w: &World) -> Result<f64> {
     use crate::measure::acoustics::ringdown::{bottom_normal_force, top_normal_force};
+    let bottom = bottom_normal_force(w);
     writeln!(
         f,
         "{:.6},{:.9e},{:.9e}",
         w.time(),
-        bottom_normal_force(w),
+        bottom,
         top_normal_force(w)
     )?;
-    Ok(())
+    Ok(bottom)
 }
 
 /// Build the summary of a finished run.
@@ -166,6 +203,7 @@ pub(crate) fn summarize(
     t_start: f64,
     steps: u64,
     wall: f64,
+    ring: Option<crate::engine::io::shipped::MeasuredRing>,
 ) -> Summary {
     let s = &w.config.system;
     let mean_lz = st.mean_lz();
@@ -189,6 +227,12 @@ pub(crate) fn summarize(
         slips: st.slips.slips.clone(),
         omega_af,
         omega_af_over_pi: omega_af / std::f64::consts::PI,
+        omega_ring: ring.map(|r| r.omega),
+        omega_ring_over_pi: ring.map(|r| r.omega / std::f64::consts::PI),
+        omega_ring_se: ring.map(|r| r.omega_se),
+        omega_ring_measured_with: ring.map(|r| r.measured_with.to_string()),
+        song_share_stick_median: None,
+        song_centre: None,
         wall_time_s: wall,
         particle_steps_per_s: if wall > 0.0 {
             (w.particles.len() as u64 * steps) as f64 / wall

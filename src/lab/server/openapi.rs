@@ -87,7 +87,10 @@ fn name_operations(paths: &mut serde_json::Map<String, Value>) {
 
 /// What a response lets a client do next (OpenAPI links, which a stateful fuzzer follows),
 /// one per line: `METHOD PATH STATUS NAME -> METHOD PATH`, then optionally `| since=EXPR`
-/// (the target's `since` parameter) or `| body=EXPR` (its request body).
+/// (the target's `since` parameter) or `| body=EXPR` (its request body). An expression reads a
+/// JSON response: `$response.body` of a binary one (the snapshot) cannot be evaluated by every
+/// runner (schemathesis' default one parses the body as JSON and errors), so the snapshot's
+/// round trip is no link here but a test of its own (`tests/server.rs`).
 const LINKS: &str = "
     post /api/start 200 Pause -> post /api/pause
     post /api/start 200 State -> get /api/state
@@ -99,7 +102,6 @@ const LINKS: &str = "
     post /api/reset 202 State -> get /api/state
     post /api/perturb 200 StopPerturbation -> delete /api/perturb
     post /api/perturb 200 Spectrum -> post /api/spectrum
-    get /api/snapshot 200 Restore -> post /api/snapshot | body=$response.body
     post /api/snapshot 200 Start -> post /api/start
     post /api/spectrum 202 Latest -> get /api/spectrum/latest
     post /api/spectrum 202 Cancel -> delete /api/spectrum
@@ -409,10 +411,43 @@ mod tests {
             );
             n += 1;
         }
-        assert_eq!(n, 21);
+        assert_eq!(n, 20);
         let next = &doc["paths"]["/api/history"]["get"]["responses"]["200"]["links"]["Next"];
         assert_eq!(next["parameters"]["since"], "$response.body#/from");
-        let restore = &doc["paths"]["/api/snapshot"]["get"]["responses"]["200"]["links"]["Restore"];
-        assert_eq!(restore["requestBody"], "$response.body");
+    }
+
+    #[test]
+    fn every_link_expression_reads_a_json_response() {
+        // a runner evaluates `$response.body…` by parsing the response as JSON: a link that
+        // reads a binary body (the snapshot) errors in schemathesis' default runner
+        let doc = document();
+        let snapshot = &doc["paths"]["/api/snapshot"]["get"]["responses"]["200"]["content"];
+        assert!(
+            snapshot.get("application/octet-stream").is_some(),
+            "the rule below would not see the snapshot's body"
+        );
+        let mut read = 0;
+        for l in links() {
+            let Some((_, expr)) = l.sets else { continue };
+            if !expr.starts_with("$response.body") {
+                continue;
+            }
+            read += 1;
+            let content = &doc["paths"][l.path][l.method]["responses"][l.status]["content"];
+            let types: Vec<&String> = content
+                .as_object()
+                .map(|c| c.keys().collect())
+                .unwrap_or_default();
+            // an operation without a declared body answers JSON (`op`); a declared one must be
+            assert!(
+                types.iter().all(|t| t.as_str() == "application/json"),
+                "{} {} {}: link {} reads a body of {types:?}",
+                l.method,
+                l.path,
+                l.status,
+                l.name
+            );
+        }
+        assert!(read >= 1, "no link reads a response body");
     }
 }

@@ -14,6 +14,10 @@ pub(super) struct Findings<'a> {
     pub(super) near: &'a (GrainWindow, WindowRecord),
     pub(super) map: &'a WindowRecord,
     pub(super) angles: &'a [AngleResult],
+    /// The start's measured resonance (a preset's `ringdown`), if known.
+    pub(super) ring: Option<MeasuredRing>,
+    /// The load p Lx Ly [k_m d] (the song amplitude's unit).
+    pub(super) load: f64,
     /// Wall time of the whole protocol [s].
     pub(super) wall: f64,
 }
@@ -32,20 +36,55 @@ pub(super) fn write_outputs(out: &Path, findings: &Findings<'_>, cores: &Cores) 
     let jobs: Vec<Out<'_>> = vec![
         Box::new(move || write_data(out, main).map(|_| 0.0)),
         Box::new(move || fig1(out, findings, stick).map(|_| 0.0)),
-        Box::new(move || fig1b(out, main, stick)),
+        Box::new(move || fig1b(out, main, stick, findings.ring)),
         Box::new(move || fig3(out, findings.map)),
         Box::new(move || fig4(out, findings.angles).map(|_| 0.0)),
+        Box::new(move || seismogram_outputs(out, findings)),
     ];
     let done: Vec<f64> = cores
         .map(jobs)
         .into_iter()
         .map(|r| r.map_err(anyhow::Error::msg).and_then(|r| r))
         .collect::<Result<_>>()?;
-    let (waf_mean, median_peak) = (done[2], done[3]);
-    let report = report_text(findings, median_peak, waf_mean, stick);
+    let (waf_mean, median_peak, song_share) = (done[2], done[3], done[5]);
+    let report = report_text(findings, median_peak, waf_mean, stick, song_share);
     let path = out.join("report.md");
     std::fs::write(&path, report)?;
     Ok(path)
+}
+
+/// The mean of the replicas' ω_AF (Eq. (1) with each replica's mean Lz) [rad/time].
+fn mean_omega_af(main: &MainResult) -> f64 {
+    main.spectra.iter().map(|s| s.omega_af).sum::<f64>() / main.spectra.len().max(1) as f64
+}
+
+/// The main run's seismogram (`data/seismogram.csv`: t and the bottom plate's normal force)
+/// and its spectrogram (`data/spectrogram.csv`, `figures/spectrogram.png`) around the
+/// measured ω_ring, or Eq. (1)'s ω_AF where the start's ring is unknown; returns the median
+/// song share of the stick windows.
+fn seismogram_outputs(out: &Path, findings: &Findings<'_>) -> Result<f64> {
+    use crate::studies::acoustics::{write_spectrogram, SongCentre};
+    let main = findings.main;
+    let t0 = main.samples.first().map_or(0.0, |s| s.t);
+    let mut csv = String::from("t,bottom_normal\n");
+    for (k, f) in main.seismogram.iter().enumerate() {
+        let _ = writeln!(csv, "{:.6},{f:.9e}", t0 + k as f64 * SEISMOGRAM_EVERY);
+    }
+    std::fs::write(out.join("data/seismogram.csv"), csv)?;
+    let seismogram = crate::measure::acoustics::seismogram::Seismogram {
+        t0,
+        dt: SEISMOGRAM_EVERY,
+        unit: "k_m d".into(),
+        data: main.seismogram.clone(),
+    };
+    write_spectrogram(
+        &out.join("data/spectrogram.csv"),
+        &out.join("figures/spectrogram.png"),
+        &seismogram,
+        &main.slips,
+        SongCentre::of(findings.ring.map(|r| r.omega), mean_omega_af(main)),
+        findings.load,
+    )
 }
 
 /// The main run's data: plate, slips, σ, spectra.
@@ -143,9 +182,14 @@ fn fig1(out: &Path, findings: &Findings<'_>, stick: &[&Spectrum]) -> Result<()> 
     Ok(())
 }
 
-/// The mean spectrum of the stick replicas with ω_AF marked; returns the mean ω_AF
-/// [rad/time].
-fn fig1b(out: &Path, main: &MainResult, stick: &[&Spectrum]) -> Result<f64> {
+/// The mean spectrum of the stick replicas with Eq. (1)'s ω_AF and the measured ω_ring (when
+/// known) marked; returns the mean ω_AF [rad/time].
+fn fig1b(
+    out: &Path,
+    main: &MainResult,
+    stick: &[&Spectrum],
+    ring: Option<MeasuredRing>,
+) -> Result<f64> {
     // mean stick spectrum
     let mean_spec: Vec<(f64, f64)> = if let Some(s0) = stick.first() {
         (0..s0.c_hat.len())
@@ -159,15 +203,12 @@ fn fig1b(out: &Path, main: &MainResult, stick: &[&Spectrum]) -> Result<f64> {
     } else {
         Vec::new()
     };
-    let waf_mean =
-        main.spectra.iter().map(|s| s.omega_af).sum::<f64>() / main.spectra.len().max(1) as f64;
-    let waf_line = vec![
-        (waf_mean / PI, 0.0),
-        (
-            waf_mean / PI,
-            mean_spec.iter().map(|p| p.1).fold(0.0, f64::max),
-        ),
-    ];
+    let waf_mean = mean_omega_af(main);
+    let top = mean_spec.iter().map(|p| p.1).fold(0.0, f64::max);
+    let waf_line = vec![(waf_mean / PI, 0.0), (waf_mean / PI, top)];
+    let ring_line: Vec<(f64, f64)> = ring
+        .map(|r| vec![(r.omega / PI, 0.0), (r.omega / PI, top)])
+        .unwrap_or_default();
     line_panels(
         &out.join("figures/fig1b_mean_stick_spectrum.png"),
         &[LinePanel {
@@ -180,8 +221,14 @@ fn fig1b(out: &Path, main: &MainResult, stick: &[&Spectrum]) -> Result<f64> {
                     points: &mean_spec,
                 },
                 Series {
-                    label: format!("ω_AF = {:.3}π", waf_mean / PI),
+                    label: format!("ω_AF (Eq. 1) = {:.3}π", waf_mean / PI),
                     points: &waf_line,
+                },
+                Series {
+                    label: ring.map_or("ω_ring: not measured for this start".into(), |r| {
+                        format!("ω_ring (measured) = {:.3}π", r.omega / PI)
+                    }),
+                    points: &ring_line,
                 },
             ],
             markers: vec![],

@@ -12,6 +12,7 @@
 //!    perturbation at ω_AF and 5 % switched on 10 time units earlier (cached as `angles`).
 //! 3. the outputs: data files, figures (drawn side by side) and the report.
 
+use crate::engine::io::shipped::MeasuredRing;
 use crate::engine::state::config::PerturbationForm;
 use crate::engine::{io::state_io, World};
 use crate::measure::angles::AngleStats;
@@ -50,6 +51,7 @@ pub fn reproduce(
     out: &Path,
     quick: bool,
     start: &crate::engine::World,
+    ring: Option<MeasuredRing>,
     cores: &Cores,
 ) -> Result<PathBuf> {
     let proto = if quick {
@@ -86,6 +88,8 @@ pub fn reproduce(
         near: &windows.near,
         map: &windows.map,
         angles: &windows.angles,
+        ring,
+        load: start.pressure() * start.bx.lx * start.bx.ly,
         wall: clock.elapsed().as_secs_f64(),
     };
     let report = write_outputs(out, &findings, cores)?;

@@ -15,8 +15,15 @@ pub(super) struct MainResult {
     pub(super) spectra: Vec<Spectrum>,
     pub(super) slips: Vec<Slip>,
     pub(super) checkpoints: Vec<(f64, PathBuf)>,
+    /// The fault's seismogram: the bottom plate's normal force [k_m d] every
+    /// [`SEISMOGRAM_EVERY`] from the start (empty in a cache of an older protocol: rerun).
+    #[serde(default)]
+    pub(super) seismogram: Vec<f64>,
     pub(super) wall_s: f64,
 }
+
+/// The main run's seismogram cadence [time]: the run's default.
+pub(super) const SEISMOGRAM_EVERY: f64 = 0.01;
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub(super) struct AngleResult {
@@ -37,7 +44,7 @@ pub(super) fn phase_main(
         if let Ok(m) = serde_json::from_str::<MainResult>(&text) {
             let same = m.version == env!("CARGO_PKG_VERSION")
                 && serde_json::to_string(&m.protocol).ok() == serde_json::to_string(proto).ok();
-            if same && m.checkpoints.iter().all(|(_, p)| p.is_file()) {
+            if same && !m.seismogram.is_empty() && m.checkpoints.iter().all(|(_, p)| p.is_file()) {
                 eprintln!("main run: reusing {}", cache.display());
                 return Ok(m);
             }
@@ -71,7 +78,19 @@ pub(super) fn phase_main(
     let total = (proto.duration / dt).round() as u64;
     let bar = progress_bar(true, total, "main run");
     let mut ck_err = None;
+    // the world stops every seismogram sample; the plate, σ and checkpoints every 0.1 as before
+    let seis_steps = ((SEISMOGRAM_EVERY / dt).round() as u64).max(1);
+    let plate_steps = seis_steps * ((0.1 / dt / seis_steps as f64).round() as u64).max(1);
+    let step0 = world.step;
+    let mut seismogram = Vec::new();
     let mut between = |w: &World| {
+        let since = w.step - step0;
+        if since % seis_steps == 0 {
+            seismogram.push(crate::measure::acoustics::ringdown::bottom_normal_force(w));
+        }
+        if since % plate_steps != 0 {
+            return;
+        }
         match probe.observe(w) {
             Ok(o) => {
                 samples.push(o.sample);
@@ -98,7 +117,7 @@ pub(super) fn phase_main(
         &times,
         &opts,
         cores,
-        (0.1 / dt).round() as u64,
+        seis_steps,
         &mut between,
         |_, _| {},
     )?;
@@ -122,6 +141,7 @@ pub(super) fn phase_main(
         spectra,
         slips: probe.slips().slips.clone(),
         checkpoints,
+        seismogram,
         wall_s: clock.elapsed().as_secs_f64(),
     };
     write_cache(&cache, &serde_json::to_string(&m)?)?;

@@ -9,11 +9,13 @@ pub(super) fn report_text(
     median_map_peak: f64,
     waf_mean: f64,
     stick: &[&Spectrum],
+    song_share: f64,
 ) -> String {
     let mut r = String::new();
     header(&mut r, findings);
     let _ = writeln!(r, "| paper | measured | verdict |\n|---|---|---|");
     spectrum_rows(&mut r, findings, waf_mean, stick);
+    song_row(&mut r, findings.ring.is_some(), song_share);
     grain_rows(&mut r, findings, median_map_peak, waf_mean);
     angle_rows(&mut r, findings.angles);
     sigma_row(&mut r, findings);
@@ -22,7 +24,7 @@ pub(super) fn report_text(
         "\nWhere a row disagrees: the model is the paper's as SPEC fixes it (N = 1100, back faces, γ_t = 25), measured as it is, with no parameter tuned. ω_AF of Eq. (1) with the measured Lz ≈ 10.3 is {:.2}π, above the paper's 1.4π (the paper's Lz and N are not given); the replicas' energy sits where this model puts it. In a stick phase the backbone's kinetic energy is ~1e-9 per grain, so single windows are noisy: the numbers above are means over replicas and windows.",
         waf_mean / PI
     );
-    let _ = writeln!(r, "\nFigures: `figures/fig1_plate_spectra_sigma.png`, `figures/fig1b_mean_stick_spectrum.png`, `figures/fig2_trajectories_far.png`, `figures/fig2_trajectories_near.png`, `figures/fig3_grain_omega_map.png`, `figures/fig4_p_theta.png`. Data in `data/`.");
+    let _ = writeln!(r, "\nFigures: `figures/fig1_plate_spectra_sigma.png`, `figures/fig1b_mean_stick_spectrum.png`, `figures/fig2_trajectories_far.png`, `figures/fig2_trajectories_near.png`, `figures/fig3_grain_omega_map.png`, `figures/fig4_p_theta.png`, `figures/spectrogram.png`. Data in `data/`.");
     r
 }
 
@@ -112,6 +114,7 @@ fn spectrum_rows(r: &mut String, findings: &Findings<'_>, waf_mean: f64, stick: 
         stick.len(),
         verdict((med_star - waf_mean / PI).abs() < 0.15, "ω* near ω_AF", "ω* is not at ω_AF: see below")
     );
+    ring_row(r, findings.ring, waf_mean, stick);
     let _ = writeln!(
         r,
         "| Ĉ < 0.01 away from the peak | largest off-peak bin (beyond ±1 bin of ω*) over stick replicas = {:.3} | {} |",
@@ -134,6 +137,58 @@ fn spectrum_rows(r: &mut String, findings: &Findings<'_>, waf_mean: f64, stick: 
         at(&near_slip, waf_mean),
         at(&far_slip, waf_mean),
         verdict(at(&near_slip, 1.4 * PI) > at(&far_slip, 1.4 * PI), "grows", "does not grow")
+    );
+}
+
+/// The row on the fault's measured resonance (not in the paper, which has only Eq. (1)): how
+/// many stick replicas peak within 0.1π of ω_ring, and the mean weight near it beside the
+/// mean weight near ω_AF.
+fn ring_row(r: &mut String, ring: Option<MeasuredRing>, waf_mean: f64, stick: &[&Spectrum]) {
+    use crate::measure::spectral_figures::{band_sum, AF_BAND};
+    let Some(g) = ring else {
+        let _ = writeln!(
+            r,
+            "| (the fault's own resonance) | ω_ring not measured for this start (`fault-lab ringdown`) | — |"
+        );
+        return;
+    };
+    let n = stick.len().max(1) as f64;
+    let at_ring = stick
+        .iter()
+        .filter(|s| (s.omega_star - g.omega).abs() <= AF_BAND + 1e-12)
+        .count();
+    let near = |s: &Spectrum, w: f64| band_sum(&s.omega, &s.c_hat, w);
+    let near_ring = stick.iter().map(|s| near(s, g.omega)).sum::<f64>() / n;
+    let near_af = stick.iter().map(|s| near(s, s.omega_af)).sum::<f64>() / n;
+    let _ = writeln!(
+        r,
+        "| (the fault's own resonance) ω* at the measured ω_ring | ω_ring = {:.3}π ± {:.3}π (`{}`), Eq. (1)'s ω_AF = {:.3}π; {} of {} stick replicas have ω* within 0.1π of ω_ring; mean Σ Ĉ within 0.1π: {:.3} near ω_ring, {:.3} near ω_AF | {} |",
+        g.omega / PI,
+        g.omega_se / PI,
+        g.measured_with,
+        waf_mean / PI,
+        at_ring,
+        stick.len(),
+        near_ring,
+        near_af,
+        verdict(2 * at_ring >= stick.len() && !stick.is_empty(), "ω* at ω_ring", "ω* is not at ω_ring")
+    );
+}
+
+/// The row on the seismogram's song: the median share, over the stick windows, of the
+/// bottom plate's normal-force power above 0.15π within ±0.15π of ω_ring (of ω_AF where the
+/// ring is not measured), against the song study's criterion.
+fn song_row(r: &mut String, ring_known: bool, share: f64) {
+    use crate::studies::sweep::song::SINGS_SHARE;
+    let centre = if ring_known {
+        "the measured ω_ring"
+    } else {
+        "Eq. (1)'s ω_AF (this start's ω_ring is not measured)"
+    };
+    let _ = writeln!(
+        r,
+        "| oscillations at the fault's frequency through the stick phase (acoustic fluidization acts through the normal stress) | median song share of the bottom plate's normal force in stick windows of 10 around {centre}: {share:.3} (`data/spectrogram.csv`, `figures/spectrogram.png`) | {} |",
+        verdict(share >= SINGS_SHARE, "the normal stress carries the line (share ≥ 0.5)", "no line dominates the normal stress (share < 0.5)")
     );
 }
 

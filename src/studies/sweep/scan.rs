@@ -4,7 +4,8 @@ use crate::measure::scan::{MeanSe, ScanPoint, ScanResult};
 use anyhow::Result;
 
 /// The resonance curve as a PNG: time to the next slip, Δμ_eff, Δ⟨θ⟩ and Δσ against ω/π for
-/// each form (mean and mean ± standard error over the states), ω_AF marked.
+/// each form (mean and mean ± standard error over the states), Eq. (1)'s ω_AF and the measured
+/// ω_ring (when known) marked.
 pub(crate) fn plot(r: &ScanResult, path: &std::path::Path) -> Result<()> {
     use crate::studies::figures::{line_panels, LinePanel, Series};
     let pi = std::f64::consts::PI;
@@ -38,11 +39,25 @@ pub(crate) fn plot(r: &ScanResult, path: &std::path::Path) -> Result<()> {
         }
         data.push(series);
     }
+    let (marked, markers) = match r.omega_ring {
+        Some(ring) => (
+            format!(
+                "dashed: ω_AF (Eq. 1) = {:.2}π, ω_ring (measured) = {:.2}π",
+                r.omega_af / pi,
+                ring / pi
+            ),
+            vec![r.omega_af / pi, ring / pi],
+        ),
+        None => (
+            format!("ω_AF (Eq. 1) = {:.2}π dashed", r.omega_af / pi),
+            vec![r.omega_af / pi],
+        ),
+    };
     let panels: Vec<LinePanel> = quantities
         .iter()
         .zip(&data)
         .map(|((title, unit, _), series)| LinePanel {
-            title: format!("{title}; ω_AF = {:.2}π dashed", r.omega_af / pi),
+            title: format!("{title}; {marked}"),
             x_label: "ω / π".into(),
             y_label: (*unit).into(),
             series: series
@@ -52,7 +67,7 @@ pub(crate) fn plot(r: &ScanResult, path: &std::path::Path) -> Result<()> {
                     points,
                 })
                 .collect(),
-            markers: vec![r.omega_af / pi],
+            markers: markers.clone(),
             points: false,
             robust_y: false,
         })

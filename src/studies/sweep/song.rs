@@ -28,6 +28,7 @@
 use crate::engine::World;
 use crate::measure::acoustics::ringdown::bottom_normal_force;
 use crate::measure::acoustics::seismogram::{spectrogram, Seismogram, SpectrogramOptions};
+use crate::measure::slips::overlaps_a_slip;
 use crate::measure::slips::Slip;
 use crate::measure::spectral_figures::{median, replica_figures};
 use serde::{Deserialize, Serialize};
@@ -92,12 +93,6 @@ pub struct TaskSong {
     pub off_ring_max_median: f64,
     /// The second criterion.
     pub fig1: bool,
-}
-
-/// Whether the window of centre `t` and length `window` overlaps a slip.
-fn overlaps_a_slip(t: f64, window: f64, slips: &[Slip]) -> bool {
-    let (a, b) = (t - window / 2.0, t + window / 2.0);
-    slips.iter().any(|s| s.t_start <= b && s.t_end >= a)
 }
 
 /// The difference of the bottom plate's normal force between a copy of `world` and a copy
