@@ -42,11 +42,25 @@ fn bad_input_is_refused_with_its_reason_and_writes_nothing() {
                 "--perturb-omega",
                 "ring",
                 "--set",
-                "contact.kn=4e5",
+                "contact.mu=0.4",
                 "--out",
                 o,
             ],
             "another fault",
+        ),
+        (
+            &["cycle", "--state", "no-such.flstate", "--out", o],
+            "--omega-ring",
+        ),
+        (&["cycle", "--duration", "30000", "--out", o], "--duration"),
+        (
+            &["cycle", "--replica-every", "0.001", "--out", o],
+            "--replica-every",
+        ),
+        (&["cycle", "--window", "400", "--out", o], "--window"),
+        (
+            &["cycle", "--omega-ring", "NaN", "--out", o],
+            "--omega-ring",
         ),
         (&["spectrum", "--times", "230,210", "--out", o], "ascending"),
         (
@@ -331,6 +345,114 @@ fn run_outputs_agree_and_the_final_state_continues_bit_identically() {
         std::fs::read(out.join("final_state.flstate")).unwrap()
     );
     for d in [&out, &first, &second] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
+#[test]
+fn cycle_follows_the_run_s_trajectory_and_bins_every_slip() {
+    // the same preset and duration through `run` and through `cycle` (which steps the run in
+    // other chunks, between replicas): the same trajectory, so the same slips; and cycle's
+    // first replica is the state `spectrum` copies at that time, so Eq. (2)'s weight near
+    // ω_ring is the same number
+    let (run_dir, cycle_dir, spec_dir) = (temp("cycle-run"), temp("cycle"), temp("cycle-spec"));
+    let ok = |args: &[&str], out: &PathBuf| {
+        let r = Command::new(BIN)
+            .args(args)
+            .arg("--out")
+            .arg(out)
+            .output()
+            .unwrap();
+        assert!(
+            r.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&r.stderr)
+        );
+        String::from_utf8_lossy(&r.stdout).into_owned()
+    };
+    ok(
+        &["run", "--preset", "light-plate", "--duration", "120"],
+        &run_dir,
+    );
+    ok(
+        &[
+            "cycle",
+            "--preset",
+            "light-plate",
+            "--duration",
+            "120",
+            "--replica-every",
+            "30",
+            "--window",
+            "4",
+            "--threads",
+            "1",
+        ],
+        &cycle_dir,
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(cycle_dir.join("cycle.json")).unwrap())
+            .unwrap();
+    let (_, slips) = csv(&run_dir.join("slips.csv"));
+    let cycle_slips = report["slips"].as_array().unwrap();
+    assert!(slips.len() >= 2, "too few slips to bin: {}", slips.len());
+    assert_eq!(cycle_slips.len(), slips.len());
+    for (a, b) in slips.iter().zip(cycle_slips) {
+        let t: f64 = a[0].parse().unwrap();
+        // slips.csv prints 4 decimals
+        assert!((t - b["t_start"].as_f64().unwrap()).abs() < 1e-4);
+    }
+    // six figures, each with 20 bins before and 10 after; cycle.csv a row per side and bin
+    let figures = report["figures"].as_array().unwrap();
+    assert_eq!(figures.len(), 6);
+    for f in figures {
+        assert_eq!(f["before"].as_array().unwrap().len(), 20);
+        assert_eq!(f["after"].as_array().unwrap().len(), 10);
+    }
+    let (h, rows) = csv(&cycle_dir.join("cycle.csv"));
+    assert_eq!(rows.len(), 30);
+    assert_eq!(h.len(), 2 + 6 * 3);
+    for (k, key) in [
+        "song_share",
+        "song_amplitude",
+        "band_energy",
+        "eq2",
+        "fluctuation",
+        "z_only",
+    ]
+    .iter()
+    .enumerate()
+    {
+        assert_eq!(h[2 + 3 * k], format!("{key}_mean"));
+    }
+    assert!(rows.iter().all(|r| r.len() == h.len()));
+    let (_, replicas) = csv(&cycle_dir.join("replicas.csv"));
+    assert_eq!(replicas.len(), 4);
+    let t1: f64 = replicas[0][0].parse().unwrap();
+    let eq2: f64 = replicas[0][1].parse().unwrap();
+    let out = ok(
+        &[
+            "spectrum",
+            "--preset",
+            "light-plate",
+            "--times",
+            &format!("{t1}"),
+            "--window",
+            "4",
+            "--threads",
+            "1",
+        ],
+        &spec_dir,
+    );
+    let row: Vec<&str> = out.lines().nth(1).unwrap().split(',').collect();
+    let near_ring: f64 = row[6].parse().unwrap();
+    // spectrum prints 4 decimals, replicas.csv 7 significant digits
+    assert!(
+        (near_ring - eq2).abs() < 1e-4,
+        "spectrum {near_ring} against cycle {eq2}"
+    );
+    assert!(cycle_dir.join("cycle.png").is_file());
+    for d in [&run_dir, &cycle_dir, &spec_dir] {
         let _ = std::fs::remove_dir_all(d);
     }
 }

@@ -3,11 +3,11 @@
 //! `/api/openapi.json` against the release binary (`fault-lab serve --port 0`) with all its
 //! checks: no 5xx, every status and content type documented, every body matching its schema,
 //! schema-invalid input refused; then its stateful phase, which follows the document's links
-//! (state → snapshot → restore, perturb → spectrum → cancel, presets → reset, …) through
-//! sequences of calls. At least 1 000 cases in all. A fixed seed makes the run repeatable.
-//! Beside it, schemathesis' default runner (which follows the same links after each case, as
-//! a new user's first `schemathesis run` does) on two more seeds: nothing may depend on the
-//! seed the stateful run happens to use. The two tests run in parallel, each with a server.
+//! (state → snapshot, perturb → spectrum → cancel, presets → reset, …) through sequences of
+//! calls. Beside it, schemathesis' default runner (which follows the same links after each
+//! case, as a new user's first `schemathesis run` does) on two more seeds: nothing may depend
+//! on the seed the stateful run happens to use. The three runs go side by side, each with a
+//! server of its own; at least 1 000 cases in all. Fixed seeds fix the generated cases.
 
 mod common;
 use std::process::Command;
@@ -85,31 +85,37 @@ fn run_against_a_server(st: &str, examples: u32, seed: u64, extra: &[&str]) -> (
 #[test]
 fn schemathesis_finds_nothing_in_the_openapi_contract() {
     let Some(st) = schemathesis() else { return };
-    // 50 examples per operation: ~1 400 cases with the links followed
-    let (report, cases) = run_against_a_server(
-        &st,
-        50,
-        1,
-        &["--stateful=links", "--experimental=stateful-test-runner"],
-    );
+    // three runs side by side, each against a server of its own: the stateful runner on seed
+    // 1, and the default runner on 29412 (the seed a new user's run met the snapshot link's
+    // errors with) and 7. How many cases a run makes depends on what the server answers (a
+    // knock or a preparation under way turns a case away early), so the floor is on all of
+    // them together, 1 000, with each run above 300 to show it ran (about 1 000–1 400, 500 and
+    // 500 here)
+    let stateful = ["--stateful=links", "--experimental=stateful-test-runner"];
+    let (first, runs) = std::thread::scope(|s| {
+        let a = s.spawn(|| run_against_a_server(&st, 50, 1, &stateful));
+        let b = s.spawn(|| run_against_a_server(&st, 25, 29412, &[]));
+        let c = s.spawn(|| run_against_a_server(&st, 25, 7, &[]));
+        let first = a.join().unwrap();
+        let runs = [b.join().unwrap(), c.join().unwrap()];
+        (first, runs)
+    });
+    let (report, cases) = &first;
     assert!(
         report.contains("Stateful tests") && report.contains("Links"),
         "no stateful phase ran:\n{report}"
     );
-    assert!(cases >= 1000, "only {cases} cases:\n{report}");
-}
-
-#[test]
-fn the_default_runner_finds_nothing_whatever_the_seed() {
-    let Some(st) = schemathesis() else { return };
-    // 29412: the seed a new user's run met the snapshot link's errors with; 7 another. 25
-    // cases per operation each: ~500 cases per seed (links followed included), over 1 000 in
-    // all beside the stateful run's
-    let mut total = 0;
-    for seed in [29412, 7] {
-        let (report, cases) = run_against_a_server(&st, 25, seed, &[]);
-        assert!(cases >= 400, "seed {seed}: only {cases} cases:\n{report}");
-        total += cases;
+    assert!(
+        *cases > 300,
+        "the stateful run made only {cases} cases:\n{report}"
+    );
+    for (report, cases) in &runs {
+        assert!(
+            *cases > 300,
+            "a default run made only {cases} cases:\n{report}"
+        );
     }
-    assert!(total >= 1000, "only {total} cases over the seeds");
+    let total = cases + runs.iter().map(|r| r.1).sum::<u64>();
+    assert!(total >= 1000, "only {total} cases in all");
+    eprintln!("schemathesis: {total} cases in all, none failed or errored");
 }

@@ -57,8 +57,9 @@ pub(super) fn cmd_cycle(a: CycleArgs) -> Result<()> {
     eprintln!(
         "{} slips in t = {:.0} … {:.0} ({:.0} s); around ω_ring = {:.3}π: song share {:.3} in deep \
          stick (−40 … −10), {:.3} near slips (−10 … 0); song amplitude decays after slips at \
-         {:.3}/time (the ring's Γ: {}); Ĉ near ω_ring near slips over deep stick: Eq. (2) {:.2}, \
-         fluctuation {:.2}, z {:.2} → {}",
+         {:.3}/time (the ring's Γ: {}), the grains' energy at ω_ring at {:.3}/time (2Γ for a \
+         ring), near slips {:.2} × deep stick; Ĉ near ω_ring near slips over deep stick: Eq. (2) \
+         {:.2}, fluctuation {:.2}, z {:.2} → {}",
         r.slips.len(),
         r.t_start,
         r.t_end,
@@ -68,6 +69,8 @@ pub(super) fn cmd_cycle(a: CycleArgs) -> Result<()> {
         r.song_share_near_slip,
         r.song_amplitude_decay_after,
         gamma_ring.map_or("not measured".into(), |g| format!("{g:.3}")),
+        r.band_energy_decay_after,
+        r.band_energy_rise,
         r.eq2_rise,
         r.fluctuation_rise,
         r.z_only_rise,

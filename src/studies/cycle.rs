@@ -3,12 +3,15 @@
 //! (Eq. (2)'s, drive stopped, window `window`), the figures binned on both sides of every slip
 //! (`measure::acoustics::cycle`): the seismogram's song share and amplitude around ω_ring (a
 //! window of 10 binned by its end before a slip, by its start after one, so that no window
-//! binned before a slip holds any of it), and the replicas' weight near ω_ring under Eq. (2),
-//! its fluctuation variant and its z-components. Writes `cycle.json`, `cycle.csv`, `cycle.png`.
+//! binned before a slip holds any of it), the grains' kinetic energy at ω_ring (a lock-in on
+//! every grain's velocity, time constant 5: the mode's energy measured without a mode), and the
+//! replicas' weight near ω_ring under Eq. (2), its fluctuation variant and its z-components.
+//! Writes `cycle.json`, `cycle.csv`, `replicas.csv`, `cycle.png`.
 
 use crate::engine::World;
 use crate::measure::acoustics::cycle::{
-    check_replica_budget, conditioned, decay_rate, replica_variants, BinStat, ReplicaVariants, Side,
+    check_replica_budget, conditioned, decay_rate, replica_variants, BinStat, LockIn,
+    ReplicaVariants, Side,
 };
 use crate::measure::acoustics::ringdown::bottom_normal_force;
 use crate::measure::acoustics::seismogram::{spectrogram, Seismogram, SpectrogramOptions};
@@ -27,6 +30,10 @@ use std::path::Path;
 
 /// The seismogram's cadence [time units].
 const SEISMOGRAM_EVERY: f64 = 0.01;
+/// The grains' lock-in at ω_ring: its time constant [time units] (a band of about ±0.2 rad/time
+/// around ω_ring, a few periods of it) and how often its energy is sampled.
+const LOCK_IN_TAU: f64 = 5.0;
+const LOCK_IN_EVERY: f64 = 1.0;
 /// Longest run [time units].
 pub(crate) const MAX_DURATION: f64 = 20_000.0;
 /// Most replicas of one run.
@@ -70,13 +77,17 @@ pub(crate) struct CycleReport {
     pub omega_af: f64,
     /// The slips detected.
     pub slips: Vec<Slip>,
-    /// The five figures, binned.
+    /// The six figures, binned.
     pub figures: Vec<Conditioned>,
     /// The song amplitude's decay rate after slips (`decay_rate` of its after-bins) [1/time].
     pub song_amplitude_decay_after: f64,
     /// Mean song share over the before-bins −40 … −10 (deep stick) and −10 … 0 (near a slip).
     pub song_share_deep_stick: f64,
     pub song_share_near_slip: f64,
+    /// The grains' energy at ω_ring: its decay rate after slips [1/time] (an amplitude decaying
+    /// at Γ gives an energy decaying at 2Γ) and its mean near slips over deep stick.
+    pub band_energy_decay_after: f64,
+    pub band_energy_rise: f64,
     /// Each correlation's weight near ω_ring near slips (−10 … 0) over that in deep stick.
     pub eq2_rise: f64,
     pub fluctuation_rise: f64,
@@ -138,7 +149,14 @@ pub(crate) fn cycle(
     let plate_steps = seis_steps * ((0.1 / dt / seis_steps as f64).round() as u64).max(1);
     let step0 = world.step;
     let mut trace = vec![bottom_normal_force(world)];
+    let n = world.n_grains;
+    let mass = world.particles.mass[..n].to_vec();
+    let mut lock_in = LockIn::new(n, opts.omega_ring, LOCK_IN_TAU);
+    let lock_every = ((LOCK_IN_EVERY / (seis_steps as f64 * dt)).round() as u64).max(1);
+    let mut band_energy: Vec<(f64, f64)> = Vec::new();
     let mut probe = Probe::new(world, ProbeOptions::default());
+    // the first plate sample at the start, as `run` takes it (a slip under way opens there)
+    probe.observe(world)?;
     let mut diverged = None;
     let bar = progress_bar(true, times.len() as u64, "replicas");
     let ring = opts.omega_ring;
@@ -151,6 +169,11 @@ pub(crate) fn cycle(
             let since = w.step - step0;
             if since % seis_steps == 0 {
                 trace.push(bottom_normal_force(w));
+                lock_in.push(w.time(), seis_steps as f64 * dt, &w.particles.vel[..n]);
+                // the lock-in's first time constants are its start-up, not the fault
+                if (since / seis_steps) % lock_every == 0 && w.time() - t0 >= 3.0 * LOCK_IN_TAU {
+                    band_energy.push((w.time(), lock_in.energy(&mass)));
+                }
             }
             if since % plate_steps == 0 {
                 if let Err(e) = probe.observe(w) {
@@ -203,9 +226,24 @@ pub(crate) fn cycle(
             after: conditioned(&samples, &slips, Side::After),
         }
     };
+    // the lock-in's energy at t covers about its last τ: counted at t before a slip, at t − τ
+    // after one
+    let energy = Conditioned {
+        figure: "grains' kinetic energy at ω_ring [k_m d²]",
+        before: conditioned(&band_energy, &slips, Side::Before),
+        after: conditioned(
+            &band_energy
+                .iter()
+                .map(|&(t, e)| (t - LOCK_IN_TAU, e))
+                .collect::<Vec<_>>(),
+            &slips,
+            Side::After,
+        ),
+    };
     let figures = vec![
         song(|s| s.share, "song share"),
         song(|s| s.amplitude, "song amplitude [load]"),
+        energy,
         replica(|v| v.eq2, "Eq. (2) Σ Ĉ within 0.1π of ω_ring"),
         replica(|v| v.fluctuation, "fluctuation Σ Ĉ within 0.1π of ω_ring"),
         replica(|v| v.z_only, "z-velocities Σ Ĉ within 0.1π of ω_ring"),
@@ -228,9 +266,11 @@ pub(crate) fn cycle(
         song_amplitude_decay_after: decay_rate(&figures[1].after),
         song_share_deep_stick: mean_over(&figures[0].before, -40.0, -10.0),
         song_share_near_slip: mean_over(&figures[0].before, -10.0, 0.0),
-        eq2_rise: rise(&figures[2]),
-        fluctuation_rise: rise(&figures[3]),
-        z_only_rise: rise(&figures[4]),
+        band_energy_decay_after: decay_rate(&figures[2].after),
+        band_energy_rise: rise(&figures[2]),
+        eq2_rise: rise(&figures[3]),
+        fluctuation_rise: rise(&figures[4]),
+        z_only_rise: rise(&figures[5]),
         slips,
         figures,
         wall_s: clock.elapsed().as_secs_f64(),
@@ -248,6 +288,7 @@ fn write_outputs(out: &Path, r: &CycleReport, variants: &[ReplicaVariants]) -> R
     let keys = [
         "song_share",
         "song_amplitude",
+        "band_energy",
         "eq2",
         "fluctuation",
         "z_only",

@@ -143,6 +143,53 @@ pub fn decay_rate(bins: &[BinStat]) -> f64 {
     -sxy / sxx
 }
 
+/// The grains' motion at ω_ring, followed as the run goes: a lock-in amplifier per grain and
+/// axis, z ← z + (dt/τ)(v e^{−iω_ring t} − z), whose |z| is half the amplitude of the
+/// velocity's component within about 1/τ of ω_ring (a one-pole low-pass of the demodulated
+/// signal). Its energy Σ_i m_i |z_i|² is the mean kinetic energy of the grains' motion at the
+/// fault's frequency: the mode's energy without a mode (the normal modes spread a knock over
+/// many modes, none holding more than a few per cent, so a projection on one is unstable).
+#[derive(Debug, Clone)]
+pub struct LockIn {
+    omega: f64,
+    tau: f64,
+    z: Vec<[(f64, f64); 3]>,
+}
+
+impl LockIn {
+    /// Follow `n_grains` at `omega` [rad/time] with the time constant `tau` [time units].
+    pub fn new(n_grains: usize, omega: f64, tau: f64) -> Self {
+        Self {
+            omega,
+            tau,
+            z: vec![[(0.0, 0.0); 3]; n_grains],
+        }
+    }
+
+    /// Feed the velocities `v` [d/time] at time `t`, `dt` after the last.
+    pub fn push(&mut self, t: f64, dt: f64, v: &[Vec3]) {
+        let a = (dt / self.tau).min(1.0);
+        let (s, c) = (self.omega * t).sin_cos();
+        for (z, v) in self.z.iter_mut().zip(v) {
+            for (k, zk) in z.iter_mut().enumerate() {
+                // v e^{−iωt} = v cos ωt − i v sin ωt
+                zk.0 += a * (v[k] * c - zk.0);
+                zk.1 += a * (-v[k] * s - zk.1);
+            }
+        }
+    }
+
+    /// The mean kinetic energy at ω_ring of the grains with `mass` [k_m d²]: Σ m_i |z_i|² over
+    /// grains and axes (a velocity A cos ωt has |z| = A/2 and mean kinetic energy m A²/4).
+    pub fn energy(&self, mass: &[f64]) -> f64 {
+        self.z
+            .iter()
+            .zip(mass)
+            .map(|(z, m)| m * z.iter().map(|(re, im)| re * re + im * im).sum::<f64>())
+            .sum()
+    }
+}
+
 /// A replica's weight near ω_ring (Σ Ĉ within 0.1π) under the three correlations.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ReplicaVariants {
@@ -390,5 +437,45 @@ mod tests {
         assert_eq!(v.eq2, band_sum(&s.omega, &s.c_hat, ring));
         assert_eq!(v.t, world.time());
         assert!(v.fluctuation.is_finite() && v.z_only.is_finite());
+    }
+
+    #[test]
+    fn the_lock_in_hears_its_frequency_and_not_another() {
+        // one grain moving along x at 0.02 cos(1.1π t) and along y at 0.02 cos(2.2π t), mass
+        // 2: after 10 time constants the x lock-in holds |z| = 0.01 (the one-pole filter's
+        // transient e^{−10} gone; its ripple at 2ω is a/(2ω τ) ≈ 2 % of it, averaged out over
+        // a period below), the y one only the filter's leak of a line 1.1π away: |H| =
+        // 1/|1 + iΔω τ| ≈ 1/(3.46 · 5) ≈ 6 % of its 0.01
+        let (w, dt, tau) = (1.1 * PI, 0.01, 5.0);
+        let mut l = LockIn::new(1, w, tau);
+        let mut samples = Vec::new();
+        for k in 0..20_000 {
+            let t = k as f64 * dt;
+            l.push(
+                t,
+                dt,
+                &[Vec3::new(
+                    0.02 * (w * t).cos(),
+                    0.02 * (2.0 * w * t).cos(),
+                    0.0,
+                )],
+            );
+            if k >= 18_000 {
+                samples.push(l.z[0]);
+            }
+        }
+        let mean_abs = |axis: usize| {
+            samples
+                .iter()
+                .map(|z| (z[axis].0.powi(2) + z[axis].1.powi(2)).sqrt())
+                .sum::<f64>()
+                / samples.len() as f64
+        };
+        assert!((mean_abs(0) - 0.01).abs() < 2e-4, "x: {}", mean_abs(0));
+        assert!(mean_abs(1) < 0.1 * 0.01, "y: {}", mean_abs(1));
+        // the energy at the last instant: m · |z|² summed over axes ≈ 2 · 1e-4 (x), give or
+        // take the x ripple's ±2 · 2.9 % and the y leak's < 1 %
+        let e = l.energy(&[2.0]);
+        assert!((e - 2e-4).abs() < 0.08 * 2e-4, "{e}");
     }
 }
