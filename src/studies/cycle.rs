@@ -167,15 +167,17 @@ pub(crate) fn cycle(
         seis_steps,
         |w| {
             let since = w.step - step0;
-            if since % seis_steps == 0 {
+            if since.is_multiple_of(seis_steps) {
                 trace.push(bottom_normal_force(w));
                 lock_in.push(w.time(), seis_steps as f64 * dt, &w.particles.vel[..n]);
                 // the lock-in's first time constants are its start-up, not the fault
-                if (since / seis_steps) % lock_every == 0 && w.time() - t0 >= 3.0 * LOCK_IN_TAU {
+                if (since / seis_steps).is_multiple_of(lock_every)
+                    && w.time() - t0 >= 3.0 * LOCK_IN_TAU
+                {
                     band_energy.push((w.time(), lock_in.energy(&mass)));
                 }
             }
-            if since % plate_steps == 0 {
+            if since.is_multiple_of(plate_steps) {
                 if let Err(e) = probe.observe(w) {
                     diverged.get_or_insert(e.to_string());
                 }

@@ -85,10 +85,10 @@ pub(super) fn phase_main(
     let mut seismogram = Vec::new();
     let mut between = |w: &World| {
         let since = w.step - step0;
-        if since % seis_steps == 0 {
+        if since.is_multiple_of(seis_steps) {
             seismogram.push(crate::measure::acoustics::ringdown::bottom_normal_force(w));
         }
-        if since % plate_steps != 0 {
+        if !since.is_multiple_of(plate_steps) {
             return;
         }
         match probe.observe(w) {
