@@ -81,6 +81,21 @@ pub(crate) fn overlaps_a_slip(t: f64, window: f64, slips: &[Slip]) -> bool {
     slips.iter().any(|s| s.t_start <= b && s.t_end >= a)
 }
 
+/// A slip from `t_start` to `t_end` with fixed small sizes, for tests of what is binned or
+/// flagged by slip times.
+#[cfg(test)]
+pub(crate) fn slip_between(t_start: f64, t_end: f64) -> Slip {
+    Slip {
+        t_start,
+        t_end,
+        duration: t_end - t_start,
+        dx: 0.1,
+        d_force: 0.1,
+        d_mu: 0.01,
+        v_max: 0.1,
+    }
+}
+
 /// Streaming slip detector: feed it plate samples in time order.
 #[derive(Debug, Clone)]
 pub struct SlipDetector {

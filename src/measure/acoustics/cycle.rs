@@ -287,15 +287,7 @@ mod tests {
     use std::f64::consts::PI;
 
     fn slip(a: f64, b: f64) -> Slip {
-        Slip {
-            t_start: a,
-            t_end: b,
-            duration: b - a,
-            dx: 0.1,
-            d_force: 0.1,
-            d_mu: 0.01,
-            v_max: 0.2,
-        }
+        crate::measure::slips::slip_between(a, b)
     }
 
     #[test]
