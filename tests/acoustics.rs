@@ -156,6 +156,67 @@ fn the_ring_and_the_normal_modes_run_on_one_state_and_the_projection_keeps_the_e
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The modes' seismometer checked against statics and the engine: a pressure step of 5 % on
+/// the small fault. The packing carries the extra load Δp·Lx·Ly to the bottom plate whole (the
+/// plate and the bottom are its only supports in z), so the synthesis's t → ∞ limit, the sum
+/// over the modes of β_k f_k/ω_k², must equal it; it misses only the unstable and zero modes'
+/// part, whose share of the wall's coupling is asserted below 10⁻³, so 1 % bounds it with the
+/// rounding far below. The engine's own response (knocked copy less calm copy) must settle at
+/// the same load: over the last 20 time units its mean is the load plus what is left of the
+/// ring; a ring of amplitude at most the step itself, at ω ≥ 1 rad/time, averages over 20 to
+/// at most 2/(ω·20) = 10 % of it, the tolerance. A wrong sign or scale of the wall's rows, or
+/// a synthesis that dropped the step's static part, misses by 100 %.
+#[test]
+fn the_modes_and_the_engine_carry_a_pressure_step_to_the_bottom_whole() {
+    let dir = temp("static");
+    let state = small_fault(&dir);
+    let modes = dir.join("modes");
+    let m = Command::new(BIN)
+        .args(["modes", "--kick", "pressure-step:0.05", "--state"])
+        .arg(&state)
+        .arg("--out")
+        .arg(&modes)
+        .output()
+        .unwrap();
+    assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
+    let mj = json(&modes.join("modes.json"));
+    let load = 0.05 * mj["pressure"].as_f64().unwrap() * mj["area"].as_f64().unwrap();
+    let s = &mj["seismometer"];
+    let left_out = s["unstable_coupling"].as_f64().unwrap() + s["zero_coupling"].as_f64().unwrap();
+    assert!(
+        left_out < 1e-3,
+        "coupling left out of the synthesis: {left_out}"
+    );
+    let limit = s["static_limit"].as_f64().unwrap();
+    assert!(
+        (limit - load).abs() < 0.01 * load,
+        "the modes' static limit {limit}, the load {load}"
+    );
+    let csv = std::fs::read_to_string(modes.join("seismometer.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("t,synthesised,response,knocked"));
+    let late: Vec<f64> = lines
+        .map(|l| {
+            l.split(',')
+                .map(|x| x.parse::<f64>().unwrap())
+                .collect::<Vec<_>>()
+        })
+        .filter(|v| v[0] >= 20.0)
+        .map(|v| v[2])
+        .collect();
+    assert!(late.len() > 3000, "{} late samples", late.len());
+    let mean = late.iter().sum::<f64>() / late.len() as f64;
+    assert!(
+        (mean - load).abs() < 0.1 * load,
+        "the engine's response settles at {mean}, the load is {load}"
+    );
+    eprintln!(
+        "pressure step: load {load}, modes' limit {limit}, engine's late mean {mean}; ω modes {} response {}",
+        s["omega"], s["response_omega"]
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// `modes` refuses what it cannot do, with the reason and nothing written: a memory budget
 /// below the dense solve's size, a bad kick, a bad thread count.
 #[test]

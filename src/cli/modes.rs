@@ -26,7 +26,7 @@ pub struct ModesArgs {
     /// Memory the dense eigensolver may use [GB] (default 6; the shipped state needs about 0.8).
     #[arg(long, default_value_t = MODES_MEMORY_BUDGET as f64 / 1e9)]
     pub memory_gb: f64,
-    /// Output directory (modes.json, vdos.png, mode.json).
+    /// Output directory (modes.json, vdos.png, mode.json, seismometer.csv and .png).
     #[arg(long)]
     pub out: PathBuf,
 }
@@ -83,6 +83,18 @@ pub(super) fn cmd_modes(a: ModesArgs) -> Result<()> {
         a.out.join("modes.json"),
         serde_json::to_string_pretty(&report)?,
     )?;
+    if let Some(s) = &report.seismometer {
+        let mut csv = String::from("t,synthesised,response,knocked\n");
+        for (t, f, r, k) in &s.traces {
+            csv.push_str(&format!("{t},{f},{r},{k}\n"));
+        }
+        std::fs::write(a.out.join("seismometer.csv"), csv)?;
+        crate::studies::acoustics::plot_seismometer(
+            s,
+            report.omega_af_eq1,
+            &a.out.join("seismometer.png"),
+        )?;
+    }
     let omega: Vec<f64> = report.modes.iter().map(|m| m.omega).collect();
     let plate: Vec<f64> = report.modes.iter().map(|m| m.plate_participation).collect();
     crate::studies::acoustics::plot_vdos(
@@ -133,6 +145,23 @@ pub(super) fn cmd_modes(a: ModesArgs) -> Result<()> {
             m.gamma,
             m.zeta,
             report.omega_af_eq1 / PI
+        );
+    }
+    if let Some(s) = &report.seismometer {
+        let pi = |x: Option<f64>| x.map_or("none".to_string(), |x| format!("{:.4}π", x / PI));
+        let pct = |x: Option<f64>| x.map_or("–".to_string(), |x| format!("{:+.1} %", 100.0 * x));
+        let g = |x: Option<f64>| x.map_or("–".to_string(), |x| format!("{x:.4}"));
+        println!(
+            "the seismometer: the modes play ω = {} (Γ = {}); the engine's response to the knock (knocked less calm) ω = {} (Γ = {}): {} apart; the knocked copy rings at ω = {} ({} from the modes'); the most excited mode is {} from the ring; {:.1e} of the wall's coupling in unstable modes (left out)",
+            pi(s.omega),
+            g(s.gamma),
+            pi(s.response_omega),
+            g(s.response_gamma),
+            pct(s.omega_rel_diff),
+            pi(s.ring_omega),
+            pct(s.ring_rel_diff),
+            pct(s.excited_rel_diff),
+            s.unstable_coupling
         );
     }
     Ok(())

@@ -90,6 +90,88 @@ pub(crate) fn plot_ringdown(r: &Ringdown, path: &Path) -> Result<()> {
     line_panels(path, &panels, 1, (1100, 1200))
 }
 
+/// `seismometer.png`: the bottom plate's normal force after the knock as the modes play it
+/// (the synthesis), as the engine answers (knocked less calm copy) and as the knocked copy
+/// rings, and the three Hann spectra over the fitted span (each scaled to its largest) with
+/// the fitted ω of each and Eq. (1)'s ω_AF marked.
+pub(crate) fn plot_seismometer(
+    s: &crate::measure::acoustics::modes::SeismometerRing,
+    omega_af: f64,
+    path: &Path,
+) -> Result<()> {
+    use crate::measure::acoustics::ringdown::hann_power;
+    let stride = (s.traces.len() / 2000).max(1);
+    let pick = |f: fn(&(f64, f64, f64, f64)) -> f64| -> Vec<(f64, f64)> {
+        s.traces
+            .iter()
+            .step_by(stride)
+            .map(|x| (x.0, f(x)))
+            .filter(|p| p.1.is_finite())
+            .collect()
+    };
+    let traces = vec![
+        ("modes (synthesis)".to_string(), pick(|x| x.1)),
+        ("engine: knocked − calm".to_string(), pick(|x| x.2)),
+        ("engine: knocked".to_string(), pick(|x| x.3)),
+    ];
+    let omega: Vec<f64> = (1..=400).map(|j| j as f64 * 0.01 * PI).collect();
+    let skip = (s.fit_from / s.sample_every).round() as usize;
+    let spectrum = |f: fn(&(f64, f64, f64, f64)) -> f64| -> Vec<(f64, f64)> {
+        let x: Vec<f64> = s.traces.iter().skip(skip).map(f).collect();
+        if x.iter().any(|v| !v.is_finite()) {
+            return Vec::new();
+        }
+        let p = hann_power(&x, s.sample_every, &omega);
+        let top = p.iter().copied().fold(0.0, f64::max);
+        omega
+            .iter()
+            .zip(&p)
+            .map(|(w, v)| (w / PI, if top > 0.0 { v / top } else { 0.0 }))
+            .collect()
+    };
+    let spectra = vec![
+        ("modes (synthesis)".to_string(), spectrum(|x| x.1)),
+        ("engine: knocked − calm".to_string(), spectrum(|x| x.2)),
+        ("engine: knocked".to_string(), spectrum(|x| x.3)),
+    ];
+    let mut markers = vec![omega_af / PI];
+    markers.extend(
+        [s.omega, s.response_omega, s.ring_omega]
+            .iter()
+            .flatten()
+            .map(|w| w / PI),
+    );
+    let pi = |x: Option<f64>| x.map_or("–".to_string(), |x| format!("{:.3}π", x / PI));
+    let panels = vec![
+        LinePanel {
+            title: "bottom plate's normal force after the knock".into(),
+            x_label: "time after the knock".into(),
+            y_label: "ΔN [k_m d]".into(),
+            series: series(&traces),
+            markers: vec![s.fit_from],
+            points: false,
+            robust_y: false,
+        },
+        LinePanel {
+            title: format!(
+                "spectra from {} on (Hann): modes {}, response {}, knocked {}; ω_AF (Eq. 1) = {:.2}π",
+                s.fit_from,
+                pi(s.omega),
+                pi(s.response_omega),
+                pi(s.ring_omega),
+                omega_af / PI
+            ),
+            x_label: "ω / π".into(),
+            y_label: "power (largest = 1)".into(),
+            series: series(&spectra),
+            markers,
+            points: false,
+            robust_y: false,
+        },
+    ];
+    line_panels(path, &panels, 1, (1100, 900))
+}
+
 /// Labelled point lists as a panel's series.
 fn series(v: &[(String, Vec<(f64, f64)>)]) -> Vec<Series<'_>> {
     v.iter()

@@ -7,7 +7,8 @@
 //! | `seismogram` | a plate's normal force as a trace with its time base, its running spectrogram and the song figures (song share, song amplitude) |
 //! | `modes_la` | the linear algebra of the normal modes: stiffness, mass and damping matrices of a contact network, the generalised symmetric eigenproblem, per-mode figures |
 //! | `cycle` | the song along the stick-slip cycle: figures binned by the time to the next slip and since the last (mean ± se over slips), a replica's Ĉ near ω_ring under Eq. (2), its fluctuation and its z-components |
-//! | `modes` | the normal modes of a stuck state: the engine's contact list linearised into `modes_la`'s network, the modes a ring-down excites |
+//! | `modes` | the normal modes of a stuck state: the engine's contact list linearised into `modes_la`'s network, the modes a ring-down excites, the ring they play at the seismometer beside the state's own ring-down |
+//! | `synthesis` | the modal synthesis: the bottom plate's normal force after a knock summed over the modes (each mode's drive, damping and coupling to the wall) |
 //!
 //! May use: the engine (its state, forces and contact list, read only) and the measurements
 //! beside it (`scan`'s stick states, `spectrum`'s Ĉ, `cores`); nalgebra, faer, rustfft.
@@ -19,3 +20,4 @@ pub mod modes;
 pub mod modes_la;
 pub mod ringdown;
 pub mod seismogram;
+pub mod synthesis;

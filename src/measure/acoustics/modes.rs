@@ -11,13 +11,25 @@
 //! removed) projected on the modes at [`OVERLAP_SAMPLES`] instants over
 //! [`OVERLAP_SPAN`] time units (about one ring period, so a mode's kinetic share is averaged
 //! over its phase). The mode with the largest mean share above the ring floor is "the excited
-//! mode" that a ring-down's ω_ring is held against.
+//! mode" by kinetic energy.
+//!
+//! What the seismometer hears: the bottom plate's normal force after the same knock,
+//! synthesised from the modes ([`super::synthesis`]: each mode's drive by the knock, its
+//! modal damping and its coupling to the wall), sampled and fitted exactly as the ring-down
+//! samples and fits its trace; beside it the state's own ring-down (a knocked copy stepped by
+//! the engine). Their dominant ω is the comparison of the two measurements.
 //!
 //! Units: ω in rad per time unit, Γ in 1 per time unit, shapes mass-normalised (φᵀMφ = 1, in
 //! d·m^{1/2}).
 
-use super::modes_la::{normal_modes_threads, Body, ContactLink, Modes, Network, Other, Solver};
-use super::ringdown::{Knock, MIN_RING_OMEGA};
+use super::fit::fit_damped_sinusoids;
+use super::modes_la::{
+    normal_modes_threads, Body, Component, ContactLink, Dof, Modes, Network, Other, Solver,
+};
+use super::ringdown::{
+    bottom_normal_force, dominant, Knock, RingdownOptions, MIN_RING_OMEGA, PULSE_DURATION,
+};
+use super::synthesis::{modal_ring, Excitation};
 use crate::engine::{Body as SphereBody, Stepper, World};
 use anyhow::{bail, Result};
 use serde::Serialize;
@@ -181,6 +193,9 @@ pub struct ModesReport {
     pub t: f64,
     /// Eq. (1)'s ω_AF [rad/time].
     pub omega_af_eq1: f64,
+    /// The confining pressure [k_m/d] and the plates' area Lx·Ly [d²].
+    pub pressure: f64,
+    pub area: f64,
     /// What went into the network.
     pub census: Census,
     /// Degrees of freedom in all, and solved (after the free rows are dropped).
@@ -211,8 +226,70 @@ pub struct ModesReport {
     pub most_excited: Vec<ModeFigures>,
     /// The mode with the largest plate participation (the plate bouncing on the packing).
     pub plate_mode: Option<ModeFigures>,
+    /// The ring the modes play at the seismometer beside the state's own ring-down (if a
+    /// knock was given).
+    pub seismometer: Option<SeismometerRing>,
     /// Every mode with ω > 0, ascending (for the density of states).
     pub modes: Vec<ModeFigures>,
+}
+
+/// One mode's share of the synthesised seismogram.
+#[derive(Debug, Clone, Serialize)]
+pub struct LoudMode {
+    /// Index in ascending ω.
+    pub index: usize,
+    /// Angular frequency [rad/time] and modal decay rate [1/time].
+    pub omega: f64,
+    pub gamma: f64,
+    /// Its part's ∫F² over the fitted span, over the sum of all parts'.
+    pub share: f64,
+}
+
+/// The bottom plate's normal force after the knock as the modes play it (modal synthesis) and
+/// as the engine rings it (the state's ring-down), sampled, spanned and fitted alike.
+#[derive(Debug, Clone, Serialize)]
+pub struct SeismometerRing {
+    /// Sampling interval [time units], the fitted span's start and end after the knock.
+    pub sample_every: f64,
+    pub fit_from: f64,
+    pub horizon: f64,
+    /// The synthesised trace's dominant fitted mode (the ring-down's rule): ω [rad/time],
+    /// Γ [1/time], Q; `None` if the fit found no mode above the ring floor.
+    pub omega: Option<f64>,
+    pub gamma: Option<f64>,
+    pub q: Option<f64>,
+    /// rms(trace − model)/rms(trace) of that fit.
+    pub residual: f64,
+    /// The modes whose parts carry the most of the synthesised trace's energy, loudest first
+    /// (12 at most).
+    pub loudest: Vec<LoudMode>,
+    /// Share of the wall's coupling Σ(β² + βc²) in the unstable modes and in the zero modes,
+    /// both left out of the synthesis.
+    pub unstable_coupling: f64,
+    pub zero_coupling: f64,
+    /// For a pressure step: the synthesis's limit at t → ∞ [k_m d] (statics says Δp·Lx·Ly:
+    /// the packing carries the extra load to the bottom plate whole).
+    pub static_limit: Option<f64>,
+    /// The engine's response to the knock (a knocked copy's bottom normal force less a calm
+    /// copy's), fitted alike: its dominant mode.
+    pub response_omega: Option<f64>,
+    pub response_gamma: Option<f64>,
+    /// The knocked copy's own trace fitted alike (what `ringdown` fits): its dominant mode.
+    pub ring_omega: Option<f64>,
+    pub ring_gamma: Option<f64>,
+    /// (ω_synthesis − ω_response)/ω_response: the agreement of the two measurements.
+    pub omega_rel_diff: Option<f64>,
+    /// Γ_synthesis/Γ_response.
+    pub gamma_ratio: Option<f64>,
+    /// (ω_synthesis − ω_ring)/ω_ring.
+    pub ring_rel_diff: Option<f64>,
+    /// (ω of the mode the knock excites most, by kinetic energy − ω_ring)/ω_ring.
+    pub excited_rel_diff: Option<f64>,
+    /// The traces from the knock, every `sample_every`: the synthesised δF, the engine's
+    /// response (knocked less calm) and the knocked copy's force less its value at the
+    /// knock [k_m d].
+    #[serde(skip)]
+    pub traces: Vec<(f64, f64, f64, f64)>,
 }
 
 /// The shape of one mode on the grains, for the lab to animate: per grain the translation
@@ -293,17 +370,26 @@ pub(crate) fn modes_of(
             outside += free / e / samples.len() as f64;
         }
     }
+    let mut modal = Vec::with_capacity(modes.len());
+    for k in 0..modes.len() {
+        modal.push(if modes.omega[k] > 0.0 {
+            Some(
+                modes
+                    .modal_damping(k, &damping)
+                    .map_err(|e| anyhow::anyhow!("modes: {e}"))?,
+            )
+        } else {
+            None
+        });
+    }
     let mut figures = Vec::new();
     let mut excitation_zero = 0.0;
     for (k, &share) in excitation.iter().enumerate() {
         let w_k = modes.omega[k];
-        if w_k <= 0.0 {
+        let Some(md) = modal[k].filter(|_| w_k > 0.0) else {
             excitation_zero += share;
             continue;
-        }
-        let md = modes
-            .modal_damping(k, &damping)
-            .map_err(|e| anyhow::anyhow!("modes: {e}"))?;
+        };
         let get = |r: Result<f64, _>| r.unwrap_or(f64::NAN);
         figures.push(ModeFigures {
             index: k,
@@ -337,9 +423,26 @@ pub(crate) fn modes_of(
         .iter()
         .max_by(|a, b| a.plate_participation.total_cmp(&b.plate_participation))
         .cloned();
+    let seismometer = match knock {
+        Some(k) => {
+            let gamma: Vec<f64> = modal
+                .iter()
+                .map(|m| m.as_ref().map_or(0.0, |m| m.gamma))
+                .collect();
+            let mut s = seismometer_ring(w, &net, &modes, &gamma, k)?;
+            s.excited_rel_diff = match (&excited, s.ring_omega) {
+                (Some(m), Some(r)) => Some((m.omega - r) / r),
+                _ => None,
+            };
+            Some(s)
+        }
+        None => None,
+    };
     let report = ModesReport {
         t: w.time(),
         omega_af_eq1: w.omega_af(),
+        pressure: w.pressure,
+        area: w.bx.lx * w.bx.ly,
         census,
         dofs: net.dofs(),
         dofs_solved: modes.dofs.len(),
@@ -355,9 +458,172 @@ pub(crate) fn modes_of(
         excited,
         most_excited,
         plate_mode,
+        seismometer,
         modes: figures,
     };
     Ok((report, modes))
+}
+
+/// The knock as the linear network takes it: a velocity on the plate's row, or the pressure
+/// change's force on the plate's z (−Δp·Lx·Ly, downwards for a rise), with its duration.
+fn knock_drive(w: &World, net: &Network, knock: Knock) -> Result<(Vec<f64>, Option<Option<f64>>)> {
+    let row = |c: Component| {
+        net.dof_index(Dof {
+            body: Body::Plate,
+            component: c,
+        })
+        .map_err(|e| anyhow::anyhow!("modes: {e}"))
+    };
+    let mut x = vec![0.0; net.dofs()];
+    let area = w.bx.lx * w.bx.ly;
+    Ok(match knock {
+        Knock::PlateVz(a) => {
+            x[row(Component::Uz)?] = a;
+            (x, None)
+        }
+        Knock::PlateVx(a) => {
+            x[row(Component::Ux)?] = a;
+            (x, None)
+        }
+        Knock::PressureStep(a) => {
+            x[row(Component::Uz)?] = -a * w.pressure * area;
+            (x, Some(None))
+        }
+        Knock::PressurePulse(a) => {
+            x[row(Component::Uz)?] = -a * w.pressure * area;
+            (x, Some(Some(PULSE_DURATION)))
+        }
+    })
+}
+
+/// The synthesised seismogram of `knock` on `w`'s modes beside the state's own ring-down.
+fn seismometer_ring(
+    w: &World,
+    net: &Network,
+    modes: &Modes,
+    gamma: &[f64],
+    knock: Knock,
+) -> Result<SeismometerRing> {
+    let opts = RingdownOptions {
+        knock,
+        states: 1,
+        ..RingdownOptions::default()
+    };
+    let dt = opts.sample_every;
+    let n = (opts.horizon / dt).round() as usize;
+    let (b, b_c) = net.wall_normal_force_rows();
+    let (x, force) = knock_drive(w, net, knock)?;
+    let drive = match force {
+        None => Excitation::Velocity(&x),
+        Some(duration) => Excitation::Force {
+            force: &x,
+            duration,
+        },
+    };
+    let mass = net.mass_diagonal();
+    let synth = modal_ring(modes, gamma, &mass, (&b, &b_c), drive, dt, n, opts.fit_from)
+        .map_err(|e| anyhow::anyhow!("modes: synthesis: {e}"))?;
+    let skip = (opts.fit_from / dt).round() as usize;
+    let span = opts.horizon - opts.fit_from;
+    let (fitted, residual) = match fit_damped_sinusoids(&synth.trace[skip..], dt, &opts.fit) {
+        Ok(f) => (dominant(&f.modes, span), f.residual),
+        Err(_) => (None, f64::NAN),
+    };
+    let total: f64 = synth.terms.iter().map(|t| t.energy).sum();
+    let mut terms = synth.terms.clone();
+    terms.sort_by(|a, b| b.energy.total_cmp(&a.energy));
+    let loudest = terms
+        .iter()
+        .take(12)
+        .map(|t| LoudMode {
+            index: t.index,
+            omega: t.omega,
+            gamma: t.gamma,
+            share: if total > 0.0 { t.energy / total } else { 0.0 },
+        })
+        .collect();
+    // the engine's answer to the same knock: a knocked copy and a calm one (both with the
+    // drive stopped); the knocked one's trace is what the ring-down fits, their difference is
+    // the knock's response without what the state does by itself (a state just out of a slip
+    // still rings from it, as loud as the knock's response)
+    let (hit, calm) = knocked_and_calm(w, knock, dt, n);
+    let response: Vec<f64> = hit.iter().zip(&calm).map(|(a, b)| a - b).collect();
+    let fit_of = |x: &[f64]| {
+        fit_damped_sinusoids(&x[skip.min(x.len())..], dt, &opts.fit)
+            .ok()
+            .and_then(|f| dominant(&f.modes, span))
+    };
+    let ring = fit_of(&hit);
+    let answer = fit_of(&response);
+    let f0 = hit.first().copied().unwrap_or(0.0);
+    let traces = synth
+        .trace
+        .iter()
+        .enumerate()
+        .map(|(m, &f)| {
+            let at = |x: &[f64], base: f64| x.get(m).map_or(f64::NAN, |v| v - base);
+            (m as f64 * dt, f, at(&response, 0.0), at(&hit, f0))
+        })
+        .collect();
+    let rel = |a: Option<f64>, b: Option<f64>| match (a, b) {
+        (Some(a), Some(b)) if b != 0.0 => Some((a - b) / b),
+        _ => None,
+    };
+    let omega = fitted.as_ref().map(|m| m.omega);
+    let gamma = fitted.as_ref().map(|m| m.gamma);
+    let response_omega = answer.as_ref().map(|m| m.omega);
+    let response_gamma = answer.as_ref().map(|m| m.gamma);
+    Ok(SeismometerRing {
+        sample_every: dt,
+        fit_from: opts.fit_from,
+        horizon: opts.horizon,
+        omega,
+        gamma,
+        q: fitted.as_ref().map(|m| m.q),
+        residual,
+        loudest,
+        unstable_coupling: synth.unstable_coupling,
+        zero_coupling: synth.zero_coupling,
+        static_limit: synth.static_limit,
+        response_omega,
+        response_gamma,
+        ring_omega: ring.as_ref().map(|m| m.omega),
+        ring_gamma: ring.as_ref().map(|m| m.gamma),
+        omega_rel_diff: rel(omega, response_omega),
+        gamma_ratio: match (gamma, response_gamma) {
+            (Some(a), Some(b)) if b != 0.0 => Some(a / b),
+            _ => None,
+        },
+        ring_rel_diff: rel(omega, ring.as_ref().map(|m| m.omega)),
+        excited_rel_diff: None,
+        traces,
+    })
+}
+
+/// The bottom plate's normal force of a knocked copy of `w` and of a calm one (both with the
+/// drive stopped), `n + 1` samples `every` apart from the knock, as the ring-down records it.
+fn knocked_and_calm(w: &World, knock: Knock, every: f64, n: usize) -> (Vec<f64>, Vec<f64>) {
+    let mut calm = w.clone();
+    calm.set_drive_velocity(0.0);
+    let mut hit = calm.clone();
+    let p0 = hit.pressure;
+    knock.apply(&mut hit);
+    let steps = (every / w.dt()).round().max(1.0) as u64;
+    let pulse_end = (PULSE_DURATION / every).round().max(1.0) as usize;
+    let mut s = Stepper::new(1);
+    let (mut a, mut b) = (Vec::with_capacity(n + 1), Vec::with_capacity(n + 1));
+    for k in 0..=n {
+        if k > 0 {
+            s.step_n(&mut hit, steps);
+            s.step_n(&mut calm, steps);
+        }
+        if k == pulse_end && matches!(knock, Knock::PressurePulse(_)) {
+            hit.set_pressure(p0);
+        }
+        a.push(bottom_normal_force(&hit));
+        b.push(bottom_normal_force(&calm));
+    }
+    (a, b)
 }
 
 /// Mode `k`'s shape on the grains and the plate (translations, the largest 1).

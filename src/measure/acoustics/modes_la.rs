@@ -736,6 +736,42 @@ impl Network {
         Triplets::from_raw(self.dofs(), e)
     }
 
+    /// The fixed wall's normal force as a linear function of the motion: rows `b` (on the
+    /// displacements) and `b_c` (on the velocities) with `δF = bᵀq + b_cᵀq̇`, compressive
+    /// positive (a grain pressed into the wall raises it) [k_m d per d, per d/time]. The force
+    /// on a grain from a wall contact or a wall back-face spring is `−K_c q − C_c q̇`; the
+    /// wall takes minus that, and its normal force is minus the wall's z-component: so `b` is
+    /// minus the sum of the z-rows of those elements' stiffness blocks, `b_c` of their damping
+    /// blocks (the same blocks as [`Self::stiffness`] and [`Self::damping`]).
+    pub(crate) fn wall_normal_force_rows(&self) -> (Vec<f64>, Vec<f64>) {
+        let (mut k, mut c) = (Vec::new(), Vec::new());
+        for l in self.contacts.iter().filter(|l| matches!(l.j, Other::Fixed)) {
+            let k_t = if l.sliding { 0.0 } else { l.k_t };
+            self.push_contact(l, l.k_n, k_t, l.f_n / l.r, &mut k);
+            let g_t = if l.sliding && !SLIDING_KEEPS_TANGENTIAL_DASHPOT {
+                0.0
+            } else {
+                l.gamma_t
+            };
+            self.push_contact(l, l.m_eff * l.gamma_n, l.m_eff * g_t, 0.0, &mut c);
+        }
+        for s in self.face_springs.iter().filter(|s| !s.to_plate) {
+            let g = 6 * s.grain + 2;
+            k.push((g, g, s.k));
+        }
+        let z_rows = |e: Vec<(usize, usize, f64)>| {
+            let mut b = vec![0.0; self.dofs()];
+            for (r, col, v) in e {
+                // a wall element's block sits on its grain's rows only
+                if r < 6 * self.n_grains() && r % 6 == 2 {
+                    b[col] -= v;
+                }
+            }
+            b
+        };
+        (z_rows(k), z_rows(c))
+    }
+
     /// Damping matrix `C` (contact dashpots only).
     pub(crate) fn damping(&self) -> Triplets {
         let mut e = Vec::with_capacity(144 * self.contacts.len());
@@ -1177,6 +1213,33 @@ impl Modes {
             .column_iter()
             .map(|col| col.iter().zip(&mv).map(|(a, b)| a * b).sum())
             .collect())
+    }
+
+    /// `φ_kᵀ x` for every mode of a vector `x` given on all rows of the network (no mass
+    /// weight: a force's or a row's projection, where [`Self::overlap`] is a velocity's).
+    pub(crate) fn project(&self, x: &[f64]) -> Result<Vec<f64>, ModesError> {
+        if x.len() != self.n_full {
+            return Err(ModesError::Length {
+                what: "vector",
+                expected: self.n_full,
+                got: x.len(),
+            });
+        }
+        let kept: Vec<f64> = self.rows.iter().map(|&g| x[g]).collect();
+        Ok(self
+            .shapes
+            .column_iter()
+            .map(|col| col.iter().zip(&kept).map(|(a, b)| a * b).sum())
+            .collect())
+    }
+
+    /// Whether mode `k` is a vibration: `λ` above the zero-mode threshold (neither a zero
+    /// mode nor one made unstable by the prestress term).
+    pub(crate) fn is_vibration(&self, k: usize) -> bool {
+        let scale = self.lambda.iter().fold(0.0_f64, |m, l| m.max(l.abs()));
+        self.lambda
+            .get(k)
+            .is_some_and(|&l| l > ZERO_MODE_REL * scale)
     }
 
     /// `vᵀMv` carried by the dropped rows (needs the network's masses).
