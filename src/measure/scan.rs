@@ -154,6 +154,93 @@ pub struct CopyOutcome {
     /// Backbone σ = ⟨θ²⟩ − ⟨θ⟩² over the window, mean of the samples' [deg²].
     #[serde(deserialize_with = "crate::measure::spectral_figures::nan_from_null")]
     pub sigma: f64,
+    /// The bottom plate's normal force at the copy's ω (a lock-in over the copy's time to
+    /// its slip or the horizon, mean removed) over the perturbation's oscillating force on
+    /// the top plate: the fault's gain from the top's pressure to the bottom's normal stress
+    /// (1 for a load carried quasi-statically). NaN for an unperturbed copy.
+    #[serde(
+        default = "nan",
+        deserialize_with = "crate::measure::spectral_figures::nan_from_null"
+    )]
+    pub normal_gain: f64,
+}
+
+fn nan() -> f64 {
+    f64::NAN
+}
+
+fn nan_mean_se() -> MeanSe {
+    MeanSe {
+        mean: f64::NAN,
+        se: f64::NAN,
+    }
+}
+
+/// Sampling interval of the bottom plate's normal force in a scan copy [time units].
+pub const NORMAL_SAMPLE: f64 = 0.01;
+
+/// The oscillating part of the pressure force on the top plate [k_m d]: A·p₀·Lx·Ly for
+/// `sin`, half of it for `compressive` (p₀ A (1 − cos ωt)/2 swings by A p₀/2 about its mean).
+pub fn oscillating_force(form: PerturbationForm, amplitude: f64, p0: f64, area: f64) -> f64 {
+    match form {
+        PerturbationForm::Sin => amplitude * p0 * area,
+        PerturbationForm::Compressive => 0.5 * amplitude * p0 * area,
+    }
+}
+
+/// A lock-in of a signal sampled every `dt` at ω: the amplitude of its component at ω over
+/// the samples given, the mean removed (so a constant load does not leak into it over a
+/// span that is not a whole number of periods).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct LockIn {
+    omega: f64,
+    dt: f64,
+    n: usize,
+    sum: f64,
+    sum_cos: f64,
+    sum_sin: f64,
+    f_cos: f64,
+    f_sin: f64,
+}
+
+impl LockIn {
+    pub(crate) fn new(omega: f64, dt: f64) -> Self {
+        Self {
+            omega,
+            dt,
+            n: 0,
+            sum: 0.0,
+            sum_cos: 0.0,
+            sum_sin: 0.0,
+            f_cos: 0.0,
+            f_sin: 0.0,
+        }
+    }
+
+    /// The sample taken at `k·dt` from the start (k = the number pushed so far).
+    pub(crate) fn push(&mut self, f: f64) {
+        let ph = self.omega * self.n as f64 * self.dt;
+        let (s, c) = ph.sin_cos();
+        self.n += 1;
+        self.sum += f;
+        self.sum_cos += c;
+        self.sum_sin += s;
+        self.f_cos += f * c;
+        self.f_sin += f * s;
+    }
+
+    /// The amplitude at ω: 2/n |Σ (f − f̄) e^{−iωt}| (a for f = a cos(ωt + φ) over whole
+    /// periods); NaN before two samples.
+    pub(crate) fn amplitude(&self) -> f64 {
+        if self.n < 2 {
+            return f64::NAN;
+        }
+        let n = self.n as f64;
+        let mean = self.sum / n;
+        let re = self.f_cos - mean * self.sum_cos;
+        let im = self.f_sin - mean * self.sum_sin;
+        2.0 / n * (re * re + im * im).sqrt()
+    }
 }
 
 /// A mean with its standard error.
@@ -192,6 +279,14 @@ pub struct ScanPoint {
     pub d_theta: MeanSe,
     /// Change of the backbone σ [deg²].
     pub d_sigma: MeanSe,
+    /// The bottom plate's normal-stress gain at ω ([`CopyOutcome::normal_gain`]) over the
+    /// states.
+    #[serde(default = "nan_mean_se")]
+    pub normal_gain: MeanSe,
+    /// The same lock-in at ω on the unperturbed copies, over the same force: what the
+    /// bottom's normal stress holds at ω without the perturbation (the gain's floor).
+    #[serde(default = "nan_mean_se")]
+    pub normal_floor: MeanSe,
 }
 
 /// Per (form, ω) statistics over the states from the copies' outcomes:
@@ -201,6 +296,7 @@ pub(crate) fn summarize(
     keys: &[(PerturbationForm, f64)],
     perturbed: &[Vec<CopyOutcome>],
     reference: &[CopyOutcome],
+    floor: &[Vec<f64>],
 ) -> Vec<ScanPoint> {
     keys.iter()
         .enumerate()
@@ -223,20 +319,36 @@ pub(crate) fn summarize(
                 d_mu: d(|o| o.mu),
                 d_theta: d(|o| o.theta),
                 d_sigma: d(|o| o.sigma),
+                normal_gain: MeanSe::of(
+                    &col.iter().map(|(p, _)| p.normal_gain).collect::<Vec<_>>(),
+                ),
+                normal_floor: MeanSe::of(
+                    &floor
+                        .iter()
+                        .filter_map(|f| f.get(c).copied())
+                        .collect::<Vec<_>>(),
+                ),
             }
         })
         .collect()
 }
 
 /// Run a copy from `start` (perturbed as given, or not) for the horizon or until a slip.
+/// `lock`: the (form, ω) at which the bottom plate's normal force is locked in, each divided
+/// by that form's oscillating force at `amplitude` (the perturbed copy's own key, or every key
+/// for the unperturbed copy: the floor); the second value returned holds them in order.
 pub(crate) fn run_copy(
     start: &World,
     perturb: Option<(PerturbationForm, f64, f64)>,
+    lock: &[(PerturbationForm, f64)],
+    amplitude: f64,
     horizon: f64,
     window: f64,
     cancel: &AtomicBool,
-) -> Result<CopyOutcome> {
+) -> Result<(CopyOutcome, Vec<f64>)> {
     let mut w = start.clone();
+    let area = w.bx.lx * w.bx.ly;
+    let p0 = w.pressure;
     if let Some((form, amplitude, omega)) = perturb {
         w.perturbation
             .set(form, amplitude, omega)
@@ -254,11 +366,35 @@ pub(crate) fn run_copy(
     let mut angles = Vec::new();
     let n = (horizon / (every as f64 * dt)).round() as usize;
     let mut stepper = crate::engine::Stepper::new(1);
+    let fine = (NORMAL_SAMPLE / dt).round().max(1.0) as u64;
+    let mut locks: Vec<LockIn> = lock
+        .iter()
+        .map(|&(_, omega)| LockIn::new(omega, fine as f64 * dt))
+        .collect();
+    let gains = |locks: &[LockIn]| -> Vec<f64> {
+        locks
+            .iter()
+            .zip(lock)
+            .map(|(l, &(form, _))| l.amplitude() / oscillating_force(form, amplitude, p0, area))
+            .collect()
+    };
+    let done = |out: CopyOutcome, locks: &[LockIn]| {
+        let g = gains(locks);
+        let normal_gain = if perturb.is_some() {
+            g.first().copied().unwrap_or(f64::NAN)
+        } else {
+            f64::NAN
+        };
+        Ok((CopyOutcome { normal_gain, ..out }, g))
+    };
     for _ in 0..n {
         if cancel.load(Ordering::Relaxed) {
             bail!("{CANCELLED}");
         }
-        stepper.step_n(&mut w, every);
+        stepper.step_n_observed(&mut w, every, fine, |w| {
+            let f = crate::measure::acoustics::seismogram::bottom_normal_force(w);
+            locks.iter_mut().for_each(|l| l.push(f));
+        });
         let t = w.time() - t0;
         if !w.top.pos.z.is_finite() {
             bail!("a scan copy diverged at t = {}", w.time());
@@ -278,10 +414,10 @@ pub(crate) fn run_copy(
         );
         if let Some(SlipEvent::Started { t: ts }) = ev {
             // a slip inside the window ends the window's averages there too
-            return Ok(finish(ts - t0, false, mu, n_mu, &classes, &angles));
+            return done(finish(ts - t0, false, mu, n_mu, &classes, &angles), &locks);
         }
     }
-    Ok(finish(horizon, true, mu, n_mu, &classes, &angles))
+    done(finish(horizon, true, mu, n_mu, &classes, &angles), &locks)
 }
 
 fn finish(
@@ -311,6 +447,7 @@ fn finish(
         mu: mu / n_mu.max(1) as f64,
         theta: if k > 0 { th / k as f64 } else { f64::NAN },
         sigma: if k > 0 { sg / k as f64 } else { f64::NAN },
+        normal_gain: f64::NAN,
     }
 }
 
@@ -410,7 +547,19 @@ pub fn scan(
                     let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                     let Some(&(s, c)) = jobs.get(k) else { break };
                     let perturb = c.map(|c| (keys[c].0, opts.amplitude, keys[c].1));
-                    let r = run_copy(&states[s], perturb, opts.horizon, opts.window, cancel);
+                    let lock = match c {
+                        Some(c) => &keys[c..=c],
+                        None => &keys[..],
+                    };
+                    let r = run_copy(
+                        &states[s],
+                        perturb,
+                        lock,
+                        opts.amplitude,
+                        opts.horizon,
+                        opts.window,
+                        cancel,
+                    );
                     if let Ok(mut v) = results.lock() {
                         v[k] = Some(r.map_err(|e| e.to_string()));
                     }
@@ -425,6 +574,7 @@ pub fn scan(
     });
     let results = results.into_inner().unwrap_or_default();
     let mut reference = vec![None; states.len()];
+    let mut floor = vec![Vec::new(); states.len()];
     let mut perturbed = vec![vec![None; keys.len()]; states.len()];
     for (k, r) in results.into_iter().enumerate() {
         let r = match r {
@@ -433,8 +583,11 @@ pub fn scan(
             None => bail!("a scan copy did not report"),
         };
         match jobs[k] {
-            (s, None) => reference[s] = Some(r),
-            (s, Some(c)) => perturbed[s][c] = Some(r),
+            (s, None) => {
+                reference[s] = Some(r.0);
+                floor[s] = r.1;
+            }
+            (s, Some(c)) => perturbed[s][c] = Some(r.0),
         }
     }
     let reference: Vec<CopyOutcome> = reference.into_iter().flatten().collect();
@@ -447,7 +600,7 @@ pub fn scan(
         state_times: states.iter().map(|w| w.time()).collect(),
         omega_af: states.first().map_or(f64::NAN, |w| w.omega_af()),
         omega_ring: None,
-        points: summarize(&keys, &perturbed, &reference),
+        points: summarize(&keys, &perturbed, &reference, &floor),
         reference,
     })
 }
@@ -455,12 +608,12 @@ pub fn scan(
 /// The curve as CSV.
 pub fn scan_csv(r: &ScanResult) -> String {
     let mut s = String::from(
-        "form,omega,omega_over_pi,time_to_slip,time_to_slip_se,censored,states,d_mu,d_mu_se,d_theta,d_theta_se,d_sigma,d_sigma_se\n",
+        "form,omega,omega_over_pi,time_to_slip,time_to_slip_se,censored,states,d_mu,d_mu_se,d_theta,d_theta_se,d_sigma,d_sigma_se,normal_gain,normal_gain_se,normal_floor,normal_floor_se\n",
     );
     for p in &r.points {
         let _ = writeln!(
             s,
-            "{},{:.6},{:.4},{:.4},{:.4},{},{},{:.6e},{:.6e},{:.4},{:.4},{:.4},{:.4}",
+            "{},{:.6},{:.4},{:.4},{:.4},{},{},{:.6e},{:.6e},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
             p.form,
             p.omega,
             p.omega / std::f64::consts::PI,
@@ -473,7 +626,11 @@ pub fn scan_csv(r: &ScanResult) -> String {
             p.d_theta.mean,
             p.d_theta.se,
             p.d_sigma.mean,
-            p.d_sigma.se
+            p.d_sigma.se,
+            p.normal_gain.mean,
+            p.normal_gain.se,
+            p.normal_floor.mean,
+            p.normal_floor.se
         );
     }
     s
@@ -490,7 +647,43 @@ mod tests {
             mu,
             theta,
             sigma: 2.0 * theta,
+            normal_gain: 2.0 * mu,
         }
+    }
+
+    /// The lock-in on known signals: a cosine of amplitude 3 at ω on a load of 100 gives 3
+    /// over whole periods (to 0.01: the last sample's part of a period). Over p = 2.3 periods
+    /// each component leaks into the reading at most its amplitude/(π p) (the image at −ω and
+    /// a neighbour at 2ω sum phasors over a non-whole number of turns: at most one turn's
+    /// worth, half a turn on average, and the mean's removal at most doubles it), so the
+    /// cosine with a 0.5 neighbour at 2ω reads within (3 + 0.5)/(π p) of 3 and the neighbour
+    /// alone below 0.5/(π p). The load of 100 leaks nothing (without the mean's removal it
+    /// would leak ~100/(π p) ≈ 14).
+    #[test]
+    fn the_lock_in_reads_the_amplitude_at_its_frequency() {
+        let (omega, dt) = (3.0_f64, 0.01);
+        let period = 2.0 * std::f64::consts::PI / omega;
+        let run = |periods: f64, f: &dyn Fn(f64) -> f64| {
+            let mut l = LockIn::new(omega, dt);
+            let n = (periods * period / dt).round() as usize;
+            (0..n).for_each(|k| l.push(f(k as f64 * dt)));
+            l.amplitude()
+        };
+        let whole = run(10.0, &|t| 100.0 + 3.0 * (omega * t + 0.4).cos());
+        assert!((whole - 3.0).abs() < 0.01, "{whole}");
+        let p = 2.3;
+        let leak = |a: f64| a / (std::f64::consts::PI * p);
+        let part = run(p, &|t| {
+            100.0 + 3.0 * (omega * t + 0.4).cos() + 0.5 * (2.0 * omega * t).sin()
+        });
+        assert!((part - 3.0).abs() < leak(3.5), "{part}");
+        let other = run(p, &|t| 100.0 + 0.5 * (2.0 * omega * t).sin());
+        assert!(other < leak(0.5), "{other}");
+        assert!(LockIn::new(omega, dt).amplitude().is_nan());
+        assert_eq!(
+            oscillating_force(PerturbationForm::Compressive, 0.05, 1.0, 100.0),
+            2.5
+        );
     }
 
     #[test]
@@ -509,7 +702,7 @@ mod tests {
             vec![o(30.0, false, 0.41, 82.0)],
             vec![o(50.0, true, 0.51, 83.0)],
         ];
-        let p = &summarize(&keys, &perturbed, &reference)[0];
+        let p = &summarize(&keys, &perturbed, &reference, &[])[0];
         assert!((p.time_to_slip.mean - 30.0).abs() < 1e-12);
         assert!((p.time_to_slip.se - (800.0f64 / 2.0 / 3.0).sqrt()).abs() < 1e-9);
         assert_eq!(p.censored, 1);

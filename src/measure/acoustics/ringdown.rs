@@ -283,16 +283,7 @@ impl Traces {
     }
 }
 
-/// The bottom plate's total normal force [k_m d]: what its spheres and its back face take
-/// from the grains, compressive positive (≈ p Lx Ly at rest).
-pub fn bottom_normal_force(w: &World) -> f64 {
-    -(w.loads.bottom_contact.z + w.loads.bottom_face)
-}
-
-/// The grains' total normal force on the top plate [k_m d], upwards positive.
-pub fn top_normal_force(w: &World) -> f64 {
-    w.loads.top_contact.z + w.loads.top_face
-}
+pub use super::seismogram::{bottom_normal_force, top_normal_force};
 
 /// One signal's fit.
 #[derive(Debug, Clone, Serialize, Deserialize)]

@@ -15,9 +15,21 @@
 //!
 //! Units: time in sqrt(m/k_m), forces in k_m d, ω in rad per time unit.
 
+use crate::engine::World;
 use rustfft::{num_complex::Complex, FftPlanner};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
+
+/// The bottom plate's total normal force [k_m d]: what its spheres and its back face take
+/// from the grains, compressive positive (≈ p Lx Ly at rest). The fault's seismometer.
+pub fn bottom_normal_force(w: &World) -> f64 {
+    -(w.loads.bottom_contact.z + w.loads.bottom_face)
+}
+
+/// The grains' total normal force on the top plate [k_m d], upwards positive.
+pub fn top_normal_force(w: &World) -> f64 {
+    w.loads.top_contact.z + w.loads.top_face
+}
 
 /// Lower edge of the power a song is a share of [rad/time]: 0.15π.
 pub const SONG_FLOOR: f64 = 0.15 * PI;
