@@ -386,7 +386,7 @@ const FORM_COLOURS = { compressive: '#1f77b4', sin: '#2ca02c' };
 function drawScan() {
   const c = $('plot-scan');
   const r = scanStatus && scanStatus.result;
-  if (!r || !r.points.length) { plot(c, { xs: [], ys: [] }); return; }
+  if (!r || !r.points.length) { plot(c, { xs: [], ys: [] }); plot($('plot-scan-response'), { xs: [], ys: [] }); return; }
   const pts = r.points;
   const xs = pts.map((p) => p.omega / PI);
   const tops = pts.map((p) => p.time_to_slip.mean + (Number.isFinite(p.time_to_slip.se) ? p.time_to_slip.se : 0));
@@ -395,7 +395,8 @@ function drawScan() {
   const af = r.omega_af / PI;
   const ring = r.omega_ring == null ? null : r.omega_ring / PI;
   const xr = niceRange(Math.min(...xs, af, ring ?? af), Math.max(...xs, af, ring ?? af));
-  const yr = [0, Math.max(...tops, ref, r.options.horizon) * 1.05];
+  // the axis from the data (the horizon only where a copy was censored at it)
+  const yr = [0, Math.max(...tops, ref, 1e-9) * 1.05];
   const { ctx, w, h, L, R, T, B, X, Y } = axes(c, xr, yr);
   ctx.strokeStyle = '#7f7f7f'; ctx.setLineDash([4, 3]);
   ctx.beginPath(); ctx.moveTo(L, Y(ref)); ctx.lineTo(w - R, Y(ref)); ctx.stroke();
@@ -425,7 +426,74 @@ function drawScan() {
   $('scan-key').innerHTML = r.options.forms.map((f) => `<b style="color:${FORM_COLOURS[f] || '#333'}">${f}</b>`).join(' · ') +
     ` · <span style="color:#7f7f7f">unperturbed ${fmt(ref)}</span> · <b style="color:#d62728">ω_AF (Eq. 1) = ${af.toFixed(2)}π</b>` +
     (ring == null ? '' : ` · <b style="color:#2a9d8f">ω_ring (measured) = ${ring.toFixed(2)}π</b>`) +
-    ` · ${r.reference.length} states, censored at ${fmt(r.options.horizon)}`;
+    ` · ${r.reference.length} states, censored at ${fmt(r.options.horizon)}` +
+    (allCensored(r) ? ` · <b class="warn">every copy reached the horizon without a slip: these times are the horizon, not a response — raise the horizon above the fault's slip interval</b>` : '');
+  drawScanResponse(r);
+}
+
+function allCensored(r) {
+  const n = r.reference.length;
+  return n > 0 && r.reference.every((o) => o.censored) && r.points.every((p) => p.censored === n);
+}
+
+// Δ⟨θ⟩ and the normal-stress gain per ω, each over its largest size (their units differ), with
+// ± se bars, ω_AF and ω_ring marked; the gain's floor (the unperturbed copies') dashed
+function drawScanResponse(r) {
+  const c = $('plot-scan-response');
+  const pts = r.points;
+  const ok = (v) => v != null && Number.isFinite(v);
+  const top = (f) => Math.max(1e-12, ...pts.map((p) => Math.abs(f(p).mean)).filter(ok));
+  const series = [
+    { name: 'Δ⟨θ⟩', get: (p) => p.d_theta, col: '#9467bd', unit: '°' },
+    { name: 'normal-stress gain', get: (p) => p.normal_gain || { mean: NaN, se: NaN }, col: '#e76f51', unit: '' },
+  ].map((s) => ({ ...s, scale: top(s.get) }));
+  const xs = pts.map((p) => p.omega / PI);
+  const af = r.omega_af / PI, ring = r.omega_ring == null ? null : r.omega_ring / PI;
+  const xr = niceRange(Math.min(...xs, af, ring ?? af), Math.max(...xs, af, ring ?? af));
+  const { ctx, w, h, T, B, X, Y } = axes(c, xr, [-1.1, 1.1]);
+  ctx.strokeStyle = '#c8ced6'; ctx.beginPath(); ctx.moveTo(X(xr[0]), Y(0)); ctx.lineTo(X(xr[1]), Y(0)); ctx.stroke();
+  for (const [x, col] of [[af, '#d62728'], [ring, '#2a9d8f']]) {
+    if (x == null) continue;
+    ctx.strokeStyle = col; ctx.setLineDash([4, 3]);
+    ctx.beginPath(); ctx.moveTo(X(x), T); ctx.lineTo(X(x), h - B); ctx.stroke();
+    ctx.setLineDash([]);
+  }
+  for (const form of r.options.forms) {
+    const fp = pts.filter((p) => p.form === form);
+    for (const s of series) {
+      ctx.strokeStyle = s.col; ctx.fillStyle = s.col; ctx.lineWidth = 1.5;
+      ctx.beginPath();
+      let on = false;
+      for (const p of fp) {
+        const m = s.get(p).mean;
+        if (!ok(m)) { on = false; continue; }
+        const px = X(p.omega / PI), py = Y(m / s.scale);
+        if (on) ctx.lineTo(px, py); else ctx.moveTo(px, py);
+        on = true;
+      }
+      ctx.stroke();
+      for (const p of fp) {
+        const { mean, se } = s.get(p);
+        if (!ok(mean)) continue;
+        const px = X(p.omega / PI), e = ok(se) ? se : 0;
+        ctx.beginPath(); ctx.arc(px, Y(mean / s.scale), 2.5, 0, 2 * Math.PI); ctx.fill();
+        ctx.beginPath(); ctx.moveTo(px, Y((mean - e) / s.scale)); ctx.lineTo(px, Y((mean + e) / s.scale)); ctx.stroke();
+      }
+    }
+    const floor = series[1];
+    ctx.strokeStyle = floor.col; ctx.setLineDash([2, 3]); ctx.lineWidth = 1;
+    ctx.beginPath();
+    let on = false;
+    for (const p of fp) {
+      const m = p.normal_floor && p.normal_floor.mean;
+      if (!ok(m)) { on = false; continue; }
+      if (on) ctx.lineTo(X(p.omega / PI), Y(m / floor.scale)); else ctx.moveTo(X(p.omega / PI), Y(m / floor.scale));
+      on = true;
+    }
+    ctx.stroke(); ctx.setLineDash([]);
+  }
+  $('scan-response-key').innerHTML = series.map((s) => `<b style="color:${s.col}">${s.name}</b> (largest ${fmt(s.scale)}${s.unit})`).join(' · ') +
+    ' · gain: the bottom\'s normal-force amplitude at ω over the pressure\'s oscillating force (1: the load carried quasi-statically); dotted, the same lock-in without the perturbation';
 }
 
 function showScanStatus() {

@@ -408,6 +408,22 @@ async fn the_page_drives_the_lab() {
         .text("scan-status")
         .await
         .is_some_and(|t| t.contains("done (4 copies")));
+    // the warning says when every copy was censored at the horizon (and only then), and the
+    // second panel draws Δ⟨θ⟩ and the normal-stress gain with their scales
+    let censored = d
+        .js("const r = window.faultLab.scan().result; return r.reference.every((o) => o.censored) && r.points.every((p) => p.censored === r.reference.length)")
+        .await;
+    let key = d.text("scan-key").await.unwrap_or_default();
+    assert_eq!(
+        censored == json!(true),
+        key.contains("every copy reached the horizon"),
+        "censored: {censored}, key: {key}"
+    );
+    let response = d.text("scan-response-key").await.unwrap_or_default();
+    assert!(
+        response.contains("Δ⟨θ⟩") && response.contains("normal-stress gain (largest"),
+        "the response panel's key: {response:?}"
+    );
 
     // continue a recording from the page: a session recorded by another server (checkpoints
     // every time unit), uploaded with "at t = 202.5", becomes the lab's state at its checkpoint
