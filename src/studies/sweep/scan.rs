@@ -3,20 +3,29 @@
 use crate::measure::scan::{MeanSe, ScanPoint, ScanResult};
 use anyhow::Result;
 
-/// The resonance curve as a PNG: time to the next slip, Δμ_eff, Δ⟨θ⟩ and Δσ against ω/π for
+/// The resonance curve as a PNG: time to the next slip, Δμ_eff, Δ⟨θ⟩, Δσ, the bottom plate's
+/// normal-stress gain and its floor against ω/π for
 /// each form (mean and mean ± standard error over the states), Eq. (1)'s ω_AF and the measured
 /// ω_ring (when known) marked.
 pub(crate) fn plot(r: &ScanResult, path: &std::path::Path) -> Result<()> {
     use crate::studies::figures::{line_panels, LinePanel, Series};
     let pi = std::f64::consts::PI;
     type Get = fn(&ScanPoint) -> MeanSe;
-    let quantities: [(&str, &str, Get); 4] = [
+    let quantities: [(&str, &str, Get); 6] = [
         ("time to the next slip (censored at T)", "t", |p| {
             p.time_to_slip
         }),
         ("Δμ_eff against the unperturbed copy", "Δμ", |p| p.d_mu),
         ("Δ⟨θ⟩ of the backbone", "deg", |p| p.d_theta),
         ("Δσ of the backbone", "deg²", |p| p.d_sigma),
+        ("bottom plate's normal-stress gain at ω", "gain", |p| {
+            p.normal_gain
+        }),
+        (
+            "its floor (unperturbed copies, same lock-in)",
+            "gain",
+            |p| p.normal_floor,
+        ),
     ];
     type Labelled = (String, Vec<(f64, f64)>);
     let mut data: Vec<Vec<Labelled>> = Vec::new();
@@ -72,5 +81,5 @@ pub(crate) fn plot(r: &ScanResult, path: &std::path::Path) -> Result<()> {
             robust_y: false,
         })
         .collect();
-    line_panels(path, &panels, 2, (1200, 800))
+    line_panels(path, &panels, 2, (1200, 1200))
 }
