@@ -93,6 +93,20 @@ fn small_fault(dir: &std::path::Path) -> PathBuf {
     state
 }
 
+/// `fault-lab modes --state STATE ARGS --out OUT`, which must succeed.
+fn run_modes(state: &std::path::Path, args: &[&str], out: &std::path::Path) {
+    let m = Command::new(BIN)
+        .arg("modes")
+        .args(args)
+        .arg("--state")
+        .arg(state)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
+}
+
 fn json(path: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
@@ -118,14 +132,7 @@ fn the_ring_and_the_normal_modes_run_on_one_state_and_the_projection_keeps_the_e
         .unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let modes = dir.join("modes");
-    let m = Command::new(BIN)
-        .args(["modes", "--state"])
-        .arg(&state)
-        .arg("--out")
-        .arg(&modes)
-        .output()
-        .unwrap();
-    assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
+    run_modes(&state, &[], &modes);
     let rj = json(&ring.join("ringdown.json"));
     let mj = json(&modes.join("modes.json"));
     let t_ring = rj["states"][0]["t"].as_f64().unwrap();
@@ -171,14 +178,7 @@ fn the_modes_and_the_engine_carry_a_pressure_step_to_the_bottom_whole() {
     let dir = temp("static");
     let state = small_fault(&dir);
     let modes = dir.join("modes");
-    let m = Command::new(BIN)
-        .args(["modes", "--kick", "pressure-step:0.05", "--state"])
-        .arg(&state)
-        .arg("--out")
-        .arg(&modes)
-        .output()
-        .unwrap();
-    assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
+    run_modes(&state, &["--kick", "pressure-step:0.05"], &modes);
     let mj = json(&modes.join("modes.json"));
     let load = 0.05 * mj["pressure"].as_f64().unwrap() * mj["area"].as_f64().unwrap();
     let s = &mj["seismometer"];

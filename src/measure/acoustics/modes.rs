@@ -304,30 +304,67 @@ pub struct ModeShape {
     pub plate: [f64; 3],
 }
 
+/// A knocked copy of a state and a calm one, both with the drive stopped, stepped side by
+/// side; a pressure pulse ends [`PULSE_DURATION`] after the knock, as the ring-down's does.
+struct KnockedPair {
+    hit: World,
+    calm: World,
+    p0: f64,
+    /// Steps left until a pulse ends (`None`: no pulse, or it has ended).
+    pulse_left: Option<u64>,
+    stepper: Stepper,
+}
+
+impl KnockedPair {
+    fn new(w: &World, knock: Knock) -> Self {
+        let mut calm = w.clone();
+        calm.set_drive_velocity(0.0);
+        let mut hit = calm.clone();
+        let p0 = hit.pressure;
+        knock.apply(&mut hit);
+        let pulse_left = matches!(knock, Knock::PressurePulse(_))
+            .then(|| (PULSE_DURATION / w.dt()).round().max(1.0) as u64);
+        Self {
+            hit,
+            calm,
+            p0,
+            pulse_left,
+            stepper: Stepper::new(1),
+        }
+    }
+
+    /// `n` steps of both (the knocked copy's split where its pulse ends).
+    fn step(&mut self, n: u64) {
+        let mut rest = n;
+        if let Some(left) = self.pulse_left {
+            let k = left.min(n);
+            self.stepper.step_n(&mut self.hit, k);
+            rest -= k;
+            self.pulse_left = Some(left - k).filter(|&l| l > 0);
+            if self.pulse_left.is_none() {
+                self.hit.set_pressure(self.p0);
+            }
+        }
+        self.stepper.step_n(&mut self.hit, rest);
+        self.stepper.step_n(&mut self.calm, n);
+    }
+}
+
 /// The response of a state to a knock: the velocity difference between a knocked copy and an
 /// unknocked one (both with the drive stopped) at `OVERLAP_SAMPLES` instants.
 fn knock_response(w: &World, knock: Knock) -> Vec<Vec<f64>> {
-    let mut calm = w.clone();
-    calm.set_drive_velocity(0.0);
-    let mut hit = calm.clone();
-    knock.apply(&mut hit);
     let dt = w.dt();
     let first = (OVERLAP_FROM / dt).round() as u64;
     let gap = ((OVERLAP_SPAN / OVERLAP_SAMPLES as f64) / dt)
         .round()
         .max(1.0) as u64;
-    let mut s = Stepper::new(1);
-    s.step_n(&mut calm, first);
-    s.step_n(&mut hit, first);
-    if let Knock::PressurePulse(_) = knock {
-        hit.set_pressure(calm.pressure);
-    }
+    let mut pair = KnockedPair::new(w, knock);
+    pair.step(first);
     let mut out = Vec::with_capacity(OVERLAP_SAMPLES);
     for _ in 0..OVERLAP_SAMPLES {
-        let (a, b) = (velocity_field(&hit), velocity_field(&calm));
+        let (a, b) = (velocity_field(&pair.hit), velocity_field(&pair.calm));
         out.push(a.iter().zip(&b).map(|(x, y)| x - y).collect());
-        s.step_n(&mut calm, gap);
-        s.step_n(&mut hit, gap);
+        pair.step(gap);
     }
     out
 }
@@ -603,25 +640,15 @@ fn seismometer_ring(
 /// The bottom plate's normal force of a knocked copy of `w` and of a calm one (both with the
 /// drive stopped), `n + 1` samples `every` apart from the knock, as the ring-down records it.
 fn knocked_and_calm(w: &World, knock: Knock, every: f64, n: usize) -> (Vec<f64>, Vec<f64>) {
-    let mut calm = w.clone();
-    calm.set_drive_velocity(0.0);
-    let mut hit = calm.clone();
-    let p0 = hit.pressure;
-    knock.apply(&mut hit);
     let steps = (every / w.dt()).round().max(1.0) as u64;
-    let pulse_end = (PULSE_DURATION / every).round().max(1.0) as usize;
-    let mut s = Stepper::new(1);
+    let mut pair = KnockedPair::new(w, knock);
     let (mut a, mut b) = (Vec::with_capacity(n + 1), Vec::with_capacity(n + 1));
     for k in 0..=n {
         if k > 0 {
-            s.step_n(&mut hit, steps);
-            s.step_n(&mut calm, steps);
+            pair.step(steps);
         }
-        if k == pulse_end && matches!(knock, Knock::PressurePulse(_)) {
-            hit.set_pressure(p0);
-        }
-        a.push(bottom_normal_force(&hit));
-        b.push(bottom_normal_force(&calm));
+        a.push(bottom_normal_force(&pair.hit));
+        b.push(bottom_normal_force(&pair.calm));
     }
     (a, b)
 }

@@ -941,6 +941,7 @@ pub(crate) fn normal_modes_threads(
         n_zero,
         n_unstable,
         most_negative,
+        zero_tolerance: tol,
         rows: red.rows,
         mass: red.mass,
         n_full: red.n_full,
@@ -1067,6 +1068,8 @@ pub(crate) struct Modes {
     pub(crate) n_unstable: usize,
     /// The most negative `λ` if any is unstable.
     pub(crate) most_negative: Option<f64>,
+    /// `ZERO_MODE_REL · max|λ|`: the `|λ|` below which a mode counts as a zero mode.
+    zero_tolerance: f64,
     rows: Vec<usize>,
     mass: Vec<f64>,
     n_full: usize,
@@ -1236,10 +1239,7 @@ impl Modes {
     /// Whether mode `k` is a vibration: `λ` above the zero-mode threshold (neither a zero
     /// mode nor one made unstable by the prestress term).
     pub(crate) fn is_vibration(&self, k: usize) -> bool {
-        let scale = self.lambda.iter().fold(0.0_f64, |m, l| m.max(l.abs()));
-        self.lambda
-            .get(k)
-            .is_some_and(|&l| l > ZERO_MODE_REL * scale)
+        self.lambda.get(k).is_some_and(|&l| l > self.zero_tolerance)
     }
 
     /// `vᵀMv` carried by the dropped rows (needs the network's masses).
