@@ -25,12 +25,17 @@ let needsRender = true;
 let along = null;        // GET /api/spectra/along: Ĉ(t, ω_j) of the spectra along the run
 let scanStatus = null;   // GET /api/scan: the running or last resonance scan
 let knockStatus = null;  // GET /api/knock: the running or last knock
+let modeStatus = null;   // GET /api/mode: the mode being computed, or the last one
+let modeShown = false;   // the 3D view animates the mode instead of the run
 const seis = { t: [], f: [] };   // the seismogram (bottom plate's normal force), last 50 time units
 let song = null;         // GET /api/song: the live spectrogram's windows (kept: the last 50)
 const audio = { ctx: null, gain: null, source: null, loops: 0 };
 const lab = {
-  samples, sigmaSeries, seis, frames: 0, plotDraws: 0, errors: [], ms: { frame: 0, plot: 0, render: 0 },
+  samples, sigmaSeries, seis, frames: 0, modeFrames: 0, plotDraws: 0, errors: [], ms: { frame: 0, plot: 0, render: 0 },
   along: () => along, scan: () => scanStatus, knock: () => knockStatus, song: () => song,
+  mode: () => ({ status: modeStatus, shown: modeShown, animating: modeAnimating() }),
+  drawn: () => (grains ? grains.geometry.attributes.position.array : null),
+  lastFrame: () => lastFrame,
   audio: () => ({ state: audio.ctx ? audio.ctx.state : 'none', playing: !!audio.source, loops: audio.loops }),
 };
 window.faultLab = lab;
@@ -119,11 +124,16 @@ function sphereCloud(n) {
   pts.frustumCulled = false;
   return pts;
 }
-let grains = null, bottomPts = null, topPts = null;
+let grains = null, bottomPts = null, topPts = null, boxEdges = null;
 const tmpC = new THREE.Color();
 const BACKBONE = new THREE.Color(0x6e8cbe), RATTLER = new THREE.Color(0xf08c28), PLATE = new THREE.Color(0x9a9a9a);
 
 function buildScene(g) {
+  // a restored state may have another box or another number of grains: the old scene goes
+  for (const o of [grains, bottomPts, topPts, boxEdges]) {
+    if (!o) continue;
+    scene.remove(o); o.geometry.dispose(); o.material.dispose();
+  }
   geometry = g;
   const n = g.n_grains;
   grains = sphereCloud(n);
@@ -144,10 +154,14 @@ function buildScene(g) {
   scene.add(topPts);
   // the periodic box outline
   const box = new THREE.BoxGeometry(g.lx, g.ly, 12);
-  const edges = new THREE.LineSegments(new THREE.EdgesGeometry(box), new THREE.LineBasicMaterial({ color: 0x3b4a5c }));
-  edges.position.set(g.lx / 2, g.ly / 2, 6);
-  scene.add(edges);
+  boxEdges = new THREE.LineSegments(new THREE.EdgesGeometry(box), new THREE.LineBasicMaterial({ color: 0x3b4a5c }));
+  box.dispose();
+  boxEdges.position.set(g.lx / 2, g.ly / 2, 6);
+  scene.add(boxEdges);
+  // the view of the default box (lx = 20) from the front, scaled to this box
+  const s = Math.max(g.lx, 12) / 20;
   controls.target.set(g.lx / 2, g.ly / 2, 5.5);
+  camera.position.set(g.lx / 2, g.ly / 2 - 28.5 * s, 5.5 + 8.5 * s);
   controls.update();
 }
 
@@ -159,8 +173,11 @@ function speedColour(v, out) {
 }
 
 function drawFrame(f) {
-  if (!grains) return;
+  // while the mode is shown the view is the mode's; the run's returns when it is switched off
+  if (!grains || modeAnimating()) return;
   const n = f.n, g = geometry;
+  // a frame of a state of another size, before the page has its geometry: not drawn
+  if (n !== g.n_grains) return;
   grains.geometry.attributes.position.array.set(f.positions);
   const col = grains.geometry.attributes.color.array;
   for (let i = 0; i < n; i++) {
@@ -195,6 +212,7 @@ controls.addEventListener('change', () => { needsRender = true; });
 let lastRender = 0;
 function animate(now) {
   controls.update();
+  if (modeAnimating() && (now === undefined || now - lastRender > 50)) animateMode(now || 0);
   // at most 20 renders per second: enough for 30 Hz data, light on laptops without a GPU
   if (needsRender && (now === undefined || now - lastRender > 50)) {
     needsRender = false; lastRender = now || 0;
@@ -647,6 +665,10 @@ function onEvent(ev) {
       if (knockStatus && knockStatus.id === ev.id) { knockStatus.followed = ev.followed; showKnockStatus(); }
       break;
     case 'knock_ended': knockStatus = ev.status; showKnockStatus(); showRing(null); plotsDirty = true; break;
+    case 'mode_progress':
+      if (modeStatus && modeStatus.id === ev.id && modeStatus.running) { modeStatus.phase = ev.phase; modeStatus.elapsed_s = ev.elapsed_s; showModeStatus(); }
+      break;
+    case 'mode_ended': modeStatus = ev.status; if (!modeStatus.result) setModeShown(false); showModeStatus(); break;
     case 'state':
       // a new run: reset (to the start state, a preset or a prepared seed) or a restore
       if (/^reset(:|$)/.test(String(ev.what)) || String(ev.what).endsWith(' restored')) restart();
@@ -679,6 +701,8 @@ function connect() {
 }
 
 async function restart() {
+  const g = await api('GET', 'geometry');
+  if (!geometry || JSON.stringify(g) !== JSON.stringify(geometry)) buildScene(g);
   samples.t = []; samples.x = []; samples.mu = []; samples.p = [];
   nextSample = 0; sigmaSeries.t = []; sigmaSeries.s = [];
   seis.t = []; seis.f = []; song = null; songSince = null;
@@ -692,6 +716,9 @@ async function restart() {
   showPreset(st.preset);
   knockRun = (knockStatus ? knockStatus.id : 0) + 1;
   showRing(st);
+  // a mode of the earlier state says nothing of this one
+  if (modeStatus) modeStatus.current_run = false;
+  setModeShown(false);
   along = null; fetchAlong();
   await fetchHistory(0);
   plotsDirty = true;
@@ -827,7 +854,6 @@ $('recording-download').onclick = (e) => {
 async function main() {
   showSliders();
   try {
-    buildScene(await api('GET', 'geometry'));
     presets = await api('GET', 'presets');
     const sel = $('preset');
     for (const p of presets) sel.add(new Option(p.name, p.name));
@@ -840,6 +866,7 @@ async function main() {
     await restart();
     await fetchScan();
     await fetchKnock();
+    await fetchMode();
   } catch (e) { showError(e); }
   resize();
   animate();
@@ -988,6 +1015,104 @@ function drawKnock() {
   $('knock-key').textContent = `${r.knock} at t = ${r.t.toFixed(1)}; the fit from ${r.fit_from} on, residual ${(100 * r.residual).toFixed(0)} %`;
 }
 
+// ---------------------------------------------------------------- see the mode
+// The mode's shape (each grain's translation, the largest 1) animated about the state it was
+// computed for: position + s · sin(2π τ / MODE_PERIOD_S) · shape, s the exaggeration (the
+// largest displacement drawn, in d), τ wall-clock seconds; grains coloured by amplitude.
+const MODE_PERIOD_S = 1.5;
+function modeResult() {
+  const r = modeStatus && modeStatus.result;
+  return r && modeStatus.current_run && geometry && r.positions.length === 3 * geometry.n_grains ? r : null;
+}
+function modeAnimating() { return modeShown && modeResult() != null; }
+function setModeShown(on) {
+  modeShown = on;
+  $('mode-toggle').setAttribute('aria-pressed', String(on));
+  $('mode-toggle').textContent = on ? 'Back to the run' : 'Show the mode';
+  showModeStatus();
+}
+function modeColours(r) {
+  const col = grains.geometry.attributes.color.array;
+  for (let i = 0; i < geometry.n_grains; i++) {
+    const a = Math.hypot(r.shape[3 * i], r.shape[3 * i + 1], r.shape[3 * i + 2]);
+    tmpC.setHSL(0.66 * (1 - Math.min(1, a)), 0.85, 0.5).toArray(col, 3 * i);
+  }
+  grains.geometry.attributes.color.needsUpdate = true;
+}
+let modeColoured = null;  // the result whose colours are on the grains
+function animateMode(now) {
+  const r = modeResult();
+  if (!modeShown || !r) return;
+  if (modeColoured !== r) { modeColoured = r; modeColours(r); }
+  const s = Number($('mode-scale').value) * Math.sin(2 * PI * (now / 1000) / MODE_PERIOD_S);
+  const pos = grains.geometry.attributes.position.array;
+  for (let k = 0; k < pos.length; k++) pos[k] = r.positions[k] + s * r.shape[k];
+  grains.geometry.attributes.position.needsUpdate = true;
+  const g = geometry, tp = topPts.geometry.attributes.position.array;
+  const c = r.plate_position.map((p, a) => p + s * r.plate_shape[a]);
+  g.top_offsets.forEach((o, k) => {
+    let x = (c[0] + o[0]) % g.lx; if (x < 0) x += g.lx;
+    let y = (c[1] + o[1]) % g.ly; if (y < 0) y += g.ly;
+    tp[3 * k] = x; tp[3 * k + 1] = y; tp[3 * k + 2] = c[2] + o[2];
+  });
+  topPts.geometry.attributes.position.needsUpdate = true;
+  lab.modeFrames += 1;
+  needsRender = true;
+}
+function showModeStatus() {
+  const m = modeStatus, on = modeAnimating();
+  $('mode-cancel').disabled = !(m && m.running && !m.cancelling);
+  $('mode-which').disabled = !!(m && m.running);
+  for (const el of document.querySelectorAll('.key-run')) el.classList.toggle('hidden', on);
+  for (const el of document.querySelectorAll('.key-mode')) el.classList.toggle('hidden', !on);
+  const r = modeResult();
+  $('mode-banner').classList.toggle('hidden', !on);
+  if (on) {
+    $('mode-banner').textContent = `the mode at ω = ${(r.mode.omega / PI).toFixed(3)}π of the state at t = ${r.t.toFixed(1)}, ` +
+      `one period shown in ${MODE_PERIOD_S} s, displacements exaggerated to ${$('mode-scale').value} d at most`;
+  }
+  if (!on && modeColoured) { modeColoured = null; if (lastFrame) drawFrame(lastFrame); }
+  if (!m) { $('mode-status').textContent = 'no mode yet'; return; }
+  if (m.running) {
+    const p = m.phase;
+    const what = !p ? 'starting' : p.name === 'solving' ? `solving the network's ${p.dofs} degrees of freedom (a dense eigensolve: it cannot be interrupted)` : p.name === 'network' ? 'linearising the contact network' : 'projecting a tap of the top plate on the modes';
+    $('mode-status').textContent = `mode ${m.id}: ${m.cancelling ? 'cancelling, once the eigensolve returns — ' : ''}${what}… ${m.elapsed_s.toFixed(0)} s`;
+    return;
+  }
+  if (!r) {
+    $('mode-status').textContent = m.result ? `mode ${m.id} was of an earlier state: show the mode again` : `mode ${m.id}: ${m.ended}`;
+    return;
+  }
+  const f = r.mode;
+  $('mode-status').innerHTML = `mode ${m.id}: <b>ω = ${(f.omega / PI).toFixed(3)}π</b>, Q = ${r.q == null ? '∞' : r.q.toFixed(1)}` +
+    (m.request.which === 'excited' ? `, ${(100 * f.excitation).toFixed(0)} % of a tap's response` : '') +
+    `; ${(100 * f.plate_participation).toFixed(0)} % of its energy in the top plate, ${(100 * f.z_polarisation).toFixed(0)} % of the grains' motion along z, ` +
+    `about ${Math.round(f.participation_ratio * geometry.n_grains)} grains take part (the state at t = ${r.t.toFixed(1)}, ${r.dofs_solved} degrees of freedom solved in ${r.solve_s.toFixed(1)} s)`;
+}
+let modeTimer = null;
+async function fetchMode() {
+  try { modeStatus = await api('GET', 'mode'); } catch (e) { showError(e); }
+  showModeStatus();
+}
+$('mode-toggle').onclick = async () => {
+  if (modeShown) { setModeShown(false); return; }
+  setModeShown(true);
+  // a mode of this run and of the chosen kind is shown at once; otherwise it is computed now
+  const m = modeStatus;
+  if (m && m.running) return;
+  if (modeResult() && m.request.which === $('mode-which').value) return;
+  try { modeStatus = await api('POST', 'mode', { which: $('mode-which').value }); } catch (e) { $('mode-status').textContent = e.message; setModeShown(false); }
+  showModeStatus();
+  // the phases come as events; a slow poll keeps the elapsed time moving between them
+  clearInterval(modeTimer);
+  modeTimer = setInterval(() => { if (modeStatus && modeStatus.running) fetchMode(); else clearInterval(modeTimer); }, 2000);
+};
+$('mode-cancel').onclick = async () => {
+  try { modeStatus = await api('DELETE', 'mode'); } catch (e) { $('mode-status').textContent = e.message; }
+  setModeShown(false);
+};
+$('mode-scale').oninput = (e) => { $('mode-scale-val').textContent = Number(e.target.value).toFixed(2); showModeStatus(); };
+
 // ---------------------------------------------------------------- hear it
 // The last 50 time units of the seismogram, its mean removed, as a loop of sound: 100 samples
 // a time unit played at 22 050 a second (220.5 time units a second; ω = π, 0.5 cycles a time
@@ -1046,8 +1171,10 @@ const GUIDE = [
     text: '<p>The <b>seismogram</b> is the bottom plate\'s force as the run goes; its <b>spectrogram</b> shows which ω it carries, with ω<sub>ring</sub> dashed. The <b>song share</b> is the part of its power near ω<sub>ring</sub>: above 0.5 the fault sings at its own frequency. Watch it after a slip, and late in a stick phase.</p>' },
   { title: '5. Perturb on and off resonance', focus: ['omega-ring', 'omega-off', 'perturb-on', 'amp'],
     text: '<p>Click <b>ω<sub>ring</sub> (measured)</b> and tick <b>on</b>: the pressure now oscillates at the fault\'s own frequency. Does the next slip come sooner? Then try <b>off resonance</b> (ω<sub>ring</sub>/2) and <b>ω<sub>AF</sub></b>. The <b>resonance scan</b> answers the question properly, on copies, with error bars.</p>' },
-  { title: '6. Save the session for the class', focus: ['recording-download', 'snapshot-download'],
-    text: '<p>A server started with <code>--record session.rrd</code> records everything: plate signals, the seismogram, the knocks, the grains. <b>⤓ recording</b> downloads it; open it in the Rerun viewer, or <b>continue a recording</b> from any of its checkpoints. <b>⤓ snapshot</b> saves the state now.</p>' },
+  { title: '6. See the mode', focus: ['mode-panel', 'view'],
+    text: '<p>Press <b>Show the mode</b>: the fault\'s contact network, taken as springs, is solved for its normal modes beside the run, and the mode a tap of the top plate sets ringing most is animated on the grains, its displacement exaggerated (the slider) and the grains coloured by how much they move. Which grains carry the ring: the backbone or the rattlers? Press again for the run.</p>' },
+  { title: '7. Save the session for the class', focus: ['recording-download', 'snapshot-download'],
+    text: '<p>A server started with <code>--record session.rrd</code> records everything: plate signals, the seismogram and its spectrogram, the knocks, the modes shown, the grains. <b>⤓ recording</b> downloads it; open it in the Rerun viewer, or <b>continue a recording</b> from any of its checkpoints. <b>⤓ snapshot</b> saves the state now.</p>' },
 ];
 let guideStep = 0;
 function showGuide() {

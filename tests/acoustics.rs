@@ -2,6 +2,8 @@
 //! the field named and nothing written; on a small prepared fault the ring-down's frequency
 //! and the normal modes' agree (two independent measurements of one resonance).
 
+mod common;
+
 use std::path::PathBuf;
 use std::process::Command;
 
@@ -60,39 +62,6 @@ fn assert_refused(lead: &[&str], cases: &[(&[&str], &str)], out: &std::path::Pat
     }
 }
 
-/// A small fault, prepared here: 200 grains between plates of 6 × 6. Both measurements take
-/// the first stick state from it (the ring-down's first state, the modes' state), so they see
-/// the same contact network.
-fn small_fault(dir: &std::path::Path) -> PathBuf {
-    std::fs::create_dir_all(dir).unwrap();
-    let state = dir.join("small.flstate");
-    let r = Command::new(BIN)
-        .args(["prepare", "--seed", "3", "--out"])
-        .arg(&state)
-        .args([
-            "--set",
-            "system.n_grains=200",
-            "--set",
-            "system.lx=6",
-            "--set",
-            "system.ly=6",
-            "--set",
-            "system.plate_spheres=36",
-            "--set",
-            "preparation.drag_time=10",
-            "--set",
-            "preparation.settle_time=20",
-            "--set",
-            "preparation.preshear_time=10",
-            "--set",
-            "drive.velocity=0",
-        ])
-        .output()
-        .unwrap();
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    state
-}
-
 /// `fault-lab modes --state STATE ARGS --out OUT`, which must succeed.
 fn run_modes(state: &std::path::Path, args: &[&str], out: &std::path::Path) {
     let m = Command::new(BIN)
@@ -121,7 +90,7 @@ fn json(path: &std::path::Path) -> serde_json::Value {
 #[test]
 fn the_ring_and_the_normal_modes_run_on_one_state_and_the_projection_keeps_the_energy() {
     let dir = temp("agree");
-    let state = small_fault(&dir);
+    let state = common::small_fault(&dir);
     let ring = dir.join("ring");
     let r = Command::new(BIN)
         .args(["ringdown", "--states", "1", "--horizon", "30", "--state"])
@@ -176,7 +145,7 @@ fn the_ring_and_the_normal_modes_run_on_one_state_and_the_projection_keeps_the_e
 #[test]
 fn the_modes_and_the_engine_carry_a_pressure_step_to_the_bottom_whole() {
     let dir = temp("static");
-    let state = small_fault(&dir);
+    let state = common::small_fault(&dir);
     let modes = dir.join("modes");
     run_modes(&state, &["--kick", "pressure-step:0.05"], &modes);
     let mj = json(&modes.join("modes.json"));
@@ -222,7 +191,7 @@ fn the_modes_and_the_engine_carry_a_pressure_step_to_the_bottom_whole() {
 #[test]
 fn modes_refuses_bad_input_and_writes_nothing() {
     let dir = temp("modes-bad");
-    let state = small_fault(&dir);
+    let state = common::small_fault(&dir);
     let out = dir.join("out");
     let cases: &[(&[&str], &str)] = &[
         (&["--memory-gb", "0.001"], "budget"),

@@ -629,7 +629,7 @@ async fn the_page_knocks_the_fault_and_listens_to_it() {
         .await
         .as_u64()
         .unwrap();
-    assert_eq!(steps, 6, "the steps of docs/teaching.md");
+    assert_eq!(steps, 7, "the steps of docs/teaching.md");
     for k in 0..steps {
         let at = d.js("return window.faultLab.guide").await;
         assert_eq!(at, json!({"open": true, "step": k}));
@@ -656,5 +656,106 @@ async fn the_page_knocks_the_fault_and_listens_to_it() {
             .await,
         json!(0)
     );
+    close_without_errors(d, lab).await;
+}
+
+/// See the mode: on a small fault restored into the lab, *Show the mode* computes the mode a
+/// tap excites most and animates it on the grains — every grain drawn within the stated
+/// exaggeration of the state's position, some grains visibly away from it, the drawing
+/// changing from one instant to the next, the colour key switched to the amplitude's — and
+/// pressing it again returns the run's view (the last frame's positions, exactly).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_page_shows_the_mode_and_returns_to_the_run() {
+    let Some((_one, lab, d)) = open_the_page().await else {
+        return;
+    };
+    let dir = std::env::temp_dir().join(format!("fault-lab-browser-mode-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let state = common::small_fault(&dir);
+    let resp = lab
+        .http
+        .post(format!("{}/api/snapshot", lab.base))
+        .body(std::fs::read(&state).unwrap())
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(resp.status().as_u16(), 200);
+    // the page takes the restored state (its geometry: 200 grains)
+    assert!(
+        wait_until(Duration::from_secs(20), async || d
+            .js("return window.faultLab.drawn() && window.faultLab.drawn().length === 600")
+            .await
+            == json!(true))
+        .await,
+        "the page did not take the restored state"
+    );
+    d.click("#mode-toggle").await;
+    assert!(
+        wait_until(Duration::from_secs(120), async || d
+            .js("return window.faultLab.mode().animating")
+            .await
+            == json!(true))
+        .await,
+        "no mode animated: {:?}",
+        d.text("mode-status").await
+    );
+    let status = d.text("mode-status").await.unwrap_or_default();
+    assert!(status.contains("ω =") && status.contains("tap"), "{status}");
+    let banner = d.text("mode-banner").await.unwrap_or_default();
+    assert!(banner.contains("exaggerated to 0.3 d"), "{banner}");
+    // the drawing: within the exaggeration of the state (0.3 d, f32 rounding aside), some
+    // grain at least a tenth of it away at some instant, and moving
+    let probe = "const r = window.faultLab.mode().status.result, p = window.faultLab.drawn(); \
+        let worst = 0; for (let i = 0; i < p.length; i += 3) worst = Math.max(worst, Math.hypot(p[i] - r.positions[i], p[i+1] - r.positions[i+1], p[i+2] - r.positions[i+2])); \
+        return [worst, p[0], p[1], p[2], window.faultLab.modeFrames];";
+    let (mut widest, mut first, mut moved) = (0.0f64, None, false);
+    for _ in 0..20 {
+        let v = d.js(probe).await;
+        let a: Vec<f64> = v
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        assert!(a[0] <= 0.3 + 1e-5, "a grain drawn {} d away", a[0]);
+        widest = widest.max(a[0]);
+        let here = (a[1], a[2], a[3]);
+        match first {
+            None => first = Some(here),
+            Some(f) if f != here => moved = true,
+            _ => {}
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    assert!(
+        widest > 0.03,
+        "the largest displacement drawn was {widest} d"
+    );
+    assert!(moved, "the drawing did not move");
+    assert_eq!(
+        d.js("return [...document.querySelectorAll('.key-mode')].every((e) => !e.classList.contains('hidden'))")
+            .await,
+        json!(true)
+    );
+    d.js("window.scrollTo(0, 0); return true").await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    screenshot(&d, "ui-mode.png").await;
+    d.click("#mode-toggle").await;
+    let back = "const f = window.faultLab.lastFrame(), p = window.faultLab.drawn(); \
+        if (window.faultLab.mode().animating) return -1; \
+        let worst = 0; for (let i = 0; i < p.length; i++) worst = Math.max(worst, Math.abs(p[i] - f.positions[i])); return worst;";
+    assert!(
+        wait_until(Duration::from_secs(10), async || d.js(back).await
+            == json!(0))
+        .await,
+        "the run's view did not return: {}",
+        d.js(back).await
+    );
+    assert_eq!(
+        d.js("return [...document.querySelectorAll('.key-run')].every((e) => !e.classList.contains('hidden'))")
+            .await,
+        json!(true)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
     close_without_errors(d, lab).await;
 }

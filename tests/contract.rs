@@ -32,8 +32,15 @@ fn schemathesis() -> Option<String> {
 /// all checks, `examples` cases per operation, the seed and no example database (the cases
 /// follow from the seed alone), plus `extra` arguments. Asserts that nothing failed or
 /// errored; returns the report and its case count.
-fn run_against_a_server(st: &str, examples: u32, seed: u64, extra: &[&str]) -> (String, u64) {
-    let (mut server, base) = common::child::spawn_server(&[]);
+fn run_against_a_server(
+    st: &str,
+    state: &std::path::Path,
+    examples: u32,
+    seed: u64,
+    extra: &[&str],
+) -> (String, u64) {
+    let state = state.to_str().expect("a UTF-8 path");
+    let (mut server, base) = common::child::spawn_server(&["--state", state]);
     // Hypothesis keeps a cache in its working directory: give it one outside the repository
     let scratch = std::env::temp_dir().join(format!("fault-lab-contract-{seed}"));
     std::fs::create_dir_all(&scratch).unwrap();
@@ -92,10 +99,16 @@ fn schemathesis_finds_nothing_in_the_openapi_contract() {
     // them together, 1 000, with each run above 300 to show it ran (about 1 000–1 400, 500 and
     // 500 here)
     let stateful = ["--stateful=links", "--experimental=stateful-test-runner"];
+    // the servers start from a small fault (200 grains): the contract does not depend on the
+    // state, and the work a case starts on a copy (a knock, a scan, the modes' eigensolve)
+    // then costs seconds, not minutes, beside the three runs on two cores
+    let dir = std::env::temp_dir().join(format!("fault-lab-contract-state-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let state = common::small_fault(&dir);
     let (first, runs) = std::thread::scope(|s| {
-        let a = s.spawn(|| run_against_a_server(&st, 50, 1, &stateful));
-        let b = s.spawn(|| run_against_a_server(&st, 25, 29412, &[]));
-        let c = s.spawn(|| run_against_a_server(&st, 25, 7, &[]));
+        let a = s.spawn(|| run_against_a_server(&st, &state, 50, 1, &stateful));
+        let b = s.spawn(|| run_against_a_server(&st, &state, 25, 29412, &[]));
+        let c = s.spawn(|| run_against_a_server(&st, &state, 25, 7, &[]));
         let first = a.join().unwrap();
         let runs = [b.join().unwrap(), c.join().unwrap()];
         (first, runs)
@@ -118,4 +131,5 @@ fn schemathesis_finds_nothing_in_the_openapi_contract() {
     let total = cases + runs.iter().map(|r| r.1).sum::<u64>();
     assert!(total >= 1000, "only {total} cases in all");
     eprintln!("schemathesis: {total} cases in all, none failed or errored");
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -117,35 +117,6 @@ async fn run_until(base: &str, t: f64) {
     }
 }
 
-/// The official `rerun` CLI, if installed.
-fn rerun_cli() -> Option<PathBuf> {
-    let p = PathBuf::from(
-        std::env::var("FAULT_LAB_RERUN")
-            .unwrap_or_else(|_| "/var/tmp/fault-lab-rerun-venv/bin/rerun".into()),
-    );
-    let ok = Command::new(&p)
-        .arg("--version")
-        .output()
-        .is_ok_and(|o| String::from_utf8_lossy(&o.stdout).contains("0.36.3"));
-    ok.then_some(p)
-}
-
-/// `rerun` with its configuration in `dir` (analytics off, nothing written to $HOME).
-fn rerun_cmd(cli: &Path, dir: &Path) -> Command {
-    let with_env = |c: &mut Command| {
-        c.env("XDG_CONFIG_HOME", dir.join("config"))
-            .env("XDG_DATA_HOME", dir.join("data"));
-    };
-    if !dir.join("config").exists() {
-        let mut off = Command::new(cli);
-        with_env(&mut off);
-        let _ = off.args(["analytics", "disable"]).output();
-    }
-    let mut c = Command::new(cli);
-    with_env(&mut c);
-    c
-}
-
 fn stop(child: &mut std::process::Child) {
     signal(child, "-INT");
     let status = wait_exit(child, Duration::from_secs(30)).expect("server stops on Ctrl-C");
@@ -232,11 +203,11 @@ async fn a_continued_recording_is_the_original_run_bit_for_bit() {
     // the official tooling reads both as valid recordings
     if common::prerequisite(
         "the rerun CLI of rerun-sdk 0.36.3 (scripts/test.sh installs it)",
-        rerun_cli().is_some(),
+        common::rerun_cli().is_some(),
     ) {
-        let cli = rerun_cli().unwrap();
+        let cli = common::rerun_cli().unwrap();
         for f in [&a, &b] {
-            let out = rerun_cmd(&cli, &dir)
+            let out = common::rerun_cmd(&cli, &dir)
                 .args(["rrd", "verify"])
                 .arg(f)
                 .output()
@@ -343,11 +314,11 @@ async fn a_recording_cut_short_resumes_from_its_last_complete_checkpoint() {
 async fn a_running_rerun_viewer_receives_the_session_live() {
     if !common::prerequisite(
         "the rerun CLI of rerun-sdk 0.36.3 (scripts/test.sh installs it)",
-        rerun_cli().is_some(),
+        common::rerun_cli().is_some(),
     ) {
         return;
     }
-    let cli = rerun_cli().unwrap();
+    let cli = common::rerun_cli().unwrap();
     let dir = scratch("connect");
     let port = common::child::free_port();
     let received = dir.join("received.rrd");
@@ -355,7 +326,7 @@ async fn a_running_rerun_viewer_receives_the_session_live() {
     // rerun's Python entry point starts the native viewer as a child: both in one group,
     // ended together by the guard (here at the end, or if the test fails on the way)
     let mut viewer = common::child::Group::spawn(
-        rerun_cmd(&cli, &dir)
+        common::rerun_cmd(&cli, &dir)
             .args(["--port", &port.to_string(), "--save"])
             .arg(&received)
             .stdout(log.try_clone().unwrap())

@@ -1081,5 +1081,238 @@ async fn a_knock_rings_a_copy_beside_the_run() {
     ] {
         assert_eq!(rows.get(e), Some(&1), "{e} in {rows:?}");
     }
+    // the live spectrogram's windows are recorded, one row each, with their shares
+    let windows = rows.get("/song/power").copied().unwrap_or(0);
+    assert!(windows >= 3, "song/power rows in {rows:?}");
+    assert_eq!(rows.get("/song/share"), Some(&windows), "{rows:?}");
+    // and `recording info` reads the acoustics back: the seismogram, the windows, the knock
+    let info = std::process::Command::new(env!("CARGO_BIN_EXE_fault-lab"))
+        .args(["recording", "info", "--json"])
+        .arg(&rrd)
+        .output()
+        .unwrap();
+    assert!(
+        info.status.success(),
+        "{}",
+        String::from_utf8_lossy(&info.stderr)
+    );
+    let info: Value = serde_json::from_slice(&info.stdout).unwrap();
+    let a = &info["acoustics"];
+    assert_eq!(a["song_windows"], json!(windows), "{a}");
+    assert_eq!(
+        a["seismogram_samples"],
+        json!(rows["/seismogram/bottom_normal"]),
+        "{a}"
+    );
+    assert_eq!(a["knock_count"], 1, "{a}");
+    assert_eq!(a["knocks"][0][1], json!(w / std::f64::consts::PI), "{a}");
+    let median = a["song_share_median"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&median), "{a}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Show the mode: the lab computes the normal modes of a copy of its state beside the run and
+/// hands back the mode a knock excites most, its shape on every grain. On a small prepared
+/// fault restored into the lab it is the mode `fault-lab modes` finds for the same state file
+/// — an independent path (the state read from the file, the CLI's own knock and solver call)
+/// that must give the same ω to the last bit (both solve with one thread, so the same
+/// operations in the same order) and the same shape up to its sign (an eigenvector's sign is
+/// arbitrary; f32 in the lab's JSON: 1e-6 of the largest, which is 1). Bad bodies are refused
+/// with the field named; one computation at a time; the phases are heard on the WebSocket;
+/// a cancel ends it; the shape is in the recording.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_mode_is_computed_beside_the_run_as_the_cli_computes_it() {
+    let dir = std::env::temp_dir().join(format!("fault-lab-mode-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let state = common::small_fault(&dir);
+    let rrd = dir.join("mode.rrd");
+    let lab = Lab::start(Some(rrd.clone())).await;
+    let (st, none) = lab.req("GET", "/api/mode", None).await;
+    assert_eq!((st, none), (200, Value::Null));
+    for (bad, field) in [
+        (r#"{"which": "loudest"}"#, "loudest"),
+        (r#"{"wich": "plate"}"#, "wich"),
+        // a number where a name belongs: serde names the position (column 11, the value)
+        (r#"{"which": 3}"#, "column 11"),
+    ] {
+        let (st, v) = lab.req("POST", "/api/mode", Some(bad)).await;
+        assert_eq!(st, 400, "{bad}: {v}");
+        assert!(v["error"].as_str().unwrap().contains(field), "{bad}: {v}");
+    }
+    let (st, _) = lab.req("DELETE", "/api/mode", None).await;
+    assert_eq!(st, 409, "nothing to cancel");
+    let bytes = std::fs::read(&state).unwrap();
+    let resp = lab
+        .http
+        .post(format!("{}/api/snapshot", lab.base))
+        .body(bytes)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(resp.status().as_u16(), 200);
+    let mut ws = ws_connect(&lab).await;
+    let (st, v) = lab.req("POST", "/api/mode", Some("{}")).await;
+    assert_eq!(st, 202, "{v}");
+    assert_eq!(v["running"], true);
+    let (st, _) = lab.req("POST", "/api/mode", Some("{}")).await;
+    assert_eq!(st, 409, "one at a time");
+    let mut status = Value::Null;
+    assert!(
+        wait_until(Duration::from_secs(300), async || {
+            status = lab.req("GET", "/api/mode", None).await.1;
+            status["running"] == false
+        })
+        .await,
+        "{status}"
+    );
+    let r = status["result"].clone();
+    assert!(r.is_object(), "{status}");
+    assert_eq!(status["current_run"], true);
+    let (mut phases, mut ended) = (Vec::new(), Value::Null);
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while ended.is_null() && Instant::now() < deadline {
+        let Ok(Some(Ok(m))) = tokio::time::timeout(Duration::from_secs(5), ws.next()).await else {
+            break;
+        };
+        if let tokio_tungstenite::tungstenite::Message::Text(t) = m {
+            let e: Value = serde_json::from_str(&t).unwrap();
+            match e["event"].as_str() {
+                Some("mode_progress") => phases.push(e["phase"]["name"].clone()),
+                Some("mode_ended") => ended = e["status"].clone(),
+                _ => {}
+            }
+        }
+    }
+    drop(ws);
+    assert!(
+        phases.contains(&json!("solving")) && phases.last() == Some(&json!("projecting")),
+        "{phases:?}"
+    );
+    assert_eq!(ended["result"]["mode"]["omega"], r["mode"]["omega"]);
+
+    // the same state through the command line
+    let out = dir.join("cli");
+    let cli = std::process::Command::new(env!("CARGO_BIN_EXE_fault-lab"))
+        .args(["modes", "--threads", "1", "--state"])
+        .arg(&state)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        cli.status.success(),
+        "{}",
+        String::from_utf8_lossy(&cli.stderr)
+    );
+    let report: Value =
+        serde_json::from_slice(&std::fs::read(out.join("modes.json")).unwrap()).unwrap();
+    let shape: Value =
+        serde_json::from_slice(&std::fs::read(out.join("mode.json")).unwrap()).unwrap();
+    assert_eq!(
+        r["mode"]["omega"], report["excited"]["omega"],
+        "{}",
+        r["mode"]
+    );
+    assert_eq!(r["mode"]["index"], report["excited"]["index"]);
+    assert_eq!(r["t"], report["t"]);
+    let n = shape["grains"].as_array().unwrap().len();
+    let lab_shape: Vec<f64> = r["shape"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    assert_eq!(lab_shape.len(), 3 * n);
+    assert_eq!(r["positions"].as_array().unwrap().len(), 3 * n);
+    let cli_shape: Vec<f64> = shape["grains"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|g| g.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()))
+        .collect();
+    let sign = cli_shape
+        .iter()
+        .zip(&lab_shape)
+        .map(|(a, b)| a * b)
+        .sum::<f64>()
+        .signum();
+    let worst = cli_shape
+        .iter()
+        .zip(&lab_shape)
+        .map(|(a, b)| (a - sign * b).abs())
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-6, "shapes differ by {worst}");
+    // the shape is normalised: its largest translation (grains or plate) is 1
+    let largest = lab_shape
+        .chunks(3)
+        .map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt())
+        .chain(std::iter::once(
+            r["plate_shape"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap().powi(2))
+                .sum::<f64>()
+                .sqrt(),
+        ))
+        .fold(0.0, f64::max);
+    assert!((largest - 1.0).abs() < 1e-6, "{largest}");
+    // at the fault's band: above the ring floor 0.15π
+    assert!(r["mode"]["omega"].as_f64().unwrap() > 0.15 * std::f64::consts::PI);
+
+    // the plate mode is another choice; a cancel ends the computation, with "cancelled"
+    let (st, v) = lab
+        .req("POST", "/api/mode", Some(r#"{"which": "plate"}"#))
+        .await;
+    assert_eq!((st, v["id"].clone()), (202, json!(2)), "{v}");
+    let (st, v) = lab.req("DELETE", "/api/mode", None).await;
+    assert_eq!(st, 200, "{v}");
+    assert_eq!(v["cancelling"], true, "{v}");
+    assert!(
+        wait_until(Duration::from_secs(300), async || {
+            status = lab.req("GET", "/api/mode", None).await.1;
+            status["running"] == false
+        })
+        .await
+    );
+    assert_eq!(status["ended"], json!(fault_lab::measure::scan::CANCELLED));
+    assert!(status["result"].is_null(), "{status}");
+    lab.shutdown().await;
+    let rows = common::rrd::entity_rows(&std::fs::read(&rrd).unwrap()).unwrap();
+    for e in ["/mode/shape", "/mode/omega", "/mode/q"] {
+        assert_eq!(rows.get(e), Some(&1), "{e} in {rows:?}");
+    }
+    // `recording info` reads the mode back (ω/π, as logged), and the official tooling
+    // takes the file
+    let info = std::process::Command::new(env!("CARGO_BIN_EXE_fault-lab"))
+        .args(["recording", "info", "--json"])
+        .arg(&rrd)
+        .output()
+        .unwrap();
+    assert!(
+        info.status.success(),
+        "{}",
+        String::from_utf8_lossy(&info.stderr)
+    );
+    let info: Value = serde_json::from_slice(&info.stdout).unwrap();
+    let omega = r["mode"]["omega"].as_f64().unwrap() / std::f64::consts::PI;
+    assert_eq!(info["acoustics"]["mode_count"], 1, "{info}");
+    assert_eq!(info["acoustics"]["modes"][0][1], json!(omega), "{info}");
+    if common::prerequisite(
+        "the rerun CLI of rerun-sdk 0.36.3 (scripts/test.sh installs it)",
+        common::rerun_cli().is_some(),
+    ) {
+        let cli = common::rerun_cli().unwrap();
+        let out = common::rerun_cmd(&cli, &dir)
+            .args(["rrd", "verify"])
+            .arg(&rrd)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "rerun rrd verify: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

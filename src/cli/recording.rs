@@ -36,6 +36,7 @@ pub(super) fn recording_info(path: &std::path::Path, json: bool) -> Result<()> {
             "sim_time_first": first.map(|n| n as f64 * 1e-9),
             "sim_time_last": last.map(|n| n as f64 * 1e-9),
             "checkpoints": found.checkpoints,
+            "acoustics": found.acoustics,
         });
         println!("{}", serde_json::to_string_pretty(&doc)?);
         return Ok(());
@@ -70,6 +71,33 @@ pub(super) fn recording_info(path: &std::path::Path, json: bool) -> Result<()> {
             a as f64 * 1e-9,
             b as f64 * 1e-9
         );
+    }
+    let a = &found.acoustics;
+    if let Some((t0, t1)) = a.seismogram_span {
+        println!(
+            "seismogram: {} samples of the bottom plate's normal force, sim_time {t0:.3} … {t1:.3}",
+            a.seismogram_samples
+        );
+    }
+    if a.song_windows > 0 {
+        println!(
+            "spectrogram: {} windows{}",
+            a.song_windows,
+            a.song_share_median
+                .map_or(String::new(), |m| format!(", median song share {m:.2}"))
+        );
+    }
+    for (what, count, list) in [
+        ("knocks (t, ω_ring)", a.knock_count, &a.knocks),
+        ("modes shown (t, ω)", a.mode_count, &a.modes),
+    ] {
+        if count > 0 {
+            let shown: Vec<String> = list
+                .iter()
+                .map(|(t, w)| format!("{t:.2}: {w:.4}π"))
+                .collect();
+            println!("{count} {what}: {}", shown.join("; "));
+        }
     }
     if found.checkpoint_rows > found.checkpoints.len() {
         println!(

@@ -283,6 +283,17 @@ pub enum Event {
     KnockEnded {
         status: Box<crate::lab::knock::KnockStatus>,
     },
+    /// The mode's computation entered a phase (`elapsed_s` wall-clock seconds since it
+    /// started).
+    ModeProgress {
+        id: u64,
+        phase: crate::measure::acoustics::modes::ModesPhase,
+        elapsed_s: f64,
+    },
+    /// The mode's computation ended: the mode's shape, or why not.
+    ModeEnded {
+        status: Box<crate::lab::mode::ModeStatus>,
+    },
 }
 
 /// The spectra along the run (`GET /api/spectra/along`): the paper's Fig. 1 panels.

@@ -1,7 +1,7 @@
 //! The lab: the worker thread that owns the live world (`worker`), the HTTP/WebSocket server
 //! that talks to it through channels only (`server`), the Rerun recorder (`recorder`) and
 //! reader (`recording`), and the work on copies beside the live world: the resonance scan
-//! (`scan`) and the knock (`knock`); the live seismogram's spectrogram (`song`).
+//! (`scan`), the knock (`knock`) and the mode shown on the grains (`mode`); the live seismogram's spectrogram (`song`).
 //!
 //! May use: the engine and the measurements; tokio, axum, tower-http, rerun. Names nothing
 //! of the studies or the command line.
@@ -9,6 +9,7 @@
 pub mod api;
 pub mod error;
 pub mod knock;
+pub mod mode;
 pub mod recorder;
 pub mod recording;
 pub mod scan;

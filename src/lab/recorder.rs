@@ -21,6 +21,14 @@
 //!   after the knock minus its value at it, in units of the load, abscissa the time since the
 //!   knock), `knock/spectrum` (its power, abscissa ω/π), and the scalars `knock/omega_ring`,
 //!   `knock/omega_af` (both /π) and `knock/q`, at the live time the knock ended;
+//! - `song/power`: `BarChart` of each window of the live spectrogram of the bottom plate's
+//!   normal force (window 10, hop 1; power per bin in load², abscissa ω/π), with the scalars
+//!   `song/share` and `song/amplitude` around the ω_ring in use (none before one is known),
+//!   at the window's centre time;
+//! - `mode/shape`: `Arrows3D` of each mode shown (`POST /api/mode`), from each grain of the
+//!   state the modes are of along its translation in the mode, the largest [`MODE_ARROW`]
+//!   long, coloured by amplitude (blue small, red large); `mode/omega` (ω/π) and `mode/q`
+//!   scalars, at the live time the computation ended;
 //! - `events`: `TextLog` (session start/end, start, pause, slips, perturbation changes);
 //! - `checkpoints`: the full state (the `.flstate` bytes, a `Blob`) with its time, step and
 //!   FNV-1a 64 check sum, at the session's start, after every reset or restore and every
@@ -55,6 +63,8 @@ pub(crate) const FLUSH_TIMEOUT: std::time::Duration = std::time::Duration::from_
 pub(crate) const BACKBONE_RGBA: [u8; 4] = [110, 140, 190, 255];
 /// Colour of rattlers (RGBA).
 pub(crate) const RATTLER_RGBA: [u8; 4] = [240, 140, 40, 255];
+/// Length of the largest arrow of a mode's shape in the recording [d].
+pub(crate) const MODE_ARROW: f32 = 0.5;
 
 /// Entities of the scalar series, with their display names and colours.
 pub(crate) const SERIES: [(&str, &str, [u8; 3]); 7] = [
@@ -432,6 +442,51 @@ impl Recorder {
         }
     }
 
+    /// A mode shown on the grains (see the module doc), at the live time `t`.
+    pub(crate) fn log_mode(&mut self, m: &crate::lab::mode::ModeResult, t: f64, step: u64) {
+        self.set_time(t, step);
+        let origins: Vec<[f32; 3]> = m
+            .positions
+            .chunks_exact(3)
+            .map(|p| [p[0], p[1], p[2]])
+            .collect();
+        let vectors: Vec<[f32; 3]> = m
+            .shape
+            .chunks_exact(3)
+            .map(|v| [v[0] * MODE_ARROW, v[1] * MODE_ARROW, v[2] * MODE_ARROW])
+            .collect();
+        let colours = m.shape.chunks_exact(3).map(|v| {
+            let a = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+                .sqrt()
+                .clamp(0.0, 1.0);
+            rerun::Color::from_rgb((255.0 * a) as u8, 60, (255.0 * (1.0 - a)) as u8)
+        });
+        let r = self.rec.log(
+            "mode/shape",
+            &rerun::Arrows3D::from_vectors(vectors)
+                .with_origins(origins)
+                .with_colors(colours),
+        );
+        self.check(r);
+        let pi = std::f64::consts::PI;
+        for (entity, v) in [("mode/omega", Some(m.mode.omega / pi)), ("mode/q", m.q)] {
+            if let Some(v) = v {
+                let r = self.rec.log(entity, &rerun::Scalars::new([v]));
+                self.check(r);
+            }
+        }
+        let r = self.rec.log(
+            "events",
+            &rerun::TextLog::new(format!(
+                "mode: ω = {:.3}π of the state at t = {:.2} ({:?})",
+                m.mode.omega / pi,
+                m.t,
+                m.which
+            )),
+        );
+        self.check(r);
+    }
+
     /// The preset the session runs, as a recording property and an event.
     pub(crate) fn log_preset(&mut self, name: &str, summary: &str) {
         let r = self.rec.send_property(
@@ -491,6 +546,32 @@ impl Recorder {
         ] {
             let r = self.rec.log(entity, &rerun::Scalars::new([v]));
             self.check(r);
+        }
+    }
+
+    /// A window of the live spectrogram, at its centre time (`d_omega` its bins' width
+    /// [rad/time]).
+    pub(crate) fn log_song_window(
+        &mut self,
+        w: &crate::lab::song::SongWindow,
+        d_omega: f64,
+        step: u64,
+    ) {
+        self.set_time(w.t, step);
+        let pi = std::f64::consts::PI;
+        let over_pi: Vec<f64> = (0..w.power.len())
+            .map(|k| k as f64 * d_omega / pi)
+            .collect();
+        let r = self.rec.log(
+            "song/power",
+            &rerun::BarChart::new(w.power.as_slice()).with_abscissa(over_pi.as_slice()),
+        );
+        self.check(r);
+        for (entity, v) in [("song/share", w.share), ("song/amplitude", w.amplitude)] {
+            if let Some(v) = v {
+                let r = self.rec.log(entity, &rerun::Scalars::new([v]));
+                self.check(r);
+            }
         }
     }
 

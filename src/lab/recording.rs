@@ -76,6 +76,29 @@ pub struct RecordingScan {
     pub plate_samples: usize,
     /// The first and last plate sample's `sim_time` [ns], if any.
     pub plate_span: Option<(i64, i64)>,
+    /// The fault's acoustics the recording holds.
+    pub acoustics: AcousticsRead,
+}
+
+/// The fault's acoustics read back from a recording: the seismogram, the live spectrogram's
+/// windows, the knocks and the modes shown.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct AcousticsRead {
+    /// Samples of the bottom plate's normal force (`seismogram/bottom_normal`), and the first
+    /// and last one's `sim_time` [time units].
+    pub seismogram_samples: usize,
+    pub seismogram_span: Option<(f64, f64)>,
+    /// Windows of the live spectrogram (`song/power` rows), and the median of their song
+    /// shares (`song/share`; none before an ω_ring was known).
+    pub song_windows: usize,
+    pub song_share_median: Option<f64>,
+    /// Each finished knock's `sim_time` [time units] and ω_ring/π, the first
+    /// [`MAX_LISTED_CHECKPOINTS`], with the count of all.
+    pub knocks: Vec<(f64, f64)>,
+    pub knock_count: usize,
+    /// Each mode shown: its `sim_time` [time units] and ω/π (listed and counted alike).
+    pub modes: Vec<(f64, f64)>,
+    pub mode_count: usize,
 }
 
 /// Errors reading a recording.
@@ -327,13 +350,65 @@ pub fn scan<R: BufRead>(
     let mut listed = 0usize;
     let mut chosen: Option<(CheckpointInfo, Vec<u8>)> = None;
     let (mut plate_samples, mut plate_span) = (0usize, None::<(i64, i64)>);
-    let decoded = each_chunk_of(reader, &[CHECKPOINT_ENTITY, "plate/x"], |which, chunk| {
-        if which == 1 {
-            for (t, _) in scalars_of(chunk) {
-                plate_samples += 1;
-                plate_span = Some(plate_span.map_or((t, t), |(a, b)| (a.min(t), b.max(t))));
+    let mut seis_span = None::<(i64, i64)>;
+    let mut acoustics = AcousticsRead::default();
+    let mut shares = Vec::new();
+    let entities = [
+        CHECKPOINT_ENTITY,
+        "plate/x",
+        "seismogram/bottom_normal",
+        "song/power",
+        "song/share",
+        "knock/omega_ring",
+        "mode/omega",
+    ];
+    let span = |s: &mut Option<(i64, i64)>, t: i64| {
+        *s = Some(s.map_or((t, t), |(a, b)| (a.min(t), b.max(t))));
+    };
+    let listed_at = |list: &mut Vec<(f64, f64)>, count: &mut usize, t: i64, v: f64| {
+        *count += 1;
+        if list.len() < MAX_LISTED_CHECKPOINTS {
+            list.push((t as f64 * 1e-9, v));
+        }
+    };
+    let decoded = each_chunk_of(reader, &entities, |which, chunk| {
+        match which {
+            1 => {
+                for (t, _) in scalars_of(chunk) {
+                    plate_samples += 1;
+                    span(&mut plate_span, t);
+                }
+                return;
             }
-            return;
+            2 => {
+                for (t, _) in scalars_of(chunk) {
+                    acoustics.seismogram_samples += 1;
+                    span(&mut seis_span, t);
+                }
+                return;
+            }
+            3 => {
+                acoustics.song_windows += chunk.num_rows();
+                return;
+            }
+            4 => {
+                // at most one window a time unit: a long session's shares fit in memory
+                shares.extend(scalars_of(chunk).map(|(_, v)| v));
+                return;
+            }
+            5 => {
+                for (t, v) in scalars_of(chunk) {
+                    listed_at(&mut acoustics.knocks, &mut acoustics.knock_count, t, v);
+                }
+                return;
+            }
+            6 => {
+                for (t, v) in scalars_of(chunk) {
+                    listed_at(&mut acoustics.modes, &mut acoustics.mode_count, t, v);
+                }
+                return;
+            }
+            _ => {}
         }
         each_checkpoint_of(chunk, listed, |info, bytes| {
             listed += 1;
@@ -355,7 +430,23 @@ pub fn scan<R: BufRead>(
         finalised: decoded.finalised,
         plate_samples,
         plate_span,
+        acoustics: AcousticsRead {
+            seismogram_span: seis_span.map(|(a, b)| (a as f64 * 1e-9, b as f64 * 1e-9)),
+            song_share_median: median(&mut shares),
+            ..acoustics
+        },
     })
+}
+
+/// The median of the finite values (`None` if there are none).
+fn median(values: &mut Vec<f64>) -> Option<f64> {
+    values.retain(|v| v.is_finite());
+    values.sort_by(f64::total_cmp);
+    match values.len() {
+        0 => None,
+        n if n % 2 == 1 => Some(values[n / 2]),
+        n => Some(0.5 * (values[n / 2 - 1] + values[n / 2])),
+    }
 }
 
 impl RecordingScan {

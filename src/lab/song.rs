@@ -88,9 +88,25 @@ impl LiveSong {
         (self.opts.window / self.dt).round() as usize
     }
 
+    /// Bin width of the windows' power [rad/time] (π/20 for the default window of 10
+    /// zero-padded 4×).
+    pub(crate) fn d_omega(&self) -> f64 {
+        let m = (self.window_samples() * crate::measure::acoustics::seismogram::PAD)
+            .max(2)
+            .next_multiple_of(2);
+        2.0 * std::f64::consts::PI / (m as f64 * self.dt)
+    }
+
     /// A sample of the bottom plate's normal force `f` [k_m d] at `t`; a window is taken
-    /// when a hop has passed since the last (`load` [k_m d] the unit of its figures).
-    pub(crate) fn push(&mut self, t: f64, f: f64, omega_ring: Option<f64>, load: f64) {
+    /// when a hop has passed since the last (`load` [k_m d] the unit of its figures), and
+    /// returned.
+    pub(crate) fn push(
+        &mut self,
+        t: f64,
+        f: f64,
+        omega_ring: Option<f64>,
+        load: f64,
+    ) -> Option<&SongWindow> {
         let n = self.window_samples();
         if self.samples.back().is_some_and(|&(last, _)| t <= last) {
             // time went back (a restored state): a new run
@@ -101,7 +117,7 @@ impl LiveSong {
             self.samples.pop_front();
         }
         if self.samples.len() < n || t < self.last_end + self.opts.hop - 0.5 * self.dt {
-            return;
+            return None;
         }
         self.last_end = t;
         let x: Vec<f64> = self.samples.iter().map(|&(_, f)| f / load).collect();
@@ -123,18 +139,15 @@ impl LiveSong {
         {
             self.windows.pop_front();
         }
+        self.windows.back()
     }
 
     /// The windows after `since`, with the ω_ring new windows use.
     pub(crate) fn view(&self, since: f64, omega_ring: Option<(f64, &str)>) -> SongView {
-        let n = self.window_samples();
-        let m = (n * crate::measure::acoustics::seismogram::PAD)
-            .max(2)
-            .next_multiple_of(2);
         SongView {
             window: self.opts.window,
             hop: self.opts.hop,
-            d_omega: 2.0 * std::f64::consts::PI / (m as f64 * self.dt),
+            d_omega: self.d_omega(),
             span: LIVE_SPAN,
             omega_ring: omega_ring.map(|r| r.0),
             omega_ring_source: omega_ring.map(|r| r.1.to_string()),

@@ -17,6 +17,7 @@ use crate::lab::api::{
     PerturbationInfo, PreparationInfo, ResetRequest, SeismogramSample, StateInfo,
 };
 use crate::lab::knock::{KnockRequest, KnockResult, KnockStatus, LabKnock};
+use crate::lab::mode::{LabMode, ModeRequest, ModeResult, ModeStatus};
 use crate::lab::recorder::Recorder;
 use crate::lab::scan::{LabScan, ScanRequest, ScanStatus};
 use crate::lab::song::{LiveSong, SongView};
@@ -157,6 +158,15 @@ pub enum Command {
     KnockDone(u64, Result<Option<Box<KnockResult>>, String>),
     /// The live spectrogram's windows after a time [time units].
     Song { since: f64 },
+    /// Compute the normal modes of a copy of the world and keep one mode's shape (one at a
+    /// time).
+    Mode(ModeRequest),
+    /// Cancel the mode's computation (effective when its eigensolve returns).
+    CancelMode,
+    /// The mode's status (the running one, or the last one).
+    ModeStatus,
+    /// A mode's computation finished (`Ok(None)`: cancelled) (internal).
+    ModeDone(u64, Result<Option<Box<ModeResult>>, String>),
 }
 
 /// Replies.
@@ -187,6 +197,8 @@ pub enum Reply {
     Scan(Option<Box<ScanStatus>>),
     /// A knock's status (`None`: no knock yet).
     Knock(Option<Box<KnockStatus>>),
+    /// The mode's status (`None`: none computed yet).
+    Mode(Option<Box<ModeStatus>>),
     /// The live spectrogram.
     Song(Box<SongView>),
     /// Done.
@@ -322,6 +334,8 @@ struct Worker {
     knock: Option<LabKnock>,
     /// ω_ring of the latest knock of this run that found a ring [rad/time].
     knocked_ring: Option<f64>,
+    /// The mode being computed, or the last one.
+    mode: Option<LabMode>,
     /// Runs started so far (a reset or a restore starts one).
     run: u64,
     /// The seismogram's last 50 time units and its spectrogram.
@@ -367,6 +381,7 @@ impl Worker {
             scan: None,
             knock: None,
             knocked_ring: None,
+            mode: None,
             run: 0,
             song: LiveSong::new(SEISMOGRAM_EVERY),
             shutdown: false,
@@ -514,9 +529,15 @@ impl Worker {
         self.seismogram.push_back(s);
         let load = self.world.pressure() * self.world.bx.lx * self.world.bx.ly;
         let ring = self.song_ring().map(|r| r.0);
-        self.song.push(s.t, s.bottom_normal, ring, load);
+        let d_omega = self.song.d_omega();
+        let window = self.song.push(s.t, s.bottom_normal, ring, load);
         if let Some(r) = &mut self.recorder {
             r.log_seismogram(step, &s);
+            if let Some(w) = window {
+                // at the window's centre, half a window back
+                let back = ((s.t - w.t) / self.world.dt()).round().max(0.0) as u64;
+                r.log_song_window(w, d_omega, step.saturating_sub(back));
+            }
         }
     }
 
@@ -657,6 +678,79 @@ impl Worker {
         };
         knock.status = status.clone();
         let _ = self.events.send(Event::KnockEnded {
+            status: Box::new(status),
+        });
+        self.note(&text);
+        Ok(Reply::Ok)
+    }
+
+    /// Compute the modes of a copy of the current state on its own thread (beside the running
+    /// simulation); it reports back with [`Command::ModeDone`] whatever happens to it, and
+    /// its phases as events.
+    fn start_mode(&mut self, req: ModeRequest) -> Result<Reply, CommandError> {
+        crate::lab::mode::refuse_while_running(self.mode.as_ref())?;
+        let id = self.mode.as_ref().map_or(0, |m| m.status.id) + 1;
+        let events = self.events.clone();
+        let started = Instant::now();
+        let report = move |phase| {
+            let _ = events.send(Event::ModeProgress {
+                id,
+                phase,
+                elapsed_s: started.elapsed().as_secs_f64(),
+            });
+        };
+        let (job, work) = crate::lab::mode::mode_job(id, req, &self.world, self.run, report);
+        let done = move |r: Result<Result<Option<Box<ModeResult>>, String>, String>| {
+            Command::ModeDone(id, r.and_then(|x| x))
+        };
+        spawn_reporting(format!("mode-{id}"), self.commands.clone(), work, done)
+            .map_err(|e| CommandError::internal(format!("cannot start the mode: {e}")))?;
+        let status = job.status(self.run);
+        self.mode = Some(job);
+        self.note(&format!(
+            "mode {id}: computing the normal modes of the state at t = {:.2}",
+            status.started_at
+        ));
+        Ok(Reply::Mode(Some(Box::new(status))))
+    }
+
+    fn mode_done(
+        &mut self,
+        id: u64,
+        result: Result<Option<Box<ModeResult>>, String>,
+    ) -> Result<Reply, CommandError> {
+        let run = self.run;
+        let Some(job) = self.mode.as_mut().filter(|m| m.status.id == id) else {
+            return Ok(Reply::Ok);
+        };
+        let pi = std::f64::consts::PI;
+        let text = match &result {
+            Ok(Some(r)) => format!(
+                "mode {id}: ω = {:.3}π (Q = {}), {:.0} % of a knock's response, plate share {:.2}, of the state at t = {:.2}; solved in {:.1} s",
+                r.mode.omega / pi,
+                r.q.map_or("∞".into(), |q| format!("{q:.1}")),
+                100.0 * r.mode.excitation,
+                r.mode.plate_participation,
+                r.t,
+                r.solve_s
+            ),
+            Ok(None) => format!("mode {id} cancelled"),
+            Err(e) => {
+                let _ = self.events.send(Event::Error {
+                    message: format!("mode {id} failed: {e}"),
+                });
+                format!("mode {id} failed: {e}")
+            }
+        };
+        let result = result.map(|r| r.map(Arc::from));
+        if let (Ok(Some(r)), Some(rec)) = (&result, &mut self.recorder) {
+            if job.run == run {
+                rec.log_mode(r, self.world.time(), self.world.step);
+            }
+        }
+        job.finish(result);
+        let status = job.status(run);
+        let _ = self.events.send(Event::ModeEnded {
             status: Box::new(status),
         });
         self.note(&text);
@@ -1186,6 +1280,18 @@ impl Worker {
                 self.knock.as_ref().map(|k| Box::new(k.status())),
             )),
             Command::KnockDone(id, result) => self.knock_done(id, result),
+            Command::Mode(req) => self.start_mode(req),
+            Command::CancelMode => match &self.mode {
+                Some(m) if m.status.running => {
+                    m.cancel.store(true, std::sync::atomic::Ordering::Relaxed);
+                    Ok(Reply::Mode(Some(Box::new(m.status(self.run)))))
+                }
+                _ => Err(CommandError::conflict("no mode is being computed")),
+            },
+            Command::ModeStatus => Ok(Reply::Mode(
+                self.mode.as_ref().map(|m| Box::new(m.status(self.run))),
+            )),
+            Command::ModeDone(id, result) => self.mode_done(id, result),
             Command::Song { since } => Ok(Reply::Song(Box::new(
                 self.song.view(since, self.song_ring()),
             ))),

@@ -21,6 +21,68 @@ pub fn prerequisite(what: &str, present: bool) -> bool {
     panic!("{what}; install it (.ci/run does) or set FAULT_LAB_ALLOW_SKIP=1 to skip");
 }
 
+/// A small fault prepared by `fault-lab prepare` in `dir` (its state file returned): 200
+/// grains between plates of 6 × 6, the drive stopped. Measurements that take "the first stick
+/// state" from it (the ring-down, the modes, the lab's mode) see the same contact network.
+pub fn small_fault(dir: &std::path::Path) -> std::path::PathBuf {
+    std::fs::create_dir_all(dir).unwrap();
+    let state = dir.join("small.flstate");
+    let r = std::process::Command::new(env!("CARGO_BIN_EXE_fault-lab"))
+        .args(["prepare", "--seed", "3", "--out"])
+        .arg(&state)
+        .args([
+            "--set",
+            "system.n_grains=200",
+            "--set",
+            "system.lx=6",
+            "--set",
+            "system.ly=6",
+            "--set",
+            "system.plate_spheres=36",
+            "--set",
+            "preparation.drag_time=10",
+            "--set",
+            "preparation.settle_time=20",
+            "--set",
+            "preparation.preshear_time=10",
+            "--set",
+            "drive.velocity=0",
+        ])
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    state
+}
+
+/// The official `rerun` CLI, if installed.
+pub fn rerun_cli() -> Option<std::path::PathBuf> {
+    let p = std::path::PathBuf::from(
+        std::env::var("FAULT_LAB_RERUN")
+            .unwrap_or_else(|_| "/var/tmp/fault-lab-rerun-venv/bin/rerun".into()),
+    );
+    let ok = std::process::Command::new(&p)
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| String::from_utf8_lossy(&o.stdout).contains("0.36.3"));
+    ok.then_some(p)
+}
+
+/// `rerun` with its configuration in `dir` (analytics off, nothing written to $HOME).
+pub fn rerun_cmd(cli: &std::path::Path, dir: &std::path::Path) -> std::process::Command {
+    let with_env = |c: &mut std::process::Command| {
+        c.env("XDG_CONFIG_HOME", dir.join("config"))
+            .env("XDG_DATA_HOME", dir.join("data"));
+    };
+    if !dir.join("config").exists() {
+        let mut off = std::process::Command::new(cli);
+        with_env(&mut off);
+        let _ = off.args(["analytics", "disable"]).output();
+    }
+    let mut c = std::process::Command::new(cli);
+    with_env(&mut c);
+    c
+}
+
 /// A study of 48 grains in a 4 × 4 box with a preparation of 10 time units (tasks of a
 /// fraction of a second): `name`, `seeds`, then the rest of the file (grid, protocol).
 pub fn tiny_study(name: &str, seeds: &str, rest: &str) -> String {

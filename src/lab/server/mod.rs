@@ -130,6 +130,7 @@ pub(crate) fn app(
             "/knock",
             get(get_knock).post(post_knock).delete(delete_knock),
         )
+        .route("/mode", get(get_mode).post(post_mode).delete(delete_mode))
         .route("/song", get(get_song))
         .route("/history", get(get_history))
         .route("/speed", post(post_speed))
@@ -666,6 +667,34 @@ async fn knock_reply(s: &AppState, c: Command, ok: StatusCode) -> Result<Respons
         Reply::Knock(Some(status)) => Ok((ok, Json(status)).into_response()),
         // no knock yet: `null`
         Reply::Knock(None) => Ok((ok, Json(serde_json::Value::Null)).into_response()),
+        other => Err(unexpected(other)),
+    }
+}
+
+/// Compute the normal modes of a copy of the live world and keep one mode's shape (`{}` for
+/// the mode a knock excites most; see [`crate::lab::mode::ModeRequest`]): 202 with its status.
+async fn post_mode(
+    State(s): State<AppState>,
+    headers: HeaderMap,
+    body: Bytes,
+) -> Result<Response, ApiError> {
+    let req: crate::lab::mode::ModeRequest = json_body(&headers, &body)?;
+    mode_reply(&s, Command::Mode(req), StatusCode::ACCEPTED).await
+}
+
+async fn get_mode(State(s): State<AppState>) -> Result<Response, ApiError> {
+    mode_reply(&s, Command::ModeStatus, StatusCode::OK).await
+}
+
+async fn delete_mode(State(s): State<AppState>) -> Result<Response, ApiError> {
+    mode_reply(&s, Command::CancelMode, StatusCode::OK).await
+}
+
+async fn mode_reply(s: &AppState, c: Command, ok: StatusCode) -> Result<Response, ApiError> {
+    match s.worker.ask(c).await? {
+        Reply::Mode(Some(status)) => Ok((ok, Json(status)).into_response()),
+        // none computed yet: `null`
+        Reply::Mode(None) => Ok((ok, Json(serde_json::Value::Null)).into_response()),
         other => Err(unexpected(other)),
     }
 }

@@ -4,7 +4,7 @@
 use serde_json::{json, Value};
 
 /// Every (method, path) of the API, as routed.
-pub const ROUTES: [(&str, &str); 30] = [
+pub const ROUTES: [(&str, &str); 33] = [
     ("get", "/api/geometry"),
     ("get", "/api/presets"),
     ("get", "/api/state"),
@@ -27,6 +27,9 @@ pub const ROUTES: [(&str, &str); 30] = [
     ("get", "/api/knock"),
     ("post", "/api/knock"),
     ("delete", "/api/knock"),
+    ("get", "/api/mode"),
+    ("post", "/api/mode"),
+    ("delete", "/api/mode"),
     ("get", "/api/song"),
     ("get", "/api/history"),
     ("post", "/api/speed"),
@@ -110,6 +113,8 @@ const LINKS: &str = "
     post /api/scan 202 Cancel -> delete /api/scan
     post /api/knock 202 Status -> get /api/knock
     post /api/knock 202 Cancel -> delete /api/knock
+    post /api/mode 202 Status -> get /api/mode
+    post /api/mode 202 Cancel -> delete /api/mode
     get /api/history 200 Next -> get /api/history | since=$response.body#/from
     get /api/presets 200 Reset -> post /api/reset
 ";
@@ -289,6 +294,36 @@ pub fn document() -> Value {
         "/api/knock".into(),
         json!({"post": start_knock, "get": get_knock, "delete": cancel_knock}),
     );
+    let mode_status = "the mode's status (ModeStatus: id, running, cancelling, phase {name: network | solving (with dofs) | projecting}, elapsed_s, started_at, current_run, request, result — which, t, copied_at, mode {index, omega, participation_ratio, z_polarisation, plate_participation, gamma, zeta, excitation}, q, omega_af, dofs_solved, zero_modes, unstable_modes, solve_s, positions and shape (x y z per grain), plate_shape, plate_position — once done —, ended)";
+    let mut start_mode = op(
+        "Compute the normal modes of a copy of the live world (its first stick state) beside the running simulation, and keep one mode's shape on the grains to animate (one at a time; the eigensolver within 2 GiB and one core; phases as mode_progress events, the end as mode_ended). The default, excited: the mode a knock of the top plate (v_z += 0.01) excites most; plate: the mode in which the top plate moves most",
+        Some(json_body(json!({"type": "object", "additionalProperties": false, "properties": {
+            "which": {"type": "string", "enum": ["excited", "plate"], "description": "the mode a knock excites most (default), or the one with the largest plate share"}}}), false)),
+        mode_status,
+    );
+    if let Some(r) = start_mode["responses"].as_object_mut() {
+        if let Some(ok) = r.remove("200") {
+            r.insert("202".into(), ok);
+        }
+    }
+    start_mode["responses"]["409"] = conflict(
+        "the mode is already being computed (or a cancelled eigensolve is still finishing)",
+    );
+    let get_mode = op(
+        "The mode being computed, or the last one (null when none has been)",
+        None,
+        mode_status,
+    );
+    let mut cancel_mode = op(
+        "Cancel the mode's computation (it takes effect when the eigensolve returns)",
+        None,
+        mode_status,
+    );
+    cancel_mode["responses"]["409"] = conflict("no mode is being computed");
+    paths.insert(
+        "/api/mode".into(),
+        json!({"post": start_mode, "get": get_mode, "delete": cancel_mode}),
+    );
     let mut song = op(
         "The live spectrogram of the fault's seismogram (the bottom plate's normal force): the windows of the last 50 time units centred after `since` (window 10, hop 1, detrended, Hann; power per bin in load²), each with its song share and amplitude around the ω_ring in use (the latest knock's, else the preset's; null before either)",
         None,
@@ -411,7 +446,7 @@ mod tests {
             );
             n += 1;
         }
-        assert_eq!(n, 20);
+        assert_eq!(n, 22);
         let next = &doc["paths"]["/api/history"]["get"]["responses"]["200"]["links"]["Next"];
         assert_eq!(next["parameters"]["since"], "$response.body#/from");
     }

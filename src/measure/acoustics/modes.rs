@@ -369,19 +369,61 @@ fn knock_response(w: &World, knock: Knock) -> Vec<Vec<f64>> {
     out
 }
 
-/// The normal modes of `w` with their figures, and the modes `knock` excites (if given).
-/// `threads`: the eigensolver's (faer's) threads.
+/// Where a computation of the modes is ([`modes_of_observed`]'s progress).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(tag = "name", rename_all = "snake_case")]
+pub enum ModesPhase {
+    /// Linearising the contact network.
+    Network,
+    /// The dense eigensolve of this many degrees of freedom (it cannot be interrupted).
+    Solving { dofs: usize },
+    /// Projecting the knock's response on the modes, and (if asked) the seismometer's ring.
+    Projecting,
+}
+
+/// The message of a computation of the modes stopped by its cancel flag.
+pub const MODES_CANCELLED: &str = "cancelled";
+
+/// The normal modes of `w` with their figures, and the modes `knock` excites (if given), with
+/// the seismometer's ring beside the state's own ring-down. `threads`: the eigensolver's
+/// (faer's) threads.
 pub(crate) fn modes_of(
     w: &World,
     knock: Option<Knock>,
     threads: usize,
     budget: usize,
 ) -> Result<(ModesReport, Modes)> {
+    let never = std::sync::atomic::AtomicBool::new(false);
+    modes_of_observed(w, knock, true, threads, budget, &never, &mut |_| {})
+}
+
+/// [`modes_of`], telling `progress` each phase as it starts and stopping (with
+/// [`MODES_CANCELLED`]) at the next phase once `cancel` is set; `seismometer: false` leaves
+/// out the seismometer's ring (a ring-down of the state and the modal synthesis).
+pub(crate) fn modes_of_observed(
+    w: &World,
+    knock: Option<Knock>,
+    seismometer: bool,
+    threads: usize,
+    budget: usize,
+    cancel: &std::sync::atomic::AtomicBool,
+    progress: &mut dyn FnMut(ModesPhase),
+) -> Result<(ModesReport, Modes)> {
+    let stopped = || cancel.load(std::sync::atomic::Ordering::Relaxed);
+    progress(ModesPhase::Network);
     let (net, census) = network_of(w)?;
+    if stopped() {
+        bail!(MODES_CANCELLED);
+    }
+    progress(ModesPhase::Solving { dofs: net.dofs() });
     let clock = std::time::Instant::now();
     let modes = normal_modes_threads(&net, Solver::Faer, budget, Some(threads.max(1)))
         .map_err(|e| anyhow::anyhow!("modes: {e}"))?;
     let solve_s = clock.elapsed().as_secs_f64();
+    if stopped() {
+        bail!(MODES_CANCELLED);
+    }
+    progress(ModesPhase::Projecting);
     let damping = net.damping();
     let mut excitation = vec![0.0; modes.len()];
     let mut outside = 0.0;
@@ -460,7 +502,7 @@ pub(crate) fn modes_of(
         .iter()
         .max_by(|a, b| a.plate_participation.total_cmp(&b.plate_participation))
         .cloned();
-    let seismometer = match knock {
+    let seismometer = match knock.filter(|_| seismometer) {
         Some(k) => {
             let gamma: Vec<f64> = modal
                 .iter()
