@@ -524,6 +524,32 @@ function showScanStatus() {
   else $('scan-status').textContent = `scan ${s.id}: ${s.ended}`;
 }
 
+// The scan's horizon follows this run's slips until the user sets one: 1.5 × the median time
+// between slip starts (a stick state lies somewhere in its stick phase, so its unperturbed
+// copy slips within one interval, and half an interval more leaves room for a perturbation
+// that delays it), within the server's 20–200; with fewer than three slips it stays 30.
+let horizonTouched = false;
+$('scan-horizon').addEventListener('input', () => {
+  horizonTouched = true;
+  $('scan-horizon-note').textContent = 'horizon set by hand';
+});
+function suggestHorizon() {
+  if (horizonTouched) return;
+  const gaps = [];
+  for (let k = 1; k < slipStarts.length; k++) gaps.push(slipStarts[k] - slipStarts[k - 1]);
+  if (gaps.length < 2) {
+    $('scan-horizon').value = '30';
+    $('scan-horizon-note').textContent = 'horizon 30 until this run has slipped three times; then 1.5 × its median time between slips';
+    return;
+  }
+  gaps.sort((a, b) => a - b);
+  const median = gaps.length % 2 ? gaps[(gaps.length - 1) / 2] : 0.5 * (gaps[gaps.length / 2 - 1] + gaps[gaps.length / 2]);
+  const h = Math.min(200, Math.max(20, Math.round(1.5 * median)));
+  $('scan-horizon').value = String(h);
+  $('scan-horizon-note').textContent = `horizon ${h}: 1.5 × the median time between this run's ${slipStarts.length} slips (${median.toFixed(1)})` +
+    (1.5 * median > 200 ? ', capped at 200: expect copies censored at the horizon' : '');
+}
+
 async function fetchScan() {
   try { scanStatus = await api('GET', 'scan'); } catch (e) { showError(e); }
   showScanStatus();
@@ -651,7 +677,7 @@ async function loadSpectrum() {
 
 function onEvent(ev) {
   switch (ev.event) {
-    case 'slip_start': slipStarts.push(ev.t); slipTotal += 1; $('status-slips').textContent = String(slipTotal); break;
+    case 'slip_start': slipStarts.push(ev.t); slipTotal += 1; $('status-slips').textContent = String(slipTotal); suggestHorizon(); break;
     case 'spectrum_done':
       if (ev.id > shownSpectrum) { shownSpectrum = ev.id; latestSpectrum = ev.spectrum; showSpectrumStatus(); plotsDirty = true; }
       fetchAlong();
@@ -668,10 +694,16 @@ function onEvent(ev) {
     case 'mode_progress':
       if (modeStatus && modeStatus.id === ev.id && modeStatus.running) { modeStatus.phase = ev.phase; modeStatus.elapsed_s = ev.elapsed_s; showModeStatus(); }
       break;
-    case 'mode_ended': modeStatus = ev.status; if (!modeStatus.result) setModeShown(false); showModeStatus(); break;
+    case 'mode_ended':
+      if (!modeStatus || ev.status.id >= modeStatus.id) {
+        modeStatus = ev.status;
+        if (!modeStatus.result) setModeShown(false);
+        showModeStatus();
+      }
+      break;
     case 'state':
       // a new run: reset (to the start state, a preset or a prepared seed) or a restore
-      if (/^reset(:|$)/.test(String(ev.what)) || String(ev.what).endsWith(' restored')) restart();
+      if (/^reset(:|$)/.test(String(ev.what)) || String(ev.what).endsWith(' restored')) restart().catch(showError);
       break;
     default: break;
   }
@@ -701,8 +733,15 @@ function connect() {
 }
 
 async function restart() {
+  // a mode of the earlier state says nothing of this one
+  if (modeStatus) modeStatus.current_run = false;
+  setModeShown(false);
   const g = await api('GET', 'geometry');
-  if (!geometry || JSON.stringify(g) !== JSON.stringify(geometry)) buildScene(g);
+  if (!geometry || JSON.stringify(g) !== JSON.stringify(geometry)) {
+    buildScene(g);
+    // the frame of the new state may have come first (a paused lab sends no other)
+    if (lastFrame && lastFrame.n === g.n_grains) drawFrame(lastFrame);
+  }
   samples.t = []; samples.x = []; samples.mu = []; samples.p = [];
   nextSample = 0; sigmaSeries.t = []; sigmaSeries.s = [];
   seis.t = []; seis.f = []; song = null; songSince = null;
@@ -712,13 +751,11 @@ async function restart() {
   if (st.slip_in_progress_since != null) slipStarts.push(st.slip_in_progress_since);
   slipTotal = st.slip_count + (st.slip_in_progress_since != null ? 1 : 0);
   $('status-slips').textContent = String(slipTotal);
+  suggestHorizon();
   $('along-on').checked = st.spectra_along_every != null;
   showPreset(st.preset);
   knockRun = (knockStatus ? knockStatus.id : 0) + 1;
   showRing(st);
-  // a mode of the earlier state says nothing of this one
-  if (modeStatus) modeStatus.current_run = false;
-  setModeShown(false);
   along = null; fetchAlong();
   await fetchHistory(0);
   plotsDirty = true;
@@ -1075,7 +1112,7 @@ function showModeStatus() {
   if (!m) { $('mode-status').textContent = 'no mode yet'; return; }
   if (m.running) {
     const p = m.phase;
-    const what = !p ? 'starting' : p.name === 'solving' ? `solving the network's ${p.dofs} degrees of freedom (a dense eigensolve: it cannot be interrupted)` : p.name === 'network' ? 'linearising the contact network' : 'projecting a tap of the top plate on the modes';
+    const what = !p ? 'starting' : p.name === 'finding_stick' ? 'following the copy to the end of its slip (modes are those of a stuck network)' : p.name === 'solving' ? `solving the network's ${p.dofs} degrees of freedom (a dense eigensolve: it cannot be interrupted)` : p.name === 'network' ? 'linearising the contact network' : 'projecting a tap of the top plate on the modes';
     $('mode-status').textContent = `mode ${m.id}: ${m.cancelling ? 'cancelling, once the eigensolve returns — ' : ''}${what}… ${m.elapsed_s.toFixed(0)} s`;
     return;
   }
@@ -1084,32 +1121,50 @@ function showModeStatus() {
     return;
   }
   const f = r.mode;
+  // a figure the server could not compute comes as null: shown as —, never as 0
+  const pct = (v) => (v == null ? '—' : (100 * v).toFixed(0));
+  const grainsIn = f.participation_ratio == null ? '—' : String(Math.round(f.participation_ratio * geometry.n_grains));
   $('mode-status').innerHTML = `mode ${m.id}: <b>ω = ${(f.omega / PI).toFixed(3)}π</b>, Q = ${r.q == null ? '∞' : r.q.toFixed(1)}` +
-    (m.request.which === 'excited' ? `, ${(100 * f.excitation).toFixed(0)} % of a tap's response` : '') +
-    `; ${(100 * f.plate_participation).toFixed(0)} % of its energy in the top plate, ${(100 * f.z_polarisation).toFixed(0)} % of the grains' motion along z, ` +
-    `about ${Math.round(f.participation_ratio * geometry.n_grains)} grains take part (the state at t = ${r.t.toFixed(1)}, ${r.dofs_solved} degrees of freedom solved in ${r.solve_s.toFixed(1)} s)`;
+    (m.request.which === 'excited' ? `, ${pct(f.excitation)} % of a tap's response` : '') +
+    `; ${pct(f.plate_participation)} % of its energy in the top plate, ${pct(f.z_polarisation)} % of the grains' motion along z, ` +
+    `about ${grainsIn} grains take part (the state at t = ${r.t.toFixed(1)}, ${r.dofs_solved} degrees of freedom solved in ${r.solve_s.toFixed(1)} s)`;
 }
 let modeTimer = null;
+// a reply older than what the page holds (an event came first) is dropped
+function takeMode(m) {
+  if (!m || !modeStatus || m.id > modeStatus.id || (m.id === modeStatus.id && modeStatus.running)) modeStatus = m;
+}
 async function fetchMode() {
-  try { modeStatus = await api('GET', 'mode'); } catch (e) { showError(e); }
+  try { takeMode(await api('GET', 'mode')); } catch (e) { showError(e); }
   showModeStatus();
+}
+function pollMode() {
+  // the phases come as events; a slow poll keeps the elapsed time moving between them
+  clearInterval(modeTimer);
+  modeTimer = setInterval(() => { if (modeStatus && modeStatus.running) fetchMode(); else clearInterval(modeTimer); }, 2000);
 }
 $('mode-toggle').onclick = async () => {
   if (modeShown) { setModeShown(false); return; }
   setModeShown(true);
   // a mode of this run and of the chosen kind is shown at once; otherwise it is computed now
   const m = modeStatus;
-  if (m && m.running) return;
+  if (m && m.running) { pollMode(); return; }
   if (modeResult() && m.request.which === $('mode-which').value) return;
-  try { modeStatus = await api('POST', 'mode', { which: $('mode-which').value }); } catch (e) { $('mode-status').textContent = e.message; setModeShown(false); }
+  try {
+    takeMode(await api('POST', 'mode', { which: $('mode-which').value }));
+  } catch (e) {
+    setModeShown(false);
+    $('mode-status').textContent = e.message;
+    return;
+  }
   showModeStatus();
-  // the phases come as events; a slow poll keeps the elapsed time moving between them
-  clearInterval(modeTimer);
-  modeTimer = setInterval(() => { if (modeStatus && modeStatus.running) fetchMode(); else clearInterval(modeTimer); }, 2000);
+  pollMode();
 };
 $('mode-cancel').onclick = async () => {
-  try { modeStatus = await api('DELETE', 'mode'); } catch (e) { $('mode-status').textContent = e.message; }
+  let error = null;
+  try { takeMode(await api('DELETE', 'mode')); } catch (e) { error = e.message; }
   setModeShown(false);
+  if (error) $('mode-status').textContent = error;
 };
 $('mode-scale').oninput = (e) => { $('mode-scale-val').textContent = Number(e.target.value).toFixed(2); showModeStatus(); };
 

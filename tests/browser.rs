@@ -146,6 +146,34 @@ async fn screenshot(d: &Driver, name: &str) {
     assert!(bytes.len() > 10_000 && bytes.starts_with(b"\x89PNG"));
 }
 
+/// The page's counters now: frames received, milliseconds spent drawing the plots and
+/// rendering the 3D view, the page's clock [ms].
+async fn page_rate(d: &Driver) -> [f64; 4] {
+    let v = d
+        .js("const l = window.faultLab; return [l.frames, l.ms.plot, l.ms.render, performance.now()]")
+        .await;
+    let a: Vec<f64> = v
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    [a[0], a[1], a[2], a[3]]
+}
+
+/// Frames received per second between two readings, and the milliseconds a second spent
+/// drawing the plots (4 times a second) and rendering the 3D view.
+fn rate_between(a: &[f64; 4], b: &[f64; 4]) -> String {
+    let secs = ((b[3] - a[3]) / 1000.0).max(1e-3);
+    format!(
+        "{:.1} frames/s (plots {:.0} ms/s, render {:.0} ms/s, over {:.1} s)",
+        (b[0] - a[0]) / secs,
+        (b[1] - a[1]) / secs,
+        (b[2] - a[2]) / secs,
+        secs
+    )
+}
+
 /// One browser at a time: two Chromiums and two labs on the machine's two cores starve each
 /// other (a replica spectrum that takes 20 s alone then misses its 90 s).
 static ONE_BROWSER: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
@@ -340,6 +368,12 @@ async fn the_page_drives_the_lab() {
         .await
     );
 
+    // the page's frame rate, a measurement printed for docs/performance.md (not asserted: a
+    // test's timing says nothing on a loaded machine): 5 s without the spectra along the
+    // run, then the time they take to fill the panel
+    let quiet = page_rate(&d).await;
+    tokio::time::sleep(Duration::from_secs(5)).await;
+    let before = page_rate(&d).await;
     // spectra along the run: the switch turns them on at the server, and the panel of
     // Ĉ(t, ω_j) fills with the finished ones
     d.click("#along-on").await;
@@ -364,6 +398,12 @@ async fn the_page_drives_the_lab() {
         .text("along-key")
         .await
         .is_some_and(|t| t.contains("ω_AF") && t.contains("j=28")));
+    let along = page_rate(&d).await;
+    eprintln!(
+        "page frame rate: {} without the spectra along the run, {} with them",
+        rate_between(&quiet, &before),
+        rate_between(&before, &along)
+    );
     screenshot(&d, "ui-fig1.png").await;
     d.click("#along-on").await;
     assert!(
@@ -620,6 +660,44 @@ async fn the_page_knocks_the_fault_and_listens_to_it() {
         .await,
         "{}",
         d.js("return window.faultLab.audio()").await
+    );
+    // the scan's horizon follows the run's slips: 1.5 × the median time between slip starts
+    // (the state's completed slips and the one under way), within 20–200
+    let expected = async || {
+        let st = lab.state().await;
+        let mut starts: Vec<f64> = st["slips"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| s["t_start"].as_f64().unwrap())
+            .collect();
+        starts.extend(st["slip_in_progress_since"].as_f64());
+        let mut gaps: Vec<f64> = starts.windows(2).map(|w| w[1] - w[0]).collect();
+        if gaps.len() < 2 {
+            return None;
+        }
+        gaps.sort_by(f64::total_cmp);
+        let n = gaps.len();
+        let median = if n % 2 == 1 {
+            gaps[n / 2]
+        } else {
+            0.5 * (gaps[n / 2 - 1] + gaps[n / 2])
+        };
+        Some((1.5 * median).round().clamp(20.0, 200.0))
+    };
+    let mut seen = (None, None);
+    assert!(
+        wait_until(Duration::from_secs(90), async || {
+            let want = expected().await;
+            let got = d
+                .js("return Number(document.getElementById('scan-horizon').value)")
+                .await
+                .as_f64();
+            seen = (want, got);
+            want.is_some() && want == got
+        })
+        .await,
+        "the scan's horizon (expected, shown): {seen:?}"
     );
     screenshot(&d, "ui-acoustics.png").await;
     // the teacher's guide: every step opens with its panels outlined, then closes

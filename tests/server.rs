@@ -1275,7 +1275,7 @@ async fn the_mode_is_computed_beside_the_run_as_the_cli_computes_it() {
         })
         .await
     );
-    assert_eq!(status["ended"], json!(fault_lab::measure::scan::CANCELLED));
+    assert_eq!(status["ended"], json!(fault_lab::lab::mode::MODE_CANCELLED));
     assert!(status["result"].is_null(), "{status}");
     lab.shutdown().await;
     let rows = common::rrd::entity_rows(&std::fs::read(&rrd).unwrap()).unwrap();

@@ -88,15 +88,22 @@ pub(super) fn recording_info(path: &std::path::Path, json: bool) -> Result<()> {
         );
     }
     for (what, count, list) in [
-        ("knocks (t, ω_ring)", a.knock_count, &a.knocks),
+        ("knocks that rang (t, ω_ring)", a.knock_count, &a.knocks),
         ("modes shown (t, ω)", a.mode_count, &a.modes),
     ] {
         if count > 0 {
+            const SHOWN: usize = 20;
             let shown: Vec<String> = list
                 .iter()
+                .take(SHOWN)
                 .map(|(t, w)| format!("{t:.2}: {w:.4}π"))
                 .collect();
-            println!("{count} {what}: {}", shown.join("; "));
+            let more = if count > SHOWN {
+                format!(" … and {} more (--json lists them)", count - SHOWN)
+            } else {
+                String::new()
+            };
+            println!("{count} {what}: {}{more}", shown.join("; "));
         }
     }
     if found.checkpoint_rows > found.checkpoints.len() {

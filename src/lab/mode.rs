@@ -28,6 +28,11 @@ use std::sync::Arc;
 /// The eigensolver's memory budget in the lab [bytes]: the default state (1 100 grains,
 /// about 6 600 degrees of freedom) needs about 0.8 GB.
 pub const LAB_MODES_MEMORY: usize = 2 << 30;
+/// Longest a slipping copy is followed to the end of its slip [time units]: the longest
+/// slips of the shipped presets last under 100.
+pub const MODE_STICK_WITHIN: f64 = 300.0;
+/// The message of a cancelled computation.
+pub const MODE_CANCELLED: &str = "the mode was cancelled";
 /// The knock whose response picks "the excited mode": the lab's default knock, a kick of the
 /// top plate's z velocity [d/time].
 pub const MODE_KNOCK: Knock = Knock::PlateVz(0.01);
@@ -111,9 +116,10 @@ pub struct ModeStatus {
 }
 
 /// The phase as the job's counter holds it: 0 none yet, 1 network, 2 + dofs solving,
-/// `u64::MAX` projecting.
+/// `u64::MAX − 1` finding the stick state, `u64::MAX` projecting.
 fn phase_code(p: ModesPhase) -> u64 {
     match p {
+        ModesPhase::FindingStick => u64::MAX - 1,
         ModesPhase::Network => 1,
         ModesPhase::Solving { dofs } => 2 + dofs as u64,
         ModesPhase::Projecting => u64::MAX,
@@ -125,6 +131,7 @@ fn phase_of(code: u64) -> Option<ModesPhase> {
         0 => None,
         1 => Some(ModesPhase::Network),
         u64::MAX => Some(ModesPhase::Projecting),
+        c if c == u64::MAX - 1 => Some(ModesPhase::FindingStick),
         c => Some(ModesPhase::Solving {
             dofs: (c - 2) as usize,
         }),
@@ -162,7 +169,7 @@ impl LabMode {
         self.status.elapsed_s = self.started.elapsed().as_secs_f64();
         match result {
             Ok(Some(r)) => self.status.result = Some(r),
-            Ok(None) => self.status.ended = Some(crate::measure::scan::CANCELLED.into()),
+            Ok(None) => self.status.ended = Some(MODE_CANCELLED.into()),
             Err(e) => self.status.ended = Some(e),
         }
     }
@@ -207,6 +214,8 @@ pub(crate) fn mode_job(
             report(p);
         };
         match compute(copy, req, &cancel, &mut progress) {
+            // a cancel that came during the last phase is a cancel all the same
+            Ok(_) if cancel.load(Ordering::Relaxed) => Ok(None),
             Ok(r) => Ok(Some(Box::new(r))),
             Err(_) if cancel.load(Ordering::Relaxed) => Ok(None),
             Err(e) => Err(e.to_string()),
@@ -223,10 +232,11 @@ fn compute(
     progress: &mut dyn FnMut(ModesPhase),
 ) -> anyhow::Result<ModeResult> {
     let copied_at = live.time();
-    progress(ModesPhase::Network);
-    let state = crate::measure::scan::stick_states(&mut live, 1, 0.0, cancel)?
-        .pop()
-        .ok_or_else(|| anyhow::anyhow!("no stick state found after t = {copied_at:.2}"))?;
+    progress(ModesPhase::FindingStick);
+    let state =
+        crate::measure::scan::stick_states_within(&mut live, 1, 0.0, MODE_STICK_WITHIN, cancel)?
+            .pop()
+            .ok_or_else(|| anyhow::anyhow!("no stick state found after t = {copied_at:.2}"))?;
     if cancel.load(Ordering::Relaxed) {
         anyhow::bail!(MODES_CANCELLED);
     }
@@ -295,7 +305,11 @@ mod tests {
             ModesPhase::Network,
             ModesPhase::Solving { dofs: 0 },
             ModesPhase::Solving { dofs: 6603 },
+            ModesPhase::Solving {
+                dofs: u32::MAX as usize,
+            },
             ModesPhase::Projecting,
+            ModesPhase::FindingStick,
         ] {
             assert_eq!(phase_of(phase_code(p)), Some(p));
         }

@@ -92,7 +92,7 @@ pub struct AcousticsRead {
     /// shares (`song/share`; none before an ω_ring was known).
     pub song_windows: usize,
     pub song_share_median: Option<f64>,
-    /// Each finished knock's `sim_time` [time units] and ω_ring/π, the first
+    /// Each finished knock that found a ring: its `sim_time` [time units] and ω_ring/π, the first
     /// [`MAX_LISTED_CHECKPOINTS`], with the count of all.
     pub knocks: Vec<(f64, f64)>,
     pub knock_count: usize,
@@ -352,7 +352,9 @@ pub fn scan<R: BufRead>(
     let (mut plate_samples, mut plate_span) = (0usize, None::<(i64, i64)>);
     let mut seis_span = None::<(i64, i64)>;
     let mut acoustics = AcousticsRead::default();
-    let mut shares = Vec::new();
+    // the median of the song shares from a histogram of fixed size: a file from someone else
+    // may hold any number of rows
+    let mut shares = ShareHistogram::default();
     let entities = [
         CHECKPOINT_ENTITY,
         "plate/x",
@@ -392,8 +394,7 @@ pub fn scan<R: BufRead>(
                 return;
             }
             4 => {
-                // at most one window a time unit: a long session's shares fit in memory
-                shares.extend(scalars_of(chunk).map(|(_, v)| v));
+                scalars_of(chunk).for_each(|(_, v)| shares.add(v));
                 return;
             }
             5 => {
@@ -432,20 +433,54 @@ pub fn scan<R: BufRead>(
         plate_span,
         acoustics: AcousticsRead {
             seismogram_span: seis_span.map(|(a, b)| (a as f64 * 1e-9, b as f64 * 1e-9)),
-            song_share_median: median(&mut shares),
+            song_share_median: shares.median(),
             ..acoustics
         },
     })
 }
 
-/// The median of the finite values (`None` if there are none).
-fn median(values: &mut Vec<f64>) -> Option<f64> {
-    values.retain(|v| v.is_finite());
-    values.sort_by(f64::total_cmp);
-    match values.len() {
-        0 => None,
-        n if n % 2 == 1 => Some(values[n / 2]),
-        n => Some(0.5 * (values[n / 2 - 1] + values[n / 2])),
+/// Bins of [`ShareHistogram`] over [0, 1].
+const SHARE_BINS: usize = 10_000;
+
+/// Song shares (in [0, 1]) counted in [`SHARE_BINS`] bins: their median to half a bin
+/// (5 × 10⁻⁵) in fixed memory, however many there are.
+struct ShareHistogram {
+    counts: Vec<u64>,
+    n: u64,
+}
+
+impl Default for ShareHistogram {
+    fn default() -> Self {
+        Self {
+            counts: vec![0; SHARE_BINS],
+            n: 0,
+        }
+    }
+}
+
+impl ShareHistogram {
+    /// A share (a value outside [0, 1] counts at its end; not a number: not counted).
+    fn add(&mut self, v: f64) {
+        if v.is_nan() {
+            return;
+        }
+        let k = (v.clamp(0.0, 1.0) * SHARE_BINS as f64) as usize;
+        self.counts[k.min(SHARE_BINS - 1)] += 1;
+        self.n += 1;
+    }
+
+    /// The centre of the bin holding the median — the lower middle value for an even count
+    /// (`None` if nothing was counted).
+    fn median(&self) -> Option<f64> {
+        let half = self.n.div_ceil(2);
+        let mut seen = 0;
+        for (k, c) in self.counts.iter().enumerate() {
+            seen += c;
+            if seen >= half && self.n > 0 {
+                return Some((k as f64 + 0.5) / SHARE_BINS as f64);
+            }
+        }
+        None
     }
 }
 
@@ -702,6 +737,36 @@ impl<R: Read> Read for FrameGuard<R> {
 
 #[cfg(test)]
 mod tests {
+
+    /// The histogram's median is the sorted values' (the lower middle one for an even count)
+    /// to half a bin (5e-5; a bin is 1e-4 wide; 1e-4 allowed for the bin edge's rounding),
+    /// for an odd and an even count, with values at and beyond the ends; nothing
+    /// counted gives none, and NaN is not counted.
+    #[test]
+    fn the_share_histogram_gives_the_median_to_half_a_bin() {
+        let mut h = ShareHistogram::default();
+        assert_eq!(h.median(), None);
+        h.add(f64::NAN);
+        assert_eq!(h.median(), None);
+        // a deterministic spread of values in [−0.1, 1.1]
+        let mut x = 0.123_456_789_f64;
+        let mut values = Vec::new();
+        for n in 0..2001 {
+            x = (x * 997.0 + 0.618_033_988_7).fract();
+            let v = 1.2 * x - 0.1;
+            values.push(v.clamp(0.0, 1.0));
+            h.add(v);
+            if n == 1999 || n == 2000 {
+                let mut s = values.clone();
+                s.sort_by(f64::total_cmp);
+                let m = s.len();
+                // the lower of the two middle values for an even count
+                let exact = s[(m - 1) / 2];
+                let got = h.median().unwrap();
+                assert!((got - exact).abs() <= 1e-4, "{m}: {got} vs {exact}");
+            }
+        }
+    }
     use super::*;
     use crate::lab::recorder::Recorder;
 

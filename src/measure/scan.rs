@@ -458,6 +458,17 @@ pub(crate) fn stick_states(
     every: f64,
     cancel: &AtomicBool,
 ) -> Result<Vec<World>> {
+    stick_states_within(world, states, every, 1e5, cancel)
+}
+
+/// [`stick_states`] that gives up once `within` time units have passed without them.
+pub(crate) fn stick_states_within(
+    world: &mut World,
+    states: usize,
+    every: f64,
+    within: f64,
+    cancel: &AtomicBool,
+) -> Result<Vec<World>> {
     let dt = world.dt();
     let step = (0.1 / dt).round().max(1.0) as u64;
     let mut det = SlipDetector::new(SlipThresholds::new(
@@ -466,7 +477,7 @@ pub(crate) fn stick_states(
     ));
     let mut out = Vec::new();
     let mut last = f64::NEG_INFINITY;
-    let limit = world.time() + 1e5;
+    let limit = world.time() + within;
     let mut stepper = crate::engine::Stepper::new(1);
     while out.len() < states {
         if cancel.load(Ordering::Relaxed) {
@@ -475,7 +486,7 @@ pub(crate) fn stick_states(
         stepper.step_n(world, step);
         let t = world.time();
         if t > limit || !world.top.pos.z.is_finite() {
-            bail!("no {states} stick states found (run diverged or too long)");
+            bail!("no {states} stick states found within {within} time units (the run diverged, or slid all along)");
         }
         det.push(
             t,

@@ -373,6 +373,8 @@ fn knock_response(w: &World, knock: Knock) -> Vec<Vec<f64>> {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(tag = "name", rename_all = "snake_case")]
 pub enum ModesPhase {
+    /// Following a copy of a slipping state to the end of its slip (the lab's).
+    FindingStick,
     /// Linearising the contact network.
     Network,
     /// The dense eigensolve of this many degrees of freedom (it cannot be interrupted).
