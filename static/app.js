@@ -158,11 +158,20 @@ function buildScene(g) {
   box.dispose();
   boxEdges.position.set(g.lx / 2, g.ly / 2, 6);
   scene.add(boxEdges);
-  // the view of the default box (lx = 20) from the front, scaled to this box
-  const s = Math.max(g.lx, 12) / 20;
-  controls.target.set(g.lx / 2, g.ly / 2, 5.5);
-  camera.position.set(g.lx / 2, g.ly / 2 - 28.5 * s, 5.5 + 8.5 * s);
+  frameCamera(g, 11);
+  // the first frame drawn into this scene frames the camera on its layer
+  cameraFramed = false;
+}
+let cameraFramed = false;
+
+// The view of the default box (lx = 20, the top plate at z ≈ 11) from the front, scaled to
+// this box and this layer's height `zTop` [d].
+function frameCamera(g, zTop) {
+  const s = Math.max(g.lx, 2 * zTop, 12) / 20;
+  controls.target.set(g.lx / 2, g.ly / 2, zTop / 2);
+  camera.position.set(g.lx / 2, g.ly / 2 - 28.5 * s, zTop / 2 + 8.5 * s);
   controls.update();
+  needsRender = true;
 }
 
 function speedColour(v, out) {
@@ -178,6 +187,7 @@ function drawFrame(f) {
   const n = f.n, g = geometry;
   // a frame of a state of another size, before the page has its geometry: not drawn
   if (n !== g.n_grains) return;
+  if (!cameraFramed) { cameraFramed = true; frameCamera(g, f.header.top_plate[2]); }
   grains.geometry.attributes.position.array.set(f.positions);
   const col = grains.geometry.attributes.color.array;
   for (let i = 0; i < n; i++) {

@@ -421,6 +421,29 @@ fn a_tiny_scan_writes_its_curve() {
         assert!(censored <= 2 && f[6] == "2", "{l}");
     }
     assert!(out.join("resonance.png").is_file() && out.join("scan.json").is_file());
+    // --replot draws the figure again from scan.json alone, and names what it cannot read
+    std::fs::remove_file(out.join("resonance.png")).unwrap();
+    let replot = Command::new(BIN)
+        .args(["scan", "--replot", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        replot.status.success(),
+        "{}",
+        String::from_utf8_lossy(&replot.stderr)
+    );
+    let png = std::fs::read(out.join("resonance.png")).unwrap();
+    assert!(png.starts_with(b"\x89PNG") && png.len() > 10_000);
+    std::fs::write(root.join("scan.json"), "{\"points\": 3}").unwrap();
+    let bad = Command::new(BIN)
+        .args(["scan", "--replot", "--out"])
+        .arg(&root)
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("not a scan's result"));
+    assert!(!root.join("resonance.png").exists());
     // a bad amplitude is refused before anything runs
     let bad = Command::new(BIN)
         .args(["scan", "--state"])

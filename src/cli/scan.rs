@@ -46,10 +46,23 @@ pub struct ScanArgs {
     /// Output directory (scan.csv, scan.json, resonance.png).
     #[arg(long)]
     pub out: PathBuf,
+    /// Draw resonance.png again from the scan.json in --out (a finished scan), run nothing.
+    #[arg(long)]
+    pub replot: bool,
 }
 
 pub(super) fn cmd_scan(a: ScanArgs) -> Result<()> {
-    use crate::measure::scan::{scan, scan_csv, ScanOptions};
+    use crate::measure::scan::{scan, scan_csv, ScanOptions, ScanResult};
+    if a.replot {
+        let path = a.out.join("scan.json");
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("--replot: cannot read {}", path.display()))?;
+        let r: ScanResult = serde_json::from_str(&text)
+            .with_context(|| format!("--replot: {} is not a scan's result", path.display()))?;
+        crate::studies::sweep::scan::plot(&r, &a.out.join("resonance.png"))?;
+        println!("{}", a.out.join("resonance.png").display());
+        return Ok(());
+    }
     let forms = match a.forms.as_str() {
         "both" => vec![PerturbationForm::Compressive, PerturbationForm::Sin],
         f => vec![f.parse::<PerturbationForm>()?],

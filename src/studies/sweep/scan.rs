@@ -12,20 +12,12 @@ pub(crate) fn plot(r: &ScanResult, path: &std::path::Path) -> Result<()> {
     let pi = std::f64::consts::PI;
     type Get = fn(&ScanPoint) -> MeanSe;
     let quantities: [(&str, &str, Get); 6] = [
-        ("time to the next slip (censored at T)", "t", |p| {
-            p.time_to_slip
-        }),
-        ("Δμ_eff against the unperturbed copy", "Δμ", |p| p.d_mu),
-        ("Δ⟨θ⟩ of the backbone", "deg", |p| p.d_theta),
-        ("Δσ of the backbone", "deg²", |p| p.d_sigma),
-        ("bottom plate's normal-stress gain at ω", "gain", |p| {
-            p.normal_gain
-        }),
-        (
-            "its floor (unperturbed copies, same lock-in)",
-            "gain",
-            |p| p.normal_floor,
-        ),
+        ("time to the next slip (censored)", "t", |p| p.time_to_slip),
+        ("Δμ_eff (against unperturbed)", "Δμ", |p| p.d_mu),
+        ("Δ⟨θ⟩ (backbone)", "deg", |p| p.d_theta),
+        ("Δσ (backbone)", "deg²", |p| p.d_sigma),
+        ("normal-stress gain at ω", "gain", |p| p.normal_gain),
+        ("its floor (unperturbed copies)", "gain", |p| p.normal_floor),
     ];
     type Labelled = (String, Vec<(f64, f64)>);
     let mut data: Vec<Vec<Labelled>> = Vec::new();
@@ -51,14 +43,14 @@ pub(crate) fn plot(r: &ScanResult, path: &std::path::Path) -> Result<()> {
     let (marked, markers) = match r.omega_ring {
         Some(ring) => (
             format!(
-                "dashed: ω_AF (Eq. 1) = {:.2}π, ω_ring (measured) = {:.2}π",
+                "dashed: ω_AF (Eq. 1) {:.2}π, ω_ring {:.2}π",
                 r.omega_af / pi,
                 ring / pi
             ),
             vec![r.omega_af / pi, ring / pi],
         ),
         None => (
-            format!("ω_AF (Eq. 1) = {:.2}π dashed", r.omega_af / pi),
+            format!("dashed: ω_AF (Eq. 1) {:.2}π", r.omega_af / pi),
             vec![r.omega_af / pi],
         ),
     };
