@@ -51,8 +51,9 @@ pub struct MeasuredRing {
 pub const PRESETS: &[Preset] = &[Preset {
     name: "spec-default",
     summary: "SPEC's model as the paper's equations fix it: stick-slip with long slips \
-              (25–120 time units, one per 460–700); replica spectra put their weight in the \
-              lowest bin, not at ω_AF (docs/reproduce, docs/study).",
+              (25–120 time units, one per 460–700); it rings at 1.07π, 0.6 of Eq. (1)'s ω_AF, \
+              and its normal stress resonates there (gain 6 at 1.0π); replica spectra put \
+              their weight in the lowest bin, not at ω_AF (docs/reproduce, docs/study).",
     overrides: &[],
     state: DEFAULT_STATE,
     made_with: "fault-lab prepare --out assets/default.flstate",
@@ -93,7 +94,8 @@ const LIGHT_PLATE_RING: Option<MeasuredRing> = Some(MeasuredRing {
 const LIGHT_PLATE_SUMMARY: &str =
     "SPEC's model with a top plate of 0.1 grain masses, the study's closest regime: \
      short slips (median 1.5 time units, about 30 per 1000) and the most replica weight at ω_AF \
-     of all points, but ω* is never at ω_AF: no acoustic-fluidization peak (docs/study).";
+     of all points, but ω* is never at ω_AF: no acoustic-fluidization peak; it rings at 1.11π \
+     and its normal stress resonates there (gain 2.9), not at ω_AF (docs/study).";
 
 /// The preset of this name, or an error listing the names.
 pub fn preset(name: &str) -> Result<&'static Preset, String> {
