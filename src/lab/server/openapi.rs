@@ -294,7 +294,7 @@ pub fn document() -> Value {
         "/api/knock".into(),
         json!({"post": start_knock, "get": get_knock, "delete": cancel_knock}),
     );
-    let mode_status = "the mode's status (ModeStatus: id, running, cancelling, phase {name: network | solving (with dofs) | projecting}, elapsed_s, started_at, current_run, request, result — which, t, copied_at, mode {index, omega, participation_ratio, z_polarisation, plate_participation, gamma, zeta, excitation}, q, omega_af, dofs_solved, zero_modes, unstable_modes, solve_s, positions and shape (x y z per grain), plate_shape, plate_position — once done —, ended)";
+    let mode_status = "the mode's status (ModeStatus: id, running, cancelling, phase {name: finding_stick | network | solving (with dofs) | projecting}, elapsed_s, started_at, current_run, request, result — which, t, copied_at, mode {index, omega, participation_ratio, z_polarisation, plate_participation, gamma, zeta, excitation}, q, omega_af, dofs_solved, zero_modes, unstable_modes, solve_s, positions and shape (x y z per grain), plate_shape, plate_position — once done —, ended)";
     let mut start_mode = op(
         "Compute the normal modes of a copy of the live world (its first stick state) beside the running simulation, and keep one mode's shape on the grains to animate (one at a time; the eigensolver within 2 GiB and one core; phases as mode_progress events, the end as mode_ended). The default, excited: the mode a knock of the top plate (v_z += 0.01) excites most; plate: the mode in which the top plate moves most",
         Some(json_body(json!({"type": "object", "additionalProperties": false, "properties": {
