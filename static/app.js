@@ -12,6 +12,13 @@ const samples = { t: [], x: [], mu: [], p: [] };  // plate history, every 0.1 ti
 let nextSample = 0;                                // index of the next history sample expected
 const sigmaSeries = { t: [], s: [] };
 let slipStarts = [];
+let slipSpans = [];     // [{a: start, b: end or null while open}] of this run's slips
+let slipList = [];      // this run's finished slips (the state lists the latest; events add)
+let slipListShown = -1;
+let basePressure = null; // the state's pressure without perturbation [k_m/d]
+let thetaBefore = null, thetaBeforeAt = null;  // P(θ) when the perturbation was switched on
+let perturbedBefore = false;
+let prevAngles = null, prevAnglesAt = null;
 let latestSpectrum = null;
 let shownSpectrum = 0;   // id of the spectrum drawn (the frame carries the latest finished id)
 let presets = [];       // GET /api/presets: [{name, summary}]
@@ -29,14 +36,17 @@ let modeStatus = null;   // GET /api/mode: the mode being computed, or the last 
 let modeShown = false;   // the 3D view animates the mode instead of the run
 const seis = { t: [], f: [] };   // the seismogram (bottom plate's normal force), last 50 time units
 let song = null;         // GET /api/song: the live spectrogram's windows (kept: the last 50)
-const audio = { ctx: null, gain: null, source: null, loops: 0 };
+const audio = { ctx: null, gain: null, source: null, loops: 0, rings: 0 };
 const lab = {
   samples, sigmaSeries, seis, frames: 0, modeFrames: 0, plotDraws: 0, errors: [], ms: { frame: 0, plot: 0, render: 0 },
   along: () => along, scan: () => scanStatus, knock: () => knockStatus, song: () => song,
   mode: () => ({ status: modeStatus, shown: modeShown, animating: modeAnimating() }),
   drawn: () => (grains ? grains.geometry.attributes.position.array : null),
   lastFrame: () => lastFrame,
-  audio: () => ({ state: audio.ctx ? audio.ctx.state : 'none', playing: !!audio.source, loops: audio.loops }),
+  spectrum: () => latestSpectrum,
+  spring: () => (springLine ? { from: springLine.geometry.attributes.position.array[0], to: driveBox.position.x } : null),
+  slipSpans: () => slipSpans,
+  audio: () => ({ state: audio.ctx ? audio.ctx.state : 'none', playing: !!audio.source, loops: audio.loops, rings: audio.rings }),
 };
 window.faultLab = lab;
 window.addEventListener('error', (e) => lab.errors.push(String(e.message || e.type)), true);
@@ -124,13 +134,14 @@ function sphereCloud(n) {
   pts.frustumCulled = false;
   return pts;
 }
-let grains = null, bottomPts = null, topPts = null, boxEdges = null;
+let grains = null, bottomPts = null, topPts = null, boxEdges = null, springLine = null, driveBox = null, postBox = null;
+let springRef = null;   // the spring's stretch [d] at the scene's first frame: drawn as 3 d
 const tmpC = new THREE.Color();
 const BACKBONE = new THREE.Color(0x6e8cbe), RATTLER = new THREE.Color(0xf08c28), PLATE = new THREE.Color(0x9a9a9a);
 
 function buildScene(g) {
   // a restored state may have another box or another number of grains: the old scene goes
-  for (const o of [grains, bottomPts, topPts, boxEdges]) {
+  for (const o of [grains, bottomPts, topPts, boxEdges, springLine, driveBox, postBox]) {
     if (!o) continue;
     scene.remove(o); o.geometry.dispose(); o.material.dispose();
   }
@@ -158,6 +169,17 @@ function buildScene(g) {
   box.dispose();
   boxEdges.position.set(g.lx / 2, g.ly / 2, 6);
   scene.add(boxEdges);
+  // the drive: a post on the top plate at the box's right edge, the spring, the block pulled
+  // at constant speed (drawn off the periodic box, its length following the spring's stretch)
+  const sg = new THREE.BufferGeometry();
+  sg.setAttribute('position', new THREE.BufferAttribute(new Float32Array(3 * SPRING_POINTS), 3));
+  springLine = new THREE.Line(sg, new THREE.LineBasicMaterial({ color: 0xe9c46a }));
+  springLine.frustumCulled = false;
+  scene.add(springLine);
+  postBox = new THREE.Mesh(new THREE.BoxGeometry(0.4, Math.min(g.ly, 2), 1.4), new THREE.MeshLambertMaterial({ color: 0x9a9a9a }));
+  driveBox = new THREE.Mesh(new THREE.BoxGeometry(1.2, Math.min(g.ly, 2), 1.2), new THREE.MeshLambertMaterial({ color: 0x2e9d55 }));
+  scene.add(postBox); scene.add(driveBox);
+  springRef = null;
   frameCamera(g, 11);
   // the first frame drawn into this scene frames the camera on its layer
   cameraFramed = false;
@@ -166,13 +188,46 @@ let cameraFramed = false;
 
 // The view of the default box (lx = 20, the top plate at z ≈ 11) from the front, scaled to
 // this box and this layer's height `zTop` [d].
+const SPRING_POINTS = 42;
+// The spring from the post (x = lx, on the top plate) to the drive block, a zigzag of
+// 3 d · stretch / its first stretch (bounded to 0.5–12 d), at the top plate's height `z`.
+function drawSpring(plate, z) {
+  if (!springLine || !geometry) return;
+  const g = geometry, stretch = plate.tether_x - plate.x_top;
+  if (springRef == null || !(springRef > 0)) springRef = Math.max(1e-6, Math.abs(stretch));
+  const len = Math.min(12, Math.max(0.5, 3 * stretch / springRef));
+  const x0 = g.lx + 0.2, zc = z + 0.2, y = g.ly / 2;
+  postBox.position.set(x0, y, zc);
+  driveBox.position.set(x0 + 0.8 + len, y, zc);
+  const a = springLine.geometry.attributes.position.array;
+  for (let k = 0; k < SPRING_POINTS; k++) {
+    const f = k / (SPRING_POINTS - 1);
+    const wiggle = k === 0 || k === SPRING_POINTS - 1 ? 0 : (k % 2 ? 0.35 : -0.35);
+    a[3 * k] = x0 + 0.2 + f * len; a[3 * k + 1] = y; a[3 * k + 2] = zc + wiggle;
+  }
+  springLine.geometry.attributes.position.needsUpdate = true;
+}
+
+// The camera in front of the box, a little above it, at the distance that fits the box and,
+// right of it, the spring and the drive (about 5 d) into the view of its aspect, with a
+// margin. A view the user has turned or zoomed is left alone when the window changes.
+let cameraMoved = false, framedFor = null;
 function frameCamera(g, zTop) {
-  const s = Math.max(g.lx, 2 * zTop, 12) / 20;
-  controls.target.set(g.lx / 2, g.ly / 2, zTop / 2);
-  camera.position.set(g.lx / 2, g.ly / 2 - 28.5 * s, zTop / 2 + 8.5 * s);
+  const width = g.lx + 5, height = Math.max(zTop, 4) + 2;
+  const half = Math.tan((camera.fov * Math.PI / 180) / 2);
+  const fit = Math.max(height / 2 / half, width / 2 / (half * Math.max(camera.aspect, 0.3)));
+  const dist = 1.3 * fit + g.ly / 2;
+  const tilt = Math.atan2(8.5, 28.5);
+  // aimed a little below the layer's middle: the legend covers the view's bottom edge
+  const zAim = zTop / 2 - 0.08 * height;
+  controls.target.set(width / 2 - 0.5, g.ly / 2, zAim);
+  camera.position.set(width / 2 - 0.5, g.ly / 2 - dist * Math.cos(tilt), zAim + dist * Math.sin(tilt));
   controls.update();
+  framedFor = [g, zTop];
+  cameraMoved = false;
   needsRender = true;
 }
+controls.addEventListener('start', () => { cameraMoved = true; });
 
 function speedColour(v, out) {
   // log scale from 1e-4 to 1e-1 d/time: blue → yellow → red
@@ -204,6 +259,7 @@ function drawFrame(f) {
     tp[3 * k] = x; tp[3 * k + 1] = y; tp[3 * k + 2] = cz + o[2];
   });
   topPts.geometry.attributes.position.needsUpdate = true;
+  drawSpring(f.header.plate, cz);
   needsRender = true;
 }
 
@@ -214,6 +270,7 @@ function resize() {
   camera.updateProjectionMatrix();
   // point size in pixels = radius · (viewport height) · P₁₁ / depth
   sphereUniforms.scale.value = h * renderer.getPixelRatio() * camera.projectionMatrix.elements[5];
+  if (framedFor && !cameraMoved) frameCamera(...framedFor);
   needsRender = true;
 }
 new ResizeObserver(resize).observe(view);
@@ -244,11 +301,13 @@ function setupCanvas(c) {
   return { ctx, w, h };
 }
 
-function niceRange(lo, hi) {
+// The range of the data with a margin of `pad` of its span on each side (none for time axes:
+// the ends are the data's own); a flat series gets a small span around its value.
+function niceRange(lo, hi, pad = 0.05) {
   if (!isFinite(lo) || !isFinite(hi)) return [0, 1];
   if (hi - lo < 1e-12) { const d = Math.abs(hi) * 0.01 + 1e-6; return [lo - d, hi + d]; }
-  const pad = 0.05 * (hi - lo);
-  return [lo - pad, hi + pad];
+  const p = pad * (hi - lo);
+  return [lo - p, hi + p];
 }
 
 function fmt(v) {
@@ -257,32 +316,92 @@ function fmt(v) {
   return a >= 100 ? v.toFixed(0) : a >= 10 ? v.toFixed(1) : v.toFixed(2);
 }
 
-// opts: {xs, ys, color, xr, yr, marks: [x], bars: bool, vlines: [{x, color, label}]}
-// A panel's frame: the canvas cleared, the plot area outlined, the ranges' ends written on the
-// axes; returns the context, the margins and the maps from data to pixels.
-function axes(canvas, [x0, x1], [y0, y1]) {
+// Ticks at 1, 2 or 5 × 10^k inside [lo, hi], about `n` of them, with labels of as many
+// decimals as the step needs.
+function niceTicks(lo, hi, n) {
+  const span = hi - lo;
+  if (!(span > 0) || !isFinite(span)) return [];
+  const raw = span / Math.max(1, n);
+  const mag = Math.pow(10, Math.floor(Math.log10(raw)));
+  const step = [1, 2, 5, 10].map((m) => m * mag).find((s) => s >= raw) || 10 * mag;
+  const dec = Math.max(0, -Math.floor(Math.log10(step) + 1e-9));
+  const out = [];
+  for (let v = Math.ceil(lo / step - 1e-9) * step; v <= hi + 1e-9 * step; v += step) {
+    const a = Math.abs(v);
+    out.push({ v, label: a !== 0 && (a >= 1e5 || a < 1e-3) ? v.toExponential(0) : (Math.abs(v) < step / 2 ? 0 : v).toFixed(Math.min(dec, 4)) });
+  }
+  return out;
+}
+
+// Nice ticks, asking for more until there are two (a narrow range between two round values)
+function ticksAtLeastTwo(lo, hi, n) {
+  let t = niceTicks(lo, hi, n);
+  for (let k = 2; t.length < 2 && k <= 16; k *= 2) t = niceTicks(lo, hi, n * k);
+  return t;
+}
+
+// The plots' font size [px]: larger in the classroom view, for a projector.
+const plotFont = () => (document.body.classList.contains('classroom') ? 14 : 11);
+
+// opts: {xs, ys, color, xr, yr, marks: [x], spans: [{a, b, color}], strip: [{a, b}], bars: bool,
+// vlines: [{x, color, label}], xlabel, outline: {xs, ys}}
+// A panel's frame: the canvas cleared, the plot area outlined, ticks with values on both
+// axes and the x axis's name; returns the context, the margins and the maps to pixels.
+function axes(canvas, [x0, x1], [y0, y1], xlabel) {
   const { ctx, w, h } = setupCanvas(canvas);
-  const L = 44, R = 6, T = 6, B = 16;
+  const fs = plotFont();
+  ctx.font = `${fs}px system-ui`;
+  const yt = ticksAtLeastTwo(y0, y1, Math.max(2, Math.floor(h / (3 * fs))));
+  const L = Math.max(30, 8 + Math.max(...yt.map((t) => ctx.measureText(t.label).width), 10)), R = 8, T = 6, B = fs + 8;
   const X = (x) => L + (x - x0) / (x1 - x0) * (w - L - R);
   const Y = (y) => h - B - (y - y0) / (y1 - y0) * (h - T - B);
   ctx.strokeStyle = '#c8ced6'; ctx.lineWidth = 1;
   ctx.strokeRect(L, T, w - L - R, h - T - B);
-  ctx.fillStyle = '#4a5560'; ctx.font = '10px system-ui';
-  ctx.textAlign = 'right';
-  ctx.fillText(fmt(y1), L - 3, T + 8); ctx.fillText(fmt(y0), L - 3, h - B);
-  ctx.textAlign = 'left'; ctx.fillText(fmt(x0), L, h - 3);
-  ctx.textAlign = 'right'; ctx.fillText(fmt(x1), w - R, h - 3);
+  ctx.fillStyle = '#4a5560';
+  ctx.textAlign = 'right'; ctx.textBaseline = 'middle';
+  for (const t of yt) {
+    const py = Y(t.v);
+    ctx.beginPath(); ctx.moveTo(L - 4, py); ctx.lineTo(L, py); ctx.stroke();
+    ctx.fillText(t.label, L - 6, Math.min(h - B, Math.max(T + fs / 2, py)));
+  }
+  // the x axis's name at its right end; tick labels keep clear of it
+  ctx.textBaseline = 'alphabetic';
+  const nameW = xlabel ? ctx.measureText(xlabel).width + 10 : 0;
+  if (xlabel) { ctx.textAlign = 'right'; ctx.fillStyle = '#1d232b'; ctx.fillText(xlabel, w - R, h - 3); ctx.fillStyle = '#4a5560'; }
+  const xt = ticksAtLeastTwo(x0, x1, Math.max(2, Math.floor((w - L - R) / (7 * fs))));
+  ctx.textAlign = 'center';
+  for (const t of xt) {
+    const px = X(t.v);
+    ctx.beginPath(); ctx.moveTo(px, h - B); ctx.lineTo(px, h - B + 4); ctx.stroke();
+    const half = ctx.measureText(t.label).width / 2;
+    if (px + half > w - R - nameW || px - half < L - 12) continue;
+    ctx.fillText(t.label, px, h - 3);
+  }
   return { ctx, w, h, L, R, T, B, X, Y };
 }
 
 function plot(canvas, opts) {
   const xs = opts.xs, ys = opts.ys;
-  let [x0, x1] = opts.xr || niceRange(Math.min(...xs), Math.max(...xs));
+  let [x0, x1] = opts.xr || niceRange(Math.min(...xs), Math.max(...xs), 0);
   const [y0, y1] = opts.yr || niceRange(Math.min(...ys), Math.max(...ys));
   if (!xs.length) { x0 = 0; x1 = 1; }
-  const { ctx, w, h, L, R, T, B, X, Y } = axes(canvas, [x0, x1], [y0, y1]);
+  const { ctx, w, h, L, R, T, B, X, Y } = axes(canvas, [x0, x1], [y0, y1], opts.xlabel);
   ctx.save();
   ctx.beginPath(); ctx.rect(L, T, w - L - R, h - T - B); ctx.clip();
+  // slips shaded from their start to their end (an open one to the right edge)
+  for (const sp of (opts.spans || [])) {
+    const a = Math.max(x0, sp.a), b = Math.min(x1, sp.b == null ? x1 : sp.b);
+    if (b < a) continue;
+    ctx.fillStyle = sp.color || 'rgba(214, 39, 40, 0.16)';
+    ctx.fillRect(X(a), T, Math.max(1.5, X(b) - X(a)), h - T - B);
+  }
+  // the perturbation's on periods: a strip along the bottom of the plot
+  for (const sp of (opts.strip || [])) {
+    const a = Math.max(x0, sp.a), b = Math.min(x1, sp.b);
+    if (b < a) continue;
+    ctx.fillStyle = '#e9b824';
+    ctx.fillRect(X(a), h - B - 6, Math.max(1.5, X(b) - X(a)), 6);
+  }
   for (const m of (opts.marks || [])) {
     if (m < x0 || m > x1) continue;
     ctx.strokeStyle = '#e8893a'; ctx.setLineDash([4, 3]);
@@ -295,9 +414,22 @@ function plot(canvas, opts) {
     ctx.fillStyle = v.color; ctx.textAlign = 'left'; ctx.fillText(v.label, X(v.x) + 3, T + 10 + (v.dy || 0));
   }
   ctx.strokeStyle = opts.color || '#1f77b4'; ctx.fillStyle = opts.color || '#1f77b4'; ctx.lineWidth = 1.5;
+  const outline = opts.outline;
   if (opts.bars) {
     const bw = Math.max(1, (X(xs[1] ?? 1) - X(xs[0] ?? 0)) * 0.85);
     for (let i = 0; i < xs.length; i++) ctx.fillRect(X(xs[i]) - bw / 2, Y(Math.max(ys[i], y0)), bw, Y(y0) - Y(Math.max(ys[i], y0)));
+    // another histogram over the bars, as a step outline (P(θ) before the perturbation)
+    if (outline) {
+      ctx.strokeStyle = '#4a5560'; ctx.lineWidth = 1.5; ctx.setLineDash([4, 2]);
+      ctx.beginPath();
+      outline.xs.forEach((x, i) => {
+        const a = X(x) - bw / 0.85 / 2, b = X(x) + bw / 0.85 / 2, py = Y(Math.max(outline.ys[i], y0));
+        if (i === 0) ctx.moveTo(a, Y(y0));
+        ctx.lineTo(a, py); ctx.lineTo(b, py);
+        if (i === outline.xs.length - 1) ctx.lineTo(b, Y(y0));
+      });
+      ctx.stroke(); ctx.setLineDash([]);
+    }
   } else {
     ctx.beginPath();
     const step = Math.max(1, Math.floor(xs.length / 1500));
@@ -311,40 +443,86 @@ function plot(canvas, opts) {
 }
 
 let plotsDirty = true;
+// The perturbation's on periods from the pressure history: where the applied pressure differs
+// from the base (its oscillation passes through the base: gaps under 2 time units are bridged).
+function perturbedSpans() {
+  const out = [];
+  if (!basePressure) return out;
+  let open = null, last = null;
+  for (let k = 0; k < samples.t.length; k++) {
+    const t = samples.t[k];
+    if (Math.abs(samples.p[k] / basePressure - 1) > 1e-9) {
+      if (open != null && t - last > 2) { out.push({ a: open, b: last }); open = null; }
+      if (open == null) open = t;
+      last = t;
+    }
+  }
+  if (open != null) out.push({ a: open, b: last });
+  return out;
+}
+function shownGroup() { return document.body.classList.contains('classroom') ? 'slip' : $('plots').dataset.group; }
 function drawPlots() {
   if (!plotsDirty) return;
   plotsDirty = false;
   lab.plotDraws += 1;
+  const group = shownGroup();
   const t = samples.t;
-  const tr = t.length ? niceRange(t[0], t[t.length - 1]) : [0, 1];
-  plot($('plot-x'), { xs: t, ys: samples.x, color: '#1f77b4', xr: tr, marks: slipStarts });
-  plot($('plot-mu'), { xs: t, ys: samples.mu, color: '#9467bd', xr: tr, marks: slipStarts });
-  // the pressure over the last 20 time units (its oscillation is fast)
-  const k0 = Math.max(0, t.length - 200);
-  plot($('plot-p'), { xs: t.slice(k0), ys: samples.p.slice(k0), color: '#ff7f0e' });
-  if (latestSpectrum) {
-    const s = latestSpectrum;
-    const xs = s.omega.map((w) => w / PI);
-    plot($('plot-spec'), {
-      xs, ys: s.c_hat, bars: true, color: '#2ca02c', xr: [0, Math.min(8, xs[xs.length - 1])],
-      yr: [Math.min(0, ...s.c_hat), Math.max(0.02, ...s.c_hat) * 1.1],
-      vlines: [{ x: s.omega_af / PI, color: '#d62728', label: 'ω_AF' }, { x: s.omega_star / PI, color: '#17becf', label: 'ω*', dy: 11 }]
-        .concat(omegaRing == null ? [] : [{ x: omegaRing / PI, color: '#2a9d8f', label: 'ω_ring', dy: 22 }]),
-    });
-  } else {
-    plot($('plot-spec'), { xs: [], ys: [] });
+  const tr = t.length ? niceRange(t[0], t[t.length - 1], 0) : [0, 1];
+  if (group === 'slip') {
+    const strip = perturbedSpans();
+    lab.perturbedSpans = strip.length;
+    plot($('plot-x'), { xs: t, ys: samples.x, color: '#1f77b4', xr: tr, spans: slipSpans, strip, xlabel: 't' });
+    plot($('plot-mu'), { xs: t, ys: samples.mu, color: '#9467bd', xr: tr, spans: slipSpans, strip, xlabel: 't' });
+    // the pressure over the last 20 time units (its oscillation is fast)
+    const k0 = Math.max(0, t.length - 200);
+    plot($('plot-p'), { xs: t.slice(k0), ys: samples.p.slice(k0), color: '#ff7f0e', xlabel: 't' });
   }
-  if (lastFrame) {
-    const a = lastFrame.header.angles;
-    const xs = a.p_theta.map((_, i) => (i + 0.5) * a.bin_deg);
-    plot($('plot-theta'), { xs, ys: a.p_theta, bars: true, color: '#8c564b', xr: [0, 90], yr: [0, Math.max(0.01, ...a.p_theta) * 1.1] });
+  if (group === 'vib') {
+    if (latestSpectrum) {
+      const s = latestSpectrum;
+      const xs = s.omega.map((w) => w / PI);
+      plot($('plot-spec'), {
+        xs, ys: s.c_hat, bars: true, color: '#2ca02c', xr: [0, Math.min(8, xs[xs.length - 1])], xlabel: 'ω/π',
+        yr: [Math.min(0, ...s.c_hat), Math.max(0.02, ...s.c_hat) * 1.1],
+        vlines: [{ x: s.omega_af / PI, color: '#d62728', label: 'ω_AF' }, { x: s.omega_star / PI, color: '#17becf', label: 'ω*', dy: 11 }]
+          .concat(omegaRing == null ? [] : [{ x: omegaRing / PI, color: '#2a9d8f', label: 'ω_ring', dy: 22 }]),
+      });
+      $('spec-note').textContent = `ω* is the largest bin after bin 0: Ĉ at ω = 0 (here ${s.c_hat[0].toFixed(2)}) holds the grains' drift over the window, not a vibration, and is left out of ω*. Bars drawn to 8π; bin width ${(s.omega[1] / PI).toFixed(3)}π.`;
+    } else {
+      plot($('plot-spec'), { xs: [], ys: [], xlabel: 'ω/π' });
+    }
+    if (lastFrame) {
+      const a = lastFrame.header.angles;
+      const xs = a.p_theta.map((_, i) => (i + 0.5) * a.bin_deg);
+      const before = thetaBefore && thetaBefore.length === xs.length ? { xs, ys: thetaBefore } : null;
+      plot($('plot-theta'), {
+        xs, ys: a.p_theta, bars: true, color: '#8c564b', xr: [0, 90], xlabel: 'θ [°]', outline: before,
+        yr: [0, Math.max(0.01, ...a.p_theta, ...(before ? before.ys : [])) * 1.1],
+      });
+      $('theta-key').textContent = before ? `dashed: at t = ${thetaBeforeAt.toFixed(1)}, before the perturbation` : 'switch the perturbation on to keep the distribution before it as an outline';
+    }
+    plot($('plot-sigma'), { xs: sigmaSeries.t, ys: sigmaSeries.s, color: '#e377c2', spans: slipSpans, xlabel: 't' });
+    drawAlong();
   }
-  plot($('plot-sigma'), { xs: sigmaSeries.t, ys: sigmaSeries.s, color: '#e377c2', marks: slipStarts });
-  drawAlong();
-  drawScan();
-  drawSeismogram();
-  drawSpectrogram();
-  drawKnock();
+  if (group === 'scan') drawScan();
+  if (group === 'seis') { drawSeismogram(); drawSpectrogram(); }
+  if (group === 'knock') drawKnock();
+  if (group === 'slip') drawSlipList();
+}
+function drawSlipList() {
+  const n = slipList.length + (slipSpans.some((sp) => sp.b == null) ? 1 : 0);
+  if (n === slipListShown) return;
+  slipListShown = n;
+  const rows = [];
+  const open = slipSpans.find((sp) => sp.b == null);
+  if (open) rows.push(`<tr class="open"><td>${open.a.toFixed(1)}</td><td colspan="4">slipping…</td></tr>`);
+  for (const sl of slipList.slice(-100).reverse()) {
+    rows.push(`<tr><td>${sl.t_start.toFixed(1)}</td><td>${sl.duration.toFixed(2)}</td><td>${sl.dx.toFixed(3)}</td><td>${sl.v_max.toFixed(3)}</td><td>${sl.d_mu.toFixed(4)}</td></tr>`);
+  }
+  $('slip-rows').innerHTML = rows.join('');
+  $('slips-key').textContent = slipTotal
+    ? `${slipTotal} since the start state; the latest ${Math.min(100, slipList.length)} listed, newest first`
+    : 'none yet';
 }
 setInterval(() => { const t0 = performance.now(); drawPlots(); lab.ms.plot += performance.now() - t0; }, 250);
 
@@ -369,11 +547,14 @@ function drawAlong() {
   const labels = [...along.bins.map((j) => `j=${j}`), 'ω_AF', `ω* (j=${along.modal_bin})`];
   $('along-key').innerHTML = labels.map((l, k) => `<b style="color:${ALONG_COLOURS[k]}">${l}</b>`).join(' · ') +
     (along.skipped ? ` <span class="small">(${along.skipped} skipped)</span>` : '');
+  const wj = along.bins.map((j) => `${(j * along.bin_width / PI).toFixed(2)}π`).join(', ');
+  $('along-note').textContent = `The paper's Fig. 1 bins: ω_j = j·dω with j = ${along.bins.join(', ')} (${wj}; dω = ${(along.bin_width / PI).toFixed(3)}π = 2π over the replica's window), beside the bin of ω_AF and the modal ω*.` +
+    (along.skipped ? ` ${along.skipped} skipped: a replica falls due every 5 time units, and one due while the previous still runs is skipped (this machine's speed).` : '');
   const all = pts.flatMap((p) => p.c_hat);
   const yr = robustRange(all);
   const xs = pts.map((p) => p.t);
-  const xr = niceRange(Math.min(...xs, samples.t[0] ?? xs[0]), Math.max(...xs, samples.t[samples.t.length - 1] ?? xs[0]));
-  const { ctx, w, h, L, R, T, B, X, Y } = axes(c, xr, yr);
+  const xr = niceRange(Math.min(...xs, samples.t[0] ?? xs[0]), Math.max(...xs, samples.t[samples.t.length - 1] ?? xs[0]), 0);
+  const { ctx, w, h, L, R, T, B, X, Y } = axes(c, xr, yr, 't');
   ctx.save(); ctx.beginPath(); ctx.rect(L, T - 4, w - L - R, h - T - B + 8); ctx.clip();
   ctx.strokeStyle = '#e8893a'; ctx.setLineDash([4, 3]);
   for (const m of slipStarts) { if (m >= xr[0] && m <= xr[1]) { ctx.beginPath(); ctx.moveTo(X(m), T); ctx.lineTo(X(m), h - B); ctx.stroke(); } }
@@ -425,7 +606,7 @@ function drawScan() {
   const xr = niceRange(Math.min(...xs, af, ring ?? af), Math.max(...xs, af, ring ?? af));
   // the axis from the data (the horizon only where a copy was censored at it)
   const yr = [0, Math.max(...tops, ref, 1e-9) * 1.05];
-  const { ctx, w, h, L, R, T, B, X, Y } = axes(c, xr, yr);
+  const { ctx, w, h, L, R, T, B, X, Y } = axes(c, xr, yr, 'ω/π');
   ctx.strokeStyle = '#7f7f7f'; ctx.setLineDash([4, 3]);
   ctx.beginPath(); ctx.moveTo(L, Y(ref)); ctx.lineTo(w - R, Y(ref)); ctx.stroke();
   ctx.setLineDash([]);
@@ -473,12 +654,13 @@ function drawScanResponse(r) {
   const top = (f) => Math.max(1e-12, ...pts.map((p) => Math.abs(f(p).mean)).filter(ok));
   const series = [
     { name: 'Δ⟨θ⟩', get: (p) => p.d_theta, col: '#9467bd', unit: '°' },
+    { name: 'Δσ', get: (p) => p.d_sigma || { mean: NaN, se: NaN }, col: '#17becf', unit: ' deg²' },
     { name: 'normal-stress gain', get: (p) => p.normal_gain || { mean: NaN, se: NaN }, col: '#e76f51', unit: '' },
   ].map((s) => ({ ...s, scale: top(s.get) }));
   const xs = pts.map((p) => p.omega / PI);
   const af = r.omega_af / PI, ring = r.omega_ring == null ? null : r.omega_ring / PI;
   const xr = niceRange(Math.min(...xs, af, ring ?? af), Math.max(...xs, af, ring ?? af));
-  const { ctx, w, h, T, B, X, Y } = axes(c, xr, [-1.1, 1.1]);
+  const { ctx, w, h, T, B, X, Y } = axes(c, xr, [-1.1, 1.1], 'ω/π');
   ctx.strokeStyle = '#c8ced6'; ctx.beginPath(); ctx.moveTo(X(xr[0]), Y(0)); ctx.lineTo(X(xr[1]), Y(0)); ctx.stroke();
   for (const [x, col] of [[af, '#d62728'], [ring, '#2a9d8f']]) {
     if (x == null) continue;
@@ -508,7 +690,7 @@ function drawScanResponse(r) {
         ctx.beginPath(); ctx.moveTo(px, Y((mean - e) / s.scale)); ctx.lineTo(px, Y((mean + e) / s.scale)); ctx.stroke();
       }
     }
-    const floor = series[1];
+    const floor = series[2];
     ctx.strokeStyle = floor.col; ctx.setLineDash([2, 3]); ctx.lineWidth = 1;
     ctx.beginPath();
     let on = false;
@@ -548,6 +730,17 @@ function suggestHorizon() {
   const gaps = [];
   for (let k = 1; k < slipStarts.length; k++) gaps.push(slipStarts[k] - slipStarts[k - 1]);
   if (gaps.length < 2) {
+    // before three slips of its own, the run's model's slip rate, if the study measured it
+    const model = presets.find((q) => q.name === presetModel);
+    const rate = model && model.slips_per_1000;
+    if (rate) {
+      const interval = 1000 / rate;
+      const h = Math.min(200, Math.max(20, Math.round(1.5 * interval)));
+      $('scan-horizon').value = String(h);
+      $('scan-horizon-note').innerHTML = `horizon ${h}: 1.5 × ${presetModel}'s time between slips (${interval.toFixed(0)}, ${rate} per 1000 in the study)` +
+        (1.5 * interval > 200 ? ', capped at 200: <b class="warn">most copies will reach the horizon without a slip</b>' : '') + '; this run\'s own once it has slipped three times';
+      return;
+    }
     $('scan-horizon').value = '30';
     $('scan-horizon-note').textContent = 'horizon 30 until this run has slipped three times; then 1.5 × its median time between slips';
     return;
@@ -573,6 +766,7 @@ $('scan-start').onclick = async () => {
   try {
     scanStatus = await api('POST', 'scan', req);
     showScanStatus();
+    showGroup('scan', true);
   } catch (e) { $('scan-status').textContent = e.message; }
 };
 $('scan-cancel').onclick = async () => {
@@ -603,6 +797,18 @@ function addSamples(from, list) {
   plotsDirty = true;
 }
 
+// σ(t) points the server kept (a page opened or reloaded mid-run), merged in time order with
+// those of the frames
+function addSigma(points) {
+  if (!points.length) return;
+  const merged = new Map();
+  sigmaSeries.t.forEach((t, k) => merged.set(t, sigmaSeries.s[k]));
+  for (const [t, v] of points) merged.set(t, v);
+  const ts = [...merged.keys()].sort((a, b) => a - b).slice(-20000);
+  sigmaSeries.t = ts; sigmaSeries.s = ts.map((t) => merged.get(t));
+  plotsDirty = true;
+}
+
 let fetchingHistory = false;
 async function fetchHistory(since) {
   if (fetchingHistory) return;
@@ -612,6 +818,7 @@ async function fetchHistory(since) {
       // pages of at most 20 000 samples (the server's page size)
       const h = await api('GET', `history?since=${since}&max=20000`);
       addSamples(h.from, h.samples);
+      addSigma(h.sigma || []);
       if (h.samples.length < 20000) break;
       since = h.from + h.samples.length;
     }
@@ -650,6 +857,8 @@ function onFrame(f) {
   $('status-lz').textContent = h.plate.lz.toFixed(3);
   $('status-waf').textContent = (h.omega_af / PI).toFixed(3);
   $('sim-rate').textContent = h.running ? h.sim_rate.toFixed(2) : '0 (paused)';
+  const limited = h.running && h.real_time_factor != null && h.sim_rate > 0 && h.sim_rate < 0.8 * h.real_time_factor;
+  $('rate-note').textContent = limited ? ` — below the ${h.real_time_factor} asked: this is as fast as this machine steps ${geometry ? geometry.n_grains : ''} grains` : '';
   // follow a speed set elsewhere (another browser, the REST API) unless the user is choosing
   const want = h.real_time_factor == null ? '' : String(h.real_time_factor);
   const sel = $('speed');
@@ -660,7 +869,13 @@ function onFrame(f) {
   }
   $('status-slip').classList.toggle('hidden', !h.slipping);
   const p = h.perturbation;
+  if (p.enabled && !perturbedBefore && prevAngles) { thetaBefore = prevAngles.slice(); thetaBeforeAt = prevAnglesAt; }
+  perturbedBefore = p.enabled;
+  prevAngles = h.angles.p_theta; prevAnglesAt = h.t;
   $('status-pert').classList.toggle('hidden', !p.enabled);
+  $('class-perturb').setAttribute('aria-pressed', String(p.enabled));
+  $('class-perturb').textContent = p.enabled ? `perturbation on (ω = ${p.omega_over_pi.toFixed(2)}π)` : 'perturbation off';
+  $('class-note').textContent = h.classes_provisional ? ' (from the contacts now, until 5 time units have run)' : '';
   $('pert-server').textContent = p.enabled
     ? `${p.form}, A = ${(100 * p.amplitude).toFixed(1)} %, ω = ${p.omega_over_pi.toFixed(3)}π, p/p₀ = ${p.pressure_factor.toFixed(4)}`
     : (p.amplitude_now > 0 ? 'ramping off' : 'off');
@@ -687,7 +902,18 @@ async function loadSpectrum() {
 
 function onEvent(ev) {
   switch (ev.event) {
-    case 'slip_start': slipStarts.push(ev.t); slipTotal += 1; $('status-slips').textContent = String(slipTotal); suggestHorizon(); break;
+    case 'slip_start':
+      slipStarts.push(ev.t); slipSpans.push({ a: ev.t, b: null });
+      slipTotal += 1; $('status-slips').textContent = String(slipTotal); suggestHorizon(); plotsDirty = true;
+      break;
+    case 'slip_end': {
+      const open = slipSpans.find((sp) => sp.b == null && Math.abs(sp.a - ev.slip.t_start) < 1e-6) || slipSpans.find((sp) => sp.b == null);
+      if (open) open.b = ev.slip.t_end; else slipSpans.push({ a: ev.slip.t_start, b: ev.slip.t_end });
+      slipList.push(ev.slip);
+      if (slipList.length > 500) slipList.shift();
+      plotsDirty = true;
+      break;
+    }
     case 'spectrum_done':
       if (ev.id > shownSpectrum) { shownSpectrum = ev.id; latestSpectrum = ev.spectrum; showSpectrumStatus(); plotsDirty = true; }
       fetchAlong();
@@ -700,7 +926,10 @@ function onEvent(ev) {
     case 'knock_progress':
       if (knockStatus && knockStatus.id === ev.id) { knockStatus.followed = ev.followed; showKnockStatus(); }
       break;
-    case 'knock_ended': knockStatus = ev.status; showKnockStatus(); showRing(null); plotsDirty = true; break;
+    case 'knock_ended':
+      knockStatus = ev.status; showKnockStatus(); showRing(null); plotsDirty = true;
+      if (ev.status.result) showGroup('knock', true);
+      break;
     case 'mode_progress':
       if (modeStatus && modeStatus.id === ev.id && modeStatus.running) { modeStatus.phase = ev.phase; modeStatus.elapsed_s = ev.elapsed_s; showModeStatus(); }
       break;
@@ -758,12 +987,22 @@ async function restart() {
   const st = await api('GET', 'state');
   // the state lists the latest slips; the count is of all of them
   slipStarts = (st.slips || []).map((s) => s.t_start);
-  if (st.slip_in_progress_since != null) slipStarts.push(st.slip_in_progress_since);
+  slipSpans = (st.slips || []).map((s) => ({ a: s.t_start, b: s.t_end }));
+  slipList = (st.slips || []).slice();
+  slipListShown = -1;
+  if (st.slip_in_progress_since != null) { slipStarts.push(st.slip_in_progress_since); slipSpans.push({ a: st.slip_in_progress_since, b: null }); }
+  basePressure = st.config ? st.config.pressure : null;
+  thetaBefore = null; perturbedBefore = !!(st.perturbation && st.perturbation.enabled);
+  // the latest spectrum and the resonance scan were of the earlier run (the server dropped
+  // them too)
+  latestSpectrum = null;
+  $('spectrum-status').textContent = 'no spectrum yet';
+  scanStatus = null; showScanStatus(); fetchScan();
   slipTotal = st.slip_count + (st.slip_in_progress_since != null ? 1 : 0);
   $('status-slips').textContent = String(slipTotal);
-  suggestHorizon();
   $('along-on').checked = st.spectra_along_every != null;
-  showPreset(st.preset);
+  showPreset(st.preset, st.preset_model);
+  suggestHorizon();
   knockRun = (knockStatus ? knockStatus.id : 0) + 1;
   showRing(st);
   along = null; fetchAlong();
@@ -775,11 +1014,16 @@ async function restart() {
 $('start').onclick = () => api('POST', 'start').catch(showError);
 $('pause').onclick = () => api('POST', 'pause').catch(showError);
 $('reset').onclick = () => api('POST', 'reset').catch(showError);
-$('colour-by').onchange = (e) => { colourBy = e.target.value; if (lastFrame) drawFrame(lastFrame); };
+function showColourKeys() {
+  for (const el of document.querySelectorAll('.key-class')) el.classList.toggle('off-key', colourBy !== 'class');
+  for (const el of document.querySelectorAll('.key-speed')) el.classList.toggle('off-key', colourBy !== 'speed');
+}
+$('colour-by').onchange = (e) => { colourBy = e.target.value; showColourKeys(); if (lastFrame) drawFrame(lastFrame); };
 
 function showSliders() {
   $('amp-val').textContent = Number($('amp').value).toFixed(1);
   $('omega-val').textContent = Number($('omega').value).toFixed(2);
+  $('class-omega').textContent = `ω = ${Number($('omega').value).toFixed(2)}π, A = ${Number($('amp').value).toFixed(1)} %`;
 }
 let perturbTimer = null;
 function sendPerturbation() {
@@ -812,6 +1056,7 @@ function showRing(st) {
   omegaRing = k ? k.omega_ring : (presetRing ? presetRing.omega : null);
   $('status-wring').textContent = omegaRing == null ? 'not measured' : `${(omegaRing / PI).toFixed(3)}π`;
   for (const id of ['omega-ring', 'omega-off', 'knock-perturb']) $(id).disabled = omegaRing == null;
+  $('knock-hear').disabled = !(knockStatus && knockStatus.result && knockStatus.result.ring.length);
   const what = k
     ? `the knock at t = ${k.t.toFixed(1)}: ω_ring = ${(k.omega_ring / PI).toFixed(3)}π, Q = ${k.q == null ? '∞' : k.q.toFixed(1)}`
     : (presetRing ? `the preset's ring-down: ω_ring = ${(presetRing.omega / PI).toFixed(3)}π ± ${(presetRing.se / PI).toFixed(3)}π` : null);
@@ -847,20 +1092,27 @@ $('speed').onchange = (e) => {
   const v = e.target.value;
   api('POST', 'speed', { real_time_factor: v === '' ? null : Number(v) }).catch(showError);
 };
-function showPreset(name) {
+let presetModel = null;   // the preset whose model the state has (after a restore too)
+function showPreset(name, model) {
+  presetModel = model === undefined ? name : model;
+  const other = $('preset').querySelector('option[value=""]');
+  const m = presets.find((q) => q.name === presetModel);
+  if (other) other.textContent = name || !m ? '(another state)' : `(a restored state of ${m.name}'s model)`;
   $('preset').value = name || '';
   const p = presets.find((q) => q.name === name);
-  $('preset-summary').textContent = p ? p.summary : 'a state that is not one of the presets';
+  $('preset-summary').textContent = p ? p.summary
+    : m ? `A restored state, run with the ${m.name} preset's model (its measured ring and slip rate are the model's): ${m.summary}`
+      : 'a state that is not of a preset\'s model (its own parameters)';
 }
 $('preset').onchange = async (e) => {
   if (!e.target.value) return;
-  try { const st = await api('POST', 'reset', { preset: e.target.value }); showPreset(st.preset); } catch (err) { showError(err); }
+  try { const st = await api('POST', 'reset', { preset: e.target.value }); showPreset(st.preset, st.preset_model); } catch (err) { showError(err); }
 };
 $('along-on').onchange = async (e) => {
   try {
     const st = await api('POST', 'spectra/auto', { every: e.target.checked ? 5 : null });
     e.target.checked = st.spectra_along_every != null;
-    if (e.target.checked) fetchAlong();
+    if (e.target.checked) { fetchAlong(); showGroup('vib', true); }
   } catch (err) { showError(err); e.target.checked = !e.target.checked; }
 };
 $('spectrum-now').onclick = async () => {
@@ -874,8 +1126,8 @@ $('snapshot-upload').onchange = async (e) => {
   if (!file) return;
   try {
     const buf = await file.arrayBuffer();
-    await api('POST', 'snapshot', buf, true);
-    $('file-status').textContent = `restored ${file.name}`;
+    const st = await api('POST', 'snapshot', buf, true);
+    $('file-status').textContent = `restored ${file.name}: t = ${st.t.toFixed(1)}` + (st.preset_model ? `, ${st.preset_model}'s model` : ', a model of its own');
   } catch (err) { showError(err); }
   e.target.value = '';
 };
@@ -892,14 +1144,62 @@ $('recording-upload').onchange = async (e) => {
   } catch (err) { showError(err); }
   e.target.value = '';
 };
+$('snapshot-download').addEventListener('click', () => {
+  const t = lastFrame ? lastFrame.header.t.toFixed(1) : '?';
+  $('file-status').textContent = `snapshot of the state at t = ${t} downloading as fault-lab.flstate (the browser's downloads list has it); ⤒ restore loads it back`;
+});
 $('recording-download').onclick = (e) => {
   // a server started without --record has no recording: say so instead of a broken download
   if (!recording) { e.preventDefault(); $('file-status').textContent = 'not recording: start the server with --record FILE.rrd'; }
 };
 
+// ---------------------------------------------------------------- tabs, classroom view, full screen
+// One group of plots at a time below the 3D view. A result the user asked for brings its group
+// forward (a knock's ring, a scan, the spectra along the run), unless the user picked a tab in
+// the last 10 s.
+let tabPicked = -1e9;
+function showGroup(group, auto) {
+  if (auto && performance.now() - tabPicked < 10000) return;
+  $('plots').dataset.group = group;
+  for (const b of document.querySelectorAll('#plot-tabs button')) b.setAttribute('aria-selected', String(b.dataset.group === group));
+  for (const f of document.querySelectorAll('#plots figure')) f.classList.toggle('shown', f.dataset.group === group);
+  lab.group = group;
+  plotsDirty = true;
+}
+for (const b of document.querySelectorAll('#plot-tabs button')) {
+  b.onclick = () => { tabPicked = performance.now(); showGroup(b.dataset.group); };
+}
+function setClassroom(on) {
+  document.body.classList.toggle('classroom', on);
+  $('classroom-toggle').setAttribute('aria-pressed', String(on));
+  $('class-bar').classList.toggle('hidden', !on);
+  for (const f of document.querySelectorAll('#plots figure')) f.classList.toggle('shown', on ? f.dataset.group === 'slip' : f.dataset.group === $('plots').dataset.group);
+  lab.classroom = on;
+  plotsDirty = true;
+}
+$('classroom-toggle').onclick = () => setClassroom(!document.body.classList.contains('classroom'));
+$('class-exit').onclick = () => setClassroom(false);
+document.addEventListener('keydown', (e) => {
+  const typing = e.target && /^(INPUT|SELECT|TEXTAREA)$/.test(e.target.tagName);
+  if (!typing && !e.ctrlKey && !e.metaKey && !e.altKey && (e.key === 'c' || e.key === 'C')) setClassroom(!document.body.classList.contains('classroom'));
+});
+for (const b of document.querySelectorAll('#class-bar [data-click]')) b.onclick = () => $(b.dataset.click).click();
+$('class-perturb').onclick = () => { $('perturb-on').checked = !$('perturb-on').checked; sendPerturbation(); };
+$('fullscreen').onclick = () => {
+  const el = $('view-wrap');
+  if (document.fullscreenElement) document.exitFullscreen().catch(() => {});
+  else if (el.requestFullscreen) el.requestFullscreen().catch((e) => showError(e));
+};
+document.addEventListener('fullscreenchange', () => {
+  $('fullscreen').textContent = document.fullscreenElement ? '✕ leave full screen' : '⤢ full screen';
+  resize();
+});
+
 // ---------------------------------------------------------------- start
 async function main() {
   showSliders();
+  showGroup('slip');
+  showColourKeys();
   try {
     presets = await api('GET', 'presets');
     const sel = $('preset');
@@ -963,7 +1263,7 @@ function drawSeismogram() {
   const mean = seis.f.reduce((a, b) => a + b, 0) / seis.f.length;
   const ys = seis.f.map((f) => 100 * (f / mean - 1));
   const t1 = seis.t[seis.t.length - 1];
-  plot(c, { xs: seis.t, ys, color: '#3d6fb6', xr: [t1 - SEIS_SPAN, t1], yr: robustRange(ys), marks: slipStarts });
+  plot(c, { xs: seis.t, ys, color: '#3d6fb6', xr: [t1 - SEIS_SPAN, t1], yr: robustRange(ys), spans: slipSpans, xlabel: 't' });
 }
 
 // time × ω, log power over four decades below the panel's largest; ω_ring's and ω_AF's lines
@@ -979,7 +1279,7 @@ function drawSpectrogram() {
   const xr = [t1 - SEIS_SPAN, t1];
   const bins = ws[0].power.length;
   const wMax = (bins - 1) * song.d_omega / PI;
-  const { ctx, w, h, L, R, T, B, X, Y } = axes(c, xr, [0, wMax]);
+  const { ctx, w, h, L, R, T, B, X, Y } = axes(c, xr, [0, wMax], 't');
   let top = 0;
   for (const win of ws) for (const p of win.power) if (p > top) top = p;
   const dx = Math.max(1, (w - L - R) * song.hop / SEIS_SPAN);
@@ -1007,7 +1307,7 @@ function drawSpectrogram() {
     : `<b>ω<sub>ring</sub> = ${(song.omega_ring / PI).toFixed(3)}π</b> (${song.omega_ring_source}) dashed white; ω<sub>AF</sub> red`;
   const withShare = ws.filter((x) => x.share != null);
   plot(sc, {
-    xs: withShare.map((x) => x.t), ys: withShare.map((x) => x.share), color: '#2a9d8f', xr, yr: [0, 1], marks: slipStarts,
+    xs: withShare.map((x) => x.t), ys: withShare.map((x) => x.share), color: '#2a9d8f', xr, yr: [0, 1], spans: slipSpans, xlabel: 't',
   });
   const shares = withShare.slice(-10).map((x) => x.share).sort((a, b) => a - b);
   $('share-key').textContent = shares.length
@@ -1055,10 +1355,10 @@ function drawKnock() {
   if (!r) { plot($('plot-knock'), { xs: [], ys: [] }); plot($('plot-knock-spec'), { xs: [], ys: [] }); return; }
   const xs = r.ring.map((_, i) => i * r.ring_every);
   const ys = r.ring.map((v) => 100 * v);
-  plot($('plot-knock'), { xs, ys, color: '#3d6fb6', yr: robustRange(ys), marks: [r.fit_from] });
+  plot($('plot-knock'), { xs, ys, color: '#3d6fb6', yr: robustRange(ys), marks: [r.fit_from], xlabel: 'time after the knock' });
   const vl = [{ x: r.omega_af / PI, color: '#d62728', label: 'ω_AF', dy: 11 }];
   if (r.omega_ring != null) vl.unshift({ x: r.omega_ring / PI, color: '#2a9d8f', label: 'ω_ring' });
-  plot($('plot-knock-spec'), { xs: r.spectrum_omega.map((w) => w / PI), ys: r.spectrum_power, color: '#264653', yr: [0, 1.05], vlines: vl });
+  plot($('plot-knock-spec'), { xs: r.spectrum_omega.map((w) => w / PI), ys: r.spectrum_power, color: '#264653', yr: [0, 1.05], vlines: vl, xlabel: 'ω/π' });
   $('knock-key').textContent = `${r.knock} at t = ${r.t.toFixed(1)}; the fit from ${r.fit_from} on, residual ${(100 * r.residual).toFixed(0)} %`;
 }
 
@@ -1205,13 +1505,36 @@ function refreshSound() {
   audio.loops += 1;
 }
 let soundTimer = null;
+function ensureAudio() {
+  if (!audio.ctx) {
+    audio.ctx = new AudioContext();
+    audio.gain = audio.ctx.createGain();
+    audio.gain.connect(audio.ctx.destination);
+  }
+}
+// The knock's ring, once, at the seismogram's time compression (220.5 time units a second: its
+// samples every ring_every played at 220.5 / ring_every a second), its largest swing full scale.
+$('knock-hear').onclick = async () => {
+  const r = knockStatus && knockStatus.result;
+  if (!r || !r.ring.length) return;
+  ensureAudio();
+  audio.gain.gain.value = Number($('sound-volume').value);
+  await audio.ctx.resume();
+  const rate = Math.min(384000, Math.max(3000, Math.round(SOUND_RATE * 0.01 / r.ring_every)));
+  const top = Math.max(1e-30, ...r.ring.map(Math.abs));
+  const buf = audio.ctx.createBuffer(1, r.ring.length, rate);
+  const ch = buf.getChannelData(0);
+  const fade = Math.min(200, r.ring.length >> 2);
+  for (let i = 0; i < r.ring.length; i++) ch[i] = (r.ring[i] / top) * Math.min(1, (r.ring.length - 1 - i) / fade);
+  const src = audio.ctx.createBufferSource();
+  src.buffer = buf; src.connect(audio.gain); src.start();
+  audio.rings += 1;
+  // a ring played with the live sound off leaves the context running until it ends
+  src.onended = () => { if (!$('sound-on').checked && audio.ctx) audio.ctx.suspend(); };
+};
 $('sound-on').onchange = async (e) => {
   if (e.target.checked) {
-    if (!audio.ctx) {
-      audio.ctx = new AudioContext();
-      audio.gain = audio.ctx.createGain();
-      audio.gain.connect(audio.ctx.destination);
-    }
+    ensureAudio();
     audio.gain.gain.value = Number($('sound-volume').value);
     await audio.ctx.resume();
     refreshSound();
@@ -1226,16 +1549,16 @@ $('sound-volume').oninput = (e) => { if (audio.gain) audio.gain.gain.value = Num
 // ---------------------------------------------------------------- the teacher's guide
 // The steps of docs/teaching.md, each pointing at the panels it is about (outlined).
 const GUIDE = [
-  { title: '1. Start the fault', focus: ['start', 'plot-x', 'plot-mu'],
-    text: '<p>Press <b>Start</b>. The top plate is pressed down and pulled to the right by a soft spring. Watch <b>top-plate x</b>: it barely moves (stick) while the spring loads and <b>μ<sub>eff</sub></b> rises.</p>' },
-  { title: '2. Stick and slip', focus: ['plot-x', 'plot-mu', 'status-slip'],
-    text: '<p>Then it slips: x jumps, μ<sub>eff</sub> drops, the red <b>SLIP</b> label shows. A laboratory earthquake. Slips are marked by dashed lines in every panel. (The <i>light-plate</i> preset has short slips, about 30 per 1000 time units.)</p>' },
+  { title: '1. Start the fault', focus: ['preset', 'start', 'plot-x', 'plot-mu'],
+    text: '<p>For a class, choose the <b>light-plate</b> preset (Simulation panel): it slips about 30 times in 1000 time units, while the default <i>spec-default</i> slips once in about 500. Press <b>Start</b>. The top plate is pressed down and pulled to the right by a soft spring (yellow, right of the box) whose far end, the green block, moves at constant speed. Watch <b>top-plate x</b>: it barely moves (stick) while the spring stretches and <b>μ<sub>eff</sub></b> rises. <b>Classroom view</b> (key C) shows the fault large for a projector.</p>' },
+  { title: '2. Stick and slip', focus: ['plot-x', 'plot-mu', 'slip-list', 'status-slip'],
+    text: '<p>Then it slips: x jumps, μ<sub>eff</sub> drops, the spring shortens, the red <b>SLIP</b> label shows. A laboratory earthquake. Each slip is shaded red in the plots and listed with its duration, its jump Δx and its fastest speed.</p>' },
   { title: '3. Knock the fault and hear it ring', focus: ['knock-panel', 'plot-knock', 'plot-knock-spec'],
-    text: '<p>Press <b>Knock the fault</b>: a copy of the running fault is tapped and listened to, beside the run. The bottom plate\'s force rings and dies away; its fitted frequency is <b>ω<sub>ring</sub></b>, the fault\'s own. Compare it with Eq. (1)\'s ω<sub>AF</sub> (red): the paper\'s first guess, a wave between two walls. Switch on <b>Hear it</b> to hear the seismogram.</p>' },
+    text: '<p>Wait for a stick phase (no SLIP label), then press <b>Knock the fault</b>: a copy of the running fault is tapped and listened to, beside the run. The <b>Knock</b> tab shows the bottom plate\'s force ringing and dying away; its fitted frequency is <b>ω<sub>ring</sub></b>, the fault\'s own. Compare it with Eq. (1)\'s ω<sub>AF</sub> (red): the paper\'s first guess, a wave between two walls. Switch on <b>Hear it</b> to hear the seismogram (the live fault, its ring included, played 220 times faster).</p>' },
   { title: '4. Does it sing by itself?', focus: ['plot-seis', 'plot-sgram', 'plot-share'],
     text: '<p>The <b>seismogram</b> is the bottom plate\'s force as the run goes; its <b>spectrogram</b> shows which ω it carries, with ω<sub>ring</sub> dashed. The <b>song share</b> is the part of its power near ω<sub>ring</sub>: above 0.5 the fault sings at its own frequency. Watch it after a slip, and late in a stick phase.</p>' },
   { title: '5. Perturb on and off resonance', focus: ['omega-ring', 'omega-off', 'perturb-on', 'amp'],
-    text: '<p>Click <b>ω<sub>ring</sub> (measured)</b> and tick <b>on</b>: the pressure now oscillates at the fault\'s own frequency. Does the next slip come sooner? Then try <b>off resonance</b> (ω<sub>ring</sub>/2) and <b>ω<sub>AF</sub></b>. The <b>resonance scan</b> answers the question properly, on copies, with error bars.</p>' },
+    text: '<p>Click <b>ω<sub>ring</sub> (measured)</b> and tick <b>on</b>: the pressure now oscillates at the fault\'s own frequency (the yellow strip under x and μ<sub>eff</sub> marks when). Does the next slip come sooner? Compare the start times in the slip list with the perturbation on and off. Then try <b>off resonance</b> (ω<sub>ring</sub>/2) and <b>ω<sub>AF</sub></b>. One run cannot tell chance from effect: the <b>resonance scan</b> answers the question on copies, with error bars, and draws the bottom plate\'s normal-stress gain, largest near ω<sub>ring</sub>.</p>' },
   { title: '6. See the mode', focus: ['mode-panel', 'view'],
     text: '<p>Press <b>Show the mode</b>: the fault\'s contact network, taken as springs, is solved for its normal modes beside the run, and the mode a tap of the top plate sets ringing most is animated on the grains, its displacement exaggerated (the slider) and the grains coloured by how much they move. Do the grains that move most (red) belong to the backbone or are they loose rattlers? Press again for the run (backbone blue, rattlers orange) and compare.</p>' },
   { title: '7. Save the session for the class', focus: ['recording-download', 'snapshot-download'],
@@ -1250,6 +1573,8 @@ function showGuide() {
   $('guide-step').textContent = `step ${guideStep + 1} of ${GUIDE.length}`;
   $('guide-prev').disabled = guideStep === 0;
   $('guide-next').textContent = guideStep === GUIDE.length - 1 ? 'done' : 'next ›';
+  const fig = g.focus.map((id) => $(id) && $(id).closest('#plots figure')).find((f) => f);
+  if (fig && !document.body.classList.contains('classroom')) showGroup(fig.dataset.group);
   for (const id of g.focus) {
     const e = $(id);
     if (!e) continue;

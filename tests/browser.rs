@@ -564,7 +564,46 @@ async fn the_page_knocks_the_fault_and_listens_to_it() {
         d.text("status-wring").await,
         d.js("return window.faultLab.errors").await
     );
+    // before the run has slipped three times the scan's horizon comes from the preset's slip
+    // rate in the study (31 per 1000: 1.5 × 32.3 → 48)
+    let presets = lab.req("GET", "/api/presets", None).await.1;
+    let rate = presets
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["name"] == "light-plate")
+        .unwrap()["slips_per_1000"]
+        .as_f64()
+        .unwrap();
+    let from_rate = (1.5 * 1000.0 / rate).round().clamp(20.0, 200.0);
+    assert!(
+        wait_until(Duration::from_secs(10), async || d
+            .js("return Number(document.getElementById('scan-horizon').value)")
+            .await
+            .as_f64()
+            == Some(from_rate))
+        .await,
+        "the horizon before three slips: {:?}, expected {from_rate}; {:?}",
+        d.js("return document.getElementById('scan-horizon').value")
+            .await,
+        d.text("scan-horizon-note").await
+    );
     d.click("#start").await;
+    // knock in a stick phase, as the guide says: past the shipped state's first slide (it
+    // slides from t = 200 to about 287) and with no slip under way
+    assert!(
+        wait_until(Duration::from_secs(240), async || {
+            let st = lab.state().await;
+            // the knock calls a state slipping from the plate's speed too (above 2 V)
+            let v = st["plate"]["v_top_x"].as_f64().unwrap_or(1.0).abs();
+            st["t"].as_f64().unwrap_or(0.0) > 295.0
+                && st["slip_in_progress_since"].is_null()
+                && v < 0.5 * st["config"]["drive_velocity"].as_f64().unwrap_or(0.0)
+        })
+        .await,
+        "no stick phase after the first slide: {}",
+        lab.state().await
+    );
     d.click("#knock-start").await;
     assert!(
         wait_until(Duration::from_secs(150), async || d
@@ -618,7 +657,8 @@ async fn the_page_knocks_the_fault_and_listens_to_it() {
         .await,
         "the perturbation is not on at ω_ring"
     );
-    // the seismogram and its spectrogram, around the knock's ω_ring
+    // the seismogram and its spectrogram, around the knock's ω_ring, in their tab
+    d.click("#plot-tabs button[data-group='seis']").await;
     assert!(
         wait_until(Duration::from_secs(120), async || d
             .js("const s = window.faultLab.song(); return !!(s && s.windows.length >= 3 && window.faultLab.seis.t.length > 1000)")
@@ -659,6 +699,18 @@ async fn the_page_knocks_the_fault_and_listens_to_it() {
             == json!(true))
         .await,
         "{}",
+        d.js("return window.faultLab.audio()").await
+    );
+    // the knock's own ring as sound, once, on request: the graph plays it and suspends again
+    // when it ends (the live sound is off)
+    d.click("#knock-hear").await;
+    assert!(
+        wait_until(Duration::from_secs(10), async || d
+            .js("const a = window.faultLab.audio(); return a.rings === 1 && a.state === 'suspended'")
+            .await
+            == json!(true))
+        .await,
+        "the ring was not played: {}",
         d.js("return window.faultLab.audio()").await
     );
     // the scan's horizon follows the run's slips: 1.5 × the median time between slip starts
@@ -835,5 +887,164 @@ async fn the_page_shows_the_mode_and_returns_to_the_run() {
         json!(true)
     );
     let _ = std::fs::remove_dir_all(&dir);
+    close_without_errors(d, lab).await;
+}
+
+/// What the page is on a projector: at 1366×768 and 1024×700 no page scrollbar and a header
+/// on one line; the plots in tabs; the classroom view (the fault large, x and μ_eff below it,
+/// the main buttons on the view) driving the lab; the spring and the drive drawn and
+/// following the plate; rattlers shown from the first frame (provisionally, said so); the
+/// perturbation's on periods marked; and a new state (another preset) clearing the old run's
+/// spectrum, here and in the server, so that a reload does not bring it back.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_page_fits_a_projector_and_has_a_classroom_view() {
+    let Some((_one, lab, d)) = open_the_page().await else {
+        return;
+    };
+    // the paused start state: rattlers from its contacts at once, and the legend says so
+    let rattlers = d
+        .js("const f = window.faultLab.lastFrame(); return [f.header.classes_provisional, f.classes.reduce((a, b) => a + b, 0), f.n]")
+        .await;
+    assert_eq!(rattlers[0], json!(true), "{rattlers}");
+    let (n_rattlers, n) = (rattlers[1].as_u64().unwrap(), rattlers[2].as_u64().unwrap());
+    // a settled packing has a few loose grains, never most of them
+    assert!(n_rattlers > 0 && n_rattlers < n / 4, "{rattlers}");
+    assert!(d
+        .text("class-note")
+        .await
+        .is_some_and(|t| t.contains("contacts now")));
+
+    for (w, h) in [(1366, 768), (1024, 700)] {
+        d.call(
+            "POST",
+            "/window/rect",
+            Some(json!({"width": w, "height": h})),
+        )
+        .await;
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let fit = d
+            .js("const e = document.documentElement, hd = document.querySelector('header'); \
+                 return [innerWidth, innerHeight, e.scrollWidth, e.scrollHeight, hd.offsetHeight, \
+                 document.getElementById('view-wrap').offsetHeight, document.getElementById('plot-x').clientHeight]")
+            .await;
+        let v: Vec<f64> = fit
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        assert!(
+            v[2] <= v[0] && v[3] <= v[1],
+            "the page overflows its window at {w}×{h}: {fit}"
+        );
+        // one line of header (its buttons are about 30 px tall)
+        assert!(v[4] < 48.0, "the header wraps at {w}×{h}: {fit}");
+        assert!(v[5] > 0.4 * v[1], "the 3D view is small at {w}×{h}: {fit}");
+        assert!(v[6] > 60.0, "the x plot is squeezed at {w}×{h}: {fit}");
+        screenshot(&d, &format!("ui-{w}x{h}.png")).await;
+    }
+
+    // the tabs: one group of plots at a time
+    d.click("#plot-tabs button[data-group='knock']").await;
+    let shown = "return [...document.querySelectorAll('#plots figure')].filter((f) => f.offsetParent !== null).map((f) => f.querySelector('canvas, table').id || f.id)";
+    let knock = d.js(shown).await;
+    assert_eq!(knock, json!(["plot-knock", "plot-knock-spec"]), "{knock}");
+    d.click("#plot-tabs button[data-group='slip']").await;
+
+    // the classroom view: the controls folded away, the fault large, x and μ_eff under it
+    lab.req("POST", "/api/speed", Some(r#"{"real_time_factor": 20}"#))
+        .await;
+    d.click("#classroom-toggle").await;
+    let room = d
+        .js("return [document.getElementById('controls').offsetParent === null, \
+             document.getElementById('view-wrap').offsetHeight / innerHeight, \
+             document.getElementById('plot-x').offsetParent !== null, document.getElementById('plot-mu').offsetParent !== null, \
+             document.getElementById('plot-p').offsetParent === null, document.getElementById('class-bar').offsetParent !== null]")
+        .await;
+    assert_eq!(room[0], json!(true), "{room}");
+    assert!(room[1].as_f64().unwrap() > 0.55, "{room}");
+    for k in 2..6 {
+        assert_eq!(room[k], json!(true), "{room}");
+    }
+    // its buttons drive the lab: start, the perturbation on
+    d.click("#class-bar button[data-click='start']").await;
+    assert!(
+        wait_until(Duration::from_secs(10), async || lab
+            .req("GET", "/api/state", None)
+            .await
+            .1["running"]
+            == json!(true))
+        .await,
+        "the classroom view's start did not start the lab"
+    );
+    d.click("#class-perturb").await;
+    assert!(
+        wait_until(Duration::from_secs(10), async || lab
+            .req("GET", "/api/state", None)
+            .await
+            .1["perturbation"]["enabled"]
+            == json!(true))
+        .await,
+        "the classroom view's perturbation switch did nothing"
+    );
+    // the perturbation's on period is marked under x and μ_eff, from the pressure history
+    assert!(
+        wait_until(Duration::from_secs(30), async || d
+            .js("return window.faultLab.perturbedSpans || 0")
+            .await
+            .as_u64()
+            .unwrap_or(0)
+            >= 1)
+        .await,
+        "no perturbed period marked"
+    );
+    // the spring runs from the post to the drive block, right of the box
+    let spring = d.js("return window.faultLab.spring()").await;
+    let (from, to) = (
+        spring["from"].as_f64().unwrap(),
+        spring["to"].as_f64().unwrap(),
+    );
+    let lx = lab.req("GET", "/api/geometry", None).await.1["lx"]
+        .as_f64()
+        .unwrap();
+    assert!(from >= lx && to > from, "spring {spring}, lx {lx}");
+    screenshot(&d, "ui-classroom.png").await;
+    d.click("#class-perturb").await;
+    d.click("#class-exit").await;
+    assert_eq!(
+        d.js("return document.getElementById('controls').offsetParent !== null")
+            .await,
+        json!(true)
+    );
+
+    // a replica spectrum of this run, then another preset: the spectrum is the old run's,
+    // and neither the page nor the server keeps it
+    d.click("#plot-tabs button[data-group='vib']").await;
+    d.click("#spectrum-now").await;
+    assert!(
+        wait_until(Duration::from_secs(120), async || d
+            .js("return !!window.faultLab.spectrum()")
+            .await
+            == json!(true))
+        .await,
+        "no spectrum arrived"
+    );
+    lab.req("POST", "/api/reset", Some(r#"{"preset": "light-plate"}"#))
+        .await;
+    assert!(
+        wait_until(Duration::from_secs(20), async || d
+            .js("return window.faultLab.spectrum() === null && document.getElementById('preset').value === 'light-plate'")
+            .await
+            == json!(true))
+        .await,
+        "the old run's spectrum stayed in the page"
+    );
+    let (code, latest) = lab.req("GET", "/api/spectrum/latest", None).await;
+    assert!(
+        code == 404 || latest.is_null(),
+        "the server kept the old run's spectrum: {code} {latest}"
+    );
+    let state = lab.req("GET", "/api/state", None).await.1;
+    assert_eq!(state["preset_model"], json!("light-plate"), "{state}");
     close_without_errors(d, lab).await;
 }

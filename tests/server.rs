@@ -518,7 +518,7 @@ async fn recording_is_valid_while_running_and_complete_after_shutdown() {
         .await
     );
     let (st, _) = lab
-        .req("POST", "/api/spectrum", Some(r#"{"window": 1.0}"#))
+        .req("POST", "/api/spectrum", Some(r#"{"window": 2.0}"#))
         .await;
     assert_eq!(st, 202);
     assert!(
@@ -1315,4 +1315,138 @@ async fn the_mode_is_computed_beside_the_run_as_the_cli_computes_it() {
         );
     }
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A new run (a reset, a preset, a restore) starts clean: the last resonance scan and the
+/// latest spectrum are dropped, a replica still running on a copy of the old state never
+/// becomes the new run's, and the history pages carry σ(t) from the run's start. A restored
+/// snapshot is no longer its preset's shipped state (`preset` null) but keeps its model's
+/// name (`preset_model`), which a state of another model does not.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_new_run_drops_the_old_runs_results_and_names_its_model() {
+    let lab = Lab::start(None).await;
+    let st = lab.state().await;
+    assert_eq!(st["preset"], "spec-default");
+    assert_eq!(st["preset_model"], "spec-default");
+    lab.req("POST", "/api/start", None).await;
+    // σ(t) in the history: one point per published frame, within the samples' span
+    assert!(
+        wait_until(Duration::from_secs(30), async || {
+            let (_, h) = lab.req("GET", "/api/history?since=0&max=20000", None).await;
+            h["sigma"].as_array().is_some_and(|a| a.len() >= 5)
+        })
+        .await,
+        "no σ(t) in the history"
+    );
+    let (_, h) = lab.req("GET", "/api/history?since=0&max=20000", None).await;
+    let t0 = h["samples"][0]["t"].as_f64().unwrap();
+    let sigma = h["sigma"].as_array().unwrap();
+    let ts: Vec<f64> = sigma.iter().map(|p| p[0].as_f64().unwrap()).collect();
+    assert!(ts.windows(2).all(|w| w[1] > w[0]), "σ(t) not in time order");
+    assert!(ts[0] >= t0, "{} before the first sample {t0}", ts[0]);
+    assert!(sigma
+        .iter()
+        .all(|p| p[1].as_f64().is_some_and(|s| s >= 0.0)));
+    // a page of the first 3 samples carries only the σ points within their span
+    let (_, page) = lab.req("GET", "/api/history?since=0&max=3", None).await;
+    let end = page["samples"][2]["t"].as_f64().unwrap();
+    assert!(page["sigma"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|p| p[0].as_f64().unwrap() <= end));
+
+    // a finished small scan, a finished spectrum, and a long replica still running
+    let (code, v) = lab
+        .req(
+            "POST",
+            "/api/scan",
+            Some(r#"{"states": 1, "omegas": 1, "omega_from": 1, "omega_to": 1, "forms": ["compressive"], "horizon": 20, "window": 2}"#),
+        )
+        .await;
+    assert_eq!(code, 202, "{v}");
+    assert!(
+        wait_until(Duration::from_secs(120), async || !lab
+            .req("GET", "/api/scan", None)
+            .await
+            .1["result"]
+            .is_null())
+        .await
+    );
+    let (code, v) = lab
+        .req("POST", "/api/spectrum", Some(r#"{"window": 2.0}"#))
+        .await;
+    assert_eq!(code, 202, "{v}");
+    assert!(
+        wait_until(Duration::from_secs(60), async || lab
+            .req("GET", "/api/spectrum/latest", None)
+            .await
+            .0
+            == 200)
+        .await
+    );
+    let (code, v) = lab
+        .req("POST", "/api/spectrum", Some(r#"{"window": 40.0}"#))
+        .await;
+    assert_eq!(code, 202, "{v}");
+    let snap = lab
+        .http
+        .get(format!("{}/api/snapshot", lab.base))
+        .send()
+        .await
+        .unwrap()
+        .bytes()
+        .await
+        .unwrap()
+        .to_vec();
+
+    // another preset: a new run
+    let (code, s) = lab
+        .req("POST", "/api/reset", Some(r#"{"preset": "light-plate"}"#))
+        .await;
+    assert_eq!(code, 200, "{s}");
+    assert_eq!(s["preset_model"], "light-plate");
+    assert_eq!(lab.req("GET", "/api/scan", None).await.1, Value::Null);
+    assert_eq!(lab.req("GET", "/api/spectrum/latest", None).await.0, 404);
+    // the long replica of the old run was cancelled or, had it finished, dropped: the new
+    // run has no spectrum after it would have reported back
+    assert!(
+        wait_until(Duration::from_secs(30), async || lab.state().await
+            ["spectra_running"]
+            == json!(0))
+        .await
+    );
+    assert_eq!(lab.req("GET", "/api/spectrum/latest", None).await.0, 404);
+    let (_, h) = lab.req("GET", "/api/history?since=0&max=20000", None).await;
+    let t_new = h["samples"][0]["t"].as_f64().unwrap();
+    assert!(h["sigma"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|p| p[0].as_f64().unwrap() >= t_new));
+
+    // the spec-default snapshot restored: not the preset's shipped state, but its model
+    let resp = lab
+        .http
+        .post(format!("{}/api/snapshot", lab.base))
+        .header("content-type", "application/octet-stream")
+        .body(snap)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(resp.status().as_u16(), 200);
+    let s: Value = resp.json().await.unwrap();
+    assert_eq!(s["preset"], Value::Null, "{s}");
+    assert_eq!(s["preset_model"], "spec-default", "{s}");
+    // a state of another model (μ changed) is of no preset's
+    let (code, s) = lab
+        .req(
+            "POST",
+            "/api/reset",
+            Some(r#"{"preset": "light-plate", "config": {"contact": {"mu": 0.3}}}"#),
+        )
+        .await;
+    assert_eq!(code, 200, "{s}");
+    assert_eq!(s["preset_model"], Value::Null, "{s}");
+    lab.shutdown().await;
 }

@@ -457,3 +457,57 @@ fn a_tiny_scan_writes_its_curve() {
     assert!(!root.join("bad").exists());
     let _ = std::fs::remove_dir_all(&root);
 }
+
+/// Every study file the docs ship parses and passes every check a run makes before it starts
+/// (each task's configuration valid), and the re-evaluation at ω_ring is the oscillations
+/// study itself, task for task, with only what comes after the run added: the figures it
+/// reports around ω_ring are of the same runs as docs/study/report.md's around ω_AF.
+#[test]
+fn the_shipped_study_files_are_valid_and_the_ring_study_reruns_the_oscillations_study() {
+    let docs = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/study");
+    let mut studies = BTreeMap::new();
+    for entry in std::fs::read_dir(&docs).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            let text = std::fs::read_to_string(&path).unwrap();
+            let study =
+                Study::from_toml(&text).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
+            studies.insert(
+                path.file_stem().unwrap().to_string_lossy().to_string(),
+                study,
+            );
+        }
+    }
+    for name in ["study", "study-ring", "song", "resonance"] {
+        assert!(
+            studies.contains_key(name),
+            "docs/study/{name}.toml is missing"
+        );
+    }
+    let (old, ring) = (&studies["study"], &studies["study-ring"]);
+    assert_eq!(old.tasks(), ring.tasks());
+    assert_eq!(old.tasks().len(), 44);
+    for t in old.tasks() {
+        assert_eq!(old.config(&t).unwrap(), ring.config(&t).unwrap());
+    }
+    let (mut a, mut b) = (old.protocol.clone(), ring.protocol.clone());
+    assert!(b.song && b.ringdown_states == 3 && a.ringdown_states == 0 && !a.song);
+    (
+        b.song,
+        b.ringdown_states,
+        b.ringdown_every,
+        b.ringdown_horizon,
+    ) = (
+        a.song,
+        a.ringdown_states,
+        a.ringdown_every,
+        a.ringdown_horizon,
+    );
+    a.ringdown_kick.clear();
+    b.ringdown_kick.clear();
+    assert_eq!(
+        a, b,
+        "the ring study's run protocol differs from the oscillations study's"
+    );
+    assert_eq!(studies["song"].tasks().len(), 100);
+}

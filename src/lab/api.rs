@@ -128,6 +128,10 @@ pub struct StateInfo {
     pub spectra_running: usize,
     /// The shipped preset the run started from, if any.
     pub preset: Option<String>,
+    /// The preset whose model (configuration, the seed aside) the state has, if any: the
+    /// preset itself after a reset to it, the one a restored snapshot or recording was run
+    /// with (its measured ring and slip interval are that model's, on its shipped state).
+    pub preset_model: Option<String>,
     /// Spectra along the run: their interval [time], if on.
     pub spectra_along_every: Option<f64>,
     /// Spectra along the run skipped because the previous one still ran.
@@ -245,7 +249,11 @@ pub struct Frame {
     /// Grain classes: 0 backbone, 1 rattler.
     #[serde(skip)]
     pub classes: Vec<u8>,
-    /// Id of the latest finished spectrum (0: none yet).
+    /// The classes are of this instant's contacts alone (the run has not yet been watched
+    /// for a classification window, 5 time units): provisional.
+    pub classes_provisional: bool,
+    /// Id of the latest finished spectrum of this run (0: none since the latest reset or
+    /// restore).
     pub spectrum_id: u64,
     /// Measured speed [time units per wall second].
     pub sim_rate: f64,

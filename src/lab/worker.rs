@@ -42,6 +42,9 @@ pub(crate) const MAX_FPS: f64 = 30.0;
 pub const SEISMOGRAM_EVERY: f64 = 0.01;
 /// Most seismogram samples waiting for the next frame (the latest kept): 50 time units.
 pub const MAX_SEISMOGRAM_BACKLOG: usize = 5_000;
+/// σ(t) points kept for a page that opens mid-run (one per published frame; at 30 frames a
+/// second, the last 11 minutes).
+pub(crate) const MAX_SIGMA_HISTORY: usize = 20_000;
 /// Longest kept plate history (samples).
 pub(crate) const MAX_HISTORY: usize = 2_000_000;
 /// What the worker measures at each sample: plate, slips and the grains' classes.
@@ -188,6 +191,9 @@ pub enum Reply {
     History {
         from: usize,
         samples: Vec<PlateSample>,
+        /// σ of the backbone [deg²] at the frames published within the samples' span, as
+        /// `[t, σ]`.
+        sigma: Vec<[f64; 2]>,
     },
     /// The recording file (flushed).
     Recording(Option<std::path::PathBuf>),
@@ -273,6 +279,8 @@ pub fn spawn(
     state.threads = opts.threads;
     state.stepper = Stepper::new(opts.threads);
     state.preset = opts.preset;
+    state.preset_model = crate::engine::io::shipped::preset_of_model(&state.world.config)
+        .map(|p| p.name.to_string());
     if let (Some(r), Some(p)) = (
         &mut state.recorder,
         state
@@ -304,6 +312,9 @@ struct Worker {
     probe: Probe,
     history: Vec<PlateSample>,
     last_frame_sample: usize,
+    /// σ(t) of the backbone at each published frame since the run started, the latest
+    /// [`MAX_SIGMA_HISTORY`] as `[t, σ]` (for a page that opens or reloads mid-run).
+    sigma_history: std::collections::VecDeque<[f64; 2]>,
     /// Seismogram samples since the last frame.
     seismogram: std::collections::VecDeque<SeismogramSample>,
     seq: u64,
@@ -315,6 +326,9 @@ struct Worker {
     spectrum_id: u64,
     spectrum_done_id: u64,
     spectra_running: Vec<(u64, Arc<std::sync::atomic::AtomicBool>)>,
+    /// The first spectrum id of this run: a replica of an earlier run that reports back
+    /// later is dropped, not shown as this run's.
+    run_first_spectrum: u64,
     latest_spectrum: Option<Arc<Spectrum>>,
     preparation: Option<Preparation>,
     /// Threads stepping the live world (and a preparation).
@@ -328,8 +342,13 @@ struct Worker {
     auto_skipped: u64,
     along: Vec<AlongSpectrum>,
     preset: Option<String>,
-    /// The resonance scan running, or the last one.
+    /// The preset whose model (configuration, the seed aside) the world has: `preset` after a
+    /// reset to one, the matching preset after a restore, none for another model.
+    preset_model: Option<String>,
+    /// The resonance scan running, or the last one of this run.
     scan: Option<LabScan>,
+    /// Scans started so far (their ids; a new run drops the last scan, never its id).
+    scans_started: u64,
     /// The knock running, or the last one.
     knock: Option<LabKnock>,
     /// ω_ring of the latest knock of this run that found a ring [rad/time].
@@ -358,6 +377,7 @@ impl Worker {
             start_state,
             running: false,
             last_frame_sample: 0,
+            sigma_history: std::collections::VecDeque::new(),
             seismogram: std::collections::VecDeque::new(),
             seq: 0,
             recorder,
@@ -368,6 +388,7 @@ impl Worker {
             spectrum_id: 0,
             spectrum_done_id: 0,
             spectra_running: Vec::new(),
+            run_first_spectrum: 1,
             latest_spectrum: None,
             preparation: None,
             threads: 1,
@@ -378,7 +399,9 @@ impl Worker {
             auto_skipped: 0,
             along: Vec::new(),
             preset: None,
+            preset_model: None,
             scan: None,
+            scans_started: 0,
             knock: None,
             knocked_ring: None,
             mode: None,
@@ -400,12 +423,23 @@ impl Worker {
     fn reset_tracking(&mut self) {
         let w = &self.world;
         self.probe = Probe::new(w, PROBE);
-        // the series along the run belongs to the run it came from
+        // the series along the run, the latest spectrum and the resonance scan belong to
+        // the run they came from: a replica or a scan still running on a copy of the old
+        // state is cancelled, and one that reports back later is dropped
         self.along.clear();
+        self.latest_spectrum = None;
+        for (_, cancel) in &self.spectra_running {
+            cancel.store(true, std::sync::atomic::Ordering::Relaxed);
+        }
+        self.run_first_spectrum = self.spectrum_id + 1;
+        if let Some(s) = self.scan.take() {
+            s.cancel.store(true, std::sync::atomic::Ordering::Relaxed);
+        }
         self.auto_skipped = 0;
         self.next_auto = w.time();
         self.history = vec![PlateSample::of(w)];
         self.last_frame_sample = 0;
+        self.sigma_history.clear();
         self.seismogram.clear();
         self.song.clear();
         // a ring measured on another run says nothing of this one
@@ -813,7 +847,8 @@ impl Worker {
             ));
         }
         let opts = req.options()?;
-        let id = self.scan.as_ref().map_or(0, |s| s.status.id) + 1;
+        self.scans_started += 1;
+        let id = self.scans_started;
         let mut copy = self.world.clone();
         let cancel = Arc::new(std::sync::atomic::AtomicBool::new(false));
         let done = Arc::new(std::sync::atomic::AtomicUsize::new(0));
@@ -1002,6 +1037,8 @@ impl Worker {
     /// A new world in place of the current one: paused, tracking restarted, announced.
     fn replace_world(&mut self, w: World, what: &str, frames: &watch::Sender<Arc<Frame>>) {
         self.world = w;
+        self.preset_model = crate::engine::io::shipped::preset_of_model(&self.world.config)
+            .map(|p| p.name.to_string());
         self.running = false;
         self.reset_tracking();
         self.note(what);
@@ -1082,6 +1119,19 @@ impl Worker {
             positions.extend([p.pos[i].x as f32, p.pos[i].y as f32, p.pos[i].z as f32]);
             speeds.push(p.vel[i].norm() as f32);
         }
+        // before the probe's first window of samples (5 time units of running) the grains
+        // are classed by their contacts now, by the same rule on one sample: a grain with
+        // fewer than its force-bearing minimum is a rattler (the frame says so)
+        let classes_provisional = self.probe.class_stats().is_none();
+        let classes: Vec<u8> = if classes_provisional {
+            let rule = crate::measure::rattlers::RattlerRule::default();
+            crate::measure::rattlers::contact_counts(w, rule.min_overlap)
+                .iter()
+                .map(|&c| u8::from(c < rule.min_contacts))
+                .collect()
+        } else {
+            self.probe.rattlers().iter().map(|&r| r as u8).collect()
+        };
         self.seq += 1;
         Frame {
             seq: self.seq,
@@ -1099,8 +1149,14 @@ impl Worker {
             top_plate: [w.top.pos.x, w.top.pos.y, w.top.pos.z],
             positions,
             speeds,
-            classes: self.probe.rattlers().iter().map(|&r| r as u8).collect(),
-            spectrum_id: self.spectrum_done_id,
+            classes,
+            classes_provisional,
+            // the latest spectrum of this run (0: none since the latest reset or restore)
+            spectrum_id: if self.latest_spectrum.is_some() {
+                self.spectrum_done_id
+            } else {
+                0
+            },
             sim_rate: if self.running { self.sim_rate } else { 0.0 },
             real_time_factor: self.real_time_factor,
         }
@@ -1110,6 +1166,16 @@ impl Worker {
         let from = self.last_frame_sample.min(self.history.len());
         let recent = self.history[from..].to_vec();
         let f = self.frame(recent);
+        let newest = self
+            .sigma_history
+            .back()
+            .map_or(f64::NEG_INFINITY, |p| p[0]);
+        if f.t > newest {
+            if self.sigma_history.len() >= MAX_SIGMA_HISTORY {
+                self.sigma_history.pop_front();
+            }
+            self.sigma_history.push_back([f.t, f.angles.sigma]);
+        }
         self.last_frame_sample = self.history.len();
         let _ = frames.send(Arc::new(f));
     }
@@ -1155,6 +1221,7 @@ impl Worker {
             spectra_running: self.spectra_running.len(),
             spectra_along_every: self.auto_every,
             preset: self.preset.clone(),
+            preset_model: self.preset_model.clone(),
             spectra_along_skipped: self.auto_skipped,
             config: ConfigSummary::of(w),
             classes: self.probe.class_stats(),
@@ -1299,9 +1366,27 @@ impl Worker {
             Command::History { since, max } => {
                 let from = since.min(self.history.len());
                 let to = (from + max).min(self.history.len());
+                let samples = &self.history[from..to];
+                let sigma = match (samples.first(), samples.last()) {
+                    (Some(a), Some(b)) => {
+                        // the page's last sample is the newest frame's: its σ comes with it
+                        let end = if to == self.history.len() {
+                            f64::INFINITY
+                        } else {
+                            b.t
+                        };
+                        self.sigma_history
+                            .iter()
+                            .filter(|p| p[0] >= a.t && p[0] <= end)
+                            .copied()
+                            .collect()
+                    }
+                    _ => Vec::new(),
+                };
                 Ok(Reply::History {
                     from,
-                    samples: self.history[from..to].to_vec(),
+                    sigma,
+                    samples: samples.to_vec(),
                 })
             }
             Command::Speed(rtf) => self.speed(rtf, frames),
@@ -1486,6 +1571,10 @@ impl Worker {
         self.spectra_running.retain(|(k, _)| *k != id);
         if self.auto_running == Some(id) {
             self.auto_running = None;
+        }
+        if id < self.run_first_spectrum {
+            self.note(&format!("spectrum {id} was of an earlier run: dropped"));
+            return Ok(Reply::Ok);
         }
         let s: Arc<Spectrum> = match result {
             Ok(Some(s)) => Arc::from(s),

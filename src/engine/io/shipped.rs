@@ -29,6 +29,9 @@ pub struct Preset {
     /// The fault's own frequency measured on the shipped state (`fault-lab ringdown`), if
     /// it has been.
     pub ring: Option<MeasuredRing>,
+    /// Slips per 1000 time units of the preset's model, as the oscillations study measured
+    /// them (mean over its two seeds' 800 time units each, docs/study/report.md), if it has.
+    pub slips_per_1000: Option<f64>,
 }
 
 /// A preset's resonance as `fault-lab ringdown --preset NAME` measured it: the dominant mode
@@ -58,6 +61,7 @@ pub const PRESETS: &[Preset] = &[Preset {
     state: DEFAULT_STATE,
     made_with: "fault-lab prepare --out assets/default.flstate",
     ring: SPEC_DEFAULT_RING,
+    slips_per_1000: Some(1.9),
 },
 Preset {
     name: "light-plate",
@@ -66,6 +70,7 @@ Preset {
     state: include_bytes!("../../../assets/presets/light-plate.flstate"),
     made_with: "fault-lab prepare --set system.top_plate_mass=0.1 --out assets/presets/light-plate.flstate",
     ring: LIGHT_PLATE_RING,
+    slips_per_1000: Some(31.0),
 }];
 
 /// `spec-default`'s measured resonance: five stick states from t = 267.7 to 307.7, each
@@ -124,6 +129,16 @@ impl Preset {
     }
 }
 
+/// The preset whose model — the system, the contact law and the drive, the seed and the
+/// integration aside — is `config`'s, if one is.
+pub fn preset_of_model(config: &crate::engine::state::config::Config) -> Option<&'static Preset> {
+    PRESETS.iter().find(|p| {
+        p.config().is_ok_and(|c| {
+            c.system == config.system && c.contact == config.contact && c.drive == config.drive
+        })
+    })
+}
+
 /// The shipped default world.
 pub fn default_world() -> Result<World, StateError> {
     state_io::from_bytes(DEFAULT_STATE)
@@ -151,6 +166,14 @@ mod tests {
             );
         }
         assert!(preset("nope").unwrap_err().contains("spec-default"));
+        // each shipped state is of its own preset's model, and another model of none
+        for p in PRESETS {
+            let w = p.world().unwrap();
+            assert_eq!(preset_of_model(&w.config).map(|q| q.name), Some(p.name));
+        }
+        let mut other = PRESETS[0].world().unwrap().config;
+        other.contact.mu *= 2.0;
+        assert!(preset_of_model(&other).is_none());
     }
 }
 

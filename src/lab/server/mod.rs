@@ -767,15 +767,21 @@ async fn get_history(
         })
         .await?
     {
-        Reply::History { from, samples } => {
+        Reply::History {
+            from,
+            samples,
+            sigma,
+        } => {
             #[derive(serde::Serialize)]
             struct Page<'a> {
                 from: usize,
                 samples: &'a [crate::measure::plate::PlateSample],
+                sigma: &'a [[f64; 2]],
             }
             Ok(Json(Page {
                 from,
                 samples: &samples,
+                sigma: &sigma,
             })
             .into_response())
         }
@@ -870,7 +876,7 @@ async fn get_presets() -> Json<serde_json::Value> {
     Json(serde_json::Value::Array(
         crate::engine::io::shipped::PRESETS
             .iter()
-            .map(|p| serde_json::json!({"name": p.name, "summary": p.summary}))
+            .map(|p| serde_json::json!({"name": p.name, "summary": p.summary, "slips_per_1000": p.slips_per_1000}))
             .collect(),
     ))
 }

@@ -258,7 +258,7 @@ pub fn document() -> Value {
     }
     start_scan["responses"]["409"] = conflict("a scan is already running");
     let get_scan = op(
-        "The resonance scan running, or the last one (null when none has run)",
+        "The resonance scan running, or the last one of this run (null when none has run since the latest reset or restore)",
         None,
         scan_status,
     );

@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# The teacher's guide and the README show the browser test's own screenshots. After
+# `cargo test --release --test browser` (which writes them to the target's scratch folder,
+# CARGO_TARGET_TMPDIR), this copies them into docs/: the guide's seven steps, the classroom
+# view, the mode, and the whole lab.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+TMP="${CARGO_TARGET_DIR:-target}/tmp"
+for k in 1 2 3 4 5 6 7; do cp "$TMP/guide-$k.png" "docs/teaching/guide-$k.png"; done
+cp "$TMP/ui-classroom.png" docs/teaching/classroom.png
+cp "$TMP/ui-mode.png" docs/teaching/mode.png
+cp "$TMP/ui-e2e.png" docs/lab.png
+echo "copied from $TMP"
