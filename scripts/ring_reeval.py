@@ -5,7 +5,12 @@ the definitions of src/measure/spectral_figures.rs (ω* skips bin 0; bands ±0.1
 inclusive), and checked against what the task itself computed (`result.json`: `spectra.eq2`
 around ω_AF, `song` around ω_ring). A folder of docs/study/study-ring.toml.
 
-usage: python3 scripts/ring_reeval.py SWEEP_DIR [--csv OUT.csv] > table.md
+With `--against docs/study/oscillations/summary.csv`, each task's run is also held against the
+earlier study's same task (the same configuration and seed, the same protocol up to the end of
+the run): its slips, μ_eff, Lz and Eq. (2)'s figures around ω_AF must agree to the summary's six
+decimals, or the table says where they do not.
+
+usage: python3 scripts/ring_reeval.py SWEEP_DIR [--csv OUT.csv] [--against SUMMARY.csv] > table.md
 """
 import csv, json, math, pathlib, statistics, sys
 
@@ -34,6 +39,24 @@ def num(x, fmt):
 
 root = pathlib.Path(sys.argv[1])
 out_csv = sys.argv[sys.argv.index("--csv") + 1] if "--csv" in sys.argv else None
+against = {}
+if "--against" in sys.argv:
+    with open(sys.argv[sys.argv.index("--against") + 1]) as fh:
+        against = {int(r["task"]): r for r in csv.DictReader(fh)}
+# the earlier study's columns and where the same figure is in a task's result
+SAME = [
+    ("slips_per_1000", lambda r: r["slips_per_1000"]),
+    ("slip_duration_median", lambda r: r["slip_duration_median"]),
+    ("mean_mu", lambda r: r["mean_mu"]),
+    ("mean_lz", lambda r: r["mean_lz"]),
+    ("replicas", lambda r: r["spectra"]["eq2"]["replicas"]),
+    ("near_af", lambda r: r["spectra"]["eq2"]["near_af"]),
+    ("off_af_max", lambda r: r["spectra"]["eq2"]["off_af_max"]),
+    ("star_near_af_fraction", lambda r: r["spectra"]["eq2"]["star_near_af_fraction"]),
+    ("backbone_near_af", lambda r: r["spectra"]["backbone"]["near_af"]),
+]
+differ = []
+compared = 0
 rows = []
 mismatches = []
 for f in sorted(root.glob("tasks/*/result.json"), key=lambda p: json.loads(p.read_text())["task"]["index"]):
@@ -85,6 +108,21 @@ for f in sorted(root.glob("tasks/*/result.json"), key=lambda p: json.loads(p.rea
         # spectra.csv keeps 7 significant digits (and ω six decimals): agreement to 1e-5 relative
         if theirs is None or abs(mine - theirs) > 1e-5 * max(1.0, abs(theirs)):
             mismatches.append(f"task {row['task']}: {name} recomputed {mine} against the task's {theirs}")
+    old = against.get(row["task"])
+    if old is not None:
+        compared += 1
+        for col, get in SAME:
+            mine, theirs = get(r), old.get(col, "")
+            if theirs in ("", None) and mine is None:
+                continue
+            try:
+                a, b = float(mine), float(theirs)
+            except (TypeError, ValueError):
+                differ.append(f"task {row['task']}: {col} {mine} against {theirs}")
+                continue
+            # the summary writes six decimals
+            if not (math.isnan(a) and math.isnan(b)) and abs(a - b) > 1e-6 * max(1.0, abs(b)) + 5e-7:
+                differ.append(f"task {row['task']}: {col} {a} against the earlier study's {b}")
     if eq2.get("replicas") is not None and eq2["replicas"] != n:
         mismatches.append(f"task {row['task']}: {n} spectra against {eq2['replicas']} replicas")
     # the earlier study's criterion (docs/study/report.md), at each centre
@@ -116,3 +154,11 @@ if mismatches:
         print(f"- {m}")
     sys.exit(1)
 print(f"Every recomputed figure equals the task's own (tolerance 1e-5 relative; {len(rows)} tasks).")
+if against:
+    print()
+    if differ:
+        print(f"**{len(differ)} figures of {compared} tasks differ from the earlier study's:**\n")
+        for d in differ:
+            print(f"- {d}")
+    else:
+        print(f"The runs are the earlier study's: for all {compared} tasks compared, {', '.join(c for c, _ in SAME)} equal its summary to its six decimals.")

@@ -754,7 +754,7 @@ function suggestHorizon() {
 }
 
 async function fetchScan() {
-  try { scanStatus = await api('GET', 'scan'); } catch (e) { showError(e); }
+  try { takeScan(await api('GET', 'scan')); } catch (e) { showError(e); }
   showScanStatus();
   plotsDirty = true;
 }
@@ -764,13 +764,13 @@ $('scan-start').onclick = async () => {
   const req = { omega_from: num('scan-from'), omega_to: num('scan-to'), omegas: num('scan-n'), states: num('scan-states'), horizon: num('scan-horizon') };
   req.window = Math.min(10, req.horizon);
   try {
-    scanStatus = await api('POST', 'scan', req);
+    takeScan(await api('POST', 'scan', req));
     showScanStatus();
     showGroup('scan', true);
   } catch (e) { $('scan-status').textContent = e.message; }
 };
 $('scan-cancel').onclick = async () => {
-  try { scanStatus = await api('DELETE', 'scan'); showScanStatus(); } catch (e) { $('scan-status').textContent = e.message; }
+  try { takeScan(await api('DELETE', 'scan')); showScanStatus(); } catch (e) { $('scan-status').textContent = e.message; }
 };
 
 // at most one fetch a second, and always one after the latest request
@@ -1045,9 +1045,12 @@ $('perturb-on').onchange = sendPerturbation;
 let omegaRing = null;
 let presetRing = null;   // { omega, se } of the preset, if measured
 let knockRun = 0;        // knocks of an earlier run do not count: the id of the first of this run
+let ringKnock = null;     // the latest knock of this run that found a ring (a cancelled or
+                         // failed knock after it leaves it in place, as the server does)
 function knockRing() {
   const r = knockStatus && knockStatus.id >= knockRun && knockStatus.result;
-  return r && r.omega_ring != null ? r : null;
+  if (r && r.omega_ring != null && (!ringKnock || knockStatus.id >= ringKnock.id)) ringKnock = { id: knockStatus.id, result: r };
+  return ringKnock && ringKnock.id >= knockRun ? ringKnock.result : null;
 }
 function showRing(st) {
   if (st) presetRing = st.omega_ring == null ? null : { omega: st.omega_ring, se: st.omega_ring_se };
@@ -1056,7 +1059,8 @@ function showRing(st) {
   omegaRing = k ? k.omega_ring : (presetRing ? presetRing.omega : null);
   $('status-wring').textContent = omegaRing == null ? 'not measured' : `${(omegaRing / PI).toFixed(3)}π`;
   for (const id of ['omega-ring', 'omega-off', 'knock-perturb']) $(id).disabled = omegaRing == null;
-  $('knock-hear').disabled = !(knockStatus && knockStatus.result && knockStatus.result.ring.length);
+  const heard = (knockStatus && knockStatus.result) || knockRing();
+  $('knock-hear').disabled = !(heard && heard.ring.length);
   const what = k
     ? `the knock at t = ${k.t.toFixed(1)}: ω_ring = ${(k.omega_ring / PI).toFixed(3)}π, Q = ${k.q == null ? '∞' : k.q.toFixed(1)}`
     : (presetRing ? `the preset's ring-down: ω_ring = ${(presetRing.omega / PI).toFixed(3)}π ± ${(presetRing.se / PI).toFixed(3)}π` : null);
@@ -1329,8 +1333,15 @@ function showKnockStatus() {
     `so the measured ring is ${(r.omega_ring / r.omega_af).toFixed(2)} × Eq. (1)'s` + (r.slipping ? ' — the state was slipping: this is the slip\'s ring' : '');
 }
 
+// A status older than the one the page holds is dropped: the reply to a cancel (still
+// running) can arrive after the event that the job ended.
+function newer(held, got) {
+  return !got || !held || got.id > held.id || (got.id === held.id && held.running);
+}
+function takeKnock(k) { if (newer(knockStatus, k)) knockStatus = k; }
+function takeScan(s) { if (newer(scanStatus, s)) scanStatus = s; }
 async function fetchKnock() {
-  try { knockStatus = await api('GET', 'knock'); } catch (e) { showError(e); }
+  try { takeKnock(await api('GET', 'knock')); } catch (e) { showError(e); }
   showKnockStatus();
   showRing(null);
 }
@@ -1338,12 +1349,12 @@ async function fetchKnock() {
 $('knock-start').onclick = async () => {
   const req = { form: $('knock-form').value, size: Number($('knock-size').value), horizon: Number($('knock-horizon').value) };
   try {
-    knockStatus = await api('POST', 'knock', req);
+    takeKnock(await api('POST', 'knock', req));
     showKnockStatus();
   } catch (e) { $('knock-status').textContent = e.message; }
 };
 $('knock-cancel').onclick = async () => {
-  try { knockStatus = await api('DELETE', 'knock'); showKnockStatus(); } catch (e) { $('knock-status').textContent = e.message; }
+  try { takeKnock(await api('DELETE', 'knock')); showKnockStatus(); } catch (e) { $('knock-status').textContent = e.message; }
 };
 $('knock-form').onchange = (e) => {
   // a sensible size for each form: a velocity of 0.01 d/time, or 5 % of the pressure
@@ -1351,7 +1362,8 @@ $('knock-form').onchange = (e) => {
 };
 
 function drawKnock() {
-  const r = knockStatus && knockStatus.result;
+  // the latest knock's ring, or, after a knock cancelled or without a ring, the last one found
+  const r = (knockStatus && knockStatus.result) || knockRing();
   if (!r) { plot($('plot-knock'), { xs: [], ys: [] }); plot($('plot-knock-spec'), { xs: [], ys: [] }); return; }
   const xs = r.ring.map((_, i) => i * r.ring_every);
   const ys = r.ring.map((v) => 100 * v);
@@ -1515,7 +1527,7 @@ function ensureAudio() {
 // The knock's ring, once, at the seismogram's time compression (220.5 time units a second: its
 // samples every ring_every played at 220.5 / ring_every a second), its largest swing full scale.
 $('knock-hear').onclick = async () => {
-  const r = knockStatus && knockStatus.result;
+  const r = (knockStatus && knockStatus.result) || knockRing();
   if (!r || !r.ring.length) return;
   ensureAudio();
   audio.gain.gain.value = Number($('sound-volume').value);

@@ -128,8 +128,12 @@ impl Driver {
             .as_str()
             .unwrap_or_else(|| panic!("no element {css}: {e}"))
             .to_string();
-        self.call("POST", &format!("/element/{id}/click"), Some(json!({})))
+        let r = self
+            .call("POST", &format!("/element/{id}/click"), Some(json!({})))
             .await;
+        // a click the browser could not make (the element hidden, covered or disabled) is the
+        // test's failure, not a silent no-op
+        assert!(r.is_null(), "click on {css}: {r}");
     }
 }
 
@@ -626,10 +630,18 @@ async fn the_page_knocks_the_fault_and_listens_to_it() {
         d.text("knock-status").await
     );
     assert_eq!(d.text("status-wring").await, Some(shown.clone()));
-    assert!(d
-        .text("knock-key")
-        .await
-        .is_some_and(|t| t.contains("plate-vz:0.01")));
+    // the ring's panels come forward in their tab and are drawn (the plots redraw 4 times a
+    // second)
+    assert!(
+        wait_until(Duration::from_secs(5), async || d
+            .text("knock-key")
+            .await
+            .is_some_and(|t| t.contains("plate-vz:0.01")))
+        .await,
+        "{:?}, tab {}",
+        d.text("knock-key").await,
+        d.js("return window.faultLab.group").await
+    );
     // one click to ω_ring, one off it (ω_ring/2), on the slider the perturbation uses
     d.click("#omega-ring").await;
     let slider = || async {
@@ -680,6 +692,17 @@ async fn the_page_knocks_the_fault_and_listens_to_it() {
         .text("share-key")
         .await
         .is_some_and(|t| t.contains("median")));
+    // the seismogram and the spectrogram go on with the run
+    let newest = "const s = window.faultLab.seis, g = window.faultLab.song(); return [s.t[s.t.length - 1], g.windows[g.windows.length - 1].t]";
+    let before = d.js(newest).await;
+    assert!(
+        wait_until(Duration::from_secs(30), async || {
+            let now = d.js(newest).await;
+            now[0].as_f64() > before[0].as_f64() && now[1].as_f64() > before[1].as_f64()
+        })
+        .await,
+        "the seismogram or its spectrogram stopped at {before}"
+    );
     // sound: the switch makes the graph and plays, the switch again stops it
     d.click("#sound-on").await;
     assert!(
@@ -713,6 +736,30 @@ async fn the_page_knocks_the_fault_and_listens_to_it() {
         "the ring was not played: {}",
         d.js("return window.faultLab.audio()").await
     );
+    // a second knock, cancelled from the page: the panel says so and the first knock's
+    // ω_ring stays the one shown
+    let shown_ring = d.text("status-wring").await;
+    d.js("document.getElementById('knock-horizon').value = '60'; return 0")
+        .await;
+    d.click("#knock-start").await;
+    assert!(
+        wait_until(Duration::from_secs(10), async || d
+            .js("return !document.getElementById('knock-cancel').disabled")
+            .await
+            == json!(true))
+        .await
+    );
+    d.click("#knock-cancel").await;
+    assert!(
+        wait_until(Duration::from_secs(30), async || d
+            .text("knock-status")
+            .await
+            .is_some_and(|t| t.contains("cancel")))
+        .await,
+        "{:?}",
+        d.text("knock-status").await
+    );
+    assert_eq!(d.text("status-wring").await, shown_ring);
     // the scan's horizon follows the run's slips: 1.5 × the median time between slip starts
     // (the state's completed slips and the one under way), within 20–200
     let expected = async || {

@@ -1023,7 +1023,10 @@ async fn a_knock_rings_a_copy_beside_the_run() {
         })
         .await
     );
-    assert_eq!(status["ended"], json!(fault_lab::measure::scan::CANCELLED));
+    assert_eq!(
+        status["ended"],
+        json!(fault_lab::lab::knock::KNOCK_CANCELLED)
+    );
     let (st, _) = lab.req("DELETE", "/api/knock", None).await;
     assert_eq!(st, 409, "nothing to cancel");
 

@@ -18,6 +18,8 @@ use serde::{Deserialize, Serialize};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 
+/// What a cancelled knock's status says it ended with.
+pub const KNOCK_CANCELLED: &str = "the knock was cancelled";
 /// Longest a lab knock follows its copy [time units]: about half a minute of one core for
 /// the shipped state.
 pub const MAX_KNOCK_HORIZON: f64 = 60.0;

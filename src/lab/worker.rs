@@ -698,7 +698,7 @@ impl Worker {
                 text
             }
             Ok(None) => {
-                status.ended = Some(crate::measure::scan::CANCELLED.into());
+                status.ended = Some(crate::lab::knock::KNOCK_CANCELLED.into());
                 status.followed = 0.0;
                 format!("knock {id} cancelled")
             }
