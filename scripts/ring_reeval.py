@@ -66,14 +66,16 @@ for f in sorted(root.glob("tasks/*/result.json"), key=lambda p: json.loads(p.rea
         continue
     w_ring, w_af = ring["omega"], r["omega_af"]
     spectra = {}
-    with open(f.parent / "spectra.csv") as fh:
-        for line in csv.DictReader(fh):
-            spectra.setdefault(float(line["t"]), ([], []))
-            spectra[float(line["t"])][0].append(float(line["omega"]))
-            spectra[float(line["t"])][1].append(float(line["c_hat"]))
+    kept = (f.parent / "spectra.csv").exists()
+    if kept:
+        with open(f.parent / "spectra.csv") as fh:
+            for line in csv.DictReader(fh):
+                spectra.setdefault(float(line["t"]), ([], []))
+                spectra[float(line["t"])][0].append(float(line["omega"]))
+                spectra[float(line["t"])][1].append(float(line["c_hat"]))
     at_af = [figures(o, c, w_af) for o, c in spectra.values()]
     at_ring = [figures(o, c, w_ring) for o, c in spectra.values()] if w_ring and math.isfinite(w_ring) else []
-    n = len(spectra)
+    n = len(spectra) if kept else r["spectra"]["eq2"]["replicas"]
     row = {
         "task": r["task"]["index"],
         "point": ", ".join(f"{k.split('.')[-1]} = {v}" for k, v in r["task"]["point"].items()) or "SPEC",
@@ -84,13 +86,13 @@ for f in sorted(root.glob("tasks/*/result.json"), key=lambda p: json.loads(p.rea
         "omega_ring_se_over_pi": ring["omega_se"] / pi if ring["omega_se"] is not None else float("nan"),
         "gamma_ring": ring["gamma"] if ring["gamma"] is not None else float("nan"),
         "rings_found": f"{ring['rings_found']}/{ring['states']}",
-        "star_near_af": sum(a[2] for a in at_af) / n if n else float("nan"),
-        "star_near_ring": sum(a[2] for a in at_ring) / n if at_ring else float("nan"),
-        "near_af": med([a[0] for a in at_af]),
-        "near_ring": med([a[0] for a in at_ring]),
-        "off_af_max": med([a[1] for a in at_af]),
-        "off_ring_max": med([a[1] for a in at_ring]),
-        "omega_star_over_pi": med([a[3] / pi for a in at_af]),
+        "star_near_af": sum(a[2] for a in at_af) / n if n and kept else r["spectra"]["eq2"]["star_near_af_fraction"],
+        "star_near_ring": sum(a[2] for a in at_ring) / n if at_ring else song["star_near_ring_fraction"],
+        "near_af": med([a[0] for a in at_af]) if kept else r["spectra"]["eq2"]["near_af"],
+        "near_ring": med([a[0] for a in at_ring]) if kept else float("nan"),
+        "off_af_max": med([a[1] for a in at_af]) if kept else r["spectra"]["eq2"]["off_af_max"],
+        "off_ring_max": med([a[1] for a in at_ring]) if kept else song["off_ring_max_median"],
+        "omega_star_over_pi": med([a[3] / pi for a in at_af]) if kept else float("nan"),
         "slip_duration_median": r["slip_duration_median"] if r["slip_duration_median"] is not None else float("nan"),
     }
     # the recomputation against the task's own figures: the same replicas, the same definitions
@@ -102,7 +104,8 @@ for f in sorted(root.glob("tasks/*/result.json"), key=lambda p: json.loads(p.rea
         ("star_near_ring", row["star_near_ring"], song.get("star_near_ring_fraction")),
         ("off_ring_max", row["off_ring_max"], song.get("off_ring_max_median")),
     ]
-    for name, mine, theirs in checks:
+    # a task kept without its spectra (docs/study/ring-tasks) has only its own figures
+    for name, mine, theirs in (checks if kept else []):
         if theirs is None and not math.isfinite(mine):
             continue
         # spectra.csv keeps 7 significant digits (and ω six decimals): agreement to 1e-5 relative
@@ -123,7 +126,7 @@ for f in sorted(root.glob("tasks/*/result.json"), key=lambda p: json.loads(p.rea
             # the summary writes six decimals
             if not (math.isnan(a) and math.isnan(b)) and abs(a - b) > 1e-6 * max(1.0, abs(b)) + 5e-7:
                 differ.append(f"task {row['task']}: {col} {a} against the earlier study's {b}")
-    if eq2.get("replicas") is not None and eq2["replicas"] != n:
+    if kept and eq2.get("replicas") is not None and eq2["replicas"] != n:
         mismatches.append(f"task {row['task']}: {n} spectra against {eq2['replicas']} replicas")
     # the earlier study's criterion (docs/study/report.md), at each centre
     slip_ok = math.isfinite(row["slip_duration_median"]) and row["slip_duration_median"] <= 5.0
@@ -141,6 +144,23 @@ for r in rows:
         f"| {num(r['gamma_ring'], '.3f')} | {r['rings_found']} | {r['replicas']} | {num(r['omega_star_over_pi'], '.3f')} "
         f"| {num(r['star_near_af'], '.2f')} | {num(r['star_near_ring'], '.2f')} | {num(r['near_af'], '.4f')} | {num(r['near_ring'], '.4f')} "
         f"| {num(r['off_af_max'], '.3f')} | {num(r['off_ring_max'], '.3f')} | {'**yes**' if r['regime_af'] else 'no'} | {'**yes**' if r['regime_ring'] else 'no'} |"
+    )
+# per point: the seeds' means
+points = {}
+for r in rows:
+    points.setdefault(r["point"], []).append(r)
+def mean(xs):
+    xs = [x for x in xs if isinstance(x, (int, float)) and math.isfinite(x)]
+    return sum(xs) / len(xs) if xs else float("nan")
+print("\n| point | seeds | ω_ring/π | ω_ring/ω_AF | ω* near ω_AF | ω* near ω_ring | Σ Ĉ near ω_AF | Σ Ĉ near ω_ring | regime at ω_AF | at ω_ring |")
+print("|---|---|---|---|---|---|---|---|---|---|")
+for name, rs in points.items():
+    print(
+        f"| {name} | {len(rs)} | {num(mean([r['omega_ring_over_pi'] for r in rs]), '.3f')} "
+        f"| {num(mean([r['omega_ring_over_pi'] / r['omega_af_over_pi'] for r in rs]), '.2f')} "
+        f"| {num(mean([r['star_near_af'] for r in rs]), '.2f')} | {num(mean([r['star_near_ring'] for r in rs]), '.2f')} "
+        f"| {num(mean([r['near_af'] for r in rs]), '.4f')} | {num(mean([r['near_ring'] for r in rs]), '.4f')} "
+        f"| {sum(r['regime_af'] for r in rs)} of {len(rs)} | {sum(r['regime_ring'] for r in rs)} of {len(rs)} |"
     )
 if out_csv:
     with open(out_csv, "w", newline="") as fh:

@@ -15,6 +15,7 @@ let slipStarts = [];
 let slipSpans = [];     // [{a: start, b: end or null while open}] of this run's slips
 let slipList = [];      // this run's finished slips (the state lists the latest; events add)
 let slipListShown = -1;
+let slipEvents = 0;     // slip events seen: the list redraws when it changes
 let basePressure = null; // the state's pressure without perturbation [k_m/d]
 let thetaBefore = null, thetaBeforeAt = null;  // P(θ) when the perturbation was switched on
 let perturbedBefore = false;
@@ -44,13 +45,16 @@ const lab = {
   drawn: () => (grains ? grains.geometry.attributes.position.array : null),
   lastFrame: () => lastFrame,
   spectrum: () => latestSpectrum,
-  spring: () => (springLine ? { from: springLine.geometry.attributes.position.array[0], to: driveBox.position.x } : null),
+  spring: () => (springLine ? { from: springLine.geometry.attributes.position.array[0], to: driveBox.position.x, ref: springRef } : null),
   slipSpans: () => slipSpans,
   audio: () => ({ state: audio.ctx ? audio.ctx.state : 'none', playing: !!audio.source, loops: audio.loops, rings: audio.rings }),
 };
 window.faultLab = lab;
-window.addEventListener('error', (e) => lab.errors.push(String(e.message || e.type)), true);
-window.addEventListener('unhandledrejection', (e) => lab.errors.push(String(e.reason)));
+// the page's errors, the latest 100 (a test reads them; a drawing that fails every frame
+// must not grow them without end)
+const noteError = (m) => { lab.errors.push(m); if (lab.errors.length > 100) lab.errors.shift(); };
+window.addEventListener('error', (e) => noteError(String(e.message || e.type)), true);
+window.addEventListener('unhandledrejection', (e) => noteError(String(e.reason)));
 
 // ---------------------------------------------------------------- REST helpers
 // A lab served off loopback needs its token: the address it prints carries it in the
@@ -305,7 +309,7 @@ function setupCanvas(c) {
 // the ends are the data's own); a flat series gets a small span around its value.
 function niceRange(lo, hi, pad = 0.05) {
   if (!isFinite(lo) || !isFinite(hi)) return [0, 1];
-  if (hi - lo < 1e-12) { const d = Math.abs(hi) * 0.01 + 1e-6; return [lo - d, hi + d]; }
+  if (hi - lo <= 1e-9 * Math.max(Math.abs(lo), Math.abs(hi), 1e-300)) { const d = Math.abs(hi) * 0.01 + 1e-6; return [lo - d, hi + d]; }
   const p = pad * (hi - lo);
   return [lo - p, hi + p];
 }
@@ -326,7 +330,10 @@ function niceTicks(lo, hi, n) {
   const step = [1, 2, 5, 10].map((m) => m * mag).find((s) => s >= raw) || 10 * mag;
   const dec = Math.max(0, -Math.floor(Math.log10(step) + 1e-9));
   const out = [];
-  for (let v = Math.ceil(lo / step - 1e-9) * step; v <= hi + 1e-9 * step; v += step) {
+  const k0 = Math.ceil(lo / step - 1e-9);
+  for (let k = k0; k <= k0 + 100; k++) {
+    const v = k * step;
+    if (v > hi + 1e-9 * step) break;
     const a = Math.abs(v);
     out.push({ v, label: a !== 0 && (a >= 1e5 || a < 1e-3) ? v.toExponential(0) : (Math.abs(v) < step / 2 ? 0 : v).toFixed(Math.min(dec, 4)) });
   }
@@ -380,10 +387,17 @@ function axes(canvas, [x0, x1], [y0, y1], xlabel) {
   return { ctx, w, h, L, R, T, B, X, Y };
 }
 
+// The smallest and largest finite value of an array, by a loop (spreading a long history into
+// Math.min overflows the call stack)
+function extent(a) {
+  let lo = Infinity, hi = -Infinity;
+  for (const v of a) { if (v < lo) lo = v; if (v > hi) hi = v; }
+  return [lo, hi];
+}
 function plot(canvas, opts) {
   const xs = opts.xs, ys = opts.ys;
-  let [x0, x1] = opts.xr || niceRange(Math.min(...xs), Math.max(...xs), 0);
-  const [y0, y1] = opts.yr || niceRange(Math.min(...ys), Math.max(...ys));
+  let [x0, x1] = opts.xr || niceRange(...extent(xs), 0);
+  const [y0, y1] = opts.yr || niceRange(...extent(ys));
   if (!xs.length) { x0 = 0; x1 = 1; }
   const { ctx, w, h, L, R, T, B, X, Y } = axes(canvas, [x0, x1], [y0, y1], opts.xlabel);
   ctx.save();
@@ -510,9 +524,8 @@ function drawPlots() {
   if (group === 'slip') drawSlipList();
 }
 function drawSlipList() {
-  const n = slipList.length + (slipSpans.some((sp) => sp.b == null) ? 1 : 0);
-  if (n === slipListShown) return;
-  slipListShown = n;
+  if (slipEvents === slipListShown) return;
+  slipListShown = slipEvents;
   const rows = [];
   const open = slipSpans.find((sp) => sp.b == null);
   if (open) rows.push(`<tr class="open"><td>${open.a.toFixed(1)}</td><td colspan="4">slipping…</td></tr>`);
@@ -595,7 +608,12 @@ const FORM_COLOURS = { compressive: '#1f77b4', sin: '#2ca02c' };
 function drawScan() {
   const c = $('plot-scan');
   const r = scanStatus && scanStatus.result;
-  if (!r || !r.points.length) { plot(c, { xs: [], ys: [] }); plot($('plot-scan-response'), { xs: [], ys: [] }); return; }
+  if (!r || !r.points.length) {
+    plot(c, { xs: [], ys: [], xlabel: 'ω/π' }); plot($('plot-scan-response'), { xs: [], ys: [], xlabel: 'ω/π' });
+    $('scan-key').textContent = 'run one in the “Resonance scan” panel on the right';
+    $('scan-response-key').textContent = '–';
+    return;
+  }
   const pts = r.points;
   const xs = pts.map((p) => p.omega / PI);
   const tops = pts.map((p) => p.time_to_slip.mean + (Number.isFinite(p.time_to_slip.se) ? p.time_to_slip.se : 0));
@@ -809,21 +827,24 @@ function addSigma(points) {
   plotsDirty = true;
 }
 
-let fetchingHistory = false;
-async function fetchHistory(since) {
-  if (fetchingHistory) return;
-  fetchingHistory = true;
+// One history fetch per run at a time; a page that arrives after another run has started
+// (two quick resets) is dropped, and that run fetches its own.
+let fetchingHistory = null;
+async function fetchHistory(since, gen = restartGen) {
+  if (fetchingHistory === gen) return;
+  fetchingHistory = gen;
   try {
     for (;;) {
       // pages of at most 20 000 samples (the server's page size)
       const h = await api('GET', `history?since=${since}&max=20000`);
+      if (gen !== restartGen) break;
       addSamples(h.from, h.samples);
       addSigma(h.sigma || []);
       if (h.samples.length < 20000) break;
       since = h.from + h.samples.length;
     }
   } catch (e) { showError(e); }
-  fetchingHistory = false;
+  if (fetchingHistory === gen) fetchingHistory = null;
 }
 
 function decodeFrame(buf) {
@@ -903,14 +924,16 @@ async function loadSpectrum() {
 function onEvent(ev) {
   switch (ev.event) {
     case 'slip_start':
-      slipStarts.push(ev.t); slipSpans.push({ a: ev.t, b: null });
+      slipStarts.push(ev.t); slipSpans.push({ a: ev.t, b: null }); slipEvents += 1;
       slipTotal += 1; $('status-slips').textContent = String(slipTotal); suggestHorizon(); plotsDirty = true;
       break;
     case 'slip_end': {
       const open = slipSpans.find((sp) => sp.b == null && Math.abs(sp.a - ev.slip.t_start) < 1e-6) || slipSpans.find((sp) => sp.b == null);
       if (open) open.b = ev.slip.t_end; else slipSpans.push({ a: ev.slip.t_start, b: ev.slip.t_end });
-      slipList.push(ev.slip);
+      slipList.push(ev.slip); slipEvents += 1;
       if (slipList.length > 500) slipList.shift();
+      // the shaded spans too: the latest 2000
+      if (slipSpans.length > 2000) slipSpans.splice(0, slipSpans.length - 2000);
       plotsDirty = true;
       break;
     }
@@ -971,11 +994,14 @@ function connect() {
   };
 }
 
+let restartGen = 0;
 async function restart() {
+  const gen = ++restartGen;
   // a mode of the earlier state says nothing of this one
   if (modeStatus) modeStatus.current_run = false;
   setModeShown(false);
   const g = await api('GET', 'geometry');
+  if (gen !== restartGen) return;
   if (!geometry || JSON.stringify(g) !== JSON.stringify(geometry)) {
     buildScene(g);
     // the frame of the new state may have come first (a paused lab sends no other)
@@ -985,11 +1011,12 @@ async function restart() {
   nextSample = 0; sigmaSeries.t = []; sigmaSeries.s = [];
   seis.t = []; seis.f = []; song = null; songSince = null;
   const st = await api('GET', 'state');
+  if (gen !== restartGen) return;
   // the state lists the latest slips; the count is of all of them
   slipStarts = (st.slips || []).map((s) => s.t_start);
   slipSpans = (st.slips || []).map((s) => ({ a: s.t_start, b: s.t_end }));
   slipList = (st.slips || []).slice();
-  slipListShown = -1;
+  slipListShown = -1; slipEvents = 0;
   if (st.slip_in_progress_since != null) { slipStarts.push(st.slip_in_progress_since); slipSpans.push({ a: st.slip_in_progress_since, b: null }); }
   basePressure = st.config ? st.config.pressure : null;
   thetaBefore = null; perturbedBefore = !!(st.perturbation && st.perturbation.enabled);
@@ -1003,10 +1030,13 @@ async function restart() {
   $('along-on').checked = st.spectra_along_every != null;
   showPreset(st.preset, st.preset_model);
   suggestHorizon();
+  // a knock the page holds now is of the earlier run (the server's current_run says so for
+  // one fetched later)
   knockRun = (knockStatus ? knockStatus.id : 0) + 1;
+  ringKnock = null;
   showRing(st);
   along = null; fetchAlong();
-  await fetchHistory(0);
+  await fetchHistory(0, gen);
   plotsDirty = true;
 }
 
@@ -1045,10 +1075,12 @@ $('perturb-on').onchange = sendPerturbation;
 let omegaRing = null;
 let presetRing = null;   // { omega, se } of the preset, if measured
 let knockRun = 0;        // knocks of an earlier run do not count: the id of the first of this run
+// the latest knock's result if it is of this run (a knock of an earlier run is not drawn)
+function thisRunsKnock() { return knockStatus && knockStatus.current_run !== false && knockStatus.id >= knockRun ? knockStatus.result : null; }
 let ringKnock = null;     // the latest knock of this run that found a ring (a cancelled or
                          // failed knock after it leaves it in place, as the server does)
 function knockRing() {
-  const r = knockStatus && knockStatus.id >= knockRun && knockStatus.result;
+  const r = thisRunsKnock();
   if (r && r.omega_ring != null && (!ringKnock || knockStatus.id >= ringKnock.id)) ringKnock = { id: knockStatus.id, result: r };
   return ringKnock && ringKnock.id >= knockRun ? ringKnock.result : null;
 }
@@ -1059,7 +1091,7 @@ function showRing(st) {
   omegaRing = k ? k.omega_ring : (presetRing ? presetRing.omega : null);
   $('status-wring').textContent = omegaRing == null ? 'not measured' : `${(omegaRing / PI).toFixed(3)}π`;
   for (const id of ['omega-ring', 'omega-off', 'knock-perturb']) $(id).disabled = omegaRing == null;
-  const heard = (knockStatus && knockStatus.result) || knockRing();
+  const heard = thisRunsKnock() || knockRing();
   $('knock-hear').disabled = !(heard && heard.ring.length);
   const what = k
     ? `the knock at t = ${k.t.toFixed(1)}: ω_ring = ${(k.omega_ring / PI).toFixed(3)}π, Q = ${k.q == null ? '∞' : k.q.toFixed(1)}`
@@ -1105,7 +1137,7 @@ function showPreset(name, model) {
   $('preset').value = name || '';
   const p = presets.find((q) => q.name === name);
   $('preset-summary').textContent = p ? p.summary
-    : m ? `A restored state, run with the ${m.name} preset's model (its measured ring and slip rate are the model's): ${m.summary}`
+    : m ? `A state of the ${m.name} preset's model, not its shipped state (restored, or prepared from another seed; the ring and slip rate shown are the model's, measured on the shipped state): ${m.summary}`
       : 'a state that is not of a preset\'s model (its own parameters)';
 }
 $('preset').onchange = async (e) => {
@@ -1166,7 +1198,10 @@ function showGroup(group, auto) {
   if (auto && performance.now() - tabPicked < 10000) return;
   $('plots').dataset.group = group;
   for (const b of document.querySelectorAll('#plot-tabs button')) b.setAttribute('aria-selected', String(b.dataset.group === group));
-  for (const f of document.querySelectorAll('#plots figure')) f.classList.toggle('shown', f.dataset.group === group);
+  // the classroom view keeps x and μ_eff: the group chosen shows when it is left
+  if (!document.body.classList.contains('classroom')) {
+    for (const f of document.querySelectorAll('#plots figure')) f.classList.toggle('shown', f.dataset.group === group);
+  }
   lab.group = group;
   plotsDirty = true;
 }
@@ -1336,7 +1371,8 @@ function showKnockStatus() {
 // A status older than the one the page holds is dropped: the reply to a cancel (still
 // running) can arrive after the event that the job ended.
 function newer(held, got) {
-  return !got || !held || got.id > held.id || (got.id === held.id && held.running);
+  if (!got) return !held;
+  return !held || got.id > held.id || (got.id === held.id && held.running);
 }
 function takeKnock(k) { if (newer(knockStatus, k)) knockStatus = k; }
 function takeScan(s) { if (newer(scanStatus, s)) scanStatus = s; }
@@ -1363,8 +1399,12 @@ $('knock-form').onchange = (e) => {
 
 function drawKnock() {
   // the latest knock's ring, or, after a knock cancelled or without a ring, the last one found
-  const r = (knockStatus && knockStatus.result) || knockRing();
-  if (!r) { plot($('plot-knock'), { xs: [], ys: [] }); plot($('plot-knock-spec'), { xs: [], ys: [] }); return; }
+  const r = thisRunsKnock() || knockRing();
+  if (!r) {
+    plot($('plot-knock'), { xs: [], ys: [], xlabel: 'time after the knock' }); plot($('plot-knock-spec'), { xs: [], ys: [], xlabel: 'ω/π' });
+    $('knock-key').textContent = 'knock the fault in the panel';
+    return;
+  }
   const xs = r.ring.map((_, i) => i * r.ring_every);
   const ys = r.ring.map((v) => 100 * v);
   plot($('plot-knock'), { xs, ys, color: '#3d6fb6', yr: robustRange(ys), marks: [r.fit_from], xlabel: 'time after the knock' });
@@ -1527,7 +1567,7 @@ function ensureAudio() {
 // The knock's ring, once, at the seismogram's time compression (220.5 time units a second: its
 // samples every ring_every played at 220.5 / ring_every a second), its largest swing full scale.
 $('knock-hear').onclick = async () => {
-  const r = (knockStatus && knockStatus.result) || knockRing();
+  const r = thisRunsKnock() || knockRing();
   if (!r || !r.ring.length) return;
   ensureAudio();
   audio.gain.gain.value = Number($('sound-volume').value);

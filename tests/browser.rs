@@ -1045,16 +1045,41 @@ async fn the_page_fits_a_projector_and_has_a_classroom_view() {
         .await,
         "no perturbed period marked"
     );
-    // the spring runs from the post to the drive block, right of the box
-    let spring = d.js("return window.faultLab.spring()").await;
-    let (from, to) = (
-        spring["from"].as_f64().unwrap(),
-        spring["to"].as_f64().unwrap(),
-    );
+    // the spring runs from the post to the drive block, right of the box, as long as the
+    // latest frame's stretch (tether − plate x) says: 3 d × stretch / its first stretch
     let lx = lab.req("GET", "/api/geometry", None).await.1["lx"]
         .as_f64()
         .unwrap();
-    assert!(from >= lx && to > from, "spring {spring}, lx {lx}");
+    let mut lengths = Vec::new();
+    for _ in 0..2 {
+        let sp = d
+            .js("const s = window.faultLab.spring(), p = window.faultLab.lastFrame().header.plate;                  return [s.from, s.to, p.tether_x - p.x_top, s.ref]")
+            .await;
+        let v: Vec<f64> = sp
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        assert!(
+            v[0] >= lx,
+            "the spring starts inside the box: {sp}, lx {lx}"
+        );
+        let want = (3.0 * v[2] / v[3]).clamp(0.5, 12.0);
+        // positions are float32 in the drawing
+        assert!(
+            ((v[1] - v[0] - 0.6) - want).abs() < 1e-3,
+            "the spring's length {} is not its stretch's {want}: {sp}",
+            v[1] - v[0] - 0.6
+        );
+        lengths.push(want);
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+    }
+    // the drive moves on while the plate sticks or slips: the stretch changes
+    assert!(
+        lengths[0] != lengths[1],
+        "the spring did not follow the plate: {lengths:?}"
+    );
     screenshot(&d, "ui-classroom.png").await;
     d.click("#class-perturb").await;
     d.click("#class-exit").await;

@@ -1403,11 +1403,62 @@ async fn a_new_run_drops_the_old_runs_results_and_names_its_model() {
         .unwrap()
         .to_vec();
 
+    // a knock of this run, finished: of the current run until the reset
+    let (code, v) = lab
+        .req("POST", "/api/knock", Some(r#"{"horizon": 20}"#))
+        .await;
+    assert_eq!(code, 202, "{v}");
+    assert!(
+        wait_until(Duration::from_secs(120), async || lab
+            .req("GET", "/api/knock", None)
+            .await
+            .1["running"]
+            == json!(false))
+        .await
+    );
+    assert_eq!(
+        lab.req("GET", "/api/knock", None).await.1["current_run"],
+        json!(true)
+    );
+    // a scan still running when the new run starts: its end is announced, not left to vanish
+    use tokio_tungstenite::tungstenite::Message;
+    let mut ws = ws_connect(&lab).await;
+    let (code, v) = lab
+        .req(
+            "POST",
+            "/api/scan",
+            Some(r#"{"states": 3, "horizon": 200}"#),
+        )
+        .await;
+    assert_eq!(code, 202, "{v}");
+
     // another preset: a new run
     let (code, s) = lab
         .req("POST", "/api/reset", Some(r#"{"preset": "light-plate"}"#))
         .await;
     assert_eq!(code, 200, "{s}");
+    let mut dropped = Value::Null;
+    let t_ws = Instant::now();
+    while dropped.is_null() && t_ws.elapsed() < Duration::from_secs(20) {
+        let Ok(Some(Ok(Message::Text(t)))) =
+            tokio::time::timeout(Duration::from_secs(5), ws.next()).await
+        else {
+            continue;
+        };
+        let v: Value = serde_json::from_str(&t).unwrap();
+        if v["event"] == "scan_ended" {
+            dropped = v;
+        }
+    }
+    assert_eq!(
+        dropped["status"]["ended"],
+        json!(fault_lab::lab::worker::SCAN_DROPPED),
+        "{dropped}"
+    );
+    assert_eq!(
+        lab.req("GET", "/api/knock", None).await.1["current_run"],
+        json!(false)
+    );
     assert_eq!(s["preset_model"], "light-plate");
     assert_eq!(lab.req("GET", "/api/scan", None).await.1, Value::Null);
     assert_eq!(lab.req("GET", "/api/spectrum/latest", None).await.0, 404);

@@ -218,6 +218,9 @@ pub struct KnockStatus {
     pub request: KnockRequest,
     /// The result, once finished.
     pub result: Option<Arc<KnockResult>>,
+    /// The knocked state is of the lab's current run (false once a reset or a restore has
+    /// started another: its ring says nothing of the new state).
+    pub current_run: bool,
     /// Why it ended without a result (cancelled, or an error).
     pub ended: Option<String>,
 }
@@ -234,11 +237,13 @@ pub(crate) struct LabKnock {
 
 impl LabKnock {
     /// The status now (the time followed read from the running knock's counter).
-    pub(crate) fn status(&self) -> KnockStatus {
+    /// The status now, `run` the worker's current run.
+    pub(crate) fn status(&self, run: u64) -> KnockStatus {
         let mut s = self.status.clone();
         if s.running {
             s.followed = f64::from_bits(self.followed.load(Ordering::Relaxed));
         }
+        s.current_run = self.run == run;
         s
     }
 }

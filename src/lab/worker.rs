@@ -45,6 +45,8 @@ pub const MAX_SEISMOGRAM_BACKLOG: usize = 5_000;
 /// σ(t) points kept for a page that opens mid-run (one per published frame; at 30 frames a
 /// second, the last 11 minutes).
 pub(crate) const MAX_SIGMA_HISTORY: usize = 20_000;
+/// What a scan running when a reset or a restore starts a new run ends with.
+pub const SCAN_DROPPED: &str = "a new run (a reset or a restore) dropped the scan of the old one";
 /// Longest kept plate history (samples).
 pub(crate) const MAX_HISTORY: usize = 2_000_000;
 /// What the worker measures at each sample: plate, slips and the grains' classes.
@@ -432,8 +434,20 @@ impl Worker {
             cancel.store(true, std::sync::atomic::Ordering::Relaxed);
         }
         self.run_first_spectrum = self.spectrum_id + 1;
+        // the cancelled replicas no longer count against this run's
+        self.spectra_running.clear();
+        self.auto_running = None;
         if let Some(s) = self.scan.take() {
             s.cancel.store(true, std::sync::atomic::Ordering::Relaxed);
+            // say so: a client holding the scan sees it end, not vanish
+            let mut status = s.status();
+            if status.running {
+                status.running = false;
+                status.ended = Some(SCAN_DROPPED.into());
+                let _ = self.events.send(Event::ScanEnded {
+                    status: Box::new(status),
+                });
+            }
         }
         self.auto_skipped = 0;
         self.next_auto = w.time();
@@ -545,10 +559,14 @@ impl Worker {
             }
         }
         self.running = false;
+        self.preset_model = crate::engine::io::shipped::preset_of_model(&self.world.config)
+            .map(|p| p.name.to_string());
         self.reset_tracking();
         let _ = self.events.send(Event::Error {
             message: msg.clone(),
         });
+        // a new run, as a reset is: pages start again from it
+        self.note("reset: recovered from a failed step");
         if let Some(r) = &mut self.recorder {
             r.log_text(self.world.time(), self.world.step, &msg);
         }
@@ -645,6 +663,7 @@ impl Worker {
             request: req,
             result: None,
             ended: None,
+            current_run: true,
         };
         self.knock = Some(LabKnock {
             status: status.clone(),
@@ -667,7 +686,7 @@ impl Worker {
         let Some(knock) = self.knock.as_mut().filter(|k| k.status.id == id) else {
             return Ok(Reply::Ok);
         };
-        let mut status = knock.status();
+        let mut status = knock.status(self.run);
         status.running = false;
         status.followed = status.horizon;
         let pi = std::f64::consts::PI;
@@ -1182,7 +1201,9 @@ impl Worker {
 
     /// The measured resonance of the preset the world is, if it is one and it was measured.
     fn measured_ring(&self) -> Option<crate::engine::io::shipped::MeasuredRing> {
-        let name = self.preset.as_deref()?;
+        // the model's ring, measured on its shipped state: for the preset itself and for a
+        // restored state of its model; none for a changed model
+        let name = self.preset_model.as_deref()?;
         crate::engine::io::shipped::preset(name).ok()?.ring
     }
 
@@ -1339,12 +1360,12 @@ impl Worker {
             Command::CancelKnock => match &self.knock {
                 Some(k) if k.status.running => {
                     k.cancel.store(true, std::sync::atomic::Ordering::Relaxed);
-                    Ok(Reply::Knock(Some(Box::new(k.status()))))
+                    Ok(Reply::Knock(Some(Box::new(k.status(self.run)))))
                 }
                 _ => Err(CommandError::conflict("no knock is ringing")),
             },
             Command::KnockStatus => Ok(Reply::Knock(
-                self.knock.as_ref().map(|k| Box::new(k.status())),
+                self.knock.as_ref().map(|k| Box::new(k.status(self.run))),
             )),
             Command::KnockDone(id, result) => self.knock_done(id, result),
             Command::Mode(req) => self.start_mode(req),

@@ -386,7 +386,7 @@ pub fn document() -> Value {
         json!({"get": {"summary": "Plate samples (every 0.1 time units) from index `since`", "parameters": [
             {"name": "since", "in": "query", "schema": {"type": "integer", "minimum": 0, "maximum": 2000000}},
             {"name": "max", "in": "query", "schema": {"type": "integer", "minimum": 0, "maximum": 20000}}],
-            "responses": {"200": {"description": "{from, samples}"}, "400": {"description": "a query parameter that is not `since` or `max`, or not a number in range", "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}}}}}),
+            "responses": {"200": {"description": "{from, samples, sigma}: sigma holds σ(t) of the backbone as [t, σ] at the frames published within the samples' span (the latest 20 000 frames of the run)"}, "400": {"description": "a query parameter that is not `since` or `max`, or not a number in range", "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}}}}}),
     );
     paths.insert(
         "/api/speed".into(),
@@ -403,7 +403,7 @@ pub fn document() -> Value {
     );
     paths.insert(
         "/api/presets".into(),
-        json!({"get": {"summary": "The shipped presets: [{name, summary}] (POST /api/reset {\"preset\": name} starts from one)", "responses": {"200": {"description": "presets"}}}}),
+        json!({"get": {"summary": "The shipped presets: [{name, summary, slips_per_1000}] (slips_per_1000: the model's slip rate in the oscillations study, or null; POST /api/reset {\"preset\": name} starts from one)", "responses": {"200": {"description": "presets"}}}}),
     );
     paths.insert("/api/openapi.json".into(), json!({"get": {"summary": "This document", "responses": {"200": {"description": "OpenAPI 3 document"}}}}));
     paths.insert(
