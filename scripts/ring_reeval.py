@@ -2,7 +2,7 @@
 """The oscillations study's figures around each task's measured ω_ring beside those around
 Eq. (1)'s ω_AF, recomputed from the Eq. (2) replica spectra each task keeps (`spectra.csv`) by
 the definitions of src/measure/spectral_figures.rs (ω* skips bin 0; bands ±0.1π, edges
-inclusive), and checked against what the task itself computed (`result.json`: `spectra.eq2`
+inclusive; around ω_AF each replica's own, from `replicas.csv`), and checked against what the task itself computed (`result.json`: `spectra.eq2`
 around ω_AF, `song` around ω_ring). A folder of docs/study/study-ring.toml.
 
 With `--against docs/study/oscillations/summary.csv`, each task's run is also held against the
@@ -73,7 +73,15 @@ for f in sorted(root.glob("tasks/*/result.json"), key=lambda p: json.loads(p.rea
                 spectra.setdefault(float(line["t"]), ([], []))
                 spectra[float(line["t"])][0].append(float(line["omega"]))
                 spectra[float(line["t"])][1].append(float(line["c_hat"]))
-    at_af = [figures(o, c, w_af) for o, c in spectra.values()]
+    # around ω_AF each replica's own (Eq. (1) at its Lz, as the task used it), around ω_ring
+    # the task's one
+    own_af = {}
+    if (f.parent / "replicas.csv").exists():
+        with open(f.parent / "replicas.csv") as fh:
+            for line in csv.DictReader(fh):
+                if line["variant"] == "eq2":
+                    own_af[float(line["t"])] = float(line["omega_af"])
+    at_af = [figures(o, c, own_af.get(t, w_af)) for t, (o, c) in spectra.items()]
     at_ring = [figures(o, c, w_ring) for o, c in spectra.values()] if w_ring and math.isfinite(w_ring) else []
     n = len(spectra) if kept else r["spectra"]["eq2"]["replicas"]
     row = {
