@@ -434,9 +434,8 @@ impl Worker {
             cancel.store(true, std::sync::atomic::Ordering::Relaxed);
         }
         self.run_first_spectrum = self.spectrum_id + 1;
-        // the cancelled replicas no longer count against this run's
-        self.spectra_running.clear();
-        self.auto_running = None;
+        // the cancelled replicas count against the lab's budget until they report back (they
+        // still hold a core for the moment they take to see the cancel)
         if let Some(s) = self.scan.take() {
             s.cancel.store(true, std::sync::atomic::Ordering::Relaxed);
             // say so: a client holding the scan sees it end, not vanish
