@@ -268,6 +268,11 @@ pub struct WorkerOptions {
     pub preset: Option<String>,
 }
 
+/// The name of the preset whose model `w` has, if one is (the state's `preset_model`).
+fn model_of(w: &World) -> Option<String> {
+    crate::engine::io::shipped::preset_of_model(&w.config).map(|p| p.name.to_string())
+}
+
 /// Start the worker thread on a world. Returns the handle and the thread's join handle (which
 /// returns once `Shutdown` was handled or every command sender is gone).
 pub fn spawn(
@@ -281,8 +286,7 @@ pub fn spawn(
     state.threads = opts.threads;
     state.stepper = Stepper::new(opts.threads);
     state.preset = opts.preset;
-    state.preset_model = crate::engine::io::shipped::preset_of_model(&state.world.config)
-        .map(|p| p.name.to_string());
+    state.preset_model = model_of(&state.world);
     if let (Some(r), Some(p)) = (
         &mut state.recorder,
         state
@@ -558,8 +562,7 @@ impl Worker {
             }
         }
         self.running = false;
-        self.preset_model = crate::engine::io::shipped::preset_of_model(&self.world.config)
-            .map(|p| p.name.to_string());
+        self.preset_model = model_of(&self.world);
         self.reset_tracking();
         let _ = self.events.send(Event::Error {
             message: msg.clone(),
@@ -1055,8 +1058,7 @@ impl Worker {
     /// A new world in place of the current one: paused, tracking restarted, announced.
     fn replace_world(&mut self, w: World, what: &str, frames: &watch::Sender<Arc<Frame>>) {
         self.world = w;
-        self.preset_model = crate::engine::io::shipped::preset_of_model(&self.world.config)
-            .map(|p| p.name.to_string());
+        self.preset_model = model_of(&self.world);
         self.running = false;
         self.reset_tracking();
         self.note(what);
