@@ -833,6 +833,37 @@ async fn the_page_knocks_the_fault_and_listens_to_it() {
             .await,
         json!(0)
     );
+    // the guide's own page, linked from the overlay: docs/teaching.md rendered, every one of
+    // its pictures loading
+    let page = d
+        .js("return (async () => {
+            const a = document.getElementById('guide-page');
+            const r = await fetch(a.href);
+            const doc = new DOMParser().parseFromString(await r.text(), 'text/html');
+            const srcs = [...doc.querySelectorAll('main img')]
+                .map(i => new URL(i.getAttribute('src'), a.href).href);
+            const widths = await Promise.all(srcs.map(s => new Promise(done => {
+                const im = new Image();
+                im.onload = () => done(im.naturalWidth);
+                im.onerror = () => done(0);
+                im.src = s;
+            })));
+            return {status: r.status, title: doc.title, steps: doc.querySelectorAll('main h2').length,
+                    pictures: srcs.length, loaded: widths.filter(w => w > 0).length};
+        })()")
+        .await;
+    assert_eq!(page["status"], 200, "{page}");
+    assert!(
+        page["title"]
+            .as_str()
+            .is_some_and(|t| t.contains("15-minute class")),
+        "{page}"
+    );
+    assert!(page["pictures"].as_u64().unwrap_or(0) >= 8, "{page}");
+    assert_eq!(
+        page["loaded"], page["pictures"],
+        "a picture of the guide did not load: {page}"
+    );
     close_without_errors(d, lab).await;
 }
 

@@ -7,10 +7,11 @@
 //! calls. Beside it, schemathesis' default runner (which follows the same links after each
 //! case, as a new user's first `schemathesis run` does) on two more seeds: nothing may depend
 //! on the seed the stateful run happens to use. The three runs go side by side, each with a
-//! server of its own; at least 1 000 cases in all. Fixed seeds fix the generated cases.
+//! server of its own; at least 1 000 cases each. Fixed seeds fix the generated cases.
 
 mod common;
 use std::process::Command;
+use std::time::{Duration, Instant};
 
 /// The schemathesis named by `FAULT_LAB_SCHEMATHESIS`, or none (the prerequisite check has
 /// reported it missing).
@@ -38,14 +39,17 @@ fn run_against_a_server(
     examples: u32,
     seed: u64,
     extra: &[&str],
+    time_box: Option<Duration>,
 ) -> (String, u64) {
     let state = state.to_str().expect("a UTF-8 path");
     let (mut server, base) = common::child::spawn_server(&["--state", state]);
     // Hypothesis keeps a cache in its working directory: give it one outside the repository
     let scratch = std::env::temp_dir().join(format!("fault-lab-contract-{seed}"));
     std::fs::create_dir_all(&scratch).unwrap();
-    let run = Command::new(st)
-        .current_dir(&scratch)
+    let out_path = scratch.join("report.txt");
+    let out = std::fs::File::create(&out_path).unwrap();
+    let mut cmd = Command::new(st);
+    cmd.current_dir(&scratch)
         .args([
             "run",
             &format!("{base}/api/openapi.json"),
@@ -57,12 +61,64 @@ fn run_against_a_server(
         .args(["--exclude-path", "/api/ws", "--hypothesis-database", "none"])
         .args(extra)
         .env("PYTHONWARNINGS", "ignore")
-        .output()
-        .unwrap();
+        .stdout(out)
+        .stderr(std::process::Stdio::null());
+    let mut run = common::child::Group::spawn(&mut cmd).expect("schemathesis starts");
+    // a run takes 1–2 minutes here. The stateful runner (3.39) restarts its state machine
+    // when Hypothesis gives up on a scenario (`Unsatisfiable`), which against this API's
+    // mutable state it sometimes does for ten minutes and more (10 582 cases and 5.5 GB once,
+    // where the same seed made 1 784 in 64 s another time): with a `time_box`, the run is
+    // interrupted (SIGINT, as Ctrl-C: it stops its state machine and reports every check it
+    // made) when the box is over. Any run not ended in 15 minutes, or holding more than 6 GB,
+    // is ended and fails the test instead of holding the suite and the machine.
+    let t0 = Instant::now();
+    let (deadline, mut peak_mb) = (t0 + Duration::from_secs(15 * 60), 0.0f64);
+    let mut interrupts = Vec::new();
+    let status = loop {
+        if let Some(s) = run.try_wait().unwrap() {
+            break s;
+        }
+        let (now_mb, _) = common::child::rss_mb(run.id());
+        if now_mb.is_finite() {
+            peak_mb = peak_mb.max(now_mb);
+        }
+        // the first SIGINT may land in a handler that swallows it: again every 10 s
+        let boxed = time_box.is_some_and(|b| t0.elapsed() > b);
+        if boxed
+            && interrupts
+                .last()
+                .is_none_or(|t: &Instant| t.elapsed() > Duration::from_secs(10))
+        {
+            common::child::signal(&run, "-INT");
+            interrupts.push(Instant::now());
+        }
+        if Instant::now() > deadline || peak_mb > 6000.0 {
+            run.end();
+            let partial = std::fs::read_to_string(&out_path).unwrap_or_default();
+            let tail: String = partial
+                .chars()
+                .rev()
+                .take(3000)
+                .collect::<Vec<_>>()
+                .into_iter()
+                .rev()
+                .collect();
+            panic!("schemathesis (seed {seed}) ended by the test: {peak_mb:.0} MB, over the 15 minutes or 6 GB it may take\n…{tail}");
+        }
+        std::thread::sleep(Duration::from_millis(500));
+    };
+    if !interrupts.is_empty() {
+        eprintln!(
+            "schemathesis seed {seed}: interrupted at its time box of {:.0} s ({} SIGINT)",
+            time_box.unwrap_or_default().as_secs_f64(),
+            interrupts.len()
+        );
+    }
+    assert!(run.end(), "schemathesis' process group outlived it");
     assert!(server.end(), "the server's process group outlived it");
-    let report = String::from_utf8_lossy(&run.stdout).into_owned();
+    let report = std::fs::read_to_string(&out_path).unwrap_or_default();
     assert!(
-        run.status.success(),
+        status.success(),
         "schemathesis (seed {seed}) found problems:\n{report}"
     );
     assert!(report.contains("passed"), "{report}");
@@ -77,13 +133,24 @@ fn run_against_a_server(
         .and_then(|l| l.split_whitespace().nth(1))
         .and_then(|n| n.parse().ok())
         .unwrap_or(0);
+    // the answers were checked against their documented schemas (every JSON response has one)
+    let conforming: u64 = report
+        .lines()
+        .find(|l| l.trim_start().starts_with("response_schema_conformance"))
+        .and_then(|l| l.split_whitespace().nth(1))
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(0);
+    assert!(
+        conforming * 2 > cases,
+        "seed {seed}: only {conforming} of {cases} answers checked against a schema:\n{report}"
+    );
     let summary = report
         .lines()
         .rev()
         .find(|l| l.contains("passed"))
         .unwrap_or("");
     eprintln!(
-        "schemathesis seed {seed}: {cases} cases without a server error; {}",
+        "schemathesis seed {seed}: {cases} cases without a server error, {conforming} answers matching their schema, {peak_mb:.0} MB at most; {}",
         summary.trim_matches(['=', ' '])
     );
     (report, cases)
@@ -94,10 +161,9 @@ fn schemathesis_finds_nothing_in_the_openapi_contract() {
     let Some(st) = schemathesis() else { return };
     // three runs side by side, each against a server of its own: the stateful runner on seed
     // 1, and the default runner on 29412 (the seed a new user's run met the snapshot link's
-    // errors with) and 7. How many cases a run makes depends on what the server answers (a
-    // knock or a preparation under way turns a case away early), so the floor is on all of
-    // them together, 1 000, with each run above 300 to show it ran (about 1 000–1 400, 500 and
-    // 500 here)
+    // errors with) and 7. Each run on its own makes at least 1 000 cases: how many depends on
+    // what the server answers (a knock or a preparation under way turns a case away early),
+    // about 1 000–1 400 for the stateful run at 60 examples, 1 150 for a default one at 50
     let stateful = ["--stateful=links", "--experimental=stateful-test-runner"];
     // the servers start from a small fault (200 grains): the contract does not depend on the
     // state, and the work a case starts on a copy (a knock, a scan, the modes' eigensolve)
@@ -106,9 +172,18 @@ fn schemathesis_finds_nothing_in_the_openapi_contract() {
     let _ = std::fs::remove_dir_all(&dir);
     let state = common::small_fault(&dir);
     let (first, runs) = std::thread::scope(|s| {
-        let a = s.spawn(|| run_against_a_server(&st, &state, 50, 1, &stateful));
-        let b = s.spawn(|| run_against_a_server(&st, &state, 25, 29412, &[]));
-        let c = s.spawn(|| run_against_a_server(&st, &state, 25, 7, &[]));
+        let a = s.spawn(|| {
+            run_against_a_server(
+                &st,
+                &state,
+                60,
+                1,
+                &stateful,
+                Some(Duration::from_secs(150)),
+            )
+        });
+        let b = s.spawn(|| run_against_a_server(&st, &state, 50, 29412, &[], None));
+        let c = s.spawn(|| run_against_a_server(&st, &state, 50, 7, &[], None));
         let first = a.join().unwrap();
         let runs = [b.join().unwrap(), c.join().unwrap()];
         (first, runs)
@@ -119,17 +194,16 @@ fn schemathesis_finds_nothing_in_the_openapi_contract() {
         "no stateful phase ran:\n{report}"
     );
     assert!(
-        *cases > 300,
+        *cases >= 1000,
         "the stateful run made only {cases} cases:\n{report}"
     );
     for (report, cases) in &runs {
         assert!(
-            *cases > 300,
+            *cases >= 1000,
             "a default run made only {cases} cases:\n{report}"
         );
     }
     let total = cases + runs.iter().map(|r| r.1).sum::<u64>();
-    assert!(total >= 1000, "only {total} cases in all");
     eprintln!("schemathesis: {total} cases in all, none failed or errored");
     let _ = std::fs::remove_dir_all(&dir);
 }

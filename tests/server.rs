@@ -380,6 +380,29 @@ async fn openapi_document_matches_the_routes() {
 type Ws =
     tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
+/// A text message of the server, parsed and checked against the document's `WsServerText`.
+fn ws_text(t: &str) -> Value {
+    let v: Value = serde_json::from_str(t).expect("a text message is JSON");
+    let doc = fault_lab::lab::server::openapi::document();
+    if let Err(e) = common::schema::check_component(&doc, "WsServerText", &v) {
+        panic!("a WebSocket text message does not match WsServerText: {e}\n{v}");
+    }
+    v
+}
+
+/// A binary frame, decoded, its header checked against the document's `WsFrameHeader`.
+fn ws_frame(b: &[u8]) -> fault_lab::lab::server::protocol::DecodedFrame {
+    let f = decode_frame(b).expect("frame parses");
+    let doc = fault_lab::lab::server::openapi::document();
+    if let Err(e) = common::schema::check_component(&doc, "WsFrameHeader", &f.header) {
+        panic!(
+            "a frame header does not match WsFrameHeader: {e}\n{}",
+            f.header
+        );
+    }
+    f
+}
+
 async fn ws_connect(lab: &Lab) -> Ws {
     let url = format!("{}/api/ws", lab.base.replace("http://", "ws://"));
     tokio_tungstenite::connect_async(url)
@@ -419,7 +442,7 @@ async fn websocket_frames_commands_and_a_stalled_client() {
         };
         match msg {
             Message::Binary(b) => {
-                let f = decode_frame(&b).expect("frame parses");
+                let f = ws_frame(&b);
                 assert_eq!(f.positions.len(), 3 * 1100);
                 assert!(f.positions.iter().all(|x| x.is_finite()));
                 assert_eq!(f.classes.len(), 1100);
@@ -452,7 +475,7 @@ async fn websocket_frames_commands_and_a_stalled_client() {
                 }));
             }
             Message::Text(t) => {
-                let v: Value = serde_json::from_str(&t).unwrap();
+                let v = ws_text(&t);
                 if v.get("reply_to").is_some() {
                     replies.push(v);
                 }
@@ -660,6 +683,29 @@ async fn websocket_bad_input_gets_an_error_each() {
         Message::Text(r#"{"cmd": "perturb", "amplitude": 0.05, "omega": -3}"#.into()),
         Message::Text(r#"{"cmd": "speed", "real_time_factor": 1e300}"#.into()),
     ];
+    // the document's WsCommand refuses every JSON one of these, and takes the commands the
+    // other tests send
+    let doc = fault_lab::lab::server::openapi::document();
+    for m in &bad {
+        if let Ok(v) = serde_json::from_str::<Value>(m.to_text().unwrap_or("")) {
+            assert!(
+                common::schema::check_component(&doc, "WsCommand", &v).is_err(),
+                "WsCommand takes {v}"
+            );
+        }
+    }
+    for good in [
+        r#"{"id": 7, "cmd": "start"}"#,
+        r#"{"cmd": "pause"}"#,
+        r#"{"id": 8, "cmd": "perturb", "amplitude": 0.03}"#,
+        r#"{"cmd": "perturb", "amplitude": 0.05, "omega": 4.4, "form": "sin"}"#,
+        r#"{"cmd": "speed", "real_time_factor": null}"#,
+        r#"{"id": 2, "cmd": "stop_perturb"}"#,
+    ] {
+        let v: Value = serde_json::from_str(good).unwrap();
+        let checked = common::schema::check_component(&doc, "WsCommand", &v);
+        assert!(checked.is_ok(), "{good}: {checked:?}");
+    }
     for m in bad {
         ws.send(m.clone()).await.unwrap();
         let t0 = Instant::now();
@@ -667,7 +713,7 @@ async fn websocket_bad_input_gets_an_error_each() {
             assert!(t0.elapsed() < Duration::from_secs(10), "no reply to {m:?}");
             match ws.next().await {
                 Some(Ok(Message::Text(t))) => {
-                    let v: Value = serde_json::from_str(&t).unwrap();
+                    let v = ws_text(&t);
                     if v.get("ok").is_some() {
                         break v;
                     }
@@ -725,7 +771,7 @@ async fn websocket_bad_input_gets_an_error_each() {
     let ok = tokio::time::timeout(Duration::from_secs(10), async {
         loop {
             if let Some(Ok(Message::Text(t))) = ws.next().await {
-                let v: Value = serde_json::from_str(&t).unwrap();
+                let v = ws_text(&t);
                 if v["reply_to"] == 7 {
                     break v["ok"] == true;
                 }
@@ -952,7 +998,7 @@ async fn a_knock_rings_a_copy_beside_the_run() {
             break;
         };
         if let tokio_tungstenite::tungstenite::Message::Text(t) = m {
-            let e: Value = serde_json::from_str(&t).unwrap();
+            let e = ws_text(&t);
             match e["event"].as_str() {
                 Some("knock_progress") => progress.push(e["followed"].as_f64().unwrap()),
                 Some("knock_ended") => ended = e["status"].clone(),
@@ -1178,7 +1224,7 @@ async fn the_mode_is_computed_beside_the_run_as_the_cli_computes_it() {
             break;
         };
         if let tokio_tungstenite::tungstenite::Message::Text(t) = m {
-            let e: Value = serde_json::from_str(&t).unwrap();
+            let e = ws_text(&t);
             match e["event"].as_str() {
                 Some("mode_progress") => phases.push(e["phase"]["name"].clone()),
                 Some("mode_ended") => ended = e["status"].clone(),
@@ -1445,7 +1491,7 @@ async fn a_new_run_drops_the_old_runs_results_and_names_its_model() {
         else {
             continue;
         };
-        let v: Value = serde_json::from_str(&t).unwrap();
+        let v = ws_text(&t);
         if v["event"] == "scan_ended" {
             dropped = v;
         }
@@ -1503,4 +1549,47 @@ async fn a_new_run_drops_the_old_runs_results_and_names_its_model() {
     assert_eq!(code, 200, "{s}");
     assert_eq!(s["preset_model"], Value::Null, "{s}");
     lab.shutdown().await;
+}
+
+/// The validator on schemas of known answer, so that a check that cannot fail would be seen.
+#[test]
+fn the_schema_check_refuses_what_it_should() {
+    use common::schema;
+    let doc = serde_json::json!({"components": {"schemas": {
+        "P": {"type": "object", "required": ["t"], "properties": {"t": {"type": "number"}, "n": {"type": "integer", "minimum": 0}}},
+        "E": {"oneOf": [
+            {"type": "object", "required": ["event"], "properties": {"event": {"type": "string", "enum": ["a"]}}},
+            {"type": "object", "required": ["event", "p"], "properties": {"event": {"type": "string", "enum": ["b"]}, "p": {"$ref": "#/components/schemas/P"}}}
+        ]},
+        "M": {"nullable": true, "allOf": [{"$ref": "#/components/schemas/P"}]},
+        "T": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2}
+    }}});
+    let ok = |name: &str, v: Value| schema::check_component(&doc, name, &v);
+    assert!(ok("P", serde_json::json!({"t": 1.5, "n": 2, "extra": true})).is_ok());
+    assert!(ok("P", serde_json::json!({"n": 2})).is_err(), "required");
+    assert!(ok("P", serde_json::json!({"t": "1"})).is_err(), "type");
+    assert!(
+        ok("P", serde_json::json!({"t": 1, "n": 1.5})).is_err(),
+        "integer"
+    );
+    assert!(
+        ok("P", serde_json::json!({"t": 1, "n": -1})).is_err(),
+        "minimum"
+    );
+    assert!(ok("P", Value::Null).is_err(), "not nullable");
+    assert!(ok("M", Value::Null).is_ok());
+    assert!(ok("M", serde_json::json!({"t": null})).is_err());
+    assert!(ok("E", serde_json::json!({"event": "b", "p": {"t": 0}})).is_ok());
+    assert!(
+        ok("E", serde_json::json!({"event": "b"})).is_err(),
+        "b needs p"
+    );
+    assert!(
+        ok("E", serde_json::json!({"event": "c"})).is_err(),
+        "no such event"
+    );
+    assert!(ok("T", serde_json::json!([1, 2])).is_ok());
+    assert!(ok("T", serde_json::json!([1, 2, 3])).is_err(), "maxItems");
+    let unknown = serde_json::json!({"type": "string", "pattern": "x"});
+    assert!(schema::check(&doc, &unknown, &serde_json::json!("x")).is_err());
 }

@@ -53,11 +53,16 @@ impl Lab {
         }
         let resp = r.send().await.expect("request");
         let status = resp.status().as_u16();
+        let json = resp
+            .headers()
+            .get("content-type")
+            .is_some_and(|t| t.as_bytes().starts_with(b"application/json"));
         let text = resp.text().await.unwrap();
-        (
-            status,
-            serde_json::from_str(&text).unwrap_or(Value::String(text)),
-        )
+        let v = serde_json::from_str(&text).unwrap_or(Value::String(text));
+        if json {
+            conforms(method, path, status, &v);
+        }
+        (status, v)
     }
 
     pub async fn state(&self) -> Value {
@@ -74,6 +79,30 @@ impl Lab {
                 .await
                 .unwrap();
         }
+    }
+}
+
+/// A JSON answer of the lab matches the schema the OpenAPI document gives its operation and
+/// status (`Error` for the statuses every request may have): every test's every request
+/// checks the document against what the server really sends.
+pub fn conforms(method: &str, path: &str, status: u16, v: &Value) {
+    static DOC: std::sync::OnceLock<Value> = std::sync::OnceLock::new();
+    let doc = DOC.get_or_init(fault_lab::lab::server::openapi::document);
+    let route = path.split('?').next().unwrap_or(path);
+    let op = &doc["paths"][route][method.to_lowercase()];
+    let documented = &op["responses"][status.to_string()];
+    let schema = &documented["content"]["application/json"]["schema"];
+    if !schema.is_null() {
+        if let Err(e) = super::schema::check(doc, schema, v) {
+            panic!("{method} {path} {status} does not match its documented schema: {e}\n{v}");
+        }
+    } else if status >= 400 {
+        // an error the document lists without a body, or one any request may get: {error}
+        if let Err(e) = super::schema::check_component(doc, "Error", v) {
+            panic!("{method} {path} {status}: not an error body: {e}\n{v}");
+        }
+    } else if !op.is_null() && documented.is_null() {
+        panic!("{method} {path} answered {status}, which the document does not list: {v}");
     }
 }
 

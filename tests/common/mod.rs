@@ -3,6 +3,7 @@
 
 pub mod child;
 pub mod lab;
+pub mod schema;
 
 use fault_lab::engine::state::config::Config;
 use fault_lab::engine::{GrainInit, Layout, Vec3, World};

@@ -8,8 +8,10 @@
 //! deadline for each; who may ask is checked first (Host, Origin, token).
 
 pub mod access;
+pub mod guide;
 pub mod openapi;
 pub mod protocol;
+mod schemas;
 pub mod ws;
 
 use crate::lab::api::{CommandError, ErrorKind, PerturbRequest, ResetRequest};
@@ -147,6 +149,9 @@ pub(crate) fn app(
         ));
     Router::new()
         .nest("/api", api)
+        .route("/guide", get(guide::guide_root))
+        .route("/guide/", get(guide::guide_index))
+        .route("/guide/{*path}", get(guide::guide_file))
         .fallback_service(ServeDir::new(static_dir).append_index_html_on_directories(true))
         .layer(DefaultBodyLimit::max(BODY_LIMIT))
         .layer(axum::middleware::from_fn_with_state(

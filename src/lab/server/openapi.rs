@@ -1,10 +1,11 @@
 //! The OpenAPI 3 document of the REST API, served at `/api/openapi.json`. The test suite
 //! checks that every path listed here is routed and that every routed path is listed.
 
+use super::schemas;
 use serde_json::{json, Value};
 
 /// Every (method, path) of the API, as routed.
-pub const ROUTES: [(&str, &str); 33] = [
+pub const ROUTES: [(&str, &str); 36] = [
     ("get", "/api/geometry"),
     ("get", "/api/presets"),
     ("get", "/api/state"),
@@ -38,6 +39,9 @@ pub const ROUTES: [(&str, &str); 33] = [
     ("get", "/api/openapi.json"),
     ("get", "/api/ws"),
     ("get", "/"),
+    ("get", "/guide"),
+    ("get", "/guide/"),
+    ("get", "/guide/{path}"),
 ];
 
 fn op(summary: &str, body: Option<Value>, ok: &str) -> Value {
@@ -73,6 +77,8 @@ pub(crate) fn operation_id(method: &str, path: &str) -> String {
     let p = p.trim_matches('_');
     if p.is_empty() {
         format!("{method}_ui")
+    } else if path.ends_with('/') {
+        format!("{method}_{p}_index")
     } else {
         format!("{method}_{p}")
     }
@@ -118,6 +124,63 @@ const LINKS: &str = "
     get /api/history 200 Next -> get /api/history | since=$response.body#/from
     get /api/presets 200 Reset -> post /api/reset
 ";
+
+/// The schema of each JSON success response, one per line: `METHOD PATH STATUS SCHEMA`, the
+/// schema a component of [`schemas`] (`?`: or `null`).
+const RESPONSES: &str = "
+    get /api/state 200 StateInfo
+    post /api/start 200 StateInfo
+    post /api/pause 200 StateInfo
+    post /api/reset 200 StateInfo
+    post /api/reset 202 StateInfo
+    delete /api/reset 200 StateInfo
+    post /api/perturb 200 StateInfo
+    delete /api/perturb 200 StateInfo
+    post /api/snapshot 200 StateInfo
+    post /api/spectrum 202 SpectrumStarted
+    delete /api/spectrum 200 StateInfo
+    get /api/spectrum/latest 200 Spectrum
+    post /api/spectra/auto 200 StateInfo
+    get /api/spectra/along 200 SpectraAlong
+    get /api/scan 200 ScanStatus?
+    post /api/scan 202 ScanStatus
+    delete /api/scan 200 ScanStatus
+    get /api/knock 200 KnockStatus?
+    post /api/knock 202 KnockStatus
+    delete /api/knock 200 KnockStatus
+    get /api/mode 200 ModeStatus?
+    post /api/mode 202 ModeStatus
+    delete /api/mode 200 ModeStatus
+    get /api/song 200 SongView
+    get /api/history 200 History
+    post /api/speed 200 StateInfo
+    post /api/recording/resume 200 StateInfo
+    get /api/geometry 200 Geometry
+    get /api/presets 200 Presets
+";
+
+/// Give every response of [`RESPONSES`] its schema (the response must be documented).
+fn type_responses(paths: &mut serde_json::Map<String, Value>) {
+    for line in RESPONSES.lines().filter(|l| !l.trim().is_empty()) {
+        let w: Vec<&str> = line.split_whitespace().collect();
+        let [method, path, status, schema] = w[..] else {
+            panic!("a malformed response line: {line}");
+        };
+        let Some(response) = paths
+            .get_mut(path)
+            .and_then(|ops| ops.get_mut(method))
+            .and_then(|op| op.get_mut("responses"))
+            .and_then(|r| r.get_mut(status))
+        else {
+            panic!("{method} {path} documents no {status} response");
+        };
+        let s = match schema.strip_suffix('?') {
+            Some(name) => json!({"nullable": true, "allOf": [schemas::r(name)]}),
+            None => schemas::r(schema),
+        };
+        response["content"] = json!({"application/json": {"schema": s}});
+    }
+}
 
 /// One link of [`LINKS`].
 struct Link<'a> {
@@ -405,20 +468,40 @@ pub fn document() -> Value {
         "/api/presets".into(),
         json!({"get": {"summary": "The shipped presets: [{name, summary, slips_per_1000}] (slips_per_1000: the model's slip rate in the oscillations study, or null; POST /api/reset {\"preset\": name} starts from one)", "responses": {"200": {"description": "presets"}}}}),
     );
-    paths.insert("/api/openapi.json".into(), json!({"get": {"summary": "This document", "responses": {"200": {"description": "OpenAPI 3 document"}}}}));
+    paths.insert("/api/openapi.json".into(), json!({"get": {"summary": "This document", "responses": {"200": {"description": "OpenAPI 3 document", "content": {"application/json": {"schema": {"type": "object", "required": ["openapi", "paths", "components"]}}}}}}}));
     paths.insert(
         "/api/ws".into(),
-        json!({"get": {"summary": "WebSocket: binary frames (FLF1: JSON header + Float32 positions, speeds, u8 classes), JSON events, JSON commands", "responses": {"101": {"description": "switching protocols"}}}}),
+        json!({"get": {
+            "summary": "WebSocket: binary frames (FLF1: JSON header + Float32 positions, speeds, u8 classes), JSON events and replies out, JSON commands in",
+            "description": "The messages' schemas are components: `x-messages` names them. A binary message is `FLF1`, a u32 (little-endian) header length H, H bytes of JSON (WsFrameHeader), zero bytes to a multiple of 4, then 3n Float32 positions [d], n Float32 speeds [d/time] and n u8 classes (0 backbone, 1 rattler), n the header's grain count. At most 64 sessions (more: 503); a client message over 64 KiB closes its session with 1009.",
+            "x-messages": {
+                "server_binary_header": schemas::r("WsFrameHeader"),
+                "server_text": schemas::r("WsServerText"),
+                "client_text": schemas::r("WsCommand")
+            },
+            "responses": {"101": {"description": "switching protocols"}}}}),
     );
-    paths.insert("/".into(), json!({"get": {"summary": "The browser UI", "responses": {"200": {"description": "HTML"}}}}));
+    paths.insert("/".into(), json!({"get": {"summary": "The browser UI", "responses": {"200": {"description": "HTML", "content": {"text/html": {}}}}}}));
+    let not_in_guide = json!({"description": "no such file in the guide", "content": {"application/json": {"schema": schemas::r("Error")}}});
+    paths.insert("/guide".into(), json!({"get": {"summary": "The teacher's guide: to /guide/", "responses": {"308": {"description": "to /guide/"}, "200": {"description": "the guide, where a client follows the redirect", "content": {"text/html": {}}}}}}));
+    paths.insert("/guide/".into(), json!({"get": {"summary": "The teacher's guide (docs/teaching.md of the source tree, rendered)", "responses": {"200": {"description": "HTML", "content": {"text/html": {}}}, "404": not_in_guide.clone()}}}));
+    let mut guide_types = serde_json::Map::new();
+    for (_, t) in super::guide::CONTENT_TYPES {
+        guide_types.insert(t.split(';').next().unwrap_or(t).into(), json!({}));
+    }
+    paths.insert("/guide/{path}".into(), json!({"get": {
+        "summary": "A file of the guide's folder (docs/ of the source tree): Markdown rendered as HTML, pictures and tables as they are; plain names only, at most 8 MiB",
+        "parameters": [{"name": "path", "in": "path", "required": true, "schema": {"type": "string", "maxLength": 200}}],
+        "responses": {"200": {"description": "the file", "content": guide_types}, "404": not_in_guide}}}));
     name_operations(&mut paths);
+    type_responses(&mut paths);
     link_operations(&mut paths);
     json!({
         "openapi": "3.0.3",
         "info": {"title": "fault-lab", "version": env!("CARGO_PKG_VERSION"),
                  "description": "Granular fault lab. Units: m, d, sqrt(m/k_m). Every request may also be answered 421 (a Host the lab does not answer to), 401 (off loopback: no or a wrong token, sent as `Authorization: Bearer`), 403 (a state-changing request or WebSocket upgrade from another Origin), 408 (over 30 s), 503 (more than 64 requests in flight)."},
         "paths": paths,
-        "components": {"schemas": {"Error": {"type": "object", "required": ["error"], "properties": {"error": {"type": "string"}}}}}
+        "components": {"schemas": schemas::components()}
     })
 }
 
