@@ -61,19 +61,23 @@ fn run_against_a_server(
         .args(["--exclude-path", "/api/ws", "--hypothesis-database", "none"])
         .args(extra)
         .env("PYTHONWARNINGS", "ignore")
+        // the report is read while it is written (the time box starts with its stateful phase)
+        .env("PYTHONUNBUFFERED", "1")
         .stdout(out)
         .stderr(std::process::Stdio::null());
     let mut run = common::child::Group::spawn(&mut cmd).expect("schemathesis starts");
     // a run takes 1–2 minutes here. The stateful runner (3.39) restarts its state machine
     // when Hypothesis gives up on a scenario (`Unsatisfiable`), which against this API's
     // mutable state it sometimes does for ten minutes and more (10 582 cases and 5.5 GB once,
-    // where the same seed made 1 784 in 64 s another time): with a `time_box`, the run is
-    // interrupted (SIGINT, as Ctrl-C: it stops its state machine and reports every check it
-    // made) when the box is over. Any run not ended in 15 minutes, or holding more than 6 GB,
-    // is ended and fails the test instead of holding the suite and the machine.
+    // where the same seed made 1 784 in 64 s another time): with a `time_box`, the stateful
+    // phase is interrupted once it has run that long (one SIGINT, as Ctrl-C: the runner stops
+    // its state machine and reports every check it made; a second could drop the phase's
+    // results, so there is none: a run that has not ended 60 s after it fails). Any run not
+    // ended in 15 minutes, or holding more than 6 GB, is ended and fails the test instead of
+    // holding the suite and the machine.
     let t0 = Instant::now();
     let (deadline, mut peak_mb) = (t0 + Duration::from_secs(15 * 60), 0.0f64);
-    let mut interrupts = Vec::new();
+    let (mut stateful_since, mut interrupted) = (None::<Instant>, None::<Instant>);
     let status = loop {
         if let Some(s) = run.try_wait().unwrap() {
             break s;
@@ -82,17 +86,19 @@ fn run_against_a_server(
         if now_mb.is_finite() {
             peak_mb = peak_mb.max(now_mb);
         }
-        // the first SIGINT may land in a handler that swallows it: again every 10 s
-        let boxed = time_box.is_some_and(|b| t0.elapsed() > b);
-        if boxed
-            && interrupts
-                .last()
-                .is_none_or(|t: &Instant| t.elapsed() > Duration::from_secs(10))
-        {
-            common::child::signal(&run, "-INT");
-            interrupts.push(Instant::now());
+        if let Some(b) = time_box {
+            if stateful_since.is_none()
+                && std::fs::read_to_string(&out_path).is_ok_and(|r| r.contains("Stateful tests"))
+            {
+                stateful_since = Some(Instant::now());
+            }
+            if interrupted.is_none() && stateful_since.is_some_and(|t| t.elapsed() > b) {
+                common::child::signal(&run, "-INT");
+                interrupted = Some(Instant::now());
+            }
         }
-        if Instant::now() > deadline || peak_mb > 6000.0 {
+        let stuck = interrupted.is_some_and(|t| t.elapsed() > Duration::from_secs(60));
+        if Instant::now() > deadline || peak_mb > 6000.0 || stuck {
             run.end();
             let partial = std::fs::read_to_string(&out_path).unwrap_or_default();
             let tail: String = partial
@@ -103,15 +109,14 @@ fn run_against_a_server(
                 .into_iter()
                 .rev()
                 .collect();
-            panic!("schemathesis (seed {seed}) ended by the test: {peak_mb:.0} MB, over the 15 minutes or 6 GB it may take\n…{tail}");
+            panic!("schemathesis (seed {seed}) ended by the test: {peak_mb:.0} MB, over the 15 minutes or 6 GB it may take, or not ended 60 s after its interrupt\n…{tail}");
         }
         std::thread::sleep(Duration::from_millis(500));
     };
-    if !interrupts.is_empty() {
+    if interrupted.is_some() {
         eprintln!(
-            "schemathesis seed {seed}: interrupted at its time box of {:.0} s ({} SIGINT)",
-            time_box.unwrap_or_default().as_secs_f64(),
-            interrupts.len()
+            "schemathesis seed {seed}: its stateful phase interrupted after its time box of {:.0} s",
+            time_box.unwrap_or_default().as_secs_f64()
         );
     }
     assert!(run.end(), "schemathesis' process group outlived it");
@@ -197,6 +202,30 @@ fn schemathesis_finds_nothing_in_the_openapi_contract() {
         *cases >= 1000,
         "the stateful run made only {cases} cases:\n{report}"
     );
+    // the stateful phase's own calls, the Links table's Total column: it stepped through
+    // links, and its results are in the report
+    let linked: u64 = report
+        .lines()
+        .skip_while(|l| !l.starts_with("Links"))
+        .skip(1)
+        .take_while(|l| !l.starts_with("Performed checks"))
+        .filter_map(|l| {
+            // a link's row ends with its 2xx, 4xx, 5xx and Total counts (a status row, "└── 200",
+            // with one number)
+            let n: Vec<u64> = l
+                .split_whitespace()
+                .rev()
+                .take(4)
+                .map_while(|w| w.parse().ok())
+                .collect();
+            (n.len() == 4).then(|| n[0])
+        })
+        .sum();
+    assert!(
+        linked >= 50,
+        "the stateful phase followed only {linked} links:\n{report}"
+    );
+    eprintln!("schemathesis seed 1: {linked} calls through links in the stateful phase");
     for (report, cases) in &runs {
         assert!(
             *cases >= 1000,

@@ -48,9 +48,14 @@ pub(super) async fn guide_index() -> Result<Response, ApiError> {
     serve("teaching.md").await
 }
 
-/// `GET /guide/{*path}`.
-pub(super) async fn guide_file(Path(path): Path<String>) -> Result<Response, ApiError> {
-    serve(&path).await
+/// `GET /guide/{*path}` (a path that does not decode as UTF-8 names no file either).
+pub(super) async fn guide_file(
+    path: Result<Path<String>, axum::extract::rejection::PathRejection>,
+) -> Result<Response, ApiError> {
+    match path {
+        Ok(Path(path)) => serve(&path).await,
+        Err(_) => Err(not_found("(not UTF-8)")),
+    }
 }
 
 /// Whether `path` names a file below `docs/` by plain names only.
@@ -74,13 +79,23 @@ async fn serve(path: &str) -> Result<Response, ApiError> {
         return Err(not_found(path));
     };
     let file = default_docs_dir().join(path);
-    let meta = tokio::fs::metadata(&file)
+    // a symbolic link could lead out of docs/: the file, its links resolved, must lie in it
+    let (Ok(real), Ok(root)) = (
+        tokio::fs::canonicalize(&file).await,
+        tokio::fs::canonicalize(default_docs_dir()).await,
+    ) else {
+        return Err(not_found(path));
+    };
+    if !real.starts_with(&root) {
+        return Err(not_found(path));
+    }
+    let meta = tokio::fs::metadata(&real)
         .await
         .map_err(|_| not_found(path))?;
     if !meta.is_file() || meta.len() > MAX_GUIDE_FILE {
         return Err(not_found(path));
     }
-    let bytes = tokio::fs::read(&file).await.map_err(|_| not_found(path))?;
+    let bytes = tokio::fs::read(&real).await.map_err(|_| not_found(path))?;
     let body = if ext == "md" {
         let md = String::from_utf8_lossy(&bytes);
         render(&md, path).into_bytes()
@@ -91,6 +106,9 @@ async fn serve(path: &str) -> Result<Response, ApiError> {
         [
             (header::CONTENT_TYPE, content_type),
             (header::CACHE_CONTROL, "no-cache"),
+            (header::X_CONTENT_TYPE_OPTIONS, "nosniff"),
+            // a picture (an SVG) or a page of the guide runs no script
+            (header::CONTENT_SECURITY_POLICY, "script-src 'none'"),
         ],
         body,
     )

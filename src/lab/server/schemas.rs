@@ -560,8 +560,8 @@ pub(crate) fn components() -> Map<String, Value> {
             cmd("spectrum", &[]),
             cmd("perturb", &[
                 ("amplitude", json!({"type": "number", "minimum": 0, "maximum": 0.2})),
-                ("omega", json!({"type": "number", "minimum": 0, "exclusiveMinimum": true, "maximum": 100})),
-                ("form", form()),
+                ("omega", json!({"type": "number", "nullable": true, "minimum": 0, "exclusiveMinimum": true, "maximum": 100})),
+                ("form", maybe(form())),
             ]),
             cmd("speed", &[("real_time_factor", json!({"type": "number", "nullable": true, "minimum": 0, "exclusiveMinimum": true, "maximum": 10000}))]),
         ]}),
