@@ -3,11 +3,16 @@
 for the song (docs/study/song.toml), with the two criteria of src/studies/sweep/song.rs as the
 task computed them, and a summary per point (how many of its seeds sing / show Fig. 1).
 
-usage: python3 scripts/song_table.py SWEEP_DIR > table.md
+usage: python3 scripts/song_table.py SWEEP_DIR [--earlier ROWS.md] > table.md
+
+--earlier ROWS.md: a markdown file holding this table's rows of tasks measured before their
+result.json was kept (docs/study/song.md's first table); the per-point summary counts them
+too (a task with a result.json is counted from it).
 """
 import json, math, pathlib, sys
 
 root = pathlib.Path(sys.argv[1])
+earlier = pathlib.Path(sys.argv[3]) if len(sys.argv) > 3 and sys.argv[2] == "--earlier" else None
 pi = math.pi
 rows = []
 for f in sorted(root.glob("tasks/*/result.json")):
@@ -34,13 +39,25 @@ for r, s in rows:
         f"| {num(s.get('divergence_rate'), '.2f')} | {'**yes**' if s['sings'] else 'no'} | {s['replicas']} "
         f"| {num(s['star_near_ring_fraction'], '.2f')} | {num(s['off_ring_max_median'], '.3f')} | {'**yes**' if s['fig1'] else 'no'} |"
     )
+# per point: (M, γ_n, γ_t) -> [(seed, share, sings, fig1)]
 points = {}
+kept = set()
 for r, s in rows:
-    key = json.dumps(r["task"]["point"], sort_keys=True)
-    points.setdefault(key, []).append(s)
-print("\n| point | seeds done | sing | Fig. 1 |")
-print("|---|---|---|---|")
-for key, ss in points.items():
-    p = json.loads(key)
-    label = ", ".join(f"{k.split('.')[-1]} = {v}" for k, v in p.items())
-    print(f"| {label} | {len(ss)} | {sum(s['sings'] for s in ss)} | {sum(s['fig1'] for s in ss)} |")
+    p = r["task"]["point"]
+    key = (p["system.top_plate_mass"], p["contact.gamma_n"], p["contact.gamma_t"])
+    points.setdefault(key, []).append((r["task"]["seed"], s["share_median"], s["sings"], s["fig1"]))
+    kept.add(r["task"]["index"])
+if earlier:
+    for line in earlier.read_text().splitlines():
+        c = [x.strip() for x in line.strip().strip("|").split("|")]
+        if len(c) != 18 or not c[0].isdigit() or int(c[0]) in kept:
+            continue
+        key = (float(c[1]), float(c[2]), float(c[3]))
+        points.setdefault(key, []).append((int(c[4]), float(c[9]), "yes" in c[13], "yes" in c[17]))
+        kept.add(int(c[0]))
+print("\n| M | γ_n | γ_t | seeds done | song share (median) per seed | sing | Fig. 1 |")
+print("|---|---|---|---|---|---|---|")
+for key in sorted(points):
+    ss = sorted(points[key])
+    shares = ", ".join(num(x[1], ".2f") for x in ss)
+    print(f"| {key[0]} | {key[1]} | {key[2]} | {len(ss)} | {shares} | {sum(x[2] for x in ss)} | {sum(x[3] for x in ss)} |")

@@ -214,9 +214,24 @@ async fn every_bad_input_gets_a_4xx_naming_the_problem() {
             "{m} {path} {body:?}: error {err:?} lacks {needle:?}"
         );
     }
-    // wrong methods
-    let (st, _) = lab.req("PUT", "/api/state", None).await;
-    assert_eq!(st, 405);
+    // wrong methods and a body over its limit get the API's error form too (what axum answers
+    // of its own is wrapped: Lab::req checks that every /api error is {"error": …})
+    let (st, v) = lab.req("PUT", "/api/state", None).await;
+    assert_eq!(st, 405, "{v}");
+    assert!(
+        v["error"].as_str().is_some_and(|e| e.contains("GET")),
+        "the 405 names the methods the route answers: {v}"
+    );
+    let big = format!(
+        r#"{{"amplitude": 0.05, "pad": "{}"}}"#,
+        "x".repeat(70 * 1024)
+    );
+    let (st, v) = lab.req("POST", "/api/perturb", Some(&big)).await;
+    assert_eq!(st, 413, "{v}");
+    assert!(
+        v["error"].as_str().is_some_and(|e| e.contains("limit")),
+        "{v}"
+    );
     // nothing outside static/ is served
     for p in [
         "/../Cargo.toml",

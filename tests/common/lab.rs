@@ -61,6 +61,8 @@ impl Lab {
         let v = serde_json::from_str(&text).unwrap_or(Value::String(text));
         if json {
             conforms(method, path, status, &v);
+        } else if status >= 400 && path.starts_with("/api") {
+            panic!("{method} {path} answered {status} without the API's JSON error: {v}");
         }
         (status, v)
     }

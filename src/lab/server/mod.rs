@@ -29,6 +29,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 use tower_http::services::ServeDir;
+use tower_layer::Layer;
 
 /// Largest JSON request body [bytes] (the largest real one, a reset with a full
 /// configuration, is about 3 KB).
@@ -147,7 +148,7 @@ pub(crate) fn app(
             StatusCode::REQUEST_TIMEOUT,
             REQUEST_TIMEOUT,
         ));
-    Router::new()
+    let lab = Router::new()
         .nest("/api", api)
         .route("/guide", get(guide::guide_root))
         .route("/guide/", get(guide::guide_index))
@@ -158,8 +159,52 @@ pub(crate) fn app(
             state.clone(),
             access::guard,
         ))
-        .with_state(state)
+        .with_state(state);
+    // outside the whole router, where axum has added a 405's Allow header
+    Router::new().fallback_service(axum::middleware::from_fn(json_errors).layer(lab))
 }
+
+/// Every error of the API is `{"error": …}`: the answers axum and tower-http give of their
+/// own (a method the route does not have, 405; a body over its limit, 413; a body an
+/// extractor cannot read; the timeout's 408, with no body) are given that form, their text
+/// (at most [`MAX_ERROR_TEXT`] bytes of it) or the status's reason as the message. Pages and
+/// files outside /api/ keep their own answers.
+async fn json_errors(request: axum::extract::Request, next: axum::middleware::Next) -> Response {
+    let api = request.uri().path().starts_with("/api/") || request.uri().path() == "/api";
+    let response = next.run(request).await;
+    if !api {
+        return response;
+    }
+    let (status, headers) = (response.status(), response.headers());
+    let is_json = headers
+        .get(header::CONTENT_TYPE)
+        .is_some_and(|t| t.as_bytes().starts_with(b"application/json"));
+    if !(status.is_client_error() || status.is_server_error()) || is_json {
+        return response;
+    }
+    let allow = headers.get(header::ALLOW).cloned();
+    let text = axum::body::to_bytes(response.into_body(), MAX_ERROR_TEXT)
+        .await
+        .map(|b| String::from_utf8_lossy(&b).trim().to_string())
+        .unwrap_or_default();
+    let message = if text.is_empty() {
+        let reason = status.canonical_reason().unwrap_or("error").to_lowercase();
+        match &allow {
+            Some(a) => format!("{reason}: this route answers {}", a.to_str().unwrap_or("")),
+            None => reason,
+        }
+    } else {
+        text
+    };
+    let mut r = ApiError(status, message).into_response();
+    if let Some(a) = allow {
+        r.headers_mut().insert(header::ALLOW, a);
+    }
+    r
+}
+
+/// The longest text of an error answer [`json_errors`] keeps [bytes].
+const MAX_ERROR_TEXT: usize = 4096;
 
 async fn api_not_found() -> ApiError {
     ApiError(

@@ -499,7 +499,7 @@ pub fn document() -> Value {
     json!({
         "openapi": "3.0.3",
         "info": {"title": "fault-lab", "version": env!("CARGO_PKG_VERSION"),
-                 "description": "Granular fault lab. Units: m, d, sqrt(m/k_m). Every request may also be answered 421 (a Host the lab does not answer to), 401 (off loopback: no or a wrong token, sent as `Authorization: Bearer`), 403 (a state-changing request or WebSocket upgrade from another Origin), 408 (over 30 s), 503 (more than 64 requests in flight)."},
+                 "description": "Granular fault lab. Units: m, d, sqrt(m/k_m). Every request may also be answered 421 (a Host the lab does not answer to), 401 (off loopback: no or a wrong token, sent as `Authorization: Bearer`), 403 (a state-changing request or WebSocket upgrade from another Origin), 405 (a method the path does not have), 408 (over 30 s), 413 (a body over 64 KiB, or the uploads' own limits), 503 (more than 64 requests in flight); every error of /api/ is a JSON {\"error\": …}."},
         "paths": paths,
         "components": {"schemas": schemas::components()}
     })
