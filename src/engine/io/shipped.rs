@@ -71,7 +71,46 @@ Preset {
     made_with: "fault-lab prepare --set system.top_plate_mass=0.1 --out assets/presets/light-plate.flstate",
     ring: LIGHT_PLATE_RING,
     slips_per_1000: Some(31.0),
+},
+Preset {
+    name: SINGING_NAME,
+    summary: SINGING_SUMMARY,
+    overrides: &[
+        "system.top_plate_mass=100",
+        "contact.gamma_n=5",
+        "contact.gamma_t=2.5",
+    ],
+    state: include_bytes!("../../../assets/presets/low-damping.flstate"),
+    made_with: "fault-lab prepare --seed 2 --set system.top_plate_mass=100 \
+                --set contact.gamma_n=5 --set contact.gamma_t=2.5 \
+                --out assets/presets/low-damping.flstate",
+    ring: SINGING_RING,
+    slips_per_1000: Some(1.9),
 }];
+
+/// The song study's loudest point (docs/study/song.md): of the points where both seeds sing,
+/// the one of the highest median song share, averaged over its seeds. Its state is that of
+/// the study's seed 2 (task 91, share 0.70: the same trajectory to the last digit); from
+/// SPEC's seed 12345 the same point's stick phases share 0.23 over 800 time units.
+const SINGING_NAME: &str = "low-damping";
+
+/// What the singing preset shows (docs/study/song.md).
+const SINGING_SUMMARY: &str =
+    "SPEC's model with the contacts' damping ten times lower (γ_n = 5, γ_t = 2.5): \
+     the song study's loudest point — the bottom plate's normal stress carries a line at the \
+     fault's own ω_ring (≈ 1.0π) through the stick phases (median song share 0.58 and 0.70 \
+     over the study's two seeds; the state is seed 2's) — but its slips are long (19–46 time \
+     units, about 2 per 1000) and Eq. (2)'s ω* is never near ω_ring: it sings, it does not \
+     show the paper's Fig. 1 (docs/study/song.md).";
+
+/// The singing preset's measured resonance: five stick states from t = 219.1 to 259.1.
+const SINGING_RING: Option<MeasuredRing> = Some(MeasuredRing {
+    omega: 2.978963687821229,
+    omega_se: 0.16631316643907348,
+    gamma: 0.1654639170010568,
+    gamma_se: 0.07408484141289631,
+    measured_with: "fault-lab ringdown --preset low-damping --kick plate-vz:0.01",
+});
 
 /// `spec-default`'s measured resonance: five stick states from t = 267.7 to 307.7, each
 /// ringing at 3.27–3.46 rad/time (docs/model.md says how; the states and fits are
