@@ -132,19 +132,9 @@ fn run_against_a_server(
         "seed {seed}:\n{report}"
     );
     // "not_a_server_error   N / N passed": every case, unit and stateful
-    let cases: u64 = report
-        .lines()
-        .find(|l| l.trim_start().starts_with("not_a_server_error"))
-        .and_then(|l| l.split_whitespace().nth(1))
-        .and_then(|n| n.parse().ok())
-        .unwrap_or(0);
+    let cases = checked(&report, "not_a_server_error");
     // the answers were checked against their documented schemas (every JSON response has one)
-    let conforming: u64 = report
-        .lines()
-        .find(|l| l.trim_start().starts_with("response_schema_conformance"))
-        .and_then(|l| l.split_whitespace().nth(1))
-        .and_then(|n| n.parse().ok())
-        .unwrap_or(0);
+    let conforming = checked(&report, "response_schema_conformance");
     assert!(
         conforming * 2 > cases,
         "seed {seed}: only {conforming} of {cases} answers checked against a schema:\n{report}"
@@ -159,6 +149,17 @@ fn run_against_a_server(
         summary.trim_matches(['=', ' '])
     );
     (report, cases)
+}
+
+/// How many cases the report's "Performed checks" table says `check` ran on (its
+/// "CHECK   N / N passed" row), 0 if it has no such row.
+fn checked(report: &str, check: &str) -> u64 {
+    report
+        .lines()
+        .find(|l| l.trim_start().starts_with(check))
+        .and_then(|l| l.split_whitespace().nth(1))
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(0)
 }
 
 #[test]

@@ -16,11 +16,7 @@ pub fn check(doc: &Value, schema: &Value, v: &Value) -> Result<(), String> {
 
 /// `check` against the component `name`.
 pub fn check_component(doc: &Value, name: &str, v: &Value) -> Result<(), String> {
-    let schema = &doc["components"]["schemas"][name];
-    if schema.is_null() {
-        return Err(format!("no component {name}"));
-    }
-    at(doc, schema, v, "$")
+    check_component_at(doc, name, v, "$")
 }
 
 fn at(doc: &Value, s: &Value, v: &Value, path: &str) -> Result<(), String> {
