@@ -9,7 +9,9 @@ The bins are those `fault-lab cycle` computed (mean ± standard error over slips
 wide; src/measure/acoustics/cycle.rs). The paired test is computed here from replicas.csv with
 the same assignment of a sample to a slip as `conditioned` (before slip k: between slip k − 1's
 end and slip k's start): for every slip with replicas in both −40 … −10 and −10 … 0 of its start,
-the mean of each part, then the mean ± standard error over those slips of near − deep.
+the mean of each part, then the mean ± standard error over those slips of near − deep, its
+median, how many slips rose, and the two-sided sign test's p (the per-slip differences are
+heavy-tailed: a few slips can carry the mean).
 """
 import csv, json, math, pathlib, statistics, sys
 
@@ -59,8 +61,8 @@ print()
 
 rows = list(csv.DictReader(open(root / "replicas.csv")))
 print("Paired over slips (replicas.csv): near (−10 … 0) minus deep stick (−40 … −10) of each slip's own replicas.\n")
-print("| correlation | slips with both | deep mean | near mean | near − deep (mean ± se) | in se |")
-print("|---|---|---|---|---|---|")
+print("| correlation | slips with both | deep mean | near mean | near − deep (mean ± se) | in se | median | slips up | sign test p |")
+print("|---|---|---|---|---|---|---|---|---|")
 for key in ("eq2", "fluctuation", "z_only"):
     per = []
     for k, s in enumerate(slips):
@@ -78,9 +80,14 @@ for key in ("eq2", "fluctuation", "z_only"):
         if d and n:
             per.append((statistics.mean(d), statistics.mean(n)))
     if len(per) < 2:
-        print(f"| {key} | {len(per)} | – | – | – | – |")
+        print(f"| {key} | {len(per)} | – | – | – | – | – | – | – |")
         continue
     diff = [b - a for a, b in per]
     md, se = statistics.mean(diff), statistics.stdev(diff) / math.sqrt(len(diff))
+    n, up = len(diff), sum(x > 0 for x in diff)
+    # two-sided sign test: the chance of a split at least this uneven with no preferred sign
+    k = min(up, n - up)
+    p = min(1.0, 2 * sum(math.comb(n, j) for j in range(k + 1)) / 2**n)
     print(f"| {key} | {len(per)} | {fmt(statistics.mean(a for a, _ in per))} | {fmt(statistics.mean(b for _, b in per))}"
-          f" | {fmt(md)} ± {fmt(se)} | {fmt(md / se if se > 0 else math.nan, '.2f')} |")
+          f" | {fmt(md)} ± {fmt(se)} | {fmt(md / se if se > 0 else math.nan, '.2f')}"
+          f" | {fmt(statistics.median(diff))} | {up} of {n} | {fmt(p, '.2g')} |")
