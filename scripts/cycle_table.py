@@ -43,33 +43,42 @@ print(f"- song share: deep stick {fmt(r['song_share_deep_stick'])}, near slips {
 print()
 print("| figure | deep stick −40 … −10: mean of bins (range) | near −10 … 0 (range) | slips per bin before | after: +1 | +1 … +19 (range) | slips per bin after |")
 print("|---|---|---|---|---|---|---|")
+def part(bins, lo, hi):
+    return [b["mean"] for b in bins if lo < b["centre"] < hi and b["mean"] is not None]
+
+
+def mean_of(v):
+    return fmt(sum(v) / len(v)) if v else "–"
+
+
+def span(v):
+    return f"{fmt(min(v))} – {fmt(max(v))}" if v else "–"
+
+
 for f in r["figures"]:
-    def part(bins, lo, hi):
-        v = [b["mean"] for b in bins if lo < b["centre"] < hi and b["mean"] is not None]
-        return v
     deep = part(f["before"], -40, -10)
     near = part(f["before"], -10, 0)
     aft = [b["mean"] for b in f["after"] if b["mean"] is not None]
     nb = [b["slips"] for b in f["before"]]
     na = [b["slips"] for b in f["after"]]
-    m = lambda v: fmt(sum(v) / len(v)) if v else "–"
-    rng = lambda v: f"{fmt(min(v))} – {fmt(max(v))}" if v else "–"
     first = f["after"][0]["mean"] if f["after"] else None
-    print(f"| {f['figure']} | {m(deep)} ({rng(deep)}) | {m(near)} ({rng(near)}) | {min(nb)}–{max(nb)}"
-          f" | {fmt(first)} | {rng(aft)} | {min(na)}–{max(na)} |")
+    print(f"| {f['figure']} | {mean_of(deep)} ({span(deep)}) | {mean_of(near)} ({span(near)}) | {min(nb)}–{max(nb)}"
+          f" | {fmt(first)} | {span(aft)} | {min(na)}–{max(na)} |")
 print()
 
-rows = list(csv.DictReader(open(root / "replicas.csv")))
+keys = ("eq2", "fluctuation", "z_only")
+with open(root / "replicas.csv") as fh:
+    replicas = [(float(row["t"]), {k: float(row[k]) for k in keys}) for row in csv.DictReader(fh)]
 print("Paired over slips (replicas.csv): near (−10 … 0) minus deep stick (−40 … −10) of each slip's own replicas.\n")
 print("| correlation | slips with both | deep mean | near mean | near − deep (mean ± se) | in se | median | slips up | sign test p |")
 print("|---|---|---|---|---|---|---|---|---|")
-for key in ("eq2", "fluctuation", "z_only"):
+for key in keys:
     per = []
     for k, s in enumerate(slips):
         lo_t = slips[k - 1]["t_end"] if k > 0 else -math.inf
         d, n = [], []
-        for row in rows:
-            t, v = float(row["t"]), float(row[key])
+        for t, values in replicas:
+            v = values[key]
             if not math.isfinite(v) or t < lo_t or t >= s["t_start"]:
                 continue
             u = t - s["t_start"]
