@@ -3,8 +3,12 @@
 //! `slips.csv` is a move of `x_top` in `plate.csv`, `summary.json` counts the same slips) and
 //! its final state continues bit-identically.
 
+mod common;
+
+use std::io::{BufRead, Read, Write};
 use std::path::PathBuf;
-use std::process::Command;
+use std::process::{Command, Stdio};
+use std::time::Duration;
 
 const BIN: &str = env!("CARGO_BIN_EXE_fault-lab");
 
@@ -455,4 +459,128 @@ fn cycle_follows_the_run_s_trajectory_and_bins_every_slip() {
     for d in [&run_dir, &cycle_dir, &spec_dir] {
         let _ = std::fs::remove_dir_all(d);
     }
+}
+
+/// A plain HTTP/1.0 GET of `path` on 127.0.0.1:`port`: the status code and the body.
+fn http_get(port: u16, path: &str) -> (u16, String) {
+    let mut c = std::net::TcpStream::connect(("127.0.0.1", port)).expect("connect");
+    c.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
+    write!(c, "GET {path} HTTP/1.0\r\nHost: 127.0.0.1:{port}\r\n\r\n").unwrap();
+    let mut r = String::new();
+    c.read_to_string(&mut r).expect("read the answer");
+    let code = r
+        .split_whitespace()
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(0);
+    let body = r.split_once("\r\n\r\n").map_or("", |(_, b)| b).to_string();
+    (code, body)
+}
+
+/// The README's first command: the binary with no arguments serves the lab on
+/// 127.0.0.1:8080 (or on FAULT_LAB_PORT when 8080 is taken here), answers the page and the
+/// state, and stops cleanly on SIGINT.
+#[test]
+fn the_bare_binary_serves_the_lab_on_loopback() {
+    let mut cmd = Command::new(BIN);
+    cmd.env_remove("FAULT_LAB_PORT")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null());
+    let port = if std::net::TcpListener::bind("127.0.0.1:8080").is_ok() {
+        8080
+    } else {
+        let p = common::child::free_port();
+        eprintln!("8080 is taken here: FAULT_LAB_PORT={p}");
+        cmd.env("FAULT_LAB_PORT", p.to_string());
+        p
+    };
+    let mut server = common::child::Group::spawn(&mut cmd).expect("start the bare binary");
+    let mut out = std::io::BufReader::new(server.stdout.take().unwrap());
+    let mut line = String::new();
+    out.read_line(&mut line).unwrap();
+    assert!(
+        line.contains(&format!("serving on http://127.0.0.1:{port}/")),
+        "{line:?}"
+    );
+    let (code, page) = http_get(port, "/");
+    assert_eq!(code, 200, "{page}");
+    assert!(
+        page.contains("<html") || page.contains("<!doctype"),
+        "{page}"
+    );
+    let (code, state) = http_get(port, "/api/state");
+    assert_eq!(code, 200, "{state}");
+    let v: serde_json::Value = serde_json::from_str(&state).expect("state is JSON");
+    assert!(v["t"].is_number() && v["running"] == false, "{v}");
+    common::child::signal(&server, "-INT");
+    let status = common::child::wait_exit(&mut server, Duration::from_secs(20))
+        .expect("the lab did not stop within 20 s of SIGINT");
+    assert!(status.success(), "{status}");
+    server.end_and_check();
+}
+
+/// Every command's `--help` and its bare form, run once: help exits 0 with its usage; a
+/// command that needs an argument exits 2 naming it, a group of commands lists them, and
+/// the two that need none (`presets`, `bench`) run.
+#[test]
+fn every_command_answers_help_and_names_what_it_needs() {
+    let needs: &[(&[&str], &[&str])] = &[
+        (&["prepare"], &["--out"]),
+        (&["run"], &["--duration", "--out"]),
+        (&["spectrum"], &["--out"]),
+        (&["analyze"], &["window"]),
+        (&["analyze", "window"], &["--out"]),
+        (&["reproduce"], &["--out"]),
+        (&["export-lammps"], &["--out"]),
+        (&["sweep"], &["run", "plan", "task", "collect"]),
+        (&["sweep", "run"], &["--out", "<STUDY>"]),
+        (&["sweep", "plan"], &["--out", "<STUDY>"]),
+        (&["sweep", "task"], &["--index", "<DIR>"]),
+        (&["sweep", "collect"], &["<DIR>"]),
+        (&["scan"], &["--out"]),
+        (&["ringdown"], &["--out"]),
+        (&["modes"], &["--out"]),
+        (&["cycle"], &["--out"]),
+        (&["recording"], &["info"]),
+        (&["recording", "info"], &["<PATH>"]),
+    ];
+    let run = |args: &[&str]| {
+        Command::new(BIN)
+            .args(args)
+            .env_remove("FAULT_LAB_PORT")
+            .stdin(Stdio::null())
+            .output()
+            .expect("run fault-lab")
+    };
+    let mut commands: Vec<Vec<&str>> = needs.iter().map(|(a, _)| a.to_vec()).collect();
+    commands.extend([vec!["serve"], vec!["presets"], vec!["bench"], vec![]]);
+    for args in &commands {
+        let mut help = args.clone();
+        help.push("--help");
+        let o = run(&help);
+        let text = String::from_utf8_lossy(&o.stdout);
+        assert!(
+            o.status.success() && text.contains("Usage: fault-lab"),
+            "{help:?}: {} {text}",
+            o.status
+        );
+    }
+    for (args, named) in needs {
+        let o = run(args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        for n in *named {
+            assert!(err.contains(n), "{args:?} does not name {n}: {err}");
+        }
+    }
+    let o = run(&["presets"]);
+    assert!(o.status.success(), "presets: {o:?}");
+    assert!(String::from_utf8_lossy(&o.stdout).contains("spec-default"));
+    let o = run(&["bench"]);
+    assert!(o.status.success(), "bench: {o:?}");
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("particle-steps"),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
 }

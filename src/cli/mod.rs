@@ -18,6 +18,7 @@ mod scan;
 mod serve;
 mod spectrum;
 mod sweep;
+mod trigger;
 
 pub use analyze::{AnalyzeCommand, WindowArgs};
 pub use bench::BenchArgs;
@@ -33,6 +34,7 @@ pub use scan::ScanArgs;
 pub use serve::ServeArgs;
 pub use spectrum::SpectrumArgs;
 pub use sweep::{SweepCollectArgs, SweepCommand, SweepPlanArgs, SweepRunArgs, SweepTaskArgs};
+pub use trigger::TriggerArgs;
 
 use crate::engine::io::lammps::{import_data, DeckState};
 use crate::engine::state::config::{Config, PerturbationForm};
@@ -88,6 +90,11 @@ pub enum Command {
     /// Eq. (2)'s Ĉ near ω_ring (as written, its fluctuation, its z-components) binned by the
     /// time to the next slip and since the last, mean ± se over slips.
     Cycle(CycleArgs),
+    /// Dynamic triggering on twin copies: from stick states at phases of the cycle, the
+    /// control, null twins (the chaos floor) and copies shaken over a grid of ω/ω_ring, A,
+    /// forms and shapes, each run to its next failure; clock advances, thresholds,
+    /// weakening (`--weakening`). Slurm-ready (`--plan-only`, or `sweep plan` of a study file).
+    Trigger(TriggerArgs),
     /// Session recordings (.rrd): what they hold.
     #[command(subcommand)]
     Recording(RecordingCommand),
@@ -342,15 +349,33 @@ fn positive_time(name: &str, v: f64) -> Result<()> {
     Ok(())
 }
 
+/// The command a command line asks for. Without a subcommand it is `serve`, parsed by clap
+/// from the same line with `serve` inserted, so the bare binary and `fault-lab serve` share
+/// one definition of every default.
+pub(crate) fn parse_command<I, T>(args: I) -> Result<Command, clap::Error>
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    let args: Vec<std::ffi::OsString> = args.into_iter().map(Into::into).collect();
+    if let Some(command) = Cli::try_parse_from(&args)?.command {
+        return Ok(command);
+    }
+    let mut serve = args;
+    serve.insert(serve.len().min(1), "serve".into());
+    match Cli::try_parse_from(serve)?.command {
+        Some(command) => Ok(command),
+        None => Err(clap::Error::raw(
+            clap::error::ErrorKind::MissingSubcommand,
+            "no subcommand",
+        )),
+    }
+}
+
 /// Entry point of the binary.
 pub fn main() -> Result<()> {
-    let cli = Cli::parse();
-    match cli.command.unwrap_or_else(|| {
-        Command::Serve(ServeArgs {
-            port: 8080,
-            ..Default::default()
-        })
-    }) {
+    let command = parse_command(std::env::args_os()).unwrap_or_else(|e| e.exit());
+    match command {
         Command::Serve(a) => serve::cmd_serve(a),
         Command::Prepare(a) => prepare::cmd_prepare(a),
         Command::Run(a) => run::cmd_run(a),
@@ -368,5 +393,28 @@ pub fn main() -> Result<()> {
         Command::Ringdown(a) => ringdown::cmd_ringdown(a),
         Command::Cycle(a) => cycle::cmd_cycle(a),
         Command::Modes(a) => modes::cmd_modes(a),
+        Command::Trigger(a) => trigger::cmd_trigger(a),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_command;
+
+    /// The bare binary is `fault-lab serve`, every argument clap defaults included (the
+    /// default port 8080, host 127.0.0.1, one stepping thread, the checkpoint interval).
+    #[test]
+    fn the_bare_command_is_serve_with_its_defaults() {
+        let bare = parse_command(["fault-lab"]).expect("bare");
+        let serve = parse_command(["fault-lab", "serve"]).expect("serve");
+        assert_eq!(format!("{bare:?}"), format!("{serve:?}"));
+        let super::Command::Serve(a) = bare else {
+            panic!("not serve: {bare:?}")
+        };
+        assert_eq!(
+            (a.host.as_deref(), a.port, a.threads, a.running),
+            (Some("127.0.0.1"), 8080, 1, false)
+        );
+        assert!(a.checkpoint_every > 0.0);
     }
 }

@@ -7,13 +7,13 @@ use clap::Args;
 use std::path::PathBuf;
 use std::time::Duration;
 
-#[derive(Debug, Args, Default)]
+#[derive(Debug, Args)]
 pub struct ServeArgs {
     /// Address to bind. Loopback by default; anything wider (e.g. 0.0.0.0) must be asked for.
     #[arg(long, default_value = "127.0.0.1")]
     pub host: Option<String>,
-    /// Port (0 picks a free one).
-    #[arg(long, default_value_t = 8080)]
+    /// Port (0 picks a free one); the environment's FAULT_LAB_PORT when given, else 8080.
+    #[arg(long, env = "FAULT_LAB_PORT", default_value_t = 8080)]
     pub port: u16,
     #[command(flatten)]
     pub start: StartArgs,

@@ -51,6 +51,10 @@ pub struct SweepTaskArgs {
     /// Task index (0-based; e.g. $SLURM_ARRAY_TASK_ID).
     #[arg(long)]
     pub index: usize,
+    /// Copies at a time within a trigger study's task (default 1; a parameter study's task
+    /// runs on one thread).
+    #[arg(long, default_value_t = 1)]
+    pub jobs: usize,
 }
 
 #[derive(Debug, Args)]
@@ -62,6 +66,9 @@ pub struct SweepCollectArgs {
 pub(super) fn cmd_sweep(cmd: SweepCommand) -> Result<()> {
     use crate::studies::sweep::{collect::collect, run_all, task::run_task, Study, StudyDir};
     let binary = std::env::current_exe().unwrap_or_else(|_| PathBuf::from("fault-lab"));
+    if let Some(done) = trigger_study(&cmd)? {
+        return done;
+    }
     match cmd {
         SweepCommand::Plan(a) => {
             let study = Study::from_file_with_preset(&a.study, a.preset.as_deref())?;
@@ -146,4 +153,73 @@ pub(super) fn cmd_sweep(cmd: SweepCommand) -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// A trigger study's sweep command (its file has a `[trigger]` table, its folder a
+/// `branches.json`), run here; none for a parameter study.
+fn trigger_study(cmd: &SweepCommand) -> Result<Option<Result<()>>> {
+    use crate::studies::trigger::{collect::collect, is_trigger_study, TriggerDir, TriggerStudy};
+    let is_file = |p: &std::path::Path| -> Result<bool> {
+        Ok(is_trigger_study(&crate::engine::io::read_text_capped(p)?))
+    };
+    let is_dir = |p: &std::path::Path| p.join("branches.json").is_file();
+    Ok(Some(match cmd {
+        SweepCommand::Plan(a) if is_file(&a.study)? => {
+            if a.preset.is_some() {
+                bail!("--preset: a trigger study names its fault in the file");
+            }
+            let study = TriggerStudy::from_file(&a.study)?;
+            super::trigger::run_trigger_study(
+                &study,
+                &TriggerDir {
+                    root: a.out.clone(),
+                },
+                1,
+                true,
+            )
+        }
+        SweepCommand::Run(a) if is_file(&a.study)? => {
+            if a.preset.is_some() {
+                bail!("--preset: a trigger study names its fault in the file");
+            }
+            let study = TriggerStudy::from_file(&a.study)?;
+            let jobs = a
+                .jobs
+                .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+            super::trigger::run_trigger_study(
+                &study,
+                &TriggerDir {
+                    root: a.out.clone(),
+                },
+                jobs,
+                false,
+            )
+        }
+        SweepCommand::Task(a) if is_dir(&a.dir) => {
+            let dir = TriggerDir {
+                root: a.dir.clone(),
+            };
+            let clock = Instant::now();
+            let never = std::sync::atomic::AtomicBool::new(false);
+            let was_done = dir.run_task(a.index, a.jobs, &never)?;
+            eprintln!(
+                "task {}: {} in {:.1} s",
+                a.index,
+                if was_done { "already finished" } else { "done" },
+                clock.elapsed().as_secs_f64()
+            );
+            Ok(())
+        }
+        SweepCommand::Collect(a) if is_dir(&a.dir) => {
+            let c = collect(&TriggerDir {
+                root: a.dir.clone(),
+            })?;
+            for f in &c.files {
+                eprintln!("wrote {}", f.display());
+            }
+            eprintln!("{} of {} tasks finished", c.finished, c.tasks);
+            Ok(())
+        }
+        _ => return Ok(None),
+    }))
 }

@@ -104,14 +104,21 @@ pub struct StateInfo {
     pub omega_ring: Option<f64>,
     /// See `omega_ring`.
     pub omega_ring_se: Option<f64>,
-    /// Last completed slip.
+    /// Last completed slip (of either class).
     pub last_slip: Option<Slip>,
-    /// Start of the slip in progress.
+    /// Start of the slip in progress (of either class).
     pub slip_in_progress_since: Option<f64>,
-    /// Completed slips since the start (or the last reset/restore).
+    /// Completed slips since the start (or the last reset/restore): failures and
+    /// micro-slips.
     pub slip_count: usize,
-    /// The latest completed slips, at most [`STATE_SLIPS`], oldest first.
+    /// The latest completed slips of either class, at most [`STATE_SLIPS`], oldest first.
     pub slips: Vec<Slip>,
+    /// Completed failures (macroscopic slips) since the start (or the last reset/restore).
+    pub failure_count: usize,
+    /// Start of the slip in progress if it has passed the failure thresholds.
+    pub failure_in_progress_since: Option<f64>,
+    /// The latest completed failures, at most [`STATE_SLIPS`], oldest first.
+    pub failures: Vec<Slip>,
     /// The preparation running beside the simulation, if any.
     pub preparation: Option<PreparationInfo>,
     /// Recording path, if recording.
@@ -234,8 +241,10 @@ pub struct Frame {
     pub perturbation: PerturbationInfo,
     /// ω_AF [rad/time].
     pub omega_af: f64,
-    /// Slip in progress.
+    /// A slip (of either class) in progress.
     pub slipping: bool,
+    /// A failure under way: the slip in progress has passed the failure thresholds.
+    pub failing: bool,
     /// P(θ) and σ of the backbone grains now.
     pub angles: AngleStats,
     /// Top-plate centre [d] and its back-face height; bottom face height.
@@ -265,9 +274,12 @@ pub struct Frame {
 #[derive(Debug, Clone, Serialize)]
 #[serde(tag = "event", rename_all = "snake_case")]
 pub enum Event {
-    /// A slip started.
+    /// A slip started (its class is known at its end).
     SlipStart { t: f64 },
-    /// A slip ended.
+    /// The slip that started at `t_start` passed the failure thresholds at `t`: a failure
+    /// is under way.
+    FailureStart { t_start: f64, t: f64 },
+    /// A slip ended (its `class` says failure or micro-slip).
     SlipEnd { slip: Slip },
     /// A spectrum finished.
     SpectrumDone { id: u64, spectrum: Arc<Spectrum> },

@@ -25,7 +25,7 @@ use crate::measure::angles::AngleStats;
 use crate::measure::plate::PlateSample;
 use crate::measure::probe::{Probe, ProbeOptions};
 use crate::measure::scan::ScanResult;
-use crate::measure::slips::SlipEvent;
+use crate::measure::slips::{Slip, SlipEvent};
 use crate::measure::spectrum::{replica_spectrum_unless, Spectrum, SpectrumOptions};
 use std::path::Path;
 use std::sync::Arc;
@@ -839,11 +839,23 @@ impl Worker {
                 SlipEvent::Started { t } => {
                     (Event::SlipStart { t }, format!("slip start t = {t:.2}"))
                 }
+                SlipEvent::Failing { t_start, t } => (
+                    Event::FailureStart { t_start, t },
+                    format!("failure under way at t = {t:.2} (the slip from t = {t_start:.2})"),
+                ),
                 SlipEvent::Ended(slip) => (
                     Event::SlipEnd { slip },
                     format!(
-                        "slip end t = {:.2}: Δx = {:.3} d, Δμ = {:.4}, {:.1} time units",
-                        slip.t_end, slip.dx, slip.d_mu, slip.duration
+                        "{} end t = {:.2}: Δx = {:.3} d, Δμ = {:.4}, {:.1} time units",
+                        if slip.is_failure() {
+                            "failure"
+                        } else {
+                            "micro-slip"
+                        },
+                        slip.t_end,
+                        slip.dx,
+                        slip.d_mu,
+                        slip.duration
                     ),
                 ),
             };
@@ -1165,6 +1177,7 @@ impl Worker {
             perturbation: PerturbationInfo::of(w),
             omega_af: w.omega_af(),
             slipping: self.probe.slips().in_slip(),
+            failing: self.probe.slips().failing_since().is_some(),
             angles: self.angles(),
             top_plate: [w.top.pos.x, w.top.pos.y, w.top.pos.z],
             positions,
@@ -1226,6 +1239,12 @@ impl Worker {
             slip_in_progress_since: self.probe.slips().open_since(),
             slip_count: slips.len(),
             slips: slips[slips.len().saturating_sub(STATE_SLIPS)..].to_vec(),
+            failure_count: self.probe.slips().failures().count(),
+            failure_in_progress_since: self.probe.slips().failing_since(),
+            failures: {
+                let f: Vec<Slip> = self.probe.slips().failures().copied().collect();
+                f[f.len().saturating_sub(STATE_SLIPS)..].to_vec()
+            },
             preparation: self.preparation.as_ref().map(|p| PreparationInfo {
                 seed: p.seed,
                 steps_done: p.steps_done.load(std::sync::atomic::Ordering::Relaxed),

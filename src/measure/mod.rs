@@ -21,4 +21,5 @@ pub mod scan;
 pub mod slips;
 pub mod spectral_figures;
 pub mod spectrum;
+pub mod trigger;
 pub mod window;

@@ -8,6 +8,13 @@
 //! records its start and end time, duration, size Δx, force drop ΔF = F(start) − F(end),
 //! friction drop Δμ and peak speed. The same detector serves the headless run, the analysis
 //! and the lab.
+//!
+//! Classes: a slip is a **failure** (a macroscopic slip of the stick-slip cycle) when its
+//! friction drop Δμ and its size Δx both reach the configuration's `failure_min_dmu` and
+//! `failure_min_dx`; every other slip is a **micro-slip**. The thresholds sit in the gap of
+//! the presets' event distributions (docs/model.md shows the histograms). While a slip is
+//! open, the detector says once when its running drop and displacement pass both thresholds
+//! (`SlipEvent::Failing`); its class is final at its end.
 
 use crate::engine::state::config::SlipConfig;
 use serde::{Deserialize, Serialize};
@@ -21,6 +28,10 @@ pub struct SlipThresholds {
     pub end: f64,
     /// …unless it starts again within this time [time].
     pub merge_gap: f64,
+    /// A failure drops μ_eff by at least this much…
+    pub failure_min_dmu: f64,
+    /// …and moves the plate at least this far [d].
+    pub failure_min_dx: f64,
 }
 
 impl SlipThresholds {
@@ -31,6 +42,37 @@ impl SlipThresholds {
             start: cfg.start_factor * v,
             end: cfg.end_factor * v,
             merge_gap: cfg.merge_gap,
+            failure_min_dmu: cfg.failure_min_dmu,
+            failure_min_dx: cfg.failure_min_dx,
+        }
+    }
+
+    /// The class of a slip of friction drop `d_mu` and size `dx` [d].
+    pub fn class(&self, d_mu: f64, dx: f64) -> SlipClass {
+        if d_mu >= self.failure_min_dmu && dx >= self.failure_min_dx {
+            SlipClass::Failure
+        } else {
+            SlipClass::Micro
+        }
+    }
+}
+
+/// What kind of slip a slip is (see the module doc).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SlipClass {
+    /// A macroscopic slip: Δμ and Δx above the failure thresholds.
+    Failure,
+    /// Any other slip the detector finds.
+    Micro,
+}
+
+impl SlipClass {
+    /// Its name in tables and messages.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Failure => "failure",
+            Self::Micro => "micro",
         }
     }
 }
@@ -50,8 +92,19 @@ pub struct Slip {
     pub d_force: f64,
     /// Friction drop μ(start) − μ(end).
     pub d_mu: f64,
+    /// μ_eff at its start: the friction it gave way at.
+    pub mu_start: f64,
     /// Largest plate velocity during the slip [d/time].
     pub v_max: f64,
+    /// Failure or micro-slip.
+    pub class: SlipClass,
+}
+
+impl Slip {
+    /// Whether it is a failure.
+    pub fn is_failure(&self) -> bool {
+        self.class == SlipClass::Failure
+    }
 }
 
 /// What a new sample changed.
@@ -59,6 +112,9 @@ pub struct Slip {
 pub enum SlipEvent {
     /// A slip started at this time.
     Started { t: f64 },
+    /// The open slip that started at `t_start` has dropped μ_eff and moved the plate past
+    /// the failure thresholds, at time `t`: a failure is under way.
+    Failing { t_start: f64, t: f64 },
     /// A slip ended.
     Ended(Slip),
 }
@@ -70,6 +126,8 @@ struct Open {
     force: f64,
     mu: f64,
     v_max: f64,
+    /// Whether its running drop and displacement have passed the failure thresholds.
+    failing: bool,
     /// Where it fell below the end speed, if it did: (t, x, force, μ); it is over once
     /// `merge_gap` passes without a new start.
     ended: Option<(f64, f64, f64, f64)>,
@@ -92,7 +150,9 @@ pub(crate) fn slip_between(t_start: f64, t_end: f64) -> Slip {
         dx: 0.1,
         d_force: 0.1,
         d_mu: 0.01,
+        mu_start: 0.35,
         v_max: 0.1,
+        class: SlipClass::Failure,
     }
 }
 
@@ -126,6 +186,21 @@ impl SlipDetector {
         self.open.map(|o| o.t)
     }
 
+    /// Start time of the slip in progress if it has passed the failure thresholds.
+    pub fn failing_since(&self) -> Option<f64> {
+        self.open.filter(|o| o.failing).map(|o| o.t)
+    }
+
+    /// The thresholds.
+    pub fn thresholds(&self) -> &SlipThresholds {
+        &self.thresholds
+    }
+
+    /// The failures so far.
+    pub fn failures(&self) -> impl Iterator<Item = &Slip> {
+        self.slips.iter().filter(|s| s.is_failure())
+    }
+
     /// Feed one sample: time, plate x, plate x velocity, spring force, μ_eff.
     pub fn push(&mut self, t: f64, x: f64, v: f64, force: f64, mu: f64) -> Option<SlipEvent> {
         match &mut self.open {
@@ -137,6 +212,7 @@ impl SlipDetector {
                         force,
                         mu,
                         v_max: v,
+                        failing: false,
                         ended: None,
                     });
                     return Some(SlipEvent::Started { t });
@@ -155,16 +231,23 @@ impl SlipDetector {
                 if o.ended.is_none() {
                     o.v_max = o.v_max.max(v);
                 }
+                if !o.failing && th.class(o.mu - mu, x - o.x) == SlipClass::Failure {
+                    o.failing = true;
+                    return Some(SlipEvent::Failing { t_start: o.t, t });
+                }
                 let (te, xe, fe, me) = o.ended?;
                 if t - te >= th.merge_gap {
+                    let (dx, d_mu) = (xe - o.x, o.mu - me);
                     let s = Slip {
                         t_start: o.t,
                         t_end: te,
                         duration: te - o.t,
-                        dx: xe - o.x,
+                        dx,
                         d_force: o.force - fe,
-                        d_mu: o.mu - me,
+                        d_mu,
+                        mu_start: o.mu,
                         v_max: o.v_max,
+                        class: th.class(d_mu, dx),
                     };
                     self.open = None;
                     self.slips.push(s);

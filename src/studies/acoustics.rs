@@ -344,7 +344,6 @@ pub(crate) fn write_spectrogram(
 mod tests {
     use super::*;
     use crate::measure::acoustics::seismogram::Seismogram;
-    use crate::measure::slips::Slip;
 
     #[test]
     fn the_spectrogram_file_holds_the_song_of_a_known_signal() {
@@ -369,15 +368,7 @@ mod tests {
             unit: "k_m d".into(),
             data,
         };
-        let slip = Slip {
-            t_start: 40.0,
-            t_end: 45.0,
-            duration: 5.0,
-            dx: 0.1,
-            d_force: 0.1,
-            d_mu: 0.01,
-            v_max: 0.2,
-        };
+        let slip = crate::measure::slips::slip_between(40.0, 45.0);
         let dir =
             std::env::temp_dir().join(format!("fault-lab-spectrogram-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();

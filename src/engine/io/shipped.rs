@@ -305,6 +305,43 @@ mod hostile_states {
                 "radius",
             ),
             ("step 2⁶⁴ − 1", |w, _| w.step = u64::MAX, "step"),
+            ("step 2⁵³", |w, _| w.step = 1 << 53, "step"),
+            (
+                "grain v_x 1e15",
+                |w, _| w.particles.vel[7].x = 1e15,
+                "speed",
+            ),
+            (
+                "grain spin 1e9",
+                |w, _| w.particles.omega[7].y = 1e9,
+                "spin",
+            ),
+            (
+                "grain force 1e12",
+                |w, _| w.particles.force[9].x = 1e12,
+                "force",
+            ),
+            (
+                "top-plate velocity 1e12",
+                |w, _| w.top.vel.z = 1e12,
+                "top plate's speed",
+            ),
+            (
+                "top-plate force 1e300",
+                |w, _| w.top.force.z = 1e300,
+                "top plate's speed",
+            ),
+            ("tether 1e300", |w, _| w.drive.anchor_x = 1e300, "tether"),
+            (
+                "bottom plate's mean height NaN",
+                |w, _| w.bottom.mean_z = f64::NAN,
+                "bottom plate",
+            ),
+            (
+                "perturbation phase 1e300",
+                |w, _| w.perturbation.phase = 1e300,
+                "phase",
+            ),
             (
                 "NaN perturbation",
                 |w, _| w.perturbation.omega = f64::NAN,

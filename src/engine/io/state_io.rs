@@ -16,7 +16,6 @@ use crate::engine::state::particles::{Body, Particles, PeriodicBox, Vec3};
 use crate::engine::state::plates::{BottomPlate, Drive, Perturbation, TopPlate};
 use crate::engine::state::rng::Rng;
 use crate::engine::state::world::{Loads, World};
-use flate2::read::GzDecoder;
 use flate2::write::GzEncoder;
 use serde::{Deserialize, Serialize};
 use std::io::{Read, Write};
@@ -267,14 +266,8 @@ pub fn from_bytes(bytes: &[u8]) -> Result<World, StateError> {
         .config
         .validate()
         .map_err(|e| StateError::Mismatch(e.to_string()))?;
-    let n = header.n_grains + header.n_bottom + header.n_top;
-    let per_sphere = 4 + 1 + 8 * 4 + 8 * 15 + 8;
-    if n.saturating_mul(per_sphere) > body.len() {
-        return Err(StateError::Corrupt(format!(
-            "{n} spheres do not fit in the file"
-        )));
-    }
-    let p = read_spheres(&mut r, &header)?;
+    let n = check_counts(&header, body.len() - r.at)?;
+    let p = read_spheres(&mut r, &header, n)?;
     let top = read_top_plate(&mut r, header.n_top)?;
     let bottom = BottomPlate {
         mean_z: r.f()?,
@@ -292,8 +285,12 @@ pub fn from_bytes(bytes: &[u8]) -> Result<World, StateError> {
     let step = r.u64()?;
     let rng = Rng::from_state([r.u64()?, r.u64()?, r.u64()?, r.u64()?]);
     let loads = read_loads(&mut r)?;
-    if header.n_histories.saturating_mul(32) > body.len() {
-        return Err(StateError::Corrupt("history count beyond the end".into()));
+    if header.n_histories.saturating_mul(HISTORY_BYTES) != body.len() - r.at {
+        return Err(StateError::Corrupt(format!(
+            "{} contact histories claimed, {} bytes left for them",
+            header.n_histories,
+            body.len() - r.at
+        )));
     }
     let mut hist = Vec::with_capacity(header.n_histories);
     for _ in 0..header.n_histories {
@@ -320,6 +317,7 @@ pub fn from_bytes(bytes: &[u8]) -> Result<World, StateError> {
         ));
     }
     check_ranges(&p, &top)?;
+    check_histories(&header.config, &hist)?;
     let cfg = header.config;
     let bx = PeriodicBox {
         lx: cfg.system.lx,
@@ -362,7 +360,8 @@ fn inflate(bytes: &[u8]) -> Result<Vec<u8>, StateError> {
     if bytes.len() < 2 || bytes[..2] != [0x1f, 0x8b] {
         return Err(StateError::NotAState("not gzip".into()));
     }
-    let mut inflate = GzDecoder::new(bytes).take(MAX_STATE_BYTES as u64 + 1);
+    let mut decoder = flate2::bufread::GzDecoder::new(bytes);
+    let mut inflate = (&mut decoder).take(MAX_STATE_BYTES as u64 + 1);
     let mut raw = vec![0u8; MAGIC.len()];
     inflate
         .read_exact(&mut raw)
@@ -380,12 +379,69 @@ fn inflate(bytes: &[u8]) -> Result<Vec<u8>, StateError> {
             crate::engine::state::config::MAX_GRAINS
         )));
     }
+    let trailing = decoder.into_inner().len();
+    if trailing > 0 {
+        return Err(StateError::Corrupt(format!(
+            "{trailing} bytes after the gzip stream (a second member or garbage)"
+        )));
+    }
     Ok(raw)
 }
 
-/// The spheres' rows, each checked to be the body its index says.
-fn read_spheres(r: &mut In<'_>, header: &Header) -> Result<Particles, StateError> {
-    let n = header.n_grains + header.n_bottom + header.n_top;
+/// Bytes of one sphere's row: id, body, radius, masses and inertia, five vectors, images.
+const SPHERE_BYTES: usize = 4 + 1 + 8 * 4 + 8 * 15 + 8;
+/// Bytes of one top-plate sphere's offset.
+const OFFSET_BYTES: usize = 8 * 3;
+/// Bytes of one contact history: two ids and u_t.
+const HISTORY_BYTES: usize = 4 + 4 + 8 * 3;
+
+/// The header's counts checked before anything is allocated from them: the grains and the
+/// top plate's spheres as its configuration says, the bottom plate within
+/// [`MAX_PLATE_SPHERES`](crate::engine::state::config::MAX_PLATE_SPHERES), and the rows they
+/// claim no more than the `left` bytes that follow the header (checked arithmetic: a count
+/// near 2⁶⁴ cannot wrap a sum into a small one). Returns the number of spheres.
+fn check_counts(header: &Header, left: usize) -> Result<usize, StateError> {
+    let s = &header.config.system;
+    if header.n_grains != s.n_grains {
+        return Err(StateError::Mismatch(format!(
+            "{} grains in the file, {} in its configuration",
+            header.n_grains, s.n_grains
+        )));
+    }
+    if header.n_top != s.plate_spheres {
+        return Err(StateError::Mismatch(format!(
+            "a top plate of {} spheres; the configuration's has {}",
+            header.n_top, s.plate_spheres
+        )));
+    }
+    let max_plate = crate::engine::state::config::MAX_PLATE_SPHERES;
+    if header.n_bottom == 0 || header.n_bottom > max_plate {
+        return Err(StateError::Mismatch(format!(
+            "a bottom plate of {} spheres (1 … {max_plate} allowed)",
+            header.n_bottom
+        )));
+    }
+    let claimed = header
+        .n_grains
+        .checked_add(header.n_bottom)
+        .and_then(|n| n.checked_add(header.n_top))
+        .and_then(|n| {
+            let rows = n.checked_mul(SPHERE_BYTES)?;
+            let offsets = header.n_top.checked_mul(OFFSET_BYTES)?;
+            let histories = header.n_histories.checked_mul(HISTORY_BYTES)?;
+            Some((n, rows.checked_add(offsets)?.checked_add(histories)?))
+        });
+    match claimed {
+        Some((n, bytes)) if bytes <= left => Ok(n),
+        _ => Err(StateError::Corrupt(format!(
+            "{} grains, {} + {} plate spheres and {} contact histories do not fit in the {left} bytes after the header",
+            header.n_grains, header.n_bottom, header.n_top, header.n_histories
+        ))),
+    }
+}
+
+/// The `n` spheres' rows, each checked to be the body its index says.
+fn read_spheres(r: &mut In<'_>, header: &Header, n: usize) -> Result<Particles, StateError> {
     let mut p = Particles::default();
     for k in 0..n {
         let id = r.u32()?;
@@ -598,9 +654,18 @@ pub(crate) fn check_state(w: &World) -> Result<(), StateError> {
     {
         return bad("the perturbation's ω, phase, amplitudes or ramp are out of range".into());
     }
-    if w.step > MAX_STEP {
-        return bad(format!("step {} is beyond 2⁵³", w.step));
+    if !(0.0..=std::f64::consts::TAU).contains(&pt.phase)
+        || pt.rate_sin.abs().max(pt.rate_comp.abs()) * w.dt() > amp
+    {
+        return bad(format!(
+            "the perturbation's phase {:e} is outside [0, 2π] or its ramp changes the amplitude by more than {amp} in one step",
+            pt.phase
+        ));
     }
+    if w.step >= MAX_STEP {
+        return bad(format!("step {} is not below 2⁵³", w.step));
+    }
+    check_motion(w)?;
     if w.n_grains != s.n_grains {
         return bad(format!(
             "{} grains in the file, {} in its configuration",
@@ -692,6 +757,84 @@ pub(crate) fn check_state(w: &World) -> Result<(), StateError> {
     Ok(())
 }
 
+/// Fastest motion a state may hold, as a share of the smallest grain radius per time step:
+/// a sphere that moves a tenth of its radius in one step passes through the contact law's
+/// overlaps faster than the law resolves them (a contact lasts about 50 steps at SPEC's dt).
+const MAX_MOVE_PER_STEP: f64 = 0.1;
+
+/// Velocities, forces and the drive's spring within what the time step resolves: every
+/// sphere's and the top plate's speed below v_max = [`MAX_MOVE_PER_STEP`] r_min / dt, spin
+/// below ω_max = [`MAX_MOVE_PER_STEP`] / dt, and every force (torque) below the one that
+/// changes its body's velocity (spin) by v_max (ω_max) in one step; the spring's force below
+/// the same bound on the top plate plus ten times the largest load, (1 + A_max) p L_x L_y.
+/// The bottom plate's heights finite and its back face below its spheres' mean.
+fn check_motion(w: &World) -> Result<(), StateError> {
+    let bad = |m: String| Err(StateError::Mismatch(m));
+    let (p, dt) = (&w.particles, w.dt());
+    let r_min = 0.5 * w.config.system.min_grain_diameter();
+    let v_max = MAX_MOVE_PER_STEP * r_min / dt;
+    let spin_max = MAX_MOVE_PER_STEP / dt;
+    for k in 0..p.len() {
+        let (v, spin) = (p.vel[k].norm(), p.omega[k].norm());
+        if !(v <= v_max && spin <= spin_max) {
+            return bad(format!(
+                "sphere {k}: speed {v:.3e} d/time or spin {spin:.3e} rad/time beyond what dt = {dt} resolves ({v_max:.3e}, {spin_max:.3e})"
+            ));
+        }
+        let (f, torque) = (p.force[k].norm(), p.torque[k].norm());
+        if !(f <= p.mass[k] * v_max / dt && torque <= p.inertia[k] * spin_max / dt) {
+            return bad(format!(
+                "sphere {k}: force {f:.3e} or torque {torque:.3e} would change its motion by more than dt = {dt} resolves in one step"
+            ));
+        }
+    }
+    let top = &w.top;
+    let top_force = top.mass * v_max / dt;
+    if !(top.vel.norm() <= v_max && top.force.norm() <= top_force) {
+        return bad(format!(
+            "the top plate's speed {:.3e} d/time or force {:.3e} is beyond what dt = {dt} resolves ({v_max:.3e}, {top_force:.3e})",
+            top.vel.norm(),
+            top.force.norm()
+        ));
+    }
+    let a_max = crate::engine::state::config::MAX_PERTURBATION_AMPLITUDE;
+    let load = (1.0 + a_max) * w.pressure * w.bx.lx * w.bx.ly;
+    let spring = w.drive.spring_force(w.time(), top.pos.x);
+    if spring.is_nan() || spring.abs() > top_force + 10.0 * load {
+        return bad(format!(
+            "the drive's tether pulls the top plate with {spring:.3e} k_m d, more than ten times the largest load {load:.3e} (and what dt resolves)"
+        ));
+    }
+    let b = &w.bottom;
+    if !(b.mean_z.is_finite() && b.face_z.is_finite() && b.face_z < b.mean_z) {
+        return bad(format!(
+            "the bottom plate's mean height {} and back face {} must be finite, the face below",
+            b.mean_z, b.face_z
+        ));
+    }
+    Ok(())
+}
+
+/// Largest tangential spring a contact history may hold [in units of the largest grain
+/// diameter]: the Coulomb cap keeps |u_t| near μ |F_n| / k_t, about 10⁻² d in a sheared
+/// state; a displacement of a whole diameter is no contact any more.
+const MAX_HISTORY: f64 = 1.0;
+
+/// Every contact history finite and within [`MAX_HISTORY`].
+fn check_histories(cfg: &Config, hist: &[(u32, u32, Vec3)]) -> Result<(), StateError> {
+    let bound = MAX_HISTORY * cfg.system.max_grain_diameter();
+    match hist
+        .iter()
+        .find(|(_, _, u)| u.norm().is_nan() || u.norm() > bound)
+    {
+        Some((a, b, u)) => Err(StateError::Mismatch(format!(
+            "the contact history of spheres {a} and {b} is {:e} d long (finite and at most {bound} d)",
+            u.norm()
+        ))),
+        None => Ok(()),
+    }
+}
+
 /// No two touching spheres overlap by more than [`MAX_OVERLAP`] of the smaller radius (on
 /// the neighbour list just built).
 fn check_overlaps(w: &World) -> Result<(), StateError> {
@@ -717,7 +860,139 @@ pub fn save(w: &World, path: &Path) -> Result<(), StateError> {
     Ok(())
 }
 
-/// Load a world from a file.
+/// Largest state file read [bytes]: a state compresses its [`MAX_STATE_BYTES`] at least
+/// twofold, so no real file comes near it.
+pub(crate) const MAX_FILE_BYTES: u64 = MAX_STATE_BYTES as u64;
+
+/// Load a world from a file, reading at most [`MAX_FILE_BYTES`] (a device or a huge file is
+/// refused, not read until memory runs out).
 pub fn load(path: &Path) -> Result<World, StateError> {
-    from_bytes(&std::fs::read(path)?)
+    let file = std::fs::File::open(path)?;
+    let mut bytes = Vec::new();
+    file.take(MAX_FILE_BYTES + 1).read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > MAX_FILE_BYTES {
+        return Err(StateError::Corrupt(format!(
+            "{} is larger than {} MB, more than any state",
+            path.display(),
+            MAX_FILE_BYTES / 1_000_000
+        )));
+    }
+    from_bytes(&bytes)
+}
+
+#[cfg(test)]
+mod tests {
+    //! Headers that lie about their counts, and bytes after the gzip stream: refused before
+    //! anything is allocated from them.
+    use super::*;
+    use crate::engine::state::rng::Rng;
+
+    /// The shipped state's inflated bytes, split into its header (JSON) and what follows it.
+    fn parts() -> (serde_json::Value, Vec<u8>) {
+        let w = crate::engine::io::shipped::default_world().expect("shipped state");
+        let raw = inflate(&to_bytes(&w)).expect("inflate");
+        let at = MAGIC.len() + 4;
+        let hlen = u64::from_le_bytes(raw[at..at + 8].try_into().unwrap()) as usize;
+        let header = serde_json::from_slice(&raw[at + 8..at + 8 + hlen]).unwrap();
+        // the rest without the checksum
+        (header, raw[at + 8 + hlen..raw.len() - 8].to_vec())
+    }
+
+    /// A state file of `header` and `rest`, with a correct checksum (as a forger writes it).
+    fn forge(header: &serde_json::Value, rest: &[u8]) -> Vec<u8> {
+        let h = serde_json::to_vec(header).unwrap();
+        let mut raw = MAGIC.to_vec();
+        raw.extend_from_slice(&VERSION.to_le_bytes());
+        raw.extend_from_slice(&(h.len() as u64).to_le_bytes());
+        raw.extend_from_slice(&h);
+        raw.extend_from_slice(rest);
+        let sum = fnv1a(&raw);
+        raw.extend_from_slice(&sum.to_le_bytes());
+        let mut e = GzEncoder::new(Vec::new(), flate2::Compression::fast());
+        e.write_all(&raw).unwrap();
+        e.finish().unwrap()
+    }
+
+    /// Counts near 2⁶⁴ that wrap a sum into the true total, a top plate of 2⁴⁰ or 2⁶²
+    /// spheres, and 2 000 random count sets: every one is refused with an error (an
+    /// allocation of their size would abort the process, which no test could survive), while
+    /// the same bytes with the true counts restore.
+    #[test]
+    fn lying_counts_are_refused_before_anything_is_allocated() {
+        let (header, rest) = parts();
+        assert!(
+            from_bytes(&forge(&header, &rest)).is_ok(),
+            "the forger's own copy of the shipped state is refused"
+        );
+        let counts = ["n_grains", "n_bottom", "n_top", "n_histories"];
+        let truth: Vec<u64> = counts
+            .iter()
+            .map(|k| header[*k].as_u64().unwrap())
+            .collect();
+        let total = truth[0] + truth[1] + truth[2];
+        let mut cases: Vec<[u64; 4]> = vec![
+            // the review's: n_bottom + n_top wraps to the true sum
+            [truth[0], total - truth[0] - (1 << 40), 1 << 40, truth[3]],
+            [truth[0], truth[1], 1 << 62, truth[3]],
+            [truth[0], truth[1], truth[2], u64::MAX],
+            [truth[0], truth[1], truth[2], truth[3] + 1],
+            [truth[0], truth[1] + 1, truth[2], truth[3]],
+            [u64::MAX, truth[1], truth[2], truth[3]],
+            [truth[0], 0, truth[2], truth[3]],
+        ];
+        let mut rng = Rng::new(40);
+        for _ in 0..2000 {
+            let mut c = [truth[0], truth[1], truth[2], truth[3]];
+            let k = (rng.next_u64() % 4) as usize;
+            c[k] = match rng.next_u64() % 4 {
+                0 => rng.next_u64(),
+                1 => rng.next_u64() >> (rng.next_u64() % 64),
+                2 => c[k].wrapping_add(1 + rng.next_u64() % 8),
+                _ => c[k].wrapping_sub(1 + rng.next_u64() % 8),
+            };
+            if c != [truth[0], truth[1], truth[2], truth[3]] {
+                cases.push(c);
+            }
+        }
+        for c in cases {
+            let mut h = header.clone();
+            for (k, v) in counts.iter().zip(c) {
+                h[*k] = v.into();
+            }
+            assert!(
+                from_bytes(&forge(&h, &rest)).is_err(),
+                "counts {c:?} accepted"
+            );
+        }
+    }
+
+    /// A contact history of NaN, infinity or 10³⁰⁰ d (the last rows before the checksum) is
+    /// refused, naming the history.
+    #[test]
+    fn unphysical_contact_histories_are_refused() {
+        let (header, rest) = parts();
+        let n = header["n_histories"].as_u64().unwrap() as usize;
+        assert!(n > 0, "the shipped state has no contacts");
+        for bad in [f64::NAN, f64::INFINITY, 1e300] {
+            let mut r = rest.clone();
+            // the u_t.x of the first history: after its two ids
+            let at = r.len() - n * HISTORY_BYTES + 8;
+            r[at..at + 8].copy_from_slice(&bad.to_le_bytes());
+            let e = from_bytes(&forge(&header, &r)).expect_err("history accepted");
+            assert!(e.to_string().contains("contact history"), "{bad}: {e}");
+        }
+    }
+
+    /// A second gzip member or garbage after the stream is refused, naming it.
+    #[test]
+    fn bytes_after_the_gzip_stream_are_refused() {
+        let w = crate::engine::io::shipped::default_world().expect("shipped state");
+        let good = to_bytes(&w);
+        for tail in [b"x".to_vec(), good.clone()] {
+            let mut bytes = good.clone();
+            bytes.extend_from_slice(&tail);
+            let e = from_bytes(&bytes).expect_err("trailing bytes accepted");
+            assert!(e.to_string().contains("after the gzip stream"), "{e}");
+        }
+    }
 }

@@ -223,6 +223,13 @@ pub struct SlipConfig {
     /// 0.5: five plate samples). A light plate's velocity noise crosses V and 2V within one
     /// or two samples; stick phases last tens to hundreds of time units. 0: SPEC's bare rule.
     pub merge_gap: f64,
+    /// A slip is a failure (a macroscopic slip) when its friction drop Δμ = μ(start) −
+    /// μ(end) reaches this (default 0.004) and its size reaches `failure_min_dx`; any other
+    /// slip is a micro-slip. Both thresholds lie in the gap of the presets' event
+    /// distributions (docs/model.md, "Failures and micro-slips").
+    pub failure_min_dmu: f64,
+    /// A failure moves the top plate at least this far [d] (default 0.6).
+    pub failure_min_dx: f64,
 }
 
 /// Preparation protocol (as the reference LAMMPS deck).
@@ -339,6 +346,8 @@ impl Default for SlipConfig {
             end_factor: 1.0,
             stick_factor: 0.1,
             merge_gap: 0.5,
+            failure_min_dmu: 0.004,
+            failure_min_dx: 0.6,
         }
     }
 }
@@ -460,8 +469,8 @@ impl Config {
 
     /// Read a configuration from a `.toml` or `.json` file (by extension; TOML otherwise).
     pub(crate) fn from_file(path: &Path) -> anyhow::Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| anyhow::anyhow!("cannot read config {}: {e}", path.display()))?;
+        let text = crate::engine::io::read_text_capped(path)
+            .map_err(|e| anyhow::anyhow!("config: {e}"))?;
         let is_json = path
             .extension()
             .is_some_and(|e| e.eq_ignore_ascii_case("json"));
@@ -654,6 +663,8 @@ impl Config {
         in_range_open("slips.end_factor", sl.end_factor, 0.0, 1e6)?;
         in_range_open("slips.stick_factor", sl.stick_factor, 0.0, 1e6)?;
         in_range("slips.merge_gap", sl.merge_gap, 0.0, 1000.0)?;
+        in_range("slips.failure_min_dmu", sl.failure_min_dmu, 0.0, 10.0)?;
+        in_range("slips.failure_min_dx", sl.failure_min_dx, 0.0, MAX_BOX)?;
         if sl.end_factor > sl.start_factor {
             return Err(ConfigError::new(
                 "slips.end_factor",

@@ -122,7 +122,12 @@ pub(crate) fn components() -> Map<String, Value> {
             ("dx", num()),
             ("d_force", num()),
             ("d_mu", num()),
+            ("mu_start", num()),
             ("v_max", num()),
+            (
+                "class",
+                json!({"type": "string", "enum": ["failure", "micro"]}),
+            ),
         ]),
     );
     put(
@@ -153,6 +158,9 @@ pub(crate) fn components() -> Map<String, Value> {
             ("slip_in_progress_since", maybe(num())),
             ("slip_count", count()),
             ("slips", list(r("Slip"))),
+            ("failure_count", count()),
+            ("failure_in_progress_since", maybe(num())),
+            ("failures", list(r("Slip"))),
             (
                 "preparation",
                 maybe(obj(&[
@@ -484,6 +492,7 @@ pub(crate) fn components() -> Map<String, Value> {
             ("perturbation", r("Perturbation")),
             ("omega_af", num()),
             ("slipping", boolean()),
+            ("failing", boolean()),
             (
                 "angles",
                 obj(&[
@@ -507,6 +516,7 @@ pub(crate) fn components() -> Map<String, Value> {
         "WsEvent",
         json!({"oneOf": [
             variant("event", "slip_start", &[("t", num())]),
+            variant("event", "failure_start", &[("t_start", num()), ("t", num())]),
             variant("event", "slip_end", &[("slip", r("Slip"))]),
             variant("event", "spectrum_done", &[("id", count()), ("spectrum", r("Spectrum"))]),
             variant("event", "state", &[("what", text()), ("t", num())]),

@@ -329,8 +329,7 @@ pub(crate) fn value_text(v: &toml::Value) -> String {
 impl Study {
     /// Read and check a study file.
     pub(crate) fn from_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("cannot read study {}", path.display()))?;
+        let text = crate::engine::io::read_text_capped(path).context("study")?;
         Self::from_toml(&text).with_context(|| format!("study {}", path.display()))
     }
 

@@ -1,0 +1,249 @@
+//! A trigger study's figures: the clock advance against ω/ω_ring (one panel per shape and
+//! form, one curve per amplitude, the null spread as a band), against the phase of the cycle
+//! (at ω_ring and off resonance), the threshold amplitude A_c(ω), and the sustained
+//! weakening's figures against ω.
+
+use super::collect::{OmegaKey, TriggerResult};
+use super::Plan;
+use crate::studies::figures::{line_panels, LinePanel, Series};
+use anyhow::Result;
+use std::path::{Path, PathBuf};
+
+type Labelled = (String, Vec<(f64, f64)>);
+
+fn panel<'a>(
+    title: String,
+    x: &str,
+    y: &str,
+    series: &'a [Labelled],
+    markers: Vec<f64>,
+) -> LinePanel<'a> {
+    LinePanel {
+        title,
+        x_label: x.into(),
+        y_label: y.into(),
+        series: series
+            .iter()
+            .map(|(label, points)| Series {
+                label: label.clone(),
+                points,
+            })
+            .collect(),
+        markers,
+        points: true,
+        robust_y: false,
+    }
+}
+
+/// Draw the figures into `root`; the files written.
+pub(crate) fn draw(r: &TriggerResult, plan: &Plan, root: &Path) -> Result<Vec<PathBuf>> {
+    let mut files = Vec::new();
+    let af = plan.branches.first().map_or(f64::NAN, |b| b.omega_af) / r.omega_ring;
+    let late: Vec<_> = r.points.iter().filter(|p| p.phase.is_none()).collect();
+    let mut groups = Vec::new();
+    for p in &late {
+        if !groups.contains(&(p.shape, p.form)) {
+            groups.push((p.shape, p.form));
+        }
+    }
+    let mut amps: Vec<f64> = late.iter().map(|p| p.amplitude).collect();
+    amps.sort_by(f64::total_cmp);
+    amps.dedup();
+    if late.is_empty() {
+        return Ok(files);
+    }
+    // advance against ω
+    let mut data: Vec<(String, Vec<Labelled>)> = Vec::new();
+    for &(shape, form) in &groups {
+        let mut series = Vec::new();
+        for &a in &amps {
+            let mut pts: Vec<(f64, f64)> = late
+                .iter()
+                .filter(|p| (p.shape, p.form, p.amplitude) == (shape, form, a) && p.n > 0)
+                .map(|p| (p.omega_over_ring, p.advance.mean))
+                .collect();
+            pts.sort_by(|x, y| x.0.total_cmp(&y.0));
+            series.push((format!("A = {a}"), pts));
+        }
+        let mut band: Vec<(f64, f64)> = late
+            .iter()
+            .filter(|p| (p.shape, p.form) == (shape, form))
+            .map(|p| (p.omega_over_ring, p.null_sd))
+            .collect();
+        band.sort_by(|x, y| x.0.total_cmp(&y.0));
+        band.dedup_by(|x, y| (x.0 - y.0).abs() < 1e-9);
+        series.push(("+ null sd".into(), band.clone()));
+        series.push((
+            "− null sd".into(),
+            band.iter().map(|&(x, y)| (x, -y)).collect(),
+        ));
+        data.push((
+            format!(
+                "{} {form}: advance at φ ≥ 0.8 (dashed: ω_ring, ω_AF)",
+                shape.name()
+            ),
+            series,
+        ));
+    }
+    let panels: Vec<LinePanel> = data
+        .iter()
+        .map(|(t, s)| {
+            panel(
+                t.clone(),
+                "ω / ω_ring",
+                "clock advance [time units]",
+                s,
+                vec![1.0, af],
+            )
+        })
+        .collect();
+    let path = root.join("advance_vs_omega.png");
+    line_panels(
+        &path,
+        &panels,
+        2,
+        (1400, 500 * groups.len().div_ceil(2) as u32),
+    )?;
+    files.push(path);
+    // advance against phase at ω_ring, ω_ring/2 and 2 ω_ring, the largest amplitude
+    let a_max = *amps.last().unwrap_or(&f64::NAN);
+    let mut data: Vec<(String, Vec<Labelled>)> = Vec::new();
+    for &(shape, form) in &groups {
+        let mut series = Vec::new();
+        for m in [1.0, 0.5, 2.0] {
+            let mut pts: Vec<(f64, f64)> = r
+                .points
+                .iter()
+                .filter(|p| {
+                    (p.shape, p.form, p.amplitude, p.omega)
+                        == (shape, form, a_max, OmegaKey::Ring(m))
+                        && p.n > 0
+                })
+                .filter_map(|p| Some((p.phase?, p.advance.mean)))
+                .collect();
+            pts.sort_by(|x, y| x.0.total_cmp(&y.0));
+            series.push((format!("{m} ω_ring"), pts));
+        }
+        let mut band: Vec<(f64, f64)> = r
+            .points
+            .iter()
+            .filter(|p| (p.shape, p.form) == (shape, form) && p.n > 0)
+            .filter_map(|p| Some((p.phase?, p.null_sd)))
+            .collect();
+        band.sort_by(|x, y| x.0.total_cmp(&y.0));
+        band.dedup_by(|x, y| (x.0 - y.0).abs() < 1e-9);
+        series.push(("+ null sd".into(), band.clone()));
+        series.push((
+            "− null sd".into(),
+            band.iter().map(|&(x, y)| (x, -y)).collect(),
+        ));
+        data.push((
+            format!("{} {form}: advance against φ at A = {a_max}", shape.name()),
+            series,
+        ));
+    }
+    let panels: Vec<LinePanel> = data
+        .iter()
+        .map(|(t, s)| {
+            panel(
+                t.clone(),
+                "phase of the cycle φ",
+                "clock advance [time units]",
+                s,
+                vec![],
+            )
+        })
+        .collect();
+    let path = root.join("advance_vs_phase.png");
+    line_panels(
+        &path,
+        &panels,
+        2,
+        (1400, 500 * groups.len().div_ceil(2) as u32),
+    )?;
+    files.push(path);
+    // thresholds
+    let mut series: Vec<Labelled> = Vec::new();
+    for &(shape, form) in &groups {
+        let mut pts: Vec<(f64, f64)> = r
+            .thresholds
+            .iter()
+            .filter(|t| (t.shape, t.form) == (shape, form))
+            .filter_map(|t| Some((t.omega_over_ring, t.a_c?)))
+            .collect();
+        pts.sort_by(|x, y| x.0.total_cmp(&y.0));
+        series.push((format!("{} {form}", shape.name()), pts));
+    }
+    let untriggered = r.thresholds.iter().filter(|t| t.a_c.is_none()).count();
+    let panels = vec![panel(
+        format!(
+            "threshold A_c(ω) at φ ≥ 0.8 ({untriggered} of {} (shape, form, ω) not triggered at any A: not drawn)",
+            r.thresholds.len()
+        ),
+        "ω / ω_ring",
+        "A_c (of p₀)",
+        &series,
+        vec![1.0, af],
+    )];
+    let path = root.join("threshold.png");
+    line_panels(&path, &panels, 1, (1000, 500))?;
+    files.push(path);
+    if !r.weakening.is_empty() {
+        let control = r.weakening.iter().find(|w| w.point.omega.is_none());
+        let mut wamps: Vec<f64> = r
+            .weakening
+            .iter()
+            .filter(|w| w.point.omega.is_some())
+            .map(|w| w.point.amplitude)
+            .collect();
+        wamps.sort_by(f64::total_cmp);
+        wamps.dedup();
+        type Get = fn(&super::weakening::WeakeningResult) -> f64;
+        let figs: [(&str, &str, Get); 4] = [
+            ("mean μ_eff", "μ_eff", |w| w.mean_mu),
+            ("recurrence time", "time units", |w| w.recurrence.mean),
+            ("μ_eff at failure onset (μ_s)", "μ_s", |w| {
+                w.mu_start.mean
+            }),
+            ("micro-slips per 1000 time units", "count", |w| {
+                w.micro_per_1000
+            }),
+        ];
+        let mut data: Vec<(String, Vec<Labelled>)> = Vec::new();
+        let xs: Vec<f64> = r
+            .weakening
+            .iter()
+            .filter_map(|w| w.point.omega_over_ring)
+            .collect();
+        let (x0, x1) = (
+            xs.iter().copied().fold(f64::INFINITY, f64::min),
+            xs.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        );
+        for (title, _, get) in figs {
+            let mut series = Vec::new();
+            for &a in &wamps {
+                let mut pts: Vec<(f64, f64)> = r
+                    .weakening
+                    .iter()
+                    .filter(|w| w.point.amplitude == a)
+                    .filter_map(|w| Some((w.point.omega_over_ring?, get(w))))
+                    .collect();
+                pts.sort_by(|x, y| x.0.total_cmp(&y.0));
+                series.push((format!("A = {a}"), pts));
+            }
+            if let Some(c) = control {
+                series.push(("unperturbed".into(), vec![(x0, get(c)), (x1, get(c))]));
+            }
+            data.push((format!("{title} with the perturbation on"), series));
+        }
+        let panels: Vec<LinePanel> = data
+            .iter()
+            .zip(figs)
+            .map(|((t, s), (_, unit, _))| panel(t.clone(), "ω / ω_ring", unit, s, vec![1.0, af]))
+            .collect();
+        let path = root.join("weakening.png");
+        line_panels(&path, &panels, 2, (1400, 1000))?;
+        files.push(path);
+    }
+    Ok(files)
+}

@@ -1,0 +1,798 @@
+//! Trigger studies: does shaking the fault bring its failure forward? One TOML file names the
+//! fault (a preset, or a state file with its ω_ring), the branching (cycles and phases) and
+//! the copies of each branch state (null twins, the perturbations' ω grid in units of the
+//! fault's ω_ring, amplitudes, forms and shapes, the cap), and optionally the sustained
+//! weakening runs. It plans into a folder like a parameter study — the branching run once,
+//! then one task per branch state and one per weakening point, each resumable copy by copy —
+//! so that `sweep plan` turns it into a Slurm array and `sweep collect` gathers it
+//! (`collect`), and `fault-lab trigger` runs it here.
+//!
+//! ```toml
+//! name = "trigger-spec-default"
+//! preset = "spec-default"
+//! [trigger]
+//! cycles = 6
+//! phases = [0.8, 0.9, 0.95]
+//! omega_over_ring = [0.5, 1.0, 2.0]
+//! omega_af = true
+//! amplitudes = [0.02, 0.05, 0.1]
+//! [weakening]
+//! omega_over_ring = [0.25, 0.5, 1.0, 2.0, 4.0]
+//! amplitudes = [0.05]
+//! failures = 20
+//! ```
+//!
+//! Layer: a study (engine, measurements, plotters); nothing of the lab.
+
+pub mod collect;
+pub(crate) mod figures;
+pub mod weakening;
+
+use crate::engine::io::state_io;
+use crate::engine::state::config::{PerturbationForm, MAX_PERTURBATION_AMPLITUDE};
+use crate::engine::World;
+use crate::measure::trigger::{
+    branch_run, run_copy, Branch, BranchResult, CopyKind, CopyLimits, CopyOutcome, CopySpec, Shape,
+};
+use anyhow::{bail, Context, Result};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+
+/// The study file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TriggerStudy {
+    /// Short name.
+    pub name: String,
+    /// What it asks (free text).
+    #[serde(default)]
+    pub description: String,
+    /// The fault: a preset's shipped state…
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub preset: Option<String>,
+    /// …or a state file (then `trigger.omega_ring` is needed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub state: Option<PathBuf>,
+    /// The branches and their copies.
+    pub trigger: TriggerProtocol,
+    /// The sustained weakening runs, if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weakening: Option<weakening::WeakeningProtocol>,
+}
+
+/// The branching and each branch's copies (defaults: the full grid).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TriggerProtocol {
+    /// Cycles of the unperturbed run to branch from (default 6).
+    pub cycles: usize,
+    /// Phases φ of each cycle (default 0.2, 0.5, 0.8, 0.9, 0.95).
+    pub phases: Vec<f64>,
+    /// Perturbation frequencies in units of the fault's ω_ring (default 0.25 … 3).
+    pub omega_over_ring: Vec<f64>,
+    /// Also perturb at Eq. (1)'s ω_AF of the branch state (default true).
+    pub omega_af: bool,
+    /// Relative amplitudes A of p₀ (default 0.005 … 0.1).
+    pub amplitudes: Vec<f64>,
+    /// Forms (default both).
+    pub forms: Vec<PerturbationForm>,
+    /// Shapes (default sustained and transient).
+    pub shapes: Vec<Shape>,
+    /// Periods of a transient train (default 10).
+    pub periods: f64,
+    /// Null twins per branch (default 4).
+    pub null_twins: usize,
+    /// A copy is censored at this multiple of the control's remaining time to failure…
+    pub cap_factor: f64,
+    /// …but never before this long after the branch [time] (default 50).
+    pub min_cap: f64,
+    /// Failures followed after the first (memory; default 2) by the control and the copies
+    /// at `follow_omega_over_ring` × `follow_amplitudes` (every form and shape).
+    pub follow: usize,
+    /// See `follow` (default [1]: at ω_ring).
+    pub follow_omega_over_ring: Vec<f64>,
+    /// See `follow` (default: the largest amplitude).
+    pub follow_amplitudes: Vec<f64>,
+    /// A followed failure not seen within this multiple of the run's mean cycle is
+    /// censored (default 3).
+    pub follow_cap_cycles: f64,
+    /// The fault's ω_ring [rad/time] (default: the preset's measured ring).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub omega_ring: Option<f64>,
+    /// The branching run stops after this long without enough failures [time] (default
+    /// 20 000).
+    pub max_run: f64,
+    /// Largest estimated cost of the copies [core-hours] (default 12); a grid beyond it is
+    /// refused naming its cost.
+    pub budget_core_hours: f64,
+}
+
+impl Default for TriggerProtocol {
+    fn default() -> Self {
+        Self {
+            cycles: 6,
+            phases: vec![0.2, 0.5, 0.8, 0.9, 0.95],
+            omega_over_ring: vec![0.25, 0.5, 0.75, 0.9, 1.0, 1.1, 1.25, 1.5, 2.0, 3.0],
+            omega_af: true,
+            amplitudes: vec![0.005, 0.01, 0.02, 0.05, 0.1],
+            forms: vec![PerturbationForm::Compressive, PerturbationForm::Sin],
+            shapes: vec![Shape::Sustained, Shape::Transient],
+            periods: 10.0,
+            null_twins: 4,
+            cap_factor: 2.0,
+            min_cap: 50.0,
+            follow: 2,
+            follow_omega_over_ring: vec![1.0],
+            follow_amplitudes: Vec::new(),
+            follow_cap_cycles: 3.0,
+            omega_ring: None,
+            max_run: 20_000.0,
+            budget_core_hours: 12.0,
+        }
+    }
+}
+
+/// Largest number of branch states a study may plan.
+const MAX_BRANCHES: usize = 2_000;
+/// Largest number of copies per branch.
+const MAX_COPIES: usize = 5_000;
+
+impl TriggerProtocol {
+    /// Check every field; the error names it.
+    pub fn validate(&self) -> Result<()> {
+        let finite_in = |name: &str, v: f64, lo: f64, hi: f64, open_lo: bool| -> Result<()> {
+            let ok = v.is_finite() && v <= hi && if open_lo { v > lo } else { v >= lo };
+            if !ok {
+                let l = if open_lo { "(" } else { "[" };
+                bail!("trigger.{name}: {v} is not in {l}{lo}, {hi}]");
+            }
+            Ok(())
+        };
+        if !(1..=200).contains(&self.cycles) {
+            bail!("trigger.cycles must be in [1, 200] (got {})", self.cycles);
+        }
+        if self.phases.is_empty() {
+            bail!("trigger.phases: the list is empty");
+        }
+        for &p in &self.phases {
+            if !(p.is_finite() && p > 0.0 && p < 1.0) {
+                bail!("trigger.phases: {p} is not in (0, 1): a phase lies between the last failure's end (0) and the next failure's start (1)");
+            }
+        }
+        if self.omega_over_ring.is_empty() && !self.omega_af {
+            bail!("trigger.omega_over_ring: the list is empty and omega_af is false: no ω to perturb at");
+        }
+        for &w in self
+            .omega_over_ring
+            .iter()
+            .chain(&self.follow_omega_over_ring)
+        {
+            finite_in("omega_over_ring", w, 0.0, 50.0, true)?;
+        }
+        if self.amplitudes.is_empty() {
+            bail!("trigger.amplitudes: the list is empty");
+        }
+        for &a in self.amplitudes.iter().chain(&self.follow_amplitudes) {
+            finite_in("amplitudes", a, 0.0, MAX_PERTURBATION_AMPLITUDE, true)?;
+        }
+        if self.forms.is_empty() || self.shapes.is_empty() {
+            bail!("trigger.forms and trigger.shapes must not be empty");
+        }
+        finite_in("periods", self.periods, 0.0, 1000.0, true)?;
+        if !(1..=32).contains(&self.null_twins) {
+            bail!(
+                "trigger.null_twins must be in [1, 32] (got {}): the chaos floor needs at least one",
+                self.null_twins
+            );
+        }
+        finite_in("cap_factor", self.cap_factor, 1.0, 20.0, false)?;
+        finite_in("min_cap", self.min_cap, 0.0, 1e5, false)?;
+        if self.follow > 10 {
+            bail!("trigger.follow must be at most 10 (got {})", self.follow);
+        }
+        finite_in(
+            "follow_cap_cycles",
+            self.follow_cap_cycles,
+            1.0,
+            20.0,
+            false,
+        )?;
+        if let Some(w) = self.omega_ring {
+            finite_in("omega_ring", w, 0.0, 1000.0, true)?;
+        }
+        finite_in("max_run", self.max_run, 1.0, 1e6, false)?;
+        finite_in("budget_core_hours", self.budget_core_hours, 0.0, 1e6, true)?;
+        let copies = self.copies(1.0, 1.0).len();
+        if copies > MAX_COPIES {
+            bail!("the grid has {copies} copies per branch, more than {MAX_COPIES}");
+        }
+        Ok(())
+    }
+
+    /// The amplitudes the memory subset follows (the largest when none is given).
+    fn follow_amplitudes(&self) -> Vec<f64> {
+        if self.follow_amplitudes.is_empty() {
+            let max = self.amplitudes.iter().copied().fold(f64::NAN, f64::max);
+            vec![max]
+        } else {
+            self.follow_amplitudes.clone()
+        }
+    }
+
+    /// The copies of a branch whose ω_ring and ω_AF are given [rad/time], in a fixed order:
+    /// the control, the null twins, then the grid (ω, A, form, shape).
+    pub fn copies(&self, omega_ring: f64, omega_af: f64) -> Vec<CopySpec> {
+        let follow_a = self.follow_amplitudes();
+        let mut out = vec![CopySpec {
+            kind: CopyKind::Control,
+            follow: self.follow,
+        }];
+        out.extend((0..self.null_twins).map(|twin| CopySpec {
+            kind: CopyKind::Null { twin },
+            follow: 0,
+        }));
+        let mut omegas: Vec<(f64, bool)> = self
+            .omega_over_ring
+            .iter()
+            .map(|&m| (m * omega_ring, self.follow_omega_over_ring.contains(&m)))
+            .collect();
+        if self.omega_af {
+            omegas.push((omega_af, false));
+        }
+        for &(omega, follow_w) in &omegas {
+            for &amplitude in &self.amplitudes {
+                for &form in &self.forms {
+                    for &shape in &self.shapes {
+                        let follow = follow_w && follow_a.contains(&amplitude);
+                        out.push(CopySpec {
+                            kind: CopyKind::Perturbed {
+                                form,
+                                omega,
+                                amplitude,
+                                shape,
+                            },
+                            follow: if follow { self.follow } else { 0 },
+                        });
+                    }
+                }
+            }
+        }
+        out
+    }
+}
+
+impl TriggerStudy {
+    /// Parse and check a study file's text.
+    pub fn from_toml(text: &str) -> Result<Self> {
+        let s: Self = toml::from_str(text).map_err(|e| anyhow::anyhow!("{}", e.message()))?;
+        s.check()?;
+        Ok(s)
+    }
+
+    /// Read and check a study file.
+    pub fn from_file(path: &Path) -> Result<Self> {
+        let text = crate::engine::io::read_text_capped(path)?;
+        Self::from_toml(&text).with_context(|| format!("study {}", path.display()))
+    }
+
+    /// Every check that can be made before running.
+    pub fn check(&self) -> Result<()> {
+        match (&self.preset, &self.state) {
+            (Some(_), Some(_)) => bail!("give a preset or a state, not both"),
+            (None, None) => bail!("give the fault: preset = \"…\" or state = \"file.flstate\""),
+            (Some(p), None) => {
+                crate::engine::io::shipped::preset(p).map_err(anyhow::Error::msg)?;
+            }
+            (None, Some(_)) if self.trigger.omega_ring.is_none() => bail!(
+                "trigger.omega_ring: a state file's ω_ring is not known; measure it (`fault-lab ringdown --state S`) and give it"
+            ),
+            _ => {}
+        }
+        self.trigger.validate()?;
+        if let Some(w) = &self.weakening {
+            w.validate()?;
+        }
+        Ok(())
+    }
+
+    /// The start state.
+    pub fn world(&self) -> Result<World> {
+        match (&self.preset, &self.state) {
+            (Some(p), _) => crate::engine::io::shipped::preset(p)
+                .map_err(anyhow::Error::msg)?
+                .world()
+                .with_context(|| format!("the shipped state of preset {p}")),
+            (None, Some(s)) => state_io::load(s).with_context(|| format!("state {}", s.display())),
+            (None, None) => bail!("the study names no fault"),
+        }
+    }
+
+    /// The fault's ω_ring [rad/time] and where it comes from.
+    pub fn omega_ring(&self) -> Result<(f64, String)> {
+        if let Some(w) = self.trigger.omega_ring {
+            return Ok((w, "given in the study".into()));
+        }
+        let name = self
+            .preset
+            .as_deref()
+            .ok_or_else(|| anyhow::anyhow!("trigger.omega_ring is needed"))?;
+        let p = crate::engine::io::shipped::preset(name).map_err(anyhow::Error::msg)?;
+        match p.ring {
+            Some(r) => Ok((r.omega, format!("preset {name}: {}", r.measured_with))),
+            None => bail!("preset {name} has no measured ω_ring; give trigger.omega_ring"),
+        }
+    }
+}
+
+/// What the branching run found and what the study's tasks are: `branches.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Plan {
+    /// The fault's ω_ring [rad/time].
+    pub omega_ring: f64,
+    /// Where it comes from.
+    pub omega_ring_source: String,
+    /// The run's failures: (start, end, Δx [d], Δμ) of each.
+    pub failures: Vec<crate::measure::slips::Slip>,
+    /// The branch states, in task order.
+    pub branches: Vec<PlannedBranch>,
+    /// (cycle, phase) asked for with no stick state before the cycle's failure.
+    pub missing: Vec<(usize, f64)>,
+    /// The branching run's time units and wall seconds (its speed estimates the copies').
+    pub run_time: f64,
+    /// See `run_time`.
+    pub run_wall_s: f64,
+    /// Estimated cost of every task [core-hours].
+    pub estimate_core_hours: f64,
+    /// Weakening points, in task order after the branches.
+    pub weakening: Vec<weakening::WeakeningPoint>,
+}
+
+/// A planned branch state.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlannedBranch {
+    /// Its place in the run.
+    pub branch: Branch,
+    /// Eq. (1)'s ω_AF of the state [rad/time].
+    pub omega_af: f64,
+    /// Its state file, relative to the study folder.
+    pub state: String,
+    /// Copies.
+    pub copies: usize,
+    /// Estimated cost [core-hours].
+    pub estimate_core_hours: f64,
+}
+
+/// A study folder: `study.toml`, `branches.json`, `branches/`, `tasks/branch-NNNN/`,
+/// `tasks/weakening-NNNN/`, `sweep.sbatch`, and what `collect` writes.
+#[derive(Debug, Clone)]
+pub struct TriggerDir {
+    /// The folder.
+    pub root: PathBuf,
+}
+
+/// A task of a trigger study.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Task {
+    /// The copies of branch `k`.
+    Branch(usize),
+    /// Weakening point `k`.
+    Weakening(usize),
+}
+
+impl TriggerDir {
+    fn study_file(&self) -> PathBuf {
+        self.root.join("study.toml")
+    }
+    fn plan_file(&self) -> PathBuf {
+        self.root.join("branches.json")
+    }
+    /// The folder of a task.
+    pub fn task_dir(&self, t: Task) -> PathBuf {
+        self.root.join("tasks").join(match t {
+            Task::Branch(k) => format!("branch-{k:04}"),
+            Task::Weakening(k) => format!("weakening-{k:04}"),
+        })
+    }
+    /// A task's finished result.
+    pub fn result_file(&self, t: Task) -> PathBuf {
+        self.task_dir(t).join("result.json")
+    }
+
+    /// The study kept in the folder.
+    pub fn study(&self) -> Result<TriggerStudy> {
+        TriggerStudy::from_file(&self.study_file())
+            .with_context(|| format!("{} is not a planned trigger study", self.root.display()))
+    }
+
+    /// The plan kept in the folder.
+    pub fn plan(&self) -> Result<Plan> {
+        let text = std::fs::read_to_string(self.plan_file())
+            .with_context(|| format!("cannot read {}", self.plan_file().display()))?;
+        serde_json::from_str(&text)
+            .with_context(|| format!("{} is not a trigger plan", self.plan_file().display()))
+    }
+
+    /// The tasks in order: branches (the cheapest first, so late phases report early), then
+    /// the weakening points.
+    pub fn tasks(plan: &Plan) -> Vec<Task> {
+        let mut b: Vec<usize> = (0..plan.branches.len()).collect();
+        b.sort_by(|&i, &j| {
+            plan.branches[i]
+                .estimate_core_hours
+                .total_cmp(&plan.branches[j].estimate_core_hours)
+        });
+        b.into_iter()
+            .map(Task::Branch)
+            .chain((0..plan.weakening.len()).map(Task::Weakening))
+            .collect()
+    }
+
+    /// Plan the study into the folder: run the branching once (skipped when the folder
+    /// holds its plan already), write every branch state, the plan, the task list and the
+    /// Slurm array script. A folder holding another study is refused; a grid whose
+    /// estimated cost exceeds the budget is refused naming the cost.
+    pub fn make_plan(
+        &self,
+        study: &TriggerStudy,
+        binary: &Path,
+        cancel: &AtomicBool,
+    ) -> Result<Plan> {
+        std::fs::create_dir_all(self.root.join("branches"))
+            .with_context(|| format!("cannot create {}", self.root.display()))?;
+        if let Ok(old) = std::fs::read_to_string(self.study_file()) {
+            let old: TriggerStudy = toml::from_str(&old)
+                .map_err(|e| anyhow::anyhow!("{}: {}", self.study_file().display(), e.message()))?;
+            if &old != study {
+                bail!(
+                    "{} holds another study; use a new --out folder",
+                    self.root.display()
+                );
+            }
+            if let Ok(plan) = self.plan() {
+                return Ok(plan);
+            }
+        }
+        let text = toml::to_string(study).context("cannot write the study as TOML")?;
+        crate::studies::sweep::write_atomic(&self.study_file(), text.as_bytes())?;
+        let (omega_ring, omega_ring_source) = study.omega_ring()?;
+        let start = study.world()?;
+        let p = &study.trigger;
+        let clock = std::time::Instant::now();
+        let run = branch_run(&start, p.cycles, &p.phases, p.max_run, cancel)?;
+        let run_wall_s = clock.elapsed().as_secs_f64();
+        if run.failures.len() < 2 {
+            bail!(
+                "the unperturbed run had {} failure(s) in {:.0} time units (slips.failure_min_dmu = {}, slips.failure_min_dx = {} d): no cycle to branch from",
+                run.failures.len(),
+                run.ran,
+                start.config.slips.failure_min_dmu,
+                start.config.slips.failure_min_dx
+            );
+        }
+        if run.branches.len() > MAX_BRANCHES {
+            bail!(
+                "{} branch states, more than {MAX_BRANCHES}",
+                run.branches.len()
+            );
+        }
+        let s_per_tu = run_wall_s / run.ran.max(1e-9);
+        let cycles: Vec<f64> = run
+            .failures
+            .windows(2)
+            .map(|f| f[1].t_start - f[0].t_end)
+            .collect();
+        let mean_cycle = cycles.iter().sum::<f64>() / cycles.len().max(1) as f64;
+        let mean_duration =
+            run.failures.iter().map(|f| f.duration).sum::<f64>() / run.failures.len() as f64;
+        let mut branches = Vec::new();
+        for (k, (b, w)) in run.branches.iter().enumerate() {
+            let file = format!("branches/branch-{k:04}.{}", state_io::EXTENSION);
+            state_io::save(w, &self.root.join(&file))
+                .with_context(|| format!("cannot write {file}"))?;
+            let copies = p.copies(omega_ring, w.omega_af());
+            let tu: f64 = copies
+                .iter()
+                .map(|c| b.remaining() + mean_duration + c.follow as f64 * mean_cycle)
+                .sum();
+            branches.push(PlannedBranch {
+                branch: *b,
+                omega_af: w.omega_af(),
+                state: file,
+                copies: copies.len(),
+                estimate_core_hours: tu * s_per_tu / 3600.0,
+            });
+        }
+        let weakening = match &study.weakening {
+            Some(wk) => wk.points(omega_ring, start.omega_af()),
+            None => Vec::new(),
+        };
+        let weakening_tu: f64 = study
+            .weakening
+            .as_ref()
+            .map_or(0.0, |wk| wk.estimate_time(mean_cycle + mean_duration))
+            * weakening.len() as f64;
+        let estimate = branches.iter().map(|b| b.estimate_core_hours).sum::<f64>()
+            + weakening_tu * s_per_tu / 3600.0;
+        let plan = Plan {
+            omega_ring,
+            omega_ring_source,
+            failures: run.failures,
+            branches,
+            missing: run.missing,
+            run_time: run.ran,
+            run_wall_s,
+            estimate_core_hours: estimate,
+            weakening,
+        };
+        if estimate > p.budget_core_hours {
+            bail!(
+                "the study would cost about {estimate:.1} core-hours ({} branch states × {} copies, mean cycle {mean_cycle:.0} time units at {:.3} s per time unit), more than trigger.budget_core_hours = {}: reduce the grid or raise the budget",
+                plan.branches.len(),
+                plan.branches.first().map_or(0, |b| b.copies),
+                s_per_tu,
+                p.budget_core_hours
+            );
+        }
+        crate::studies::sweep::write_atomic(
+            &self.plan_file(),
+            serde_json::to_string_pretty(&plan)?.as_bytes(),
+        )?;
+        self.write_sbatch(study, &plan, binary)?;
+        Ok(plan)
+    }
+
+    fn write_sbatch(&self, study: &TriggerStudy, plan: &Plan, binary: &Path) -> Result<()> {
+        let root = std::fs::canonicalize(&self.root).unwrap_or_else(|_| self.root.clone());
+        let n = Self::tasks(plan).len();
+        let sbatch = format!(
+            "#!/bin/bash\n\
+             # Slurm array for the trigger study `{name}`: one element per branch state or\n\
+             # weakening point; each runs its copies on the cores it is given.\n\
+             # Submit: sbatch {root}/sweep.sbatch ; then: fault-lab sweep collect {root}\n\
+             #SBATCH --job-name=fault-lab-{name}\n\
+             #SBATCH --array=0-{last}\n\
+             #SBATCH --cpus-per-task=1\n\
+             #SBATCH --ntasks=1\n\
+             #SBATCH --output={root}/logs/task-%a.log\n\
+             mkdir -p {root}/logs\n\
+             exec {bin} sweep task {root} --index \"$SLURM_ARRAY_TASK_ID\" --jobs \"${{SLURM_CPUS_PER_TASK:-1}}\"\n",
+            name = study.name,
+            root = root.display(),
+            last = n.saturating_sub(1),
+            bin = binary.display(),
+        );
+        std::fs::create_dir_all(self.root.join("logs"))?;
+        crate::studies::sweep::write_atomic(&self.root.join("sweep.sbatch"), sbatch.as_bytes())
+    }
+
+    /// Run task `index` of the planned study with `jobs` copies at a time (finished copies
+    /// of an interrupted run are kept and skipped). Returns whether it was already done.
+    pub fn run_task(&self, index: usize, jobs: usize, cancel: &AtomicBool) -> Result<bool> {
+        let study = self.study()?;
+        let plan = self.plan()?;
+        let tasks = Self::tasks(&plan);
+        let task = *tasks.get(index).ok_or_else(|| {
+            anyhow::anyhow!(
+                "--index {index} is out of range: the study has {} tasks (0 … {})",
+                tasks.len(),
+                tasks.len().saturating_sub(1)
+            )
+        })?;
+        if self.result_file(task).is_file() {
+            return Ok(true);
+        }
+        std::fs::create_dir_all(self.task_dir(task))?;
+        match task {
+            Task::Branch(k) => self.run_branch(&study, &plan, k, jobs, cancel)?,
+            Task::Weakening(k) => {
+                let wk = study
+                    .weakening
+                    .as_ref()
+                    .ok_or_else(|| anyhow::anyhow!("the study has no weakening runs"))?;
+                let r = weakening::run_point(&study.world()?, wk, &plan.weakening[k], cancel)?;
+                crate::studies::sweep::write_atomic(
+                    &self.result_file(task),
+                    serde_json::to_string_pretty(&r)?.as_bytes(),
+                )?;
+            }
+        }
+        Ok(false)
+    }
+
+    fn run_branch(
+        &self,
+        study: &TriggerStudy,
+        plan: &Plan,
+        k: usize,
+        jobs: usize,
+        cancel: &AtomicBool,
+    ) -> Result<()> {
+        let pb = &plan.branches[k];
+        let world = state_io::load(&self.root.join(&pb.state))
+            .with_context(|| format!("branch state {}", pb.state))?;
+        let p = &study.trigger;
+        let copies = p.copies(plan.omega_ring, pb.omega_af);
+        let cycles: Vec<f64> = plan
+            .failures
+            .windows(2)
+            .map(|f| f[1].t_start - f[0].t_end)
+            .collect();
+        let mean_cycle = cycles.iter().sum::<f64>() / cycles.len().max(1) as f64;
+        let limits = CopyLimits {
+            cap: (p.cap_factor * pb.branch.remaining()).max(p.min_cap),
+            periods: p.periods,
+            follow_cap: p.follow_cap_cycles * mean_cycle,
+        };
+        let dir = self.task_dir(Task::Branch(k));
+        let done_file = dir.join("copies.jsonl");
+        let mut done: Vec<(CopyOutcome, f64)> = read_done(&done_file);
+        done.retain(|(o, _)| copies.contains(&o.spec));
+        let todo: Vec<CopySpec> = copies
+            .iter()
+            .filter(|c| !done.iter().any(|(o, _)| o.spec == **c))
+            .copied()
+            .collect();
+        let out = std::sync::Mutex::new(
+            std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(&done_file)
+                .with_context(|| format!("cannot write {}", done_file.display()))?,
+        );
+        let results = std::sync::Mutex::new(Vec::new());
+        let next = std::sync::atomic::AtomicUsize::new(0);
+        let failed = std::sync::Mutex::new(None::<anyhow::Error>);
+        // the followed copies run longest: first
+        let mut order = todo.clone();
+        order.sort_by_key(|c| std::cmp::Reverse(c.follow));
+        std::thread::scope(|s| {
+            for _ in 0..jobs.clamp(1, 256).min(order.len().max(1)) {
+                s.spawn(|| loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(spec) = order.get(i) else { break };
+                    let clock = std::time::Instant::now();
+                    match run_copy(&world, *spec, p.null_twins, &limits, cancel) {
+                        Ok(o) => {
+                            let wall = clock.elapsed().as_secs_f64();
+                            let line = serde_json::json!({"outcome": o, "wall_s": wall});
+                            if let Ok(mut f) = out.lock() {
+                                use std::io::Write;
+                                let _ = writeln!(f, "{line}");
+                                let _ = f.flush();
+                            }
+                            if let Ok(mut r) = results.lock() {
+                                r.push((o, wall));
+                            }
+                        }
+                        Err(e) => {
+                            if let Ok(mut f) = failed.lock() {
+                                f.get_or_insert(e);
+                            }
+                            cancel.store(true, std::sync::atomic::Ordering::Relaxed);
+                            break;
+                        }
+                    }
+                });
+            }
+        });
+        if let Some(e) = failed.into_inner().ok().flatten() {
+            return Err(e.context(format!("branch {k} at t = {}", pb.branch.t)));
+        }
+        done.extend(results.into_inner().unwrap_or_default());
+        let core_s = done.iter().map(|(_, w)| w).sum();
+        // the result lists copies in the plan's order, whatever order they finished in
+        let mut ordered = Vec::with_capacity(copies.len());
+        for c in &copies {
+            match done.iter().find(|(o, _)| o.spec == *c) {
+                Some((o, _)) => ordered.push(o.clone()),
+                None => bail!("branch {k}: copy {c:?} did not finish"),
+            }
+        }
+        let r = BranchResult::of(pb.branch, ordered, core_s)?;
+        crate::studies::sweep::write_atomic(
+            &self.result_file(Task::Branch(k)),
+            serde_json::to_string_pretty(&r)?.as_bytes(),
+        )
+    }
+
+    /// Run every unfinished task here, one after the other, each on `jobs` cores.
+    pub fn run_all(&self, jobs: usize, progress: bool, cancel: &AtomicBool) -> Result<usize> {
+        let plan = self.plan()?;
+        let tasks = Self::tasks(&plan);
+        let bar = crate::studies::run::progress_bar(progress, tasks.len() as u64, "tasks");
+        let mut ran = 0;
+        for i in 0..tasks.len() {
+            if !self.run_task(i, jobs, cancel)? {
+                ran += 1;
+            }
+            bar.inc(1);
+        }
+        bar.finish_and_clear();
+        Ok(ran)
+    }
+}
+
+/// The finished copies of an interrupted branch task (a torn last line is dropped).
+fn read_done(path: &Path) -> Vec<(CopyOutcome, f64)> {
+    #[derive(Deserialize)]
+    struct Line {
+        outcome: CopyOutcome,
+        wall_s: f64,
+    }
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Vec::new();
+    };
+    text.lines()
+        .filter_map(|l| serde_json::from_str::<Line>(l).ok())
+        .map(|l| (l.outcome, l.wall_s))
+        .collect()
+}
+
+/// Whether a study file's text is a trigger study (it has a `[trigger]` table).
+pub fn is_trigger_study(text: &str) -> bool {
+    toml::from_str::<toml::Table>(text).is_ok_and(|t| t.contains_key("trigger"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The full grid's copies: control, 4 nulls, (10 ω + ω_AF) × 5 A × 2 forms × 2 shapes =
+    /// 225; the memory subset at ω_ring and the largest A follows 2 failures, as the control.
+    #[test]
+    fn the_default_grid_has_its_copies_and_memory_subset() {
+        let p = TriggerProtocol::default();
+        p.validate().unwrap();
+        let c = p.copies(3.0, 5.0);
+        assert_eq!(c.len(), 1 + 4 + 11 * 5 * 2 * 2);
+        assert_eq!(c[0].kind, CopyKind::Control);
+        assert_eq!(c[0].follow, 2);
+        let followed: Vec<&CopySpec> = c.iter().skip(1).filter(|s| s.follow > 0).collect();
+        assert_eq!(followed.len(), 4);
+        assert!(followed.iter().all(|s| matches!(
+            s.kind,
+            CopyKind::Perturbed { omega, amplitude, .. } if omega == 3.0 && amplitude == 0.1
+        )));
+        assert!(c
+            .iter()
+            .any(|s| matches!(s.kind, CopyKind::Perturbed { omega, .. } if omega == 5.0)));
+    }
+
+    /// Bad grids are refused naming the field: ω ≤ 0, A outside (0, 0.2], φ outside (0, 1),
+    /// no null twin, a state without its ω_ring, both a preset and a state.
+    #[test]
+    fn bad_trigger_studies_are_refused_naming_the_field() {
+        let base = "name = \"t\"\npreset = \"spec-default\"\n[trigger]\n";
+        let cases = [
+            ("omega_over_ring = [0.0]", "omega_over_ring"),
+            ("omega_over_ring = [-1.0]", "omega_over_ring"),
+            ("amplitudes = [0.0]", "amplitudes"),
+            ("amplitudes = [0.6]", "amplitudes"),
+            ("phases = [1.0]", "phases"),
+            ("phases = [0.0]", "phases"),
+            ("phases = []", "phases"),
+            ("null_twins = 0", "null_twins"),
+            ("cycles = 0", "cycles"),
+            ("budget_core_hours = 0.0", "budget_core_hours"),
+            ("no_such_key = 1", "no_such_key"),
+        ];
+        for (line, says) in cases {
+            let e = TriggerStudy::from_toml(&format!("{base}{line}\n")).unwrap_err();
+            assert!(format!("{e:#}").contains(says), "{line}: {e:#}");
+        }
+        let e = TriggerStudy::from_toml("name = \"t\"\nstate = \"s.flstate\"\n[trigger]\n")
+            .unwrap_err();
+        assert!(e.to_string().contains("omega_ring"), "{e}");
+        let e = TriggerStudy::from_toml(
+            "name = \"t\"\npreset = \"spec-default\"\nstate = \"s\"\n[trigger]\n",
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("not both"), "{e}");
+        assert!(TriggerStudy::from_toml(base).is_ok());
+        assert!(is_trigger_study(base));
+        assert!(!is_trigger_study(
+            "name = \"s\"\n[protocol]\nrun_time = 1.0\n"
+        ));
+    }
+}

@@ -1,0 +1,207 @@
+//! Triggering on twin copies (`measure::trigger`), on SPEC's model from the shipped state:
+//! the branching run takes a stick state late in the cycle; from it the control fails exactly
+//! when the run failed (to the step), a null twin's trajectory parts from the control's, and a
+//! static pressure drop advances the failure as Coulomb's threshold predicts. Then the whole
+//! study through the command line: `trigger --plan-only`, `sweep task`, `sweep collect`.
+
+use fault_lab::engine::io::shipped::default_world;
+use fault_lab::measure::trigger::{
+    branch_run, null_grain, run_copy, CopyKind, CopyLimits, CopySpec, NULL_KICK,
+};
+use std::process::Command;
+use std::sync::atomic::AtomicBool;
+
+const BIN: &str = env!("CARGO_BIN_EXE_fault-lab");
+
+#[test]
+fn control_null_twin_and_a_pressure_step_from_a_branch_state() {
+    let start = default_world().unwrap();
+    let never = AtomicBool::new(false);
+    let run = branch_run(&start, 1, &[0.8], 5000.0, &never).expect("branching run");
+    assert_eq!(run.failures.len(), 2, "{:?}", run.failures);
+    assert!(run.failures.iter().all(|f| f.is_failure()));
+    let (b, state) = run.branches.first().expect("a branch state at φ = 0.8");
+    assert!((b.phase - 0.8).abs() < 0.05, "{b:?}");
+    assert_eq!(b.t_failure, run.failures[1].t_start);
+    assert!((state.time() - b.t).abs() < 1e-9);
+    let limits = CopyLimits {
+        cap: 2.0 * b.remaining(),
+        periods: 10.0,
+        follow_cap: 2000.0,
+    };
+    let copy = |kind| run_copy(state, CopySpec { kind, follow: 0 }, 1, &limits, &never).unwrap();
+    // the control is the run's own continuation: the same failure, to the sample
+    let control = copy(CopyKind::Control).failure.expect("the control fails");
+    assert_eq!(
+        control.t_start, b.t_failure,
+        "control {control:?} vs run {b:?}"
+    );
+    assert_eq!(control.dx, run.failures[1].dx);
+    // a null twin: the same state but one grain 10⁻⁹ d/time faster; its trajectory parts
+    // from the control's (positions differ after 20 time units) by far less than a grain
+    let g = null_grain(0, 1, state.n_grains());
+    let (mut a, mut n) = (state.clone(), state.clone());
+    n.particles_mut().vel[g].x += NULL_KICK;
+    a.step_n(20_000);
+    n.step_n(20_000);
+    let apart = (0..a.n_grains())
+        .map(|i| (a.particles().pos[i] - n.particles().pos[i]).norm())
+        .fold(0.0, f64::max);
+    assert!(apart > 0.0 && apart < 0.1, "null twin {apart} d apart");
+    let null = copy(CopyKind::Null { twin: 0 })
+        .failure
+        .expect("the null twin fails");
+    // a static pressure drop δ lowers Coulomb's threshold μ_s p A by μ_s δ p₀ A; the spring,
+    // loading at k V, reaches it that much earlier: Δt = μ_s δ p₀ A / (k V)
+    let delta = 0.02;
+    let step = copy(CopyKind::PressureStep { delta })
+        .failure
+        .expect("the stepped copy fails");
+    let c = start.config();
+    let area = c.system.lx * c.system.ly;
+    let predicted =
+        control.mu_start * delta * c.drive.pressure * area / (c.drive.spring_k * c.drive.velocity);
+    let advance = control.t_start - step.t_start;
+    let chaos = (control.t_start - null.t_start).abs();
+    eprintln!(
+        "control fails at {:.1} (μ_s {:.4}), null twin at {:.1}, the step of δ = {delta} at {:.1}: advance {advance:.1} against Coulomb's {predicted:.1}",
+        control.t_start, control.mu_start, null.t_start, step.t_start
+    );
+    // tolerance: the threshold itself moves between realizations (the null twin's shift
+    // measures it) and a lower load relaxes the layer a little (its friction at failure
+    // changes by a few per cent), so a quarter of the prediction and twice the null shift
+    assert!(
+        (advance - predicted).abs() <= 0.25 * predicted + 2.0 * chaos,
+        "advance {advance:.1} vs {predicted:.1} (null shift {chaos:.1})"
+    );
+}
+
+/// The study through the command line on a one-cell grid: the plan writes the branch
+/// state, the task list and a Slurm array script; `sweep task` runs the copies; `sweep
+/// collect` writes the tables, figures and report, the control's failure that of the plan's
+/// run and every copy reported.
+#[test]
+fn a_trigger_study_plans_runs_and_collects_through_the_command_line() {
+    let dir = std::env::temp_dir().join(format!("fault-lab-trigger-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let run = |args: &[&str]| {
+        let o = Command::new(BIN)
+            .args(args)
+            .output()
+            .expect("run fault-lab");
+        assert!(
+            o.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        String::from_utf8_lossy(&o.stderr).to_string()
+    };
+    let d = dir.to_str().unwrap();
+    run(&[
+        "trigger",
+        "--cycles",
+        "1",
+        "--phases",
+        "0.9",
+        "--omega-over-ring",
+        "1",
+        "--no-omega-af",
+        "--amplitudes",
+        "0.1",
+        "--forms",
+        "compressive",
+        "--shapes",
+        "transient",
+        "--null-twins",
+        "1",
+        "--follow",
+        "0",
+        "--plan-only",
+        "--out",
+        d,
+    ]);
+    for f in [
+        "study.toml",
+        "branches.json",
+        "sweep.sbatch",
+        "branches/branch-0000.flstate",
+    ] {
+        assert!(dir.join(f).is_file(), "{f} missing");
+    }
+    let sbatch = std::fs::read_to_string(dir.join("sweep.sbatch")).unwrap();
+    assert!(sbatch.contains("#SBATCH --array=0-0"), "{sbatch}");
+    // the folder resumes: planning again runs nothing and keeps the plan
+    let plan = std::fs::read_to_string(dir.join("branches.json")).unwrap();
+    run(&[
+        "sweep",
+        "plan",
+        &dir.join("study.toml").to_string_lossy(),
+        "--out",
+        d,
+    ]);
+    assert_eq!(
+        std::fs::read_to_string(dir.join("branches.json")).unwrap(),
+        plan
+    );
+    let e = Command::new(BIN)
+        .args(["sweep", "task", d, "--index", "1"])
+        .output()
+        .unwrap();
+    assert_eq!(e.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&e.stderr).contains("out of range"));
+    run(&["sweep", "task", d, "--index", "0", "--jobs", "2"]);
+    run(&["sweep", "collect", d]);
+    for f in [
+        "trigger.csv",
+        "trigger.json",
+        "trigger.md",
+        "advance_vs_omega.png",
+        "advance_vs_phase.png",
+        "threshold.png",
+    ] {
+        assert!(dir.join(f).is_file(), "{f} missing");
+    }
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("trigger.json")).unwrap()).unwrap();
+    let plan: serde_json::Value = serde_json::from_str(&plan).unwrap();
+    let b = &json["branches"][0];
+    assert_eq!(
+        b["control"]["failure"]["t_start"], plan["branches"][0]["branch"]["t_failure"],
+        "{b}"
+    );
+    assert_eq!(b["nulls"].as_array().unwrap().len(), 1);
+    assert_eq!(b["perturbed"].as_array().unwrap().len(), 1);
+    let csv = std::fs::read_to_string(dir.join("trigger.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + 3, "{csv}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A grid beyond its budget is refused naming its cost in core-hours, and writes no plan.
+#[test]
+fn a_grid_over_budget_is_refused_naming_its_cost() {
+    let dir = std::env::temp_dir().join(format!("fault-lab-trigger-budget-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let o = Command::new(BIN)
+        .args([
+            "trigger",
+            "--cycles",
+            "1",
+            "--phases",
+            "0.5",
+            "--budget-core-hours",
+            "0.01",
+            "--plan-only",
+            "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("core-hours") && err.contains("budget"),
+        "{err}"
+    );
+    assert!(!dir.join("branches.json").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
