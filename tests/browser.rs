@@ -760,20 +760,22 @@ async fn the_page_knocks_the_fault_and_listens_to_it() {
         d.text("knock-status").await
     );
     assert_eq!(d.text("status-wring").await, shown_ring);
-    // the scan's horizon follows the run's slips: 1.5 × the median time between slip starts
-    // (the state's completed slips and the one under way), within 20–200
+    // the scan's horizon follows the run's failures: 1.5 × the median time between failure
+    // starts (the state's completed failures and the one under way), within 20–200; before
+    // three failures it is the one from the preset's slip rate (the light plate's micro-slips
+    // do not count)
     let expected = async || {
         let st = lab.state().await;
-        let mut starts: Vec<f64> = st["slips"]
+        let mut starts: Vec<f64> = st["failures"]
             .as_array()
             .unwrap()
             .iter()
             .map(|s| s["t_start"].as_f64().unwrap())
             .collect();
-        starts.extend(st["slip_in_progress_since"].as_f64());
+        starts.extend(st["failure_in_progress_since"].as_f64());
         let mut gaps: Vec<f64> = starts.windows(2).map(|w| w[1] - w[0]).collect();
         if gaps.len() < 2 {
-            return None;
+            return Some(from_rate);
         }
         gaps.sort_by(f64::total_cmp);
         let n = gaps.len();
@@ -1024,7 +1026,7 @@ async fn the_page_fits_a_projector_and_has_a_classroom_view() {
 
     // the tabs: one group of plots at a time
     d.click("#plot-tabs button[data-group='knock']").await;
-    let shown = "return [...document.querySelectorAll('#plots figure')].filter((f) => f.offsetParent !== null).map((f) => f.querySelector('canvas, table').id || f.id)";
+    let shown = "return [...document.querySelectorAll('#plots figure')].filter((f) => f.offsetParent !== null).map((f) => f.querySelector('.plot, table').id || f.id)";
     let knock = d.js(shown).await;
     assert_eq!(knock, json!(["plot-knock", "plot-knock-spec"]), "{knock}");
     d.click("#plot-tabs button[data-group='slip']").await;

@@ -579,7 +579,7 @@ fn every_command_answers_help_and_names_what_it_needs() {
     let o = run(&["bench"]);
     assert!(o.status.success(), "bench: {o:?}");
     assert!(
-        String::from_utf8_lossy(&o.stdout).contains("particle-steps"),
+        String::from_utf8_lossy(&o.stdout).contains("particle_steps_per_s="),
         "{}",
         String::from_utf8_lossy(&o.stdout)
     );

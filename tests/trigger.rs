@@ -51,28 +51,51 @@ fn control_null_twin_and_a_pressure_step_from_a_branch_state() {
     let null = copy(CopyKind::Null { twin: 0 })
         .failure
         .expect("the null twin fails");
-    // a static pressure drop δ lowers Coulomb's threshold μ_s p A by μ_s δ p₀ A; the spring,
-    // loading at k V, reaches it that much earlier: Δt = μ_s δ p₀ A / (k V)
+    // a static pressure drop δ lowers Coulomb's threshold μ_s p A by μ_s δ p₀ A: the stepped
+    // copy fails when its spring force reaches (1 − δ) of the control's at failure, i.e. at
+    // the time the control's own loading curve crosses that force, and at the same μ_s
     let delta = 0.02;
-    let step = copy(CopyKind::PressureStep { delta })
-        .failure
-        .expect("the stepped copy fails");
+    let stepped = copy(CopyKind::PressureStep { delta });
+    let step = stepped.failure.expect("the stepped copy fails");
     let c = start.config();
     let area = c.system.lx * c.system.ly;
-    let predicted =
+    let f_fail = control.mu_start * c.drive.pressure * area;
+    let mut w = state.clone();
+    let crossing = loop {
+        w.step_n(100);
+        if w.spring_force() >= (1.0 - delta) * f_fail || w.time() >= control.t_start {
+            break w.time();
+        }
+    };
+    let predicted = control.t_start - crossing;
+    // with the plate held fast the spring would load at k V, and the threshold's drop would
+    // be reached in μ_s δ p₀ A / (k V); the plate creeps before a failure, so the spring
+    // loads slower and that is a lower bound of the advance
+    let bound =
         control.mu_start * delta * c.drive.pressure * area / (c.drive.spring_k * c.drive.velocity);
     let advance = control.t_start - step.t_start;
     let chaos = (control.t_start - null.t_start).abs();
     eprintln!(
-        "control fails at {:.1} (μ_s {:.4}), null twin at {:.1}, the step of δ = {delta} at {:.1}: advance {advance:.1} against Coulomb's {predicted:.1}",
-        control.t_start, control.mu_start, null.t_start, step.t_start
+        "control fails at {:.1} (μ_s {:.4}), null twin at {:.1}, the step of δ = {delta} at {:.1} (μ_s {:.4}): advance {advance:.1}; the control's loading curve crosses (1 − δ) F_s {predicted:.1} before its failure; held fast, {bound:.1}",
+        control.t_start, control.mu_start, null.t_start, step.t_start, step.mu_start
     );
-    // tolerance: the threshold itself moves between realizations (the null twin's shift
-    // measures it) and a lower load relaxes the layer a little (its friction at failure
-    // changes by a few per cent), so a quarter of the prediction and twice the null shift
+    // tolerance: the threshold itself moves between realizations by about the null twin's
+    // shift, and the stepped copy's curve is not the control's (the unloaded layer relaxes
+    // a little): a tenth of the prediction and twice the null shift
     assert!(
-        (advance - predicted).abs() <= 0.25 * predicted + 2.0 * chaos,
+        (advance - predicted).abs() <= 0.1 * predicted + 2.0 * chaos,
         "advance {advance:.1} vs {predicted:.1} (null shift {chaos:.1})"
+    );
+    assert!(
+        advance >= bound - 2.0 * chaos,
+        "advance {advance:.1} below {bound:.1}"
+    );
+    // Coulomb: the same static friction at the lower load (μ_eff is over the copy's own p)
+    assert!(
+        (step.mu_start - control.mu_start).abs() <= 0.02 * control.mu_start,
+        "μ_s {} vs {}",
+        step.mu_start,
+        control.mu_start
     );
 }
 
@@ -203,5 +226,24 @@ fn a_grid_over_budget_is_refused_naming_its_cost() {
         "{err}"
     );
     assert!(!dir.join("branches.json").exists());
+    // a run that shows no failure within the study's limit is refused, saying so
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let study = dir.join("short.toml");
+    std::fs::write(
+        &study,
+        "name = \"short\"\npreset = \"spec-default\"\n[trigger]\ncycles = 1\nmax_run = 5.0\n",
+    )
+    .unwrap();
+    let o = Command::new(BIN)
+        .args(["trigger", "--plan-only", "--study"])
+        .arg(&study)
+        .arg("--out")
+        .arg(dir.join("out"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("no cycle to branch from"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }

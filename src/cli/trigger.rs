@@ -165,10 +165,14 @@ pub(super) fn run_trigger_study(
         );
         return Ok(());
     }
-    let ran = dir.run_all(jobs, true, &never)?;
+    let (ran, failed) = dir.run_all(jobs, Some(&binary), true, &never)?;
+    for f in &failed {
+        eprintln!("failed: {f}");
+    }
     let c = collect(dir)?;
     eprintln!(
-        "{ran} tasks run now; {} of {} finished; {:.0} s; wrote {}",
+        "{ran} tasks run now ({} failed); {} of {} finished; {:.0} s; wrote {}",
+        failed.len(),
         c.finished,
         c.tasks,
         clock.elapsed().as_secs_f64(),
@@ -178,6 +182,9 @@ pub(super) fn run_trigger_study(
             .collect::<Vec<_>>()
             .join(", ")
     );
+    if !failed.is_empty() {
+        bail!("{} tasks failed", failed.len());
+    }
     Ok(())
 }
 

@@ -9,7 +9,8 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 /// Header of `slips.csv`, exactly.
-pub(crate) const SLIPS_CSV_HEADER: &str = "t_start,t_end,duration,dx,d_force,d_mu,v_max";
+pub(crate) const SLIPS_CSV_HEADER: &str =
+    "t_start,t_end,duration,dx,d_force,d_mu,v_max,mu_start,class";
 
 /// Write `slips.csv`.
 pub(crate) fn write_slips(path: &Path, slips: &[Slip]) -> Result<()> {
@@ -17,8 +18,16 @@ pub(crate) fn write_slips(path: &Path, slips: &[Slip]) -> Result<()> {
     out.push('\n');
     for s in slips {
         out.push_str(&format!(
-            "{:.4},{:.4},{:.4},{:.6},{:.6},{:.6},{:.6e}\n",
-            s.t_start, s.t_end, s.duration, s.dx, s.d_force, s.d_mu, s.v_max
+            "{:.4},{:.4},{:.4},{:.6},{:.6},{:.6},{:.6e},{:.6},{}\n",
+            s.t_start,
+            s.t_end,
+            s.duration,
+            s.dx,
+            s.d_force,
+            s.d_mu,
+            s.v_max,
+            s.mu_start,
+            s.class.name()
         ));
     }
     std::fs::write(path, out).with_context(|| format!("cannot write {}", path.display()))

@@ -11,8 +11,8 @@
 //!   until the failure) or **transient** (a train of N periods, then off: a passing wave).
 //!
 //! Every copy runs until its failure has ended, with no horizon other than a cap (a multiple of
-//! the control's remaining time to failure); a copy capped without a failure is censored and
-//! says so. Per copy: the failure's start time, μ_eff at its onset (μ_s), its size Δx, Δμ and
+//! the control's remaining time to failure; a slip open at the cap is followed to its end, at
+//! most [`FAILURE_TAIL`] more); a copy capped without a failure is censored and says so. Per copy: the failure's start time, μ_eff at its onset (μ_s), its size Δx, Δμ and
 //! duration, whether it began while the perturbation was on or after (and the delay), the
 //! micro-slips before it, and, when asked, the next failures (recurrence times and drops).
 //!
@@ -253,8 +253,8 @@ pub fn run_copy(
             None => (since, limits.cap),
             Some(f) => (t - f.t_start, limits.follow_cap),
         };
-        let open_failure = walker.det.failing_since().is_some();
-        if waited >= cap && !open_failure {
+        // a slip open at the cap may still turn out a failure: it is followed to its end
+        if waited >= cap && !walker.det.in_slip() {
             censored_next = !failures.is_empty();
             break;
         }

@@ -37,9 +37,14 @@ pub struct Summary {
     pub max_mu_eff: f64,
     /// Fraction of samples with |v_top_x| < stick_factor · V.
     pub stick_fraction: f64,
-    /// Number of completed slips.
+    /// Number of completed slips of both classes.
     pub slip_count: usize,
-    /// The slips.
+    /// Of them, failures (macroscopic slips: Δμ ≥ slips.failure_min_dmu and Δx ≥
+    /// slips.failure_min_dx)…
+    pub failure_count: usize,
+    /// …and micro-slips.
+    pub micro_slip_count: usize,
+    /// The slips, each with its class.
     pub slips: Vec<Slip>,
     /// ω_AF from the mean Lz [rad/time], and in units of π.
     pub omega_af: f64,
@@ -224,6 +229,8 @@ pub(crate) fn summarize(
         max_mu_eff: st.max_mu,
         stick_fraction: st.stick_fraction(),
         slip_count: st.slips.slips.len(),
+        failure_count: st.slips.failures().count(),
+        micro_slip_count: st.slips.slips.len() - st.slips.failures().count(),
         slips: st.slips.slips.clone(),
         omega_af,
         omega_af_over_pi: omega_af / std::f64::consts::PI,

@@ -13,15 +13,15 @@ pub mod state_io;
 /// [bytes]: a device or a huge file is refused, not read until memory runs out.
 pub(crate) const MAX_TEXT_FILE: u64 = 16 << 20;
 
-/// A UTF-8 text file of at most [`MAX_TEXT_FILE`] bytes.
+/// A UTF-8 text file of at most [`MAX_TEXT_FILE`] bytes (errors name the path; callers say
+/// what the file was to be).
 pub(crate) fn read_text_capped(path: &std::path::Path) -> anyhow::Result<String> {
     use std::io::Read;
-    let file = std::fs::File::open(path)
-        .map_err(|e| anyhow::anyhow!("cannot read {}: {e}", path.display()))?;
+    let file = std::fs::File::open(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     let mut bytes = Vec::new();
     file.take(MAX_TEXT_FILE + 1)
         .read_to_end(&mut bytes)
-        .map_err(|e| anyhow::anyhow!("cannot read {}: {e}", path.display()))?;
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     if bytes.len() as u64 > MAX_TEXT_FILE {
         anyhow::bail!(
             "{} is larger than {} MB: not a file this program reads",

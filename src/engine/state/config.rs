@@ -470,7 +470,7 @@ impl Config {
     /// Read a configuration from a `.toml` or `.json` file (by extension; TOML otherwise).
     pub(crate) fn from_file(path: &Path) -> anyhow::Result<Self> {
         let text = crate::engine::io::read_text_capped(path)
-            .map_err(|e| anyhow::anyhow!("config: {e}"))?;
+            .map_err(|e| anyhow::anyhow!("cannot read config {e}"))?;
         let is_json = path
             .extension()
             .is_some_and(|e| e.eq_ignore_ascii_case("json"));

@@ -66,7 +66,11 @@ pub fn reproduce(
     let start = start.clone();
     let main = phase_main(out, &start, &proto, cores)?;
     let t0 = start.time();
-    let target = main.slips.iter().find(|s| s.t_start > t0 + 50.0).copied();
+    let target = main
+        .slips
+        .iter()
+        .find(|s| s.is_failure() && s.t_start > t0 + 50.0)
+        .copied();
     let t_s = target
         .map(|s| s.t_start)
         .unwrap_or(t0 + proto.duration - 10.0);

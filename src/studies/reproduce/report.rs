@@ -47,20 +47,30 @@ fn header(r: &mut String, findings: &Findings<'_>) {
         "Protocol: shipped state (N = 1100, t = 200), main run of {} time units with a replica every {} (T_w = {}, dω = 0.05π); grain windows of {} at t_s − 20 and t_s − 5; P(θ) averaged over {} time unit at t_s − 40, 20, 10, 5, 2, without and with the compressive perturbation (A = 5 %, ω = ω_AF, on from 10 time units before). Wall time {:.0} s (main run {:.0} s).\n",
         proto.duration, proto.spectrum_every, proto.window, proto.grain_window, proto.angle_window, wall, main.wall_s
     );
-    let _ = writeln!(r, "Slips detected: {}", main.slips.len());
+    let failures = main.slips.iter().filter(|s| s.is_failure()).count();
+    let _ = writeln!(
+        r,
+        "Slips detected: {} ({failures} failures, {} micro-slips)",
+        main.slips.len(),
+        main.slips.len() - failures
+    );
     for s in &main.slips {
         let _ = writeln!(
             r,
-            "- t = {:.1} … {:.1}: Δx = {:.2} d, Δμ = {:.4}",
-            s.t_start, s.t_end, s.dx, s.d_mu
+            "- {}: t = {:.1} … {:.1}: Δx = {:.2} d, Δμ = {:.4}",
+            s.class.name(),
+            s.t_start,
+            s.t_end,
+            s.dx,
+            s.d_mu
         );
     }
     let _ = writeln!(
         r,
-        "\nTarget slip: t_s = {:.1}{}.\n",
+        "\nTarget failure: t_s = {:.1}{}.\n",
         t_s,
         if target.is_none() {
-            " (no slip after the start-up relaxation: end of run used)"
+            " (no failure after the start-up relaxation: end of run used)"
         } else {
             ""
         }

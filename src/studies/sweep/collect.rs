@@ -24,6 +24,18 @@ pub(crate) fn figures_of(r: &TaskResult) -> Vec<(String, f64)> {
         ("slip_duration_max".into(), r.slip_duration_max),
         ("slip_size_median".into(), r.slip_size_median),
         ("slip_size_max".into(), r.slip_size_max),
+        (
+            "failures_per_1000".into(),
+            r.failures_per_1000.unwrap_or(f64::NAN),
+        ),
+        (
+            "failure_duration_median".into(),
+            r.failure_duration_median.unwrap_or(f64::NAN),
+        ),
+        (
+            "failure_size_median".into(),
+            r.failure_size_median.unwrap_or(f64::NAN),
+        ),
         ("stuck_fraction".into(), r.stuck_fraction),
         ("mean_mu".into(), r.mean_mu),
         ("mean_lz".into(), r.mean_lz),
@@ -287,7 +299,8 @@ impl<'a> Table<'a> {
                 "star_near_af_fraction",
                 "fraction of replicas with ω* at ω_AF",
             ),
-            ("slips_per_1000", "slips per 1000 time units"),
+            ("slips_per_1000", "slips (both classes) per 1000 time units"),
+            ("failures_per_1000", "failures per 1000 time units"),
             ("slip_duration_median", "median slip duration"),
             (
                 "psd_peak_contrast_far",
@@ -409,6 +422,7 @@ impl<'a> Table<'a> {
         }
         let shown = [
             ("slips_per_1000", "slips/1000"),
+            ("failures_per_1000", "failures/1000"),
             ("slip_duration_median", "slip dur."),
             ("stuck_fraction", "stuck"),
             ("mean_mu", "μ_eff"),

@@ -329,7 +329,8 @@ pub(crate) fn value_text(v: &toml::Value) -> String {
 impl Study {
     /// Read and check a study file.
     pub(crate) fn from_file(path: &Path) -> Result<Self> {
-        let text = crate::engine::io::read_text_capped(path).context("study")?;
+        let text = crate::engine::io::read_text_capped(path)
+            .map_err(|e| anyhow::anyhow!("cannot read study {e}"))?;
         Self::from_toml(&text).with_context(|| format!("study {}", path.display()))
     }
 

@@ -48,11 +48,23 @@ pub struct TaskResult {
     /// Production duration [time].
     #[serde(deserialize_with = "crate::measure::spectral_figures::nan_from_null")]
     pub duration: f64,
-    /// Number of completed slips.
+    /// Number of completed slips of both classes (failures and micro-slips).
     pub slips: usize,
-    /// Slips per 1000 time units.
+    /// Slips of both classes per 1000 time units.
     #[serde(deserialize_with = "crate::measure::spectral_figures::nan_from_null")]
     pub slips_per_1000: f64,
+    /// Of them, failures (none in a result written before slips had classes).
+    #[serde(default)]
+    pub failures: Option<usize>,
+    /// Failures per 1000 time units.
+    #[serde(default)]
+    pub failures_per_1000: Option<f64>,
+    /// Median failure duration [time] and size Δx [d].
+    #[serde(default)]
+    pub failure_duration_median: Option<f64>,
+    /// See `failure_duration_median`.
+    #[serde(default)]
+    pub failure_size_median: Option<f64>,
     /// Median and largest slip duration [time] (NaN without slips).
     #[serde(deserialize_with = "crate::measure::spectral_figures::nan_from_null")]
     pub slip_duration_median: f64,
@@ -328,6 +340,20 @@ impl Measured {
             duration: self.duration,
             slips: self.slips.len(),
             slips_per_1000: self.slips.len() as f64 * 1000.0 / self.duration,
+            failures: Some(self.slips.iter().filter(|s| s.is_failure()).count()),
+            failures_per_1000: Some(
+                self.slips.iter().filter(|s| s.is_failure()).count() as f64 * 1000.0
+                    / self.duration,
+            ),
+            failure_duration_median: Some(median(
+                self.slips
+                    .iter()
+                    .filter(|s| s.is_failure())
+                    .map(|s| s.duration),
+            )),
+            failure_size_median: Some(median(
+                self.slips.iter().filter(|s| s.is_failure()).map(|s| s.dx),
+            )),
             slip_duration_median: median(durations.clone()),
             slip_duration_max: max(&mut durations.clone()),
             slip_size_median: median(sizes.clone()),

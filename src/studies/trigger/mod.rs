@@ -272,7 +272,8 @@ impl TriggerStudy {
 
     /// Read and check a study file.
     pub fn from_file(path: &Path) -> Result<Self> {
-        let text = crate::engine::io::read_text_capped(path)?;
+        let text = crate::engine::io::read_text_capped(path)
+            .map_err(|e| anyhow::anyhow!("cannot read study {e}"))?;
         Self::from_toml(&text).with_context(|| format!("study {}", path.display()))
     }
 
@@ -696,20 +697,63 @@ impl TriggerDir {
         )
     }
 
-    /// Run every unfinished task here, one after the other, each on `jobs` cores.
-    pub fn run_all(&self, jobs: usize, progress: bool, cancel: &AtomicBool) -> Result<usize> {
+    /// Run every unfinished task here, `jobs` at a time, each on one core: as a child
+    /// process `BINARY sweep task DIR --index I` when `binary` is given (processes share no
+    /// allocator, so one task never stalls another; a crash ends one task, not the run),
+    /// else on a thread of this process. Returns the tasks run and the failures' messages.
+    pub fn run_all(
+        &self,
+        jobs: usize,
+        binary: Option<&Path>,
+        progress: bool,
+        cancel: &AtomicBool,
+    ) -> Result<(usize, Vec<String>)> {
         let plan = self.plan()?;
         let tasks = Self::tasks(&plan);
+        let todo: Vec<usize> = (0..tasks.len())
+            .filter(|&i| !self.result_file(tasks[i]).is_file())
+            .collect();
         let bar = crate::studies::run::progress_bar(progress, tasks.len() as u64, "tasks");
-        let mut ran = 0;
-        for i in 0..tasks.len() {
-            if !self.run_task(i, jobs, cancel)? {
-                ran += 1;
+        bar.set_position((tasks.len() - todo.len()) as u64);
+        let next = std::sync::atomic::AtomicUsize::new(0);
+        let failures = std::sync::Mutex::new(Vec::new());
+        std::thread::scope(|s| {
+            for _ in 0..jobs.clamp(1, 256).min(todo.len().max(1)) {
+                s.spawn(|| loop {
+                    let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(&i) = todo.get(k) else { break };
+                    let outcome = match binary {
+                        Some(b) => std::process::Command::new(b)
+                            .args(["sweep", "task"])
+                            .arg(&self.root)
+                            .args(["--index", &i.to_string(), "--jobs", "1"])
+                            .stdin(std::process::Stdio::null())
+                            .stdout(std::process::Stdio::null())
+                            .output()
+                            .map_err(|e| format!("cannot start {}: {e}", b.display()))
+                            .and_then(|o| {
+                                if o.status.success() {
+                                    Ok(())
+                                } else {
+                                    Err(String::from_utf8_lossy(&o.stderr).trim().to_string())
+                                }
+                            }),
+                        None => self
+                            .run_task(i, 1, cancel)
+                            .map(|_| ())
+                            .map_err(|e| format!("{e:#}")),
+                    };
+                    if let Err(e) = outcome {
+                        if let Ok(mut f) = failures.lock() {
+                            f.push(format!("task {i}: {e}"));
+                        }
+                    }
+                    bar.inc(1);
+                });
             }
-            bar.inc(1);
-        }
+        });
         bar.finish_and_clear();
-        Ok(ran)
+        Ok((todo.len(), failures.into_inner().unwrap_or_default()))
     }
 }
 
