@@ -18,14 +18,20 @@ command -v lmp >/dev/null || { echo "lmp not found (apt-get install lammps)"; ex
 [ -x "$BIN" ] || { echo "$BIN not found (cargo build --release)"; exit 2; }
 RES="$(mktemp)"; DECK="$(mktemp -d)"; trap 'rm -rf "$RES" "$DECK"' EXIT
 # the same model from the same state: the deck this program writes for the shipped state
-"$BIN" export-lammps --out "$DECK" 2>/dev/null
+# (its history rotation approximated as LAMMPS 2021 does it, which changes no step of a
+# benchmark's speed); an error is printed and ends the script
+if ! "$BIN" export-lammps --out "$DECK" --approximate-history >"$DECK/export.log" 2>&1; then
+  echo "export-lammps failed:" >&2; cat "$DECK/export.log" >&2; exit 1
+fi
 export OMP_NUM_THREADS=1 OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
 # particle-steps/s of a LAMMPS log (all 1300 spheres counted, as LAMMPS counts atoms)
 lammps_rate() { awk '/^Loop time of/ {lt=$4; st=$9} END {printf "%.0f\n", 1300*st/lt}' "$1"; }
 echo "machine: $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs); $(date -u +%FT%TZ)"
 for r in $(seq "$ROUNDS"); do
-  ( cd "$DECK" && lmp -in in.fault-lab -var steps "$STEPS" -log log.np1 >/dev/null )
-  ( cd "$DECK" && mpirun -np 2 lmp -in in.fault-lab -var steps "$STEPS" -log log.np2 >/dev/null )
+  ( cd "$DECK" && lmp -in in.fault-lab -var steps "$STEPS" -log log.np1 >/dev/null ) \
+    || { echo "LAMMPS (1 rank) failed: see its log" >&2; tail -20 "$DECK/log.np1" >&2; exit 1; }
+  ( cd "$DECK" && mpirun -np 2 lmp -in in.fault-lab -var steps "$STEPS" -log log.np2 >/dev/null ) \
+    || { echo "LAMMPS (2 ranks) failed: see its log" >&2; tail -20 "$DECK/log.np2" >&2; exit 1; }
   L1=$(lammps_rate "$DECK/log.np1")
   L2=$(lammps_rate "$DECK/log.np2")
   F1=$("$BIN" bench --threads 1 --steps "$STEPS" | grep -o "particle_steps_per_s=[0-9.]*" | cut -d= -f2)

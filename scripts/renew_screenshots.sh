@@ -5,9 +5,12 @@
 # view, the mode, and the whole lab.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-TMP="${CARGO_TARGET_DIR:-target}/tmp"
-for k in 1 2 3 4 5 6 7; do cp "$TMP/guide-$k.png" "docs/teaching/guide-$k.png"; done
-cp "$TMP/ui-classroom.png" docs/teaching/classroom.png
-cp "$TMP/ui-mode.png" docs/teaching/mode.png
-cp "$TMP/ui-e2e.png" docs/lab.png
-echo "copied from $TMP"
+# env: SRC (default the target's tmp folder), DEST (default docs)
+TMP="${SRC:-${CARGO_TARGET_DIR:-target}/tmp}"
+DEST="${DEST:-docs}"
+mkdir -p "$DEST/teaching"
+for k in 1 2 3 4 5 6 7; do cp "$TMP/guide-$k.png" "$DEST/teaching/guide-$k.png"; done
+cp "$TMP/ui-classroom.png" "$DEST/teaching/classroom.png"
+cp "$TMP/ui-mode.png" "$DEST/teaching/mode.png"
+cp "$TMP/ui-e2e.png" "$DEST/lab.png"
+echo "copied from $TMP to $DEST"

@@ -82,7 +82,7 @@ fn rattler_rule_on_a_constructed_packing() {
 
 /// The replica accumulates C(τ_k) as it runs; that is, bit for bit, `correlation` of the
 /// velocity frames recorded by an independent copy stepped the same way, and a cancel flag
-/// already set stops it after its first sample.
+/// already set stops it within its first sampling interval, before any sample.
 #[test]
 fn streamed_correlation_is_the_correlation_of_recorded_frames() {
     use fault_lab::measure::spectrum::{
@@ -111,8 +111,8 @@ fn streamed_correlation_is_the_correlation_of_recorded_frames() {
     let out = replica_spectrum_unless(&w, &opts, |_, _| calls += 1, &cancel);
     assert!(out.is_none());
     assert_eq!(
-        calls, 1,
-        "a set cancel flag stops the replica after one sample"
+        calls, 0,
+        "a set cancel flag stops the replica within its first sampling interval"
     );
 }
 

@@ -1153,3 +1153,216 @@ async fn the_page_fits_a_projector_and_has_a_classroom_view() {
     assert_eq!(state["preset_model"], json!("light-plate"), "{state}");
     close_without_errors(d, lab).await;
 }
+
+/// The response meter and the twin faults in the page, on the light plate: perturbed at its
+/// ω_ring from the panel, the meter settles on a gain over whole periods with the unperturbed
+/// floor beside it and puts the reading on its history; the seismogram's scale is fixed while
+/// the perturbation is on; twin faults started from the "Shake it — or leave it?" panel show
+/// the server's refusal of a bad horizon, then their progress, then the server's answer in
+/// words (the advance, or the copy that did not fail named) with each copy's x and μ_eff
+/// drawn; another preset clears the answer. No page errors.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_page_meters_the_response_and_runs_twin_faults() {
+    let Some((_one, lab, d)) = open_the_page().await else {
+        return;
+    };
+    lab.req("POST", "/api/speed", Some(r#"{"real_time_factor": 20}"#))
+        .await;
+    let (st, v) = lab
+        .req("POST", "/api/reset", Some(r#"{"preset": "light-plate"}"#))
+        .await;
+    assert_eq!(st, 200, "{v}");
+    // the page knows the preset's ω_ring: the button to it is enabled
+    assert!(
+        wait_until(Duration::from_secs(10), async || d
+            .js("return document.getElementById('preset').value === 'light-plate' && !document.getElementById('omega-ring').disabled")
+            .await
+            == json!(true))
+        .await,
+        "the page did not take the light plate"
+    );
+    assert_eq!(
+        d.text("meter-state").await.as_deref(),
+        Some("perturbation off")
+    );
+    // a few time units unperturbed (the meter's floor), then the perturbation at ω_ring
+    d.click("#start").await;
+    let t0 = lab.state().await["t"].as_f64().unwrap();
+    assert!(
+        wait_until(Duration::from_secs(30), async || lab.state().await["t"]
+            .as_f64()
+            .unwrap()
+            > t0 + 5.0)
+        .await
+    );
+    d.click("#omega-ring").await;
+    d.click("#perturb-on").await;
+    let pi = std::f64::consts::PI;
+    let ring = v["omega_ring"].as_f64().expect("the light plate's ω_ring");
+    assert!(
+        wait_until(Duration::from_secs(10), async || {
+            let p = &lab.state().await["perturbation"];
+            p["enabled"] == json!(true) && (p["omega"].as_f64().unwrap() - ring).abs() < 0.006 * pi
+        })
+        .await,
+        "the perturbation is not on at ω_ring: {}",
+        lab.state().await["perturbation"]
+    );
+    // the seismogram's scale is fixed while the perturbation is on, and says how
+    assert!(
+        wait_until(Duration::from_secs(10), async || d
+            .js("return document.getElementById('seis-fixed').checked")
+            .await
+            == json!(true))
+        .await,
+        "the seismogram's scale is not fixed: {:?}",
+        d.text("seis-scale-key").await
+    );
+    // the meter: settling, then a gain over whole periods of the 10, with the floor
+    let settled = "const m = window.faultLab.meter().reading; return !!(m && !m.settling && m.gain != null && m.periods >= 3)";
+    assert!(
+        wait_until(Duration::from_secs(120), async || d.js(settled).await
+            == json!(true))
+        .await,
+        "the meter did not settle: {} ({:?})",
+        d.js("return window.faultLab.meter().reading").await,
+        d.text("meter-state").await
+    );
+    let reading = d.js("return window.faultLab.meter().reading").await;
+    assert!(
+        (reading["omega"].as_f64().unwrap() - ring).abs() < 0.006 * pi,
+        "{reading}"
+    );
+    assert!(
+        reading["gain"]
+            .as_f64()
+            .is_some_and(|g| g.is_finite() && g > 0.0),
+        "{reading}"
+    );
+    assert!(
+        wait_until(Duration::from_secs(10), async || {
+            let state = d.text("meter-state").await.unwrap_or_default();
+            let gain = d.text("meter-gain").await.unwrap_or_default();
+            state.contains("of 10 periods") && state.contains("floor") && gain.contains('±')
+        })
+        .await,
+        "the meter's text: {:?} {:?}",
+        d.text("meter-state").await,
+        d.text("meter-gain").await
+    );
+    // its history holds the reading at ω_ring (once its periods are clear of failures)
+    assert!(
+        wait_until(Duration::from_secs(120), async || d
+            .js("return window.faultLab.meter().history.length")
+            .await
+            .as_u64()
+            .unwrap_or(0)
+            >= 1)
+        .await,
+        "no point on the meter's history: {:?}",
+        d.text("meter-detail").await
+    );
+    // twin faults from the panel: a horizon out of bounds is the server's refusal, shown
+    d.js("document.getElementById('twins-horizon').value = '5'; document.getElementById('twins-nulls').value = '1'; return 0")
+        .await;
+    d.click("#twins-start").await;
+    assert!(
+        wait_until(Duration::from_secs(10), async || d
+            .text("twins-status")
+            .await
+            .is_some_and(|t| t.contains("horizon must be in")))
+        .await,
+        "{:?}",
+        d.text("twins-status").await
+    );
+    // the refused request is the console's only error so far (reading the log empties it)
+    let logs = d
+        .call("POST", "/se/log", Some(json!({"type": "browser"})))
+        .await;
+    let severe: Vec<&Value> = logs
+        .as_array()
+        .map(|a| a.iter().filter(|e| e["level"] == "SEVERE").collect())
+        .unwrap_or_default();
+    assert!(
+        severe.iter().all(|e| e["message"]
+            .as_str()
+            .is_some_and(|m| m.contains("/api/twins") && m.contains("400"))),
+        "console errors: {severe:?}"
+    );
+    // then a short horizon, the live run paused (the copies have the core it used):
+    // progress, then the answer in words with every copy drawn
+    lab.req("POST", "/api/pause", None).await;
+    d.js("document.getElementById('twins-horizon').value = '150'; return 0")
+        .await;
+    d.click("#twins-start").await;
+    assert!(
+        wait_until(Duration::from_secs(20), async || d
+            .text("twins-status")
+            .await
+            .is_some_and(
+                |t| t.contains("following 3 copies") || t.contains("twin faults 1 (forked")
+            ))
+        .await,
+        "{:?}",
+        d.text("twins-status").await
+    );
+    d.click("#plot-tabs button[data-group='twins']").await;
+    assert!(
+        wait_until(Duration::from_secs(300), async || d
+            .js("const t = window.faultLab.twins(); return !!(t && t.result && t.series.every((s) => s.t.length > 1))")
+            .await
+            == json!(true))
+        .await,
+        "no twins' result on the page: {:?}",
+        d.text("twins-status").await
+    );
+    let result = lab.req("GET", "/api/twins", None).await.1["result"].clone();
+    let text = result["text"]
+        .as_str()
+        .expect("the answer in words")
+        .to_string();
+    assert!(
+        wait_until(Duration::from_secs(5), async || d
+            .text("twins-status")
+            .await
+            .is_some_and(|t| t.contains(&text)))
+        .await,
+        "{:?} vs {text}",
+        d.text("twins-status").await
+    );
+    let answer = d.text("twins-result").await.unwrap_or_default();
+    if result["advance"].is_null() {
+        assert!(
+            answer.contains("not measured") && answer.contains("censored"),
+            "{answer}"
+        );
+    } else {
+        assert!(answer.contains("advance (left alone − shaken)"), "{answer}");
+    }
+    assert!(
+        wait_until(Duration::from_secs(5), async || {
+            let x = d.js("return window.faultLab.plot('plot-twins-x')").await;
+            let mu = d.js("return window.faultLab.plot('plot-twins-mu')").await;
+            x["points"].as_u64().unwrap_or(0) > 2 && mu["points"] == x["points"]
+        })
+        .await,
+        "the twins are not drawn: {}",
+        d.js("return window.faultLab.plot('plot-twins-x')").await
+    );
+    screenshot(&d, "ui-twins.png").await;
+    // another preset: the twins were of the earlier run, their answer goes
+    lab.req("POST", "/api/reset", Some(r#"{"preset": "light-plate"}"#))
+        .await;
+    assert!(
+        wait_until(Duration::from_secs(20), async || {
+            let status = d.text("twins-status").await.unwrap_or_default();
+            let answer = d.text("twins-result").await.unwrap_or_default();
+            status.contains("earlier run") && !answer.contains(&text)
+        })
+        .await,
+        "the earlier run's twins stayed: {:?} {:?}",
+        d.text("twins-status").await,
+        d.text("twins-result").await
+    );
+    close_without_errors(d, lab).await;
+}

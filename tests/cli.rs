@@ -67,6 +67,51 @@ fn bad_input_is_refused_with_its_reason_and_writes_nothing() {
             "--omega-ring",
         ),
         (&["spectrum", "--times", "230,210", "--out", o], "ascending"),
+        // sizes and times from the command line are bounded before anything runs
+        (
+            &["spectrum", "--every", "1", "--until", "1e12", "--out", o],
+            "replicas, more than",
+        ),
+        (
+            &["spectrum", "--every", "1e-9", "--until", "300", "--out", o],
+            "replicas, more than",
+        ),
+        (
+            &["spectrum", "--every", "1", "--until", "inf", "--out", o],
+            "--until must be a finite",
+        ),
+        (&["spectrum", "--times", "NaN", "--out", o], "not a time"),
+        (&["spectrum", "--times", "inf", "--out", o], "not a time"),
+        (&["run", "--duration", "1e12", "--out", o], "--duration"),
+        (
+            &["run", "--state", "/dev/zero", "--duration", "1", "--out", o],
+            "larger than",
+        ),
+        (
+            &[
+                "run",
+                "--config",
+                "/dev/zero",
+                "--duration",
+                "1",
+                "--out",
+                o,
+            ],
+            "larger than",
+        ),
+        (
+            &[
+                "analyze",
+                "window",
+                "--duration",
+                "1e6",
+                "--every",
+                "0.001",
+                "--out",
+                o,
+            ],
+            "frames",
+        ),
         (
             &["spectrum", "--every", "-5", "--until", "300", "--out", o],
             "-5",

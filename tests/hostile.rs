@@ -676,3 +676,90 @@ async fn an_oversized_state_upload_leaves_the_connection_usable() {
     }
     lab.shutdown().await;
 }
+
+/// Connections that send nothing are bounded: one client address holds at most
+/// `MAX_PER_CLIENT` of them (more are closed as they come), each is closed once
+/// `HEADER_TIMEOUT` passes without a byte, and afterwards the lab answers as before. A
+/// WebSocket close with an invalid code (999) is answered with a 1002 close.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn idle_connections_are_bounded_and_closed() {
+    use fault_lab::lab::server::conn::{HEADER_TIMEOUT, MAX_PER_CLIENT};
+    use std::io::Read;
+    let (child, base) = spawn_server(&[]);
+    let addr = base.trim_start_matches("http://").to_string();
+    // the client's first connections are held, the rest closed at once: a read on a
+    // closed one ends (EOF or reset) within a second, a held one times out
+    let mut held = Vec::new();
+    for _ in 0..MAX_PER_CLIENT + 8 {
+        held.push(std::net::TcpStream::connect(&addr).unwrap());
+    }
+    let mut closed_at_once = 0;
+    for c in &mut held {
+        c.set_read_timeout(Some(Duration::from_millis(200)))
+            .unwrap();
+        let mut b = [0u8; 1];
+        match c.read(&mut b) {
+            Ok(0) => closed_at_once += 1,
+            Err(e) if e.kind() == std::io::ErrorKind::ConnectionReset => closed_at_once += 1,
+            _ => {}
+        }
+    }
+    assert_eq!(
+        closed_at_once, 8,
+        "connections beyond {MAX_PER_CLIENT} were not closed"
+    );
+    // a held one that sends nothing is closed after HEADER_TIMEOUT
+    let t0 = Instant::now();
+    let c = &mut held[0];
+    c.set_read_timeout(Some(HEADER_TIMEOUT + Duration::from_secs(5)))
+        .unwrap();
+    let mut b = [0u8; 1];
+    let r = c.read(&mut b);
+    let waited = t0.elapsed();
+    assert!(
+        matches!(r, Ok(0)) || r.is_err() && waited < HEADER_TIMEOUT + Duration::from_secs(4),
+        "an idle connection was not closed: {r:?} after {waited:?}"
+    );
+    assert!(
+        waited >= HEADER_TIMEOUT - Duration::from_secs(2),
+        "{waited:?}"
+    );
+    drop(held);
+    // the lab answers as before
+    let http = reqwest::Client::new();
+    let ok = wait_until(Duration::from_secs(10), async || {
+        http.get(format!("{base}/api/state"))
+            .send()
+            .await
+            .is_ok_and(|r| r.status().is_success())
+    })
+    .await;
+    assert!(ok, "the lab no longer answers");
+    // a close frame of an invalid code is answered with 1002
+    use futures_util::{SinkExt, StreamExt};
+    use tokio_tungstenite::tungstenite::protocol::{frame::coding::CloseCode, CloseFrame};
+    let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/api/ws"))
+        .await
+        .expect("ws");
+    let bad = CloseFrame {
+        code: CloseCode::from(999),
+        reason: "".into(),
+    };
+    let _ = ws
+        .send(tokio_tungstenite::tungstenite::Message::Close(Some(bad)))
+        .await;
+    let mut code = None;
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while Instant::now() < deadline {
+        match tokio::time::timeout(Duration::from_secs(2), ws.next()).await {
+            Ok(Some(Ok(tokio_tungstenite::tungstenite::Message::Close(f)))) => {
+                code = f.map(|f| u16::from(f.code));
+                break;
+            }
+            Ok(Some(Ok(_))) => continue,
+            _ => break,
+        }
+    }
+    assert_eq!(code, Some(1002), "close 999 was not answered with 1002");
+    child.end_and_check();
+}

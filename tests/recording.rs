@@ -219,6 +219,63 @@ async fn a_continued_recording_is_the_original_run_bit_for_bit() {
                 String::from_utf8_lossy(&out.stderr)
             );
         }
+        // Rerun's own re-chunking (`rrd optimize` compacts and splits chunks, `rrd merge`
+        // re-writes them) keeps every checkpoint readable: the same rows, the same check sums,
+        // and a run continued from the rewritten file is the original, bit for bit
+        let listed = |s: &RecordingScan| -> Vec<(u64, u64)> {
+            let mut v: Vec<(u64, u64)> = s
+                .checkpoints
+                .iter()
+                .map(|c| (c.t.to_bits(), c.checksum))
+                .collect();
+            v.sort();
+            v
+        };
+        for (tool, out_name) in [("optimize", "a-optimized.rrd"), ("merge", "a-merged.rrd")] {
+            let rewritten = dir.join(out_name);
+            let out = common::rerun_cmd(&cli, &dir)
+                .args(["rrd", tool])
+                .arg(&a)
+                .arg("-o")
+                .arg(&rewritten)
+                .output()
+                .unwrap();
+            assert!(
+                out.status.success(),
+                "rerun rrd {tool}: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            let found = scan_file(&rewritten);
+            assert_eq!(
+                listed(&found),
+                listed(&orig),
+                "rerun rrd {tool}: the checkpoints read differ from the original's"
+            );
+            assert!(found.checkpoints.iter().all(|c| c.intact), "rrd {tool}");
+            assert_eq!(found.checkpoints_incomplete, 0, "rrd {tool}");
+        }
+        let optimized = dir.join("a-optimized.rrd");
+        let c = dir.join("c.rrd");
+        serve_until(
+            &[
+                "--from-recording",
+                optimized.to_str().unwrap(),
+                "--at",
+                "208",
+                "--record",
+                c.to_str().unwrap(),
+                "--checkpoint-every",
+                "5",
+            ],
+            211.0,
+        )
+        .await;
+        let from_optimized = scan_file(&c);
+        assert_eq!(
+            checkpoint_at(&from_optimized.checkpoints, 210.0).checksum,
+            checkpoint_at(&orig.checkpoints, 210.0).checksum,
+            "continued from the optimized recording, the state at 210 differs from the original's"
+        );
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -741,11 +798,16 @@ async fn damaged_recordings_never_crash_and_keep_only_real_checkpoints() {
             .arg(&path)
             .output()
             .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
         assert!(
             matches!(out.status.code(), Some(0 | 1)),
-            "case {case} ({what}): recording info ended with {:?}: {}",
+            "case {case} ({what}): recording info ended with {:?}: {err}",
             out.status,
-            String::from_utf8_lossy(&out.stderr)
+        );
+        // a decoder's panic is contained and said in a line, not printed as a crash report
+        assert!(
+            !err.contains("panicked at") && !err.contains("stack backtrace"),
+            "case {case} ({what}): recording info printed a panic: {err}"
         );
     }
     assert!(lab_time(&http, &base).await.is_some(), "the server answers");

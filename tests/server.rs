@@ -908,6 +908,7 @@ async fn resonance_scan_beside_the_simulation() {
         horizon: 4.0,
         window: 2.0,
         jobs: 1,
+        search_within: fault_lab::measure::scan::DEFAULT_SEARCH,
     };
     let mut world = fault_lab::engine::io::shipped::default_world().unwrap();
     let never = std::sync::atomic::AtomicBool::new(false);

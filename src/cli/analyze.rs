@@ -32,11 +32,22 @@ pub struct WindowArgs {
     pub perturb: PerturbArgs,
 }
 
+/// Most frames a window records.
+const MAX_FRAMES: f64 = 100_000.0;
+
 pub(super) fn cmd_window(a: WindowArgs) -> Result<()> {
     use crate::measure::rattlers::RattlerRule;
     use std::fmt::Write as _;
     positive_time("--duration", a.duration)?;
     positive_time("--every", a.every)?;
+    positive_time("--skip", a.skip.max(f64::MIN_POSITIVE))?;
+    // every frame keeps the grains' positions and velocities (about 50 kB for 1 100 grains)
+    let frames = a.duration / a.every;
+    if frames > MAX_FRAMES {
+        anyhow::bail!(
+            "--duration / --every = {frames:.0} frames, more than {MAX_FRAMES:.0} (about 5 GB)"
+        );
+    }
     let mut world = a.start.world()?;
     a.perturb.apply(&mut world, &a.start)?;
     world.step_n((a.skip / world.dt()).round() as u64);

@@ -342,9 +342,16 @@ fn step_threads(threads: Option<usize>) -> Result<usize> {
     }
 }
 
+/// Longest time any command-line option may ask for [time units]: 10⁷, about a week of one
+/// core's stepping here.
+pub(crate) const MAX_CLI_TIME: f64 = 1e7;
+
 fn positive_time(name: &str, v: f64) -> Result<()> {
-    if !(v.is_finite() && v > 0.0) {
-        bail!("{name} must be a finite number > 0 (got {v})");
+    if !(v.is_finite() && v > 0.0 && v <= MAX_CLI_TIME) {
+        bail!(
+            "{name} must be a number in (0, {MAX_CLI_TIME:e}] time units (got {})",
+            crate::measure::shown(v)
+        );
     }
     Ok(())
 }

@@ -30,6 +30,7 @@ pub(super) fn recording_info(path: &std::path::Path, json: bool) -> Result<()> {
             "messages": found.messages,
             "dropped": found.dropped,
             "checkpoint_rows": found.checkpoint_rows,
+            "checkpoints_incomplete": found.checkpoints_incomplete,
             "finalised": found.finalised,
             "stopped": found.stopped,
             "plate_samples": found.plate_samples,
@@ -105,6 +106,12 @@ pub(super) fn recording_info(path: &std::path::Path, json: bool) -> Result<()> {
             };
             println!("{count} {what}: {}{more}", shown.join("; "));
         }
+    }
+    if found.checkpoints_incomplete > 0 {
+        println!(
+            "{} checkpoint rows incomplete (a field missing, or over the reader's memory budget): not listed",
+            found.checkpoints_incomplete
+        );
     }
     if found.checkpoint_rows > found.checkpoints.len() {
         println!(

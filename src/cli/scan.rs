@@ -81,6 +81,7 @@ pub(super) fn cmd_scan(a: ScanArgs) -> Result<()> {
         jobs: a
             .jobs
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+        search_within: crate::measure::scan::DEFAULT_SEARCH,
     };
     opts.validate()?;
     let mut world = a.start.world()?;

@@ -38,6 +38,11 @@ pub struct SpectrumArgs {
     pub threads: Option<usize>,
 }
 
+/// Most replicas one command runs (each keeps its spectrum: about 3 kB).
+const MAX_REPLICAS: usize = 100_000;
+/// Longest main run a spectrum command steps [time units] (a week of one core here).
+const MAX_RUN: f64 = 1e7;
+
 pub(super) fn cmd_spectrum(a: SpectrumArgs) -> Result<()> {
     use crate::measure::spectrum::{SpectrumOptions, Taper};
     let mut world = a.start.world()?;
@@ -56,9 +61,24 @@ pub(super) fn cmd_spectrum(a: SpectrumArgs) -> Result<()> {
         .map_err(|e| anyhow::anyhow!("spectrum: {e}"))?;
     let t0 = world.time();
     let times: Vec<f64> = match (&a.times, a.every, a.until) {
-        (Some(t), _, _) => t.clone(),
+        (Some(t), _, _) => {
+            if let Some(bad) = t.iter().find(|t| !t.is_finite()) {
+                bail!("--times: {bad} is not a time");
+            }
+            if t.len() > MAX_REPLICAS {
+                bail!("--times: {} replicas, more than {MAX_REPLICAS}", t.len());
+            }
+            t.clone()
+        }
         (None, Some(e), Some(u)) => {
             positive_time("--every", e)?;
+            if !u.is_finite() {
+                bail!("--until must be a finite time (got {u})");
+            }
+            let n = ((u - t0) / e).floor() + 1.0;
+            if n > MAX_REPLICAS as f64 {
+                bail!("--every {e} --until {u} asks for {n:.0} replicas, more than {MAX_REPLICAS}");
+            }
             (0..)
                 .map(|k| t0 + k as f64 * e)
                 .take_while(|&t| t <= u + 1e-9)
@@ -66,6 +86,14 @@ pub(super) fn cmd_spectrum(a: SpectrumArgs) -> Result<()> {
         }
         _ => bail!("give --times t1,t2,… or --every DT --until T"),
     };
+    if let Some(last) = times.last() {
+        if last - t0 > MAX_RUN {
+            bail!(
+                "the last replica at t = {last} is {:.0} time units after the start, more than {MAX_RUN:.0}",
+                last - t0
+            );
+        }
+    }
     if times.is_empty() || times.windows(2).any(|w| w[1] < w[0]) || times[0] < t0 - 1e-9 {
         bail!("times must be ascending and not before the state's time t = {t0}");
     }

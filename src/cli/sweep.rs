@@ -158,7 +158,7 @@ pub(super) fn cmd_sweep(cmd: SweepCommand) -> Result<()> {
 /// A trigger study's sweep command (its file has a `[trigger]` table, its folder a
 /// `branches.json`), run here; none for a parameter study.
 fn trigger_study(cmd: &SweepCommand) -> Result<Option<Result<()>>> {
-    use crate::studies::trigger::{collect::collect, is_trigger_study, TriggerDir, TriggerStudy};
+    use crate::studies::trigger::{collect, is_trigger_study, TriggerDir, TriggerStudy};
     let is_file = |p: &std::path::Path| -> Result<bool> {
         Ok(is_trigger_study(&crate::engine::io::read_text_capped(p)?))
     };

@@ -6,7 +6,7 @@
 
 use crate::engine::state::config::PerturbationForm;
 use crate::measure::trigger::Shape;
-use crate::studies::trigger::{collect::collect, weakening::WeakeningProtocol};
+use crate::studies::trigger::{collect, weakening::WeakeningProtocol};
 use crate::studies::trigger::{TriggerDir, TriggerProtocol, TriggerStudy};
 use anyhow::{bail, Result};
 use clap::Args;

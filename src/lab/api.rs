@@ -239,6 +239,8 @@ pub struct Frame {
     pub seismogram: Vec<SeismogramSample>,
     /// Perturbation state.
     pub perturbation: PerturbationInfo,
+    /// The response meter's reading at the perturbation's ω (null while it is off).
+    pub response: Option<crate::lab::meter::ResponseReading>,
     /// ω_AF [rad/time].
     pub omega_af: f64,
     /// A slip (of either class) in progress.
@@ -302,6 +304,17 @@ pub enum Event {
     /// The knock ended: its ring and fit, or why not.
     KnockEnded {
         status: Box<crate::lab::knock::KnockStatus>,
+    },
+    /// The twin faults have been followed this long [time units] (every half second).
+    TwinsProgress {
+        id: u64,
+        followed: f64,
+        horizon: f64,
+    },
+    /// The twin faults ended: their result, or why not (their signals are in
+    /// `GET /api/twins`).
+    TwinsEnded {
+        status: Box<crate::lab::twins::TwinsStatus>,
     },
     /// The mode's computation entered a phase (`elapsed_s` wall-clock seconds since it
     /// started).

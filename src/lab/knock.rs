@@ -153,11 +153,29 @@ pub struct KnockResult {
     pub spectrum_power: Vec<f64>,
     /// How far the knock took the contact network (contacts opened or closed, sliding).
     pub linearity: Linearity,
+    /// Whether the fit is a clean ring: a decaying mode (Γ > 0) that leaves at most
+    /// [`CLEAN_RESIDUAL`] of the signal's rms unexplained. Only a clean ring stands for the
+    /// lab's ω_ring.
+    pub clean: bool,
+    /// The live world's pressure factor p/p₀ when the perturbation was on: the knocked copy
+    /// had it switched off at the knock (its pressure stepped to p₀), so that the forcing is
+    /// not fitted as the fault's ring. None: the perturbation was off.
+    pub perturbation_removed: Option<f64>,
 }
+
+/// Largest rms residual of a clean ring's fit (a fit leaving more than half the signal's rms
+/// unexplained says little of the ring).
+pub const CLEAN_RESIDUAL: f64 = 0.5;
 
 impl KnockResult {
     /// The result of one state's ring (`load` the state's p₀ Lx Ly).
-    pub(crate) fn of(ring: &StateRing, opts: &RingdownOptions, load: f64, slipping: bool) -> Self {
+    pub(crate) fn of(
+        ring: &StateRing,
+        opts: &RingdownOptions,
+        load: f64,
+        slipping: bool,
+        perturbation_removed: Option<f64>,
+    ) -> Self {
         let fit = ring.fits.first();
         let (trace, dt) = match &ring.traces {
             Some(tr) => (tr.bottom_normal.as_slice(), tr.dt),
@@ -180,7 +198,10 @@ impl KnockResult {
             power.iter_mut().for_each(|p| *p /= top);
         }
         let m = ring.ring.as_ref();
+        let residual = fit.map_or(f64::NAN, |f| f.residual);
         Self {
+            clean: m.is_some_and(|m| m.gamma > 0.0) && residual <= CLEAN_RESIDUAL,
+            perturbation_removed,
             t: ring.t,
             knock: opts.knock.label(),
             slipping,
@@ -189,7 +210,7 @@ impl KnockResult {
             gamma: m.map(|m| m.gamma),
             q: m.map(|m| m.q).filter(|q| q.is_finite()),
             amplitude: m.map(|m| m.amplitude / load),
-            residual: fit.map_or(f64::NAN, |f| f.residual),
+            residual,
             fit_from: opts.fit_from,
             load,
             ring_every: dt * stride as f64,

@@ -9,11 +9,13 @@
 pub mod api;
 pub mod error;
 pub mod knock;
+pub mod meter;
 pub mod mode;
 pub mod recorder;
 pub mod recording;
 pub mod scan;
 pub mod server;
 pub mod song;
+pub mod twins;
 pub(crate) mod viewer_sink;
 pub mod worker;

@@ -442,6 +442,33 @@ impl Recorder {
         }
     }
 
+    /// Twin faults: each copy's x and μ_eff at its own times (`twins/<name>/x`, `…/mu_eff`),
+    /// and the result in the events log at the time of the state they were forked from.
+    pub(crate) fn log_twins(&mut self, s: &crate::lab::twins::TwinsStatus, dt: f64) {
+        for series in &s.series {
+            let name = series.name.replace(' ', "_");
+            for k in 0..series.t.len() {
+                let t = series.t[k];
+                self.set_time(t, (t / dt).round() as u64);
+                for (what, v) in [("x", series.x[k]), ("mu_eff", series.mu[k])] {
+                    let r = self
+                        .rec
+                        .log(format!("twins/{name}/{what}"), &rerun::Scalars::new([v]));
+                    self.check(r);
+                }
+            }
+        }
+        let text = match (&s.result, &s.ended) {
+            (Some(r), _) => format!(
+                "twin faults {} (ω = {:.4} rad/time, A = {}): {}",
+                s.id, s.omega, s.request.amplitude, r.text
+            ),
+            (None, Some(e)) => format!("twin faults {}: {e}", s.id),
+            (None, None) => format!("twin faults {}: ended", s.id),
+        };
+        self.log_text(s.started_at, (s.started_at / dt).round() as u64, &text);
+    }
+
     /// A mode shown on the grains (see the module doc), at the live time `t`.
     pub(crate) fn log_mode(&mut self, m: &crate::lab::mode::ModeResult, t: f64, step: u64) {
         self.set_time(t, step);

@@ -61,6 +61,9 @@ pub struct RecordingScan {
     pub checkpoints: Vec<CheckpointInfo>,
     /// Checkpoint rows found (listed or not).
     pub checkpoint_rows: usize,
+    /// Checkpoint rows left incomplete (a field missing: a damaged or cut file) and states
+    /// skipped because too many bytes awaited their rows' other fields.
+    pub checkpoints_incomplete: usize,
     /// The state bytes of the checkpoint chosen (see [`scan`]).
     pub chosen: Option<(CheckpointInfo, Vec<u8>)>,
     /// Messages decoded.
@@ -150,6 +153,31 @@ impl<R: Read> Read for Counting<R> {
     }
 }
 
+thread_local! {
+    /// Whether a panic on this thread is one [`quietly`] catches (its report is not printed).
+    static QUIET: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// `f` under `catch_unwind`, with the panic's report (Rust's message and backtrace on stderr)
+/// kept quiet on this thread while it runs: a damaged recording's decoder panic is a
+/// recording that stops there, said once by the caller, not a crash report. Panics on other
+/// threads, and outside `f`, report as before (the previous hook is kept and called).
+fn quietly<T>(f: impl FnOnce() -> T) -> std::thread::Result<T> {
+    static HOOK: std::sync::Once = std::sync::Once::new();
+    HOOK.call_once(|| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if !QUIET.with(|q| q.get()) {
+                previous(info);
+            }
+        }));
+    });
+    let was = QUIET.with(|q| q.replace(true));
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+    QUIET.with(|q| q.set(was));
+    r
+}
+
 /// The message of a caught panic.
 fn panic_text(p: &(dyn std::any::Any + Send)) -> String {
     p.downcast_ref::<&str>()
@@ -170,7 +198,6 @@ fn each_chunk_of<R: BufRead>(
     entities: &[&str],
     mut each: impl FnMut(usize, &Chunk),
 ) -> Result<Decoded, RecordingError> {
-    use std::panic::{catch_unwind, AssertUnwindSafe};
     let paths: Vec<String> = entities
         .iter()
         .map(|e| format!("/{}", e.trim_start_matches('/')))
@@ -190,7 +217,7 @@ fn each_chunk_of<R: BufRead>(
         Decoder::<Msg>::decode_lazy(std::io::BufReader::new(FrameGuard::new(counted)));
     let mut panicked = false;
     loop {
-        let next = match catch_unwind(AssertUnwindSafe(|| messages.next())) {
+        let next = match quietly(|| messages.next()) {
             Ok(n) => n,
             Err(p) => {
                 panicked = true;
@@ -229,7 +256,7 @@ fn each_chunk_of<R: BufRead>(
             ));
             break;
         }
-        let handled = catch_unwind(AssertUnwindSafe(|| {
+        let handled = quietly(|| {
             // the Arrow reader allocates the sizes a message's own header claims before it
             // reads them (a failed allocation aborts the process, past any catch_unwind):
             // they are checked against the message's bytes first
@@ -247,7 +274,7 @@ fn each_chunk_of<R: BufRead>(
                 each(which, &chunk);
             }
             true
-        }));
+        });
         match handled {
             Ok(true) => {}
             Ok(false) => out.dropped += 1,
@@ -265,10 +292,7 @@ fn each_chunk_of<R: BufRead>(
     }
     out.finalised = !panicked
         && out.stopped.is_none()
-        && catch_unwind(AssertUnwindSafe(|| {
-            messages.rrd_manifests().is_ok_and(|m| !m.is_empty())
-        }))
-        .unwrap_or(false);
+        && quietly(|| messages.rrd_manifests().is_ok_and(|m| !m.is_empty())).unwrap_or(false);
     Ok(out)
 }
 
@@ -339,7 +363,7 @@ fn ipc_stream_sizes_hold(data: &[u8]) -> Result<(), String> {
     }
 }
 
-/// Read a recording from `reader`, listing its checkpoints/// Read a recording from `reader`, listing its checkpoints and keeping the bytes of the
+/// Read a recording from `reader`, listing its checkpoints and keeping the bytes of the
 /// intact one `choose` prefers: `choose(candidate, current)` is true when the candidate
 /// replaces the current choice.
 pub fn scan<R: BufRead>(
@@ -347,7 +371,7 @@ pub fn scan<R: BufRead>(
     mut choose: impl FnMut(&CheckpointInfo, Option<&CheckpointInfo>) -> bool,
 ) -> Result<RecordingScan, RecordingError> {
     let mut checkpoints = Vec::new();
-    let mut listed = 0usize;
+    let mut join = CheckpointJoin::default();
     let mut chosen: Option<(CheckpointInfo, Vec<u8>)> = None;
     let (mut plate_samples, mut plate_span) = (0usize, None::<(i64, i64)>);
     let mut seis_span = None::<(i64, i64)>;
@@ -411,8 +435,7 @@ pub fn scan<R: BufRead>(
             }
             _ => {}
         }
-        each_checkpoint_of(chunk, listed, |info, bytes| {
-            listed += 1;
+        join.add(chunk, |info, bytes| {
             if info.intact && choose(&info, chosen.as_ref().map(|c| &c.0)) {
                 chosen = Some((info.clone(), bytes.to_vec()));
             }
@@ -424,7 +447,8 @@ pub fn scan<R: BufRead>(
     Ok(RecordingScan {
         checkpoints,
         chosen,
-        checkpoint_rows: listed,
+        checkpoint_rows: join.listed,
+        checkpoints_incomplete: join.pending.len() + join.skipped,
         messages: decoded.messages,
         dropped: decoded.dropped,
         stopped: decoded.stopped,
@@ -508,38 +532,119 @@ const MIN_CHECKPOINT_BYTES: usize = 46;
 /// The lab writes one every 25 time units: a recording of 2.5 million time units.
 pub const MAX_LISTED_CHECKPOINTS: usize = 100_000;
 
-/// Hand each checkpoint row of one chunk of the checkpoint entity to `each`, with its info
-/// (numbered from `first`) and its bytes, borrowed: only the checkpoint a caller keeps is
-/// copied. Rows that cannot be a state (too short, too long, no check sum) are skipped.
-fn each_checkpoint_of(chunk: &Chunk, first: usize, mut each: impl FnMut(CheckpointInfo, &[u8])) {
-    let states = chunk.iter_component::<rerun::components::Blob>(FIELD_STATE.into());
-    let times = chunk.iter_component::<rerun::components::Scalar>(FIELD_TIME.into());
-    let steps = chunk.iter_component::<rerun::components::Scalar>(FIELD_STEP.into());
-    let sums = chunk.iter_component::<rerun::components::Text>(FIELD_CHECKSUM.into());
-    let mut k = 0;
-    for (((state, time), step), sum) in states.zip(times).zip(steps).zip(sums) {
-        let (Some(state), Some(time), Some(step), Some(sum)) =
-            (state.first(), time.first(), step.first(), sum.first())
-        else {
-            continue;
-        };
-        let bytes: &[u8] = state.0.as_ref();
-        if bytes.len() > MAX_CHECKPOINT_BYTES || bytes.len() < MIN_CHECKPOINT_BYTES {
-            continue;
+/// Most bytes of checkpoint states held while their row's other fields are still to come (a
+/// recording whose chunks were split by component, as `rerun rrd optimize` does); a state
+/// beyond it is skipped, counted in `CheckpointJoin::skipped`.
+const MAX_PENDING_BYTES: usize = 1 << 30;
+
+/// One checkpoint row's four fields as they arrive.
+#[derive(Default)]
+struct PendingCheckpoint {
+    state: Option<Vec<u8>>,
+    time: Option<f64>,
+    step: Option<f64>,
+    sum: Option<String>,
+}
+
+/// The checkpoints of a recording joined by their row: a checkpoint's state, time, step and
+/// check sum are one row (one `RowId`) of the checkpoint entity, in one chunk as the lab writes
+/// them, or in several when a tool has re-chunked the file (Rerun's `rrd optimize` and
+/// `rrd compact` split and merge chunks, but keep the rows' ids). A row is handed on when its
+/// fourth field arrives, in the order rows are completed.
+#[derive(Default)]
+struct CheckpointJoin {
+    pending: std::collections::HashMap<rerun::log::RowId, PendingCheckpoint>,
+    pending_bytes: usize,
+    /// Rows handed on so far.
+    listed: usize,
+    /// States skipped over [`MAX_PENDING_BYTES`].
+    skipped: usize,
+}
+
+/// The rows of `chunk` that hold a value of `field`, with the value.
+fn rows_of<C: rerun::Component>(chunk: &Chunk, field: &'static str) -> Vec<(rerun::log::RowId, C)> {
+    let Some(array) = chunk.components().get_array(field.into()) else {
+        return Vec::new();
+    };
+    let nulls = rerun::external::arrow::array::Array::nulls(array);
+    let rows = chunk
+        .row_ids()
+        .enumerate()
+        .filter(|(i, _)| nulls.is_none_or(|n| n.is_valid(*i)))
+        .map(|(_, r)| r);
+    rows.zip(chunk.iter_component::<C>(field.into()))
+        .filter_map(|(r, v)| v.first().cloned().map(|v| (r, v)))
+        .collect()
+}
+
+impl CheckpointJoin {
+    /// Take the checkpoint fields of one chunk of the checkpoint entity; hand each completed
+    /// row to `each` with its info and its bytes. Rows that cannot be a state (too short, too
+    /// long, no check sum) are skipped.
+    fn add(&mut self, chunk: &Chunk, mut each: impl FnMut(CheckpointInfo, &[u8])) {
+        let mut touched = Vec::new();
+        for (r, v) in rows_of::<rerun::components::Blob>(chunk, FIELD_STATE) {
+            let bytes: &[u8] = v.0.as_ref();
+            if bytes.len() > MAX_CHECKPOINT_BYTES || bytes.len() < MIN_CHECKPOINT_BYTES {
+                continue;
+            }
+            if self.pending_bytes + bytes.len() > MAX_PENDING_BYTES {
+                self.skipped += 1;
+                continue;
+            }
+            self.pending_bytes += bytes.len();
+            let p = self.pending.entry(r).or_default();
+            if let Some(old) = p.state.replace(bytes.to_vec()) {
+                self.pending_bytes -= old.len();
+            }
+            touched.push(r);
         }
-        let Ok(checksum) = u64::from_str_radix(sum.as_str(), 16) else {
-            continue;
-        };
-        let info = CheckpointInfo {
-            index: first + k,
-            t: time.0 .0,
-            step: step.0 .0 as u64,
-            checksum,
-            bytes: bytes.len(),
-            intact: state_io::fnv1a(bytes) == checksum,
-        };
-        k += 1;
-        each(info, bytes);
+        for (r, v) in rows_of::<rerun::components::Scalar>(chunk, FIELD_TIME) {
+            self.pending.entry(r).or_default().time = Some(v.0 .0);
+            touched.push(r);
+        }
+        for (r, v) in rows_of::<rerun::components::Scalar>(chunk, FIELD_STEP) {
+            self.pending.entry(r).or_default().step = Some(v.0 .0);
+            touched.push(r);
+        }
+        for (r, v) in rows_of::<rerun::components::Text>(chunk, FIELD_CHECKSUM) {
+            self.pending.entry(r).or_default().sum = Some(v.as_str().to_owned());
+            touched.push(r);
+        }
+        // rows in the order of their ids (the order they were logged in)
+        touched.sort();
+        touched.dedup();
+        for r in touched {
+            let complete = self.pending.get(&r).is_some_and(|p| {
+                p.state.is_some() && p.time.is_some() && p.step.is_some() && p.sum.is_some()
+            });
+            if !complete {
+                continue;
+            }
+            let Some(PendingCheckpoint {
+                state: Some(bytes),
+                time: Some(t),
+                step: Some(step),
+                sum: Some(sum),
+            }) = self.pending.remove(&r)
+            else {
+                continue;
+            };
+            self.pending_bytes -= bytes.len();
+            let Ok(checksum) = u64::from_str_radix(&sum, 16) else {
+                continue;
+            };
+            let info = CheckpointInfo {
+                index: self.listed,
+                t,
+                step: step as u64,
+                checksum,
+                bytes: bytes.len(),
+                intact: state_io::fnv1a(&bytes) == checksum,
+            };
+            self.listed += 1;
+            each(info, &bytes);
+        }
     }
 }
 
@@ -575,6 +680,21 @@ pub fn restore_chosen(
     };
     let world = state_io::from_bytes(&bytes)
         .map_err(|source| RecordingError::Restore { t: info.t, source })?;
+    // the checkpoint's row says which state it is: a state of another step is not it
+    if world.steps_taken() != info.step
+        || (world.time() - info.t).abs() > 1e-9 * info.t.abs().max(1.0)
+    {
+        return Err(RecordingError::Restore {
+            t: info.t,
+            source: state_io::StateError::Mismatch(format!(
+                "the checkpoint says t = {} (step {}), its state is of t = {} (step {})",
+                info.t,
+                info.step,
+                world.time(),
+                world.steps_taken()
+            )),
+        });
+    }
     Ok((world, info))
 }
 

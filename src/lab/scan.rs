@@ -17,15 +17,7 @@ pub const MAX_SCAN_TIME: f64 = 10_000.0;
 /// Lowest ω a lab scan starts from, in units of π (a period of 40 time units).
 pub const MIN_OMEGA_OVER_PI: f64 = 0.05;
 
-/// A number for an error message: plain when of ordinary size, in exponent form otherwise (so
-/// that 1e308 is not written out as 309 digits).
-pub(crate) fn shown(v: f64) -> String {
-    if v != 0.0 && v.is_finite() && !(1e-4..1e6).contains(&v.abs()) {
-        format!("{v:e}")
-    } else {
-        format!("{v}")
-    }
-}
+pub(crate) use crate::measure::shown;
 
 /// A scan request (`POST /api/scan`); every field has a default (a classroom scan of about
 /// a minute: 3 states, 6 ω from 0.5π to 3π, compressive, A = 0.05, T = 30).
@@ -132,9 +124,8 @@ impl ScanRequest {
             horizon: self.horizon,
             window: self.window,
             jobs: 1,
+            search_within: 0.0,
         };
-        opts.validate()
-            .map_err(|e| CommandError::bad(e.to_string()))?;
         let budget = self.stepping();
         if budget > MAX_SCAN_TIME {
             return bad(format!(
@@ -142,6 +133,14 @@ impl ScanRequest {
                  (fewer states, ω or forms, or a shorter horizon; `fault-lab scan` has no bound)"
             ));
         }
+        // the search for stick states is part of the budget: what the copies leave of it
+        let opts = ScanOptions {
+            search_within: (MAX_SCAN_TIME - self.copies() as f64 * self.horizon)
+                .max(self.states as f64 * self.every),
+            ..opts
+        };
+        opts.validate()
+            .map_err(|e| CommandError::bad(e.to_string()))?;
         Ok(opts)
     }
 
@@ -150,8 +149,10 @@ impl ScanRequest {
         self.states * (1 + self.omegas * self.forms.len())
     }
 
-    /// The most simulated time the scan steps [time units]: every copy to its horizon, and
-    /// the run that collects the states.
+    /// The least simulated time the scan steps [time units]: every copy to its horizon, and
+    /// the run that collects the states at least `every` apart. The search for the states
+    /// may take longer (a world that slides for a while); it stops when the lab's budget
+    /// [`MAX_SCAN_TIME`] is spent, and the scan ends saying the world found no stick phase.
     pub fn stepping(&self) -> f64 {
         self.copies() as f64 * self.horizon + self.states as f64 * self.every
     }

@@ -29,6 +29,10 @@ pub struct SongWindow {
     pub amplitude: Option<f64>,
     /// The ω_ring the figures are taken around [rad/time].
     pub omega_ring: Option<f64>,
+    /// The perturbation's ω while it was on at the window's end [rad/time]: the power near
+    /// it is the forced response at the drive, not the fault singing by itself (null:
+    /// unperturbed).
+    pub driven_at: Option<f64>,
 }
 
 /// `GET /api/song`: the windows after `since`.
@@ -106,6 +110,7 @@ impl LiveSong {
         f: f64,
         omega_ring: Option<f64>,
         load: f64,
+        driven_at: Option<f64>,
     ) -> Option<&SongWindow> {
         let n = self.window_samples();
         if self.samples.back().is_some_and(|&(last, _)| t <= last) {
@@ -131,6 +136,7 @@ impl LiveSong {
             share: song.map(|s| s.share).filter(|s| s.is_finite()),
             amplitude: song.map(|s| s.amplitude),
             omega_ring,
+            driven_at,
         });
         while self
             .windows
@@ -181,7 +187,7 @@ mod tests {
             .collect();
         let mut live = LiveSong::new(dt);
         for (k, &f) in data.iter().enumerate() {
-            live.push(k as f64 * dt, f, Some(w), load);
+            live.push(k as f64 * dt, f, Some(w), load, None);
         }
         let v = live.view(f64::NEG_INFINITY, Some((w, "knock")));
         let s = Seismogram {
@@ -207,7 +213,7 @@ mod tests {
         assert_eq!(later.windows.len(), 5);
         assert!(later.windows.iter().all(|w| w.t > 70.0));
         // time going back starts again
-        live.push(1.0, load, Some(w), load);
+        live.push(1.0, load, Some(w), load, None);
         assert!(live.view(f64::NEG_INFINITY, None).windows.is_empty());
     }
 }

@@ -21,12 +21,14 @@ use crate::lab::mode::{LabMode, ModeRequest, ModeResult, ModeStatus};
 use crate::lab::recorder::Recorder;
 use crate::lab::scan::{LabScan, ScanRequest, ScanStatus};
 use crate::lab::song::{LiveSong, SongView};
+use crate::lab::twins::{TwinsProgress, TwinsRequest};
 use crate::measure::angles::AngleStats;
 use crate::measure::plate::PlateSample;
 use crate::measure::probe::{Probe, ProbeOptions};
 use crate::measure::scan::ScanResult;
 use crate::measure::slips::{Slip, SlipEvent};
 use crate::measure::spectrum::{replica_spectrum_unless, Spectrum, SpectrumOptions};
+use crate::measure::trigger::CopyOutcome;
 use std::path::Path;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -59,6 +61,9 @@ pub const STATE_SLIPS: usize = 50;
 /// Largest preparation the lab runs, in grain-steps (grains × steps of the three stages):
 /// the default preparation of 1 100 grains is 1.1 × 10⁸ (about 15 s on one core).
 pub(crate) const MAX_PREPARATION_GRAIN_STEPS: f64 = 2e9;
+/// Slowest real-time factor [time units per wall second]: a plate sample (0.1 time units)
+/// every ten seconds; slower, the worker would sleep between steps longer than it answers.
+pub(crate) const MIN_REAL_TIME_FACTOR: f64 = 0.01;
 /// Spectra computed at once.
 pub(crate) const MAX_SPECTRA_RUNNING: usize = 2;
 /// Shortest and longest interval of the spectra along the run [time].
@@ -172,6 +177,16 @@ pub enum Command {
     ModeStatus,
     /// A mode's computation finished (`Ok(None)`: cancelled) (internal).
     ModeDone(u64, Result<Option<Box<ModeResult>>, String>),
+    /// Fork the world into twin faults, shaken and left alone (one run at a time).
+    Twins(Box<TwinsRequest>),
+    /// Cancel the running twins.
+    CancelTwins,
+    /// The twins' status (the running ones, or the last ones).
+    TwinsStatus,
+    /// A piece of the twins' signals (internal).
+    TwinsProgress(u64, Box<TwinsProgress>),
+    /// The twins finished (`Ok(None)`: cancelled) (internal).
+    TwinsDone(u64, Result<Option<Vec<CopyOutcome>>, String>),
 }
 
 /// Replies.
@@ -207,6 +222,8 @@ pub enum Reply {
     Knock(Option<Box<KnockStatus>>),
     /// The mode's status (`None`: none computed yet).
     Mode(Option<Box<ModeStatus>>),
+    /// The twins' status (`None`: none forked yet).
+    Twins(Option<Box<crate::lab::twins::TwinsStatus>>),
     /// The live spectrogram.
     Song(Box<SongView>),
     /// Done.
@@ -363,6 +380,10 @@ struct Worker {
     mode: Option<LabMode>,
     /// Runs started so far (a reset or a restore starts one).
     run: u64,
+    /// The twin faults running, or the last ones.
+    twins: Option<crate::lab::twins::LabTwins>,
+    /// The response meter at the perturbation's ω.
+    meter: crate::lab::meter::Meter,
     /// The seismogram's last 50 time units and its spectrogram.
     song: LiveSong,
     shutdown: bool,
@@ -413,6 +434,8 @@ impl Worker {
             mode: None,
             run: 0,
             song: LiveSong::new(SEISMOGRAM_EVERY),
+            meter: crate::lab::meter::Meter::new(SEISMOGRAM_EVERY),
+            twins: None,
             shutdown: false,
         };
         // the start state counts in the first classification window (it has no plate
@@ -429,6 +452,7 @@ impl Worker {
     fn reset_tracking(&mut self) {
         let w = &self.world;
         self.probe = Probe::new(w, PROBE);
+        self.meter.clear();
         // the series along the run, the latest spectrum and the resonance scan belong to
         // the run they came from: a replica or a scan still running on a copy of the old
         // state is cancelled, and one that reports back later is dropped
@@ -581,10 +605,16 @@ impl Worker {
             self.seismogram.pop_front();
         }
         self.seismogram.push_back(s);
+        self.meter.push(&self.world, s.t, s.bottom_normal);
         let load = self.world.pressure() * self.world.bx.lx * self.world.bx.ly;
         let ring = self.song_ring().map(|r| r.0);
         let d_omega = self.song.d_omega();
-        let window = self.song.push(s.t, s.bottom_normal, ring, load);
+        let driven = self
+            .world
+            .perturbation
+            .is_active()
+            .then_some(self.world.perturbation.omega);
+        let window = self.song.push(s.t, s.bottom_normal, ring, load, driven);
         if let Some(r) = &mut self.recorder {
             r.log_seismogram(step, &s);
             if let Some(w) = window {
@@ -613,7 +643,19 @@ impl Worker {
         }
         let opts = req.options(self.world.dt())?;
         let id = self.knock.as_ref().map_or(0, |k| k.status.id) + 1;
-        let copy = self.world.clone();
+        let mut copy = self.world.clone();
+        // the forcing is not the fault's ring: a perturbed world's copy is knocked with its
+        // perturbation off (its pressure steps back to p₀ with the knock)
+        let perturbation_removed = copy.perturbation.is_active().then(|| {
+            let factor = copy.perturbation.factor();
+            copy.perturbation = crate::engine::state::plates::Perturbation::off(
+                copy.perturbation.omega,
+                copy.perturbation.ramp_time,
+            );
+            let p0 = copy.pressure();
+            copy.set_pressure(p0);
+            factor
+        });
         // in a slip: as the slip detector sees the run, or by the plate's own speed (a state
         // restored or reset mid-slip, which the detector has not watched yet)
         let threshold = crate::measure::slips::SlipThresholds::new(
@@ -646,7 +688,13 @@ impl Worker {
                 &stop,
                 &mut progress,
             ) {
-                Ok(r) => Ok(Some(Box::new(KnockResult::of(&r, &opts, load, slipping)))),
+                Ok(r) => Ok(Some(Box::new(KnockResult::of(
+                    &r,
+                    &opts,
+                    load,
+                    slipping,
+                    perturbation_removed,
+                )))),
                 Err(_) if stop.load(std::sync::atomic::Ordering::Relaxed) => Ok(None),
                 Err(e) => Err(e.to_string()),
             }
@@ -680,6 +728,113 @@ impl Worker {
         Ok(Reply::Knock(Some(Box::new(status))))
     }
 
+    /// Fork the world into twin faults on a thread of their own (see `lab::twins`); they
+    /// report back with [`Command::TwinsDone`] whatever happens, their signals as they go.
+    fn start_twins(&mut self, req: TwinsRequest) -> Result<Reply, CommandError> {
+        if self.twins.as_ref().is_some_and(|t| t.status.running) {
+            return Err(CommandError::conflict(
+                "twin faults are already running; wait for them or cancel them (DELETE /api/twins)",
+            ));
+        }
+        let live = &self.world.perturbation;
+        let omega = req.omega.unwrap_or_else(|| {
+            if live.is_active() {
+                live.omega
+            } else {
+                self.song_ring()
+                    .map_or_else(|| self.world.omega_af(), |r| r.0)
+            }
+        });
+        let (specs, limits) = req.copies(omega)?;
+        let id = self.twins.as_ref().map_or(0, |t| t.status.id) + 1;
+        let mut copy = self.world.clone();
+        // the copies start unperturbed whatever the live fault does: the shaken one gets
+        // only its own perturbation
+        if copy.perturbation.is_active() {
+            copy.perturbation = crate::engine::state::plates::Perturbation::off(
+                copy.perturbation.omega,
+                copy.perturbation.ramp_time,
+            );
+            let p0 = copy.pressure();
+            copy.set_pressure(p0);
+        }
+        let cancel = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let (stop, tx) = (cancel.clone(), self.commands.clone());
+        let (run_specs, run_limits) = (specs.clone(), limits);
+        let work = move || {
+            crate::lab::twins::run(&copy, &run_specs, &run_limits, &stop, 0.5, |p| {
+                let _ = tx.blocking_send(Envelope {
+                    command: Command::TwinsProgress(id, Box::new(p)),
+                    reply: None,
+                });
+            })
+        };
+        let report = move |r: Result<Result<Option<Vec<CopyOutcome>>, String>, String>| {
+            Command::TwinsDone(id, r.and_then(|x| x))
+        };
+        spawn_reporting(format!("twins-{id}"), self.commands.clone(), work, report)
+            .map_err(|e| CommandError::internal(format!("cannot start the twins: {e}")))?;
+        let status = crate::lab::twins::TwinsStatus {
+            id,
+            running: true,
+            followed: 0.0,
+            horizon: limits.cap,
+            started_at: self.world.time(),
+            request: req,
+            omega,
+            series: crate::lab::twins::series_names(&specs),
+            result: None,
+            current_run: true,
+            ended: None,
+        };
+        self.twins = Some(crate::lab::twins::LabTwins {
+            status: status.clone(),
+            cancel,
+            run: self.run,
+        });
+        self.note(&format!(
+            "twin faults {id} forked at t = {:.1}: shaken at ω = {:.3}π, A = {}, and left alone, with {} null twins",
+            status.started_at,
+            omega / std::f64::consts::PI,
+            status.request.amplitude,
+            status.request.null_twins
+        ));
+        Ok(Reply::Twins(Some(Box::new(status))))
+    }
+
+    fn twins_done(
+        &mut self,
+        id: u64,
+        result: Result<Option<Vec<CopyOutcome>>, String>,
+    ) -> Result<Reply, CommandError> {
+        let run = self.run;
+        let Some(twins) = self.twins.as_mut().filter(|t| t.status.id == id) else {
+            return Ok(Reply::Ok);
+        };
+        twins.finish(result);
+        let status = twins.status(run);
+        let text = match (&status.result, &status.ended) {
+            (Some(r), _) => format!("twin faults {id}: {}", r.text),
+            (None, Some(e)) => format!("twin faults {id}: {e}"),
+            (None, None) => format!("twin faults {id} ended"),
+        };
+        if let Some(rec) = &mut self.recorder {
+            rec.log_twins(&status, self.world.dt());
+        }
+        // the event says how they ended; the signals are in GET /api/twins
+        let mut brief = status;
+        brief.series.iter_mut().for_each(|s| {
+            s.t.clear();
+            s.x.clear();
+            s.mu.clear();
+        });
+        let _ = self.events.send(Event::TwinsEnded {
+            status: Box::new(brief),
+        });
+        self.note(&text);
+        Ok(Reply::Ok)
+    }
+
     fn knock_done(
         &mut self,
         id: u64,
@@ -694,9 +849,12 @@ impl Worker {
         let pi = std::f64::consts::PI;
         let text = match result {
             Ok(Some(r)) => {
+                let removed = r.perturbation_removed.map_or(String::new(), |_| {
+                    " (a copy with the perturbation switched off at the knock)".into()
+                });
                 let text = match (r.omega_ring, r.q) {
-                    (Some(w), q) => format!(
-                        "knock {id} rang at ω_ring = {:.3}π (Q = {}); Eq. (1)'s ω_AF = {:.3}π{}",
+                    (Some(w), q) if r.clean => format!(
+                        "knock {id} rang at ω_ring = {:.3}π (Q = {}); Eq. (1)'s ω_AF = {:.3}π{}{removed}",
                         w / pi,
                         q.map_or("∞".into(), |q| format!("{q:.1}")),
                         r.omega_af / pi,
@@ -706,10 +864,21 @@ impl Worker {
                             ""
                         }
                     ),
-                    (None, _) => format!("knock {id}: no ring above 0.15π found"),
+                    (Some(w), _) => format!(
+                        "knock {id}: no clean ring (the fit's strongest mode at {:.3}π leaves {:.0} % of the signal unexplained{}){removed}; ω_ring is unchanged",
+                        w / pi,
+                        100.0 * r.residual,
+                        if r.gamma.is_some_and(|g| g <= 0.0) {
+                            ", and it does not decay"
+                        } else {
+                            ""
+                        }
+                    ),
+                    (None, _) => format!("knock {id}: no ring above 0.15π found{removed}"),
                 };
-                // a knock of an earlier run (reset or restored since) says nothing of this one
-                if r.omega_ring.is_some() && knock.run == self.run {
+                // a knock of an earlier run (reset or restored since) says nothing of this
+                // one, and only a clean ring stands for the fault's
+                if r.omega_ring.is_some() && r.clean && knock.run == self.run {
                     self.knocked_ring = r.omega_ring;
                 }
                 if let Some(rec) = &mut self.recorder {
@@ -815,12 +984,10 @@ impl Worker {
     fn after_sample(&mut self) {
         let o = match self.probe.observe(&self.world) {
             Ok(o) => o,
-            Err(_) => {
+            Err(e) => {
                 self.running = false;
                 let t = self.world.time();
-                let msg = format!(
-                    "the simulation diverged at t = {t:.3}; paused (reset or restore a snapshot)"
-                );
+                let msg = format!("{e}; paused (reset or restore a snapshot)");
                 let _ = self.events.send(Event::Error {
                     message: msg.clone(),
                 });
@@ -1175,6 +1342,7 @@ impl Worker {
             recent,
             seismogram: self.seismogram.drain(..).collect(),
             perturbation: PerturbationInfo::of(w),
+            response: self.meter.reading(w),
             omega_af: w.omega_af(),
             slipping: self.probe.slips().in_slip(),
             failing: self.probe.slips().failing_since().is_some(),
@@ -1400,6 +1568,29 @@ impl Worker {
                 self.mode.as_ref().map(|m| Box::new(m.status(self.run))),
             )),
             Command::ModeDone(id, result) => self.mode_done(id, result),
+            Command::Twins(req) => self.start_twins(*req),
+            Command::CancelTwins => match &self.twins {
+                Some(t) if t.status.running => {
+                    t.cancel.store(true, std::sync::atomic::Ordering::Relaxed);
+                    Ok(Reply::Twins(Some(Box::new(t.status(self.run)))))
+                }
+                _ => Err(CommandError::conflict("no twin faults are running")),
+            },
+            Command::TwinsStatus => Ok(Reply::Twins(
+                self.twins.as_ref().map(|t| Box::new(t.status(self.run))),
+            )),
+            Command::TwinsProgress(id, p) => {
+                if let Some(t) = self.twins.as_mut().filter(|t| t.status.id == id) {
+                    t.add(*p);
+                    let _ = self.events.send(Event::TwinsProgress {
+                        id,
+                        followed: t.status.followed,
+                        horizon: t.status.horizon,
+                    });
+                }
+                Ok(Reply::Ok)
+            }
+            Command::TwinsDone(id, result) => self.twins_done(id, result),
             Command::Song { since } => Ok(Reply::Song(Box::new(
                 self.song.view(since, self.song_ring()),
             ))),
@@ -1633,8 +1824,21 @@ impl Worker {
             r.log_spectrum(&s, self.world.step);
         }
         self.latest_spectrum = Some(s.clone());
-        if self.along.len() < MAX_ALONG {
-            self.along.push(AlongSpectrum::of(&s));
+        let joined = AlongSpectrum::of(&s);
+        // the series along the run is of one bin width: a spectrum of another is kept as the
+        // latest, not added to it
+        let same_bins = self
+            .along
+            .first()
+            .is_none_or(|a| (a.bin_width - joined.bin_width).abs() <= 1e-12 * a.bin_width.abs());
+        if !same_bins {
+            self.note(&format!(
+                "spectrum {id} has bins of {} rad/time, the series along the run {}: not added to it",
+                joined.bin_width,
+                self.along.first().map_or(0.0, |a| a.bin_width)
+            ));
+        } else if self.along.len() < MAX_ALONG {
+            self.along.push(joined);
         }
         self.spectrum_done_id = self.spectrum_done_id.max(id);
         let _ = self.events.send(Event::SpectrumDone { id, spectrum: s });
@@ -1648,9 +1852,10 @@ impl Worker {
         frames: &watch::Sender<Arc<Frame>>,
     ) -> Result<Reply, CommandError> {
         if let Some(r) = rtf {
-            if !(r.is_finite() && r > 0.0 && r <= 1e4) {
+            if !(r.is_finite() && (MIN_REAL_TIME_FACTOR..=1e4).contains(&r)) {
                 return Err(CommandError::bad(format!(
-                    "real_time_factor must be in (0, 10000] time units per second, or null (got {r})"
+                    "real_time_factor must be in [{MIN_REAL_TIME_FACTOR}, 10000] time units per second, or null (got {})",
+                    crate::measure::shown(r)
                 )));
             }
         }

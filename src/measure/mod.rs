@@ -8,6 +8,21 @@
 //! May use: the engine; rustfft, serde, nalgebra, faer (the modes' eigensolver). Names nothing above it (lab, studies) and no async,
 //! web, recording or plotting crate.
 
+/// Most steps any measurement on a copy takes between two looks at its cancel flag: a
+/// cancelled spectrum, scan, knock, mode search or trigger copy stops within this many steps
+/// (one plate sample is 100 steps at SPEC's dt).
+pub const CANCEL_STEPS: u64 = 1_000;
+
+/// A number for an error message: plain when of ordinary size, in exponent form otherwise (so
+/// that 1e308 is not written out as 309 digits).
+pub(crate) fn shown(v: f64) -> String {
+    if v != 0.0 && v.is_finite() && !(1e-4..1e6).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
 pub mod acoustics;
 pub mod angles;
 pub mod cores;
@@ -17,6 +32,7 @@ pub mod plate;
 pub mod probe;
 pub mod rattlers;
 pub mod replicas;
+pub mod response;
 pub mod scan;
 pub mod slips;
 pub mod spectral_figures;

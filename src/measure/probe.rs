@@ -1,6 +1,7 @@
 //! The probe: what is measured on a stepping world at each plate sample, the same for the
 //! headless run, the lab's worker, the reproduction and the studies. One observation samples
-//! the plate (refusing a diverged world), feeds the run statistics and the slip detector,
+//! the plate (refusing a diverged world, and one that broke a physical invariant: [`Watch`]),
+//! feeds the run statistics and the slip detector,
 //! adds the contacts to the rattler window (reclassifying the grains when it is full) and, at
 //! its cadence, takes P(θ) and σ of the backbone grains' velocities.
 
@@ -39,9 +40,78 @@ pub(crate) struct Observation {
     pub sigma: Option<(f64, f64, f64)>,
 }
 
+/// Loosest packing fraction a confined layer may reach before the watch calls it flown
+/// apart (random loose packing is about 0.55; a gas of grains under no load has none).
+pub(crate) const LOOSEST_PACKING: f64 = 0.2;
+
+/// The physical invariants a running fault keeps, watched at every plate sample: the top
+/// plate above the bottom plate, the layer no looser than [`LOOSEST_PACKING`] (L_z below
+/// the height of its grains' volume at that packing, plus the plates' roughness), every
+/// grain between the back faces (within a diameter) and no grain faster than the time step
+/// resolves (a tenth of the smallest radius per step). A run that breaks one is stopped with
+/// the reason: it has flown apart or been crushed, and nothing it measures means anything.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Watch {
+    lz_max: f64,
+    v_max: f64,
+    margin: f64,
+}
+
+impl Watch {
+    pub(crate) fn of(w: &World) -> Self {
+        let s = &w.config.system;
+        let volume: f64 = w.particles.radius[..w.n_grains]
+            .iter()
+            .map(|r| 4.0 / 3.0 * std::f64::consts::PI * r.powi(3))
+            .sum();
+        Self {
+            lz_max: volume / (LOOSEST_PACKING * w.bx.lx * w.bx.ly)
+                + 2.0 * (s.plate_roughness + s.plate_sphere_diameter),
+            v_max: 0.1 * 0.5 * s.min_grain_diameter() / w.dt(),
+            margin: s.max_grain_diameter(),
+        }
+    }
+
+    /// Whether `w` keeps the invariants; the error says which it broke, and when.
+    pub(crate) fn check(&self, w: &World) -> Result<()> {
+        let (t, lz) = (w.time(), w.lz());
+        if lz <= 0.0 {
+            anyhow::bail!(
+                "the fault was crushed at t = {t:.3}: the top plate went below the bottom plate (L_z = {lz:.3} d)"
+            );
+        }
+        if lz > self.lz_max {
+            anyhow::bail!(
+                "the layer flew apart at t = {t:.3}: L_z = {lz:.2} d, more than the {:.1} d of its grains at a packing of {LOOSEST_PACKING}",
+                self.lz_max
+            );
+        }
+        let (zb, zt) = (w.bottom.face_z - self.margin, w.top.face_z() + self.margin);
+        let p = &w.particles;
+        for g in 0..w.n_grains {
+            let z = p.pos[g].z;
+            if !(zb..=zt).contains(&z) {
+                anyhow::bail!(
+                    "grain {g} left the fault at t = {t:.3}: z = {z:.3} d, outside the back faces ({zb:.3} … {zt:.3})"
+                );
+            }
+            let v = p.vel[g].norm();
+            if v > self.v_max {
+                anyhow::bail!(
+                    "grain {g} moves at {v:.3e} d/time at t = {t:.3}, faster than dt = {} resolves ({:.3e}): the run diverged",
+                    w.dt(),
+                    self.v_max
+                );
+            }
+        }
+        Ok(())
+    }
+}
+
 /// The measurements of a stepping world (see the module doc).
 #[derive(Debug, Clone)]
 pub(crate) struct Probe {
+    watch: Watch,
     opts: ProbeOptions,
     stats: PlateStats,
     classes: RattlerClassifier,
@@ -54,6 +124,7 @@ impl Probe {
     /// A probe for `w`'s configuration; nothing observed yet.
     pub fn new(w: &World, opts: ProbeOptions) -> Self {
         Self {
+            watch: Watch::of(w),
             opts,
             stats: PlateStats::new(w),
             classes: RattlerClassifier::new(w.n_grains, RattlerRule::default()),
@@ -67,6 +138,7 @@ impl Probe {
     /// plate state or grain energy) is an error and changes nothing.
     pub(crate) fn observe(&mut self, w: &World) -> Result<Observation> {
         let sample = PlateSample::checked(w)?;
+        self.watch.check(w)?;
         let slip = self.stats.push(&sample);
         self.samples += 1;
         if self.opts.classes {

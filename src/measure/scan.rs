@@ -1,8 +1,10 @@
 //! The resonance scan: from K stick states of one run (checkpoints at least `every` apart,
 //! taken only when no slip is open), exact copies are perturbed at ω_1 … ω_n in each form
 //! (amplitude A, ramped on over the configuration's ramp time) and one copy is left
-//! unperturbed. Each copy runs until its next slip starts or for the horizon T (then it is
-//! censored at T). Per copy: the time to the next slip, and over its first `window` time units
+//! unperturbed. Each copy runs until its next slip of either class (failure or micro-slip)
+//! starts or for the horizon T (then it is censored at T): a short-horizon probe of the
+//! response; the time to the next *failure*, which needs no horizon, is `measure::trigger`'s.
+//! Per copy: the time to the next slip, and over its first `window` time units
 //! the mean μ_eff and the backbone's mean ⟨θ⟩ and σ of the velocity angles (18 bins), taken
 //! every 0.1. Per (form, ω): the mean over the K states of the difference to the same
 //! state's unperturbed copy, with its standard error; for the time to slip the restricted
@@ -57,6 +59,17 @@ pub struct ScanOptions {
     pub window: f64,
     /// Copies at a time.
     pub jobs: usize,
+    /// The run that collects the stick states gives up after this long [time] (a world that
+    /// slides all along has none): part of the scan's budget.
+    #[serde(default = "default_search")]
+    pub search_within: f64,
+}
+
+/// The stick-state search's default limit [time units].
+pub const DEFAULT_SEARCH: f64 = 1e5;
+
+fn default_search() -> f64 {
+    DEFAULT_SEARCH
 }
 
 impl ScanOptions {
@@ -90,6 +103,7 @@ impl ScanOptions {
             ("every", self.every, 1e5),
             ("horizon", self.horizon, 1e5),
             ("window", self.window, 1e5),
+            ("search_within", self.search_within, 1e6),
         ] {
             if !(v.is_finite() && v > 0.0 && v <= max) {
                 bail!("{name} must be in (0, {max}] (got {v})");
@@ -486,7 +500,7 @@ pub(crate) fn stick_states_within(
         stepper.step_n(world, step);
         let t = world.time();
         if t > limit || !world.top.pos.z.is_finite() {
-            bail!("no {states} stick states found within {within} time units (the run diverged, or slid all along)");
+            bail!("no stick phase: {} of {states} stick states found within {within} time units (the run diverged, or slid all along)", out.len());
         }
         det.push(
             t,
@@ -535,7 +549,7 @@ pub fn scan(
     cancel: &AtomicBool,
 ) -> Result<ScanResult> {
     opts.validate()?;
-    let states = stick_states(world, opts.states, opts.every, cancel)?;
+    let states = stick_states_within(world, opts.states, opts.every, opts.search_within, cancel)?;
     let keys: Vec<(PerturbationForm, f64)> = opts
         .forms
         .iter()
@@ -735,6 +749,7 @@ mod tests {
             horizon: 50.0,
             window: 10.0,
             jobs: 2,
+            search_within: DEFAULT_SEARCH,
         };
         assert!(ok.validate().is_ok());
         let e = |f: &dyn Fn(&mut ScanOptions)| {

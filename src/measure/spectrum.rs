@@ -84,8 +84,12 @@ impl SpectrumOptions {
                 self.window
             ));
         }
-        if !ok(self.bin_width) {
-            return Err(format!("bin_width must be > 0 (got {})", self.bin_width));
+        if !ok(self.bin_width) || self.bin_width > self.omega_max {
+            return Err(format!(
+                "bin_width must be in (0, omega_max = {}] (got {})",
+                self.omega_max,
+                crate::measure::shown(self.bin_width)
+            ));
         }
         if !ok(self.sample_dt) || self.sample_dt > self.window / 4.0 {
             return Err(format!(
@@ -246,8 +250,8 @@ pub fn replica_spectrum(
     replica_spectrum_unless(world, opts, progress, &never).unwrap_or_else(|| unreachable!())
 }
 
-/// [`replica_spectrum`] that gives up (`None`) as soon as `cancel` is set, checked after every
-/// sample. Memory is that of one velocity frame and the correlation: C(τ_k) is accumulated as
+/// [`replica_spectrum`] that gives up (`None`) as soon as `cancel` is set, checked at least
+/// every [`CANCEL_STEPS`](crate::measure::CANCEL_STEPS) steps. Memory is that of one velocity frame and the correlation: C(τ_k) is accumulated as
 /// the replica runs, with the same sums in the same order as [`correlation`] of the frames.
 pub fn replica_spectrum_unless(
     world: &World,
@@ -276,14 +280,20 @@ pub fn replica_spectrum_unless(
     let ke = replica.grain_kinetic_energy();
     let mut lz_sum = replica.lz();
     for k in 0..n_samples {
-        // replicas run side by side on their own pool: one thread each
-        stepper.step_n(&mut replica, every);
+        // replicas run side by side on their own pool: one thread each; a long sampling
+        // interval is stepped in pieces so that a cancel is seen within CANCEL_STEPS steps
+        let mut left = every;
+        while left > 0 {
+            let n = left.min(crate::measure::CANCEL_STEPS);
+            stepper.step_n(&mut replica, n);
+            left -= n;
+            if cancel.load(std::sync::atomic::Ordering::Relaxed) {
+                return None;
+            }
+        }
         c.push(c_of(&replica));
         lz_sum += replica.lz();
         progress(k + 1, n_samples);
-        if cancel.load(std::sync::atomic::Ordering::Relaxed) {
-            return None;
-        }
     }
     let sample_dt = every as f64 * dt;
     let (omega, c_hat, bin_sum) = spectrum_of_correlation(&c, sample_dt, opts);

@@ -81,10 +81,10 @@ pub enum CopyKind {
     /// Null twin `twin` (0-based): grain [`null_grain`] has its x velocity raised by
     /// [`NULL_KICK`].
     Null { twin: usize },
-    /// The confining pressure lowered at once by `delta` of p₀ and held (a static step, the
-    /// known-answer case: Coulomb's threshold μ_s p A falls by μ_s δ p₀ A, which the spring
-    /// reaches that much earlier).
-    PressureStep { delta: f64 },
+    /// The confining pressure lowered by `delta` of p₀, linearly over `ramp` time units (0:
+    /// at once) at the plate samples, and held: the known-answer case (Coulomb's threshold
+    /// μ_s p A falls by μ_s δ p₀ A, which the spring reaches that much earlier).
+    PressureStep { delta: f64, ramp: f64 },
     /// Shaken by the pressure perturbation.
     Perturbed {
         /// Form of the perturbation.
@@ -188,103 +188,172 @@ pub fn run_copy(
     limits: &CopyLimits,
     cancel: &AtomicBool,
 ) -> Result<CopyOutcome> {
-    let mut w = branch.clone();
-    let t_branch = w.time();
-    let mut train_end = None;
-    match spec.kind {
-        CopyKind::Control => {}
-        CopyKind::Null { twin } => {
-            let g = null_grain(twin, twins, w.n_grains);
-            w.particles.vel[g].x += NULL_KICK;
-        }
-        CopyKind::PressureStep { delta } => {
-            if !(delta.is_finite() && delta > 0.0 && delta < 1.0) {
-                bail!("a pressure step's δ must be in (0, 1) (got {delta})");
-            }
-            let p = w.pressure * (1.0 - delta);
-            w.set_pressure(p);
-        }
-        CopyKind::Perturbed {
-            form,
-            omega,
-            amplitude,
-            shape,
-        } => {
-            w.perturbation
-                .set(form, amplitude, omega)
-                .map_err(|e| anyhow::anyhow!("perturbation: {e}"))?;
-            if shape == Shape::Transient {
-                train_end = Some(limits.periods * std::f64::consts::TAU / omega);
-            }
-        }
-    }
-    let mut walker = Walker::new(&w);
-    drop(w);
-    let mut stepper = crate::engine::Stepper::new(1);
-    let mut failures: Vec<FailureSeen> = Vec::new();
-    let mut micro = 0usize;
-    let mut switched_off = None;
-    let mut censored_next = false;
+    let mut run = CopyRun::new(branch, spec, twins, limits)?;
     loop {
         if cancel.load(Ordering::Relaxed) {
             bail!("{CANCELLED}");
         }
-        let (t, ev) = walker.sample(&mut stepper)?;
-        let since = t - t_branch;
-        if let (Some(end), None) = (train_end, switched_off) {
+        if let Some(outcome) = run.advance()? {
+            return Ok(outcome);
+        }
+    }
+}
+
+/// One copy of a branch, stepped a plate sample at a time (so that several can be followed
+/// side by side and watched as they go): [`run_copy`] is its loop.
+pub struct CopyRun {
+    spec: CopySpec,
+    limits: CopyLimits,
+    walker: Walker,
+    stepper: crate::engine::Stepper,
+    t_branch: f64,
+    p_branch: f64,
+    train_end: Option<f64>,
+    failures: Vec<FailureSeen>,
+    micro: usize,
+    switched_off: Option<f64>,
+    last: PlateSample,
+}
+
+impl CopyRun {
+    /// The copy of `branch` that `spec` says, before its first step.
+    pub fn new(branch: &World, spec: CopySpec, twins: usize, limits: &CopyLimits) -> Result<Self> {
+        let mut w = branch.clone();
+        let mut train_end = None;
+        match spec.kind {
+            CopyKind::Control => {}
+            CopyKind::Null { twin } => {
+                let g = null_grain(twin, twins, w.n_grains);
+                w.particles.vel[g].x += NULL_KICK;
+            }
+            CopyKind::PressureStep { delta, ramp } => {
+                if !(delta.is_finite() && delta > 0.0 && delta < 1.0) {
+                    bail!("a pressure step's δ must be in (0, 1) (got {delta})");
+                }
+                if !(ramp.is_finite() && (0.0..=1e4).contains(&ramp)) {
+                    bail!("a pressure step's ramp must be in [0, 10⁴] time units (got {ramp})");
+                }
+                if ramp == 0.0 {
+                    let p = w.pressure * (1.0 - delta);
+                    w.set_pressure(p);
+                }
+            }
+            CopyKind::Perturbed {
+                form,
+                omega,
+                amplitude,
+                shape,
+            } => {
+                w.perturbation
+                    .set(form, amplitude, omega)
+                    .map_err(|e| anyhow::anyhow!("perturbation: {e}"))?;
+                if shape == Shape::Transient {
+                    train_end = Some(limits.periods * std::f64::consts::TAU / omega);
+                }
+            }
+        }
+        Ok(Self {
+            spec,
+            limits: *limits,
+            t_branch: branch.time(),
+            p_branch: branch.pressure,
+            last: PlateSample::of(&w),
+            walker: Walker::new(&w),
+            stepper: crate::engine::Stepper::new(1),
+            train_end,
+            failures: Vec::new(),
+            micro: 0,
+            switched_off: None,
+        })
+    }
+
+    /// The copy's world now.
+    pub fn world(&self) -> &World {
+        &self.walker.w
+    }
+
+    /// Its latest plate sample.
+    pub fn sample(&self) -> &PlateSample {
+        &self.last
+    }
+
+    /// What the copy is.
+    pub fn spec(&self) -> &CopySpec {
+        &self.spec
+    }
+
+    /// Step to the next plate sample; the outcome once the copy is done.
+    pub fn advance(&mut self) -> Result<Option<CopyOutcome>> {
+        let (s, ev) = self.walker.sample(&mut self.stepper)?;
+        self.last = s;
+        let t = s.t;
+        let since = t - self.t_branch;
+        if let CopyKind::PressureStep { delta, ramp } = self.spec.kind {
+            if ramp > 0.0 && since <= ramp + 1e-9 {
+                self.walker
+                    .w
+                    .set_pressure(self.p_branch * (1.0 - delta * (since / ramp).min(1.0)));
+            }
+        }
+        if let (Some(end), None) = (self.train_end, self.switched_off) {
             if since >= end {
-                walker.w.perturbation.switch_off();
-                switched_off = Some(since);
+                self.walker.w.perturbation.switch_off();
+                self.switched_off = Some(since);
             }
         }
         if let Some(SlipEvent::Ended(slip)) = ev {
             if slip.is_failure() {
-                failures.push(FailureSeen::of(&slip, t_branch, micro));
-                micro = 0;
-                if failures.len() > spec.follow {
-                    break;
+                self.failures
+                    .push(FailureSeen::of(&slip, self.t_branch, self.micro));
+                self.micro = 0;
+                if self.failures.len() > self.spec.follow {
+                    return Ok(Some(self.outcome(false)));
                 }
             } else {
-                micro += 1;
+                self.micro += 1;
             }
         }
         // the cap of the current wait: the first failure's, or the follow cap after the last
-        let (waited, cap) = match failures.last() {
-            None => (since, limits.cap),
-            Some(f) => (t - f.t_start, limits.follow_cap),
+        let (waited, cap) = match self.failures.last() {
+            None => (since, self.limits.cap),
+            Some(f) => (t - f.t_start, self.limits.follow_cap),
         };
         // a slip open at the cap may still turn out a failure: it is followed to its end
-        if waited >= cap && !walker.det.in_slip() {
-            censored_next = !failures.is_empty();
-            break;
+        if waited >= cap && !self.walker.det.in_slip() {
+            return Ok(Some(self.outcome(!self.failures.is_empty())));
         }
         if waited >= cap + FAILURE_TAIL {
             bail!(
                 "a failure under way at the cap did not end within {FAILURE_TAIL} time units (t = {t})"
             );
         }
+        Ok(None)
     }
-    let ran = walker.w.time() - t_branch;
-    let first = failures.first().copied();
-    let perturbed = matches!(spec.kind, CopyKind::Perturbed { .. });
-    let (during, delay) = match (first, perturbed, train_end) {
-        (Some(f), true, Some(end)) => (
-            Some(f.after_branch < switched_off.unwrap_or(end)),
-            Some(f.after_branch - switched_off.unwrap_or(end)),
-        ),
-        (Some(_), true, None) => (Some(true), None),
-        _ => (None, None),
-    };
-    Ok(CopyOutcome {
-        spec,
-        failure: first,
-        perturbation_end: switched_off,
-        during_perturbation: during,
-        delay,
-        next: failures.iter().skip(1).copied().collect(),
-        next_censored: censored_next,
-        ran,
-    })
+
+    fn outcome(&self, censored_next: bool) -> CopyOutcome {
+        let ran = self.walker.w.time() - self.t_branch;
+        let first = self.failures.first().copied();
+        let perturbed = matches!(self.spec.kind, CopyKind::Perturbed { .. });
+        let switched_off = self.switched_off;
+        let (during, delay) = match (first, perturbed, self.train_end) {
+            (Some(f), true, Some(end)) => (
+                Some(f.after_branch < switched_off.unwrap_or(end)),
+                Some(f.after_branch - switched_off.unwrap_or(end)),
+            ),
+            (Some(_), true, None) => (Some(true), None),
+            _ => (None, None),
+        };
+        CopyOutcome {
+            spec: self.spec,
+            failure: first,
+            perturbation_end: switched_off,
+            during_perturbation: during,
+            delay,
+            next: self.failures.iter().skip(1).copied().collect(),
+            next_censored: censored_next,
+            ran,
+        }
+    }
 }
 
 /// A branch state's place in the run.
@@ -337,14 +406,17 @@ impl Walker {
         }
     }
 
-    /// Step to the next plate sample: its time and the detector's event.
-    fn sample(&mut self, stepper: &mut crate::engine::Stepper) -> Result<(f64, Option<SlipEvent>)> {
+    /// Step to the next plate sample: the sample and the detector's event.
+    fn sample(
+        &mut self,
+        stepper: &mut crate::engine::Stepper,
+    ) -> Result<(PlateSample, Option<SlipEvent>)> {
         stepper.step_n(&mut self.w, self.every);
         let s = PlateSample::checked(&self.w)?;
         let ev = self
             .det
             .push(s.t, s.x_top, s.v_top_x, s.spring_force, s.mu_eff);
-        Ok((s.t, ev))
+        Ok((s, ev))
     }
 }
 
@@ -390,7 +462,8 @@ pub fn branch_run(
         if cancel.load(Ordering::Relaxed) {
             bail!("{CANCELLED}");
         }
-        let (t, ev) = walker.sample(&mut stepper)?;
+        let (s, ev) = walker.sample(&mut stepper)?;
+        let t = s.t;
         if !failures.is_empty()
             && !walker.det.in_slip()
             && t - last_snapshot >= SNAPSHOT_EVERY - 1e-9

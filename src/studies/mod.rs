@@ -12,3 +12,15 @@ pub mod reproduce;
 pub mod run;
 pub mod sweep;
 pub mod trigger;
+
+/// CPU seconds this process has used (user and system, from `/proc/self/stat` in the kernel's
+/// clock ticks of 1/100 s), or none where that cannot be read: a cost measured in CPU time is
+/// the same on a busy machine as on an idle one.
+pub(crate) fn cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // the fields after the command (which may hold spaces, within parentheses)
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let (utime, stime): (f64, f64) = (f.get(11)?.parse().ok()?, f.get(12)?.parse().ok()?);
+    Some((utime + stime) / 100.0)
+}

@@ -2,8 +2,9 @@
 // colour of the grains; the pressure perturbation (form, A, ω, one click to ω_ring, ω_AF or
 // off resonance; the server's state shown); the simulation (preset, speed, replica spectra);
 // the files (snapshot, recording, continue a recording); the classroom bar's perturbation
-// switch. Imports model.js, wire.js, view3d.js, layout.js, format.js and dom.js.
-import { model, on } from './model.js';
+// switch; the panel's ω, A and form for the panels that use them (`panelPerturbation`, told
+// as 'sliders'). Imports model.js, wire.js, view3d.js, layout.js, format.js and dom.js.
+import { model, on, emit } from './model.js';
 import { api, withToken, fetchAlong } from './wire.js';
 import { setColourBy } from './view3d.js';
 import { showGroup } from './layout.js';
@@ -17,10 +18,14 @@ function showColourKeys(c) {
   for (const el of document.querySelectorAll('.key-speed')) el.classList.toggle('off-key', c !== 'speed');
 }
 
+// The perturbation the panel is set to (on or not): ω [rad/time], A (a share of p₀), form.
+export const panelPerturbation = () => ({ omega: Number($('omega').value) * PI, amplitude: Number($('amp').value) / 100, form: $('form').value });
+
 export function showSliders() {
   $('amp-val').textContent = fixed(Number($('amp').value), 1);
   $('omega-val').textContent = fixed(Number($('omega').value), 2);
   $('class-omega').textContent = `ω = ${fixed(Number($('omega').value), 2)}π, A = ${fixed(Number($('amp').value), 1)} %`;
+  emit('sliders');
 }
 
 let perturbTimer = null;
@@ -104,7 +109,7 @@ export function init() {
   showColourKeys('class');
 
   for (const id of ['amp', 'omega']) $(id).addEventListener('input', () => { showSliders(); if ($('perturb-on').checked) sendPerturbation(); });
-  $('form').onchange = () => { if ($('perturb-on').checked) sendPerturbation(); };
+  $('form').onchange = () => { emit('sliders'); if ($('perturb-on').checked) sendPerturbation(); };
   $('perturb-on').onchange = sendPerturbation;
   $('class-perturb').onclick = () => { $('perturb-on').checked = !$('perturb-on').checked; sendPerturbation(); };
   $('omega-ring').onclick = () => { if (model.ring.omega != null) setOmega(model.ring.omega); };

@@ -1,7 +1,7 @@
 // model.js — the page's state, which the wire client (wire.js) feeds and every view reads:
 // the plate history, σ(t), the seismogram, the run's slips by class (failures, micro-slips,
 // the slip under way), the latest frame and the geometry, the spectra, the statuses of the
-// server's jobs (scan, knock, mode), the song, the fault's ω_ring. Views subscribe to a topic
+// server's jobs (scan, knock, mode, twin faults), the song, the fault's ω_ring. Views subscribe to a topic
 // with on(topic, fn); emit(topic) tells them, and any change marks the plots dirty (they
 // redraw 4 times a second when so). Imports nothing.
 
@@ -35,6 +35,8 @@ export const model = {
   scan: null,          // GET /api/scan: the running or last resonance scan
   knock: null,         // GET /api/knock: the running or last knock
   mode: null,          // GET /api/mode: the mode being computed, or the last one
+  twins: null,         // GET /api/twins: the twin faults running, or the last ones
+  twinsRun: 0,         // the first twins' id of this run (earlier ones are of an earlier run)
   modeShown: false,    // the 3D view animates the mode instead of the run
   presets: [],         // GET /api/presets: [{name, summary, slips_per_1000}]
   presetName: null,    // the shipped preset the run started from
@@ -204,6 +206,22 @@ function newer(held, got) {
 }
 export function takeKnock(k) { if (newer(model.knock, k)) model.knock = k; }
 export function takeScan(s) { if (newer(model.scan, s)) model.scan = s; }
+// The twins' status. A finished status of the same twins replaces a finished one (the
+// event of their end carries no signals, GET /api/twins has them): the signals held stay
+// until the fetch brings them.
+export function takeTwins(t) {
+  const held = model.twins;
+  if (!(newer(held, t) || (t && held && t.id === held.id && !t.running))) return;
+  if (t && held && t.id === held.id && t.series.every((s) => !s.t.length) && held.series.some((s) => s.t.length)) {
+    t = { ...t, series: t.series.map((s, k) => ({ ...(held.series[k] || s), failed_at: s.failed_at })) };
+  }
+  model.twins = t;
+}
+// The twins if forked from this run's state (those of an earlier run are not drawn)
+export function thisRunsTwins() {
+  const t = model.twins;
+  return t && t.current_run !== false && t.id >= model.twinsRun ? t : null;
+}
 export function takeMode(m) {
   if (!m || !model.mode || m.id > model.mode.id || (m.id === model.mode.id && model.mode.running)) model.mode = m;
 }
@@ -242,7 +260,7 @@ export const modeAnimating = () => model.modeShown && modeResult() != null;
 // ---------------------------------------------------------------- a new run
 // A reset (to the start state, a preset or a prepared seed) or a restore: the series start
 // again; the latest spectrum, the scan and the song were of the earlier run (the server
-// dropped them too); a knock the page holds now is of the earlier run.
+// dropped them too); a knock or twin faults the page holds now are of the earlier run.
 export function clearSeries() {
   const s = model.samples;
   s.t = []; s.x = []; s.mu = []; s.p = [];
@@ -262,6 +280,7 @@ export function newRun(st) {
   model.presetName = st.preset;
   model.presetModel = st.preset_model === undefined ? st.preset : st.preset_model;
   model.ring.knockRun = (model.knock ? model.knock.id : 0) + 1;
+  model.twinsRun = (model.twins ? model.twins.id : 0) + 1;
   model.ring.ringKnock = null;
   emit('run', st);
   updateRing(st);

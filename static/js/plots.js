@@ -155,26 +155,38 @@ function painter(u) {
 }
 
 const zoomGroups = new Map();
+// every plot by its element's id (what the page's console and tests can read)
+export const plotsById = new Map();
 
 // One plot in the element `el` (which the panel's layout sizes). spec:
-//   x: {label, name, fmt}, y: {label, range(lo, hi) → [a, b] | null, fmt},
-//   series: [{label, color, width, dash, points, bars, fill, unit, key}] — a `key` is a
-//     legend entry only (for marks the hooks draw; switching it off in the legend hides them),
+//   x: {label, name, fmt}, y: {label, range(lo, hi) → [a, b] | null, fmt, minSize} — minSize:
+//     the y axis at least this many font sizes wide (plots stacked on one time axis align),
+//   series: [{label, color, width, dash, points, bars, fill, unit, key, spanGaps}] — a `key`
+//     is a legend entry only (for marks the hooks draw; switching it off in the legend hides
+//     them); `spanGaps` draws the line across missing values,
 //   under(p, marks), over(p, marks): drawn below and above the series (p: the painter),
 //   readout(u, idx, left, top): the cursor's readout (HTML), by default x and each series,
 //   grid: false for none (a heat map),
 //   group: plots that share the cursor and the zoom,
+//   legend: false for none where a plot has more than one series (another plot's serves),
 //   onToggle(): a series or key was switched on or off in the legend.
 export class LivePlot {
   constructor(el, spec) {
     this.el = el; this.spec = spec;
-    this.u = null; this.zoom = null; this.window = null; this.marks = {}; this.data = null; this.font = 0;
+    this.u = null; this.zoom = null; this.window = null; this.marks = {}; this.data = null; this.font = 0; this.refits = 0;
     el.classList.add('plot');
+    plotsById.set(el.id, this);
     if (spec.group) {
       if (!zoomGroups.has(spec.group)) zoomGroups.set(spec.group, []);
       zoomGroups.get(spec.group).push(this);
     }
     new ResizeObserver(() => { if (this.u && this.shown()) this.fit(); }).observe(el);
+  }
+
+  // what is drawn now: the scales' ranges and the zoom
+  state() {
+    const u = this.u, leg = u && u.root.querySelector('.u-legend');
+    return { size: u ? [u.width, u.height] : null, box: [this.el.clientWidth, this.el.clientHeight], legend: leg ? leg.offsetHeight : 0, x: u ? [u.scales.x.min, u.scales.x.max] : null, y: u ? [u.scales.y.min, u.scales.y.max] : null, zoom: this.zoom, points: this.data ? this.data[0].length : 0 };
   }
 
   shown() { return this.el.offsetParent !== null && this.el.clientWidth > 20 && this.el.clientHeight > 20; }
@@ -226,11 +238,13 @@ export class LivePlot {
       if (d.fill) one.fill = d.fill;
       if (d.key) { one.paths = () => null; one.points = { show: false }; one.width = d.width ?? 2; }
       else if (d.bars) { one.paths = uPlot.paths.bars({ size: [0.85, Infinity], align: 0 }); one.fill = d.color; one.points = { show: false }; }
-      else one.points = d.points ? { show: true, size: d.points === true ? 5 : d.points, fill: d.color } : { show: false };
+      // a line of a single sample shows it as a point
+      else one.points = d.points ? { show: true, size: d.points === true ? 5 : d.points, fill: d.color } : { show: (u) => u.data[0].length < 3, size: 5, fill: d.color };
       if (d.scale) one.scale = d.scale;
+      if (d.spanGaps) one.spanGaps = true;
       series.push(one);
     }
-    const legend = s.series.length > 1;
+    const legend = s.legend !== false && s.series.length > 1;
     const scales = {
       x: { time: false, auto: true, range: (u, lo, hi) => this.xRange(lo, hi) },
       y: { auto: true, range: (u, lo, hi) => this.yRange(lo, hi) },
@@ -238,7 +252,8 @@ export class LivePlot {
     for (const [k, sc] of Object.entries(s.scales || {})) scales[k] = sc;
     const axes = [
       { ...axis, label: s.x.label, labelSize: fs + 3, labelGap: 0, gap: 2, size: fs + 7, space: 6 * fs },
-      { ...axis, label: s.y.label, labelSize: fs + 4, labelGap: 0, gap: 3, size: fitAxis, space: 2.6 * fs },
+      { ...axis, label: s.y.label, labelSize: fs + 4, labelGap: 0, gap: 3, space: 2.6 * fs,
+        size: s.y.minSize ? (u, v, i, c) => Math.max(s.y.minSize * fs, fitAxis(u, v, i, c)) : fitAxis },
     ];
     for (const a of s.axes || []) axes.push({ ...axis, labelSize: fs + 4, labelGap: 0, gap: 3, size: fitAxis, space: 2.6 * fs, ...a });
     const hooks = {
@@ -247,6 +262,7 @@ export class LivePlot {
       setSelect: [(u) => this.selected(u)],
       setCursor: [(u) => this.readout(u)],
       setSeries: [() => { if (s.onToggle) s.onToggle(); }],
+      setSize: [() => { if (this.refits < 3) requestAnimationFrame(() => this.fit(this.refits + 1)); }],
     };
     const opts = {
       width: Math.max(50, this.el.clientWidth), height: Math.max(40, this.el.clientHeight - (legend ? fs + 10 : 0)),
@@ -261,7 +277,7 @@ export class LivePlot {
     this.badge = document.createElement('button');
     this.badge.className = 'plot-zoomed hidden';
     this.badge.type = 'button';
-    this.badge.textContent = 'zoomed: back to the whole';
+    this.badge.textContent = 'zoomed · show all';
     this.badge.title = 'drag across a plot to zoom into its time; double-click it, or press this, to return';
     this.badge.onclick = () => this.setZoom(null, true);
     this.u.root.querySelector('.u-wrap').appendChild(this.badge);
@@ -269,16 +285,18 @@ export class LivePlot {
     this.showBadge();
   }
 
-  // the plot's size: the box less the legend's height
-  fit() {
+  // the plot's size: the box less the legend's height. uPlot applies a new size a moment later
+  // (and the legend may wrap differently at the new width): its setSize hook fits again,
+  // a few times at most.
+  fit(again = 0) {
     const u = this.u;
-    for (let k = 0; k < 2; k++) {
-      const leg = u.root.querySelector('.u-legend');
-      const lh = leg ? leg.offsetHeight : 0;
-      const w = Math.max(50, this.el.clientWidth), h = Math.max(40, this.el.clientHeight - lh);
-      if (u.width === w && u.height === h) return;
-      u.setSize({ width: w, height: h });
-    }
+    if (!u) return;
+    const leg = u.root.querySelector('.u-legend');
+    const lh = leg ? leg.offsetHeight : 0;
+    const w = Math.max(50, this.el.clientWidth), h = Math.max(40, this.el.clientHeight - lh);
+    if (u.width === w && u.height === h) return;
+    this.refits = again;
+    u.setSize({ width: w, height: h });
   }
 
   paint(u, fn) {
@@ -331,10 +349,14 @@ export class LivePlot {
     const html = this.spec.readout ? this.spec.readout(u, idx, left, top) : this.defaultReadout(u, idx);
     if (!html) { this.tip.style.display = 'none'; return; }
     this.tip.innerHTML = html;
+    this.tip.style.maxWidth = `${Math.max(120, this.el.clientWidth - 4)}px`;
     this.tip.style.display = 'block';
+    // beside the cursor, on the side with room; it may reach over the axes, not past the box
     const W = u.over.clientWidth, H = u.over.clientHeight, tw = this.tip.offsetWidth, th = this.tip.offsetHeight;
-    this.tip.style.left = `${left + 12 + tw > W ? Math.max(0, left - 12 - tw) : left + 12}px`;
-    this.tip.style.top = `${Math.max(0, Math.min(H - th, top - th - 6))}px`;
+    const lo = -u.over.offsetLeft, hi = this.el.clientWidth - u.over.offsetLeft - tw;
+    const want = left + 12 + tw <= W ? left + 12 : left - 12 - tw;
+    this.tip.style.left = `${Math.max(lo, Math.min(hi, want))}px`;
+    this.tip.style.top = `${Math.max(-u.over.offsetTop, Math.min(H - th, top - th - 6))}px`;
   }
 
   defaultReadout(u, idx) {

@@ -1,12 +1,12 @@
 // wire.js — the client of the server: REST requests (with the token of a lab served off
 // loopback), the WebSocket /api/ws (binary frames "FLF1": JSON header + Float32 positions,
 // Float32 speeds, Uint8 classes; JSON text events), and the fetches that follow them (the
-// plate history, the song, the spectra along the run, the latest spectrum, a new run's state
-// and geometry). Everything it receives goes into the model (model.js), which tells the
+// plate history, the song, the spectra along the run, the latest spectrum, the twin faults'
+// signals, a new run's state and geometry). Everything it receives goes into the model (model.js), which tells the
 // views. Imports model.js and dom.js only.
 import {
   model, lab, emit, touch, addSamples, addSigma, addSong, takeFrame, clearSeries, newRun,
-  slipStarted, failureStarted, slipEnded, takeScan, takeKnock, takeMode, updateRing,
+  slipStarted, failureStarted, slipEnded, takeScan, takeKnock, takeMode, takeTwins, updateRing,
 } from './model.js';
 import { $, showError } from './dom.js';
 
@@ -55,12 +55,12 @@ function takeSamples(from, list) {
   if (!addSamples(from, list)) fetchHistory(model.nextSample);
 }
 
-// At most one fetch a second, and always one after the latest request.
-function throttled(get) {
+// At most one fetch every `every` ms (a second), and always one after the latest request.
+function throttled(get, every = 1000) {
   let last = 0, timer = null;
   return () => {
     if (timer) return;
-    const wait = Math.max(0, 1000 - (performance.now() - last));
+    const wait = Math.max(0, every - (performance.now() - last));
     timer = setTimeout(async () => {
       timer = null; last = performance.now();
       try { await get(); } catch (e) { showError(e); }
@@ -88,6 +88,12 @@ export async function fetchKnock() {
   emit('knock');
   updateRing(null);
 }
+export async function fetchTwins() {
+  try { takeTwins(await api('GET', 'twins')); } catch (e) { showError(e); }
+  emit('twins');
+}
+// the running twins' signals so far, at most every 2 s (the status holds them all)
+export const fetchTwinsSoon = throttled(fetchTwins, 2000);
 export async function fetchMode() {
   try { takeMode(await api('GET', 'mode')); } catch (e) { showError(e); }
   emit('mode');
@@ -136,6 +142,13 @@ function onEvent(ev) {
     case 'knock_ended':
       model.knock = ev.status; emit('knock'); updateRing(null);
       if (ev.status.result) emit('knock-result');
+      break;
+    case 'twins_progress':
+      if (model.twins && model.twins.id === ev.id && model.twins.running) { model.twins.followed = ev.followed; emit('twins'); }
+      break;
+    case 'twins_ended':
+      // the event says how they ended; their signals come with the status
+      takeTwins(ev.status); emit('twins'); fetchTwins();
       break;
     case 'mode_progress':
       if (model.mode && model.mode.id === ev.id && model.mode.running) { model.mode.phase = ev.phase; model.mode.elapsed_s = ev.elapsed_s; emit('mode'); }
@@ -209,5 +222,6 @@ export async function start() {
   await fetchScan();
   await fetchKnock();
   await fetchMode();
+  await fetchTwins();
 }
 export { connect };

@@ -72,6 +72,8 @@ pub(crate) const EXPORT_FIELDS: &[(&str, FieldExport)] = &[
     ("slips.end_factor", FieldExport::NoDynamics),
     ("slips.stick_factor", FieldExport::NoDynamics),
     ("slips.merge_gap", FieldExport::NoDynamics),
+    ("slips.failure_min_dmu", FieldExport::NoDynamics),
+    ("slips.failure_min_dx", FieldExport::NoDynamics),
     ("preparation.lattice_spacing_z", FieldExport::NoDynamics),
     ("preparation.lattice_jitter", FieldExport::NoDynamics),
     ("preparation.initial_velocity", FieldExport::NoDynamics),

@@ -555,7 +555,16 @@ impl Config {
         let mut root = serde_json::to_value(self)
             .map_err(|e| ConfigError::new("config", format!("cannot serialise config: {e}")))?;
         merge(&mut root, changes);
-        serde_json::from_value(root).map_err(|e| ConfigError::new("config", e.to_string()))
+        // the error names the field it is about (`contact.clip_attractive`), not the whole
+        serde_path_to_error::deserialize(root).map_err(|e| {
+            let path = e.path().to_string();
+            let field = if path == "." {
+                "config".to_string()
+            } else {
+                path
+            };
+            ConfigError::new(&field, e.into_inner().to_string())
+        })
     }
 
     /// Check every field; the error names the first offending field and its allowed range.
@@ -633,6 +642,40 @@ impl Config {
                 ),
             ));
         }
+        // a grain against a back face: an undamped spring of the face's stiffness, ringing
+        // with half period π sqrt(m_eff / k_face)
+        let k_face = c.back_face_stiffness.unwrap_or(c.kn);
+        let mmin = s.grain_mass * (s.min_grain_diameter() / s.grain_diameter).powi(3);
+        let m_top = s.top_plate_mass();
+        let m_face = mmin * m_top / (mmin + m_top);
+        let t_face = std::f64::consts::PI * (m_face / k_face).sqrt();
+        if i.dt > t_face / 10.0 {
+            return Err(ConfigError::new(
+                "contact.back_face_stiffness",
+                format!(
+                    "{k_face:e} is too stiff for dt = {}: a grain against a back face rings with half period π sqrt(m/k) = {t_face:.3e}, and dt must be at most a tenth of it",
+                    i.dt
+                ),
+            ));
+        }
+        // the confining pressure must not crush the layer: a contact per grain area carries
+        // about p d², and its overlap must stay below a tenth of a radius
+        let load = d.pressure * (1.0 + MAX_PERTURBATION_AMPLITUDE) * s.grain_diameter.powi(2);
+        let overlap = match c.law {
+            ContactModel::Hertz => {
+                (load / (c.kn * (0.25 * s.grain_diameter).sqrt())).powf(2.0 / 3.0)
+            }
+            _ => load / c.kn,
+        };
+        if overlap > 0.05 * s.grain_diameter {
+            return Err(ConfigError::new(
+                "drive.pressure",
+                format!(
+                    "{} crushes the layer: the contacts' overlap under it would be about {:.3} d (more than a tenth of a radius) with k_n = {}",
+                    d.pressure, overlap, c.kn
+                ),
+            ));
+        }
         let cut = s.max_grain_diameter().max(s.plate_sphere_diameter) + i.skin;
         if s.ly < 3.0 * cut || s.lx < 3.0 * cut {
             return Err(ConfigError::new(
@@ -642,7 +685,9 @@ impl Config {
                     "system.lx"
                 },
                 format!(
-                    "must be at least 3 × (largest diameter + skin) = {:.3} d",
+                    "must be at least 3 × (largest diameter + integration.skin) = 3 × ({} + {}) = {:.3} d (a smaller integration.skin or larger box)",
+                    s.max_grain_diameter().max(s.plate_sphere_diameter),
+                    i.skin,
                     3.0 * cut
                 ),
             ));

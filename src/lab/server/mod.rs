@@ -8,6 +8,7 @@
 //! deadline for each; who may ask is checked first (Host, Origin, token).
 
 pub mod access;
+pub mod conn;
 pub mod guide;
 pub mod openapi;
 pub mod protocol;
@@ -134,6 +135,10 @@ pub(crate) fn app(
             get(get_knock).post(post_knock).delete(delete_knock),
         )
         .route("/mode", get(get_mode).post(post_mode).delete(delete_mode))
+        .route(
+            "/twins",
+            get(get_twins).post(post_twins).delete(delete_twins),
+        )
         .route("/song", get(get_song))
         .route("/history", get(get_history))
         .route("/speed", post(post_speed))
@@ -171,6 +176,16 @@ pub(crate) fn app(
 /// files outside /api/ keep their own answers.
 async fn json_errors(request: axum::extract::Request, next: axum::middleware::Next) -> Response {
     let api = request.uri().path().starts_with("/api/") || request.uri().path() == "/api";
+    // no route or file has a path this long; the file system would refuse it (ENAMETOOLONG)
+    let long = request.uri().path().len();
+    if long > MAX_PATH {
+        let message = format!("a path of {long} bytes: at most {MAX_PATH}");
+        return if api {
+            ApiError(StatusCode::URI_TOO_LONG, message).into_response()
+        } else {
+            (StatusCode::URI_TOO_LONG, message).into_response()
+        };
+    }
     let response = next.run(request).await;
     if !api {
         return response;
@@ -202,6 +217,9 @@ async fn json_errors(request: axum::extract::Request, next: axum::middleware::Ne
     }
     r
 }
+
+/// The longest request path the lab reads [bytes]; longer ones are answered 414.
+pub const MAX_PATH: usize = 2048;
 
 /// The longest text of an error answer [`json_errors`] keeps [bytes].
 const MAX_ERROR_TEXT: usize = 4096;
@@ -489,9 +507,10 @@ async fn post_recording_resume(
 /// Longest pause between two parts of an upload (a recording or a state) before it is
 /// refused (the single upload slot is not held by a stalled client).
 pub(crate) const UPLOAD_IDLE: Duration = Duration::from_secs(5);
-/// Least mean rate of an upload after its first [`UPLOAD_IDLE`] [bytes/s]: 16 KiB/s,
-/// a hundredth of a slow classroom network's.
-pub(crate) const UPLOAD_MIN_RATE: f64 = 16.0 * 1024.0;
+/// Least mean rate of an upload after its first [`UPLOAD_IDLE`] [bytes/s]: 128 KiB/s (1 Mbit/s,
+/// a tenth of a slow classroom network's), so the single upload slot is never held longer
+/// than the largest state (4 MiB) takes at that rate, about half a minute.
+pub(crate) const UPLOAD_MIN_RATE: f64 = 128.0 * 1024.0;
 
 /// Most of an upload read and discarded after its answer is known [bytes]: on loopback or a
 /// classroom network a fraction of a second.
@@ -717,6 +736,33 @@ async fn knock_reply(s: &AppState, c: Command, ok: StatusCode) -> Result<Respons
         Reply::Knock(Some(status)) => Ok((ok, Json(status)).into_response()),
         // no knock yet: `null`
         Reply::Knock(None) => Ok((ok, Json(serde_json::Value::Null)).into_response()),
+        other => Err(unexpected(other)),
+    }
+}
+
+/// Fork the live world into twin faults, shaken and left alone (`{}` for the defaults; see
+/// [`crate::lab::twins::TwinsRequest`]): 202 with their status.
+async fn post_twins(
+    State(s): State<AppState>,
+    headers: HeaderMap,
+    body: Bytes,
+) -> Result<Response, ApiError> {
+    let req: crate::lab::twins::TwinsRequest = json_body(&headers, &body)?;
+    twins_reply(&s, Command::Twins(Box::new(req)), StatusCode::ACCEPTED).await
+}
+
+async fn get_twins(State(s): State<AppState>) -> Result<Response, ApiError> {
+    twins_reply(&s, Command::TwinsStatus, StatusCode::OK).await
+}
+
+async fn delete_twins(State(s): State<AppState>) -> Result<Response, ApiError> {
+    twins_reply(&s, Command::CancelTwins, StatusCode::OK).await
+}
+
+async fn twins_reply(s: &AppState, c: Command, ok: StatusCode) -> Result<Response, ApiError> {
+    match s.worker.ask(c).await? {
+        Reply::Twins(Some(status)) => Ok((ok, Json(status)).into_response()),
+        Reply::Twins(None) => Ok((ok, Json(serde_json::Value::Null)).into_response()),
         other => Err(unexpected(other)),
     }
 }
@@ -993,7 +1039,7 @@ pub async fn serve_on_free_port_with(
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
     let addr = listener.local_addr()?;
     tokio::spawn(async move {
-        let _ = axum::serve(listener, router).await;
+        let _ = axum::serve(conn::GuardedListener::new(listener), router).await;
     });
     Ok((addr, stop))
 }
@@ -1046,9 +1092,11 @@ pub async fn serve(
         std::process::exit(130);
     });
     let mut graceful = stop_rx;
-    let serving = axum::serve(listener, router).with_graceful_shutdown(async move {
-        let _ = graceful.wait_for(|s| *s).await;
-    });
+    let serving = axum::serve(conn::GuardedListener::new(listener), router).with_graceful_shutdown(
+        async move {
+            let _ = graceful.wait_for(|s| *s).await;
+        },
+    );
     let deadline = async move {
         let _ = signalled.wait_for(|s| *s).await;
         tokio::time::sleep(SHUTDOWN_DEADLINE).await;

@@ -5,7 +5,7 @@ use super::schemas;
 use serde_json::{json, Value};
 
 /// Every (method, path) of the API, as routed.
-pub const ROUTES: [(&str, &str); 36] = [
+pub const ROUTES: [(&str, &str); 39] = [
     ("get", "/api/geometry"),
     ("get", "/api/presets"),
     ("get", "/api/state"),
@@ -31,6 +31,9 @@ pub const ROUTES: [(&str, &str); 36] = [
     ("get", "/api/mode"),
     ("post", "/api/mode"),
     ("delete", "/api/mode"),
+    ("get", "/api/twins"),
+    ("post", "/api/twins"),
+    ("delete", "/api/twins"),
     ("get", "/api/song"),
     ("get", "/api/history"),
     ("post", "/api/speed"),
@@ -121,6 +124,8 @@ const LINKS: &str = "
     post /api/knock 202 Cancel -> delete /api/knock
     post /api/mode 202 Status -> get /api/mode
     post /api/mode 202 Cancel -> delete /api/mode
+    post /api/twins 202 Status -> get /api/twins
+    post /api/twins 202 Cancel -> delete /api/twins
     get /api/history 200 Next -> get /api/history | since=$response.body#/from
     get /api/presets 200 Reset -> post /api/reset
 ";
@@ -151,6 +156,9 @@ const RESPONSES: &str = "
     get /api/mode 200 ModeStatus?
     post /api/mode 202 ModeStatus
     delete /api/mode 200 ModeStatus
+    get /api/twins 200 TwinsStatus?
+    post /api/twins 202 TwinsStatus
+    delete /api/twins 200 TwinsStatus
     get /api/song 200 SongView
     get /api/history 200 History
     post /api/speed 200 StateInfo
@@ -387,6 +395,36 @@ pub fn document() -> Value {
         "/api/mode".into(),
         json!({"post": start_mode, "get": get_mode, "delete": cancel_mode}),
     );
+    let twins_status = "the twins' status (TwinsStatus: id, running, followed, horizon, started_at, request, omega, series [{name, t, x, mu, failed_at}] of the shaken copy, the one left alone and the null twins, result — shaken, left_alone, nulls (each copy's failure), advance, null_spread, beyond_null, text — once done —, current_run, ended)";
+    let mut start_twins = op(
+        "Fork the live world into twin faults beside the running simulation (one run at a time; progress as twins_progress events, the end as twins_ended): a copy shaken by the pressure perturbation at omega and amplitude (sustained, or a transient train of `periods`), a copy left alone and `null_twins` null twins (one grain 10⁻⁹ d/time faster: the chaos floor), followed side by side to their next failure (at most `horizon` time units each). Every field has a default",
+        Some(json_body(json!({"type": "object", "additionalProperties": false, "properties": {
+            "omega": {"type": "number", "nullable": true, "minimum": 0, "exclusiveMinimum": true, "maximum": 100, "description": "rad/time; default: the live perturbation's ω, else the lab's ω_ring, else Eq. (1)'s ω_AF"},
+            "amplitude": {"type": "number", "minimum": 0, "exclusiveMinimum": true, "maximum": 0.2},
+            "form": {"type": "string", "enum": ["compressive", "sin"]},
+            "shape": {"type": "string", "enum": ["sustained", "transient"]},
+            "periods": {"type": "number", "minimum": 1, "maximum": 1000},
+            "null_twins": {"type": "integer", "minimum": 0, "maximum": 4},
+            "horizon": {"type": "number", "minimum": 10, "maximum": 3000, "description": "time units each copy is followed at most"}}}), false)),
+        twins_status,
+    );
+    if let Some(r) = start_twins["responses"].as_object_mut() {
+        if let Some(ok) = r.remove("200") {
+            r.insert("202".into(), ok);
+        }
+    }
+    start_twins["responses"]["409"] = conflict("twin faults are already running");
+    let get_twins = op(
+        "The twin faults running, or the last ones (null when none has run)",
+        None,
+        twins_status,
+    );
+    let mut cancel_twins = op("Cancel the running twin faults", None, twins_status);
+    cancel_twins["responses"]["409"] = conflict("no twin faults are running");
+    paths.insert(
+        "/api/twins".into(),
+        json!({"post": start_twins, "get": get_twins, "delete": cancel_twins}),
+    );
     let mut song = op(
         "The live spectrogram of the fault's seismogram (the bottom plate's normal force): the windows of the last 50 time units centred after `since` (window 10, hop 1, detrended, Hann; power per bin in load²), each with its song share and amplitude around the ω_ring in use (the latest knock's, else the preset's; null before either)",
         None,
@@ -529,7 +567,7 @@ mod tests {
             );
             n += 1;
         }
-        assert_eq!(n, 22);
+        assert_eq!(n, 24);
         let next = &doc["paths"]["/api/history"]["get"]["responses"]["200"]["links"]["Next"];
         assert_eq!(next["parameters"]["since"], "$response.body#/from");
     }

@@ -388,6 +388,8 @@ pub(crate) fn components() -> Map<String, Value> {
                             ("max_relative_force", fig()),
                         ]),
                     ),
+                    ("clean", boolean()),
+                    ("perturbation_removed", maybe(num())),
                 ])),
             ),
             ("current_run", boolean()),
@@ -466,8 +468,82 @@ pub(crate) fn components() -> Map<String, Value> {
                     ("share", maybe(num())),
                     ("amplitude", maybe(num())),
                     ("omega_ring", maybe(num())),
+                    ("driven_at", maybe(num())),
                 ])),
             ),
+        ]),
+    );
+    let failure_seen = obj(&[
+        ("t_start", num()),
+        ("after_branch", num()),
+        ("mu_start", num()),
+        ("dx", num()),
+        ("d_mu", num()),
+        ("duration", num()),
+        ("micro_before", count()),
+    ]);
+    let copy_outcome = json!({"type": "object", "required": ["spec", "failure", "perturbation_end", "during_perturbation", "delay", "next", "next_censored", "ran"], "properties": {
+        "spec": {"type": "object", "required": ["kind", "follow"], "properties": {
+            "kind": {"type": "string", "enum": ["control", "null", "perturbed", "pressure_step"]},
+            "follow": count()}},
+        "failure": maybe(failure_seen.clone()),
+        "perturbation_end": maybe(num()),
+        "during_perturbation": maybe(boolean()),
+        "delay": maybe(num()),
+        "next": list(failure_seen),
+        "next_censored": boolean(),
+        "ran": num()
+    }});
+    put(
+        "TwinsStatus",
+        obj(&[
+            ("id", count()),
+            ("running", boolean()),
+            ("followed", num()),
+            ("horizon", num()),
+            ("started_at", num()),
+            (
+                "request",
+                obj(&[
+                    ("omega", maybe(num())),
+                    ("amplitude", num()),
+                    ("form", form()),
+                    (
+                        "shape",
+                        json!({"type": "string", "enum": ["sustained", "transient"]}),
+                    ),
+                    ("periods", num()),
+                    ("null_twins", count()),
+                    ("horizon", num()),
+                ]),
+            ),
+            ("omega", num()),
+            (
+                "series",
+                list(obj(&[
+                    ("name", text()),
+                    ("t", list(num())),
+                    ("x", list(num())),
+                    ("mu", list(num())),
+                    ("failed_at", maybe(num())),
+                ])),
+            ),
+            (
+                "result",
+                maybe(obj(&[
+                    ("t", num()),
+                    ("omega", num()),
+                    ("shaken", copy_outcome.clone()),
+                    ("left_alone", copy_outcome.clone()),
+                    ("nulls", list(copy_outcome)),
+                    ("advance", maybe(num())),
+                    ("null_spread", maybe(num())),
+                    ("beyond_null", boolean()),
+                    ("text", text()),
+                ])),
+            ),
+            ("current_run", boolean()),
+            ("ended", maybe(text())),
         ]),
     );
     // the WebSocket
@@ -490,6 +566,21 @@ pub(crate) fn components() -> Map<String, Value> {
                 ])),
             ),
             ("perturbation", r("Perturbation")),
+            (
+                "response",
+                maybe(obj(&[
+                    ("omega", num()),
+                    ("form", form()),
+                    ("amplitude", num()),
+                    ("periods", count()),
+                    ("periods_wanted", count()),
+                    ("gain", maybe(num())),
+                    ("gain_se", maybe(num())),
+                    ("floor", maybe(num())),
+                    ("floor_periods", count()),
+                    ("settling", boolean()),
+                ])),
+            ),
             ("omega_af", num()),
             ("slipping", boolean()),
             ("failing", boolean()),
@@ -523,6 +614,8 @@ pub(crate) fn components() -> Map<String, Value> {
             variant("event", "error", &[("message", text())]),
             variant("event", "scan_progress", &[("id", count()), ("done", count()), ("total", count())]),
             variant("event", "scan_ended", &[("status", r("ScanStatus"))]),
+            variant("event", "twins_progress", &[("id", count()), ("followed", num()), ("horizon", num())]),
+            variant("event", "twins_ended", &[("status", r("TwinsStatus"))]),
             variant("event", "knock_progress", &[("id", count()), ("followed", num()), ("horizon", num())]),
             variant("event", "knock_ended", &[("status", r("KnockStatus"))]),
             variant("event", "mode_progress", &[("id", count()), ("phase", r("ModePhase")), ("elapsed_s", num())]),

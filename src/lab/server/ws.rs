@@ -46,6 +46,16 @@ pub(super) async fn upgrade(State(s): State<AppState>, ws: WebSocketUpgrade) -> 
         })
 }
 
+/// Interval of the server's pings on a session.
+pub(crate) const PING_EVERY: Duration = Duration::from_secs(30);
+
+/// Whether a client's close code may be sent (RFC 6455 §7.4: 1000–1003, 1007–1014 and the
+/// registered and private ranges 3000–4999; 1004–1006 and 1015 are reserved, below 1000
+/// unused).
+fn valid_close_code(code: u16) -> bool {
+    matches!(code, 1000..=1003 | 1007..=1014 | 3000..=4999)
+}
+
 /// What the sending half sends: a text (an event or a reply) or the close that ends the
 /// session for a message the client should not have sent.
 enum Out {
@@ -75,10 +85,15 @@ async fn session(socket: WebSocket, s: AppState) {
     let mut events = s.worker.events.subscribe();
     let mut shutdown = s.shutdown.clone();
     frames.mark_changed();
+    let mut ping = tokio::time::interval(PING_EVERY);
+    ping.tick().await;
 
     let send = async move {
         loop {
             let msg = tokio::select! {
+                // a quiet session (a paused lab) keeps its connection alive, and a client
+                // that vanished is found out by the failed send
+                _ = ping.tick() => Message::Ping(Vec::new().into()),
                 changed = frames.changed() => {
                     if changed.is_err() { break; }
                     let f = frames.borrow_and_update().clone();
@@ -132,6 +147,17 @@ async fn session(socket: WebSocket, s: AppState) {
             };
             let text = match msg {
                 Message::Text(t) => t.to_string(),
+                Message::Close(Some(f)) if !valid_close_code(f.code) => {
+                    let why = format!("close code {} is not a valid close code", f.code);
+                    if reply_tx
+                        .send(Out::Close(close_code::PROTOCOL, why))
+                        .await
+                        .is_ok()
+                    {
+                        std::future::pending::<()>().await;
+                    }
+                    break;
+                }
                 Message::Close(_) => break,
                 Message::Binary(b) => {
                     let reply = serde_json::json!({"reply_to": null, "ok": false,

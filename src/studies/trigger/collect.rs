@@ -13,14 +13,12 @@
 //!   states.
 
 use super::weakening::WeakeningResult;
-use super::{Plan, Task, TriggerDir, TriggerStudy};
+use super::{Plan, TriggerStudy};
 use crate::engine::state::config::PerturbationForm;
 use crate::measure::scan::MeanSe;
 use crate::measure::trigger::{BranchResult, CopyKind, Shape};
-use anyhow::Result;
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
-use std::path::PathBuf;
 
 /// Branch states of at least this phase are "late in the cycle".
 pub const LATE_PHASE: f64 = 0.8;
@@ -150,13 +148,6 @@ pub struct TriggerResult {
     pub branches: Vec<BranchResult>,
 }
 
-/// What `collect` wrote.
-pub struct Collected {
-    pub files: Vec<PathBuf>,
-    pub finished: usize,
-    pub tasks: usize,
-}
-
 fn key_of(
     kind: &CopyKind,
     omega_ring: f64,
@@ -192,47 +183,6 @@ fn median(mut v: Vec<f64>) -> f64 {
     } else {
         0.5 * (v[n / 2 - 1] + v[n / 2])
     }
-}
-
-/// Gather the folder's finished tasks (any subset) into its tables, figures and report.
-pub fn collect(dir: &TriggerDir) -> Result<Collected> {
-    let study = dir.study()?;
-    let plan = dir.plan()?;
-    let tasks = TriggerDir::tasks(&plan);
-    let mut branches = Vec::new();
-    let mut af_of = Vec::new();
-    let mut weakening = Vec::new();
-    for t in &tasks {
-        let Ok(text) = std::fs::read_to_string(dir.result_file(*t)) else {
-            continue;
-        };
-        match t {
-            Task::Branch(k) => {
-                let r: BranchResult = serde_json::from_str(&text)?;
-                af_of.push(plan.branches[*k].omega_af);
-                branches.push(r);
-            }
-            Task::Weakening(_) => weakening.push(serde_json::from_str::<WeakeningResult>(&text)?),
-        }
-    }
-    let finished = branches.len() + weakening.len();
-    let result = gather(&study, &plan, branches, &af_of, weakening, tasks.len());
-    let mut files = Vec::new();
-    let csv = dir.root.join("trigger.csv");
-    std::fs::write(&csv, rows_csv(&result, &plan))?;
-    files.push(csv);
-    let json = dir.root.join("trigger.json");
-    std::fs::write(&json, serde_json::to_string_pretty(&result)?)?;
-    files.push(json);
-    files.extend(super::figures::draw(&result, &plan, &dir.root)?);
-    let md = dir.root.join("trigger.md");
-    std::fs::write(&md, report(&result, &plan))?;
-    files.push(md);
-    Ok(Collected {
-        files,
-        finished,
-        tasks: tasks.len(),
-    })
 }
 
 /// The aggregation behind `collect` (see the module doc for the criteria).
@@ -548,7 +498,7 @@ fn f(v: f64) -> String {
 }
 
 /// `trigger.csv`: one row per copy of every finished branch.
-fn rows_csv(r: &TriggerResult, plan: &Plan) -> String {
+pub(crate) fn rows_csv(r: &TriggerResult, plan: &Plan) -> String {
     let mut out = String::from(
         "cycle,phase_target,phase,t_branch,remaining,cycle_length,null_sd,kind,twin,form,shape,omega,omega_over_ring,amplitude,failed,t_failure,advance,advance_cycle,z,rank,beyond_null,mu_start,dx,d_mu,duration,micro_before,during_perturbation,delay,next_recurrence,next_d_mu,ran\n",
     );
@@ -587,7 +537,7 @@ fn rows_csv(r: &TriggerResult, plan: &Plan) -> String {
                     omega,
                     amplitude,
                 ),
-                CopyKind::PressureStep { delta } => (
+                CopyKind::PressureStep { delta, .. } => (
                     "pressure_step",
                     String::new(),
                     String::new(),
@@ -664,7 +614,7 @@ fn ms(m: &MeanSe, digits: usize) -> String {
 }
 
 /// `trigger.md`: what the study measured, every late point, and the answers.
-fn report(r: &TriggerResult, plan: &Plan) -> String {
+pub(crate) fn report(r: &TriggerResult, plan: &Plan) -> String {
     let pi = std::f64::consts::PI;
     let mut s = String::new();
     let _ = writeln!(s, "# Trigger study `{}`\n", r.name);

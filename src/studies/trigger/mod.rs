@@ -339,7 +339,8 @@ pub struct Plan {
     pub branches: Vec<PlannedBranch>,
     /// (cycle, phase) asked for with no stick state before the cycle's failure.
     pub missing: Vec<(usize, f64)>,
-    /// The branching run's time units and wall seconds (its speed estimates the copies').
+    /// The branching run's time units and CPU seconds (wall seconds where CPU time cannot
+    /// be read): its speed estimates the copies'.
     pub run_time: f64,
     /// See `run_time`.
     pub run_wall_s: f64,
@@ -441,27 +442,39 @@ impl TriggerDir {
     ) -> Result<Plan> {
         std::fs::create_dir_all(self.root.join("branches"))
             .with_context(|| format!("cannot create {}", self.root.display()))?;
+        let text = toml::to_string(study).context("cannot write the study as TOML")?;
         if let Ok(old) = std::fs::read_to_string(self.study_file()) {
             let old: TriggerStudy = toml::from_str(&old)
                 .map_err(|e| anyhow::anyhow!("{}: {}", self.study_file().display(), e.message()))?;
-            if &old != study {
+            // the same study but for its budget: the plan (the branching run) is kept
+            let mut same = old.clone();
+            same.trigger.budget_core_hours = study.trigger.budget_core_hours;
+            if &same != study {
                 bail!(
                     "{} holds another study; use a new --out folder",
                     self.root.display()
                 );
             }
             if let Ok(plan) = self.plan() {
+                crate::studies::sweep::write_atomic(&self.study_file(), text.as_bytes())?;
+                within_budget(&plan, study.trigger.budget_core_hours)?;
+                self.write_sbatch(study, &plan, binary)?;
                 return Ok(plan);
             }
         }
-        let text = toml::to_string(study).context("cannot write the study as TOML")?;
         crate::studies::sweep::write_atomic(&self.study_file(), text.as_bytes())?;
         let (omega_ring, omega_ring_source) = study.omega_ring()?;
         let start = study.world()?;
         let p = &study.trigger;
+        // the copies' cost is estimated from the branching run's speed in CPU time: on a
+        // machine busy with other work, wall time would overstate it
+        let cpu0 = crate::studies::cpu_seconds();
         let clock = std::time::Instant::now();
         let run = branch_run(&start, p.cycles, &p.phases, p.max_run, cancel)?;
-        let run_wall_s = clock.elapsed().as_secs_f64();
+        let run_wall_s = match (cpu0, crate::studies::cpu_seconds()) {
+            (Some(a), Some(b)) if b > a => b - a,
+            _ => clock.elapsed().as_secs_f64(),
+        };
         if run.failures.len() < 2 {
             bail!(
                 "the unperturbed run had {} failure(s) in {:.0} time units (slips.failure_min_dmu = {}, slips.failure_min_dx = {} d): no cycle to branch from",
@@ -526,19 +539,16 @@ impl TriggerDir {
             estimate_core_hours: estimate,
             weakening,
         };
-        if estimate > p.budget_core_hours {
-            bail!(
-                "the study would cost about {estimate:.1} core-hours ({} branch states × {} copies, mean cycle {mean_cycle:.0} time units at {:.3} s per time unit), more than trigger.budget_core_hours = {}: reduce the grid or raise the budget",
-                plan.branches.len(),
-                plan.branches.first().map_or(0, |b| b.copies),
-                s_per_tu,
-                p.budget_core_hours
-            );
-        }
         crate::studies::sweep::write_atomic(
             &self.plan_file(),
             serde_json::to_string_pretty(&plan)?.as_bytes(),
         )?;
+        within_budget(&plan, p.budget_core_hours).with_context(|| {
+            format!(
+                "mean cycle {mean_cycle:.0} time units at {s_per_tu:.3} CPU s per time unit; the plan is kept in {}: a rerun with a larger budget uses it",
+                self.root.display()
+            )
+        })?;
         self.write_sbatch(study, &plan, binary)?;
         Ok(plan)
     }
@@ -757,6 +767,73 @@ impl TriggerDir {
     }
 }
 
+/// What [`collect`] wrote.
+pub struct Collected {
+    /// The files written.
+    pub files: Vec<PathBuf>,
+    /// Tasks finished, of `tasks`.
+    pub finished: usize,
+    pub tasks: usize,
+}
+
+/// Gather the folder's finished tasks (any subset) into its tables, figures and report.
+pub fn collect(dir: &TriggerDir) -> Result<Collected> {
+    use collect::{gather, report, rows_csv};
+    let study = dir.study()?;
+    let plan = dir.plan()?;
+    let tasks = TriggerDir::tasks(&plan);
+    let mut branches = Vec::new();
+    let mut af_of = Vec::new();
+    let mut weakening = Vec::new();
+    for t in &tasks {
+        let Ok(text) = std::fs::read_to_string(dir.result_file(*t)) else {
+            continue;
+        };
+        match t {
+            Task::Branch(k) => {
+                let r: BranchResult = serde_json::from_str(&text)?;
+                af_of.push(plan.branches[*k].omega_af);
+                branches.push(r);
+            }
+            Task::Weakening(_) => {
+                weakening.push(serde_json::from_str::<weakening::WeakeningResult>(&text)?)
+            }
+        }
+    }
+    let finished = branches.len() + weakening.len();
+    let result = gather(&study, &plan, branches, &af_of, weakening, tasks.len());
+    let mut files = Vec::new();
+    let csv = dir.root.join("trigger.csv");
+    std::fs::write(&csv, rows_csv(&result, &plan))?;
+    files.push(csv);
+    let json = dir.root.join("trigger.json");
+    std::fs::write(&json, serde_json::to_string_pretty(&result)?)?;
+    files.push(json);
+    files.extend(figures::draw(&result, &plan, &dir.root)?);
+    let md = dir.root.join("trigger.md");
+    std::fs::write(&md, report(&result, &plan))?;
+    files.push(md);
+    Ok(Collected {
+        files,
+        finished,
+        tasks: tasks.len(),
+    })
+}
+
+/// A plan whose estimated cost is within `budget` core-hours, or the error naming its cost.
+fn within_budget(plan: &Plan, budget: f64) -> Result<()> {
+    if plan.estimate_core_hours > budget {
+        bail!(
+            "the study would cost about {:.1} core-hours ({} branch states × {} copies, {} weakening points), more than trigger.budget_core_hours = {budget}: reduce the grid or raise the budget",
+            plan.estimate_core_hours,
+            plan.branches.len(),
+            plan.branches.first().map_or(0, |b| b.copies),
+            plan.weakening.len()
+        );
+    }
+    Ok(())
+}
+
 /// The finished copies of an interrupted branch task (a torn last line is dropped).
 fn read_done(path: &Path) -> Vec<(CopyOutcome, f64)> {
     #[derive(Deserialize)]
@@ -838,5 +915,35 @@ mod tests {
         assert!(!is_trigger_study(
             "name = \"s\"\n[protocol]\nrun_time = 1.0\n"
         ));
+    }
+
+    /// Every trigger study file the docs name parses and validates, and the reduced grid is
+    /// what the reduced grid asks: φ ≥ 0.8, A ∈ {0.02, 0.05, 0.1}, at least 8 ω with
+    /// ω_ring, ω_ring/2 and 2 ω_ring, ω_AF, at least 6 cycles.
+    #[test]
+    fn the_shipped_trigger_studies_parse_and_the_reduced_grid_is_the_reduced_grid() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/study");
+        let mut n = 0;
+        for e in std::fs::read_dir(&dir).unwrap() {
+            let path = e.unwrap().path();
+            let name = path.file_name().unwrap().to_string_lossy().to_string();
+            if !(name.starts_with("trigger-") && name.ends_with(".toml")) {
+                continue;
+            }
+            let s = TriggerStudy::from_file(&path).unwrap_or_else(|e| panic!("{name}: {e:#}"));
+            s.check().unwrap_or_else(|e| panic!("{name}: {e:#}"));
+            n += 1;
+            if name.starts_with("trigger-spec-default") {
+                let p = &s.trigger;
+                assert!(p.phases.iter().all(|&f| f >= 0.8), "{name}");
+                assert_eq!(p.amplitudes, vec![0.02, 0.05, 0.1], "{name}");
+                assert!(p.omega_over_ring.len() + p.omega_af as usize >= 8, "{name}");
+                for w in [0.5, 1.0, 2.0] {
+                    assert!(p.omega_over_ring.contains(&w), "{name}: {w}");
+                }
+                assert!(p.omega_af && p.cycles >= 6, "{name}");
+            }
+        }
+        assert!(n >= 3, "{n} trigger study files in {}", dir.display());
     }
 }

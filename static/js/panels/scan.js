@@ -12,8 +12,9 @@ import { registerPanel, showGroup } from '../layout.js';
 import { $ } from '../dom.js';
 
 const PI = Math.PI;
-const FORM_COLOURS = { compressive: '#1f77b4', sin: '#2ca02c' };
-const W_AXIS = { label: 'ω [π rad/time unit]', name: 'ω', fmt: (v) => `${fixed(v, 3)}π` };
+// the forms' colours and the ω axis, which the response meter's history shares
+export const FORM_COLOURS = { compressive: '#1f77b4', sin: '#2ca02c' };
+export const W_AXIS = { label: 'ω [π rad/time unit]', name: 'ω', fmt: (v) => `${fixed(v, 3)}π` };
 const RESPONSES = [
   { name: 'Δ⟨θ⟩', get: (p) => p.d_theta, col: '#9467bd', unit: '°' },
   { name: 'Δσ', get: (p) => p.d_sigma || { mean: NaN, se: NaN }, col: '#17becf', unit: ' deg²' },
@@ -42,7 +43,7 @@ function timeSpec(forms) {
       p.vline(m.ring, '#2a9d8f', { label: 'ω_ring', row: 1, dash: [4, 3] });
       if (m.censoredAny) {
         p.hline(m.horizon, '#b9c0c8', { dash: [2, 3] });
-        p.text(`horizon ${num(m.horizon, 3)}`, p.b.left + p.b.width - 3 * p.r, p.Y(m.horizon) + 2 * p.r, '#7f8790', { align: 'right', base: 'top' });
+        p.text(`horizon ${num(m.horizon, 3)}`, p.b.left + p.b.width / 2, p.Y(m.horizon) - 3 * p.r, '#7f8790', { align: 'center' });
       }
       const showCensored = p.on('censored (▵: all)');
       m.forms.forEach((form, fi) => {
@@ -157,8 +158,8 @@ function draw() {
     ` · <span style="color:#7f7f7f">unperturbed ${num(ref, 3)}${refCensored ? ` (${refCensored}/${n} censored)` : ''}</span>` +
     ` · <b style="color:#d62728">ω_AF (Eq. 1) ${fixed(af, 2)}π</b>` +
     (ring == null ? '' : ` · <b style="color:#2a9d8f">ω_ring (measured) ${fixed(ring, 2)}π</b>`) +
-    ` · ${n} states; k/n: copies censored (no slip within the horizon, ${num(horizon, 3)})` +
-    (all ? ' · <b class="warn">every copy reached the horizon without a slip: these times are the horizon, not a response — raise it above the time between slips</b>' : '');
+    ` · ${n} states; k/n: copies censored (no slip of either class within the horizon, ${num(horizon, 3)})` +
+    (all ? ' · <b class="warn">every copy reached the horizon without a slip of either class: these times are the horizon, not a response — raise the horizon</b>' : '');
   // the responses, each over its largest size (their units differ)
   const scale = RESPONSES.map((s) => Math.max(1e-12, ...pts.map((p) => Math.abs(s.get(p).mean)).filter(ok)));
   const cols = [];
@@ -179,7 +180,7 @@ function showStatus() {
   if (s.running) $('scan-status').textContent = `scan ${s.id}: ${s.done} / ${s.total} copies…`;
   else if (s.result) {
     $('scan-status').innerHTML = `scan ${s.id} done (${s.total} copies, from t = ${fixed(s.started_at, 1)})` +
-      (allCensored(s.result) ? ' — <b class="warn">every copy reached the horizon without a slip: raise the horizon</b>' : '');
+      (allCensored(s.result) ? ' — <b class="warn">every copy reached the horizon without a slip of either class: raise the horizon</b>' : '');
   } else $('scan-status').textContent = `scan ${s.id}: ${s.ended}`;
 }
 
@@ -202,7 +203,7 @@ function suggestHorizon() {
       const interval = 1000 / rate;
       const h = Math.min(200, Math.max(20, Math.round(1.5 * interval)));
       $('scan-horizon').value = String(h);
-      note.innerHTML = `horizon ${h}: 1.5 × the time between slips of ${model.presetModel}'s model in the study (${fixed(interval, 0)}: ${rate} per 1000 time units, docs/study/report.md)` +
+      note.innerHTML = `horizon ${h}: 1.5 × the time between slips (of either class) of ${model.presetModel}'s model in the study (${fixed(interval, 0)}: ${rate} per 1000 time units, docs/study/report.md)` +
         (1.5 * interval > 200 ? ', capped at 200: <b class="warn">most copies will reach the horizon without a slip</b>' : '') + '; 1.5 × this run\'s time between failures once it has had three';
       return;
     }
@@ -240,8 +241,14 @@ export function init() {
   };
   on('scan', showStatus);
   on('run', showStatus);
-  on('slips', suggestHorizon);
-  on('run', suggestHorizon);
+  // anew when the failures' starts change (a micro-slip changes nothing), a run starts, or
+  // the presets' rates arrive
+  let basis = null;
+  on('slips', () => {
+    const starts = failureStarts(), key = `${starts.length}:${starts[starts.length - 1]}`;
+    if (key !== basis) { basis = key; suggestHorizon(); }
+  });
+  on('run', () => { basis = null; suggestHorizon(); });
   on('presets', suggestHorizon);
   // the scan's defaults centre on the measured frequency: 0.4 … 2 ω_ring
   on('ring', ({ before }) => {

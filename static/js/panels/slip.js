@@ -12,7 +12,7 @@ import { $ } from '../dom.js';
 export const FAILURE_FILL = 'rgba(214, 39, 40, 0.17)';
 export const FAILURE_EDGE = 'rgba(214, 39, 40, 0.65)';
 export const MICRO_TICK = 'rgba(214, 39, 40, 0.42)';
-const STRIP = '#e9b824';
+export const STRIP = '#e9b824';
 const T_AXIS = { label: 't [time units]', name: 't', fmt: (v) => fixed(v, 1) };
 
 // The legend's keys of the marks on x and μ_eff (switching one off hides its marks on both).
@@ -37,7 +37,7 @@ export function slipAt(t) {
 
 // The perturbation's on periods from the pressure history: where the applied pressure differs
 // from the base (its oscillation passes through the base: gaps under 2 time units are bridged).
-function perturbedSpans() {
+export function perturbedSpans() {
   const out = [], s = model.samples, base = model.basePressure;
   if (!base) return out;
   let open = null, last = null;

@@ -1,0 +1,144 @@
+//! Every script in `scripts/` that the README or the docs name, run once with short
+//! arguments: it exits 0 and prints what it promises. `lammps_crosscheck.sh` runs in
+//! `tests/lammps.rs`, `slurm_single_node.sh` in `tests/slurm.rs`, and `test.sh` is the suite
+//! itself (CI runs it); the Python tables run on the study outputs kept in `docs/study/`.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const BIN: &str = env!("CARGO_BIN_EXE_fault-lab");
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("fault-lab-scripts-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Run `cmd` from the repository's root; its stdout, failing the test (with its stderr)
+/// unless it exits 0.
+fn ok(cmd: &mut Command) -> String {
+    let o = cmd.current_dir(root()).output().expect("start the script");
+    let (out, err) = (
+        String::from_utf8_lossy(&o.stdout).to_string(),
+        String::from_utf8_lossy(&o.stderr).to_string(),
+    );
+    assert!(o.status.success(), "{cmd:?}: {}\n{out}\n{err}", o.status);
+    out
+}
+
+#[test]
+fn the_python_tables_run_on_the_kept_study_outputs() {
+    let cases: &[(&[&str], &str)] = &[
+        (
+            &["scripts/cycle_table.py", "docs/study/cycle/spec-default"],
+            "slips",
+        ),
+        (
+            &[
+                "scripts/song_table.py",
+                "docs/study/song",
+                "--earlier",
+                "docs/study/song.md",
+            ],
+            "| task |",
+        ),
+        (
+            &[
+                "scripts/ring_reeval.py",
+                "docs/study/ring",
+                "--against",
+                "docs/study/oscillations/summary.csv",
+            ],
+            "| task |",
+        ),
+        (
+            &["scripts/resonance_table.py", "docs/study/ring"],
+            "| point |",
+        ),
+        (
+            &[
+                "scripts/slip_classes.py",
+                "docs/study/cycle/spec-default",
+                "docs/study/slips/light-plate",
+            ],
+            "failures (Δμ ≥ 0.004, Δx ≥ 0.6 d): 19",
+        ),
+    ];
+    for (args, says) in cases {
+        let out = ok(Command::new("python3").args(*args));
+        assert!(
+            out.contains(says),
+            "{args:?} does not print {says:?}: {out}"
+        );
+    }
+}
+
+#[test]
+fn the_study_and_screenshot_keepers_copy_what_they_say() {
+    let d = scratch("keep");
+    let out = ok(Command::new("bash")
+        .arg("scripts/keep_study.sh")
+        .arg("docs/study/song")
+        .arg(d.join("kept")));
+    assert!(out.contains("kept 82 finished tasks"), "{out}");
+    assert!(d.join("kept/tasks.json").is_file());
+    // the screenshot copier, from a folder of stand-in pictures into another folder
+    let src = d.join("shots");
+    std::fs::create_dir_all(&src).unwrap();
+    let names: Vec<String> = (1..=7)
+        .map(|k| format!("guide-{k}.png"))
+        .chain(["ui-classroom.png", "ui-mode.png", "ui-e2e.png"].map(String::from))
+        .collect();
+    for n in &names {
+        std::fs::write(src.join(n), n.as_bytes()).unwrap();
+    }
+    ok(Command::new("bash")
+        .arg("scripts/renew_screenshots.sh")
+        .env("SRC", &src)
+        .env("DEST", d.join("docs")));
+    assert_eq!(
+        std::fs::read(d.join("docs/teaching/classroom.png")).unwrap(),
+        b"ui-classroom.png"
+    );
+    assert!(d.join("docs/lab.png").is_file());
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn the_benchmark_scripts_run_short() {
+    let out = ok(Command::new("bash")
+        .args(["scripts/bench_ab.sh", "1", BIN, BIN])
+        .env("STEPS", "300"));
+    assert!(out.contains("particle"), "{out}");
+    let d = scratch("cores");
+    let out = ok(Command::new("bash")
+        .args(["scripts/bench_cores.sh", BIN, "smoke"])
+        .env("QUICK", "1")
+        .env("OUT", &d));
+    assert!(out.contains("smoke run200 rc=0"), "{out}");
+    assert!(out.contains("dense replicas efficiency"), "{out}");
+    let _ = std::fs::remove_dir_all(&d);
+    if common::prerequisite("LAMMPS (lmp)", which("lmp")) {
+        let out = ok(Command::new("bash")
+            .arg("scripts/bench_vs_lammps.sh")
+            .env("FAULT_LAB", BIN)
+            .env("STEPS", "300")
+            .env("ROUNDS", "1"));
+        let last = out.lines().last().unwrap_or_default();
+        assert!(last.starts_with("ratio_1t="), "{out}");
+    }
+}
+
+fn which(cmd: &str) -> bool {
+    Command::new("sh")
+        .args(["-c", &format!("command -v {cmd}")])
+        .output()
+        .is_ok_and(|o| o.status.success())
+}
