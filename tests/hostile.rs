@@ -689,14 +689,17 @@ async fn idle_connections_are_bounded_and_closed() {
     let addr = base.trim_start_matches("http://").to_string();
     // the client's first connections are held, the rest closed at once: a read on a
     // closed one ends (EOF or reset) within a second, a held one times out
+    let opened = Instant::now();
     let mut held = Vec::new();
     for _ in 0..MAX_PER_CLIENT + 8 {
         held.push(std::net::TcpStream::connect(&addr).unwrap());
     }
+    // the server closes the ones over the cap as it accepts them: a moment later, each is
+    // read once without waiting (all of it well within HEADER_TIMEOUT of opening)
+    std::thread::sleep(Duration::from_millis(500));
     let mut closed_at_once = 0;
     for c in &mut held {
-        c.set_read_timeout(Some(Duration::from_millis(200)))
-            .unwrap();
+        c.set_read_timeout(Some(Duration::from_millis(5))).unwrap();
         let mut b = [0u8; 1];
         match c.read(&mut b) {
             Ok(0) => closed_at_once += 1,
@@ -704,25 +707,33 @@ async fn idle_connections_are_bounded_and_closed() {
             _ => {}
         }
     }
+    assert!(
+        opened.elapsed() < HEADER_TIMEOUT / 2,
+        "the connections took {:?} to open and read",
+        opened.elapsed()
+    );
     assert_eq!(
         closed_at_once, 8,
         "connections beyond {MAX_PER_CLIENT} were not closed"
     );
-    // a held one that sends nothing is closed after HEADER_TIMEOUT
-    let t0 = Instant::now();
+    // a held one that sends nothing is closed HEADER_TIMEOUT after it was opened
     let c = &mut held[0];
     c.set_read_timeout(Some(HEADER_TIMEOUT + Duration::from_secs(5)))
         .unwrap();
     let mut b = [0u8; 1];
     let r = c.read(&mut b);
-    let waited = t0.elapsed();
+    let waited = opened.elapsed();
     assert!(
-        matches!(r, Ok(0)) || r.is_err() && waited < HEADER_TIMEOUT + Duration::from_secs(4),
+        matches!(r, Ok(0))
+            || r.as_ref()
+                .is_err_and(|e| e.kind() == std::io::ErrorKind::ConnectionReset),
         "an idle connection was not closed: {r:?} after {waited:?}"
     );
+    // closed no sooner than its deadline, and not long after it (2 s: the server's timer
+    // and this machine's scheduling under a loaded suite)
     assert!(
-        waited >= HEADER_TIMEOUT - Duration::from_secs(2),
-        "{waited:?}"
+        waited >= HEADER_TIMEOUT && waited < HEADER_TIMEOUT + Duration::from_secs(2),
+        "closed after {waited:?}, the deadline is {HEADER_TIMEOUT:?}"
     );
     drop(held);
     // the lab answers as before
@@ -761,5 +772,122 @@ async fn idle_connections_are_bounded_and_closed() {
         }
     }
     assert_eq!(code, Some(1002), "close 999 was not answered with 1002");
+    child.end_and_check();
+}
+
+/// Every background job stops within `measure::CANCEL_STEPS` steps of a cancel, however long
+/// its sampling interval: at dt = 10⁻⁶ one plate sample (0.1 time units) is 10⁵ steps, about
+/// 7 s of one core on the shipped 1 100 grains (1.5 × 10⁷ particle-steps/s), so a job that
+/// looked at its flag once a sample would take seconds to stop; 1 000 steps take about 0.07
+/// s. The bound of 3 s is 40 times the latter and under half the former, whatever the load.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_job_is_cancelled_within_its_bound_of_steps() {
+    let lab = Lab::start(None).await;
+    let (st, v) = lab
+        .req(
+            "POST",
+            "/api/reset",
+            Some(r#"{"config":{"integration":{"dt":1e-6}}}"#),
+        )
+        .await;
+    assert_eq!(st, 200, "{v}");
+    let jobs: [(&str, &str, &str); 4] = [
+        (
+            "spectrum",
+            r#"{"window": 50, "sample_dt": 1}"#,
+            "/api/state",
+        ),
+        (
+            "scan",
+            r#"{"states": 1, "omegas": 2, "horizon": 20, "window": 5}"#,
+            "/api/scan",
+        ),
+        ("knock", r#"{}"#, "/api/knock"),
+        (
+            "twins",
+            r#"{"null_twins": 0, "horizon": 100}"#,
+            "/api/twins",
+        ),
+    ];
+    for (job, body, status) in jobs {
+        let (st, v) = lab.req("POST", &format!("/api/{job}"), Some(body)).await;
+        assert!(st == 200 || st == 202, "{job}: {st} {v}");
+        // well into its first sampling interval
+        tokio::time::sleep(Duration::from_millis(800)).await;
+        let running = |v: &Value| {
+            if job == "spectrum" {
+                v["spectra_running"].as_u64() != Some(0)
+            } else {
+                v["running"] == true
+            }
+        };
+        let (_, v) = lab.req("GET", status, None).await;
+        assert!(running(&v), "{job} ended before it was cancelled: {v}");
+        let t0 = Instant::now();
+        let (st, v) = lab.req("DELETE", &format!("/api/{job}"), None).await;
+        assert!(st < 300, "DELETE {job}: {st} {v}");
+        let stopped = wait_until(Duration::from_secs(3), async || {
+            let (_, v) = lab.req("GET", status, None).await;
+            !running(&v)
+        })
+        .await;
+        assert!(
+            stopped,
+            "{job} still running {:?} after its cancel",
+            t0.elapsed()
+        );
+        eprintln!("{job}: stopped {:?} after DELETE", t0.elapsed());
+    }
+    lab.shutdown().await;
+}
+
+/// Bodies trickled byte by byte on more connections than there are request slots (64) take
+/// none of them: the lab answers another client at once, and each trickler gets 408 when
+/// its body has not come within the deadline.
+#[test]
+fn trickled_json_bodies_take_no_request_slot() {
+    use fault_lab::lab::server::access::BODY_DEADLINE;
+    use std::io::Read;
+    let (child, base) = spawn_server(&[]);
+    let addr = base.trim_start_matches("http://").to_string();
+    let mut tricklers = Vec::new();
+    for _ in 0..80 {
+        let mut c = std::net::TcpStream::connect(&addr).unwrap();
+        write!(
+            c,
+            "POST /api/perturb HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\nContent-Length: 100\r\n\r\n{{"
+        )
+        .unwrap();
+        tricklers.push(c);
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    for c in &mut tricklers {
+        let _ = c.write_all(b" ");
+    }
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let status = rt.block_on(async {
+        reqwest::Client::new()
+            .get(format!("{base}/api/state"))
+            .timeout(Duration::from_secs(3))
+            .send()
+            .await
+            .map(|r| r.status().as_u16())
+    });
+    assert_eq!(
+        status.ok(),
+        Some(200),
+        "the lab did not answer beside 80 tricklers"
+    );
+    // each trickler is answered 408 once its body is late
+    let mut answered = 0;
+    for c in &mut tricklers {
+        c.set_read_timeout(Some(BODY_DEADLINE + Duration::from_secs(5)))
+            .unwrap();
+        let mut head = [0u8; 12];
+        if c.read_exact(&mut head).is_ok() && head.ends_with(b"408") {
+            answered += 1;
+        }
+    }
+    assert_eq!(answered, tricklers.len(), "tricklers answered 408");
     child.end_and_check();
 }

@@ -76,6 +76,7 @@ async fn rest_state_machine_start_pause_reset() {
 async fn every_bad_input_gets_a_4xx_naming_the_problem() {
     let lab = Lab::start(None).await;
     let before = lab.state().await;
+    let long_api_path = format!("/api/{}", "a".repeat(20_000));
     let cases: &[(&str, &str, Option<&str>, u16, &str)] = &[
         (
             "POST",
@@ -155,6 +156,16 @@ async fn every_bad_input_gets_a_4xx_naming_the_problem() {
             400,
             "real_time_factor",
         ),
+        // slower than the slowest factor: each command would wait for seconds
+        (
+            "POST",
+            "/api/speed",
+            Some(r#"{"real_time_factor": 1e-320}"#),
+            400,
+            "real_time_factor",
+        ),
+        // a path far longer than any the lab serves: 414 with a JSON error under /api/
+        ("GET", &long_api_path, None, 414, "at most"),
         (
             "POST",
             "/api/spectrum",
@@ -248,6 +259,20 @@ async fn every_bad_input_gets_a_4xx_naming_the_problem() {
             !text.contains("[package]") && !text.contains("fn main"),
             "{p} leaked a file"
         );
+    }
+    // a file name longer than a file system allows is not found, a path longer than any the
+    // lab serves is too long: neither is the file system's error as a 500
+    for (p, want) in [
+        (format!("/{}", "a".repeat(300)), 404),
+        (format!("/js/{}.js", "b".repeat(1000)), 404),
+        (format!("/{}", "c/".repeat(10_000)), 414),
+    ] {
+        let st = reqwest::get(format!("{}{}", lab.base, p))
+            .await
+            .unwrap()
+            .status()
+            .as_u16();
+        assert_eq!(st, want, "a path of {} bytes", p.len());
     }
     // a body over the limit
     let big = vec![b'x'; fault_lab::lab::server::SNAPSHOT_BODY_LIMIT + 1];
@@ -659,6 +684,28 @@ async fn spectra_along_the_run() {
     }
     let s = lab.state().await;
     assert!(s["spectra_along_skipped"].as_u64().unwrap() >= 1, "{s}");
+    // a manual spectrum of another bin width: it is the latest, and the series
+    // along the run keeps its points and its bin width
+    let (_, idle) = lab.req("GET", "/api/spectrum/latest", None).await;
+    let (st, v) = lab
+        .req(
+            "POST",
+            "/api/spectrum",
+            Some(r#"{"window": 10, "bin_width": 0.1}"#),
+        )
+        .await;
+    assert!(st < 300, "{v}");
+    assert!(
+        wait_until(Duration::from_secs(60), async || {
+            let (_, l) = lab.req("GET", "/api/spectrum/latest", None).await;
+            l["omega"][1] != idle["omega"][1] && lab.state().await["spectra_running"] == 0
+        })
+        .await,
+        "the manual spectrum"
+    );
+    let (_, after) = lab.req("GET", "/api/spectra/along", None).await;
+    assert_eq!(after["bin_width"], a["bin_width"], "{after}");
+    assert_eq!(after["points"].as_array().unwrap().len(), points.len());
     // the latest spectrum's own bins agree with its point in the series
     let (_, latest) = lab.req("GET", "/api/spectrum/latest", None).await;
     let last = points.last().unwrap();

@@ -18,3 +18,13 @@ pub mod step;
 pub use state::particles::{Body, Vec3};
 pub use state::world::{GrainInit, Layout, Loads, World};
 pub use step::stepper::Stepper;
+
+/// A number for an error message: plain when of ordinary size, in exponent form otherwise (so
+/// that 1e308 is not written out as 309 digits).
+pub(crate) fn shown(v: f64) -> String {
+    if v != 0.0 && v.is_finite() && !(1e-4..1e6).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}

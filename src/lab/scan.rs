@@ -14,6 +14,11 @@ use std::sync::Arc;
 /// together [time units]: about 10 minutes of one core here.
 pub const MAX_SCAN_TIME: f64 = 10_000.0;
 
+/// How far past the asked states' spacing a scan searches for them [time units]: the presets'
+/// mean cycles are 460–1 000 time units, most of each a stick phase, so a world with no stick
+/// state within this is reported as having no stick phase.
+pub const STICK_SEARCH: f64 = 1_000.0;
+
 /// Lowest ω a lab scan starts from, in units of π (a period of 40 time units).
 pub const MIN_OMEGA_OVER_PI: f64 = 0.05;
 
@@ -133,10 +138,14 @@ impl ScanRequest {
                  (fewer states, ω or forms, or a shorter horizon; `fault-lab scan` has no bound)"
             ));
         }
-        // the search for stick states is part of the budget: what the copies leave of it
+        // the search for stick states is part of the budget (what the copies leave of it), and
+        // at most STICK_SEARCH beyond the states' spacing: a stick phase of any preset comes
+        // within a cycle
+        let spacing = self.states as f64 * self.every;
         let opts = ScanOptions {
             search_within: (MAX_SCAN_TIME - self.copies() as f64 * self.horizon)
-                .max(self.states as f64 * self.every),
+                .min(spacing + STICK_SEARCH)
+                .max(spacing),
             ..opts
         };
         opts.validate()
@@ -151,8 +160,9 @@ impl ScanRequest {
 
     /// The least simulated time the scan steps [time units]: every copy to its horizon, and
     /// the run that collects the states at least `every` apart. The search for the states
-    /// may take longer (a world that slides for a while); it stops when the lab's budget
-    /// [`MAX_SCAN_TIME`] is spent, and the scan ends saying the world found no stick phase.
+    /// may take longer (a world that slides for a while); it stops [`STICK_SEARCH`] past the
+    /// states' spacing, or where the lab's budget [`MAX_SCAN_TIME`] is spent, and the scan
+    /// ends saying the world found no stick phase.
     pub fn stepping(&self) -> f64 {
         self.copies() as f64 * self.horizon + self.states as f64 * self.every
     }
@@ -230,5 +240,67 @@ mod tests {
             r.window = 10.0;
         });
         assert!(err.contains("beyond the lab's"), "{err}");
+    }
+
+    /// The search for stick states is bounded by the request: the review's scan of one state
+    /// and one ω at a horizon of 1 (3 time units of copies) searches at most STICK_SEARCH past
+    /// its spacing (it searched up to 10⁵ time units), and never more than the budget leaves.
+    #[test]
+    fn the_stick_search_is_bounded_by_the_request() {
+        let small = ScanRequest {
+            states: 1,
+            omegas: 1,
+            horizon: 1.0,
+            every: 1.0,
+            window: 1.0,
+            ..ScanRequest::default()
+        };
+        let o = small.options().unwrap();
+        assert!(
+            (o.search_within - (1.0 + STICK_SEARCH)).abs() < 1e-9,
+            "{}",
+            o.search_within
+        );
+        let big = ScanRequest {
+            states: 10,
+            omegas: 24,
+            horizon: 40.0,
+            window: 10.0,
+            ..ScanRequest::default()
+        };
+        let o = big.options().unwrap();
+        let left = MAX_SCAN_TIME - big.copies() as f64 * big.horizon;
+        assert!(
+            left < STICK_SEARCH,
+            "the case must leave less than STICK_SEARCH: {left}"
+        );
+        assert!(
+            (o.search_within - left.max(10.0 * big.every)).abs() < 1e-9,
+            "{}",
+            o.search_within
+        );
+    }
+
+    /// A world that never sticks (the review's: a fast drive and thresholds that hold every
+    /// moment a slip) is reported as having no stick phase once the search's time is spent,
+    /// with the time it searched.
+    #[test]
+    fn a_world_that_never_sticks_is_reported_as_such() {
+        let mut w = crate::engine::io::shipped::default_world().unwrap();
+        let cfg = w
+            .config
+            .with_changes(&serde_json::json!({"drive": {"velocity": 10},
+                "slips": {"start_factor": 1e-6, "end_factor": 1e-9}}))
+            .unwrap();
+        w.apply_config(cfg).unwrap();
+        let t0 = w.time();
+        let never = std::sync::atomic::AtomicBool::new(false);
+        let err = crate::measure::scan::stick_states_within(&mut w, 1, 1.0, 3.0, &never)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("no stick phase"), "{err}");
+        // it stopped at its limit: within one look (0.1 time units) past 3
+        let searched = w.time() - t0;
+        assert!((3.0..3.2).contains(&searched), "searched {searched}");
     }
 }

@@ -6,7 +6,7 @@
 //! advance and null spread as `fault-lab trigger`). Their x and μ_eff are kept every
 //! [`TWINS_SERIES_EVERY`] for the page; progress as `twins_progress` events, the end as
 //! `twins_ended`; `GET /api/twins` shows the running or the last one, `DELETE /api/twins`
-//! cancels it (seen within one plate sample). One at a time; its budget: every copy at most
+//! cancels it (seen within `measure::CANCEL_STEPS` steps). One at a time; its budget: every copy at most
 //! [`MAX_TWINS_HORIZON`] time units.
 //!
 //! Units: time in sqrt(m/k_m), x in d, ω in rad per time unit.
@@ -291,7 +291,7 @@ pub(crate) fn run(
     state: &World,
     specs: &[CopySpec],
     limits: &CopyLimits,
-    cancel: &AtomicBool,
+    cancel: &std::sync::Arc<AtomicBool>,
     report_every: f64,
     mut progress: impl FnMut(TwinsProgress),
 ) -> Result<Option<Vec<CopyOutcome>>, String> {
@@ -301,7 +301,7 @@ pub(crate) fn run(
         .count();
     let mut runs: Vec<CopyRun> = specs
         .iter()
-        .map(|s| CopyRun::new(state, *s, twins, limits))
+        .map(|s| CopyRun::new(state, *s, twins, limits).map(|r| r.cancelled_by(cancel.clone())))
         .collect::<anyhow::Result<_>>()
         .map_err(|e| e.to_string())?;
     let t0 = state.time();
@@ -317,7 +317,11 @@ pub(crate) fn run(
             if cancel.load(Ordering::Relaxed) {
                 return Ok(None);
             }
-            let finished = run.advance().map_err(|e| e.to_string())?;
+            let finished = match run.advance() {
+                Ok(f) => f,
+                Err(_) if cancel.load(Ordering::Relaxed) => return Ok(None),
+                Err(e) => return Err(e.to_string()),
+            };
             let s = run.sample();
             if s.t >= next_point[k] - 1e-9 {
                 pending[k].0.push([s.t, s.x_top, s.mu_eff]);

@@ -13,15 +13,7 @@
 /// (one plate sample is 100 steps at SPEC's dt).
 pub const CANCEL_STEPS: u64 = 1_000;
 
-/// A number for an error message: plain when of ordinary size, in exponent form otherwise (so
-/// that 1e308 is not written out as 309 digits).
-pub(crate) fn shown(v: f64) -> String {
-    if v != 0.0 && v.is_finite() && !(1e-4..1e6).contains(&v.abs()) {
-        format!("{v:e}")
-    } else {
-        format!("{v}")
-    }
-}
+pub(crate) use crate::engine::shown;
 
 pub mod acoustics;
 pub mod angles;

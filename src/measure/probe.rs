@@ -203,3 +203,32 @@ impl Probe {
         self.class_stats
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The watch passes the shipped state and stops each way a run flies apart or is crushed:
+    /// the top plate below the bottom one, the layer three times as tall as its grains at the
+    /// loosest packing allow, a grain outside the back faces, a grain faster than dt resolves.
+    #[test]
+    fn the_watch_stops_a_fault_that_flies_apart_or_is_crushed() {
+        let w0 = crate::engine::io::shipped::default_world().unwrap();
+        let watch = Watch::of(&w0);
+        watch
+            .check(&w0)
+            .expect("the shipped state keeps the invariants");
+        let broken = |f: &dyn Fn(&mut World)| {
+            let mut w = w0.clone();
+            f(&mut w);
+            watch.check(&w).unwrap_err().to_string()
+        };
+        let lz = w0.lz();
+        assert!(broken(&|w| w.top.pos.z -= 2.0 * lz).contains("crushed"));
+        assert!(broken(&|w| w.top.pos.z += 3.0 * watch.lz_max).contains("flew apart"));
+        assert!(
+            broken(&|w| w.particles.pos[3].z = w.bottom.face_z - 5.0).contains("left the fault")
+        );
+        assert!(broken(&|w| w.particles.vel[3].x = 2.0 * watch.v_max).contains("diverged"));
+    }
+}

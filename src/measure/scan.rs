@@ -405,10 +405,20 @@ pub(crate) fn run_copy(
         if cancel.load(Ordering::Relaxed) {
             bail!("{CANCELLED}");
         }
-        stepper.step_n_observed(&mut w, every, fine, |w| {
-            let f = crate::measure::acoustics::seismogram::bottom_normal_force(w);
-            locks.iter_mut().for_each(|l| l.push(f));
-        });
+        let stepped = stepper.step_n_observed_cancellable(
+            &mut w,
+            every,
+            fine,
+            crate::measure::CANCEL_STEPS,
+            cancel,
+            |w| {
+                let f = crate::measure::acoustics::seismogram::bottom_normal_force(w);
+                locks.iter_mut().for_each(|l| l.push(f));
+            },
+        );
+        if !stepped {
+            bail!("{CANCELLED}");
+        }
         let t = w.time() - t0;
         if !w.top.pos.z.is_finite() {
             bail!("a scan copy diverged at t = {}", w.time());
@@ -497,7 +507,9 @@ pub(crate) fn stick_states_within(
         if cancel.load(Ordering::Relaxed) {
             bail!("{CANCELLED}");
         }
-        stepper.step_n(world, step);
+        if !stepper.step_n_cancellable(world, step, crate::measure::CANCEL_STEPS, cancel) {
+            bail!("{CANCELLED}");
+        }
         let t = world.time();
         if t > limit || !world.top.pos.z.is_finite() {
             bail!("no stick phase: {} of {states} stick states found within {within} time units (the run diverged, or slid all along)", out.len());

@@ -32,6 +32,7 @@ use crate::measure::slips::{Slip, SlipDetector, SlipEvent, SlipThresholds};
 use anyhow::{bail, Result};
 use serde::{Deserialize, Serialize};
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 
 /// The null twins' change: the x velocity of one grain [d/time].
 pub const NULL_KICK: f64 = 1e-9;
@@ -267,6 +268,13 @@ impl CopyRun {
         })
     }
 
+    /// Look at `cancel` within every [`crate::measure::CANCEL_STEPS`] steps: once it is set,
+    /// [`Self::advance`] ends in an error of [`CANCELLED`].
+    pub fn cancelled_by(mut self, cancel: Arc<AtomicBool>) -> Self {
+        self.walker.cancel = Some(cancel);
+        self
+    }
+
     /// The copy's world now.
     pub fn world(&self) -> &World {
         &self.walker.w
@@ -391,6 +399,9 @@ struct Walker {
     w: World,
     det: SlipDetector,
     every: u64,
+    /// Looked at every [`crate::measure::CANCEL_STEPS`] steps at most: once set, a sample
+    /// ends in [`CANCELLED`].
+    cancel: Option<Arc<AtomicBool>>,
 }
 
 impl Walker {
@@ -398,6 +409,7 @@ impl Walker {
         let w = start.clone();
         Self {
             every: (SAMPLE_EVERY / w.dt()).round().max(1.0) as u64,
+            cancel: None,
             det: SlipDetector::new(SlipThresholds::new(
                 &w.config.slips,
                 w.config.drive.velocity,
@@ -411,7 +423,19 @@ impl Walker {
         &mut self,
         stepper: &mut crate::engine::Stepper,
     ) -> Result<(PlateSample, Option<SlipEvent>)> {
-        stepper.step_n(&mut self.w, self.every);
+        match &self.cancel {
+            Some(c) => {
+                if !stepper.step_n_cancellable(
+                    &mut self.w,
+                    self.every,
+                    crate::measure::CANCEL_STEPS,
+                    c,
+                ) {
+                    bail!("{CANCELLED}");
+                }
+            }
+            None => stepper.step_n(&mut self.w, self.every),
+        }
         let s = PlateSample::checked(&self.w)?;
         let ev = self
             .det

@@ -983,6 +983,113 @@ mod tests {
         }
     }
 
+    /// The class of states the review crafted: a field of motion, load, drive, perturbation
+    /// or clock set to NaN, ±∞, 10³⁰⁰ or a value just past its bound (a grain at 10¹⁵
+    /// d/time, the top plate at 10¹² d/time, a step of 2⁵³), written as a file with a right
+    /// checksum and read back: every one is refused, and the unchanged world restores.
+    #[test]
+    fn unphysical_states_of_every_kind_are_refused() {
+        use crate::engine::World;
+        let w0 = crate::engine::io::shipped::default_world().expect("shipped state");
+        from_bytes(&to_bytes(&w0)).expect("the shipped state restores");
+        let (nan, inf) = (f64::NAN, f64::INFINITY);
+        type Mutate = fn(&mut World, f64);
+        let fields: &[(&str, Mutate, &[f64])] = &[
+            (
+                "grain v_x",
+                |w, v| w.particles.vel[0].x = v,
+                &[nan, inf, -inf, 1e300, 1e15],
+            ),
+            (
+                "grain spin",
+                |w, v| w.particles.omega[3].y = v,
+                &[nan, inf, 1e300, 1e9],
+            ),
+            (
+                "grain force",
+                |w, v| w.particles.force[5].z = v,
+                &[nan, -inf, 1e300, 1e12],
+            ),
+            (
+                "grain torque",
+                |w, v| w.particles.torque[5].x = v,
+                &[nan, 1e300],
+            ),
+            (
+                "grain z",
+                |w, v| w.particles.pos[7].z = v,
+                &[nan, 1e300, -1e300],
+            ),
+            (
+                "grain x",
+                |w, v| w.particles.pos[7].x = v,
+                &[nan, inf, 1e300, -5.0],
+            ),
+            (
+                "top plate v_z",
+                |w, v| w.top.vel.z = v,
+                &[nan, inf, 1e300, 1e12],
+            ),
+            (
+                "top plate force",
+                |w, v| w.top.force.x = v,
+                &[nan, inf, 1e300, 1e12],
+            ),
+            ("top plate z", |w, v| w.top.pos.z = v, &[nan, inf, -1e300]),
+            (
+                "bottom mean_z",
+                |w, v| w.bottom.mean_z = v,
+                &[nan, inf, -inf, -1e300],
+            ),
+            ("bottom face", |w, v| w.bottom.face_z = v, &[nan, 1e300]),
+            (
+                "tether anchor_x",
+                |w, v| w.drive.anchor_x = v,
+                &[nan, inf, 1e300, -1e300],
+            ),
+            (
+                "drive velocity",
+                |w, v| w.drive.velocity = v,
+                &[nan, 1e300, 11.0],
+            ),
+            ("pressure", |w, v| w.pressure = v, &[nan, -1.0, 1e300]),
+            (
+                "perturbation phase",
+                |w, v| w.perturbation.phase = v,
+                &[nan, inf, 7.0, -1.0],
+            ),
+            (
+                "perturbation ω",
+                |w, v| w.perturbation.omega = v,
+                &[nan, -1.0, 1e300],
+            ),
+            (
+                "perturbation amplitude",
+                |w, v| w.perturbation.amp_comp = v,
+                &[nan, 0.5, -0.1],
+            ),
+            (
+                "step",
+                |w, v| w.step = v as u64,
+                &[9007199254740992.0, 1.8e19],
+            ),
+        ];
+        let mut cases = 0;
+        for (name, mutate, values) in fields {
+            for &v in *values {
+                let mut w = w0.clone();
+                mutate(&mut w, v);
+                let bytes = to_bytes(&w);
+                assert!(
+                    from_bytes(&bytes).is_err(),
+                    "a state with {name} = {v:e} was accepted"
+                );
+                cases += 1;
+            }
+        }
+        assert!(cases > 60, "{cases}");
+    }
+
     /// A second gzip member or garbage after the stream is refused, naming it.
     #[test]
     fn bytes_after_the_gzip_stream_are_refused() {

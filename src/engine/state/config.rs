@@ -8,6 +8,7 @@
 //! `section.key=value` overrides, and is checked by [`Config::validate`], whose errors name the
 //! field and the allowed range. Nothing here knows about the simulation state.
 
+use crate::engine::shown;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -617,7 +618,7 @@ impl Config {
         if i.dt < 1e-7 {
             return Err(ConfigError::new(
                 "integration.dt",
-                format!("must be at least 1e-7 (got {})", i.dt),
+                format!("must be at least 1e-7 (got {})", shown(i.dt)),
             ));
         }
         in_range_open("integration.skin", i.skin, 0.0, 2.0)?;
@@ -678,12 +679,19 @@ impl Config {
         }
         let cut = s.max_grain_diameter().max(s.plate_sphere_diameter) + i.skin;
         if s.ly < 3.0 * cut || s.lx < 3.0 * cut {
+            // the field to blame: the skin when the box would hold the default skin, the box
+            // otherwise
+            let default_cut = s.max_grain_diameter().max(s.plate_sphere_diameter)
+                + IntegrationConfig::default().skin;
+            let field = if s.lx.min(s.ly) >= 3.0 * default_cut {
+                "integration.skin"
+            } else if s.ly < 3.0 * cut {
+                "system.ly"
+            } else {
+                "system.lx"
+            };
             return Err(ConfigError::new(
-                if s.ly < 3.0 * cut {
-                    "system.ly"
-                } else {
-                    "system.lx"
-                },
+                field,
                 format!(
                     "must be at least 3 × (largest diameter + integration.skin) = 3 × ({} + {}) = {:.3} d (a smaller integration.skin or larger box)",
                     s.max_grain_diameter().max(s.plate_sphere_diameter),
@@ -791,7 +799,7 @@ fn finite(field: &str, v: f64) -> Result<(), ConfigError> {
     } else {
         Err(ConfigError::new(
             field,
-            format!("must be a finite number (got {v})"),
+            format!("must be a finite number (got {})", shown(v)),
         ))
     }
 }
@@ -804,7 +812,12 @@ fn in_range_open(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), ConfigErro
     } else {
         Err(ConfigError::new(
             field,
-            format!("must be in ({lo}, {hi}] (got {v})"),
+            format!(
+                "must be in ({}, {}] (got {})",
+                shown(lo),
+                shown(hi),
+                shown(v)
+            ),
         ))
     }
 }
@@ -816,7 +829,12 @@ fn in_range(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), ConfigError> {
     } else {
         Err(ConfigError::new(
             field,
-            format!("must be in [{lo}, {hi}] (got {v})"),
+            format!(
+                "must be in [{}, {}] (got {})",
+                shown(lo),
+                shown(hi),
+                shown(v)
+            ),
         ))
     }
 }
@@ -851,5 +869,66 @@ mod bound_tests {
             "perturbation.omega"
         );
         Config::default().validate().unwrap();
+    }
+
+    /// The review's runs that flew apart or crushed the layer are refused before they run: a
+    /// back face of stiffness 10⁸ at SPEC's dt (a grain against it rings with a half period
+    /// far below ten steps) and a confining pressure of 10⁴ (a contact's overlap p d²/k_n of
+    /// about 5 d); SPEC's values pass.
+    #[test]
+    fn configurations_the_step_cannot_resolve_are_refused() {
+        let mut c = Config::default();
+        c.contact.back_face_stiffness = Some(1e8);
+        let e = c.validate().unwrap_err();
+        assert_eq!(e.field, "contact.back_face_stiffness", "{e:?}");
+        let mut c = Config::default();
+        c.drive.pressure = 1e4;
+        let e = c.validate().unwrap_err();
+        assert_eq!(e.field, "drive.pressure", "{e:?}");
+        assert!(e.message.contains("crushes"), "{e:?}");
+        let mut c = Config::default();
+        c.contact.back_face_stiffness = Some(c.contact.kn);
+        c.validate().unwrap();
+    }
+
+    /// An error names the field that was changed and writes a huge or tiny number in exponent
+    /// form: a skin too large for the default box blames `integration.skin` (not
+    /// `system.ly`), a mistyped `clip_attractive` blames itself (not `config`), and 1e308 or
+    /// 1e-300 never come out as hundreds of digits.
+    #[test]
+    fn errors_name_the_changed_field_and_write_numbers_short() {
+        let c = Config::default();
+        let e = c
+            .with_changes(&serde_json::json!({"integration": {"skin": 1.9}}))
+            .unwrap()
+            .validate()
+            .unwrap_err();
+        assert_eq!(e.field, "integration.skin", "{e:?}");
+        let e = c
+            .with_changes(&serde_json::json!({"contact": {"clip_attractive": 3}}))
+            .unwrap_err();
+        assert_eq!(e.field, "contact.clip_attractive", "{e:?}");
+        // a box too small for any skin still blames the box
+        let mut small = Config::default();
+        small.system.ly = 2.0;
+        assert_eq!(small.validate().unwrap_err().field, "system.ly");
+        for (f, v) in [("system.lx", 1e308), ("integration.dt", 1e-300)] {
+            let mut c = Config::default();
+            if f == "system.lx" {
+                c.system.lx = v;
+            } else {
+                c.integration.dt = v;
+            }
+            let e = c.validate().unwrap_err();
+            assert_eq!(e.field, f);
+            // the longest number in the message: short whatever the value
+            let longest = e
+                .message
+                .split(|ch: char| !(ch.is_ascii_digit() || ch == '.'))
+                .map(str::len)
+                .max()
+                .unwrap_or(0);
+            assert!(longest < 20, "{}", e.message);
+        }
     }
 }

@@ -17,6 +17,7 @@ use crate::engine::step::force_pass::{self, PairState, Pairs, Spheres, Sums};
 use crate::engine::step::grain_phase::{GrainRows, GrainWork, Merge, FACE_CHUNK};
 use crate::engine::step::neighbor::NeighborList;
 use crate::engine::step::shares::SharePlan;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Fewest steps for which `step_n` starts the two-thread helper.
 const MIN_STEPS_FOR_HELPER: u64 = 8;
@@ -194,28 +195,60 @@ impl Stepper {
     /// `n` steps of `w` with `each(w)` called after every `every` of them (the last group may
     /// be shorter), under one start of the two-thread helper: a fine sampling of the world
     /// without a helper start per group. The trajectory is that of `step_n(w, n)`.
-    pub fn step_n_observed(
+    pub fn step_n_observed(&mut self, w: &mut World, n: u64, every: u64, each: impl FnMut(&World)) {
+        let never = AtomicBool::new(false);
+        self.step_n_observed_cancellable(w, n, every, u64::MAX, &never, each);
+    }
+
+    /// [`Self::step_n_observed`] that looks at `cancel` after every `look_every` steps at most
+    /// (and after each group): `false` when it was set, the world left where the steps
+    /// stopped. The trajectory is that of `step_n(w, n)` up to there.
+    pub fn step_n_observed_cancellable(
         &mut self,
         w: &mut World,
         n: u64,
         every: u64,
+        look_every: u64,
+        cancel: &AtomicBool,
         mut each: impl FnMut(&World),
-    ) {
+    ) -> bool {
         let every = every.max(1);
+        let look_every = look_every.max(1);
         let mut groups = |this: &mut Self, w: &mut World, duo: Option<&Duo<'_>>| {
             let mut done = 0;
             while done < n {
                 let k = every.min(n - done);
-                this.run_steps(w, k, duo);
+                let mut left = k;
+                while left > 0 {
+                    let piece = left.min(look_every);
+                    this.run_steps(w, piece, duo);
+                    left -= piece;
+                    if cancel.load(Ordering::Relaxed) {
+                        return false;
+                    }
+                }
                 done += k;
                 each(w);
             }
+            true
         };
         if self.threads >= 2 && n >= MIN_STEPS_FOR_HELPER {
-            duo::with_helper(|d| groups(self, w, Some(d)));
+            duo::with_helper(|d| groups(self, w, Some(d)))
         } else {
-            groups(self, w, None);
+            groups(self, w, None)
         }
+    }
+
+    /// `n` steps of `w`, looking at `cancel` after every `look_every` steps at most: `false`
+    /// when it was set (the world left where the steps stopped).
+    pub fn step_n_cancellable(
+        &mut self,
+        w: &mut World,
+        n: u64,
+        look_every: u64,
+        cancel: &AtomicBool,
+    ) -> bool {
+        self.step_n_observed_cancellable(w, n, n, look_every, cancel, |_| {})
     }
 
     /// One velocity-Verlet step of `w`.

@@ -133,6 +133,12 @@ fn same_secret(a: &[u8], b: &[u8]) -> bool {
     a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
 }
 
+/// The routes whose bodies stream in as they are read (a state, a recording).
+const STREAMED_UPLOADS: [&str; 2] = ["/api/snapshot", "/api/recording/resume"];
+
+/// How long a JSON body (at most 64 KiB) may take to arrive.
+pub const BODY_DEADLINE: std::time::Duration = std::time::Duration::from_secs(5);
+
 fn refuse(status: StatusCode, why: &str) -> Response {
     ApiError(status, why.to_string()).into_response()
 }
@@ -200,6 +206,44 @@ pub(super) async fn guard(State(s): State<AppState>, req: Request, next: Next) -
             }
         }
     }
+    // a JSON body is read whole before the request takes a slot in flight, within
+    // BODY_DEADLINE: a client that trickles its body holds its own connection, not a slot
+    // (the uploads stream under their own slot and rate floor)
+    let buffered = changes_state && !is_ws && !STREAMED_UPLOADS.contains(&path);
+    let req = if buffered {
+        let (parts, body) = req.into_parts();
+        match tokio::time::timeout(BODY_DEADLINE, axum::body::to_bytes(body, super::BODY_LIMIT))
+            .await
+        {
+            Ok(Ok(bytes)) => Request::from_parts(parts, axum::body::Body::from(bytes)),
+            Ok(Err(e)) if format!("{e:?}").contains("LengthLimit") => {
+                return refuse(
+                    StatusCode::PAYLOAD_TOO_LARGE,
+                    &format!(
+                        "the body is over the limit of {} KiB",
+                        super::BODY_LIMIT / 1024
+                    ),
+                )
+            }
+            Ok(Err(e)) => {
+                return refuse(
+                    StatusCode::BAD_REQUEST,
+                    &format!("the body could not be read: {e}"),
+                )
+            }
+            Err(_) => {
+                return refuse(
+                    StatusCode::REQUEST_TIMEOUT,
+                    &format!(
+                        "the request's body did not arrive within {} s",
+                        BODY_DEADLINE.as_secs()
+                    ),
+                )
+            }
+        }
+    } else {
+        req
+    };
     let Ok(_permit) = s.in_flight.clone().try_acquire_owned() else {
         return refuse(
             StatusCode::SERVICE_UNAVAILABLE,

@@ -186,6 +186,11 @@ async fn json_errors(request: axum::extract::Request, next: axum::middleware::Ne
             (StatusCode::URI_TOO_LONG, message).into_response()
         };
     }
+    // a name longer than any file system allows (255 bytes): no such file, not the file
+    // system's error as a 500
+    if !api && request.uri().path().split('/').any(|name| name.len() > 255) {
+        return (StatusCode::NOT_FOUND, "no such file").into_response();
+    }
     let response = next.run(request).await;
     if !api {
         return response;

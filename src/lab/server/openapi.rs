@@ -492,7 +492,7 @@ pub fn document() -> Value {
     paths.insert(
         "/api/speed".into(),
         json!({"post": op("Limit the simulation speed (time units per wall second) or null for as fast as possible",
-            Some(json_body(json!({"type": "object", "required": ["real_time_factor"], "properties": {"real_time_factor": {"type": "number", "nullable": true, "minimum": 0, "exclusiveMinimum": true, "maximum": 10000}}}), true)), state)}),
+            Some(json_body(json!({"type": "object", "required": ["real_time_factor"], "properties": {"real_time_factor": {"type": "number", "nullable": true, "minimum": 0.01, "maximum": 10000}}}), true)), state)}),
     );
     paths.insert(
         "/api/recording".into(),

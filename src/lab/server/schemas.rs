@@ -666,7 +666,7 @@ pub(crate) fn components() -> Map<String, Value> {
                 ("omega", json!({"type": "number", "nullable": true, "minimum": 0, "exclusiveMinimum": true, "maximum": 100})),
                 ("form", maybe(form())),
             ]),
-            cmd("speed", &[("real_time_factor", json!({"type": "number", "nullable": true, "minimum": 0, "exclusiveMinimum": true, "maximum": 10000}))]),
+            cmd("speed", &[("real_time_factor", json!({"type": "number", "nullable": true, "minimum": 0.01, "maximum": 10000}))]),
         ]}),
     );
     c

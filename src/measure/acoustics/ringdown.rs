@@ -519,7 +519,9 @@ pub fn ring_state_observed(
             if cancel.load(std::sync::atomic::Ordering::Relaxed) {
                 bail!("{CANCELLED}");
             }
-            stepper.step_n(&mut w, every);
+            if !stepper.step_n_cancellable(&mut w, every, crate::measure::CANCEL_STEPS, cancel) {
+                bail!("{CANCELLED}");
+            }
             if !w.top.pos.z.is_finite() {
                 bail!("the knocked copy of t = {} diverged", start.time());
             }
