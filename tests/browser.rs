@@ -618,17 +618,34 @@ async fn the_page_knocks_the_fault_and_listens_to_it() {
         "no knock result on the page: {:?}",
         d.text("knock-status").await
     );
-    let omega_ring = lab.req("GET", "/api/knock", None).await.1["result"]["omega_ring"]
-        .as_f64()
-        .expect("the knock rang");
-    let shown = format!("{:.3}π", omega_ring / pi);
+    let knocked = lab.req("GET", "/api/knock", None).await.1["result"].clone();
+    let knocked_ring = knocked["omega_ring"].as_f64().expect("the knock rang");
     assert!(
-        d.text("knock-status")
-            .await
-            .is_some_and(|t| t.contains(&shown) && t.contains("Eq. (1) says")),
+        d.text("knock-status").await.is_some_and(|t| t
+            .contains(&format!("{:.3}π", knocked_ring / pi))
+            && t.contains("Eq. (1) says")),
         "{:?}",
         d.text("knock-status").await
     );
+    // only a clean ring replaces ω_ring, on the page as on the server: else the preset's
+    // measured one stays, and the knock's text says why
+    let clean = knocked["clean"] == json!(true);
+    let omega_ring = if clean {
+        knocked_ring
+    } else {
+        assert!(
+            d.text("knock-status")
+                .await
+                .is_some_and(|t| t.contains("not a clean ring")),
+            "{:?}",
+            d.text("knock-status").await
+        );
+        lab.state().await["omega_ring"]
+            .as_f64()
+            .expect("the preset's measured ring")
+    };
+    let source = if clean { "knock" } else { "preset" };
+    let shown = format!("{:.3}π", omega_ring / pi);
     assert_eq!(d.text("status-wring").await, Some(shown.clone()));
     // the ring's panels come forward in their tab and are drawn (the plots redraw 4 times a
     // second)
@@ -683,7 +700,7 @@ async fn the_page_knocks_the_fault_and_listens_to_it() {
         wait_until(Duration::from_secs(10), async || d
             .text("sgram-key")
             .await
-            .is_some_and(|t| t.contains(&shown) && t.contains("knock")))
+            .is_some_and(|t| t.contains(&shown) && t.contains(source)))
         .await,
         "{:?}",
         d.text("sgram-key").await
@@ -1329,6 +1346,17 @@ async fn the_page_meters_the_response_and_runs_twin_faults() {
         .await,
         "{:?} vs {text}",
         d.text("twins-status").await
+    );
+    // the answer is drawn at the panel's next redraw (4 a second)
+    let answered = |t: &str| t.contains("advance");
+    assert!(
+        wait_until(Duration::from_secs(5), async || d
+            .text("twins-result")
+            .await
+            .is_some_and(|t| answered(&t)))
+        .await,
+        "{:?}",
+        d.text("twins-result").await
     );
     let answer = d.text("twins-result").await.unwrap_or_default();
     if result["advance"].is_null() {

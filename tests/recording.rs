@@ -180,6 +180,14 @@ async fn a_continued_recording_is_the_original_run_bit_for_bit() {
     .await;
 
     let cont = scan_file(&b);
+    // the program's own reader gives the same properties (`recording info` prints them)
+    let origin = cont.properties.iter().find(|(n, _)| n == "origin");
+    assert!(
+        origin
+            .is_some_and(|(_, o)| o.contains("continues recording a.rrd") && o.contains("t = 205")),
+        "{:?}",
+        cont.properties
+    );
     let first = &cont.checkpoints[0];
     assert_eq!(first.t, 205.0);
     assert_eq!(
@@ -253,6 +261,114 @@ async fn a_continued_recording_is_the_original_run_bit_for_bit() {
             );
             assert!(found.checkpoints.iter().all(|c| c.intact), "rrd {tool}");
             assert_eq!(found.checkpoints_incomplete, 0, "rrd {tool}");
+        }
+        // Rerun's own Python SDK reads what the session is and the layout it opens with
+        // (scripts/read_recording.py): the properties of both sessions, the second naming its
+        // parent and checkpoint; every view of the blueprint, each showing entities the
+        // recording holds (or, for the work a session may not have done, entities the
+        // recorder writes when it does)
+        let python = cli.with_file_name("python");
+        let read = |f: &Path| -> serde_json::Value {
+            let out = std::process::Command::new(&python)
+                .arg(concat!(
+                    env!("CARGO_MANIFEST_DIR"),
+                    "/scripts/read_recording.py"
+                ))
+                .arg(f)
+                .output()
+                .unwrap();
+            assert!(
+                out.status.success(),
+                "read_recording.py {}: {}",
+                f.display(),
+                String::from_utf8_lossy(&out.stderr)
+            );
+            serde_json::from_slice(&out.stdout).unwrap()
+        };
+        let ra = read(&a);
+        let props = &ra["properties"];
+        assert!(
+            props["program"]
+                .as_str()
+                .is_some_and(|p| p.starts_with("fault-lab 0.")),
+            "{props}"
+        );
+        assert_eq!(props["origin"], "preset spec-default", "{props}");
+        assert!(
+            props["command_line"]
+                .as_str()
+                .is_some_and(|c| c.contains("--record")),
+            "{props}"
+        );
+        let model = props["model"].as_str().unwrap_or_default();
+        assert!(
+            model.contains("Units:") && model.contains("\"n_grains\": 1100"),
+            "{model}"
+        );
+        assert!(
+            props["omega_ring"]
+                .as_str()
+                .is_some_and(|w| w.contains("measured")),
+            "{props}"
+        );
+        let rb = read(&b);
+        let parent = rb["properties"]["origin"]
+            .as_str()
+            .unwrap_or_default()
+            .to_string();
+        let c205 = checkpoint_at(&orig.checkpoints, 205.0);
+        assert!(
+            parent.contains("continues recording a.rrd")
+                && parent.contains("t = 205")
+                && parent.contains(&format!("{:016x}", c205.checksum)),
+            "{parent}"
+        );
+        assert_eq!(ra["blueprints"], 1, "one layout");
+        let views = ra["views"].as_array().unwrap();
+        assert_eq!(
+            views.len(),
+            fault_lab::lab::blueprint::VIEWS.len(),
+            "{views:?}"
+        );
+        let entities = ra["entities"].as_object().unwrap();
+        let on_demand = [
+            "/mode/",
+            "/spectrum/",
+            "/knock/",
+            "/scan",
+            "/twins",
+            "/song/",
+        ];
+        for v in views {
+            let name = v["name"].as_str().unwrap_or_default();
+            let contents = v["contents"].as_array().unwrap();
+            assert!(!contents.is_empty(), "view {name} shows nothing");
+            for q in contents {
+                let q = q.as_str().unwrap().trim_start_matches("+ ");
+                let (path, children) = match q.strip_suffix("/**") {
+                    Some(p) => (p, true),
+                    None => (q, false),
+                };
+                let held = entities
+                    .keys()
+                    .any(|e| e == path || children && e.starts_with(&format!("{path}/")));
+                assert!(
+                    held || on_demand.iter().any(|d| path.starts_with(d)),
+                    "view {name} shows {q}, which the recording does not hold"
+                );
+            }
+        }
+        for always in [
+            "/plate/x",
+            "/friction/mu_eff",
+            "/perturbation/pressure",
+            "/grains",
+            "/events",
+        ] {
+            assert!(
+                entities.contains_key(always),
+                "{always} missing from the recording"
+            );
         }
         let optimized = dir.join("a-optimized.rrd");
         let c = dir.join("c.rrd");

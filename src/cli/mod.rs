@@ -188,6 +188,24 @@ impl StartArgs {
 
     /// Build the starting world.
     pub fn world(&self) -> Result<World> {
+        self.world_with_origin().map(|(w, _)| w)
+    }
+
+    /// The starting world and where it comes from, in words (a recording's `origin`): the
+    /// preset, the state or LAMMPS file, or the parent recording with the checkpoint's time,
+    /// step and check sum; with the configuration changes given.
+    pub(crate) fn world_with_origin(&self) -> Result<(World, String)> {
+        let (w, mut origin) = self.start_world()?;
+        if self.config.given() {
+            origin.push_str(" with configuration changes (see the model)");
+        }
+        if self.zero_histories {
+            origin.push_str(", contact histories zeroed");
+        }
+        Ok((w, origin))
+    }
+
+    fn start_world(&self) -> Result<(World, String)> {
         if let Some(data) = &self.lammps_data {
             let base = self.config.load(Config::default())?;
             let text = std::fs::read_to_string(data)
@@ -203,14 +221,14 @@ impl StartArgs {
             let mut w = World::new(cfg, layout)?;
             // ids stay the data file's order; indices go bottom-up (the fast layout)
             w.number_grains_by_height();
-            return Ok(w);
+            return Ok((w, format!("LAMMPS data file {}", data.display())));
         }
         if let Some(at) = self.at {
             if !at.is_finite() || at.abs() > 1e12 {
                 bail!("--at must be a time in time units with |at| ≤ 10¹² (the API's bound), not {at:e}");
             }
         }
-        let mut w = match (&self.from_recording, &self.state, &self.preset) {
+        let (mut w, origin) = match (&self.from_recording, &self.state, &self.preset) {
             (Some(rec), _, _) => {
                 let (w, c) = crate::lab::recording::resume_from(rec, self.at)?;
                 eprintln!(
@@ -220,14 +238,26 @@ impl StartArgs {
                     c.t,
                     c.step
                 );
-                w
+                let name = rec.file_name().map_or_else(
+                    || rec.display().to_string(),
+                    |n| n.to_string_lossy().into_owned(),
+                );
+                let origin = format!(
+                    "continues recording {name}: checkpoint {} at t = {} (step {}, check sum {:016x})",
+                    c.index, c.t, c.step, c.checksum
+                );
+                (w, origin)
             }
-            (None, Some(p), _) => {
-                state_io::load(p).with_context(|| format!("cannot load state {}", p.display()))?
-            }
-            (None, None, Some(name)) => preset_world(name)?,
-            (None, None, None) => crate::engine::io::shipped::default_world()
-                .context("the shipped default state is unusable")?,
+            (None, Some(p), _) => (
+                state_io::load(p).with_context(|| format!("cannot load state {}", p.display()))?,
+                format!("state file {}", p.display()),
+            ),
+            (None, None, Some(name)) => (preset_world(name)?, format!("preset {name}")),
+            (None, None, None) => (
+                crate::engine::io::shipped::default_world()
+                    .context("the shipped default state is unusable")?,
+                "preset spec-default".to_string(),
+            ),
         };
         if self.config.given() {
             let cfg = self.config.load(w.config.clone())?;
@@ -236,7 +266,7 @@ impl StartArgs {
         if self.zero_histories {
             w.forget_contact_histories();
         }
-        Ok(w)
+        Ok((w, origin))
     }
 }
 

@@ -38,6 +38,7 @@ pub(super) fn recording_info(path: &std::path::Path, json: bool) -> Result<()> {
             "sim_time_last": last.map(|n| n as f64 * 1e-9),
             "checkpoints": found.checkpoints,
             "acoustics": found.acoustics,
+            "properties": found.properties.iter().map(|(n, t)| (n.clone(), serde_json::Value::String(t.clone()))).collect::<serde_json::Map<String, serde_json::Value>>(),
         });
         println!("{}", serde_json::to_string_pretty(&doc)?);
         return Ok(());
@@ -64,6 +65,16 @@ pub(super) fn recording_info(path: &std::path::Path, json: bool) -> Result<()> {
         (None, false) => {
             println!("not finalised: no footer (cut short, or still being written){skipped}")
         }
+    }
+    // what the session is: its properties, the model's JSON shortened to its first line
+    for (name, text) in &found.properties {
+        let first = text.lines().next().unwrap_or_default();
+        let more = if text.lines().nth(1).is_some() {
+            " … (--json gives it whole)"
+        } else {
+            ""
+        };
+        println!("{name}: {first}{more}");
     }
     if let (Some(a), Some(b)) = (first, last) {
         println!(

@@ -49,15 +49,23 @@ pub struct ServeArgs {
 }
 
 pub(super) fn cmd_serve(a: ServeArgs) -> Result<()> {
-    let world = a.start.world()?;
+    let (world, origin) = a.start.world_with_origin()?;
     let recorder = if a.record.is_some() || a.rerun_connect.is_some() {
-        Some(crate::lab::recorder::Recorder::open(
-            &crate::lab::recorder::RecordTargets {
-                file: a.record.clone(),
-                connect: a.rerun_connect.clone(),
-                checkpoint_every: a.checkpoint_every,
-            },
-        )?)
+        let mut r = crate::lab::recorder::Recorder::open(&crate::lab::recorder::RecordTargets {
+            file: a.record.clone(),
+            connect: a.rerun_connect.clone(),
+            checkpoint_every: a.checkpoint_every,
+        })?;
+        let command_line: Vec<String> = std::env::args().collect();
+        r.log_session(&world, &origin, &command_line.join(" "));
+        r.log_omega_ring(&match a.start.measured_ring() {
+            Some(m) => format!(
+                "ω_ring = {:.4} rad/time, the preset's measured ring (fault-lab ringdown); a knock in the session measures its own",
+                m.omega
+            ),
+            None => "none yet: a knock in the session measures it".to_string(),
+        });
+        Some(r)
     } else {
         None
     };

@@ -1,6 +1,8 @@
 //! The Rerun recording of a lab session (`.rrd`), written by the worker thread.
 //!
-//! Timelines: `sim_time` (time units, logged as seconds) and `step`.
+//! Timelines: `sim_time` (time units, logged as a duration of one second per time unit: the
+//! viewer's "3m 20.1s" is t = 200.1), `t_milli` (the same time in thousandths of a time unit,
+//! a sequence the viewer labels as the number it is; the layout's default) and `step`.
 //! Entities:
 //! - `plate/x`, `plate/z`, `plate/lz`, `spring/force`, `friction/mu_eff`,
 //!   `perturbation/pressure`, `grains/kinetic_energy`: `Scalars` every sample (0.1 time units),
@@ -14,13 +16,15 @@
 //!   `spectrum/omega_af` scalars;
 //! - `scan/<form>/time_to_slip`: `BarChart` of each finished resonance scan (mean time to the
 //!   next slip per ω, abscissa ω/π), with `scan/omega_af` (ω_AF/π) and
-//!   `scan/unperturbed_time_to_slip` scalars, at the live time the scan ended;
+//!   `scan/unperturbed_time_to_slip` scalars, at the time of the state the scan started from
+//!   (`scan/finished_at`: the live time it ended);
 //! - `seismogram/bottom_normal`, `seismogram/top_normal`: `Scalars`, both plates' normal
 //!   forces every 0.01 time units [k_m d];
 //! - `knock/ring`: `BarChart` of each finished knock's ring (the bottom plate's normal force
 //!   after the knock minus its value at it, in units of the load, abscissa the time since the
 //!   knock), `knock/spectrum` (its power, abscissa ω/π), and the scalars `knock/omega_ring`,
-//!   `knock/omega_af` (both /π) and `knock/q`, at the live time the knock ended;
+//!   `knock/omega_af` (both /π) and `knock/q`, at the time of the state knocked
+//!   (`knock/finished_at`: the live time it ended);
 //! - `song/power`: `BarChart` of each window of the live spectrogram of the bottom plate's
 //!   normal force (window 10, hop 1; power per bin in load², abscissa ω/π), with the scalars
 //!   `song/share` and `song/amplitude` around the ω_ring in use (none before one is known),
@@ -28,14 +32,16 @@
 //! - `mode/shape`: `Arrows3D` of each mode shown (`POST /api/mode`), from each grain of the
 //!   state the modes are of along its translation in the mode, the largest [`MODE_ARROW`]
 //!   long, coloured by amplitude (blue small, red large); `mode/omega` (ω/π) and `mode/q`
-//!   scalars, at the live time the computation ended;
+//!   scalars, at the time of the state the mode is of (`mode/finished_at`: the live time the
+//!   computation ended);
 //! - `events`: `TextLog` (session start/end, start, pause, slips, perturbation changes);
 //! - `checkpoints`: the full state (the `.flstate` bytes, a `Blob`) with its time, step and
 //!   FNV-1a 64 check sum, at the session's start, after every reset or restore and every
 //!   checkpoint interval of simulated time (default 25 time units), so a recording is also a
 //!   restart file (`lab::recording` reads them back).
 //!
-//! A recording goes to a file, to a running Rerun viewer over gRPC, or both.
+//! A recording goes to a file, to a running Rerun viewer over gRPC, or both, and opens with
+//! the layout of `lab::blueprint`.
 //!
 //! Never called while holding a lock: the worker owns the recorder.
 
@@ -47,6 +53,17 @@ use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
+
+/// The units of the recording's numbers (docs/model.md), stated with its model.
+pub(crate) const MODEL_UNITS: &str = "Units: mass in grain mass m, length in grain diameter d, \
+time in sqrt(m/k_m) (k_m the drive spring's stiffness): m = d = k_m = 1; forces in k_m d, \
+pressures in k_m/d, stiffnesses in k_m, damping in sqrt(m k_m), angular frequencies in rad per \
+time unit.";
+
+/// The timeline of simulated time in thousandths of a time unit (a sequence: the viewer
+/// shows it as the number it is, where `sim_time`, a duration of one second per time unit,
+/// is labelled in seconds).
+pub const MILLI_TIMELINE: &str = "t_milli";
 
 /// Samples between two logs of all grain positions (default 10 = every time unit).
 pub(crate) const POINTS_EVERY: u64 = 10;
@@ -174,6 +191,9 @@ impl Recorder {
         let rec = rerun::RecordingStreamBuilder::new("fault-lab")
             .set_sinks(sinks)
             .map_err(|e| anyhow::anyhow!("cannot start the recording: {e}"))?;
+        crate::lab::blueprint::session_blueprint()
+            .send(&rec, crate::lab::blueprint::activation())
+            .map_err(|e| anyhow::anyhow!("cannot send the recording's layout: {e}"))?;
         Ok(Self {
             rec,
             path: to.file.clone(),
@@ -215,6 +235,8 @@ impl Recorder {
     fn set_time(&self, t: f64, step: u64) {
         self.rec.set_duration_secs("sim_time", t);
         self.rec.set_time_sequence("step", step as i64);
+        self.rec
+            .set_time_sequence(MILLI_TIMELINE, (t * 1000.0).round() as i64);
     }
 
     /// Fixed geometry and series styles (static).
@@ -379,10 +401,18 @@ impl Recorder {
         self.check(r);
     }
 
-    /// A finished resonance scan's curve, at the live time `t` it ended.
-    pub(crate) fn log_scan(&mut self, r: &crate::measure::scan::ScanResult, t: f64, step: u64) {
+    /// A finished resonance scan's curve, at the time `t` (step `step`) of the state it was
+    /// taken from, with `scan/finished_at`: the live time it ended.
+    pub(crate) fn log_scan(
+        &mut self,
+        r: &crate::measure::scan::ScanResult,
+        t: f64,
+        step: u64,
+        finished_at: f64,
+    ) {
         let pi = std::f64::consts::PI;
         self.set_time(t, step);
+        self.log_finished("scan", finished_at);
         for form in &r.options.forms {
             let (x, y): (Vec<f64>, Vec<f64>) = r
                 .points
@@ -414,10 +444,18 @@ impl Recorder {
         self.check(res);
     }
 
-    /// A finished knock's ring and fit, at the live time `t` it ended.
-    pub(crate) fn log_knock(&mut self, k: &crate::lab::knock::KnockResult, t: f64, step: u64) {
+    /// A finished knock's ring and fit, at the time `t` (step `step`) of the state knocked,
+    /// with `knock/finished_at`: the live time it ended.
+    pub(crate) fn log_knock(
+        &mut self,
+        k: &crate::lab::knock::KnockResult,
+        t: f64,
+        step: u64,
+        finished_at: f64,
+    ) {
         let pi = std::f64::consts::PI;
         self.set_time(t, step);
+        self.log_finished("knock", finished_at);
         let times: Vec<f64> = (0..k.ring.len()).map(|i| i as f64 * k.ring_every).collect();
         let r = self.rec.log(
             "knock/ring",
@@ -440,6 +478,16 @@ impl Recorder {
                 self.check(r);
             }
         }
+    }
+
+    /// `<job>/finished_at`: the live time [time units] a result logged at the time of its
+    /// state was finished.
+    fn log_finished(&mut self, job: &str, finished_at: f64) {
+        let r = self.rec.log(
+            format!("{job}/finished_at"),
+            &rerun::Scalars::new([finished_at]),
+        );
+        self.check(r);
     }
 
     /// Twin faults: each copy's x and μ_eff at its own times (`twins/<name>/x`, `…/mu_eff`),
@@ -469,9 +517,17 @@ impl Recorder {
         self.log_text(s.started_at, (s.started_at / dt).round() as u64, &text);
     }
 
-    /// A mode shown on the grains (see the module doc), at the live time `t`.
-    pub(crate) fn log_mode(&mut self, m: &crate::lab::mode::ModeResult, t: f64, step: u64) {
+    /// A mode shown on the grains (see the module doc), at the time `t` (step `step`) of the
+    /// state whose grains it is drawn on, with `mode/finished_at`: the live time it ended.
+    pub(crate) fn log_mode(
+        &mut self,
+        m: &crate::lab::mode::ModeResult,
+        t: f64,
+        step: u64,
+        finished_at: f64,
+    ) {
         self.set_time(t, step);
+        self.log_finished("mode", finished_at);
         let origins: Vec<[f32; 3]> = m
             .positions
             .chunks_exact(3)
@@ -511,6 +567,53 @@ impl Recorder {
                 m.which
             )),
         );
+        self.check(r);
+    }
+
+    /// What the session is, as recording properties (`rerun rrd` and the viewer show them;
+    /// `fault-lab recording info` prints them): `program` (name, version, git commit),
+    /// `command_line`, `origin` (the preset, state file or parent recording with the
+    /// checkpoint's time, step and check sum it continues), `model` (the full configuration
+    /// as JSON, with the units it is in) and `seed`; the recording is named after its origin.
+    pub(crate) fn log_session(&mut self, w: &World, origin: &str, command_line: &str) {
+        let program = format!(
+            "fault-lab {} (git {})",
+            env!("CARGO_PKG_VERSION"),
+            option_env!("FAULT_LAB_GIT_COMMIT").unwrap_or("unknown")
+        );
+        let config = serde_json::to_string_pretty(&w.config).unwrap_or_default();
+        let model = format!(
+            "{MODEL_UNITS}\n\n```json\n{config}\n```\n\nAt the start: t = {} time units, step {}, {} grains, p₀ = {} k_m/d.",
+            w.time(),
+            w.step,
+            w.n_grains(),
+            w.pressure
+        );
+        for (name, text) in [
+            ("program", program),
+            ("command_line", command_line.to_string()),
+            ("origin", origin.to_string()),
+            ("seed", w.config.seed.to_string()),
+        ] {
+            let r = self
+                .rec
+                .send_property(name, &rerun::TextDocument::new(text));
+            self.check(r);
+        }
+        let r = self
+            .rec
+            .send_property("model", &rerun::TextDocument::from_markdown(model));
+        self.check(r);
+        let r = self.rec.send_recording_name(format!("fault-lab: {origin}"));
+        self.check(r);
+    }
+
+    /// Where the ω_ring the session uses comes from (`omega_ring` property): the preset's
+    /// measured ring, a knock of this session, or none yet.
+    pub(crate) fn log_omega_ring(&mut self, text: &str) {
+        let r = self
+            .rec
+            .send_property("omega_ring", &rerun::TextDocument::new(text));
         self.check(r);
     }
 

@@ -81,7 +81,20 @@ pub struct RecordingScan {
     pub plate_span: Option<(i64, i64)>,
     /// The fault's acoustics the recording holds.
     pub acoustics: AcousticsRead,
+    /// The recording's text properties (`lab::recorder::Recorder::log_session`: program,
+    /// command line, origin, model, seed, ω_ring's source), by name, the latest of each; at
+    /// most [`MAX_PROPERTIES`] of [`MAX_PROPERTY_TEXT`] bytes each.
+    pub properties: Vec<(String, String)>,
 }
+
+/// The entity of a recording's properties (Rerun's: one child per property).
+const PROPERTIES_ENTITY: &str = "__properties/*";
+/// The text component of a property logged as a `TextDocument`.
+const PROPERTY_TEXT: &str = "TextDocument:text";
+/// Most properties read from a recording.
+const MAX_PROPERTIES: usize = 64;
+/// Longest property text kept [bytes].
+const MAX_PROPERTY_TEXT: usize = 64 * 1024;
 
 /// The fault's acoustics read back from a recording: the seismogram, the live spectrogram's
 /// windows, the knocks and the modes shown.
@@ -270,7 +283,14 @@ fn each_chunk_of<R: BufRead>(
                 return false;
             };
             let path = chunk.entity_path().to_string();
-            if let Some(which) = paths.iter().position(|p| *p == path) {
+            // an entity named `…/*` takes its children
+            let matches = |p: &String| {
+                *p == path
+                    || p.strip_suffix("/*").is_some_and(|pre| {
+                        path.strip_prefix(pre).is_some_and(|r| r.starts_with('/'))
+                    })
+            };
+            if let Some(which) = paths.iter().position(matches) {
                 each(which, &chunk);
             }
             true
@@ -376,6 +396,7 @@ pub fn scan<R: BufRead>(
     let (mut plate_samples, mut plate_span) = (0usize, None::<(i64, i64)>);
     let mut seis_span = None::<(i64, i64)>;
     let mut acoustics = AcousticsRead::default();
+    let mut properties: Vec<(String, String)> = Vec::new();
     // the median of the song shares from a histogram of fixed size: a file from someone else
     // may hold any number of rows
     let mut shares = ShareHistogram::default();
@@ -387,6 +408,7 @@ pub fn scan<R: BufRead>(
         "song/share",
         "knock/omega_ring",
         "mode/omega",
+        PROPERTIES_ENTITY,
     ];
     let span = |s: &mut Option<(i64, i64)>, t: i64| {
         *s = Some(s.map_or((t, t), |(a, b)| (a.min(t), b.max(t))));
@@ -433,6 +455,26 @@ pub fn scan<R: BufRead>(
                 }
                 return;
             }
+            7 => {
+                let name = chunk.entity_path().to_string();
+                let name = name.rsplit('/').next().unwrap_or_default().to_string();
+                for (_, text) in rows_of::<rerun::components::Text>(chunk, PROPERTY_TEXT) {
+                    if properties.len() < MAX_PROPERTIES {
+                        let mut t = text.to_string();
+                        if t.len() > MAX_PROPERTY_TEXT {
+                            let cut = (0..=MAX_PROPERTY_TEXT)
+                                .rev()
+                                .find(|&i| t.is_char_boundary(i))
+                                .unwrap_or(0);
+                            t.truncate(cut);
+                        }
+                        // a property sent again (ω_ring once a knock measures it) replaces
+                        properties.retain(|(n, _): &(String, String)| *n != name);
+                        properties.push((name.clone(), t));
+                    }
+                }
+                return;
+            }
             _ => {}
         }
         join.add(chunk, |info, bytes| {
@@ -455,6 +497,7 @@ pub fn scan<R: BufRead>(
         finalised: decoded.finalised,
         plate_samples,
         plate_span,
+        properties,
         acoustics: AcousticsRead {
             seismogram_span: seis_span.map(|(a, b)| (a as f64 * 1e-9, b as f64 * 1e-9)),
             song_share_median: shares.median(),

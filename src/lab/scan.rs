@@ -264,7 +264,7 @@ mod tests {
         let big = ScanRequest {
             states: 10,
             omegas: 24,
-            horizon: 40.0,
+            horizon: 38.0,
             window: 10.0,
             ..ScanRequest::default()
         };

@@ -880,9 +880,16 @@ impl Worker {
                 // one, and only a clean ring stands for the fault's
                 if r.omega_ring.is_some() && r.clean && knock.run == self.run {
                     self.knocked_ring = r.omega_ring;
+                    if let (Some(rec), Some(w)) = (&mut self.recorder, r.omega_ring) {
+                        rec.log_omega_ring(&format!(
+                            "ω_ring = {w:.4} rad/time, measured by knock {id} of the session at t = {:.2}",
+                            r.t
+                        ));
+                    }
                 }
                 if let Some(rec) = &mut self.recorder {
-                    rec.log_knock(&r, self.world.time(), self.world.step);
+                    let (now, step) = (self.world.time(), self.world.step);
+                    rec.log_knock(&r, r.t, step_at(now, step, r.t, self.world.dt()), now);
                 }
                 status.result = Some(Arc::from(r));
                 text
@@ -969,7 +976,8 @@ impl Worker {
         let result = result.map(|r| r.map(Arc::from));
         if let (Ok(Some(r)), Some(rec)) = (&result, &mut self.recorder) {
             if job.run == run {
-                rec.log_mode(r, self.world.time(), self.world.step);
+                let (now, step) = (self.world.time(), self.world.step);
+                rec.log_mode(r, r.t, step_at(now, step, r.t, self.world.dt()), now);
             }
         }
         job.finish(result);
@@ -1123,7 +1131,9 @@ impl Worker {
                     None => format!("resonance scan {id} done"),
                 };
                 if let Some(rec) = &mut self.recorder {
-                    rec.log_scan(&r, self.world.time(), self.world.step);
+                    let (now, step) = (self.world.time(), self.world.step);
+                    let from = status.started_at;
+                    rec.log_scan(&r, from, step_at(now, step, from, self.world.dt()), now);
                 }
                 status.result = Some(Arc::from(r));
                 text
@@ -1913,4 +1923,10 @@ fn panic_message(panic: &(dyn std::any::Any + Send)) -> String {
         .cloned()
         .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
         .unwrap_or_else(|| "unknown panic".into())
+}
+
+/// The live world's step at an earlier time `t` [time units], from its time `now` and step
+/// `step` now (a result is logged at the time of the state it describes).
+fn step_at(now: f64, step: u64, t: f64, dt: f64) -> u64 {
+    step.saturating_sub(((now - t).max(0.0) / dt).round() as u64)
 }

@@ -231,11 +231,12 @@ export function thisRunsKnock() {
   const k = model.knock;
   return k && k.current_run !== false && k.id >= model.ring.knockRun ? k.result : null;
 }
-// The latest knock of this run that found a ring (a cancelled or failed knock after it leaves
-// it in place, as the server does)
+// The latest knock of this run that found a clean ring (a decaying fit leaving at most half
+// the signal unexplained; a cancelled or failed knock, or one without a clean ring, after it
+// leaves it in place, as the server does)
 export function knockRing() {
   const r = thisRunsKnock(), g = model.ring;
-  if (r && r.omega_ring != null && (!g.ringKnock || model.knock.id >= g.ringKnock.id)) g.ringKnock = { id: model.knock.id, result: r };
+  if (r && r.omega_ring != null && r.clean && (!g.ringKnock || model.knock.id >= g.ringKnock.id)) g.ringKnock = { id: model.knock.id, result: r };
   return g.ringKnock && g.ringKnock.id >= g.knockRun ? g.ringKnock.result : null;
 }
 // The knock whose ring is drawn and heard: the latest of this run, else the last that rang.

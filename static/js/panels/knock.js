@@ -34,7 +34,9 @@ function showStatus() {
   if (r.omega_ring == null) { $('knock-status').textContent = `knock ${k.id} at t = ${fixed(r.t, 1)}: no ring above 0.15π found`; return; }
   $('knock-status').innerHTML = `knock ${k.id} at t = ${fixed(r.t, 1)}: it rings at <b>ω<sub>ring</sub> = ${fixed(r.omega_ring / PI, 3)}π</b>, ` +
     `Q = ${r.q == null ? '∞' : fixed(r.q, 1)}${decay(r.gamma)}; Eq. (1) says ω<sub>AF</sub> = ${fixed(r.omega_af / PI, 3)}π, ` +
-    `so the measured ring is ${fixed(r.omega_ring / r.omega_af, 2)} × Eq. (1)'s` + (r.slipping ? ' — the state was slipping (a failure or a micro-slip under way): this is the slip\'s ring' : '');
+    `so the measured ring is ${fixed(r.omega_ring / r.omega_af, 2)} × Eq. (1)'s` + (r.slipping ? ' — the state was slipping (a failure or a micro-slip under way): this is the slip\'s ring' : '') +
+    (r.perturbation_removed != null ? ' (the perturbation was switched off in the knocked copy, so that its forcing is not taken for the ring)' : '') +
+    (r.clean ? '' : `; not a clean ring (the fit leaves ${fixed(100 * r.residual, 0)} % of the signal unexplained, or does not decay): ω<sub>ring</sub> stays ${model.ring.omega == null ? 'unmeasured' : `${fixed(model.ring.omega / PI, 3)}π`}`);
 }
 
 function draw() {
