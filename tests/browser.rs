@@ -306,9 +306,11 @@ async fn the_page_drives_the_lab() {
         .unwrap()
         .parse()
         .unwrap();
-    // ω_AF moves with Lz between two frames: 0.01π covers that and the rounding
+    // the slider's step is 0.01π (a rounding of up to 0.005π), and ω_AF moves with Lz
+    // between the frame the header showed and the one the click read (up to 0.01π in a slip,
+    // where Lz changes by half a percent): 0.02π covers both
     assert!(
-        (slider - page_waf).abs() < 0.01,
+        (slider - page_waf).abs() < 0.02,
         "slider {slider} vs page ω_AF {page_waf}π"
     );
     let followed = wait_until(Duration::from_secs(10), async || {

@@ -72,7 +72,8 @@ fn run_against_a_server(
     // where the same seed made 1 784 in 64 s another time): with a `time_box`, the stateful
     // phase is interrupted once it has run that long (one SIGINT, as Ctrl-C: the runner stops
     // its state machine and reports every check it made; a second could drop the phase's
-    // results, so there is none: a run that has not ended 60 s after it fails). Any run not
+    // results, so there is none: a run that has not ended 120 s after it fails; on a loaded
+    // machine its report has taken more than 60 s). Any run not
     // ended in 15 minutes, or holding more than 6 GB, is ended and fails the test instead of
     // holding the suite and the machine.
     let t0 = Instant::now();
@@ -97,7 +98,7 @@ fn run_against_a_server(
                 interrupted = Some(Instant::now());
             }
         }
-        let stuck = interrupted.is_some_and(|t| t.elapsed() > Duration::from_secs(60));
+        let stuck = interrupted.is_some_and(|t| t.elapsed() > Duration::from_secs(120));
         if Instant::now() > deadline || peak_mb > 6000.0 || stuck {
             run.end();
             let partial = std::fs::read_to_string(&out_path).unwrap_or_default();
@@ -109,7 +110,7 @@ fn run_against_a_server(
                 .into_iter()
                 .rev()
                 .collect();
-            panic!("schemathesis (seed {seed}) ended by the test: {peak_mb:.0} MB, over the 15 minutes or 6 GB it may take, or not ended 60 s after its interrupt\n…{tail}");
+            panic!("schemathesis (seed {seed}) ended by the test: {peak_mb:.0} MB, over the 15 minutes or 6 GB it may take, or not ended 120 s after its interrupt\n…{tail}");
         }
         std::thread::sleep(Duration::from_millis(500));
     };

@@ -452,7 +452,9 @@ async fn memory_stays_bounded_under_hostile_requests() {
         assert!(t0.elapsed() < Duration::from_secs(5), "cancel not honoured");
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
-    // 8. the highest pressure allowed, running: the grid stays bounded whatever the grains do
+    // 8. the highest pressure allowed, running: the grid stays bounded whatever the grains
+    // do. 10⁴ crushes the layer and is refused; the highest the configuration takes is found
+    // by bisection on the same check the server makes
     let r = http
         .post(format!("{base}/api/reset"))
         .header("content-type", "application/json")
@@ -460,7 +462,30 @@ async fn memory_stays_bounded_under_hostile_requests() {
         .send()
         .await
         .unwrap();
-    assert_eq!(r.status().as_u16(), 200);
+    assert_eq!(r.status().as_u16(), 400);
+    let takes = |p: f64| {
+        let mut c = fault_lab::engine::state::config::Config::default();
+        c.drive.pressure = p;
+        c.validate().is_ok()
+    };
+    let (mut lo, mut hi) = (1.0, 1e4);
+    assert!(takes(lo) && !takes(hi));
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if takes(mid) {
+            lo = mid
+        } else {
+            hi = mid
+        }
+    }
+    let r = http
+        .post(format!("{base}/api/reset"))
+        .header("content-type", "application/json")
+        .body(format!(r#"{{"config":{{"drive":{{"pressure":{lo}}}}}}}"#))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 200, "pressure {lo}");
     http.post(format!("{base}/api/start")).send().await.unwrap();
     tokio::time::sleep(Duration::from_secs(4)).await;
     let s = state(http.clone(), base.clone()).await;
@@ -776,21 +801,31 @@ async fn idle_connections_are_bounded_and_closed() {
 }
 
 /// Every background job stops within `measure::CANCEL_STEPS` steps of a cancel, however long
-/// its sampling interval: at dt = 10⁻⁶ one plate sample (0.1 time units) is 10⁵ steps, about
-/// 7 s of one core on the shipped 1 100 grains (1.5 × 10⁷ particle-steps/s), so a job that
-/// looked at its flag once a sample would take seconds to stop; 1 000 steps take about 0.07
-/// s. The bound of 3 s is 40 times the latter and under half the former, whatever the load.
+/// its sampling interval. On a fault at dt = 5 × 10⁻⁷ (SPEC's model as its preparation lays
+/// it out, before any stage runs: no state at that dt ships) one plate sample of 0.1 time
+/// units is 2 × 10⁵ steps of 1 200 spheres, seconds of one core, so a job that looked at its flag once a
+/// sample would take that long to stop after a cancel 0.3 s into its first sample; 1 000
+/// steps take about 0.05 s. The bound of 1.5 s is 30 times the latter and under the former.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn every_job_is_cancelled_within_its_bound_of_steps() {
-    let lab = Lab::start(None).await;
-    let (st, v) = lab
-        .req(
-            "POST",
-            "/api/reset",
-            Some(r#"{"config":{"integration":{"dt":1e-6}}}"#),
-        )
-        .await;
-    assert_eq!(st, 200, "{v}");
+    let mut cfg = fault_lab::engine::state::config::Config::default();
+    cfg.integration.dt = 5e-7;
+    cfg.preparation.drag_time = 0.0;
+    cfg.preparation.settle_time = 0.0;
+    cfg.preparation.preshear_time = 0.0;
+    let world = fault_lab::engine::state::prepare::prepare(&cfg, 1, |_, _, _| {})
+        .expect("the lattice at dt = 5e-7");
+    // the first plate sample itself takes as long as the cancel would with the old check:
+    // measured, so the bound below is known to separate the two
+    let mut probe = world.clone();
+    let t0 = Instant::now();
+    fault_lab::engine::Stepper::new(1).step_n(&mut probe, (0.1 / 5e-7) as u64);
+    let sample_s = t0.elapsed().as_secs_f64();
+    assert!(
+        sample_s > 2.0,
+        "one sample took only {sample_s:.2} s: the test cannot separate"
+    );
+    let lab = Lab::start_with(world, None).await;
     let jobs: [(&str, &str, &str); 4] = [
         (
             "spectrum",
@@ -812,8 +847,7 @@ async fn every_job_is_cancelled_within_its_bound_of_steps() {
     for (job, body, status) in jobs {
         let (st, v) = lab.req("POST", &format!("/api/{job}"), Some(body)).await;
         assert!(st == 200 || st == 202, "{job}: {st} {v}");
-        // well into its first sampling interval
-        tokio::time::sleep(Duration::from_millis(800)).await;
+        tokio::time::sleep(Duration::from_millis(300)).await;
         let running = |v: &Value| {
             if job == "spectrum" {
                 v["spectra_running"].as_u64() != Some(0)
@@ -826,17 +860,20 @@ async fn every_job_is_cancelled_within_its_bound_of_steps() {
         let t0 = Instant::now();
         let (st, v) = lab.req("DELETE", &format!("/api/{job}"), None).await;
         assert!(st < 300, "DELETE {job}: {st} {v}");
-        let stopped = wait_until(Duration::from_secs(3), async || {
+        let stopped = wait_until(Duration::from_millis(1500), async || {
             let (_, v) = lab.req("GET", status, None).await;
             !running(&v)
         })
         .await;
         assert!(
             stopped,
-            "{job} still running {:?} after its cancel",
+            "{job} still running {:?} after its cancel (a sample takes {sample_s:.1} s)",
             t0.elapsed()
         );
-        eprintln!("{job}: stopped {:?} after DELETE", t0.elapsed());
+        eprintln!(
+            "{job}: stopped {:?} after DELETE (a sample takes {sample_s:.1} s)",
+            t0.elapsed()
+        );
     }
     lab.shutdown().await;
 }

@@ -183,20 +183,47 @@ fn quick_reproduction_resumes_reuses_and_reports_what_its_csvs_say() {
         column(&slips, "dx"),
         column(&slips, "d_mu"),
     );
-    has(&format!("Slips detected: {}", ts0.len()));
+    let class = text_column(&slips, "class");
+    let failures = class.iter().filter(|c| *c == "failure").count();
+    has(&format!(
+        "Slips detected: {} ({failures} failures, {} micro-slips)",
+        ts0.len(),
+        ts0.len() - failures
+    ));
     for k in 0..ts0.len() {
         has(&format!(
-            "- t = {:.1} … {:.1}: Δx = {:.2} d, Δμ = {:.4}",
-            ts0[k], ts1[k], sdx[k], sdmu[k]
+            "- {}: t = {:.1} … {:.1}: Δx = {:.2} d, Δμ = {:.4}",
+            class[k], ts0[k], ts1[k], sdx[k], sdmu[k]
         ));
     }
-    // the target slip: the first starting more than 50 after the start (t = 200)
-    let t_s = ts0
-        .iter()
-        .copied()
-        .find(|&t| t > 250.0)
-        .expect("a slip to aim at");
-    has(&format!("Target slip: t_s = {t_s:.1}."));
+    // the target: the first failure starting more than 50 after the start (t = 200), else
+    // the end of the run
+    let target = (0..ts0.len()).find(|&k| class[k] == "failure" && ts0[k] > 250.0);
+    // the time the report aims at: the target failure's start, else the run's end, as it
+    // says (the quick run's 650 time units hold the start-up failure and at most one more)
+    let said: f64 = report
+        .split("Target failure: t_s = ")
+        .nth(1)
+        .and_then(|r| {
+            r.split(['.', ' '])
+                .take(2)
+                .collect::<Vec<_>>()
+                .join(".")
+                .parse()
+                .ok()
+        })
+        .expect("the report names its target");
+    let (t_s, t_end) = match target {
+        Some(k) => {
+            has(&format!("Target failure: t_s = {:.1}.", ts0[k]));
+            (ts0[k], ts1[k])
+        }
+        None => {
+            has("(no failure after the start-up relaxation: end of run used)");
+            (said, said)
+        }
+    };
+    assert!((said - t_s).abs() < 0.051, "{said} against {t_s}");
     let in_slip = |t: f64| (0..ts0.len()).any(|k| t >= ts0[k] - 1.0 && t <= ts1[k] + 1.0);
 
     // spectra: stick replicas are those away from every slip by more than 1 time unit
@@ -442,7 +469,6 @@ fn quick_reproduction_resumes_reuses_and_reports_what_its_csvs_say() {
     // σ(t) in three windows around the target slip
     let sg = csv(&data.join("sigma.csv"));
     let (sg_t, sg_s) = (column(&sg, "t"), column(&sg, "sigma_deg2"));
-    let t_end = ts1[ts0.iter().position(|&t| t == t_s).unwrap()];
     let window_mean = |a: f64, b: f64| {
         mean(
             &(0..sg_t.len())

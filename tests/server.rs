@@ -1052,7 +1052,7 @@ async fn a_knock_rings_a_copy_beside_the_run() {
         .await,
         "{status}"
     );
-    let r = &status["result"];
+    let r = status["result"].clone();
     assert!(r.is_object(), "{status}");
     let (mut progress, mut ended) = (Vec::new(), Value::Null);
     let deadline = Instant::now() + Duration::from_secs(30);
@@ -1153,8 +1153,18 @@ async fn a_knock_rings_a_copy_beside_the_run() {
     // the run started at t = 200: the first window (10 time units) is centred 5 later
     let first = song["windows"][0]["t"].as_f64().unwrap();
     assert!(first > 204.99 && first > t0 - 1.0, "{first}");
-    assert_eq!(song["omega_ring"], json!(w));
-    assert_eq!(song["omega_ring_source"], "knock");
+    // a clean ring (a decaying fit leaving at most half the signal) is the lab's ω_ring from
+    // then on; any other leaves the preset's
+    let clean = r["gamma"].as_f64().is_some_and(|g| g > 0.0)
+        && r["residual"].as_f64().is_some_and(|x| x <= 0.5);
+    assert_eq!(r["clean"], json!(clean), "{r}");
+    if clean {
+        assert_eq!(song["omega_ring"], json!(w));
+        assert_eq!(song["omega_ring_source"], "knock");
+    } else {
+        assert_eq!(song["omega_ring"], json!(shipped));
+        assert_eq!(song["omega_ring_source"], "preset");
+    }
     let d_omega = song["d_omega"].as_f64().unwrap();
     // windows of 10 time units zero-padded 4 times: bins 2π/40 apart, up to 4π
     assert!((d_omega - std::f64::consts::PI / 20.0).abs() < 1e-9);

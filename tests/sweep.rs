@@ -474,6 +474,11 @@ fn the_shipped_study_files_are_valid_and_the_ring_study_reruns_the_oscillations_
         let path = entry.unwrap().path();
         if path.extension().is_some_and(|e| e == "toml") {
             let text = std::fs::read_to_string(&path).unwrap();
+            // a trigger study (a `[trigger]` table) is read by `fault-lab trigger`, and its
+            // files are checked by the trigger study's own test
+            if text.lines().any(|l| l.trim() == "[trigger]") {
+                continue;
+            }
             let study =
                 Study::from_toml(&text).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
             studies.insert(

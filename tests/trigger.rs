@@ -251,7 +251,10 @@ fn a_grid_over_budget_is_refused_naming_its_cost() {
         err.contains("core-hours") && err.contains("budget"),
         "{err}"
     );
-    assert!(!dir.join("branches.json").exists());
+    // the branching run is kept for a rerun with a larger budget; no copy is planned
+    assert!(err.contains("the plan is kept"), "{err}");
+    assert!(dir.join("branches.json").exists());
+    assert!(!dir.join("tasks").exists(), "tasks planned over budget");
     // a run that shows no failure within the study's limit is refused, saying so
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();

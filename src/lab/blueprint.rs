@@ -12,6 +12,11 @@ use rerun::blueprint::{
     TextLogView, TimePanel, TimeSeriesView, Vertical,
 };
 
+/// The timeline of simulated time in thousandths of a time unit (a sequence: the viewer
+/// shows it as the number it is, where `sim_time`, a duration of one second per time unit,
+/// is labelled in seconds).
+pub const MILLI_TIMELINE: &str = "t_milli";
+
 /// What a view shows.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum ViewKind {
@@ -166,8 +171,7 @@ pub fn session_blueprint() -> Blueprint {
         Tabs::new(tabs).into(),
     ])
     .with_column_shares([1.0, 1.0]);
-    Blueprint::new(root)
-        .with_time_panel(TimePanel::new().with_timeline(crate::lab::recorder::MILLI_TIMELINE))
+    Blueprint::new(root).with_time_panel(TimePanel::new().with_timeline(MILLI_TIMELINE))
 }
 
 /// How a recording's blueprint is sent: active when the recording opens, and the viewer's

@@ -60,11 +60,6 @@ time in sqrt(m/k_m) (k_m the drive spring's stiffness): m = d = k_m = 1; forces 
 pressures in k_m/d, stiffnesses in k_m, damping in sqrt(m k_m), angular frequencies in rad per \
 time unit.";
 
-/// The timeline of simulated time in thousandths of a time unit (a sequence: the viewer
-/// shows it as the number it is, where `sim_time`, a duration of one second per time unit,
-/// is labelled in seconds).
-pub const MILLI_TIMELINE: &str = "t_milli";
-
 /// Samples between two logs of all grain positions (default 10 = every time unit).
 pub(crate) const POINTS_EVERY: u64 = 10;
 /// Grains whose trajectories are tracked.
@@ -235,8 +230,10 @@ impl Recorder {
     fn set_time(&self, t: f64, step: u64) {
         self.rec.set_duration_secs("sim_time", t);
         self.rec.set_time_sequence("step", step as i64);
-        self.rec
-            .set_time_sequence(MILLI_TIMELINE, (t * 1000.0).round() as i64);
+        self.rec.set_time_sequence(
+            crate::lab::blueprint::MILLI_TIMELINE,
+            (t * 1000.0).round() as i64,
+        );
     }
 
     /// Fixed geometry and series styles (static).

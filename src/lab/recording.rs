@@ -580,6 +580,10 @@ pub const MAX_LISTED_CHECKPOINTS: usize = 100_000;
 /// beyond it is skipped, counted in `CheckpointJoin::skipped`.
 const MAX_PENDING_BYTES: usize = 1 << 30;
 
+/// Most checkpoint rows held while their other fields are still to come (about 15 MB); a
+/// row beyond it is skipped, counted in `CheckpointJoin::skipped`.
+const MAX_PENDING_ROWS: usize = 100_000;
+
 /// One checkpoint row's four fields as they arrive.
 #[derive(Default)]
 struct PendingCheckpoint {
@@ -600,7 +604,7 @@ struct CheckpointJoin {
     pending_bytes: usize,
     /// Rows handed on so far.
     listed: usize,
-    /// States skipped over [`MAX_PENDING_BYTES`].
+    /// Rows skipped over [`MAX_PENDING_BYTES`] or [`MAX_PENDING_ROWS`].
     skipped: usize,
 }
 
@@ -621,38 +625,62 @@ fn rows_of<C: rerun::Component>(chunk: &Chunk, field: &'static str) -> Vec<(reru
 }
 
 impl CheckpointJoin {
+    /// The pending fields of row `r`, or none when [`MAX_PENDING_ROWS`] rows are already
+    /// waiting for theirs (the row is counted as skipped).
+    fn slot(&mut self, r: rerun::log::RowId) -> Option<&mut PendingCheckpoint> {
+        if !self.pending.contains_key(&r) && self.pending.len() >= MAX_PENDING_ROWS {
+            self.skipped += 1;
+            return None;
+        }
+        Some(self.pending.entry(r).or_default())
+    }
+
     /// Take the checkpoint fields of one chunk of the checkpoint entity; hand each completed
     /// row to `each` with its info and its bytes. Rows that cannot be a state (too short, too
     /// long, no check sum) are skipped.
     fn add(&mut self, chunk: &Chunk, mut each: impl FnMut(CheckpointInfo, &[u8])) {
         let mut touched = Vec::new();
+        // rows of this chunk whose state cannot be one: their other fields are not kept
+        let mut refused = std::collections::HashSet::new();
         for (r, v) in rows_of::<rerun::components::Blob>(chunk, FIELD_STATE) {
             let bytes: &[u8] = v.0.as_ref();
             if bytes.len() > MAX_CHECKPOINT_BYTES || bytes.len() < MIN_CHECKPOINT_BYTES {
+                refused.insert(r);
                 continue;
             }
             if self.pending_bytes + bytes.len() > MAX_PENDING_BYTES {
                 self.skipped += 1;
+                refused.insert(r);
                 continue;
             }
+            let Some(p) = self.slot(r) else {
+                refused.insert(r);
+                continue;
+            };
+            let old = p.state.replace(bytes.to_vec());
             self.pending_bytes += bytes.len();
-            let p = self.pending.entry(r).or_default();
-            if let Some(old) = p.state.replace(bytes.to_vec()) {
+            if let Some(old) = old {
                 self.pending_bytes -= old.len();
             }
             touched.push(r);
         }
         for (r, v) in rows_of::<rerun::components::Scalar>(chunk, FIELD_TIME) {
-            self.pending.entry(r).or_default().time = Some(v.0 .0);
-            touched.push(r);
+            if let Some(p) = (!refused.contains(&r)).then(|| self.slot(r)).flatten() {
+                p.time = Some(v.0 .0);
+                touched.push(r);
+            }
         }
         for (r, v) in rows_of::<rerun::components::Scalar>(chunk, FIELD_STEP) {
-            self.pending.entry(r).or_default().step = Some(v.0 .0);
-            touched.push(r);
+            if let Some(p) = (!refused.contains(&r)).then(|| self.slot(r)).flatten() {
+                p.step = Some(v.0 .0);
+                touched.push(r);
+            }
         }
         for (r, v) in rows_of::<rerun::components::Text>(chunk, FIELD_CHECKSUM) {
-            self.pending.entry(r).or_default().sum = Some(v.as_str().to_owned());
-            touched.push(r);
+            if let Some(p) = (!refused.contains(&r)).then(|| self.slot(r)).flatten() {
+                p.sum = Some(v.as_str().to_owned());
+                touched.push(r);
+            }
         }
         // rows in the order of their ids (the order they were logged in)
         touched.sort();

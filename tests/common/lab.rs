@@ -15,6 +15,14 @@ pub struct Lab {
 impl Lab {
     pub async fn start(record: Option<std::path::PathBuf>) -> Lab {
         let world = fault_lab::engine::io::shipped::default_world().expect("shipped state");
+        Self::start_with(world, record).await
+    }
+
+    /// A lab on `world` (the shipped preset's name given to it all the same).
+    pub async fn start_with(
+        world: fault_lab::engine::World,
+        record: Option<std::path::PathBuf>,
+    ) -> Lab {
         let recorder =
             record.map(|p| fault_lab::lab::recorder::Recorder::create(&p).expect("recorder"));
         let (worker, join) = worker::spawn(

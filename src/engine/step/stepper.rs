@@ -610,3 +610,40 @@ impl World {
         Stepper::new(1).setup_forces(self, true);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A cancel is seen within `look_every` steps: set by the observer after the first group,
+    /// the steps stop `look_every` later, on the trajectory of plain steps up to there; never
+    /// set, all `n` run and the result is `step_n`'s.
+    #[test]
+    fn a_cancel_stops_the_steps_within_look_every() {
+        let w0 = crate::engine::io::shipped::default_world().unwrap();
+        let flag = AtomicBool::new(false);
+        let mut w = w0.clone();
+        let done =
+            Stepper::new(1).step_n_observed_cancellable(&mut w, 100_000, 10, 7, &flag, |_| {
+                flag.store(true, Ordering::Relaxed)
+            });
+        assert!(!done);
+        // the first group (10 steps), then one piece of 7 before the flag was looked at
+        assert_eq!(w.step - w0.step, 17);
+        let mut plain = w0.clone();
+        Stepper::new(1).step_n(&mut plain, 17);
+        assert_eq!(
+            crate::engine::io::state_io::to_bytes(&plain),
+            crate::engine::io::state_io::to_bytes(&w)
+        );
+        let never = AtomicBool::new(false);
+        let mut all = w0.clone();
+        assert!(Stepper::new(1).step_n_cancellable(&mut all, 50, 7, &never));
+        let mut plain = w0.clone();
+        Stepper::new(1).step_n(&mut plain, 50);
+        assert_eq!(
+            crate::engine::io::state_io::to_bytes(&plain),
+            crate::engine::io::state_io::to_bytes(&all)
+        );
+    }
+}

@@ -115,7 +115,12 @@ async fn session(socket: WebSocket, s: AppState) {
                             reason.pop();
                         }
                         let frame = CloseFrame { code, reason: reason.into() };
-                        if sink.send(Message::Close(Some(frame))).await.is_ok() {
+                        // after the client's own close the WebSocket layer takes no frame
+                        // of ours, but flushing sends the reply it queued to it (its code,
+                        // or 1002 for one that may not be sent)
+                        let sent = sink.send(Message::Close(Some(frame))).await.is_ok()
+                            || sink.flush().await.is_ok();
+                        if sent {
                             tokio::time::sleep(CLOSE_LINGER).await;
                         }
                         return;
@@ -147,18 +152,23 @@ async fn session(socket: WebSocket, s: AppState) {
             };
             let text = match msg {
                 Message::Text(t) => t.to_string(),
-                Message::Close(Some(f)) if !valid_close_code(f.code) => {
-                    let why = format!("close code {} is not a valid close code", f.code);
-                    if reply_tx
-                        .send(Out::Close(close_code::PROTOCOL, why))
-                        .await
-                        .is_ok()
-                    {
+                // a close from the client: the reply the WebSocket layer has queued (the
+                // same code, or 1002 for a code that may not be sent, RFC 6455 §7.4) is
+                // flushed by the sending half before the session ends
+                Message::Close(f) => {
+                    let (code, why) = match f {
+                        Some(f) if valid_close_code(f.code) => (f.code, String::new()),
+                        Some(f) => (
+                            close_code::PROTOCOL,
+                            format!("close code {} is not a valid close code", f.code),
+                        ),
+                        None => (close_code::NORMAL, String::new()),
+                    };
+                    if reply_tx.send(Out::Close(code, why)).await.is_ok() {
                         std::future::pending::<()>().await;
                     }
                     break;
                 }
-                Message::Close(_) => break,
                 Message::Binary(b) => {
                     let reply = serde_json::json!({"reply_to": null, "ok": false,
                         "error": format!("binary message of {} bytes ignored: commands are JSON text", b.len())});

@@ -437,7 +437,14 @@ pub fn gather(
             form,
             b.len(),
             after,
-            median(b.iter().filter_map(|r| r.delay).collect()),
+            // the delay of those that began after the train ended (a failure during it has
+            // none: its "delay" would be negative)
+            median(
+                b.iter()
+                    .filter(|r| !r.during)
+                    .filter_map(|r| r.delay)
+                    .collect(),
+            ),
         ));
     }
     // (g) sizes of failures beyond chance against their controls
