@@ -10,9 +10,12 @@ ROUNDS=$1; shift
 OUT=$(mktemp)
 for r in $(seq "$ROUNDS"); do
   for b in "$@"; do
-    v=$("$b" bench --steps "${STEPS:-10000}" --warmup 1000 --threads "${THREADS:-1}" 2>&1 \
-      | sed -n 's/^particle_steps_per_s=//p')
-    echo "$b ${v:-nan}" >> "$OUT"
+    if ! log=$("$b" bench --steps "${STEPS:-10000}" --warmup 1000 --threads "${THREADS:-1}" 2>&1); then
+      echo "$b bench failed:" >&2; echo "$log" >&2; rm -f "$OUT"; exit 1
+    fi
+    v=$(echo "$log" | sed -n 's/^particle_steps_per_s=//p')
+    [ -n "$v" ] || { echo "$b bench printed no particle_steps_per_s:" >&2; echo "$log" >&2; rm -f "$OUT"; exit 1; }
+    echo "$b $v" >> "$OUT"
   done
 done
 python3 - "$OUT" <<'PY'

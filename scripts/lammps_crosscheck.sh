@@ -32,9 +32,9 @@ else
 fi
 DT="${DT:-0.001}"
 STEPS=$(python3 -c "print(round($T/$DT))")
-"$BIN" run "${START[@]}" "${SET[@]}" --duration "$T" --sample-every 0.1 --out "$W/fl" --zero-histories >/dev/null 2>&1
-"$BIN" export-lammps "${START[@]}" "${SET[@]}" "${EXPORT_FLAGS[@]}" --out "$W/lmp" 2>/dev/null
-( cd "$W/lmp" && OMP_NUM_THREADS=1 lmp -in in.fault-lab -var steps "$STEPS" -var every 100 -log log.lammps >/dev/null )
+"$BIN" run "${START[@]}" "${SET[@]}" --duration "$T" --sample-every 0.1 --out "$W/fl" --zero-histories >"$W/fl.log" 2>&1 || { cat "$W/fl.log" >&2; exit 1; }
+"$BIN" export-lammps "${START[@]}" "${SET[@]}" "${EXPORT_FLAGS[@]}" --out "$W/lmp" >"$W/export.log" 2>&1 || { cat "$W/export.log" >&2; exit 1; }
+( cd "$W/lmp" && OMP_NUM_THREADS=1 lmp -in in.fault-lab -var steps "$STEPS" -var every 100 -log log.lammps >/dev/null ) || { tail -20 "$W/lmp/log.lammps" >&2; exit 1; }
 python3 - "$W/fl/plate.csv" "$W/lmp/plate_lammps.csv" <<'PY'
 import csv, sys
 fl = {round(float(r["t"]), 4): r for r in csv.DictReader(open(sys.argv[1]))}

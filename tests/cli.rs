@@ -101,6 +101,18 @@ fn bad_input_is_refused_with_its_reason_and_writes_nothing() {
         ),
         (
             &[
+                "run",
+                "--lammps-data",
+                "/dev/zero",
+                "--duration",
+                "1",
+                "--out",
+                o,
+            ],
+            "larger than",
+        ),
+        (
+            &[
                 "analyze",
                 "window",
                 "--duration",

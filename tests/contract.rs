@@ -68,20 +68,19 @@ fn run_against_a_server(
     let mut run = common::child::Group::spawn(&mut cmd).expect("schemathesis starts");
     // a run takes 1–2 minutes here. The stateful runner (3.39) restarts its state machine
     // when Hypothesis gives up on a scenario (`Unsatisfiable`), which against this API's
-    // mutable state it sometimes does for ten minutes and more (10 582 cases and 5.5 GB once,
-    // where the same seed made 1 784 in 64 s another time): with a `time_box`, the stateful
-    // phase is interrupted once it has run that long (one SIGINT, as Ctrl-C: the runner stops
-    // its state machine and reports every check it made; a second could drop the phase's
-    // results, so there is none: a run that has not ended 120 s after it fails; on a loaded
-    // machine its report has taken more than 60 s). Any run not
-    // ended in 15 minutes, or holding more than 6 GB, is ended and fails the test instead of
-    // holding the suite and the machine.
+    // mutable state it may do without end: seen on 2026-12-23 (2-core VM) stepping on for
+    // minutes after one SIGINT and after a second, at 2.7 GB. So with a `time_box` the stateful
+    // phase is ended once it has run that long, and judged by what the runner streams as it
+    // goes: one mark per step, "." for a step whose every check passed (F or E otherwise).
+    // Any run not ended in 15 minutes, or holding more than 6 GB, is ended and fails the test
+    // instead of holding the suite and the machine.
     let t0 = Instant::now();
     let (deadline, mut peak_mb) = (t0 + Duration::from_secs(15 * 60), 0.0f64);
-    let (mut stateful_since, mut interrupted) = (None::<Instant>, None::<Instant>);
+    let mut stateful_since = None::<Instant>;
+    let mut boxed = false;
     let status = loop {
         if let Some(s) = run.try_wait().unwrap() {
-            break s;
+            break Some(s);
         }
         let (now_mb, _) = common::child::rss_mb(run.id());
         if now_mb.is_finite() {
@@ -93,13 +92,12 @@ fn run_against_a_server(
             {
                 stateful_since = Some(Instant::now());
             }
-            if interrupted.is_none() && stateful_since.is_some_and(|t| t.elapsed() > b) {
-                common::child::signal(&run, "-INT");
-                interrupted = Some(Instant::now());
+            if stateful_since.is_some_and(|t| t.elapsed() > b) {
+                boxed = true;
+                break None;
             }
         }
-        let stuck = interrupted.is_some_and(|t| t.elapsed() > Duration::from_secs(120));
-        if Instant::now() > deadline || peak_mb > 6000.0 || stuck {
+        if Instant::now() > deadline || peak_mb > 6000.0 {
             run.end();
             let partial = std::fs::read_to_string(&out_path).unwrap_or_default();
             let tail: String = partial
@@ -110,16 +108,40 @@ fn run_against_a_server(
                 .into_iter()
                 .rev()
                 .collect();
-            panic!("schemathesis (seed {seed}) ended by the test: {peak_mb:.0} MB, over the 15 minutes or 6 GB it may take, or not ended 120 s after its interrupt\n…{tail}");
+            panic!("schemathesis (seed {seed}) ended by the test: {peak_mb:.0} MB, over the 15 minutes or 6 GB it may take\n…{tail}");
         }
         std::thread::sleep(Duration::from_millis(500));
     };
-    if interrupted.is_some() {
+    if boxed {
+        assert!(run.end(), "schemathesis' process group outlived it");
+        assert!(server.end(), "the server's process group outlived it");
+        let report = std::fs::read_to_string(&out_path).unwrap_or_default();
+        let (unit, stateful) = report
+            .split_once("Stateful tests")
+            .expect("the stateful phase started");
+        // every operation's line of the unit phase: its marks, then its progress
+        for line in unit
+            .lines()
+            .filter(|l| l.starts_with(['G', 'P', 'D']) && l.contains("["))
+        {
+            let marks = line
+                .split_once(' ')
+                .and_then(|(_, rest)| rest.split_once(' '))
+                .map_or("", |(_, rest)| rest.split('[').next().unwrap_or(""));
+            assert!(!marks.contains(['F', 'E']), "seed {seed}: {line}\n{report}");
+        }
+        let steps = stateful.chars().filter(|&c| c == '.').count() as u64;
+        assert!(
+            !stateful.contains(['F', 'E']),
+            "seed {seed}: a stateful step failed:\n{report}"
+        );
         eprintln!(
-            "schemathesis seed {seed}: its stateful phase interrupted after its time box of {:.0} s",
+            "schemathesis seed {seed}: unit phase clean, its stateful phase ended by the test after {:.0} s with {steps} steps, each passed; {peak_mb:.0} MB at most",
             time_box.unwrap_or_default().as_secs_f64()
         );
+        return (report, steps);
     }
+    let status = status.expect("an ended run");
     assert!(run.end(), "schemathesis' process group outlived it");
     assert!(server.end(), "the server's process group outlived it");
     let report = std::fs::read_to_string(&out_path).unwrap_or_default();
@@ -197,9 +219,25 @@ fn schemathesis_finds_nothing_in_the_openapi_contract() {
     });
     let (report, cases) = &first;
     assert!(
-        report.contains("Stateful tests") && report.contains("Links"),
+        report.contains("Stateful tests"),
         "no stateful phase ran:\n{report}"
     );
+    // ended at its time box, the run has no summary: its stateful steps are counted from
+    // its marks (about 10 a second here)
+    if !report.contains("Links") {
+        assert!(
+            *cases >= 300,
+            "the stateful phase made only {cases} steps in its time box:\n{report}"
+        );
+        for (report, cases) in &runs {
+            assert!(
+                *cases >= 1000,
+                "a default run made only {cases} cases:\n{report}"
+            );
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+        return;
+    }
     assert!(
         *cases >= 1000,
         "the stateful run made only {cases} cases:\n{report}"

@@ -117,7 +117,23 @@ fn the_benchmark_scripts_run_short() {
     let out = ok(Command::new("bash")
         .args(["scripts/bench_ab.sh", "1", BIN, BIN])
         .env("STEPS", "300"));
-    assert!(out.contains("particle"), "{out}");
+    // a line per binary with a measured rate (a failed bench ends the script with its error)
+    let rates: Vec<f64> = out
+        .lines()
+        .filter_map(|l| l.split("max ").nth(1)?.split(',').next()?.parse().ok())
+        .collect();
+    assert!(!rates.is_empty() && rates.iter().all(|r| *r > 0.0), "{out}");
+    // and a binary that cannot bench makes it fail, saying so
+    let o = Command::new("bash")
+        .args(["scripts/bench_ab.sh", "1", "/bin/false"])
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert!(
+        !o.status.success(),
+        "bench_ab.sh exited 0 with a failing binary"
+    );
+    assert!(String::from_utf8_lossy(&o.stderr).contains("bench failed"));
     let d = scratch("cores");
     let out = ok(Command::new("bash")
         .args(["scripts/bench_cores.sh", BIN, "smoke"])

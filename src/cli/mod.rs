@@ -208,11 +208,11 @@ impl StartArgs {
     fn start_world(&self) -> Result<(World, String)> {
         if let Some(data) = &self.lammps_data {
             let base = self.config.load(Config::default())?;
-            let text = std::fs::read_to_string(data)
+            let text = crate::engine::io::read_text_capped(data)
                 .with_context(|| format!("cannot read {}", data.display()))?;
             let deck = match &self.lammps_state {
                 Some(p) => Some(DeckState::parse(
-                    &std::fs::read_to_string(p)
+                    &crate::engine::io::read_text_capped(p)
                         .with_context(|| format!("cannot read {}", p.display()))?,
                 )?),
                 None => None,

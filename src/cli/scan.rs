@@ -55,7 +55,7 @@ pub(super) fn cmd_scan(a: ScanArgs) -> Result<()> {
     use crate::measure::scan::{scan, scan_csv, ScanOptions, ScanResult};
     if a.replot {
         let path = a.out.join("scan.json");
-        let text = std::fs::read_to_string(&path)
+        let text = crate::engine::io::read_text_capped(&path)
             .with_context(|| format!("--replot: cannot read {}", path.display()))?;
         let r: ScanResult = serde_json::from_str(&text)
             .with_context(|| format!("--replot: {} is not a scan's result", path.display()))?;

@@ -933,6 +933,37 @@ mod tests {
     /// to half a bin (5e-5; a bin is 1e-4 wide; 1e-4 allowed for the bin edge's rounding),
     /// for an odd and an even count, with values at and beyond the ends; nothing
     /// counted gives none, and NaN is not counted.
+    /// A checkpoint whose row names another time or step than its state holds (the review's:
+    /// labelled t = 250, its state of t = 237) is refused, naming both; the true label
+    /// restores.
+    #[test]
+    fn a_checkpoint_labelled_with_another_time_is_refused() {
+        let w = crate::engine::io::shipped::default_world().unwrap();
+        let bytes = state_io::to_bytes(&w);
+        let info = |t: f64, step: u64| CheckpointInfo {
+            index: 0,
+            t,
+            step,
+            checksum: state_io::fnv1a(&bytes),
+            bytes: bytes.len(),
+            intact: true,
+        };
+        let found = |i: CheckpointInfo| RecordingScan {
+            chosen: Some((i, bytes.clone())),
+            ..RecordingScan::default()
+        };
+        let err = restore_chosen(found(info(w.time() + 13.0, w.steps_taken())), None)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("its state is of t ="), "{err}");
+        let err = restore_chosen(found(info(w.time(), w.steps_taken() + 1)), None)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("step"), "{err}");
+        let (back, _) = restore_chosen(found(info(w.time(), w.steps_taken())), None).unwrap();
+        assert_eq!(back.time(), w.time());
+    }
+
     #[test]
     fn the_share_histogram_gives_the_median_to_half_a_bin() {
         let mut h = ShareHistogram::default();

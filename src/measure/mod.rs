@@ -15,6 +15,25 @@ pub const CANCEL_STEPS: u64 = 1_000;
 
 pub(crate) use crate::engine::shown;
 
+/// Serde of a number that may be NaN or infinite (a z-score over a zero spread, the spread of
+/// fewer than two): written as JSON `null`, as serde_json writes such numbers anyway, and read
+/// back from `null` as NaN, so that a result written is a result that reads.
+pub(crate) mod maybe_nan {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub(crate) fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if v.is_finite() {
+            s.serialize_f64(*v)
+        } else {
+            s.serialize_none()
+        }
+    }
+
+    pub(crate) fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    }
+}
+
 pub mod acoustics;
 pub mod angles;
 pub mod cores;

@@ -589,6 +589,7 @@ pub struct NullSpread {
     /// Failure start times of the control and the null twins [time].
     pub times: Vec<f64>,
     /// Their standard deviation [time] (NaN with fewer than two).
+    #[serde(with = "crate::measure::maybe_nan")]
     pub sd: f64,
     /// Null twins censored at the cap.
     pub censored: usize,
@@ -619,7 +620,8 @@ pub struct Advance {
     pub advance: f64,
     /// The advance as a share of the branch's cycle.
     pub advance_cycle: f64,
-    /// The advance over the null spread.
+    /// The advance over the null spread (NaN over a spread of zero or none).
+    #[serde(with = "crate::measure::maybe_nan")]
     pub z: f64,
     /// Unperturbed realizations (control, nulls) that failed earlier than the copy.
     pub rank: usize,
@@ -736,6 +738,19 @@ mod tests {
     /// Advances, z-scores, ranks and the criterion on hand-made outcomes: control at 200,
     /// nulls at 198, 201, 203 (sd of the four 2.08), copies at 190 (beyond: earlier than all,
     /// z = 4.8), 197 (earlier than all but z = 1.44 < 2), 205 (later) and one censored.
+    #[test]
+    fn a_result_with_nan_reads_back() {
+        let null = NullSpread {
+            times: vec![10.0],
+            sd: f64::NAN,
+            censored: 0,
+        };
+        let text = serde_json::to_string(&null).unwrap();
+        assert!(text.contains("\"sd\":null"), "{text}");
+        let back: NullSpread = serde_json::from_str(&text).unwrap();
+        assert!(back.sd.is_nan() && back.times == null.times);
+    }
+
     #[test]
     fn advances_are_measured_against_the_null_spread() {
         let p = |omega: f64| CopyKind::Perturbed {

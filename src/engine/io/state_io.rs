@@ -932,7 +932,12 @@ mod tests {
         let total = truth[0] + truth[1] + truth[2];
         let mut cases: Vec<[u64; 4]> = vec![
             // the review's: n_bottom + n_top wraps to the true sum
-            [truth[0], total - truth[0] - (1 << 40), 1 << 40, truth[3]],
+            [
+                truth[0],
+                total.wrapping_sub(truth[0]).wrapping_sub(1 << 40),
+                1 << 40,
+                truth[3],
+            ],
             [truth[0], truth[1], 1 << 62, truth[3]],
             [truth[0], truth[1], truth[2], u64::MAX],
             [truth[0], truth[1], truth[2], truth[3] + 1],
