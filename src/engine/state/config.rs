@@ -644,20 +644,21 @@ impl Config {
             ));
         }
         // a grain against a back face: an undamped linear spring of the face's stiffness
-        // (whatever the grains' law), ringing with half period π sqrt(m_eff / k_face); dt at
-        // most a fifth of it keeps ω dt ≤ π/5 ≈ 0.63, a third of velocity Verlet's stability
-        // limit ω dt < 2 (the Hertzian study's k_n = 2 × 10⁵, a half period of 7 dt, passes;
-        // a face of 10⁸, a quarter of a step, does not)
+        // (whatever the grains' law), ringing with half period π sqrt(m_eff / k_face);
+        // velocity Verlet is stable for ω dt < 2, i.e. dt < 0.64 of the half period: dt at
+        // most 0.6 of it (ω dt ≤ 1.88) is refused beyond that limit only (the Hertzian
+        // study's k_n = 2 × 10⁵ with the light plate, two steps per half period, runs; a face
+        // of 10⁸, a quarter of a step, does not)
         let k_face = c.back_face_stiffness.unwrap_or(c.kn);
         let mmin = s.grain_mass * (s.min_grain_diameter() / s.grain_diameter).powi(3);
         let m_top = s.top_plate_mass();
         let m_face = mmin * m_top / (mmin + m_top);
         let t_face = std::f64::consts::PI * (m_face / k_face).sqrt();
-        if i.dt > t_face / 5.0 {
+        if i.dt > 0.6 * t_face {
             return Err(ConfigError::new(
                 "contact.back_face_stiffness",
                 format!(
-                    "{k_face:e} is too stiff for dt = {}: a grain against a back face rings with half period π sqrt(m/k) = {t_face:.3e}, and dt must be at most a fifth of it",
+                    "{k_face:e} is too stiff for dt = {}: a grain against a back face rings with half period π sqrt(m/k) = {t_face:.3e}, and dt must be at most 0.6 of it (velocity Verlet's stability limit)",
                     i.dt
                 ),
             ));
