@@ -2,7 +2,7 @@
 # The whole test suite from a fresh clone (the README's test command). Installs what the
 # tests need from Debian's packages when run as root — lammps (the cross-checks), chromium and
 # chromium-driver (the browser test), slurm-wlm and munge (the sweep on a real Slurm) — and
-# schemathesis and rerun-sdk from PyPI (the API contract, the recordings), then runs `cargo test --release`. A test whose
+# schemathesis, rerun-sdk and pandas from PyPI (the API contract, the recordings), then runs `cargo test --release`. A test whose
 # prerequisite is missing fails; on a machine where they cannot be installed,
 # FAULT_LAB_ALLOW_SKIP=1 lets those tests skip, loudly.
 set -euo pipefail
@@ -29,11 +29,12 @@ if ! "$ST_VENV/bin/schemathesis" --version 2>/dev/null | grep -q "3.39.16"; then
     || echo "cannot install schemathesis: the contract test will fail (FAULT_LAB_ALLOW_SKIP=1 skips it)" >&2
 fi
 export FAULT_LAB_SCHEMATHESIS="$ST_VENV/bin/schemathesis"
-# the recording tests use the official rerun CLI of the crate's version (receiving a live
-# stream, verifying files)
+# the recording tests use the official rerun CLI and Python SDK of the crate's version
+# (receiving a live stream, verifying files, reading them into pandas)
 RR_VENV=/var/tmp/fault-lab-rerun-venv
-if ! "$RR_VENV/bin/rerun" --version 2>/dev/null | grep -q "0.36.3"; then
-  python3 -m venv "$RR_VENV" && "$RR_VENV/bin/pip" install -q "rerun-sdk==0.36.3" \
+if ! "$RR_VENV/bin/rerun" --version 2>/dev/null | grep -q "0.36.3" \
+  || ! "$RR_VENV/bin/python" -c "import pandas" 2>/dev/null; then
+  python3 -m venv "$RR_VENV" && "$RR_VENV/bin/pip" install -q "rerun-sdk==0.36.3" "pandas==2.3.3" \
     || echo "cannot install rerun-sdk: the recording tests will fail (FAULT_LAB_ALLOW_SKIP=1 skips them)" >&2
 fi
 export FAULT_LAB_RERUN="$RR_VENV/bin/rerun"

@@ -885,6 +885,27 @@ async fn the_page_knocks_the_fault_and_listens_to_it() {
         page["loaded"], page["pictures"],
         "a picture of the guide did not load: {page}"
     );
+    // a new run (another preset) leaves nothing of the old one in the knock panel and the
+    // seismogram's captions
+    d.click("#plot-tabs button[data-group='seis']").await;
+    let (st, _) = lab
+        .req("POST", "/api/reset", Some(r#"{"preset": "spec-default"}"#))
+        .await;
+    assert_eq!(st, 200);
+    assert!(
+        wait_until(Duration::from_secs(20), async || d
+            .text("knock-status")
+            .await
+            .is_some_and(|t| t == "no knock of this run yet"))
+        .await,
+        "after a reset: {:?}",
+        d.text("knock-status").await
+    );
+    let caption = d.text("sgram-key").await.unwrap_or_default();
+    assert!(
+        !caption.contains("(knock)"),
+        "the spectrogram's caption keeps the old run's ring: {caption}"
+    );
     close_without_errors(d, lab).await;
 }
 
@@ -930,6 +951,20 @@ async fn the_page_shows_the_mode_and_returns_to_the_run() {
     );
     let status = d.text("mode-status").await.unwrap_or_default();
     assert!(status.contains("ω =") && status.contains("tap"), "{status}");
+    // and says whether it is the fault's ring: within 10 % of the page's ω_ring, or not
+    let ring = d.js("return window.faultLab.ring()").await;
+    let omega = d
+        .js("return window.faultLab.mode().status.result.mode.omega")
+        .await
+        .as_f64()
+        .unwrap();
+    match ring.as_f64() {
+        Some(w) if (omega / w - 1.0).abs() <= 0.1 => {
+            assert!(status.contains("It is the fault's ring"), "{status}")
+        }
+        Some(_) => assert!(status.contains("It is not the fault's ring"), "{status}"),
+        None => assert!(status.contains("Knock the fault to compare"), "{status}"),
+    }
     let banner = d.text("mode-banner").await.unwrap_or_default();
     assert!(banner.contains("exaggerated to 0.3 d"), "{banner}");
     // the drawing: within the exaggeration of the state (0.3 d, f32 rounding aside), some
@@ -1041,6 +1076,44 @@ async fn the_page_fits_a_projector_and_has_a_classroom_view() {
         assert!(v[5] > 0.4 * v[1], "the 3D view is small at {w}×{h}: {fit}");
         assert!(v[6] > 60.0, "the x plot is squeezed at {w}×{h}: {fit}");
         screenshot(&d, &format!("ui-{w}x{h}.png")).await;
+        // the guide's box leaves the plots its step outlines in view (it covers at most a
+        // tenth of each), and the step's first control is on the screen
+        d.click("#guide-open").await;
+        let steps = d
+            .js("return window.faultLab.guideSteps")
+            .await
+            .as_u64()
+            .unwrap();
+        for k in 0..steps {
+            let seen = d
+                .js("const g = document.getElementById('guide').getBoundingClientRect(); \
+                     const cover = (r) => { const ox = Math.min(g.right, r.right) - Math.max(g.left, r.left), \
+                       oy = Math.min(g.bottom, r.bottom) - Math.max(g.top, r.top); \
+                       return ox > 0 && oy > 0 ? ox * oy / (r.width * r.height) : 0; }; \
+                     const first = document.getElementById(window.faultLab.guideFirst); \
+                     const f = first ? first.getBoundingClientRect() : null; \
+                     return { plots: [...document.querySelectorAll('#plots figure.guide-focus')] \
+                       .map((e) => [e.querySelector('.plot, table') ? e.querySelector('.plot, table').id : e.id, cover(e.getBoundingClientRect())]), \
+                       first_on_screen: !!f && f.top >= 0 && f.bottom <= innerHeight + 1 }")
+                .await;
+            for p in seen["plots"].as_array().unwrap() {
+                assert!(
+                    p[1].as_f64().unwrap() <= 0.1,
+                    "{w}×{h}, guide step {}: the box covers {p}",
+                    k + 1
+                );
+            }
+            assert_eq!(
+                seen["first_on_screen"],
+                json!(true),
+                "{w}×{h}, guide step {}: {seen}",
+                k + 1
+            );
+            if k == 0 || k == 4 {
+                screenshot(&d, &format!("guide-{w}x{h}-{}.png", k + 1)).await;
+            }
+            d.click("#guide-next").await;
+        }
     }
 
     // the tabs: one group of plots at a time

@@ -35,26 +35,30 @@ fn scan_file(path: &Path) -> RecordingScan {
 }
 
 fn series(path: &Path, entity: &str) -> Vec<(i64, f64)> {
-    let f = std::fs::File::open(path).unwrap();
-    recording::scalar_series(std::io::BufReader::new(f), entity).unwrap()
+    series_of(path, entity, 0)
 }
 
-/// The series `entity` of the continued recording `b`: at least `min` samples, the first at
-/// `first` ns, every `every` ns if given (±1 ns of rounding), and each equal, bit for bit, to
-/// the original `a`'s sample at the same time.
+fn series_of(path: &Path, entity: &str, k: usize) -> Vec<(i64, f64)> {
+    let f = std::fs::File::open(path).unwrap();
+    recording::scalar_series_of(std::io::BufReader::new(f), entity, k).unwrap()
+}
+
+/// The series (`entity`, instance) of the continued recording `b`: at least `min` samples,
+/// the first at `first` ns, every `every` ns if given (±1 ns of rounding), and each equal, bit
+/// for bit, to the original `a`'s sample at the same time.
 fn continued_equals_original(
     a: &Path,
     b: &Path,
-    entity: &str,
+    (entity, k): (&str, usize),
     min: usize,
     first: i64,
     every: Option<i64>,
 ) {
-    let original: HashMap<i64, u64> = series(a, entity)
+    let original: HashMap<i64, u64> = series_of(a, entity, k)
         .into_iter()
         .map(|(t, v)| (t, v.to_bits()))
         .collect();
-    let continued = series(b, entity);
+    let continued = series_of(b, entity, k);
     assert!(
         continued.len() >= min,
         "{entity}: {} samples continued",
@@ -201,11 +205,18 @@ async fn a_continued_recording_is_the_original_run_bit_for_bit() {
         "five time units after the checkpoint the full state differs from the original's"
     );
     for entity in SERIES {
-        continued_equals_original(&a, &b, entity, 85, 205_100_000_000, None);
+        continued_equals_original(&a, &b, (entity, 0), 85, 205_100_000_000, None);
     }
     // the fault's seismogram every 0.01, continued bit for bit as well
-    for entity in ["seismogram/bottom_normal", "seismogram/top_normal"] {
-        continued_equals_original(&a, &b, entity, 850, 205_010_000_000, Some(10_000_000));
+    for k in [0, 1] {
+        continued_equals_original(
+            &a,
+            &b,
+            (recording::SEISMOGRAM_ENTITY, k),
+            850,
+            205_010_000_000,
+            Some(10_000_000),
+        );
     }
 
     // the official tooling reads both as valid recordings
@@ -286,6 +297,67 @@ async fn a_continued_recording_is_the_original_run_bit_for_bit() {
             serde_json::from_slice(&out.stdout).unwrap()
         };
         let ra = read(&a);
+        // the data-out example (scripts/recording_to_pandas.py, pandas beside the SDK) reads
+        // the same numbers as the program's own decoder: every plate/x sample (its CSV prints
+        // each float's shortest round-trip form, so they agree to the last bit), every
+        // seismogram sample and spectrogram window `recording info` counts, and a full frame
+        // of grains
+        let out = dir.join("pandas");
+        let run = std::process::Command::new(&python)
+            .arg(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/scripts/recording_to_pandas.py"
+            ))
+            .arg(&a)
+            .args(["--at", "204.5", "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(
+            run.status.success(),
+            "recording_to_pandas.py: {}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+        let summary: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
+        let ours = series(&a, "plate/x");
+        let csv = std::fs::read_to_string(out.join("plate.csv")).unwrap();
+        let theirs: Vec<(f64, f64)> = csv
+            .lines()
+            .skip(1)
+            .map(|l| {
+                let mut f = l.split(',');
+                let t: f64 = f.next().unwrap().parse().unwrap();
+                (t, f.next().unwrap().parse().unwrap())
+            })
+            .collect();
+        assert_eq!(theirs.len(), ours.len(), "plate/x rows");
+        for ((t, x), (ns, y)) in theirs.iter().zip(&ours) {
+            assert!(
+                (t - *ns as f64 * 1e-9).abs() < 1e-6,
+                "t {t} against {ns} ns"
+            );
+            assert_eq!(
+                x.to_bits(),
+                y.to_bits(),
+                "plate/x at t = {t}: {x} against {y}"
+            );
+        }
+        assert_eq!(
+            summary["seismogram"]["rows"],
+            serde_json::json!(orig.acoustics.seismogram_samples),
+            "{summary}"
+        );
+        assert_eq!(
+            summary["spectrogram"]["windows"],
+            serde_json::json!(orig.acoustics.song_windows),
+            "{summary}"
+        );
+        assert_eq!(summary["grains"]["n"], 1100, "{summary}");
+        let frame_t = summary["grains"]["t"].as_f64().unwrap();
+        // a frame whenever some grain moved 0.02 d, at least every 10 time units
+        assert!((200.0..=204.5).contains(&frame_t), "{summary}");
+        let grains = std::fs::read_to_string(out.join("grains.csv")).unwrap();
+        assert_eq!(grains.lines().count(), 1101, "a header and 1 100 grains");
         let props = &ra["properties"];
         assert!(
             props["program"]
@@ -467,6 +539,11 @@ async fn a_recording_cut_short_resumes_from_its_last_complete_checkpoint() {
         let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         assert_eq!(doc["finalised"], false);
         assert_eq!(doc["checkpoints"].as_array().unwrap().len(), n);
+        // the check sum as the 16 hex digits it is logged as, never a lossy number
+        assert_eq!(
+            doc["checkpoints"][n - 1]["checksum"],
+            serde_json::json!(format!("{:016x}", info.checksum))
+        );
     }
     assert!(
         resumed_times.windows(2).all(|w| w[0] <= w[1]) && resumed_times[0] < resumed_times[3],

@@ -1,7 +1,7 @@
 //! Every script in `scripts/` that the README or the docs name, run once with short
 //! arguments: it exits 0 and prints what it promises. `lammps_crosscheck.sh` runs in
-//! `tests/lammps.rs`, `slurm_single_node.sh` in `tests/slurm.rs`, `read_recording.py` on a real recording in
-//! `tests/recording.rs`, and `test.sh` is the suite
+//! `tests/lammps.rs`, `slurm_single_node.sh` in `tests/slurm.rs`, `read_recording.py` and `recording_to_pandas.py` on a real recording
+//! in `tests/recording.rs`, and `test.sh` is the suite
 //! itself (CI runs it); the Python tables run on the study outputs kept in `docs/study/`.
 
 mod common;

@@ -621,13 +621,12 @@ async fn recording_is_valid_while_running_and_complete_after_shutdown() {
     ] {
         let rows = *counts.get(e).unwrap_or(&0) as i64;
         assert!(
-            (rows - samples - 1).abs() <= 2,
-            "{e}: {rows} rows for {samples} samples (+1 static style)"
+            (rows - samples).abs() <= 2,
+            "{e}: {rows} rows for {samples} samples"
         );
     }
     for e in [
         "/grains",
-        "/plates/bottom",
         "/plates/top",
         "/trajectories",
         "/spectrum/c_hat",
@@ -639,6 +638,21 @@ async fn recording_is_valid_while_running_and_complete_after_shutdown() {
             "{e} missing: {counts:?}"
         );
     }
+    assert_eq!(counts.get("/plates/bottom"), Some(&0), "static: {counts:?}");
+    // every scalar series names its unit; ω in units of π (ω_AF of the replica ≈ 1.7π)
+    common::rrd::assert_series_have_units(&bytes);
+    let names = common::rrd::series_names(&bytes).unwrap();
+    assert!(
+        names["/spectrum/omega_af"][0].ends_with("[π rad/time]"),
+        "{names:?}"
+    );
+    // spec-default's ω_AF is 5.39 rad/time = 1.71π: a value between 1 and 3 is in units of
+    // π, one in rad/time would be above 5
+    let af = common::rrd::scalar_values(&bytes, "/spectrum/omega_af").unwrap();
+    assert!(
+        !af.is_empty() && af.iter().all(|w| (1.0..3.0).contains(w)),
+        "ω_AF/π in the recording: {af:?}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -997,7 +1011,9 @@ async fn resonance_scan_beside_the_simulation() {
     assert_eq!(st, 409, "nothing to cancel");
     lab.shutdown().await;
     // the finished scan's curve is in the recording
-    let rows = common::rrd::entity_rows(&std::fs::read(&rrd).unwrap()).unwrap();
+    let bytes = std::fs::read(&rrd).unwrap();
+    common::rrd::assert_series_have_units(&bytes);
+    let rows = common::rrd::entity_rows(&bytes).unwrap();
     for e in [
         "/scan/compressive/time_to_slip",
         "/scan/omega_af",
@@ -1193,7 +1209,35 @@ async fn a_knock_rings_a_copy_beside_the_run() {
     let (st, _) = lab.req("GET", "/api/song?until=3", None).await;
     assert_eq!(st, 400);
     lab.shutdown().await;
-    let rows = common::rrd::entity_rows(&std::fs::read(&rrd).unwrap()).unwrap();
+    let bytes = std::fs::read(&rrd).unwrap();
+    common::rrd::assert_series_have_units(&bytes);
+    let rows = common::rrd::entity_rows(&bytes).unwrap();
+    // the fit drawn beside the ring is the fit the API reports: what it leaves of the ring
+    // (rms of ring − fit over the ring's rms about its mean, on the recorded samples from the
+    // fit's start) is the fit's own residual. The fit's residual is taken on every sample, the
+    // recording keeps one in `ring_every / dt`: the two agree to a few hundredths, not exactly.
+    let rings = common::rrd::bar_charts(&bytes, "/knock/ring").unwrap();
+    let fits = common::rrd::bar_charts(&bytes, "/knock/fit").unwrap();
+    if r["omega_ring"].is_number() {
+        assert_eq!((rings.len(), fits.len()), (1, 1), "one ring, one fit");
+        let (ring, fit) = (&rings[0], &fits[0]);
+        assert!(
+            !fit.is_empty() && fit.len() <= ring.len(),
+            "{} {}",
+            fit.len(),
+            ring.len()
+        );
+        let tail = &ring[ring.len() - fit.len()..];
+        let mean = tail.iter().sum::<f64>() / tail.len() as f64;
+        let left: f64 = tail.iter().zip(fit).map(|(a, b)| (a - b).powi(2)).sum();
+        let whole: f64 = tail.iter().map(|a| (a - mean).powi(2)).sum();
+        let ours = (left / whole).sqrt();
+        let theirs = r["residual"].as_f64().unwrap();
+        assert!(
+            (ours - theirs).abs() <= 0.03 + 0.1 * theirs,
+            "the recorded fit leaves {ours} of the ring, the fit says {theirs}"
+        );
+    }
     for e in [
         "/knock/ring",
         "/knock/spectrum",
@@ -1223,7 +1267,7 @@ async fn a_knock_rings_a_copy_beside_the_run() {
     assert_eq!(a["song_windows"], json!(windows), "{a}");
     assert_eq!(
         a["seismogram_samples"],
-        json!(rows["/seismogram/bottom_normal"]),
+        json!(rows["/seismogram/normal_forces"]),
         "{a}"
     );
     assert_eq!(a["knock_count"], 1, "{a}");
@@ -1400,7 +1444,9 @@ async fn the_mode_is_computed_beside_the_run_as_the_cli_computes_it() {
     assert_eq!(status["ended"], json!(fault_lab::lab::mode::MODE_CANCELLED));
     assert!(status["result"].is_null(), "{status}");
     lab.shutdown().await;
-    let rows = common::rrd::entity_rows(&std::fs::read(&rrd).unwrap()).unwrap();
+    let bytes = std::fs::read(&rrd).unwrap();
+    common::rrd::assert_series_have_units(&bytes);
+    let rows = common::rrd::entity_rows(&bytes).unwrap();
     for e in ["/mode/shape", "/mode/omega", "/mode/q"] {
         assert_eq!(rows.get(e), Some(&1), "{e} in {rows:?}");
     }

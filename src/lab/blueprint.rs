@@ -1,7 +1,7 @@
 //! The default layout a recording opens with in the Rerun viewer (its blueprint, sent with
 //! every recording): the 3D fault (grains, plates, the tracked trajectories and the mode's
 //! arrows) beside the events log, and tabs of the measurements — the plate signals (x, μ_eff
-//! and the pressure each in its own plot), the seismogram and the song, the replica spectrum
+//! and the pressure each in its own plot), the seismogram, the song and its spectrogram (an image: ω against time), the replica spectrum
 //! Ĉ(ω), the knock's ring and spectrum, the resonance scan and the twin faults. Every view
 //! names entities the recorder writes ([`VIEWS`]), so a test can hold the two together.
 //!
@@ -9,7 +9,7 @@
 
 use rerun::blueprint::{
     BarChartView, Blueprint, BlueprintActivation, ContainerLike, Horizontal, Spatial3DView, Tabs,
-    TextLogView, TimePanel, TimeSeriesView, Vertical,
+    TensorView, TextLogView, TimePanel, TimeSeriesView, Vertical,
 };
 
 /// The timeline of simulated time in thousandths of a time unit (a sequence: the viewer
@@ -28,6 +28,8 @@ pub enum ViewKind {
     BarChart,
     /// Text log.
     TextLog,
+    /// An image of numbers (the spectrogram).
+    Tensor,
 }
 
 /// Every view of the blueprint: its tab (or `""` beside the 3D view), its name, its kind and
@@ -63,47 +65,47 @@ pub const VIEWS: &[(&str, &str, ViewKind, &[&str])] = &[
         "Seismogram",
         "plates' normal forces [k_m d]",
         ViewKind::TimeSeries,
-        &["/seismogram/bottom_normal", "/seismogram/top_normal"],
+        &["/seismogram/normal_forces"],
     ),
     (
         "Seismogram",
-        "song: power near ω_ring",
+        "song: share and amplitude near ω_ring",
         ViewKind::TimeSeries,
         &["/song/share", "/song/amplitude"],
     ),
     (
         "Seismogram",
-        "song: the latest window's power",
-        ViewKind::BarChart,
-        &["/song/power"],
+        "spectrogram in blocks of 50 time units: ω up (to 4π rad/time), time across [dB re load²]",
+        ViewKind::Tensor,
+        &["/song/spectrogram"],
     ),
     (
         "Spectrum",
-        "Ĉ(ω) of the latest replica",
+        "Ĉ(ω) of the latest replica against ω [π rad/time]",
         ViewKind::BarChart,
         &["/spectrum/c_hat"],
     ),
     (
         "Spectrum",
-        "ω* and ω_AF [rad/time]",
+        "ω* and ω_AF [π rad/time]",
         ViewKind::TimeSeries,
         &["/spectrum/omega_star", "/spectrum/omega_af"],
     ),
     (
         "Knock",
-        "the knock's ring",
+        "the knock's ring and its fit (red) [load] against the time since it [time units]",
         ViewKind::BarChart,
-        &["/knock/ring"],
+        &["/knock/ring", "/knock/fit"],
     ),
     (
         "Knock",
-        "the ring's spectrum",
+        "the ring's spectrum [load²] against ω [π rad/time]",
         ViewKind::BarChart,
         &["/knock/spectrum"],
     ),
     (
         "Scan",
-        "time to the next slip per ω",
+        "time to the next slip [time units] against ω [π rad/time]",
         ViewKind::BarChart,
         &["/scan/**"],
     ),
@@ -137,6 +139,10 @@ fn view(name: &str, kind: ViewKind, contents: &[&str]) -> ContainerLike {
             .with_contents(queries)
             .into(),
         ViewKind::BarChart => BarChartView::new(name)
+            .with_origin("/")
+            .with_contents(queries)
+            .into(),
+        ViewKind::Tensor => TensorView::new(name)
             .with_origin("/")
             .with_contents(queries)
             .into(),

@@ -151,6 +151,14 @@ pub struct KnockResult {
     pub spectrum_omega: Vec<f64>,
     /// … and its power (the largest 1).
     pub spectrum_power: Vec<f64>,
+    /// The fitted model (the sum of the fit's damped sinusoids) at the ring's samples from
+    /// `fit_from` on, in the ring's units (for the recording: the page draws the fit from its
+    /// figures) …
+    #[serde(skip)]
+    pub fit: Vec<f64>,
+    /// … at these times since the knock [time units].
+    #[serde(skip)]
+    pub fit_times: Vec<f64>,
     /// How far the knock took the contact network (contacts opened or closed, sliding).
     pub linearity: Linearity,
     /// Whether the fit is a clean ring: a decaying mode (Γ > 0) that leaves at most
@@ -197,6 +205,14 @@ impl KnockResult {
         if top > 0.0 {
             power.iter_mut().for_each(|p| *p /= top);
         }
+        let (mut fit_curve, mut fit_times) = (Vec::new(), Vec::new());
+        if let Some(f) = fit {
+            let model = crate::measure::acoustics::fit::evaluate(&f.modes, trace.len() - skip, dt);
+            for k in (0..trace.len()).step_by(stride).filter(|&k| k >= skip) {
+                fit_curve.push((f.mean + model[k - skip] - f0) / load);
+                fit_times.push(k as f64 * dt);
+            }
+        }
         let m = ring.ring.as_ref();
         let residual = fit.map_or(f64::NAN, |f| f.residual);
         Self {
@@ -217,6 +233,8 @@ impl KnockResult {
             ring: ring_trace,
             spectrum_omega,
             spectrum_power: power,
+            fit: fit_curve,
+            fit_times,
             linearity: ring.linearity,
         }
     }

@@ -1,5 +1,9 @@
 //! The Rerun recording of a lab session (`.rrd`), written by the worker thread.
 //!
+//! Every angular frequency (values and abscissas) is in units of π rad per time unit
+//! ([`OMEGA_UNIT`]), and every scalar series carries its legend name with its unit (static
+//! `SeriesLines`: [`SERIES`] and [`series_name`]).
+//!
 //! Timelines: `sim_time` (time units, logged as a duration of one second per time unit: the
 //! viewer's "3m 20.1s" is t = 200.1), `t_milli` (the same time in thousandths of a time unit,
 //! a sequence the viewer labels as the number it is; the layout's default) and `step`.
@@ -7,28 +11,33 @@
 //! - `plate/x`, `plate/z`, `plate/lz`, `spring/force`, `friction/mu_eff`,
 //!   `perturbation/pressure`, `grains/kinetic_energy`: `Scalars` every sample (0.1 time units),
 //!   styled once with static `SeriesLines`;
-//! - `grains`: `Points3D` (positions every `points_every` samples; radii static; class colours
-//!   when the classification changes: backbone grey-blue, rattlers orange);
+//! - `grains`: `Points3D` (positions at most every time unit: when some grain has moved
+//!   [`FRAME_MOVE`] since the last frame, or [`FRAME_GAP`] has passed; radii static; class
+//!   colours when the classification changes: backbone grey-blue, rattlers orange);
 //! - `plates/bottom` (static points), `plates/top` (static points in the plate frame plus a
 //!   `Transform3D` per sample);
-//! - `trajectories`: `LineStrips3D` of a few tracked grains over a sliding window;
-//! - `spectrum/c_hat`: `BarChart` of each replica spectrum, with `spectrum/omega_star` and
-//!   `spectrum/omega_af` scalars;
+//! - `trajectories`: `LineStrips3D` of a few tracked grains, each frame the path since the
+//!   previous one (every point once: the viewer's visible time range of the 3D view shows as
+//!   much of the path as it spans);
+//! - `spectrum/c_hat`: `BarChart` of each replica spectrum (abscissa ω/π), with
+//!   `spectrum/omega_star` and `spectrum/omega_af` scalars (ω/π);
 //! - `scan/<form>/time_to_slip`: `BarChart` of each finished resonance scan (mean time to the
 //!   next slip per ω, abscissa ω/π), with `scan/omega_af` (ω_AF/π) and
 //!   `scan/unperturbed_time_to_slip` scalars, at the time of the state the scan started from
 //!   (`scan/finished_at`: the live time it ended);
-//! - `seismogram/bottom_normal`, `seismogram/top_normal`: `Scalars`, both plates' normal
-//!   forces every 0.01 time units [k_m d];
+//! - `seismogram/normal_forces`: `Scalars`, both plates' normal forces (bottom, then top)
+//!   every 0.01 time units [k_m d], one row of two a sample;
 //! - `knock/ring`: `BarChart` of each finished knock's ring (the bottom plate's normal force
 //!   after the knock minus its value at it, in units of the load, abscissa the time since the
-//!   knock), `knock/spectrum` (its power, abscissa ω/π), and the scalars `knock/omega_ring`,
+//!   knock), `knock/fit` (the fitted damped sinusoids on the same samples from the fit's
+//!   start), `knock/spectrum` (its power, abscissa ω/π), and the scalars `knock/omega_ring`,
 //!   `knock/omega_af` (both /π) and `knock/q`, at the time of the state knocked
 //!   (`knock/finished_at`: the live time it ended);
 //! - `song/power`: `BarChart` of each window of the live spectrogram of the bottom plate's
 //!   normal force (window 10, hop 1; power per bin in load², abscissa ω/π), with the scalars
 //!   `song/share` and `song/amplitude` around the ω_ring in use (none before one is known),
-//!   at the window's centre time;
+//!   at the window's centre time; `song/spectrogram`: every [`SPECTROGRAM_WINDOWS`] windows,
+//!   those windows as one image (a `Tensor`: ω up, time across, power in dB re load²);
 //! - `mode/shape`: `Arrows3D` of each mode shown (`POST /api/mode`), from each grain of the
 //!   state the modes are of along its translation in the mode, the largest [`MODE_ARROW`]
 //!   long, coloured by amplitude (blue small, red large); `mode/omega` (ω/π) and `mode/q`
@@ -37,8 +46,14 @@
 //! - `events`: `TextLog` (session start/end, start, pause, slips, perturbation changes);
 //! - `checkpoints`: the full state (the `.flstate` bytes, a `Blob`) with its time, step and
 //!   FNV-1a 64 check sum, at the session's start, after every reset or restore and every
-//!   checkpoint interval of simulated time (default 25 time units), so a recording is also a
+//!   checkpoint interval of simulated time (default 100 time units), so a recording is also a
 //!   restart file (`lab::recording` reads them back).
+//!
+//! Rows of the series sampled many times per time unit (plate signals, seismogram, song,
+//! grains, the top plate's transform, trajectories) are gathered and sent as one chunk per
+//! entity (`send_columns`) every [`BATCH_SPAN`] time units — and within [`BATCH_WAIT`] of wall
+//! time when a viewer watches live — before a checkpoint, a flush and the end: one chunk of
+//! hundreds of rows instead of one per few rows, whatever the speed of the run.
 //!
 //! A recording goes to a file, to a running Rerun viewer over gRPC, or both, and opens with
 //! the layout of `lab::blueprint`.
@@ -49,7 +64,7 @@ use crate::engine::{io::state_io, World};
 use crate::lab::recording::{FIELD_CHECKSUM, FIELD_STATE, FIELD_STEP, FIELD_TIME};
 use crate::measure::plate::PlateSample;
 use crate::measure::spectrum::Spectrum;
-use std::collections::VecDeque;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -60,12 +75,25 @@ time in sqrt(m/k_m) (k_m the drive spring's stiffness): m = d = k_m = 1; forces 
 pressures in k_m/d, stiffnesses in k_m, damping in sqrt(m k_m), angular frequencies in rad per \
 time unit.";
 
-/// Samples between two logs of all grain positions (default 10 = every time unit).
+/// Samples between two chances to log all grain positions (10 = every time unit).
 pub(crate) const POINTS_EVERY: u64 = 10;
+/// A grain frame is logged when some grain has moved this far since the last one [d] (a
+/// fiftieth of a diameter: nothing the 3D view can show) ...
+pub(crate) const FRAME_MOVE: f64 = 0.02;
+/// ... or this much simulated time has passed [time units]: in a stick phase (grains creep
+/// about 0.004 d per time unit, the largest of them) a frame every few time units, in a slip
+/// every time unit.
+pub(crate) const FRAME_GAP: f64 = 10.0;
 /// Grains whose trajectories are tracked.
 pub(crate) const TRACKED: usize = 4;
-/// Length of the trajectory window (samples).
-pub(crate) const TRACK_WINDOW: usize = 200;
+/// Windows of the live spectrogram in one `song/spectrogram` image (one block of time after
+/// the other: each window is in one image).
+pub(crate) const SPECTROGRAM_WINDOWS: usize = 50;
+
+/// Simulated time the rows gathered for one chunk may span [time units].
+pub(crate) const BATCH_SPAN: f64 = 10.0;
+/// Wall time rows wait while a viewer watches live.
+pub(crate) const BATCH_WAIT: std::time::Duration = std::time::Duration::from_millis(500);
 
 /// Longest wait for the sinks to take what is buffered (a file takes it at once; a viewer
 /// that is gone never does).
@@ -84,7 +112,7 @@ pub(crate) const SERIES: [(&str, &str, [u8; 3]); 7] = [
     ("plate/z", "top-plate z [d]", [44, 160, 44]),
     ("plate/lz", "Lz [d]", [23, 190, 207]),
     ("spring/force", "spring force [k_m d]", [214, 39, 40]),
-    ("friction/mu_eff", "μ_eff", [148, 103, 189]),
+    ("friction/mu_eff", "μ_eff [dimensionless]", [148, 103, 189]),
     ("perturbation/pressure", "p(t) [k_m/d]", [255, 127, 14]),
     (
         "grains/kinetic_energy",
@@ -93,9 +121,56 @@ pub(crate) const SERIES: [(&str, &str, [u8; 3]); 7] = [
     ),
 ];
 
-/// Default checkpoint interval [time units].
-pub const DEFAULT_CHECKPOINT_EVERY: f64 = 25.0;
-/// Bounds of the checkpoint interval [time units]: a state is ~100 kB, so one per time unit
+/// The convention for angular frequencies in the recording: every ω (values and abscissas) is
+/// in units of π rad per time unit, as the page and the paper quote them (ω_AF ≈ 1.71π).
+pub(crate) const OMEGA_UNIT: &str = "π rad/time";
+
+/// The legend name, with its unit, of every scalar series the recorder writes beside
+/// [`SERIES`] (logged once as a static `SeriesLines` name when the series first appears);
+/// `None` for a path it does not write.
+pub(crate) fn series_name(entity: &str) -> Option<String> {
+    let w = OMEGA_UNIT;
+    let fixed = match entity {
+        "song/share" => "song share: power near ω_ring [fraction of the window's]".to_string(),
+        "song/amplitude" => "song amplitude near ω_ring [load p₀ Lx Ly]".to_string(),
+        "spectrum/omega_star" => format!("ω* of the replica [{w}]"),
+        "spectrum/omega_af" => format!("Eq. (1)'s ω_AF [{w}]"),
+        "knock/omega_ring" => format!("ω_ring of the knock [{w}]"),
+        "knock/omega_af" => format!("Eq. (1)'s ω_AF [{w}]"),
+        "knock/q" => "quality factor Q of the ring [dimensionless]".to_string(),
+        "mode/omega" => format!("ω of the mode [{w}]"),
+        "mode/q" => "quality factor Q of the mode [dimensionless]".to_string(),
+        "scan/omega_af" => format!("Eq. (1)'s ω_AF [{w}]"),
+        "scan/unperturbed_time_to_slip" => {
+            "time to the next slip, unperturbed [time units]".to_string()
+        }
+        _ => String::new(),
+    };
+    if !fixed.is_empty() {
+        return Some(fixed);
+    }
+    let parts: Vec<&str> = entity.split('/').collect();
+    match parts.as_slice() {
+        ["spectrum", "along", bin] => Some(format!(
+            "Ĉ(t, ω) at {} [share of the modes' energy, dimensionless]",
+            match *bin {
+                "omega_af" => "ω_AF".to_string(),
+                "omega_star" => "ω*".to_string(),
+                j => format!("bin {}", j.trim_start_matches('j')),
+            }
+        )),
+        [job, "finished_at"] => Some(format!("live time the {job} finished [time units]")),
+        ["twins", copy, "x"] => Some(format!("{copy}: top-plate x [d]")),
+        ["twins", copy, "mu_eff"] => Some(format!("{copy}: μ_eff [dimensionless]")),
+        _ => None,
+    }
+}
+
+/// Default checkpoint interval [time units]: a fifth of a stick-slip cycle, so continuing a
+/// recording from any time re-runs at most 100 time units (a few seconds), while the states
+/// (about 200 kB each for the shipped 1 100 grains) stay about a tenth of the recording.
+pub const DEFAULT_CHECKPOINT_EVERY: f64 = 100.0;
+/// Bounds of the checkpoint interval [time units]: a state is ~200 kB, so one per time unit
 /// at most keeps a recording's growth within a few times its grain positions'.
 pub const CHECKPOINT_EVERY_RANGE: (f64, f64) = (1.0, 1.0e6);
 
@@ -134,10 +209,91 @@ pub struct Recorder {
     samples: u64,
     last_classes: Vec<bool>,
     tracked: Vec<usize>,
-    tracks: Vec<VecDeque<[f32; 3]>>,
+    /// Each tracked grain's path since the last frame, starting with the last frame's point.
+    tracks: Vec<Vec<[f32; 3]>>,
+    /// The time of the last grain frame logged and the grains' unwrapped positions [d] then.
+    last_frame: Option<(f64, Vec<[f64; 3]>)>,
+    /// Rows waiting to be sent as chunks.
+    batch: Batch,
+    /// Scalar series whose legend name has been logged.
+    named: std::collections::BTreeSet<String>,
+    /// The live spectrogram's windows since the last image, each its power per bin [dB re
+    /// load²].
+    spectrogram: Vec<Vec<f32>>,
     /// Log calls that failed (the recording goes on), and the first one's reason.
     errors: u64,
     first_error: Option<String>,
+}
+
+/// Times of the rows of one chunk: simulated time [time units] and step.
+#[derive(Debug, Default)]
+struct Times {
+    t: Vec<f64>,
+    step: Vec<i64>,
+}
+
+impl Times {
+    fn push(&mut self, t: f64, step: u64) {
+        self.t.push(t);
+        self.step.push(step as i64);
+    }
+
+    fn last(&self) -> Option<f64> {
+        self.t.last().copied()
+    }
+
+    /// The three timelines of these rows (`sim_time`, `t_milli`, `step`).
+    fn columns(&self) -> [rerun::TimeColumn; 3] {
+        [
+            rerun::TimeColumn::new_duration_secs("sim_time", self.t.iter().copied()),
+            rerun::TimeColumn::new_sequence(
+                crate::lab::blueprint::MILLI_TIMELINE,
+                self.t.iter().map(|t| (t * 1000.0).round() as i64),
+            ),
+            rerun::TimeColumn::new_sequence("step", self.step.iter().copied()),
+        ]
+    }
+}
+
+/// Rows gathered for the next chunks (see the module doc).
+#[derive(Debug, Default)]
+struct Batch {
+    /// Scalar series by entity: the rows' times, their values (`width` a row, one per
+    /// instance) and `width`.
+    scalars: BTreeMap<String, (Times, Vec<f64>, usize)>,
+    /// Grain positions, one frame of `n` after the other.
+    grains: (Times, Vec<[f32; 3]>, Vec<usize>),
+    /// The top plate's translation.
+    plate: (Times, Vec<[f32; 3]>),
+    /// The tracked grains' paths, [`TRACKED`] strips a frame.
+    paths: (Times, Vec<Vec<[f32; 3]>>),
+    /// Earliest simulated time in the batch [time units].
+    first_t: Option<f64>,
+    /// Wall time the first row came.
+    since: Option<std::time::Instant>,
+}
+
+impl Batch {
+    fn is_empty(&self) -> bool {
+        self.first_t.is_none()
+    }
+
+    /// Whether a row at `t` after one at `last` must wait for the batch to be sent first
+    /// (time went back: a new run).
+    fn goes_back(last: Option<f64>, t: f64) -> bool {
+        last.is_some_and(|l| t < l)
+    }
+
+    fn noted(&mut self, t: f64) {
+        self.first_t = Some(self.first_t.map_or(t, |f| f.min(t)));
+        self.since.get_or_insert_with(std::time::Instant::now);
+    }
+
+    /// Whether the batch is due at time `t` (`live`: a viewer watches).
+    fn due(&self, t: f64, live: bool) -> bool {
+        self.first_t.is_some_and(|f| t - f >= BATCH_SPAN)
+            || (live && self.since.is_some_and(|s| s.elapsed() >= BATCH_WAIT))
+    }
 }
 
 impl Recorder {
@@ -200,6 +356,10 @@ impl Recorder {
             last_classes: Vec::new(),
             tracked: Vec::new(),
             tracks: Vec::new(),
+            last_frame: None,
+            batch: Batch::default(),
+            named: std::collections::BTreeSet::new(),
+            spectrogram: Vec::new(),
             errors: 0,
             first_error: None,
         })
@@ -227,6 +387,128 @@ impl Recorder {
         self.errors
     }
 
+    /// The legend name of `entity` with its unit ([`series_name`]), once per recording.
+    fn name_series(&mut self, entity: &str) {
+        if self.named.contains(entity) {
+            return;
+        }
+        self.named.insert(entity.to_string());
+        let names = if entity == crate::lab::recording::SEISMOGRAM_ENTITY {
+            vec![
+                "bottom plate's normal force [k_m d]".to_string(),
+                "top plate's normal force [k_m d]".to_string(),
+            ]
+        } else {
+            series_name(entity).into_iter().collect()
+        };
+        if !names.is_empty() {
+            let r = self
+                .rec
+                .log_static(entity, &rerun::SeriesLines::new().with_names(names));
+            self.check(r);
+        }
+    }
+
+    /// One value of the scalar series `entity`, now (at the time set last).
+    fn log_scalar(&mut self, entity: &str, v: f64) {
+        self.name_series(entity);
+        let r = self.rec.log(entity, &rerun::Scalars::new([v]));
+        self.check(r);
+    }
+
+    /// A row of the scalar series `entity` at `t`, sent with its batch.
+    fn push_scalar(&mut self, entity: &str, t: f64, step: u64, v: f64) {
+        self.push_scalars(entity, t, step, &[v]);
+    }
+
+    /// A row of several instances of the scalar series `entity` at `t` (always as many),
+    /// sent with its batch.
+    fn push_scalars(&mut self, entity: &str, t: f64, step: u64, v: &[f64]) {
+        self.name_series(entity);
+        let (last, width) = self
+            .batch
+            .scalars
+            .get(entity)
+            .map_or((None, v.len()), |r| (r.0.last(), r.2));
+        if Batch::goes_back(last, t) || width != v.len() {
+            self.send_batch();
+        }
+        let rows = self
+            .batch
+            .scalars
+            .entry(entity.to_string())
+            .or_insert_with(|| (Times::default(), Vec::new(), v.len()));
+        rows.0.push(t, step);
+        rows.1.extend_from_slice(v);
+        self.batch.noted(t);
+    }
+
+    /// Send the batch if it is due at `t`.
+    fn maybe_send_batch(&mut self, t: f64) {
+        if self.batch.due(t, self.viewer_dropped.is_some()) {
+            self.send_batch();
+        }
+    }
+
+    /// Send every gathered row, one chunk per entity.
+    pub(crate) fn send_batch(&mut self) {
+        if self.batch.is_empty() {
+            return;
+        }
+        let batch = std::mem::take(&mut self.batch);
+        for (entity, (times, values, width)) in batch.scalars {
+            let r = rerun::Scalars::new(values)
+                .columns(std::iter::repeat_n(width, times.t.len()))
+                .map_err(|e| e.to_string())
+                .and_then(|c| {
+                    self.rec
+                        .send_columns(entity, times.columns(), c)
+                        .map_err(|e| e.to_string())
+                });
+            self.check(r);
+        }
+        let (times, positions, lengths) = batch.grains;
+        if !times.t.is_empty() {
+            let r = rerun::Points3D::update_fields()
+                .with_positions(positions)
+                .columns(lengths)
+                .map_err(|e| e.to_string())
+                .and_then(|c| {
+                    self.rec
+                        .send_columns("grains", times.columns(), c)
+                        .map_err(|e| e.to_string())
+                });
+            self.check(r);
+        }
+        let (times, translations) = batch.plate;
+        if !times.t.is_empty() {
+            let r = rerun::Transform3D::update_fields()
+                .with_many_translation(translations)
+                .columns_of_unit_batches()
+                .map_err(|e| e.to_string())
+                .and_then(|c| {
+                    self.rec
+                        .send_columns("plates/top", times.columns(), c)
+                        .map_err(|e| e.to_string())
+                });
+            self.check(r);
+        }
+        let (times, strips) = batch.paths;
+        if !times.t.is_empty() {
+            let per_frame = strips.len() / times.t.len();
+            let r = rerun::LineStrips3D::update_fields()
+                .with_strips(strips)
+                .columns(std::iter::repeat_n(per_frame, times.t.len()))
+                .map_err(|e| e.to_string())
+                .and_then(|c| {
+                    self.rec
+                        .send_columns("trajectories", times.columns(), c)
+                        .map_err(|e| e.to_string())
+                });
+            self.check(r);
+        }
+    }
+
     fn set_time(&self, t: f64, step: u64) {
         self.rec.set_duration_secs("sim_time", t);
         self.rec.set_time_sequence("step", step as i64);
@@ -239,6 +521,7 @@ impl Recorder {
     /// Fixed geometry and series styles (static).
     pub(crate) fn log_static_geometry(&mut self, w: &World) {
         for (entity, name, rgb) in SERIES {
+            self.named.insert(entity.to_string());
             let r = self.rec.log_static(
                 entity,
                 &rerun::SeriesLines::new()
@@ -282,13 +565,22 @@ impl Recorder {
         self.tracked = (0..TRACKED)
             .map(|k| (k * w.n_grains / TRACKED + w.n_grains / (2 * TRACKED)).min(w.n_grains - 1))
             .collect();
-        self.tracks = vec![VecDeque::with_capacity(TRACK_WINDOW); self.tracked.len()];
+        self.tracks = vec![Vec::new(); self.tracked.len()];
+        let r = self.rec.log_static(
+            "trajectories",
+            &rerun::LineStrips3D::update_fields()
+                .with_radii(vec![0.02f32; self.tracked.len()])
+                .with_labels(self.tracked.iter().map(|i| format!("grain {i}"))),
+        );
+        self.check(r);
         self.last_classes.clear();
+        self.last_frame = None;
+        self.spectrogram.clear();
     }
 
-    /// One plate sample; every `POINTS_EVERY` samples also the grains and trajectories.
+    /// One plate sample; every `POINTS_EVERY` samples also the grains, the top plate and the
+    /// tracked grains' paths since the last frame. Sent with the batch (see the module doc).
     pub(crate) fn log_sample(&mut self, w: &World, s: &PlateSample, rattler: &[bool]) {
-        self.set_time(s.t, w.step);
         let values = [
             s.x_top,
             s.z_top,
@@ -299,75 +591,98 @@ impl Recorder {
             s.kinetic_energy,
         ];
         for ((entity, _, _), v) in SERIES.iter().zip(values) {
-            let r = self.rec.log(*entity, &rerun::Scalars::new([v]));
-            self.check(r);
+            self.push_scalar(entity, s.t, w.step, v);
         }
-        let lx = w.bx.lx;
-        let r = self.rec.log(
-            "plates/top",
-            &rerun::Transform3D::from_translation([
-                w.top.pos.x.rem_euclid(lx) as f32,
-                w.top.pos.y as f32,
-                w.top.pos.z as f32,
-            ]),
-        );
-        self.check(r);
         for (k, &i) in self.tracked.iter().enumerate() {
             let q = w.unwrapped(i);
-            let tr = &mut self.tracks[k];
-            if tr.len() == TRACK_WINDOW {
-                tr.pop_front();
-            }
-            tr.push_back([q.x as f32, q.y as f32, q.z as f32]);
+            self.tracks[k].push([q.x as f32, q.y as f32, q.z as f32]);
         }
         if self.samples.is_multiple_of(POINTS_EVERY) {
             let p = &w.particles;
-            let pos: Vec<[f32; 3]> = (0..w.n_grains)
-                .map(|i| [p.pos[i].x as f32, p.pos[i].y as f32, p.pos[i].z as f32])
-                .collect();
-            let mut pts = rerun::Points3D::update_fields().with_positions(pos);
+            if Batch::goes_back(self.batch.grains.0.last(), s.t) {
+                self.send_batch();
+            }
+            if self.grains_moved(w, s.t) {
+                let g = &mut self.batch.grains;
+                g.0.push(s.t, w.step);
+                g.1.extend(
+                    (0..w.n_grains)
+                        .map(|i| [p.pos[i].x as f32, p.pos[i].y as f32, p.pos[i].z as f32]),
+                );
+                g.2.push(w.n_grains);
+            }
+            let lx = w.bx.lx;
+            let plate = &mut self.batch.plate;
+            plate.0.push(s.t, w.step);
+            plate.1.push([
+                w.top.pos.x.rem_euclid(lx) as f32,
+                w.top.pos.y as f32,
+                w.top.pos.z as f32,
+            ]);
+            let paths = &mut self.batch.paths;
+            paths.0.push(s.t, w.step);
+            for track in &mut self.tracks {
+                // this frame's path, and its last point begins the next one
+                let last = track.last().copied();
+                paths.1.push(std::mem::take(track));
+                track.extend(last);
+            }
+            self.batch.noted(s.t);
             if self.last_classes.as_slice() != rattler {
-                pts = pts.with_colors(rattler.iter().map(|&r| {
+                self.set_time(s.t, w.step);
+                let pts = rerun::Points3D::update_fields().with_colors(rattler.iter().map(|&r| {
                     let c = if r { RATTLER_RGBA } else { BACKBONE_RGBA };
                     rerun::Color::from_unmultiplied_rgba(c[0], c[1], c[2], c[3])
                 }));
+                let r = self.rec.log("grains", &pts);
+                self.check(r);
                 self.last_classes = rattler.to_vec();
             }
-            let r = self.rec.log("grains", &pts);
-            self.check(r);
-            let strips: Vec<Vec<[f32; 3]>> = self
-                .tracks
-                .iter()
-                .map(|t| t.iter().copied().collect())
-                .collect();
-            let r = self.rec.log(
-                "trajectories",
-                &rerun::LineStrips3D::new(strips)
-                    .with_radii([0.02f32])
-                    .with_labels(self.tracked.iter().map(|i| format!("grain {i}"))),
-            );
-            self.check(r);
         }
         self.samples += 1;
+        self.maybe_send_batch(s.t);
+    }
+
+    /// Whether a grain frame is due at `t` (the first of a run, [`FRAME_GAP`] since the last,
+    /// or some grain [`FRAME_MOVE`] from where the last showed it); if so it becomes the last.
+    fn grains_moved(&mut self, w: &World, t: f64) -> bool {
+        let due = match &self.last_frame {
+            None => true,
+            Some((t0, last)) => {
+                t - t0 >= FRAME_GAP - 1e-9
+                    || last.len() != w.n_grains
+                    || last.iter().enumerate().any(|(i, q)| {
+                        let u = w.unwrapped(i);
+                        let (dx, dy, dz) = (u.x - q[0], u.y - q[1], u.z - q[2]);
+                        dx * dx + dy * dy + dz * dz >= FRAME_MOVE * FRAME_MOVE
+                    })
+            }
+        };
+        if due {
+            let now = (0..w.n_grains)
+                .map(|i| {
+                    let u = w.unwrapped(i);
+                    [u.x, u.y, u.z]
+                })
+                .collect();
+            self.last_frame = Some((t, now));
+        }
+        due
     }
 
     /// A replica spectrum, at its start time.
     pub(crate) fn log_spectrum(&mut self, s: &Spectrum, step: u64) {
+        let pi = std::f64::consts::PI;
         self.set_time(s.t, step);
         let values: Vec<f64> = s.c_hat.clone();
+        let over_pi: Vec<f64> = s.omega.iter().map(|w| w / pi).collect();
         let r = self.rec.log(
             "spectrum/c_hat",
-            &rerun::BarChart::new(values.as_slice()).with_abscissa(s.omega.as_slice()),
+            &rerun::BarChart::new(values.as_slice()).with_abscissa(over_pi.as_slice()),
         );
         self.check(r);
-        let r = self
-            .rec
-            .log("spectrum/omega_star", &rerun::Scalars::new([s.omega_star]));
-        self.check(r);
-        let r = self
-            .rec
-            .log("spectrum/omega_af", &rerun::Scalars::new([s.omega_af]));
-        self.check(r);
+        self.log_scalar("spectrum/omega_star", s.omega_star / pi);
+        self.log_scalar("spectrum/omega_af", s.omega_af / pi);
         // the series along the run (the paper's Fig. 1): Ĉ at j = 20, 28, 36, at ω_AF and at
         // this replica's ω*, each a scalar at the replica's start time
         let dw = s.omega.get(1).copied().unwrap_or(1.0);
@@ -380,10 +695,7 @@ impl Recorder {
             ("omega_star", bin(s.omega_star)),
         ] {
             if let Some(&c) = s.c_hat.get(j) {
-                let r = self
-                    .rec
-                    .log(format!("spectrum/along/{name}"), &rerun::Scalars::new([c]));
-                self.check(r);
+                self.log_scalar(&format!("spectrum/along/{name}"), c);
             }
         }
         let text = format!(
@@ -423,10 +735,7 @@ impl Recorder {
             );
             self.check(res);
         }
-        let res = self
-            .rec
-            .log("scan/omega_af", &rerun::Scalars::new([r.omega_af / pi]));
-        self.check(res);
+        self.log_scalar("scan/omega_af", r.omega_af / pi);
         let unperturbed = crate::measure::scan::mean_se(
             &r.reference
                 .iter()
@@ -434,11 +743,7 @@ impl Recorder {
                 .collect::<Vec<_>>(),
         )
         .0;
-        let res = self.rec.log(
-            "scan/unperturbed_time_to_slip",
-            &rerun::Scalars::new([unperturbed]),
-        );
-        self.check(res);
+        self.log_scalar("scan/unperturbed_time_to_slip", unperturbed);
     }
 
     /// A finished knock's ring and fit, at the time `t` (step `step`) of the state knocked,
@@ -459,6 +764,15 @@ impl Recorder {
             &rerun::BarChart::new(k.ring.as_slice()).with_abscissa(times.as_slice()),
         );
         self.check(r);
+        if !k.fit.is_empty() {
+            let r = self.rec.log(
+                "knock/fit",
+                &rerun::BarChart::new(k.fit.as_slice())
+                    .with_abscissa(k.fit_times.as_slice())
+                    .with_color(rerun::Color::from_rgb(214, 39, 40)),
+            );
+            self.check(r);
+        }
         let over_pi: Vec<f64> = k.spectrum_omega.iter().map(|w| w / pi).collect();
         let r = self.rec.log(
             "knock/spectrum",
@@ -471,8 +785,7 @@ impl Recorder {
             ("knock/q", k.q),
         ] {
             if let Some(v) = v {
-                let r = self.rec.log(entity, &rerun::Scalars::new([v]));
-                self.check(r);
+                self.log_scalar(entity, v);
             }
         }
     }
@@ -480,11 +793,7 @@ impl Recorder {
     /// `<job>/finished_at`: the live time [time units] a result logged at the time of its
     /// state was finished.
     fn log_finished(&mut self, job: &str, finished_at: f64) {
-        let r = self.rec.log(
-            format!("{job}/finished_at"),
-            &rerun::Scalars::new([finished_at]),
-        );
-        self.check(r);
+        self.log_scalar(&format!("{job}/finished_at"), finished_at);
     }
 
     /// Twin faults: each copy's x and μ_eff at its own times (`twins/<name>/x`, `…/mu_eff`),
@@ -494,15 +803,13 @@ impl Recorder {
             let name = series.name.replace(' ', "_");
             for k in 0..series.t.len() {
                 let t = series.t[k];
-                self.set_time(t, (t / dt).round() as u64);
+                let step = (t / dt).round() as u64;
                 for (what, v) in [("x", series.x[k]), ("mu_eff", series.mu[k])] {
-                    let r = self
-                        .rec
-                        .log(format!("twins/{name}/{what}"), &rerun::Scalars::new([v]));
-                    self.check(r);
+                    self.push_scalar(&format!("twins/{name}/{what}"), t, step, v);
                 }
             }
         }
+        self.send_batch();
         let text = match (&s.result, &s.ended) {
             (Some(r), _) => format!(
                 "twin faults {} (ω = {:.4} rad/time, A = {}): {}",
@@ -551,8 +858,7 @@ impl Recorder {
         let pi = std::f64::consts::PI;
         for (entity, v) in [("mode/omega", Some(m.mode.omega / pi)), ("mode/q", m.q)] {
             if let Some(v) = v {
-                let r = self.rec.log(entity, &rerun::Scalars::new([v]));
-                self.check(r);
+                self.log_scalar(entity, v);
             }
         }
         let r = self.rec.log(
@@ -630,6 +936,8 @@ impl Recorder {
     /// The full state of `w` as a checkpoint, now; the next one falls on the next multiple of
     /// the checkpoint interval.
     pub(crate) fn log_checkpoint(&mut self, w: &World) {
+        // everything before the checkpoint goes with it
+        self.send_batch();
         let t = w.time();
         let bytes = state_io::to_bytes(w);
         let sum = state_io::fnv1a(&bytes);
@@ -663,17 +971,16 @@ impl Recorder {
         }
     }
 
-    /// One sample of the fault's seismogram: `seismogram/bottom_normal` and
-    /// `seismogram/top_normal` [k_m d].
+    /// One sample of the fault's seismogram: `seismogram/normal_forces`, the bottom and the
+    /// top plate's normal force [k_m d].
     pub(crate) fn log_seismogram(&mut self, step: u64, s: &crate::lab::api::SeismogramSample) {
-        self.set_time(s.t, step);
-        for (entity, v) in [
-            ("seismogram/bottom_normal", s.bottom_normal),
-            ("seismogram/top_normal", s.top_normal),
-        ] {
-            let r = self.rec.log(entity, &rerun::Scalars::new([v]));
-            self.check(r);
-        }
+        self.push_scalars(
+            crate::lab::recording::SEISMOGRAM_ENTITY,
+            s.t,
+            step,
+            &[s.bottom_normal, s.top_normal],
+        );
+        self.maybe_send_batch(s.t);
     }
 
     /// A window of the live spectrogram, at its centre time (`d_omega` its bins' width
@@ -696,10 +1003,48 @@ impl Recorder {
         self.check(r);
         for (entity, v) in [("song/share", w.share), ("song/amplitude", w.amplitude)] {
             if let Some(v) = v {
-                let r = self.rec.log(entity, &rerun::Scalars::new([v]));
-                self.check(r);
+                self.push_scalar(entity, w.t, step, v);
             }
         }
+        self.spectrogram.push(
+            w.power
+                .iter()
+                .map(|&p| 10.0 * p.max(1e-30).log10())
+                .collect(),
+        );
+        if self.spectrogram.len() == SPECTROGRAM_WINDOWS {
+            self.log_spectrogram(d_omega);
+        }
+    }
+
+    /// The windows gathered as one image, `song/spectrogram`, at the latest window's time:
+    /// ω up the rows (the highest at the top), time along the columns (the latest at the
+    /// right), power in dB re load² (10 log₁₀ of the power per bin).
+    fn log_spectrogram(&mut self, d_omega: f64) {
+        let block = std::mem::take(&mut self.spectrogram);
+        let bins = block.iter().map(Vec::len).min().unwrap_or(0);
+        if bins == 0 {
+            return;
+        }
+        let windows = block.len();
+        let mut data = Vec::with_capacity(bins * windows);
+        for row in 0..bins {
+            let bin = bins - 1 - row;
+            data.extend(block.iter().map(|w| w[bin]));
+        }
+        let top = (bins - 1) as f64 * d_omega / std::f64::consts::PI;
+        let tensor = rerun::datatypes::TensorData::new(
+            vec![bins as u64, windows as u64],
+            rerun::datatypes::TensorBuffer::F32(data.into()),
+        )
+        .with_dim_names([
+            format!("ω: {top:.2}π rad/time at the top row to 0, {bins} rows"),
+            format!("t: {windows} windows 1 time unit apart, the latest on the right"),
+        ]);
+        let r = self
+            .rec
+            .log("song/spectrogram", &rerun::Tensor::new(tensor));
+        self.check(r);
     }
 
     /// A text event.
@@ -711,6 +1056,7 @@ impl Recorder {
 
     /// Write everything buffered to the file (a viewer gets at most [`FLUSH_TIMEOUT`]).
     pub(crate) fn flush(&mut self) {
+        self.send_batch();
         let r = self.rec.flush_with_timeout(FLUSH_TIMEOUT);
         self.check(r);
     }

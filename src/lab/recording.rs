@@ -46,12 +46,18 @@ pub struct CheckpointInfo {
     pub t: f64,
     /// Steps taken by the state's world.
     pub step: u64,
-    /// FNV-1a 64 of the state bytes, as logged.
+    /// FNV-1a 64 of the state bytes, as logged (in JSON the 16-hex-digit string it is logged
+    /// as: a decimal above 2⁵³ loses digits in jq and JavaScript).
+    #[serde(serialize_with = "checksum_hex")]
     pub checksum: u64,
     /// Size of the state bytes.
     pub bytes: usize,
     /// Whether the bytes match the check sum.
     pub intact: bool,
+}
+
+fn checksum_hex<S: serde::Serializer>(sum: &u64, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(&format!("{sum:016x}"))
 }
 
 /// What reading a recording found.
@@ -100,7 +106,7 @@ const MAX_PROPERTY_TEXT: usize = 64 * 1024;
 /// windows, the knocks and the modes shown.
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct AcousticsRead {
-    /// Samples of the bottom plate's normal force (`seismogram/bottom_normal`), and the first
+    /// Samples of the plates' normal forces (`seismogram/normal_forces`), and the first
     /// and last one's `sim_time` [time units].
     pub seismogram_samples: usize,
     pub seismogram_span: Option<(f64, f64)>,
@@ -403,7 +409,7 @@ pub fn scan<R: BufRead>(
     let entities = [
         CHECKPOINT_ENTITY,
         "plate/x",
-        "seismogram/bottom_normal",
+        SEISMOGRAM_ENTITY,
         "song/power",
         "song/share",
         "knock/omega_ring",
@@ -422,14 +428,14 @@ pub fn scan<R: BufRead>(
     let decoded = each_chunk_of(reader, &entities, |which, chunk| {
         match which {
             1 => {
-                for (t, _) in scalars_of(chunk) {
+                for (t, _) in scalars_of(chunk, 0) {
                     plate_samples += 1;
                     span(&mut plate_span, t);
                 }
                 return;
             }
             2 => {
-                for (t, _) in scalars_of(chunk) {
+                for (t, _) in scalars_of(chunk, 0) {
                     acoustics.seismogram_samples += 1;
                     span(&mut seis_span, t);
                 }
@@ -440,17 +446,17 @@ pub fn scan<R: BufRead>(
                 return;
             }
             4 => {
-                scalars_of(chunk).for_each(|(_, v)| shares.add(v));
+                scalars_of(chunk, 0).for_each(|(_, v)| shares.add(v));
                 return;
             }
             5 => {
-                for (t, v) in scalars_of(chunk) {
+                for (t, v) in scalars_of(chunk, 0) {
                     listed_at(&mut acoustics.knocks, &mut acoustics.knock_count, t, v);
                 }
                 return;
             }
             6 => {
-                for (t, v) in scalars_of(chunk) {
+                for (t, v) in scalars_of(chunk, 0) {
                     listed_at(&mut acoustics.modes, &mut acoustics.mode_count, t, v);
                 }
                 return;
@@ -572,7 +578,7 @@ impl RecordingScan {
 /// is not listed.
 const MIN_CHECKPOINT_BYTES: usize = 46;
 /// Most checkpoints listed by a scan (about 6 MB of listing); beyond, rows are counted only.
-/// The lab writes one every 25 time units: a recording of 2.5 million time units.
+/// At the lab's default, one every 100 time units: a recording of 10 million time units.
 pub const MAX_LISTED_CHECKPOINTS: usize = 100_000;
 
 /// Most bytes of checkpoint states held while their row's other fields are still to come (a
@@ -775,18 +781,33 @@ pub fn scalar_series<R: BufRead>(
     reader: R,
     entity: &str,
 ) -> Result<Vec<(i64, f64)>, RecordingError> {
+    scalar_series_of(reader, entity, 0)
+}
+
+/// The (`sim_time` in nanoseconds, value) rows of instance `k` of the scalar series `entity`
+/// (the seismogram's 0 is the bottom plate, 1 the top).
+pub fn scalar_series_of<R: BufRead>(
+    reader: R,
+    entity: &str,
+    k: usize,
+) -> Result<Vec<(i64, f64)>, RecordingError> {
     let mut out = Vec::new();
-    each_chunk_of(reader, &[entity], |_, chunk| out.extend(scalars_of(chunk)))?;
+    each_chunk_of(reader, &[entity], |_, chunk| {
+        out.extend(scalars_of(chunk, k));
+    })?;
     Ok(out)
 }
 
-/// The (`sim_time` in nanoseconds, value) rows of a chunk of a scalar series.
-fn scalars_of(chunk: &Chunk) -> impl Iterator<Item = (i64, f64)> + '_ {
+/// The entity of the fault's seismogram: both plates' normal forces, bottom then top.
+pub const SEISMOGRAM_ENTITY: &str = "seismogram/normal_forces";
+
+/// The (`sim_time` in nanoseconds, value of instance `k`) rows of a chunk of a scalar series.
+fn scalars_of(chunk: &Chunk, k: usize) -> impl Iterator<Item = (i64, f64)> + '_ {
     let times = chunk.iter_component_indices("sim_time".into(), SCALARS_COMPONENT.into());
     let values = chunk.iter_component::<rerun::components::Scalar>(SCALARS_COMPONENT.into());
     times
         .zip(values)
-        .filter_map(|((t, _), v)| v.first().map(|v| (t.as_i64(), v.0 .0)))
+        .filter_map(move |((t, _), v)| v.get(k).map(|v| (t.as_i64(), v.0 .0)))
 }
 
 /// The framing of an `.rrd` stream, checked as its bytes pass to the decoder: a stream header

@@ -1496,6 +1496,10 @@ impl Worker {
                     self.running = false;
                     self.note("pause");
                     self.publish(frames);
+                    // a viewer watching sees the rows up to the pause
+                    if let Some(r) = &mut self.recorder {
+                        r.send_batch();
+                    }
                 }
                 self.state_reply()
             }

@@ -6,7 +6,7 @@ import { showGroup, isClassroom } from './layout.js';
 import { $ } from './dom.js';
 
 const GUIDE = [
-  { title: '1. Start the fault', focus: ['preset', 'start', 'plot-x', 'plot-mu'],
+  { title: '1. Start the fault', focus: ['start', 'preset', 'plot-x', 'plot-mu'],
     text: '<p>For a class, choose the <b>light-plate</b> preset (Simulation panel): its plate <b>fails</b> — a large slip, a laboratory earthquake — a few times in 1000 time units, with many small micro-slips between, while the default <i>spec-default</i> fails about once in 500. Press <b>Start</b>. The top plate is pressed down and pulled to the right by a soft spring (yellow, right of the box) whose far end, the green block, moves at constant speed. Watch <b>top-plate x</b>: it barely moves (stick) while the spring stretches and <b>μ<sub>eff</sub></b> rises. <b>Classroom view</b> (key C) shows the fault large for a projector.</p>' },
   { title: '2. Stick and slip', focus: ['plot-x', 'plot-mu', 'slip-list', 'status-failing'],
     text: '<p>Then it fails: x jumps, μ<sub>eff</sub> drops, the spring shortens, the red <b>FAILURE</b> label lights. A laboratory earthquake. Each failure is shaded red in the plots and listed with its duration, its jump Δx and its fastest speed. Between failures the plate may jerk a little: <b>micro-slips</b>, ticked lightly along the top of the plots and counted apart in the header (a grey <i>slipping</i> mark shows while a slip is under way that has not become a failure).</p>' },
@@ -14,7 +14,7 @@ const GUIDE = [
     text: '<p>Wait for a stick phase (no FAILURE label), then press <b>Knock the fault</b>: a copy of the running fault is tapped and listened to, beside the run. The <b>Knock</b> tab shows the bottom plate\'s force ringing and dying away; its fitted frequency is <b>ω<sub>ring</sub></b>, the fault\'s own. Compare it with Eq. (1)\'s ω<sub>AF</sub> (red): the paper\'s first guess, a wave between two walls. <b>▶ hear the ring</b> plays it; switch on <b>Hear it</b> to hear the seismogram (the live fault, its ring included, played 220 times faster).</p>' },
   { title: '4. Does it sing by itself?', focus: ['plot-seis', 'plot-sgram', 'plot-share'],
     text: '<p>The <b>seismogram</b> is the bottom plate\'s force as the run goes; its <b>spectrogram</b> shows which ω it carries, with ω<sub>ring</sub> dashed. The <b>song share</b> is the part of its power near ω<sub>ring</sub>: above 0.5 the fault sings at its own frequency. Watch it after a failure, and late in a stick phase.</p>' },
-  { title: '5. Perturb on and off resonance', focus: ['omega-ring', 'omega-off', 'perturb-on', 'amp'],
+  { title: '5. Perturb on and off resonance', focus: ['omega-ring', 'omega-off', 'perturb-on', 'amp', 'plot-x', 'plot-mu', 'slip-list'],
     text: '<p>Click <b>ω<sub>ring</sub> (measured)</b> and tick <b>on</b>: the pressure now oscillates at the fault\'s own frequency (the yellow strip under x and μ<sub>eff</sub> marks when). Does the next failure come sooner? Compare the start times in the failures list with the perturbation on and off. Then try <b>off resonance</b> (ω<sub>ring</sub>/2) and <b>ω<sub>AF</sub></b>. One run cannot tell chance from effect: the <b>resonance scan</b> answers the question on copies, with error bars, and draws the bottom plate\'s normal-stress gain, largest near ω<sub>ring</sub>.</p>' },
   { title: '6. See the mode', focus: ['mode-panel', 'view'],
     text: '<p>Press <b>Show the mode</b>: the fault\'s contact network, taken as springs, is solved for its normal modes beside the run, and the mode a tap of the top plate sets ringing most is animated on the grains, its displacement exaggerated (the slider) and the grains coloured by how much they move. Do the grains that move most (red) belong to the backbone or are they loose rattlers? Press again for the run (backbone blue, rattlers orange) and compare.</p>' },
@@ -40,8 +40,40 @@ function show() {
     box.classList.add('guide-focus');
   }
   const first = $(g.focus[0]);
-  if (first) (first.closest('fieldset, figure') || first).scrollIntoView({ block: 'nearest' });
+  // the step's first control itself in view (its panel may be taller than the column)
+  if (first) first.scrollIntoView({ block: 'nearest' });
   lab.guide = { open: true, step };
+  lab.guideFirst = g.focus[0];
+  place();
+}
+
+// The box goes where it covers least of what its step outlines: of nine places on the
+// window (its corners, the middles of its edges, its centre), the one whose overlap with the
+// outlined panels and plots is smallest (ties: the first, bottom left).
+function place() {
+  const box = $('guide');
+  if (box.classList.contains('hidden')) return;
+  const outlined = [...document.querySelectorAll('.guide-focus')]
+    .map((e) => e.getBoundingClientRect()).filter((r) => r.width > 0 && r.height > 0);
+  const w = box.offsetWidth, h = box.offsetHeight, m = 16;
+  const top = (document.querySelector('header') || { offsetHeight: 0 }).offsetHeight + m;
+  const xs = [m, Math.max(m, innerWidth - w - m), Math.max(m, (innerWidth - w) / 2)];
+  const ys = [Math.max(top, innerHeight - h - m), top, Math.max(top, (innerHeight - h) / 2)];
+  let best = null;
+  for (const y of ys) {
+    for (const x of xs) {
+      let covered = 0;
+      for (const r of outlined) {
+        const ox = Math.min(x + w, r.right) - Math.max(x, r.left);
+        const oy = Math.min(y + h, r.bottom) - Math.max(y, r.top);
+        if (ox > 0 && oy > 0) covered += ox * oy;
+      }
+      if (!best || covered < best.covered - 1) best = { x, y, covered };
+    }
+  }
+  box.style.left = `${Math.round(best.x)}px`;
+  box.style.top = `${Math.round(best.y)}px`;
+  box.style.bottom = 'auto';
 }
 function close() {
   $('guide').classList.add('hidden');
@@ -56,4 +88,5 @@ export function init() {
   $('guide-close').onclick = close;
   lab.guide = { open: false, step: 0 };
   lab.guideSteps = GUIDE.length;
+  window.addEventListener('resize', place);
 }

@@ -31,6 +31,7 @@ Object.assign(lab, {
   along: () => model.along, scan: () => model.scan, knock: () => model.knock, song: () => model.song,
   twins: () => model.twins, meter: meter.meterState,
   mode: () => ({ status: model.mode, shown: model.modeShown, animating: modeAnimating() }),
+  ring: () => model.ring.omega,
   drawn: view3d.drawn,
   lastFrame: () => model.lastFrame,
   spectrum: () => model.spectrum,

@@ -48,7 +48,23 @@ function showStatus() {
   $('mode-status').innerHTML = `mode ${m.id}: <b>ω = ${fixed(f.omega / PI, 3)}π</b>, Q = ${r.q == null ? '∞' : fixed(r.q, 1)}` +
     (m.request.which === 'excited' ? `, ${pct(f.excitation)} % of a tap's response` : '') +
     `; ${pct(f.plate_participation)} % of its energy in the top plate, ${pct(f.z_polarisation)} % of the grains' motion along z, ` +
-    `about ${grainsIn} grains take part (the state at t = ${fixed(r.t, 1)}, ${r.dofs_solved} degrees of freedom solved in ${fixed(r.solve_s, 1)} s)`;
+    `about ${grainsIn} grains take part (the state at t = ${fixed(r.t, 1)}, ${r.dofs_solved} degrees of freedom solved in ${fixed(r.solve_s, 1)} s)` +
+    `. ${besideRing(f, r.q)}`;
+}
+
+// The mode beside the fault's measured ring, in words: whether it is the motion that rings
+// (within 10 % of ω_ring), and, if not, what it is (overdamped, hardly excited by a tap).
+export function besideRing(f, q) {
+  const ring = model.ring.omega;
+  if (ring == null) return 'Knock the fault to compare it with the fault\'s own ring (ω<sub>ring</sub>).';
+  const ratio = f.omega / ring;
+  const ringText = `ω<sub>ring</sub> = ${fixed(ring / PI, 3)}π`;
+  if (Math.abs(ratio - 1) <= 0.1) return `It is the fault's ring: within ${fixed(100 * Math.abs(ratio - 1), 0)} % of ${ringText}.`;
+  const why = [];
+  if (q != null && q < 2) why.push(`it is overdamped (Q = ${fixed(q, 1)}: it dies within a period, nothing a class can see ring)`);
+  if (f.excitation != null && f.excitation < 0.05) why.push(`a tap hardly sets it moving (${fixed(100 * f.excitation, 0)} % of its response)`);
+  return `It is not the fault's ring: ${fixed(ratio, 2)} × ${ringText}` + (why.length ? `; ${why.join(', and ')}` : '') +
+    ': this mode does not stand for the ring the knock measured.';
 }
 
 let pollTimer = null;

@@ -189,7 +189,8 @@ pub mod rrd {
     use rerun::log::{Chunk, LogMsg};
     use std::collections::BTreeMap;
 
-    /// Rows per entity path (static and temporal rows together) of a recording.
+    /// Rows of data over time per entity path of a recording (static rows — a series' style
+    /// or name, fixed geometry — are not counted: an entity that has only them is 0).
     pub fn entity_rows(bytes: &[u8]) -> Result<BTreeMap<String, usize>, String> {
         let mut out = BTreeMap::new();
         let mut msgs = 0;
@@ -198,12 +199,109 @@ pub mod rrd {
             msgs += 1;
             if let LogMsg::ArrowMsg(_, arrow) = msg {
                 let chunk = Chunk::from_arrow_msg(&arrow).map_err(|e| e.to_string())?;
-                *out.entry(chunk.entity_path().to_string()).or_insert(0) += chunk.num_rows();
+                let rows = out.entry(chunk.entity_path().to_string()).or_insert(0);
+                if !chunk.is_static() {
+                    *rows += chunk.num_rows();
+                }
             }
         }
         if msgs == 0 {
             return Err("no messages".into());
         }
         Ok(out)
+    }
+
+    /// Every entity with scalar rows over time, with its legend names (static `SeriesLines`
+    /// names; empty: it has none).
+    pub fn series_names(bytes: &[u8]) -> Result<BTreeMap<String, Vec<String>>, String> {
+        let mut scalars = BTreeMap::new();
+        let mut names: BTreeMap<String, Vec<String>> = BTreeMap::new();
+        for msg in DecoderApp::decode_lazy(std::io::BufReader::new(bytes)) {
+            if let LogMsg::ArrowMsg(_, arrow) = msg.map_err(|e| e.to_string())? {
+                let chunk = Chunk::from_arrow_msg(&arrow).map_err(|e| e.to_string())?;
+                let entity = chunk.entity_path().to_string();
+                if chunk.is_static() {
+                    for row in
+                        chunk.iter_component::<rerun::components::Name>("SeriesLines:names".into())
+                    {
+                        names
+                            .entry(entity.clone())
+                            .or_default()
+                            .extend(row.iter().map(|n| n.as_str().to_owned()));
+                    }
+                } else if chunk
+                    .components()
+                    .get_array("Scalars:scalars".into())
+                    .is_some()
+                {
+                    scalars.insert(entity, Vec::new());
+                }
+            }
+        }
+        for (entity, n) in &mut scalars {
+            *n = names.remove(entity).unwrap_or_default();
+        }
+        Ok(scalars)
+    }
+
+    /// The values of the scalar series `entity` (e.g. `/plate/x`) over time, in the
+    /// recording's order.
+    pub fn scalar_values(bytes: &[u8], entity: &str) -> Result<Vec<f64>, String> {
+        let mut out = Vec::new();
+        for msg in DecoderApp::decode_lazy(std::io::BufReader::new(bytes)) {
+            if let LogMsg::ArrowMsg(_, arrow) = msg.map_err(|e| e.to_string())? {
+                let chunk = Chunk::from_arrow_msg(&arrow).map_err(|e| e.to_string())?;
+                if chunk.is_static() || chunk.entity_path().to_string() != entity {
+                    continue;
+                }
+                for row in chunk.iter_slices::<f64>("Scalars:scalars".into()) {
+                    out.extend_from_slice(row);
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    /// The values of each bar chart logged to `entity`, in the recording's order.
+    pub fn bar_charts(bytes: &[u8], entity: &str) -> Result<Vec<Vec<f64>>, String> {
+        let mut out = Vec::new();
+        for msg in DecoderApp::decode_lazy(std::io::BufReader::new(bytes)) {
+            if let LogMsg::ArrowMsg(_, arrow) = msg.map_err(|e| e.to_string())? {
+                let chunk = Chunk::from_arrow_msg(&arrow).map_err(|e| e.to_string())?;
+                if chunk.is_static() || chunk.entity_path().to_string() != entity {
+                    continue;
+                }
+                for row in
+                    chunk.iter_component::<rerun::components::TensorData>("BarChart:values".into())
+                {
+                    for t in row.iter() {
+                        let values = match &t.0.buffer {
+                            rerun::datatypes::TensorBuffer::F64(b) => b.to_vec(),
+                            rerun::datatypes::TensorBuffer::F32(b) => {
+                                b.iter().map(|&v| f64::from(v)).collect()
+                            }
+                            other => return Err(format!("bar chart of {other:?}")),
+                        };
+                        out.push(values);
+                    }
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    /// Fails naming every scalar series of the recording without a legend name that states
+    /// its unit (`[…]` at its end: the recording's convention, docs/api.md).
+    pub fn assert_series_have_units(bytes: &[u8]) {
+        let named = series_names(bytes).expect("recording decodes");
+        assert!(!named.is_empty(), "no scalar series");
+        let bad: Vec<_> = named
+            .iter()
+            .filter(|(_, n)| n.is_empty() || n.iter().any(|n| !n.trim_end().ends_with(']')))
+            .collect();
+        assert!(
+            bad.is_empty(),
+            "series without a unit in their name: {bad:?}"
+        );
     }
 }

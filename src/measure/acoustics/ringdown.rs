@@ -296,6 +296,10 @@ pub struct SignalFit {
     pub order: usize,
     /// rms(signal − model) / rms(signal), over the fitted span.
     pub residual: f64,
+    /// The signal's mean over the fitted span, removed before the fit (the model is this
+    /// plus the modes).
+    #[serde(default)]
+    pub mean: f64,
     /// Why there is no fit, if there is none.
     pub error: Option<String>,
 }
@@ -566,6 +570,7 @@ pub fn ring_state_observed(
                     modes: f.modes,
                     order: f.order,
                     residual: f.residual,
+                    mean: f.mean,
                     error: None,
                 },
                 Err(e) => SignalFit {
@@ -573,6 +578,7 @@ pub fn ring_state_observed(
                     modes: Vec::new(),
                     order: 0,
                     residual: f64::NAN,
+                    mean: 0.0,
                     error: Some(e.to_string()),
                 },
             },

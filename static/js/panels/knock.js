@@ -28,6 +28,11 @@ function showStatus() {
   const heard = shownKnock();
   $('knock-hear').disabled = !(heard && heard.ring.length);
   if (!k) { $('knock-status').textContent = 'no knock yet'; return; }
+  // a knock of an earlier run (before a reset, a preset or a restore) says nothing of this one
+  if (k.current_run === false || k.id < model.ring.knockRun) {
+    $('knock-status').textContent = k.running ? `knock ${k.id} of the earlier run: stopping…` : 'no knock of this run yet';
+    return;
+  }
   if (k.running) { $('knock-status').textContent = `knock ${k.id}: listening… ${fixed(k.followed, 0)} / ${k.horizon} time units`; return; }
   const r = k.result;
   if (!r) { $('knock-status').textContent = `knock ${k.id}: ${k.ended}`; return; }

@@ -97,9 +97,15 @@ function drawSpectrogram() {
   if (!ws.length) {
     sgramPlot.set([[0, 1], [null, null]], { marks: { empty: true } });
     sharePlot.set([[0, 1], [null, null], [null, null]], { marks: { empty: true } });
+    // nothing of an earlier run stays in the captions
+    $('sgram-key').innerHTML = model.ring.omega == null ? 'ω<sub>ring</sub> not known yet: knock the fault' : 'the first window comes 10 time units into the run';
+    $('share-key').textContent = '–';
     return;
   }
-  const t1 = ws[ws.length - 1].t;
+  // the same span as the seismogram above: up to its latest sample (a window is centred half
+  // a window before the latest sample it holds, so the newest 5 time units have none yet)
+  const s = model.seis;
+  const t1 = s.t.length ? s.t[s.t.length - 1] : ws[ws.length - 1].t;
   const window = [t1 - SEIS_SPAN, t1];
   const bins = ws[0].power.length;
   const wMax = (bins - 1) * song.d_omega / PI;
