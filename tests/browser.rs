@@ -570,15 +570,15 @@ async fn the_page_knocks_the_fault_and_listens_to_it() {
         d.text("status-wring").await,
         d.js("return window.faultLab.errors").await
     );
-    // before the run has slipped three times the scan's horizon comes from the preset's slip
-    // rate in the study (31 per 1000: 1.5 × 32.3 → 48)
+    // before the run has failed three times the scan's horizon comes from the preset's failure
+    // rate (3.6 per 1000: 1.5 × 278 → 417, capped at 200)
     let presets = lab.req("GET", "/api/presets", None).await.1;
     let rate = presets
         .as_array()
         .unwrap()
         .iter()
         .find(|p| p["name"] == "light-plate")
-        .unwrap()["slips_per_1000"]
+        .unwrap()["failures_per_1000"]
         .as_f64()
         .unwrap();
     let from_rate = (1.5 * 1000.0 / rate).round().clamp(20.0, 200.0);
@@ -1084,6 +1084,11 @@ async fn the_page_fits_a_projector_and_has_a_classroom_view() {
             .await
             .as_u64()
             .unwrap();
+        assert_eq!(
+            d.js("return window.faultLab.guide").await,
+            json!({"open": true, "step": 0}),
+            "the guide opens on its first step"
+        );
         for k in 0..steps {
             let seen = d
                 .js("const g = document.getElementById('guide').getBoundingClientRect(); \

@@ -153,6 +153,43 @@ fn the_benchmark_scripts_run_short() {
     }
 }
 
+/// scripts/recording_size.sh, short: a finalised recording of a few seconds, its size per time
+/// unit printed from the file it measured (kept with OUT= to check it against the file), and
+/// the lab it started gone afterwards (its process group ended).
+#[test]
+fn the_recording_size_script_runs_short() {
+    let d = scratch("recsize");
+    let rrd = d.join("s.rrd");
+    let out = ok(Command::new("bash")
+        .args(["scripts/recording_size.sh", "3", "4"])
+        .env("FAULT_LAB", BIN)
+        .env("OUT", &rrd));
+    let bytes = std::fs::metadata(&rrd).expect("the kept recording").len();
+    let mb: f64 = out
+        .split(": ")
+        .nth(1)
+        .and_then(|r| r.split(" MB").next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no size in {out}"));
+    assert!(
+        (mb - bytes as f64 / 1e6).abs() < 0.006,
+        "{out} for {bytes} bytes"
+    );
+    assert!(out.contains("kB per time unit"), "{out}");
+    let left = Command::new("sh")
+        .args([
+            "-c",
+            &format!(
+                "pgrep -f '[s]erve --port 0 --record {}' || true",
+                rrd.display()
+            ),
+        ])
+        .output()
+        .unwrap();
+    assert!(left.stdout.is_empty(), "the script left its lab running");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
 fn which(cmd: &str) -> bool {
     Command::new("sh")
         .args(["-c", &format!("command -v {cmd}")])

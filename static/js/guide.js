@@ -48,8 +48,9 @@ function show() {
 }
 
 // The box goes where it covers least of what its step outlines: of nine places on the
-// window (its corners, the middles of its edges, its centre), the one whose overlap with the
-// outlined panels and plots is smallest (ties: the first, bottom left).
+// window (its corners, the middles of its edges, its centre) and the top corners of the 3D
+// view, the one whose overlap with the outlined panels and plots is smallest (ties: the
+// first, bottom left).
 function place() {
   const box = $('guide');
   if (box.classList.contains('hidden')) return;
@@ -59,17 +60,18 @@ function place() {
   const top = (document.querySelector('header') || { offsetHeight: 0 }).offsetHeight + m;
   const xs = [m, Math.max(m, innerWidth - w - m), Math.max(m, (innerWidth - w) / 2)];
   const ys = [Math.max(top, innerHeight - h - m), top, Math.max(top, (innerHeight - h) / 2)];
+  const spots = ys.flatMap((y) => xs.map((x) => [x, y]));
+  const view = $('view-wrap') && $('view-wrap').getBoundingClientRect();
+  if (view && view.width > 0) spots.push([view.left + 8, view.top + 8], [Math.max(m, view.right - w - 8), view.top + 8]);
   let best = null;
-  for (const y of ys) {
-    for (const x of xs) {
-      let covered = 0;
-      for (const r of outlined) {
-        const ox = Math.min(x + w, r.right) - Math.max(x, r.left);
-        const oy = Math.min(y + h, r.bottom) - Math.max(y, r.top);
-        if (ox > 0 && oy > 0) covered += ox * oy;
-      }
-      if (!best || covered < best.covered - 1) best = { x, y, covered };
+  for (const [x, y] of spots) {
+    let covered = 0;
+    for (const r of outlined) {
+      const ox = Math.min(x + w, r.right) - Math.max(x, r.left);
+      const oy = Math.min(y + h, r.bottom) - Math.max(y, r.top);
+      if (ox > 0 && oy > 0) covered += ox * oy;
     }
+    if (!best || covered < best.covered - 1) best = { x, y, covered };
   }
   box.style.left = `${Math.round(best.x)}px`;
   box.style.top = `${Math.round(best.y)}px`;
@@ -84,7 +86,8 @@ function close() {
 export function init() {
   $('guide-open').onclick = () => { $('guide').classList.remove('hidden'); show(); };
   $('guide-prev').onclick = () => { if (step > 0) { step -= 1; show(); } };
-  $('guide-next').onclick = () => { if (step < GUIDE.length - 1) { step += 1; show(); } else close(); };
+  // "done" on the last step closes the guide; opened again, it starts from the first
+  $('guide-next').onclick = () => { if (step < GUIDE.length - 1) { step += 1; show(); } else { close(); step = 0; } };
   $('guide-close').onclick = close;
   lab.guide = { open: false, step: 0 };
   lab.guideSteps = GUIDE.length;

@@ -38,7 +38,7 @@ export const model = {
   twins: null,         // GET /api/twins: the twin faults running, or the last ones
   twinsRun: 0,         // the first twins' id of this run (earlier ones are of an earlier run)
   modeShown: false,    // the 3D view animates the mode instead of the run
-  presets: [],         // GET /api/presets: [{name, summary, slips_per_1000}]
+  presets: [],         // GET /api/presets: [{name, summary, slips_per_1000, failures_per_1000}]
   presetName: null,    // the shipped preset the run started from
   presetModel: null,   // the preset whose model the state has (after a restore too)
   recording: null,     // path of the server's recording, if any

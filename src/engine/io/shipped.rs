@@ -32,6 +32,9 @@ pub struct Preset {
     /// Slips per 1000 time units of the preset's model, as the oscillations study measured
     /// them (mean over its two seeds' 800 time units each, docs/study/report.md), if it has.
     pub slips_per_1000: Option<f64>,
+    /// Failures (the macroscopic slips) per 1000 time units of an unperturbed run of the
+    /// preset from its shipped state (docs/model.md's table of the slip classes), if measured.
+    pub failures_per_1000: Option<f64>,
 }
 
 /// A preset's resonance as `fault-lab ringdown --preset NAME` measured it: the dominant mode
@@ -62,6 +65,7 @@ pub const PRESETS: &[Preset] = &[Preset {
     made_with: "fault-lab prepare --out assets/default.flstate",
     ring: SPEC_DEFAULT_RING,
     slips_per_1000: Some(1.9),
+    failures_per_1000: Some(1.58),
 },
 Preset {
     name: "light-plate",
@@ -71,6 +75,7 @@ Preset {
     made_with: "fault-lab prepare --set system.top_plate_mass=0.1 --out assets/presets/light-plate.flstate",
     ring: LIGHT_PLATE_RING,
     slips_per_1000: Some(31.0),
+    failures_per_1000: Some(3.60),
 },
 Preset {
     name: SINGING_NAME,
@@ -86,6 +91,7 @@ Preset {
                 --out assets/presets/low-damping.flstate",
     ring: SINGING_RING,
     slips_per_1000: Some(1.9),
+    failures_per_1000: Some(1.50),
 }];
 
 /// The song study's loudest point (docs/study/song.md): of the points where both seeds sing,
@@ -137,7 +143,8 @@ const LIGHT_PLATE_RING: Option<MeasuredRing> = Some(MeasuredRing {
 /// What the light-plate preset shows (docs/study/report.md).
 const LIGHT_PLATE_SUMMARY: &str =
     "SPEC's model with a top plate of 0.1 grain masses, the study's closest regime: \
-     short slips (median 1.5 time units, about 30 per 1000) and the most replica weight at ω_AF \
+     many short micro-slips (about 30 slips of either class per 1000 time units) between \
+     failures that come in bursts (3.6 per 1000, docs/model.md), the most replica weight at ω_AF \
      of all points, but ω* is never at ω_AF: no acoustic-fluidization peak; it rings at 1.11π \
      and its normal stress resonates there (gain 2.9), not at ω_AF (docs/study).";
 

@@ -977,7 +977,7 @@ async fn get_presets() -> Json<serde_json::Value> {
     Json(serde_json::Value::Array(
         crate::engine::io::shipped::PRESETS
             .iter()
-            .map(|p| serde_json::json!({"name": p.name, "summary": p.summary, "slips_per_1000": p.slips_per_1000}))
+            .map(|p| serde_json::json!({"name": p.name, "summary": p.summary, "slips_per_1000": p.slips_per_1000, "failures_per_1000": p.failures_per_1000}))
             .collect(),
     ))
 }

@@ -504,7 +504,7 @@ pub fn document() -> Value {
     );
     paths.insert(
         "/api/presets".into(),
-        json!({"get": {"summary": "The shipped presets: [{name, summary, slips_per_1000}] (slips_per_1000: the model's slip rate in the oscillations study, or null; POST /api/reset {\"preset\": name} starts from one)", "responses": {"200": {"description": "presets"}}}}),
+        json!({"get": {"summary": "The shipped presets: [{name, summary, slips_per_1000, failures_per_1000}] (slips_per_1000: the model's slip rate of either class in the oscillations study, failures_per_1000: its failures' rate from the shipped state, docs/model.md; each or null; POST /api/reset {\"preset\": name} starts from one)", "responses": {"200": {"description": "presets"}}}}),
     );
     paths.insert("/api/openapi.json".into(), json!({"get": {"summary": "This document", "responses": {"200": {"description": "OpenAPI 3 document", "content": {"application/json": {"schema": {"type": "object", "required": ["openapi", "paths", "components"]}}}}}}}));
     paths.insert(

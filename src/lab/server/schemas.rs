@@ -270,6 +270,7 @@ pub(crate) fn components() -> Map<String, Value> {
             ("name", text()),
             ("summary", text()),
             ("slips_per_1000", maybe(num())),
+            ("failures_per_1000", maybe(num())),
         ])),
     );
     let copy = obj(&[

@@ -12,6 +12,8 @@ import { $ } from '../dom.js';
 
 const PI = Math.PI;
 let ringPlot, specPlot;
+// the time the page showed when the knock was asked for, and the knock's number
+let pressedAt = null;
 
 // How the ring decays, in words: e^(−γt) with γ written properly (a ring that grows over the
 // fit says so).
@@ -37,7 +39,9 @@ function showStatus() {
   const r = k.result;
   if (!r) { $('knock-status').textContent = `knock ${k.id}: ${k.ended}`; return; }
   if (r.omega_ring == null) { $('knock-status').textContent = `knock ${k.id} at t = ${fixed(r.t, 1)}: no ring above 0.15π found`; return; }
-  $('knock-status').innerHTML = `knock ${k.id} at t = ${fixed(r.t, 1)}: it rings at <b>ω<sub>ring</sub> = ${fixed(r.omega_ring / PI, 3)}π</b>, ` +
+  // the copy is of the lab's state when the request came, a little after what the page showed
+  const seen = pressedAt && pressedAt.id === k.id && Math.abs(r.t - pressedAt.t) >= 0.05 ? ` (the page showed ${fixed(pressedAt.t, 1)})` : '';
+  $('knock-status').innerHTML = `knock ${k.id} at t = ${fixed(r.t, 1)}${seen}: it rings at <b>ω<sub>ring</sub> = ${fixed(r.omega_ring / PI, 3)}π</b>, ` +
     `Q = ${r.q == null ? '∞' : fixed(r.q, 1)}${decay(r.gamma)}; Eq. (1) says ω<sub>AF</sub> = ${fixed(r.omega_af / PI, 3)}π, ` +
     `so the measured ring is ${fixed(r.omega_ring / r.omega_af, 2)} × Eq. (1)'s` + (r.slipping ? ' — the state was slipping (a failure or a micro-slip under way): this is the slip\'s ring' : '') +
     (r.perturbation_removed != null ? ' (the perturbation was switched off in the knocked copy, so that its forcing is not taken for the ring)' : '') +
@@ -84,8 +88,11 @@ export function init() {
   });
   $('knock-start').onclick = async () => {
     const req = { form: $('knock-form').value, size: Number($('knock-size').value), horizon: Number($('knock-horizon').value) };
+    const shown = model.lastFrame ? model.lastFrame.header.t : null;
     try {
-      takeKnock(await api('POST', 'knock', req));
+      const k = await api('POST', 'knock', req);
+      pressedAt = shown == null ? null : { id: k.id, t: shown };
+      takeKnock(k);
       showStatus();
     } catch (e) { $('knock-status').textContent = e.message; }
   };

@@ -198,12 +198,12 @@ function suggestHorizon() {
   const note = $('scan-horizon-note');
   if (gaps.length < 2) {
     const m = model.presets.find((q) => q.name === model.presetModel);
-    const rate = m && m.slips_per_1000;
+    const rate = m && m.failures_per_1000;
     if (rate) {
       const interval = 1000 / rate;
       const h = Math.min(200, Math.max(20, Math.round(1.5 * interval)));
       $('scan-horizon').value = String(h);
-      note.innerHTML = `horizon ${h}: 1.5 × the time between slips (of either class) of ${model.presetModel}'s model in the study (${fixed(interval, 0)}: ${rate} per 1000 time units, docs/study/report.md)` +
+      note.innerHTML = `horizon ${h}: 1.5 × the mean time between failures of ${model.presetModel}'s model from its shipped state (${fixed(interval, 0)}: ${rate} per 1000 time units, docs/model.md)` +
         (1.5 * interval > 200 ? ', capped at 200: <b class="warn">most copies will reach the horizon without a slip</b>' : '') + '; 1.5 × this run\'s time between failures once it has had three';
       return;
     }
