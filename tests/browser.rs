@@ -1164,6 +1164,18 @@ async fn the_page_fits_a_projector_and_has_a_classroom_view() {
         .await,
         "the classroom view's perturbation switch did nothing"
     );
+    // its Knock shows the knock large on the 3D view, listening and then its answer
+    d.click("#class-bar button[data-click='knock-start']").await;
+    assert!(
+        wait_until(Duration::from_secs(60), async || d
+            .js("const e = document.getElementById('class-knock'); \
+                 return e.offsetParent !== null && /knock \\d+ at t = /.test(e.textContent)")
+            .await
+            == json!(true))
+        .await,
+        "the classroom view does not show the knock: {:?}",
+        d.text("class-knock").await
+    );
     // the perturbation's on period is marked under x and μ_eff, from the pressure history
     assert!(
         wait_until(Duration::from_secs(30), async || d

@@ -688,6 +688,14 @@ async fn spectra_along_the_run() {
         "two spectra along the run"
     );
     lab.req("POST", "/api/pause", None).await;
+    // a replica under way at the pause still adds its point: the series is read once it is in
+    assert!(
+        wait_until(Duration::from_secs(60), async || lab.state().await
+            ["spectra_running"]
+            == 0)
+        .await,
+        "a replica of the series still running"
+    );
     let (_, a) = lab.req("GET", "/api/spectra/along", None).await;
     let points = a["points"].as_array().unwrap();
     assert_eq!(a["bins"], json!([20, 28, 36]));
@@ -723,7 +731,10 @@ async fn spectra_along_the_run() {
     // the latest spectrum's own bins agree with its point in the series
     let (_, latest) = lab.req("GET", "/api/spectrum/latest", None).await;
     let last = points.last().unwrap();
-    if (latest["t"].as_f64().unwrap() - last["t"].as_f64().unwrap()).abs() < 1e-9 {
+    // (when it is that replica: the manual one, of its own bin width, may start at the same
+    // time when the lab is paused)
+    let same_bins = latest["omega"][1] == idle["omega"][1];
+    if same_bins && (latest["t"].as_f64().unwrap() - last["t"].as_f64().unwrap()).abs() < 1e-9 {
         let c = latest["c_hat"].as_array().unwrap();
         let j20 = c[20].as_f64().unwrap() as f32 as f64;
         assert_eq!(last["c_hat"][0].as_f64().unwrap(), j20);

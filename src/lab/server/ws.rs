@@ -130,7 +130,12 @@ async fn session(socket: WebSocket, s: AppState) {
                 _ = shutdown.changed() => break,
             };
             if sink.send(msg).await.is_err() {
-                break;
+                // a client's close came between two frames: the WebSocket layer takes no
+                // frame of ours now, but flushing sends the reply it queued to that close
+                if sink.flush().await.is_ok() {
+                    tokio::time::sleep(CLOSE_LINGER).await;
+                }
+                return;
             }
         }
         let _ = sink.send(Message::Close(None)).await;

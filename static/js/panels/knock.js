@@ -7,7 +7,7 @@ import { model, on, takeKnock, shownKnock } from '../model.js';
 import { api } from '../wire.js';
 import { LivePlot, robustRange } from '../plots.js';
 import { fixed, num } from '../format.js';
-import { registerPanel, showGroup } from '../layout.js';
+import { registerPanel, showGroup, isClassroom } from '../layout.js';
 import { $ } from '../dom.js';
 
 const PI = Math.PI;
@@ -23,7 +23,17 @@ function decay(gamma) {
   return ` (its amplitude does not decay over the fit: γ = ${num(gamma, 2)} per time unit)`;
 }
 
+// The knock's status in the panel and, in the classroom view, large on the 3D view (a knock
+// of this run, listening or done).
 function showStatus() {
+  setStatus();
+  const k = model.knock;
+  const mine = k && k.current_run !== false && k.id >= model.ring.knockRun;
+  $('class-knock').innerHTML = $('knock-status').innerHTML;
+  $('class-knock').classList.toggle('hidden', !(isClassroom() && mine));
+}
+
+function setStatus() {
   const k = model.knock;
   $('knock-cancel').disabled = !(k && k.running);
   $('knock-start').disabled = !!(k && k.running);
@@ -105,6 +115,7 @@ export function init() {
   };
   on('knock', showStatus);
   on('ring', showStatus);
+  on('layout', showStatus);
   on('knock-result', () => showGroup('knock', true));
   registerPanel('knock', draw);
 }
