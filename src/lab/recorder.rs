@@ -457,56 +457,46 @@ impl Recorder {
         }
         let batch = std::mem::take(&mut self.batch);
         for (entity, (times, values, width)) in batch.scalars {
-            let r = rerun::Scalars::new(values)
-                .columns(std::iter::repeat_n(width, times.t.len()))
-                .map_err(|e| e.to_string())
-                .and_then(|c| {
-                    self.rec
-                        .send_columns(entity, times.columns(), c)
-                        .map_err(|e| e.to_string())
-                });
-            self.check(r);
+            let rows = times.t.len();
+            let columns = rerun::Scalars::new(values).columns(std::iter::repeat_n(width, rows));
+            self.send_chunk(&entity, &times, columns);
         }
         let (times, positions, lengths) = batch.grains;
-        if !times.t.is_empty() {
-            let r = rerun::Points3D::update_fields()
-                .with_positions(positions)
-                .columns(lengths)
-                .map_err(|e| e.to_string())
-                .and_then(|c| {
-                    self.rec
-                        .send_columns("grains", times.columns(), c)
-                        .map_err(|e| e.to_string())
-                });
-            self.check(r);
-        }
+        let columns = rerun::Points3D::update_fields()
+            .with_positions(positions)
+            .columns(lengths);
+        self.send_chunk("grains", &times, columns);
         let (times, translations) = batch.plate;
-        if !times.t.is_empty() {
-            let r = rerun::Transform3D::update_fields()
-                .with_many_translation(translations)
-                .columns_of_unit_batches()
-                .map_err(|e| e.to_string())
-                .and_then(|c| {
-                    self.rec
-                        .send_columns("plates/top", times.columns(), c)
-                        .map_err(|e| e.to_string())
-                });
-            self.check(r);
-        }
+        let columns = rerun::Transform3D::update_fields()
+            .with_many_translation(translations)
+            .columns_of_unit_batches();
+        self.send_chunk("plates/top", &times, columns);
         let (times, strips) = batch.paths;
-        if !times.t.is_empty() {
-            let per_frame = strips.len() / times.t.len();
-            let r = rerun::LineStrips3D::update_fields()
-                .with_strips(strips)
-                .columns(std::iter::repeat_n(per_frame, times.t.len()))
-                .map_err(|e| e.to_string())
-                .and_then(|c| {
-                    self.rec
-                        .send_columns("trajectories", times.columns(), c)
-                        .map_err(|e| e.to_string())
-                });
-            self.check(r);
+        let per_frame = strips.len() / times.t.len().max(1);
+        let columns = rerun::LineStrips3D::update_fields()
+            .with_strips(strips)
+            .columns(std::iter::repeat_n(per_frame, times.t.len()));
+        self.send_chunk("trajectories", &times, columns);
+    }
+
+    /// One chunk of `entity`: the rows at `times` of the serialised `columns` (none: nothing).
+    fn send_chunk<C>(
+        &mut self,
+        entity: &str,
+        times: &Times,
+        columns: Result<C, rerun::SerializationError>,
+    ) where
+        C: IntoIterator<Item = rerun::SerializedComponentColumn>,
+    {
+        if times.t.is_empty() {
+            return;
         }
+        let r = columns.map_err(|e| e.to_string()).and_then(|c| {
+            self.rec
+                .send_columns(entity, times.columns(), c)
+                .map_err(|e| e.to_string())
+        });
+        self.check(r);
     }
 
     fn set_time(&self, t: f64, step: u64) {

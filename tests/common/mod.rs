@@ -189,22 +189,44 @@ pub mod rrd {
     use rerun::log::{Chunk, LogMsg};
     use std::collections::BTreeMap;
 
-    /// Rows of data over time per entity path of a recording (static rows — a series' style
-    /// or name, fixed geometry — are not counted: an entity that has only them is 0).
-    pub fn entity_rows(bytes: &[u8]) -> Result<BTreeMap<String, usize>, String> {
-        let mut out = BTreeMap::new();
+    /// Each chunk of a recording, in its order, to `each`; the number of messages read (an
+    /// undecodable message is the error).
+    fn each_chunk(bytes: &[u8], mut each: impl FnMut(&Chunk)) -> Result<usize, String> {
         let mut msgs = 0;
         for msg in DecoderApp::decode_lazy(std::io::BufReader::new(bytes)) {
             let msg = msg.map_err(|e| e.to_string())?;
             msgs += 1;
             if let LogMsg::ArrowMsg(_, arrow) = msg {
-                let chunk = Chunk::from_arrow_msg(&arrow).map_err(|e| e.to_string())?;
-                let rows = out.entry(chunk.entity_path().to_string()).or_insert(0);
-                if !chunk.is_static() {
-                    *rows += chunk.num_rows();
-                }
+                each(&Chunk::from_arrow_msg(&arrow).map_err(|e| e.to_string())?);
             }
         }
+        Ok(msgs)
+    }
+
+    /// Each chunk of data over time of `entity`, in the recording's order, to `each`.
+    fn each_temporal_chunk_of(
+        bytes: &[u8],
+        entity: &str,
+        mut each: impl FnMut(&Chunk),
+    ) -> Result<(), String> {
+        each_chunk(bytes, |chunk| {
+            if !chunk.is_static() && chunk.entity_path().to_string() == entity {
+                each(chunk);
+            }
+        })
+        .map(|_| ())
+    }
+
+    /// Rows of data over time per entity path of a recording (static rows — a series' style
+    /// or name, fixed geometry — are not counted: an entity that has only them is 0).
+    pub fn entity_rows(bytes: &[u8]) -> Result<BTreeMap<String, usize>, String> {
+        let mut out = BTreeMap::new();
+        let msgs = each_chunk(bytes, |chunk| {
+            let rows = out.entry(chunk.entity_path().to_string()).or_insert(0);
+            if !chunk.is_static() {
+                *rows += chunk.num_rows();
+            }
+        })?;
         if msgs == 0 {
             return Err("no messages".into());
         }
@@ -216,28 +238,25 @@ pub mod rrd {
     pub fn series_names(bytes: &[u8]) -> Result<BTreeMap<String, Vec<String>>, String> {
         let mut scalars = BTreeMap::new();
         let mut names: BTreeMap<String, Vec<String>> = BTreeMap::new();
-        for msg in DecoderApp::decode_lazy(std::io::BufReader::new(bytes)) {
-            if let LogMsg::ArrowMsg(_, arrow) = msg.map_err(|e| e.to_string())? {
-                let chunk = Chunk::from_arrow_msg(&arrow).map_err(|e| e.to_string())?;
-                let entity = chunk.entity_path().to_string();
-                if chunk.is_static() {
-                    for row in
-                        chunk.iter_component::<rerun::components::Name>("SeriesLines:names".into())
-                    {
-                        names
-                            .entry(entity.clone())
-                            .or_default()
-                            .extend(row.iter().map(|n| n.as_str().to_owned()));
-                    }
-                } else if chunk
-                    .components()
-                    .get_array("Scalars:scalars".into())
-                    .is_some()
+        each_chunk(bytes, |chunk| {
+            let entity = chunk.entity_path().to_string();
+            if chunk.is_static() {
+                for row in
+                    chunk.iter_component::<rerun::components::Name>("SeriesLines:names".into())
                 {
-                    scalars.insert(entity, Vec::new());
+                    names
+                        .entry(entity.clone())
+                        .or_default()
+                        .extend(row.iter().map(|n| n.as_str().to_owned()));
                 }
+            } else if chunk
+                .components()
+                .get_array("Scalars:scalars".into())
+                .is_some()
+            {
+                scalars.insert(entity, Vec::new());
             }
-        }
+        })?;
         for (entity, n) in &mut scalars {
             *n = names.remove(entity).unwrap_or_default();
         }
@@ -248,46 +267,33 @@ pub mod rrd {
     /// recording's order.
     pub fn scalar_values(bytes: &[u8], entity: &str) -> Result<Vec<f64>, String> {
         let mut out = Vec::new();
-        for msg in DecoderApp::decode_lazy(std::io::BufReader::new(bytes)) {
-            if let LogMsg::ArrowMsg(_, arrow) = msg.map_err(|e| e.to_string())? {
-                let chunk = Chunk::from_arrow_msg(&arrow).map_err(|e| e.to_string())?;
-                if chunk.is_static() || chunk.entity_path().to_string() != entity {
-                    continue;
-                }
-                for row in chunk.iter_slices::<f64>("Scalars:scalars".into()) {
-                    out.extend_from_slice(row);
-                }
+        each_temporal_chunk_of(bytes, entity, |chunk| {
+            for row in chunk.iter_slices::<f64>("Scalars:scalars".into()) {
+                out.extend_from_slice(row);
             }
-        }
+        })?;
         Ok(out)
     }
 
     /// The values of each bar chart logged to `entity`, in the recording's order.
     pub fn bar_charts(bytes: &[u8], entity: &str) -> Result<Vec<Vec<f64>>, String> {
-        let mut out = Vec::new();
-        for msg in DecoderApp::decode_lazy(std::io::BufReader::new(bytes)) {
-            if let LogMsg::ArrowMsg(_, arrow) = msg.map_err(|e| e.to_string())? {
-                let chunk = Chunk::from_arrow_msg(&arrow).map_err(|e| e.to_string())?;
-                if chunk.is_static() || chunk.entity_path().to_string() != entity {
-                    continue;
-                }
-                for row in
-                    chunk.iter_component::<rerun::components::TensorData>("BarChart:values".into())
-                {
-                    for t in row.iter() {
-                        let values = match &t.0.buffer {
-                            rerun::datatypes::TensorBuffer::F64(b) => b.to_vec(),
-                            rerun::datatypes::TensorBuffer::F32(b) => {
-                                b.iter().map(|&v| f64::from(v)).collect()
-                            }
-                            other => return Err(format!("bar chart of {other:?}")),
-                        };
-                        out.push(values);
+        let (mut out, mut odd) = (Vec::new(), None);
+        each_temporal_chunk_of(bytes, entity, |chunk| {
+            for row in
+                chunk.iter_component::<rerun::components::TensorData>("BarChart:values".into())
+            {
+                for t in row.iter() {
+                    match &t.0.buffer {
+                        rerun::datatypes::TensorBuffer::F64(b) => out.push(b.to_vec()),
+                        rerun::datatypes::TensorBuffer::F32(b) => {
+                            out.push(b.iter().map(|&v| f64::from(v)).collect())
+                        }
+                        other => odd = Some(format!("bar chart of {other:?}")),
                     }
                 }
             }
-        }
-        Ok(out)
+        })?;
+        odd.map_or(Ok(out), Err)
     }
 
     /// Fails naming every scalar series of the recording without a legend name that states
