@@ -178,6 +178,52 @@ fn rate_between(a: &[f64; 4], b: &[f64; 4]) -> String {
     )
 }
 
+/// The guide's step `step` (from 1) opened on the page as it is, pictured as `name`, and the
+/// guide closed again.
+async fn guide_screenshot(d: &Driver, step: u64, name: &str) {
+    d.click("#guide-open").await;
+    // a guide closed mid-way opens where it was left
+    for _ in 0..8 {
+        if d.js("return window.faultLab.guide.step").await == json!(0) {
+            break;
+        }
+        d.click("#guide-prev").await;
+    }
+    for _ in 1..step {
+        d.click("#guide-next").await;
+    }
+    assert_eq!(
+        d.js("return window.faultLab.guide").await,
+        json!({"open": true, "step": step - 1})
+    );
+    screenshot(d, name).await;
+    d.click("#guide-close").await;
+    assert_eq!(
+        d.js("return window.faultLab.guide.open").await,
+        json!(false)
+    );
+}
+
+/// Pause the lab in a stick phase (no slip of either class under way, the plate slower than
+/// the drive): paused at once when it is stuck, else let run for half a second and tried
+/// again, for at most two minutes. False when no stick phase came.
+async fn pause_in_a_stick_phase(lab: &Lab) -> bool {
+    let stuck = |st: &Value| {
+        let v = st["plate"]["v_top_x"].as_f64().unwrap_or(1.0).abs();
+        st["slip_in_progress_since"].is_null()
+            && v < st["config"]["drive_velocity"].as_f64().unwrap_or(0.0)
+    };
+    for _ in 0..240 {
+        let st = lab.req("POST", "/api/pause", None).await.1;
+        if stuck(&st) {
+            return true;
+        }
+        lab.req("POST", "/api/start", None).await;
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    }
+    false
+}
+
 /// One browser at a time: two Chromiums and two labs on the machine's two cores starve each
 /// other (a replica spectrum that takes 20 s alone then misses its 90 s).
 static ONE_BROWSER: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
@@ -410,6 +456,49 @@ async fn the_page_drives_the_lab() {
         rate_between(&quiet, &before),
         rate_between(&before, &along)
     );
+    // every tab in turn, the perturbation on and the spectra along the run still running:
+    // the frame rate and the page's lag behind the lab, printed for docs/performance.md (not
+    // asserted: timing on a loaded machine says nothing); the header's lag readout must be
+    // there, finite and never negative
+    let (st, _) = lab
+        .req("POST", "/api/perturb", Some(r#"{"amplitude": 0.05}"#))
+        .await;
+    assert_eq!(st, 200);
+    let mut per_tab = Vec::new();
+    for tab in ["slip", "vib", "seis", "knock", "scan", "twins"] {
+        d.click(&format!("#plot-tabs button[data-group='{tab}']"))
+            .await;
+        let a = page_rate(&d).await;
+        tokio::time::sleep(Duration::from_secs(4)).await;
+        let b = page_rate(&d).await;
+        per_tab.push(format!("{tab} {}", rate_between(&a, &b)));
+    }
+    let mut lag: Vec<f64> = d
+        .js("return window.faultLab.lag.filter((l) => l.running).map((l) => l.tu)")
+        .await
+        .as_array()
+        .map(|a| a.iter().filter_map(Value::as_f64).collect())
+        .unwrap_or_default();
+    assert!(
+        lag.len() >= 5 && lag.iter().all(|l| l.is_finite() && *l >= 0.0),
+        "the page's lag readings while running: {lag:?}"
+    );
+    let readout = d.text("status-lag").await.unwrap_or_default();
+    assert!(
+        readout.contains("behind") && readout.contains("t.u."),
+        "the header's lag readout: {readout:?}"
+    );
+    lag.sort_by(f64::total_cmp);
+    eprintln!(
+        "page with every tab in turn (perturbed, spectra along the run on): {}; lag behind the lab over {} readings: median {:.2}, largest {:.2} time units",
+        per_tab.join("; "),
+        lag.len(),
+        lag[lag.len() / 2],
+        lag[lag.len() - 1]
+    );
+    let (st, _) = lab.req("DELETE", "/api/perturb", None).await;
+    assert_eq!(st, 200);
+    d.click("#plot-tabs button[data-group='vib']").await;
     screenshot(&d, "ui-fig1.png").await;
     d.click("#along-on").await;
     assert!(
@@ -827,7 +916,7 @@ async fn the_page_knocks_the_fault_and_listens_to_it() {
         .await
         .as_u64()
         .unwrap();
-    assert_eq!(steps, 7, "the steps of docs/teaching.md");
+    assert_eq!(steps, 8, "the steps of docs/teaching.md");
     for k in 0..steps {
         let at = d.js("return window.faultLab.guide").await;
         assert_eq!(at, json!({"open": true, "step": k}));
@@ -842,7 +931,11 @@ async fn the_page_knocks_the_fault_and_listens_to_it() {
             outlined.as_u64().unwrap() >= 1,
             "step {k}: nothing outlined"
         );
-        screenshot(&d, &format!("guide-{}.png", k + 1)).await;
+        // the tuning and the twins (steps 4 and 5) are pictured where the page has them:
+        // the_page_meters_the_response_and_runs_twin_faults
+        if ![3, 4].contains(&k) {
+            screenshot(&d, &format!("guide-{}.png", k + 1)).await;
+        }
         d.click("#guide-next").await;
     }
     assert_eq!(
@@ -1055,11 +1148,14 @@ async fn the_page_fits_a_projector_and_has_a_classroom_view() {
             Some(json!({"width": w, "height": h})),
         )
         .await;
+        // the x plot's tab (the guide's walk at the wider size ends on another)
+        d.click("#plot-tabs button[data-group='slip']").await;
         tokio::time::sleep(Duration::from_millis(500)).await;
         let fit = d
             .js("const e = document.documentElement, hd = document.querySelector('header'); \
                  return [innerWidth, innerHeight, e.scrollWidth, e.scrollHeight, hd.offsetHeight, \
-                 document.getElementById('view-wrap').offsetHeight, document.getElementById('plot-x').clientHeight]")
+                 document.getElementById('view-wrap').offsetHeight, document.getElementById('plot-x').clientHeight, \
+                 document.getElementById('guide-open').getBoundingClientRect().right]")
             .await;
         let v: Vec<f64> = fit
             .as_array()
@@ -1075,6 +1171,8 @@ async fn the_page_fits_a_projector_and_has_a_classroom_view() {
         assert!(v[4] < 48.0, "the header wraps at {w}×{h}: {fit}");
         assert!(v[5] > 0.4 * v[1], "the 3D view is small at {w}×{h}: {fit}");
         assert!(v[6] > 60.0, "the x plot is squeezed at {w}×{h}: {fit}");
+        // the header's last button is on the screen, not cut by its overflow
+        assert!(v[7] <= v[0], "the header's Guide button is cut at {w}×{h}: {fit}");
         screenshot(&d, &format!("ui-{w}x{h}.png")).await;
         // the guide's box leaves the plots its step outlines in view (it covers at most a
         // tenth of each), and the step's first control is on the screen
@@ -1136,9 +1234,11 @@ async fn the_page_fits_a_projector_and_has_a_classroom_view() {
         .js("return [document.getElementById('controls').offsetParent === null, \
              document.getElementById('view-wrap').offsetHeight / innerHeight, \
              document.getElementById('plot-x').offsetParent !== null, document.getElementById('plot-mu').offsetParent !== null, \
-             document.getElementById('plot-p').offsetParent === null, document.getElementById('class-bar').offsetParent !== null]")
+             document.getElementById('plot-p').offsetParent === null, document.getElementById('class-bar').offsetParent !== null, \
+             document.getElementById('guide-open').getBoundingClientRect().right <= innerWidth]")
         .await;
     assert_eq!(room[0], json!(true), "{room}");
+    assert_eq!(room[6], json!(true), "the header's Guide button is cut: {room}");
     assert!(room[1].as_f64().unwrap() > 0.55, "{room}");
     for k in 2..6 {
         assert_eq!(room[k], json!(true), "{room}");
@@ -1371,6 +1471,40 @@ async fn the_page_meters_the_response_and_runs_twin_faults() {
         "no point on the meter's history: {:?}",
         d.text("meter-detail").await
     );
+    // tuning ω across the resonance draws the curve: ω_ring/2 and ω_AF join ω_ring on the
+    // meter's history (each once its reading has settled clear of failures), then back to
+    // ω_ring for the twins; the guide's step 4 pictures it
+    for (button, points) in [("#omega-off", 2), ("#omega-af", 3)] {
+        d.click(button).await;
+        assert!(
+            wait_until(Duration::from_secs(180), async || d
+                .js("return window.faultLab.meter().history.length")
+                .await
+                .as_u64()
+                .unwrap_or(0)
+                >= points)
+            .await,
+            "after {button}, the meter's history: {} ({:?})",
+            d.js("return window.faultLab.meter().history").await,
+            d.text("meter-detail").await
+        );
+    }
+    let omegas = d
+        .js("return window.faultLab.meter().history.map((p) => p.omega)")
+        .await;
+    let omegas: Vec<f64> = omegas
+        .as_array()
+        .map(|a| a.iter().filter_map(Value::as_f64).collect())
+        .unwrap_or_default();
+    let af = lab.state().await["omega_af"].as_f64().unwrap();
+    for want in [ring / 2.0, ring, af] {
+        assert!(
+            omegas.iter().any(|w| (w - want).abs() < 0.01 * pi),
+            "{want} not among the meter's points {omegas:?}"
+        );
+    }
+    guide_screenshot(&d, 4, "guide-4.png").await;
+    d.click("#omega-ring").await;
     // twin faults from the panel: a horizon out of bounds is the server's refusal, shown
     d.js("document.getElementById('twins-horizon').value = '5'; document.getElementById('twins-nulls').value = '1'; return 0")
         .await;
@@ -1398,9 +1532,14 @@ async fn the_page_meters_the_response_and_runs_twin_faults() {
             .is_some_and(|m| m.contains("/api/twins") && m.contains("400"))),
         "console errors: {severe:?}"
     );
-    // then a short horizon, the live run paused (the copies have the core it used):
-    // progress, then the answer in words with every copy drawn
-    lab.req("POST", "/api/pause", None).await;
+    // then a short horizon, the live run paused in a stick phase (the copies have the core
+    // it used; the twins fork a stuck fault): progress, then the answer in words with every
+    // copy drawn
+    assert!(
+        pause_in_a_stick_phase(&lab).await,
+        "no stick phase to fork the twins from: {}",
+        lab.state().await
+    );
     d.js("document.getElementById('twins-horizon').value = '150'; return 0")
         .await;
     d.click("#twins-start").await;
@@ -1470,6 +1609,7 @@ async fn the_page_meters_the_response_and_runs_twin_faults() {
         d.js("return window.faultLab.plot('plot-twins-x')").await
     );
     screenshot(&d, "ui-twins.png").await;
+    guide_screenshot(&d, 5, "guide-5.png").await;
     // another preset: the twins were of the earlier run, their answer goes
     lab.req("POST", "/api/reset", Some(r#"{"preset": "light-plate"}"#))
         .await;

@@ -26,6 +26,16 @@ async fn rest_state_machine_start_pause_reset() {
             > t0 + 1.0)
         .await
     );
+    // while running the clock moves on and says so
+    let (st, c1) = lab.req("GET", "/api/clock", None).await;
+    assert_eq!((st, c1["running"].clone()), (200, json!(true)), "{c1}");
+    assert!(
+        wait_until(Duration::from_secs(20), async || lab.req("GET", "/api/clock", None).await.1["t"]
+            .as_f64()
+            .unwrap_or(0.0)
+            > c1["t"].as_f64().unwrap() + 0.5)
+        .await
+    );
     let (_, s) = lab.req("POST", "/api/pause", None).await;
     assert_eq!(s["running"], false);
     let a = lab.state().await["t"].as_f64().unwrap();
@@ -33,6 +43,18 @@ async fn rest_state_machine_start_pause_reset() {
     let b = lab.state().await["t"].as_f64().unwrap();
     assert_eq!(a, b, "paused must not advance");
     assert!(a > t0);
+    // the clock is the latest published frame's: once the paused frame is out it is the
+    // paused state's time and step, exactly
+    let paused = lab.state().await;
+    assert!(
+        wait_until(Duration::from_secs(5), async || {
+            let (st, c) = lab.req("GET", "/api/clock", None).await;
+            st == 200 && c["running"] == false && c["t"] == paused["t"] && c["step"] == paused["step"]
+        })
+        .await,
+        "the clock never showed the paused state {}",
+        paused["t"]
+    );
     let (st, s) = lab.req("POST", "/api/reset", None).await;
     assert_eq!(st, 200);
     assert_eq!(s["t"].as_f64().unwrap(), t0);
@@ -1722,4 +1744,26 @@ fn the_schema_check_refuses_what_it_should() {
     assert!(ok("T", serde_json::json!([1, 2, 3])).is_err(), "maxItems");
     let unknown = serde_json::json!({"type": "string", "pattern": "x"});
     assert!(schema::check(&doc, &unknown, &serde_json::json!("x")).is_err());
+}
+
+/// Twin faults fork a stuck fault: asked while a slip is under way (the light plate's shipped
+/// state is mid-failure: its plate slides from t = 200 to about 287) they are refused with a
+/// 409 that says why and when to ask, and nothing starts.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn twin_faults_are_refused_mid_slip() {
+    let lab = Lab::start(None).await;
+    let (st, v) = lab
+        .req("POST", "/api/reset", Some(r#"{"preset": "light-plate"}"#))
+        .await;
+    assert_eq!(st, 200, "{v}");
+    let v_top = v["plate"]["v_top_x"].as_f64().unwrap().abs();
+    let drive = v["config"]["drive_velocity"].as_f64().unwrap();
+    assert!(v_top > 2.0 * drive, "the shipped light-plate state is not slipping: {v_top}");
+    let (st, e) = lab.req("POST", "/api/twins", Some("{}")).await;
+    assert_eq!(st, 409, "{e}");
+    let why = e["error"].as_str().unwrap_or_default();
+    assert!(why.contains("slip is under way") && why.contains("stick phase"), "{why}");
+    let (st, status) = lab.req("GET", "/api/twins", None).await;
+    assert_eq!((st, status), (200, Value::Null));
+    lab.shutdown().await;
 }

@@ -656,14 +656,7 @@ impl Worker {
             copy.set_pressure(p0);
             factor
         });
-        // in a slip: as the slip detector sees the run, or by the plate's own speed (a state
-        // restored or reset mid-slip, which the detector has not watched yet)
-        let threshold = crate::measure::slips::SlipThresholds::new(
-            &self.world.config.slips,
-            self.world.drive.velocity,
-        )
-        .start;
-        let slipping = self.probe.slips().in_slip() || self.world.top.vel.x.abs() > threshold;
+        let slipping = self.slipping_now();
         let load = self.world.pressure() * self.world.bx.lx * self.world.bx.ly;
         let cancel = Arc::new(std::sync::atomic::AtomicBool::new(false));
         let followed = Arc::new(std::sync::atomic::AtomicU64::new(0f64.to_bits()));
@@ -730,6 +723,17 @@ impl Worker {
 
     /// Fork the world into twin faults on a thread of their own (see `lab::twins`); they
     /// report back with [`Command::TwinsDone`] whatever happens, their signals as they go.
+    /// In a slip now: as the slip detector sees the run, or by the plate's own speed (a state
+    /// restored or reset mid-slip, which the detector has not watched yet).
+    fn slipping_now(&self) -> bool {
+        let threshold = crate::measure::slips::SlipThresholds::new(
+            &self.world.config.slips,
+            self.world.drive.velocity,
+        )
+        .start;
+        self.probe.slips().in_slip() || self.world.top.vel.x.abs() > threshold
+    }
+
     fn start_twins(&mut self, req: TwinsRequest) -> Result<Reply, CommandError> {
         if self.twins.as_ref().is_some_and(|t| t.status.running) {
             return Err(CommandError::conflict(
@@ -746,6 +750,13 @@ impl Worker {
             }
         });
         let (specs, limits) = req.copies(omega)?;
+        // a fork mid-slip times the tail of that slip, which the copies' detectors (started
+        // at the fork) class by its rest alone: the twins start from a stuck state
+        if self.slipping_now() {
+            return Err(CommandError::conflict(
+                "a slip is under way (a failure or a micro-slip): twin faults time the next failure from a stuck fault; ask again in a stick phase (no FAILURE or slipping label)",
+            ));
+        }
         let id = self.twins.as_ref().map_or(0, |t| t.status.id) + 1;
         let mut copy = self.world.clone();
         // the copies start unperturbed whatever the live fault does: the shaken one gets

@@ -17,7 +17,7 @@ export function emit(topic, arg) {
 
 // What end-to-end tests (and curious users, in the console) read as window.faultLab: the
 // counters here, the accessors added by main.js.
-export const lab = { errors: [], frames: 0, modeFrames: 0, plotDraws: 0, ms: { frame: 0, plot: 0, render: 0 } };
+export const lab = { errors: [], lag: [], frames: 0, modeFrames: 0, plotDraws: 0, ms: { frame: 0, plot: 0, render: 0 } };
 
 // The latest 2000 of each class are kept for the plots' marks.
 const KEEP_SLIPS = 2000;

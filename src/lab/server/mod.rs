@@ -146,6 +146,7 @@ pub(crate) fn app(
         .route("/recording/resume", post(post_recording_resume))
         .route("/geometry", get(get_geometry))
         .route("/presets", get(get_presets))
+        .route("/clock", get(get_clock))
         .route("/openapi.json", get(get_openapi))
         .route("/ws", get(ws::upgrade))
         .fallback(api_not_found)
@@ -970,6 +971,13 @@ async fn get_geometry(State(s): State<AppState>) -> Result<Response, ApiError> {
         Reply::Geometry(g) => Ok(Json(g).into_response()),
         other => Err(unexpected(other)),
     }
+}
+
+/// The lab's clock: the latest published frame's time, step, number and run state, read from
+/// the frame channel (no command to the worker, so it answers while the worker is busy).
+async fn get_clock(State(s): State<AppState>) -> Json<serde_json::Value> {
+    let f = s.worker.frames.borrow().clone();
+    Json(serde_json::json!({"t": f.t, "step": f.step, "seq": f.seq, "running": f.running}))
 }
 
 /// The shipped presets: name and what each shows.

@@ -5,8 +5,9 @@ use super::schemas;
 use serde_json::{json, Value};
 
 /// Every (method, path) of the API, as routed.
-pub const ROUTES: [(&str, &str); 39] = [
+pub const ROUTES: [(&str, &str); 40] = [
     ("get", "/api/geometry"),
+    ("get", "/api/clock"),
     ("get", "/api/presets"),
     ("get", "/api/state"),
     ("post", "/api/start"),
@@ -165,6 +166,7 @@ const RESPONSES: &str = "
     post /api/recording/resume 200 StateInfo
     get /api/geometry 200 Geometry
     get /api/presets 200 Presets
+    get /api/clock 200 Clock
 ";
 
 /// Give every response of [`RESPONSES`] its schema (the response must be documented).
@@ -413,7 +415,9 @@ pub fn document() -> Value {
             r.insert("202".into(), ok);
         }
     }
-    start_twins["responses"]["409"] = conflict("twin faults are already running");
+    start_twins["responses"]["409"] = conflict(
+        "twin faults are already running, or a slip is under way (the twins fork a stuck fault)",
+    );
     let get_twins = op(
         "The twin faults running, or the last ones (null when none has run)",
         None,
@@ -501,6 +505,10 @@ pub fn document() -> Value {
     paths.insert(
         "/api/geometry".into(),
         json!({"get": {"summary": "Fixed geometry for drawing: lx, ly, grain radii, bottom spheres, top-plate sphere offsets, back faces", "responses": {"200": {"description": "geometry"}}}}),
+    );
+    paths.insert(
+        "/api/clock".into(),
+        json!({"get": {"summary": "The lab's clock: the simulation time of the latest frame the worker published (what a page compares with the frame it shows to say how far behind it is), its step and frame number, running or paused; answered without waiting for the worker", "responses": {"200": {"description": "clock"}}}}),
     );
     paths.insert(
         "/api/presets".into(),

@@ -265,6 +265,15 @@ pub(crate) fn components() -> Map<String, Value> {
         ]),
     );
     put(
+        "Clock",
+        obj(&[
+            ("t", num()),
+            ("step", count()),
+            ("seq", count()),
+            ("running", boolean()),
+        ]),
+    );
+    put(
         "Presets",
         list(obj(&[
             ("name", text()),

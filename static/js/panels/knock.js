@@ -29,8 +29,19 @@ function showStatus() {
   setStatus();
   const k = model.knock;
   const mine = k && k.current_run !== false && k.id >= model.ring.knockRun;
-  $('class-knock').innerHTML = $('knock-status').innerHTML;
+  $('class-knock').innerHTML = classText(k);
   $('class-knock').classList.toggle('hidden', !(isClassroom() && mine));
+}
+
+// The knock for a projector: its ring in one line, and what to know of it (the panel's
+// status says it in full).
+function classText(k) {
+  const r = k && k.result;
+  if (!r || r.omega_ring == null) return $('knock-status').innerHTML;
+  const notes = [r.slipping ? 'knocked during a slip' : '', r.perturbation_removed != null ? 'perturbation off in the copy' : '',
+    r.clean ? '' : `not a clean ring: ω<sub>ring</sub> stays ${model.ring.omega == null ? 'unmeasured' : `${fixed(model.ring.omega / PI, 3)}π`}`].filter(Boolean);
+  return `knock ${k.id} at t = ${fixed(r.t, 1)}: it rings at <b>ω<sub>ring</sub> = ${fixed(r.omega_ring / PI, 3)}π</b>, Q = ${r.q == null ? '∞' : fixed(r.q, 1)}` +
+    ` (Eq. (1): ω<sub>AF</sub> = ${fixed(r.omega_af / PI, 3)}π)` + (notes.length ? `<br><span class="small">${notes.join('; ')}</span>` : '');
 }
 
 function setStatus() {

@@ -119,11 +119,16 @@ function failureText(o) {
   return fixed(f.after_branch, 1);
 }
 
+// the page's time when the twins were asked for: the lab forks its own latest state
+let pressedAt = null;
+
 // The answer: the server's words, the advance, the null spread, each copy's failure.
 function showResult(st) {
   const el = $('twins-result');
   const r = st && st.result;
-  const what = st ? `<p class="small">forked at t = ${fixed(st.started_at, 1)}; shaken at ω = ${fixed(st.omega / PI, 3)}π, A = ${fixed(100 * st.request.amplitude, 1)} % ${st.request.form} (${st.request.shape}); ` +
+  // the copies are of the lab's state when the request came, a little after what the page showed
+  const seen = st && pressedAt && pressedAt.id === st.id && Math.abs(st.started_at - pressedAt.t) >= 0.05 ? ` (the page showed ${fixed(pressedAt.t, 1)})` : '';
+  const what = st ? `<p class="small">forked at t = ${fixed(st.started_at, 1)}${seen}; shaken at ω = ${fixed(st.omega / PI, 3)}π, A = ${fixed(100 * st.request.amplitude, 1)} % ${st.request.form} (${st.request.shape}); ` +
     `${st.request.null_twins} null twin${st.request.null_twins === 1 ? '' : 's'}; horizon ${num(st.horizon, 4)}</p>` : '';
   if (!r) {
     el.innerHTML = st && st.running
@@ -178,8 +183,10 @@ export function init() {
   $('twins-start').onclick = async () => {
     const p = panelPerturbation();
     const req = { omega: p.omega, amplitude: p.amplitude, form: p.form, null_twins: Number($('twins-nulls').value), horizon: Number($('twins-horizon').value) };
+    const shown = model.lastFrame ? model.lastFrame.header.t : null;
     try {
       takeTwins(await api('POST', 'twins', req));
+      if (model.twins && shown != null) pressedAt = { id: model.twins.id, t: shown };
       showStatus();
       model.dirty = true;
       showGroup('twins', true);
