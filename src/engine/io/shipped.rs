@@ -146,7 +146,10 @@ const LIGHT_PLATE_SUMMARY: &str =
      many short micro-slips (about 30 slips of either class per 1000 time units) between \
      failures that come in bursts (3.6 per 1000, docs/model.md), the most replica weight at ω_AF \
      of all points, but ω* is never at ω_AF: no acoustic-fluidization peak; it rings at 1.11π \
-     and its normal stress resonates there (gain 2.9), not at ω_AF (docs/study).";
+     and its normal stress resonates there (gain 2.9 ± 0.6 in the study's scan, a lock-in over \
+     each copy's ten or so time units to its next slip; the lab's meter, over 10 periods of a \
+     stick phase, read 4–5 at ω_ring in two runs of the browser test, docs/teaching.md step 4), \
+     not at ω_AF (docs/study).";
 
 /// The preset of this name, or an error listing the names.
 pub fn preset(name: &str) -> Result<&'static Preset, String> {
