@@ -1172,7 +1172,10 @@ async fn the_page_fits_a_projector_and_has_a_classroom_view() {
         assert!(v[5] > 0.4 * v[1], "the 3D view is small at {w}×{h}: {fit}");
         assert!(v[6] > 60.0, "the x plot is squeezed at {w}×{h}: {fit}");
         // the header's last button is on the screen, not cut by its overflow
-        assert!(v[7] <= v[0], "the header's Guide button is cut at {w}×{h}: {fit}");
+        assert!(
+            v[7] <= v[0],
+            "the header's Guide button is cut at {w}×{h}: {fit}"
+        );
         screenshot(&d, &format!("ui-{w}x{h}.png")).await;
         // the guide's box leaves the plots its step outlines in view (it covers at most a
         // tenth of each), and the step's first control is on the screen
@@ -1238,7 +1241,11 @@ async fn the_page_fits_a_projector_and_has_a_classroom_view() {
              document.getElementById('guide-open').getBoundingClientRect().right <= innerWidth]")
         .await;
     assert_eq!(room[0], json!(true), "{room}");
-    assert_eq!(room[6], json!(true), "the header's Guide button is cut: {room}");
+    assert_eq!(
+        room[6],
+        json!(true),
+        "the header's Guide button is cut: {room}"
+    );
     assert!(room[1].as_f64().unwrap() > 0.55, "{room}");
     for k in 2..6 {
         assert_eq!(room[k], json!(true), "{room}");

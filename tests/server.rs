@@ -30,7 +30,10 @@ async fn rest_state_machine_start_pause_reset() {
     let (st, c1) = lab.req("GET", "/api/clock", None).await;
     assert_eq!((st, c1["running"].clone()), (200, json!(true)), "{c1}");
     assert!(
-        wait_until(Duration::from_secs(20), async || lab.req("GET", "/api/clock", None).await.1["t"]
+        wait_until(Duration::from_secs(20), async || lab
+            .req("GET", "/api/clock", None)
+            .await
+            .1["t"]
             .as_f64()
             .unwrap_or(0.0)
             > c1["t"].as_f64().unwrap() + 0.5)
@@ -49,7 +52,10 @@ async fn rest_state_machine_start_pause_reset() {
     assert!(
         wait_until(Duration::from_secs(5), async || {
             let (st, c) = lab.req("GET", "/api/clock", None).await;
-            st == 200 && c["running"] == false && c["t"] == paused["t"] && c["step"] == paused["step"]
+            st == 200
+                && c["running"] == false
+                && c["t"] == paused["t"]
+                && c["step"] == paused["step"]
         })
         .await,
         "the clock never showed the paused state {}",
@@ -1758,11 +1764,17 @@ async fn twin_faults_are_refused_mid_slip() {
     assert_eq!(st, 200, "{v}");
     let v_top = v["plate"]["v_top_x"].as_f64().unwrap().abs();
     let drive = v["config"]["drive_velocity"].as_f64().unwrap();
-    assert!(v_top > 2.0 * drive, "the shipped light-plate state is not slipping: {v_top}");
+    assert!(
+        v_top > 2.0 * drive,
+        "the shipped light-plate state is not slipping: {v_top}"
+    );
     let (st, e) = lab.req("POST", "/api/twins", Some("{}")).await;
     assert_eq!(st, 409, "{e}");
     let why = e["error"].as_str().unwrap_or_default();
-    assert!(why.contains("slip is under way") && why.contains("stick phase"), "{why}");
+    assert!(
+        why.contains("slip is under way") && why.contains("stick phase"),
+        "{why}"
+    );
     let (st, status) = lab.req("GET", "/api/twins", None).await;
     assert_eq!((st, status), (200, Value::Null));
     lab.shutdown().await;

@@ -1,161 +1,125 @@
-//! A check of a JSON value against a schema of the lab's OpenAPI 3.0 document: the subset
-//! the document uses (`$ref` to its components, `allOf`, `oneOf`, `anyOf`, `nullable`,
-//! `type`, `enum`, `required`, `properties`, `additionalProperties: false`, `items`,
-//! `minItems`/`maxItems`, `minimum`/`maximum` with 3.0's boolean `exclusiveMinimum`). A
-//! keyword it does not know fails the check, so a schema cannot pass by using one.
+//! A check of a JSON value against a schema of the lab's OpenAPI 3.0 document, by the
+//! `jsonschema` crate (JSON Schema 2020-12). The document's schemas are first translated from
+//! OpenAPI 3.0's dialect: `nullable: true` becomes "null, or the schema", 3.0's boolean
+//! `exclusiveMinimum` the 2020-12 bound, and `#/components/schemas/NAME` references point
+//! into `$defs`. A keyword the translation does not know fails the check, so a schema cannot
+//! pass by using one it would leave out.
 
-use serde_json::Value;
+use serde_json::{json, Map, Value};
 
-/// Keywords that say nothing about a value.
-const ANNOTATIONS: [&str; 3] = ["description", "format", "title"];
+/// The keywords of the document's subset; any other fails the translation.
+const KNOWN: [&str; 19] = [
+    "$ref",
+    "allOf",
+    "oneOf",
+    "anyOf",
+    "nullable",
+    "type",
+    "enum",
+    "required",
+    "properties",
+    "additionalProperties",
+    "items",
+    "minItems",
+    "maxItems",
+    "minimum",
+    "maximum",
+    "exclusiveMinimum",
+    "description",
+    "format",
+    "title",
+];
 
-/// `Ok` if `v` matches `schema` (resolved in `doc`); else where and why not.
+/// `Ok` if `v` matches `schema` (its references resolved in `doc`); else where and why not.
 pub fn check(doc: &Value, schema: &Value, v: &Value) -> Result<(), String> {
-    at(doc, schema, v, "$")
+    let mut defs = Map::new();
+    if let Some(components) = doc["components"]["schemas"].as_object() {
+        for (name, s) in components {
+            defs.insert(name.clone(), translate(s, name)?);
+        }
+    }
+    let root = json!({
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "$defs": defs,
+        "allOf": [translate(schema, "$")?],
+    });
+    let validator = jsonschema::draft202012::new(&root)
+        .map_err(|e| format!("the schema does not compile: {e}"))?;
+    let errors: Vec<String> = validator
+        .iter_errors(v)
+        .map(|e| format!("{}: {e}", e.instance_path()))
+        .collect();
+    if errors.is_empty() {
+        Ok(())
+    } else {
+        Err(errors.join("; "))
+    }
 }
 
 /// `check` against the component `name`.
 pub fn check_component(doc: &Value, name: &str, v: &Value) -> Result<(), String> {
-    check_component_at(doc, name, v, "$")
+    if doc["components"]["schemas"][name].is_null() {
+        return Err(format!("no component {name}"));
+    }
+    check(
+        doc,
+        &json!({"$ref": format!("#/components/schemas/{name}")}),
+        v,
+    )
 }
 
-fn at(doc: &Value, s: &Value, v: &Value, path: &str) -> Result<(), String> {
-    let Some(obj) = s.as_object() else {
-        return Err(format!("{path}: the schema is not an object: {s}"));
+/// One OpenAPI 3.0 schema as JSON Schema 2020-12 (`at` names it in errors).
+fn translate(s: &Value, at: &str) -> Result<Value, String> {
+    let Some(o) = s.as_object() else {
+        return Err(format!("{at}: the schema is not an object: {s}"));
     };
-    if let Some(r) = obj.get("$ref").and_then(Value::as_str) {
-        let name = r
-            .strip_prefix("#/components/schemas/")
-            .ok_or_else(|| format!("{path}: unsupported $ref {r}"))?;
-        return check_component_at(doc, name, v, path);
+    if let Some(k) = o.keys().find(|k| !KNOWN.contains(&k.as_str())) {
+        return Err(format!("{at}: unsupported keyword {k}"));
     }
-    if v.is_null() && obj.get("nullable") == Some(&Value::Bool(true)) {
-        return Ok(());
-    }
-    for (k, want) in obj {
-        match k.as_str() {
-            "nullable" | "required" | "minItems" | "maxItems" | "exclusiveMinimum" => {}
-            k if ANNOTATIONS.contains(&k) => {}
-            "type" => {
-                let t = want.as_str().unwrap_or("");
-                let ok = match t {
-                    "object" => v.is_object(),
-                    "array" => v.is_array(),
-                    "string" => v.is_string(),
-                    "boolean" => v.is_boolean(),
-                    "number" => v.is_number(),
-                    "integer" => v.is_i64() || v.is_u64(),
-                    _ => return Err(format!("{path}: unknown type {t}")),
-                };
-                if !ok {
-                    return Err(format!("{path}: {v} is not of type {t}"));
-                }
+    let exclusive = o.get("exclusiveMinimum") == Some(&Value::Bool(true));
+    let mut out = Map::new();
+    for (k, v) in o {
+        let inner = format!("{at}.{k}");
+        let value = match k.as_str() {
+            "nullable" | "exclusiveMinimum" => continue,
+            "$ref" => {
+                let r = v.as_str().unwrap_or_default();
+                let name = r
+                    .strip_prefix("#/components/schemas/")
+                    .ok_or_else(|| format!("{at}: unsupported $ref {r}"))?;
+                json!(format!("#/$defs/{name}"))
             }
-            "enum" => {
-                let options = want.as_array().cloned().unwrap_or_default();
-                if !options.contains(v) {
-                    return Err(format!("{path}: {v} is none of {want}"));
-                }
-            }
-            "allOf" => {
-                for (i, sub) in want.as_array().into_iter().flatten().enumerate() {
-                    at(doc, sub, v, &format!("{path}(allOf {i})"))?;
-                }
-            }
-            "anyOf" | "oneOf" => {
-                let subs = want.as_array().cloned().unwrap_or_default();
-                let errors: Vec<String> = subs
-                    .iter()
-                    .filter_map(|sub| at(doc, sub, v, path).err())
-                    .collect();
-                let matched = subs.len() - errors.len();
-                if matched == 0 {
-                    return Err(format!(
-                        "{path}: matches none of the {k} ({})",
-                        errors.join("; ")
-                    ));
-                }
-                if k == "oneOf" && matched > 1 {
-                    return Err(format!("{path}: matches {matched} of the oneOf"));
-                }
+            "minimum" if exclusive => {
+                out.insert("exclusiveMinimum".into(), v.clone());
+                continue;
             }
             "properties" => {
-                let Some(fields) = v.as_object() else {
-                    continue;
-                };
-                let props = want.as_object().cloned().unwrap_or_default();
-                for (name, sub) in &props {
-                    if let Some(x) = fields.get(name) {
-                        at(doc, sub, x, &format!("{path}.{name}"))?;
-                    }
+                let mut props = Map::new();
+                for (name, sub) in v.as_object().into_iter().flatten() {
+                    props.insert(name.clone(), translate(sub, &format!("{inner}.{name}"))?);
                 }
-                if obj.get("additionalProperties") == Some(&Value::Bool(false)) {
-                    if let Some(extra) = fields.keys().find(|f| !props.contains_key(*f)) {
-                        return Err(format!("{path}: field {extra} not allowed"));
-                    }
-                }
+                Value::Object(props)
             }
-            "additionalProperties" => {
-                if !want.is_boolean() {
-                    return Err(format!("{path}: additionalProperties schemas unsupported"));
-                }
+            "items" => translate(v, &inner)?,
+            "allOf" | "oneOf" | "anyOf" => Value::Array(
+                v.as_array()
+                    .into_iter()
+                    .flatten()
+                    .enumerate()
+                    .map(|(i, sub)| translate(sub, &format!("{inner}[{i}]")))
+                    .collect::<Result<_, _>>()?,
+            ),
+            "additionalProperties" if !v.is_boolean() => {
+                return Err(format!("{at}: additionalProperties schemas unsupported"));
             }
-            "items" => {
-                for (i, x) in v.as_array().into_iter().flatten().enumerate() {
-                    at(doc, want, x, &format!("{path}[{i}]"))?;
-                }
-            }
-            "minimum" | "maximum" => {
-                let (Some(x), Some(bound)) = (v.as_f64(), want.as_f64()) else {
-                    continue;
-                };
-                let exclusive = k == "minimum" && obj.get("exclusiveMinimum") == Some(&true.into());
-                let ok = match (k.as_str(), exclusive) {
-                    ("minimum", true) => x > bound,
-                    ("minimum", false) => x >= bound,
-                    _ => x <= bound,
-                };
-                if !ok {
-                    return Err(format!("{path}: {x} outside the {k} {bound}"));
-                }
-            }
-            other => return Err(format!("{path}: unsupported keyword {other}")),
-        }
+            _ => v.clone(),
+        };
+        out.insert(k.clone(), value);
     }
-    if let Some(fields) = v.as_object() {
-        for name in obj
-            .get("required")
-            .and_then(Value::as_array)
-            .into_iter()
-            .flatten()
-        {
-            let name = name.as_str().unwrap_or("");
-            if !fields.contains_key(name) {
-                return Err(format!("{path}: required field {name} missing"));
-            }
-        }
-    }
-    if let Some(items) = v.as_array() {
-        let n = items.len() as u64;
-        if obj
-            .get("minItems")
-            .and_then(Value::as_u64)
-            .is_some_and(|m| n < m)
-            || obj
-                .get("maxItems")
-                .and_then(Value::as_u64)
-                .is_some_and(|m| n > m)
-        {
-            return Err(format!("{path}: {n} items, outside the schema's count"));
-        }
-    }
-    Ok(())
-}
-
-fn check_component_at(doc: &Value, name: &str, v: &Value, path: &str) -> Result<(), String> {
-    let schema = &doc["components"]["schemas"][name];
-    if schema.is_null() {
-        return Err(format!("{path}: no component {name}"));
-    }
-    at(doc, schema, v, &format!("{path}<{name}>"))
+    let schema = Value::Object(out);
+    Ok(if o.get("nullable") == Some(&Value::Bool(true)) {
+        json!({"anyOf": [{"type": "null"}, schema]})
+    } else {
+        schema
+    })
 }
