@@ -519,6 +519,9 @@ async fn the_page_drives_the_lab() {
     // its curve drawn with ω_AF marked
     d.js("for (const [id, v] of [['scan-from', '1'], ['scan-to', '3'], ['scan-n', '3'], ['scan-states', '1'], ['scan-horizon', '4']]) document.getElementById(id).value = v; return 0")
         .await;
+    // its tab shown (a tab picked in the last 10 s, as above, keeps a result from bringing
+    // its own forward, and a panel draws only while shown)
+    d.click("#plot-tabs button[data-group='scan']").await;
     d.click("#scan-start").await;
     assert!(
         wait_until(Duration::from_secs(120), async || d
