@@ -721,8 +721,6 @@ impl Worker {
         Ok(Reply::Knock(Some(Box::new(status))))
     }
 
-    /// Fork the world into twin faults on a thread of their own (see `lab::twins`); they
-    /// report back with [`Command::TwinsDone`] whatever happens, their signals as they go.
     /// In a slip now: as the slip detector sees the run, or by the plate's own speed (a state
     /// restored or reset mid-slip, which the detector has not watched yet).
     fn slipping_now(&self) -> bool {
@@ -734,6 +732,9 @@ impl Worker {
         self.probe.slips().in_slip() || self.world.top.vel.x.abs() > threshold
     }
 
+    /// Fork the world into twin faults on a thread of their own (see `lab::twins`); they
+    /// report back with [`Command::TwinsDone`] whatever happens, their signals as they go.
+    /// Refused while a slip is under way: the twins time the next failure from a stuck fault.
     fn start_twins(&mut self, req: TwinsRequest) -> Result<Reply, CommandError> {
         if self.twins.as_ref().is_some_and(|t| t.status.running) {
             return Err(CommandError::conflict(
