@@ -139,11 +139,17 @@ async fn preparation_runs_beside_the_lab_and_can_be_cancelled() {
     assert_eq!(st, 409, "one preparation at a time: {v}");
     let (st, _) = lab.req("DELETE", "/api/reset", None).await;
     assert_eq!(st, 200);
-    // finding 27.6: a second cancel while the first is under way has nothing to cancel
+    // finding 27.6: a second cancel has nothing to cancel — 409 "no preparation is
+    // running", with "(the last one is being cancelled)" while the first is still under way
+    // (a cancel is seen within 1 000 steps, so on an idle machine it can be over before the
+    // second request arrives, and the answer is then the plain one)
     let (st, v) = lab.req("DELETE", "/api/reset", None).await;
     assert_eq!(st, 409, "cancelled twice: {v}");
     assert!(
-        v["error"].as_str().unwrap().contains("being cancelled"),
+        v["error"]
+            .as_str()
+            .unwrap_or_default()
+            .starts_with("no preparation is running"),
         "{v}"
     );
     assert!(
