@@ -85,9 +85,77 @@ fn trajectory_is_bit_identical_for_1_and_2_threads() {
     };
     let one = run(1);
     assert_eq!(one, run(2), "2 threads differ from 1");
-    assert_eq!(Stepper::new(4).threads(), 2);
     assert_eq!(Stepper::new(0).threads(), 1);
+    assert_eq!(Stepper::new(1000).threads(), 64);
     assert_ne!(one, fingerprint(&start), "the world must have moved");
+}
+
+/// A fault eight times the shipped one's length (8 800 grains, 8 shares) gives the same bits
+/// on 1, 2, 3, 4 and 8 threads: 3 does not divide the shares evenly, 8 gives each thread one
+/// share and oversubscribes this machine's cores (which changes the order in which threads
+/// finish, never the arithmetic). So does a shuffled numbering of a fault four times as
+/// long, in which every pass names grains of every later share.
+#[test]
+fn a_long_fault_is_bit_identical_on_any_thread_count() {
+    use fault_lab::engine::step::shares::share_count;
+    let shipped = default_world().expect("shipped state");
+    let long = shipped.tiled_along_x(8).expect("eight copies");
+    // the copies are the shipped state's: same height, 8× the grains, box and energy (the
+    // same velocities summed 8 times: equal to rounding, 1e-12 relative)
+    assert_eq!(long.n_grains(), 8 * shipped.n_grains());
+    assert_eq!(long.periodic_box().lx, 8.0 * shipped.periodic_box().lx);
+    // the top plate's centre of mass is the mean of 8 × 100 sphere centres rather than 100:
+    // equal to rounding (1e-12 d)
+    assert!((long.top().pos.z - shipped.top().pos.z).abs() < 1e-12);
+    let (e8, e1) = (long.grain_kinetic_energy(), shipped.grain_kinetic_energy());
+    assert!((e8 / (8.0 * e1) - 1.0).abs() < 1e-12, "{e8} against 8 × {e1}");
+    assert_eq!(share_count(long.n_grains()), 8);
+    let run = |start: &World, threads: usize, steps: u64| {
+        let mut w = on(threads, start.clone());
+        w.perturbation_mut()
+            .set(
+                fault_lab::engine::state::config::PerturbationForm::Sin,
+                0.2,
+                30.0,
+            )
+            .unwrap();
+        let builds = w.neighbors().builds;
+        w.step_n(steps);
+        assert!(
+            w.neighbors().builds > builds,
+            "the run must rebuild the list at least once"
+        );
+        fingerprint(&w)
+    };
+    let one = run(&long, 1, 700);
+    assert_ne!(one, fingerprint(&long), "the world must have moved");
+    for threads in [2, 3, 4, 8] {
+        assert_eq!(one, run(&long, threads, 700), "{threads} threads differ from 1");
+    }
+    let mut shuffled = shipped.tiled_along_x(4).expect("four copies");
+    let n = shuffled.n_grains();
+    assert_eq!(share_count(n), 4);
+    let order: Vec<usize> = (0..n).map(|k| (k * 389 + 17) % n).collect();
+    shuffled.reorder_grains(&order).expect("a permutation");
+    let one = run(&shuffled, 1, 700);
+    for threads in [2, 3, 4] {
+        assert_eq!(
+            one,
+            run(&shuffled, threads, 700),
+            "{threads} threads differ from 1 in a shuffled numbering"
+        );
+    }
+}
+
+/// Tiling refuses what it cannot make: no copies, or more than the bound.
+#[test]
+fn tiling_is_bounded() {
+    let shipped = default_world().expect("shipped state");
+    for copies in [0, World::MAX_TILES + 1] {
+        let e = shipped.tiled_along_x(copies).err().expect("refused");
+        assert!(e.to_string().contains("copies must be 1 to 1000"), "{e}");
+    }
+    assert_eq!(shipped.tiled_along_x(1).expect("one copy").n_grains(), 1100);
 }
 
 /// The step's two shares share the grains the first half's contacts name. In a shuffled

@@ -7,7 +7,8 @@ use std::time::Instant;
 
 #[derive(Debug, Args)]
 pub struct BenchArgs {
-    /// Threads stepping the world: 1 or 2 (default 1; the trajectory is the same bits).
+    /// Threads stepping the world: 1 to 64, a world using at most its shares (2 up to 3 071
+    /// grains, one more per 1 024, at most 16; default 1; the trajectory is the same bits).
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
     /// Timed steps.
@@ -16,6 +17,11 @@ pub struct BenchArgs {
     /// Untimed warm-up steps.
     #[arg(long, default_value_t = 2_000)]
     pub warmup: u64,
+    /// Bench the state laid this many times end to end along x (1 to 1 000): a fault that
+    /// many times longer, at the same height, from a start without contact histories (see
+    /// `World::tiled_along_x`).
+    #[arg(long, default_value_t = 1)]
+    pub tile: usize,
     /// What to bench (default: the shipped state), with any configuration changes
     /// (e.g. `--set integration.skin=0.1`).
     #[command(flatten)]
@@ -24,7 +30,13 @@ pub struct BenchArgs {
 
 pub(super) fn cmd_bench(a: BenchArgs) -> Result<()> {
     let mut world = a.start.world()?;
+    if a.tile != 1 {
+        world = world
+            .tiled_along_x(a.tile)
+            .map_err(|e| anyhow::anyhow!("--tile: {e}"))?;
+    }
     let n = world.particles.len();
+    let shares = crate::engine::step::shares::share_count(world.n_grains);
     let mut stepper = crate::engine::Stepper::new(step_threads(Some(a.threads))?);
     let (warm, timed, builds) = {
         let c = Instant::now();
@@ -42,10 +54,12 @@ pub(super) fn cmd_bench(a: BenchArgs) -> Result<()> {
     };
     let sps = a.steps as f64 / timed;
     println!(
-        "bench: {} spheres ({} grains), {} threads, {} warm-up steps in {:.2} s, {} steps in {:.3} s, {} neighbour rebuilds (skin {} d) and {} refreshes (inner skin {} d), {} listed pairs, {} touching",
+        "bench: {} spheres ({} grains, {} shares), {} threads ({} stepping), {} warm-up steps in {:.2} s, {} steps in {:.3} s, {} neighbour rebuilds (skin {} d) and {} refreshes (inner skin {} d), {} listed pairs, {} touching",
         n,
         world.n_grains,
+        shares,
         a.threads,
+        a.threads.min(shares),
         a.warmup,
         warm,
         a.steps,

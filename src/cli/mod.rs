@@ -362,13 +362,18 @@ fn preset_world(name: &str) -> Result<World> {
         .with_context(|| format!("the shipped state of preset {name} is unusable"))
 }
 
-/// Threads that step one world (`--threads`): 1 or 2, the step's two shares (both cores, up
-/// to 2, when not given).
+/// Threads that step one world (`--threads`): 1 to 64, of which a world uses at most its
+/// shares (2 up to 3 071 grains, one more per 1 024 grains, at most 16); every core this
+/// process may use, up to 16, when not given.
 fn step_threads(threads: Option<usize>) -> Result<usize> {
+    use crate::engine::step::shares::MAX_SHARES;
+    use crate::engine::step::stepper::MAX_STEP_THREADS;
     match threads {
-        None => Ok(std::thread::available_parallelism().map_or(1, |n| n.get().min(2))),
-        Some(n @ 1..=2) => Ok(n),
-        Some(n) => bail!("--threads must be 1 or 2: the step has two shares (got {n})"),
+        None => Ok(std::thread::available_parallelism().map_or(1, |n| n.get().min(MAX_SHARES))),
+        Some(n @ 1..=MAX_STEP_THREADS) => Ok(n),
+        Some(n) => bail!(
+            "--threads must be 1 to {MAX_STEP_THREADS} (a world steps on at most its shares: 2 up to 3 071 grains, at most {MAX_SHARES}; got {n})"
+        ),
     }
 }
 

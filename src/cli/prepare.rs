@@ -21,8 +21,8 @@ pub struct PrepareArgs {
     /// Random seed (plates, lattice jitter, initial velocities).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Threads stepping the world: 1 or 2 (default: 2 on a machine of 2 cores or more; the
-    /// state is the same bits with either).
+    /// Threads stepping the world: 1 to 64, a world using at most its shares (default: every
+    /// core, up to 16; the state is the same bits with any number).
     #[arg(long)]
     pub threads: Option<usize>,
 }

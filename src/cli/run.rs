@@ -26,7 +26,8 @@ pub struct RunArgs {
     pub seismogram_every: f64,
     #[command(flatten)]
     pub perturb: PerturbArgs,
-    /// Threads stepping the world: 1 or 2 (default 1; the trajectory is the same bits).
+    /// Threads stepping the world: 1 to 64, a world using at most its shares (2 up to 3 071
+    /// grains, one more per 1 024, at most 16; default 1; the trajectory is the same bits).
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
 }

@@ -31,8 +31,9 @@ pub struct ServeArgs {
     /// Start running at once (default: paused).
     #[arg(long)]
     pub running: bool,
-    /// Threads stepping the live world, 1 or 2 (default 1: on 2 cores the second is better
-    /// spent on the web server, replicas and the browser; see docs/performance.md).
+    /// Threads stepping the live world, 1 to 64, a world using at most its shares (default 1:
+    /// on 2 cores the second is better spent on the web server, replicas and the browser;
+    /// see docs/performance.md).
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
     /// Directory of the UI files (default: the source tree's `static/`).

@@ -3,7 +3,7 @@
 //! | folder | owns |
 //! |---|---|
 //! | [`state`] | the state and its set-up: the configuration (SPEC's defaults with units and bounds), the particles, the plates and their loading, the [`World`] that gathers them, the preparation of a sheared fault, the seedable generator |
-//! | [`step`] | what advances the state: the contact law, the neighbour lists with their contact histories, the force pass, the grain phases, the two shares and the two-thread helper, and the [`Stepper`] (velocity Verlet, owning the step's working arrays and threads) |
+//! | [`step`] | what advances the state: the contact law, the neighbour lists with their contact histories, the force pass, the grain phases, the shares of a step and their threads, and the [`Stepper`] (velocity Verlet, owning the step's working arrays and threads) |
 //! | [`io`] | the state in and out of the program: state files, LAMMPS import and export, the shipped states and presets |
 //!
 //! May use: std, serde, nalgebra, flate2; its only threads are the step's own helper (no

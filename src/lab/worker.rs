@@ -274,8 +274,7 @@ impl WorkerHandle {
 
 /// Options of the worker.
 pub struct WorkerOptions {
-    /// Threads stepping the live world and a preparation: 1 or 2 (see
-    /// [`Stepper::new`]).
+    /// Threads stepping the live world and a preparation (see [`Stepper::new`]).
     pub threads: usize,
     /// Start running immediately.
     pub start_running: bool,

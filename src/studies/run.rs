@@ -78,7 +78,7 @@ pub struct RunOptions {
     pub out_dir: PathBuf,
     /// Show a progress bar on stderr.
     pub progress: bool,
-    /// Threads stepping the world: 1 or 2 (see [`Stepper::new`]).
+    /// Threads stepping the world (see [`Stepper::new`]).
     pub threads: usize,
     /// Sampling interval of `seismogram.csv` [time] (none: no seismogram).
     pub seismogram_every: Option<f64>,

@@ -91,8 +91,8 @@ impl Stage {
 
 /// Run the whole preparation; `progress(stage, steps_done_in_stage, steps_in_stage)` is called
 /// every 1000 steps. Returns the world handed over to k_m, V (production start), its grains
-/// numbered from the bottom up. `threads` step it (1 or 2, see [`Stepper::new`]; the state
-/// is the same bits with either).
+/// numbered from the bottom up. `threads` step it (see [`Stepper::new`]; the state is the
+/// same bits with any number).
 pub fn prepare(
     config: &Config,
     threads: usize,

@@ -13,8 +13,8 @@ use crate::engine::state::particles::{Body, Particles, PeriodicBox, Vec3};
 use crate::engine::state::plates::{omega_af, BottomPlate, Drive, Perturbation, TopPlate};
 use crate::engine::state::rng::Rng;
 use crate::engine::step::contact::{contact_energy, ContactLaw};
-use crate::engine::step::duo::Duo;
-use crate::engine::step::grain_phase::{GrainStep, GrainWork, FACE_CHUNK};
+use crate::engine::step::crew::Crew;
+use crate::engine::step::grain_phase::{GrainStep, GrainWork};
 use crate::engine::step::neighbor::NeighborList;
 
 /// Initial data of one grain.
@@ -555,12 +555,6 @@ impl World {
         e
     }
 
-    /// The grain index that splits the grains into the step's two shares, and the contact
-    /// pass into its two halves (pairs by their first grain): about N/2, on a face chunk.
-    pub(crate) fn share_split(&self) -> usize {
-        (self.n_grains / 2) / FACE_CHUNK * FACE_CHUNK
-    }
-
     /// The parameters of a grain phase doing `work` now.
     pub(crate) fn grain_step(&self, work: GrainWork) -> GrainStep {
         GrainStep {
@@ -594,7 +588,7 @@ impl World {
         self.perturbation.advance(dt);
     }
 
-    pub(crate) fn rebuild_if_moved(&mut self, max_d2: f64, duo: Option<&Duo<'_>>) {
+    pub(crate) fn rebuild_if_moved(&mut self, max_d2: f64, crew: Option<&Crew<'_>>) {
         if self
             .neighbors
             .must_rebuild(self.n_grains, max_d2, self.top.pos)
@@ -604,7 +598,7 @@ impl World {
                 &self.bx,
                 self.n_grains,
                 self.top.pos,
-                duo,
+                crew,
             );
         }
     }
@@ -721,9 +715,10 @@ impl World {
     }
 
     /// Number the grains from the bottom up (by height, ties by id; see
-    /// [`Self::reorder_grains`]). The step splits the grains into two shares by index: in
-    /// height order their boundary is a plane through the layer, across which only about a
-    /// tenth of the contacts reach, so the two threads share little data.
+    /// [`Self::reorder_grains`]). The step splits the grains into shares by index: in
+    /// height order their boundaries are planes through the layer, across which only about a
+    /// tenth of the contacts of a share reach (on the shipped system's two shares), so the
+    /// threads share little data.
     pub(crate) fn number_grains_by_height(&mut self) {
         let p = &self.particles;
         let mut order: Vec<usize> = (0..self.n_grains).collect();

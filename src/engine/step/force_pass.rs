@@ -288,6 +288,10 @@ pub(crate) struct Sums<'a> {
     /// only where non-zero, so that the cache lines another thread reads stay clean
     /// when this pass has nothing for them.
     pub beyond: Option<(&'a mut [Vec3], &'a mut [Vec3])>,
+    /// Rows of `beyond` that the caller knows to be +0.0 already (no pass has written them
+    /// since they were last zeroed): left alone, so that a pass need not read all of a long
+    /// `beyond` to find the few rows it dirtied last time. Empty: look at every row.
+    pub beyond_clean: std::ops::Range<usize>,
 }
 
 /// Zero the sums, then add the contact forces of `pairs` in list order, updating their
@@ -320,12 +324,21 @@ fn accumulate_with(
         force,
         torque,
         beyond,
+        beyond_clean,
     } = sums;
     force.iter_mut().for_each(|f| *f = Vec3::zeros());
     torque.iter_mut().for_each(|t| *t = Vec3::zeros());
     let (beyond_force, beyond_torque) = beyond.unwrap_or((&mut [], &mut []));
-    zero_dirty_rows(beyond_force);
-    zero_dirty_rows(beyond_torque);
+    let rows = beyond_force.len();
+    let (clean_lo, clean_hi) = if beyond_clean.is_empty() {
+        (rows, rows)
+    } else {
+        (beyond_clean.start.min(rows), beyond_clean.end.min(rows))
+    };
+    for rows in [&mut *beyond_force, &mut *beyond_torque] {
+        zero_dirty_rows(&mut rows[..clean_lo]);
+        zero_dirty_rows(&mut rows[clean_hi..]);
+    }
     let split = force.len();
     let n = pairs.pi.len();
     assert!(
@@ -1120,6 +1133,7 @@ mod tests {
                 force: &mut f1,
                 torque: &mut t1,
                 beyond: None,
+                beyond_clean: 0..0,
             };
             let state = PairState {
                 shear: &mut s1,
@@ -1184,6 +1198,7 @@ mod tests {
                 force: &mut fa,
                 torque: &mut ta,
                 beyond: Some((&mut fb, &mut tb)),
+                beyond_clean: 0..0,
             };
             let mut scratch = Scratch::default();
             accumulate_with(kernel, &law, sph, pairs, state, sums, &mut scratch);

@@ -75,6 +75,12 @@ pub(crate) enum Merge<'a> {
     /// The second half's sums alone: the first half's are zero on these grains (none of
     /// its pairs names them); taken as `0.0 + s`, the same bits as `Sum` with a zero base.
     Second((&'a [Vec3], &'a [Vec3])),
+    /// The sums of two or more earlier passes (`earlier`, in share order) and the share's
+    /// own (`own`): ((e₀ + e₁) + …) + own (with one earlier pass, the bits of `Sum`).
+    Parts {
+        earlier: &'a [(&'a [Vec3], &'a [Vec3])],
+        own: (&'a [Vec3], &'a [Vec3]),
+    },
 }
 
 /// One share of grains, as disjoint slices of the particle arrays.
@@ -201,7 +207,7 @@ impl<'a> GrainRows<'a> {
     /// chunks of the face sums: shares in use at the same time must be disjoint, and no
     /// contact pass may read their positions, velocities or spins meanwhile (how the step
     /// meets this: `crate::engine::step::shares`).
-    pub unsafe fn share(&self, lo: usize, hi: usize, merge: Merge<'a>) -> GrainShare<'a> {
+    pub unsafe fn share<'s>(&'s self, lo: usize, hi: usize, merge: Merge<'s>) -> GrainShare<'s> {
         assert!(
             lo <= hi && hi <= self.n && (lo.is_multiple_of(FACE_CHUNK) || lo == hi),
             "share {lo}..{hi} of {} grains",
@@ -325,6 +331,21 @@ impl GrainStep {
                     }
                     for (t, s) in torque.iter_mut().zip(st) {
                         *t = 0.0 + s;
+                    }
+                }
+                Merge::Parts { earlier, own } => {
+                    let ((e0f, e0t), rest) = earlier
+                        .split_first()
+                        .expect("a merge of parts has an earlier pass");
+                    force.copy_from_slice(flat(&e0f[..n]));
+                    torque.copy_from_slice(flat(&e0t[..n]));
+                    for (ef, et) in rest.iter().chain([&own]) {
+                        for (f, e) in force.iter_mut().zip(flat(&ef[..n])) {
+                            *f += e;
+                        }
+                        for (t, e) in torque.iter_mut().zip(flat(&et[..n])) {
+                            *t += e;
+                        }
                     }
                 }
             }

@@ -11,7 +11,7 @@
 //! count, so force sums over it are deterministic.
 
 use crate::engine::state::particles::{Particles, PeriodicBox, Vec3};
-use crate::engine::step::duo::Duo;
+use crate::engine::step::crew::Crew;
 
 /// A Verlet list with per-pair contact history.
 #[derive(Debug, Clone, Default)]
@@ -264,7 +264,7 @@ impl NeighborList {
         bx: &PeriodicBox,
         n_grains: usize,
         top: Vec3,
-        duo: Option<&Duo<'_>>,
+        crew: Option<&Crew<'_>>,
     ) {
         let o = &self.outer;
         let s_in = self.inner_skin.min(o.skin);
@@ -291,7 +291,7 @@ impl NeighborList {
                 return;
             }
         }
-        self.rebuild_with(p, bx, n_grains, top, duo);
+        self.rebuild_with(p, bx, n_grains, top, crew);
     }
 
     /// The pairs in use, from the outer list and its histories `shear`: those within
@@ -346,15 +346,15 @@ impl NeighborList {
         self.built_skin = s_in;
     }
 
-    /// [`Self::rebuild`], with the grains' candidate search split between the two threads of
-    /// `duo` when given (the list is the same either way).
+    /// [`Self::rebuild`], with the grains' candidate search split between the threads of
+    /// `crew` when given (the list is the same either way).
     pub(crate) fn rebuild_with(
         &mut self,
         p: &Particles,
         bx: &PeriodicBox,
         n_grains: usize,
         top: Vec3,
-        duo: Option<&Duo<'_>>,
+        crew: Option<&Crew<'_>>,
     ) {
         let rmax = p.radius.iter().cloned().fold(0.0, f64::max);
         let cell_min = 2.0 * rmax + self.skin;
@@ -404,15 +404,18 @@ impl NeighborList {
             }
             (pi, pj)
         };
-        let h = (n_grains / 2).next_multiple_of(CHUNK).min(n_grains);
-        let chunks: Vec<(Vec<u32>, Vec<u32>)> = if let Some(d) = duo {
-            let (a, b) = d.join(
-                || (0..h).step_by(CHUNK).map(chunk).collect::<Vec<_>>(),
-                || (h..n_grains).step_by(CHUNK).map(chunk).collect::<Vec<_>>(),
-            );
-            a.into_iter().chain(b).collect()
+        let n_chunks = n_grains.div_ceil(CHUNK);
+        let chunks: Vec<(Vec<u32>, Vec<u32>)> = if let Some(c) = crew {
+            // contiguous runs of chunks, one per thread, concatenated in thread order
+            let k = c.threads();
+            let runs = c.each(|t| {
+                (t * n_chunks / k..(t + 1) * n_chunks / k)
+                    .map(|q| chunk(q * CHUNK))
+                    .collect::<Vec<_>>()
+            });
+            runs.into_iter().flatten().collect()
         } else {
-            (0..n_grains).step_by(CHUNK).map(chunk).collect()
+            (0..n_chunks).map(|q| chunk(q * CHUNK)).collect()
         };
         let total: usize = chunks.iter().map(|c| c.0.len()).sum();
         let mut new_i = Vec::with_capacity(total);

@@ -6,83 +6,101 @@
 //! (`World::masses`), so one stepper can step several worlds, and a fresh stepper continues a
 //! world bit for bit.
 //!
-//! The step runs as two shares of grains (see `shares` for the invariant that makes two
-//! threads safe, and `grain_phase` and `force_pass` for the phases).
+//! The step runs as shares of grains, their number set by the grains alone (see `shares` for
+//! the invariant that makes several threads safe and the arithmetic the same on any number,
+//! `crew` for the threads, and `grain_phase` and `force_pass` for the phases).
 
 use crate::engine::state::config::{Config, ConfigError};
 use crate::engine::state::particles::Vec3;
-use crate::engine::state::world::{Layout, World};
-use crate::engine::step::duo::{self, Duo};
+use crate::engine::state::world::{GrainInit, Layout, World};
+use crate::engine::step::crew::{self, Crew, Signal};
 use crate::engine::step::force_pass::{self, PairState, Pairs, Spheres, Sums};
-use crate::engine::step::grain_phase::{GrainRows, GrainWork, Merge, FACE_CHUNK};
+use crate::engine::step::grain_phase::{GrainRows, GrainStep, GrainWork, Merge, FACE_CHUNK};
 use crate::engine::step::neighbor::NeighborList;
-use crate::engine::step::shares::SharePlan;
+use crate::engine::step::shares::{share_bounds, share_count, Bounds, SharePlan, MAX_SHARES};
 use std::sync::atomic::{AtomicBool, Ordering};
 
-/// Fewest steps for which `step_n` starts the two-thread helper.
+/// Fewest steps for which `step_n` starts the helper threads.
 const MIN_STEPS_FOR_HELPER: u64 = 8;
 
-/// The list's two halves at grain `h`: the pairs whose first grain is below `h`, then the
-/// rest (the list is sorted by first grain), each with its histories; and the grains'
-/// positions at the list's build.
-fn list_halves(nl: &mut NeighborList, h: usize) -> ([(Pairs<'_>, PairState<'_>); 2], &[Vec3]) {
-    let mid = nl.pair_i.partition_point(|&i| (i as usize) < h);
+/// Most threads a stepper may be asked for (more than [`MAX_SHARES`] work only on a system
+/// with that many shares; the rest would wait).
+pub const MAX_STEP_THREADS: usize = 64;
+
+/// The list cut into the step's passes (pass s: the pairs whose first grain lies in share s;
+/// the list is sorted by first grain), each with its histories; and the grains' positions at
+/// the list's build.
+fn list_passes<'n>(
+    nl: &'n mut NeighborList,
+    bounds: &Bounds,
+) -> (Vec<(Pairs<'n>, PairState<'n>)>, &'n [Vec3]) {
+    let shares = bounds.shares();
     let all = Pairs {
         pi: &nl.pair_i,
         pj: &nl.pair_j,
         m_eff: &nl.m_eff,
         radsum: &nl.radsum,
     };
-    let (shear_a, shear_b) = nl.shear.split_at_mut(mid);
-    let (touch_a, touch_b) = nl.touching.split_at_mut(mid);
-    let halves = [
-        (
-            all.range(0..mid),
+    let cuts: Vec<usize> = (0..=shares)
+        .map(|s| {
+            if s == shares {
+                all.pi.len()
+            } else {
+                all.pi.partition_point(|&i| (i as usize) < bounds.h(s))
+            }
+        })
+        .collect();
+    let (mut shear, mut touching) = (&mut nl.shear[..], &mut nl.touching[..]);
+    let mut passes = Vec::with_capacity(shares);
+    for s in 0..shares {
+        let len = cuts[s + 1] - cuts[s];
+        let (sh, rest_sh) = std::mem::take(&mut shear).split_at_mut(len);
+        let (to, rest_to) = std::mem::take(&mut touching).split_at_mut(len);
+        (shear, touching) = (rest_sh, rest_to);
+        passes.push((
+            all.range(cuts[s]..cuts[s + 1]),
             PairState {
-                shear: shear_a,
-                touching: touch_a,
+                shear: sh,
+                touching: to,
             },
-        ),
-        (
-            all.range(mid..all.pi.len()),
-            PairState {
-                shear: shear_b,
-                touching: touch_b,
-            },
-        ),
-    ];
-    (halves, &nl.ref_pos)
+        ));
+    }
+    (passes, &nl.ref_pos)
 }
 
-/// The plate spheres' contact forces and torques as the sums of the two halves of the pass
-/// (`force`/`torque` ← first + second, sphere by sphere), and the total contact force on the
+/// The plate spheres' contact forces and torques as the sums of the passes' (`force`/`torque`
+/// ← p₀ + p₁ + …, sphere by sphere, in pass order), and the total contact force on the
 /// bottom plate (its `n_bottom` spheres come first) and on the top plate.
 fn merge_plate_sums(
     (force, torque): (&mut [Vec3], &mut [Vec3]),
-    (first_f, first_t): (&[Vec3], &[Vec3]),
-    (second_f, second_t): (&[Vec3], &[Vec3]),
+    parts: &[(&[Vec3], &[Vec3])],
     n_bottom: usize,
 ) -> (Vec3, Vec3) {
+    let ((first_f, first_t), rest) = parts.split_first().expect("a step has passes");
+    force.copy_from_slice(first_f);
+    torque.copy_from_slice(first_t);
+    for (pf, pt) in rest {
+        for (f, p) in force.iter_mut().zip(pf.iter()) {
+            *f += p;
+        }
+        for (t, p) in torque.iter_mut().zip(pt.iter()) {
+            *t += p;
+        }
+    }
     let (mut bottom, mut top) = (Vec3::zeros(), Vec3::zeros());
-    let rows = force.iter_mut().zip(first_f).zip(second_f).enumerate();
-    for (k, ((f, a), b)) in rows {
-        *f = a + b;
+    for (k, f) in force.iter().enumerate() {
         if k < n_bottom {
             bottom += *f;
         } else {
             top += *f;
         }
     }
-    for ((t, a), b) in torque.iter_mut().zip(first_t).zip(second_t) {
-        *t = a + b;
-    }
     (bottom, top)
 }
 
-/// A pair of contact-sum arrays (force, torque) shared by the two jobs of
-/// [`World::forces_and_grains`]: written by one share's pass, read by the other share once that
-/// pass has signalled that it is done (the first half's sums past the split, and the second
-/// half's sums).
+/// A pair of contact-sum arrays (force, torque) of one pass, shared by the threads of
+/// [`Stepper::forces_and_grains`]: written by the pass, read by the others once it has
+/// signalled that it is done.
 struct SharedSums<'a> {
     force: *mut Vec3,
     torque: *mut Vec3,
@@ -132,69 +150,199 @@ impl<'a> SharedSums<'a> {
     }
 }
 
+/// A value handed to whichever thread takes it first (each pass's inputs, taken by the one
+/// thread that runs the pass).
+struct TakeOnce<T> {
+    taken: AtomicBool,
+    value: std::cell::UnsafeCell<Option<T>>,
+}
+
+// SAFETY: the value moves to exactly one thread (the one whose swap saw `false`).
+unsafe impl<T: Send> Sync for TakeOnce<T> {}
+
+impl<T> TakeOnce<T> {
+    fn new(value: T) -> Self {
+        Self {
+            taken: AtomicBool::new(false),
+            value: std::cell::UnsafeCell::new(Some(value)),
+        }
+    }
+
+    fn take(&self) -> Option<T> {
+        if self.taken.swap(true, Ordering::AcqRel) {
+            return None;
+        }
+        // SAFETY: only the first caller gets here, and nothing else touches the cell.
+        unsafe { (*self.value.get()).take() }
+    }
+}
+
 /// The step's working arrays between its phases.
 #[derive(Debug, Clone, Default)]
 struct StepBuffers {
-    /// The second half's contact sums on the spheres from N/2 on.
-    scratch_force: Vec<Vec3>,
-    scratch_torque: Vec<Vec3>,
-    /// The first half's contact sums on spheres from N/2 on (kept apart from `particles`,
-    /// whose entries there the second share owns).
-    first_beyond_force: Vec<Vec3>,
-    first_beyond_torque: Vec<Vec3>,
+    /// The shares the arrays below are sized for, and the spheres (0: none yet).
+    bounds: Option<Bounds>,
+    spheres: usize,
+    /// Each pass's contact sums kept apart from `particles`: pass 0's on the spheres from h₁
+    /// on (its own grains' sums go straight into `particles`), pass s ≥ 1's on the spheres
+    /// from h_s on, its own grains first ([`Self::base`]).
+    partial_force: Vec<Vec<Vec3>>,
+    partial_torque: Vec<Vec<Vec3>>,
+    /// Per pass: the grain rows of its sums from this sphere on are +0.0 (no pass has
+    /// written them since they were zeroed), so the next pass need not look at them.
+    clean_from: Vec<usize>,
     /// h/m and h/I per grain component for the kicks (h = dt/2 = `kick_half_dt`).
     kick: Vec<f64>,
     spin_kick: Vec<f64>,
     kick_half_dt: f64,
     /// The `World::masses` the kick factors were taken from (0: none yet).
     kick_masses: u64,
-    /// The two halves' block scratch of the contact pass.
-    scratch_pass: [force_pass::Scratch; 2],
+    /// Each pass's block scratch of the contact pass.
+    scratch_pass: Vec<force_pass::Scratch>,
     /// Back-face sums of the last grain phase per chunk of `FACE_CHUNK` grains [bottom
     /// (negative = pushed down), top].
     face_chunks: Vec<[f64; 2]>,
 }
 
+impl StepBuffers {
+    /// The sphere that row 0 of pass s's sums stands for.
+    fn base(bounds: &Bounds, s: usize) -> usize {
+        bounds.h(s.max(1))
+    }
+
+    /// Where pass s's own grains' sums end and its sums beyond them begin, as a sphere index.
+    fn beyond_start(bounds: &Bounds, s: usize) -> usize {
+        bounds.h(s + 1)
+    }
+}
+
+/// Pass s's sums on spheres `a..b` (grains or plates) out of `parts`.
+///
+/// # Safety
+/// Pass s must be over (no writes to its arrays while the slices live).
+unsafe fn pass_rows<'a>(
+    parts: &[SharedSums<'a>],
+    bounds: &Bounds,
+    s: usize,
+    (a, b): (usize, usize),
+) -> (&'a [Vec3], &'a [Vec3]) {
+    let base = StepBuffers::base(bounds, s);
+    // SAFETY: the caller's contract.
+    let (f, t) = unsafe { parts[s].get() };
+    (&f[a - base..b - base], &t[a - base..b - base])
+}
+
+/// The pieces of share r that take their forces from the same earlier passes: cut at every
+/// m_s of an earlier pass that falls inside the share; each piece with whether it is named
+/// by an earlier pass.
+fn share_pieces(plan: &SharePlan, r: usize) -> Vec<(usize, usize)> {
+    let (lo, hi) = (plan.bounds.h(r), plan.bounds.h(r + 1));
+    let mut cuts: Vec<usize> = (0..r)
+        .map(|s| plan.m(s))
+        .filter(|&m| m > lo && m < hi)
+        .chain([lo, hi])
+        .collect();
+    cuts.sort_unstable();
+    cuts.dedup();
+    cuts.windows(2).map(|w| (w[0], w[1])).collect()
+}
+
+/// The grain phase of grains `a..b` of share r (one piece of [`share_pieces`]), its forces
+/// merged from the passes as the module doc of [`crate::engine::step::shares`] says; returns
+/// the largest squared displacement.
+///
+/// # Safety
+/// Pass r and every earlier pass that names these grains must be over, and nothing else may
+/// touch the grains' rows meanwhile (see [`GrainRows::share`]).
+unsafe fn run_piece(
+    g: &GrainStep,
+    rows: &GrainRows<'_>,
+    parts: &[SharedSums<'_>],
+    plan: &SharePlan,
+    r: usize,
+    (a, b): (usize, usize),
+) -> f64 {
+    if a == b {
+        return 0.0;
+    }
+    let bounds = &plan.bounds;
+    if r == 0 {
+        // SAFETY: the caller's contract
+        return g.run(unsafe { rows.share(a, b, Merge::InPlace) });
+    }
+    // SAFETY: the passes read are over (the caller's contract)
+    let own = unsafe { pass_rows(parts, bounds, r, (a, b)) };
+    let mut earlier = [(&[][..], &[][..]); MAX_SHARES];
+    let mut count = 0;
+    for s in (0..r).filter(|&s| plan.m(s) >= b) {
+        // SAFETY: as above
+        earlier[count] = unsafe { pass_rows(parts, bounds, s, (a, b)) };
+        count += 1;
+    }
+    let merge = match count {
+        0 => Merge::Second(own),
+        1 => Merge::Sum {
+            base: earlier[0],
+            second: own,
+        },
+        _ => Merge::Parts {
+            earlier: &earlier[..count],
+            own,
+        },
+    };
+    // SAFETY: the caller's contract
+    g.run(unsafe { rows.share(a, b, merge) })
+}
+
 /// Advances worlds (see the module doc).
 #[derive(Debug, Clone, Default)]
 pub struct Stepper {
-    /// Threads stepping: 1, or 2 with a helper thread.
+    /// Threads stepping: 1, or more with helper threads (at most the world's shares work).
     threads: usize,
     buf: StepBuffers,
 }
 
 impl Stepper {
-    /// A stepper on `threads` threads: 1, or 2 with a helper thread (more count as 2, the
-    /// step has two shares; 0 as 1). The trajectory is the same bits with either.
+    /// A stepper on `threads` threads: 1, or more with helper threads (0 counts as 1, more
+    /// than [`MAX_STEP_THREADS`] as that many). A world is stepped on at most as many threads
+    /// as it has shares ([`crate::engine::step::shares::share_count`]: 2 up to 3 071 grains,
+    /// up to 16). The trajectory is the same bits with any number.
     pub fn new(threads: usize) -> Self {
         Self {
-            threads: threads.clamp(1, 2),
+            threads: threads.clamp(1, MAX_STEP_THREADS),
             buf: StepBuffers::default(),
         }
     }
 
-    /// Threads this stepper steps on (1 or 2).
+    /// Threads this stepper was asked to step on (see [`Self::new`]).
     pub fn threads(&self) -> usize {
         self.threads
     }
 
-    /// Advance `w` by `n` steps: with 2 threads, and for enough steps to pay for starting it,
-    /// a helper thread takes one share of grains (see [`crate::engine::step::duo`]); the result is
-    /// bit-identical either way, since both run the same halves in the same arithmetic.
+    /// Threads that step `w`: the stepper's, at most the world's shares.
+    fn crew_size(&self, w: &World) -> usize {
+        self.threads.min(share_count(w.n_grains))
+    }
+
+    /// Advance `w` by `n` steps: with more than one thread, and for enough steps to pay for
+    /// starting them, helper threads take shares of grains (see
+    /// [`crate::engine::step::crew`]); the result is bit-identical either way, since all run
+    /// the same shares in the same arithmetic.
     pub fn step_n(&mut self, w: &mut World, n: u64) {
         if n == 0 {
             return;
         }
-        if self.threads >= 2 && n >= MIN_STEPS_FOR_HELPER {
-            duo::with_helper(|d| self.run_steps(w, n, Some(d)));
+        let k = self.crew_size(w);
+        if k >= 2 && n >= MIN_STEPS_FOR_HELPER {
+            crew::with_crew(k, |c| self.run_steps(w, n, Some(c)));
         } else {
             self.run_steps(w, n, None);
         }
     }
 
     /// `n` steps of `w` with `each(w)` called after every `every` of them (the last group may
-    /// be shorter), under one start of the two-thread helper: a fine sampling of the world
-    /// without a helper start per group. The trajectory is that of `step_n(w, n)`.
+    /// be shorter), under one start of the helper threads: a fine sampling of the world
+    /// without a start per group. The trajectory is that of `step_n(w, n)`.
     pub fn step_n_observed(&mut self, w: &mut World, n: u64, every: u64, each: impl FnMut(&World)) {
         let never = AtomicBool::new(false);
         self.step_n_observed_cancellable(w, n, every, u64::MAX, &never, each);
@@ -214,14 +362,14 @@ impl Stepper {
     ) -> bool {
         let every = every.max(1);
         let look_every = look_every.max(1);
-        let mut groups = |this: &mut Self, w: &mut World, duo: Option<&Duo<'_>>| {
+        let mut groups = |this: &mut Self, w: &mut World, crew: Option<&Crew<'_>>| {
             let mut done = 0;
             while done < n {
                 let k = every.min(n - done);
                 let mut left = k;
                 while left > 0 {
                     let piece = left.min(look_every);
-                    this.run_steps(w, piece, duo);
+                    this.run_steps(w, piece, crew);
                     left -= piece;
                     if cancel.load(Ordering::Relaxed) {
                         return false;
@@ -232,8 +380,9 @@ impl Stepper {
             }
             true
         };
-        if self.threads >= 2 && n >= MIN_STEPS_FOR_HELPER {
-            duo::with_helper(|d| groups(self, w, Some(d)))
+        let k = self.crew_size(w);
+        if k >= 2 && n >= MIN_STEPS_FOR_HELPER {
+            crew::with_crew(k, |c| groups(self, w, Some(c)))
         } else {
             groups(self, w, None)
         }
@@ -284,14 +433,14 @@ impl Stepper {
     /// Velocity Verlet for `n ≥ 1` steps: per step, (1) grains: half kick, drift, wrap;
     /// (2) top plate: half kick, drift; list rebuild if needed; (3) contact forces;
     /// (4) grains: merged forces, back faces, drag, half kick; (5) top plate: total force,
-    /// half kick. Phases (3) and (4), and (4) with the next step's (1), run as one job per
-    /// share of grains (see [`Self::forces_and_grains`]) — on two threads with a helper, one
+    /// half kick. Phases (3) and (4), and (4) with the next step's (1), run share by share
+    /// (see [`Self::forces_and_grains`]) — on the crew's threads when there is one, one
     /// after the other without.
-    fn run_steps(&mut self, w: &mut World, n: u64, duo: Option<&Duo<'_>>) {
-        let mut max_d2 = self.grain_phase(w, GrainWork::START, duo);
+    fn run_steps(&mut self, w: &mut World, n: u64, crew: Option<&Crew<'_>>) {
+        let mut max_d2 = self.grain_phase(w, GrainWork::START, crew);
         for s in 0..n {
             w.top_half_kick_and_drift();
-            w.rebuild_if_moved(max_d2, duo);
+            w.rebuild_if_moved(max_d2, crew);
             let last = s + 1 == n;
             let work = if last {
                 GrainWork::END
@@ -299,15 +448,17 @@ impl Stepper {
                 GrainWork::BETWEEN
             };
             let plates;
-            (max_d2, plates) = self.forces_and_grains(w, work, duo);
+            (max_d2, plates) = self.forces_and_grains(w, work, crew);
             w.top_plate_forces_with(plates, self.face_sums());
             w.kick_top(0.5 * w.law.dt);
         }
     }
 
-    /// Size the step's working arrays for the current spheres and time step.
-    fn prepare_buffers(&mut self, w: &mut World) {
-        let (ng, n, h) = (w.n_grains, w.particles.len(), w.share_split());
+    /// Size the step's working arrays for the current spheres and time step; returns the
+    /// shares.
+    fn prepare_buffers(&mut self, w: &mut World) -> Bounds {
+        let (ng, n) = (w.n_grains, w.particles.len());
+        let bounds = share_bounds(ng);
         let half_dt = 0.5 * w.law.dt;
         let b = &mut self.buf;
         if b.kick.len() != 3 * ng || b.kick_half_dt != half_dt || b.kick_masses != w.masses {
@@ -320,25 +471,55 @@ impl Stepper {
             b.kick_half_dt = half_dt;
             b.kick_masses = w.masses;
         }
-        for v in [
-            &mut b.scratch_force,
-            &mut b.scratch_torque,
-            &mut b.first_beyond_force,
-            &mut b.first_beyond_torque,
-        ] {
-            v.resize(n - h, Vec3::zeros());
+        if b.bounds != Some(bounds) || b.spheres != n {
+            // fresh zeroed sums: every row clean
+            let shares = bounds.shares();
+            let rows = |s: usize| n - StepBuffers::base(&bounds, s);
+            b.partial_force = (0..shares).map(|s| vec![Vec3::zeros(); rows(s)]).collect();
+            b.partial_torque = (0..shares).map(|s| vec![Vec3::zeros(); rows(s)]).collect();
+            b.clean_from = (0..shares)
+                .map(|s| StepBuffers::beyond_start(&bounds, s))
+                .collect();
+            b.scratch_pass = vec![force_pass::Scratch::default(); shares];
+            b.bounds = Some(bounds);
+            b.spheres = n;
         }
         b.face_chunks.resize(ng.div_ceil(FACE_CHUNK), [0.0; 2]);
+        bounds
     }
 
-    /// A grain phase alone, over the two shares (phase (1) at the start of a run, or the
-    /// forces of phase (4) without moving anything); returns the largest squared
-    /// displacement since the last list build after a drift (∞ before any build).
-    fn grain_phase(&mut self, w: &mut World, work: GrainWork, duo: Option<&Duo<'_>>) -> f64 {
-        self.prepare_buffers(w);
-        let (ng, h) = (w.n_grains, w.share_split());
+    /// The plan of the step over the current list (see [`crate::engine::step::shares`]).
+    fn plan(w: &World, bounds: Bounds) -> SharePlan {
+        let nl = &w.neighbors;
+        let cut = |s: usize| {
+            if s == bounds.shares() {
+                nl.pair_i.len()
+            } else {
+                nl.pair_i.partition_point(|&i| (i as usize) < bounds.h(s))
+            }
+        };
+        let ranges: Vec<_> = (0..bounds.shares()).map(|s| cut(s)..cut(s + 1)).collect();
+        let pi: Vec<&[u32]> = ranges.iter().map(|r| &nl.pair_i[r.clone()]).collect();
+        let pj: Vec<&[u32]> = ranges.iter().map(|r| &nl.pair_j[r.clone()]).collect();
+        SharePlan::new(w.n_grains, bounds, &pi, &pj)
+    }
+
+    /// A grain phase alone, share by share (phase (1) at the start of a run, on the crew's
+    /// threads when there is one; or the forces of phase (4) without moving anything, merged
+    /// from the passes of [`Self::pair_forces`]); returns the largest squared displacement
+    /// since the last list build after a drift (∞ before any build).
+    fn grain_phase(&mut self, w: &mut World, work: GrainWork, crew: Option<&Crew<'_>>) -> f64 {
+        let bounds = self.prepare_buffers(w);
+        let plan = Self::plan(w, bounds);
+        let ng = w.n_grains;
         let g = w.grain_step(work);
         let b = &mut self.buf;
+        let parts: Vec<SharedSums<'_>> = b
+            .partial_force
+            .iter_mut()
+            .zip(b.partial_torque.iter_mut())
+            .map(|(f, t)| SharedSums::new(f, t))
+            .collect();
         let rows = GrainRows::new(
             &mut w.particles,
             ng,
@@ -346,55 +527,74 @@ impl Stepper {
             w.neighbors.reference_positions(),
             &mut b.face_chunks,
         );
-        let merge_b = Merge::Sum {
-            base: (&b.first_beyond_force, &b.first_beyond_torque),
-            second: (&b.scratch_force, &b.scratch_torque),
+        let (rows, parts, g) = (&rows, &parts, &g);
+        let shares = bounds.shares();
+        let share = |r: usize| -> f64 {
+            share_pieces(&plan, r)
+                .into_iter()
+                // SAFETY: no contact pass runs meanwhile, so every pass is over; the pieces
+                // of the shares are disjoint.
+                .map(|piece| unsafe { run_piece(g, rows, parts, &plan, r, piece) })
+                .fold(0.0, f64::max)
         };
-        // SAFETY: the two shares are disjoint, and nothing else touches the grain rows while
-        // they run (no contact pass runs meanwhile).
-        let (la, lb) = unsafe { (rows.share(0, h, Merge::InPlace), rows.share(h, ng, merge_b)) };
-        let (da, db) = match duo {
-            Some(d) => d.join(|| g.run(la), || g.run(lb)),
-            None => (g.run(la), g.run(lb)),
+        let d = match crew {
+            Some(c) if !work.forces => {
+                let k = c.threads().min(shares);
+                c.each(|t| {
+                    (t * shares / k..(t + 1) * shares / k)
+                        .map(share)
+                        .fold(0.0, f64::max)
+                })
+                .into_iter()
+                .fold(0.0, f64::max)
+            }
+            _ => (0..shares).map(share).fold(0.0, f64::max),
         };
-        w.max_displacement2(work, da.max(db))
+        w.max_displacement2(work, d)
     }
 
-    /// Phases (3) and (4) (and the next step's (1) with `GrainWork::BETWEEN`) as one job
-    /// per share, the two jobs at once on two threads when there is a helper:
+    /// Phases (3) and (4) (and the next step's (1) with `GrainWork::BETWEEN`) share by share,
+    /// on the crew's threads when there is one (thread t takes a run of consecutive shares;
+    /// see [`crate::engine::step::shares`] for the invariant every `SAFETY` note relies on):
     ///
-    /// - first share: the first half of the contact pass (pairs whose first grain is below
-    ///   the split), then its grains' phase, then — once the second half's pass is done, and
-    ///   only with a helper — the plates' sums;
-    /// - second share: the second half of the pass, the phase of its grains that no pair of
-    ///   the first half names (they can move while that half still runs), then — once the
-    ///   first half is done — the phase of the rest, with the first half's sums on them.
+    /// - first the passes of its shares, each raising its signal when it is over;
+    /// - then the phase of the grains of its shares that no earlier pass names (they may
+    ///   move as soon as their own pass is over);
+    /// - then, once the earlier passes that name them have signalled, the rest, with those
+    ///   passes' sums on them;
+    /// - on the calling thread, last, the plates' sums, once every pass has signalled.
     ///
-    /// Without a helper the first share runs first and the plates come last. Per grain and per
-    /// pair the arithmetic is that of [`Self::pair_forces`] followed by [`Self::grain_phase`]
-    /// and [`Self::top_plate_forces`], so the bits are the same whatever the thread count.
-    /// Returns the shares' largest squared displacement (see [`Self::grain_phase`]) and the
-    /// plates' contact totals (bottom, top).
+    /// Without a crew the shares run one after the other, in the same arithmetic, so the bits
+    /// are the same whatever the thread count. Returns the largest squared displacement (see
+    /// [`Self::grain_phase`]) and the plates' contact totals (bottom, top).
     fn forces_and_grains(
         &mut self,
         w: &mut World,
         work: GrainWork,
-        duo: Option<&Duo<'_>>,
+        crew: Option<&Crew<'_>>,
     ) -> (f64, (Vec3, Vec3)) {
-        self.prepare_buffers(w);
-        let (ng, n, h) = (w.n_grains, w.particles.len(), w.share_split());
+        let bounds = self.prepare_buffers(w);
+        let plan = Self::plan(w, bounds);
+        let (ng, n) = (w.n_grains, w.particles.len());
+        let shares = bounds.shares();
         let g = w.grain_step(work);
         let law = w.law;
         let bx = w.bx;
-        let nl = &mut w.neighbors;
-        let ([(pairs_a, state_a), (pairs_b, state_b)], refs) = list_halves(nl, h);
-        // where the shares are cut, and the invariant every SAFETY note below relies on:
-        // see `crate::engine::step::shares`
-        let SharePlan { h, m } = SharePlan::new(ng, h, pairs_a.pj, pairs_b.pi);
+        let n_bottom = w.n_bottom;
         let buf = &mut self.buf;
-        let [scratch_a, scratch_b] = &mut buf.scratch_pass;
-        let second = SharedSums::new(&mut buf.scratch_force, &mut buf.scratch_torque);
-        let beyond = SharedSums::new(&mut buf.first_beyond_force, &mut buf.first_beyond_torque);
+        let (passes, refs) = list_passes(&mut w.neighbors, &bounds);
+        let clean: Vec<usize> = buf.clean_from.clone();
+        let inputs: Vec<TakeOnce<_>> = passes
+            .into_iter()
+            .zip(buf.scratch_pass.iter_mut())
+            .map(|((pairs, state), scratch)| TakeOnce::new((pairs, state, scratch)))
+            .collect();
+        let parts: Vec<SharedSums<'_>> = buf
+            .partial_force
+            .iter_mut()
+            .zip(buf.partial_torque.iter_mut())
+            .map(|(f, t)| SharedSums::new(f, t))
+            .collect();
         let rows = GrainRows::new(
             &mut w.particles,
             ng,
@@ -402,116 +602,120 @@ impl Stepper {
             refs,
             &mut buf.face_chunks,
         );
-        // SAFETY (of the views): by the invariant of `crate::engine::step::shares`, the first half's pass
-        // reads the rows below m and plate rows (I2), the second half's the rows from h on
-        // (I3); shares are cut so as to keep off those rows while the passes that read them
-        // run: see each share below.
+        // SAFETY (of the views): pass s reads the rows h_s..m_s and the plate rows (I2); the
+        // grain phases keep off those rows while the passes that read them run: see below.
         let sph = unsafe { rows.spheres(bx) };
-        let (done_a, done_b) = (duo::Signal::new(), duo::Signal::new());
-        let (rows, beyond, second) = (&rows, &beyond, &second);
-        let (done_a, done_b) = (&done_a, &done_b);
-        let n_bottom = w.n_bottom;
+        let done: Vec<Signal> = (0..shares).map(|_| Signal::new()).collect();
+        let (rows, parts, done, plan, inputs, g) = (&rows, &parts, &done, &plan, &inputs, &g);
         // the plates' rows of the sums merged, and their totals: nothing else touches the
-        // plate rows of force/torque during the job; call only once both halves' sums are
-        // final (both passes over, or the second's signalled and the caller's own done)
+        // plate rows of force/torque during the job; call only once every pass is over
         let plates = move || {
-            // SAFETY: as just said
-            unsafe {
-                let (bf, bt) = beyond.get();
-                let (sf, st) = second.get();
-                merge_plate_sums(
-                    rows.sums(ng, n),
-                    (&bf[ng - h..], &bt[ng - h..]),
-                    (&sf[ng - h..], &st[ng - h..]),
-                    n_bottom,
-                )
+            let mut sums = [(&[][..], &[][..]); MAX_SHARES];
+            for (s, sum) in sums.iter_mut().enumerate().take(shares) {
+                // SAFETY: every pass is over (as just said)
+                *sum = unsafe { pass_rows(parts, &bounds, s, (ng, n)) };
             }
+            // SAFETY: the plate rows are no share's and no pass's
+            merge_plate_sums(unsafe { rows.sums(ng, n) }, &sums[..shares], n_bottom)
         };
-        let job_a = move |with_plates: bool| {
-            let guard = done_a.guard();
-            // SAFETY: rows 0..h are the first share's; no pass reads forces.
-            let (force, torque) = unsafe { rows.sums(0, h) };
-            // SAFETY: the second share reads `beyond` only after `done_a` is raised.
-            let (beyond_force, beyond_torque) = unsafe { beyond.get_mut() };
-            let sums = Sums {
-                first: 0,
-                force,
-                torque,
-                beyond: Some((beyond_force, beyond_torque)),
-            };
-            let contacts = force_pass::accumulate(&law, sph, pairs_a, state_a, sums, scratch_a);
-            guard.raise();
-            // SAFETY: grains below h are named by no pair of the second half, and this
-            // thread's own pass is over.
-            let share = unsafe { rows.share(0, h, Merge::InPlace) };
-            let d = g.run(share);
-            // then (on two threads) the plates, once the second half's sums are complete
-            let plates = (with_plates && done_b.wait()).then(plates);
+        let job = move |mine: std::ops::Range<usize>, with_plates: bool| {
+            // every signal of this thread's passes armed first: a panic in one pass marks
+            // the later ones failed too, so no other thread waits for them for ever
+            let mut guards: Vec<_> = mine.clone().map(|s| Some(done[s].guard())).collect();
+            let mut contacts = 0;
+            for (s, guard) in mine.clone().zip(guards.iter_mut()) {
+                let (pairs, state, scratch) = inputs[s].take().expect("each pass runs once");
+                let own_end = bounds.h(s + 1);
+                // SAFETY: pass s's arrays are its own until its signal; share 0's own rows of
+                // `particles` are no other pass's, and no grain phase reads forces before
+                // the pass that writes them has signalled.
+                let (force, torque, beyond) = unsafe {
+                    let (pf, pt) = parts[s].get_mut();
+                    if s == 0 {
+                        let (f, t) = rows.sums(0, own_end);
+                        (f, t, (pf, pt))
+                    } else {
+                        let k = own_end - bounds.h(s);
+                        let (f, bf) = pf.split_at_mut(k);
+                        let (t, bt) = pt.split_at_mut(k);
+                        (f, t, (bf, bt))
+                    }
+                };
+                let start = StepBuffers::beyond_start(&bounds, s);
+                let sums = Sums {
+                    first: bounds.h(s),
+                    force,
+                    torque,
+                    beyond: Some(beyond),
+                    beyond_clean: clean[s] - start..ng - start,
+                };
+                contacts += force_pass::accumulate(&law, sph, pairs, state, sums, scratch);
+                if let Some(g) = guard.take() {
+                    g.raise();
+                }
+            }
+            let mut d = 0.0f64;
+            let pieces: Vec<_> = mine
+                .clone()
+                .flat_map(|r| share_pieces(plan, r).into_iter().map(move |p| (r, p)))
+                .collect();
+            // the grains no earlier pass names first, then the rest
+            for &(r, p) in pieces.iter().filter(|(r, p)| p.0 >= plan.reach_into(*r)) {
+                // SAFETY: pass r, the only one that reads these rows, is over (this thread's)
+                d = d.max(unsafe { run_piece(g, rows, parts, plan, r, p) });
+            }
+            for &(r, p) in pieces.iter().filter(|(r, p)| p.0 < plan.reach_into(*r)) {
+                let lo = bounds.h(r);
+                if !(0..r).filter(|&s| plan.m(s) > lo).all(|s| done[s].wait()) {
+                    // an earlier pass failed (its panic reaches the caller through the crew)
+                    return (contacts, d, None);
+                }
+                // SAFETY: every pass that names these rows is over (waited for above, or this
+                // thread's own); the pieces of the shares are disjoint.
+                d = d.max(unsafe { run_piece(g, rows, parts, plan, r, p) });
+            }
+            let plates = (with_plates && done.iter().all(|s| s.wait())).then(plates);
             (contacts, d, plates)
         };
-        let job_b = move || {
-            let guard = done_b.guard();
-            // SAFETY: the first share reads `second` only after `done_b` is raised.
-            let (force, torque) = unsafe { second.get_mut() };
-            let sums = Sums {
-                first: h,
-                force,
-                torque,
-                beyond: None,
-            };
-            let contacts = force_pass::accumulate(&law, sph, pairs_b, state_b, sums, scratch_b);
-            guard.raise();
-            // SAFETY: the sums are final; from here on both shares only read them.
-            let (second_f, second_t) = unsafe { second.get() };
-            // SAFETY: grains from m on are named by no pair of the first half (so it does not
-            // read them while it runs) and this thread's own pass is over.
-            let interior = unsafe {
-                rows.share(
-                    m,
-                    ng,
-                    Merge::Second((&second_f[m - h..ng - h], &second_t[m - h..ng - h])),
-                )
-            };
-            let d_interior = g.run(interior);
-            if !done_a.wait() {
-                // the first share failed (its panic reaches the caller through the join)
-                return (contacts, d_interior);
+        let ((contacts, d), on_caller) = match crew {
+            Some(c) => {
+                let k = c.threads().min(shares);
+                let results = c.each(|t| {
+                    if t >= k {
+                        (0, 0.0, None)
+                    } else {
+                        job(t * shares / k..(t + 1) * shares / k, t == 0)
+                    }
+                });
+                let mut on_caller = None;
+                let mut total = (0, 0.0f64);
+                for (c, d, p) in results {
+                    total = (total.0 + c, total.1.max(d));
+                    on_caller = on_caller.or(p);
+                }
+                (total, on_caller)
             }
-            // SAFETY: the first half's pass is over (signal raised after it): it no longer
-            // reads these rows, nor writes `beyond`.
-            let (base_f, base_t) = unsafe { beyond.get() };
-            let merge = Merge::Sum {
-                base: (&base_f[..m - h], &base_t[..m - h]),
-                second: (&second_f[..m - h], &second_t[..m - h]),
-            };
-            // SAFETY: as above; rows h..m are this share's and disjoint from `interior`'s,
-            // which is no longer used.
-            let named = unsafe { rows.share(h, m, merge) };
-            (contacts, d_interior.max(g.run(named)))
+            None => {
+                let (c, d, _) = job(0..shares, false);
+                ((c, d), None)
+            }
         };
-        let ((ca, da, on_a), (cb, db)) = match duo {
-            Some(d) => d.join(|| job_a(true), job_b),
-            None => (job_a(false), job_b()),
-        };
-        let contacts = on_a.unwrap_or_else(plates);
-        w.loads.contacts = ca + cb;
-        (w.max_displacement2(work, da.max(db)), contacts)
+        let totals = on_caller.unwrap_or_else(plates);
+        self.buf.clean_from = (0..shares).map(|s| plan.m(s)).collect();
+        w.loads.contacts = contacts;
+        (w.max_displacement2(work, d), totals)
     }
 
-    /// Contact forces over the Verlet list, outside a step (set-up, `compute_forces`). The
-    /// pairs are split into two fixed halves (first grain below or above the share split);
-    /// each half accumulates, in pair order, into its own zeroed force/torque arrays (the
-    /// first into the particles' own, and its sums on spheres past the split into
-    /// `first_beyond`; the second into a scratch buffer that covers the spheres from the
-    /// split on, the only ones its pairs touch); the grain phase and
-    /// [`Self::top_plate_forces`] add them up. A step does the same inside its shares
-    /// ([`Self::forces_and_grains`]), with the same arithmetic.
+    /// Contact forces over the Verlet list, outside a step (set-up, `compute_forces`): the
+    /// passes of a step one after the other (pass s: the pairs whose first grain lies in
+    /// share s; split at grain indices, not at pair counts, so that the passes hold the same
+    /// touching pairs in the same order whatever non-touching pairs the list happens to
+    /// carry), each into its own sums; the grain phase and [`Self::top_plate_forces`] add
+    /// them up. A step does the same ([`Self::forces_and_grains`]), with the same arithmetic.
     fn pair_forces(&mut self, w: &mut World, update_history: bool, lammps_setup: bool) {
-        // split at a grain index, not at a pair count: the halves then hold the same touching
-        // pairs in the same order whatever non-touching pairs the list happens to carry (a
-        // list rebuilt at another time, or with another skin, gives the same sums)
-        self.prepare_buffers(w);
-        let off = w.share_split();
+        let bounds = self.prepare_buffers(w);
+        let plan = Self::plan(w, bounds);
+        let ng = w.n_grains;
         let p = &mut w.particles;
         let sph = Spheres::new(&p.pos, &p.vel, &p.omega, &p.radius, w.bx);
         let law = if update_history {
@@ -519,28 +723,42 @@ impl Stepper {
         } else {
             w.law.holding_history(lammps_setup)
         };
-        let ([(pairs_a, state_a), (pairs_b, state_b)], _) = list_halves(&mut w.neighbors, off);
-        // each share writes only what it owns: the first half its grains' entries of
-        // `particles` and its sums beyond them, the second half its own buffers
-        let sums_a = Sums {
-            first: 0,
-            force: &mut p.force[..off],
-            torque: &mut p.torque[..off],
-            beyond: Some((
-                &mut self.buf.first_beyond_force,
-                &mut self.buf.first_beyond_torque,
-            )),
-        };
-        let sums_b = Sums {
-            first: off,
-            force: &mut self.buf.scratch_force,
-            torque: &mut self.buf.scratch_torque,
-            beyond: None,
-        };
-        let [sa, sb] = &mut self.buf.scratch_pass;
-        let ca = force_pass::accumulate(&law, sph, pairs_a, state_a, sums_a, sa);
-        let cb = force_pass::accumulate(&law, sph, pairs_b, state_b, sums_b, sb);
-        w.loads.contacts = ca + cb;
+        let (passes, _) = list_passes(&mut w.neighbors, &bounds);
+        let b = &mut self.buf;
+        let mut contacts = 0;
+        let sums = b.partial_force.iter_mut().zip(b.partial_torque.iter_mut());
+        for (s, (((pairs, state), (pf, pt)), scratch)) in passes
+            .into_iter()
+            .zip(sums)
+            .zip(b.scratch_pass.iter_mut())
+            .enumerate()
+        {
+            let own_end = bounds.h(s + 1);
+            // pass 0 writes its own grains' entries of `particles`, every pass its own arrays
+            let (force, torque, beyond) = if s == 0 {
+                (
+                    &mut p.force[..own_end],
+                    &mut p.torque[..own_end],
+                    (&mut pf[..], &mut pt[..]),
+                )
+            } else {
+                let k = own_end - bounds.h(s);
+                let (f, bf) = pf.split_at_mut(k);
+                let (t, bt) = pt.split_at_mut(k);
+                (f, t, (bf, bt))
+            };
+            let start = StepBuffers::beyond_start(&bounds, s);
+            let sums = Sums {
+                first: bounds.h(s),
+                force,
+                torque,
+                beyond: Some(beyond),
+                beyond_clean: b.clean_from[s] - start..ng - start,
+            };
+            contacts += force_pass::accumulate(&law, sph, pairs, state, sums, scratch);
+            b.clean_from[s] = plan.m(s);
+        }
+        w.loads.contacts = contacts;
     }
 
     /// Back faces, drag, drive spring and load at the current positions (after
@@ -550,20 +768,26 @@ impl Stepper {
         self.top_plate_forces(w);
     }
 
-    /// Phase (5) without the kick: the second half's sums added to the plates' spheres, the
+    /// Phase (5) without the kick: the passes' sums added up on the plates' spheres, the
     /// plates' contact totals, drive spring and load; the top plate's total force; the
     /// load diagnostics.
     fn top_plate_forces(&mut self, w: &mut World) {
-        let (ng, off) = (w.n_grains, w.share_split());
+        let bounds = self.prepare_buffers(w);
+        let ng = w.n_grains;
         let b = &self.buf;
+        let parts: Vec<(&[Vec3], &[Vec3])> = (0..bounds.shares())
+            .map(|s| {
+                let base = StepBuffers::base(&bounds, s);
+                (
+                    &b.partial_force[s][ng - base..],
+                    &b.partial_torque[s][ng - base..],
+                )
+            })
+            .collect();
         let p = &mut w.particles;
         let contacts = merge_plate_sums(
             (&mut p.force[ng..], &mut p.torque[ng..]),
-            (
-                &b.first_beyond_force[ng - off..],
-                &b.first_beyond_torque[ng - off..],
-            ),
-            (&b.scratch_force[ng - off..], &b.scratch_torque[ng - off..]),
+            &parts,
             w.n_bottom,
         );
         w.top_plate_forces_with(contacts, self.face_sums());
@@ -582,6 +806,71 @@ impl World {
         let mut world = World::assemble(config, layout)?;
         Stepper::new(1).setup_forces(&mut world, lammps_setup);
         Ok(world)
+    }
+
+    /// Most copies [`Self::tiled_along_x`] makes of a world.
+    pub const MAX_TILES: usize = 1000;
+
+    /// This world laid `copies` times end to end along x (the drive): a fault `copies` times
+    /// longer at the same height and packing, with N, L_x and the plates' spheres (and a
+    /// given top-plate mass) multiplied by `copies` and everything else as it is. Each grain
+    /// and plate sphere is repeated at x + k L_x with its velocity and spin, the top plate's
+    /// centre of mass and the drive's tether shift together (the spring force is the same),
+    /// and the contact histories start at zero (as a state read from a LAMMPS data file).
+    /// The grains are numbered from the bottom up. A long fault for timing and scaling in
+    /// seconds, where a preparation of as many grains would take an hour; the copies fall
+    /// out of step over a few time units.
+    pub fn tiled_along_x(&self, copies: usize) -> Result<World, ConfigError> {
+        if !(1..=Self::MAX_TILES).contains(&copies) {
+            return Err(ConfigError::new(
+                "tile",
+                format!("copies must be 1 to {} (got {copies})", Self::MAX_TILES),
+            ));
+        }
+        let k = copies as f64;
+        let lx = self.bx.lx;
+        let mut cfg = self.config.clone();
+        cfg.system.n_grains *= copies;
+        cfg.system.lx *= k;
+        cfg.system.plate_spheres *= copies;
+        cfg.system.top_plate_mass = cfg.system.top_plate_mass.map(|m| m * k);
+        let p = &self.particles;
+        let shift = |c: usize| Vec3::new(c as f64 * lx, 0.0, 0.0);
+        let grains = (0..copies)
+            .flat_map(|c| {
+                self.grains().map(move |i| GrainInit {
+                    pos: p.pos[i] + shift(c),
+                    vel: p.vel[i],
+                    omega: p.omega[i],
+                    diameter: 2.0 * p.radius[i],
+                })
+            })
+            .collect();
+        let bottom = (0..copies)
+            .flat_map(|c| self.bottom_spheres().map(move |i| p.pos[i] + shift(c)))
+            .collect();
+        let top = (0..copies)
+            .flat_map(|c| {
+                self.top.offsets.iter().map(move |o| self.top.pos + o + shift(c))
+            })
+            .collect();
+        let com_shift = 0.5 * (k - 1.0) * lx;
+        let mut drive = self.drive;
+        drive.anchor_x += com_shift;
+        let layout = Layout {
+            top_vel: self.top.vel,
+            bottom_face_z: Some(self.bottom.face_z),
+            top_face_offset: Some(self.top.face_offset),
+            step: self.step,
+            drive: Some(drive),
+            ..Layout::new(grains, bottom, top)
+        };
+        let mut w = World::new(cfg, layout)?;
+        w.pressure = self.pressure;
+        w.perturbation = self.perturbation;
+        w.number_grains_by_height();
+        Stepper::new(1).setup_forces(&mut w, false);
+        Ok(w)
     }
 
     /// Advance `n` steps on one thread with a fresh [`Stepper`] (a convenience: a loop of
