@@ -26,7 +26,7 @@ fi
 export OMP_NUM_THREADS=1 OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
 # particle-steps/s of a LAMMPS log (all 1300 spheres counted, as LAMMPS counts atoms)
 lammps_rate() { awk '/^Loop time of/ {lt=$4; st=$9} END {printf "%.0f\n", 1300*st/lt}' "$1"; }
-echo "machine: $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs); $(date -u +%FT%TZ)"
+echo "machine: $(getconf _NPROCESSORS_ONLN) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs); $(date -u +%FT%TZ)"
 for r in $(seq "$ROUNDS"); do
   ( cd "$DECK" && lmp -in in.fault-lab -var steps "$STEPS" -log log.np1 >/dev/null ) \
     || { echo "LAMMPS (1 rank) failed: see its log" >&2; tail -20 "$DECK/log.np1" >&2; exit 1; }

@@ -108,7 +108,10 @@ fn a_long_fault_is_bit_identical_on_any_thread_count() {
     // equal to rounding (1e-12 d)
     assert!((long.top().pos.z - shipped.top().pos.z).abs() < 1e-12);
     let (e8, e1) = (long.grain_kinetic_energy(), shipped.grain_kinetic_energy());
-    assert!((e8 / (8.0 * e1) - 1.0).abs() < 1e-12, "{e8} against 8 × {e1}");
+    assert!(
+        (e8 / (8.0 * e1) - 1.0).abs() < 1e-12,
+        "{e8} against 8 × {e1}"
+    );
     assert_eq!(share_count(long.n_grains()), 8);
     let run = |start: &World, threads: usize, steps: u64| {
         let mut w = on(threads, start.clone());
@@ -130,7 +133,11 @@ fn a_long_fault_is_bit_identical_on_any_thread_count() {
     let one = run(&long, 1, 700);
     assert_ne!(one, fingerprint(&long), "the world must have moved");
     for threads in [2, 3, 4, 8] {
-        assert_eq!(one, run(&long, threads, 700), "{threads} threads differ from 1");
+        assert_eq!(
+            one,
+            run(&long, threads, 700),
+            "{threads} threads differ from 1"
+        );
     }
     let mut shuffled = shipped.tiled_along_x(4).expect("four copies");
     let n = shuffled.n_grains();
@@ -153,7 +160,7 @@ fn tiling_is_bounded() {
     let shipped = default_world().expect("shipped state");
     for copies in [0, World::MAX_TILES + 1] {
         let e = shipped.tiled_along_x(copies).err().expect("refused");
-        assert!(e.to_string().contains("copies must be 1 to 1000"), "{e}");
+        assert!(e.to_string().contains("copies must be 1 to 100"), "{e}");
     }
     assert_eq!(shipped.tiled_along_x(1).expect("one copy").n_grains(), 1100);
 }

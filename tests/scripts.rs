@@ -151,6 +151,33 @@ fn the_benchmark_scripts_run_short() {
         let last = out.lines().last().unwrap_or_default();
         assert!(last.starts_with("ratio_1t="), "{out}");
     }
+    // the scaling table, for the shipped state and twice its length (LAMMPS beside it when
+    // it is installed, which `prerequisite` above has required)
+    let lammps = if which("lmp") { "1" } else { "0" };
+    let out = ok(Command::new("bash")
+        .arg("scripts/bench_scaling.sh")
+        .env("FAULT_LAB", BIN)
+        .env("TILES", "1 2")
+        .env("PSTEPS", "400000")
+        .env("ROUNDS", "1")
+        .env("LAMMPS", lammps));
+    assert!(
+        out.contains("| 2200 | 2600 |"),
+        "no row for the doubled fault: {out}"
+    );
+    let last = out.lines().last().unwrap_or_default();
+    // the per-particle ratios of the last row: two positive numbers
+    let ratios: Vec<f64> = last
+        .rsplit('|')
+        .nth(1)
+        .unwrap_or_default()
+        .split('/')
+        .filter_map(|x| x.trim().parse().ok())
+        .collect();
+    assert!(
+        ratios.len() == 2 && ratios.iter().all(|r| *r > 0.0),
+        "{out}"
+    );
 }
 
 /// scripts/recording_size.sh, short: a finalised recording of a few seconds, its size per time

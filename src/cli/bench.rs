@@ -17,11 +17,11 @@ pub struct BenchArgs {
     /// Untimed warm-up steps.
     #[arg(long, default_value_t = 2_000)]
     pub warmup: u64,
-    /// Bench the state laid this many times end to end along x (1 to 1 000): a fault that
-    /// many times longer, at the same height, from a start without contact histories (see
-    /// `World::tiled_along_x`).
-    #[arg(long, default_value_t = 1)]
-    pub tile: usize,
+    /// Renumber the grains before the run: `height` (from the bottom up, as `prepare` numbers
+    /// them) or `along-x` (slabs along the fault, each from the bottom up: what `--tile`
+    /// gives); default: as the state has them.
+    #[arg(long, value_parser = ["height", "along-x"])]
+    pub order: Option<String>,
     /// What to bench (default: the shipped state), with any configuration changes
     /// (e.g. `--set integration.skin=0.1`).
     #[command(flatten)]
@@ -30,10 +30,10 @@ pub struct BenchArgs {
 
 pub(super) fn cmd_bench(a: BenchArgs) -> Result<()> {
     let mut world = a.start.world()?;
-    if a.tile != 1 {
-        world = world
-            .tiled_along_x(a.tile)
-            .map_err(|e| anyhow::anyhow!("--tile: {e}"))?;
+    match a.order.as_deref() {
+        Some("height") => world.number_grains_by_height(),
+        Some("along-x") => world.number_grains_along_x(),
+        _ => {}
     }
     let n = world.particles.len();
     let shares = crate::engine::step::shares::share_count(world.n_grains);

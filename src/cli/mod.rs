@@ -156,6 +156,11 @@ pub struct StartArgs {
     /// written by `export-lammps` starts (for comparisons with LAMMPS).
     #[arg(long)]
     pub zero_histories: bool,
+    /// Lay the start this many times end to end along x (1 to 100): a fault that many
+    /// times longer at the same height, its contact histories at zero (see
+    /// `World::tiled_along_x`). For timing and scaling runs, and for exporting a long fault.
+    #[arg(long, default_value_t = 1)]
+    pub tile: usize,
     #[command(flatten)]
     pub config: ConfigArgs,
 }
@@ -178,7 +183,7 @@ impl StartArgs {
     /// start is a preset's shipped state as shipped (a `--config` change or zeroed histories
     /// make another fault, which nobody has rung); none otherwise.
     pub(crate) fn measured_ring(&self) -> Option<crate::engine::io::shipped::MeasuredRing> {
-        if self.config.given() || self.zero_histories {
+        if self.config.given() || self.zero_histories || self.tile != 1 {
             return None;
         }
         crate::engine::io::shipped::preset(&self.preset_name()?)
@@ -201,6 +206,12 @@ impl StartArgs {
         }
         if self.zero_histories {
             origin.push_str(", contact histories zeroed");
+        }
+        if self.tile != 1 {
+            origin.push_str(&format!(
+                ", laid {} times along x (contact histories zeroed)",
+                self.tile
+            ));
         }
         Ok((w, origin))
     }
@@ -265,6 +276,11 @@ impl StartArgs {
         }
         if self.zero_histories {
             w.forget_contact_histories();
+        }
+        if self.tile != 1 {
+            w = w
+                .tiled_along_x(self.tile)
+                .map_err(|e| anyhow::anyhow!("--tile: {e}"))?;
         }
         Ok((w, origin))
     }

@@ -2,7 +2,7 @@
 //! modes a knock excites, and their density of states.
 
 use super::StartArgs;
-use crate::measure::acoustics::modes::{mode_shape, modes_of, MODES_MEMORY_BUDGET};
+use crate::measure::acoustics::modes::{mode_shape, modes_near_of, modes_of, MODES_MEMORY_BUDGET};
 use crate::measure::acoustics::ringdown::Knock;
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -26,7 +26,17 @@ pub struct ModesArgs {
     /// Memory the dense eigensolver may use [GB] (default 6; the shipped state needs about 0.8).
     #[arg(long, default_value_t = MODES_MEMORY_BUDGET as f64 / 1e9)]
     pub memory_gb: f64,
-    /// Output directory (modes.json, vdos.png, mode.json, seismometer.csv and .png).
+    /// Only the modes nearest this ω [rad/time], by the sparse shift-and-invert solver
+    /// (no n × n matrix: for states whose dense solve does not fit in memory); writes
+    /// modes_near.json (each mode's ω, participation ratio, z and plate shares, and the
+    /// solve's time) instead of the full report.
+    #[arg(long)]
+    pub near: Option<f64>,
+    /// With --near: how many modes (1 to 200).
+    #[arg(long, default_value_t = 20, requires = "near")]
+    pub count: usize,
+    /// Output directory (modes.json, vdos.png, mode.json, seismometer.csv and .png; or
+    /// modes_near.json with --near).
     #[arg(long)]
     pub out: PathBuf,
 }
@@ -75,10 +85,37 @@ pub(super) fn cmd_modes(a: ModesArgs) -> Result<()> {
             world.time()
         );
     }
-    let budget = (a.memory_gb * 1e9) as usize;
-    let (report, modes) = modes_of(&world, knock, threads, budget)?;
     std::fs::create_dir_all(&a.out)
         .with_context(|| format!("cannot create {}", a.out.display()))?;
+    if let Some(near) = a.near {
+        let found = modes_near_of(&world, near, a.count)?;
+        std::fs::write(
+            a.out.join("modes_near.json"),
+            serde_json::to_string_pretty(&found)?,
+        )?;
+        eprintln!(
+            "{} grains, {} dofs: {} modes nearest ω = {near} in {:.1} s (the network in {:.1} s; the dense solve would need {:.1} GB)",
+            found.n_grains,
+            found.dofs_solved,
+            found.modes.len(),
+            found.solve_s,
+            found.network_s,
+            found.dense_bytes as f64 / 1e9
+        );
+        for m in &found.modes {
+            println!(
+                "ω = {:.4}π ({:.4} rad/time), participation {:.3}, z share {:.3}, plate share {:.3}",
+                m.omega / PI,
+                m.omega,
+                m.participation_ratio,
+                m.z_polarisation,
+                m.plate_participation
+            );
+        }
+        return Ok(());
+    }
+    let budget = (a.memory_gb * 1e9) as usize;
+    let (report, modes) = modes_of(&world, knock, threads, budget)?;
     std::fs::write(
         a.out.join("modes.json"),
         serde_json::to_string_pretty(&report)?,

@@ -28,9 +28,9 @@ pub(crate) const VERSION: u32 = 1;
 /// File extension used by the CLI.
 pub(crate) const EXTENSION: &str = "flstate";
 /// Largest inflated state accepted [bytes]: the largest configuration (`MAX_GRAINS` grains and
-/// `MAX_PLATE_SPHERES` plate spheres, 173 bytes each) with 16 contact histories per grain
-/// (32 bytes each; a dense packing has about 6) fits with room to spare.
-pub(crate) const MAX_STATE_BYTES: usize = 32 * 1024 * 1024;
+/// `MAX_PLATE_SPHERES` plate spheres, 173 bytes each: 28 MB) with 16 contact histories per
+/// grain (32 bytes each: 61 MB; a dense packing has about 6) fits with room to spare.
+pub(crate) const MAX_STATE_BYTES: usize = 128 * 1024 * 1024;
 /// Largest sphere radius accepted in a state [d] (the config allows radii up to ~1 d).
 const MAX_RADIUS: f64 = 10.0;
 /// Largest sphere or plate mass accepted in a state [m] (the config's bound on M).

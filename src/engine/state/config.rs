@@ -181,12 +181,13 @@ impl std::fmt::Display for PerturbationForm {
 /// so 1 leaves a margin.
 pub(crate) const HERTZ_REFERENCE_SPEED: f64 = 1.0;
 
-/// Largest number of grains a configuration may ask for.
-pub(crate) const MAX_GRAINS: usize = 20_000;
+/// Largest number of grains a configuration may ask for (a fault 100 times the shipped one's
+/// length, `--tile 100`, has 110 000).
+pub(crate) const MAX_GRAINS: usize = 120_000;
 /// Largest number of spheres per plate.
 pub(crate) const MAX_PLATE_SPHERES: usize = 40_000;
-/// Largest box side Lx or Ly [d].
-pub(crate) const MAX_BOX: f64 = 200.0;
+/// Largest box side Lx or Ly [d] (a fault 100 times the shipped one's length has L_x = 2 000).
+pub(crate) const MAX_BOX: f64 = 2_000.0;
 /// Largest duration of one preparation stage [time].
 pub(crate) const MAX_PREPARATION_TIME: f64 = 10_000.0;
 

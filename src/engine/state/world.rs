@@ -719,13 +719,53 @@ impl World {
     /// height order their boundaries are planes through the layer, across which only about a
     /// tenth of the contacts of a share reach (on the shipped system's two shares), so the
     /// threads share little data.
-    pub(crate) fn number_grains_by_height(&mut self) {
+    pub fn number_grains_by_height(&mut self) {
         let p = &self.particles;
         let mut order: Vec<usize> = (0..self.n_grains).collect();
         order.sort_by(|&a, &b| {
             p.pos[a]
                 .z
                 .total_cmp(&p.pos[b].z)
+                .then(p.id[a].cmp(&p.id[b]))
+        });
+        self.reorder_grains(&order)
+            .expect("a sorted range is a permutation");
+    }
+
+    /// Width of the slabs [`Self::number_grains_along_x`] cuts a long fault into [d]: wider
+    /// than a contact's reach (two radii and the list's skin), so a grain's partners lie in
+    /// its own slab or the next.
+    pub(crate) const LOCALITY_SLAB: f64 = 2.0;
+
+    /// Number the grains of a long fault for locality: cut x into slabs of
+    /// [`Self::LOCALITY_SLAB`], taken in the order 0, S − 1, 1, S − 2, 2, … (the periodic ring
+    /// folded, so that slabs adjacent in x, the last and the first included, are at most two
+    /// apart in the order), each slab from the bottom up (ties by id). A grain's partners then
+    /// lie within a few hundred indices of it whatever the length, where in height order they
+    /// lie a whole horizontal layer of the fault away (N/L_z indices): the step's gathers stay
+    /// in cache, and its shares (cut by index) are bands across the layer. For a box shorter
+    /// than four slabs, the bottom-up order.
+    pub fn number_grains_along_x(&mut self) {
+        let slabs = (self.bx.lx / Self::LOCALITY_SLAB).floor() as usize;
+        if slabs < 4 {
+            return self.number_grains_by_height();
+        }
+        let width = self.bx.lx / slabs as f64;
+        let p = &self.particles;
+        let rank = |i: usize| {
+            let k = ((p.pos[i].x.rem_euclid(self.bx.lx) / width) as usize).min(slabs - 1);
+            // 0 → 0, S−1 → 1, 1 → 2, S−2 → 3, …
+            if 2 * k < slabs {
+                2 * k
+            } else {
+                2 * (slabs - 1 - k) + 1
+            }
+        };
+        let mut order: Vec<usize> = (0..self.n_grains).collect();
+        order.sort_by(|&a, &b| {
+            rank(a)
+                .cmp(&rank(b))
+                .then(p.pos[a].z.total_cmp(&p.pos[b].z))
                 .then(p.id[a].cmp(&p.id[b]))
         });
         self.reorder_grains(&order)

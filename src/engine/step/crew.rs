@@ -65,9 +65,7 @@ impl Crew<'_> {
         if self.helpers.is_empty() {
             return vec![f(0)];
         }
-        let mut payloads: Vec<_> = (1..self.threads())
-            .map(|t| payload(move || f(t)))
-            .collect();
+        let mut payloads: Vec<_> = (1..self.threads()).map(|t| payload(move || f(t))).collect();
         // every payload in place before any pointer to it is published
         let jobs: Vec<Job> = payloads.iter_mut().map(job_for).collect();
         for (helper, job) in self.helpers.iter().zip(&jobs) {
@@ -105,7 +103,10 @@ impl Crew<'_> {
 }
 
 fn payload<F: FnOnce() -> R, R>(f: F) -> Payload<F, R> {
-    Payload { f: Some(f), out: None }
+    Payload {
+        f: Some(f),
+        out: None,
+    }
 }
 
 /// The job that runs `p` on a helper (`p` must stay where it is until the job is done).
@@ -147,6 +148,11 @@ impl Signal {
     /// first (a panic on the way).
     pub(crate) fn guard(&self) -> Raise<'_> {
         Raise(self)
+    }
+
+    /// Whether the signal has been raised (what the raiser wrote before is then visible).
+    pub fn is_raised(&self) -> bool {
+        self.state.load(Ordering::Acquire) == RAISED
     }
 
     /// Wait until the signal is raised (true) or its guard was dropped without raising it
@@ -278,7 +284,11 @@ mod tests {
                         t
                     })
                 }));
-                assert!(r.is_err(), "a panic on thread {} must reach the caller", k - 1);
+                assert!(
+                    r.is_err(),
+                    "a panic on thread {} must reach the caller",
+                    k - 1
+                );
                 assert_eq!(crew.each(|t| t), (0..k).collect::<Vec<_>>());
                 rounds
             });
@@ -314,7 +324,9 @@ mod tests {
                     let ok = signal.wait();
                     let d = data_ptr.load(Ordering::Relaxed);
                     // SAFETY: the writer raised the signal after its last write
-                    ok && unsafe { std::slice::from_raw_parts(d, 64) }.iter().all(|&x| x == 7)
+                    ok && unsafe { std::slice::from_raw_parts(d, 64) }
+                        .iter()
+                        .all(|&x| x == 7)
                 }
             })
         });

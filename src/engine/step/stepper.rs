@@ -68,23 +68,92 @@ fn list_passes<'n>(
     (passes, &nl.ref_pos)
 }
 
+/// Plate rows per bit of a pass's [`PlateChunks`].
+const PLATE_CHUNK: usize = 8;
+
+/// Which chunks of [`PLATE_CHUNK`] plate spheres a pass's pairs name (one bit per chunk): the
+/// plate rows of its sums that may be non-zero. A pass's sums start at +0.0 and a sum that
+/// starts at +0.0 is never −0.0, so a row left out of the plates' sum (all +0.0) changes no
+/// bit of it: the plates are summed, and a pass's plate rows zeroed, chunk by chunk where
+/// the bits say, at a cost that follows the plate spheres a pass touches rather than all of
+/// them times the passes.
+#[derive(Debug, Clone, Default)]
+struct PlateChunks(Vec<u64>);
+
+impl PlateChunks {
+    /// The chunks named by second spheres `pj` (grains below `n_grains` are not plates) of
+    /// `n_plates` plate spheres.
+    fn mark(&mut self, pj: &[u32], n_grains: usize, n_plates: usize) {
+        self.0.clear();
+        self.0
+            .resize(n_plates.div_ceil(PLATE_CHUNK).div_ceil(64), 0);
+        for &j in pj {
+            if let Some(r) = (j as usize).checked_sub(n_grains) {
+                let c = r / PLATE_CHUNK;
+                self.0[c / 64] |= 1 << (c % 64);
+            }
+        }
+    }
+
+    fn has(&self, chunk: usize) -> bool {
+        self.0
+            .get(chunk / 64)
+            .is_some_and(|w| w >> (chunk % 64) & 1 == 1)
+    }
+
+    /// The plate rows of the marked chunks, as ranges of `0..n_plates`.
+    fn rows(&self, n_plates: usize) -> impl Iterator<Item = std::ops::Range<usize>> + '_ {
+        (0..n_plates.div_ceil(PLATE_CHUNK))
+            .filter(|&c| self.has(c))
+            .map(move |c| c * PLATE_CHUNK..((c + 1) * PLATE_CHUNK).min(n_plates))
+    }
+}
+
+/// Zero the plate rows of a pass's sums that its [`PlateChunks`] of the step before mark
+/// (`force`/`torque` here are the plate rows alone).
+fn zero_plate_rows((force, torque): (&mut [Vec3], &mut [Vec3]), before: &PlateChunks) {
+    let n = force.len();
+    for r in before.rows(n) {
+        force[r.clone()].fill(Vec3::zeros());
+        torque[r].fill(Vec3::zeros());
+    }
+}
+
 /// The plate spheres' contact forces and torques as the sums of the passes' (`force`/`torque`
-/// ← p₀ + p₁ + …, sphere by sphere, in pass order), and the total contact force on the
-/// bottom plate (its `n_bottom` spheres come first) and on the top plate.
+/// ← p₀ + p₁ + …, sphere by sphere, in pass order, leaving out the chunks a pass did not
+/// touch: see [`PlateChunks`]), and the total contact force on the bottom plate (its
+/// `n_bottom` spheres come first) and on the top plate.
 fn merge_plate_sums(
     (force, torque): (&mut [Vec3], &mut [Vec3]),
     parts: &[(&[Vec3], &[Vec3])],
+    touched: &[PlateChunks],
     n_bottom: usize,
 ) -> (Vec3, Vec3) {
-    let ((first_f, first_t), rest) = parts.split_first().expect("a step has passes");
-    force.copy_from_slice(first_f);
-    torque.copy_from_slice(first_t);
-    for (pf, pt) in rest {
-        for (f, p) in force.iter_mut().zip(pf.iter()) {
-            *f += p;
+    let n = force.len();
+    for c in 0..n.div_ceil(PLATE_CHUNK) {
+        let rows = c * PLATE_CHUNK..((c + 1) * PLATE_CHUNK).min(n);
+        let mut first = true;
+        for ((pf, pt), bits) in parts.iter().zip(touched) {
+            if !bits.has(c) {
+                continue;
+            }
+            let (f, t) = (&mut force[rows.clone()], &mut torque[rows.clone()]);
+            if first {
+                f.copy_from_slice(&pf[rows.clone()]);
+                t.copy_from_slice(&pt[rows.clone()]);
+                first = false;
+            } else {
+                f.iter_mut()
+                    .zip(&pf[rows.clone()])
+                    .for_each(|(x, p)| *x += p);
+                t.iter_mut()
+                    .zip(&pt[rows.clone()])
+                    .for_each(|(x, p)| *x += p);
+            }
         }
-        for (t, p) in torque.iter_mut().zip(pt.iter()) {
-            *t += p;
+        if first {
+            force[rows.clone()].fill(Vec3::zeros());
+            torque[rows].fill(Vec3::zeros());
         }
     }
     let (mut bottom, mut top) = (Vec3::zeros(), Vec3::zeros());
@@ -191,6 +260,10 @@ struct StepBuffers {
     /// Per pass: the grain rows of its sums from this sphere on are +0.0 (no pass has
     /// written them since they were zeroed), so the next pass need not look at them.
     clean_from: Vec<usize>,
+    /// Per pass: the plate chunks its pairs name this step, and the step before (whose rows
+    /// it zeroes before it adds anything).
+    plate_touched: Vec<PlateChunks>,
+    plate_touched_before: Vec<PlateChunks>,
     /// h/m and h/I per grain component for the kicks (h = dt/2 = `kick_half_dt`).
     kick: Vec<f64>,
     spin_kick: Vec<f64>,
@@ -481,11 +554,32 @@ impl Stepper {
                 .map(|s| StepBuffers::beyond_start(&bounds, s))
                 .collect();
             b.scratch_pass = vec![force_pass::Scratch::default(); shares];
+            b.plate_touched = vec![PlateChunks::default(); shares];
+            b.plate_touched_before = vec![PlateChunks::default(); shares];
             b.bounds = Some(bounds);
             b.spheres = n;
         }
         b.face_chunks.resize(ng.div_ceil(FACE_CHUNK), [0.0; 2]);
         bounds
+    }
+
+    /// The plate chunks each pass names in the current list, the last ones kept as the step
+    /// before's (see [`PlateChunks`]).
+    fn touch_plates(&mut self, w: &World, bounds: Bounds) {
+        let nl = &w.neighbors;
+        let (ng, np) = (w.n_grains, w.particles.len() - w.n_grains);
+        let b = &mut self.buf;
+        std::mem::swap(&mut b.plate_touched, &mut b.plate_touched_before);
+        for (s, bits) in b.plate_touched.iter_mut().enumerate() {
+            let cut = |s: usize| {
+                if s == bounds.shares() {
+                    nl.pair_i.len()
+                } else {
+                    nl.pair_i.partition_point(|&i| (i as usize) < bounds.h(s))
+                }
+            };
+            bits.mark(&nl.pair_j[cut(s)..cut(s + 1)], ng, np);
+        }
     }
 
     /// The plan of the step over the current list (see [`crate::engine::step::shares`]).
@@ -557,10 +651,11 @@ impl Stepper {
     /// on the crew's threads when there is one (thread t takes a run of consecutive shares;
     /// see [`crate::engine::step::shares`] for the invariant every `SAFETY` note relies on):
     ///
-    /// - first the passes of its shares, each raising its signal when it is over;
-    /// - then the phase of the grains of its shares that no earlier pass names (they may
-    ///   move as soon as their own pass is over);
-    /// - then, once the earlier passes that name them have signalled, the rest, with those
+    /// - share by share, its pass (raising the pass's signal when it is over), then at once
+    ///   the phase of the share's grains that no pass of another thread still reads (those
+    ///   no earlier pass names, and those whose earlier passes have all signalled), while
+    ///   the share's rows are in cache;
+    /// - then the rest, once the earlier passes that name them have signalled, with those
     ///   passes' sums on them;
     /// - on the calling thread, last, the plates' sums, once every pass has signalled.
     ///
@@ -575,6 +670,7 @@ impl Stepper {
     ) -> (f64, (Vec3, Vec3)) {
         let bounds = self.prepare_buffers(w);
         let plan = Self::plan(w, bounds);
+        self.touch_plates(w, bounds);
         let (ng, n) = (w.n_grains, w.particles.len());
         let shares = bounds.shares();
         let g = w.grain_step(work);
@@ -584,6 +680,7 @@ impl Stepper {
         let buf = &mut self.buf;
         let (passes, refs) = list_passes(&mut w.neighbors, &bounds);
         let clean: Vec<usize> = buf.clean_from.clone();
+        let (touched, before) = (&buf.plate_touched, &buf.plate_touched_before);
         let inputs: Vec<TakeOnce<_>> = passes
             .into_iter()
             .zip(buf.scratch_pass.iter_mut())
@@ -616,13 +713,21 @@ impl Stepper {
                 *sum = unsafe { pass_rows(parts, &bounds, s, (ng, n)) };
             }
             // SAFETY: the plate rows are no share's and no pass's
-            merge_plate_sums(unsafe { rows.sums(ng, n) }, &sums[..shares], n_bottom)
+            merge_plate_sums(
+                unsafe { rows.sums(ng, n) },
+                &sums[..shares],
+                touched,
+                n_bottom,
+            )
         };
         let job = move |mine: std::ops::Range<usize>, with_plates: bool| {
             // every signal of this thread's passes armed first: a panic in one pass marks
             // the later ones failed too, so no other thread waits for them for ever
             let mut guards: Vec<_> = mine.clone().map(|s| Some(done[s].guard())).collect();
             let mut contacts = 0;
+            let mut d = 0.0f64;
+            // pieces of this thread's shares that wait for a pass of another thread
+            let mut deferred = Vec::new();
             for (s, guard) in mine.clone().zip(guards.iter_mut()) {
                 let (pairs, state, scratch) = inputs[s].take().expect("each pass runs once");
                 let own_end = bounds.h(s + 1);
@@ -642,31 +747,41 @@ impl Stepper {
                     }
                 };
                 let start = StepBuffers::beyond_start(&bounds, s);
+                let (bf, bt) = beyond;
+                zero_plate_rows((&mut bf[ng - start..], &mut bt[ng - start..]), &before[s]);
                 let sums = Sums {
                     first: bounds.h(s),
                     force,
                     torque,
-                    beyond: Some(beyond),
-                    beyond_clean: clean[s] - start..ng - start,
+                    beyond: Some((bf, bt)),
+                    // the grains from clean_from on are clean, and the plates now are
+                    beyond_clean: clean[s] - start..n - start,
                 };
                 contacts += force_pass::accumulate(&law, sph, pairs, state, sums, scratch);
                 if let Some(g) = guard.take() {
                     g.raise();
                 }
+                // then the share's grains while its rows are in cache: at once those that no
+                // pass of another thread still reads (every earlier pass that names them is
+                // over), the rest once those passes have signalled
+                let lo = bounds.h(s);
+                for p in share_pieces(plan, s) {
+                    let ready = p.0 >= plan.reach_into(s)
+                        || (0..s)
+                            .filter(|&e| plan.m(e) > lo)
+                            .all(|e| done[e].is_raised());
+                    if ready {
+                        // SAFETY: pass s (this thread's, over) and every earlier pass that
+                        // names these rows are over; no later pass reads them (I2)
+                        d = d.max(unsafe { run_piece(g, rows, parts, plan, s, p) });
+                    } else {
+                        deferred.push((s, p));
+                    }
+                }
             }
-            let mut d = 0.0f64;
-            let pieces: Vec<_> = mine
-                .clone()
-                .flat_map(|r| share_pieces(plan, r).into_iter().map(move |p| (r, p)))
-                .collect();
-            // the grains no earlier pass names first, then the rest
-            for &(r, p) in pieces.iter().filter(|(r, p)| p.0 >= plan.reach_into(*r)) {
-                // SAFETY: pass r, the only one that reads these rows, is over (this thread's)
-                d = d.max(unsafe { run_piece(g, rows, parts, plan, r, p) });
-            }
-            for &(r, p) in pieces.iter().filter(|(r, p)| p.0 < plan.reach_into(*r)) {
+            for (r, p) in deferred {
                 let lo = bounds.h(r);
-                if !(0..r).filter(|&s| plan.m(s) > lo).all(|s| done[s].wait()) {
+                if !(0..r).filter(|&e| plan.m(e) > lo).all(|e| done[e].wait()) {
                     // an earlier pass failed (its panic reaches the caller through the crew)
                     return (contacts, d, None);
                 }
@@ -715,7 +830,8 @@ impl Stepper {
     fn pair_forces(&mut self, w: &mut World, update_history: bool, lammps_setup: bool) {
         let bounds = self.prepare_buffers(w);
         let plan = Self::plan(w, bounds);
-        let ng = w.n_grains;
+        self.touch_plates(w, bounds);
+        let (ng, n) = (w.n_grains, w.particles.len());
         let p = &mut w.particles;
         let sph = Spheres::new(&p.pos, &p.vel, &p.omega, &p.radius, w.bx);
         let law = if update_history {
@@ -748,12 +864,18 @@ impl Stepper {
                 (f, t, (bf, bt))
             };
             let start = StepBuffers::beyond_start(&bounds, s);
+            let (bf, bt) = beyond;
+            zero_plate_rows(
+                (&mut bf[ng - start..], &mut bt[ng - start..]),
+                &b.plate_touched_before[s],
+            );
             let sums = Sums {
                 first: bounds.h(s),
                 force,
                 torque,
-                beyond: Some(beyond),
-                beyond_clean: b.clean_from[s] - start..ng - start,
+                beyond: Some((bf, bt)),
+                // the grains from clean_from on are clean, and the plates now are
+                beyond_clean: b.clean_from[s] - start..n - start,
             };
             contacts += force_pass::accumulate(&law, sph, pairs, state, sums, scratch);
             b.clean_from[s] = plan.m(s);
@@ -788,6 +910,7 @@ impl Stepper {
         let contacts = merge_plate_sums(
             (&mut p.force[ng..], &mut p.torque[ng..]),
             &parts,
+            &b.plate_touched,
             w.n_bottom,
         );
         w.top_plate_forces_with(contacts, self.face_sums());
@@ -809,7 +932,7 @@ impl World {
     }
 
     /// Most copies [`Self::tiled_along_x`] makes of a world.
-    pub const MAX_TILES: usize = 1000;
+    pub const MAX_TILES: usize = 100;
 
     /// This world laid `copies` times end to end along x (the drive): a fault `copies` times
     /// longer at the same height and packing, with N, L_x and the plates' spheres (and a
@@ -817,9 +940,9 @@ impl World {
     /// and plate sphere is repeated at x + k L_x with its velocity and spin, the top plate's
     /// centre of mass and the drive's tether shift together (the spring force is the same),
     /// and the contact histories start at zero (as a state read from a LAMMPS data file).
-    /// The grains are numbered from the bottom up. A long fault for timing and scaling in
-    /// seconds, where a preparation of as many grains would take an hour; the copies fall
-    /// out of step over a few time units.
+    /// The grains are numbered along x ([`World::number_grains_along_x`]). A long fault for
+    /// timing and scaling in seconds, where a preparation of as many grains would take an
+    /// hour; the copies fall out of step over a few time units.
     pub fn tiled_along_x(&self, copies: usize) -> Result<World, ConfigError> {
         if !(1..=Self::MAX_TILES).contains(&copies) {
             return Err(ConfigError::new(
@@ -851,7 +974,10 @@ impl World {
             .collect();
         let top = (0..copies)
             .flat_map(|c| {
-                self.top.offsets.iter().map(move |o| self.top.pos + o + shift(c))
+                self.top
+                    .offsets
+                    .iter()
+                    .map(move |o| self.top.pos + o + shift(c))
             })
             .collect();
         let com_shift = 0.5 * (k - 1.0) * lx;
@@ -868,7 +994,7 @@ impl World {
         let mut w = World::new(cfg, layout)?;
         w.pressure = self.pressure;
         w.perturbation = self.perturbation;
-        w.number_grains_by_height();
+        w.number_grains_along_x();
         Stepper::new(1).setup_forces(&mut w, false);
         Ok(w)
     }

@@ -24,7 +24,8 @@
 
 use super::fit::fit_damped_sinusoids;
 use super::modes_la::{
-    normal_modes_threads, Body, Component, ContactLink, Dof, Modes, Network, Other, Solver,
+    dense_bytes, modes_near, normal_modes_threads, Body, Component, ContactLink, Dof, Modes,
+    Network, Other, Solver,
 };
 use super::ringdown::{
     bottom_normal_force, dominant, Knock, RingdownOptions, MIN_RING_OMEGA, PULSE_DURATION,
@@ -381,6 +382,69 @@ pub enum ModesPhase {
     Solving { dofs: usize },
     /// Projecting the knock's response on the modes, and (if asked) the seismometer's ring.
     Projecting,
+}
+
+/// One of the modes nearest a frequency ([`modes_near_of`]).
+#[derive(Debug, Clone, Serialize)]
+pub struct NearMode {
+    /// Angular frequency [rad/time].
+    pub omega: f64,
+    /// Participation ratio (of the grains' kinetic energy; 1/N for one grain alone, about
+    /// 1 for all alike).
+    pub participation_ratio: f64,
+    /// Share of the mode's kinetic energy in z motion.
+    pub z_polarisation: f64,
+    /// Share of the mode's kinetic energy in the top plate.
+    pub plate_participation: f64,
+}
+
+/// What [`modes_near_of`] found and what it cost.
+#[derive(Debug, Clone, Serialize)]
+pub struct NearModes {
+    /// The frequency looked near [rad/time].
+    pub omega_near: f64,
+    /// Grains of the state.
+    pub n_grains: usize,
+    /// Degrees of freedom solved (after the empty rows are dropped).
+    pub dofs_solved: usize,
+    /// The modes, ascending in ω.
+    pub modes: Vec<NearMode>,
+    /// Wall time of the linearisation [s].
+    pub network_s: f64,
+    /// Wall time of the factorisation and the eigensolve [s].
+    pub solve_s: f64,
+    /// Bytes the dense solve of the same problem would need at its peak (faer, 2 threads).
+    pub dense_bytes: usize,
+}
+
+/// The `count` normal modes of the stuck state `w` nearest `omega_near` [rad/time], by the
+/// sparse shift-and-invert solver ([`super::modes_la::modes_near`]): for states whose dense
+/// solve ([`modes_of`]) would not fit in memory.
+pub(crate) fn modes_near_of(w: &World, omega_near: f64, count: usize) -> Result<NearModes> {
+    let clock = std::time::Instant::now();
+    let (net, _) = network_of(w)?;
+    let network_s = clock.elapsed().as_secs_f64();
+    let clock = std::time::Instant::now();
+    let modes = modes_near(&net, omega_near, count).map_err(|e| anyhow::anyhow!("modes: {e}"))?;
+    let solve_s = clock.elapsed().as_secs_f64();
+    let figures = |k: usize| -> Result<NearMode> {
+        let f = |r: Result<f64, _>| r.map_err(|e| anyhow::anyhow!("modes: {e}"));
+        Ok(NearMode {
+            omega: modes.omega[k],
+            participation_ratio: f(modes.participation_ratio(k))?,
+            z_polarisation: f(modes.z_polarisation(k))?,
+            plate_participation: f(modes.plate_participation(k))?,
+        })
+    };
+    Ok(NearModes {
+        omega_near,
+        n_grains: w.n_grains(),
+        dofs_solved: modes.dofs.len(),
+        modes: (0..modes.len()).map(figures).collect::<Result<_>>()?,
+        network_s,
+        solve_s,
+        dense_bytes: dense_bytes(modes.dofs.len(), Solver::Faer, Some(2)),
+    })
 }
 
 /// The message of a computation of the modes stopped by its cancel flag.

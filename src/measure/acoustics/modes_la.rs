@@ -949,6 +949,158 @@ pub(crate) fn normal_modes_threads(
     })
 }
 
+/// Most modes [`modes_near`] computes at once.
+pub(crate) const MAX_MODES_NEAR: usize = 200;
+
+/// `(A − σI)⁻¹` as an operator: one sparse LU, each application a pair of triangular solves.
+struct ShiftInvert {
+    lu: faer::sparse::linalg::solvers::Lu<usize, f64>,
+    n: usize,
+}
+
+impl fmt::Debug for ShiftInvert {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "ShiftInvert({} rows)", self.n)
+    }
+}
+
+impl faer::matrix_free::LinOp<f64> for ShiftInvert {
+    fn apply_scratch(&self, _rhs_ncols: usize, _par: Par) -> faer::dyn_stack::StackReq {
+        faer::dyn_stack::StackReq::EMPTY
+    }
+    fn nrows(&self) -> usize {
+        self.n
+    }
+    fn ncols(&self) -> usize {
+        self.n
+    }
+    fn apply(
+        &self,
+        mut out: faer::MatMut<'_, f64>,
+        rhs: faer::MatRef<'_, f64>,
+        _par: Par,
+        _stack: &mut MemStack,
+    ) {
+        use faer::linalg::solvers::SolveCore;
+        out.copy_from(rhs);
+        self.lu.solve_in_place_with_conj(faer::Conj::No, out);
+    }
+    fn conj_apply(
+        &self,
+        out: faer::MatMut<'_, f64>,
+        rhs: faer::MatRef<'_, f64>,
+        par: Par,
+        stack: &mut MemStack,
+    ) {
+        // real: the conjugate is the operator itself
+        self.apply(out, rhs, par, stack)
+    }
+}
+
+/// The `count` modes of `net` whose λ = ω² lie nearest `omega_near²` [rad/time], ascending,
+/// without any `n × n` matrix: shift-and-invert on the sparse `A − σI` (σ = `omega_near²`),
+/// factored once by faer's sparse LU, and faer's partial self-adjoint eigensolver (restarted
+/// Lanczos) on `(A − σI)⁻¹`, whose eigenvalues of largest magnitude μ are those of `A` nearest
+/// σ, λ = σ + 1/μ. Memory: the LU's factors and a Krylov basis of a few times `count`
+/// vectors; for networks whose dense solve [`normal_modes`] refuses. `n_zero`,
+/// `n_unstable` and `most_negative` of the result count the modes found only.
+pub(crate) fn modes_near(
+    net: &Network,
+    omega_near: f64,
+    count: usize,
+) -> Result<Modes, ModesError> {
+    use faer::matrix_free::eigen::{
+        partial_self_adjoint_eigen, partial_self_adjoint_eigen_scratch, PartialEigenParams,
+    };
+    if !(omega_near.is_finite() && omega_near > 0.0) {
+        return Err(ModesError::Invalid(format!(
+            "the frequency to look near must be a positive number of rad/time (got {omega_near})"
+        )));
+    }
+    if !(1..=MAX_MODES_NEAR).contains(&count) {
+        return Err(ModesError::Invalid(format!(
+            "modes near a frequency: 1 to {MAX_MODES_NEAR} at once (got {count})"
+        )));
+    }
+    let red = Reduced::new(net);
+    let n = red.rows.len();
+    let count = count.min(n);
+    let label = |g: usize| {
+        net.dof(g).unwrap_or(Dof {
+            body: Body::Plate,
+            component: Component::Ux,
+        })
+    };
+    let sigma = omega_near * omega_near;
+    let mut entries = Vec::with_capacity(red.k.entries().len() + n);
+    red.for_each_a(|r, c, v| entries.push(faer::sparse::Triplet::new(r, c, v)));
+    // duplicates are summed: the diagonal becomes A_rr − σ
+    entries.extend((0..n).map(|r| faer::sparse::Triplet::new(r, r, -sigma)));
+    let shifted = faer::sparse::SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &entries)
+        .map_err(|e| ModesError::Invalid(format!("the shifted stiffness: {e:?}")))?;
+    drop(entries);
+    let lu = shifted.sp_lu().map_err(|e| {
+        ModesError::Invalid(format!(
+            "A − ω² I at ω = {omega_near} cannot be factored ({e:?}): ω lies on a mode; move it"
+        ))
+    })?;
+    drop(shifted);
+    let op = ShiftInvert { lu, n };
+    let params = PartialEigenParams {
+        min_dim: (2 * count).max(20).min(n),
+        max_dim: (4 * count).max(40).min(n),
+        max_restarts: 1000,
+        ..Default::default()
+    };
+    let req = partial_self_adjoint_eigen_scratch(&op, count, Par::Seq, params);
+    let mut buf = MemBuffer::try_new(req).map_err(|_| ModesError::Alloc {
+        bytes: req.unaligned_bytes_required(),
+    })?;
+    // a fixed start, not orthogonal to any mode in practice: the same input gives the same modes
+    let v0 = faer::Col::<f64>::from_fn(n, |i| 1.0 + ((i * 7919) % 101) as f64 / 101.0);
+    let mut y = faer::Mat::<f64>::zeros(n, count);
+    let mut mu = vec![0.0; count];
+    let info = partial_self_adjoint_eigen(
+        y.as_mut(),
+        &mut mu,
+        &op,
+        v0.as_ref(),
+        1e-12,
+        Par::Seq,
+        MemStack::new(&mut buf),
+        params,
+    );
+    if info.n_converged_eigen < count {
+        return Err(ModesError::NoConvergence(Solver::Faer));
+    }
+    let lambda: Vec<f64> = mu.iter().map(|m| sigma + 1.0 / m).collect();
+    let mut shapes = DMatrix::zeros(n, count);
+    for (c, mut col) in shapes.column_iter_mut().enumerate() {
+        for (r, v) in col.iter_mut().enumerate() {
+            // φ = M^{-1/2} y: mass-normalised
+            *v = y[(r, c)] * red.inv_sqrt_m[r];
+        }
+    }
+    let lambda = sort_ascending(lambda, &mut shapes);
+    let scale = lambda.iter().fold(0.0_f64, |m, l| m.max(l.abs()));
+    let tol = ZERO_MODE_REL * scale;
+    Ok(Modes {
+        omega: lambda.iter().map(|l| l.max(0.0).sqrt()).collect(),
+        n_zero: lambda.iter().filter(|l| l.abs() <= tol).count(),
+        n_unstable: lambda.iter().filter(|&&l| l < -tol).count(),
+        most_negative: lambda.first().copied().filter(|&l| l < -tol),
+        lambda,
+        shapes,
+        dofs: red.rows.iter().map(|&g| label(g)).collect(),
+        dropped: red.dropped.iter().map(|&g| label(g)).collect(),
+        zero_tolerance: tol,
+        rows: red.rows,
+        mass: red.mass,
+        n_full: red.n_full,
+        n_grains: net.n_grains(),
+    })
+}
+
 /// Reorders columns in place so that new column `k` is old column `order[k]`.
 fn permute_columns(m: &mut DMatrix<f64>, order: &[usize]) {
     let mut done = vec![false; order.len()];
@@ -1979,6 +2131,41 @@ mod tests {
             let gram = modes.shapes.transpose() * m * &modes.shapes;
             let err = (gram - DMatrix::identity(modes.len(), modes.len())).amax();
             assert!(err < 1e-10, "M-orthonormality {err}");
+        }
+    }
+
+    /// Shift-and-invert against the dense solve, on the random 300-DOF network of test 7: the
+    /// 12 modes nearest ω = 1.1 × the median mode are the dense spectrum's 12 nearest, to
+    /// 1e-8 of max|λ| (both backward stable, errors ~1e-13 ‖A‖; a wrong shift, sort or
+    /// back-transformation moves them by O(1) of the spacing), with residual
+    /// ‖Kφ − λMφ‖_∞ ≤ 1e-9 λ_max and M-orthonormal shapes. Bad input is refused.
+    #[test]
+    fn shift_invert_finds_the_dense_modes_nearest_the_shift() {
+        let mut rng = Rng(3);
+        let net = random_network(&mut rng, 50, [4.0, 4.0, 3.0], 160, 3, false);
+        let dense = normal_modes(&net, Solver::Faer, BIG).expect("dense");
+        let near = 1.1 * dense.omega[dense.len() / 2];
+        let count = 12;
+        let sparse = modes_near(&net, near, count).expect("sparse");
+        assert_eq!(sparse.len(), count);
+        let mut nearest: Vec<f64> = dense.lambda.clone();
+        nearest.sort_by(|a, b| (a - near * near).abs().total_cmp(&(b - near * near).abs()));
+        let mut want: Vec<f64> = nearest[..count].to_vec();
+        want.sort_by(f64::total_cmp);
+        let scale = dense.lambda.iter().fold(0.0_f64, |m, x| m.max(x.abs()));
+        for (x, y) in sparse.lambda.iter().zip(&want) {
+            assert!((x - y).abs() <= 1e-8 * scale, "{x} vs {y}");
+        }
+        assert!(residual(&net, &sparse) <= 1e-9 * scale);
+        let m = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(sparse.mass.clone()));
+        let gram = sparse.shapes.transpose() * m * &sparse.shapes;
+        let err = (gram - DMatrix::identity(count, count)).amax();
+        assert!(err < 1e-8, "M-orthonormality {err}");
+        for (w, k) in [(0.0, 3), (f64::NAN, 3), (1.0, 0), (1.0, MAX_MODES_NEAR + 1)] {
+            assert!(matches!(
+                modes_near(&net, w, k),
+                Err(ModesError::Invalid(_))
+            ));
         }
     }
 
