@@ -563,23 +563,11 @@ impl Stepper {
         bounds
     }
 
-    /// The plate chunks each pass names in the current list, the last ones kept as the step
-    /// before's (see [`PlateChunks`]).
-    fn touch_plates(&mut self, w: &World, bounds: Bounds) {
-        let nl = &w.neighbors;
-        let (ng, np) = (w.n_grains, w.particles.len() - w.n_grains);
+    /// Keep each pass's plate chunks as the step before's (see [`PlateChunks`]); the pass
+    /// marks this step's as it runs.
+    fn keep_plate_chunks(&mut self) {
         let b = &mut self.buf;
         std::mem::swap(&mut b.plate_touched, &mut b.plate_touched_before);
-        for (s, bits) in b.plate_touched.iter_mut().enumerate() {
-            let cut = |s: usize| {
-                if s == bounds.shares() {
-                    nl.pair_i.len()
-                } else {
-                    nl.pair_i.partition_point(|&i| (i as usize) < bounds.h(s))
-                }
-            };
-            bits.mark(&nl.pair_j[cut(s)..cut(s + 1)], ng, np);
-        }
     }
 
     /// The plan of the step over the current list (see [`crate::engine::step::shares`]).
@@ -670,8 +658,9 @@ impl Stepper {
     ) -> (f64, (Vec3, Vec3)) {
         let bounds = self.prepare_buffers(w);
         let plan = Self::plan(w, bounds);
-        self.touch_plates(w, bounds);
+        self.keep_plate_chunks();
         let (ng, n) = (w.n_grains, w.particles.len());
+        let np = n - ng;
         let shares = bounds.shares();
         let g = w.grain_step(work);
         let law = w.law;
@@ -680,11 +669,14 @@ impl Stepper {
         let buf = &mut self.buf;
         let (passes, refs) = list_passes(&mut w.neighbors, &bounds);
         let clean: Vec<usize> = buf.clean_from.clone();
-        let (touched, before) = (&buf.plate_touched, &buf.plate_touched_before);
+        let before = &buf.plate_touched_before;
         let inputs: Vec<TakeOnce<_>> = passes
             .into_iter()
             .zip(buf.scratch_pass.iter_mut())
-            .map(|((pairs, state), scratch)| TakeOnce::new((pairs, state, scratch)))
+            .zip(buf.plate_touched.iter_mut())
+            .map(|(((pairs, state), scratch), marks)| {
+                TakeOnce::new((pairs, state, scratch, marks))
+            })
             .collect();
         let parts: Vec<SharedSums<'_>> = buf
             .partial_force
@@ -703,24 +695,9 @@ impl Stepper {
         // grain phases keep off those rows while the passes that read them run: see below.
         let sph = unsafe { rows.spheres(bx) };
         let done: Vec<Signal> = (0..shares).map(|_| Signal::new()).collect();
+        let (rows_ref, parts_ref) = (&rows, &parts);
         let (rows, parts, done, plan, inputs, g) = (&rows, &parts, &done, &plan, &inputs, &g);
-        // the plates' rows of the sums merged, and their totals: nothing else touches the
-        // plate rows of force/torque during the job; call only once every pass is over
-        let plates = move || {
-            let mut sums = [(&[][..], &[][..]); MAX_SHARES];
-            for (s, sum) in sums.iter_mut().enumerate().take(shares) {
-                // SAFETY: every pass is over (as just said)
-                *sum = unsafe { pass_rows(parts, &bounds, s, (ng, n)) };
-            }
-            // SAFETY: the plate rows are no share's and no pass's
-            merge_plate_sums(
-                unsafe { rows.sums(ng, n) },
-                &sums[..shares],
-                touched,
-                n_bottom,
-            )
-        };
-        let job = move |mine: std::ops::Range<usize>, with_plates: bool| {
+        let job = move |mine: std::ops::Range<usize>| {
             // every signal of this thread's passes armed first: a panic in one pass marks
             // the later ones failed too, so no other thread waits for them for ever
             let mut guards: Vec<_> = mine.clone().map(|s| Some(done[s].guard())).collect();
@@ -729,7 +706,9 @@ impl Stepper {
             // pieces of this thread's shares that wait for a pass of another thread
             let mut deferred = Vec::new();
             for (s, guard) in mine.clone().zip(guards.iter_mut()) {
-                let (pairs, state, scratch) = inputs[s].take().expect("each pass runs once");
+                let (pairs, state, scratch, marks) =
+                    inputs[s].take().expect("each pass runs once");
+                marks.mark(pairs.pj, ng, np);
                 let own_end = bounds.h(s + 1);
                 // SAFETY: pass s's arrays are its own until its signal; share 0's own rows of
                 // `particles` are no other pass's, and no grain phase reads forces before
@@ -783,39 +762,43 @@ impl Stepper {
                 let lo = bounds.h(r);
                 if !(0..r).filter(|&e| plan.m(e) > lo).all(|e| done[e].wait()) {
                     // an earlier pass failed (its panic reaches the caller through the crew)
-                    return (contacts, d, None);
+                    return (contacts, d);
                 }
                 // SAFETY: every pass that names these rows is over (waited for above, or this
                 // thread's own); the pieces of the shares are disjoint.
                 d = d.max(unsafe { run_piece(g, rows, parts, plan, r, p) });
             }
-            let plates = (with_plates && done.iter().all(|s| s.wait())).then(plates);
-            (contacts, d, plates)
+            (contacts, d)
         };
-        let ((contacts, d), on_caller) = match crew {
+        let (contacts, d) = match crew {
             Some(c) => {
                 let k = c.threads().min(shares);
-                let results = c.each(|t| {
+                c.each(|t| {
                     if t >= k {
-                        (0, 0.0, None)
+                        (0, 0.0)
                     } else {
-                        job(t * shares / k..(t + 1) * shares / k, t == 0)
+                        job(t * shares / k..(t + 1) * shares / k)
                     }
-                });
-                let mut on_caller = None;
-                let mut total = (0, 0.0f64);
-                for (c, d, p) in results {
-                    total = (total.0 + c, total.1.max(d));
-                    on_caller = on_caller.or(p);
-                }
-                (total, on_caller)
+                })
+                .into_iter()
+                .fold((0, 0.0f64), |(c, d), (ct, dt)| (c + ct, d.max(dt)))
             }
-            None => {
-                let (c, d, _) = job(0..shares, false);
-                ((c, d), None)
-            }
+            None => job(0..shares),
         };
-        let totals = on_caller.unwrap_or_else(plates);
+        // every pass is over (the crew has returned): the plates' rows of the sums merged,
+        // and their totals
+        let mut sums = [(&[][..], &[][..]); MAX_SHARES];
+        for (s, sum) in sums.iter_mut().enumerate().take(shares) {
+            // SAFETY: every pass is over
+            *sum = unsafe { pass_rows(parts_ref, &bounds, s, (ng, n)) };
+        }
+        // SAFETY: the plate rows are no share's and no pass's, and nothing else runs
+        let totals = merge_plate_sums(
+            unsafe { rows_ref.sums(ng, n) },
+            &sums[..shares],
+            &buf.plate_touched,
+            n_bottom,
+        );
         self.buf.clean_from = (0..shares).map(|s| plan.m(s)).collect();
         w.loads.contacts = contacts;
         (w.max_displacement2(work, d), totals)
@@ -830,7 +813,7 @@ impl Stepper {
     fn pair_forces(&mut self, w: &mut World, update_history: bool, lammps_setup: bool) {
         let bounds = self.prepare_buffers(w);
         let plan = Self::plan(w, bounds);
-        self.touch_plates(w, bounds);
+        self.keep_plate_chunks();
         let (ng, n) = (w.n_grains, w.particles.len());
         let p = &mut w.particles;
         let sph = Spheres::new(&p.pos, &p.vel, &p.omega, &p.radius, w.bx);
@@ -865,6 +848,7 @@ impl Stepper {
             };
             let start = StepBuffers::beyond_start(&bounds, s);
             let (bf, bt) = beyond;
+            b.plate_touched[s].mark(pairs.pj, ng, n - ng);
             zero_plate_rows(
                 (&mut bf[ng - start..], &mut bt[ng - start..]),
                 &b.plate_touched_before[s],
