@@ -82,11 +82,17 @@ struct PlateChunks(Vec<u64>);
 
 impl PlateChunks {
     /// The chunks named by second spheres `pj` (grains below `n_grains` are not plates) of
-    /// `n_plates` plate spheres.
-    fn mark(&mut self, pj: &[u32], n_grains: usize, n_plates: usize) {
+    /// `n_plates` plate spheres; with `every`, all of them without a look at the pairs (for
+    /// a step of two shares, whose plate rows are few: the scan would cost more than it
+    /// saves).
+    fn mark(&mut self, pj: &[u32], n_grains: usize, n_plates: usize, every: bool) {
         self.0.clear();
         self.0
             .resize(n_plates.div_ceil(PLATE_CHUNK).div_ceil(64), 0);
+        if every {
+            self.0.fill(u64::MAX);
+            return;
+        }
         for &j in pj {
             if let Some(r) = (j as usize).checked_sub(n_grains) {
                 let c = r / PLATE_CHUNK;
@@ -708,7 +714,7 @@ impl Stepper {
             for (s, guard) in mine.clone().zip(guards.iter_mut()) {
                 let (pairs, state, scratch, marks) =
                     inputs[s].take().expect("each pass runs once");
-                marks.mark(pairs.pj, ng, np);
+                marks.mark(pairs.pj, ng, np, shares <= 2);
                 let own_end = bounds.h(s + 1);
                 // SAFETY: pass s's arrays are its own until its signal; share 0's own rows of
                 // `particles` are no other pass's, and no grain phase reads forces before
@@ -848,7 +854,7 @@ impl Stepper {
             };
             let start = StepBuffers::beyond_start(&bounds, s);
             let (bf, bt) = beyond;
-            b.plate_touched[s].mark(pairs.pj, ng, n - ng);
+            b.plate_touched[s].mark(pairs.pj, ng, n - ng, bounds.shares() <= 2);
             zero_plate_rows(
                 (&mut bf[ng - start..], &mut bt[ng - start..]),
                 &b.plate_touched_before[s],
