@@ -159,7 +159,9 @@ fn a_long_fault_is_bit_identical_on_any_thread_count() {
 fn tiling_is_bounded() {
     let shipped = default_world().expect("shipped state");
     for copies in [0, World::MAX_TILES + 1] {
-        let e = shipped.tiled_along_x(copies).err().expect("refused");
+        let Err(e) = shipped.tiled_along_x(copies) else {
+            panic!("{copies} copies must be refused");
+        };
         assert!(e.to_string().contains("copies must be 1 to 100"), "{e}");
     }
     assert_eq!(shipped.tiled_along_x(1).expect("one copy").n_grains(), 1100);

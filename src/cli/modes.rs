@@ -23,7 +23,8 @@ pub struct ModesArgs {
     /// Threads of the eigensolver (default 2, or 1 on one core).
     #[arg(long)]
     pub threads: Option<usize>,
-    /// Memory the dense eigensolver may use [GB] (default 6; the shipped state needs about 0.8).
+    /// Memory the dense eigensolver (or, with --near, the sparse factor) may use [GB]
+    /// (default 6; the shipped state's dense solve needs about 1.4).
     #[arg(long, default_value_t = MODES_MEMORY_BUDGET as f64 / 1e9)]
     pub memory_gb: f64,
     /// Only the modes nearest this ω [rad/time], by the sparse shift-and-invert solver
@@ -88,7 +89,7 @@ pub(super) fn cmd_modes(a: ModesArgs) -> Result<()> {
     std::fs::create_dir_all(&a.out)
         .with_context(|| format!("cannot create {}", a.out.display()))?;
     if let Some(near) = a.near {
-        let found = modes_near_of(&world, near, a.count)?;
+        let found = modes_near_of(&world, near, a.count, (a.memory_gb * 1e9) as usize)?;
         std::fs::write(
             a.out.join("modes_near.json"),
             serde_json::to_string_pretty(&found)?,

@@ -680,9 +680,7 @@ impl Stepper {
             .into_iter()
             .zip(buf.scratch_pass.iter_mut())
             .zip(buf.plate_touched.iter_mut())
-            .map(|(((pairs, state), scratch), marks)| {
-                TakeOnce::new((pairs, state, scratch, marks))
-            })
+            .map(|(((pairs, state), scratch), marks)| TakeOnce::new((pairs, state, scratch, marks)))
             .collect();
         let parts: Vec<SharedSums<'_>> = buf
             .partial_force
@@ -712,8 +710,7 @@ impl Stepper {
             // pieces of this thread's shares that wait for a pass of another thread
             let mut deferred = Vec::new();
             for (s, guard) in mine.clone().zip(guards.iter_mut()) {
-                let (pairs, state, scratch, marks) =
-                    inputs[s].take().expect("each pass runs once");
+                let (pairs, state, scratch, marks) = inputs[s].take().expect("each pass runs once");
                 marks.mark(pairs.pj, ng, np, shares <= 2);
                 let own_end = bounds.h(s + 1);
                 // SAFETY: pass s's arrays are its own until its signal; share 0's own rows of

@@ -418,14 +418,20 @@ pub struct NearModes {
 }
 
 /// The `count` normal modes of the stuck state `w` nearest `omega_near` [rad/time], by the
-/// sparse shift-and-invert solver ([`super::modes_la::modes_near`]): for states whose dense
-/// solve ([`modes_of`]) would not fit in memory.
-pub(crate) fn modes_near_of(w: &World, omega_near: f64, count: usize) -> Result<NearModes> {
+/// sparse shift-and-invert solver ([`super::modes_la::modes_near`]) within `budget` bytes of
+/// factor: for states whose dense solve ([`modes_of`]) would not fit in memory.
+pub(crate) fn modes_near_of(
+    w: &World,
+    omega_near: f64,
+    count: usize,
+    budget: usize,
+) -> Result<NearModes> {
     let clock = std::time::Instant::now();
     let (net, _) = network_of(w)?;
     let network_s = clock.elapsed().as_secs_f64();
     let clock = std::time::Instant::now();
-    let modes = modes_near(&net, omega_near, count).map_err(|e| anyhow::anyhow!("modes: {e}"))?;
+    let modes =
+        modes_near(&net, omega_near, count, budget).map_err(|e| anyhow::anyhow!("modes: {e}"))?;
     let solve_s = clock.elapsed().as_secs_f64();
     let figures = |k: usize| -> Result<NearMode> {
         let f = |r: Result<f64, _>| r.map_err(|e| anyhow::anyhow!("modes: {e}"));

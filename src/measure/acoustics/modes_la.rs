@@ -952,38 +952,55 @@ pub(crate) fn normal_modes_threads(
 /// Most modes [`modes_near`] computes at once.
 pub(crate) const MAX_MODES_NEAR: usize = 200;
 
-/// `(A − σI)⁻¹` as an operator: one sparse LU, each application a pair of triangular solves.
+/// `(A − σI)⁻¹` as an operator: one sparse symmetric-indefinite factorisation `P L B Lᵀ Pᵀ`
+/// (faer's supernodal LBLᵀ with Bunch–Kaufman pivoting inside its supernodes, on an
+/// approximate-minimum-degree ordering), each application a pair of triangular solves.
 struct ShiftInvert {
-    lu: faer::sparse::linalg::solvers::Lu<usize, f64>,
-    n: usize,
+    symbolic: faer::sparse::linalg::cholesky::SymbolicCholesky<usize>,
+    values: Vec<f64>,
+    subdiag: Vec<f64>,
+    perm_forward: Vec<usize>,
+    perm_inverse: Vec<usize>,
+    solve_req: faer::dyn_stack::StackReq,
 }
 
 impl fmt::Debug for ShiftInvert {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "ShiftInvert({} rows)", self.n)
+        write!(
+            f,
+            "ShiftInvert({} rows, {} factor values)",
+            self.symbolic.nrows(),
+            self.values.len()
+        )
     }
 }
 
 impl faer::matrix_free::LinOp<f64> for ShiftInvert {
     fn apply_scratch(&self, _rhs_ncols: usize, _par: Par) -> faer::dyn_stack::StackReq {
-        faer::dyn_stack::StackReq::EMPTY
+        self.solve_req
     }
     fn nrows(&self) -> usize {
-        self.n
+        self.symbolic.nrows()
     }
     fn ncols(&self) -> usize {
-        self.n
+        self.symbolic.nrows()
     }
     fn apply(
         &self,
         mut out: faer::MatMut<'_, f64>,
         rhs: faer::MatRef<'_, f64>,
         _par: Par,
-        _stack: &mut MemStack,
+        stack: &mut MemStack,
     ) {
-        use faer::linalg::solvers::SolveCore;
+        use faer::sparse::linalg::cholesky::IntranodeLbltRef;
         out.copy_from(rhs);
-        self.lu.solve_in_place_with_conj(faer::Conj::No, out);
+        // SAFETY of the permutation: both arrays come from the factorisation, which wrote
+        // them as each other's inverse
+        let perm = unsafe {
+            faer::perm::PermRef::new_unchecked(&self.perm_forward, &self.perm_inverse, self.nrows())
+        };
+        IntranodeLbltRef::new(&self.symbolic, &self.values, &self.subdiag, perm)
+            .solve_in_place_with_conj(faer::Conj::No, out, Par::Seq, stack);
     }
     fn conj_apply(
         &self,
@@ -999,19 +1016,22 @@ impl faer::matrix_free::LinOp<f64> for ShiftInvert {
 
 /// The `count` modes of `net` whose λ = ω² lie nearest `omega_near²` [rad/time], ascending,
 /// without any `n × n` matrix: shift-and-invert on the sparse `A − σI` (σ = `omega_near²`),
-/// factored once by faer's sparse LU, and faer's partial self-adjoint eigensolver (restarted
-/// Lanczos) on `(A − σI)⁻¹`, whose eigenvalues of largest magnitude μ are those of `A` nearest
-/// σ, λ = σ + 1/μ. Memory: the LU's factors and a Krylov basis of a few times `count`
-/// vectors; for networks whose dense solve [`normal_modes`] refuses. `n_zero`,
-/// `n_unstable` and `most_negative` of the result count the modes found only.
+/// factored once (see [`ShiftInvert`]), and faer's partial self-adjoint eigensolver
+/// (restarted Lanczos) on `(A − σI)⁻¹`, whose eigenvalues of largest magnitude μ are those of
+/// `A` nearest σ, λ = σ + 1/μ. Memory: the factor, whose size the symbolic analysis gives
+/// before any value is computed (refused, naming it, beyond `budget_bytes`), and a Krylov
+/// basis of a few times `count` vectors. `n_zero`, `n_unstable` and `most_negative` of the
+/// result count the modes found only.
 pub(crate) fn modes_near(
     net: &Network,
     omega_near: f64,
     count: usize,
+    budget_bytes: usize,
 ) -> Result<Modes, ModesError> {
     use faer::matrix_free::eigen::{
         partial_self_adjoint_eigen, partial_self_adjoint_eigen_scratch, PartialEigenParams,
     };
+    use faer::sparse::linalg::cholesky::{factorize_symbolic_cholesky, SymmetricOrdering};
     if !(omega_near.is_finite() && omega_near > 0.0) {
         return Err(ModesError::Invalid(format!(
             "the frequency to look near must be a positive number of rad/time (got {omega_near})"
@@ -1032,20 +1052,73 @@ pub(crate) fn modes_near(
         })
     };
     let sigma = omega_near * omega_near;
-    let mut entries = Vec::with_capacity(red.k.entries().len() + n);
-    red.for_each_a(|r, c, v| entries.push(faer::sparse::Triplet::new(r, c, v)));
-    // duplicates are summed: the diagonal becomes A_rr − σ
+    // the lower triangle of A − σI (duplicates are summed: the diagonal becomes A_rr − σ)
+    let mut entries = Vec::with_capacity(red.k.entries().len() / 2 + n);
+    red.for_each_a(|r, c, v| {
+        if r >= c {
+            entries.push(faer::sparse::Triplet::new(r, c, v));
+        }
+    });
     entries.extend((0..n).map(|r| faer::sparse::Triplet::new(r, r, -sigma)));
     let shifted = faer::sparse::SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &entries)
         .map_err(|e| ModesError::Invalid(format!("the shifted stiffness: {e:?}")))?;
     drop(entries);
-    let lu = shifted.sp_lu().map_err(|e| {
-        ModesError::Invalid(format!(
-            "A − ω² I at ω = {omega_near} cannot be factored ({e:?}): ω lies on a mode; move it"
-        ))
+    let symbolic = factorize_symbolic_cholesky(
+        shifted.symbolic(),
+        faer::Side::Lower,
+        SymmetricOrdering::Amd,
+        Default::default(),
+    )
+    .map_err(|_| ModesError::Alloc {
+        bytes: n.saturating_mul(64),
     })?;
+    let factor_bytes = symbolic
+        .len_val()
+        .saturating_mul(std::mem::size_of::<f64>());
+    let lblt_req =
+        symbolic.factorize_numeric_intranode_lblt_scratch::<f64>(Par::Seq, Default::default());
+    let needed = factor_bytes.saturating_add(lblt_req.unaligned_bytes_required());
+    if needed > budget_bytes {
+        return Err(ModesError::TooLarge {
+            dofs: n,
+            bytes: needed,
+            budget: budget_bytes,
+        });
+    }
+    let mut values = vec![0.0; symbolic.len_val()];
+    let mut subdiag = vec![0.0; n];
+    let (mut perm_forward, mut perm_inverse) = (vec![0usize; n], vec![0usize; n]);
+    {
+        let mut buf = MemBuffer::try_new(lblt_req).map_err(|_| ModesError::Alloc {
+            bytes: lblt_req.unaligned_bytes_required(),
+        })?;
+        symbolic.factorize_numeric_intranode_lblt(
+            &mut values,
+            &mut subdiag,
+            &mut perm_forward,
+            &mut perm_inverse,
+            shifted.as_ref(),
+            faer::Side::Lower,
+            Par::Seq,
+            MemStack::new(&mut buf),
+            Default::default(),
+        );
+    }
     drop(shifted);
-    let op = ShiftInvert { lu, n };
+    if !values.iter().chain(&subdiag).all(|v| v.is_finite()) {
+        return Err(ModesError::Invalid(format!(
+            "A − ω² I at ω = {omega_near} cannot be factored: ω lies on a mode; move it"
+        )));
+    }
+    let solve_req = symbolic.solve_in_place_scratch::<f64>(1, Par::Seq);
+    let op = ShiftInvert {
+        symbolic,
+        values,
+        subdiag,
+        perm_forward,
+        perm_inverse,
+        solve_req,
+    };
     let params = PartialEigenParams {
         min_dim: (2 * count).max(20).min(n),
         max_dim: (4 * count).max(40).min(n),
@@ -2146,7 +2219,7 @@ mod tests {
         let dense = normal_modes(&net, Solver::Faer, BIG).expect("dense");
         let near = 1.1 * dense.omega[dense.len() / 2];
         let count = 12;
-        let sparse = modes_near(&net, near, count).expect("sparse");
+        let sparse = modes_near(&net, near, count, BIG).expect("sparse");
         assert_eq!(sparse.len(), count);
         let mut nearest: Vec<f64> = dense.lambda.clone();
         nearest.sort_by(|a, b| (a - near * near).abs().total_cmp(&(b - near * near).abs()));
@@ -2163,10 +2236,15 @@ mod tests {
         assert!(err < 1e-8, "M-orthonormality {err}");
         for (w, k) in [(0.0, 3), (f64::NAN, 3), (1.0, 0), (1.0, MAX_MODES_NEAR + 1)] {
             assert!(matches!(
-                modes_near(&net, w, k),
+                modes_near(&net, w, k, BIG),
                 Err(ModesError::Invalid(_))
             ));
         }
+        // a budget below the factor's size is refused before anything is computed
+        assert!(matches!(
+            modes_near(&net, near, count, 1000),
+            Err(ModesError::TooLarge { .. })
+        ));
     }
 
     /// Test 8. Budget refusal: the exact estimate passes, one byte less is
