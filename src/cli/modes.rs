@@ -86,10 +86,11 @@ pub(super) fn cmd_modes(a: ModesArgs) -> Result<()> {
             world.time()
         );
     }
-    std::fs::create_dir_all(&a.out)
-        .with_context(|| format!("cannot create {}", a.out.display()))?;
     if let Some(near) = a.near {
         let found = modes_near_of(&world, near, a.count, (a.memory_gb * 1e9) as usize)?;
+        // the output only once there is something to write: a refusal leaves nothing
+        std::fs::create_dir_all(&a.out)
+            .with_context(|| format!("cannot create {}", a.out.display()))?;
         std::fs::write(
             a.out.join("modes_near.json"),
             serde_json::to_string_pretty(&found)?,
@@ -117,6 +118,8 @@ pub(super) fn cmd_modes(a: ModesArgs) -> Result<()> {
     }
     let budget = (a.memory_gb * 1e9) as usize;
     let (report, modes) = modes_of(&world, knock, threads, budget)?;
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("cannot create {}", a.out.display()))?;
     std::fs::write(
         a.out.join("modes.json"),
         serde_json::to_string_pretty(&report)?,

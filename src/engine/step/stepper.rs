@@ -258,6 +258,11 @@ struct StepBuffers {
     /// The shares the arrays below are sized for, and the spheres (0: none yet).
     bounds: Option<Bounds>,
     spheres: usize,
+    /// The bookkeeping below (`clean_from`, the plate chunks) describes the sums: false while
+    /// an accumulation is under way, so that one a panic interrupted (some passes run, some
+    /// not; the lab catches the panic and steps on) leaves buffers that the next call
+    /// rebuilds from zero rather than trusts.
+    trusted: bool,
     /// Each pass's contact sums kept apart from `particles`: pass 0's on the spheres from h₁
     /// on (its own grains' sums go straight into `particles`), pass s ≥ 1's on the spheres
     /// from h_s on, its own grains first ([`Self::base`]).
@@ -550,7 +555,7 @@ impl Stepper {
             b.kick_half_dt = half_dt;
             b.kick_masses = w.masses;
         }
-        if b.bounds != Some(bounds) || b.spheres != n {
+        if b.bounds != Some(bounds) || b.spheres != n || !b.trusted {
             // fresh zeroed sums: every row clean
             let shares = bounds.shares();
             let rows = |s: usize| n - StepBuffers::base(&bounds, s);
@@ -564,6 +569,7 @@ impl Stepper {
             b.plate_touched_before = vec![PlateChunks::default(); shares];
             b.bounds = Some(bounds);
             b.spheres = n;
+            b.trusted = true;
         }
         b.face_chunks.resize(ng.div_ceil(FACE_CHUNK), [0.0; 2]);
         bounds
@@ -629,6 +635,9 @@ impl Stepper {
             Some(c) if !work.forces => {
                 let k = c.threads().min(shares);
                 c.each(|t| {
+                    if t >= k {
+                        return 0.0;
+                    }
                     (t * shares / k..(t + 1) * shares / k)
                         .map(share)
                         .fold(0.0, f64::max)
@@ -665,6 +674,7 @@ impl Stepper {
         let bounds = self.prepare_buffers(w);
         let plan = Self::plan(w, bounds);
         self.keep_plate_chunks();
+        self.buf.trusted = false;
         let (ng, n) = (w.n_grains, w.particles.len());
         let np = n - ng;
         let shares = bounds.shares();
@@ -803,6 +813,7 @@ impl Stepper {
             n_bottom,
         );
         self.buf.clean_from = (0..shares).map(|s| plan.m(s)).collect();
+        self.buf.trusted = true;
         w.loads.contacts = contacts;
         (w.max_displacement2(work, d), totals)
     }
@@ -817,6 +828,7 @@ impl Stepper {
         let bounds = self.prepare_buffers(w);
         let plan = Self::plan(w, bounds);
         self.keep_plate_chunks();
+        self.buf.trusted = false;
         let (ng, n) = (w.n_grains, w.particles.len());
         let p = &mut w.particles;
         let sph = Spheres::new(&p.pos, &p.vel, &p.omega, &p.radius, w.bx);
@@ -867,6 +879,7 @@ impl Stepper {
             contacts += force_pass::accumulate(&law, sph, pairs, state, sums, scratch);
             b.clean_from[s] = plan.m(s);
         }
+        b.trusted = true;
         w.loads.contacts = contacts;
     }
 
@@ -1016,6 +1029,41 @@ impl World {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A stepper whose last accumulation did not finish (a panic the lab caught: some passes
+    /// ran, some not) steps on as a fresh one: its sums, left dirty, are rebuilt from zero
+    /// rather than trusted. The dirt here is NaN in every partial sum and stale bookkeeping
+    /// (every row "clean", no plate chunk touched): a single leaked row would put a NaN in
+    /// the state.
+    #[test]
+    fn an_interrupted_accumulation_leaves_nothing_behind() {
+        let w0 = crate::engine::io::shipped::default_world().unwrap();
+        let mut used = Stepper::new(1);
+        let mut w = w0.clone();
+        used.step_n(&mut w, 50);
+        let b = &mut used.buf;
+        for v in b
+            .partial_force
+            .iter_mut()
+            .chain(b.partial_torque.iter_mut())
+        {
+            v.fill(Vec3::new(f64::NAN, f64::NAN, f64::NAN));
+        }
+        let bounds = b.bounds.expect("sized by the steps");
+        for (s, c) in b.clean_from.iter_mut().enumerate() {
+            *c = StepBuffers::beyond_start(&bounds, s);
+        }
+        b.plate_touched.iter_mut().for_each(|p| p.0.clear());
+        b.plate_touched_before.iter_mut().for_each(|p| p.0.clear());
+        b.trusted = false;
+        let mut fresh_world = w.clone();
+        used.step_n(&mut w, 200);
+        Stepper::new(1).step_n(&mut fresh_world, 200);
+        assert_eq!(
+            crate::engine::io::state_io::to_bytes(&fresh_world),
+            crate::engine::io::state_io::to_bytes(&w)
+        );
+    }
 
     /// A cancel is seen within `look_every` steps: set by the observer after the first group,
     /// the steps stop `look_every` later, on the trajectory of plain steps up to there; never
