@@ -12,9 +12,9 @@
 //!
 //! | layer | owns | may use |
 //! |---|---|---|
-//! | [`engine`] | `state/`: configuration, particles, plates, world, preparation; `step/`: contact law, neighbours, force pass, grain phases, shares, stepper; `io/`: state files, LAMMPS import/export, shipped presets | std, serde, nalgebra, flate2 (threads: its own helper, no pool) |
-//! | [`measure`] | what is measured on a stepping world or a copy: plate samples and statistics, slips, classes, P(θ) and σ, spectra, windows, D²_min, the resonance scan; `acoustics/`: the ring-down and its damped-sinusoid fit, the normal modes (their linear algebra in `modes_la`), the seismogram, spectrogram and song figures, the song along the stick-slip cycle conditioned on slips (`cycle`); every CSV writer | `engine`; rustfft, nalgebra, faer |
-//! | [`lab`] | the worker that owns the live world, the HTTP/WebSocket server, the Rerun recorder | `engine`, `measure`; tokio, axum, tower-http, rerun |
+//! | [`engine`] | `state/`: configuration, particles, plates, world, preparation; `step/`: contact law, neighbours, force pass, grain phases, shares, stepper; `io/`: state files, LAMMPS import/export, shipped presets | std, serde, nalgebra, flate2 (threads: its own helper, no pool); utoipa's derive (a type's JSON shape, beside serde's) |
+//! | [`measure`] | what is measured on a stepping world or a copy: plate samples and statistics, slips, classes, P(θ) and σ, spectra, windows, D²_min, the resonance scan; `acoustics/`: the ring-down and its damped-sinusoid fit, the normal modes (their linear algebra in `modes_la`), the seismogram, spectrogram and song figures, the song along the stick-slip cycle conditioned on slips (`cycle`); every CSV writer | `engine`; rustfft, nalgebra, faer; utoipa's derive |
+//! | [`lab`] | the worker that owns the live world, the HTTP/WebSocket server, the Rerun recorder | `engine`, `measure`; tokio, axum, tower-http, rerun, utoipa |
 //! | [`studies`] | headless runs, the paper's reproduction, parameter studies and scans, the song along the cycle, figures | `engine`, `measure`; plotters, indicatif |
 //! | [`cli`] | the command line: `cli/mod.rs` the commands and the argument groups they share, one file per command or family | everything |
 //!

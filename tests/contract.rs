@@ -59,6 +59,8 @@ fn run_against_a_server(
         .args(["--hypothesis-max-examples", &examples.to_string()])
         .args(["--hypothesis-seed", &seed.to_string()])
         .args(["--exclude-path", "/api/ws", "--hypothesis-database", "none"])
+        // the document is OpenAPI 3.1 (JSON Schema 2020-12), which 3.39 reads behind this flag
+        .args(["--experimental", "openapi-3.1"])
         .args(extra)
         .env("PYTHONWARNINGS", "ignore")
         // the report is read while it is written (the time box starts with its stateful phase)

@@ -406,21 +406,12 @@ async fn openapi_document_matches_the_routes() {
     let lab = Lab::start(None).await;
     let (st, doc) = lab.req("GET", "/api/openapi.json", None).await;
     assert_eq!(st, 200);
-    assert_eq!(doc["openapi"], "3.0.3");
-    let paths = doc["paths"].as_object().unwrap();
-    let mut listed = Vec::new();
-    for (p, ops) in paths {
-        for m in ops.as_object().unwrap().keys() {
-            listed.push((m.clone(), p.clone()));
-        }
-    }
-    listed.sort();
-    let mut routed: Vec<(String, String)> = fault_lab::lab::server::openapi::ROUTES
-        .iter()
-        .map(|(m, p)| (m.to_string(), p.to_string()))
-        .collect();
-    routed.sort();
-    assert_eq!(listed, routed);
+    assert_eq!(doc["openapi"], "3.1.0");
+    // the router and the document's operations are made from one list (`api_routes`): the
+    // document served is the one the library builds, with every operation of the API
+    assert_eq!(doc, fault_lab::lab::server::openapi::document());
+    let routed = fault_lab::lab::server::openapi::routes();
+    assert_eq!(routed.len(), 40, "{routed:?}");
     // every listed route is really routed: neither 404 nor 405 (a body-less call may be 4xx)
     for (m, p) in &routed {
         if p == "/api/reset" || p == "/api/snapshot" && m == "post" {
@@ -1719,7 +1710,7 @@ fn the_schema_check_refuses_what_it_should() {
             {"type": "object", "required": ["event"], "properties": {"event": {"type": "string", "enum": ["a"]}}},
             {"type": "object", "required": ["event", "p"], "properties": {"event": {"type": "string", "enum": ["b"]}, "p": {"$ref": "#/components/schemas/P"}}}
         ]},
-        "M": {"nullable": true, "allOf": [{"$ref": "#/components/schemas/P"}]},
+        "M": {"oneOf": [{"type": "null"}, {"$ref": "#/components/schemas/P"}]},
         "T": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2}
     }}});
     let ok = |name: &str, v: Value| schema::check_component(&doc, name, &v);
@@ -1748,8 +1739,17 @@ fn the_schema_check_refuses_what_it_should() {
     );
     assert!(ok("T", serde_json::json!([1, 2])).is_ok());
     assert!(ok("T", serde_json::json!([1, 2, 3])).is_err(), "maxItems");
-    let unknown = serde_json::json!({"type": "string", "pattern": "x"});
-    assert!(schema::check(&doc, &unknown, &serde_json::json!("x")).is_err());
+    let pattern = serde_json::json!({"type": "string", "pattern": "^x$"});
+    assert!(schema::check(&doc, &pattern, &serde_json::json!("x")).is_ok());
+    assert!(
+        schema::check(&doc, &pattern, &serde_json::json!("y")).is_err(),
+        "pattern"
+    );
+    let dangling = serde_json::json!({"$ref": "#/components/schemas/Nowhere"});
+    assert!(
+        schema::check(&doc, &dangling, &serde_json::json!(1)).is_err(),
+        "a reference to no component"
+    );
 }
 
 /// Twin faults fork a stuck fault: asked while a slip is under way (the light plate's shipped

@@ -15,13 +15,15 @@ use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
 /// A perturbation request (`POST /api/perturb`).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PerturbRequest {
     /// Relative amplitude A in [0, 0.2].
+    #[schema(minimum = 0.0, maximum = 0.2)]
     pub amplitude: f64,
     /// Angular frequency [rad/time]; default ω_AF from the current Lz.
     #[serde(default)]
+    #[schema(exclusive_minimum = 0.0, maximum = 100.0)]
     pub omega: Option<f64>,
     /// Form (default compressive).
     #[serde(default)]
@@ -29,7 +31,7 @@ pub struct PerturbRequest {
 }
 
 /// A reset request (`POST /api/reset`).
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ResetRequest {
     /// Prepare a new state with this seed (takes ~30 s of simulation) instead of restoring
@@ -40,6 +42,7 @@ pub struct ResetRequest {
     /// ([`Config::with_changes`](crate::engine::state::config::Config::with_changes)) onto the configuration of the state reset to (the preset's,
     /// or the start state's), or with a seed onto the current one to prepare anew.
     #[serde(default)]
+    #[schema(value_type = Option<Object>)]
     pub config: Option<serde_json::Value>,
     /// A shipped preset (`GET /api/presets`) to become the start state (with `config`: changed
     /// parameters applied to it); excludes `seed`.
@@ -48,7 +51,8 @@ pub struct ResetRequest {
 }
 
 /// Perturbation as reported.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, utoipa::ToSchema)]
+#[schema(as = Perturbation)]
 pub struct PerturbationInfo {
     /// On (target amplitude non-zero).
     pub enabled: bool,
@@ -83,7 +87,7 @@ impl PerturbationInfo {
 }
 
 /// `GET /api/state`.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct StateInfo {
     /// Running or paused.
     pub running: bool,
@@ -101,12 +105,16 @@ pub struct StateInfo {
     /// The fault's own frequency ω_ring measured by `fault-lab ringdown` on the preset's
     /// shipped state [rad/time], and its standard error (none for a state that is no preset,
     /// or a preset not measured).
+    #[schema(required = true)]
     pub omega_ring: Option<f64>,
     /// See `omega_ring`.
+    #[schema(required = true)]
     pub omega_ring_se: Option<f64>,
     /// Last completed slip (of either class).
+    #[schema(required = true)]
     pub last_slip: Option<Slip>,
     /// Start of the slip in progress (of either class).
+    #[schema(required = true)]
     pub slip_in_progress_since: Option<f64>,
     /// Completed slips since the start (or the last reset/restore): failures and
     /// micro-slips.
@@ -116,41 +124,50 @@ pub struct StateInfo {
     /// Completed failures (macroscopic slips) since the start (or the last reset/restore).
     pub failure_count: usize,
     /// Start of the slip in progress if it has passed the failure thresholds.
+    #[schema(required = true)]
     pub failure_in_progress_since: Option<f64>,
     /// The latest completed failures, at most [`STATE_SLIPS`], oldest first.
     pub failures: Vec<Slip>,
     /// The preparation running beside the simulation, if any.
+    #[schema(required = true)]
     pub preparation: Option<PreparationInfo>,
     /// Recording path, if recording.
+    #[schema(required = true)]
     pub recording: Option<String>,
     /// Checkpoints (full states) logged to the recording so far.
     pub recording_checkpoints: u64,
     /// Log calls to the recording that failed (the recording goes on).
     pub recording_errors: u64,
     /// Speed limit [time units per second], if any.
+    #[schema(required = true)]
     pub real_time_factor: Option<f64>,
     /// Measured speed [time units per wall second].
+    #[schema(nullable)]
     pub sim_rate: f64,
     /// Spectrum jobs running.
     pub spectra_running: usize,
     /// The shipped preset the run started from, if any.
+    #[schema(required = true)]
     pub preset: Option<String>,
     /// The preset whose model (configuration, the seed aside) the state has, if any: the
     /// preset itself after a reset to it, the one a restored snapshot or recording was run
     /// with (its measured ring and slip interval are that model's, on its shipped state).
+    #[schema(required = true)]
     pub preset_model: Option<String>,
     /// Spectra along the run: their interval [time], if on.
+    #[schema(required = true)]
     pub spectra_along_every: Option<f64>,
     /// Spectra along the run skipped because the previous one still ran.
     pub spectra_along_skipped: u64,
     /// Summary of the configuration.
     pub config: ConfigSummary,
     /// Backbone/rattler statistics of the last window.
+    #[schema(required = true)]
     pub classes: Option<ClassStats>,
 }
 
 /// A preparation in progress (`POST /api/reset {"seed": …}`).
-#[derive(Debug, Clone, Copy, Serialize)]
+#[derive(Debug, Clone, Copy, Serialize, utoipa::ToSchema)]
 pub struct PreparationInfo {
     /// Seed being prepared.
     pub seed: u64,
@@ -161,7 +178,7 @@ pub struct PreparationInfo {
 }
 
 /// The configuration fields a user looks at first.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct ConfigSummary {
     pub n_grains: usize,
     pub lx: f64,
@@ -196,7 +213,7 @@ impl ConfigSummary {
 }
 
 /// One sample of the fault's seismogram.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct SeismogramSample {
     /// Time [time units].
     pub t: f64,
@@ -219,7 +236,8 @@ impl SeismogramSample {
 }
 
 /// One published frame: what the UI draws.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+#[schema(as = WsFrameHeader)]
 pub struct Frame {
     /// Frame counter.
     pub seq: u64,
@@ -240,6 +258,7 @@ pub struct Frame {
     /// Perturbation state.
     pub perturbation: PerturbationInfo,
     /// The response meter's reading at the perturbation's ω (null while it is off).
+    #[schema(required = true)]
     pub response: Option<crate::lab::meter::ResponseReading>,
     /// ω_AF [rad/time].
     pub omega_af: f64,
@@ -250,6 +269,7 @@ pub struct Frame {
     /// P(θ) and σ of the backbone grains now.
     pub angles: AngleStats,
     /// Top-plate centre [d] and its back-face height; bottom face height.
+    #[schema(min_items = 3, max_items = 3)]
     pub top_plate: [f64; 3],
     /// Grain positions (x, y, z wrapped), 3 per grain [d].
     #[serde(skip)]
@@ -267,14 +287,19 @@ pub struct Frame {
     /// restore).
     pub spectrum_id: u64,
     /// Measured speed [time units per wall second].
+    #[schema(nullable)]
     pub sim_rate: f64,
     /// Speed limit [time units per wall second], if any.
+    #[schema(required = true)]
     pub real_time_factor: Option<f64>,
+    /// Grains in the binary message after the header: 3n positions, n speeds, n classes.
+    pub n: usize,
 }
 
 /// Events broadcast to every listener.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 #[serde(tag = "event", rename_all = "snake_case")]
+#[schema(as = WsEvent)]
 pub enum Event {
     /// A slip started (its class is known at its end).
     SlipStart { t: f64 },
@@ -330,11 +355,13 @@ pub enum Event {
 }
 
 /// The spectra along the run (`GET /api/spectra/along`): the paper's Fig. 1 panels.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+#[schema(as = SpectraAlong)]
 pub struct AlongSeries {
     /// Bin width dω [rad/time].
     pub bin_width: f64,
     /// The paper's bins j (ω_j = j dω).
+    #[schema(min_items = 3, max_items = 3)]
     pub bins: [usize; 3],
     /// The modal bin of ω* over the series.
     pub modal_bin: usize,
@@ -345,13 +372,148 @@ pub struct AlongSeries {
 }
 
 /// One finished spectrum of the series along the run.
-#[derive(Debug, Clone, Copy, Serialize)]
+#[derive(Debug, Clone, Copy, Serialize, utoipa::ToSchema)]
 pub struct AlongPoint {
     /// Replica start time [time].
     pub t: f64,
     /// Its ω* and ω_AF [rad/time].
+    #[schema(nullable)]
     pub omega_star: f64,
     pub omega_af: f64,
     /// Ĉ at j = 20, 28, 36, at the bin of its ω_AF and at the modal ω*.
+    #[schema(value_type = Vec<Option<f64>>, min_items = 5, max_items = 5)]
     pub c_hat: [f64; 5],
 }
+
+/// Every error of `/api/`: what went wrong, in words.
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+#[schema(as = Error)]
+pub struct ErrorBody {
+    /// What went wrong and, where it helps, what to send instead.
+    pub error: String,
+}
+
+/// `POST /api/spectrum` accepted: the spectrum's id, its replica's start and window.
+#[derive(Debug, Clone, Copy, Serialize, utoipa::ToSchema)]
+pub struct SpectrumStarted {
+    /// Its id (the `spectrum_done` event and the frames' `spectrum_id` carry it).
+    pub id: u64,
+    /// The replica's start time [time units].
+    pub t: f64,
+    /// The window T_w [time units].
+    pub window: f64,
+}
+
+/// `GET /api/clock`: the latest published frame's time, step, number and run state.
+#[derive(Debug, Clone, Copy, Serialize, utoipa::ToSchema)]
+pub struct Clock {
+    /// Simulation time of the frame [time units].
+    pub t: f64,
+    /// Its step.
+    pub step: u64,
+    /// Its number (the frames' `seq`).
+    pub seq: u64,
+    /// Running or paused.
+    pub running: bool,
+}
+
+impl Clock {
+    pub(crate) fn of(f: &Frame) -> Self {
+        Self {
+            t: f.t,
+            step: f.step,
+            seq: f.seq,
+            running: f.running,
+        }
+    }
+}
+
+/// One shipped preset (`GET /api/presets`; `POST /api/reset {"preset": name}` starts from it).
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+pub struct PresetInfo {
+    /// Its name.
+    pub name: String,
+    /// What it shows.
+    pub summary: String,
+    /// The model's slip rate of either class in the oscillations study [per 1 000 time
+    /// units], if measured.
+    #[schema(required = true)]
+    pub slips_per_1000: Option<f64>,
+    /// Its failures' rate from the shipped state [per 1 000 time units] (docs/model.md), if
+    /// measured.
+    #[schema(required = true)]
+    pub failures_per_1000: Option<f64>,
+}
+
+impl PresetInfo {
+    /// Every shipped preset.
+    pub(crate) fn all() -> Vec<Self> {
+        crate::engine::io::shipped::PRESETS
+            .iter()
+            .map(|p| Self {
+                name: p.name.into(),
+                summary: p.summary.into(),
+                slips_per_1000: p.slips_per_1000,
+                failures_per_1000: p.failures_per_1000,
+            })
+            .collect()
+    }
+}
+
+/// `GET /api/geometry`: what the page draws that does not move with the grains.
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+pub struct Geometry {
+    /// Periodic box lengths [d].
+    pub lx: f64,
+    pub ly: f64,
+    /// Grains.
+    pub n_grains: usize,
+    /// Each grain's radius [d].
+    pub grain_radii: Vec<f64>,
+    /// The plates' spheres' radius [d].
+    pub plate_radius: f64,
+    /// The bottom plate's spheres, x y z [d].
+    pub bottom: Vec<[f64; 3]>,
+    /// The top plate's spheres relative to its centre, x y z [d].
+    pub top_offsets: Vec<[f64; 3]>,
+    /// The bottom plate's back face height [d].
+    pub bottom_face_z: f64,
+    /// The top plate's back face above its centre [d].
+    pub top_face_offset: f64,
+}
+
+impl Geometry {
+    pub(crate) fn of(w: &World) -> Self {
+        let p = &w.particles;
+        let xyz = |k: usize| [p.pos[k].x, p.pos[k].y, p.pos[k].z];
+        Self {
+            lx: w.bx.lx,
+            ly: w.bx.ly,
+            n_grains: w.n_grains,
+            grain_radii: p.radius[..w.n_grains].to_vec(),
+            plate_radius: p.radius.get(w.n_grains).copied().unwrap_or(0.5),
+            bottom: w.bottom_spheres().map(xyz).collect(),
+            top_offsets: w.top.offsets.iter().map(|o| [o.x, o.y, o.z]).collect(),
+            bottom_face_z: w.bottom.face_z,
+            top_face_offset: w.top.face_offset,
+        }
+    }
+}
+
+/// `GET /api/history`: plate samples from index `from`, and σ(t) of the backbone as
+/// [t, σ] at the frames published within their span (the latest 20 000 frames of the run).
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+pub struct History {
+    /// Index of the first sample in the run's history.
+    pub from: usize,
+    /// Samples every 0.1 time units.
+    pub samples: Vec<PlateSample>,
+    /// [t [time units], σ [deg²]] pairs.
+    #[schema(value_type = Vec<Vec<Option<f64>>>)]
+    pub sigma: Vec<[f64; 2]>,
+}
+
+/// A file's bytes as they are (`application/octet-stream`): a state file or a recording.
+#[derive(utoipa::ToSchema)]
+#[schema(value_type = String, format = Binary)]
+pub struct FileBytes(pub Vec<u8>);

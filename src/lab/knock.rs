@@ -35,7 +35,7 @@ pub const KNOCK_SPECTRUM_MAX: f64 = 6.0 * std::f64::consts::PI;
 pub const KNOCK_SPECTRUM_POINTS: usize = 301;
 
 /// How the copy is knocked (`measure::acoustics::ringdown::Knock`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum KnockForm {
     /// The top plate's z velocity changed by `size` [d/time].
@@ -49,15 +49,17 @@ pub enum KnockForm {
 }
 
 /// A knock request (`POST /api/knock`); every field has a default: `plate-vz`, 0.01, 30.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct KnockRequest {
     /// The knock's form.
     pub form: KnockForm,
     /// Its size: a velocity [d/time] (|size| ≤ 1) or a relative pressure (|size| ≤ 0.5),
     /// non-zero.
+    #[schema(minimum = -1.0, maximum = 1.0)]
     pub size: f64,
     /// How long the knocked copy is followed [time units], 20–60.
+    #[schema(minimum = 20.0, maximum = 60.0)]
     pub horizon: f64,
 }
 
@@ -118,7 +120,7 @@ impl KnockRequest {
 }
 
 /// What a finished knock measured, as the page draws it.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct KnockResult {
     /// Live time of the state that was copied [time units].
     pub t: f64,
@@ -130,14 +132,19 @@ pub struct KnockResult {
     pub omega_af: f64,
     /// The fitted ring of the bottom plate's normal force: ω_ring [rad/time] (null: no ring
     /// above 0.15π found).
+    #[schema(required = true)]
     pub omega_ring: Option<f64>,
     /// Its decay rate Γ [1/time].
+    #[schema(required = true)]
     pub gamma: Option<f64>,
     /// Its quality factor Q = ω/(2Γ).
+    #[schema(required = true)]
     pub q: Option<f64>,
     /// Its amplitude at the start of the fit [load].
+    #[schema(required = true)]
     pub amplitude: Option<f64>,
     /// rms(signal − model)/rms(signal) of the fit.
+    #[schema(nullable)]
     pub residual: f64,
     /// The fit starts this long after the knock [time units].
     pub fit_from: f64,
@@ -146,10 +153,12 @@ pub struct KnockResult {
     /// Sampling interval of `ring` [time units].
     pub ring_every: f64,
     /// The bottom plate's normal force after the knock, minus its value at the knock [load].
+    #[schema(value_type = Vec<Option<f64>>)]
     pub ring: Vec<f64>,
     /// The ring's Hann-windowed power spectrum from `fit_from` on: ω [rad/time] …
     pub spectrum_omega: Vec<f64>,
     /// … and its power (the largest 1).
+    #[schema(value_type = Vec<Option<f64>>)]
     pub spectrum_power: Vec<f64>,
     /// The fitted model (the sum of the fit's damped sinusoids) at the ring's samples from
     /// `fit_from` on, in the ring's units (for the recording: the page draws the fit from its
@@ -168,6 +177,7 @@ pub struct KnockResult {
     /// The live world's pressure factor p/p₀ when the perturbation was on: the knocked copy
     /// had it switched off at the knock (its pressure stepped to p₀), so that the forcing is
     /// not fitted as the fault's ring. None: the perturbation was off.
+    #[schema(required = true)]
     pub perturbation_removed: Option<f64>,
 }
 
@@ -241,7 +251,7 @@ impl KnockResult {
 }
 
 /// The lab's knock, as `GET /api/knock` shows it.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct KnockStatus {
     /// Knocks started so far (this one's number).
     pub id: u64,
@@ -256,11 +266,13 @@ pub struct KnockStatus {
     /// What was asked.
     pub request: KnockRequest,
     /// The result, once finished.
+    #[schema(required = true)]
     pub result: Option<Arc<KnockResult>>,
     /// The knocked state is of the lab's current run (false once a reset or a restore has
     /// started another: its ring says nothing of the new state).
     pub current_run: bool,
     /// Why it ended without a result (cancelled, or an error).
+    #[schema(required = true)]
     pub ended: Option<String>,
 }
 

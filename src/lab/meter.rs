@@ -22,7 +22,7 @@ pub const SETTLE_PERIODS: f64 = 2.0;
 pub const FLOOR_SPAN: f64 = 60.0;
 
 /// The meter's reading, in every frame while the perturbation is on.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct ResponseReading {
     /// The perturbation's ω [rad/time], form and amplitude A.
     pub omega: f64,
@@ -33,11 +33,14 @@ pub struct ResponseReading {
     /// See `periods`.
     pub periods_wanted: usize,
     /// The normal-stress gain at ω (null until a whole period has settled).
+    #[schema(required = true)]
     pub gain: Option<f64>,
     /// Its standard error over the periods (null with fewer than two).
+    #[schema(required = true)]
     pub gain_se: Option<f64>,
     /// The floor: the same lock-in on the unperturbed stretch, over the same force (null
     /// until the fault has run a period unperturbed).
+    #[schema(required = true)]
     pub floor: Option<f64>,
     /// Periods of the floor's lock-in.
     pub floor_periods: usize,

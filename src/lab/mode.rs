@@ -38,7 +38,7 @@ pub const MODE_CANCELLED: &str = "the mode was cancelled";
 pub const MODE_KNOCK: Knock = Knock::PlateVz(0.01);
 
 /// Which mode is shown.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, utoipa::ToSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum ModeWhich {
     /// The mode a knock of the top plate ([`MODE_KNOCK`]) excites most, above 0.15π.
@@ -49,7 +49,7 @@ pub enum ModeWhich {
 }
 
 /// A request for the mode (`POST /api/mode`); `{}` takes the excited mode.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, utoipa::ToSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct ModeRequest {
     /// Which mode.
@@ -57,7 +57,7 @@ pub struct ModeRequest {
 }
 
 /// The mode shown, as the page animates it.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct ModeResult {
     /// Which mode this is.
     pub which: ModeWhich,
@@ -70,6 +70,7 @@ pub struct ModeResult {
     /// share, modal Γ [1/time], ζ, share of the knock's response).
     pub mode: ModeFigures,
     /// Its quality factor ω/(2Γ) (null: undamped).
+    #[schema(required = true)]
     pub q: Option<f64>,
     /// Eq. (1)'s ω_AF of the state [rad/time].
     pub omega_af: f64,
@@ -85,12 +86,14 @@ pub struct ModeResult {
     /// the grains' and the plate's is 1).
     pub shape: Vec<f32>,
     /// The top plate's translation in the mode (relative, as `shape`), and its position [d].
+    #[schema(min_items = 3, max_items = 3)]
     pub plate_shape: [f64; 3],
+    #[schema(min_items = 3, max_items = 3)]
     pub plate_position: [f64; 3],
 }
 
 /// The mode job, as `GET /api/mode` shows it.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct ModeStatus {
     /// Computations started so far (this one's number).
     pub id: u64,
@@ -100,6 +103,7 @@ pub struct ModeStatus {
     pub cancelling: bool,
     /// The phase it is in (while running): `network`, `solving` (with `dofs`), `projecting`;
     /// null before the first.
+    #[schema(required = true)]
     pub phase: Option<ModesPhase>,
     /// Wall-clock seconds since it started (while running), or that it took.
     pub elapsed_s: f64,
@@ -110,8 +114,10 @@ pub struct ModeStatus {
     /// What was asked.
     pub request: ModeRequest,
     /// The result, once finished.
+    #[schema(required = true)]
     pub result: Option<Arc<ModeResult>>,
     /// Why it ended without a result (cancelled, or an error).
+    #[schema(required = true)]
     pub ended: Option<String>,
 }
 

@@ -26,26 +26,35 @@ pub(crate) use crate::measure::shown;
 
 /// A scan request (`POST /api/scan`); every field has a default (a classroom scan of about
 /// a minute: 3 states, 6 ω from 0.5π to 3π, compressive, A = 0.05, T = 30).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct ScanRequest {
     /// Stick states K, 1–10.
+    #[schema(minimum = 1, maximum = 10)]
     pub states: usize,
     /// Least simulated time between two states [time units], 1–200.
+    #[schema(minimum = 1.0, maximum = 200.0)]
     pub every: f64,
     /// Lowest ω scanned, in units of π.
+    #[schema(exclusive_minimum = 0.0, maximum = 20.0)]
     pub omega_from: f64,
     /// Highest ω scanned, in units of π (≤ 20).
+    #[schema(exclusive_minimum = 0.0, maximum = 20.0)]
     pub omega_to: f64,
     /// Number of ω, 1–24.
+    #[schema(minimum = 1, maximum = 24)]
     pub omegas: usize,
     /// Forms scanned (one or both).
+    #[schema(min_items = 1, max_items = 2)]
     pub forms: Vec<PerturbationForm>,
     /// Relative amplitude A, 0 < A ≤ 0.2.
+    #[schema(minimum = 0.0, maximum = 0.2)]
     pub amplitude: f64,
     /// Horizon T [time units], 1–200: a copy without a slip by then is censored.
+    #[schema(minimum = 1.0, maximum = 200.0)]
     pub horizon: f64,
     /// Window of the μ_eff and angle averages [time units], ≤ T.
+    #[schema(exclusive_minimum = 0.0, maximum = 200.0)]
     pub window: f64,
 }
 
@@ -169,7 +178,7 @@ impl ScanRequest {
 }
 
 /// The lab's scan, as `GET /api/scan` shows it.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct ScanStatus {
     /// Scans started so far (this one's number).
     pub id: u64,
@@ -184,8 +193,10 @@ pub struct ScanStatus {
     /// What was asked.
     pub request: ScanRequest,
     /// The result, once finished.
+    #[schema(required = true)]
     pub result: Option<Arc<ScanResult>>,
     /// Why it ended without a result (cancelled, or an error).
+    #[schema(required = true)]
     pub ended: Option<String>,
 }
 

@@ -17,26 +17,31 @@ use std::collections::VecDeque;
 pub const LIVE_SPAN: f64 = 50.0;
 
 /// One window of the live spectrogram.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct SongWindow {
     /// Centre time of the window [time units].
     pub t: f64,
     /// Power per bin up to the spectrogram's ω_max, bin k at k·d_omega [load²].
+    #[schema(value_type = Vec<Option<f32>>)]
     pub power: Vec<f32>,
     /// The song share around `omega_ring` (null: no ω_ring yet, or no power above 0.15π).
+    #[schema(required = true)]
     pub share: Option<f64>,
     /// The song band's rms [load] (null: no ω_ring yet).
+    #[schema(required = true)]
     pub amplitude: Option<f64>,
     /// The ω_ring the figures are taken around [rad/time].
+    #[schema(required = true)]
     pub omega_ring: Option<f64>,
     /// The perturbation's ω while it was on at the window's end [rad/time]: the power near
     /// it is the forced response at the drive, not the fault singing by itself (null:
     /// unperturbed).
+    #[schema(required = true)]
     pub driven_at: Option<f64>,
 }
 
 /// `GET /api/song`: the windows after `since`.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct SongView {
     /// Window length [time units].
     pub window: f64,
@@ -48,8 +53,10 @@ pub struct SongView {
     pub span: f64,
     /// The ω_ring new windows are taken around [rad/time], and where it comes from
     /// (`knock`: the latest knock of this session; `preset`: the preset's shipped ring-down).
+    #[schema(required = true)]
     pub omega_ring: Option<f64>,
     /// See `omega_ring`.
+    #[schema(required = true)]
     pub omega_ring_source: Option<String>,
     /// The windows after the time asked, oldest first.
     pub windows: Vec<SongWindow>,

@@ -31,23 +31,28 @@ pub const TWINS_SERIES_EVERY: f64 = 0.5;
 pub const TWINS_CANCELLED: &str = "the twin faults were cancelled";
 
 /// A twin-faults request; every field has a default.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct TwinsRequest {
     /// The shaken copy's ω [rad/time] (default: the live perturbation's, else the lab's
     /// ω_ring, else Eq. (1)'s ω_AF).
+    #[schema(exclusive_minimum = 0.0, maximum = 100.0)]
     pub omega: Option<f64>,
     /// Its amplitude A, 0 < A ≤ 0.2 (default 0.05).
+    #[schema(exclusive_minimum = 0.0, maximum = 0.2)]
     pub amplitude: f64,
     /// Its form (default compressive).
     pub form: PerturbationForm,
     /// Sustained (on until the failure) or transient (a train of `periods`, then off).
     pub shape: Shape,
     /// Periods of a transient train, 1–1000.
+    #[schema(minimum = 1.0, maximum = 1000.0)]
     pub periods: f64,
     /// Null twins, 0–4 (default 2).
+    #[schema(maximum = 4)]
     pub null_twins: usize,
     /// How long each copy is followed at most [time units], 10–3000 (default 1500).
+    #[schema(minimum = 10.0, maximum = 3000.0)]
     pub horizon: f64,
 }
 
@@ -133,7 +138,7 @@ impl TwinsRequest {
 }
 
 /// One copy's plate signals as they went.
-#[derive(Debug, Clone, Default, Serialize)]
+#[derive(Debug, Clone, Default, Serialize, utoipa::ToSchema)]
 pub struct TwinSeries {
     /// `shaken`, `left alone`, `null 1`, …
     pub name: String,
@@ -142,11 +147,12 @@ pub struct TwinSeries {
     pub x: Vec<f64>,
     pub mu: Vec<f64>,
     /// Its failure's start, once seen [time units].
+    #[schema(required = true)]
     pub failed_at: Option<f64>,
 }
 
 /// What the twins found.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct TwinsResult {
     /// The state's time [time units] and the shaken copy's ω [rad/time].
     pub t: f64,
@@ -156,9 +162,11 @@ pub struct TwinsResult {
     pub left_alone: CopyOutcome,
     pub nulls: Vec<CopyOutcome>,
     /// t_left_alone − t_shaken [time units] (null: one of them did not fail).
+    #[schema(required = true)]
     pub advance: Option<f64>,
     /// The standard deviation of the unperturbed copies' failure times (null: fewer than
     /// two failed) [time units].
+    #[schema(required = true)]
     pub null_spread: Option<f64>,
     /// `measure::trigger::beyond_null`: earlier than every unperturbed copy by at least two
     /// null spreads.
@@ -252,7 +260,7 @@ impl TwinsResult {
 }
 
 /// The twins as `GET /api/twins` shows them.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct TwinsStatus {
     /// Twin runs started so far (this one's number).
     pub id: u64,
@@ -269,10 +277,12 @@ pub struct TwinsStatus {
     /// The copies' plate signals so far.
     pub series: Vec<TwinSeries>,
     /// The result, once finished.
+    #[schema(required = true)]
     pub result: Option<TwinsResult>,
     /// The forked state is of the lab's current run.
     pub current_run: bool,
     /// Why they ended without a result (cancelled, or an error).
+    #[schema(required = true)]
     pub ended: Option<String>,
 }
 

@@ -215,7 +215,7 @@ pub enum Reply {
     /// The recording file (flushed).
     Recording(Option<std::path::PathBuf>),
     /// Geometry (JSON).
-    Geometry(serde_json::Value),
+    Geometry(Box<crate::lab::api::Geometry>),
     /// A resonance scan's status (`None`: no scan yet).
     Scan(Option<Box<ScanStatus>>),
     /// A knock's status (`None`: no knock yet).
@@ -1381,6 +1381,7 @@ impl Worker {
             },
             sim_rate: if self.running { self.sim_rate } else { 0.0 },
             real_time_factor: self.real_time_factor,
+            n: w.n_grains,
         }
     }
 
@@ -1892,20 +1893,9 @@ impl Worker {
 
     /// `GET /api/geometry`: what the UI draws that does not move with the grains.
     fn geometry(&self) -> Result<Reply, CommandError> {
-        let w = &self.world;
-        let p = &w.particles;
-        let xyz = |k: usize| [p.pos[k].x, p.pos[k].y, p.pos[k].z];
-        Ok(Reply::Geometry(serde_json::json!({
-            "lx": w.bx.lx,
-            "ly": w.bx.ly,
-            "n_grains": w.n_grains,
-            "grain_radii": &p.radius[..w.n_grains],
-            "plate_radius": p.radius.get(w.n_grains).copied().unwrap_or(0.5),
-            "bottom": w.bottom_spheres().map(xyz).collect::<Vec<_>>(),
-            "top_offsets": w.top.offsets.iter().map(|o| [o.x, o.y, o.z]).collect::<Vec<_>>(),
-            "bottom_face_z": w.bottom.face_z,
-            "top_face_offset": w.top.face_offset,
-        })))
+        Ok(Reply::Geometry(Box::new(crate::lab::api::Geometry::of(
+            &self.world,
+        ))))
     }
 }
 

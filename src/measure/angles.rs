@@ -16,17 +16,21 @@ pub(crate) fn theta_deg(v: &Vec3) -> Option<f64> {
 }
 
 /// P(θ) and the moments of θ over a set of grains.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct AngleStats {
     /// Bin edges start at 0° with width `bin_deg`.
     pub bin_deg: f64,
     /// Probability density per degree in each bin (integrates to 1 over [0°, 90°]).
+    #[schema(value_type = Vec<Option<f64>>)]
     pub p_theta: Vec<f64>,
     /// Mean θ [deg].
+    #[schema(nullable)]
     pub mean: f64,
     /// The paper's σ = ⟨θ²⟩ − ⟨θ⟩² [deg²] (a variance, which the paper calls the standard deviation).
+    #[schema(nullable)]
     pub sigma: f64,
     /// The true standard deviation sqrt(⟨θ²⟩ − ⟨θ⟩²) [deg].
+    #[schema(nullable)]
     pub std_dev: f64,
     /// Grains counted.
     pub count: usize,

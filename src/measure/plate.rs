@@ -11,7 +11,7 @@ pub(crate) const PLATE_CSV_HEADER: &str =
     "t,x_top,y_top,z_top,lz,v_top_x,tether_x,spring_force,mu_eff,kinetic_energy,pressure";
 
 /// The plate signals at one instant (units: d, time, k_m).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize, utoipa::ToSchema)]
 pub struct PlateSample {
     /// Time [time].
     pub t: f64,

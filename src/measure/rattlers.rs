@@ -107,13 +107,16 @@ impl RattlerClassifier {
 }
 
 /// Fraction of rattlers and mean kinetic energy of each class.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct ClassStats {
     /// Fraction of grains that are rattlers.
+    #[schema(nullable)]
     pub rattler_fraction: f64,
     /// Mean translational kinetic energy of a backbone grain [k_m d²].
+    #[schema(nullable)]
     pub backbone_kinetic_energy: f64,
     /// Mean translational kinetic energy of a rattler [k_m d²] (0 if none).
+    #[schema(nullable)]
     pub rattler_kinetic_energy: f64,
 }
 

@@ -41,7 +41,7 @@ pub(crate) fn mean_se(values: &[f64]) -> (f64, f64) {
 }
 
 /// What to scan.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct ScanOptions {
     /// Stick states K.
     pub states: usize,
@@ -62,6 +62,7 @@ pub struct ScanOptions {
     /// The run that collects the stick states gives up after this long [time] (a world that
     /// slides all along has none): part of the scan's budget.
     #[serde(default = "default_search")]
+    #[schema(required = true)]
     pub search_within: f64,
 }
 
@@ -152,21 +153,26 @@ pub fn omega_grid(from_over_pi: f64, to_over_pi: f64, n: usize) -> Result<Vec<f6
 }
 
 /// One perturbed (or unperturbed) copy's outcome.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[schema(as = ScanCopyOutcome)]
 pub struct CopyOutcome {
     /// Time to the next slip start, or the horizon when censored [time].
     #[serde(deserialize_with = "crate::measure::spectral_figures::nan_from_null")]
+    #[schema(nullable)]
     pub time_to_slip: f64,
     /// No slip within the horizon.
     pub censored: bool,
     /// Mean μ_eff over the window.
     #[serde(deserialize_with = "crate::measure::spectral_figures::nan_from_null")]
+    #[schema(nullable)]
     pub mu: f64,
     /// Backbone mean θ over the window [deg].
     #[serde(deserialize_with = "crate::measure::spectral_figures::nan_from_null")]
+    #[schema(nullable)]
     pub theta: f64,
     /// Backbone σ = ⟨θ²⟩ − ⟨θ⟩² over the window, mean of the samples' [deg²].
     #[serde(deserialize_with = "crate::measure::spectral_figures::nan_from_null")]
+    #[schema(nullable)]
     pub sigma: f64,
     /// The bottom plate's normal force at the copy's ω (a lock-in over the copy's time to
     /// its slip or the horizon, mean removed) over the perturbation's oscillating force on
@@ -176,6 +182,7 @@ pub struct CopyOutcome {
         default = "nan",
         deserialize_with = "crate::measure::spectral_figures::nan_from_null"
     )]
+    #[schema(nullable, required = true)]
     pub normal_gain: f64,
 }
 
@@ -258,13 +265,15 @@ impl LockIn {
 }
 
 /// A mean with its standard error.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct MeanSe {
     /// Mean.
     #[serde(deserialize_with = "crate::measure::spectral_figures::nan_from_null")]
+    #[schema(nullable)]
     pub mean: f64,
     /// Standard error (NaN for one value).
     #[serde(deserialize_with = "crate::measure::spectral_figures::nan_from_null")]
+    #[schema(nullable)]
     pub se: f64,
 }
 
@@ -277,7 +286,7 @@ impl MeanSe {
 }
 
 /// One line of the resonance curve.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct ScanPoint {
     /// Form.
     pub form: PerturbationForm,
@@ -296,10 +305,12 @@ pub struct ScanPoint {
     /// The bottom plate's normal-stress gain at ω ([`CopyOutcome::normal_gain`]) over the
     /// states.
     #[serde(default = "nan_mean_se")]
+    #[schema(required = true)]
     pub normal_gain: MeanSe,
     /// The same lock-in at ω on the unperturbed copies, over the same force: what the
     /// bottom's normal stress holds at ω without the perturbation (the gain's floor).
     #[serde(default = "nan_mean_se")]
+    #[schema(required = true)]
     pub normal_floor: MeanSe,
 }
 
@@ -530,7 +541,7 @@ pub(crate) fn stick_states_within(
 }
 
 /// Everything a scan measured.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct ScanResult {
     /// Options used.
     pub options: ScanOptions,
@@ -541,6 +552,7 @@ pub struct ScanResult {
     /// The fault's measured resonance ω_ring [rad/time], when the caller knows it (a preset's
     /// `ringdown`, the lab's knock); the scan itself does not measure it.
     #[serde(default)]
+    #[schema(required = true)]
     pub omega_ring: Option<f64>,
     /// The unperturbed copies.
     pub reference: Vec<CopyOutcome>,

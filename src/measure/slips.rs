@@ -58,7 +58,7 @@ impl SlipThresholds {
 }
 
 /// What kind of slip a slip is (see the module doc).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum SlipClass {
     /// A macroscopic slip: Δμ and Δx above the failure thresholds.
@@ -78,7 +78,7 @@ impl SlipClass {
 }
 
 /// One completed slip.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Slip {
     /// Start time [time].
     pub t_start: f64,

@@ -33,7 +33,7 @@ pub(crate) const MAX_BINS: usize = 100_000;
 pub(crate) const MAX_FFT_POINTS: usize = 4_194_304;
 
 /// Taper of the correlation window.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Taper {
     /// w(τ) = ½(1 + cos(πτ/T_w)).
@@ -44,18 +44,23 @@ pub enum Taper {
 }
 
 /// Options of a replica spectrum.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct SpectrumOptions {
     /// Window T_w [time] (default 40: then π/T_w = 0.025π).
+    #[schema(exclusive_minimum = 0.0, maximum = 10000.0)]
     pub window: f64,
     /// Bin width dω [rad/time] (default 0.05π).
+    #[schema(exclusive_minimum = 0.0)]
     pub bin_width: f64,
     /// Sampling interval of the velocities [time] (default 0.02: Nyquist 50π).
+    #[schema(exclusive_minimum = 0.0)]
     pub sample_dt: f64,
     /// Highest bin centre reported [rad/time] (default 8π).
+    #[schema(exclusive_minimum = 0.0, maximum = 1000.0)]
     pub omega_max: f64,
     /// Zero-padding factor of the FFT (default 16).
+    #[schema(minimum = 1, maximum = 256)]
     pub pad: usize,
     /// Taper (default hann).
     pub taper: Taper,
@@ -125,27 +130,33 @@ impl SpectrumOptions {
 }
 
 /// A binned spectrum Ĉ(t, ω_j).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Spectrum {
     /// Replica start time t [time].
     pub t: f64,
     /// Bin centres ω_j = j dω [rad/time].
     pub omega: Vec<f64>,
     /// Ĉ(t, ω_j): share of the modes' energy in each bin.
+    #[schema(value_type = Vec<Option<f64>>)]
     pub c_hat: Vec<f64>,
     /// Sum of all bins up to the Nyquist frequency (≈ C(t,t) = 1).
+    #[schema(nullable)]
     pub bin_sum: f64,
     /// Centre of the largest bin ω* [rad/time] (bin 0 excluded).
+    #[schema(nullable)]
     pub omega_star: f64,
     /// Largest bin value.
+    #[schema(nullable)]
     pub peak: f64,
     /// ω_AF from the replica's mean Lz [rad/time].
     pub omega_af: f64,
     /// The correlation C(τ) at the sample times (τ_k = k · sample_dt).
+    #[schema(value_type = Vec<Option<f64>>)]
     pub correlation: Vec<f64>,
     /// Sampling interval of `correlation` [time].
     pub sample_dt: f64,
     /// Grain kinetic energy at t [k_m d²].
+    #[schema(nullable)]
     pub kinetic_energy: f64,
 }
 

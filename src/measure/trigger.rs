@@ -42,7 +42,19 @@ pub const FAILURE_TAIL: f64 = 500.0;
 pub const CANCELLED: &str = "the trigger run was cancelled";
 
 /// How a perturbed copy is shaken.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, PartialOrd, Ord, Hash)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Serialize,
+    Deserialize,
+    PartialOrd,
+    Ord,
+    Hash,
+    utoipa::ToSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Shape {
     /// On from the branch until the failure.
@@ -74,7 +86,7 @@ impl std::str::FromStr for Shape {
 }
 
 /// What a copy is.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum CopyKind {
     /// Left alone.
@@ -100,7 +112,7 @@ pub enum CopyKind {
 }
 
 /// One copy to run from a branch state.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct CopySpec {
     /// What it is.
     #[serde(flatten)]
@@ -121,7 +133,7 @@ pub struct CopyLimits {
 }
 
 /// A failure as a copy saw it.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct FailureSeen {
     /// Its start [time].
     pub t_start: f64,
@@ -154,18 +166,22 @@ impl FailureSeen {
 }
 
 /// One copy's outcome.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct CopyOutcome {
     /// The copy.
     pub spec: CopySpec,
     /// Its first failure after the branch (none: censored at the cap).
+    #[schema(required = true)]
     pub failure: Option<FailureSeen>,
     /// Time after the branch at which a transient train was switched off [time].
+    #[schema(required = true)]
     pub perturbation_end: Option<f64>,
     /// Whether the failure began while the perturbation was on (sustained: always; transient:
     /// before `perturbation_end`); none for unperturbed copies and censored ones.
+    #[schema(required = true)]
     pub during_perturbation: Option<bool>,
     /// Transient: the failure's start after the train ended [time] (negative: during it).
+    #[schema(required = true)]
     pub delay: Option<f64>,
     /// The failures followed after the first, in order (a censored one ends the list).
     pub next: Vec<FailureSeen>,

@@ -143,7 +143,7 @@ pub struct IntegrationConfig {
 }
 
 /// Shape of the periodic pressure perturbation.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum PerturbationForm {
     /// p = p₀ (1 + A sin φ).

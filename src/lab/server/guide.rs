@@ -39,16 +39,46 @@ fn not_found(path: &str) -> ApiError {
 }
 
 /// `GET /guide`: to `/guide/`, so the guide's relative links resolve.
+#[utoipa::path(
+    get,
+    path = r#"/guide"#,
+    summary = r#"The teacher's guide: to /guide/"#,
+    responses(
+        (status = 200, description = r#"the guide, where a client follows the redirect"#, body = String, content_type = r#"text/html"#),
+        (status = 308, description = r#"to /guide/"#),
+    )
+)]
 pub(super) async fn guide_root() -> Redirect {
     Redirect::permanent("/guide/")
 }
 
 /// `GET /guide/`: docs/teaching.md.
+#[utoipa::path(
+    get,
+    path = r#"/guide/"#,
+    summary = r#"The teacher's guide (docs/teaching.md of the source tree, rendered)"#,
+    responses(
+        (status = 200, description = r#"HTML"#, body = String, content_type = r#"text/html"#),
+        (status = 404, description = r#"no such file in the guide"#, body = crate::lab::api::ErrorBody),
+    )
+)]
 pub(super) async fn guide_index() -> Result<Response, ApiError> {
     serve("teaching.md").await
 }
 
 /// `GET /guide/{*path}` (a path that does not decode as UTF-8 names no file either).
+#[utoipa::path(
+    get,
+    path = r#"/guide/{path}"#,
+    summary = r#"A file of the guide's folder (docs/ of the source tree): Markdown rendered as HTML, pictures and tables as they are; plain names only, at most 8 MiB"#,
+    params(
+        (r#"path"# = String, Path, max_length = 200),
+    ),
+    responses(
+        (status = 200, description = r#"the file"#, body = crate::lab::api::FileBytes, content_type = r#"application/octet-stream"#),
+        (status = 404, description = r#"no such file in the guide"#, body = crate::lab::api::ErrorBody),
+    )
+)]
 pub(super) async fn guide_file(
     path: Result<Path<String>, axum::extract::rejection::PathRejection>,
 ) -> Result<Response, ApiError> {

@@ -12,7 +12,6 @@ pub mod conn;
 pub mod guide;
 pub mod openapi;
 pub mod protocol;
-mod schemas;
 pub mod ws;
 
 use crate::lab::api::{CommandError, ErrorKind, PerturbRequest, ResetRequest};
@@ -23,7 +22,7 @@ use axum::body::{Body, Bytes};
 use axum::extract::{DefaultBodyLimit, Query, State};
 use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{get, post};
+use axum::routing::get;
 use axum::{Json, Router};
 use serde::Deserialize;
 use std::path::PathBuf;
@@ -31,6 +30,7 @@ use std::sync::Arc;
 use std::time::Duration;
 use tower_http::services::ServeDir;
 use tower_layer::Layer;
+use utoipa_axum::{router::OpenApiRouter, routes};
 
 /// Largest JSON request body [bytes] (the largest real one, a reset with a full
 /// configuration, is about 3 KB).
@@ -72,7 +72,7 @@ pub(crate) struct ApiError(pub StatusCode, pub String);
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
-        (self.0, Json(serde_json::json!({ "error": self.1 }))).into_response()
+        (self.0, Json(crate::lab::api::ErrorBody { error: self.1 })).into_response()
     }
 }
 
@@ -113,52 +113,17 @@ pub(crate) fn app(
         in_flight: Arc::new(tokio::sync::Semaphore::new(MAX_REQUESTS_IN_FLIGHT)),
         ws_sessions: Arc::new(tokio::sync::Semaphore::new(ws::MAX_WS_SESSIONS)),
     };
-    let api = Router::new()
-        .route("/state", get(get_state))
-        .route("/start", post(post_start))
-        .route("/pause", post(post_pause))
-        .route("/reset", post(post_reset).delete(delete_reset))
-        .route("/perturb", post(post_perturb).delete(delete_perturb))
-        .route(
-            "/snapshot",
-            get(get_snapshot)
-                .post(post_snapshot)
-                .layer(DefaultBodyLimit::max(SNAPSHOT_BODY_LIMIT)),
-        )
-        .route("/spectrum", post(post_spectrum).delete(delete_spectrum))
-        .route("/spectrum/latest", get(get_spectrum_latest))
-        .route("/spectra/auto", post(post_spectra_auto))
-        .route("/spectra/along", get(get_spectra_along))
-        .route("/scan", get(get_scan).post(post_scan).delete(delete_scan))
-        .route(
-            "/knock",
-            get(get_knock).post(post_knock).delete(delete_knock),
-        )
-        .route("/mode", get(get_mode).post(post_mode).delete(delete_mode))
-        .route(
-            "/twins",
-            get(get_twins).post(post_twins).delete(delete_twins),
-        )
-        .route("/song", get(get_song))
-        .route("/history", get(get_history))
-        .route("/speed", post(post_speed))
-        .route("/recording", get(get_recording))
-        .route("/recording/resume", post(post_recording_resume))
-        .route("/geometry", get(get_geometry))
-        .route("/presets", get(get_presets))
-        .route("/clock", get(get_clock))
-        .route("/openapi.json", get(get_openapi))
-        .route("/ws", get(ws::upgrade))
+    let (api, _) = api_routes()
         .fallback(api_not_found)
         .layer(tower_http::timeout::TimeoutLayer::with_status_code(
             StatusCode::REQUEST_TIMEOUT,
             REQUEST_TIMEOUT,
-        ));
+        ))
+        .split_for_parts();
+    let (guide, _) = guide_routes().split_for_parts();
     let lab = Router::new()
         .nest("/api", api)
-        .route("/guide", get(guide::guide_root))
-        .route("/guide/", get(guide::guide_index))
-        .route("/guide/{*path}", get(guide::guide_file))
+        .merge(guide)
         .fallback_service(ServeDir::new(static_dir).append_index_html_on_directories(true))
         .layer(DefaultBodyLimit::max(BODY_LIMIT))
         .layer(axum::middleware::from_fn_with_state(
@@ -168,6 +133,58 @@ pub(crate) fn app(
         .with_state(state);
     // outside the whole router, where axum has added a 405's Allow header
     Router::new().fallback_service(axum::middleware::from_fn(json_errors).layer(lab))
+}
+
+/// The API's routes, each with its description (`#[utoipa::path]` on its handler): one list
+/// makes both the router and the document's operations, so neither can name a route the
+/// other lacks.
+pub(crate) fn api_routes() -> OpenApiRouter<AppState> {
+    let (schemas, paths, snapshot): utoipa_axum::router::UtoipaMethodRouter<AppState> =
+        routes!(get_snapshot, post_snapshot);
+    let snapshot = (
+        schemas,
+        paths,
+        snapshot.layer(DefaultBodyLimit::max(SNAPSHOT_BODY_LIMIT)),
+    );
+    OpenApiRouter::new()
+        .routes(routes!(get_state))
+        .routes(routes!(post_start))
+        .routes(routes!(post_pause))
+        .routes(routes!(post_reset, delete_reset))
+        .routes(routes!(post_perturb, delete_perturb))
+        .routes(snapshot)
+        .routes(routes!(post_spectrum, delete_spectrum))
+        .routes(routes!(get_spectrum_latest))
+        .routes(routes!(post_spectra_auto))
+        .routes(routes!(get_spectra_along))
+        .routes(routes!(get_scan, post_scan, delete_scan))
+        .routes(routes!(get_knock, post_knock, delete_knock))
+        .routes(routes!(get_mode, post_mode, delete_mode))
+        .routes(routes!(get_twins, post_twins, delete_twins))
+        .routes(routes!(get_song))
+        .routes(routes!(get_history))
+        .routes(routes!(post_speed))
+        .routes(routes!(get_recording))
+        .routes(routes!(post_recording_resume))
+        .routes(routes!(get_geometry))
+        .routes(routes!(get_presets))
+        .routes(routes!(get_clock))
+        .routes(routes!(get_openapi))
+        .routes(routes!(ws::upgrade))
+}
+
+/// The teacher's guide's routes, described as the API's are. A file's route takes the rest
+/// of the path (`{*path}`, so a name with a slash gets the guide's own 404); the document
+/// names it `{path}`, as OpenAPI writes a parameter.
+pub(crate) fn guide_routes() -> OpenApiRouter<AppState> {
+    let (_, file, _): utoipa_axum::router::UtoipaMethodRouter<AppState> =
+        routes!(guide::guide_file);
+    let mut guide = OpenApiRouter::new()
+        .routes(routes!(guide::guide_root))
+        .routes(routes!(guide::guide_index))
+        .route("/guide/{*path}", get(guide::guide_file));
+    guide.get_openapi_mut().paths.paths.extend(file.paths);
+    guide
 }
 
 /// Every error of the API is `{"error": …}`: the answers axum and tower-http give of their
@@ -298,18 +315,58 @@ fn unexpected(r: Reply) -> ApiError {
     )
 }
 
+#[utoipa::path(
+    get,
+    path = r#"/state"#,
+    summary = r#"Current state"#,
+    responses(
+        (status = 200, description = r#"the lab state (StateInfo: running, t, step, plate, perturbation, omega_af, omega_ring (measured, or null), last_slip, recording, config)"#, body = crate::lab::api::StateInfo),
+        (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
+    )
+)]
 async fn get_state(State(s): State<AppState>) -> Result<Response, ApiError> {
     state_reply(&s, Command::State).await
 }
 
+#[utoipa::path(
+    post,
+    path = r#"/start"#,
+    summary = r#"Run the simulation"#,
+    responses(
+        (status = 200, description = r#"the lab state (StateInfo: running, t, step, plate, perturbation, omega_af, omega_ring (measured, or null), last_slip, recording, config)"#, body = crate::lab::api::StateInfo),
+        (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
+    )
+)]
 async fn post_start(State(s): State<AppState>) -> Result<Response, ApiError> {
     state_reply(&s, Command::Start).await
 }
 
+#[utoipa::path(
+    post,
+    path = r#"/pause"#,
+    summary = r#"Pause the simulation"#,
+    responses(
+        (status = 200, description = r#"the lab state (StateInfo: running, t, step, plate, perturbation, omega_af, omega_ring (measured, or null), last_slip, recording, config)"#, body = crate::lab::api::StateInfo),
+        (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
+    )
+)]
 async fn post_pause(State(s): State<AppState>) -> Result<Response, ApiError> {
     state_reply(&s, Command::Pause).await
 }
 
+#[utoipa::path(
+    post,
+    path = r#"/reset"#,
+    summary = r#"Back to the start state (with `config`: changed parameters). With `seed`: prepare a new start state beside the running simulation (202; progress in the state's `preparation`; the new state replaces the world when done)"#,
+    request_body(content = crate::lab::api::ResetRequest, content_type = r#"application/json"#),
+    responses(
+        (status = 200, description = r#"the lab state (StateInfo: running, t, step, plate, perturbation, omega_af, omega_ring (measured, or null), last_slip, recording, config)"#, body = crate::lab::api::StateInfo),
+        (status = 202, description = r#"preparation started: the state with `preparation`"#, body = crate::lab::api::StateInfo),
+        (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
+        (status = 409, description = r#"a preparation is already running"#, body = crate::lab::api::ErrorBody),
+        (status = 415, description = r#"the body is not sent as application/json"#, body = crate::lab::api::ErrorBody),
+    )
+)]
 async fn post_reset(
     State(s): State<AppState>,
     headers: HeaderMap,
@@ -319,10 +376,31 @@ async fn post_reset(
     state_reply(&s, Command::Reset(Box::new(req))).await
 }
 
+#[utoipa::path(
+    delete,
+    path = r#"/reset"#,
+    summary = r#"Cancel the preparation in progress (the world stays)"#,
+    responses(
+        (status = 200, description = r#"the lab state (StateInfo: running, t, step, plate, perturbation, omega_af, omega_ring (measured, or null), last_slip, recording, config)"#, body = crate::lab::api::StateInfo),
+        (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
+        (status = 409, description = r#"no preparation is running"#, body = crate::lab::api::ErrorBody),
+    )
+)]
 async fn delete_reset(State(s): State<AppState>) -> Result<Response, ApiError> {
     state_reply(&s, Command::CancelPreparation).await
 }
 
+#[utoipa::path(
+    post,
+    path = r#"/perturb"#,
+    summary = r#"Switch on or change the periodic pressure perturbation (ramped, phase-continuous)"#,
+    request_body(content = crate::lab::api::PerturbRequest, content_type = r#"application/json"#),
+    responses(
+        (status = 200, description = r#"the lab state (StateInfo: running, t, step, plate, perturbation, omega_af, omega_ring (measured, or null), last_slip, recording, config)"#, body = crate::lab::api::StateInfo),
+        (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
+        (status = 415, description = r#"the body is not sent as application/json"#, body = crate::lab::api::ErrorBody),
+    )
+)]
 async fn post_perturb(
     State(s): State<AppState>,
     headers: HeaderMap,
@@ -332,10 +410,27 @@ async fn post_perturb(
     state_reply(&s, Command::Perturb(req)).await
 }
 
+#[utoipa::path(
+    delete,
+    path = r#"/perturb"#,
+    summary = r#"Switch the perturbation off (ramped)"#,
+    responses(
+        (status = 200, description = r#"the lab state (StateInfo: running, t, step, plate, perturbation, omega_af, omega_ring (measured, or null), last_slip, recording, config)"#, body = crate::lab::api::StateInfo),
+        (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
+    )
+)]
 async fn delete_perturb(State(s): State<AppState>) -> Result<Response, ApiError> {
     state_reply(&s, Command::StopPerturb).await
 }
 
+#[utoipa::path(
+    get,
+    path = r#"/snapshot"#,
+    summary = r#"The full state as a .flstate file"#,
+    responses(
+        (status = 200, description = r#"state file"#, body = crate::lab::api::FileBytes, content_type = r#"application/octet-stream"#),
+    )
+)]
 async fn get_snapshot(State(s): State<AppState>) -> Result<Response, ApiError> {
     match s.worker.ask(Command::Snapshot).await? {
         Reply::Snapshot(bytes) => Ok((
@@ -355,6 +450,18 @@ async fn get_snapshot(State(s): State<AppState>) -> Result<Response, ApiError> {
 
 /// A state upload: one at a time (the permit is taken before the body is read, so concurrent
 /// uploads cost no memory), the body read up to [`SNAPSHOT_BODY_LIMIT`].
+#[utoipa::path(
+    post,
+    path = r#"/snapshot"#,
+    summary = r#"Restore a .flstate file (validated first; a bad file changes nothing). One upload at a time, at most 4 MiB"#,
+    request_body(content = crate::lab::api::FileBytes, content_type = r#"application/octet-stream"#),
+    responses(
+        (status = 200, description = r#"the lab state (StateInfo: running, t, step, plate, perturbation, omega_af, omega_ring (measured, or null), last_slip, recording, config)"#, body = crate::lab::api::StateInfo),
+        (status = 400, description = r#"not a valid state file"#, body = crate::lab::api::ErrorBody),
+        (status = 409, description = r#"another upload is being read"#, body = crate::lab::api::ErrorBody),
+        (status = 413, description = r#"larger than 4 MiB"#),
+    )
+)]
 async fn post_snapshot(State(s): State<AppState>, body: Body) -> Result<Response, ApiError> {
     let Ok(_permit) = s.restores.clone().try_acquire_owned() else {
         let e = ApiError(
@@ -409,6 +516,22 @@ struct ResumeQuery {
 /// `at`: one upload at a time, shared with the state uploads; the body is decoded as it
 /// arrives (at most [`RECORDING_UPLOAD_LIMIT`] bytes), so memory stays one message and the
 /// checkpoint kept whatever the recording's size.
+#[utoipa::path(
+    post,
+    path = r#"/recording/resume"#,
+    summary = r#"Continue a recording (.rrd): its latest intact checkpoint at or before `at` (default the latest) becomes the state, paused. Decoded as it arrives; one upload at a time, at most 2 GiB"#,
+    request_body(content = crate::lab::api::FileBytes, content_type = r#"application/octet-stream"#),
+    params(
+        (r#"at"# = Option<f64>, Query, minimum = -1000000000000.0, maximum = 1000000000000.0),
+    ),
+    responses(
+        (status = 200, description = r#"the lab state (StateInfo: running, t, step, plate, perturbation, omega_af, omega_ring (measured, or null), last_slip, recording, config)"#, body = crate::lab::api::StateInfo),
+        (status = 400, description = r#"not a recording, a query parameter that is not `at` or not a number in range, or a checkpoint that does not restore"#, body = crate::lab::api::ErrorBody),
+        (status = 409, description = r#"another upload is being read"#, body = crate::lab::api::ErrorBody),
+        (status = 413, description = r#"larger than 2 GiB"#),
+        (status = 422, description = r#"a recording without an intact checkpoint at or before `at`"#, body = crate::lab::api::ErrorBody),
+    )
+)]
 async fn post_recording_resume(
     State(s): State<AppState>,
     q: Result<Query<ResumeQuery>, axum::extract::rejection::QueryRejection>,
@@ -652,6 +775,18 @@ impl std::io::Read for ChannelReader {
     }
 }
 
+#[utoipa::path(
+    post,
+    path = r#"/spectrum"#,
+    summary = r#"Start a replica spectrum at the current time (runs beside the simulation; result over the WebSocket and at /api/spectrum/latest). Budgets: omega_max / bin_width ≤ 100 000 bins, (window / sample_dt + 1) × pad ≤ 4 194 304 transform points"#,
+    request_body(content = crate::measure::spectrum::SpectrumOptions, content_type = r#"application/json"#),
+    responses(
+        (status = 202, description = r#"accepted: {id, t, window}"#, body = crate::lab::api::SpectrumStarted),
+        (status = 400, description = r#"bad options"#, body = crate::lab::api::ErrorBody),
+        (status = 409, description = r#"two spectra already running"#, body = crate::lab::api::ErrorBody),
+        (status = 415, description = r#"the body is not sent as application/json"#),
+    )
+)]
 async fn post_spectrum(
     State(s): State<AppState>,
     headers: HeaderMap,
@@ -661,26 +796,53 @@ async fn post_spectrum(
     match s.worker.ask(Command::Spectrum(opts)).await? {
         Reply::SpectrumStarted { id, t } => Ok((
             StatusCode::ACCEPTED,
-            Json(serde_json::json!({ "id": id, "t": t, "window": opts.window })),
+            Json(crate::lab::api::SpectrumStarted {
+                id,
+                t,
+                window: opts.window,
+            }),
         )
             .into_response()),
         other => Err(unexpected(other)),
     }
 }
 
+#[utoipa::path(
+    delete,
+    path = r#"/spectrum"#,
+    summary = r#"Cancel the spectra in progress"#,
+    responses(
+        (status = 200, description = r#"the lab state (StateInfo: running, t, step, plate, perturbation, omega_af, omega_ring (measured, or null), last_slip, recording, config)"#, body = crate::lab::api::StateInfo),
+        (status = 409, description = r#"no spectrum is running"#, body = crate::lab::api::ErrorBody),
+    )
+)]
 async fn delete_spectrum(State(s): State<AppState>) -> Result<Response, ApiError> {
     state_reply(&s, Command::CancelSpectra).await
 }
 
-#[derive(Deserialize)]
+/// Spectra along the run on (`every` time units) or off (null).
+#[derive(Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
-struct AutoRequest {
+pub(crate) struct AutoRequest {
     // required, may be null: without `deserialize_with` serde would take a missing field as null
+    /// The interval between replicas [time units], or null for off.
     #[serde(deserialize_with = "Option::deserialize")]
+    #[schema(required = true, minimum = 1.0, maximum = 1000.0)]
     every: Option<f64>,
 }
 
 /// Spectra along the run: `{"every": 5}` (time units) or `{"every": null}` (off).
+#[utoipa::path(
+    post,
+    path = r#"/spectra/auto"#,
+    summary = r#"Spectra along the run: a replica every `every` time units beside the running simulation (skipped, not queued, while the previous one runs), or null for off"#,
+    request_body(content = crate::lab::server::AutoRequest, content_type = r#"application/json"#),
+    responses(
+        (status = 200, description = r#"the lab state (StateInfo: running, t, step, plate, perturbation, omega_af, omega_ring (measured, or null), last_slip, recording, config)"#, body = crate::lab::api::StateInfo),
+        (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
+        (status = 415, description = r#"the body is not sent as application/json"#, body = crate::lab::api::ErrorBody),
+    )
+)]
 async fn post_spectra_auto(
     State(s): State<AppState>,
     headers: HeaderMap,
@@ -692,6 +854,18 @@ async fn post_spectra_auto(
 
 /// A resonance scan on a copy of the live world (`{}` for the defaults; see
 /// [`crate::lab::scan::ScanRequest`]): 202 with its status.
+#[utoipa::path(
+    post,
+    path = r#"/scan"#,
+    summary = r#"Start a resonance scan on a copy of the live world, beside the running simulation (one at a time; progress as scan_progress events, the end as scan_ended). Every field has a default; the scan's stepping, copies × horizon + states × every, is at most 10 000 time units"#,
+    request_body(content = crate::lab::scan::ScanRequest, content_type = r#"application/json"#),
+    responses(
+        (status = 202, description = r#"the scan's status (ScanStatus: id, running, done, total, started_at, request, result — the resonance curve once done —, ended)"#, body = crate::lab::scan::ScanStatus),
+        (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
+        (status = 409, description = r#"a scan is already running"#, body = crate::lab::api::ErrorBody),
+        (status = 415, description = r#"the body is not sent as application/json"#, body = crate::lab::api::ErrorBody),
+    )
+)]
 async fn post_scan(
     State(s): State<AppState>,
     headers: HeaderMap,
@@ -701,10 +875,29 @@ async fn post_scan(
     scan_reply(&s, Command::Scan(Box::new(req)), StatusCode::ACCEPTED).await
 }
 
+#[utoipa::path(
+    get,
+    path = r#"/scan"#,
+    summary = r#"The resonance scan running, or the last one of this run (null when none has run since the latest reset or restore)"#,
+    responses(
+        (status = 200, description = r#"the scan's status (ScanStatus: id, running, done, total, started_at, request, result — the resonance curve once done —, ended)"#, body = Option<crate::lab::scan::ScanStatus>),
+        (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
+    )
+)]
 async fn get_scan(State(s): State<AppState>) -> Result<Response, ApiError> {
     scan_reply(&s, Command::ScanStatus, StatusCode::OK).await
 }
 
+#[utoipa::path(
+    delete,
+    path = r#"/scan"#,
+    summary = r#"Cancel the running resonance scan"#,
+    responses(
+        (status = 200, description = r#"the scan's status (ScanStatus: id, running, done, total, started_at, request, result — the resonance curve once done —, ended)"#, body = crate::lab::scan::ScanStatus),
+        (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
+        (status = 409, description = r#"no scan is running"#, body = crate::lab::api::ErrorBody),
+    )
+)]
 async fn delete_scan(State(s): State<AppState>) -> Result<Response, ApiError> {
     scan_reply(&s, Command::CancelScan, StatusCode::OK).await
 }
@@ -720,6 +913,18 @@ async fn scan_reply(s: &AppState, c: Command, ok: StatusCode) -> Result<Response
 
 /// Knock a copy of the live world and fit its ring (`{}` for the defaults; see
 /// [`crate::lab::knock::KnockRequest`]): 202 with its status.
+#[utoipa::path(
+    post,
+    path = r#"/knock"#,
+    summary = r#"Knock a copy of the live world and fit its ring, beside the running simulation (never pausing or touching it; one at a time; progress as knock_progress events, the end as knock_ended): the copy's drive stopped, knocked, followed for `horizon`, the bottom plate's normal force fitted with damped sinusoids. Every field has a default (plate-vz, 0.01, 30)"#,
+    request_body(content = crate::lab::knock::KnockRequest, content_type = r#"application/json"#),
+    responses(
+        (status = 202, description = r#"the knock's status (KnockStatus: id, running, followed, horizon, started_at, request, result — the ring, its fit (omega_ring, gamma, q, amplitude, residual) and spectrum, Eq. (1)'s omega_af — once done —, ended)"#, body = crate::lab::knock::KnockStatus),
+        (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
+        (status = 409, description = r#"a knock is already ringing"#, body = crate::lab::api::ErrorBody),
+        (status = 415, description = r#"the body is not sent as application/json"#, body = crate::lab::api::ErrorBody),
+    )
+)]
 async fn post_knock(
     State(s): State<AppState>,
     headers: HeaderMap,
@@ -729,10 +934,29 @@ async fn post_knock(
     knock_reply(&s, Command::Knock(Box::new(req)), StatusCode::ACCEPTED).await
 }
 
+#[utoipa::path(
+    get,
+    path = r#"/knock"#,
+    summary = r#"The knock ringing, or the last one (null when none has run)"#,
+    responses(
+        (status = 200, description = r#"the knock's status (KnockStatus: id, running, followed, horizon, started_at, request, result — the ring, its fit (omega_ring, gamma, q, amplitude, residual) and spectrum, Eq. (1)'s omega_af — once done —, ended)"#, body = Option<crate::lab::knock::KnockStatus>),
+        (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
+    )
+)]
 async fn get_knock(State(s): State<AppState>) -> Result<Response, ApiError> {
     knock_reply(&s, Command::KnockStatus, StatusCode::OK).await
 }
 
+#[utoipa::path(
+    delete,
+    path = r#"/knock"#,
+    summary = r#"Cancel the ringing knock"#,
+    responses(
+        (status = 200, description = r#"the knock's status (KnockStatus: id, running, followed, horizon, started_at, request, result — the ring, its fit (omega_ring, gamma, q, amplitude, residual) and spectrum, Eq. (1)'s omega_af — once done —, ended)"#, body = crate::lab::knock::KnockStatus),
+        (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
+        (status = 409, description = r#"no knock is ringing"#, body = crate::lab::api::ErrorBody),
+    )
+)]
 async fn delete_knock(State(s): State<AppState>) -> Result<Response, ApiError> {
     knock_reply(&s, Command::CancelKnock, StatusCode::OK).await
 }
@@ -748,6 +972,18 @@ async fn knock_reply(s: &AppState, c: Command, ok: StatusCode) -> Result<Respons
 
 /// Fork the live world into twin faults, shaken and left alone (`{}` for the defaults; see
 /// [`crate::lab::twins::TwinsRequest`]): 202 with their status.
+#[utoipa::path(
+    post,
+    path = r#"/twins"#,
+    summary = r#"Fork the live world into twin faults beside the running simulation (one run at a time; progress as twins_progress events, the end as twins_ended): a copy shaken by the pressure perturbation at omega and amplitude (sustained, or a transient train of `periods`), a copy left alone and `null_twins` null twins (one grain 10⁻⁹ d/time faster: the chaos floor), followed side by side to their next failure (at most `horizon` time units each). Every field has a default"#,
+    request_body(content = crate::lab::twins::TwinsRequest, content_type = r#"application/json"#),
+    responses(
+        (status = 202, description = r#"the twins' status (TwinsStatus: id, running, followed, horizon, started_at, request, omega, series [{name, t, x, mu, failed_at}] of the shaken copy, the one left alone and the null twins, result — shaken, left_alone, nulls (each copy's failure), advance, null_spread, beyond_null, text — once done —, current_run, ended)"#, body = crate::lab::twins::TwinsStatus),
+        (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
+        (status = 409, description = r#"twin faults are already running, or a slip is under way (the twins fork a stuck fault)"#, body = crate::lab::api::ErrorBody),
+        (status = 415, description = r#"the body is not sent as application/json"#, body = crate::lab::api::ErrorBody),
+    )
+)]
 async fn post_twins(
     State(s): State<AppState>,
     headers: HeaderMap,
@@ -757,10 +993,29 @@ async fn post_twins(
     twins_reply(&s, Command::Twins(Box::new(req)), StatusCode::ACCEPTED).await
 }
 
+#[utoipa::path(
+    get,
+    path = r#"/twins"#,
+    summary = r#"The twin faults running, or the last ones (null when none has run)"#,
+    responses(
+        (status = 200, description = r#"the twins' status (TwinsStatus: id, running, followed, horizon, started_at, request, omega, series [{name, t, x, mu, failed_at}] of the shaken copy, the one left alone and the null twins, result — shaken, left_alone, nulls (each copy's failure), advance, null_spread, beyond_null, text — once done —, current_run, ended)"#, body = Option<crate::lab::twins::TwinsStatus>),
+        (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
+    )
+)]
 async fn get_twins(State(s): State<AppState>) -> Result<Response, ApiError> {
     twins_reply(&s, Command::TwinsStatus, StatusCode::OK).await
 }
 
+#[utoipa::path(
+    delete,
+    path = r#"/twins"#,
+    summary = r#"Cancel the running twin faults"#,
+    responses(
+        (status = 200, description = r#"the twins' status (TwinsStatus: id, running, followed, horizon, started_at, request, omega, series [{name, t, x, mu, failed_at}] of the shaken copy, the one left alone and the null twins, result — shaken, left_alone, nulls (each copy's failure), advance, null_spread, beyond_null, text — once done —, current_run, ended)"#, body = crate::lab::twins::TwinsStatus),
+        (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
+        (status = 409, description = r#"no twin faults are running"#, body = crate::lab::api::ErrorBody),
+    )
+)]
 async fn delete_twins(State(s): State<AppState>) -> Result<Response, ApiError> {
     twins_reply(&s, Command::CancelTwins, StatusCode::OK).await
 }
@@ -775,6 +1030,18 @@ async fn twins_reply(s: &AppState, c: Command, ok: StatusCode) -> Result<Respons
 
 /// Compute the normal modes of a copy of the live world and keep one mode's shape (`{}` for
 /// the mode a knock excites most; see [`crate::lab::mode::ModeRequest`]): 202 with its status.
+#[utoipa::path(
+    post,
+    path = r#"/mode"#,
+    summary = r#"Compute the normal modes of a copy of the live world (its first stick state) beside the running simulation, and keep one mode's shape on the grains to animate (one at a time; the eigensolver within 2 GiB and one core; phases as mode_progress events, the end as mode_ended). The default, excited: the mode a knock of the top plate (v_z += 0.01) excites most; plate: the mode in which the top plate moves most"#,
+    request_body(content = crate::lab::mode::ModeRequest, content_type = r#"application/json"#),
+    responses(
+        (status = 202, description = r#"the mode's status (ModeStatus: id, running, cancelling, phase {name: finding_stick | network | solving (with dofs) | projecting}, elapsed_s, started_at, current_run, request, result — which, t, copied_at, mode {index, omega, participation_ratio, z_polarisation, plate_participation, gamma, zeta, excitation}, q, omega_af, dofs_solved, zero_modes, unstable_modes, solve_s, positions and shape (x y z per grain), plate_shape, plate_position — once done —, ended)"#, body = crate::lab::mode::ModeStatus),
+        (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
+        (status = 409, description = r#"the mode is already being computed (or a cancelled eigensolve is still finishing)"#, body = crate::lab::api::ErrorBody),
+        (status = 415, description = r#"the body is not sent as application/json"#, body = crate::lab::api::ErrorBody),
+    )
+)]
 async fn post_mode(
     State(s): State<AppState>,
     headers: HeaderMap,
@@ -784,10 +1051,29 @@ async fn post_mode(
     mode_reply(&s, Command::Mode(req), StatusCode::ACCEPTED).await
 }
 
+#[utoipa::path(
+    get,
+    path = r#"/mode"#,
+    summary = r#"The mode being computed, or the last one (null when none has been)"#,
+    responses(
+        (status = 200, description = r#"the mode's status (ModeStatus: id, running, cancelling, phase {name: finding_stick | network | solving (with dofs) | projecting}, elapsed_s, started_at, current_run, request, result — which, t, copied_at, mode {index, omega, participation_ratio, z_polarisation, plate_participation, gamma, zeta, excitation}, q, omega_af, dofs_solved, zero_modes, unstable_modes, solve_s, positions and shape (x y z per grain), plate_shape, plate_position — once done —, ended)"#, body = Option<crate::lab::mode::ModeStatus>),
+        (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
+    )
+)]
 async fn get_mode(State(s): State<AppState>) -> Result<Response, ApiError> {
     mode_reply(&s, Command::ModeStatus, StatusCode::OK).await
 }
 
+#[utoipa::path(
+    delete,
+    path = r#"/mode"#,
+    summary = r#"Cancel the mode's computation (it takes effect when the eigensolve returns)"#,
+    responses(
+        (status = 200, description = r#"the mode's status (ModeStatus: id, running, cancelling, phase {name: finding_stick | network | solving (with dofs) | projecting}, elapsed_s, started_at, current_run, request, result — which, t, copied_at, mode {index, omega, participation_ratio, z_polarisation, plate_participation, gamma, zeta, excitation}, q, omega_af, dofs_solved, zero_modes, unstable_modes, solve_s, positions and shape (x y z per grain), plate_shape, plate_position — once done —, ended)"#, body = crate::lab::mode::ModeStatus),
+        (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
+        (status = 409, description = r#"no mode is being computed"#, body = crate::lab::api::ErrorBody),
+    )
+)]
 async fn delete_mode(State(s): State<AppState>) -> Result<Response, ApiError> {
     mode_reply(&s, Command::CancelMode, StatusCode::OK).await
 }
@@ -810,6 +1096,18 @@ struct SongQuery {
 }
 
 /// The live spectrogram of the seismogram: its windows after `since` (all kept by default).
+#[utoipa::path(
+    get,
+    path = r#"/song"#,
+    summary = r#"The live spectrogram of the fault's seismogram (the bottom plate's normal force): the windows of the last 50 time units centred after `since` (window 10, hop 1, detrended, Hann; power per bin in load²), each with its song share and amplitude around the ω_ring in use (the latest knock's, else the preset's; null before either)"#,
+    params(
+        (r#"since"# = Option<f64>, Query, description = r#"time units; default: all windows kept"#),
+    ),
+    responses(
+        (status = 200, description = r#"SongView: window, hop, d_omega, span, omega_ring, omega_ring_source, windows [{t, power, share, amplitude, omega_ring}]"#, body = crate::lab::song::SongView),
+        (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
+    )
+)]
 async fn get_song(
     State(s): State<AppState>,
     q: Result<Query<SongQuery>, axum::extract::rejection::QueryRejection>,
@@ -828,6 +1126,14 @@ async fn get_song(
     }
 }
 
+#[utoipa::path(
+    get,
+    path = r#"/spectra/along"#,
+    summary = r#"The finished spectra along the run: Ĉ(t, ω_j) at j = 20, 28, 36, at each replica's ω_AF and at the modal ω* (the paper's Fig. 1)"#,
+    responses(
+        (status = 200, description = r#"{bin_width, bins, modal_bin, skipped, points: [{t, omega_star, omega_af, c_hat: [5]}]}"#, body = crate::lab::api::AlongSeries),
+    )
+)]
 async fn get_spectra_along(State(s): State<AppState>) -> Result<Response, ApiError> {
     match s.worker.ask(Command::Along).await? {
         Reply::Along(a) => Ok(Json(a).into_response()),
@@ -835,6 +1141,15 @@ async fn get_spectra_along(State(s): State<AppState>) -> Result<Response, ApiErr
     }
 }
 
+#[utoipa::path(
+    get,
+    path = r#"/spectrum/latest"#,
+    summary = r#"The latest spectrum (omega, c_hat, omega_star, omega_af, bin_sum, correlation)"#,
+    responses(
+        (status = 200, description = r#"spectrum"#, body = crate::measure::spectrum::Spectrum),
+        (status = 404, description = r#"none yet"#),
+    )
+)]
 async fn get_spectrum_latest(State(s): State<AppState>) -> Result<Response, ApiError> {
     match s.worker.ask(Command::LatestSpectrum).await? {
         Reply::Spectrum(Some(sp)) => Ok(Json(sp).into_response()),
@@ -855,6 +1170,19 @@ struct HistoryQuery {
     max: Option<usize>,
 }
 
+#[utoipa::path(
+    get,
+    path = r#"/history"#,
+    summary = r#"Plate samples (every 0.1 time units) from index `since`"#,
+    params(
+        (r#"since"# = Option<u64>, Query, minimum = 0, maximum = 2000000),
+        (r#"max"# = Option<u64>, Query, minimum = 0, maximum = 20000),
+    ),
+    responses(
+        (status = 200, description = r#"{from, samples, sigma}: sigma holds σ(t) of the backbone as [t, σ] at the frames published within the samples' span (the latest 20 000 frames of the run)"#, body = crate::lab::api::History),
+        (status = 400, description = r#"a query parameter that is not `since` or `max`, or not a number in range"#, body = crate::lab::api::ErrorBody),
+    )
+)]
 async fn get_history(
     State(s): State<AppState>,
     q: Result<Query<HistoryQuery>, axum::extract::rejection::QueryRejection>,
@@ -873,30 +1201,36 @@ async fn get_history(
             from,
             samples,
             sigma,
-        } => {
-            #[derive(serde::Serialize)]
-            struct Page<'a> {
-                from: usize,
-                samples: &'a [crate::measure::plate::PlateSample],
-                sigma: &'a [[f64; 2]],
-            }
-            Ok(Json(Page {
-                from,
-                samples: &samples,
-                sigma: &sigma,
-            })
-            .into_response())
-        }
+        } => Ok(Json(crate::lab::api::History {
+            from,
+            samples,
+            sigma,
+        })
+        .into_response()),
         other => Err(unexpected(other)),
     }
 }
 
-#[derive(Deserialize)]
+/// A speed limit, or none.
+#[derive(Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
-struct SpeedRequest {
+pub(crate) struct SpeedRequest {
+    /// Time units per wall second, or null for as fast as possible.
+    #[schema(required = true, minimum = 0.01, maximum = 10000.0)]
     real_time_factor: Option<f64>,
 }
 
+#[utoipa::path(
+    post,
+    path = r#"/speed"#,
+    summary = r#"Limit the simulation speed (time units per wall second) or null for as fast as possible"#,
+    request_body(content = crate::lab::server::SpeedRequest, content_type = r#"application/json"#),
+    responses(
+        (status = 200, description = r#"the lab state (StateInfo: running, t, step, plate, perturbation, omega_af, omega_ring (measured, or null), last_slip, recording, config)"#, body = crate::lab::api::StateInfo),
+        (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
+        (status = 415, description = r#"the body is not sent as application/json"#, body = crate::lab::api::ErrorBody),
+    )
+)]
 async fn post_speed(
     State(s): State<AppState>,
     headers: HeaderMap,
@@ -906,6 +1240,15 @@ async fn post_speed(
     state_reply(&s, Command::Speed(req.real_time_factor)).await
 }
 
+#[utoipa::path(
+    get,
+    path = r#"/recording"#,
+    summary = r#"The current Rerun recording (.rrd), flushed"#,
+    responses(
+        (status = 200, description = r#"rrd file"#, body = crate::lab::api::FileBytes, content_type = r#"application/octet-stream"#),
+        (status = 404, description = r#"not recording"#),
+    )
+)]
 async fn get_recording(State(s): State<AppState>) -> Result<Response, ApiError> {
     match s.worker.ask(Command::FlushRecording).await? {
         Reply::Recording(Some(path)) => {
@@ -966,6 +1309,14 @@ fn file_chunks(
     })
 }
 
+#[utoipa::path(
+    get,
+    path = r#"/geometry"#,
+    summary = r#"Fixed geometry for drawing: lx, ly, grain radii, bottom spheres, top-plate sphere offsets, back faces"#,
+    responses(
+        (status = 200, description = r#"geometry"#, body = crate::lab::api::Geometry),
+    )
+)]
 async fn get_geometry(State(s): State<AppState>) -> Result<Response, ApiError> {
     match s.worker.ask(Command::Geometry).await? {
         Reply::Geometry(g) => Ok(Json(g).into_response()),
@@ -975,21 +1326,40 @@ async fn get_geometry(State(s): State<AppState>) -> Result<Response, ApiError> {
 
 /// The lab's clock: the latest published frame's time, step, number and run state, read from
 /// the frame channel (no command to the worker, so it answers while the worker is busy).
-async fn get_clock(State(s): State<AppState>) -> Json<serde_json::Value> {
+#[utoipa::path(
+    get,
+    path = r#"/clock"#,
+    summary = r#"The lab's clock: the simulation time of the latest frame the worker published (what a page compares with the frame it shows to say how far behind it is), its step and frame number, running or paused; answered without waiting for the worker"#,
+    responses(
+        (status = 200, description = r#"clock"#, body = crate::lab::api::Clock),
+    )
+)]
+async fn get_clock(State(s): State<AppState>) -> Json<crate::lab::api::Clock> {
     let f = s.worker.frames.borrow().clone();
-    Json(serde_json::json!({"t": f.t, "step": f.step, "seq": f.seq, "running": f.running}))
+    Json(crate::lab::api::Clock::of(&f))
 }
 
 /// The shipped presets: name and what each shows.
-async fn get_presets() -> Json<serde_json::Value> {
-    Json(serde_json::Value::Array(
-        crate::engine::io::shipped::PRESETS
-            .iter()
-            .map(|p| serde_json::json!({"name": p.name, "summary": p.summary, "slips_per_1000": p.slips_per_1000, "failures_per_1000": p.failures_per_1000}))
-            .collect(),
-    ))
+#[utoipa::path(
+    get,
+    path = r#"/presets"#,
+    summary = r#"The shipped presets: [{name, summary, slips_per_1000, failures_per_1000}] (slips_per_1000: the model's slip rate of either class in the oscillations study, failures_per_1000: its failures' rate from the shipped state, docs/model.md; each or null; POST /api/reset {"preset": name} starts from one)"#,
+    responses(
+        (status = 200, description = r#"presets"#, body = Vec<crate::lab::api::PresetInfo>),
+    )
+)]
+async fn get_presets() -> Json<Vec<crate::lab::api::PresetInfo>> {
+    Json(crate::lab::api::PresetInfo::all())
 }
 
+#[utoipa::path(
+    get,
+    path = r#"/openapi.json"#,
+    summary = r#"This document"#,
+    responses(
+        (status = 200, description = r#"OpenAPI 3 document"#, body = serde_json::Value),
+    )
+)]
 async fn get_openapi() -> Json<serde_json::Value> {
     Json(openapi::document())
 }

@@ -6,7 +6,7 @@
 //! |---|---|
 //! | 0..4 | magic `FLF1` |
 //! | 4..8 | u32 header length H |
-//! | 8..8+H | header: UTF-8 JSON of [`crate::lab::api::Frame`] plus `"n"` (grain count) |
+//! | 8..8+H | header: UTF-8 JSON of [`crate::lab::api::Frame`] (its `n`: the grain count) |
 //! | pad | zero bytes up to a multiple of 4 |
 //! | 3n × f32 | grain positions x, y, z [d] (x, y wrapped into the box) |
 //! | n × f32 | grain speeds [d/time] |
@@ -20,19 +20,15 @@
 //! "stop_perturb" | "spectrum"}`, `{"cmd": "perturb", "amplitude": 0.05, "omega": 4.4,
 //! "form": "compressive"}`, `{"cmd": "speed", "real_time_factor": 20}`.
 
-use crate::lab::api::{Frame, PerturbRequest};
-use serde::Deserialize;
+use crate::lab::api::{Event, Frame, PerturbRequest, StateInfo};
+use serde::{Deserialize, Serialize};
 
 /// Magic of a binary frame.
 pub(crate) const FRAME_MAGIC: &[u8; 4] = b"FLF1";
 
 /// Encode a frame as one binary message.
 pub(crate) fn encode_frame(f: &Frame) -> Vec<u8> {
-    let mut header = serde_json::to_value(f).unwrap_or_default();
-    if let Some(obj) = header.as_object_mut() {
-        obj.insert("n".into(), serde_json::Value::from(f.speeds.len()));
-    }
-    let h = serde_json::to_vec(&header).unwrap_or_default();
+    let h = serde_json::to_vec(f).unwrap_or_default();
     let n = f.speeds.len();
     let mut out = Vec::with_capacity(16 + h.len() + 17 * n);
     out.extend_from_slice(FRAME_MAGIC);
@@ -93,8 +89,71 @@ pub fn decode_frame(b: &[u8]) -> Option<DecodedFrame> {
     })
 }
 
+/// A text message from the server: an event, the note that this client missed events, or
+/// the reply to a command.
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+#[serde(untagged)]
+pub(crate) enum WsServerText {
+    /// Something happened (every client hears it).
+    Event(Event),
+    /// This client fell behind and missed events.
+    Lagged(Lagged),
+    /// The answer to this client's command.
+    Reply(Box<WsReply>),
+}
+
+/// `{"event": "lagged", "skipped": k}`: this client missed `skipped` events.
+#[derive(Debug, Clone, Copy, Serialize, utoipa::ToSchema)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub(crate) enum Lagged {
+    /// Events this client missed.
+    Lagged { skipped: u64 },
+}
+
+/// The reply to a command (`reply_to`: its `id`).
+#[derive(Debug, Clone, Default, Serialize, utoipa::ToSchema)]
+pub(crate) struct WsReply {
+    /// The command's `id` (null: none, or a message that was no command).
+    #[schema(required = true)]
+    pub reply_to: Option<u64>,
+    /// Done, or refused.
+    pub ok: bool,
+    /// The state after the command (start, pause, state, perturb, stop_perturb, speed).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub state: Option<StateInfo>,
+    /// The spectrum started (spectrum).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub spectrum_id: Option<u64>,
+    /// Its replica's start time [time units].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub t: Option<f64>,
+    /// Why the command was refused.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    /// The HTTP status the same request would have had.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub status: Option<u16>,
+}
+
+impl WsReply {
+    /// A refusal of a message that was no command.
+    pub(crate) fn refusal(error: String) -> Self {
+        Self {
+            error: Some(error),
+            ..Self::default()
+        }
+    }
+}
+
+impl WsServerText {
+    /// The message as JSON text.
+    pub(crate) fn text(&self) -> String {
+        serde_json::to_string(self).unwrap_or_default()
+    }
+}
+
 /// A command sent by a client over the WebSocket.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, utoipa::ToSchema)]
 #[serde(tag = "cmd", rename_all = "snake_case", deny_unknown_fields)]
 pub(crate) enum WsCommand {
     /// Run.
@@ -116,8 +175,10 @@ pub(crate) enum WsCommand {
     Perturb {
         #[serde(default)]
         id: Option<u64>,
+        #[schema(minimum = 0.0, maximum = 0.2)]
         amplitude: f64,
         #[serde(default)]
+        #[schema(exclusive_minimum = 0.0, maximum = 100.0)]
         omega: Option<f64>,
         #[serde(default)]
         form: Option<crate::engine::state::config::PerturbationForm>,
@@ -136,6 +197,7 @@ pub(crate) enum WsCommand {
     Speed {
         #[serde(default)]
         id: Option<u64>,
+        #[schema(minimum = 0.01, maximum = 10000.0)]
         real_time_factor: Option<f64>,
     },
 }

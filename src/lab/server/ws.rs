@@ -9,7 +9,7 @@
 //! 1007 bad UTF-8, 1002 a protocol error); the session then lingers [`CLOSE_LINGER`] so the
 //! client can read the close frame before the connection goes.
 
-use super::protocol::{encode_frame, WsCommand};
+use super::protocol::{encode_frame, Lagged, WsCommand, WsReply, WsServerText};
 use super::AppState;
 use crate::lab::worker::Reply;
 use axum::extract::ws::{close_code, CloseFrame, Message, WebSocket, WebSocketUpgrade};
@@ -30,6 +30,15 @@ pub const MAX_WS_SESSIONS: usize = 64;
 /// client reads the reason before the connection ends.
 pub(crate) const CLOSE_LINGER: Duration = Duration::from_secs(2);
 
+#[utoipa::path(
+    get,
+    path = r#"/ws"#,
+    summary = r#"WebSocket: binary frames (FLF1: JSON header + Float32 positions, speeds, u8 classes), JSON events and replies out, JSON commands in"#,
+    description = r#"The messages' schemas are components: `x-messages` names them. A binary message is `FLF1`, a u32 (little-endian) header length H, H bytes of JSON (WsFrameHeader), zero bytes to a multiple of 4, then 3n Float32 positions [d], n Float32 speeds [d/time] and n u8 classes (0 backbone, 1 rattler), n the header's grain count. At most 64 sessions (more: 503); a client message over 64 KiB closes its session with 1009."#,
+    responses(
+        (status = 101, description = r#"switching protocols"#),
+    )
+)]
 pub(super) async fn upgrade(State(s): State<AppState>, ws: WebSocketUpgrade) -> Response {
     let Ok(permit) = s.ws_sessions.clone().try_acquire_owned() else {
         return super::ApiError(
@@ -100,9 +109,9 @@ async fn session(socket: WebSocket, s: AppState) {
                     Message::Binary(encode_frame(&f).into())
                 }
                 ev = events.recv() => match ev {
-                    Ok(e) => Message::Text(serde_json::to_string(&e).unwrap_or_default().into()),
+                    Ok(e) => Message::Text(WsServerText::Event(e).text().into()),
                     Err(broadcast::error::RecvError::Lagged(k)) => {
-                        Message::Text(serde_json::json!({"event": "lagged", "skipped": k}).to_string().into())
+                        Message::Text(WsServerText::Lagged(Lagged::Lagged { skipped: k }).text().into())
                     }
                     Err(broadcast::error::RecvError::Closed) => break,
                 },
@@ -175,9 +184,12 @@ async fn session(socket: WebSocket, s: AppState) {
                     break;
                 }
                 Message::Binary(b) => {
-                    let reply = serde_json::json!({"reply_to": null, "ok": false,
-                        "error": format!("binary message of {} bytes ignored: commands are JSON text", b.len())});
-                    if reply_tx.send(Out::Text(reply.to_string())).await.is_err() {
+                    let reply = WsReply::refusal(format!(
+                        "binary message of {} bytes ignored: commands are JSON text",
+                        b.len()
+                    ));
+                    let text = WsServerText::Reply(Box::new(reply)).text();
+                    if reply_tx.send(Out::Text(text)).await.is_err() {
                         break;
                     }
                     continue;
@@ -185,29 +197,36 @@ async fn session(socket: WebSocket, s: AppState) {
                 _ => continue,
             };
             let reply = match serde_json::from_str::<WsCommand>(&text) {
-                Err(e) => {
-                    serde_json::json!({"reply_to": null, "ok": false, "error": format!("bad command: {e}")})
-                }
+                Err(e) => WsReply::refusal(format!("bad command: {e}")),
                 Ok(cmd) => {
                     let id = cmd.id();
+                    let done = WsReply {
+                        reply_to: id,
+                        ok: true,
+                        ..WsReply::default()
+                    };
                     match worker.ask(cmd.into_command()).await {
-                        Ok(Reply::State(info)) => {
-                            serde_json::json!({"reply_to": id, "ok": true, "state": info})
-                        }
-                        Ok(Reply::SpectrumStarted { id: sid, t }) => {
-                            serde_json::json!({"reply_to": id, "ok": true, "spectrum_id": sid, "t": t})
-                        }
-                        Ok(Reply::Preparing(info)) => {
-                            serde_json::json!({"reply_to": id, "ok": true, "state": info})
-                        }
-                        Ok(_) => serde_json::json!({"reply_to": id, "ok": true}),
-                        Err(e) => {
-                            serde_json::json!({"reply_to": id, "ok": false, "error": e.error, "status": super::status_of(e.kind).as_u16()})
-                        }
+                        Ok(Reply::State(info) | Reply::Preparing(info)) => WsReply {
+                            state: Some(*info),
+                            ..done
+                        },
+                        Ok(Reply::SpectrumStarted { id: sid, t }) => WsReply {
+                            spectrum_id: Some(sid),
+                            t: Some(t),
+                            ..done
+                        },
+                        Ok(_) => done,
+                        Err(e) => WsReply {
+                            ok: false,
+                            error: Some(e.error),
+                            status: Some(super::status_of(e.kind).as_u16()),
+                            ..done
+                        },
                     }
                 }
             };
-            if reply_tx.send(Out::Text(reply.to_string())).await.is_err() {
+            let reply = WsServerText::Reply(Box::new(reply)).text();
+            if reply_tx.send(Out::Text(reply)).await.is_err() {
                 break;
             }
         }

@@ -167,23 +167,29 @@ pub fn velocity_field(w: &World) -> Vec<f64> {
 }
 
 /// One mode's figures.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct ModeFigures {
     /// Index in ascending ω.
     pub index: usize,
     /// Angular frequency [rad/time].
     pub omega: f64,
     /// Participation ratio over the grains' translations (1: all alike, 1/N: one grain).
+    #[schema(nullable)]
     pub participation_ratio: f64,
     /// Share of the grains' translational amplitude along z.
+    #[schema(nullable)]
     pub z_polarisation: f64,
     /// Share of the mode's kinetic energy in the top plate.
+    #[schema(nullable)]
     pub plate_participation: f64,
     /// Decay rate of its amplitude from the dashpots, Γ = φᵀCφ/2 [1/time].
+    #[schema(nullable)]
     pub gamma: f64,
     /// Damping ratio ζ = Γ/ω.
+    #[schema(nullable)]
     pub zeta: f64,
     /// Mean share of the knock's response kinetic energy in this mode (if a knock was given).
+    #[schema(nullable)]
     pub excitation: f64,
 }
 
@@ -371,7 +377,7 @@ fn knock_response(w: &World, knock: Knock) -> Vec<Vec<f64>> {
 }
 
 /// Where a computation of the modes is ([`modes_of_observed`]'s progress).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
 #[serde(tag = "name", rename_all = "snake_case")]
 pub enum ModesPhase {
     /// Following a copy of a slipping state to the end of its slip (the lab's).

@@ -305,7 +305,7 @@ pub struct SignalFit {
 }
 
 /// How far a knock took the contact network from where it was.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Linearity {
     /// Touching contacts at the knock.
     pub contacts_before: usize,
@@ -313,10 +313,13 @@ pub struct Linearity {
     /// not at the knock.
     pub contacts_changed: usize,
     /// Share of the touching contacts at their Coulomb cap at the knock.
+    #[schema(nullable)]
     pub sliding_before: f64,
     /// The same at the end of the ring.
+    #[schema(nullable)]
     pub sliding_after: f64,
     /// Largest |Δ bottom normal force| over the ring, relative to its value at the knock.
+    #[schema(nullable)]
     pub max_relative_force: f64,
 }
 
