@@ -807,25 +807,27 @@ async fn idle_connections_are_bounded_and_closed() {
 }
 
 /// Every background job stops within `measure::CANCEL_STEPS` steps of a cancel, however long
-/// its sampling interval. On a fault at dt = 5 × 10⁻⁷ (SPEC's model as its preparation lays
-/// it out, before any stage runs: no state at that dt ships) one plate sample of 0.1 time
-/// units is 2 × 10⁵ steps of 1 200 spheres, seconds of one core, so a job that looked at its flag once a
-/// sample would take that long to stop after a cancel 0.3 s into its first sample; 1 000
-/// steps take about 0.05 s. The bound of 1.5 s is 30 times the latter and under the former.
+/// its sampling interval. On a fault at dt = 2 × 10⁻⁷ (SPEC's model as its preparation lays
+/// it out, before any stage runs, at the smallest dt the configuration takes: no state at
+/// that dt ships) one plate sample of 0.1 time units is 5 × 10⁵ steps of 1 200 spheres,
+/// seconds of one core (measured below, and required to be over 2 s), so a job that looked at
+/// its flag once a sample would take that long to stop after a cancel 0.3 s into its first
+/// sample; 1 000 steps take under 0.01 s. The bound of 1.5 s is over 100 times the latter
+/// and under the former.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn every_job_is_cancelled_within_its_bound_of_steps() {
     let mut cfg = fault_lab::engine::state::config::Config::default();
-    cfg.integration.dt = 5e-7;
+    cfg.integration.dt = 2e-7;
     cfg.preparation.drag_time = 0.0;
     cfg.preparation.settle_time = 0.0;
     cfg.preparation.preshear_time = 0.0;
     let world = fault_lab::engine::state::prepare::prepare(&cfg, 1, |_, _, _| {})
-        .expect("the lattice at dt = 5e-7");
+        .expect("the lattice at dt = 2e-7");
     // the first plate sample itself takes as long as the cancel would with the old check:
     // measured, so the bound below is known to separate the two
     let mut probe = world.clone();
     let t0 = Instant::now();
-    fault_lab::engine::Stepper::new(1).step_n(&mut probe, (0.1 / 5e-7) as u64);
+    fault_lab::engine::Stepper::new(1).step_n(&mut probe, (0.1 / 2e-7) as u64);
     let sample_s = t0.elapsed().as_secs_f64();
     assert!(
         sample_s > 2.0,
