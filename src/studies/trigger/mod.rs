@@ -917,9 +917,10 @@ mod tests {
         ));
     }
 
-    /// Every trigger study file the docs name parses and validates, and the reduced grid is
-    /// what the reduced grid asks: φ ≥ 0.8, A ∈ {0.02, 0.05, 0.1}, at least 8 ω with
-    /// ω_ring, ω_ring/2 and 2 ω_ring, ω_AF, at least 6 cycles.
+    /// Every trigger study file the docs name parses and validates, and every grid but the
+    /// full one (`trigger-full.toml`) is what the reduced grid asks: φ ≥ 0.8,
+    /// A ∈ {0.02, 0.05, 0.1}, at least 8 ω with ω_ring, ω_ring/2 and 2 ω_ring, ω_AF, at
+    /// least 6 cycles.
     #[test]
     fn the_shipped_trigger_studies_parse_and_the_reduced_grid_is_the_reduced_grid() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/study");
@@ -933,7 +934,7 @@ mod tests {
             let s = TriggerStudy::from_file(&path).unwrap_or_else(|e| panic!("{name}: {e:#}"));
             s.check().unwrap_or_else(|e| panic!("{name}: {e:#}"));
             n += 1;
-            if name.starts_with("trigger-spec-default") {
+            if name != "trigger-full.toml" {
                 let p = &s.trigger;
                 assert!(p.phases.iter().all(|&f| f >= 0.8), "{name}");
                 assert_eq!(p.amplitudes, vec![0.02, 0.05, 0.1], "{name}");
@@ -944,6 +945,6 @@ mod tests {
                 assert!(p.omega_af && p.cycles >= 6, "{name}");
             }
         }
-        assert!(n >= 3, "{n} trigger study files in {}", dir.display());
+        assert!(n >= 5, "{n} trigger study files in {}", dir.display());
     }
 }
