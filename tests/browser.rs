@@ -997,10 +997,18 @@ async fn the_page_knocks_the_fault_and_listens_to_it() {
         "after a reset: {:?}",
         d.text("knock-status").await
     );
-    let caption = d.text("sgram-key").await.unwrap_or_default();
+    // the caption is redrawn with the panel (the next animation frame), and a song page the
+    // page asked for before the reset is dropped: within a few frames it names no knock
+    // (a page of the old run taken in would keep the old ring there for good)
     assert!(
-        !caption.contains("(knock)"),
-        "the spectrogram's caption keeps the old run's ring: {caption}"
+        wait_until(Duration::from_secs(5), async || !d
+            .text("sgram-key")
+            .await
+            .unwrap_or_default()
+            .contains("(knock)"))
+        .await,
+        "the spectrogram's caption keeps the old run's ring: {:?}",
+        d.text("sgram-key").await
     );
     close_without_errors(d, lab).await;
 }

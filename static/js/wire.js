@@ -69,8 +69,13 @@ function throttled(get, every = 1000) {
 }
 // the spectra along the run
 export const fetchAlong = throttled(async () => { model.along = await api('GET', 'spectra/along'); emit('along'); });
-// the song: each fetch asks only for the windows after the last one held
-const fetchSong = throttled(async () => addSong(await api('GET', 'song' + (model.songSince == null ? '' : `?since=${model.songSince}`))));
+// the song: each fetch asks only for the windows after the last one held; a page asked for
+// before a new run started (a reset while it was on its way) is of the earlier run: dropped
+const fetchSong = throttled(async () => {
+  const gen = restartGen;
+  const page = await api('GET', 'song' + (model.songSince == null ? '' : `?since=${model.songSince}`));
+  if (gen === restartGen) addSong(page);
+});
 
 async function loadSpectrum() {
   try {
