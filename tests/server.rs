@@ -785,6 +785,7 @@ async fn websocket_bad_input_gets_an_error_each() {
         Message::Binary(vec![0xde, 0xad, 0xbe, 0xef].into()),
         Message::Text("{not json".into()),
         Message::Text(r#"{"cmd": "explode"}"#.into()),
+        Message::Text(r#"{"cmd": "start", "at_once": true}"#.into()),
         Message::Text(r#"{"cmd": "perturb", "amplitude": 5}"#.into()),
         Message::Text(r#"{"cmd": "perturb", "amplitude": 0.05, "omega": -3}"#.into()),
         Message::Text(r#"{"cmd": "speed", "real_time_factor": 1e300}"#.into()),

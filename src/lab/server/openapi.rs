@@ -57,7 +57,19 @@ struct Schemas;
 /// The components, by name, as utoipa derives them.
 pub(crate) fn components() -> serde_json::Map<String, Value> {
     let derived = serde_json::to_value(Schemas::openapi().components).unwrap_or_default();
-    derived["schemas"].as_object().cloned().unwrap_or_default()
+    let mut schemas = derived["schemas"].as_object().cloned().unwrap_or_default();
+    // serde's `deny_unknown_fields` on the tagged enum of commands holds for each variant (the
+    // server refuses `{"cmd": "start", "x": 1}`); the derive carries it to structs only
+    if let Some(variants) = schemas
+        .get_mut("WsCommand")
+        .and_then(|c| c.get_mut("oneOf"))
+        .and_then(Value::as_array_mut)
+    {
+        for v in variants {
+            v["additionalProperties"] = json!(false);
+        }
+    }
+    schemas
 }
 
 /// The component `name`.
