@@ -36,7 +36,7 @@ pub struct ScanRequest {
     #[schema(minimum = 1.0, maximum = 200.0)]
     pub every: f64,
     /// Lowest ω scanned, in units of π.
-    #[schema(exclusive_minimum = 0.0, maximum = 20.0)]
+    #[schema(minimum = 0.05, maximum = 20.0)]
     pub omega_from: f64,
     /// Highest ω scanned, in units of π (≤ 20).
     #[schema(exclusive_minimum = 0.0, maximum = 20.0)]
@@ -48,7 +48,7 @@ pub struct ScanRequest {
     #[schema(min_items = 1, max_items = 2)]
     pub forms: Vec<PerturbationForm>,
     /// Relative amplitude A, 0 < A ≤ 0.2.
-    #[schema(minimum = 0.0, maximum = 0.2)]
+    #[schema(exclusive_minimum = 0.0, maximum = 0.2)]
     pub amplitude: f64,
     /// Horizon T [time units], 1–200: a copy without a slip by then is censored.
     #[schema(minimum = 1.0, maximum = 200.0)]

@@ -1216,6 +1216,9 @@ async fn get_history(
 #[serde(deny_unknown_fields)]
 pub(crate) struct SpeedRequest {
     /// Time units per wall second, or null for as fast as possible.
+    // required, may be null: without `deserialize_with` serde would take a missing field as
+    // null and lift the limit
+    #[serde(deserialize_with = "Option::deserialize")]
     #[schema(required = true, minimum = 0.01, maximum = 10000.0)]
     real_time_factor: Option<f64>,
 }

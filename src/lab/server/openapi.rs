@@ -1,11 +1,13 @@
 //! The OpenAPI 3.1 document of the REST API, served at `/api/openapi.json`. Its schemas are
 //! derived from the request and response types themselves (`utoipa::ToSchema` on each, the
 //! field's documentation its description; [`Schemas`] names the roots, utoipa collects what
-//! they contain), so a type cannot change without its description. This file adds what is no
-//! type: the operations (summaries, statuses, which component each answer is, the links a
-//! stateful client follows) and the WebSocket's messages. The test suite checks that every
-//! path listed here is routed and that every routed path is listed, and every answer against
-//! these schemas.
+//! they contain), and its operations from their handlers (`#[utoipa::path]` in `mod.rs`,
+//! `ws.rs`, `guide.rs`: summary, body, statuses and the component of each answer), which the
+//! router is built from (`api_routes`), so neither a type nor a route can change without its
+//! description. This file adds what neither carries: the operation ids, the links a stateful
+//! client follows, which request bodies may be left out, the WebSocket's messages
+//! (`x-messages`), the page, and two constraints the derive cannot state (a WebSocket
+//! command's unknown fields, a scan's forms each once).
 
 use crate::lab::api::{
     Clock, ErrorBody, Frame, Geometry, History, PerturbRequest, PresetInfo, ResetRequest,
@@ -68,6 +70,14 @@ pub(crate) fn components() -> serde_json::Map<String, Value> {
         for v in variants {
             v["additionalProperties"] = json!(false);
         }
+    }
+    // a scan's forms are each named once (the request's check refuses a repeat); the derive
+    // has no `uniqueItems`
+    if let Some(forms) = schemas
+        .get_mut("ScanRequest")
+        .and_then(|r| r.pointer_mut("/properties/forms"))
+    {
+        forms["uniqueItems"] = json!(true);
     }
     schemas
 }
