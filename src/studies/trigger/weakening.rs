@@ -146,6 +146,7 @@ pub struct WeakeningResult {
     /// Whether the run stopped at `max_time` with fewer failures than asked.
     pub short: bool,
     /// Mean μ_eff over the measured time.
+    #[serde(with = "crate::measure::maybe_nan")]
     pub mean_mu: f64,
     /// Recurrence time between consecutive failure starts [time].
     pub recurrence: MeanSe,
@@ -156,9 +157,12 @@ pub struct WeakeningResult {
     /// Friction drops Δμ.
     pub d_mu: MeanSe,
     /// Micro-slips per 1000 time units over the measured time.
+    #[serde(with = "crate::measure::maybe_nan")]
     pub micro_per_1000: f64,
     /// Schuster's p-value of the onset phases, exp(−R²/N) with R = |Σ e^{iφ}| (NaN for the
-    /// control); small p: the failures lock to the perturbation's phase.
+    /// control); small p: the failures lock to the perturbation's phase. JSON writes NaN as
+    /// `null`, read back as NaN.
+    #[serde(with = "crate::measure::maybe_nan")]
     pub schuster_p: f64,
     /// Wall time [s].
     pub wall_s: f64,
@@ -266,6 +270,41 @@ pub fn run_point(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The control's result (no perturbation: Schuster's p is NaN, written `null`) reads back
+    /// from its `result.json`, as `sweep collect` reads it.
+    #[test]
+    fn a_result_with_undefined_figures_reads_back() {
+        let nan_se = MeanSe {
+            mean: f64::NAN,
+            se: f64::NAN,
+        };
+        let r = WeakeningResult {
+            point: WeakeningPoint {
+                omega: None,
+                omega_over_ring: None,
+                amplitude: 0.0,
+            },
+            failures: Vec::new(),
+            onset_phases: Vec::new(),
+            measured_time: 0.0,
+            measured_failures: 0,
+            short: true,
+            mean_mu: f64::NAN,
+            recurrence: nan_se,
+            mu_start: nan_se,
+            dx: nan_se,
+            d_mu: nan_se,
+            micro_per_1000: f64::NAN,
+            schuster_p: f64::NAN,
+            wall_s: 1.0,
+        };
+        let text = serde_json::to_string(&r).unwrap();
+        assert!(text.contains("\"schuster_p\":null"), "{text}");
+        let back: WeakeningResult = serde_json::from_str(&text).unwrap();
+        assert!(back.schuster_p.is_nan() && back.mean_mu.is_nan() && back.micro_per_1000.is_nan());
+        assert_eq!(back.wall_s, 1.0);
+    }
 
     /// Schuster's p on phases of known answer: all equal gives exp(−N) (R = N), evenly
     /// spread gives 1 (R = 0), one phase gives exp(−1).
