@@ -67,19 +67,24 @@ fn fingerprint(w: &World) -> Vec<u64> {
 
 /// The same start gives a bit-identical trajectory with 1 and 2 threads (asking for 4 steps
 /// on 2: the step has two shares).
+/// `w` shaken hard (sin form, A = 0.2, ω = 30), so that the top plate moves and the contacts
+/// change within a few thousand steps.
+fn perturbed(mut w: On) -> On {
+    w.perturbation_mut()
+        .set(
+            fault_lab::engine::state::config::PerturbationForm::Sin,
+            0.2,
+            30.0,
+        )
+        .unwrap();
+    w
+}
+
 #[test]
 fn trajectory_is_bit_identical_for_1_and_2_threads() {
     let start = default_world().expect("shipped state");
     let run = |threads: usize| {
-        let mut w = on(threads, start.clone());
-        // perturbed, so the top plate moves and contacts change
-        w.perturbation_mut()
-            .set(
-                fault_lab::engine::state::config::PerturbationForm::Sin,
-                0.2,
-                30.0,
-            )
-            .unwrap();
+        let mut w = perturbed(on(threads, start.clone()));
         w.step_n(3000);
         fingerprint(&w)
     };
@@ -114,14 +119,7 @@ fn a_long_fault_is_bit_identical_on_any_thread_count() {
     );
     assert_eq!(share_count(long.n_grains()), 8);
     let run = |start: &World, threads: usize, steps: u64| {
-        let mut w = on(threads, start.clone());
-        w.perturbation_mut()
-            .set(
-                fault_lab::engine::state::config::PerturbationForm::Sin,
-                0.2,
-                30.0,
-            )
-            .unwrap();
+        let mut w = perturbed(on(threads, start.clone()));
         let builds = w.neighbors().builds;
         w.step_n(steps);
         assert!(

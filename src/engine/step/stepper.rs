@@ -115,6 +115,23 @@ impl PlateChunks {
     }
 }
 
+/// A later pass's partial sums split at its own grains' end (`own` rows): its own grains'
+/// force and torque, and the rows beyond them (later shares' grains and the plates).
+type OwnAndBeyond<'a> = (
+    &'a mut [Vec3],
+    &'a mut [Vec3],
+    (&'a mut [Vec3], &'a mut [Vec3]),
+);
+fn own_and_beyond<'a>(
+    force: &'a mut [Vec3],
+    torque: &'a mut [Vec3],
+    own: usize,
+) -> OwnAndBeyond<'a> {
+    let (f, bf) = force.split_at_mut(own);
+    let (t, bt) = torque.split_at_mut(own);
+    (f, t, (bf, bt))
+}
+
 /// Zero the plate rows of a pass's sums that its [`PlateChunks`] of the step before mark
 /// (`force`/`torque` here are the plate rows alone).
 fn zero_plate_rows((force, torque): (&mut [Vec3], &mut [Vec3]), before: &PlateChunks) {
@@ -732,10 +749,7 @@ impl Stepper {
                         let (f, t) = rows.sums(0, own_end);
                         (f, t, (pf, pt))
                     } else {
-                        let k = own_end - bounds.h(s);
-                        let (f, bf) = pf.split_at_mut(k);
-                        let (t, bt) = pt.split_at_mut(k);
-                        (f, t, (bf, bt))
+                        own_and_beyond(pf, pt, own_end - bounds.h(s))
                     }
                 };
                 let start = StepBuffers::beyond_start(&bounds, s);
@@ -856,10 +870,7 @@ impl Stepper {
                     (&mut pf[..], &mut pt[..]),
                 )
             } else {
-                let k = own_end - bounds.h(s);
-                let (f, bf) = pf.split_at_mut(k);
-                let (t, bt) = pt.split_at_mut(k);
-                (f, t, (bf, bt))
+                own_and_beyond(pf, pt, own_end - bounds.h(s))
             };
             let start = StepBuffers::beyond_start(&bounds, s);
             let (bf, bt) = beyond;
