@@ -1132,7 +1132,7 @@ async fn a_knock_rings_a_copy_beside_the_run() {
 
     // the same ring-down here, on the lab's state (the shipped one: the lab never ran)
     let world = fault_lab::engine::io::shipped::default_world().unwrap();
-    let req = fault_lab::lab::knock::KnockRequest {
+    let req = fault_lab::lab::jobs::knock::KnockRequest {
         horizon: 30.0,
         ..Default::default()
     };
@@ -1181,7 +1181,7 @@ async fn a_knock_rings_a_copy_beside_the_run() {
     );
     assert_eq!(
         status["ended"],
-        json!(fault_lab::lab::knock::KNOCK_CANCELLED)
+        json!(fault_lab::lab::jobs::knock::KNOCK_CANCELLED)
     );
     let (st, _) = lab.req("DELETE", "/api/knock", None).await;
     assert_eq!(st, 409, "nothing to cancel");
@@ -1472,7 +1472,10 @@ async fn the_mode_is_computed_beside_the_run_as_the_cli_computes_it() {
         })
         .await
     );
-    assert_eq!(status["ended"], json!(fault_lab::lab::mode::MODE_CANCELLED));
+    assert_eq!(
+        status["ended"],
+        json!(fault_lab::lab::jobs::mode::MODE_CANCELLED)
+    );
     assert!(status["result"].is_null(), "{status}");
     lab.shutdown().await;
     let bytes = std::fs::read(&rrd).unwrap();
@@ -1648,7 +1651,7 @@ async fn a_new_run_drops_the_old_runs_results_and_names_its_model() {
     }
     assert_eq!(
         dropped["status"]["ended"],
-        json!(fault_lab::lab::worker::SCAN_DROPPED),
+        json!(fault_lab::lab::jobs::scan::SCAN_DROPPED),
         "{dropped}"
     );
     assert_eq!(

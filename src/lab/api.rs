@@ -318,7 +318,7 @@ pub enum Event {
     ScanProgress { id: u64, done: usize, total: usize },
     /// The resonance scan ended: its result, or why not.
     ScanEnded {
-        status: Box<crate::lab::scan::ScanStatus>,
+        status: Box<crate::lab::jobs::scan::ScanStatus>,
     },
     /// The knocked copy has been followed this long [time units] (every 2).
     KnockProgress {
@@ -328,7 +328,7 @@ pub enum Event {
     },
     /// The knock ended: its ring and fit, or why not.
     KnockEnded {
-        status: Box<crate::lab::knock::KnockStatus>,
+        status: Box<crate::lab::jobs::knock::KnockStatus>,
     },
     /// The twin faults have been followed this long [time units] (every half second).
     TwinsProgress {
@@ -339,7 +339,7 @@ pub enum Event {
     /// The twin faults ended: their result, or why not (their signals are in
     /// `GET /api/twins`).
     TwinsEnded {
-        status: Box<crate::lab::twins::TwinsStatus>,
+        status: Box<crate::lab::jobs::twins::TwinsStatus>,
     },
     /// The mode's computation entered a phase (`elapsed_s` wall-clock seconds since it
     /// started).
@@ -350,7 +350,7 @@ pub enum Event {
     },
     /// The mode's computation ended: the mode's shape, or why not.
     ModeEnded {
-        status: Box<crate::lab::mode::ModeStatus>,
+        status: Box<crate::lab::jobs::mode::ModeStatus>,
     },
 }
 

@@ -740,7 +740,7 @@ impl Recorder {
     /// with `knock/finished_at`: the live time it ended.
     pub(crate) fn log_knock(
         &mut self,
-        k: &crate::lab::knock::KnockResult,
+        k: &crate::lab::jobs::knock::KnockResult,
         t: f64,
         step: u64,
         finished_at: f64,
@@ -788,7 +788,7 @@ impl Recorder {
 
     /// Twin faults: each copy's x and μ_eff at its own times (`twins/<name>/x`, `…/mu_eff`),
     /// and the result in the events log at the time of the state they were forked from.
-    pub(crate) fn log_twins(&mut self, s: &crate::lab::twins::TwinsStatus, dt: f64) {
+    pub(crate) fn log_twins(&mut self, s: &crate::lab::jobs::twins::TwinsStatus, dt: f64) {
         for series in &s.series {
             let name = series.name.replace(' ', "_");
             for k in 0..series.t.len() {
@@ -815,7 +815,7 @@ impl Recorder {
     /// state whose grains it is drawn on, with `mode/finished_at`: the live time it ended.
     pub(crate) fn log_mode(
         &mut self,
-        m: &crate::lab::mode::ModeResult,
+        m: &crate::lab::jobs::mode::ModeResult,
         t: f64,
         step: u64,
         finished_at: f64,

@@ -13,22 +13,23 @@
 use crate::engine::state::config::{Config, MAX_PERTURBATION_AMPLITUDE};
 use crate::engine::{io::state_io, Stepper, World};
 use crate::lab::api::{
-    AlongPoint, AlongSeries, CommandError, ConfigSummary, Event, Frame, PerturbRequest,
-    PerturbationInfo, PreparationInfo, ResetRequest, SeismogramSample, StateInfo,
+    AlongSeries, CommandError, ConfigSummary, Event, Frame, PerturbRequest, PerturbationInfo,
+    PreparationInfo, ResetRequest, SeismogramSample, StateInfo,
 };
-use crate::lab::knock::{KnockRequest, KnockResult, KnockStatus, LabKnock};
-use crate::lab::mode::{LabMode, ModeRequest, ModeResult, ModeStatus};
+use crate::lab::jobs::announce::Announce;
+use crate::lab::jobs::knock::{KnockJob, KnockRequest, KnockStatus};
+use crate::lab::jobs::mode::{ModeJob, ModeRequest, ModeStatus};
+use crate::lab::jobs::scan::{ScanJob, ScanRequest, ScanStatus};
+use crate::lab::jobs::spectrum::{SpectrumJob, SpectrumRequest, MAX_AUTO_EVERY, MIN_AUTO_EVERY};
+use crate::lab::jobs::twins::{TwinsJob, TwinsRequest};
+use crate::lab::jobs::{panic_message, JobReport, Lab, Reports, Slot};
 use crate::lab::recorder::Recorder;
-use crate::lab::scan::{LabScan, ScanRequest, ScanStatus};
 use crate::lab::song::{LiveSong, SongView};
-use crate::lab::twins::{TwinsProgress, TwinsRequest};
 use crate::measure::angles::AngleStats;
 use crate::measure::plate::PlateSample;
 use crate::measure::probe::{Probe, ProbeOptions};
-use crate::measure::scan::ScanResult;
 use crate::measure::slips::{Slip, SlipEvent};
-use crate::measure::spectrum::{replica_spectrum_unless, Spectrum, SpectrumOptions};
-use crate::measure::trigger::CopyOutcome;
+use crate::measure::spectrum::{Spectrum, SpectrumOptions};
 use std::path::Path;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -47,8 +48,6 @@ pub const MAX_SEISMOGRAM_BACKLOG: usize = 5_000;
 /// σ(t) points kept for a page that opens mid-run (one per published frame; at 30 frames a
 /// second, the last 11 minutes).
 pub(crate) const MAX_SIGMA_HISTORY: usize = 20_000;
-/// What a scan running when a reset or a restore starts a new run ends with.
-pub const SCAN_DROPPED: &str = "a new run (a reset or a restore) dropped the scan of the old one";
 /// Longest kept plate history (samples).
 pub(crate) const MAX_HISTORY: usize = 2_000_000;
 /// What the worker measures at each sample: plate, slips and the grains' classes.
@@ -64,45 +63,6 @@ pub(crate) const MAX_PREPARATION_GRAIN_STEPS: f64 = 2e9;
 /// Slowest real-time factor [time units per wall second]: a plate sample (0.1 time units)
 /// every ten seconds; slower, the worker would sleep between steps longer than it answers.
 pub(crate) const MIN_REAL_TIME_FACTOR: f64 = 0.01;
-/// Spectra computed at once.
-pub(crate) const MAX_SPECTRA_RUNNING: usize = 2;
-/// Shortest and longest interval of the spectra along the run [time].
-pub(crate) const MIN_AUTO_EVERY: f64 = 1.0;
-pub(crate) const MAX_AUTO_EVERY: f64 = 1000.0;
-/// Finished spectra kept for the series along the run (161 bins of f32 each: 3 MB).
-pub(crate) const MAX_ALONG: usize = 5000;
-
-/// What the series along the run keeps of one finished spectrum.
-struct AlongSpectrum {
-    t: f64,
-    omega_star: f64,
-    omega_af: f64,
-    bin_width: f64,
-    star_bin: usize,
-    af_bin: usize,
-    c_hat: Vec<f32>,
-}
-
-impl AlongSpectrum {
-    fn of(s: &Spectrum) -> Self {
-        let dw = s.omega.get(1).copied().unwrap_or(1.0);
-        Self {
-            t: s.t,
-            omega_star: s.omega_star,
-            omega_af: s.omega_af,
-            bin_width: dw,
-            star_bin: (s.omega_star / dw).round() as usize,
-            af_bin: (s.omega_af / dw).round() as usize,
-            c_hat: s.c_hat.iter().map(|&c| c as f32).collect(),
-        }
-    }
-
-    /// Ĉ of bin j (NaN beyond the reported bins).
-    fn at(&self, j: usize) -> f64 {
-        self.c_hat.get(j).map_or(f64::NAN, |&c| c as f64)
-    }
-}
-
 /// What the worker can be asked.
 #[derive(Debug)]
 pub enum Command {
@@ -146,8 +106,8 @@ pub enum Command {
     FlushRecording,
     /// Stop the worker (finalises the recording).
     Shutdown,
-    /// A replica finished (`Ok(None)`: cancelled) (internal).
-    SpectrumDone(u64, Result<Option<Box<Spectrum>>, String>),
+    /// A job's progress or end (internal).
+    Report(JobReport),
     /// A preparation finished (`Ok(None)`: cancelled) (internal).
     Prepared(Result<Option<Box<World>>, String>),
     /// Start a resonance scan on a copy of the world (one at a time).
@@ -156,16 +116,12 @@ pub enum Command {
     CancelScan,
     /// The scan's status (the running one, or the last one).
     ScanStatus,
-    /// A scan finished (`Ok(None)`: cancelled) (internal).
-    ScanDone(u64, Result<Option<Box<ScanResult>>, String>),
     /// Knock a copy of the world and fit its ring (one at a time).
     Knock(Box<KnockRequest>),
     /// Cancel the running knock.
     CancelKnock,
     /// The knock's status (the running one, or the last one).
     KnockStatus,
-    /// A knock finished (`Ok(None)`: cancelled) (internal).
-    KnockDone(u64, Result<Option<Box<KnockResult>>, String>),
     /// The live spectrogram's windows after a time [time units].
     Song { since: f64 },
     /// Compute the normal modes of a copy of the world and keep one mode's shape (one at a
@@ -175,18 +131,12 @@ pub enum Command {
     CancelMode,
     /// The mode's status (the running one, or the last one).
     ModeStatus,
-    /// A mode's computation finished (`Ok(None)`: cancelled) (internal).
-    ModeDone(u64, Result<Option<Box<ModeResult>>, String>),
     /// Fork the world into twin faults, shaken and left alone (one run at a time).
     Twins(Box<TwinsRequest>),
     /// Cancel the running twins.
     CancelTwins,
     /// The twins' status (the running ones, or the last ones).
     TwinsStatus,
-    /// A piece of the twins' signals (internal).
-    TwinsProgress(u64, Box<TwinsProgress>),
-    /// The twins finished (`Ok(None)`: cancelled) (internal).
-    TwinsDone(u64, Result<Option<Vec<CopyOutcome>>, String>),
 }
 
 /// Replies.
@@ -223,7 +173,7 @@ pub enum Reply {
     /// The mode's status (`None`: none computed yet).
     Mode(Option<Box<ModeStatus>>),
     /// The twins' status (`None`: none forked yet).
-    Twins(Option<Box<crate::lab::twins::TwinsStatus>>),
+    Twins(Option<Box<crate::lab::jobs::twins::TwinsStatus>>),
     /// The live spectrogram.
     Song(Box<SongView>),
     /// Done.
@@ -327,6 +277,24 @@ pub fn spawn(
     ))
 }
 
+/// What a job sees of the lab (`lab::jobs::Lab`), from the worker's fields borrowed one by
+/// one, so that a slot can be borrowed beside it.
+macro_rules! lab {
+    ($w:ident, $name:ident) => {
+        let ring = $w.song_ring();
+        let slipping = $w.slipping_now();
+        #[allow(unused_mut)]
+        let mut $name = Lab {
+            world: &$w.world,
+            run: $w.run,
+            events: &$w.events,
+            recorder: $w.recorder.as_mut(),
+            slipping,
+            ring,
+        };
+    };
+}
+
 struct Worker {
     world: World,
     start_state: Vec<u8>,
@@ -345,42 +313,27 @@ struct Worker {
     events: broadcast::Sender<Event>,
     real_time_factor: Option<f64>,
     sim_rate: f64,
-    spectrum_id: u64,
-    spectrum_done_id: u64,
-    spectra_running: Vec<(u64, Arc<std::sync::atomic::AtomicBool>)>,
-    /// The first spectrum id of this run: a replica of an earlier run that reports back
-    /// later is dropped, not shown as this run's.
-    run_first_spectrum: u64,
-    latest_spectrum: Option<Arc<Spectrum>>,
+    /// How a job's thread reports back (through `commands`).
+    reports: Reports,
     preparation: Option<Preparation>,
     /// Threads stepping the live world (and a preparation).
     threads: usize,
     /// What steps the live world (on `threads` threads).
     stepper: Stepper,
-    /// Spectra along the run: every this much simulated time, if on.
-    auto_every: Option<f64>,
-    next_auto: f64,
-    auto_running: Option<u64>,
-    auto_skipped: u64,
-    along: Vec<AlongSpectrum>,
     preset: Option<String>,
     /// The preset whose model (configuration, the seed aside) the world has: `preset` after a
     /// reset to one, the matching preset after a restore, none for another model.
     preset_model: Option<String>,
-    /// The resonance scan running, or the last one of this run.
-    scan: Option<LabScan>,
-    /// Scans started so far (their ids; a new run drops the last scan, never its id).
-    scans_started: u64,
-    /// The knock running, or the last one.
-    knock: Option<LabKnock>,
-    /// ω_ring of the latest knock of this run that found a ring [rad/time].
-    knocked_ring: Option<f64>,
-    /// The mode being computed, or the last one.
-    mode: Option<LabMode>,
+    /// The background work on copies of the world, one slot per kind (`lab::jobs`): the
+    /// replica spectra (and the series along the run), the resonance scan (of this run),
+    /// the knock (and the ring it measured), the normal mode and the twin faults.
+    spectra: Slot<SpectrumJob>,
+    scan: Slot<ScanJob>,
+    knock: Slot<KnockJob>,
+    mode: Slot<ModeJob>,
+    twins: Slot<TwinsJob>,
     /// Runs started so far (a reset or a restore starts one).
     run: u64,
-    /// The twin faults running, or the last ones.
-    twins: Option<crate::lab::twins::LabTwins>,
     /// The response meter at the perturbation's ω.
     meter: crate::lab::meter::Meter,
     /// The seismogram's last 50 time units and its spectrogram.
@@ -396,6 +349,13 @@ impl Worker {
         events: broadcast::Sender<Event>,
     ) -> Self {
         let start_state = state_io::to_bytes(&world);
+        let to_worker = commands.clone();
+        let reports: Reports = Arc::new(move |report| {
+            let _ = to_worker.blocking_send(Envelope {
+                command: Command::Report(report),
+                reply: None,
+            });
+        });
         let mut w = Self {
             history: vec![PlateSample::of(&world)],
             probe: Probe::new(&world, PROBE),
@@ -411,30 +371,20 @@ impl Worker {
             events,
             real_time_factor: None,
             sim_rate: 0.0,
-            spectrum_id: 0,
-            spectrum_done_id: 0,
-            spectra_running: Vec::new(),
-            run_first_spectrum: 1,
-            latest_spectrum: None,
+            reports,
             preparation: None,
             threads: 1,
             stepper: Stepper::new(1),
-            auto_every: None,
-            next_auto: 0.0,
-            auto_running: None,
-            auto_skipped: 0,
-            along: Vec::new(),
             preset: None,
             preset_model: None,
-            scan: None,
-            scans_started: 0,
-            knock: None,
-            knocked_ring: None,
-            mode: None,
+            spectra: Slot::default(),
+            scan: Slot::default(),
+            knock: Slot::default(),
+            mode: Slot::default(),
+            twins: Slot::default(),
             run: 0,
             song: LiveSong::new(SEISMOGRAM_EVERY),
             meter: crate::lab::meter::Meter::new(SEISMOGRAM_EVERY),
-            twins: None,
             shutdown: false,
         };
         // the start state counts in the first classification window (it has no plate
@@ -452,39 +402,23 @@ impl Worker {
         let w = &self.world;
         self.probe = Probe::new(w, PROBE);
         self.meter.clear();
-        // the series along the run, the latest spectrum and the resonance scan belong to
-        // the run they came from: a replica or a scan still running on a copy of the old
-        // state is cancelled, and one that reports back later is dropped
-        self.along.clear();
-        self.latest_spectrum = None;
-        for (_, cancel) in &self.spectra_running {
-            cancel.store(true, std::sync::atomic::Ordering::Relaxed);
-        }
-        self.run_first_spectrum = self.spectrum_id + 1;
-        // the cancelled replicas count against the lab's budget until they report back (they
-        // still hold a core for the moment they take to see the cancel)
-        if let Some(s) = self.scan.take() {
-            s.cancel.store(true, std::sync::atomic::Ordering::Relaxed);
-            // say so: a client holding the scan sees it end, not vanish
-            let mut status = s.status();
-            if status.running {
-                status.running = false;
-                status.ended = Some(SCAN_DROPPED.into());
-                let _ = self.events.send(Event::ScanEnded {
-                    status: Box::new(status),
-                });
-            }
-        }
-        self.auto_skipped = 0;
-        self.next_auto = w.time();
         self.history = vec![PlateSample::of(w)];
         self.last_frame_sample = 0;
         self.sigma_history.clear();
         self.seismogram.clear();
         self.song.clear();
-        // a ring measured on another run says nothing of this one
-        self.knocked_ring = None;
         self.run += 1;
+        // each kind of background work decides what a new run does to it (`lab::jobs`):
+        // spectra and the scan of the old state are cancelled and dropped, a knock's ring
+        // forgotten, the others marked as of an earlier run
+        lab!(self, lab);
+        self.spectra.new_run(&lab);
+        self.scan.new_run(&lab);
+        self.knock.new_run(&lab);
+        self.mode.new_run(&lab);
+        self.twins.new_run(&lab);
+        let (every, now) = (self.spectra.shelf.auto_every, self.world.time());
+        self.spectra.shelf.schedule(every, now);
         self.probe.add_contacts(&self.world);
         if let Some(r) = &mut self.recorder {
             r.log_static_geometry(&self.world);
@@ -626,98 +560,11 @@ impl Worker {
 
     /// The ω_ring the live song is taken around: the latest knock's, else the preset's.
     fn song_ring(&self) -> Option<(f64, &'static str)> {
-        self.knocked_ring
+        self.knock
+            .shelf
+            .ring
             .map(|w| (w, "knock"))
             .or_else(|| self.measured_ring().map(|r| (r.omega, "preset")))
-    }
-
-    /// Knock a copy of the current state on its own thread (beside the running simulation);
-    /// it reports back with [`Command::KnockDone`] whatever happens to it, and its progress
-    /// as events.
-    fn start_knock(&mut self, req: KnockRequest) -> Result<Reply, CommandError> {
-        if self.knock.as_ref().is_some_and(|k| k.status.running) {
-            return Err(CommandError::conflict(
-                "a knock is already ringing; wait for it or cancel it (DELETE /api/knock)",
-            ));
-        }
-        let opts = req.options(self.world.dt())?;
-        let id = self.knock.as_ref().map_or(0, |k| k.status.id) + 1;
-        let mut copy = self.world.clone();
-        // the forcing is not the fault's ring: a perturbed world's copy is knocked with its
-        // perturbation off (its pressure steps back to p₀ with the knock)
-        let perturbation_removed = copy.perturbation.is_active().then(|| {
-            let factor = copy.perturbation.factor();
-            copy.perturbation = crate::engine::state::plates::Perturbation::off(
-                copy.perturbation.omega,
-                copy.perturbation.ramp_time,
-            );
-            let p0 = copy.pressure();
-            copy.set_pressure(p0);
-            factor
-        });
-        let slipping = self.slipping_now();
-        let load = self.world.pressure() * self.world.bx.lx * self.world.bx.ly;
-        let cancel = Arc::new(std::sync::atomic::AtomicBool::new(false));
-        let followed = Arc::new(std::sync::atomic::AtomicU64::new(0f64.to_bits()));
-        let (stop, count, events) = (cancel.clone(), followed.clone(), self.events.clone());
-        let horizon = opts.horizon;
-        let work = move || {
-            let mut told = 0.0;
-            let mut progress = |t: f64| {
-                count.store(t.to_bits(), std::sync::atomic::Ordering::Relaxed);
-                if t - told >= 2.0 - 1e-9 {
-                    told = t;
-                    let _ = events.send(Event::KnockProgress {
-                        id,
-                        followed: t,
-                        horizon,
-                    });
-                }
-            };
-            match crate::measure::acoustics::ringdown::ring_state_observed(
-                &copy,
-                &opts,
-                &stop,
-                &mut progress,
-            ) {
-                Ok(r) => Ok(Some(Box::new(KnockResult::of(
-                    &r,
-                    &opts,
-                    load,
-                    slipping,
-                    perturbation_removed,
-                )))),
-                Err(_) if stop.load(std::sync::atomic::Ordering::Relaxed) => Ok(None),
-                Err(e) => Err(e.to_string()),
-            }
-        };
-        let report = move |r: Result<Result<Option<Box<KnockResult>>, String>, String>| {
-            Command::KnockDone(id, r.and_then(|x| x))
-        };
-        spawn_reporting(format!("knock-{id}"), self.commands.clone(), work, report)
-            .map_err(|e| CommandError::internal(format!("cannot start the knock: {e}")))?;
-        let status = KnockStatus {
-            id,
-            running: true,
-            followed: 0.0,
-            horizon,
-            started_at: self.world.time(),
-            request: req,
-            result: None,
-            ended: None,
-            current_run: true,
-        };
-        self.knock = Some(LabKnock {
-            status: status.clone(),
-            cancel,
-            followed,
-            run: self.run,
-        });
-        self.note(&format!(
-            "knock {id} started ({}, followed for {horizon} time units)",
-            status.request.knock().label()
-        ));
-        Ok(Reply::Knock(Some(Box::new(status))))
     }
 
     /// In a slip now: as the slip detector sees the run, or by the plate's own speed (a state
@@ -731,272 +578,46 @@ impl Worker {
         self.probe.slips().in_slip() || self.world.top.vel.x.abs() > threshold
     }
 
-    /// Fork the world into twin faults on a thread of their own (see `lab::twins`); they
-    /// report back with [`Command::TwinsDone`] whatever happens, their signals as they go.
-    /// Refused while a slip is under way: the twins time the next failure from a stuck fault.
-    fn start_twins(&mut self, req: TwinsRequest) -> Result<Reply, CommandError> {
-        if self.twins.as_ref().is_some_and(|t| t.status.running) {
-            return Err(CommandError::conflict(
-                "twin faults are already running; wait for them or cancel them (DELETE /api/twins)",
-            ));
-        }
-        let live = &self.world.perturbation;
-        let omega = req.omega.unwrap_or_else(|| {
-            if live.is_active() {
-                live.omega
-            } else {
-                self.song_ring()
-                    .map_or_else(|| self.world.omega_af(), |r| r.0)
-            }
-        });
-        let (specs, limits) = req.copies(omega)?;
-        // a fork mid-slip times the tail of that slip, which the copies' detectors (started
-        // at the fork) class by its rest alone: the twins start from a stuck state
-        if self.slipping_now() {
-            return Err(CommandError::conflict(
-                "a slip is under way (a failure or a micro-slip): twin faults time the next failure from a stuck fault; ask again in a stick phase (no FAILURE or slipping label)",
-            ));
-        }
-        let id = self.twins.as_ref().map_or(0, |t| t.status.id) + 1;
-        let mut copy = self.world.clone();
-        // the copies start unperturbed whatever the live fault does: the shaken one gets
-        // only its own perturbation
-        if copy.perturbation.is_active() {
-            copy.perturbation = crate::engine::state::plates::Perturbation::off(
-                copy.perturbation.omega,
-                copy.perturbation.ramp_time,
-            );
-            let p0 = copy.pressure();
-            copy.set_pressure(p0);
-        }
-        let cancel = Arc::new(std::sync::atomic::AtomicBool::new(false));
-        let (stop, tx) = (cancel.clone(), self.commands.clone());
-        let (run_specs, run_limits) = (specs.clone(), limits);
-        let work = move || {
-            crate::lab::twins::run(&copy, &run_specs, &run_limits, &stop, 0.5, |p| {
-                let _ = tx.blocking_send(Envelope {
-                    command: Command::TwinsProgress(id, Box::new(p)),
-                    reply: None,
-                });
-            })
+    /// Start a job of kind `J` in its slot (`slot` picks it); its id and budget.
+    fn start_job<J: Announce>(
+        &mut self,
+        req: J::Request,
+        slot: impl Fn(&mut Self) -> &mut Slot<J>,
+    ) -> Result<(u64, crate::lab::jobs::JobBudget), CommandError> {
+        let reports = self.reports.clone();
+        // the slot is taken out while the job sees the lab, and put back
+        let mut taken = std::mem::take(slot(self));
+        let started = {
+            lab!(self, lab);
+            taken.start(req, &lab, &reports)
         };
-        let report = move |r: Result<Result<Option<Vec<CopyOutcome>>, String>, String>| {
-            Command::TwinsDone(id, r.and_then(|x| x))
-        };
-        spawn_reporting(format!("twins-{id}"), self.commands.clone(), work, report)
-            .map_err(|e| CommandError::internal(format!("cannot start the twins: {e}")))?;
-        let status = crate::lab::twins::TwinsStatus {
-            id,
-            running: true,
-            followed: 0.0,
-            horizon: limits.cap,
-            started_at: self.world.time(),
-            request: req,
-            omega,
-            series: crate::lab::twins::series_names(&specs),
-            result: None,
-            current_run: true,
-            ended: None,
-        };
-        self.twins = Some(crate::lab::twins::LabTwins {
-            status: status.clone(),
-            cancel,
-            run: self.run,
-        });
+        *slot(self) = taken;
+        let (id, budget) = started?;
         self.note(&format!(
-            "twin faults {id} forked at t = {:.1}: shaken at ω = {:.3}π, A = {}, and left alone, with {} null twins",
-            status.started_at,
-            omega / std::f64::consts::PI,
-            status.request.amplitude,
-            status.request.null_twins
+            "{} {id} started (at most {:.2e} grain-steps and {:.0} MB on {} thread)",
+            J::KIND,
+            budget.grain_steps,
+            budget.memory_bytes / 1e6,
+            budget.threads
         ));
-        Ok(Reply::Twins(Some(Box::new(status))))
+        Ok((id, budget))
     }
 
-    fn twins_done(
-        &mut self,
-        id: u64,
-        result: Result<Option<Vec<CopyOutcome>>, String>,
-    ) -> Result<Reply, CommandError> {
-        let run = self.run;
-        let Some(twins) = self.twins.as_mut().filter(|t| t.status.id == id) else {
-            return Ok(Reply::Ok);
+    /// A job's report, routed to its kind's slot; its end noted.
+    fn job_report(&mut self, report: JobReport) -> Result<Reply, CommandError> {
+        lab!(self, lab);
+        let note = match report {
+            JobReport::Spectrum(id, r) => self.spectra.report(id, r, &mut lab),
+            JobReport::Scan(id, r) => self.scan.report(id, r, &mut lab),
+            JobReport::Knock(id, r) => self.knock.report(id, r, &mut lab),
+            JobReport::Mode(id, r) => self.mode.report(id, r, &mut lab),
+            JobReport::Twins(id, r) => self.twins.report(id, r, &mut lab),
+            #[cfg(test)]
+            JobReport::Probe(..) => None,
         };
-        twins.finish(result);
-        let status = twins.status(run);
-        let text = match (&status.result, &status.ended) {
-            (Some(r), _) => format!("twin faults {id}: {}", r.text),
-            (None, Some(e)) => format!("twin faults {id}: {e}"),
-            (None, None) => format!("twin faults {id} ended"),
-        };
-        if let Some(rec) = &mut self.recorder {
-            rec.log_twins(&status, self.world.dt());
+        if let Some(n) = note {
+            self.note(&n);
         }
-        // the event says how they ended; the signals are in GET /api/twins
-        let mut brief = status;
-        brief.series.iter_mut().for_each(|s| {
-            s.t.clear();
-            s.x.clear();
-            s.mu.clear();
-        });
-        let _ = self.events.send(Event::TwinsEnded {
-            status: Box::new(brief),
-        });
-        self.note(&text);
-        Ok(Reply::Ok)
-    }
-
-    fn knock_done(
-        &mut self,
-        id: u64,
-        result: Result<Option<Box<KnockResult>>, String>,
-    ) -> Result<Reply, CommandError> {
-        let Some(knock) = self.knock.as_mut().filter(|k| k.status.id == id) else {
-            return Ok(Reply::Ok);
-        };
-        let mut status = knock.status(self.run);
-        status.running = false;
-        status.followed = status.horizon;
-        let pi = std::f64::consts::PI;
-        let text = match result {
-            Ok(Some(r)) => {
-                let removed = r.perturbation_removed.map_or(String::new(), |_| {
-                    " (a copy with the perturbation switched off at the knock)".into()
-                });
-                let text = match (r.omega_ring, r.q) {
-                    (Some(w), q) if r.clean => format!(
-                        "knock {id} rang at ω_ring = {:.3}π (Q = {}); Eq. (1)'s ω_AF = {:.3}π{}{removed}",
-                        w / pi,
-                        q.map_or("∞".into(), |q| format!("{q:.1}")),
-                        r.omega_af / pi,
-                        if r.slipping {
-                            " (the state was slipping: the ring is the slip's)"
-                        } else {
-                            ""
-                        }
-                    ),
-                    (Some(w), _) => format!(
-                        "knock {id}: no clean ring (the fit's strongest mode at {:.3}π leaves {:.0} % of the signal unexplained{}){removed}; ω_ring is unchanged",
-                        w / pi,
-                        100.0 * r.residual,
-                        if r.gamma.is_some_and(|g| g <= 0.0) {
-                            ", and it does not decay"
-                        } else {
-                            ""
-                        }
-                    ),
-                    (None, _) => format!("knock {id}: no ring above 0.15π found{removed}"),
-                };
-                // a knock of an earlier run (reset or restored since) says nothing of this
-                // one, and only a clean ring stands for the fault's
-                if r.omega_ring.is_some() && r.clean && knock.run == self.run {
-                    self.knocked_ring = r.omega_ring;
-                    if let (Some(rec), Some(w)) = (&mut self.recorder, r.omega_ring) {
-                        rec.log_omega_ring(&format!(
-                            "ω_ring = {w:.4} rad/time, measured by knock {id} of the session at t = {:.2}",
-                            r.t
-                        ));
-                    }
-                }
-                if let Some(rec) = &mut self.recorder {
-                    let (now, step) = (self.world.time(), self.world.step);
-                    rec.log_knock(&r, r.t, step_at(now, step, r.t, self.world.dt()), now);
-                }
-                status.result = Some(Arc::from(r));
-                text
-            }
-            Ok(None) => {
-                status.ended = Some(crate::lab::knock::KNOCK_CANCELLED.into());
-                status.followed = 0.0;
-                format!("knock {id} cancelled")
-            }
-            Err(e) => {
-                status.ended = Some(e.clone());
-                let _ = self.events.send(Event::Error {
-                    message: format!("knock {id} failed: {e}"),
-                });
-                format!("knock {id} failed: {e}")
-            }
-        };
-        knock.status = status.clone();
-        let _ = self.events.send(Event::KnockEnded {
-            status: Box::new(status),
-        });
-        self.note(&text);
-        Ok(Reply::Ok)
-    }
-
-    /// Compute the modes of a copy of the current state on its own thread (beside the running
-    /// simulation); it reports back with [`Command::ModeDone`] whatever happens to it, and
-    /// its phases as events.
-    fn start_mode(&mut self, req: ModeRequest) -> Result<Reply, CommandError> {
-        crate::lab::mode::refuse_while_running(self.mode.as_ref())?;
-        let id = self.mode.as_ref().map_or(0, |m| m.status.id) + 1;
-        let events = self.events.clone();
-        let started = Instant::now();
-        let report = move |phase| {
-            let _ = events.send(Event::ModeProgress {
-                id,
-                phase,
-                elapsed_s: started.elapsed().as_secs_f64(),
-            });
-        };
-        let (job, work) = crate::lab::mode::mode_job(id, req, &self.world, self.run, report);
-        let done = move |r: Result<Result<Option<Box<ModeResult>>, String>, String>| {
-            Command::ModeDone(id, r.and_then(|x| x))
-        };
-        spawn_reporting(format!("mode-{id}"), self.commands.clone(), work, done)
-            .map_err(|e| CommandError::internal(format!("cannot start the mode: {e}")))?;
-        let status = job.status(self.run);
-        self.mode = Some(job);
-        self.note(&format!(
-            "mode {id}: computing the normal modes of the state at t = {:.2}",
-            status.started_at
-        ));
-        Ok(Reply::Mode(Some(Box::new(status))))
-    }
-
-    fn mode_done(
-        &mut self,
-        id: u64,
-        result: Result<Option<Box<ModeResult>>, String>,
-    ) -> Result<Reply, CommandError> {
-        let run = self.run;
-        let Some(job) = self.mode.as_mut().filter(|m| m.status.id == id) else {
-            return Ok(Reply::Ok);
-        };
-        let pi = std::f64::consts::PI;
-        let text = match &result {
-            Ok(Some(r)) => format!(
-                "mode {id}: ω = {:.3}π (Q = {}), {:.0} % of a knock's response, plate share {:.2}, of the state at t = {:.2}; solved in {:.1} s",
-                r.mode.omega / pi,
-                r.q.map_or("∞".into(), |q| format!("{q:.1}")),
-                100.0 * r.mode.excitation,
-                r.mode.plate_participation,
-                r.t,
-                r.solve_s
-            ),
-            Ok(None) => format!("mode {id} cancelled"),
-            Err(e) => {
-                let _ = self.events.send(Event::Error {
-                    message: format!("mode {id} failed: {e}"),
-                });
-                format!("mode {id} failed: {e}")
-            }
-        };
-        let result = result.map(|r| r.map(Arc::from));
-        if let (Ok(Some(r)), Some(rec)) = (&result, &mut self.recorder) {
-            if job.run == run {
-                let (now, step) = (self.world.time(), self.world.step);
-                rec.log_mode(r, r.t, step_at(now, step, r.t, self.world.dt()), now);
-            }
-        }
-        job.finish(result);
-        let status = job.status(run);
-        let _ = self.events.send(Event::ModeEnded {
-            status: Box::new(status),
-        });
-        self.note(&text);
         Ok(Reply::Ok)
     }
 
@@ -1056,202 +677,23 @@ impl Worker {
         }
     }
 
-    /// Start a resonance scan on a copy of the current state, on its own thread (one copy
-    /// after the other, beside the running simulation); it reports back with
-    /// [`Command::ScanDone`] whatever happens to it, and its progress as events.
-    fn start_scan(&mut self, req: ScanRequest) -> Result<Reply, CommandError> {
-        if self.scan.as_ref().is_some_and(|s| s.status.running) {
-            return Err(CommandError::conflict(
-                "a resonance scan is already running; wait for it or cancel it (DELETE /api/scan)",
-            ));
-        }
-        let opts = req.options()?;
-        self.scans_started += 1;
-        let id = self.scans_started;
-        let mut copy = self.world.clone();
-        let cancel = Arc::new(std::sync::atomic::AtomicBool::new(false));
-        let done = Arc::new(std::sync::atomic::AtomicUsize::new(0));
-        let (stop, count, events) = (cancel.clone(), done.clone(), self.events.clone());
-        let work = move || {
-            let progress = |d: usize, total: usize| {
-                count.store(d, std::sync::atomic::Ordering::Relaxed);
-                let _ = events.send(Event::ScanProgress { id, done: d, total });
-            };
-            match crate::measure::scan::scan(&mut copy, &opts, progress, &stop) {
-                Ok(r) => Ok(Some(Box::new(r))),
-                Err(_) if stop.load(std::sync::atomic::Ordering::Relaxed) => Ok(None),
-                Err(e) => Err(e.to_string()),
-            }
-        };
-        let report = move |r: Result<Result<Option<Box<ScanResult>>, String>, String>| {
-            Command::ScanDone(id, r.and_then(|x| x))
-        };
-        spawn_reporting(format!("scan-{id}"), self.commands.clone(), work, report)
-            .map_err(|e| CommandError::internal(format!("cannot start the scan: {e}")))?;
-        let status = ScanStatus {
-            id,
-            running: true,
-            done: 0,
-            total: req.copies(),
-            started_at: self.world.time(),
-            request: req,
-            result: None,
-            ended: None,
-        };
-        self.scan = Some(LabScan {
-            status: status.clone(),
-            cancel,
-            done,
-        });
-        self.note(&format!(
-            "resonance scan {id} started ({} copies)",
-            status.total
-        ));
-        Ok(Reply::Scan(Some(Box::new(status))))
-    }
-
-    fn scan_done(
-        &mut self,
-        id: u64,
-        result: Result<Option<Box<ScanResult>>, String>,
-    ) -> Result<Reply, CommandError> {
-        let ring = self.song_ring().map(|(w, _)| w);
-        let Some(scan) = self.scan.as_mut().filter(|s| s.status.id == id) else {
-            return Ok(Reply::Ok);
-        };
-        let mut status = scan.status();
-        status.running = false;
-        let text = match result {
-            Ok(Some(mut r)) => {
-                r.omega_ring = ring;
-                let pi = std::f64::consts::PI;
-                let best = r
-                    .points
-                    .iter()
-                    .filter(|p| p.time_to_slip.mean.is_finite())
-                    .min_by(|a, b| a.time_to_slip.mean.total_cmp(&b.time_to_slip.mean));
-                let text = match best {
-                    Some(b) => format!(
-                        "resonance scan {id} done: the shortest time to the next slip, {:.2}, at ω = {:.2}π ({}); ω_AF (Eq. 1) = {:.2}π{}",
-                        b.time_to_slip.mean,
-                        b.omega / pi,
-                        b.form,
-                        r.omega_af / pi,
-                        r.omega_ring.map_or(String::new(), |w| format!(", ω_ring (measured) = {:.2}π", w / pi))
-                    ),
-                    None => format!("resonance scan {id} done"),
-                };
-                if let Some(rec) = &mut self.recorder {
-                    let (now, step) = (self.world.time(), self.world.step);
-                    let from = status.started_at;
-                    rec.log_scan(&r, from, step_at(now, step, from, self.world.dt()), now);
-                }
-                status.result = Some(Arc::from(r));
-                text
-            }
-            Ok(None) => {
-                status.ended = Some(crate::measure::scan::CANCELLED.into());
-                format!("resonance scan {id} cancelled")
-            }
-            Err(e) => {
-                status.ended = Some(e.clone());
-                let _ = self.events.send(Event::Error {
-                    message: format!("resonance scan {id} failed: {e}"),
-                });
-                format!("resonance scan {id} failed: {e}")
-            }
-        };
-        scan.status = status.clone();
-        let _ = self.events.send(Event::ScanEnded {
-            status: Box::new(status),
-        });
-        self.note(&text);
-        Ok(Reply::Ok)
-    }
-
-    /// Start a replica spectrum of the current state on its own thread; it reports back with
-    /// [`Command::SpectrumDone`] whatever happens to it. `auto`: one of the spectra along the
-    /// run.
-    fn start_spectrum(
-        &mut self,
-        opts: SpectrumOptions,
-        auto: bool,
-    ) -> Result<(u64, f64), CommandError> {
-        opts.validate().map_err(CommandError::bad)?;
-        if self.spectra_running.len() >= MAX_SPECTRA_RUNNING {
-            return Err(CommandError::conflict(format!(
-                "{MAX_SPECTRA_RUNNING} spectra are already running; wait for one to \
-                 finish or cancel them (DELETE /api/spectrum)"
-            )));
-        }
-        self.spectrum_id += 1;
-        let id = self.spectrum_id;
-        let copy = self.world.clone();
-        let tx = self.commands.clone();
-        let t = copy.time();
-        let cancel = Arc::new(std::sync::atomic::AtomicBool::new(false));
-        let stop = cancel.clone();
-        // replicas run side by side, one thread each
-        let work = move || replica_spectrum_unless(&copy, &opts, |_, _| {}, &stop);
-        let report = move |r: Result<Option<Spectrum>, String>| {
-            Command::SpectrumDone(
-                id,
-                r.map(|s| s.map(Box::new))
-                    .map_err(|why| format!("replica spectrum {id} failed: {why}")),
-            )
-        };
-        spawn_reporting(format!("replica-{id}"), tx, work, report)
-            .map_err(|e| CommandError::internal(format!("cannot start the replica: {e}")))?;
-        self.spectra_running.push((id, cancel));
-        if auto {
-            self.auto_running = Some(id);
-        }
-        Ok((id, t))
-    }
-
-    /// The spectra along the run, when due: one every `auto_every` of simulated time, skipped
-    /// (and counted) while the previous one still runs, never queued.
+    /// The spectra along the run, when due: one every `spectra_along_every` of simulated
+    /// time, skipped (and counted) while the previous one still runs, never queued.
     fn maybe_auto_spectrum(&mut self) {
-        let Some(every) = self.auto_every else {
+        if !self
+            .spectra
+            .shelf
+            .auto_due(self.world.time(), self.spectra.running())
+        {
             return;
+        }
+        let req = SpectrumRequest {
+            options: SpectrumOptions::default(),
+            auto: true,
         };
-        let t = self.world.time();
-        if t + 1e-9 < self.next_auto {
-            return;
-        }
-        self.next_auto = t + every;
-        if self.auto_running.is_some() || self.spectra_running.len() >= MAX_SPECTRA_RUNNING {
-            self.auto_skipped += 1;
-            return;
-        }
-        if let Err(e) = self.start_spectrum(SpectrumOptions::default(), true) {
+        if let Err(e) = self.start_job(req, |w| &mut w.spectra) {
+            self.spectra.shelf.auto_failed();
             let _ = self.events.send(Event::Error { message: e.error });
-        }
-    }
-
-    /// Ĉ(t, ω_j) of the finished spectra at the paper's j = 20, 28, 36, at each replica's ω_AF
-    /// and at the modal ω* of them all.
-    fn along_series(&self) -> AlongSeries {
-        let mut count = std::collections::BTreeMap::new();
-        for a in &self.along {
-            *count.entry(a.star_bin).or_insert(0usize) += 1;
-        }
-        let modal = count.into_iter().max_by_key(|e| e.1).map_or(28, |e| e.0);
-        AlongSeries {
-            bin_width: self.along.first().map_or(0.0, |a| a.bin_width),
-            bins: [20, 28, 36],
-            modal_bin: modal,
-            skipped: self.auto_skipped,
-            points: self
-                .along
-                .iter()
-                .map(|a| AlongPoint {
-                    t: a.t,
-                    omega_star: a.omega_star,
-                    omega_af: a.omega_af,
-                    c_hat: [a.at(20), a.at(28), a.at(36), a.at(a.af_bin), a.at(modal)],
-                })
-                .collect(),
         }
     }
 
@@ -1374,8 +816,8 @@ impl Worker {
             classes,
             classes_provisional,
             // the latest spectrum of this run (0: none since the latest reset or restore)
-            spectrum_id: if self.latest_spectrum.is_some() {
-                self.spectrum_done_id
+            spectrum_id: if self.spectra.shelf.latest.is_some() {
+                self.spectra.shelf.latest_id
             } else {
                 0
             },
@@ -1449,11 +891,11 @@ impl Worker {
             recording_errors: self.recorder.as_ref().map_or(0, |r| r.errors()),
             real_time_factor: self.real_time_factor,
             sim_rate: if self.running { self.sim_rate } else { 0.0 },
-            spectra_running: self.spectra_running.len(),
-            spectra_along_every: self.auto_every,
+            spectra_running: self.spectra.running(),
+            spectra_along_every: self.spectra.shelf.auto_every,
             preset: self.preset.clone(),
             preset_model: self.preset_model.clone(),
-            spectra_along_skipped: self.auto_skipped,
+            spectra_along_skipped: self.spectra.shelf.auto_skipped,
             config: ConfigSummary::of(w),
             classes: self.probe.class_stats(),
         }
@@ -1542,85 +984,50 @@ impl Worker {
                 self.replace_world(w, &format!("{what} restored"), frames);
                 self.state_reply()
             }
-            Command::Spectrum(opts) => {
-                let (id, t) = self.start_spectrum(opts, false)?;
+            Command::Spectrum(options) => {
+                let req = SpectrumRequest {
+                    options,
+                    auto: false,
+                };
+                let (id, _) = self.start_job(req, |w| &mut w.spectra)?;
+                let t = self.world.time();
                 Ok(Reply::SpectrumStarted { id, t })
             }
             Command::AutoSpectra(every) => self.auto_spectra(every),
-            Command::Along => Ok(Reply::Along(self.along_series())),
+            Command::Along => Ok(Reply::Along(self.spectra.shelf.along_series())),
             Command::CancelSpectra => {
-                if self.spectra_running.is_empty() {
-                    return Err(CommandError::conflict("no spectrum is running"));
-                }
-                for (_, c) in &self.spectra_running {
-                    c.store(true, std::sync::atomic::Ordering::Relaxed);
-                }
+                self.spectra.cancel(self.run)?;
                 self.state_reply()
             }
-            Command::SpectrumDone(id, result) => self.spectrum_done(id, result),
-            Command::Scan(req) => self.start_scan(*req),
-            Command::CancelScan => match &self.scan {
-                Some(s) if s.status.running => {
-                    s.cancel.store(true, std::sync::atomic::Ordering::Relaxed);
-                    Ok(Reply::Scan(Some(Box::new(s.status()))))
-                }
-                _ => Err(CommandError::conflict("no resonance scan is running")),
-            },
-            Command::ScanStatus => Ok(Reply::Scan(
-                self.scan.as_ref().map(|s| Box::new(s.status())),
-            )),
-            Command::ScanDone(id, result) => self.scan_done(id, result),
-            Command::Knock(req) => self.start_knock(*req),
-            Command::CancelKnock => match &self.knock {
-                Some(k) if k.status.running => {
-                    k.cancel.store(true, std::sync::atomic::Ordering::Relaxed);
-                    Ok(Reply::Knock(Some(Box::new(k.status(self.run)))))
-                }
-                _ => Err(CommandError::conflict("no knock is ringing")),
-            },
-            Command::KnockStatus => Ok(Reply::Knock(
-                self.knock.as_ref().map(|k| Box::new(k.status(self.run))),
-            )),
-            Command::KnockDone(id, result) => self.knock_done(id, result),
-            Command::Mode(req) => self.start_mode(req),
-            Command::CancelMode => match &self.mode {
-                Some(m) if m.status.running => {
-                    m.cancel.store(true, std::sync::atomic::Ordering::Relaxed);
-                    Ok(Reply::Mode(Some(Box::new(m.status(self.run)))))
-                }
-                _ => Err(CommandError::conflict("no mode is being computed")),
-            },
-            Command::ModeStatus => Ok(Reply::Mode(
-                self.mode.as_ref().map(|m| Box::new(m.status(self.run))),
-            )),
-            Command::ModeDone(id, result) => self.mode_done(id, result),
-            Command::Twins(req) => self.start_twins(*req),
-            Command::CancelTwins => match &self.twins {
-                Some(t) if t.status.running => {
-                    t.cancel.store(true, std::sync::atomic::Ordering::Relaxed);
-                    Ok(Reply::Twins(Some(Box::new(t.status(self.run)))))
-                }
-                _ => Err(CommandError::conflict("no twin faults are running")),
-            },
-            Command::TwinsStatus => Ok(Reply::Twins(
-                self.twins.as_ref().map(|t| Box::new(t.status(self.run))),
-            )),
-            Command::TwinsProgress(id, p) => {
-                if let Some(t) = self.twins.as_mut().filter(|t| t.status.id == id) {
-                    t.add(*p);
-                    let _ = self.events.send(Event::TwinsProgress {
-                        id,
-                        followed: t.status.followed,
-                        horizon: t.status.horizon,
-                    });
-                }
-                Ok(Reply::Ok)
+            Command::Report(report) => self.job_report(report),
+            Command::Scan(req) => {
+                self.start_job(*req, |w| &mut w.scan)?;
+                Ok(Reply::Scan(self.scan.status(self.run).map(Box::new)))
             }
-            Command::TwinsDone(id, result) => self.twins_done(id, result),
+            Command::CancelScan => Ok(Reply::Scan(Some(Box::new(self.scan.cancel(self.run)?)))),
+            Command::ScanStatus => Ok(Reply::Scan(self.scan.status(self.run).map(Box::new))),
+            Command::Knock(req) => {
+                self.start_job(*req, |w| &mut w.knock)?;
+                Ok(Reply::Knock(self.knock.status(self.run).map(Box::new)))
+            }
+            Command::CancelKnock => Ok(Reply::Knock(Some(Box::new(self.knock.cancel(self.run)?)))),
+            Command::KnockStatus => Ok(Reply::Knock(self.knock.status(self.run).map(Box::new))),
+            Command::Mode(req) => {
+                self.start_job(req, |w| &mut w.mode)?;
+                Ok(Reply::Mode(self.mode.status(self.run).map(Box::new)))
+            }
+            Command::CancelMode => Ok(Reply::Mode(Some(Box::new(self.mode.cancel(self.run)?)))),
+            Command::ModeStatus => Ok(Reply::Mode(self.mode.status(self.run).map(Box::new))),
+            Command::Twins(req) => {
+                self.start_job(*req, |w| &mut w.twins)?;
+                Ok(Reply::Twins(self.twins.status(self.run).map(Box::new)))
+            }
+            Command::CancelTwins => Ok(Reply::Twins(Some(Box::new(self.twins.cancel(self.run)?)))),
+            Command::TwinsStatus => Ok(Reply::Twins(self.twins.status(self.run).map(Box::new))),
             Command::Song { since } => Ok(Reply::Song(Box::new(
                 self.song.view(since, self.song_ring()),
             ))),
-            Command::LatestSpectrum => Ok(Reply::Spectrum(self.latest_spectrum.clone())),
+            Command::LatestSpectrum => Ok(Reply::Spectrum(self.spectra.shelf.latest.clone())),
             Command::History { since, max } => {
                 let from = since.min(self.history.len());
                 let to = (from + max).min(self.history.len());
@@ -1663,15 +1070,11 @@ impl Worker {
                 self.shutdown = true;
                 self.running = false;
                 // work beside the world stops with it
-                for (_, cancel) in &self.spectra_running {
-                    cancel.store(true, std::sync::atomic::Ordering::Relaxed);
-                }
-                if let Some(s) = &self.scan {
-                    s.cancel.store(true, std::sync::atomic::Ordering::Relaxed);
-                }
-                if let Some(k) = &self.knock {
-                    k.cancel.store(true, std::sync::atomic::Ordering::Relaxed);
-                }
+                self.spectra.cancel_all();
+                self.scan.cancel_all();
+                self.knock.cancel_all();
+                self.mode.cancel_all();
+                self.twins.cancel_all();
                 if let Some(p) = &self.preparation {
                     p.cancel.store(true, std::sync::atomic::Ordering::Relaxed);
                 }
@@ -1811,64 +1214,12 @@ impl Worker {
                 )));
             }
         }
-        self.auto_every = every;
-        self.next_auto = self.world.time();
+        self.spectra.shelf.schedule(every, self.world.time());
         self.note(&match every {
             Some(e) => format!("spectra along the run: every {e} time units"),
             None => "spectra along the run: off".into(),
         });
         self.state_reply()
-    }
-
-    /// A replica has reported back: its spectrum recorded, kept and announced (or why not).
-    fn spectrum_done(
-        &mut self,
-        id: u64,
-        result: Result<Option<Box<Spectrum>>, String>,
-    ) -> Result<Reply, CommandError> {
-        self.spectra_running.retain(|(k, _)| *k != id);
-        if self.auto_running == Some(id) {
-            self.auto_running = None;
-        }
-        if id < self.run_first_spectrum {
-            self.note(&format!("spectrum {id} was of an earlier run: dropped"));
-            return Ok(Reply::Ok);
-        }
-        let s: Arc<Spectrum> = match result {
-            Ok(Some(s)) => Arc::from(s),
-            Ok(None) => {
-                self.note(&format!("spectrum {id} cancelled"));
-                return Ok(Reply::Ok);
-            }
-            Err(message) => {
-                self.note(&message);
-                let _ = self.events.send(Event::Error { message });
-                return Ok(Reply::Ok);
-            }
-        };
-        if let Some(r) = &mut self.recorder {
-            r.log_spectrum(&s, self.world.step);
-        }
-        self.latest_spectrum = Some(s.clone());
-        let joined = AlongSpectrum::of(&s);
-        // the series along the run is of one bin width: a spectrum of another is kept as the
-        // latest, not added to it
-        let same_bins = self
-            .along
-            .first()
-            .is_none_or(|a| (a.bin_width - joined.bin_width).abs() <= 1e-12 * a.bin_width.abs());
-        if !same_bins {
-            self.note(&format!(
-                "spectrum {id} has bins of {} rad/time, the series along the run {}: not added to it",
-                joined.bin_width,
-                self.along.first().map_or(0.0, |a| a.bin_width)
-            ));
-        } else if self.along.len() < MAX_ALONG {
-            self.along.push(joined);
-        }
-        self.spectrum_done_id = self.spectrum_done_id.max(id);
-        let _ = self.events.send(Event::SpectrumDone { id, spectrum: s });
-        Ok(Reply::Ok)
     }
 
     /// `POST /api/speed`: the real-time factor, or as fast as possible.
@@ -1919,19 +1270,4 @@ fn spawn_reporting<T: Send + 'static>(
             });
         })
         .map(|_| ())
-}
-
-/// The message of a caught panic.
-fn panic_message(panic: &(dyn std::any::Any + Send)) -> String {
-    panic
-        .downcast_ref::<String>()
-        .cloned()
-        .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
-        .unwrap_or_else(|| "unknown panic".into())
-}
-
-/// The live world's step at an earlier time `t` [time units], from its time `now` and step
-/// `step` now (a result is logged at the time of the state it describes).
-fn step_at(now: f64, step: u64, t: f64, dt: f64) -> u64 {
-    step.saturating_sub(((now - t).max(0.0) / dt).round() as u64)
 }

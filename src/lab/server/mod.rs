@@ -853,14 +853,14 @@ async fn post_spectra_auto(
 }
 
 /// A resonance scan on a copy of the live world (`{}` for the defaults; see
-/// [`crate::lab::scan::ScanRequest`]): 202 with its status.
+/// [`crate::lab::jobs::scan::ScanRequest`]): 202 with its status.
 #[utoipa::path(
     post,
     path = r#"/scan"#,
     summary = r#"Start a resonance scan on a copy of the live world, beside the running simulation (one at a time; progress as scan_progress events, the end as scan_ended). Every field has a default; the scan's stepping, copies × horizon + states × every, is at most 10 000 time units"#,
-    request_body(content = crate::lab::scan::ScanRequest, content_type = r#"application/json"#),
+    request_body(content = crate::lab::jobs::scan::ScanRequest, content_type = r#"application/json"#),
     responses(
-        (status = 202, description = r#"the scan's status (ScanStatus: id, running, done, total, started_at, request, result — the resonance curve once done —, ended)"#, body = crate::lab::scan::ScanStatus),
+        (status = 202, description = r#"the scan's status (ScanStatus: id, running, done, total, started_at, request, result — the resonance curve once done —, ended)"#, body = crate::lab::jobs::scan::ScanStatus),
         (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
         (status = 409, description = r#"a scan is already running"#, body = crate::lab::api::ErrorBody),
         (status = 415, description = r#"the body is not sent as application/json"#, body = crate::lab::api::ErrorBody),
@@ -871,7 +871,7 @@ async fn post_scan(
     headers: HeaderMap,
     body: Bytes,
 ) -> Result<Response, ApiError> {
-    let req: crate::lab::scan::ScanRequest = json_body(&headers, &body)?;
+    let req: crate::lab::jobs::scan::ScanRequest = json_body(&headers, &body)?;
     scan_reply(&s, Command::Scan(Box::new(req)), StatusCode::ACCEPTED).await
 }
 
@@ -880,7 +880,7 @@ async fn post_scan(
     path = r#"/scan"#,
     summary = r#"The resonance scan running, or the last one of this run (null when none has run since the latest reset or restore)"#,
     responses(
-        (status = 200, description = r#"the scan's status (ScanStatus: id, running, done, total, started_at, request, result — the resonance curve once done —, ended)"#, body = Option<crate::lab::scan::ScanStatus>),
+        (status = 200, description = r#"the scan's status (ScanStatus: id, running, done, total, started_at, request, result — the resonance curve once done —, ended)"#, body = Option<crate::lab::jobs::scan::ScanStatus>),
         (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
     )
 )]
@@ -893,7 +893,7 @@ async fn get_scan(State(s): State<AppState>) -> Result<Response, ApiError> {
     path = r#"/scan"#,
     summary = r#"Cancel the running resonance scan"#,
     responses(
-        (status = 200, description = r#"the scan's status (ScanStatus: id, running, done, total, started_at, request, result — the resonance curve once done —, ended)"#, body = crate::lab::scan::ScanStatus),
+        (status = 200, description = r#"the scan's status (ScanStatus: id, running, done, total, started_at, request, result — the resonance curve once done —, ended)"#, body = crate::lab::jobs::scan::ScanStatus),
         (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
         (status = 409, description = r#"no scan is running"#, body = crate::lab::api::ErrorBody),
     )
@@ -912,14 +912,14 @@ async fn scan_reply(s: &AppState, c: Command, ok: StatusCode) -> Result<Response
 }
 
 /// Knock a copy of the live world and fit its ring (`{}` for the defaults; see
-/// [`crate::lab::knock::KnockRequest`]): 202 with its status.
+/// [`crate::lab::jobs::knock::KnockRequest`]): 202 with its status.
 #[utoipa::path(
     post,
     path = r#"/knock"#,
     summary = r#"Knock a copy of the live world and fit its ring, beside the running simulation (never pausing or touching it; one at a time; progress as knock_progress events, the end as knock_ended): the copy's drive stopped, knocked, followed for `horizon`, the bottom plate's normal force fitted with damped sinusoids. Every field has a default (plate-vz, 0.01, 30)"#,
-    request_body(content = crate::lab::knock::KnockRequest, content_type = r#"application/json"#),
+    request_body(content = crate::lab::jobs::knock::KnockRequest, content_type = r#"application/json"#),
     responses(
-        (status = 202, description = r#"the knock's status (KnockStatus: id, running, followed, horizon, started_at, request, result — the ring, its fit (omega_ring, gamma, q, amplitude, residual) and spectrum, Eq. (1)'s omega_af — once done —, ended)"#, body = crate::lab::knock::KnockStatus),
+        (status = 202, description = r#"the knock's status (KnockStatus: id, running, followed, horizon, started_at, request, result — the ring, its fit (omega_ring, gamma, q, amplitude, residual) and spectrum, Eq. (1)'s omega_af — once done —, ended)"#, body = crate::lab::jobs::knock::KnockStatus),
         (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
         (status = 409, description = r#"a knock is already ringing"#, body = crate::lab::api::ErrorBody),
         (status = 415, description = r#"the body is not sent as application/json"#, body = crate::lab::api::ErrorBody),
@@ -930,7 +930,7 @@ async fn post_knock(
     headers: HeaderMap,
     body: Bytes,
 ) -> Result<Response, ApiError> {
-    let req: crate::lab::knock::KnockRequest = json_body(&headers, &body)?;
+    let req: crate::lab::jobs::knock::KnockRequest = json_body(&headers, &body)?;
     knock_reply(&s, Command::Knock(Box::new(req)), StatusCode::ACCEPTED).await
 }
 
@@ -939,7 +939,7 @@ async fn post_knock(
     path = r#"/knock"#,
     summary = r#"The knock ringing, or the last one (null when none has run)"#,
     responses(
-        (status = 200, description = r#"the knock's status (KnockStatus: id, running, followed, horizon, started_at, request, result — the ring, its fit (omega_ring, gamma, q, amplitude, residual) and spectrum, Eq. (1)'s omega_af — once done —, ended)"#, body = Option<crate::lab::knock::KnockStatus>),
+        (status = 200, description = r#"the knock's status (KnockStatus: id, running, followed, horizon, started_at, request, result — the ring, its fit (omega_ring, gamma, q, amplitude, residual) and spectrum, Eq. (1)'s omega_af — once done —, ended)"#, body = Option<crate::lab::jobs::knock::KnockStatus>),
         (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
     )
 )]
@@ -952,7 +952,7 @@ async fn get_knock(State(s): State<AppState>) -> Result<Response, ApiError> {
     path = r#"/knock"#,
     summary = r#"Cancel the ringing knock"#,
     responses(
-        (status = 200, description = r#"the knock's status (KnockStatus: id, running, followed, horizon, started_at, request, result — the ring, its fit (omega_ring, gamma, q, amplitude, residual) and spectrum, Eq. (1)'s omega_af — once done —, ended)"#, body = crate::lab::knock::KnockStatus),
+        (status = 200, description = r#"the knock's status (KnockStatus: id, running, followed, horizon, started_at, request, result — the ring, its fit (omega_ring, gamma, q, amplitude, residual) and spectrum, Eq. (1)'s omega_af — once done —, ended)"#, body = crate::lab::jobs::knock::KnockStatus),
         (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
         (status = 409, description = r#"no knock is ringing"#, body = crate::lab::api::ErrorBody),
     )
@@ -971,14 +971,14 @@ async fn knock_reply(s: &AppState, c: Command, ok: StatusCode) -> Result<Respons
 }
 
 /// Fork the live world into twin faults, shaken and left alone (`{}` for the defaults; see
-/// [`crate::lab::twins::TwinsRequest`]): 202 with their status.
+/// [`crate::lab::jobs::twins::TwinsRequest`]): 202 with their status.
 #[utoipa::path(
     post,
     path = r#"/twins"#,
     summary = r#"Fork the live world into twin faults beside the running simulation (one run at a time; progress as twins_progress events, the end as twins_ended): a copy shaken by the pressure perturbation at omega and amplitude (sustained, or a transient train of `periods`), a copy left alone and `null_twins` null twins (one grain 10⁻⁹ d/time faster: the chaos floor), followed side by side to their next failure (at most `horizon` time units each). Every field has a default"#,
-    request_body(content = crate::lab::twins::TwinsRequest, content_type = r#"application/json"#),
+    request_body(content = crate::lab::jobs::twins::TwinsRequest, content_type = r#"application/json"#),
     responses(
-        (status = 202, description = r#"the twins' status (TwinsStatus: id, running, followed, horizon, started_at, request, omega, series [{name, t, x, mu, failed_at}] of the shaken copy, the one left alone and the null twins, result — shaken, left_alone, nulls (each copy's failure), advance, null_spread, beyond_null, text — once done —, current_run, ended)"#, body = crate::lab::twins::TwinsStatus),
+        (status = 202, description = r#"the twins' status (TwinsStatus: id, running, followed, horizon, started_at, request, omega, series [{name, t, x, mu, failed_at}] of the shaken copy, the one left alone and the null twins, result — shaken, left_alone, nulls (each copy's failure), advance, null_spread, beyond_null, text — once done —, current_run, ended)"#, body = crate::lab::jobs::twins::TwinsStatus),
         (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
         (status = 409, description = r#"twin faults are already running, or a slip is under way (the twins fork a stuck fault)"#, body = crate::lab::api::ErrorBody),
         (status = 415, description = r#"the body is not sent as application/json"#, body = crate::lab::api::ErrorBody),
@@ -989,7 +989,7 @@ async fn post_twins(
     headers: HeaderMap,
     body: Bytes,
 ) -> Result<Response, ApiError> {
-    let req: crate::lab::twins::TwinsRequest = json_body(&headers, &body)?;
+    let req: crate::lab::jobs::twins::TwinsRequest = json_body(&headers, &body)?;
     twins_reply(&s, Command::Twins(Box::new(req)), StatusCode::ACCEPTED).await
 }
 
@@ -998,7 +998,7 @@ async fn post_twins(
     path = r#"/twins"#,
     summary = r#"The twin faults running, or the last ones (null when none has run)"#,
     responses(
-        (status = 200, description = r#"the twins' status (TwinsStatus: id, running, followed, horizon, started_at, request, omega, series [{name, t, x, mu, failed_at}] of the shaken copy, the one left alone and the null twins, result — shaken, left_alone, nulls (each copy's failure), advance, null_spread, beyond_null, text — once done —, current_run, ended)"#, body = Option<crate::lab::twins::TwinsStatus>),
+        (status = 200, description = r#"the twins' status (TwinsStatus: id, running, followed, horizon, started_at, request, omega, series [{name, t, x, mu, failed_at}] of the shaken copy, the one left alone and the null twins, result — shaken, left_alone, nulls (each copy's failure), advance, null_spread, beyond_null, text — once done —, current_run, ended)"#, body = Option<crate::lab::jobs::twins::TwinsStatus>),
         (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
     )
 )]
@@ -1011,7 +1011,7 @@ async fn get_twins(State(s): State<AppState>) -> Result<Response, ApiError> {
     path = r#"/twins"#,
     summary = r#"Cancel the running twin faults"#,
     responses(
-        (status = 200, description = r#"the twins' status (TwinsStatus: id, running, followed, horizon, started_at, request, omega, series [{name, t, x, mu, failed_at}] of the shaken copy, the one left alone and the null twins, result — shaken, left_alone, nulls (each copy's failure), advance, null_spread, beyond_null, text — once done —, current_run, ended)"#, body = crate::lab::twins::TwinsStatus),
+        (status = 200, description = r#"the twins' status (TwinsStatus: id, running, followed, horizon, started_at, request, omega, series [{name, t, x, mu, failed_at}] of the shaken copy, the one left alone and the null twins, result — shaken, left_alone, nulls (each copy's failure), advance, null_spread, beyond_null, text — once done —, current_run, ended)"#, body = crate::lab::jobs::twins::TwinsStatus),
         (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
         (status = 409, description = r#"no twin faults are running"#, body = crate::lab::api::ErrorBody),
     )
@@ -1029,14 +1029,14 @@ async fn twins_reply(s: &AppState, c: Command, ok: StatusCode) -> Result<Respons
 }
 
 /// Compute the normal modes of a copy of the live world and keep one mode's shape (`{}` for
-/// the mode a knock excites most; see [`crate::lab::mode::ModeRequest`]): 202 with its status.
+/// the mode a knock excites most; see [`crate::lab::jobs::mode::ModeRequest`]): 202 with its status.
 #[utoipa::path(
     post,
     path = r#"/mode"#,
     summary = r#"Compute the normal modes of a copy of the live world (its first stick state) beside the running simulation, and keep one mode's shape on the grains to animate (one at a time; the eigensolver within 2 GiB and one core; phases as mode_progress events, the end as mode_ended). The default, excited: the mode a knock of the top plate (v_z += 0.01) excites most; plate: the mode in which the top plate moves most"#,
-    request_body(content = crate::lab::mode::ModeRequest, content_type = r#"application/json"#),
+    request_body(content = crate::lab::jobs::mode::ModeRequest, content_type = r#"application/json"#),
     responses(
-        (status = 202, description = r#"the mode's status (ModeStatus: id, running, cancelling, phase {name: finding_stick | network | solving (with dofs) | projecting}, elapsed_s, started_at, current_run, request, result — which, t, copied_at, mode {index, omega, participation_ratio, z_polarisation, plate_participation, gamma, zeta, excitation}, q, omega_af, dofs_solved, zero_modes, unstable_modes, solve_s, positions and shape (x y z per grain), plate_shape, plate_position — once done —, ended)"#, body = crate::lab::mode::ModeStatus),
+        (status = 202, description = r#"the mode's status (ModeStatus: id, running, cancelling, phase {name: finding_stick | network | solving (with dofs) | projecting}, elapsed_s, started_at, current_run, request, result — which, t, copied_at, mode {index, omega, participation_ratio, z_polarisation, plate_participation, gamma, zeta, excitation}, q, omega_af, dofs_solved, zero_modes, unstable_modes, solve_s, positions and shape (x y z per grain), plate_shape, plate_position — once done —, ended)"#, body = crate::lab::jobs::mode::ModeStatus),
         (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
         (status = 409, description = r#"the mode is already being computed (or a cancelled eigensolve is still finishing)"#, body = crate::lab::api::ErrorBody),
         (status = 415, description = r#"the body is not sent as application/json"#, body = crate::lab::api::ErrorBody),
@@ -1047,7 +1047,7 @@ async fn post_mode(
     headers: HeaderMap,
     body: Bytes,
 ) -> Result<Response, ApiError> {
-    let req: crate::lab::mode::ModeRequest = json_body(&headers, &body)?;
+    let req: crate::lab::jobs::mode::ModeRequest = json_body(&headers, &body)?;
     mode_reply(&s, Command::Mode(req), StatusCode::ACCEPTED).await
 }
 
@@ -1056,7 +1056,7 @@ async fn post_mode(
     path = r#"/mode"#,
     summary = r#"The mode being computed, or the last one (null when none has been)"#,
     responses(
-        (status = 200, description = r#"the mode's status (ModeStatus: id, running, cancelling, phase {name: finding_stick | network | solving (with dofs) | projecting}, elapsed_s, started_at, current_run, request, result — which, t, copied_at, mode {index, omega, participation_ratio, z_polarisation, plate_participation, gamma, zeta, excitation}, q, omega_af, dofs_solved, zero_modes, unstable_modes, solve_s, positions and shape (x y z per grain), plate_shape, plate_position — once done —, ended)"#, body = Option<crate::lab::mode::ModeStatus>),
+        (status = 200, description = r#"the mode's status (ModeStatus: id, running, cancelling, phase {name: finding_stick | network | solving (with dofs) | projecting}, elapsed_s, started_at, current_run, request, result — which, t, copied_at, mode {index, omega, participation_ratio, z_polarisation, plate_participation, gamma, zeta, excitation}, q, omega_af, dofs_solved, zero_modes, unstable_modes, solve_s, positions and shape (x y z per grain), plate_shape, plate_position — once done —, ended)"#, body = Option<crate::lab::jobs::mode::ModeStatus>),
         (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
     )
 )]
@@ -1069,7 +1069,7 @@ async fn get_mode(State(s): State<AppState>) -> Result<Response, ApiError> {
     path = r#"/mode"#,
     summary = r#"Cancel the mode's computation (it takes effect when the eigensolve returns)"#,
     responses(
-        (status = 200, description = r#"the mode's status (ModeStatus: id, running, cancelling, phase {name: finding_stick | network | solving (with dofs) | projecting}, elapsed_s, started_at, current_run, request, result — which, t, copied_at, mode {index, omega, participation_ratio, z_polarisation, plate_participation, gamma, zeta, excitation}, q, omega_af, dofs_solved, zero_modes, unstable_modes, solve_s, positions and shape (x y z per grain), plate_shape, plate_position — once done —, ended)"#, body = crate::lab::mode::ModeStatus),
+        (status = 200, description = r#"the mode's status (ModeStatus: id, running, cancelling, phase {name: finding_stick | network | solving (with dofs) | projecting}, elapsed_s, started_at, current_run, request, result — which, t, copied_at, mode {index, omega, participation_ratio, z_polarisation, plate_participation, gamma, zeta, excitation}, q, omega_af, dofs_solved, zero_modes, unstable_modes, solve_s, positions and shape (x y z per grain), plate_shape, plate_position — once done —, ended)"#, body = crate::lab::jobs::mode::ModeStatus),
         (status = 400, description = r#"bad input"#, body = crate::lab::api::ErrorBody),
         (status = 409, description = r#"no mode is being computed"#, body = crate::lab::api::ErrorBody),
     )

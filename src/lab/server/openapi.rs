@@ -13,11 +13,11 @@ use crate::lab::api::{
     Clock, ErrorBody, Frame, Geometry, History, PerturbRequest, PresetInfo, ResetRequest,
     SpectrumStarted, StateInfo,
 };
-use crate::lab::knock::{KnockRequest, KnockStatus};
-use crate::lab::mode::{ModeRequest, ModeStatus};
-use crate::lab::scan::{ScanRequest, ScanStatus};
+use crate::lab::jobs::knock::{KnockRequest, KnockStatus};
+use crate::lab::jobs::mode::{ModeRequest, ModeStatus};
+use crate::lab::jobs::scan::{ScanRequest, ScanStatus};
+use crate::lab::jobs::twins::{TwinsRequest, TwinsStatus};
 use crate::lab::song::SongView;
-use crate::lab::twins::{TwinsRequest, TwinsStatus};
 use crate::measure::spectrum::{Spectrum, SpectrumOptions};
 use serde_json::{json, Value};
 use utoipa::OpenApi;

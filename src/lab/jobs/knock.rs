@@ -9,13 +9,14 @@
 //!
 //! Units: time in sqrt(m/k_m), ω in rad per time unit, forces in units of the load p₀ Lx Ly.
 
+use super::{Job, JobBudget, JobInfo, JobReport, Lab, Report, Work};
 use crate::lab::error::CommandError;
-use crate::lab::scan::shown;
+use crate::lab::jobs::scan::shown;
 use crate::measure::acoustics::ringdown::{
     hann_power, Knock, Linearity, RingdownOptions, StateRing, MAX_PLATE_KICK, MAX_PRESSURE_KICK,
 };
 use serde::{Deserialize, Serialize};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::Arc;
 
 /// What a cancelled knock's status says it ended with.
@@ -274,29 +275,196 @@ pub struct KnockStatus {
     /// Why it ended without a result (cancelled, or an error).
     #[schema(required = true)]
     pub ended: Option<String>,
+    /// Its budget.
+    pub budget: JobBudget,
 }
 
-/// The knock the worker keeps: the running one's flags, or the last one's outcome.
-pub(crate) struct LabKnock {
-    pub(crate) status: KnockStatus,
-    pub(crate) cancel: Arc<AtomicBool>,
-    /// Time followed, as f64 bits.
-    pub(crate) followed: Arc<AtomicU64>,
-    /// The worker's run the knocked state belongs to.
-    pub(crate) run: u64,
+/// The knock as the lab keeps it: its status (progress and outcome written in by the slot).
+pub struct KnockJob {
+    status: KnockStatus,
 }
 
-impl LabKnock {
-    /// The status now (the time followed read from the running knock's counter).
-    /// The status now, `run` the worker's current run.
-    pub(crate) fn status(&self, run: u64) -> KnockStatus {
+/// What the knock kind keeps between knocks.
+#[derive(Default)]
+pub struct KnockShelf {
+    /// ω_ring of the latest knock of this run that found a clean ring [rad/time].
+    pub ring: Option<f64>,
+}
+
+/// Progress is reported every this much followed time [time units].
+const KNOCK_PROGRESS_EVERY: f64 = 2.0;
+
+impl Job for KnockJob {
+    const KIND: &'static str = "knock";
+    const NONE_RUNNING: &'static str = "no knock is ringing";
+    type Request = KnockRequest;
+    /// Time followed [time units].
+    type Progress = f64;
+    type Output = Box<KnockResult>;
+    type Status = KnockStatus;
+    /// Time followed, of the horizon [time units].
+    type Tick = (f64, f64);
+    type Ended = KnockStatus;
+    type Shelf = KnockShelf;
+
+    fn start(
+        req: KnockRequest,
+        id: u64,
+        lab: &Lab,
+    ) -> Result<(Self, JobBudget, Work<Self>), CommandError> {
+        let w = lab.world;
+        let opts = req.options(w.dt())?;
+        // the forcing is not the fault's ring: a perturbed world's copy is knocked with its
+        // perturbation off (its pressure steps back to p₀ with the knock)
+        let (copy, perturbation_removed) = super::unperturbed(w);
+        let slipping = lab.slipping;
+        let load = w.pressure() * w.bx.lx * w.bx.ly;
+        let horizon = opts.horizon;
+        let budget = JobBudget {
+            grain_steps: w.n_grains() as f64 * (horizon / w.dt()).ceil(),
+            memory_bytes: (super::copy_bytes(w) + traces_bytes(horizon, opts.sample_every)) as f64,
+            threads: 1,
+        };
+        let work: Work<Self> = Box::new(move |cancel, progress| {
+            let mut told = 0.0;
+            let mut followed = |t: f64| {
+                if t - told >= KNOCK_PROGRESS_EVERY - 1e-9 {
+                    told = t;
+                    progress(t);
+                }
+            };
+            match crate::measure::acoustics::ringdown::ring_state_observed(
+                &copy,
+                &opts,
+                cancel,
+                &mut followed,
+            ) {
+                Ok(r) => Ok(Some(Box::new(KnockResult::of(
+                    &r,
+                    &opts,
+                    load,
+                    slipping,
+                    perturbation_removed,
+                )))),
+                Err(_) if cancel.load(Ordering::Relaxed) => Ok(None),
+                Err(e) => Err(e.to_string()),
+            }
+        });
+        let status = KnockStatus {
+            id,
+            running: true,
+            followed: 0.0,
+            horizon,
+            started_at: w.time(),
+            request: req,
+            result: None,
+            ended: None,
+            current_run: true,
+            budget,
+        };
+        Ok((Self { status }, budget, work))
+    }
+
+    fn progress(&mut self, _: &JobInfo, followed: f64, _: &Lab) -> Option<(f64, f64)> {
+        self.status.followed = followed;
+        Some((followed, self.status.horizon))
+    }
+
+    fn finish(
+        &mut self,
+        info: &JobInfo,
+        result: Result<Option<Box<KnockResult>>, String>,
+        shelf: &mut KnockShelf,
+        lab: &mut Lab,
+    ) -> String {
+        let id = info.id;
+        let status = &mut self.status;
+        status.running = false;
+        status.followed = status.horizon;
+        let pi = std::f64::consts::PI;
+        let text = match result {
+            Ok(Some(r)) => {
+                let removed = r.perturbation_removed.map_or(String::new(), |_| {
+                    " (a copy with the perturbation switched off at the knock)".into()
+                });
+                let text = match (r.omega_ring, r.q) {
+                    (Some(w), q) if r.clean => format!(
+                        "knock {id} rang at ω_ring = {:.3}π (Q = {}); Eq. (1)'s ω_AF = {:.3}π{}{removed}",
+                        w / pi,
+                        q.map_or("∞".into(), |q| format!("{q:.1}")),
+                        r.omega_af / pi,
+                        if r.slipping {
+                            " (the state was slipping: the ring is the slip's)"
+                        } else {
+                            ""
+                        }
+                    ),
+                    (Some(w), _) => format!(
+                        "knock {id}: no clean ring (the fit's strongest mode at {:.3}π leaves {:.0} % of the signal unexplained{}){removed}; ω_ring is unchanged",
+                        w / pi,
+                        100.0 * r.residual,
+                        if r.gamma.is_some_and(|g| g <= 0.0) {
+                            ", and it does not decay"
+                        } else {
+                            ""
+                        }
+                    ),
+                    (None, _) => format!("knock {id}: no ring above 0.15π found{removed}"),
+                };
+                // a knock of an earlier run (reset or restored since) says nothing of this
+                // one, and only a clean ring stands for the fault's
+                if r.omega_ring.is_some() && r.clean && info.current_run {
+                    shelf.ring = r.omega_ring;
+                }
+                status.result = Some(Arc::from(r));
+                text
+            }
+            Ok(None) => {
+                status.ended = Some(KNOCK_CANCELLED.into());
+                status.followed = 0.0;
+                format!("knock {id} cancelled")
+            }
+            Err(e) => {
+                status.ended = Some(e.clone());
+                lab.error(format!("knock {id} failed: {e}"));
+                format!("knock {id} failed: {e}")
+            }
+        };
+        text
+    }
+
+    fn ended(&self, info: &JobInfo) -> Option<KnockStatus> {
+        Some(self.status(info))
+    }
+
+    fn status(&self, info: &JobInfo) -> KnockStatus {
         let mut s = self.status.clone();
-        if s.running {
-            s.followed = f64::from_bits(self.followed.load(Ordering::Relaxed));
-        }
-        s.current_run = self.run == run;
+        s.current_run = info.current_run;
         s
     }
+
+    fn busy(&self, _: &JobInfo) -> CommandError {
+        CommandError::conflict(
+            "a knock is already ringing; wait for it or cancel it (DELETE /api/knock)",
+        )
+    }
+
+    fn wrap(id: u64, report: Report<Self>) -> JobReport {
+        JobReport::Knock(id, report)
+    }
+
+    fn new_run(shelf: &mut KnockShelf, _: Option<(&Self, &JobInfo)>) -> Option<KnockStatus> {
+        // a ring measured on another run says nothing of this one
+        shelf.ring = None;
+        None
+    }
+}
+
+/// Memory of a knock's kept traces: a few signals sampled every `every` for `horizon`
+/// [bytes].
+fn traces_bytes(horizon: f64, every: f64) -> usize {
+    const SIGNALS: usize = 8;
+    SIGNALS * std::mem::size_of::<f64>() * ((horizon / every).ceil() as usize + 1)
 }
 
 #[cfg(test)]

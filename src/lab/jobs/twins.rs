@@ -11,10 +11,11 @@
 //!
 //! Units: time in sqrt(m/k_m), x in d, ω in rad per time unit.
 
+use super::{Job, JobBudget, JobInfo, JobReport, Lab, Report, Work};
 use crate::engine::state::config::{PerturbationForm, MAX_PERTURBATION_AMPLITUDE};
 use crate::engine::World;
 use crate::lab::error::CommandError;
-use crate::lab::scan::shown;
+use crate::lab::jobs::scan::shown;
 use crate::measure::trigger::{
     BranchResult, CopyKind, CopyLimits, CopyOutcome, CopyRun, CopySpec, Shape,
 };
@@ -284,6 +285,8 @@ pub struct TwinsStatus {
     /// Why they ended without a result (cancelled, or an error).
     #[schema(required = true)]
     pub ended: Option<String>,
+    /// Their budget.
+    pub budget: JobBudget,
 }
 
 /// A piece of the copies' signals, sent back as they go.
@@ -354,24 +357,91 @@ pub(crate) fn run(
     Ok(Some(done.into_iter().flatten().collect()))
 }
 
-/// The twins the worker keeps: the running one's cancel flag, or the last one's outcome.
-pub(crate) struct LabTwins {
-    pub(crate) status: TwinsStatus,
-    pub(crate) cancel: std::sync::Arc<AtomicBool>,
-    /// The worker's run the forked state belongs to.
-    pub(crate) run: u64,
+/// The twins as the lab keeps them: their status (signals and outcome written in by the
+/// slot).
+pub struct TwinsJob {
+    status: TwinsStatus,
 }
 
-impl LabTwins {
-    /// The status now, `run` the worker's current run.
-    pub(crate) fn status(&self, run: u64) -> TwinsStatus {
-        let mut s = self.status.clone();
-        s.current_run = self.run == run;
-        s
+/// The twins report their signals this often [wall seconds].
+const TWINS_REPORT_EVERY: f64 = 0.5;
+
+impl Job for TwinsJob {
+    const KIND: &'static str = "twin faults";
+    const NONE_RUNNING: &'static str = "no twin faults are running";
+    type Request = TwinsRequest;
+    type Progress = Box<TwinsProgress>;
+    type Output = Vec<CopyOutcome>;
+    type Status = TwinsStatus;
+    /// Time followed, of the horizon [time units].
+    type Tick = (f64, f64);
+    /// The status without the signals (they are in `GET /api/twins`).
+    type Ended = TwinsStatus;
+    type Shelf = ();
+
+    /// Refused while a slip is under way: the twins time the next failure from a stuck fault.
+    fn start(
+        req: TwinsRequest,
+        id: u64,
+        lab: &Lab,
+    ) -> Result<(Self, JobBudget, Work<Self>), CommandError> {
+        let w = lab.world;
+        let live = &w.perturbation;
+        let omega = req.omega.unwrap_or_else(|| {
+            if live.is_active() {
+                live.omega
+            } else {
+                lab.ring.map_or_else(|| w.omega_af(), |r| r.0)
+            }
+        });
+        let (specs, limits) = req.copies(omega)?;
+        // a fork mid-slip times the tail of that slip, which the copies' detectors (started
+        // at the fork) class by its rest alone: the twins start from a stuck state
+        if lab.slipping {
+            return Err(CommandError::conflict(
+                "a slip is under way (a failure or a micro-slip): twin faults time the next failure from a stuck fault; ask again in a stick phase (no FAILURE or slipping label)",
+            ));
+        }
+        // the copies start unperturbed whatever the live fault does: the shaken one gets
+        // only its own perturbation
+        let (copy, _) = super::unperturbed(w);
+        let copies = specs.len();
+        let budget = JobBudget {
+            grain_steps: (copies * w.n_grains()) as f64 * (limits.cap / w.dt()).ceil(),
+            memory_bytes: (copies * super::copy_bytes(w)
+                + copies * 3 * 8 * (limits.cap / TWINS_SERIES_EVERY).ceil() as usize)
+                as f64,
+            threads: 1,
+        };
+        let (run_specs, run_limits) = (specs.clone(), limits);
+        let work: Work<Self> = Box::new(move |cancel, progress| {
+            run(
+                &copy,
+                &run_specs,
+                &run_limits,
+                cancel,
+                TWINS_REPORT_EVERY,
+                |p| progress(Box::new(p)),
+            )
+        });
+        let status = TwinsStatus {
+            id,
+            running: true,
+            followed: 0.0,
+            horizon: limits.cap,
+            started_at: w.time(),
+            request: req,
+            omega,
+            series: series_names(&specs),
+            result: None,
+            current_run: true,
+            ended: None,
+            budget,
+        };
+        Ok((Self { status }, budget, work))
     }
 
-    /// Add a piece of the copies' signals.
-    pub(crate) fn add(&mut self, p: TwinsProgress) {
+    fn progress(&mut self, _: &JobInfo, p: Box<TwinsProgress>, _: &Lab) -> Option<(f64, f64)> {
         self.status.followed = p.followed;
         for (series, (points, failed)) in self.status.series.iter_mut().zip(p.points) {
             for [t, x, mu] in points {
@@ -383,10 +453,17 @@ impl LabTwins {
                 series.failed_at = failed;
             }
         }
+        Some((self.status.followed, self.status.horizon))
     }
 
-    /// The end: the result, or why none.
-    pub(crate) fn finish(&mut self, result: Result<Option<Vec<CopyOutcome>>, String>) {
+    fn finish(
+        &mut self,
+        info: &JobInfo,
+        result: Result<Option<Vec<CopyOutcome>>, String>,
+        _: &mut (),
+        _: &mut Lab,
+    ) -> String {
+        let id = info.id;
         self.status.running = false;
         match result {
             Ok(Some(outcomes)) => {
@@ -399,6 +476,38 @@ impl LabTwins {
             Ok(None) => self.status.ended = Some(TWINS_CANCELLED.into()),
             Err(e) => self.status.ended = Some(e),
         }
+        match (&self.status.result, &self.status.ended) {
+            (Some(r), _) => format!("twin faults {id}: {}", r.text),
+            (None, Some(e)) => format!("twin faults {id}: {e}"),
+            (None, None) => format!("twin faults {id} ended"),
+        }
+    }
+
+    fn ended(&self, info: &JobInfo) -> Option<TwinsStatus> {
+        // the event says how they ended; the signals are in GET /api/twins
+        let mut brief = self.status(info);
+        brief.series.iter_mut().for_each(|s| {
+            s.t.clear();
+            s.x.clear();
+            s.mu.clear();
+        });
+        Some(brief)
+    }
+
+    fn status(&self, info: &JobInfo) -> TwinsStatus {
+        let mut s = self.status.clone();
+        s.current_run = info.current_run;
+        s
+    }
+
+    fn busy(&self, _: &JobInfo) -> CommandError {
+        CommandError::conflict(
+            "twin faults are already running; wait for them or cancel them (DELETE /api/twins)",
+        )
+    }
+
+    fn wrap(id: u64, report: Report<Self>) -> JobReport {
+        JobReport::Twins(id, report)
     }
 }
 

@@ -15,6 +15,7 @@
 //! Units: time in sqrt(m/k_m), ω in rad per time unit, Γ in 1 per time unit, positions in
 //! grain diameters d; the shape is relative (its largest translation 1).
 
+use super::{Job, JobBudget, JobInfo, JobReport, Lab, Report, Work};
 use crate::engine::World;
 use crate::lab::error::CommandError;
 use crate::measure::acoustics::modes::{
@@ -22,7 +23,7 @@ use crate::measure::acoustics::modes::{
 };
 use crate::measure::acoustics::ringdown::Knock;
 use serde::{Deserialize, Serialize};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 /// The eigensolver's memory budget in the lab [bytes]: the default state (1 100 grains,
@@ -119,115 +120,141 @@ pub struct ModeStatus {
     /// Why it ended without a result (cancelled, or an error).
     #[schema(required = true)]
     pub ended: Option<String>,
+    /// Its budget.
+    pub budget: JobBudget,
 }
 
-/// The phase as the job's counter holds it: 0 none yet, 1 network, 2 + dofs solving,
-/// `u64::MAX − 1` finding the stick state, `u64::MAX` projecting.
-fn phase_code(p: ModesPhase) -> u64 {
-    match p {
-        ModesPhase::FindingStick => u64::MAX - 1,
-        ModesPhase::Network => 1,
-        ModesPhase::Solving { dofs } => 2 + dofs as u64,
-        ModesPhase::Projecting => u64::MAX,
-    }
+/// The mode job as the lab keeps it: its status (phases and outcome written in by the slot).
+pub struct ModeJob {
+    status: ModeStatus,
 }
 
-fn phase_of(code: u64) -> Option<ModesPhase> {
-    match code {
-        0 => None,
-        1 => Some(ModesPhase::Network),
-        u64::MAX => Some(ModesPhase::Projecting),
-        c if c == u64::MAX - 1 => Some(ModesPhase::FindingStick),
-        c => Some(ModesPhase::Solving {
-            dofs: (c - 2) as usize,
-        }),
-    }
-}
+impl Job for ModeJob {
+    const KIND: &'static str = "mode";
+    const NONE_RUNNING: &'static str = "no mode is being computed";
+    type Request = ModeRequest;
+    type Progress = ModesPhase;
+    type Output = Box<ModeResult>;
+    type Status = ModeStatus;
+    /// The phase begun, and the wall-clock seconds since the start.
+    type Tick = (ModesPhase, f64);
+    type Ended = ModeStatus;
+    type Shelf = ();
 
-/// The mode job the worker keeps: the running one's flags, or the last one's outcome.
-pub(crate) struct LabMode {
-    pub(crate) status: ModeStatus,
-    pub(crate) cancel: Arc<AtomicBool>,
-    phase: Arc<AtomicU64>,
-    started: std::time::Instant,
-    /// The worker's run the state belongs to.
-    pub(crate) run: u64,
-}
-
-impl LabMode {
-    /// The status now, `run` the worker's current run.
-    pub(crate) fn status(&self, run: u64) -> ModeStatus {
-        let mut s = self.status.clone();
-        if s.running {
-            s.phase = phase_of(self.phase.load(Ordering::Relaxed));
-            s.elapsed_s = self.started.elapsed().as_secs_f64();
-            s.cancelling = self.cancel.load(Ordering::Relaxed);
-        }
-        s.current_run = self.run == run;
-        s
-    }
-
-    /// The job has ended: its outcome recorded, `elapsed_s` what it took.
-    pub(crate) fn finish(&mut self, result: Result<Option<Arc<ModeResult>>, String>) {
-        self.status.running = false;
-        self.status.cancelling = false;
-        self.status.phase = None;
-        self.status.elapsed_s = self.started.elapsed().as_secs_f64();
-        match result {
-            Ok(Some(r)) => self.status.result = Some(r),
-            Ok(None) => self.status.ended = Some(MODE_CANCELLED.into()),
-            Err(e) => self.status.ended = Some(e),
-        }
-    }
-}
-
-/// A mode job for a copy of the live world: its state kept by the worker, and the work to run
-/// on its own thread (`report(phase)` told each phase as it starts).
-pub(crate) fn mode_job(
-    id: u64,
-    req: ModeRequest,
-    live: &World,
-    run: u64,
-    mut report: impl FnMut(ModesPhase) + Send + 'static,
-) -> (
-    LabMode,
-    impl FnOnce() -> Result<Option<Box<ModeResult>>, String> + Send + 'static,
-) {
-    let cancel = Arc::new(AtomicBool::new(false));
-    let phase = Arc::new(AtomicU64::new(0));
-    let copy = live.clone();
-    let job = LabMode {
-        status: ModeStatus {
+    fn start(
+        req: ModeRequest,
+        id: u64,
+        lab: &Lab,
+    ) -> Result<(Self, JobBudget, Work<Self>), CommandError> {
+        let w = lab.world;
+        let copy = w.clone();
+        let budget = JobBudget {
+            grain_steps: w.n_grains() as f64 * (MODE_STICK_WITHIN / w.dt()).ceil(),
+            memory_bytes: (LAB_MODES_MEMORY + super::copy_bytes(w)) as f64,
+            threads: 1,
+        };
+        let work: Work<Self> = Box::new(move |cancel, progress| {
+            match compute(copy, req, cancel, progress) {
+                // a cancel that came during the last phase is a cancel all the same
+                Ok(_) if cancel.load(Ordering::Relaxed) => Ok(None),
+                Ok(r) => Ok(Some(Box::new(r))),
+                Err(_) if cancel.load(Ordering::Relaxed) => Ok(None),
+                Err(e) => Err(e.to_string()),
+            }
+        });
+        let status = ModeStatus {
             id,
             running: true,
             cancelling: false,
             phase: None,
             elapsed_s: 0.0,
-            started_at: live.time(),
+            started_at: w.time(),
             current_run: true,
             request: req,
             result: None,
             ended: None,
-        },
-        cancel: cancel.clone(),
-        phase: phase.clone(),
-        started: std::time::Instant::now(),
-        run,
-    };
-    let work = move || {
-        let mut progress = |p: ModesPhase| {
-            phase.store(phase_code(p), Ordering::Relaxed);
-            report(p);
+            budget,
         };
-        match compute(copy, req, &cancel, &mut progress) {
-            // a cancel that came during the last phase is a cancel all the same
-            Ok(_) if cancel.load(Ordering::Relaxed) => Ok(None),
-            Ok(r) => Ok(Some(Box::new(r))),
-            Err(_) if cancel.load(Ordering::Relaxed) => Ok(None),
-            Err(e) => Err(e.to_string()),
+        Ok((Self { status }, budget, work))
+    }
+
+    fn progress(
+        &mut self,
+        info: &JobInfo,
+        phase: ModesPhase,
+        _: &Lab,
+    ) -> Option<(ModesPhase, f64)> {
+        self.status.phase = Some(phase);
+        Some((phase, info.elapsed_s))
+    }
+
+    fn finish(
+        &mut self,
+        info: &JobInfo,
+        result: Result<Option<Box<ModeResult>>, String>,
+        _: &mut (),
+        lab: &mut Lab,
+    ) -> String {
+        let id = info.id;
+        let pi = std::f64::consts::PI;
+        let text = match &result {
+            Ok(Some(r)) => format!(
+                "mode {id}: ω = {:.3}π (Q = {}), {:.0} % of a knock's response, plate share {:.2}, of the state at t = {:.2}; solved in {:.1} s",
+                r.mode.omega / pi,
+                r.q.map_or("∞".into(), |q| format!("{q:.1}")),
+                100.0 * r.mode.excitation,
+                r.mode.plate_participation,
+                r.t,
+                r.solve_s
+            ),
+            Ok(None) => format!("mode {id} cancelled"),
+            Err(e) => {
+                lab.error(format!("mode {id} failed: {e}"));
+                format!("mode {id} failed: {e}")
+            }
+        };
+        let s = &mut self.status;
+        s.running = false;
+        s.cancelling = false;
+        s.phase = None;
+        s.elapsed_s = info.elapsed_s;
+        match result {
+            Ok(Some(r)) => s.result = Some(Arc::from(r)),
+            Ok(None) => s.ended = Some(MODE_CANCELLED.into()),
+            Err(e) => s.ended = Some(e),
         }
-    };
-    (job, work)
+        text
+    }
+
+    fn ended(&self, info: &JobInfo) -> Option<ModeStatus> {
+        Some(self.status(info))
+    }
+
+    fn status(&self, info: &JobInfo) -> ModeStatus {
+        let mut s = self.status.clone();
+        if s.running {
+            s.elapsed_s = info.elapsed_s;
+            s.cancelling = info.cancelling;
+        }
+        s.current_run = info.current_run;
+        s
+    }
+
+    fn busy(&self, info: &JobInfo) -> CommandError {
+        if info.cancelling {
+            CommandError::conflict(
+                "the cancelled mode's eigensolve is still finishing (it cannot be interrupted); try again when mode_ended arrives",
+            )
+        } else {
+            CommandError::conflict(
+                "the mode is already being computed; wait for it or cancel it (DELETE /api/mode)",
+            )
+        }
+    }
+
+    fn wrap(id: u64, report: Report<Self>) -> JobReport {
+        JobReport::Mode(id, report)
+    }
 }
 
 /// The modes of `live`'s first stick state (itself when stuck) and the asked mode's shape.
@@ -283,43 +310,13 @@ fn compute(
     })
 }
 
-/// The request checked (the body is its only input; nothing to bound beyond the enum), and
-/// the worker's refusal while a job runs.
-pub(crate) fn refuse_while_running(job: Option<&LabMode>) -> Result<(), CommandError> {
-    match job {
-        Some(j) if j.status.running && j.cancel.load(Ordering::Relaxed) => {
-            Err(CommandError::conflict(
-                "the cancelled mode's eigensolve is still finishing (it cannot be interrupted); try again when mode_ended arrives",
-            ))
-        }
-        Some(j) if j.status.running => Err(CommandError::conflict(
-            "the mode is already being computed; wait for it or cancel it (DELETE /api/mode)",
-        )),
-        _ => Ok(()),
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    /// Every phase survives the job's counter, and the request's JSON takes its default and
-    /// refuses what it does not know.
+    /// The request's JSON takes its default and refuses what it does not know.
     #[test]
-    fn phases_round_trip_and_the_request_is_strict() {
-        for p in [
-            ModesPhase::Network,
-            ModesPhase::Solving { dofs: 0 },
-            ModesPhase::Solving { dofs: 6603 },
-            ModesPhase::Solving {
-                dofs: u32::MAX as usize,
-            },
-            ModesPhase::Projecting,
-            ModesPhase::FindingStick,
-        ] {
-            assert_eq!(phase_of(phase_code(p)), Some(p));
-        }
-        assert_eq!(phase_of(0), None);
+    fn the_request_is_strict() {
         let r: ModeRequest = serde_json::from_str("{}").unwrap();
         assert_eq!(r.which, ModeWhich::Excited);
         let r: ModeRequest = serde_json::from_str(r#"{"which": "plate"}"#).unwrap();

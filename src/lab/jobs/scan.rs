@@ -3,12 +3,16 @@
 //! the other), reports its progress as events and in `GET /api/scan`, and can be cancelled
 //! (`DELETE /api/scan`). The request's sizes are bounded by a budget of simulated time.
 
+use super::{Job, JobBudget, JobInfo, JobReport, Lab, OnNewRun, Report, Work};
 use crate::engine::state::config::PerturbationForm;
 use crate::lab::error::CommandError;
 use crate::measure::scan::{omega_grid, ScanOptions, ScanResult};
 use serde::{Deserialize, Serialize};
-use std::sync::atomic::{AtomicBool, AtomicUsize};
+use std::sync::atomic::Ordering;
 use std::sync::Arc;
+
+/// What a scan running when a reset or a restore starts a new run ends with.
+pub const SCAN_DROPPED: &str = "a new run (a reset or a restore) dropped the scan of the old one";
 
 /// Largest simulated time a lab scan may step, copies and the run collecting the states
 /// together [time units]: about 10 minutes of one core here.
@@ -198,23 +202,144 @@ pub struct ScanStatus {
     /// Why it ended without a result (cancelled, or an error).
     #[schema(required = true)]
     pub ended: Option<String>,
+    /// Its budget.
+    pub budget: JobBudget,
 }
 
-/// The scan the worker keeps: the running one's flags, or the last one's outcome.
-pub(crate) struct LabScan {
-    pub(crate) status: ScanStatus,
-    pub(crate) cancel: Arc<AtomicBool>,
-    pub(crate) done: Arc<AtomicUsize>,
+/// The scan as the lab keeps it: its status (progress and outcome written in by the slot).
+pub struct ScanJob {
+    status: ScanStatus,
 }
 
-impl LabScan {
-    /// The status now (the finished copies read from the running scan's counter).
-    pub(crate) fn status(&self) -> ScanStatus {
-        let mut s = self.status.clone();
-        if s.running {
-            s.done = self.done.load(std::sync::atomic::Ordering::Relaxed);
-        }
-        s
+impl Job for ScanJob {
+    const KIND: &'static str = "resonance scan";
+    const NONE_RUNNING: &'static str = "no resonance scan is running";
+    // the scan belongs to the run it came from: a new run drops it at once (so a new scan
+    // can start), and what it reports later is dropped
+    const ON_NEW_RUN: OnNewRun = OnNewRun::Forget;
+    type Request = ScanRequest;
+    /// Copies finished, of all.
+    type Progress = (usize, usize);
+    type Output = Box<ScanResult>;
+    type Status = ScanStatus;
+    /// Copies finished, of all.
+    type Tick = (usize, usize);
+    type Ended = ScanStatus;
+    type Shelf = ();
+
+    fn start(
+        req: ScanRequest,
+        id: u64,
+        lab: &Lab,
+    ) -> Result<(Self, JobBudget, Work<Self>), CommandError> {
+        let opts = req.options()?;
+        let w = lab.world;
+        let mut copy = w.clone();
+        let budget = JobBudget {
+            grain_steps: w.n_grains() as f64 * (MAX_SCAN_TIME / w.dt()).ceil(),
+            // the copy stepping, and the stick states it collects
+            memory_bytes: ((1 + req.states) * super::copy_bytes(w)) as f64,
+            threads: 1,
+        };
+        let work: Work<Self> = Box::new(move |cancel, progress| {
+            let mut told = |d: usize, total: usize| progress((d, total));
+            match crate::measure::scan::scan(&mut copy, &opts, &mut told, cancel) {
+                Ok(r) => Ok(Some(Box::new(r))),
+                Err(_) if cancel.load(Ordering::Relaxed) => Ok(None),
+                Err(e) => Err(e.to_string()),
+            }
+        });
+        let status = ScanStatus {
+            id,
+            running: true,
+            done: 0,
+            total: req.copies(),
+            started_at: w.time(),
+            request: req,
+            result: None,
+            ended: None,
+            budget,
+        };
+        Ok((Self { status }, budget, work))
+    }
+
+    fn progress(&mut self, _: &JobInfo, p: (usize, usize), _: &Lab) -> Option<(usize, usize)> {
+        self.status.done = p.0;
+        Some(p)
+    }
+
+    fn finish(
+        &mut self,
+        info: &JobInfo,
+        result: Result<Option<Box<ScanResult>>, String>,
+        _: &mut (),
+        lab: &mut Lab,
+    ) -> String {
+        let id = info.id;
+        let status = &mut self.status;
+        status.running = false;
+        let text = match result {
+            Ok(Some(mut r)) => {
+                r.omega_ring = lab.ring.map(|(w, _)| w);
+                let pi = std::f64::consts::PI;
+                let best = r
+                    .points
+                    .iter()
+                    .filter(|p| p.time_to_slip.mean.is_finite())
+                    .min_by(|a, b| a.time_to_slip.mean.total_cmp(&b.time_to_slip.mean));
+                let text = match best {
+                    Some(b) => format!(
+                        "resonance scan {id} done: the shortest time to the next slip, {:.2}, at ω = {:.2}π ({}); ω_AF (Eq. 1) = {:.2}π{}",
+                        b.time_to_slip.mean,
+                        b.omega / pi,
+                        b.form,
+                        r.omega_af / pi,
+                        r.omega_ring.map_or(String::new(), |w| format!(", ω_ring (measured) = {:.2}π", w / pi))
+                    ),
+                    None => format!("resonance scan {id} done"),
+                };
+                status.result = Some(Arc::from(r));
+                text
+            }
+            Ok(None) => {
+                status.ended = Some(crate::measure::scan::CANCELLED.into());
+                format!("resonance scan {id} cancelled")
+            }
+            Err(e) => {
+                status.ended = Some(e.clone());
+                lab.error(format!("resonance scan {id} failed: {e}"));
+                format!("resonance scan {id} failed: {e}")
+            }
+        };
+        text
+    }
+
+    fn ended(&self, _: &JobInfo) -> Option<ScanStatus> {
+        Some(self.status.clone())
+    }
+
+    fn status(&self, _: &JobInfo) -> ScanStatus {
+        self.status.clone()
+    }
+
+    fn busy(&self, _: &JobInfo) -> CommandError {
+        CommandError::conflict(
+            "a resonance scan is already running; wait for it or cancel it (DELETE /api/scan)",
+        )
+    }
+
+    fn wrap(id: u64, report: Report<Self>) -> JobReport {
+        JobReport::Scan(id, report)
+    }
+
+    fn new_run(_: &mut (), forgotten: Option<(&Self, &JobInfo)>) -> Option<ScanStatus> {
+        // say so: a client holding the scan sees it end, not vanish
+        forgotten.map(|(job, _)| {
+            let mut status = job.status.clone();
+            status.running = false;
+            status.ended = Some(SCAN_DROPPED.into());
+            status
+        })
     }
 }
 
