@@ -402,6 +402,8 @@ pub struct SpectrumStarted {
     pub t: f64,
     /// The window T_w [time units].
     pub window: f64,
+    /// Its budget.
+    pub budget: crate::lab::jobs::budget::JobBudget,
 }
 
 /// `GET /api/clock`: the latest published frame's time, step, number and run state.

@@ -16,7 +16,6 @@ use crate::lab::api::{
     AlongSeries, CommandError, ConfigSummary, Event, Frame, PerturbRequest, PerturbationInfo,
     PreparationInfo, ResetRequest, SeismogramSample, StateInfo,
 };
-use crate::lab::jobs::announce::Announce;
 use crate::lab::jobs::knock::{KnockJob, KnockRequest, KnockStatus};
 use crate::lab::jobs::mode::{ModeJob, ModeRequest, ModeStatus};
 use crate::lab::jobs::scan::{ScanJob, ScanRequest, ScanStatus};
@@ -149,7 +148,11 @@ pub enum Reply {
     /// Snapshot bytes.
     Snapshot(Vec<u8>),
     /// A spectrum job was accepted.
-    SpectrumStarted { id: u64, t: f64 },
+    SpectrumStarted {
+        id: u64,
+        t: f64,
+        budget: crate::lab::jobs::JobBudget,
+    },
     /// The latest spectrum, if any.
     Spectrum(Option<Arc<Spectrum>>),
     /// The spectra along the run.
@@ -293,6 +296,24 @@ macro_rules! lab {
             ring,
         };
     };
+}
+
+/// Start a job in the worker's slot `$slot` (`lab::jobs::Slot::start`), the lab it sees
+/// borrowed field by field beside the slot (nothing is taken out, so a panic leaves the slot
+/// as it was); noted as its kind says. Its id and budget.
+macro_rules! start_job {
+    ($w:ident, $slot:ident, $req:expr) => {{
+        let started = {
+            lab!($w, lab);
+            $w.$slot.start($req, &lab, &$w.reports)
+        };
+        started.map(|(note, id, budget)| {
+            if let Some(n) = note {
+                $w.note(&n);
+            }
+            (id, budget)
+        })
+    }};
 }
 
 struct Worker {
@@ -578,31 +599,6 @@ impl Worker {
         self.probe.slips().in_slip() || self.world.top.vel.x.abs() > threshold
     }
 
-    /// Start a job of kind `J` in its slot (`slot` picks it); its id and budget.
-    fn start_job<J: Announce>(
-        &mut self,
-        req: J::Request,
-        slot: impl Fn(&mut Self) -> &mut Slot<J>,
-    ) -> Result<(u64, crate::lab::jobs::JobBudget), CommandError> {
-        let reports = self.reports.clone();
-        // the slot is taken out while the job sees the lab, and put back
-        let mut taken = std::mem::take(slot(self));
-        let started = {
-            lab!(self, lab);
-            taken.start(req, &lab, &reports)
-        };
-        *slot(self) = taken;
-        let (id, budget) = started?;
-        self.note(&format!(
-            "{} {id} started (at most {:.2e} grain-steps and {:.0} MB on {} thread)",
-            J::KIND,
-            budget.grain_steps,
-            budget.memory_bytes / 1e6,
-            budget.threads
-        ));
-        Ok((id, budget))
-    }
-
     /// A job's report, routed to its kind's slot; its end noted.
     fn job_report(&mut self, report: JobReport) -> Result<Reply, CommandError> {
         lab!(self, lab);
@@ -691,7 +687,7 @@ impl Worker {
             options: SpectrumOptions::default(),
             auto: true,
         };
-        if let Err(e) = self.start_job(req, |w| &mut w.spectra) {
+        if let Err(e) = start_job!(self, spectra, req) {
             self.spectra.shelf.auto_failed();
             let _ = self.events.send(Event::Error { message: e.error });
         }
@@ -989,9 +985,9 @@ impl Worker {
                     options,
                     auto: false,
                 };
-                let (id, _) = self.start_job(req, |w| &mut w.spectra)?;
+                let (id, budget) = start_job!(self, spectra, req)?;
                 let t = self.world.time();
-                Ok(Reply::SpectrumStarted { id, t })
+                Ok(Reply::SpectrumStarted { id, t, budget })
             }
             Command::AutoSpectra(every) => self.auto_spectra(every),
             Command::Along => Ok(Reply::Along(self.spectra.shelf.along_series())),
@@ -1001,25 +997,25 @@ impl Worker {
             }
             Command::Report(report) => self.job_report(report),
             Command::Scan(req) => {
-                self.start_job(*req, |w| &mut w.scan)?;
+                start_job!(self, scan, *req)?;
                 Ok(Reply::Scan(self.scan.status(self.run).map(Box::new)))
             }
             Command::CancelScan => Ok(Reply::Scan(Some(Box::new(self.scan.cancel(self.run)?)))),
             Command::ScanStatus => Ok(Reply::Scan(self.scan.status(self.run).map(Box::new))),
             Command::Knock(req) => {
-                self.start_job(*req, |w| &mut w.knock)?;
+                start_job!(self, knock, *req)?;
                 Ok(Reply::Knock(self.knock.status(self.run).map(Box::new)))
             }
             Command::CancelKnock => Ok(Reply::Knock(Some(Box::new(self.knock.cancel(self.run)?)))),
             Command::KnockStatus => Ok(Reply::Knock(self.knock.status(self.run).map(Box::new))),
             Command::Mode(req) => {
-                self.start_job(req, |w| &mut w.mode)?;
+                start_job!(self, mode, req)?;
                 Ok(Reply::Mode(self.mode.status(self.run).map(Box::new)))
             }
             Command::CancelMode => Ok(Reply::Mode(Some(Box::new(self.mode.cancel(self.run)?)))),
             Command::ModeStatus => Ok(Reply::Mode(self.mode.status(self.run).map(Box::new))),
             Command::Twins(req) => {
-                self.start_job(*req, |w| &mut w.twins)?;
+                start_job!(self, twins, *req)?;
                 Ok(Reply::Twins(self.twins.status(self.run).map(Box::new)))
             }
             Command::CancelTwins => Ok(Reply::Twins(Some(Box::new(self.twins.cancel(self.run)?)))),

@@ -282,6 +282,8 @@ pub struct KnockStatus {
 /// The knock as the lab keeps it: its status (progress and outcome written in by the slot).
 pub struct KnockJob {
     status: KnockStatus,
+    /// Time followed when the last progress was announced [time units].
+    told: f64,
 }
 
 /// What the knock kind keeps between knocks.
@@ -307,6 +309,10 @@ impl Job for KnockJob {
     type Ended = KnockStatus;
     type Shelf = KnockShelf;
 
+    fn check(req: &KnockRequest, lab: &Lab) -> Result<(), CommandError> {
+        req.options(lab.world.dt()).map(|_| ())
+    }
+
     fn start(
         req: KnockRequest,
         id: u64,
@@ -322,17 +328,13 @@ impl Job for KnockJob {
         let horizon = opts.horizon;
         let budget = JobBudget {
             grain_steps: w.n_grains() as f64 * (horizon / w.dt()).ceil(),
-            memory_bytes: (super::copy_bytes(w) + traces_bytes(horizon, opts.sample_every)) as f64,
+            // the job's copy and the knocked one the ring-down steps
+            memory_bytes: (2 * super::copy_bytes(w) + traces_bytes(horizon, opts.sample_every))
+                as f64,
             threads: 1,
         };
         let work: Work<Self> = Box::new(move |cancel, progress| {
-            let mut told = 0.0;
-            let mut followed = |t: f64| {
-                if t - told >= KNOCK_PROGRESS_EVERY - 1e-9 {
-                    told = t;
-                    progress(t);
-                }
-            };
+            let mut followed = |t: f64| progress(t);
             match crate::measure::acoustics::ringdown::ring_state_observed(
                 &copy,
                 &opts,
@@ -362,11 +364,16 @@ impl Job for KnockJob {
             current_run: true,
             budget,
         };
-        Ok((Self { status }, budget, work))
+        Ok((Self { status, told: 0.0 }, budget, work))
     }
 
     fn progress(&mut self, _: &JobInfo, followed: f64, _: &Lab) -> Option<(f64, f64)> {
+        // the status follows every report; the event every KNOCK_PROGRESS_EVERY
         self.status.followed = followed;
+        if followed - self.told < KNOCK_PROGRESS_EVERY - 1e-9 {
+            return None;
+        }
+        self.told = followed;
         Some((followed, self.status.horizon))
     }
 
@@ -441,6 +448,15 @@ impl Job for KnockJob {
         let mut s = self.status.clone();
         s.current_run = info.current_run;
         s
+    }
+
+    fn started_note(&self, info: &JobInfo) -> String {
+        format!(
+            "knock {} started ({}, followed for {} time units)",
+            info.id,
+            self.status.request.knock().label(),
+            self.status.horizon
+        )
     }
 
     fn busy(&self, _: &JobInfo) -> CommandError {

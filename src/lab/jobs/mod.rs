@@ -18,6 +18,7 @@
 //! the worker or the server (the worker hands a job what it needs in a [`Lab`]).
 
 pub mod announce;
+pub mod budget;
 pub mod knock;
 pub mod mode;
 pub mod scan;
@@ -32,6 +33,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 use tokio::sync::broadcast;
+
+pub(crate) use budget::copy_bytes;
+pub use budget::JobBudget;
 
 /// What a job's thread sends back to the worker: progress, then exactly one end.
 pub enum Report<J: Job> {
@@ -78,7 +82,8 @@ impl std::fmt::Debug for JobReport {
 pub type Reports = Arc<dyn Fn(JobReport) + Send + Sync>;
 
 /// What a job's thread runs: the work on its copy, given the cancel flag (checked by the
-/// measurement at least once per plate sample) and the progress callback.
+/// measurement at least every `measure::CANCEL_STEPS` steps; the modes' eigensolve only when
+/// it returns) and the progress callback.
 pub type Work<J> = Box<
     dyn FnOnce(
             &Arc<AtomicBool>,
@@ -111,18 +116,6 @@ impl Lab<'_> {
     }
 }
 
-/// A job's most work: simulated grain-steps of its copies and the memory it may take. Every
-/// kind states it before it starts; the request's own bounds keep it finite.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, utoipa::ToSchema)]
-pub struct JobBudget {
-    /// Grain-steps it steps at most (grains × steps, summed over its copies) [count].
-    pub grain_steps: f64,
-    /// Memory it holds at most beyond the live world [bytes].
-    pub memory_bytes: f64,
-    /// Threads it runs on [count].
-    pub threads: usize,
-}
-
 /// What the slot knows of one job: shown to its kind's status and end.
 pub struct JobInfo {
     /// Its number among the kind's jobs.
@@ -142,10 +135,10 @@ pub struct JobInfo {
 pub enum OnNewRun {
     /// They go on; their status says they are of an earlier run.
     Keep,
-    /// They are cancelled and count until they report back; what they report is dropped.
+    /// They are cancelled and count until they report back; their end is dropped.
     Cancel,
     /// They are cancelled and forgotten at once (the kind announces it), so a new one can
-    /// start.
+    /// start while the old thread finishes (it no longer counts; what it reports is dropped).
     Forget,
 }
 
@@ -153,7 +146,7 @@ pub enum OnNewRun {
 pub trait Job: Sized + 'static {
     /// The kind's name, as notes and threads name it (`knock`).
     const KIND: &'static str;
-    /// How many may run at once.
+    /// How many may run at once (forgotten ones not counted, see [`OnNewRun::Forget`]).
     const AT_ONCE: usize = 1;
     /// What a new run does to it.
     const ON_NEW_RUN: OnNewRun = OnNewRun::Keep;
@@ -174,7 +167,10 @@ pub trait Job: Sized + 'static {
     /// What the kind keeps between its jobs (the knock's ring, the spectra's series).
     type Shelf: Default;
 
-    /// The request checked against the live lab: the job the worker keeps, its budget and
+    /// The request checked on its own (before the slot looks whether one runs: a wrong
+    /// request is answered as wrong whatever runs), without copying anything.
+    fn check(req: &Self::Request, lab: &Lab) -> Result<(), CommandError>;
+    /// The checked request against the live lab: the job the worker keeps, its budget and
     /// the work for its thread (on a copy of the live world).
     fn start(
         req: Self::Request,
@@ -195,6 +191,8 @@ pub trait Job: Sized + 'static {
     fn ended(&self, info: &JobInfo) -> Option<Self::Ended>;
     /// The status now.
     fn status(&self, info: &JobInfo) -> Self::Status;
+    /// What the lab notes when it has started (its budget is appended); none if empty.
+    fn started_note(&self, info: &JobInfo) -> String;
     /// The refusal of a new one while this one runs.
     fn busy(&self, info: &JobInfo) -> CommandError;
     /// The report routed back to this kind.
@@ -255,36 +253,48 @@ impl<J: Job> Default for Slot<J> {
 
 impl<J: announce::Announce> Slot<J> {
     /// Start a job of the request on its own thread (a wrong request refused first, then
-    /// any while [`Job::AT_ONCE`] run);
-    /// its thread reports back through `reports` whatever becomes of it. The new job's id
-    /// and its budget.
+    /// any while [`Job::AT_ONCE`] run); its thread reports back through `reports` whatever
+    /// becomes of it. The note that announces it (its budget appended; none for a kind that
+    /// notes nothing) and the new job's id and budget.
     pub fn start(
         &mut self,
         req: J::Request,
         lab: &Lab,
         reports: &Reports,
-    ) -> Result<(u64, JobBudget), CommandError> {
-        let id = self.started + 1;
+    ) -> Result<(Option<String>, u64, JobBudget), CommandError> {
         // a request that is wrong is told so whatever runs (400 before 409)
-        let (job, budget, work) = J::start(req, id, lab)?;
+        J::check(&req, lab)?;
         if self.running.len() >= J::AT_ONCE {
             let busy = &self.running[0];
             return Err(busy.job.busy(&busy.info(lab.run)));
         }
+        let id = self.started + 1;
+        let (job, budget, work) = J::start(req, id, lab)?;
         let cancel = Arc::new(AtomicBool::new(false));
         spawn::<J>(id, cancel.clone(), work, reports.clone()).map_err(|e| {
             CommandError::internal(format!("cannot start the {} {id}: {e}", J::KIND))
         })?;
         self.started = id;
-        self.running.push(Entry {
+        let entry = Entry {
             job,
             id,
             cancel,
             run: lab.run,
             started: Instant::now(),
             budget,
+        };
+        let note = entry.job.started_note(&entry.info(lab.run));
+        self.running.push(entry);
+        let note = (!note.is_empty()).then(|| {
+            format!(
+                "{note} (at most {:.2e} grain-steps and {:.0} MB on {} thread{})",
+                budget.grain_steps,
+                budget.memory_bytes / 1e6,
+                budget.threads,
+                if budget.threads == 1 { "" } else { "s" }
+            )
         });
-        Ok((id, budget))
+        Ok((note, id, budget))
     }
 
     /// A report of job `id`: progress applied, or its end (the job kept as the last; the
@@ -332,7 +342,7 @@ impl<J: announce::Announce> Slot<J> {
         Ok(first.job.status(&first.info(run)))
     }
 
-    /// Cancel every running job, quietly (the lab shuts down).
+    /// Cancel every running job, quietly (the lab shuts down, or a new run starts).
     pub fn cancel_all(&self) {
         for e in &self.running {
             e.cancel.store(true, Ordering::Relaxed);
@@ -350,11 +360,6 @@ impl<J: announce::Announce> Slot<J> {
     /// Jobs running now.
     pub fn running(&self) -> usize {
         self.running.len()
-    }
-
-    /// The budget of the running job (the newest), else of the last one.
-    pub fn budget(&self) -> Option<JobBudget> {
-        self.running.last().or(self.last.as_ref()).map(|e| e.budget)
     }
 
     /// A new run has started (`lab.run` is the new one's): what [`Job::ON_NEW_RUN`] says.
@@ -389,7 +394,7 @@ fn spawn<J: announce::Announce>(
     reports: Reports,
 ) -> std::io::Result<()> {
     std::thread::Builder::new()
-        .name(format!("{}-{id}", J::KIND))
+        .name(format!("{}-{id}", J::KIND.replace(' ', "-")))
         .spawn(move || {
             let send = reports.clone();
             let mut progress = move |p: J::Progress| send(J::wrap(id, Report::Progress(p)));
@@ -416,14 +421,6 @@ pub(crate) fn panic_message(panic: &(dyn std::any::Any + Send)) -> String {
 /// `step` now (a result is logged at the time of the state it describes).
 pub(crate) fn step_at(now: f64, step: u64, t: f64, dt: f64) -> u64 {
     step.saturating_sub(((now - t).max(0.0) / dt).round() as u64)
-}
-
-/// Memory of one copy of `w` [bytes]: the spheres' arrays (about 180 bytes a sphere) and its
-/// contact history and neighbour lists (up to about a dozen contacts of about 48 bytes a
-/// sphere), rounded up to 1 KiB a sphere; an upper estimate, not a measurement.
-pub(crate) fn copy_bytes(w: &World) -> usize {
-    const BYTES_PER_SPHERE: usize = 1024;
-    w.particles().len() * BYTES_PER_SPHERE
 }
 
 /// A copy of the live world with its perturbation switched off and its pressure back at p₀;
@@ -485,9 +482,6 @@ mod tests {
             _: u64,
             lab: &Lab,
         ) -> Result<(Self, JobBudget, Work<Self>), CommandError> {
-            if let Act::Wrong = act {
-                return Err(CommandError::bad("a wrong probe"));
-            }
             let budget = JobBudget {
                 grain_steps: lab.world.n_grains() as f64,
                 memory_bytes: 0.0,
@@ -509,6 +503,15 @@ mod tests {
                 Act::Wrong => Err("refused before it ran".into()),
             });
             Ok((Self { ended: None }, budget, work))
+        }
+        fn check(act: &Act, _: &Lab) -> Result<(), CommandError> {
+            match act {
+                Act::Wrong => Err(CommandError::bad("a wrong probe")),
+                _ => Ok(()),
+            }
+        }
+        fn started_note(&self, info: &JobInfo) -> String {
+            format!("probe {} started", info.id)
         }
         fn progress(&mut self, _: &JobInfo, p: u32, _: &Lab) -> Option<u32> {
             Some(p)
@@ -591,7 +594,8 @@ mod tests {
         }
     }
 
-    /// One shape for every kind: one at a time (the second refused as the kind says, a wrong
+    /// The slot's rules, on a kind that forgets its jobs on a new run (the other two
+    /// rules are the server tests' spectra and knocks): one at a time (the second refused as the kind says, a wrong
     /// request refused as wrong whatever runs), its
     /// progress announced, a cancel seen by its work and reported back as a cancel, a panic
     /// reported back as a failure with its message (the slot free again after each), what
@@ -614,16 +618,23 @@ mod tests {
         };
         let mut slot = Slot::<Probe>::default();
 
-        let (id, budget) = slot
+        let (note, id, budget) = slot
             .start(Act::WaitForCancel, &lab, &reports)
             .expect("starts");
         assert_eq!((id, budget.grain_steps), (1, world.n_grains() as f64));
+        assert_eq!(
+            note.as_deref(),
+            Some("probe 1 started (at most 1.10e3 grain-steps and 0 MB on 1 thread)")
+        );
         let refused = slot.start(Act::Answer(1), &lab, &reports).unwrap_err();
-        assert_eq!(refused.kind, ErrorKind::Conflict);
+        assert_eq!(
+            (refused.kind, refused.error.as_str()),
+            (ErrorKind::Conflict, "a probe is running")
+        );
         let wrong = slot.start(Act::Wrong, &lab, &reports).unwrap_err();
         assert_eq!(
-            wrong.kind,
-            ErrorKind::BadInput,
+            (wrong.kind, wrong.error.as_str()),
+            (ErrorKind::BadInput, "a wrong probe"),
             "a wrong request is told so first"
         );
         assert_eq!(slot.running(), 1);
@@ -633,6 +644,10 @@ mod tests {
         slot.cancel(lab.run)
             .expect("a running probe can be cancelled");
         let (did, done) = next(&rx);
+        assert!(
+            matches!(done, Report::Done(Ok(None))),
+            "a cancel ends as one"
+        );
         assert_eq!(
             slot.report(did, done, &mut lab).as_deref(),
             Some("probe 1: cancelled")
@@ -648,7 +663,7 @@ mod tests {
         assert_eq!(id2, 2);
         let note = slot.report(id2, done, &mut lab).unwrap_or_default();
         assert!(note.contains("failed: the probe broke"), "{note}");
-        let _ = said(&mut events);
+        assert_eq!(said(&mut events), "probe 2 ended: failed: the probe broke");
 
         slot.start(Act::Answer(42), &lab, &reports)
             .expect("starts after a panic");
@@ -658,29 +673,42 @@ mod tests {
             Some("probe 3: answered 42")
         );
         assert_eq!(slot.shelf, vec![42]);
-        let _ = said(&mut events);
+        assert_eq!(said(&mut events), "probe 3 ended: answered 42");
 
         slot.start(Act::WaitForCancel, &lab, &reports)
             .expect("starts");
         let (id4, progress) = next(&rx);
         slot.report(id4, progress, &mut lab);
-        let _ = said(&mut events);
+        assert_eq!(said(&mut events), "probe 4 at 7");
         lab.run = 2;
         slot.new_run(&lab);
         assert_eq!(said(&mut events), "probe 4 ended: probe 4 dropped");
         assert_eq!((slot.running(), slot.status(lab.run)), (0, None));
         let (late, done) = next(&rx);
         assert_eq!(late, 4);
+        assert!(
+            matches!(done, Report::Done(Ok(None))),
+            "the new run cancelled the forgotten job's work"
+        );
         assert_eq!(
             slot.report(late, done, &mut lab),
             None,
             "a forgotten job's end is dropped"
         );
-        let (id5, _) = slot
+        assert!(
+            said(&mut events).starts_with("no event"),
+            "and says nothing"
+        );
+        let (_, id5, _) = slot
             .start(Act::Answer(5), &lab, &reports)
             .expect("a new run's probe");
         assert_eq!(id5, 5, "ids go on across runs");
         let (_, done) = next(&rx);
-        slot.report(id5, done, &mut lab);
+        assert_eq!(
+            slot.report(id5, done, &mut lab).as_deref(),
+            Some("probe 5: answered 5")
+        );
+        // every job reported back exactly once: nothing more comes
+        assert!(rx.recv_timeout(Duration::from_millis(200)).is_err());
     }
 }

@@ -19,7 +19,8 @@ use super::{Job, JobBudget, JobInfo, JobReport, Lab, Report, Work};
 use crate::engine::World;
 use crate::lab::error::CommandError;
 use crate::measure::acoustics::modes::{
-    mode_shape, modes_of_observed, ModeFigures, ModesPhase, MODES_CANCELLED,
+    mode_shape, modes_of_observed, ModeFigures, ModesPhase, MODES_CANCELLED, OVERLAP_FROM,
+    OVERLAP_SAMPLES, OVERLAP_SPAN,
 };
 use crate::measure::acoustics::ringdown::Knock;
 use serde::{Deserialize, Serialize};
@@ -133,13 +134,19 @@ impl Job for ModeJob {
     const KIND: &'static str = "mode";
     const NONE_RUNNING: &'static str = "no mode is being computed";
     type Request = ModeRequest;
-    type Progress = ModesPhase;
+    /// The phase begun, and the wall-clock seconds since the start then.
+    type Progress = (ModesPhase, f64);
     type Output = Box<ModeResult>;
     type Status = ModeStatus;
     /// The phase begun, and the wall-clock seconds since the start.
     type Tick = (ModesPhase, f64);
     type Ended = ModeStatus;
     type Shelf = ();
+
+    fn check(_: &ModeRequest, _: &Lab) -> Result<(), CommandError> {
+        // the body is its only input and serde has checked it
+        Ok(())
+    }
 
     fn start(
         req: ModeRequest,
@@ -148,13 +155,21 @@ impl Job for ModeJob {
     ) -> Result<(Self, JobBudget, Work<Self>), CommandError> {
         let w = lab.world;
         let copy = w.clone();
+        // the stick search (one plate sample past its bound at most), then the knocked and
+        // the calm copy of the knock's response: OVERLAP_FROM, then OVERLAP_SAMPLES gaps
+        let knock_time = OVERLAP_FROM + OVERLAP_SPAN * (1.0 + 1.0 / OVERLAP_SAMPLES as f64);
+        let time = MODE_STICK_WITHIN + crate::measure::probe::SAMPLE_EVERY + 2.0 * knock_time;
         let budget = JobBudget {
-            grain_steps: w.n_grains() as f64 * (MODE_STICK_WITHIN / w.dt()).ceil(),
-            memory_bytes: (LAB_MODES_MEMORY + super::copy_bytes(w)) as f64,
+            grain_steps: w.n_grains() as f64 * (time / w.dt()).ceil(),
+            // the eigensolver's bound, and four copies: the job's, the stick state, the
+            // knocked and the calm one
+            memory_bytes: (LAB_MODES_MEMORY + 4 * super::copy_bytes(w)) as f64,
             threads: 1,
         };
         let work: Work<Self> = Box::new(move |cancel, progress| {
-            match compute(copy, req, cancel, progress) {
+            let started = std::time::Instant::now();
+            let mut phase = |p: ModesPhase| progress((p, started.elapsed().as_secs_f64()));
+            match compute(copy, req, cancel, &mut phase) {
                 // a cancel that came during the last phase is a cancel all the same
                 Ok(_) if cancel.load(Ordering::Relaxed) => Ok(None),
                 Ok(r) => Ok(Some(Box::new(r))),
@@ -180,12 +195,12 @@ impl Job for ModeJob {
 
     fn progress(
         &mut self,
-        info: &JobInfo,
-        phase: ModesPhase,
+        _: &JobInfo,
+        p: (ModesPhase, f64),
         _: &Lab,
     ) -> Option<(ModesPhase, f64)> {
-        self.status.phase = Some(phase);
-        Some((phase, info.elapsed_s))
+        self.status.phase = Some(p.0);
+        Some(p)
     }
 
     fn finish(
@@ -238,6 +253,13 @@ impl Job for ModeJob {
         }
         s.current_run = info.current_run;
         s
+    }
+
+    fn started_note(&self, info: &JobInfo) -> String {
+        format!(
+            "mode {}: computing the normal modes of the state at t = {:.2}",
+            info.id, self.status.started_at
+        )
     }
 
     fn busy(&self, info: &JobInfo) -> CommandError {

@@ -227,6 +227,10 @@ impl Job for ScanJob {
     type Ended = ScanStatus;
     type Shelf = ();
 
+    fn check(req: &ScanRequest, _: &Lab) -> Result<(), CommandError> {
+        req.options().map(|_| ())
+    }
+
     fn start(
         req: ScanRequest,
         id: u64,
@@ -235,10 +239,15 @@ impl Job for ScanJob {
         let opts = req.options()?;
         let w = lab.world;
         let mut copy = w.clone();
+        let n = w.n_grains();
+        // the search for the stick states, then every copy to its horizon
+        let stepping = opts.search_within + req.copies() as f64 * req.horizon;
+        // the job's copy, the one collecting the states, the states, the copy perturbed
+        // now, and its grains' velocities every 0.1 time units over the angle window
+        let frames = (req.window / 0.1).ceil() as usize * n * 24;
         let budget = JobBudget {
-            grain_steps: w.n_grains() as f64 * (MAX_SCAN_TIME / w.dt()).ceil(),
-            // the copy stepping, and the stick states it collects
-            memory_bytes: ((1 + req.states) * super::copy_bytes(w)) as f64,
+            grain_steps: n as f64 * (stepping / w.dt()).ceil(),
+            memory_bytes: ((3 + req.states) * super::copy_bytes(w) + frames) as f64,
             threads: 1,
         };
         let work: Work<Self> = Box::new(move |cancel, progress| {
@@ -320,6 +329,13 @@ impl Job for ScanJob {
 
     fn status(&self, _: &JobInfo) -> ScanStatus {
         self.status.clone()
+    }
+
+    fn started_note(&self, info: &JobInfo) -> String {
+        format!(
+            "resonance scan {} started ({} copies)",
+            info.id, self.status.total
+        )
     }
 
     fn busy(&self, _: &JobInfo) -> CommandError {

@@ -6,7 +6,8 @@
 //! once; the end as `spectrum_done` (the latest in `GET /api/spectrum`, the series of them
 //! in `GET /api/spectra/along`); `DELETE /api/spectrum` cancels every one running (seen within
 //! `measure::CANCEL_STEPS` steps). A new run cancels the running ones and drops what they
-//! report. Its budget: one copy stepped for T_w and its transform.
+//! report. Its budget: two copies (the job's and the replica), stepped for T_w, and C(t)
+//! and its transform.
 //!
 //! Units: time in sqrt(m/k_m), ω in rad per time unit.
 
@@ -74,22 +75,27 @@ impl Job for SpectrumJob {
     type Ended = Arc<Spectrum>;
     type Shelf = Spectra;
 
+    fn check(req: &SpectrumRequest, _: &Lab) -> Result<(), CommandError> {
+        req.options.validate().map_err(CommandError::bad)
+    }
+
     fn start(
         req: SpectrumRequest,
         _: u64,
         lab: &Lab,
     ) -> Result<(Self, JobBudget, Work<Self>), CommandError> {
         let opts = req.options;
-        opts.validate().map_err(CommandError::bad)?;
         let w = lab.world;
         let copy = w.clone();
-        let samples = (opts.window / opts.sample_dt).ceil();
+        // the replica's own rounding: a sample every `every` steps, `samples` of them
+        let every = ((opts.sample_dt / w.dt()).round() as u64).max(1);
+        let samples = (opts.window / (every as f64 * w.dt())).round() as u64 + 1;
         let budget = JobBudget {
-            grain_steps: w.n_grains() as f64 * (opts.window / w.dt()).ceil(),
-            // the copy, C(t) and its padded transform (complex)
-            memory_bytes: super::copy_bytes(w) as f64
-                + 8.0 * samples
-                + 16.0 * samples * opts.pad as f64,
+            grain_steps: (w.n_grains() as u64 * samples * every) as f64,
+            // the job's copy and the replica, C(t) and its padded transform (complex)
+            memory_bytes: (2 * super::copy_bytes(w)) as f64
+                + 8.0 * samples as f64
+                + 16.0 * (samples as usize * opts.pad).next_multiple_of(2) as f64,
             threads: 1,
         };
         let work: Work<Self> = Box::new(move |cancel, _| {
@@ -160,6 +166,12 @@ impl Job for SpectrumJob {
 
     fn status(&self, info: &JobInfo) -> (u64, f64) {
         (info.id, self.t)
+    }
+
+    fn started_note(&self, _: &JobInfo) -> String {
+        // a spectrum is announced by its reply and its event (the spectra along the run come
+        // as often as every time unit)
+        String::new()
     }
 
     fn busy(&self, _: &JobInfo) -> CommandError {

@@ -7,7 +7,8 @@
 //! [`TWINS_SERIES_EVERY`] for the page; progress as `twins_progress` events, the end as
 //! `twins_ended`; `GET /api/twins` shows the running or the last one, `DELETE /api/twins`
 //! cancels it (seen within `measure::CANCEL_STEPS` steps). One at a time; its budget: every copy at most
-//! [`MAX_TWINS_HORIZON`] time units.
+//! [`MAX_TWINS_HORIZON`] time units, and a slip still open there followed to its end (at most
+//! `measure::trigger::FAILURE_TAIL` more).
 //!
 //! Units: time in sqrt(m/k_m), x in d, ω in rad per time unit.
 
@@ -17,7 +18,7 @@ use crate::engine::World;
 use crate::lab::error::CommandError;
 use crate::lab::jobs::scan::shown;
 use crate::measure::trigger::{
-    BranchResult, CopyKind, CopyLimits, CopyOutcome, CopyRun, CopySpec, Shape,
+    BranchResult, CopyKind, CopyLimits, CopyOutcome, CopyRun, CopySpec, Shape, FAILURE_TAIL,
 };
 use serde::{Deserialize, Serialize};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -379,6 +380,10 @@ impl Job for TwinsJob {
     type Ended = TwinsStatus;
     type Shelf = ();
 
+    fn check(req: &TwinsRequest, lab: &Lab) -> Result<(), CommandError> {
+        req.copies(omega_of(req, lab)).map(|_| ())
+    }
+
     /// Refused while a slip is under way: the twins time the next failure from a stuck fault.
     fn start(
         req: TwinsRequest,
@@ -386,14 +391,7 @@ impl Job for TwinsJob {
         lab: &Lab,
     ) -> Result<(Self, JobBudget, Work<Self>), CommandError> {
         let w = lab.world;
-        let live = &w.perturbation;
-        let omega = req.omega.unwrap_or_else(|| {
-            if live.is_active() {
-                live.omega
-            } else {
-                lab.ring.map_or_else(|| w.omega_af(), |r| r.0)
-            }
-        });
+        let omega = omega_of(&req, lab);
         let (specs, limits) = req.copies(omega)?;
         // a fork mid-slip times the tail of that slip, which the copies' detectors (started
         // at the fork) class by its rest alone: the twins start from a stuck state
@@ -406,10 +404,14 @@ impl Job for TwinsJob {
         // only its own perturbation
         let (copy, _) = super::unperturbed(w);
         let copies = specs.len();
+        // a copy is followed to its cap, and a slip open there to its end (at most
+        // FAILURE_TAIL more)
+        let followed = limits.cap + FAILURE_TAIL;
         let budget = JobBudget {
-            grain_steps: (copies * w.n_grains()) as f64 * (limits.cap / w.dt()).ceil(),
-            memory_bytes: (copies * super::copy_bytes(w)
-                + copies * 3 * 8 * (limits.cap / TWINS_SERIES_EVERY).ceil() as usize)
+            grain_steps: (copies * w.n_grains()) as f64 * (followed / w.dt()).ceil(),
+            // the job's copy, the copies, and their signals
+            memory_bytes: ((copies + 1) * super::copy_bytes(w)
+                + copies * 3 * 8 * (followed / TWINS_SERIES_EVERY).ceil() as usize)
                 as f64,
             threads: 1,
         };
@@ -500,6 +502,18 @@ impl Job for TwinsJob {
         s
     }
 
+    fn started_note(&self, info: &JobInfo) -> String {
+        let s = &self.status;
+        format!(
+            "twin faults {} forked at t = {:.1}: shaken at ω = {:.3}π, A = {}, and left alone, with {} null twins",
+            info.id,
+            s.started_at,
+            s.omega / std::f64::consts::PI,
+            s.request.amplitude,
+            s.request.null_twins
+        )
+    }
+
     fn busy(&self, _: &JobInfo) -> CommandError {
         CommandError::conflict(
             "twin faults are already running; wait for them or cancel them (DELETE /api/twins)",
@@ -509,6 +523,20 @@ impl Job for TwinsJob {
     fn wrap(id: u64, report: Report<Self>) -> JobReport {
         JobReport::Twins(id, report)
     }
+}
+
+/// The shaken copy's ω [rad/time]: the request's, else the live perturbation's, else the
+/// lab's ω_ring, else Eq. (1)'s ω_AF.
+fn omega_of(req: &TwinsRequest, lab: &Lab) -> f64 {
+    let w = lab.world;
+    let live = &w.perturbation;
+    req.omega.unwrap_or_else(|| {
+        if live.is_active() {
+            live.omega
+        } else {
+            lab.ring.map_or_else(|| w.omega_af(), |r| r.0)
+        }
+    })
 }
 
 /// The series' names for the copies of `specs`.

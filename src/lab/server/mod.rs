@@ -781,7 +781,7 @@ impl std::io::Read for ChannelReader {
     summary = r#"Start a replica spectrum at the current time (runs beside the simulation; result over the WebSocket and at /api/spectrum/latest). Budgets: omega_max / bin_width ≤ 100 000 bins, (window / sample_dt + 1) × pad ≤ 4 194 304 transform points"#,
     request_body(content = crate::measure::spectrum::SpectrumOptions, content_type = r#"application/json"#),
     responses(
-        (status = 202, description = r#"accepted: {id, t, window}"#, body = crate::lab::api::SpectrumStarted),
+        (status = 202, description = r#"accepted: {id, t, window, budget}"#, body = crate::lab::api::SpectrumStarted),
         (status = 400, description = r#"bad options"#, body = crate::lab::api::ErrorBody),
         (status = 409, description = r#"two spectra already running"#, body = crate::lab::api::ErrorBody),
         (status = 415, description = r#"the body is not sent as application/json"#),
@@ -794,12 +794,13 @@ async fn post_spectrum(
 ) -> Result<Response, ApiError> {
     let opts: SpectrumOptions = json_body(&headers, &body)?;
     match s.worker.ask(Command::Spectrum(opts)).await? {
-        Reply::SpectrumStarted { id, t } => Ok((
+        Reply::SpectrumStarted { id, t, budget } => Ok((
             StatusCode::ACCEPTED,
             Json(crate::lab::api::SpectrumStarted {
                 id,
                 t,
                 window: opts.window,
+                budget,
             }),
         )
             .into_response()),

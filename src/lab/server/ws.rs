@@ -210,7 +210,7 @@ async fn session(socket: WebSocket, s: AppState) {
                             state: Some(*info),
                             ..done
                         },
-                        Ok(Reply::SpectrumStarted { id: sid, t }) => WsReply {
+                        Ok(Reply::SpectrumStarted { id: sid, t, .. }) => WsReply {
                             spectrum_id: Some(sid),
                             t: Some(t),
                             ..done
