@@ -1187,6 +1187,27 @@ async fn the_page_fits_a_projector_and_has_a_classroom_view() {
             v[7] <= v[0],
             "the header's Guide button is cut at {w}×{h}: {fit}"
         );
+        // and stays there when every status shows at once (a failure while perturbed, on a
+        // page behind a busy lab): measured in the same script, before the page's next frame
+        // puts its own status back
+        let crowded = d
+            .js("for (const id of ['status-failing', 'status-slipping', 'status-pert', 'status-lag']) \
+                   document.getElementById(id).classList.remove('hidden'); \
+                 document.getElementById('status-lag-tu').textContent = '12345.6 t.u. (99.9 s)'; \
+                 const r = (id) => document.getElementById(id).getBoundingClientRect(); \
+                 return [innerWidth, r('guide-open').right, r('classroom-toggle').left, \
+                   r('status-conn').left, document.querySelector('header').offsetHeight]")
+            .await;
+        let c: Vec<f64> = crowded
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        assert!(
+            c[1] <= c[0] && c[2] >= 0.0 && c[3] >= 0.0 && c[4] < 48.0,
+            "a crowded status pushes the header's buttons off at {w}×{h}: {crowded}"
+        );
         screenshot(&d, &format!("ui-{w}x{h}.png")).await;
         // the guide's box leaves the plots its step outlines in view (it covers at most a
         // tenth of each), and the step's first control is on the screen
