@@ -125,8 +125,8 @@ fn control_null_twin_and_a_pressure_step_from_a_branch_state() {
     );
 }
 
-/// The study through the command line on a one-cell grid: the plan writes the branch
-/// state, the task list and a Slurm array script; `sweep task` runs the copies; `sweep
+/// The study through the command line on a one-cell grid (its phase asked twice, which is one
+/// state): the plan writes the branch state, the task list and a Slurm array script; `sweep task` runs the copies; `sweep
 /// collect` writes the tables, figures and report, the control's failure that of the plan's
 /// run and every copy reported.
 #[test]
@@ -150,8 +150,9 @@ fn a_trigger_study_plans_runs_and_collects_through_the_command_line() {
         "trigger",
         "--cycles",
         "1",
+        // a phase asked twice is one state: branched once, the second listed as missing
         "--phases",
-        "0.9",
+        "0.9,0.9",
         "--omega-over-ring",
         "1",
         "--no-omega-af",
@@ -213,6 +214,15 @@ fn a_trigger_study_plans_runs_and_collects_through_the_command_line() {
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("trigger.json")).unwrap()).unwrap();
     let plan: serde_json::Value = serde_json::from_str(&plan).unwrap();
+    assert_eq!(
+        (
+            plan["branches"].as_array().map(Vec::len),
+            plan["missing"].as_array().map(Vec::len)
+        ),
+        (Some(1), Some(1)),
+        "one state for the phase asked twice: {}",
+        plan["missing"]
+    );
     let b = &json["branches"][0];
     assert_eq!(
         b["control"]["failure"]["t_start"], plan["branches"][0]["branch"]["t_failure"],

@@ -470,7 +470,8 @@ pub struct BranchRun {
     pub failures: Vec<Slip>,
     /// The branch states with their places.
     pub branches: Vec<(Branch, World)>,
-    /// (cycle, phase) asked for with no stick sample before the cycle's failure.
+    /// (cycle, phase) asked for with no stick sample before the cycle's failure, or whose
+    /// first stick sample is an earlier phase's branch state (one state is branched once).
     pub missing: Vec<(usize, f64)>,
     /// Time units run.
     pub ran: f64,
@@ -523,6 +524,13 @@ pub fn branch_run(
             for &phase in phases {
                 let target = c0 + phase * (c1 - c0);
                 match replay_to(&snapshots, target, c1, &mut stepper, cancel)? {
+                    Some((t, _))
+                        if branches.last().is_some_and(|(b, _): &(Branch, World)| {
+                            b.cycle == cycle && b.t == t
+                        }) =>
+                    {
+                        missing.push((cycle, phase))
+                    }
                     Some((t, w)) => branches.push((
                         Branch {
                             cycle,

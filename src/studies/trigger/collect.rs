@@ -627,7 +627,7 @@ pub(crate) fn report(r: &TriggerResult, plan: &Plan) -> String {
     let _ = writeln!(s, "# Trigger study `{}`\n", r.name);
     let _ = writeln!(
         s,
-        "ω_ring = {:.4}π ({}). {} of {} branch states finished ({} tasks in all), {:.2} core-hours of copies. The branching run: {} failures in {:.0} time units; {} (cycle, phase) asked for had no stick state before the cycle's failure.\n",
+        "ω_ring = {:.4}π ({}). {} of {} branch states finished ({} tasks in all), {:.2} core-hours of copies. The branching run: {} failures in {:.0} time units; {} (cycle, phase) asked for had no stick state of their own before the cycle's failure (none, or the previous phase's).\n",
         r.omega_ring / pi,
         r.omega_ring_source,
         r.finished_branches,
@@ -638,6 +638,22 @@ pub(crate) fn report(r: &TriggerResult, plan: &Plan) -> String {
         plan.run_time,
         plan.missing.len()
     );
+    let repeated = plan
+        .branches
+        .iter()
+        .enumerate()
+        .filter(|(k, b)| {
+            plan.branches[..*k]
+                .iter()
+                .any(|e| e.branch.cycle == b.branch.cycle && (e.branch.t - b.branch.t).abs() < 1e-9)
+        })
+        .count();
+    if repeated > 0 {
+        let _ = writeln!(
+            s,
+            "{repeated} planned branch state(s) repeat an earlier phase's state of the same cycle (its first stick sample came after both phases): each state is counted once.\n"
+        );
+    }
     let _ = writeln!(
         s,
         "Criteria (fixed in `src/studies/trigger/collect.rs` and `src/measure/trigger.rs` before the runs): advanced beyond chance = earlier than the control and every null twin by at least 2 null spreads; triggered at (ω, A) = beyond chance in at least half of the late states (φ ≥ {LATE_PHASE}); selective at ω_ring = the advance at ω_ring exceeds those at ω_ring/2, 2 ω_ring and ω_AF by more than {SELECTIVE_SE} standard errors of the paired difference.\n"

@@ -782,7 +782,7 @@ pub fn collect(dir: &TriggerDir) -> Result<Collected> {
     let study = dir.study()?;
     let plan = dir.plan()?;
     let tasks = TriggerDir::tasks(&plan);
-    let mut branches = Vec::new();
+    let mut branches: Vec<BranchResult> = Vec::new();
     let mut af_of = Vec::new();
     let mut weakening = Vec::new();
     for t in &tasks {
@@ -792,6 +792,11 @@ pub fn collect(dir: &TriggerDir) -> Result<Collected> {
         match t {
             Task::Branch(k) => {
                 let r: BranchResult = serde_json::from_str(&text)?;
+                // one state is one state: a plan that branched two phases of a cycle from the
+                // same stick sample (the first one after both) counts it once
+                if branches.iter().any(|b| same_state(&b.branch, &r.branch)) {
+                    continue;
+                }
                 af_of.push(plan.branches[*k].omega_af);
                 branches.push(r);
             }
@@ -818,6 +823,11 @@ pub fn collect(dir: &TriggerDir) -> Result<Collected> {
         finished,
         tasks: tasks.len(),
     })
+}
+
+/// Two branches of one state: the same cycle and the same branch time.
+fn same_state(a: &crate::measure::trigger::Branch, b: &crate::measure::trigger::Branch) -> bool {
+    a.cycle == b.cycle && (a.t - b.t).abs() < 1e-9
 }
 
 /// A plan whose estimated cost is within `budget` core-hours, or the error naming its cost.
