@@ -150,18 +150,22 @@ async fn screenshot(d: &Driver, name: &str) {
     assert!(bytes.len() > 10_000 && bytes.starts_with(b"\x89PNG"));
 }
 
+/// The numbers of a JSON array a script returned (a test failure if it holds anything else).
+fn numbers(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap_or_else(|| panic!("not an array: {v}"))
+        .iter()
+        .map(|x| x.as_f64().unwrap_or_else(|| panic!("not a number in {v}")))
+        .collect()
+}
+
 /// The page's counters now: frames received, milliseconds spent drawing the plots and
 /// rendering the 3D view, the page's clock [ms].
 async fn page_rate(d: &Driver) -> [f64; 4] {
     let v = d
         .js("const l = window.faultLab; return [l.frames, l.ms.plot, l.ms.render, performance.now()]")
         .await;
-    let a: Vec<f64> = v
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect();
+    let a: Vec<f64> = numbers(&v);
     [a[0], a[1], a[2], a[3]]
 }
 
@@ -1079,12 +1083,7 @@ async fn the_page_shows_the_mode_and_returns_to_the_run() {
     let (mut widest, mut first, mut moved) = (0.0f64, None, false);
     for _ in 0..20 {
         let v = d.js(probe).await;
-        let a: Vec<f64> = v
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|x| x.as_f64().unwrap())
-            .collect();
+        let a: Vec<f64> = numbers(&v);
         assert!(a[0] <= 0.3 + 1e-5, "a grain drawn {} d away", a[0]);
         widest = widest.max(a[0]);
         let here = (a[1], a[2], a[3]);
@@ -1168,12 +1167,7 @@ async fn the_page_fits_a_projector_and_has_a_classroom_view() {
                  document.getElementById('view-wrap').offsetHeight, document.getElementById('plot-x').clientHeight, \
                  document.getElementById('guide-open').getBoundingClientRect().right]")
             .await;
-        let v: Vec<f64> = fit
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|x| x.as_f64().unwrap())
-            .collect();
+        let v: Vec<f64> = numbers(&fit);
         assert!(
             v[2] <= v[0] && v[3] <= v[1],
             "the page overflows its window at {w}×{h}: {fit}"
@@ -1198,12 +1192,7 @@ async fn the_page_fits_a_projector_and_has_a_classroom_view() {
                  return [innerWidth, r('guide-open').right, r('classroom-toggle').left, \
                    r('status-conn').left, document.querySelector('header').offsetHeight]")
             .await;
-        let c: Vec<f64> = crowded
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|x| x.as_f64().unwrap())
-            .collect();
+        let c: Vec<f64> = numbers(&crowded);
         assert!(
             c[1] <= c[0] && c[2] >= 0.0 && c[3] >= 0.0 && c[4] < 48.0,
             "a crowded status pushes the header's buttons off at {w}×{h}: {crowded}"
@@ -1336,12 +1325,7 @@ async fn the_page_fits_a_projector_and_has_a_classroom_view() {
         let sp = d
             .js("const s = window.faultLab.spring(), p = window.faultLab.lastFrame().header.plate;                  return [s.from, s.to, p.tether_x - p.x_top, s.ref]")
             .await;
-        let v: Vec<f64> = sp
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|x| x.as_f64().unwrap())
-            .collect();
+        let v: Vec<f64> = numbers(&sp);
         assert!(
             v[0] >= lx,
             "the spring starts inside the box: {sp}, lx {lx}"

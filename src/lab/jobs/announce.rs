@@ -52,9 +52,8 @@ impl Announce for ScanJob {
     fn record(&self, info: &JobInfo, rec: &mut Recorder, live: &World) {
         let s = self.status(info);
         if let Some(r) = &s.result {
-            let (now, step, dt) = (live.time(), live.step, live.dt());
             let from = s.started_at;
-            rec.log_scan(r, from, step_at(now, step, from, dt), now);
+            rec.log_scan(r, from, step_at(live, from), live.time());
         }
     }
 }
@@ -84,8 +83,7 @@ impl Announce for KnockJob {
                 info.id, r.t
             ));
         }
-        let (now, step, dt) = (live.time(), live.step, live.dt());
-        rec.log_knock(r, r.t, step_at(now, step, r.t, dt), now);
+        rec.log_knock(r, r.t, step_at(live, r.t), live.time());
     }
 }
 
@@ -106,8 +104,7 @@ impl Announce for ModeJob {
         // a mode of an earlier run is not drawn on this one's grains
         let s = self.status(info);
         if let (Some(r), true) = (&s.result, info.current_run) {
-            let (now, step, dt) = (live.time(), live.step, live.dt());
-            rec.log_mode(r, r.t, step_at(now, step, r.t, dt), now);
+            rec.log_mode(r, r.t, step_at(live, r.t), live.time());
         }
     }
 }

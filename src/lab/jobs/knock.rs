@@ -382,7 +382,7 @@ impl Job for KnockJob {
         info: &JobInfo,
         result: Result<Option<Box<KnockResult>>, String>,
         shelf: &mut KnockShelf,
-        lab: &mut Lab,
+        _: &mut Lab,
     ) -> String {
         let id = info.id;
         let status = &mut self.status;
@@ -432,9 +432,9 @@ impl Job for KnockJob {
                 format!("knock {id} cancelled")
             }
             Err(e) => {
-                status.ended = Some(e.clone());
-                lab.error(format!("knock {id} failed: {e}"));
-                format!("knock {id} failed: {e}")
+                let text = format!("knock {id} failed: {e}");
+                status.ended = Some(e);
+                text
             }
         };
         text

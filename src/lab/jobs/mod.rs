@@ -179,7 +179,8 @@ pub trait Job: Sized + 'static {
     ) -> Result<(Self, JobBudget, Work<Self>), CommandError>;
     /// Progress has come: update what the status shows; what to announce.
     fn progress(&mut self, info: &JobInfo, p: Self::Progress, lab: &Lab) -> Option<Self::Tick>;
-    /// The end has come: keep the outcome; the note the lab writes (none if empty).
+    /// The end has come: keep the outcome; the note the lab writes (none if empty). A failure
+    /// has already been announced as an `error` event by the slot.
     fn finish(
         &mut self,
         info: &JobInfo,
@@ -316,6 +317,10 @@ impl<J: announce::Announce> Slot<J> {
                 if J::ON_NEW_RUN == OnNewRun::Cancel && !info.current_run {
                     return Some(format!("{} {id} was of an earlier run: dropped", J::KIND));
                 }
+                // a failure is announced alike for every kind, before the kind's own end
+                if let Err(why) = &result {
+                    lab.error(format!("{} {id} failed: {why}", J::KIND));
+                }
                 let note = e.job.finish(&info, result, &mut self.shelf, lab);
                 if let Some(rec) = lab.recorder.as_deref_mut() {
                     e.job.record(&info, rec, lab.world);
@@ -417,10 +422,11 @@ pub(crate) fn panic_message(panic: &(dyn std::any::Any + Send)) -> String {
         .unwrap_or_else(|| "unknown panic".into())
 }
 
-/// The live world's step at an earlier time `t` [time units], from its time `now` and step
-/// `step` now (a result is logged at the time of the state it describes).
-pub(crate) fn step_at(now: f64, step: u64, t: f64, dt: f64) -> u64 {
-    step.saturating_sub(((now - t).max(0.0) / dt).round() as u64)
+/// The live world's step at an earlier time `t` [time units], from its time and step now (a
+/// result is logged at the time of the state it describes).
+pub(crate) fn step_at(live: &World, t: f64) -> u64 {
+    live.step
+        .saturating_sub(((live.time() - t).max(0.0) / live.dt()).round() as u64)
 }
 
 /// A copy of the live world with its perturbation switched off and its pressure back at p₀;
@@ -589,6 +595,7 @@ mod tests {
     fn said(events: &mut broadcast::Receiver<Event>) -> String {
         match events.try_recv() {
             Ok(Event::State { what, .. }) => what,
+            Ok(Event::Error { message }) => format!("error: {message}"),
             Ok(_) => "another event".into(),
             Err(e) => format!("no event ({e})"),
         }
@@ -663,6 +670,7 @@ mod tests {
         assert_eq!(id2, 2);
         let note = slot.report(id2, done, &mut lab).unwrap_or_default();
         assert!(note.contains("failed: the probe broke"), "{note}");
+        assert_eq!(said(&mut events), "error: probe 2 failed: the probe broke");
         assert_eq!(said(&mut events), "probe 2 ended: failed: the probe broke");
 
         slot.start(Act::Answer(42), &lab, &reports)

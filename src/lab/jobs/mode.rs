@@ -208,7 +208,7 @@ impl Job for ModeJob {
         info: &JobInfo,
         result: Result<Option<Box<ModeResult>>, String>,
         _: &mut (),
-        lab: &mut Lab,
+        _: &mut Lab,
     ) -> String {
         let id = info.id;
         let pi = std::f64::consts::PI;
@@ -223,10 +223,7 @@ impl Job for ModeJob {
                 r.solve_s
             ),
             Ok(None) => format!("mode {id} cancelled"),
-            Err(e) => {
-                lab.error(format!("mode {id} failed: {e}"));
-                format!("mode {id} failed: {e}")
-            }
+            Err(e) => format!("mode {id} failed: {e}"),
         };
         let s = &mut self.status;
         s.running = false;

@@ -315,9 +315,9 @@ impl Job for ScanJob {
                 format!("resonance scan {id} cancelled")
             }
             Err(e) => {
-                status.ended = Some(e.clone());
-                lab.error(format!("resonance scan {id} failed: {e}"));
-                format!("resonance scan {id} failed: {e}")
+                let text = format!("resonance scan {id} failed: {e}");
+                status.ended = Some(e);
+                text
             }
         };
         text

@@ -118,7 +118,7 @@ impl Job for SpectrumJob {
         info: &JobInfo,
         result: Result<Option<Box<Spectrum>>, String>,
         shelf: &mut Spectra,
-        lab: &mut Lab,
+        _: &mut Lab,
     ) -> String {
         let id = info.id;
         if self.auto {
@@ -127,11 +127,7 @@ impl Job for SpectrumJob {
         let s: Arc<Spectrum> = match result {
             Ok(Some(s)) => Arc::from(s),
             Ok(None) => return format!("spectrum {id} cancelled"),
-            Err(why) => {
-                let message = format!("replica spectrum {id} failed: {why}");
-                lab.error(message.clone());
-                return message;
-            }
+            Err(why) => return format!("replica spectrum {id} failed: {why}"),
         };
         self.result = Some(s.clone());
         shelf.latest = Some(s.clone());
