@@ -160,14 +160,34 @@ fn the_benchmark_scripts_run_short() {
         .env("TILES", "1 2")
         .env("PSTEPS", "400000")
         .env("ROUNDS", "1")
-        .env("LAMMPS", lammps));
+        .env("LAMMPS", lammps)
+        .env("COMPARE", BIN));
     assert!(
         out.contains("| 2200 | 2600 |"),
         "no row for the doubled fault: {out}"
     );
+    // the same binary as its own COMPARE: a ratio per size and thread count, each near 1 —
+    // but one round of 150–300 steps, beside the suite's other tests, wanders far (0.4–1.3
+    // seen for one binary against itself on this VM): within a factor of 10, which a ratio
+    // of the wrong columns (LAMMPS' zeros when it is skipped) would not be
     let last = out.lines().last().unwrap_or_default();
-    // the per-particle ratios of the last row: two positive numbers
-    let ratios: Vec<f64> = last
+    let same: Vec<f64> = last
+        .strip_prefix("after_before=")
+        .unwrap_or_else(|| panic!("no after_before line: {out}"))
+        .split_whitespace()
+        .flat_map(|s| s.split(':').nth(1).unwrap_or_default().split('/'))
+        .filter_map(|x| x.parse().ok())
+        .collect();
+    assert!(
+        same.len() == 4 && same.iter().all(|r| (0.1..10.0).contains(r)),
+        "{out}"
+    );
+    let row = out
+        .lines()
+        .find(|l| l.starts_with("| 2200 | 2600 |"))
+        .unwrap_or_default();
+    // the per-particle ratios of the doubled fault's row: two positive numbers
+    let ratios: Vec<f64> = row
         .rsplit('|')
         .nth(1)
         .unwrap_or_default()

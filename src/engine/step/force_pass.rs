@@ -397,12 +397,60 @@ fn accumulate_with(
         Kernel::Avx512 => unsafe { avx512::select(&mut pass) },
         _ => {
             for k in 0..n {
+                if k % 8 == 0 && k + AHEAD + 8 <= n {
+                    // SAFETY: k + AHEAD + 8 <= n, and every index was checked above
+                    unsafe { prefetch_ahead(&pass, k + AHEAD) };
+                }
                 pass.select_one(k);
             }
         }
     }
     pass.flush(pass.filled);
     pass.contacts
+}
+
+/// Pairs between the one a prefetch is for and the one being selected: far enough that
+/// a row from memory (~100 ns, about five pairs' work at 110 000 grains) has arrived, near
+/// enough that the lines asked for stay in L1 (about 340 of them, 21 KB, in flight).
+pub(crate) const AHEAD: usize = 64;
+
+/// Ask the cache for what pairs `k..k + 8` will read: their rows of the pair arrays (the
+/// gathers of the select and gather stages do not train the hardware's stride
+/// prefetchers) and the rows of their spheres. Changes no value.
+///
+/// # Safety
+/// `k + 8` must not exceed the pair count, and the pairs' spheres must be rows of `p.sph`
+/// (a prefetch of any address is harmless; the pair arrays are read).
+#[inline(always)]
+unsafe fn prefetch_ahead(p: &Pass<'_, '_>, k: usize) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: a prefetch reads nothing and faults on no address
+    let line = |ptr: *const u8| unsafe {
+        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(ptr as *const i8)
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let line = |_: *const u8| {};
+    let (pos, vel, omega) = (p.sph.pos.as_ptr(), p.sph.vel.as_ptr(), p.sph.omega.as_ptr());
+    let shear = p.shear.as_ptr().add(k) as *const u8;
+    line(shear);
+    line(shear.add(64));
+    line(shear.add(128));
+    line(p.pairs.radsum.as_ptr().add(k) as *const u8);
+    line(p.pairs.m_eff.as_ptr().add(k) as *const u8);
+    line(p.touching.as_ptr().add(k) as *const u8);
+    let radius = p.sph.radius.as_ptr();
+    let i = *p.pairs.pi.get_unchecked(k) as usize;
+    for r in [pos, vel, omega] {
+        line(r.add(i) as *const u8);
+    }
+    line(radius.add(i) as *const u8);
+    for b in 0..8 {
+        let j = *p.pairs.pj.get_unchecked(k + b) as usize;
+        for r in [pos, vel, omega] {
+            line(r.add(j) as *const u8);
+        }
+        line(radius.add(j) as *const u8);
+    }
 }
 
 /// Zero the rows of `rows` that are not all +0.0, eight at a time (most are +0.0 already):
@@ -606,7 +654,7 @@ impl Pass<'_, '_> {
 /// operations as [`Pass::select_one`] in the same order, so the same bits.
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
-    use super::{Pass, BLOCK};
+    use super::{prefetch_ahead, Pass, AHEAD, BLOCK};
     use crate::engine::state::particles::Vec3;
     use std::arch::x86_64::*;
 
@@ -627,6 +675,11 @@ mod avx512 {
         let one = _mm_set1_epi8(1);
         let mut k = 0;
         while k < n8 {
+            if k + AHEAD + 8 <= n {
+                // SAFETY: k + AHEAD + 8 <= n bounds the pair arrays read here, and the
+                // spheres they name are below pos.len() (checked by the caller)
+                prefetch_ahead(p, k + AHEAD);
+            }
             // SAFETY (whole loop body): k + 8 <= n bounds every unaligned load and store of
             // the pair arrays; gathered indices are below pos.len() (checked by the caller),
             // and a Vec3 is three contiguous f64 (x, y, z); lane stores at `filled` write at
