@@ -10,8 +10,9 @@
 #   env: TILES (default "1 10 100"), PSTEPS (default 52000000), ROUNDS (default 3),
 #        FAULT_LAB (the binary; default the release build), LAMMPS=0 to skip LAMMPS,
 #        COMPARE (a second fault-lab binary, e.g. another commit's build, stepped in the same
-#        rounds right after the first: a second table, and per size the median over rounds
-#        of FAULT_LAB / COMPARE, as the last line's after_before=…)
+#        rounds, before FAULT_LAB in even rounds and after it in odd ones: a second table,
+#        and per size the median over rounds of FAULT_LAB / COMPARE, as the last line's
+#        after_before=…)
 set -euo pipefail
 TILES="${TILES:-1 10 100}"
 PSTEPS="${PSTEPS:-52000000}"
@@ -48,10 +49,16 @@ for r in $(seq "$ROUNDS"); do
     spheres=$((1300 * k))
     steps=$(( PSTEPS / spheres )); [ "$steps" -ge 10 ] || steps=10
     warm=$(( steps / 10 )); [ "$warm" -ge 1 ] || warm=1
+    C1=0; C2=0
+    # with COMPARE, which of the two steps first alternates from round to round (so that
+    # an order effect, a warmer cache or a turbo budget, does not go into the ratio)
+    if [ -n "$CMP" ] && [ $((r % 2)) -eq 0 ]; then
+      C1=$(bench_rate "$k" 1 "$steps" "$warm" "$CMP")
+      C2=$(bench_rate "$k" 2 "$steps" "$warm" "$CMP")
+    fi
     F1=$(bench_rate "$k" 1 "$steps" "$warm")
     F2=$(bench_rate "$k" 2 "$steps" "$warm")
-    C1=0; C2=0
-    if [ -n "$CMP" ]; then
+    if [ -n "$CMP" ] && [ $((r % 2)) -eq 1 ]; then
       C1=$(bench_rate "$k" 1 "$steps" "$warm" "$CMP")
       C2=$(bench_rate "$k" 2 "$steps" "$warm" "$CMP")
     fi
@@ -63,7 +70,8 @@ for r in $(seq "$ROUNDS"); do
         || { echo "LAMMPS (2 ranks, tile $k) failed:" >&2; tail -20 "$WORK/deck$k/log.np2" >&2; exit 1; }
       L1=$(lammps_rate "$WORK/deck$k/log.np1"); L2=$(lammps_rate "$WORK/deck$k/log.np2")
     fi
-    echo "round $r tile $k: spheres=$spheres steps=$steps fault_lab_1=$F1 fault_lab_2=$F2 compare_1=$C1 compare_2=$C2 lammps_1=$L1 lammps_2=$L2"
+    extra=""; [ -z "$CMP" ] || extra=" compare_1=$C1 compare_2=$C2"
+    echo "round $r tile $k: spheres=$spheres steps=$steps fault_lab_1=$F1 fault_lab_2=$F2$extra lammps_1=$L1 lammps_2=$L2"
     echo "$k $spheres $F1 $F2 $L1 $L2 $C1 $C2" >> "$RES"
   done
 done

@@ -166,10 +166,9 @@ fn the_benchmark_scripts_run_short() {
         out.contains("| 2200 | 2600 |"),
         "no row for the doubled fault: {out}"
     );
-    // the same binary as its own COMPARE: a ratio per size and thread count, each near 1 —
-    // but one round of 150–300 steps, beside the suite's other tests, wanders far (0.4–1.3
-    // seen for one binary against itself on this VM): within a factor of 10, which a ratio
-    // of the wrong columns (LAMMPS' zeros when it is skipped) would not be
+    // the same binary as its own COMPARE: a ratio per size and thread count, four positive
+    // numbers (how near 1 they come says nothing in a smoke run: one round of 150–300 steps
+    // beside the suite's other tests gave 0.76 … 2.1 for one binary against itself here)
     let last = out.lines().last().unwrap_or_default();
     let same: Vec<f64> = last
         .strip_prefix("after_before=")
@@ -179,9 +178,10 @@ fn the_benchmark_scripts_run_short() {
         .filter_map(|x| x.parse().ok())
         .collect();
     assert!(
-        same.len() == 4 && same.iter().all(|r| (0.1..10.0).contains(r)),
+        same.len() == 4 && same.iter().all(|r| r.is_finite() && *r > 0.0),
         "{out}"
     );
+    assert!(out.contains("COMPARE, the same rounds:"), "{out}");
     let row = out
         .lines()
         .find(|l| l.starts_with("| 2200 | 2600 |"))

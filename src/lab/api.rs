@@ -462,6 +462,43 @@ impl PresetInfo {
     }
 }
 
+/// N numbers written as a JSON array of exactly N: a point x, y, z, or a pair such as
+/// [t, σ]. The OpenAPI document takes its length from N (`minItems` = `maxItems` = N), so the
+/// type and its description cannot disagree; with `UNDEFINED` an element may be `null` (serde
+/// writes an undefined figure, NaN, as `null`), without it each is a plain number.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Row<const N: usize, const UNDEFINED: bool = false>(pub [f64; N]);
+
+impl<const N: usize, const UNDEFINED: bool> Serialize for Row<N, UNDEFINED> {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.collect_seq(self.0.iter())
+    }
+}
+
+impl<const N: usize, const UNDEFINED: bool> utoipa::PartialSchema for Row<N, UNDEFINED> {
+    fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+        use utoipa::openapi::schema::{
+            ArrayBuilder, KnownFormat, ObjectBuilder, SchemaFormat, SchemaType, Type,
+        };
+        let number = if UNDEFINED {
+            SchemaType::Array(vec![Type::Number, Type::Null])
+        } else {
+            SchemaType::Type(Type::Number)
+        };
+        ArrayBuilder::new()
+            .items(
+                ObjectBuilder::new()
+                    .schema_type(number)
+                    .format(Some(SchemaFormat::KnownFormat(KnownFormat::Double))),
+            )
+            .min_items(Some(N))
+            .max_items(Some(N))
+            .into()
+    }
+}
+
+impl<const N: usize, const UNDEFINED: bool> utoipa::ToSchema for Row<N, UNDEFINED> {}
+
 /// `GET /api/geometry`: what the page draws that does not move with the grains.
 #[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct Geometry {
@@ -475,9 +512,11 @@ pub struct Geometry {
     /// The plates' spheres' radius [d].
     pub plate_radius: f64,
     /// The bottom plate's spheres, x y z [d].
-    pub bottom: Vec<[f64; 3]>,
+    #[schema(inline)]
+    pub bottom: Vec<Row<3>>,
     /// The top plate's spheres relative to its centre, x y z [d].
-    pub top_offsets: Vec<[f64; 3]>,
+    #[schema(inline)]
+    pub top_offsets: Vec<Row<3>>,
     /// The bottom plate's back face height [d].
     pub bottom_face_z: f64,
     /// The top plate's back face above its centre [d].
@@ -487,7 +526,7 @@ pub struct Geometry {
 impl Geometry {
     pub(crate) fn of(w: &World) -> Self {
         let p = &w.particles;
-        let xyz = |k: usize| [p.pos[k].x, p.pos[k].y, p.pos[k].z];
+        let xyz = |k: usize| Row([p.pos[k].x, p.pos[k].y, p.pos[k].z]);
         Self {
             lx: w.bx.lx,
             ly: w.bx.ly,
@@ -495,7 +534,7 @@ impl Geometry {
             grain_radii: p.radius[..w.n_grains].to_vec(),
             plate_radius: p.radius.get(w.n_grains).copied().unwrap_or(0.5),
             bottom: w.bottom_spheres().map(xyz).collect(),
-            top_offsets: w.top.offsets.iter().map(|o| [o.x, o.y, o.z]).collect(),
+            top_offsets: w.top.offsets.iter().map(|o| Row([o.x, o.y, o.z])).collect(),
             bottom_face_z: w.bottom.face_z,
             top_face_offset: w.top.face_offset,
         }
@@ -510,9 +549,9 @@ pub struct History {
     pub from: usize,
     /// Samples every 0.1 time units.
     pub samples: Vec<PlateSample>,
-    /// [t [time units], σ [deg²]] pairs.
-    #[schema(value_type = Vec<Vec<Option<f64>>>)]
-    pub sigma: Vec<[f64; 2]>,
+    /// [t [time units], σ [deg²]] pairs (σ null where undefined).
+    #[schema(inline)]
+    pub sigma: Vec<Row<2, true>>,
 }
 
 /// A file's bytes as they are (`application/octet-stream`): a state file or a recording.

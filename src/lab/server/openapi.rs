@@ -436,6 +436,49 @@ mod tests {
         assert!(check("Clock", &v).is_err(), "a step is a count");
     }
 
+    /// A row of N numbers (`api::Row`) is described as exactly N: a point of two or four
+    /// numbers, or a [t, σ] of three, is refused; σ may be null (undefined), a plate
+    /// sphere's coordinate not.
+    #[test]
+    fn rows_of_numbers_state_their_length() {
+        let doc = document();
+        let check = |name: &str, v: &Value| {
+            let root = json!({
+                "components": doc["components"],
+                "$ref": format!("#/components/schemas/{name}"),
+            });
+            let validator = jsonschema::draft202012::new(&root).expect("the schema compiles");
+            validator.validate(v).map_err(|e| e.to_string())
+        };
+        let w = crate::engine::io::shipped::default_world().expect("the shipped state");
+        let geometry = serde_json::to_value(crate::lab::api::Geometry::of(&w)).unwrap();
+        assert_eq!(geometry["bottom"][0].as_array().map(Vec::len), Some(3));
+        check("Geometry", &geometry).unwrap();
+        for (field, bad) in [
+            ("bottom", json!([1.0, 2.0])),
+            ("top_offsets", json!([1.0, 2.0, 3.0, 4.0])),
+            ("bottom", json!([1.0, null, 3.0])),
+        ] {
+            let mut g = geometry.clone();
+            g[field][0] = bad.clone();
+            assert!(check("Geometry", &g).is_err(), "{field}: {bad}");
+        }
+        let history = crate::lab::api::History {
+            from: 0,
+            samples: vec![],
+            sigma: vec![
+                crate::lab::api::Row([1.0, f64::NAN]),
+                crate::lab::api::Row([2.0, 3.5]),
+            ],
+        };
+        let v = serde_json::to_value(&history).unwrap();
+        assert_eq!(v["sigma"], json!([[1.0, null], [2.0, 3.5]]));
+        check("History", &v).unwrap();
+        let mut long = v.clone();
+        long["sigma"][1] = json!([2.0, 3.5, 4.0]);
+        assert!(check("History", &long).is_err(), "a [t, σ] of three");
+    }
+
     #[test]
     fn every_link_joins_two_documented_operations() {
         let doc = document();
