@@ -499,6 +499,66 @@ impl<const N: usize, const UNDEFINED: bool> utoipa::PartialSchema for Row<N, UND
 
 impl<const N: usize, const UNDEFINED: bool> utoipa::ToSchema for Row<N, UNDEFINED> {}
 
+/// The schema of a request as a job's status echoes it: the request's, with every property
+/// required (serde writes each field, where the request itself may leave any out for its
+/// default).
+pub(crate) fn every_field_required(
+    mut schema: utoipa::openapi::RefOr<utoipa::openapi::schema::Schema>,
+) -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+    use utoipa::openapi::{schema::Schema, RefOr};
+    if let RefOr::T(Schema::Object(o)) = &mut schema {
+        o.required = o.properties.keys().cloned().collect();
+    }
+    schema
+}
+
+/// `echoed!(ScanRequestEcho, ScanRequest)`: the type a status echoes a request as — the same
+/// JSON (it derefs to the request), described by [`every_field_required`] of the request's
+/// schema, so that the document says of the echo what the answer always holds.
+macro_rules! echoed {
+    ($echo:ident, $request:ty) => {
+        #[doc = concat!("`", stringify!($request), "` as a status echoes it: every field present.")]
+        #[derive(Debug, Clone, PartialEq)]
+        pub struct $echo(pub $request);
+
+        impl std::ops::Deref for $echo {
+            type Target = $request;
+            fn deref(&self) -> &$request {
+                &self.0
+            }
+        }
+
+        impl serde::Serialize for $echo {
+            fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+                self.0.serialize(serializer)
+            }
+        }
+
+        impl utoipa::PartialSchema for $echo {
+            fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+                $crate::lab::api::every_field_required(
+                    <$request as utoipa::PartialSchema>::schema(),
+                )
+            }
+        }
+
+        impl utoipa::ToSchema for $echo {
+            fn name() -> std::borrow::Cow<'static, str> {
+                stringify!($echo).into()
+            }
+            fn schemas(
+                schemas: &mut Vec<(
+                    String,
+                    utoipa::openapi::RefOr<utoipa::openapi::schema::Schema>,
+                )>,
+            ) {
+                <$request as utoipa::ToSchema>::schemas(schemas);
+            }
+        }
+    };
+}
+pub(crate) use echoed;
+
 /// `GET /api/geometry`: what the page draws that does not move with the grains.
 #[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct Geometry {

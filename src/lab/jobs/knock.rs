@@ -64,6 +64,8 @@ pub struct KnockRequest {
     pub horizon: f64,
 }
 
+crate::lab::api::echoed!(KnockRequestEcho, KnockRequest);
+
 impl Default for KnockRequest {
     fn default() -> Self {
         Self {
@@ -265,7 +267,7 @@ pub struct KnockStatus {
     /// Live time when the knock started [time units].
     pub started_at: f64,
     /// What was asked.
-    pub request: KnockRequest,
+    pub request: KnockRequestEcho,
     /// The result, once finished.
     #[schema(required = true)]
     pub result: Option<Arc<KnockResult>>,
@@ -358,7 +360,7 @@ impl Job for KnockJob {
             followed: 0.0,
             horizon,
             started_at: w.time(),
-            request: req,
+            request: KnockRequestEcho(req),
             result: None,
             ended: None,
             current_run: true,

@@ -58,6 +58,8 @@ pub struct ModeRequest {
     pub which: ModeWhich,
 }
 
+crate::lab::api::echoed!(ModeRequestEcho, ModeRequest);
+
 /// The mode shown, as the page animates it.
 #[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct ModeResult {
@@ -114,7 +116,7 @@ pub struct ModeStatus {
     /// The mode belongs to the run now going (false after a reset or a restore).
     pub current_run: bool,
     /// What was asked.
-    pub request: ModeRequest,
+    pub request: ModeRequestEcho,
     /// The result, once finished.
     #[schema(required = true)]
     pub result: Option<Arc<ModeResult>>,
@@ -185,7 +187,7 @@ impl Job for ModeJob {
             elapsed_s: 0.0,
             started_at: w.time(),
             current_run: true,
-            request: req,
+            request: ModeRequestEcho(req),
             result: None,
             ended: None,
             budget,

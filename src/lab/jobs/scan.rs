@@ -62,6 +62,8 @@ pub struct ScanRequest {
     pub window: f64,
 }
 
+crate::lab::api::echoed!(ScanRequestEcho, ScanRequest);
+
 impl Default for ScanRequest {
     fn default() -> Self {
         Self {
@@ -195,7 +197,7 @@ pub struct ScanStatus {
     /// Simulated time of the live world when the scan started [time units].
     pub started_at: f64,
     /// What was asked.
-    pub request: ScanRequest,
+    pub request: ScanRequestEcho,
     /// The result, once finished.
     #[schema(required = true)]
     pub result: Option<Arc<ScanResult>>,
@@ -264,7 +266,7 @@ impl Job for ScanJob {
             done: 0,
             total: req.copies(),
             started_at: w.time(),
-            request: req,
+            request: ScanRequestEcho(req),
             result: None,
             ended: None,
             budget,

@@ -58,6 +58,8 @@ pub struct TwinsRequest {
     pub horizon: f64,
 }
 
+crate::lab::api::echoed!(TwinsRequestEcho, TwinsRequest);
+
 impl Default for TwinsRequest {
     fn default() -> Self {
         Self {
@@ -274,7 +276,7 @@ pub struct TwinsStatus {
     /// Live time when they were forked [time units].
     pub started_at: f64,
     /// What was asked, and the shaken copy's ω [rad/time].
-    pub request: TwinsRequest,
+    pub request: TwinsRequestEcho,
     pub omega: f64,
     /// The copies' plate signals so far.
     pub series: Vec<TwinSeries>,
@@ -432,7 +434,7 @@ impl Job for TwinsJob {
             followed: 0.0,
             horizon: limits.cap,
             started_at: w.time(),
-            request: req,
+            request: TwinsRequestEcho(req),
             omega,
             series: series_names(&specs),
             result: None,

@@ -302,8 +302,8 @@ mod tests {
     /// Every field of an answer is listed as required: serde writes every one (`null` for an
     /// absent option), so a field the document calls optional is one its type forgot to say
     /// `required = true` of. What may be absent: the fields of request bodies (each has a
-    /// default), which also appear inside the statuses that echo them, and the reply's
-    /// fields that only some commands answer.
+    /// default) — the statuses echo a request as its `…Echo`, every field required — and
+    /// the reply's fields that only some commands answer.
     #[test]
     fn every_field_of_an_answer_is_required() {
         let requests = [
@@ -348,6 +348,28 @@ mod tests {
         }
         // the answers hold a few hundred fields: a walk that found none would pass anything
         assert!(fields > 300, "only {fields} fields found");
+        // each echo is there, referenced by its status, with its request's fields
+        for (status, request) in [
+            ("ScanStatus", "ScanRequest"),
+            ("KnockStatus", "KnockRequest"),
+            ("ModeStatus", "ModeRequest"),
+            ("TwinsStatus", "TwinsRequest"),
+        ] {
+            let echo = format!("{request}Echo");
+            assert_eq!(
+                c[status]["properties"]["request"]["$ref"],
+                json!(format!("#/components/schemas/{echo}")),
+                "{status}"
+            );
+            let keys = |name: &str| -> Vec<String> {
+                c[name]["properties"]
+                    .as_object()
+                    .map(|p| p.keys().cloned().collect())
+                    .unwrap_or_default()
+            };
+            assert!(!keys(request).is_empty(), "{request}");
+            assert_eq!(keys(&echo), keys(request), "{echo}");
+        }
     }
 
     /// Every `$ref` of the document names one of its components (a type renamed under a
