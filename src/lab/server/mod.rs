@@ -1361,7 +1361,7 @@ async fn get_presets() -> Json<Vec<crate::lab::api::PresetInfo>> {
     path = r#"/openapi.json"#,
     summary = r#"This document"#,
     responses(
-        (status = 200, description = r#"OpenAPI 3 document"#, body = serde_json::Value),
+        (status = 200, description = r#"OpenAPI 3 document"#, body = Object),
     )
 )]
 async fn get_openapi() -> Json<serde_json::Value> {

@@ -501,6 +501,23 @@ mod tests {
         assert!(check("History", &long).is_err(), "a [t, σ] of three");
     }
 
+    /// `GET /api/openapi.json` answers a JSON object, and says so (not the empty schema that
+    /// admits anything).
+    #[test]
+    fn the_document_describes_its_own_route_as_an_object() {
+        let doc = document();
+        let schema = doc
+            .pointer(
+                "/paths/~1api~1openapi.json/get/responses/200/content/application~1json/schema",
+            )
+            .cloned()
+            .unwrap_or_else(|| panic!("no schema for /api/openapi.json"));
+        assert_eq!(schema["type"], json!("object"), "{schema}");
+        let validator = jsonschema::draft202012::new(&schema).expect("the schema compiles");
+        assert!(validator.is_valid(&doc));
+        assert!(!validator.is_valid(&json!([1, 2])));
+    }
+
     #[test]
     fn every_link_joins_two_documented_operations() {
         let doc = document();
