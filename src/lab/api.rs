@@ -269,8 +269,8 @@ pub struct Frame {
     /// P(θ) and σ of the backbone grains now.
     pub angles: AngleStats,
     /// Top-plate centre [d] and its back-face height; bottom face height.
-    #[schema(min_items = 3, max_items = 3)]
-    pub top_plate: [f64; 3],
+    #[schema(inline)]
+    pub top_plate: Row<3>,
     /// Grain positions (x, y, z wrapped), 3 per grain [d].
     #[serde(skip)]
     pub positions: Vec<f32>,
@@ -381,8 +381,8 @@ pub struct AlongPoint {
     pub omega_star: f64,
     pub omega_af: f64,
     /// Ĉ at j = 20, 28, 36, at the bin of its ω_AF and at the modal ω*.
-    #[schema(value_type = Vec<Option<f64>>, min_items = 5, max_items = 5)]
-    pub c_hat: [f64; 5],
+    #[schema(inline)]
+    pub c_hat: Row<5, true>,
 }
 
 /// Every error of `/api/`: what went wrong, in words.
@@ -497,19 +497,46 @@ impl<const N: usize, const UNDEFINED: bool> utoipa::PartialSchema for Row<N, UND
     }
 }
 
-impl<const N: usize, const UNDEFINED: bool> utoipa::ToSchema for Row<N, UNDEFINED> {}
+impl<const N: usize, const UNDEFINED: bool> utoipa::ToSchema for Row<N, UNDEFINED> {
+    /// `Row3`, `Row2OrNull`, …: one component name per shape, should a field refer to one
+    /// rather than inline it.
+    fn name() -> std::borrow::Cow<'static, str> {
+        format!("Row{N}{}", if UNDEFINED { "OrNull" } else { "" }).into()
+    }
+}
 
 /// The schema of a request as a job's status echoes it: the request's, with every property
 /// required (serde writes each field, where the request itself may leave any out for its
-/// default).
+/// default), the request's defaults left out and `description` in place of its own.
 pub(crate) fn every_field_required(
-    mut schema: utoipa::openapi::RefOr<utoipa::openapi::schema::Schema>,
+    schema: utoipa::openapi::RefOr<utoipa::openapi::schema::Schema>,
+    description: &str,
 ) -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
-    use utoipa::openapi::{schema::Schema, RefOr};
-    if let RefOr::T(Schema::Object(o)) = &mut schema {
-        o.required = o.properties.keys().cloned().collect();
+    // as JSON, where a property's `default` sits the same way whatever its kind (a `$ref`
+    // beside one, an array, a plain value)
+    let Ok(mut v) = serde_json::to_value(&schema) else {
+        return schema;
+    };
+    let Some(o) = v.as_object_mut() else {
+        return schema;
+    };
+    let names: Vec<serde_json::Value> = o
+        .get("properties")
+        .and_then(|p| p.as_object())
+        .map(|p| p.keys().cloned().map(serde_json::Value::String).collect())
+        .unwrap_or_default();
+    if names.is_empty() {
+        return schema;
     }
-    schema
+    o.insert("required".into(), serde_json::Value::Array(names));
+    o.insert("description".into(), description.into());
+    o.remove("default");
+    if let Some(props) = o.get_mut("properties").and_then(|p| p.as_object_mut()) {
+        for p in props.values_mut().filter_map(|p| p.as_object_mut()) {
+            p.remove("default");
+        }
+    }
+    serde_json::from_value(v).unwrap_or(schema)
 }
 
 /// `echoed!(ScanRequestEcho, ScanRequest)`: the type a status echoes a request as — the same
@@ -538,6 +565,11 @@ macro_rules! echoed {
             fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
                 $crate::lab::api::every_field_required(
                     <$request as utoipa::PartialSchema>::schema(),
+                    concat!(
+                        "The `",
+                        stringify!($request),
+                        "` the job was started with, every field present."
+                    ),
                 )
             }
         }
@@ -609,7 +641,8 @@ pub struct History {
     pub from: usize,
     /// Samples every 0.1 time units.
     pub samples: Vec<PlateSample>,
-    /// [t [time units], σ [deg²]] pairs (σ null where undefined).
+    /// [t [time units], σ [deg²]] pairs (σ null where undefined; the schema admits null in
+    /// either place).
     #[schema(inline)]
     pub sigma: Vec<Row<2, true>>,
 }

@@ -90,10 +90,10 @@ pub struct ModeResult {
     /// the grains' and the plate's is 1).
     pub shape: Vec<f32>,
     /// The top plate's translation in the mode (relative, as `shape`), and its position [d].
-    #[schema(min_items = 3, max_items = 3)]
-    pub plate_shape: [f64; 3],
-    #[schema(min_items = 3, max_items = 3)]
-    pub plate_position: [f64; 3],
+    #[schema(inline)]
+    pub plate_shape: crate::lab::api::Row<3>,
+    #[schema(inline)]
+    pub plate_position: crate::lab::api::Row<3>,
 }
 
 /// The mode job, as `GET /api/mode` shows it.
@@ -325,8 +325,8 @@ fn compute(
         solve_s: report.solve_s,
         positions,
         shape: shape.grains.iter().flatten().map(|&x| x as f32).collect(),
-        plate_shape: shape.plate,
-        plate_position: [state.top.pos.x, state.top.pos.y, state.top.pos.z],
+        plate_shape: crate::lab::api::Row(shape.plate),
+        plate_position: crate::lab::api::Row([state.top.pos.x, state.top.pos.y, state.top.pos.z]),
         mode: figures,
     })
 }

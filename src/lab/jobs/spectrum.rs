@@ -240,7 +240,13 @@ impl Spectra {
                     t: a.t,
                     omega_star: a.omega_star,
                     omega_af: a.omega_af,
-                    c_hat: [a.at(20), a.at(28), a.at(36), a.at(a.af_bin), a.at(modal)],
+                    c_hat: crate::lab::api::Row([
+                        a.at(20),
+                        a.at(28),
+                        a.at(36),
+                        a.at(a.af_bin),
+                        a.at(modal),
+                    ]),
                 })
                 .collect(),
         }

@@ -73,11 +73,14 @@ pub(crate) fn components() -> serde_json::Map<String, Value> {
     }
     // a scan's forms are each named once (the request's check refuses a repeat); the derive
     // has no `uniqueItems`
-    if let Some(forms) = schemas
-        .get_mut("ScanRequest")
-        .and_then(|r| r.pointer_mut("/properties/forms"))
-    {
-        forms["uniqueItems"] = json!(true);
+    // (and so are they in the scan status's echo of the request)
+    for request in ["ScanRequest", "ScanRequestEcho"] {
+        if let Some(forms) = schemas
+            .get_mut(request)
+            .and_then(|r| r.pointer_mut("/properties/forms"))
+        {
+            forms["uniqueItems"] = json!(true);
+        }
     }
     schemas
 }
@@ -369,6 +372,14 @@ mod tests {
             };
             assert!(!keys(request).is_empty(), "{request}");
             assert_eq!(keys(&echo), keys(request), "{echo}");
+            // the same constraints on each field, but for the defaults the echo leaves out
+            let mut bare = c[request]["properties"].clone();
+            for (_, p) in bare.as_object_mut().into_iter().flatten() {
+                if let Some(p) = p.as_object_mut() {
+                    p.remove("default");
+                }
+            }
+            assert_eq!(c[&echo]["properties"], bare, "{echo}");
         }
     }
 
