@@ -269,7 +269,6 @@ pub struct Frame {
     /// P(θ) and σ of the backbone grains now.
     pub angles: AngleStats,
     /// Top-plate centre [d] and its back-face height; bottom face height.
-    #[schema(inline)]
     pub top_plate: Row<3>,
     /// Grain positions (x, y, z wrapped), 3 per grain [d].
     #[serde(skip)]
@@ -381,7 +380,6 @@ pub struct AlongPoint {
     pub omega_star: f64,
     pub omega_af: f64,
     /// Ĉ at j = 20, 28, 36, at the bin of its ω_AF and at the modal ω*.
-    #[schema(inline)]
     pub c_hat: Row<5, true>,
 }
 

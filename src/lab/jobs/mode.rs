@@ -90,9 +90,7 @@ pub struct ModeResult {
     /// the grains' and the plate's is 1).
     pub shape: Vec<f32>,
     /// The top plate's translation in the mode (relative, as `shape`), and its position [d].
-    #[schema(inline)]
     pub plate_shape: crate::lab::api::Row<3>,
-    #[schema(inline)]
     pub plate_position: crate::lab::api::Row<3>,
 }
 

@@ -510,6 +510,19 @@ mod tests {
         let mut long = v.clone();
         long["sigma"][1] = json!([2.0, 3.5, 4.0]);
         assert!(check("History", &long).is_err(), "a [t, σ] of three");
+        // a Row as a field of its own (not inside a Vec): the along-series point's five Ĉ
+        let nan = f64::NAN;
+        let point = crate::lab::api::AlongPoint {
+            t: 1.0,
+            omega_star: nan,
+            omega_af: 2.0,
+            c_hat: crate::lab::api::Row([0.1, nan, 0.3, 0.4, 0.5]),
+        };
+        let v = serde_json::to_value(point).unwrap();
+        check("AlongPoint", &v).unwrap();
+        let mut four = v.clone();
+        four["c_hat"] = json!([0.1, 0.2, 0.3, 0.4]);
+        assert!(check("AlongPoint", &four).is_err(), "four Ĉ");
     }
 
     /// `GET /api/openapi.json` answers a JSON object, and says so (not the empty schema that
