@@ -412,20 +412,23 @@ mod tests {
         assert!(all.len() > 60, "only {} references", all.len());
     }
 
+    /// `v` checked against the document's component `name` by the `jsonschema` crate.
+    fn against(doc: &Value, name: &str, v: &Value) -> Result<(), String> {
+        let root = json!({
+            "components": doc["components"],
+            "$ref": format!("#/components/schemas/{name}"),
+        });
+        let validator = jsonschema::draft202012::new(&root).expect("the schema compiles");
+        validator.validate(v).map_err(|e| e.to_string())
+    }
+
     /// A measured figure that is undefined goes out as `null` (JSON has no NaN) and its
     /// schema allows it; a clock or a count does not: the derived schemas of a few answers
     /// against the types' own serialisation, by the `jsonschema` crate.
     #[test]
     fn undefined_figures_are_nullable_and_plain_numbers_are_not() {
         let doc = document();
-        let check = |name: &str, v: &Value| {
-            let root = json!({
-                "components": doc["components"],
-                "$ref": format!("#/components/schemas/{name}"),
-            });
-            let validator = jsonschema::draft202012::new(&root).expect("the schema compiles");
-            validator.validate(v).map_err(|e| e.to_string())
-        };
+        let check = |name: &str, v: &Value| against(&doc, name, v);
         let nan = f64::NAN;
         let spectrum = crate::measure::spectrum::Spectrum {
             t: 3.0,
@@ -475,14 +478,7 @@ mod tests {
     #[test]
     fn rows_of_numbers_state_their_length() {
         let doc = document();
-        let check = |name: &str, v: &Value| {
-            let root = json!({
-                "components": doc["components"],
-                "$ref": format!("#/components/schemas/{name}"),
-            });
-            let validator = jsonschema::draft202012::new(&root).expect("the schema compiles");
-            validator.validate(v).map_err(|e| e.to_string())
-        };
+        let check = |name: &str, v: &Value| against(&doc, name, v);
         let w = crate::engine::io::shipped::default_world().expect("the shipped state");
         let geometry = serde_json::to_value(crate::lab::api::Geometry::of(&w)).unwrap();
         assert_eq!(geometry["bottom"][0].as_array().map(Vec::len), Some(3));
