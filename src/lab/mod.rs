@@ -3,7 +3,8 @@
 //! recordings open with (`blueprint`) and their reader (`recording`), the background work on
 //! copies beside the live world behind one interface (`jobs`: the replica spectrum, the
 //! resonance scan, the knock, the mode shown on the grains, the twin faults), the response
-//! meter (`meter`) and the live seismogram's spectrogram (`song`).
+//! meter (`meter`), the live seismogram's spectrogram (`song`) and the shapes the API's
+//! schemas share (`shapes`).
 //!
 //! May use: the engine and the measurements; tokio, axum, tower-http, rerun. Names nothing
 //! of the studies or the command line.
@@ -16,6 +17,7 @@ pub mod meter;
 pub mod recorder;
 pub mod recording;
 pub mod server;
+pub mod shapes;
 pub mod song;
 pub(crate) mod viewer_sink;
 pub mod worker;

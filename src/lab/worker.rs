@@ -806,7 +806,7 @@ impl Worker {
             slipping: self.probe.slips().in_slip(),
             failing: self.probe.slips().failing_since().is_some(),
             angles: self.angles(),
-            top_plate: crate::lab::api::Row([w.top.pos.x, w.top.pos.y, w.top.pos.z]),
+            top_plate: crate::lab::shapes::Row([w.top.pos.x, w.top.pos.y, w.top.pos.z]),
             positions,
             speeds,
             classes,

@@ -64,7 +64,7 @@ pub struct KnockRequest {
     pub horizon: f64,
 }
 
-crate::lab::api::echoed!(KnockRequestEcho, KnockRequest);
+crate::lab::shapes::echoed!(KnockRequestEcho, KnockRequest);
 
 impl Default for KnockRequest {
     fn default() -> Self {

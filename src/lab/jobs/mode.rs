@@ -58,7 +58,7 @@ pub struct ModeRequest {
     pub which: ModeWhich,
 }
 
-crate::lab::api::echoed!(ModeRequestEcho, ModeRequest);
+crate::lab::shapes::echoed!(ModeRequestEcho, ModeRequest);
 
 /// The mode shown, as the page animates it.
 #[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
@@ -90,8 +90,8 @@ pub struct ModeResult {
     /// the grains' and the plate's is 1).
     pub shape: Vec<f32>,
     /// The top plate's translation in the mode (relative, as `shape`), and its position [d].
-    pub plate_shape: crate::lab::api::Row<3>,
-    pub plate_position: crate::lab::api::Row<3>,
+    pub plate_shape: crate::lab::shapes::Row<3>,
+    pub plate_position: crate::lab::shapes::Row<3>,
 }
 
 /// The mode job, as `GET /api/mode` shows it.
@@ -323,8 +323,12 @@ fn compute(
         solve_s: report.solve_s,
         positions,
         shape: shape.grains.iter().flatten().map(|&x| x as f32).collect(),
-        plate_shape: crate::lab::api::Row(shape.plate),
-        plate_position: crate::lab::api::Row([state.top.pos.x, state.top.pos.y, state.top.pos.z]),
+        plate_shape: crate::lab::shapes::Row(shape.plate),
+        plate_position: crate::lab::shapes::Row([
+            state.top.pos.x,
+            state.top.pos.y,
+            state.top.pos.z,
+        ]),
         mode: figures,
     })
 }

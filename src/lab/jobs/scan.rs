@@ -62,7 +62,7 @@ pub struct ScanRequest {
     pub window: f64,
 }
 
-crate::lab::api::echoed!(ScanRequestEcho, ScanRequest);
+crate::lab::shapes::echoed!(ScanRequestEcho, ScanRequest);
 
 impl Default for ScanRequest {
     fn default() -> Self {

@@ -240,7 +240,7 @@ impl Spectra {
                     t: a.t,
                     omega_star: a.omega_star,
                     omega_af: a.omega_af,
-                    c_hat: crate::lab::api::Row([
+                    c_hat: crate::lab::shapes::Row([
                         a.at(20),
                         a.at(28),
                         a.at(36),

@@ -58,7 +58,7 @@ pub struct TwinsRequest {
     pub horizon: f64,
 }
 
-crate::lab::api::echoed!(TwinsRequestEcho, TwinsRequest);
+crate::lab::shapes::echoed!(TwinsRequestEcho, TwinsRequest);
 
 impl Default for TwinsRequest {
     fn default() -> Self {
