@@ -18,6 +18,7 @@
 use super::{Job, JobBudget, JobInfo, JobReport, Lab, Report, Work};
 use crate::engine::World;
 use crate::lab::error::CommandError;
+use crate::lab::shapes::Row;
 use crate::measure::acoustics::modes::{
     mode_shape, modes_of_observed, ModeFigures, ModesPhase, MODES_CANCELLED, OVERLAP_FROM,
     OVERLAP_SAMPLES, OVERLAP_SPAN,
@@ -90,8 +91,8 @@ pub struct ModeResult {
     /// the grains' and the plate's is 1).
     pub shape: Vec<f32>,
     /// The top plate's translation in the mode (relative, as `shape`), and its position [d].
-    pub plate_shape: crate::lab::shapes::Row<3>,
-    pub plate_position: crate::lab::shapes::Row<3>,
+    pub plate_shape: Row<3>,
+    pub plate_position: Row<3>,
 }
 
 /// The mode job, as `GET /api/mode` shows it.
@@ -323,12 +324,8 @@ fn compute(
         solve_s: report.solve_s,
         positions,
         shape: shape.grains.iter().flatten().map(|&x| x as f32).collect(),
-        plate_shape: crate::lab::shapes::Row(shape.plate),
-        plate_position: crate::lab::shapes::Row([
-            state.top.pos.x,
-            state.top.pos.y,
-            state.top.pos.z,
-        ]),
+        plate_shape: Row(shape.plate),
+        plate_position: Row([state.top.pos.x, state.top.pos.y, state.top.pos.z]),
         mode: figures,
     })
 }

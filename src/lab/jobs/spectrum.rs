@@ -12,7 +12,7 @@
 //! Units: time in sqrt(m/k_m), ω in rad per time unit.
 
 use super::{Job, JobBudget, JobInfo, JobReport, Lab, OnNewRun, Report, Work};
-use crate::lab::api::{AlongPoint, AlongSeries};
+use crate::lab::api::{AlongPoint, AlongSeries, Row};
 use crate::lab::error::CommandError;
 use crate::measure::spectrum::{replica_spectrum_unless, Spectrum, SpectrumOptions};
 use std::sync::Arc;
@@ -240,13 +240,7 @@ impl Spectra {
                     t: a.t,
                     omega_star: a.omega_star,
                     omega_af: a.omega_af,
-                    c_hat: crate::lab::shapes::Row([
-                        a.at(20),
-                        a.at(28),
-                        a.at(36),
-                        a.at(a.af_bin),
-                        a.at(modal),
-                    ]),
+                    c_hat: Row([a.at(20), a.at(28), a.at(36), a.at(a.af_bin), a.at(modal)]),
                 })
                 .collect(),
         }

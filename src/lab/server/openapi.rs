@@ -496,8 +496,8 @@ mod tests {
             from: 0,
             samples: vec![],
             sigma: vec![
-                crate::lab::shapes::Row([1.0, f64::NAN]),
-                crate::lab::shapes::Row([2.0, 3.5]),
+                crate::lab::api::Row([1.0, f64::NAN]),
+                crate::lab::api::Row([2.0, 3.5]),
             ],
         };
         let v = serde_json::to_value(&history).unwrap();
@@ -512,7 +512,7 @@ mod tests {
             t: 1.0,
             omega_star: nan,
             omega_af: 2.0,
-            c_hat: crate::lab::shapes::Row([0.1, nan, 0.3, 0.4, 0.5]),
+            c_hat: crate::lab::api::Row([0.1, nan, 0.3, 0.4, 0.5]),
         };
         let v = serde_json::to_value(point).unwrap();
         check("AlongPoint", &v).unwrap();
