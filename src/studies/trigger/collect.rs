@@ -11,6 +11,19 @@
 //! - **selective at ω_ring** at an A: the advance at ω_ring exceeds that at ω_ring/2, 2 ω_ring
 //!   and ω_AF, each by more than two standard errors of the paired difference over the late
 //!   states.
+//!
+//! And for the sustained weakening runs (20 failures or more per point, each against the
+//! unperturbed control run):
+//! - **weakened at (ω, A)**: the mean friction at the failures' onsets, μ_s, lies below the
+//!   control's by more than [`WEAKENED_SE`] standard errors of the difference (the two runs'
+//!   standard errors over their failures, in quadrature); **failures sooner**: the mean
+//!   recurrence time lies below the control's by as much;
+//! - **weakening largest at ω_ring** at an A: Δμ_s at ω_ring lies below that at ω_ring/2,
+//!   2 ω_ring and ω_AF, each by more than [`WEAKENED_SE`] standard errors of the difference;
+//! - **re-entrant** at an A: weakened at some ω ≥ 2 ω_ring while some ω between ω_ring and it
+//!   is not;
+//! - **phase-locked**: Schuster's p of the failures' onset phases below [`LOCKED_P`] (of n
+//!   points, about n · [`LOCKED_P`] pass by chance).
 
 use super::weakening::WeakeningResult;
 use super::{Plan, TriggerStudy};
@@ -26,6 +39,129 @@ pub const LATE_PHASE: f64 = 0.8;
 pub const TRIGGERED_SHARE: f64 = 0.5;
 /// Standard errors by which the advance at ω_ring must exceed the others' to be selective.
 pub const SELECTIVE_SE: f64 = 2.0;
+/// Standard errors by which a weakening run's μ_s (or recurrence) must lie below the
+/// control's to count.
+pub const WEAKENED_SE: f64 = 2.0;
+/// Schuster's p below which a weakening run's failures are phase-locked.
+pub const LOCKED_P: f64 = 0.05;
+
+/// (e): one sustained weakening run against the control run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WeakeningVerdict {
+    pub omega: OmegaKey,
+    pub omega_over_ring: f64,
+    pub amplitude: f64,
+    /// Mean μ_eff over the run minus the control's.
+    pub d_mean_mu: f64,
+    /// μ_s minus the control's (standard errors in quadrature).
+    pub d_mu_s: MeanSe,
+    /// Δμ_s below −[`WEAKENED_SE`] standard errors.
+    pub weakened: bool,
+    /// Mean recurrence time minus the control's [time].
+    pub d_recurrence: MeanSe,
+    /// Δ recurrence below −[`WEAKENED_SE`] standard errors.
+    pub sooner: bool,
+    /// Schuster's p below [`LOCKED_P`].
+    pub locked: bool,
+    /// The run stopped at its time cap with fewer failures than asked.
+    pub short: bool,
+}
+
+/// (e): is the weakening largest at ω_ring, and does it come back at high ω, at one A?
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WeakeningSelectivity {
+    pub amplitude: f64,
+    /// μ_s at ω against μ_s at ω_ring (positive: weaker at ω_ring), for ω_ring/2, 2 ω_ring
+    /// and ω_AF (those run).
+    pub against: Vec<(OmegaKey, MeanSe)>,
+    /// Every comparison above [`WEAKENED_SE`] standard errors, and all three run.
+    pub largest_at_ring: bool,
+    /// Weakened at some ω ≥ 2 ω_ring while not at some ω between ω_ring and it.
+    pub re_entrant: bool,
+}
+
+fn difference(a: &MeanSe, b: &MeanSe) -> MeanSe {
+    MeanSe {
+        mean: a.mean - b.mean,
+        se: (a.se * a.se + b.se * b.se).sqrt(),
+    }
+}
+
+fn below(d: &MeanSe) -> bool {
+    d.mean.is_finite() && d.se.is_finite() && d.mean < -WEAKENED_SE * d.se
+}
+
+/// The weakening criteria of the module doc, over the runs of a study whose grid of ω / ω_ring
+/// is `ring_grid` (a run at any other ω is the one at ω_AF). Empty without a control run.
+pub fn weakening_verdicts(
+    ring_grid: &[f64],
+    runs: &[WeakeningResult],
+) -> (Vec<WeakeningVerdict>, Vec<WeakeningSelectivity>) {
+    let Some(control) = runs.iter().find(|w| w.point.omega_over_ring.is_none()) else {
+        return (Vec::new(), Vec::new());
+    };
+    let verdicts: Vec<WeakeningVerdict> = runs
+        .iter()
+        .filter_map(|w| {
+            let m = w.point.omega_over_ring?;
+            let d_mu_s = difference(&w.mu_start, &control.mu_start);
+            let d_recurrence = difference(&w.recurrence, &control.recurrence);
+            Some(WeakeningVerdict {
+                omega: if ring_grid.contains(&m) {
+                    OmegaKey::Ring(m)
+                } else {
+                    OmegaKey::Af
+                },
+                omega_over_ring: m,
+                amplitude: w.point.amplitude,
+                d_mean_mu: w.mean_mu - control.mean_mu,
+                weakened: below(&d_mu_s),
+                d_mu_s,
+                sooner: below(&d_recurrence),
+                d_recurrence,
+                locked: w.schuster_p < LOCKED_P,
+                short: w.short,
+            })
+        })
+        .collect();
+    let mut amplitudes: Vec<f64> = verdicts.iter().map(|v| v.amplitude).collect();
+    amplitudes.sort_by(f64::total_cmp);
+    amplitudes.dedup();
+    let selectivity = amplitudes
+        .into_iter()
+        .map(|a| {
+            let at_a: Vec<&WeakeningVerdict> =
+                verdicts.iter().filter(|v| v.amplitude == a).collect();
+            let find = |k: OmegaKey| at_a.iter().find(|v| v.omega == k).copied();
+            let ring = find(OmegaKey::Ring(1.0));
+            let against: Vec<(OmegaKey, MeanSe)> =
+                [OmegaKey::Ring(0.5), OmegaKey::Ring(2.0), OmegaKey::Af]
+                    .into_iter()
+                    .filter_map(|k| Some((k, difference(&find(k)?.d_mu_s, &ring?.d_mu_s))))
+                    .collect();
+            let largest_at_ring = against.len() == 3
+                && against
+                    .iter()
+                    .all(|(_, d)| d.mean.is_finite() && d.mean > WEAKENED_SE * d.se);
+            let re_entrant = at_a.iter().any(|hi| {
+                hi.weakened
+                    && hi.omega_over_ring >= 2.0
+                    && at_a.iter().any(|mid| {
+                        !mid.weakened
+                            && mid.omega_over_ring > 1.0
+                            && mid.omega_over_ring < hi.omega_over_ring
+                    })
+            });
+            WeakeningSelectivity {
+                amplitude: a,
+                against,
+                largest_at_ring,
+                re_entrant,
+            }
+        })
+        .collect();
+    (verdicts, selectivity)
+}
 
 /// Which ω a copy was at: a multiple of ω_ring, or Eq. (1)'s ω_AF.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -145,6 +281,9 @@ pub struct TriggerResult {
     pub triggered_size: (MeanSe, MeanSe, usize),
     pub memory: Vec<Memory>,
     pub weakening: Vec<WeakeningResult>,
+    /// (e) by the weakening criteria (module doc).
+    pub weakening_verdicts: Vec<WeakeningVerdict>,
+    pub weakening_selectivity: Vec<WeakeningSelectivity>,
     pub branches: Vec<BranchResult>,
 }
 
@@ -476,6 +615,11 @@ pub fn gather(
     }
     let core_hours = branches.iter().map(|b| b.core_s).sum::<f64>() / 3600.0
         + weakening.iter().map(|w| w.wall_s).sum::<f64>() / 3600.0;
+    let ring_grid = study
+        .weakening
+        .as_ref()
+        .map_or(&[][..], |wk| &wk.omega_over_ring[..]);
+    let (weakening_verdicts, weakening_selectivity) = weakening_verdicts(ring_grid, &weakening);
     TriggerResult {
         name: study.name.clone(),
         omega_ring: ring,
@@ -492,6 +636,8 @@ pub fn gather(
         triggered_size,
         memory,
         weakening,
+        weakening_verdicts,
+        weakening_selectivity,
         branches,
     }
 }
@@ -818,5 +964,138 @@ pub(crate) fn report(r: &TriggerResult, plan: &Plan) -> String {
             );
         }
     }
+    if !r.weakening_verdicts.is_empty() {
+        let _ = writeln!(
+            s,
+            "\nAgainst the control run, by the fixed criteria (weakened: Δμ_s below −{WEAKENED_SE} standard errors; sooner: the recurrence likewise; locked: Schuster p < {LOCKED_P}, which about {:.1} of these {} points pass by chance):\n",
+            LOCKED_P * r.weakening_verdicts.len() as f64,
+            r.weakening_verdicts.len()
+        );
+        let _ = writeln!(s, "| ω | A | Δ mean μ_eff | Δμ_s | weakened | Δ recurrence [t] | sooner | phase-locked |\n|---|---|---|---|---|---|---|---|");
+        let yes = |b: bool| if b { "yes" } else { "no" };
+        for v in &r.weakening_verdicts {
+            let _ = writeln!(
+                s,
+                "| {} ({:.3} ω_ring) | {} | {:+.4} | {} | {} | {} | {} | {} |",
+                v.omega.label(),
+                v.omega_over_ring,
+                v.amplitude,
+                v.d_mean_mu,
+                ms(&v.d_mu_s, 4),
+                yes(v.weakened),
+                ms(&v.d_recurrence, 1),
+                yes(v.sooner),
+                yes(v.locked)
+            );
+        }
+        let _ = writeln!(s);
+        for x in &r.weakening_selectivity {
+            let against: Vec<String> = x
+                .against
+                .iter()
+                .map(|(k, d)| format!("{}: {}", k.label(), ms(d, 4)))
+                .collect();
+            let _ = writeln!(
+                s,
+                "- A = {}: μ_s elsewhere minus at ω_ring {} → weakening largest at ω_ring: **{}**; re-entrant at high ω: **{}**",
+                x.amplitude,
+                if against.is_empty() {
+                    "(not run)".into()
+                } else {
+                    against.join(", ")
+                },
+                yes(x.largest_at_ring),
+                yes(x.re_entrant)
+            );
+        }
+    }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::studies::trigger::weakening::WeakeningPoint;
+
+    /// A run whose failures' μ_s and recurrence have the given means and standard errors.
+    fn run(m: Option<f64>, a: f64, mu_s: (f64, f64), rec: (f64, f64), p: f64) -> WeakeningResult {
+        WeakeningResult {
+            point: WeakeningPoint {
+                omega: m,
+                omega_over_ring: m,
+                amplitude: a,
+            },
+            failures: vec![],
+            onset_phases: vec![],
+            measured_time: 1.0,
+            measured_failures: 20,
+            short: false,
+            mean_mu: mu_s.0 - 0.02,
+            recurrence: MeanSe {
+                mean: rec.0,
+                se: rec.1,
+            },
+            mu_start: MeanSe {
+                mean: mu_s.0,
+                se: mu_s.1,
+            },
+            dx: MeanSe { mean: 1.0, se: 0.1 },
+            d_mu: MeanSe {
+                mean: 0.05,
+                se: 0.01,
+            },
+            micro_per_1000: 0.5,
+            schuster_p: p,
+            wall_s: 1.0,
+        }
+    }
+
+    /// Known answers: the control at μ_s = 0.390 ± 0.003. With standard errors 0.003 and 0.004
+    /// the difference's is 0.005, so −0.011 is weakened (−2.2 SE) and −0.009 is not
+    /// (−1.8 SE); the comparison with ω_ring uses the two runs' errors alone (0.004 each:
+    /// 0.0057), so ω_ring/2 at −0.009 is 0.002 above ω_ring (−0.011) — not beyond chance —
+    /// and the weakening is not "largest at ω_ring" at that amplitude; at the other amplitude
+    /// every other ω lies above ω_ring by ≥ 0.02 (> 3.5 SE): largest there. 1.5 ω_ring not
+    /// weakened and 3 ω_ring weakened make the first amplitude re-entrant.
+    #[test]
+    fn weakening_criteria_give_their_known_answers() {
+        let grid = [0.5, 1.0, 1.5, 2.0, 3.0];
+        let af = 1.0 / 0.6;
+        let runs = vec![
+            run(None, 0.0, (0.390, 0.003), (600.0, 20.0), f64::NAN),
+            run(Some(0.5), 0.05, (0.381, 0.004), (600.0, 20.0), 0.5),
+            run(Some(1.0), 0.05, (0.379, 0.004), (540.0, 20.0), 0.01),
+            run(Some(1.5), 0.05, (0.389, 0.004), (600.0, 20.0), 0.5),
+            run(Some(2.0), 0.05, (0.389, 0.004), (600.0, 20.0), 0.5),
+            run(Some(3.0), 0.05, (0.370, 0.004), (600.0, 20.0), 0.5),
+            run(Some(af), 0.05, (0.389, 0.004), (600.0, 20.0), 0.5),
+            run(Some(0.5), 0.1, (0.390, 0.004), (600.0, 20.0), 0.5),
+            run(Some(1.0), 0.1, (0.360, 0.004), (600.0, 20.0), 0.5),
+            run(Some(2.0), 0.1, (0.385, 0.004), (600.0, 20.0), 0.5),
+            run(Some(af), 0.1, (0.390, 0.004), (600.0, 20.0), 0.5),
+        ];
+        let (v, sel) = weakening_verdicts(&grid, &runs);
+        assert_eq!(v.len(), 10, "every run but the control");
+        let at = |m: f64, a: f64| {
+            v.iter()
+                .find(|x| x.omega_over_ring == m && x.amplitude == a)
+                .expect("a verdict per run")
+        };
+        assert!(at(1.0, 0.05).weakened && !at(0.5, 0.05).weakened);
+        assert!((at(0.5, 0.05).d_mu_s.se - 0.005).abs() < 1e-12);
+        // 540 against 600 ± 28.3: −2.1 SE
+        assert!(at(1.0, 0.05).sooner && !at(0.5, 0.05).sooner);
+        assert!(at(1.0, 0.05).locked && !at(0.5, 0.05).locked);
+        assert_eq!(at(af, 0.05).omega, OmegaKey::Af);
+        assert_eq!(at(2.0, 0.05).omega, OmegaKey::Ring(2.0));
+        assert!((at(1.0, 0.05).d_mean_mu - (-0.011)).abs() < 1e-12);
+        let s05 = sel.iter().find(|x| x.amplitude == 0.05).expect("A = 0.05");
+        let s10 = sel.iter().find(|x| x.amplitude == 0.1).expect("A = 0.1");
+        assert_eq!(s05.against.len(), 3);
+        assert!(!s05.largest_at_ring && s10.largest_at_ring);
+        assert!(s05.re_entrant && !s10.re_entrant);
+        // without a control run there is nothing to judge against
+        let (v, sel) = weakening_verdicts(&grid, &runs[1..]);
+        assert!(v.is_empty() && sel.is_empty());
+    }
 }
