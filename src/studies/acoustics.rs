@@ -59,6 +59,7 @@ pub(crate) fn plot_ringdown(r: &Ringdown, path: &Path) -> Result<()> {
             markers: vec![r.options.fit_from],
             points: false,
             robust_y: false,
+            joined: false,
         },
         LinePanel {
             title: "top plate's height after the knock".into(),
@@ -68,6 +69,7 @@ pub(crate) fn plot_ringdown(r: &Ringdown, path: &Path) -> Result<()> {
             markers: vec![],
             points: false,
             robust_y: false,
+            joined: false,
         },
         LinePanel {
             title: format!(
@@ -85,6 +87,7 @@ pub(crate) fn plot_ringdown(r: &Ringdown, path: &Path) -> Result<()> {
             markers,
             points: false,
             robust_y: false,
+            joined: false,
         },
     ];
     line_panels(path, &panels, 1, (1100, 1200))
@@ -151,6 +154,7 @@ pub(crate) fn plot_seismometer(
             markers: vec![s.fit_from],
             points: false,
             robust_y: false,
+            joined: false,
         },
         LinePanel {
             title: format!(
@@ -167,6 +171,7 @@ pub(crate) fn plot_seismometer(
             markers,
             points: false,
             robust_y: false,
+            joined: false,
         },
     ];
     line_panels(path, &panels, 1, (1100, 900))
@@ -229,6 +234,7 @@ pub(crate) fn plot_vdos(
             markers: markers.clone(),
             points: false,
             robust_y: false,
+            joined: false,
         },
         LinePanel {
             title: "share of each mode's kinetic energy in the top plate".into(),
@@ -241,6 +247,7 @@ pub(crate) fn plot_vdos(
             markers,
             points: true,
             robust_y: false,
+            joined: false,
         },
     ];
     line_panels(path, &panels, 1, (1100, 900))

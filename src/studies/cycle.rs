@@ -384,6 +384,7 @@ fn write_outputs(out: &Path, r: &CycleReport, variants: &[ReplicaVariants]) -> R
             markers: vec![0.0],
             points: true,
             robust_y: false,
+            joined: false,
         })
         .collect();
     line_panels(&out.join("cycle.png"), &panels, 2, (1200, 1500))

@@ -51,6 +51,9 @@ pub(crate) struct LinePanel<'a> {
     /// all of them; values beyond it are drawn on the edge as triangles and counted in the
     /// title. For quantities with rare outliers (Ĉ of a replica at a slip).
     pub robust_y: bool,
+    /// With `points`: each series' points joined by a thin line as well (a curve of a few
+    /// measured points, e.g. against ω).
+    pub joined: bool,
 }
 
 /// The robust y range of `robust_y` (see [`LinePanel`]).
@@ -164,6 +167,11 @@ pub(crate) fn line_panels(
                 .filter(|q| q.0.is_finite() && q.1.is_finite())
                 .filter(|q| !p.robust_y || (q.1 >= y0 && q.1 <= y1))
                 .collect();
+            if p.points && p.joined && inside.len() > 1 {
+                chart
+                    .draw_series(LineSeries::new(inside.iter().copied(), c.stroke_width(1)))
+                    .map_err(err)?;
+            }
             if p.points {
                 chart
                     .draw_series(inside.iter().map(|&q| Circle::new(q, 2, c.filled())))
@@ -415,6 +423,7 @@ mod tests {
                 markers: vec![3.0],
                 points: false,
                 robust_y: false,
+                joined: false,
             }],
             1,
             (400, 300),

@@ -152,6 +152,7 @@ fn fig1(out: &Path, findings: &Findings<'_>, stick: &[&Spectrum]) -> Result<()> 
                 markers: slip_marks.clone(),
                 points: false,
                 robust_y: false,
+                joined: false,
             },
             LinePanel {
                 title: format!("Ĉ(t, j dω), dω = 0.05π, T_w = {}", proto.window),
@@ -162,6 +163,7 @@ fn fig1(out: &Path, findings: &Findings<'_>, stick: &[&Spectrum]) -> Result<()> 
                 points: true,
                 // Ĉ is not bounded: one replica at a slip must not flatten the others
                 robust_y: true,
+                joined: false,
             },
             LinePanel {
                 title: "σ(t) = ⟨θ²⟩ − ⟨θ⟩² of backbone velocities".into(),
@@ -174,6 +176,7 @@ fn fig1(out: &Path, findings: &Findings<'_>, stick: &[&Spectrum]) -> Result<()> 
                 markers: slip_marks.clone(),
                 points: false,
                 robust_y: false,
+                joined: false,
             },
         ],
         1,
@@ -234,6 +237,7 @@ fn fig1b(
             markers: vec![],
             points: false,
             robust_y: false,
+            joined: false,
         }],
         1,
         (900, 500),
@@ -354,6 +358,7 @@ pub(super) fn lines<'a>(title: String, x: &str, y: &str, series: Vec<Series<'a>>
         markers: vec![],
         points: false,
         robust_y: false,
+        joined: false,
     }
 }
 

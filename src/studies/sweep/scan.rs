@@ -71,6 +71,7 @@ pub(crate) fn plot(r: &ScanResult, path: &std::path::Path) -> Result<()> {
             markers: markers.clone(),
             points: false,
             robust_y: false,
+            joined: false,
         })
         .collect();
     line_panels(path, &panels, 2, (1200, 1200))

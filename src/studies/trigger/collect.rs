@@ -976,9 +976,11 @@ pub(crate) fn report(r: &TriggerResult, plan: &Plan) -> String {
         for v in &r.weakening_verdicts {
             let _ = writeln!(
                 s,
-                "| {} ({:.3} ω_ring) | {} | {:+.4} | {} | {} | {} | {} | {} |",
-                v.omega.label(),
-                v.omega_over_ring,
+                "| {} | {} | {:+.4} | {} | {} | {} | {} | {} |",
+                match v.omega {
+                    OmegaKey::Ring(_) => v.omega.label(),
+                    OmegaKey::Af => format!("ω_AF ({:.3} ω_ring)", v.omega_over_ring),
+                },
                 v.amplitude,
                 v.d_mean_mu,
                 ms(&v.d_mu_s, 4),

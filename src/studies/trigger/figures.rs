@@ -32,6 +32,7 @@ fn panel<'a>(
         markers,
         points: true,
         robust_y: false,
+        joined: true,
     }
 }
 
@@ -199,15 +200,28 @@ pub(crate) fn draw(r: &TriggerResult, plan: &Plan, root: &Path) -> Result<Vec<Pa
         wamps.sort_by(f64::total_cmp);
         wamps.dedup();
         type Get = fn(&super::weakening::WeakeningResult) -> f64;
-        let figs: [(&str, &str, Get); 4] = [
-            ("mean μ_eff", "μ_eff", |w| w.mean_mu),
-            ("recurrence time", "time units", |w| w.recurrence.mean),
-            ("μ_eff at failure onset (μ_s)", "μ_s", |w| {
-                w.mu_start.mean
-            }),
-            ("micro-slips per 1000 time units", "count", |w| {
-                w.micro_per_1000
-            }),
+        // each panel's quantity, and its standard error over the run's failures where it has one
+        // (the control's ± 2 standard errors drawn as its band)
+        let figs: [(&str, &str, Get, Option<Get>); 4] = [
+            ("mean μ_eff", "μ_eff", |w| w.mean_mu, None),
+            (
+                "recurrence time",
+                "time units",
+                |w| w.recurrence.mean,
+                Some(|w| w.recurrence.se),
+            ),
+            (
+                "μ_eff at failure onset (μ_s)",
+                "μ_s",
+                |w| w.mu_start.mean,
+                Some(|w| w.mu_start.se),
+            ),
+            (
+                "micro-slips per 1000 time units",
+                "count",
+                |w| w.micro_per_1000,
+                None,
+            ),
         ];
         let mut data: Vec<(String, Vec<Labelled>)> = Vec::new();
         let xs: Vec<f64> = r
@@ -219,7 +233,7 @@ pub(crate) fn draw(r: &TriggerResult, plan: &Plan, root: &Path) -> Result<Vec<Pa
             xs.iter().copied().fold(f64::INFINITY, f64::min),
             xs.iter().copied().fold(f64::NEG_INFINITY, f64::max),
         );
-        for (title, _, get) in figs {
+        for (title, _, get, se) in figs {
             let mut series = Vec::new();
             for &a in &wamps {
                 let mut pts: Vec<(f64, f64)> = r
@@ -233,13 +247,20 @@ pub(crate) fn draw(r: &TriggerResult, plan: &Plan, root: &Path) -> Result<Vec<Pa
             }
             if let Some(c) = control {
                 series.push(("unperturbed".into(), vec![(x0, get(c)), (x1, get(c))]));
+                if let Some(se) = se {
+                    let (m, e) = (get(c), 2.0 * se(c));
+                    if e.is_finite() {
+                        series.push(("unperturbed + 2 se".into(), vec![(x0, m + e), (x1, m + e)]));
+                        series.push(("unperturbed − 2 se".into(), vec![(x0, m - e), (x1, m - e)]));
+                    }
+                }
             }
             data.push((format!("{title} with the perturbation on"), series));
         }
         let panels: Vec<LinePanel> = data
             .iter()
             .zip(figs)
-            .map(|((t, s), (_, unit, _))| panel(t.clone(), "ω / ω_ring", unit, s, vec![1.0, af]))
+            .map(|((t, s), (_, unit, _, _))| panel(t.clone(), "ω / ω_ring", unit, s, vec![1.0, af]))
             .collect();
         let path = root.join("weakening.png");
         line_panels(&path, &panels, 2, (1400, 1000))?;
