@@ -59,7 +59,10 @@ pub const PRESETS: &[Preset] = &[Preset {
     summary: "SPEC's model as the paper's equations fix it: stick-slip with long slips \
               (25–120 time units, one per 460–700); it rings at 1.07π, 0.6 of Eq. (1)'s ω_AF, \
               and its normal stress resonates there (gain 6 at 1.0π); replica spectra put \
-              their weight in the lowest bin, not at ω_AF (docs/reproduce, docs/study).",
+              their weight in the lowest bin, not at ω_AF (docs/reproduce, docs/study). Shaken \
+              late in its cycle it fails sooner: by 31–40 time units under a compressive \
+              perturbation left on at ω_ring, later off resonance; a zero-mean one brings it \
+              forward at every ω tried (docs/study/trigger.md).",
     overrides: &[],
     state: DEFAULT_STATE,
     made_with: "fault-lab prepare --out assets/default.flstate",
@@ -107,7 +110,9 @@ const SINGING_SUMMARY: &str =
      fault's own ω_ring (≈ 1.0π) through the stick phases (median song share 0.58 and 0.70 \
      over the study's two seeds; the state is seed 2's) — but its slips are long (19–46 time \
      units, about 2 per 1000) and Eq. (2)'s ω* is never near ω_ring: it sings, it does not \
-     show the paper's Fig. 1 (docs/study/song.md).";
+     show the paper's Fig. 1 (docs/study/song.md). Shaken late in its cycle it fails sooner \
+     at ω_ring (by 11–18 time units, compressive, from 2 % of p₀) and later off resonance \
+     (docs/study/trigger.md).";
 
 /// The singing preset's measured resonance: five stick states from t = 219.1 to 259.1.
 const SINGING_RING: Option<MeasuredRing> = Some(MeasuredRing {
@@ -149,7 +154,8 @@ const LIGHT_PLATE_SUMMARY: &str =
      and its normal stress resonates there (gain 2.9 ± 0.6 in the study's scan, a lock-in over \
      each copy's ten or so time units to its next slip; the lab's meter, over 10 periods of a \
      stick phase, read 4–5 at ω_ring in two runs of the browser test, docs/teaching.md step 4), \
-     not at ω_AF (docs/study).";
+     not at ω_AF (docs/study). Shaken late in its cycle at A ≤ 0.1, no triggering is resolved: \
+     chance alone moves its failure by about as much as the time left (docs/study/trigger.md).";
 
 /// The preset of this name, or an error listing the names.
 pub fn preset(name: &str) -> Result<&'static Preset, String> {
