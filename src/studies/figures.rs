@@ -51,8 +51,8 @@ pub(crate) struct LinePanel<'a> {
     /// all of them; values beyond it are drawn on the edge as triangles and counted in the
     /// title. For quantities with rare outliers (Ĉ of a replica at a slip).
     pub robust_y: bool,
-    /// With `points`: each series' points joined by a thin line as well (a curve of a few
-    /// measured points, e.g. against ω).
+    /// With `points`: each series' neighbouring points joined by a thin line as well (a curve
+    /// of a few measured points, e.g. against ω); a non-finite point breaks the line.
     pub joined: bool,
 }
 
@@ -167,10 +167,21 @@ pub(crate) fn line_panels(
                 .filter(|q| q.0.is_finite() && q.1.is_finite())
                 .filter(|q| !p.robust_y || (q.1 >= y0 && q.1 <= y1))
                 .collect();
-            if p.points && p.joined && inside.len() > 1 {
-                chart
-                    .draw_series(LineSeries::new(inside.iter().copied(), c.stroke_width(1)))
-                    .map_err(err)?;
+            if p.points && p.joined {
+                // joined only between neighbours drawn: a non-finite point (not measured) or
+                // one beyond a robust axis breaks the line
+                let drawn = |q: &(f64, f64)| {
+                    q.0.is_finite() && q.1.is_finite() && (!p.robust_y || (q.1 >= y0 && q.1 <= y1))
+                };
+                for piece in s
+                    .points
+                    .split(|q| !drawn(q))
+                    .filter(|piece| piece.len() > 1)
+                {
+                    chart
+                        .draw_series(LineSeries::new(piece.iter().copied(), c.stroke_width(1)))
+                        .map_err(err)?;
+                }
             }
             if p.points {
                 chart

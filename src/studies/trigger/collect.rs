@@ -18,10 +18,12 @@
 //!   control's by more than [`WEAKENED_SE`] standard errors of the difference (the two runs'
 //!   standard errors over their failures, in quadrature); **failures sooner**: the mean
 //!   recurrence time lies below the control's by as much;
-//! - **weakening largest at ω_ring** at an A: Δμ_s at ω_ring lies below that at ω_ring/2,
-//!   2 ω_ring and ω_AF, each by more than [`WEAKENED_SE`] standard errors of the difference;
+//! - **weakening largest at ω_ring** at an A: μ_s at ω_ring lies below that at ω_ring/2,
+//!   2 ω_ring and ω_AF, each by more than [`WEAKENED_SE`] standard errors of the difference
+//!   (the two runs' in quadrature); not judged unless all four were run;
 //! - **re-entrant** at an A: weakened at some ω ≥ 2 ω_ring while some ω between ω_ring and it
-//!   is not;
+//!   (ω_AF included) is judged not weakened; a run without a standard error (fewer than two
+//!   failures measured) is judged neither way;
 //! - **phase-locked**: Schuster's p of the failures' onset phases below [`LOCKED_P`] (of n
 //!   points, about n · [`LOCKED_P`] pass by chance).
 
@@ -53,14 +55,16 @@ pub struct WeakeningVerdict {
     pub amplitude: f64,
     /// Mean μ_eff over the run minus the control's.
     pub d_mean_mu: f64,
+    /// The run's own μ_s (mean and standard error over its failures).
+    pub mu_s: MeanSe,
     /// μ_s minus the control's (standard errors in quadrature).
     pub d_mu_s: MeanSe,
-    /// Δμ_s below −[`WEAKENED_SE`] standard errors.
-    pub weakened: bool,
+    /// Δμ_s below −[`WEAKENED_SE`] standard errors (none: not judged, no standard error).
+    pub weakened: Option<bool>,
     /// Mean recurrence time minus the control's [time].
     pub d_recurrence: MeanSe,
-    /// Δ recurrence below −[`WEAKENED_SE`] standard errors.
-    pub sooner: bool,
+    /// Δ recurrence below −[`WEAKENED_SE`] standard errors (none: not judged).
+    pub sooner: Option<bool>,
     /// Schuster's p below [`LOCKED_P`].
     pub locked: bool,
     /// The run stopped at its time cap with fewer failures than asked.
@@ -71,12 +75,14 @@ pub struct WeakeningVerdict {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct WeakeningSelectivity {
     pub amplitude: f64,
-    /// μ_s at ω against μ_s at ω_ring (positive: weaker at ω_ring), for ω_ring/2, 2 ω_ring
-    /// and ω_AF (those run).
+    /// μ_s at ω minus μ_s at ω_ring, the two runs' standard errors in quadrature (positive:
+    /// weaker at ω_ring), for ω_ring/2, 2 ω_ring and ω_AF (those run, with ω_ring).
     pub against: Vec<(OmegaKey, MeanSe)>,
-    /// Every comparison above [`WEAKENED_SE`] standard errors, and all three run.
-    pub largest_at_ring: bool,
-    /// Weakened at some ω ≥ 2 ω_ring while not at some ω between ω_ring and it.
+    /// Every comparison above [`WEAKENED_SE`] standard errors (none: not judged, fewer than
+    /// the three comparisons).
+    pub largest_at_ring: Option<bool>,
+    /// Weakened at some ω ≥ 2 ω_ring while judged not weakened at some ω between ω_ring and
+    /// it.
     pub re_entrant: bool,
 }
 
@@ -87,8 +93,10 @@ fn difference(a: &MeanSe, b: &MeanSe) -> MeanSe {
     }
 }
 
-fn below(d: &MeanSe) -> bool {
-    d.mean.is_finite() && d.se.is_finite() && d.mean < -WEAKENED_SE * d.se
+/// Whether `d` lies below zero by more than [`WEAKENED_SE`] standard errors (none without a
+/// finite mean and standard error).
+fn below(d: &MeanSe) -> Option<bool> {
+    (d.mean.is_finite() && d.se.is_finite()).then(|| d.mean < -WEAKENED_SE * d.se)
 }
 
 /// The weakening criteria of the module doc, over the runs of a study whose grid of ω / ω_ring
@@ -115,6 +123,7 @@ pub fn weakening_verdicts(
                 omega_over_ring: m,
                 amplitude: w.point.amplitude,
                 d_mean_mu: w.mean_mu - control.mean_mu,
+                mu_s: w.mu_start,
                 weakened: below(&d_mu_s),
                 d_mu_s,
                 sooner: below(&d_recurrence),
@@ -137,17 +146,19 @@ pub fn weakening_verdicts(
             let against: Vec<(OmegaKey, MeanSe)> =
                 [OmegaKey::Ring(0.5), OmegaKey::Ring(2.0), OmegaKey::Af]
                     .into_iter()
-                    .filter_map(|k| Some((k, difference(&find(k)?.d_mu_s, &ring?.d_mu_s))))
+                    // the runs' own μ_s: the control cancels from the difference, its error too
+                    .filter_map(|k| Some((k, difference(&find(k)?.mu_s, &ring?.mu_s))))
                     .collect();
-            let largest_at_ring = against.len() == 3
+            let largest_at_ring = (against.len() == 3
                 && against
                     .iter()
-                    .all(|(_, d)| d.mean.is_finite() && d.mean > WEAKENED_SE * d.se);
+                    .all(|(_, d)| d.mean.is_finite() && d.se.is_finite()))
+            .then(|| against.iter().all(|(_, d)| d.mean > WEAKENED_SE * d.se));
             let re_entrant = at_a.iter().any(|hi| {
-                hi.weakened
+                hi.weakened == Some(true)
                     && hi.omega_over_ring >= 2.0
                     && at_a.iter().any(|mid| {
-                        !mid.weakened
+                        mid.weakened == Some(false)
                             && mid.omega_over_ring > 1.0
                             && mid.omega_over_ring < hi.omega_over_ring
                     })
@@ -965,28 +976,45 @@ pub(crate) fn report(r: &TriggerResult, plan: &Plan) -> String {
         }
     }
     if !r.weakening_verdicts.is_empty() {
+        let tested = r
+            .weakening
+            .iter()
+            .filter(|w| w.schuster_p.is_finite())
+            .count();
         let _ = writeln!(
             s,
-            "\nAgainst the control run, by the fixed criteria (weakened: Δμ_s below −{WEAKENED_SE} standard errors; sooner: the recurrence likewise; locked: Schuster p < {LOCKED_P}, which about {:.1} of these {} points pass by chance):\n",
-            LOCKED_P * r.weakening_verdicts.len() as f64,
-            r.weakening_verdicts.len()
+            "\nAgainst the control run, by the fixed criteria (weakened: Δμ_s below −{WEAKENED_SE} standard errors of the difference; sooner: the recurrence likewise; —: not judged; locked: Schuster p < {LOCKED_P}, which about {:.1} of the {tested} points with a p pass by chance):\n",
+            LOCKED_P * tested as f64,
         );
         let _ = writeln!(s, "| ω | A | Δ mean μ_eff | Δμ_s | weakened | Δ recurrence [t] | sooner | phase-locked |\n|---|---|---|---|---|---|---|---|");
         let yes = |b: bool| if b { "yes" } else { "no" };
+        let judged = |b: Option<bool>| b.map_or("—", yes);
+        let signed = |m: &MeanSe, digits: usize| {
+            if m.mean.is_finite() {
+                format!("{:+.*} ± {:.*}", digits, m.mean, digits, m.se)
+            } else {
+                "—".into()
+            }
+        };
         for v in &r.weakening_verdicts {
             let _ = writeln!(
                 s,
-                "| {} | {} | {:+.4} | {} | {} | {} | {} | {} |",
+                "| {}{} | {} | {} | {} | {} | {} | {} | {} |",
                 match v.omega {
                     OmegaKey::Ring(_) => v.omega.label(),
                     OmegaKey::Af => format!("ω_AF ({:.3} ω_ring)", v.omega_over_ring),
                 },
+                if v.short { " (short run)" } else { "" },
                 v.amplitude,
-                v.d_mean_mu,
-                ms(&v.d_mu_s, 4),
-                yes(v.weakened),
-                ms(&v.d_recurrence, 1),
-                yes(v.sooner),
+                if v.d_mean_mu.is_finite() {
+                    format!("{:+.4}", v.d_mean_mu)
+                } else {
+                    "—".into()
+                },
+                signed(&v.d_mu_s, 4),
+                judged(v.weakened),
+                signed(&v.d_recurrence, 1),
+                judged(v.sooner),
                 yes(v.locked)
             );
         }
@@ -995,7 +1023,7 @@ pub(crate) fn report(r: &TriggerResult, plan: &Plan) -> String {
             let against: Vec<String> = x
                 .against
                 .iter()
-                .map(|(k, d)| format!("{}: {}", k.label(), ms(d, 4)))
+                .map(|(k, d)| format!("{}: {}", k.label(), signed(d, 4)))
                 .collect();
             let _ = writeln!(
                 s,
@@ -1006,7 +1034,10 @@ pub(crate) fn report(r: &TriggerResult, plan: &Plan) -> String {
                 } else {
                     against.join(", ")
                 },
-                yes(x.largest_at_ring),
+                x.largest_at_ring.map_or_else(
+                    || format!("not judged ({} of 3 comparisons run)", x.against.len()),
+                    |b| yes(b).to_string()
+                ),
                 yes(x.re_entrant)
             );
         }
@@ -1055,10 +1086,14 @@ mod tests {
     /// Known answers: the control at μ_s = 0.390 ± 0.003. With standard errors 0.003 and 0.004
     /// the difference's is 0.005, so −0.011 is weakened (−2.2 SE) and −0.009 is not
     /// (−1.8 SE); the comparison with ω_ring uses the two runs' errors alone (0.004 each:
-    /// 0.0057), so ω_ring/2 at −0.009 is 0.002 above ω_ring (−0.011) — not beyond chance —
-    /// and the weakening is not "largest at ω_ring" at that amplitude; at the other amplitude
-    /// every other ω lies above ω_ring by ≥ 0.02 (> 3.5 SE): largest there. 1.5 ω_ring not
-    /// weakened and 3 ω_ring weakened make the first amplitude re-entrant.
+    /// 0.00566, not 0.0071 with the control's counted twice), so ω_ring/2 at −0.009 is 0.002
+    /// above ω_ring (−0.011) — not beyond chance — and the weakening is not "largest at
+    /// ω_ring" at that amplitude; at A = 0.1 every other ω lies above ω_ring by ≥ 0.025
+    /// (> 4 SE): largest there; at A = 0.2 the three lie 0.013 above (2.3 SE of the runs'
+    /// difference, 1.8 of one that counted the control twice): largest, which only the right
+    /// error gives. 1.5 ω_ring not weakened and 3 ω_ring weakened make A = 0.05 re-entrant;
+    /// a run of one failure (no standard error) is judged neither way and makes nothing
+    /// re-entrant.
     #[test]
     fn weakening_criteria_give_their_known_answers() {
         let grid = [0.5, 1.0, 1.5, 2.0, 3.0];
@@ -1075,27 +1110,63 @@ mod tests {
             run(Some(1.0), 0.1, (0.360, 0.004), (600.0, 20.0), 0.5),
             run(Some(2.0), 0.1, (0.385, 0.004), (600.0, 20.0), 0.5),
             run(Some(af), 0.1, (0.390, 0.004), (600.0, 20.0), 0.5),
+            run(Some(0.5), 0.2, (0.390, 0.004), (600.0, 20.0), 0.5),
+            run(Some(1.0), 0.2, (0.377, 0.004), (600.0, 20.0), 0.5),
+            run(Some(1.5), 0.2, (0.380, f64::NAN), (600.0, f64::NAN), 0.5),
+            run(Some(2.0), 0.2, (0.390, 0.004), (600.0, 20.0), 0.5),
+            run(Some(3.0), 0.2, (0.370, 0.004), (600.0, 20.0), 0.5),
+            run(Some(af), 0.2, (0.390, 0.004), (600.0, 20.0), 0.5),
+            run(Some(1.0), 0.3, (0.370, 0.004), (600.0, 20.0), 0.5),
+            run(Some(1.5), 0.3, (0.380, f64::NAN), (600.0, f64::NAN), 0.5),
+            run(Some(2.0), 0.3, (0.370, 0.004), (600.0, 20.0), 0.5),
         ];
         let (v, sel) = weakening_verdicts(&grid, &runs);
-        assert_eq!(v.len(), 10, "every run but the control");
+        assert_eq!(v.len(), 19, "every run but the control");
         let at = |m: f64, a: f64| {
             v.iter()
                 .find(|x| x.omega_over_ring == m && x.amplitude == a)
                 .expect("a verdict per run")
         };
-        assert!(at(1.0, 0.05).weakened && !at(0.5, 0.05).weakened);
+        assert_eq!(at(1.0, 0.05).weakened, Some(true));
+        assert_eq!(at(0.5, 0.05).weakened, Some(false));
+        assert_eq!(at(1.5, 0.2).weakened, None, "no standard error: not judged");
         assert!((at(0.5, 0.05).d_mu_s.se - 0.005).abs() < 1e-12);
         // 540 against 600 ± 28.3: −2.1 SE
-        assert!(at(1.0, 0.05).sooner && !at(0.5, 0.05).sooner);
+        assert_eq!(at(1.0, 0.05).sooner, Some(true));
+        assert_eq!(at(0.5, 0.05).sooner, Some(false));
         assert!(at(1.0, 0.05).locked && !at(0.5, 0.05).locked);
         assert_eq!(at(af, 0.05).omega, OmegaKey::Af);
         assert_eq!(at(2.0, 0.05).omega, OmegaKey::Ring(2.0));
         assert!((at(1.0, 0.05).d_mean_mu - (-0.011)).abs() < 1e-12);
         let s05 = sel.iter().find(|x| x.amplitude == 0.05).expect("A = 0.05");
         let s10 = sel.iter().find(|x| x.amplitude == 0.1).expect("A = 0.1");
+        let s20 = sel.iter().find(|x| x.amplitude == 0.2).expect("A = 0.2");
         assert_eq!(s05.against.len(), 3);
-        assert!(!s05.largest_at_ring && s10.largest_at_ring);
+        for (_, d) in &s05.against {
+            assert!(
+                (d.se - 0.004 * 2f64.sqrt()).abs() < 1e-12,
+                "the runs' errors alone"
+            );
+        }
+        assert_eq!(s05.largest_at_ring, Some(false));
+        assert_eq!(s10.largest_at_ring, Some(true));
+        assert_eq!(s20.largest_at_ring, Some(true));
         assert!(s05.re_entrant && !s10.re_entrant);
+        // at A = 0.2 the only ω between ω_ring and 3 ω_ring judged is 2 ω_ring (weakened? no:
+        // 0.390) and ω_AF (no): re-entrant through them, not through the unjudged 1.5
+        assert!(s20.re_entrant);
+        // at A = 0.3 the only ω between ω_ring and 2 ω_ring is unjudged: not re-entrant
+        let s30 = sel.iter().find(|x| x.amplitude == 0.3).expect("A = 0.3");
+        assert!(!s30.re_entrant);
+        assert_eq!(s30.largest_at_ring, None, "one comparison of three");
+        // ω_ring missing: nothing to compare with
+        let without_ring: Vec<WeakeningResult> = runs
+            .iter()
+            .filter(|w| w.point.omega_over_ring != Some(1.0))
+            .cloned()
+            .collect();
+        let (_, sel) = weakening_verdicts(&grid, &without_ring);
+        assert!(sel.iter().all(|x| x.largest_at_ring.is_none()));
         // without a control run there is nothing to judge against
         let (v, sel) = weakening_verdicts(&grid, &runs[1..]);
         assert!(v.is_empty() && sel.is_empty());

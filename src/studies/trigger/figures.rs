@@ -170,7 +170,8 @@ pub(crate) fn draw(r: &TriggerResult, plan: &Plan, root: &Path) -> Result<Vec<Pa
             .thresholds
             .iter()
             .filter(|t| (t.shape, t.form) == (shape, form))
-            .filter_map(|t| Some((t.omega_over_ring, t.a_c?)))
+            // not triggered at any A: a gap in the curve, not a point
+            .map(|t| (t.omega_over_ring, t.a_c.unwrap_or(f64::NAN)))
             .collect();
         pts.sort_by(|x, y| x.0.total_cmp(&y.0));
         series.push((format!("{} {form}", shape.name()), pts));
@@ -250,8 +251,17 @@ pub(crate) fn draw(r: &TriggerResult, plan: &Plan, root: &Path) -> Result<Vec<Pa
                 if let Some(se) = se {
                     let (m, e) = (get(c), 2.0 * se(c));
                     if e.is_finite() {
-                        series.push(("unperturbed + 2 se".into(), vec![(x0, m + e), (x1, m + e)]));
-                        series.push(("unperturbed − 2 se".into(), vec![(x0, m - e), (x1, m - e)]));
+                        // the control's own error; the criterion adds the run's in quadrature
+                        series.push((
+                            "unperturbed ± 2 se (its own)".into(),
+                            vec![
+                                (x0, m + e),
+                                (x1, m + e),
+                                (f64::NAN, f64::NAN),
+                                (x0, m - e),
+                                (x1, m - e),
+                            ],
+                        ));
                     }
                 }
             }
