@@ -527,8 +527,11 @@ async fn the_page_drives_the_lab() {
     // its own forward, and a panel draws only while shown)
     d.click("#plot-tabs button[data-group='scan']").await;
     d.click("#scan-start").await;
+    // the wait ends when the result is drawn: its bound is for a machine also running the
+    // suite's four other page tests (each a lab and a browser), where four copies have taken
+    // more than 120 s
     assert!(
-        wait_until(Duration::from_secs(120), async || d
+        wait_until(Duration::from_secs(300), async || d
             .js("const s = window.faultLab.scan(); return !!(s && s.result)")
             .await
             == json!(true))
