@@ -854,30 +854,45 @@ async fn the_page_knocks_the_fault_and_listens_to_it() {
         "the ring was not played: {}",
         d.js("return window.faultLab.audio()").await
     );
-    // a second knock, cancelled from the page: the panel says so and the first knock's
-    // ω_ring stays the one shown
-    let shown_ring = d.text("status-wring").await;
+    // a further knock, cancelled from the page: the panel says so and the last finished
+    // knock's ω_ring stays the one shown. The longest knock (60 time units) takes a few
+    // seconds of the job worker; on a loaded machine the page's click can come after it has
+    // finished, so a knock that finished first is a draw of the race, not a failure, and
+    // the next one is cancelled instead (at most four tries)
     d.js("document.getElementById('knock-horizon').value = '60'; return 0")
         .await;
-    d.click("#knock-start").await;
-    assert!(
-        wait_until(Duration::from_secs(10), async || d
-            .js("return !document.getElementById('knock-cancel').disabled")
+    let mut cancelled = false;
+    let mut finished = Vec::new();
+    for knock in 2..6 {
+        let shown_ring = d.text("status-wring").await;
+        d.click("#knock-start").await;
+        assert!(
+            wait_until(Duration::from_secs(10), async || d
+                .js("return !document.getElementById('knock-cancel').disabled")
+                .await
+                == json!(true))
             .await
-            == json!(true))
-        .await
-    );
-    d.click("#knock-cancel").await;
-    assert!(
-        wait_until(Duration::from_secs(30), async || d
-            .text("knock-status")
-            .await
-            .is_some_and(|t| t.contains("cancel")))
-        .await,
-        "{:?}",
-        d.text("knock-status").await
-    );
-    assert_eq!(d.text("status-wring").await, shown_ring);
+        );
+        d.click("#knock-cancel").await;
+        let done = format!("knock {knock} at");
+        assert!(
+            wait_until(Duration::from_secs(30), async || d
+                .text("knock-status")
+                .await
+                .is_some_and(|t| t.contains("cancel") || t.starts_with(&done)))
+            .await,
+            "{:?}",
+            d.text("knock-status").await
+        );
+        let status = d.text("knock-status").await.unwrap_or_default();
+        if status.contains("cancel") {
+            assert_eq!(d.text("status-wring").await, shown_ring);
+            cancelled = true;
+            break;
+        }
+        finished.push(status);
+    }
+    assert!(cancelled, "no knock was cancelled: {finished:?}");
     // the scan's horizon follows the run's failures: 1.5 × the median time between failure
     // starts (the state's completed failures and the one under way), within 20–200; before
     // three failures it is the one from the preset's slip rate (the light plate's micro-slips
