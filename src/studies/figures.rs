@@ -159,20 +159,14 @@ pub(crate) fn line_panels(
                     }))
                     .map_err(err)?;
             }
-            let inside: Vec<(f64, f64)> = s
-                .points
-                .iter()
-                .copied()
-                // a non-finite point (σ of a sample without backbone grains) is a gap
-                .filter(|q| q.0.is_finite() && q.1.is_finite())
-                .filter(|q| !p.robust_y || (q.1 >= y0 && q.1 <= y1))
-                .collect();
+            // a non-finite point (σ of a sample without backbone grains, a figure not
+            // measured) is a gap, and so is one beyond a robust axis
+            let drawn = |q: &(f64, f64)| {
+                q.0.is_finite() && q.1.is_finite() && (!p.robust_y || (q.1 >= y0 && q.1 <= y1))
+            };
+            let inside: Vec<(f64, f64)> = s.points.iter().copied().filter(drawn).collect();
             if p.points && p.joined {
-                // joined only between neighbours drawn: a non-finite point (not measured) or
-                // one beyond a robust axis breaks the line
-                let drawn = |q: &(f64, f64)| {
-                    q.0.is_finite() && q.1.is_finite() && (!p.robust_y || (q.1 >= y0 && q.1 <= y1))
-                };
+                // joined only between neighbours drawn
                 for piece in s
                     .points
                     .split(|q| !drawn(q))

@@ -1205,7 +1205,7 @@ async fn get_history(
         } => Ok(Json(crate::lab::api::History {
             from,
             samples,
-            sigma: sigma.into_iter().map(crate::lab::shapes::Row).collect(),
+            sigma: sigma.into_iter().map(crate::lab::api::Row).collect(),
         })
         .into_response()),
         other => Err(unexpected(other)),

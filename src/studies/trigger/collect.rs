@@ -89,7 +89,7 @@ pub struct WeakeningSelectivity {
 fn difference(a: &MeanSe, b: &MeanSe) -> MeanSe {
     MeanSe {
         mean: a.mean - b.mean,
-        se: (a.se * a.se + b.se * b.se).sqrt(),
+        se: a.se.hypot(b.se),
     }
 }
 
@@ -766,6 +766,15 @@ pub(crate) fn rows_csv(r: &TriggerResult, plan: &Plan) -> String {
     out
 }
 
+/// [`ms`] with the mean's sign written also when positive (a difference).
+fn signed_ms(m: &MeanSe, digits: usize) -> String {
+    if m.mean.is_finite() && m.mean >= 0.0 {
+        format!("+{}", ms(m, digits))
+    } else {
+        ms(m, digits)
+    }
+}
+
 fn ms(m: &MeanSe, digits: usize) -> String {
     if !m.mean.is_finite() {
         return "—".into();
@@ -989,13 +998,6 @@ pub(crate) fn report(r: &TriggerResult, plan: &Plan) -> String {
         let _ = writeln!(s, "| ω | A | Δ mean μ_eff | Δμ_s | weakened | Δ recurrence [t] | sooner | phase-locked |\n|---|---|---|---|---|---|---|---|");
         let yes = |b: bool| if b { "yes" } else { "no" };
         let judged = |b: Option<bool>| b.map_or("—", yes);
-        let signed = |m: &MeanSe, digits: usize| {
-            if m.mean.is_finite() {
-                format!("{:+.*} ± {:.*}", digits, m.mean, digits, m.se)
-            } else {
-                "—".into()
-            }
-        };
         for v in &r.weakening_verdicts {
             let _ = writeln!(
                 s,
@@ -1011,9 +1013,9 @@ pub(crate) fn report(r: &TriggerResult, plan: &Plan) -> String {
                 } else {
                     "—".into()
                 },
-                signed(&v.d_mu_s, 4),
+                signed_ms(&v.d_mu_s, 4),
                 judged(v.weakened),
-                signed(&v.d_recurrence, 1),
+                signed_ms(&v.d_recurrence, 1),
                 judged(v.sooner),
                 yes(v.locked)
             );
@@ -1023,7 +1025,7 @@ pub(crate) fn report(r: &TriggerResult, plan: &Plan) -> String {
             let against: Vec<String> = x
                 .against
                 .iter()
-                .map(|(k, d)| format!("{}: {}", k.label(), signed(d, 4)))
+                .map(|(k, d)| format!("{}: {}", k.label(), signed_ms(d, 4)))
                 .collect();
             let _ = writeln!(
                 s,
