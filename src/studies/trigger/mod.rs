@@ -927,14 +927,15 @@ mod tests {
         ));
     }
 
-    /// Every trigger study file the docs name parses and validates, and every grid but the
-    /// full one (`trigger-full.toml`) is what the reduced grid asks: φ ≥ 0.8,
-    /// A ∈ {0.02, 0.05, 0.1}, at least 8 ω with ω_ring, ω_ring/2 and 2 ω_ring, ω_AF, at
-    /// least 6 cycles.
+    /// Every trigger study file the docs name parses and validates; a full grid (a file named
+    /// `…full.toml`) is the protocol's: five phases from 0.2, five amplitudes from 0.005, ten
+    /// multiples of ω_ring and ω_AF, both forms and shapes, 6 cycles; every other grid is the
+    /// reduced one: φ ≥ 0.8, A ∈ {0.02, 0.05, 0.1}, at least 8 ω with ω_ring, ω_ring/2 and
+    /// 2 ω_ring, ω_AF, at least 6 cycles.
     #[test]
-    fn the_shipped_trigger_studies_parse_and_the_reduced_grid_is_the_reduced_grid() {
+    fn the_shipped_trigger_studies_parse_and_their_grids_are_the_protocols() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/study");
-        let mut n = 0;
+        let (mut n, mut full) = (0, 0);
         for e in std::fs::read_dir(&dir).unwrap() {
             let path = e.unwrap().path();
             let name = path.file_name().unwrap().to_string_lossy().to_string();
@@ -944,8 +945,18 @@ mod tests {
             let s = TriggerStudy::from_file(&path).unwrap_or_else(|e| panic!("{name}: {e:#}"));
             s.check().unwrap_or_else(|e| panic!("{name}: {e:#}"));
             n += 1;
-            if name != "trigger-full.toml" {
-                let p = &s.trigger;
+            let p = &s.trigger;
+            if name.ends_with("full.toml") {
+                full += 1;
+                assert_eq!(p.phases, vec![0.2, 0.5, 0.8, 0.9, 0.95], "{name}");
+                assert_eq!(p.amplitudes, vec![0.005, 0.01, 0.02, 0.05, 0.1], "{name}");
+                assert_eq!(p.omega_over_ring.len(), 10, "{name}");
+                for w in [0.25, 0.5, 1.0, 2.0, 3.0] {
+                    assert!(p.omega_over_ring.contains(&w), "{name}: {w}");
+                }
+                assert!(p.omega_af && p.cycles >= 6, "{name}");
+                assert!(p.forms.len() == 2 && p.shapes.len() == 2, "{name}");
+            } else {
                 assert!(p.phases.iter().all(|&f| f >= 0.8), "{name}");
                 assert_eq!(p.amplitudes, vec![0.02, 0.05, 0.1], "{name}");
                 assert!(p.omega_over_ring.len() + p.omega_af as usize >= 8, "{name}");
@@ -955,6 +966,7 @@ mod tests {
                 assert!(p.omega_af && p.cycles >= 6, "{name}");
             }
         }
-        assert!(n >= 5, "{n} trigger study files in {}", dir.display());
+        assert!(n >= 6, "{n} trigger study files in {}", dir.display());
+        assert!(full >= 2, "{full} full grids in {}", dir.display());
     }
 }
