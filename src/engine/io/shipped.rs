@@ -107,7 +107,7 @@ const SINGING_NAME: &str = "low-damping";
 const SINGING_SUMMARY: &str =
     "SPEC's model with the contacts' damping ten times lower (γ_n = 5, γ_t = 2.5): \
      the song study's loudest point — the bottom plate's normal stress carries a line at the \
-     fault's own ω_ring (≈ 1.0π) through the stick phases (median song share 0.58 and 0.70 \
+     fault's own ω_ring (≈ 0.95π) through the stick phases (median song share 0.58 and 0.70 \
      over the study's two seeds; the state is seed 2's) — but its slips are long (19–46 time \
      units, about 2 per 1000) and Eq. (2)'s ω* is never near ω_ring: it sings, it does not \
      show the paper's Fig. 1 (docs/study/song.md). Shaken late in its cycle it fails sooner \
