@@ -278,6 +278,7 @@ pub struct TriggerResult {
     pub tasks: usize,
     pub finished_branches: usize,
     pub planned_branches: usize,
+    /// The cost of every finished task: the twin copies' and the weakening runs' [core-hours]
     pub core_hours: f64,
     pub points: Vec<Point>,
     pub selectivity: Vec<Selectivity>,
@@ -793,13 +794,15 @@ pub(crate) fn report(r: &TriggerResult, plan: &Plan) -> String {
     let _ = writeln!(s, "# Trigger study `{}`\n", r.name);
     let _ = writeln!(
         s,
-        "ω_ring = {:.4}π ({}). {} of {} branch states finished ({} tasks in all), {:.2} core-hours of copies. The branching run: {} failures in {:.0} time units; {} (cycle, phase) asked for had no stick state of their own before the cycle's failure (none, or the previous phase's).\n",
+        "ω_ring = {:.4}π ({}). {} distinct branch states finished of {} planned entries ({} tasks in all); {:.2} core-hours in all, {:.2} of twin copies and {:.2} of sustained weakening runs. The branching run: {} failures in {:.0} time units; {} (cycle, phase) asked for had no stick state of their own before the cycle's failure (none, or the previous phase's).\n",
         r.omega_ring / pi,
         r.omega_ring_source,
         r.finished_branches,
         r.planned_branches,
         r.tasks,
         r.core_hours,
+        r.branches.iter().fold(0.0, |h, b| h + b.core_s) / 3600.0,
+        r.weakening.iter().fold(0.0, |h, w| h + w.wall_s) / 3600.0,
         plan.failures.len(),
         plan.run_time,
         plan.missing.len()
