@@ -155,7 +155,9 @@ const LIGHT_PLATE_SUMMARY: &str =
      each copy's ten or so time units to its next slip; the lab's meter, over 10 periods of a \
      stick phase, read 4–5 at ω_ring in two runs of the browser test, docs/teaching.md step 4), \
      not at ω_AF (docs/study). Shaken late in its cycle at A ≤ 0.1, no triggering is resolved: \
-     chance alone moves its failure by about as much as the time left (docs/study/trigger.md).";
+     chance alone moves its failure by about as much as the time left; left on over 20 \
+     failures at ω_ring and 5 % of p₀ its friction at failure is the lowest of the ω tried, \
+     but its failures come no sooner (docs/study/trigger.md).";
 
 /// The preset of this name, or an error listing the names.
 pub fn preset(name: &str) -> Result<&'static Preset, String> {
