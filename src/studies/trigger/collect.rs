@@ -625,8 +625,7 @@ pub fn gather(
             n: f.len(),
         });
     }
-    let core_hours = branches.iter().map(|b| b.core_s).sum::<f64>() / 3600.0
-        + weakening.iter().map(|w| w.wall_s).sum::<f64>() / 3600.0;
+    let core_hours = copies_core_hours(&branches) + weakening_core_hours(&weakening);
     let ring_grid = study
         .weakening
         .as_ref()
@@ -767,6 +766,16 @@ pub(crate) fn rows_csv(r: &TriggerResult, plan: &Plan) -> String {
     out
 }
 
+/// What the twin copies of the finished branch states cost [core-hours].
+fn copies_core_hours(branches: &[BranchResult]) -> f64 {
+    branches.iter().fold(0.0, |h, b| h + b.core_s) / 3600.0
+}
+
+/// What the finished weakening runs cost (their wall time on one core each) [core-hours].
+fn weakening_core_hours(runs: &[WeakeningResult]) -> f64 {
+    runs.iter().fold(0.0, |h, w| h + w.wall_s) / 3600.0
+}
+
 /// [`ms`] with the mean's sign written also when positive (a difference).
 fn signed_ms(m: &MeanSe, digits: usize) -> String {
     if m.mean.is_finite() && m.mean >= 0.0 {
@@ -801,8 +810,8 @@ pub(crate) fn report(r: &TriggerResult, plan: &Plan) -> String {
         r.planned_branches,
         r.tasks,
         r.core_hours,
-        r.branches.iter().fold(0.0, |h, b| h + b.core_s) / 3600.0,
-        r.weakening.iter().fold(0.0, |h, w| h + w.wall_s) / 3600.0,
+        copies_core_hours(&r.branches),
+        weakening_core_hours(&r.weakening),
         plan.failures.len(),
         plan.run_time,
         plan.missing.len()
