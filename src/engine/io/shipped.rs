@@ -111,7 +111,7 @@ const SINGING_SUMMARY: &str =
      over the study's two seeds; the state is seed 2's) — but its slips are long (19–46 time \
      units, about 2 per 1000) and Eq. (2)'s ω* is never near ω_ring: it sings, it does not \
      show the paper's Fig. 1 (docs/study/song.md). Shaken late in its cycle it fails sooner \
-     at ω_ring (by 16–18 time units, compressive, from 2 % of p₀) and later off resonance \
+     at ω_ring (by 35–42 time units, compressive, from 2 % of p₀) and later off resonance \
      (docs/study/trigger.md).";
 
 /// The singing preset's measured resonance: five stick states from t = 219.1 to 259.1.
