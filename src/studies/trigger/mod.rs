@@ -931,7 +931,8 @@ mod tests {
     /// `…full.toml`) is the protocol's: five phases from 0.2, five amplitudes from 0.005, ten
     /// multiples of ω_ring and ω_AF, both forms and shapes, 6 cycles; every other grid is the
     /// reduced one: φ ≥ 0.8, A ∈ {0.02, 0.05, 0.1}, at least 8 ω with ω_ring, ω_ring/2 and
-    /// 2 ω_ring, ω_AF, at least 6 cycles.
+    /// 2 ω_ring, ω_AF, at least 6 cycles; a grid named `…amplitudes.toml` is the reduced one at
+    /// the full grid's five amplitudes.
     #[test]
     fn the_shipped_trigger_studies_parse_and_their_grids_are_the_protocols() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/study");
@@ -958,7 +959,12 @@ mod tests {
                 assert!(p.forms.len() == 2 && p.shapes.len() == 2, "{name}");
             } else {
                 assert!(p.phases.iter().all(|&f| f >= 0.8), "{name}");
-                assert_eq!(p.amplitudes, vec![0.02, 0.05, 0.1], "{name}");
+                let amplitudes = if name.ends_with("amplitudes.toml") {
+                    vec![0.005, 0.01, 0.02, 0.05, 0.1]
+                } else {
+                    vec![0.02, 0.05, 0.1]
+                };
+                assert_eq!(p.amplitudes, amplitudes, "{name}");
                 assert!(p.omega_over_ring.len() + p.omega_af as usize >= 8, "{name}");
                 for w in [0.5, 1.0, 2.0] {
                     assert!(p.omega_over_ring.contains(&w), "{name}: {w}");
