@@ -111,8 +111,9 @@ const SINGING_SUMMARY: &str =
      over the study's two seeds; the state is seed 2's) — but its slips are long (19–46 time \
      units, about 2 per 1000) and Eq. (2)'s ω* is never near ω_ring: it sings, it does not \
      show the paper's Fig. 1 (docs/study/song.md). Shaken late in its cycle it fails sooner \
-     at ω_ring (by 35–42 time units, compressive, from 2 % of p₀) and later off resonance \
-     (docs/study/trigger.md).";
+     at ω_ring (by 35–42 time units, compressive, from 2 % of p₀) and later off resonance; \
+     left on at ω_ring with 10 % of p₀ over 20 failures it fails at lower friction than \
+     unperturbed (μ_s 0.367 against 0.391) and 38 % sooner (docs/study/trigger.md).";
 
 /// The singing preset's measured resonance: five stick states from t = 219.1 to 259.1.
 const SINGING_RING: Option<MeasuredRing> = Some(MeasuredRing {
