@@ -113,7 +113,7 @@ const SINGING_SUMMARY: &str =
      show the paper's Fig. 1 (docs/study/song.md). Shaken late in its cycle it fails sooner \
      at ω_ring (by 35–42 time units, compressive, from 2 % of p₀) and later off resonance; \
      left on at ω_ring with 10 % of p₀ over 20 failures it fails at lower friction than \
-     unperturbed (μ_s 0.367 against 0.391) its cycles 38 % shorter (docs/study/trigger.md).";
+     unperturbed (μ_s 0.367 against 0.391), its cycles 38 % shorter (docs/study/trigger.md).";
 
 /// The singing preset's measured resonance: five stick states from t = 219.1 to 259.1.
 const SINGING_RING: Option<MeasuredRing> = Some(MeasuredRing {
