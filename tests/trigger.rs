@@ -232,7 +232,124 @@ fn a_trigger_study_plans_runs_and_collects_through_the_command_line() {
     assert_eq!(b["perturbed"].as_array().unwrap().len(), 1);
     let csv = std::fs::read_to_string(dir.join("trigger.csv")).unwrap();
     assert_eq!(csv.lines().count(), 1 + 3, "{csv}");
+    reuse_the_copies_of_a_shared_state(&dir, &run);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A second grid on the same state (a second amplitude) planned beside `first` (a finished
+/// one-state study): `sweep reuse` takes the three copies the grids share, refuses a folder
+/// whose limits or state differ, and the task then runs only the new copy — with a result
+/// identical, copy for copy, to the same grid run from nothing.
+fn reuse_the_copies_of_a_shared_state(first: &std::path::Path, run: &dyn Fn(&[&str]) -> String) {
+    let root = first.with_extension("reuse");
+    let _ = std::fs::remove_dir_all(&root);
+    std::fs::create_dir_all(&root).unwrap();
+    let (seeded, fresh) = (root.join("seeded"), root.join("fresh"));
+    let s = seeded.to_str().unwrap();
+    let f = first.to_str().unwrap();
+    run(&[
+        "trigger",
+        "--cycles",
+        "1",
+        "--phases",
+        "0.9",
+        "--omega-over-ring",
+        "1",
+        "--no-omega-af",
+        "--amplitudes",
+        "0.05,0.1",
+        "--forms",
+        "compressive",
+        "--shapes",
+        "transient",
+        "--null-twins",
+        "1",
+        "--follow",
+        "0",
+        "--plan-only",
+        "--out",
+        s,
+    ]);
+    // the same branching from the same start: the same state file, byte for byte
+    assert_eq!(
+        std::fs::read(seeded.join("branches/branch-0000.flstate")).unwrap(),
+        std::fs::read(first.join("branches/branch-0000.flstate")).unwrap()
+    );
+    // copies of the plan, untouched by any task: one to run from nothing, two spoiled
+    let copy_plan = |to: &std::path::Path| {
+        std::fs::create_dir_all(to.join("branches")).unwrap();
+        for file in [
+            "study.toml",
+            "branches.json",
+            "branches/branch-0000.flstate",
+        ] {
+            std::fs::copy(seeded.join(file), to.join(file)).unwrap();
+        }
+    };
+    copy_plan(&fresh);
+    let (other_cap, other_state) = (root.join("other-cap"), root.join("other-state"));
+    copy_plan(&other_cap);
+    let toml = std::fs::read_to_string(other_cap.join("study.toml")).unwrap();
+    assert!(toml.contains("cap_factor = 2.0"), "{toml}");
+    std::fs::write(
+        other_cap.join("study.toml"),
+        toml.replace("cap_factor = 2.0", "cap_factor = 3.0"),
+    )
+    .unwrap();
+    copy_plan(&other_state);
+    let state = other_state.join("branches/branch-0000.flstate");
+    let mut bytes = std::fs::read(&state).unwrap();
+    let last = bytes.len() - 1;
+    bytes[last] ^= 1;
+    std::fs::write(&state, bytes).unwrap();
+
+    let err = run(&["sweep", "reuse", s, "--from", f]);
+    assert!(err.contains("3 finished copies taken"), "{err}");
+    let lines = std::fs::read_to_string(seeded.join("tasks/branch-0000/copies.jsonl")).unwrap();
+    assert_eq!(lines.lines().count(), 3, "{lines}");
+    assert!(lines.lines().all(|l| l.contains("reused_from")), "{lines}");
+    // a second pass takes nothing more
+    let again = run(&["sweep", "reuse", s, "--from", f]);
+    assert!(again.contains("0 finished copies taken"), "{again}");
+    for (spoiled, why) in [
+        (&other_cap, "the limits differ"),
+        (&other_state, "no branch state"),
+    ] {
+        let err = run(&["sweep", "reuse", spoiled.to_str().unwrap(), "--from", f]);
+        assert!(
+            err.contains("0 finished copies taken") && err.contains(why),
+            "{err}"
+        );
+        assert!(!spoiled.join("tasks/branch-0000/copies.jsonl").exists());
+    }
+    let o = Command::new(BIN)
+        .args(["sweep", "reuse", s, "--from", s])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("from itself"));
+
+    let err = run(&["sweep", "task", s, "--index", "0"]);
+    assert!(err.contains("branch 0"), "{err}");
+    let lines = std::fs::read_to_string(seeded.join("tasks/branch-0000/copies.jsonl")).unwrap();
+    assert_eq!(lines.lines().count(), 4, "one copy run: {lines}");
+    run(&["sweep", "task", fresh.to_str().unwrap(), "--index", "0"]);
+    let result = |d: &std::path::Path| {
+        let mut v: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(d.join("tasks/branch-0000/result.json")).unwrap(),
+        )
+        .unwrap();
+        // the core time differs by run; every outcome must not
+        v.as_object_mut().unwrap().remove("core_s");
+        v
+    };
+    let (r, want) = (result(&seeded), result(&fresh));
+    assert_eq!(r["perturbed"].as_array().map(Vec::len), Some(2), "{r}");
+    assert_eq!(
+        r, want,
+        "the seeded task's result differs from the fresh one's"
+    );
+    let _ = std::fs::remove_dir_all(&root);
 }
 
 /// A grid beyond its budget is refused naming its cost in core-hours, and writes no plan.

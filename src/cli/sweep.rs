@@ -15,6 +15,10 @@ pub enum SweepCommand {
     Task(SweepTaskArgs),
     /// Gather the finished tasks into summary.csv, points.csv, maps and study.md.
     Collect(SweepCollectArgs),
+    /// Seed a planned trigger study's unfinished branch tasks with another folder's finished
+    /// copies of the same states (same state bytes, limits and null twins), so that only the
+    /// copies the other grid lacks are run.
+    Reuse(SweepReuseArgs),
 }
 
 #[derive(Debug, Args)]
@@ -55,6 +59,15 @@ pub struct SweepTaskArgs {
     /// runs on one thread).
     #[arg(long, default_value_t = 1)]
     pub jobs: usize,
+}
+
+#[derive(Debug, Args)]
+pub struct SweepReuseArgs {
+    /// The trigger study folder to seed (before its tasks run).
+    pub dir: PathBuf,
+    /// A trigger study folder whose copies to take (run by a build with the same engine).
+    #[arg(long)]
+    pub from: PathBuf,
 }
 
 #[derive(Debug, Args)]
@@ -139,6 +152,10 @@ pub(super) fn cmd_sweep(cmd: SweepCommand) -> Result<()> {
             );
             Ok(())
         }
+        SweepCommand::Reuse(a) => bail!(
+            "{}: sweep reuse seeds a trigger study's folder (one with branches.json); a parameter study's tasks share no copies",
+            a.dir.display()
+        ),
         SweepCommand::Collect(a) => {
             let dir = StudyDir { root: a.dir };
             let study = dir.study()?;
@@ -203,10 +220,47 @@ fn trigger_study(cmd: &SweepCommand) -> Result<Option<Result<()>>> {
             let never = std::sync::atomic::AtomicBool::new(false);
             let was_done = dir.run_task(a.index, a.jobs, &never)?;
             eprintln!(
-                "task {}: {} in {:.1} s",
+                "task {} ({}): {} in {:.1} s",
                 a.index,
+                dir.task_label(a.index)?,
                 if was_done { "already finished" } else { "done" },
                 clock.elapsed().as_secs_f64()
+            );
+            Ok(())
+        }
+        SweepCommand::Reuse(a) if is_dir(&a.dir) => {
+            let (to, from) = (
+                TriggerDir {
+                    root: a.dir.clone(),
+                },
+                TriggerDir {
+                    root: a.from.clone(),
+                },
+            );
+            if !is_dir(&a.from) {
+                bail!(
+                    "--from {}: not a planned trigger study (no branches.json)",
+                    a.from.display()
+                );
+            }
+            let lines = crate::studies::trigger::reuse::reuse_copies(&to, &from)?;
+            let taken: usize = lines.iter().map(|l| l.taken).sum();
+            for l in &lines {
+                let from_branch = l.from_branch.map_or("-".to_string(), |j| j.to_string());
+                eprintln!(
+                    "task {:>4} (branch {:>4} <- {from_branch:>4}): {:>4} copies, {:>4} finished before, {:>4} taken{}",
+                    l.task,
+                    l.branch,
+                    l.copies,
+                    l.had,
+                    l.taken,
+                    l.why_not.as_ref().map_or(String::new(), |w| format!("; {w}"))
+                );
+            }
+            eprintln!(
+                "{taken} finished copies taken from {} into {}",
+                a.from.display(),
+                a.dir.display()
             );
             Ok(())
         }

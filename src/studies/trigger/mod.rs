@@ -26,6 +26,7 @@
 
 pub mod collect;
 pub(crate) mod figures;
+pub mod reuse;
 pub mod weakening;
 
 use crate::engine::io::state_io;
@@ -577,6 +578,22 @@ impl TriggerDir {
         crate::studies::sweep::write_atomic(&self.root.join("sweep.sbatch"), sbatch.as_bytes())
     }
 
+    /// What task `index` is: tasks run cheapest first, so an index is not a branch number.
+    pub fn task_label(&self, index: usize) -> Result<String> {
+        let plan = self.plan()?;
+        Ok(match Self::tasks(&plan).get(index) {
+            Some(Task::Branch(k)) => {
+                let b = &plan.branches[*k].branch;
+                format!(
+                    "branch {k}, cycle {} at φ = {:.2}, t = {:.1}",
+                    b.cycle, b.phase, b.t
+                )
+            }
+            Some(Task::Weakening(k)) => format!("weakening point {k}"),
+            None => format!("no task {index}"),
+        })
+    }
+
     /// Run task `index` of the planned study with `jobs` copies at a time (finished copies
     /// of an interrupted run are kept and skipped). Returns whether it was already done.
     pub fn run_task(&self, index: usize, jobs: usize, cancel: &AtomicBool) -> Result<bool> {
@@ -624,17 +641,7 @@ impl TriggerDir {
             .with_context(|| format!("branch state {}", pb.state))?;
         let p = &study.trigger;
         let copies = p.copies(plan.omega_ring, pb.omega_af);
-        let cycles: Vec<f64> = plan
-            .failures
-            .windows(2)
-            .map(|f| f[1].t_start - f[0].t_end)
-            .collect();
-        let mean_cycle = cycles.iter().sum::<f64>() / cycles.len().max(1) as f64;
-        let limits = CopyLimits {
-            cap: (p.cap_factor * pb.branch.remaining()).max(p.min_cap),
-            periods: p.periods,
-            follow_cap: p.follow_cap_cycles * mean_cycle,
-        };
+        let limits = branch_limits(study, plan, k);
         let dir = self.task_dir(Task::Branch(k));
         let done_file = dir.join("copies.jsonl");
         let mut done: Vec<(CopyOutcome, f64)> = read_done(&done_file);
@@ -831,6 +838,23 @@ fn same_state(a: &crate::measure::trigger::Branch, b: &crate::measure::trigger::
 }
 
 /// A plan whose estimated cost is within `budget` core-hours, or the error naming its cost.
+/// How every copy of branch `k` runs: the cap from the control's remaining time, the train's
+/// periods, the follow cap from the branching run's mean cycle.
+fn branch_limits(study: &TriggerStudy, plan: &Plan, k: usize) -> CopyLimits {
+    let p = &study.trigger;
+    let cycles: Vec<f64> = plan
+        .failures
+        .windows(2)
+        .map(|f| f[1].t_start - f[0].t_end)
+        .collect();
+    let mean_cycle = cycles.iter().sum::<f64>() / cycles.len().max(1) as f64;
+    CopyLimits {
+        cap: (p.cap_factor * plan.branches[k].branch.remaining()).max(p.min_cap),
+        periods: p.periods,
+        follow_cap: p.follow_cap_cycles * mean_cycle,
+    }
+}
+
 fn within_budget(plan: &Plan, budget: f64) -> Result<()> {
     if plan.estimate_core_hours > budget {
         bail!(
