@@ -85,7 +85,7 @@ fn bad_input_is_refused_with_its_reason_and_writes_nothing() {
         (&["run", "--duration", "1e12", "--out", o], "--duration"),
         (
             &["run", "--state", "/dev/zero", "--duration", "1", "--out", o],
-            "larger than",
+            "not a regular file",
         ),
         (
             &[

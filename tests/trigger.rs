@@ -237,10 +237,13 @@ fn a_trigger_study_plans_runs_and_collects_through_the_command_line() {
 }
 
 /// A second grid on the same state (a second amplitude) planned beside `first` (a finished
-/// one-state study): `sweep reuse` takes the three copies the grids share, refuses a folder
-/// whose limits or state differ, and the task then runs only the new copy — with a result
+/// one-state study): `sweep reuse` takes the three copies the grids share — from a folder
+/// where that state is another branch number, past a line a killed run cut short — refuses
+/// folders whose limits, null twins or state differ, a plan that points outside its folder and
+/// a task another process holds; the task then runs only the new copy, with a result
 /// identical, copy for copy, to the same grid run from nothing.
 fn reuse_the_copies_of_a_shared_state(first: &std::path::Path, run: &dyn Fn(&[&str]) -> String) {
+    use std::path::{Path, PathBuf};
     let root = first.with_extension("reuse");
     let _ = std::fs::remove_dir_all(&root);
     std::fs::create_dir_all(&root).unwrap();
@@ -270,71 +273,146 @@ fn reuse_the_copies_of_a_shared_state(first: &std::path::Path, run: &dyn Fn(&[&s
         "--out",
         s,
     ]);
+    let state = "branches/branch-0000.flstate";
     // the same branching from the same start: the same state file, byte for byte
     assert_eq!(
-        std::fs::read(seeded.join("branches/branch-0000.flstate")).unwrap(),
-        std::fs::read(first.join("branches/branch-0000.flstate")).unwrap()
+        std::fs::read(seeded.join(state)).unwrap(),
+        std::fs::read(first.join(state)).unwrap()
     );
-    // copies of the plan, untouched by any task: one to run from nothing, two spoiled
-    let copy_plan = |to: &std::path::Path| {
+    // copies of a plan, untouched by any task, changed by `edit`
+    let copy_plan = |from: &Path, name: &str, edit: &dyn Fn(&Path)| -> PathBuf {
+        let to = root.join(name);
         std::fs::create_dir_all(to.join("branches")).unwrap();
-        for file in [
-            "study.toml",
-            "branches.json",
-            "branches/branch-0000.flstate",
-        ] {
-            std::fs::copy(seeded.join(file), to.join(file)).unwrap();
+        for file in ["study.toml", "branches.json", state] {
+            std::fs::copy(from.join(file), to.join(file)).unwrap();
         }
+        edit(&to);
+        to
     };
-    copy_plan(&fresh);
-    let (other_cap, other_state) = (root.join("other-cap"), root.join("other-state"));
-    copy_plan(&other_cap);
-    let toml = std::fs::read_to_string(other_cap.join("study.toml")).unwrap();
-    assert!(toml.contains("cap_factor = 2.0"), "{toml}");
-    std::fs::write(
-        other_cap.join("study.toml"),
-        toml.replace("cap_factor = 2.0", "cap_factor = 3.0"),
-    )
-    .unwrap();
-    copy_plan(&other_state);
-    let state = other_state.join("branches/branch-0000.flstate");
-    let mut bytes = std::fs::read(&state).unwrap();
-    let last = bytes.len() - 1;
-    bytes[last] ^= 1;
-    std::fs::write(&state, bytes).unwrap();
+    let replace = |file: PathBuf, from: &str, to: &str| {
+        let text = std::fs::read_to_string(&file).unwrap();
+        assert!(text.contains(from), "{from} not in {text}");
+        std::fs::write(&file, text.replacen(from, to, 1)).unwrap();
+    };
+    let flip_last_byte = |file: PathBuf| {
+        let mut bytes = std::fs::read(&file).unwrap();
+        let last = bytes.len() - 1;
+        bytes[last] ^= 1;
+        std::fs::write(&file, bytes).unwrap();
+    };
+    copy_plan(&seeded, "fresh", &|_| {});
+    let other_cap = copy_plan(&seeded, "other-cap", &|d| {
+        replace(d.join("study.toml"), "cap_factor = 2.0", "cap_factor = 3.0")
+    });
+    let other_twins = copy_plan(&seeded, "other-twins", &|d| {
+        replace(d.join("study.toml"), "null_twins = 1", "null_twins = 2")
+    });
+    let other_state = copy_plan(&seeded, "other-state", &|d| flip_last_byte(d.join(state)));
+    let outside = copy_plan(&seeded, "outside", &|d| {
+        replace(
+            d.join("branches.json"),
+            state,
+            "../fresh/branches/branch-0000.flstate",
+        )
+    });
+    // `first` with its state as branch 1, after a state of other bytes as branch 0
+    let reordered = copy_plan(first, "reordered", &|d| {
+        let plan_file = d.join("branches.json");
+        let mut plan: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&plan_file).unwrap()).unwrap();
+        let mut moved = plan["branches"][0].clone();
+        moved["state"] = "branches/branch-0001.flstate".into();
+        plan["branches"].as_array_mut().unwrap().push(moved);
+        std::fs::write(&plan_file, plan.to_string()).unwrap();
+        std::fs::copy(d.join(state), d.join("branches/branch-0001.flstate")).unwrap();
+        flip_last_byte(d.join(state));
+        std::fs::create_dir_all(d.join("tasks/branch-0001")).unwrap();
+        std::fs::copy(
+            first.join("tasks/branch-0000/copies.jsonl"),
+            d.join("tasks/branch-0001/copies.jsonl"),
+        )
+        .unwrap();
+    });
+    let taken = |err: &str| -> usize {
+        let summary = err
+            .lines()
+            .find(|l| l.contains(" finished copies taken from "))
+            .unwrap_or_else(|| panic!("no summary in {err}"));
+        summary.split(' ').next().unwrap().parse().unwrap()
+    };
+    let copies_file = seeded.join("tasks/branch-0000/copies.jsonl");
+    let parsed = |text: &str| {
+        text.lines()
+            .filter(|l| serde_json::from_str::<serde_json::Value>(l).is_ok())
+            .count()
+    };
+    // the end of a line a killed run cut short
+    std::fs::create_dir_all(copies_file.parent().unwrap()).unwrap();
+    std::fs::write(&copies_file, "{\"outcome\":{\"delay\":nu").unwrap();
 
-    let err = run(&["sweep", "reuse", s, "--from", f]);
-    assert!(err.contains("3 finished copies taken"), "{err}");
-    let lines = std::fs::read_to_string(seeded.join("tasks/branch-0000/copies.jsonl")).unwrap();
-    assert_eq!(lines.lines().count(), 3, "{lines}");
-    assert!(lines.lines().all(|l| l.contains("reused_from")), "{lines}");
-    // a second pass takes nothing more
+    let err = run(&["sweep", "reuse", s, "--from", reordered.to_str().unwrap()]);
+    assert_eq!(taken(&err), 3, "{err}");
+    assert!(err.contains("branch    0 <-    1)"), "{err}");
+    let lines = std::fs::read_to_string(&copies_file).unwrap();
+    assert_eq!((lines.lines().count(), parsed(&lines)), (4, 3), "{lines}");
+    assert!(
+        lines.lines().skip(1).all(|l| l.contains("reused_from")),
+        "{lines}"
+    );
+    // a second pass, from the first folder, takes nothing more
     let again = run(&["sweep", "reuse", s, "--from", f]);
-    assert!(again.contains("0 finished copies taken"), "{again}");
+    assert_eq!(taken(&again), 0, "{again}");
+    assert!(
+        again.contains("no finished copy this task lacks"),
+        "{again}"
+    );
     for (spoiled, why) in [
         (&other_cap, "the limits differ"),
+        (&other_twins, "the null twins differ"),
         (&other_state, "no branch state"),
     ] {
         let err = run(&["sweep", "reuse", spoiled.to_str().unwrap(), "--from", f]);
-        assert!(
-            err.contains("0 finished copies taken") && err.contains(why),
-            "{err}"
-        );
+        assert!(taken(&err) == 0 && err.contains(why), "{err}");
         assert!(!spoiled.join("tasks/branch-0000/copies.jsonl").exists());
     }
-    let o = Command::new(BIN)
-        .args(["sweep", "reuse", s, "--from", s])
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("from itself"));
+    for (args, why) in [
+        (["sweep", "reuse", s, "--from", s], "from itself"),
+        (
+            ["sweep", "reuse", outside.to_str().unwrap(), "--from", f],
+            "not a path inside the study folder",
+        ),
+    ] {
+        let o = Command::new(BIN).args(args).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{err}");
+        assert!(err.contains(why), "{err}");
+    }
+    // a task held by another process: reuse leaves it, a second run of it is refused
+    {
+        let held = std::fs::OpenOptions::new()
+            .append(true)
+            .open(&copies_file)
+            .unwrap();
+        held.lock().unwrap();
+        let err = run(&["sweep", "reuse", s, "--from", f]);
+        assert!(err.contains("another process is running the task"), "{err}");
+        let o = Command::new(BIN)
+            .args(["sweep", "task", s, "--index", "0"])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{err}");
+        assert!(err.contains("being run by another process"), "{err}");
+    }
 
     let err = run(&["sweep", "task", s, "--index", "0"]);
-    assert!(err.contains("branch 0"), "{err}");
-    let lines = std::fs::read_to_string(seeded.join("tasks/branch-0000/copies.jsonl")).unwrap();
-    assert_eq!(lines.lines().count(), 4, "one copy run: {lines}");
+    assert!(err.contains("(branch 0, cycle 0 at φ = 0.9"), "{err}");
+    let lines = std::fs::read_to_string(&copies_file).unwrap();
+    assert_eq!(parsed(&lines), 4, "one copy run: {lines}");
+    let err = run(&["sweep", "reuse", s, "--from", f]);
+    assert!(err.contains("the task is finished"), "{err}");
     run(&["sweep", "task", fresh.to_str().unwrap(), "--index", "0"]);
-    let result = |d: &std::path::Path| {
+    let result = |d: &Path| {
         let mut v: serde_json::Value = serde_json::from_str(
             &std::fs::read_to_string(d.join("tasks/branch-0000/result.json")).unwrap(),
         )

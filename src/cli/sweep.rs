@@ -153,7 +153,7 @@ pub(super) fn cmd_sweep(cmd: SweepCommand) -> Result<()> {
             Ok(())
         }
         SweepCommand::Reuse(a) => bail!(
-            "{}: sweep reuse seeds a trigger study's folder (one with branches.json); a parameter study's tasks share no copies",
+            "{}: not a planned trigger study (no branches.json); sweep reuse seeds a trigger study's branch tasks",
             a.dir.display()
         ),
         SweepCommand::Collect(a) => {
@@ -218,11 +218,12 @@ fn trigger_study(cmd: &SweepCommand) -> Result<Option<Result<()>>> {
             };
             let clock = Instant::now();
             let never = std::sync::atomic::AtomicBool::new(false);
+            let label = dir.task_label(a.index)?;
+            eprintln!("task {} ({label}): begins", a.index);
             let was_done = dir.run_task(a.index, a.jobs, &never)?;
             eprintln!(
-                "task {} ({}): {} in {:.1} s",
+                "task {} ({label}): {} in {:.1} s",
                 a.index,
-                dir.task_label(a.index)?,
                 if was_done { "already finished" } else { "done" },
                 clock.elapsed().as_secs_f64()
             );

@@ -668,7 +668,8 @@ pub struct BranchResult {
     pub null_spread: NullSpread,
     /// Every perturbed copy against the floor.
     pub perturbed: Vec<Advance>,
-    /// Wall time of the branch's copies [s] (the sum over copies: core-seconds).
+    /// Wall time of the branch's copies [s] (the sum over copies: core-seconds; a copy taken
+    /// from another study of the same state counts with the time it took there).
     pub core_s: f64,
 }
 

@@ -867,7 +867,20 @@ pub(crate) const MAX_FILE_BYTES: u64 = MAX_STATE_BYTES as u64;
 /// Load a world from a file, reading at most [`MAX_FILE_BYTES`] (a device or a huge file is
 /// refused, not read until memory runs out).
 pub fn load(path: &Path) -> Result<World, StateError> {
+    from_bytes(&read_file(path)?)
+}
+
+/// A state file's bytes as they are on disk, at most [`MAX_FILE_BYTES`] of them, from a
+/// regular file only (a device, a pipe or a huge file is refused, not read until memory runs
+/// out or forever).
+pub(crate) fn read_file(path: &Path) -> Result<Vec<u8>, StateError> {
     let file = std::fs::File::open(path)?;
+    if !file.metadata()?.is_file() {
+        return Err(StateError::NotAState(format!(
+            "{} is not a regular file",
+            path.display()
+        )));
+    }
     let mut bytes = Vec::new();
     file.take(MAX_FILE_BYTES + 1).read_to_end(&mut bytes)?;
     if bytes.len() as u64 > MAX_FILE_BYTES {
@@ -877,7 +890,7 @@ pub fn load(path: &Path) -> Result<World, StateError> {
             MAX_FILE_BYTES / 1_000_000
         )));
     }
-    from_bytes(&bytes)
+    Ok(bytes)
 }
 
 #[cfg(test)]

@@ -409,11 +409,34 @@ impl TriggerDir {
     }
 
     /// The plan kept in the folder.
+    /// A plan from elsewhere is checked as any input: at most [`MAX_BRANCHES`] states, each
+    /// a file inside the folder.
     pub fn plan(&self) -> Result<Plan> {
-        let text = std::fs::read_to_string(self.plan_file())
-            .with_context(|| format!("cannot read {}", self.plan_file().display()))?;
-        serde_json::from_str(&text)
-            .with_context(|| format!("{} is not a trigger plan", self.plan_file().display()))
+        let file = self.plan_file();
+        let text = crate::engine::io::read_text_capped(&file)
+            .map_err(|e| anyhow::anyhow!("cannot read the plan {e}"))?;
+        let plan: Plan = serde_json::from_str(&text)
+            .with_context(|| format!("{} is not a trigger plan", file.display()))?;
+        if plan.branches.len() > MAX_BRANCHES {
+            bail!(
+                "{}: {} branch states, more than {MAX_BRANCHES}",
+                file.display(),
+                plan.branches.len()
+            );
+        }
+        for b in &plan.branches {
+            let inside = std::path::Path::new(&b.state)
+                .components()
+                .all(|c| matches!(c, std::path::Component::Normal(_)));
+            if !inside || b.state.is_empty() {
+                bail!(
+                    "{}: the branch state {:?} is not a path inside the study folder",
+                    file.display(),
+                    b.state
+                );
+            }
+        }
+        Ok(plan)
     }
 
     /// The tasks in order: branches (the cheapest first, so late phases report early), then
@@ -644,20 +667,22 @@ impl TriggerDir {
         let limits = branch_limits(study, plan, k);
         let dir = self.task_dir(Task::Branch(k));
         let done_file = dir.join("copies.jsonl");
-        let mut done: Vec<(CopyOutcome, f64)> = read_done(&done_file);
+        // held until the task ends: a second `sweep task` of the same index, or
+        // `sweep reuse`, is refused rather than interleaving its lines with this one's
+        let file = open_copies_locked(&done_file)?.ok_or_else(|| {
+            anyhow::anyhow!(
+                "branch {k} is being run by another process ({} is locked)",
+                done_file.display()
+            )
+        })?;
+        let mut done: Vec<(CopyOutcome, f64)> = read_done(&done_file)?;
         done.retain(|(o, _)| copies.contains(&o.spec));
         let todo: Vec<CopySpec> = copies
             .iter()
             .filter(|c| !done.iter().any(|(o, _)| o.spec == **c))
             .copied()
             .collect();
-        let out = std::sync::Mutex::new(
-            std::fs::OpenOptions::new()
-                .create(true)
-                .append(true)
-                .open(&done_file)
-                .with_context(|| format!("cannot write {}", done_file.display()))?,
-        );
+        let out = std::sync::Mutex::new(file);
         let results = std::sync::Mutex::new(Vec::new());
         let next = std::sync::atomic::AtomicUsize::new(0);
         let failed = std::sync::Mutex::new(None::<anyhow::Error>);
@@ -673,10 +698,13 @@ impl TriggerDir {
                     match run_copy(&world, *spec, p.null_twins, &limits, cancel) {
                         Ok(o) => {
                             let wall = clock.elapsed().as_secs_f64();
-                            let line = serde_json::json!({"outcome": o, "wall_s": wall});
+                            let mut line =
+                                serde_json::json!({"outcome": o, "wall_s": wall}).to_string();
+                            line.push('\n');
                             if let Ok(mut f) = out.lock() {
                                 use std::io::Write;
-                                let _ = writeln!(f, "{line}");
+                                // one write a line: a killed run cuts at most the last
+                                let _ = f.write_all(line.as_bytes());
                                 let _ = f.flush();
                             }
                             if let Ok(mut r) = results.lock() {
@@ -837,7 +865,6 @@ fn same_state(a: &crate::measure::trigger::Branch, b: &crate::measure::trigger::
     a.cycle == b.cycle && (a.t - b.t).abs() < 1e-9
 }
 
-/// A plan whose estimated cost is within `budget` core-hours, or the error naming its cost.
 /// How every copy of branch `k` runs: the cap from the control's remaining time, the train's
 /// periods, the follow cap from the branching run's mean cycle.
 fn branch_limits(study: &TriggerStudy, plan: &Plan, k: usize) -> CopyLimits {
@@ -855,6 +882,7 @@ fn branch_limits(study: &TriggerStudy, plan: &Plan, k: usize) -> CopyLimits {
     }
 }
 
+/// A plan whose estimated cost is within `budget` core-hours, or the error naming its cost.
 fn within_budget(plan: &Plan, budget: f64) -> Result<()> {
     if plan.estimate_core_hours > budget {
         bail!(
@@ -869,19 +897,76 @@ fn within_budget(plan: &Plan, budget: f64) -> Result<()> {
 }
 
 /// The finished copies of an interrupted branch task (a torn last line is dropped).
-fn read_done(path: &Path) -> Vec<(CopyOutcome, f64)> {
+/// Largest `copies.jsonl` read [bytes]: [`MAX_COPIES`] lines of a few kB, with room for
+/// copies listed twice.
+const MAX_COPIES_FILE: u64 = 64 << 20;
+
+/// The finished copies of a task's `copies.jsonl` (none when there is no file) with their
+/// wall times [s]. A line that does not parse — the end of a line a killed run cut short —
+/// is passed over; a file that cannot be read, or is larger than any task writes, is an
+/// error (not an empty list, which would run every copy again).
+fn read_done(path: &Path) -> Result<Vec<(CopyOutcome, f64)>> {
+    use std::io::Read;
     #[derive(Deserialize)]
     struct Line {
         outcome: CopyOutcome,
         wall_s: f64,
     }
-    let Ok(text) = std::fs::read_to_string(path) else {
-        return Vec::new();
+    let file = match std::fs::File::open(path) {
+        Ok(f) => f,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(anyhow::anyhow!("cannot read {}: {e}", path.display())),
     };
-    text.lines()
-        .filter_map(|l| serde_json::from_str::<Line>(l).ok())
+    if !file.metadata()?.is_file() {
+        bail!("{} is not a regular file", path.display());
+    }
+    let mut bytes = Vec::new();
+    file.take(MAX_COPIES_FILE + 1)
+        .read_to_end(&mut bytes)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    if bytes.len() as u64 > MAX_COPIES_FILE {
+        bail!(
+            "{} is larger than {} MB, more than any task writes",
+            path.display(),
+            MAX_COPIES_FILE >> 20
+        );
+    }
+    Ok(bytes
+        .split(|&b| b == b'\n')
+        .filter_map(|l| serde_json::from_slice::<Line>(l).ok())
         .map(|l| (l.outcome, l.wall_s))
-        .collect()
+        .collect())
+}
+
+/// A task's `copies.jsonl` opened to append and locked for this process (a task and
+/// `sweep reuse` never write it at once); `None` when another process holds it. A line cut
+/// short by a killed run is ended first, so that it stays one bad line.
+fn open_copies_locked(path: &Path) -> Result<Option<std::fs::File>> {
+    use std::io::{Seek, SeekFrom, Write};
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .read(true)
+        .append(true)
+        .open(path)
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    match f.try_lock() {
+        Ok(()) => {}
+        Err(std::fs::TryLockError::WouldBlock) => return Ok(None),
+        Err(std::fs::TryLockError::Error(e)) => {
+            return Err(anyhow::anyhow!("cannot lock {}: {e}", path.display()))
+        }
+    }
+    let len = f.metadata()?.len();
+    if len > 0 {
+        let mut last = [0u8; 1];
+        f.seek(SeekFrom::Start(len - 1))?;
+        std::io::Read::read_exact(&mut f, &mut last)?;
+        if last[0] != b'\n' {
+            f.write_all(b"\n")
+                .with_context(|| format!("cannot write {}", path.display()))?;
+        }
+    }
+    Ok(Some(f))
 }
 
 /// Whether a study file's text is a trigger study (it has a `[trigger]` table).

@@ -1,27 +1,30 @@
-//! Copies shared between two planned trigger studies: a copy's outcome is fixed by its branch
-//! state, its specification and the branch's limits (and the engine gives the same bits on any
-//! thread count), so where a second grid branches the same states as a first — a finer ω grid,
-//! more amplitudes — the copies both grids list need not be run twice. [`reuse_copies`] finds,
-//! for each unfinished branch task of one folder, the other folder's branch whose state file
-//! holds the same bytes, checks that the limits and the number of null twins agree, and
-//! appends that branch's finished copies which this task also lists to the task's
-//! `copies.jsonl` (each line marked `reused_from`), so that `sweep task` runs only the rest.
+//! Copies shared between two planned trigger studies. A copy's outcome is fixed by its branch
+//! state, its specification, the branch's limits and the number of null twins (which grain a
+//! twin kicks), and the engine gives the same bits on any thread count; so where a second grid
+//! branches the same states as a first — a finer ω grid, more amplitudes — the copies both
+//! grids list need not be run twice. [`reuse_copies`] finds, for each unfinished branch task
+//! of one folder, the other folder's branch whose state file holds the same bytes, checks that
+//! the limits and the null twins agree, and appends that branch's finished copies which this
+//! task also lists to the task's `copies.jsonl` (each line marked `reused_from`), so that
+//! `sweep task` runs only the rest.
 //!
-//! Both folders must have been run by builds whose engine gives the same bits: the copies
-//! carry no version, so this is the caller's to know.
+//! The copies carry no build: the other folder must have been run by a build whose engine
+//! gives the same bits on the same kind of machine (the same code and the same maths library:
+//! the perturbation's sines and the configuration's powers come from the platform's), and
+//! with the `study.toml` and plan it holds now. That is the caller's to know.
 //!
 //! Layer: a study (engine, measurements); nothing of the lab.
 
-use super::{branch_limits, read_done, Task, TriggerDir};
+use super::{branch_limits, open_copies_locked, read_done, Task, TriggerDir};
+use crate::engine::io::state_io;
 use crate::measure::trigger::CopySpec;
 use anyhow::{bail, Context, Result};
-use serde::Serialize;
 use std::collections::HashMap;
 use std::hash::{Hash, Hasher};
 use std::io::Write;
 
 /// What [`reuse_copies`] did for one branch task of the receiving folder.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone)]
 pub struct Reused {
     /// Its task index (`sweep task --index`).
     pub task: usize,
@@ -45,27 +48,16 @@ fn content_hash(bytes: &[u8]) -> u64 {
     h.finish()
 }
 
-fn read_state_bytes(dir: &TriggerDir, rel: &str) -> Result<Vec<u8>> {
-    // a branch state is written by this program; a folder from elsewhere may hold anything,
-    // so a file larger than any state is refused before it is read
-    const MAX_STATE_BYTES: u64 = 1 << 30;
+fn state_bytes(dir: &TriggerDir, rel: &str) -> Result<Vec<u8>> {
     let path = dir.root.join(rel);
-    let len = std::fs::metadata(&path)
-        .with_context(|| format!("cannot read {}", path.display()))?
-        .len();
-    if len > MAX_STATE_BYTES {
-        bail!(
-            "{} is {len} bytes, more than any branch state",
-            path.display()
-        );
-    }
-    std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))
+    state_io::read_file(&path).with_context(|| format!("branch state {}", path.display()))
 }
 
 /// Seed every unfinished branch task of `to` with the finished copies of `from` that it
-/// lists (see the module's doc). Nothing is taken from a branch whose limits or number of
-/// null twins differ; a finished task is left alone. Returns one line per branch task, in
-/// task order.
+/// lists (see the module's doc). Nothing is taken for a branch whose limits or number of null
+/// twins differ, a finished task, or a task another process is running; a task that cannot be
+/// read or written says why and the others go on. Returns one line per branch task, in task
+/// order.
 pub fn reuse_copies(to: &TriggerDir, from: &TriggerDir) -> Result<Vec<Reused>> {
     let same_folder = match (to.root.canonicalize(), from.root.canonicalize()) {
         (Ok(a), Ok(b)) => a == b,
@@ -78,114 +70,164 @@ pub fn reuse_copies(to: &TriggerDir, from: &TriggerDir) -> Result<Vec<Reused>> {
     let (from_study, from_plan) = (from.study()?, from.plan()?);
     // the source's states by content: a hash to find candidates, the bytes to decide
     let mut by_hash: HashMap<u64, Vec<usize>> = HashMap::new();
+    let mut unreadable = 0;
     for (j, b) in from_plan.branches.iter().enumerate() {
-        let bytes = read_state_bytes(from, &b.state)?;
-        by_hash.entry(content_hash(&bytes)).or_default().push(j);
+        match state_bytes(from, &b.state) {
+            Ok(bytes) => by_hash.entry(content_hash(&bytes)).or_default().push(j),
+            Err(_) => unreadable += 1,
+        }
     }
     let twins = (to_study.trigger.null_twins, from_study.trigger.null_twins);
+    let from_root = from
+        .root
+        .canonicalize()
+        .unwrap_or_else(|_| from.root.clone());
     let mut out = Vec::new();
     for (task, t) in TriggerDir::tasks(&to_plan).into_iter().enumerate() {
         let Task::Branch(k) = t else { continue };
-        let pb = &to_plan.branches[k];
-        let copies: Vec<CopySpec> = to_study.trigger.copies(to_plan.omega_ring, pb.omega_af);
-        let done_file = to.task_dir(t).join("copies.jsonl");
-        let have = read_done(&done_file);
-        let had = copies
-            .iter()
-            .filter(|c| have.iter().any(|(o, _)| o.spec == **c))
-            .count();
+        let copies = to_study
+            .trigger
+            .copies(to_plan.omega_ring, to_plan.branches[k].omega_af);
         let mut line = Reused {
             task,
             branch: k,
             from_branch: None,
             copies: copies.len(),
-            had,
+            had: 0,
             taken: 0,
             why_not: None,
         };
-        if to.result_file(t).is_file() {
-            line.why_not = Some("the task is finished".into());
-            out.push(line);
-            continue;
-        }
-        let bytes = read_state_bytes(to, &pb.state)?;
-        let mut found = None;
-        for &j in by_hash.get(&content_hash(&bytes)).into_iter().flatten() {
-            if read_state_bytes(from, &from_plan.branches[j].state)? == bytes {
-                found = Some(j);
-                break;
-            }
-        }
-        let Some(j) = found else {
-            line.why_not = Some(format!(
-                "no branch state of {} holds these bytes",
-                from.root.display()
-            ));
-            out.push(line);
-            continue;
-        };
-        line.from_branch = Some(j);
-        let (mine, theirs) = (
-            branch_limits(&to_study, &to_plan, k),
-            branch_limits(&from_study, &from_plan, j),
-        );
-        if mine != theirs {
-            line.why_not = Some(format!(
-                "the limits differ: cap {} / {} time units, periods {} / {}, follow cap {} / {} time units (here / there)",
-                mine.cap, theirs.cap, mine.periods, theirs.periods, mine.follow_cap, theirs.follow_cap
-            ));
-            out.push(line);
-            continue;
-        }
-        if twins.0 != twins.1 {
-            line.why_not = Some(format!(
-                "the null twins differ ({} here, {} there): which grain a twin kicks depends on their number",
-                twins.0, twins.1
-            ));
-            out.push(line);
-            continue;
-        }
-        let src = from.task_dir(Task::Branch(j));
-        let mut lines = String::new();
-        let mut taken: Vec<CopySpec> = Vec::new();
-        for (o, wall) in read_done(&src.join("copies.jsonl")) {
-            let wanted = copies.contains(&o.spec);
-            let present = have.iter().any(|(h, _)| h.spec == o.spec) || taken.contains(&o.spec);
-            if wanted && !present {
-                taken.push(o.spec);
-                let v = serde_json::json!({
-                    "outcome": o,
-                    "wall_s": wall,
-                    "reused_from": src.display().to_string(),
-                });
-                lines.push_str(&v.to_string());
-                lines.push('\n');
-            }
-        }
-        line.taken = taken.len();
-        if !lines.is_empty() {
-            std::fs::create_dir_all(to.task_dir(t))?;
-            // appended, as `sweep task` appends: a task running meanwhile loses nothing (at
-            // worst it runs a copy that is also taken here, and the first line counts)
-            let mut f = std::fs::OpenOptions::new()
-                .create(true)
-                .append(true)
-                .open(&done_file)
-                .with_context(|| format!("cannot write {}", done_file.display()))?;
-            let ends_in_newline = std::fs::read(&done_file)
-                .map(|b| b.last().is_none_or(|&c| c == b'\n'))
-                .unwrap_or(true);
-            if !ends_in_newline {
-                // a line cut short by a killed run stays one bad line, not two
-                lines.insert(0, '\n');
-            }
-            f.write_all(lines.as_bytes())
-                .and_then(|()| f.flush())
-                .with_context(|| format!("cannot write {}", done_file.display()))?;
-        } else {
-            line.why_not = Some("the other branch has no finished copy this task lacks".into());
+        let seeded = seed_task(SeedTask {
+            to,
+            to_study: &to_study,
+            to_plan: &to_plan,
+            k,
+            copies: &copies,
+            from,
+            from_study: &from_study,
+            from_plan: &from_plan,
+            by_hash: &by_hash,
+            unreadable,
+            twins,
+            from_root: &from_root,
+            line: &mut line,
+        });
+        if let Err(e) = seeded {
+            line.why_not = Some(format!("{e:#}"));
         }
         out.push(line);
     }
     Ok(out)
+}
+
+struct SeedTask<'a> {
+    to: &'a TriggerDir,
+    to_study: &'a super::TriggerStudy,
+    to_plan: &'a super::Plan,
+    k: usize,
+    copies: &'a [CopySpec],
+    from: &'a TriggerDir,
+    from_study: &'a super::TriggerStudy,
+    from_plan: &'a super::Plan,
+    by_hash: &'a HashMap<u64, Vec<usize>>,
+    unreadable: usize,
+    twins: (usize, usize),
+    from_root: &'a std::path::Path,
+    line: &'a mut Reused,
+}
+
+/// One task of [`reuse_copies`]: fills `line` (a refusal in `why_not`), errors on i/o.
+fn seed_task(s: SeedTask<'_>) -> Result<()> {
+    let t = Task::Branch(s.k);
+    let done_file = s.to.task_dir(t).join("copies.jsonl");
+    let line = s.line;
+    if s.to.result_file(t).is_file() {
+        line.had = s.copies.len();
+        line.why_not = Some("the task is finished".into());
+        return Ok(());
+    }
+    let bytes = state_bytes(s.to, &s.to_plan.branches[s.k].state)?;
+    let mut found = None;
+    for &j in s.by_hash.get(&content_hash(&bytes)).into_iter().flatten() {
+        if state_bytes(s.from, &s.from_plan.branches[j].state)? == bytes {
+            found = Some(j);
+            break;
+        }
+    }
+    let Some(j) = found else {
+        line.why_not = Some(format!(
+            "no branch state of {} holds these bytes{}",
+            s.from.root.display(),
+            if s.unreadable > 0 {
+                format!(" ({} of its states could not be read)", s.unreadable)
+            } else {
+                String::new()
+            }
+        ));
+        return Ok(());
+    };
+    line.from_branch = Some(j);
+    let (mine, theirs) = (
+        branch_limits(s.to_study, s.to_plan, s.k),
+        branch_limits(s.from_study, s.from_plan, j),
+    );
+    if mine != theirs {
+        line.why_not = Some(format!(
+            "the limits differ: cap {} / {} time units, periods {} / {}, follow cap {} / {} time units (here / there)",
+            mine.cap, theirs.cap, mine.periods, theirs.periods, mine.follow_cap, theirs.follow_cap
+        ));
+        return Ok(());
+    }
+    if s.twins.0 != s.twins.1 {
+        line.why_not = Some(format!(
+            "the null twins differ ({} here, {} there): which grain a twin kicks depends on their number",
+            s.twins.0, s.twins.1
+        ));
+        return Ok(());
+    }
+    std::fs::create_dir_all(s.to.task_dir(t))
+        .with_context(|| format!("cannot create {}", s.to.task_dir(t).display()))?;
+    // locked as a running task locks it: a task running now is left alone (it read its
+    // finished copies when it began, so it would not use these)
+    let Some(mut file) = open_copies_locked(&done_file)? else {
+        line.why_not = Some("another process is running the task".into());
+        return Ok(());
+    };
+    let have = read_done(&done_file)?;
+    line.had = s
+        .copies
+        .iter()
+        .filter(|c| have.iter().any(|(o, _)| o.spec == **c))
+        .count();
+    let src = s.from.task_dir(Task::Branch(j));
+    let src_mark = s.from_root.join("tasks").join(
+        src.file_name()
+            .map(|n| n.to_string_lossy().to_string())
+            .unwrap_or_default(),
+    );
+    let mut lines = String::new();
+    let mut taken: Vec<CopySpec> = Vec::new();
+    for (o, wall) in read_done(&src.join("copies.jsonl"))? {
+        let wanted = s.copies.contains(&o.spec);
+        let present = have.iter().any(|(h, _)| h.spec == o.spec) || taken.contains(&o.spec);
+        if wanted && !present {
+            taken.push(o.spec);
+            let v = serde_json::json!({
+                "outcome": o,
+                "wall_s": wall,
+                "reused_from": src_mark.display().to_string(),
+            });
+            lines.push_str(&v.to_string());
+            lines.push('\n');
+        }
+    }
+    if lines.is_empty() {
+        line.why_not = Some("the other branch has no finished copy this task lacks".into());
+        return Ok(());
+    }
+    file.write_all(lines.as_bytes())
+        .and_then(|()| file.flush())
+        .with_context(|| format!("cannot write {}", done_file.display()))?;
+    line.taken = taken.len();
+    Ok(())
 }
