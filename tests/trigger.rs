@@ -125,6 +125,34 @@ fn control_null_twin_and_a_pressure_step_from_a_branch_state() {
     );
 }
 
+/// `trigger` planning one cycle's state at `phases` into `out`, with one ω (ω_ring), the
+/// compressive transient form at `amplitudes`, one null twin and no failure followed.
+fn one_state_grid<'a>(phases: &'a str, amplitudes: &'a str, out: &'a str) -> Vec<&'a str> {
+    vec![
+        "trigger",
+        "--cycles",
+        "1",
+        "--phases",
+        phases,
+        "--omega-over-ring",
+        "1",
+        "--no-omega-af",
+        "--amplitudes",
+        amplitudes,
+        "--forms",
+        "compressive",
+        "--shapes",
+        "transient",
+        "--null-twins",
+        "1",
+        "--follow",
+        "0",
+        "--plan-only",
+        "--out",
+        out,
+    ]
+}
+
 /// The study through the command line on a one-cell grid (its phase asked twice, which is one
 /// state): the plan writes the branch state, the task list and a Slurm array script; `sweep task` runs the copies; `sweep
 /// collect` writes the tables, figures and report, the control's failure that of the plan's
@@ -146,30 +174,8 @@ fn a_trigger_study_plans_runs_and_collects_through_the_command_line() {
         String::from_utf8_lossy(&o.stderr).to_string()
     };
     let d = dir.to_str().unwrap();
-    run(&[
-        "trigger",
-        "--cycles",
-        "1",
-        // a phase asked twice is one state: branched once, the second listed as missing
-        "--phases",
-        "0.9,0.9",
-        "--omega-over-ring",
-        "1",
-        "--no-omega-af",
-        "--amplitudes",
-        "0.1",
-        "--forms",
-        "compressive",
-        "--shapes",
-        "transient",
-        "--null-twins",
-        "1",
-        "--follow",
-        "0",
-        "--plan-only",
-        "--out",
-        d,
-    ]);
+    // a phase asked twice is one state: branched once, the second listed as missing
+    run(&one_state_grid("0.9,0.9", "0.1", d));
     for f in [
         "study.toml",
         "branches.json",
@@ -250,29 +256,7 @@ fn reuse_the_copies_of_a_shared_state(first: &std::path::Path, run: &dyn Fn(&[&s
     let (seeded, fresh) = (root.join("seeded"), root.join("fresh"));
     let s = seeded.to_str().unwrap();
     let f = first.to_str().unwrap();
-    run(&[
-        "trigger",
-        "--cycles",
-        "1",
-        "--phases",
-        "0.9",
-        "--omega-over-ring",
-        "1",
-        "--no-omega-af",
-        "--amplitudes",
-        "0.05,0.1",
-        "--forms",
-        "compressive",
-        "--shapes",
-        "transient",
-        "--null-twins",
-        "1",
-        "--follow",
-        "0",
-        "--plan-only",
-        "--out",
-        s,
-    ]);
+    run(&one_state_grid("0.9", "0.05,0.1", s));
     let state = "branches/branch-0000.flstate";
     // the same branching from the same start: the same state file, byte for byte
     assert_eq!(

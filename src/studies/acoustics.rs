@@ -60,6 +60,8 @@ pub(crate) fn plot_ringdown(r: &Ringdown, path: &Path) -> Result<()> {
             points: false,
             robust_y: false,
             joined: false,
+            errors: Vec::new(),
+            band: None,
         },
         LinePanel {
             title: "top plate's height after the knock".into(),
@@ -70,6 +72,8 @@ pub(crate) fn plot_ringdown(r: &Ringdown, path: &Path) -> Result<()> {
             points: false,
             robust_y: false,
             joined: false,
+            errors: Vec::new(),
+            band: None,
         },
         LinePanel {
             title: format!(
@@ -88,6 +92,8 @@ pub(crate) fn plot_ringdown(r: &Ringdown, path: &Path) -> Result<()> {
             points: false,
             robust_y: false,
             joined: false,
+            errors: Vec::new(),
+            band: None,
         },
     ];
     line_panels(path, &panels, 1, (1100, 1200))
@@ -155,6 +161,8 @@ pub(crate) fn plot_seismometer(
             points: false,
             robust_y: false,
             joined: false,
+            errors: Vec::new(),
+            band: None,
         },
         LinePanel {
             title: format!(
@@ -172,6 +180,8 @@ pub(crate) fn plot_seismometer(
             points: false,
             robust_y: false,
             joined: false,
+            errors: Vec::new(),
+            band: None,
         },
     ];
     line_panels(path, &panels, 1, (1100, 900))
@@ -235,6 +245,8 @@ pub(crate) fn plot_vdos(
             points: false,
             robust_y: false,
             joined: false,
+            errors: Vec::new(),
+            band: None,
         },
         LinePanel {
             title: "share of each mode's kinetic energy in the top plate".into(),
@@ -248,6 +260,8 @@ pub(crate) fn plot_vdos(
             points: true,
             robust_y: false,
             joined: false,
+            errors: Vec::new(),
+            band: None,
         },
     ];
     line_panels(path, &panels, 1, (1100, 900))

@@ -385,6 +385,8 @@ fn write_outputs(out: &Path, r: &CycleReport, variants: &[ReplicaVariants]) -> R
             points: true,
             robust_y: false,
             joined: false,
+            errors: Vec::new(),
+            band: None,
         })
         .collect();
     line_panels(&out.join("cycle.png"), &panels, 2, (1200, 1500))

@@ -54,6 +54,19 @@ pub(crate) struct LinePanel<'a> {
     /// With `points`: each series' neighbouring points joined by a thin line as well (a curve
     /// of a few measured points, e.g. against ω); a non-finite point breaks the line.
     pub joined: bool,
+    /// With `points`: each series' error bars, ± this much at each point (a series without
+    /// an entry, or a non-finite value, has none).
+    pub errors: Vec<&'a [f64]>,
+    /// A shaded band behind the series, e.g. the chaos floor.
+    pub band: Option<Band<'a>>,
+}
+
+/// A shaded band of a [`LinePanel`].
+pub(crate) struct Band<'a> {
+    /// Legend label.
+    pub label: String,
+    /// (x, low, high), in x order.
+    pub points: &'a [(f64, f64, f64)],
 }
 
 /// The robust y range of `robust_y` (see [`LinePanel`]).
@@ -104,7 +117,21 @@ pub(crate) fn line_panels(
     let areas = root.split_evenly((rows, cols.max(1)));
     for (p, area) in panels.iter().zip(areas.iter()) {
         let (x0, x1) = range(p.series.iter().flat_map(|s| s.points.iter().map(|q| q.0)));
-        let ys = || p.series.iter().flat_map(|s| s.points.iter().map(|q| q.1));
+        let band = p.band.as_ref().map_or(&[][..], |b| b.points);
+        // the error bars' ends and the band's edges are inside the axis
+        let ys = || {
+            p.series
+                .iter()
+                .enumerate()
+                .flat_map(move |(k, s)| {
+                    let e = p.errors.get(k).copied().unwrap_or(&[]);
+                    s.points.iter().enumerate().flat_map(move |(i, q)| {
+                        let d = e.get(i).copied().filter(|d| d.is_finite()).unwrap_or(0.0);
+                        [q.1 - d, q.1 + d]
+                    })
+                })
+                .chain(band.iter().flat_map(|b| [b.1, b.2]))
+        };
         let (y0, y1) = if p.robust_y {
             robust_range(ys())
         } else {
@@ -149,8 +176,46 @@ pub(crate) fn line_panels(
                     .map_err(err)?;
             }
         }
+        if let Some(b) = &p.band {
+            let shade = RGBColor(150, 150, 150).mix(0.25);
+            // one quadrilateral between neighbouring x (a non-finite edge is a gap)
+            let finite =
+                |q: &(f64, f64, f64)| q.0.is_finite() && q.1.is_finite() && q.2.is_finite();
+            let quads = b
+                .points
+                .windows(2)
+                .filter(|w| finite(&w[0]) && finite(&w[1]))
+                .map(|w| {
+                    Polygon::new(
+                        vec![
+                            (w[0].0, w[0].1),
+                            (w[0].0, w[0].2),
+                            (w[1].0, w[1].2),
+                            (w[1].0, w[1].1),
+                        ],
+                        shade.filled(),
+                    )
+                });
+            chart
+                .draw_series(quads)
+                .map_err(err)?
+                .label(b.label.clone())
+                .legend(move |(x, y)| {
+                    Rectangle::new([(x + 2, y - 4), (x + 14, y + 4)], shade.filled())
+                });
+        }
         for (k, s) in p.series.iter().enumerate() {
             let c = PALETTE[k % PALETTE.len()];
+            if let (true, Some(e)) = (p.points, p.errors.get(k)) {
+                let bars = s.points.iter().zip(e.iter()).filter(|(q, d)| {
+                    q.0.is_finite() && q.1.is_finite() && d.is_finite() && **d > 0.0
+                });
+                chart
+                    .draw_series(bars.map(|(&(x, y), &d)| {
+                        ErrorBar::new_vertical(x, y - d, y, y + d, c.stroke_width(1), 6)
+                    }))
+                    .map_err(err)?;
+            }
             if clipped > 0 {
                 let edge = s.points.iter().filter(|q| q.1 < y0 || q.1 > y1);
                 chart
@@ -429,6 +494,8 @@ mod tests {
                 points: false,
                 robust_y: false,
                 joined: false,
+                errors: Vec::new(),
+                band: None,
             }],
             1,
             (400, 300),

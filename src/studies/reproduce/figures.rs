@@ -153,6 +153,8 @@ fn fig1(out: &Path, findings: &Findings<'_>, stick: &[&Spectrum]) -> Result<()> 
                 points: false,
                 robust_y: false,
                 joined: false,
+                errors: Vec::new(),
+                band: None,
             },
             LinePanel {
                 title: format!("Ĉ(t, j dω), dω = 0.05π, T_w = {}", proto.window),
@@ -164,6 +166,8 @@ fn fig1(out: &Path, findings: &Findings<'_>, stick: &[&Spectrum]) -> Result<()> 
                 // Ĉ is not bounded: one replica at a slip must not flatten the others
                 robust_y: true,
                 joined: false,
+                errors: Vec::new(),
+                band: None,
             },
             LinePanel {
                 title: "σ(t) = ⟨θ²⟩ − ⟨θ⟩² of backbone velocities".into(),
@@ -177,6 +181,8 @@ fn fig1(out: &Path, findings: &Findings<'_>, stick: &[&Spectrum]) -> Result<()> 
                 points: false,
                 robust_y: false,
                 joined: false,
+                errors: Vec::new(),
+                band: None,
             },
         ],
         1,
@@ -238,6 +244,8 @@ fn fig1b(
             points: false,
             robust_y: false,
             joined: false,
+            errors: Vec::new(),
+            band: None,
         }],
         1,
         (900, 500),
@@ -359,6 +367,8 @@ pub(super) fn lines<'a>(title: String, x: &str, y: &str, series: Vec<Series<'a>>
         points: false,
         robust_y: false,
         joined: false,
+        errors: Vec::new(),
+        band: None,
     }
 }
 

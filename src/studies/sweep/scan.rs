@@ -72,6 +72,8 @@ pub(crate) fn plot(r: &ScanResult, path: &std::path::Path) -> Result<()> {
             points: false,
             robust_y: false,
             joined: false,
+            errors: Vec::new(),
+            band: None,
         })
         .collect();
     line_panels(path, &panels, 2, (1200, 1200))

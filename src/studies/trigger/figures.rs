@@ -1,15 +1,21 @@
 //! A trigger study's figures: the clock advance against ω/ω_ring (one panel per shape and
-//! form, one curve per amplitude, the null spread as a band), against the phase of the cycle
-//! (at ω_ring and off resonance), the threshold amplitude A_c(ω), and the sustained
+//! form, one curve per amplitude with its standard error over states as error bars, the null
+//! spread as a shaded band), against the phase of the cycle (at ω_ring and off resonance), the threshold amplitude A_c(ω), and the sustained
 //! weakening's figures against ω.
 
 use super::collect::{OmegaKey, TriggerResult};
 use super::Plan;
-use crate::studies::figures::{line_panels, LinePanel, Series};
+use crate::studies::figures::{line_panels, Band, LinePanel, Series};
 use anyhow::Result;
 use std::path::{Path, PathBuf};
 
 type Labelled = (String, Vec<(f64, f64)>);
+
+/// A curve with its error bars (± one standard error over states at each point).
+type WithErrors = (String, Vec<(f64, f64)>, Vec<f64>);
+
+/// A panel's title, curves and null band (x, low, high).
+type AdvancePanel = (String, Vec<WithErrors>, Vec<(f64, f64, f64)>);
 
 fn panel<'a>(
     title: String,
@@ -33,7 +39,48 @@ fn panel<'a>(
         points: true,
         robust_y: false,
         joined: true,
+        errors: Vec::new(),
+        band: None,
     }
+}
+
+/// A panel of curves with error bars in front of the null spread's band (± one standard
+/// deviation of the control's and null twins' failure times about no advance).
+fn advance_panel<'a>(
+    title: String,
+    x: &str,
+    series: &'a [WithErrors],
+    band: &'a [(f64, f64, f64)],
+    markers: Vec<f64>,
+) -> LinePanel<'a> {
+    LinePanel {
+        title,
+        x_label: x.into(),
+        y_label: "clock advance [time units]".into(),
+        series: series
+            .iter()
+            .map(|(label, points, _)| Series {
+                label: label.clone(),
+                points,
+            })
+            .collect(),
+        markers,
+        points: true,
+        robust_y: false,
+        joined: true,
+        errors: series.iter().map(|(_, _, e)| e.as_slice()).collect(),
+        band: Some(Band {
+            label: "null spread (± 1 sd)".into(),
+            points: band,
+        }),
+    }
+}
+
+/// The null band from (x, sd) pairs: sorted, one per x.
+fn null_band(mut sd: Vec<(f64, f64)>) -> Vec<(f64, f64, f64)> {
+    sd.sort_by(|x, y| x.0.total_cmp(&y.0));
+    sd.dedup_by(|x, y| (x.0 - y.0).abs() < 1e-9);
+    sd.into_iter().map(|(x, d)| (x, -d, d)).collect()
 }
 
 /// Draw the figures into `root`; the files written.
@@ -54,49 +101,40 @@ pub(crate) fn draw(r: &TriggerResult, plan: &Plan, root: &Path) -> Result<Vec<Pa
         return Ok(files);
     }
     // advance against ω
-    let mut data: Vec<(String, Vec<Labelled>)> = Vec::new();
+    let mut data: Vec<AdvancePanel> = Vec::new();
     for &(shape, form) in &groups {
         let mut series = Vec::new();
         for &a in &amps {
-            let mut pts: Vec<(f64, f64)> = late
+            let mut pts: Vec<(f64, f64, f64)> = late
                 .iter()
                 .filter(|p| (p.shape, p.form, p.amplitude) == (shape, form, a) && p.n > 0)
-                .map(|p| (p.omega_over_ring, p.advance.mean))
+                .map(|p| (p.omega_over_ring, p.advance.mean, p.advance.se))
                 .collect();
             pts.sort_by(|x, y| x.0.total_cmp(&y.0));
-            series.push((format!("A = {a}"), pts));
+            series.push((
+                format!("A = {a}"),
+                pts.iter().map(|q| (q.0, q.1)).collect(),
+                pts.iter().map(|q| q.2).collect(),
+            ));
         }
-        let mut band: Vec<(f64, f64)> = late
-            .iter()
-            .filter(|p| (p.shape, p.form) == (shape, form))
-            .map(|p| (p.omega_over_ring, p.null_sd))
-            .collect();
-        band.sort_by(|x, y| x.0.total_cmp(&y.0));
-        band.dedup_by(|x, y| (x.0 - y.0).abs() < 1e-9);
-        series.push(("+ null sd".into(), band.clone()));
-        series.push((
-            "− null sd".into(),
-            band.iter().map(|&(x, y)| (x, -y)).collect(),
-        ));
+        let band = null_band(
+            late.iter()
+                .filter(|p| (p.shape, p.form) == (shape, form))
+                .map(|p| (p.omega_over_ring, p.null_sd))
+                .collect(),
+        );
         data.push((
             format!(
                 "{} {form}: advance at φ ≥ 0.8 (dashed: ω_ring, ω_AF)",
                 shape.name()
             ),
             series,
+            band,
         ));
     }
     let panels: Vec<LinePanel> = data
         .iter()
-        .map(|(t, s)| {
-            panel(
-                t.clone(),
-                "ω / ω_ring",
-                "clock advance [time units]",
-                s,
-                vec![1.0, af],
-            )
-        })
+        .map(|(t, s, b)| advance_panel(t.clone(), "ω / ω_ring", s, b, vec![1.0, af]))
         .collect();
     let path = root.join("advance_vs_omega.png");
     line_panels(
@@ -108,11 +146,11 @@ pub(crate) fn draw(r: &TriggerResult, plan: &Plan, root: &Path) -> Result<Vec<Pa
     files.push(path);
     // advance against phase at ω_ring, ω_ring/2 and 2 ω_ring, the largest amplitude
     let a_max = *amps.last().unwrap_or(&f64::NAN);
-    let mut data: Vec<(String, Vec<Labelled>)> = Vec::new();
+    let mut data: Vec<AdvancePanel> = Vec::new();
     for &(shape, form) in &groups {
         let mut series = Vec::new();
         for m in [1.0, 0.5, 2.0] {
-            let mut pts: Vec<(f64, f64)> = r
+            let mut pts: Vec<(f64, f64, f64)> = r
                 .points
                 .iter()
                 .filter(|p| {
@@ -120,40 +158,31 @@ pub(crate) fn draw(r: &TriggerResult, plan: &Plan, root: &Path) -> Result<Vec<Pa
                         == (shape, form, a_max, OmegaKey::Ring(m))
                         && p.n > 0
                 })
-                .filter_map(|p| Some((p.phase?, p.advance.mean)))
+                .filter_map(|p| Some((p.phase?, p.advance.mean, p.advance.se)))
                 .collect();
             pts.sort_by(|x, y| x.0.total_cmp(&y.0));
-            series.push((format!("{m} ω_ring"), pts));
+            series.push((
+                format!("{m} ω_ring"),
+                pts.iter().map(|q| (q.0, q.1)).collect(),
+                pts.iter().map(|q| q.2).collect(),
+            ));
         }
-        let mut band: Vec<(f64, f64)> = r
-            .points
-            .iter()
-            .filter(|p| (p.shape, p.form) == (shape, form) && p.n > 0)
-            .filter_map(|p| Some((p.phase?, p.null_sd)))
-            .collect();
-        band.sort_by(|x, y| x.0.total_cmp(&y.0));
-        band.dedup_by(|x, y| (x.0 - y.0).abs() < 1e-9);
-        series.push(("+ null sd".into(), band.clone()));
-        series.push((
-            "− null sd".into(),
-            band.iter().map(|&(x, y)| (x, -y)).collect(),
-        ));
+        let band = null_band(
+            r.points
+                .iter()
+                .filter(|p| (p.shape, p.form) == (shape, form) && p.n > 0)
+                .filter_map(|p| Some((p.phase?, p.null_sd)))
+                .collect(),
+        );
         data.push((
             format!("{} {form}: advance against φ at A = {a_max}", shape.name()),
             series,
+            band,
         ));
     }
     let panels: Vec<LinePanel> = data
         .iter()
-        .map(|(t, s)| {
-            panel(
-                t.clone(),
-                "phase of the cycle φ",
-                "clock advance [time units]",
-                s,
-                vec![],
-            )
-        })
+        .map(|(t, s, b)| advance_panel(t.clone(), "phase of the cycle φ", s, b, vec![]))
         .collect();
     let path = root.join("advance_vs_phase.png");
     line_panels(

@@ -515,12 +515,7 @@ impl TriggerDir {
             );
         }
         let s_per_tu = run_wall_s / run.ran.max(1e-9);
-        let cycles: Vec<f64> = run
-            .failures
-            .windows(2)
-            .map(|f| f[1].t_start - f[0].t_end)
-            .collect();
-        let mean_cycle = cycles.iter().sum::<f64>() / cycles.len().max(1) as f64;
+        let mean_cycle = mean_cycle(&run.failures);
         let mean_duration =
             run.failures.iter().map(|f| f.duration).sum::<f64>() / run.failures.len() as f64;
         let mut branches = Vec::new();
@@ -869,17 +864,21 @@ fn same_state(a: &crate::measure::trigger::Branch, b: &crate::measure::trigger::
 /// periods, the follow cap from the branching run's mean cycle.
 fn branch_limits(study: &TriggerStudy, plan: &Plan, k: usize) -> CopyLimits {
     let p = &study.trigger;
-    let cycles: Vec<f64> = plan
-        .failures
-        .windows(2)
-        .map(|f| f[1].t_start - f[0].t_end)
-        .collect();
-    let mean_cycle = cycles.iter().sum::<f64>() / cycles.len().max(1) as f64;
     CopyLimits {
         cap: (p.cap_factor * plan.branches[k].branch.remaining()).max(p.min_cap),
         periods: p.periods,
-        follow_cap: p.follow_cap_cycles * mean_cycle,
+        follow_cap: p.follow_cap_cycles * mean_cycle(&plan.failures),
     }
+}
+
+/// The mean time from one failure's end to the next one's start [time] (0 with fewer than
+/// two failures).
+fn mean_cycle(failures: &[crate::measure::slips::Slip]) -> f64 {
+    let cycles: Vec<f64> = failures
+        .windows(2)
+        .map(|f| f[1].t_start - f[0].t_end)
+        .collect();
+    cycles.iter().sum::<f64>() / cycles.len().max(1) as f64
 }
 
 /// A plan whose estimated cost is within `budget` core-hours, or the error naming its cost.
