@@ -17,11 +17,11 @@ type WithErrors = (String, Vec<(f64, f64)>, Vec<f64>);
 /// A panel's title, curves and null band (x, low, high).
 type AdvancePanel = (String, Vec<WithErrors>, Vec<(f64, f64, f64)>);
 
-fn panel<'a>(
+/// A panel of measured points joined by lines, `series` given as (label, points).
+fn joined_panel<'a>(
     title: String,
-    x: &str,
-    y: &str,
-    series: &'a [Labelled],
+    (x, y): (&str, &str),
+    series: impl Iterator<Item = (&'a String, &'a [(f64, f64)])>,
     markers: Vec<f64>,
 ) -> LinePanel<'a> {
     LinePanel {
@@ -29,7 +29,6 @@ fn panel<'a>(
         x_label: x.into(),
         y_label: y.into(),
         series: series
-            .iter()
             .map(|(label, points)| Series {
                 label: label.clone(),
                 points,
@@ -44,6 +43,21 @@ fn panel<'a>(
     }
 }
 
+fn panel<'a>(
+    title: String,
+    x: &str,
+    y: &str,
+    series: &'a [Labelled],
+    markers: Vec<f64>,
+) -> LinePanel<'a> {
+    joined_panel(
+        title,
+        (x, y),
+        series.iter().map(|(l, p)| (l, p.as_slice())),
+        markers,
+    )
+}
+
 /// A panel of curves with error bars in front of the null spread's band (± one standard
 /// deviation of the control's and null twins' failure times about no advance).
 fn advance_panel<'a>(
@@ -53,27 +67,18 @@ fn advance_panel<'a>(
     band: &'a [(f64, f64, f64)],
     markers: Vec<f64>,
 ) -> LinePanel<'a> {
-    LinePanel {
+    let mut p = joined_panel(
         title,
-        x_label: x.into(),
-        y_label: "clock advance [time units]".into(),
-        series: series
-            .iter()
-            .map(|(label, points, _)| Series {
-                label: label.clone(),
-                points,
-            })
-            .collect(),
+        (x, "clock advance [time units]"),
+        series.iter().map(|(l, p, _)| (l, p.as_slice())),
         markers,
-        points: true,
-        robust_y: false,
-        joined: true,
-        errors: series.iter().map(|(_, _, e)| e.as_slice()).collect(),
-        band: Some(Band {
-            label: "null spread (± 1 sd)".into(),
-            points: band,
-        }),
-    }
+    );
+    p.errors = series.iter().map(|(_, _, e)| e.as_slice()).collect();
+    p.band = Some(Band {
+        label: "null spread (± 1 sd)".into(),
+        points: band,
+    });
+    p
 }
 
 /// The null band from (x, sd) pairs: sorted, one per x.
