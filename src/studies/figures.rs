@@ -1,6 +1,6 @@
 //! PNG figures drawn in Rust (plotters, bitmap backend, the bundled DejaVu Sans font through
 //! ab_glyph: no system fonts or libraries needed). Small helpers: line panels with markers,
-//! bar panels, a heat map.
+//! error bars and a shaded band, bar panels, a heat map.
 
 use anyhow::{anyhow, Result};
 use plotters::prelude::*;

@@ -408,9 +408,8 @@ impl TriggerDir {
             .with_context(|| format!("{} is not a planned trigger study", self.root.display()))
     }
 
-    /// The plan kept in the folder.
-    /// A plan from elsewhere is checked as any input: at most [`MAX_BRANCHES`] states, each
-    /// a file inside the folder.
+    /// The plan kept in the folder, checked as any input (it may come from elsewhere): at most
+    /// [`MAX_BRANCHES`] states, each a path inside the folder.
     pub fn plan(&self) -> Result<Plan> {
         let file = self.plan_file();
         let text = crate::engine::io::read_text_capped(&file)
@@ -895,7 +894,6 @@ fn within_budget(plan: &Plan, budget: f64) -> Result<()> {
     Ok(())
 }
 
-/// The finished copies of an interrupted branch task (a torn last line is dropped).
 /// Largest `copies.jsonl` read [bytes]: [`MAX_COPIES`] lines of a few kB, with room for
 /// copies listed twice.
 const MAX_COPIES_FILE: u64 = 64 << 20;
