@@ -190,6 +190,20 @@ fn sweep_task_covers_every_task_exactly_once() {
     let listed: Vec<serde_json::Value> =
         serde_json::from_str(&std::fs::read_to_string(out.join("tasks.json")).unwrap()).unwrap();
     assert_eq!(listed.len(), 2);
+    let status = || {
+        let o = Command::new(BIN)
+            .args(["sweep", "status"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{o:?}");
+        String::from_utf8_lossy(&o.stderr).to_string()
+    };
+    let before = status();
+    assert!(
+        before.contains("0 of 2 tasks finished") && before.contains("not finished: 0 1"),
+        "{before}"
+    );
     for i in 0..2 {
         let ok = Command::new(BIN)
             .args(["sweep", "task"])
@@ -207,6 +221,11 @@ fn sweep_task_covers_every_task_exactly_once() {
         .unwrap();
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("out of range"));
+    let after = status();
+    assert!(
+        after.contains("2 of 2 tasks finished") && !after.contains("not finished"),
+        "{after}"
+    );
     let mut folders: Vec<String> = std::fs::read_dir(out.join("tasks"))
         .unwrap()
         .filter_map(|e| e.ok())

@@ -389,8 +389,19 @@ fn reuse_the_copies_of_a_shared_state(first: &std::path::Path, run: &dyn Fn(&[&s
         assert!(err.contains("being run by another process"), "{err}");
     }
 
+    let status = run(&["sweep", "status", s]);
+    assert!(
+        status.contains("part-run") && status.contains("0 of 1 tasks finished, 3 of 4 copies"),
+        "{status}"
+    );
     let err = run(&["sweep", "task", s, "--index", "0"]);
     assert!(err.contains("(branch 0, cycle 0 at φ = 0.9"), "{err}");
+    let status = run(&["sweep", "status", s]);
+    assert!(
+        status.contains("1 of 1 tasks finished, 4 of 4 copies;")
+            && status.contains("estimates 0.00 core-hours for what is left"),
+        "{status}"
+    );
     let lines = std::fs::read_to_string(&copies_file).unwrap();
     assert_eq!(parsed(&lines), 4, "one copy run: {lines}");
     let err = run(&["sweep", "reuse", s, "--from", f]);

@@ -19,6 +19,10 @@ pub enum SweepCommand {
     /// copies of the same states (same state bytes, limits and null twins), so that only the
     /// copies the other grid lacks are run.
     Reuse(SweepReuseArgs),
+    /// How far a planned study has run: each task finished, part-run or not begun, with its
+    /// copies and core time (a trigger study; copies taken by `sweep reuse` count with the
+    /// time they took where they ran) and the plan's estimate of what is left.
+    Status(SweepCollectArgs),
 }
 
 #[derive(Debug, Args)]
@@ -156,6 +160,31 @@ pub(super) fn cmd_sweep(cmd: SweepCommand) -> Result<()> {
             "{}: not a planned trigger study (no branches.json); sweep reuse seeds a trigger study's branch tasks",
             a.dir.display()
         ),
+        SweepCommand::Status(a) => {
+            let dir = StudyDir { root: a.dir };
+            let study = dir.study()?;
+            let tasks = study.tasks();
+            let left: Vec<usize> = tasks
+                .iter()
+                .filter(|t| !dir.is_done(t))
+                .map(|t| t.index)
+                .collect();
+            eprintln!(
+                "{} of {} tasks finished in {}",
+                tasks.len() - left.len(),
+                tasks.len(),
+                dir.root.display()
+            );
+            if !left.is_empty() {
+                let shown: Vec<String> = left.iter().take(50).map(|i| i.to_string()).collect();
+                eprintln!(
+                    "not finished: {}{}",
+                    shown.join(" "),
+                    if left.len() > 50 { " …" } else { "" }
+                );
+            }
+            Ok(())
+        }
         SweepCommand::Collect(a) => {
             let dir = StudyDir { root: a.dir };
             let study = dir.study()?;
@@ -262,6 +291,48 @@ fn trigger_study(cmd: &SweepCommand) -> Result<Option<Result<()>>> {
                 "{taken} finished copies taken from {} into {}",
                 a.from.display(),
                 a.dir.display()
+            );
+            Ok(())
+        }
+        SweepCommand::Status(a) if is_dir(&a.dir) => {
+            let dir = TriggerDir {
+                root: a.dir.clone(),
+            };
+            let lines = crate::studies::trigger::status::task_status(&dir)?;
+            let (mut finished, mut copies, mut done_copies, mut core_s, mut left_h) =
+                (0, 0, 0, 0.0, 0.0);
+            for l in &lines {
+                let state = if l.done {
+                    "finished"
+                } else if l.finished > 0 {
+                    "part-run"
+                } else {
+                    "not begun"
+                };
+                eprintln!(
+                    "task {:>4} {state:<9} {:>5} of {:>5} copies, {:>6.2} core-hours spent, estimate {:>5.2}: {}",
+                    l.task,
+                    l.finished,
+                    l.copies,
+                    l.core_s / 3600.0,
+                    l.estimate_core_hours,
+                    l.label
+                );
+                finished += l.done as usize;
+                copies += l.copies;
+                done_copies += l.finished;
+                if l.core_s.is_finite() {
+                    core_s += l.core_s;
+                }
+                if !l.done && l.copies > 0 {
+                    // the unfinished share of the task's estimate
+                    left_h += l.estimate_core_hours * (1.0 - l.finished as f64 / l.copies as f64);
+                }
+            }
+            eprintln!(
+                "{finished} of {} tasks finished, {done_copies} of {copies} copies; {:.2} core-hours spent; the plan estimates {left_h:.2} core-hours for what is left",
+                lines.len(),
+                core_s / 3600.0
             );
             Ok(())
         }

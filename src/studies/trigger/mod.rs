@@ -27,6 +27,7 @@
 pub mod collect;
 pub(crate) mod figures;
 pub mod reuse;
+pub mod status;
 pub mod weakening;
 
 use crate::engine::io::state_io;
@@ -597,18 +598,7 @@ impl TriggerDir {
 
     /// What task `index` is: tasks run cheapest first, so an index is not a branch number.
     pub fn task_label(&self, index: usize) -> Result<String> {
-        let plan = self.plan()?;
-        Ok(match Self::tasks(&plan).get(index) {
-            Some(Task::Branch(k)) => {
-                let b = &plan.branches[*k].branch;
-                format!(
-                    "branch {k}, cycle {} at φ = {:.2}, t = {:.1}",
-                    b.cycle, b.phase, b.t
-                )
-            }
-            Some(Task::Weakening(k)) => format!("weakening point {k}"),
-            None => format!("no task {index}"),
-        })
+        Ok(task_label_in(&self.plan()?, index))
     }
 
     /// Run task `index` of the planned study with `jobs` copies at a time (finished copies
@@ -857,6 +847,21 @@ pub fn collect(dir: &TriggerDir) -> Result<Collected> {
 /// Two branches of one state: the same cycle and the same branch time.
 fn same_state(a: &crate::measure::trigger::Branch, b: &crate::measure::trigger::Branch) -> bool {
     a.cycle == b.cycle && (a.t - b.t).abs() < 1e-9
+}
+
+/// What task `index` of `plan` is (see [`TriggerDir::task_label`]).
+fn task_label_in(plan: &Plan, index: usize) -> String {
+    match TriggerDir::tasks(plan).get(index) {
+        Some(Task::Branch(k)) => {
+            let b = &plan.branches[*k].branch;
+            format!(
+                "branch {k}, cycle {} at φ = {:.2}, t = {:.1}",
+                b.cycle, b.phase, b.t
+            )
+        }
+        Some(Task::Weakening(k)) => format!("weakening point {k}"),
+        None => format!("no task {index}"),
+    }
 }
 
 /// How every copy of branch `k` runs: the cap from the control's remaining time, the train's
