@@ -197,7 +197,7 @@ fn sweep_task_covers_every_task_exactly_once() {
             .output()
             .unwrap();
         assert!(o.status.success(), "{o:?}");
-        String::from_utf8_lossy(&o.stderr).to_string()
+        String::from_utf8_lossy(&o.stdout).to_string()
     };
     let before = status();
     assert!(

@@ -238,6 +238,41 @@ fn a_trigger_study_plans_runs_and_collects_through_the_command_line() {
     assert_eq!(b["perturbed"].as_array().unwrap().len(), 1);
     let csv = std::fs::read_to_string(dir.join("trigger.csv")).unwrap();
     assert_eq!(csv.lines().count(), 1 + 3, "{csv}");
+    // the criterion's mirror, from the branch's own numbers: later than every realization
+    // and by two spreads after the control
+    let times: Vec<f64> = b["null_spread"]["times"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t.as_f64().unwrap())
+        .collect();
+    let sd = b["null_spread"]["sd"].as_f64().unwrap_or(f64::NAN);
+    let t_copy = times[0] - b["perturbed"][0]["advance"].as_f64().unwrap();
+    let latest = times.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let mirrored = b["null_spread"]["censored"] == 0
+        && times.len() >= 2
+        && t_copy > latest
+        && t_copy - times[0] >= 2.0 * sd;
+    let late = json["points"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["phase"].is_null())
+        .unwrap();
+    assert_eq!(late["delayed"], mirrored as u64, "{late}");
+    assert_eq!(
+        json["advance_possible"][1], 1,
+        "{}",
+        json["advance_possible"]
+    );
+    let md = std::fs::read_to_string(dir.join("trigger.md")).unwrap();
+    assert!(
+        md.contains(&format!(
+            "compressive A = 0.1: of 1 late copies, {} advanced and {} delayed beyond chance",
+            late["beyond"], late["delayed"]
+        )),
+        "{md}"
+    );
     reuse_the_copies_of_a_shared_state(&dir, &run);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -306,7 +341,11 @@ fn reuse_the_copies_of_a_shared_state(first: &std::path::Path, run: &dyn Fn(&[&s
             serde_json::from_str(&std::fs::read_to_string(&plan_file).unwrap()).unwrap();
         let mut moved = plan["branches"][0].clone();
         moved["state"] = "branches/branch-0001.flstate".into();
+        // the cheaper, so task 0 is branch 1
+        plan["branches"][0]["estimate_core_hours"] = 2.0.into();
+        moved["estimate_core_hours"] = 1.0.into();
         plan["branches"].as_array_mut().unwrap().push(moved);
+        plan["estimate_core_hours"] = 3.0.into();
         std::fs::write(&plan_file, plan.to_string()).unwrap();
         std::fs::copy(d.join(state), d.join("branches/branch-0001.flstate")).unwrap();
         flip_last_byte(d.join(state));
@@ -389,21 +428,59 @@ fn reuse_the_copies_of_a_shared_state(first: &std::path::Path, run: &dyn Fn(&[&s
         assert!(err.contains("being run by another process"), "{err}");
     }
 
-    let status = run(&["sweep", "status", s]);
+    let status = |d: &str| {
+        let o = Command::new(BIN)
+            .args(["sweep", "status", d])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{o:?}");
+        String::from_utf8_lossy(&o.stdout).to_string()
+    };
+    // three of four copies, each priced alike: a quarter of the task's estimate is left
+    let plan: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(seeded.join("branches.json")).unwrap())
+            .unwrap();
+    let estimate = plan["branches"][0]["estimate_core_hours"].as_f64().unwrap();
+    let now = status(s);
     assert!(
-        status.contains("part-run") && status.contains("0 of 1 tasks finished, 3 of 4 copies"),
-        "{status}"
+        now.contains("part-run") && now.contains("0 of 1 tasks finished: 3 of 4 copies"),
+        "{now}"
+    );
+    assert!(
+        now.contains(&format!(
+            "the plan estimates {:.2} core-hours for what is left",
+            estimate / 4.0
+        )),
+        "{now}"
+    );
+    // an index is not a branch number: the cheaper branch 1 is task 0
+    let other = status(reordered.to_str().unwrap());
+    let rows: Vec<&str> = other.lines().collect();
+    assert!(
+        rows[0].starts_with("task    0 part-run") && rows[0].contains("branch 1,"),
+        "{other}"
+    );
+    assert!(
+        rows[1].starts_with("task    1 not begun") && rows[1].contains("branch 0,"),
+        "{other}"
+    );
+    assert!(
+        other.contains("3 of 6 copies") && other.contains("estimates 2.00 core-hours"),
+        "{other}"
     );
     let err = run(&["sweep", "task", s, "--index", "0"]);
     assert!(err.contains("(branch 0, cycle 0 at φ = 0.9"), "{err}");
-    let status = run(&["sweep", "status", s]);
-    assert!(
-        status.contains("1 of 1 tasks finished, 4 of 4 copies;")
-            && status.contains("estimates 0.00 core-hours for what is left"),
-        "{status}"
-    );
     let lines = std::fs::read_to_string(&copies_file).unwrap();
     assert_eq!(parsed(&lines), 4, "one copy run: {lines}");
+    // finished: counted from its result, even without its copies file
+    std::fs::remove_file(&copies_file).unwrap();
+    let done = status(s);
+    assert!(
+        done.contains("1 of 1 tasks finished: 4 of 4 copies")
+            && done.contains("estimates 0.00 core-hours for what is left"),
+        "{done}"
+    );
+    std::fs::write(&copies_file, &lines).unwrap();
     let err = run(&["sweep", "reuse", s, "--from", f]);
     assert!(err.contains("the task is finished"), "{err}");
     run(&["sweep", "task", fresh.to_str().unwrap(), "--index", "0"]);

@@ -19,9 +19,10 @@ pub enum SweepCommand {
     /// copies of the same states (same state bytes, limits and null twins), so that only the
     /// copies the other grid lacks are run.
     Reuse(SweepReuseArgs),
-    /// How far a planned study has run: each task finished, part-run or not begun, with its
-    /// copies and core time (a trigger study; copies taken by `sweep reuse` count with the
-    /// time they took where they ran) and the plan's estimate of what is left.
+    /// How far a planned study has run (on stdout): a parameter study's finished tasks and the
+    /// unfinished indices; a trigger study's tasks each finished, part-run or not begun, with
+    /// its copies, core time (copies taken by `sweep reuse` count with the time they took where
+    /// they ran) and the plan's estimate, and the estimate of what is left.
     Status(SweepCollectArgs),
 }
 
@@ -161,6 +162,14 @@ pub(super) fn cmd_sweep(cmd: SweepCommand) -> Result<()> {
             a.dir.display()
         ),
         SweepCommand::Status(a) => {
+            if crate::engine::io::read_text_capped(&a.dir.join("study.toml"))
+                .is_ok_and(|t| crate::studies::trigger::is_trigger_study(&t))
+            {
+                bail!(
+                    "{}: a trigger study not planned yet (no branches.json: is its `sweep plan` still running its branching run?)",
+                    a.dir.display()
+                );
+            }
             let dir = StudyDir { root: a.dir };
             let study = dir.study()?;
             let tasks = study.tasks();
@@ -169,7 +178,7 @@ pub(super) fn cmd_sweep(cmd: SweepCommand) -> Result<()> {
                 .filter(|t| !dir.is_done(t))
                 .map(|t| t.index)
                 .collect();
-            eprintln!(
+            println!(
                 "{} of {} tasks finished in {}",
                 tasks.len() - left.len(),
                 tasks.len(),
@@ -177,10 +186,14 @@ pub(super) fn cmd_sweep(cmd: SweepCommand) -> Result<()> {
             );
             if !left.is_empty() {
                 let shown: Vec<String> = left.iter().take(50).map(|i| i.to_string()).collect();
-                eprintln!(
+                println!(
                     "not finished: {}{}",
                     shown.join(" "),
-                    if left.len() > 50 { " …" } else { "" }
+                    if left.len() > 50 {
+                        format!(" … ({} more)", left.len() - 50)
+                    } else {
+                        String::new()
+                    }
                 );
             }
             Ok(())
@@ -299,40 +312,69 @@ fn trigger_study(cmd: &SweepCommand) -> Result<Option<Result<()>>> {
                 root: a.dir.clone(),
             };
             let lines = crate::studies::trigger::status::task_status(&dir)?;
-            let (mut finished, mut copies, mut done_copies, mut core_s, mut left_h) =
-                (0, 0, 0, 0.0, 0.0);
+            let hours = |h: f64| {
+                if h.is_finite() {
+                    format!("{h:.2}")
+                } else {
+                    "?".into()
+                }
+            };
+            let (mut finished, mut copies, mut done_copies, mut points, mut done_points) =
+                (0, 0, 0, 0, 0);
+            let (mut core_s, mut left_h) = (0.0, 0.0);
+            // the finished tasks' core time against their estimates [core-hours]
+            let mut took = (0.0, 0.0);
             for l in &lines {
                 let state = if l.done {
                     "finished"
+                } else if l.unreadable.is_some() {
+                    "unreadable"
                 } else if l.finished > 0 {
                     "part-run"
                 } else {
                     "not begun"
                 };
-                eprintln!(
-                    "task {:>4} {state:<9} {:>5} of {:>5} copies, {:>6.2} core-hours spent, estimate {:>5.2}: {}",
+                let what = if l.weakening { "run" } else { "copies" };
+                println!(
+                    "task {:>4} {state:<10} {:>5} of {:>5} {what:<6} {:>7} core-hours spent, estimate {:>6} core-hours: {}{}",
                     l.task,
                     l.finished,
                     l.copies,
-                    l.core_s / 3600.0,
-                    l.estimate_core_hours,
-                    l.label
+                    hours(l.core_s / 3600.0),
+                    hours(l.estimate_core_hours),
+                    l.label,
+                    l.unreadable.as_ref().map_or(String::new(), |e| format!(" ({e})"))
                 );
                 finished += l.done as usize;
-                copies += l.copies;
-                done_copies += l.finished;
+                if l.weakening {
+                    points += 1;
+                    done_points += l.done as usize;
+                } else {
+                    copies += l.copies;
+                    done_copies += l.finished;
+                }
                 if l.core_s.is_finite() {
                     core_s += l.core_s;
+                    if l.done {
+                        took.0 += l.core_s / 3600.0;
+                        took.1 += l.estimate_core_hours;
+                    }
                 }
-                if !l.done && l.copies > 0 {
-                    // the unfinished share of the task's estimate
-                    left_h += l.estimate_core_hours * (1.0 - l.finished as f64 / l.copies as f64);
-                }
+                left_h += l.left_core_hours;
             }
-            eprintln!(
-                "{finished} of {} tasks finished, {done_copies} of {copies} copies; {:.2} core-hours spent; the plan estimates {left_h:.2} core-hours for what is left",
+            println!(
+                "{finished} of {} tasks finished: {done_copies} of {copies} copies, {done_points} of {points} weakening points; {:.2} core-hours spent (each copy's wall time on its core); the plan estimates {} core-hours for what is left{}",
                 lines.len(),
-                core_s / 3600.0
+                core_s / 3600.0,
+                hours(left_h),
+                if took.1 > 0.0 {
+                    format!(
+                        " (the finished tasks took {:.2} times their estimates)",
+                        took.0 / took.1
+                    )
+                } else {
+                    String::new()
+                }
             );
             Ok(())
         }

@@ -634,6 +634,30 @@ pub fn beyond_null(t_copy: f64, null: &NullSpread) -> bool {
         && (null.times[0] - t_copy) >= BEYOND_NULL_Z * null.sd
 }
 
+/// The criterion's mirror, a diagnostic and not a criterion of triggering: the copy failed
+/// later than every unperturbed realization of its branch (none censored) and by at least
+/// [`BEYOND_NULL_Z`] times their spread after the control. A perturbation that only scrambles
+/// the failure time, without bringing it forward, is as often delayed beyond chance as
+/// advanced; `t_copy` of a copy censored at its cap is the cap's time (it failed later still).
+pub fn delayed_beyond_null(t_copy: f64, null: &NullSpread) -> bool {
+    let latest = null.times.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    null.censored == 0
+        && null.times.len() >= 2
+        && null.sd.is_finite()
+        && t_copy > latest
+        && (t_copy - null.times[0]) >= BEYOND_NULL_Z * null.sd
+}
+
+/// Whether [`beyond_null`] can be met at all from a branch `remaining` time units before its
+/// control's failure: its null twins none censored, at least two realizations, and the time
+/// left at least [`BEYOND_NULL_Z`] spreads (no copy fails before the branch).
+pub fn advance_beyond_null_possible(remaining: f64, null: &NullSpread) -> bool {
+    null.censored == 0
+        && null.times.len() >= 2
+        && null.sd.is_finite()
+        && remaining >= BEYOND_NULL_Z * null.sd
+}
+
 /// One perturbed copy against its branch's control and null twins.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Advance {
@@ -819,6 +843,23 @@ mod tests {
         // censored: ran 300 from t = 100, so it had not failed by 400: advance ≤ −200
         assert!(a[3].censored && !a[3].beyond_null);
         assert_eq!(a[3].advance, -200.0);
+        // the mirror: 205 is later than every realization (203 the latest) but only 5 after
+        // the control, 2.40 spreads: delayed beyond chance; 204 is 1.92 spreads after: not;
+        // the censored copy (its cap at 400) is
+        let ns = &r.null_spread;
+        assert!(delayed_beyond_null(205.0, ns));
+        assert!(!delayed_beyond_null(204.0, ns));
+        assert!(delayed_beyond_null(200.0 - a[3].advance, ns));
+        assert!(!delayed_beyond_null(190.0, ns));
+        // 100 time units left against 2 spreads of 2.08: an advance beyond chance is possible;
+        // with 4 left it is not, nor with a censored twin
+        assert!(advance_beyond_null_possible(100.0, ns));
+        assert!(!advance_beyond_null_possible(4.0, ns));
+        let censored = NullSpread {
+            censored: 1,
+            ..ns.clone()
+        };
+        assert!(!advance_beyond_null_possible(100.0, &censored));
     }
 
     /// A branch whose control never failed cannot be measured; a censored null twin makes

@@ -874,13 +874,14 @@ pub fn load(path: &Path) -> Result<World, StateError> {
 /// regular file only (a device, a pipe or a huge file is refused, not read until memory runs
 /// out or forever).
 pub(crate) fn read_file(path: &Path) -> Result<Vec<u8>, StateError> {
-    let file = std::fs::File::open(path)?;
-    if !file.metadata()?.is_file() {
+    // looked at before it is opened: opening a pipe would wait for a writer
+    if !std::fs::metadata(path)?.is_file() {
         return Err(StateError::NotAState(format!(
             "{} is not a regular file",
             path.display()
         )));
     }
+    let file = std::fs::File::open(path)?;
     let mut bytes = Vec::new();
     file.take(MAX_FILE_BYTES + 1).read_to_end(&mut bytes)?;
     if bytes.len() as u64 > MAX_FILE_BYTES {

@@ -31,7 +31,9 @@ use super::weakening::WeakeningResult;
 use super::{Plan, TriggerStudy};
 use crate::engine::state::config::PerturbationForm;
 use crate::measure::scan::MeanSe;
-use crate::measure::trigger::{BranchResult, CopyKind, Shape};
+use crate::measure::trigger::{
+    advance_beyond_null_possible, delayed_beyond_null, BranchResult, CopyKind, Shape,
+};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 
@@ -215,6 +217,10 @@ pub struct Point {
     pub censored: usize,
     /// Copies advanced beyond chance.
     pub beyond: usize,
+    /// Copies delayed beyond chance: the criterion's mirror ([`delayed_beyond_null`]), a
+    /// diagnostic of how often the perturbation only scrambles the failure time.
+    #[serde(default)]
+    pub delayed: usize,
     /// The null spread of these states (mean of their standard deviations) [time].
     pub null_sd: f64,
     /// μ_s of the copy minus the control's (paired).
@@ -291,6 +297,10 @@ pub struct TriggerResult {
     pub delayed: Vec<(PerturbationForm, usize, usize, f64)>,
     /// (g): failures beyond chance against their controls: Δx and Δμ, copy minus control.
     pub triggered_size: (MeanSe, MeanSe, usize),
+    /// The late states in which an advance beyond chance can be seen at all
+    /// ([`advance_beyond_null_possible`]), and the late states.
+    #[serde(default)]
+    pub advance_possible: (usize, usize),
     pub memory: Vec<Memory>,
     pub weakening: Vec<WeakeningResult>,
     /// (e) by the weakening criteria (module doc).
@@ -357,6 +367,7 @@ pub fn gather(
         advance_cycle: f64,
         censored: bool,
         beyond: bool,
+        delayed: bool,
         d_mu_start: f64,
         during: bool,
         d_dx: f64,
@@ -390,6 +401,11 @@ pub fn gather(
                 advance_cycle: a.advance_cycle,
                 censored: a.censored,
                 beyond: a.beyond_null,
+                delayed: r
+                    .null_spread
+                    .times
+                    .first()
+                    .is_some_and(|t0| delayed_beyond_null(t0 - a.advance, &r.null_spread)),
                 d_mu_start: match (f, cf) {
                     (Some(f), Some(c)) => f.mu_start - c.mu_start,
                     _ => f64::NAN,
@@ -453,6 +469,7 @@ pub fn gather(
             advance_cycle: v(|r| r.advance_cycle),
             censored: sel.iter().filter(|r| r.censored).count(),
             beyond: sel.iter().filter(|r| r.beyond).count(),
+            delayed: sel.iter().filter(|r| r.delayed).count(),
             null_sd: if sds.is_empty() {
                 f64::NAN
             } else {
@@ -645,6 +662,17 @@ pub fn gather(
         collapse,
         delayed,
         triggered_size,
+        advance_possible: {
+            let late: Vec<&BranchResult> = branches
+                .iter()
+                .filter(|b| b.branch.phase >= LATE_PHASE)
+                .collect();
+            let possible = late
+                .iter()
+                .filter(|b| advance_beyond_null_possible(b.branch.remaining(), &b.null_spread))
+                .count();
+            (possible, late.len())
+        },
         memory,
         weakening,
         weakening_verdicts,
@@ -844,15 +872,20 @@ pub(crate) fn report(r: &TriggerResult, plan: &Plan) -> String {
         null.iter().copied().filter(|x| x.is_finite()).fold(f64::INFINITY, f64::min),
         null.iter().copied().filter(|x| x.is_finite()).fold(f64::NEG_INFINITY, f64::max)
     );
+    let _ = writeln!(
+        s,
+        "An advance beyond chance can be seen at all in {} of the {} late states (its null twins none censored and at least 2 null spreads of time left before the control's failure: no copy fails before its branch). The column \"delayed beyond chance\" is the criterion's mirror (later than every unperturbed realization, by 2 null spreads after the control): a perturbation that only scrambles the failure time is delayed beyond chance as often as it is advanced.\n",
+        r.advance_possible.0, r.advance_possible.1
+    );
     let _ = writeln!(s, "## Every point at late phases (φ ≥ {LATE_PHASE})\n");
     let _ = writeln!(
         s,
-        "| shape | form | ω | A | states | advance [t] | advance/cycle | censored | beyond chance | null sd | Δμ_s | began during |\n|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "| shape | form | ω | A | states | advance [t] | advance/cycle | censored | beyond chance | delayed beyond chance | null sd | Δμ_s | began during |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     );
     for p in r.points.iter().filter(|p| p.phase.is_none()) {
         let _ = writeln!(
             s,
-            "| {} | {} | {} ({:.3}) | {} | {} | {} | {} | {} | {} | {:.2} | {} | {} |",
+            "| {} | {} | {} ({:.3}) | {} | {} | {} | {} | {} | {} | {} | {:.2} | {} | {} |",
             p.shape.name(),
             p.form,
             p.omega.label(),
@@ -863,6 +896,7 @@ pub(crate) fn report(r: &TriggerResult, plan: &Plan) -> String {
             ms(&p.advance_cycle, 3),
             p.censored,
             p.beyond,
+            p.delayed,
             p.null_sd,
             ms(&p.d_mu_start, 4),
             p.during
@@ -918,6 +952,33 @@ pub(crate) fn report(r: &TriggerResult, plan: &Plan) -> String {
         );
     }
     let _ = writeln!(s, "\n## (c) Threshold amplitudes A_c(ω) at late phases\n");
+    // every late copy of a form and amplitude, over ω and shape: advanced against delayed
+    let mut tally: Vec<(PerturbationForm, f64, usize, usize, usize)> = Vec::new();
+    for p in r.points.iter().filter(|p| p.phase.is_none()) {
+        match tally
+            .iter_mut()
+            .find(|t| t.0 == p.form && t.1 == p.amplitude)
+        {
+            Some(t) => {
+                t.2 += p.n;
+                t.3 += p.beyond;
+                t.4 += p.delayed;
+            }
+            None => tally.push((p.form, p.amplitude, p.n, p.beyond, p.delayed)),
+        }
+    }
+    tally.sort_by(|a, b| {
+        (a.0.to_string(), a.1)
+            .partial_cmp(&(b.0.to_string(), b.1))
+            .unwrap_or(std::cmp::Ordering::Equal)
+    });
+    for (form, a, n, beyond, delayed) in &tally {
+        let _ = writeln!(
+            s,
+            "- {form} A = {a}: of {n} late copies, {beyond} advanced and {delayed} delayed beyond chance"
+        );
+    }
+    let _ = writeln!(s);
     for t in &r.thresholds {
         let _ = writeln!(
             s,

@@ -424,6 +424,19 @@ impl TriggerDir {
                 plan.branches.len()
             );
         }
+        let estimates = plan
+            .branches
+            .iter()
+            .map(|b| b.estimate_core_hours)
+            .chain([plan.estimate_core_hours]);
+        for e in estimates {
+            if !(e.is_finite() && e >= 0.0) {
+                bail!(
+                    "{}: an estimated cost of {e} core-hours: not a cost",
+                    file.display()
+                );
+            }
+        }
         for b in &plan.branches {
             let inside = std::path::Path::new(&b.state)
                 .components()
@@ -851,16 +864,22 @@ fn same_state(a: &crate::measure::trigger::Branch, b: &crate::measure::trigger::
 
 /// What task `index` of `plan` is (see [`TriggerDir::task_label`]).
 fn task_label_in(plan: &Plan, index: usize) -> String {
-    match TriggerDir::tasks(plan).get(index) {
-        Some(Task::Branch(k)) => {
-            let b = &plan.branches[*k].branch;
+    TriggerDir::tasks(plan)
+        .get(index)
+        .map_or(format!("no task {index}"), |&t| label_of(plan, t))
+}
+
+/// What a task of `plan` is: its branch, cycle, phase and time, or its weakening point.
+fn label_of(plan: &Plan, t: Task) -> String {
+    match t {
+        Task::Branch(k) => {
+            let b = &plan.branches[k].branch;
             format!(
                 "branch {k}, cycle {} at φ = {:.2}, t = {:.1}",
                 b.cycle, b.phase, b.t
             )
         }
-        Some(Task::Weakening(k)) => format!("weakening point {k}"),
-        None => format!("no task {index}"),
+        Task::Weakening(k) => format!("weakening point {k}"),
     }
 }
 
@@ -914,14 +933,15 @@ fn read_done(path: &Path) -> Result<Vec<(CopyOutcome, f64)>> {
         outcome: CopyOutcome,
         wall_s: f64,
     }
-    let file = match std::fs::File::open(path) {
-        Ok(f) => f,
+    // looked at before it is opened: opening a pipe would wait for a writer
+    match std::fs::metadata(path) {
+        Ok(m) if m.is_file() => {}
+        Ok(_) => bail!("{} is not a regular file", path.display()),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
         Err(e) => return Err(anyhow::anyhow!("cannot read {}: {e}", path.display())),
-    };
-    if !file.metadata()?.is_file() {
-        bail!("{} is not a regular file", path.display());
     }
+    let file =
+        std::fs::File::open(path).with_context(|| format!("cannot read {}", path.display()))?;
     let mut bytes = Vec::new();
     file.take(MAX_COPIES_FILE + 1)
         .read_to_end(&mut bytes)
@@ -945,6 +965,11 @@ fn read_done(path: &Path) -> Result<Vec<(CopyOutcome, f64)>> {
 /// short by a killed run is ended first, so that it stays one bad line.
 fn open_copies_locked(path: &Path) -> Result<Option<std::fs::File>> {
     use std::io::{Seek, SeekFrom, Write};
+    if let Ok(m) = std::fs::metadata(path) {
+        if !m.is_file() {
+            bail!("{} is not a regular file", path.display());
+        }
+    }
     let mut f = std::fs::OpenOptions::new()
         .create(true)
         .read(true)
