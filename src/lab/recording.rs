@@ -232,8 +232,9 @@ fn each_chunk_of<R: BufRead>(
         inner: reader,
         read: read.clone(),
     };
-    let mut messages =
-        Decoder::<Msg>::decode_lazy(std::io::BufReader::new(FrameGuard::new(counted)));
+    let guard = FrameGuard::new(counted);
+    let footers = guard.end_payloads();
+    let mut messages = Decoder::<Msg>::decode_lazy(std::io::BufReader::new(guard));
     let mut panicked = false;
     loop {
         let next = match quietly(|| messages.next()) {
@@ -316,10 +317,60 @@ fn each_chunk_of<R: BufRead>(
             }
         }
     }
+    // the footers' manifests carry Arrow IPC streams the decoder would allocate as they
+    // claim: a footer whose framing does not hold is damaged, and the recording not finalised
+    let footers_hold = footers
+        .borrow()
+        .iter()
+        .all(|f| footer_sizes_hold(f).is_ok());
     out.finalised = !panicked
         && out.stopped.is_none()
+        && footers_hold
         && quietly(|| messages.rrd_manifests().is_ok_and(|m| !m.is_empty())).unwrap_or(false);
     Ok(out)
+}
+
+/// Whether a stream footer's manifests are framed as they claim: each one's schema and data
+/// (an Arrow IPC stream, possibly LZ4-compressed) checked as a message's are.
+fn footer_sizes_hold(payload: &[u8]) -> Result<(), String> {
+    use re_protos::common::v1alpha1::Compression;
+    use re_protos::external::prost::Message;
+    let footer = re_protos::log_msg::v1alpha1::RrdFooter::decode(payload)
+        .map_err(|e| format!("footer: {e}"))?;
+    for m in &footer.manifests {
+        if let Some(schema) = m
+            .sorbet_schema
+            .as_ref()
+            .and_then(|s| s.arrow_schema.as_ref())
+        {
+            ipc_stream_sizes_hold(schema)?;
+        }
+        if let Some(part) = &m.data {
+            let payload = part.payload.as_deref().unwrap_or(&[]);
+            let decompressed;
+            let data: &[u8] = match part.compression() {
+                Compression::Lz4 => {
+                    if part.uncompressed_size > MAX_MESSAGE_BYTES {
+                        return Err(format!(
+                            "a manifest claims {} bytes decompressed",
+                            part.uncompressed_size
+                        ));
+                    }
+                    let mut out = vec![0u8; part.uncompressed_size as usize];
+                    let n = rerun::external::re_log_encoding::external::lz4_flex::block::decompress_into(
+                        payload, &mut out,
+                    )
+                    .map_err(|e| format!("LZ4: {e}"))?;
+                    out.truncate(n);
+                    decompressed = out;
+                    &decompressed
+                }
+                Compression::None | Compression::Unspecified => payload,
+            };
+            ipc_stream_sizes_hold(data)?;
+        }
+    }
+    Ok(())
 }
 
 /// Whether the Arrow IPC stream of a message is framed as it claims: every metadata length and
@@ -819,6 +870,9 @@ fn scalars_of(chunk: &Chunk, k: usize) -> impl Iterator<Item = (i64, f64)> + '_ 
 pub(crate) struct FrameGuard<R> {
     inner: R,
     part: Part,
+    /// The payloads of the end messages read (each stream's footer, whose manifests the
+    /// decoder turns into Arrow record batches: checked like a message's before that).
+    end_payloads: std::rc::Rc<std::cell::RefCell<Vec<Vec<u8>>>>,
     /// The bytes of the header being read.
     header: Vec<u8>,
     /// A refusal to report at the next read (the bytes before the refused header went first).
@@ -844,9 +898,15 @@ impl<R: Read> FrameGuard<R> {
         Self {
             inner,
             part: Part::StreamHeader,
+            end_payloads: Default::default(),
             header: Vec::with_capacity(MESSAGE_HEADER_BYTES),
             refused: None,
         }
+    }
+
+    /// The end messages' payloads, as they are read.
+    pub(crate) fn end_payloads(&self) -> std::rc::Rc<std::cell::RefCell<Vec<Vec<u8>>>> {
+        self.end_payloads.clone()
     }
 
     /// Follow the framing over `all`; on a refused header, the error and how many of these
@@ -857,6 +917,11 @@ impl<R: Read> FrameGuard<R> {
             let want = match self.part {
                 Part::Payload(left, end) => {
                     let take = (bytes.len() as u64).min(left);
+                    if end {
+                        if let Some(last) = self.end_payloads.borrow_mut().last_mut() {
+                            last.extend_from_slice(&bytes[..take as usize]);
+                        }
+                    }
                     bytes = &bytes[take as usize..];
                     self.part = match (left - take, end) {
                         (0, true) => Part::StreamFooter,
@@ -921,6 +986,9 @@ impl<R: Read> FrameGuard<R> {
                 } else if len == 0 {
                     Part::MessageHeader
                 } else {
+                    if kind == 0 {
+                        self.end_payloads.borrow_mut().push(Vec::new());
+                    }
                     Part::Payload(len, kind == 0)
                 };
             }
@@ -1043,6 +1111,25 @@ mod tests {
     /// length raised past the end (found by its value in the flatbuffer) do not.
     #[test]
     fn ipc_framing_is_checked_against_the_bytes() {
+        let (bytes, long_body) = arrow_stream_and_its_body_raised(1i64 << 62);
+        assert_eq!(ipc_stream_sizes_hold(&bytes), Ok(()));
+        // without the end marker (8 bytes) and one byte of the batch's body
+        let cut = &bytes[..bytes.len() - 9];
+        assert!(ipc_stream_sizes_hold(cut).unwrap_err().contains("body"));
+        let mut long_meta = bytes.clone();
+        long_meta[4..8].copy_from_slice(&i32::MAX.to_le_bytes());
+        assert!(ipc_stream_sizes_hold(&long_meta)
+            .unwrap_err()
+            .contains("metadata"));
+        assert!(ipc_stream_sizes_hold(&long_body)
+            .unwrap_err()
+            .contains("body"));
+    }
+
+    /// A real Arrow IPC stream (1 000 int64 values, written by Arrow itself), and the same
+    /// with its batch's body length raised to `raised`: of the places the length's value
+    /// appears (the buffer's length too), the one the parsed message reads as bodyLength.
+    fn arrow_stream_and_its_body_raised(raised: i64) -> (Vec<u8>, Vec<u8>) {
         use rerun::external::arrow::array::{ArrayRef, Int64Array, RecordBatch};
         use rerun::external::arrow::ipc::writer::StreamWriter;
         let values: ArrayRef = std::sync::Arc::new(Int64Array::from_iter_values(0..1000));
@@ -1053,24 +1140,12 @@ mod tests {
             w.write(&batch).unwrap();
             w.finish().unwrap();
         }
-        assert_eq!(ipc_stream_sizes_hold(&bytes), Ok(()));
-        // without the end marker (8 bytes) and one byte of the batch's body
-        let cut = &bytes[..bytes.len() - 9];
-        assert!(ipc_stream_sizes_hold(cut).unwrap_err().contains("body"));
-        let mut long_meta = bytes.clone();
-        long_meta[4..8].copy_from_slice(&i32::MAX.to_le_bytes());
-        assert!(ipc_stream_sizes_hold(&long_meta)
-            .unwrap_err()
-            .contains("metadata"));
-        // the batch's body length (8 000 bytes of values) raised: of the places its value
-        // appears (the buffer's length too), the one the parsed message reads as bodyLength
         let body = 8000i64.to_le_bytes();
-        let raised = (1i64 << 62).to_le_bytes();
         let long_body = (0..bytes.len() - 8)
             .filter(|&at| bytes[at..at + 8] == body)
             .map(|at| {
                 let mut b = bytes.clone();
-                b[at..at + 8].copy_from_slice(&raised);
+                b[at..at + 8].copy_from_slice(&raised.to_le_bytes());
                 b
             })
             .find(|b| {
@@ -1084,12 +1159,10 @@ mod tests {
                     lens.push(m.bodyLength());
                     at += 8 + len + m.bodyLength().max(0) as usize;
                 }
-                lens.last() == Some(&(1i64 << 62))
+                lens.last() == Some(&raised)
             })
             .expect("the body length in the batch's metadata");
-        assert!(ipc_stream_sizes_hold(&long_body)
-            .unwrap_err()
-            .contains("body"));
+        (bytes, long_body)
     }
 
     /// The end of the first message (stream header, message header, payload).
@@ -1142,6 +1215,50 @@ mod tests {
         after.extend_from_slice(&forged[STREAM_HEADER_BYTES..]);
         let f = scan_bytes(&after).unwrap();
         assert!(f.stopped.is_some_and(|s| s.contains("more than the")));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// A footer whose manifest's Arrow IPC stream claims a body of 4 TiB (the decoder
+    /// allocates what it claims when it reads the manifests, and a failed allocation aborts
+    /// the process) marks the recording not finalised and is never handed to the decoder's
+    /// manifest reader; the real footer holds.
+    #[test]
+    fn a_forged_footer_manifest_is_refused_unallocated() {
+        use re_protos::common::v1alpha1::{Compression, DataframePart};
+        use re_protos::external::prost::Message;
+        let dir = scratch("forged-footer");
+        let bytes = small_recording(&dir);
+        assert!(scan_bytes(&bytes).unwrap().finalised);
+        // the end message: the first of kind 0 after the stream header
+        let word = |i: usize| u64::from_le_bytes(bytes[i..i + 8].try_into().unwrap());
+        let mut at = STREAM_HEADER_BYTES;
+        while word(at) != 0 {
+            at += MESSAGE_HEADER_BYTES + word(at + 8) as usize;
+        }
+        let len = word(at + 8) as usize;
+        let payload = &bytes[at + MESSAGE_HEADER_BYTES..at + MESSAGE_HEADER_BYTES + len];
+        assert!(footer_sizes_hold(payload).is_ok());
+        let mut footer = re_protos::log_msg::v1alpha1::RrdFooter::decode(payload).unwrap();
+        assert!(!footer.manifests.is_empty());
+        let (_, ipc) = arrow_stream_and_its_body_raised(1i64 << 42);
+        footer.manifests[0].data = Some(DataframePart {
+            encoder_version: 1,
+            uncompressed_size: ipc.len() as u64,
+            payload: Some(ipc.into()),
+            compression: Compression::None as i32,
+        });
+        let forged_footer = footer.encode_to_vec();
+        assert!(footer_sizes_hold(&forged_footer).is_err());
+        let mut forged = bytes[..at].to_vec();
+        forged.extend_from_slice(&0u64.to_le_bytes());
+        forged.extend_from_slice(&(forged_footer.len() as u64).to_le_bytes());
+        forged.extend_from_slice(&forged_footer);
+        forged.extend_from_slice(&bytes[at + MESSAGE_HEADER_BYTES + len..]);
+        let f = scan_bytes(&forged).unwrap();
+        assert!(
+            !f.finalised,
+            "a damaged footer counted as a finalised recording"
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 
