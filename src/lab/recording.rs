@@ -233,7 +233,7 @@ fn each_chunk_of<R: BufRead>(
         read: read.clone(),
     };
     let guard = FrameGuard::new(counted);
-    let footers = guard.end_payloads();
+    let footers = guard.footers_hold();
     let mut messages = Decoder::<Msg>::decode_lazy(std::io::BufReader::new(guard));
     let mut panicked = false;
     loop {
@@ -318,14 +318,11 @@ fn each_chunk_of<R: BufRead>(
         }
     }
     // the footers' manifests carry Arrow IPC streams the decoder would allocate as they
-    // claim: a footer whose framing does not hold is damaged, and the recording not finalised
-    let footers_hold = footers
-        .borrow()
-        .iter()
-        .all(|f| footer_sizes_hold(f).is_ok());
+    // claim: a footer whose framing does not hold (checked as it passed) is damaged, and the
+    // recording not finalised
     out.finalised = !panicked
         && out.stopped.is_none()
-        && footers_hold
+        && footers.get()
         && quietly(|| messages.rrd_manifests().is_ok_and(|m| !m.is_empty())).unwrap_or(false);
     Ok(out)
 }
@@ -870,9 +867,12 @@ fn scalars_of(chunk: &Chunk, k: usize) -> impl Iterator<Item = (i64, f64)> + '_ 
 pub(crate) struct FrameGuard<R> {
     inner: R,
     part: Part,
-    /// The payloads of the end messages read (each stream's footer, whose manifests the
-    /// decoder turns into Arrow record batches: checked like a message's before that).
-    end_payloads: std::rc::Rc<std::cell::RefCell<Vec<Vec<u8>>>>,
+    /// The payload of the end message being read (a stream's footer, whose manifests the
+    /// decoder turns into Arrow record batches): checked like a message's once complete, then
+    /// dropped, so that no more than one footer is held.
+    footer: Vec<u8>,
+    /// Whether every footer read so far holds ([`footer_sizes_hold`]).
+    footers_hold: std::rc::Rc<std::cell::Cell<bool>>,
     /// The bytes of the header being read.
     header: Vec<u8>,
     /// A refusal to report at the next read (the bytes before the refused header went first).
@@ -898,15 +898,16 @@ impl<R: Read> FrameGuard<R> {
         Self {
             inner,
             part: Part::StreamHeader,
-            end_payloads: Default::default(),
+            footer: Vec::new(),
+            footers_hold: std::rc::Rc::new(std::cell::Cell::new(true)),
             header: Vec::with_capacity(MESSAGE_HEADER_BYTES),
             refused: None,
         }
     }
 
-    /// The end messages' payloads, as they are read.
-    pub(crate) fn end_payloads(&self) -> std::rc::Rc<std::cell::RefCell<Vec<Vec<u8>>>> {
-        self.end_payloads.clone()
+    /// Whether every stream footer read so far holds, as the bytes pass.
+    pub(crate) fn footers_hold(&self) -> std::rc::Rc<std::cell::Cell<bool>> {
+        self.footers_hold.clone()
     }
 
     /// Follow the framing over `all`; on a refused header, the error and how many of these
@@ -918,8 +919,12 @@ impl<R: Read> FrameGuard<R> {
                 Part::Payload(left, end) => {
                     let take = (bytes.len() as u64).min(left);
                     if end {
-                        if let Some(last) = self.end_payloads.borrow_mut().last_mut() {
-                            last.extend_from_slice(&bytes[..take as usize]);
+                        self.footer.extend_from_slice(&bytes[..take as usize]);
+                        if left == take {
+                            if footer_sizes_hold(&self.footer).is_err() {
+                                self.footers_hold.set(false);
+                            }
+                            self.footer = Vec::new();
                         }
                     }
                     bytes = &bytes[take as usize..];
@@ -986,9 +991,6 @@ impl<R: Read> FrameGuard<R> {
                 } else if len == 0 {
                     Part::MessageHeader
                 } else {
-                    if kind == 0 {
-                        self.end_payloads.borrow_mut().push(Vec::new());
-                    }
                     Part::Payload(len, kind == 0)
                 };
             }
