@@ -330,7 +330,6 @@ fn each_chunk_of<R: BufRead>(
 /// Whether a stream footer's manifests are framed as they claim: each one's schema and data
 /// (an Arrow IPC stream, possibly LZ4-compressed) checked as a message's are.
 fn footer_sizes_hold(payload: &[u8]) -> Result<(), String> {
-    use re_protos::common::v1alpha1::Compression;
     use re_protos::external::prost::Message;
     let footer = re_protos::log_msg::v1alpha1::RrdFooter::decode(payload)
         .map_err(|e| format!("footer: {e}"))?;
@@ -344,27 +343,7 @@ fn footer_sizes_hold(payload: &[u8]) -> Result<(), String> {
         }
         if let Some(part) = &m.data {
             let payload = part.payload.as_deref().unwrap_or(&[]);
-            let decompressed;
-            let data: &[u8] = match part.compression() {
-                Compression::Lz4 => {
-                    if part.uncompressed_size > MAX_MESSAGE_BYTES {
-                        return Err(format!(
-                            "a manifest claims {} bytes decompressed",
-                            part.uncompressed_size
-                        ));
-                    }
-                    let mut out = vec![0u8; part.uncompressed_size as usize];
-                    let n = rerun::external::re_log_encoding::external::lz4_flex::block::decompress_into(
-                        payload, &mut out,
-                    )
-                    .map_err(|e| format!("LZ4: {e}"))?;
-                    out.truncate(n);
-                    decompressed = out;
-                    &decompressed
-                }
-                Compression::None | Compression::Unspecified => payload,
-            };
-            ipc_stream_sizes_hold(data)?;
+            ipc_sizes_hold(part.compression(), part.uncompressed_size, payload)?;
         }
     }
     Ok(())
@@ -375,24 +354,32 @@ fn footer_sizes_hold(payload: &[u8]) -> Result<(), String> {
 /// allocates each declared length zeroed before reading into it, so one flipped bit in a length
 /// (or a forged one) would ask for up to 2⁶³ bytes; here it is a damaged message instead.
 fn arrow_sizes_hold(msg: &re_protos::log_msg::v1alpha1::ArrowMsg) -> Result<(), String> {
+    ipc_sizes_hold(msg.compression(), msg.uncompressed_size, &msg.payload)
+}
+
+/// [`ipc_stream_sizes_hold`] of a payload as it is stored: LZ4-compressed ones decompressed
+/// first, into at most [`MAX_MESSAGE_BYTES`].
+fn ipc_sizes_hold(
+    compression: re_protos::common::v1alpha1::Compression,
+    uncompressed_size: u64,
+    payload: &[u8],
+) -> Result<(), String> {
     use re_protos::common::v1alpha1::Compression;
-    let decompressed;
-    let data: &[u8] = match msg.compression() {
+    match compression {
         Compression::Lz4 => {
-            // the caller has bounded uncompressed_size by MAX_MESSAGE_BYTES
-            let mut out = vec![0u8; msg.uncompressed_size as usize];
+            if uncompressed_size > MAX_MESSAGE_BYTES {
+                return Err(format!("{uncompressed_size} bytes claimed decompressed"));
+            }
+            let mut out = vec![0u8; uncompressed_size as usize];
             let n = rerun::external::re_log_encoding::external::lz4_flex::block::decompress_into(
-                &msg.payload,
-                &mut out,
+                payload, &mut out,
             )
             .map_err(|e| format!("LZ4: {e}"))?;
             out.truncate(n);
-            decompressed = out;
-            &decompressed
+            ipc_stream_sizes_hold(&out)
         }
-        Compression::None | Compression::Unspecified => &msg.payload,
-    };
-    ipc_stream_sizes_hold(data)
+        Compression::None | Compression::Unspecified => ipc_stream_sizes_hold(payload),
+    }
 }
 
 /// The framing of an Arrow IPC stream: (continuation marker 0xFFFFFFFF) · i32 metadata length
