@@ -1515,8 +1515,36 @@ async fn the_page_meters_the_response_and_runs_twin_faults() {
     // tuning ω across the resonance draws the curve: ω_ring/2 and ω_AF join ω_ring on the
     // meter's history (each once its reading has settled clear of failures), then back to
     // ω_ring for the twins; the guide's step 4 pictures it
+    // each button sets the slider (to 0.01π) from what the page knows at the click: ω_ring
+    // is fixed, ω_AF follows the layer's thickness, so the meter's points are compared with the
+    // ω the page sent, and that ω with the value it was taken from when it was sent
+    let mut sent = vec![lab.state().await["perturbation"]["omega"].as_f64().unwrap()];
     for (button, points) in [("#omega-off", 2), ("#omega-af", 3)] {
+        let before = lab.state().await["perturbation"]["omega"].as_f64().unwrap();
         d.click(button).await;
+        assert!(
+            wait_until(Duration::from_secs(10), async || lab.state().await
+                ["perturbation"]["omega"]
+                .as_f64()
+                .is_some_and(|w| (w - before).abs() > 1e-9))
+            .await,
+            "{button} did not change ω: {}",
+            lab.state().await["perturbation"]
+        );
+        let state = lab.state().await;
+        let omega = state["perturbation"]["omega"].as_f64().unwrap();
+        // the slider's step is 0.01π, so the sent ω is within 0.005π of its source; ω_AF moves
+        // by well under 0.001π in the second between the click and this read
+        let source = if button == "#omega-off" {
+            ring / 2.0
+        } else {
+            state["omega_af"].as_f64().unwrap()
+        };
+        assert!(
+            (omega - source).abs() < 0.006 * pi,
+            "{button} sent ω = {omega}, not {source}"
+        );
+        sent.push(omega);
         assert!(
             wait_until(Duration::from_secs(180), async || d
                 .js("return window.faultLab.meter().history.length")
@@ -1537,10 +1565,10 @@ async fn the_page_meters_the_response_and_runs_twin_faults() {
         .as_array()
         .map(|a| a.iter().filter_map(Value::as_f64).collect())
         .unwrap_or_default();
-    let af = lab.state().await["omega_af"].as_f64().unwrap();
-    for want in [ring / 2.0, ring, af] {
+    // the meter reads at the perturbation's ω, which the worker holds as sent
+    for want in sent {
         assert!(
-            omegas.iter().any(|w| (w - want).abs() < 0.01 * pi),
+            omegas.iter().any(|w| (w - want).abs() < 1e-6),
             "{want} not among the meter's points {omegas:?}"
         );
     }
