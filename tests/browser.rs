@@ -1533,15 +1533,16 @@ async fn the_page_meters_the_response_and_runs_twin_faults() {
         );
         let state = lab.state().await;
         let omega = state["perturbation"]["omega"].as_f64().unwrap();
-        // the slider's step is 0.01π, so the sent ω is within 0.005π of its source; ω_AF moves
-        // by well under 0.001π in the second between the click and this read
+        // the slider's step is 0.01π, so the sent ω is within 0.005π of its source; ω_AF can
+        // move by up to 0.01π between the frame the click read and this read when a failure
+        // falls between them (Lz changes by half a percent): 0.02π covers both
         let source = if button == "#omega-off" {
             ring / 2.0
         } else {
             state["omega_af"].as_f64().unwrap()
         };
         assert!(
-            (omega - source).abs() < 0.006 * pi,
+            (omega - source).abs() < 0.02 * pi,
             "{button} sent ω = {omega}, not {source}"
         );
         sent.push(omega);
