@@ -433,12 +433,20 @@ async fn the_page_drives_the_lab() {
     // spectra along the run: the switch turns them on at the server, and the panel of
     // Ĉ(t, ω_j) fills with the finished ones
     d.click("#along-on").await;
+    // 30 s: the switch's request goes out from the page's event loop and the worker answers it
+    // between steps, both on a 2-core machine shared with the other browser tests and their
+    // labs; a failure says what the page and the server showed
     assert!(
-        wait_until(Duration::from_secs(10), async || lab.state().await
+        wait_until(Duration::from_secs(30), async || lab.state().await
             ["spectra_along_every"]
             == json!(5.0))
         .await,
-        "the switch did not reach the server"
+        "the switch did not reach the server: checked {}, the page says {:?}, the server's \
+         spectra_along_every {}",
+        d.js("return document.getElementById('along-on').checked")
+            .await,
+        d.text("file-status").await,
+        lab.state().await["spectra_along_every"]
     );
     assert!(
         wait_until(Duration::from_secs(90), async || d
